@@ -1,0 +1,44 @@
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := help
+PY := .venv/bin/python
+MESH ?= ../shared/data/mp-chair2.obj
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  %-18s %s\n", $$1, $$2}'
+
+setup: ## create .venv with the pinned packages and build the gRPC stubs
+	scripts/bootstrap.sh
+
+proto: ## (re)generate the gRPC stubs from proto/
+	$(PY) -m sqgrasp.protogen
+
+run: setup ## the main job on the embedded store: decompose, plan and query a chair, then serve
+	scripts/run_demo.sh $(MESH)
+
+test: ## set up everything (venv, pins, redis-server) and run the whole test suite
+	scripts/bootstrap.sh --test
+	$(PY) -m pytest -q -p no:cacheprovider
+
+test-unit: ## unit tests only
+	$(PY) -m pytest -q tests/unit
+
+test-contract: ## contract tests only
+	$(PY) -m pytest -q tests/contract
+
+test-integration: ## integration tests only (real redis-server, real processes)
+	$(PY) -m pytest -q tests/integration
+
+lint: ## ruff
+	.venv/bin/ruff check .
+
+fmt: ## ruff format
+	.venv/bin/ruff format .
+
+bench: ## run the benchmarks (figures printed, nothing asserted)
+	.venv/bin/sqgrasp bench
+
+clean: ## remove generated stubs, caches and local stores
+	rm -rf services/superq .pytest_cache .ruff_cache .sqgrasp
+
+.PHONY: help setup proto run test test-unit test-contract test-integration lint fmt bench clean

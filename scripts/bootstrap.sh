@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# One-shot set-up of a fresh machine: .venv with the pinned packages, the project installed
+# editable, the gRPC stubs built; with --test also redis-server from Debian.
+# Idempotent: a stamp of the lock file skips pip when nothing changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+want_redis=0
+for a in "$@"; do [[ $a == --test ]] && want_redis=1; done
+
+if [[ $want_redis == 1 ]] && ! command -v redis-server >/dev/null 2>&1; then
+  echo "bootstrap: installing redis-server (Debian)"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq && apt-get install -y -qq redis-server >/dev/null
+fi
+
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+if [[ ! -x .venv/bin/python ]]; then
+  echo "bootstrap: creating .venv with $($PY --version)"
+  "$PY" -m venv .venv
+fi
+
+stamp=.venv/.bootstrap-stamp
+want=$(cat requirements.lock pyproject.toml | sha256sum | cut -c1-16)
+if [[ ! -f $stamp || $(cat "$stamp") != "$want" ]]; then
+  echo "bootstrap: installing pinned packages (requirements.lock)"
+  .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v -i warning || true
+  .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock 2>&1 | grep -v -i 'warning: location' || true
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 | grep -v -i 'warning: location' || true
+  .venv/bin/python -c "import sqgrasp, trimesh, fcl, grpc, fastapi, torch" 
+  echo "$want" >"$stamp"
+fi
+.venv/bin/python -m sqgrasp.protogen

@@ -1,0 +1,29 @@
+"""Typed errors of the core. The service boundary maps each to one status code.
+
+- ``InvalidInput``      -> gRPC INVALID_ARGUMENT, HTTP 422/400
+- ``NotFound``          -> gRPC NOT_FOUND, HTTP 404
+- ``FailedPrecondition``-> gRPC FAILED_PRECONDITION, HTTP 409
+- ``ResourceExhausted`` -> gRPC RESOURCE_EXHAUSTED, HTTP 413/429
+"""
+
+from __future__ import annotations
+
+
+class SQGraspError(Exception):
+    """Base of every error the project raises on purpose."""
+
+
+class InvalidInput(SQGraspError, ValueError):
+    """The caller gave a value that cannot be used; the message names it."""
+
+
+class NotFound(SQGraspError, LookupError):
+    """An artifact, job or object id that does not exist."""
+
+
+class FailedPrecondition(SQGraspError):
+    """The request is well formed but the system is not in a state to serve it."""
+
+
+class ResourceExhausted(SQGraspError):
+    """A size or rate limit was exceeded."""

@@ -1,0 +1,144 @@
+"""Mesh intake: load OBJ/PLY/STL/OFF/GLB with an explicit unit scale, reject bad input early."""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from .constants import MAX_MESH_BYTES, MAX_MESH_EXTENT_M, MAX_MESH_FACES, MIN_MESH_EXTENT_M
+from .errors import InvalidInput, ResourceExhausted
+
+SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "glb")
+
+
+@dataclass(frozen=True)
+class MeshStats:
+    vertices: int
+    faces: int
+    bounds_min: tuple[float, float, float]
+    bounds_max: tuple[float, float, float]
+    extent_max: float
+    watertight: bool
+    components: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "vertices": self.vertices,
+            "faces": self.faces,
+            "bounds_min": list(self.bounds_min),
+            "bounds_max": list(self.bounds_max),
+            "extent_max": self.extent_max,
+            "watertight": self.watertight,
+            "components": self.components,
+        }
+
+
+def _format_of(name: str | None, file_type: str | None) -> str:
+    ft = (file_type or (os.path.splitext(name)[1] if name else "")).lower().lstrip(".")
+    if ft == "gltf":
+        ft = "glb"
+    if ft not in SUPPORTED_FORMATS:
+        raise InvalidInput(f"mesh format {ft or '(none)'!r} not supported; use one of {SUPPORTED_FORMATS}")
+    return ft
+
+
+def load_mesh_bytes(data: bytes, file_type: str, scale: float = 1.0) -> trimesh.Trimesh:
+    """Parse mesh bytes of a given format and scale them to metres.
+
+    Parameters
+    ----------
+    data : the file content.
+    file_type : one of ``SUPPORTED_FORMATS``.
+    scale : metres per file unit (e.g. 0.001 for millimetres).
+
+    Raises
+    ------
+    InvalidInput for empty/unreadable data, non-finite vertices, bad indices, no faces,
+    absurd sizes; ResourceExhausted when the file or mesh is too large.
+    """
+    ft = _format_of(None, file_type)
+    if not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
+        raise InvalidInput(f"scale must be a finite number > 0 (metres per unit), got {scale!r}")
+    if not data:
+        raise InvalidInput("mesh file is empty")
+    if len(data) > MAX_MESH_BYTES:
+        raise ResourceExhausted(f"mesh file is {len(data)} bytes; the limit is {MAX_MESH_BYTES}")
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
+    except Exception as err:  # trimesh raises many types for malformed files
+        raise InvalidInput(f"mesh file could not be parsed as {ft}: {err}") from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InvalidInput(f"mesh file holds no triangle mesh (parsed as {type(loaded).__name__})")
+    return _checked(loaded, float(scale))
+
+
+def load_mesh(path: str | os.PathLike[str], scale: float = 1.0, file_type: str | None = None) -> trimesh.Trimesh:
+    """Load a mesh file (format from ``file_type`` or the extension), scaled to metres."""
+    p = os.fspath(path)
+    ft = _format_of(p, file_type)
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(MAX_MESH_BYTES + 1)
+    except OSError as err:
+        raise InvalidInput(f"mesh file {p!r} cannot be read: {err.strerror}") from None
+    return load_mesh_bytes(data, ft, scale)
+
+
+def _checked(mesh: trimesh.Trimesh, scale: float) -> trimesh.Trimesh:
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    if len(v) == 0:
+        raise InvalidInput("mesh has no vertices")
+    if f.ndim != 2 or len(f) == 0:
+        raise InvalidInput("mesh has no faces")
+    if f.shape[1] != 3:
+        raise InvalidInput(f"mesh faces must be triangles, got {f.shape[1]} indices per face")
+    if len(f) > MAX_MESH_FACES:
+        raise ResourceExhausted(f"mesh has {len(f)} faces; the limit is {MAX_MESH_FACES}")
+    if not np.all(np.isfinite(v)):
+        bad = int(np.count_nonzero(~np.isfinite(v).all(axis=1)))
+        raise InvalidInput(f"mesh has {bad} vertices with non-finite coordinates")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InvalidInput(
+            f"mesh face indices out of range: [{int(f.min())}, {int(f.max())}] for {len(v)} vertices"
+        )
+    v = v * scale
+    extent = float((v.max(axis=0) - v.min(axis=0)).max())
+    if extent > MAX_MESH_EXTENT_M:
+        raise InvalidInput(f"mesh is {extent:.3g} m across after scale {scale}; the limit is {MAX_MESH_EXTENT_M} m (wrong unit?)")
+    if extent < MIN_MESH_EXTENT_M:
+        raise InvalidInput(f"mesh is {extent:.3g} m across after scale {scale}; the minimum is {MIN_MESH_EXTENT_M} m (wrong unit?)")
+    out = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=False)
+    # Degenerate (zero-area) faces carry no geometry; drop them rather than fail on them.
+    area = out.area_faces
+    if not np.all(area > 0):
+        out.update_faces(area > 0)
+        out.remove_unreferenced_vertices()
+        if len(out.faces) == 0:
+            raise InvalidInput("mesh has only zero-area faces")
+    return out
+
+
+def mesh_stats(mesh: trimesh.Trimesh) -> MeshStats:
+    """Counts, bounds [m], watertightness and number of connected parts."""
+    lo, hi = mesh.bounds
+    ncomp = int(trimesh.graph.connected_components(mesh.face_adjacency, nodes=np.arange(len(mesh.faces)), min_len=1).__len__())
+    return MeshStats(
+        vertices=len(mesh.vertices),
+        faces=len(mesh.faces),
+        bounds_min=tuple(float(x) for x in lo),  # type: ignore[arg-type]
+        bounds_max=tuple(float(x) for x in hi),  # type: ignore[arg-type]
+        extent_max=float((hi - lo).max()),
+        watertight=bool(mesh.is_watertight),
+        components=ncomp,
+    )
+
+
+def mesh_to_bytes(mesh: trimesh.Trimesh, file_type: str = "ply") -> bytes:
+    """Serialise a mesh (binary PLY by default: compact and exact)."""
+    return bytes(mesh.export(file_type=file_type))
