@@ -1,0 +1,137 @@
+"""The core pipeline in four calls: mesh -> SDF -> superquadrics -> validated grasps -> nearest.
+
+This is the one entry point the services, the CLI and the evaluation harness use; each step
+is also usable alone. ``ALGORITHM_VERSIONS`` goes into every artifact key, so bump a
+version when a step's output changes for the same input.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from .errors import InvalidInput
+from .grasp_query import NearestGraspIndex
+from .grasp_sampling import SamplingParams, sample_candidates
+from .grasp_set import GraspSet
+from .grasp_validation import GraspValidator, ValidationParams
+from .gripper import GripperSpec
+from .marching_primitives import MPParams, marching_primitives
+from .metrics import volume_iou
+from .sdf import compute_sdf
+from .sdf_grid import SDFGrid
+from .superquadric import Superquadric
+
+log = logging.getLogger(__name__)
+
+# Bump when a step's output changes for the same input (artifact keys include these).
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "1", "mp": "1", "grasps": "1"}
+
+Progress = Callable[[float, str], None]
+
+
+def _noop(_fraction: float, _message: str) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class DecomposeParams:
+    """resolution: SDF samples per axis (the reference's 100); mp: Marching Primitives settings."""
+
+    resolution: int = 100
+    mp: MPParams = field(default_factory=MPParams)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 512:
+            raise InvalidInput(f"resolution must be an integer in [8, 512], got {self.resolution!r}")
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    sdf: SDFGrid
+    superquadrics: list[Superquadric]
+    iou: float  # voxel IoU of the SQ union against the SDF occupancy
+    seconds: dict[str, float]
+
+
+@dataclass(frozen=True)
+class PlanParams:
+    sampling: SamplingParams = field(default_factory=SamplingParams)
+    validation: ValidationParams = field(default_factory=ValidationParams)
+
+
+def build_sdf(mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams()) -> SDFGrid:
+    """Truncated SDF of the mesh on a grid fitted to it (see ``core.sdf``)."""
+    return compute_sdf(mesh, resolution=params.resolution)
+
+
+def decompose_sdf(
+    sdf: SDFGrid, params: DecomposeParams = DecomposeParams(), progress: Progress | None = None
+) -> list[Superquadric]:
+    """Marching Primitives on an SDF grid; superquadrics in the object frame [m]."""
+    return marching_primitives(sdf, params.mp, progress=progress)
+
+
+def decompose(
+    mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams(), progress: Progress | None = None
+) -> Decomposition:
+    """SDF, then Marching Primitives, with timings and the volume IoU."""
+    report = progress or _noop
+    t0 = time.perf_counter()
+    report(0.0, "computing signed distance field")
+    sdf = build_sdf(mesh, params)
+    t1 = time.perf_counter()
+
+    def mp_progress(fraction: float, message: str) -> None:
+        report(0.1 + 0.85 * fraction, message)
+
+    sqs = decompose_sdf(sdf, params, progress=mp_progress)
+    t2 = time.perf_counter()
+    iou = volume_iou(sqs, sdf)
+    report(1.0, f"{len(sqs)} superquadrics")
+    seconds = {"sdf": t1 - t0, "mp": t2 - t1, "iou": time.perf_counter() - t2}
+    log.info("decomposed %d faces into %d SQs (IoU %.3f) in %.2f s",
+             len(mesh.faces), len(sqs), iou, t2 - t0)
+    return Decomposition(sdf=sdf, superquadrics=sqs, iou=iou, seconds=seconds)
+
+
+def plan_grasps(
+    mesh: trimesh.Trimesh,
+    sdf: SDFGrid | None,
+    sqs: list[Superquadric],
+    gripper: GripperSpec,
+    params: PlanParams = PlanParams(),
+    progress: Progress | None = None,
+    validator: GraspValidator | None = None,
+) -> GraspSet:
+    """Sample candidates on every SQ and validate them against the original mesh.
+
+    ``validator`` may be passed to reuse one built for the same mesh/gripper (its BVH and
+    surface samples are the expensive part).
+    """
+    if not sqs:
+        raise InvalidInput("no superquadrics to sample grasps on")
+    report = progress or _noop
+    report(0.0, "sampling grasp candidates")
+    object_from_grasp, sq_index = sample_candidates(sqs, gripper, params.sampling)
+    report(0.2, f"validating {len(sq_index)} candidates")
+    v = validator or GraspValidator(mesh, gripper, sdf=sdf, params=params.validation)
+    result = v.validate(object_from_grasp)
+    report(1.0, f"{int(np.count_nonzero(result.valid))} valid of {len(sq_index)}")
+    return GraspSet(
+        object_from_grasp=object_from_grasp,
+        superquadric_index=sq_index,
+        valid=result.valid,
+        reason=result.reason,
+        gripper=gripper.name,
+    )
+
+
+def make_query_index(grasp_set: GraspSet, sqs: list[Superquadric]) -> NearestGraspIndex:
+    """The in-memory structure that answers nearest-grasp queries (built once per grasp set)."""
+    return NearestGraspIndex(grasp_set, sqs)
