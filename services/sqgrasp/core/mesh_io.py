@@ -141,4 +141,5 @@ def mesh_stats(mesh: trimesh.Trimesh) -> MeshStats:
 
 def mesh_to_bytes(mesh: trimesh.Trimesh, file_type: str = "ply") -> bytes:
     """Serialise a mesh (binary PLY by default: compact and exact)."""
-    return bytes(mesh.export(file_type=file_type))
+    out = mesh.export(file_type=file_type)
+    return out.encode() if isinstance(out, str) else bytes(out)
