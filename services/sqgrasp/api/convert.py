@@ -1,0 +1,387 @@
+"""Proto messages <-> engine records and numpy poses, in one place.
+
+Poses on the wire are ``Pose {position, orientation {w, x, y, z}}``; in Python they are (4, 4)
+``a_from_b`` matrices. The per-request conversions of the streaming path
+(:func:`matrix_from_pose`, :func:`fill_pose`) use plain float math instead of scipy: for a
+single pose scipy's validation and object construction cost ~20 us, several times the
+arithmetic (see bench/bench_stream.py).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from google.protobuf import json_format
+from google.protobuf.message import Message
+from numpy.typing import NDArray
+
+from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2
+
+from ..core.constants import tol
+from ..core.errors import InvalidInput
+from ..core.gripper import SPOT, GripperSpec, gripper_from_name
+from ..core.transforms import quat_wxyz_from_matrix
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_K = 5
+MAX_K = 100  # a robot picks one of a handful; more is a client bug or a scraping loop
+DEFAULT_RESOLUTION = 100
+
+_JOB_STATES = {
+    "queued": common_pb2.Job.QUEUED,
+    "running": common_pb2.Job.RUNNING,
+    "succeeded": common_pb2.Job.SUCCEEDED,
+    "failed": common_pb2.Job.FAILED,
+}
+_GRIPPER_DIMENSIONS = (
+    "opening", "finger_length", "finger_thickness", "finger_width", "palm_depth",
+    "palm_thickness", "wrist_length", "wrist_radius",
+)
+
+
+# --- proto3 JSON -----------------------------------------------------------------------------
+def to_json(msg: Message) -> dict[str, Any]:
+    """The proto3 JSON mapping of a message (camelCase; zero values printed, so every
+    field a client reads is there)."""
+    return json_format.MessageToDict(msg, always_print_fields_with_no_presence=True)
+
+
+def from_json(data: Mapping[str, Any], msg: Message, *, what: str) -> Message:
+    """Parse proto3 JSON (camelCase or snake_case names) into ``msg``; unknown fields fail.
+
+    Raises
+    ------
+    InvalidInput
+        naming the offending field, as json_format reports it.
+    """
+    try:
+        return json_format.ParseDict(data, msg, ignore_unknown_fields=False)
+    except json_format.ParseError as err:
+        raise InvalidInput(f"{what}: {err}") from None
+
+
+# --- poses ---------------------------------------------------------------------------------
+def _finite(value: float, name: str) -> float:
+    if not math.isfinite(value):
+        raise InvalidInput(f"{name}: not finite: {value!r}")
+    return value
+
+
+def matrix_from_pose(pose: common_pb2.Pose, *, name: str) -> FloatArray:
+    """A wire ``Pose`` -> (4, 4) transform, validating it.
+
+    Parameters
+    ----------
+    pose : Pose message (position [m], unit quaternion w, x, y, z).
+    name : the request field, for error messages (e.g. ``"gripper_pose"``).
+
+    Returns
+    -------
+    (4, 4) float64 rigid transform; the quaternion is normalised when its norm is within
+    ``tol.quaternion_norm`` of 1.
+
+    Raises
+    ------
+    InvalidInput
+        non-finite values, or a quaternion that is not (close to) unit length.
+    """
+    p, q = pose.position, pose.orientation
+    x = _finite(p.x, f"{name}.position.x")
+    y = _finite(p.y, f"{name}.position.y")
+    z = _finite(p.z, f"{name}.position.z")
+    qw, qx, qy, qz = q.w, q.x, q.y, q.z
+    norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if not math.isfinite(norm) or abs(norm - 1.0) > tol.quaternion_norm:
+        raise InvalidInput(
+            f"{name}.orientation: expected a unit quaternion (w, x, y, z), got "
+            f"({qw}, {qx}, {qy}, {qz}) with norm {norm:.6g}"
+        )
+    qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), x],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), y],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), z],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def quat_wxyz_from_rotation(r: FloatArray) -> tuple[float, float, float, float]:
+    """(3, 3) rotation matrix -> unit quaternion (w, x, y, z) with w >= 0, in plain floats.
+
+    Shepperd's method: divide by the largest of the four diagonal combinations, so the
+    result stays accurate near 180-degree rotations.
+    """
+    m00, m01, m02 = float(r[0, 0]), float(r[0, 1]), float(r[0, 2])
+    m10, m11, m12 = float(r[1, 0]), float(r[1, 1]), float(r[1, 2])
+    m20, m21, m22 = float(r[2, 0]), float(r[2, 1]), float(r[2, 2])
+    trace = m00 + m11 + m22
+    if trace >= m00 and trace >= m11 and trace >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 0.0))
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:  # canonical sign: equal rotations print equal quaternions
+        n = -n
+    return w / n, x / n, y / n, z / n
+
+
+def fill_pose(pose: common_pb2.Pose, a_from_b: FloatArray) -> common_pb2.Pose:
+    """Write a (4, 4) transform into a ``Pose`` message (in place) and return it."""
+    pose.position.x = float(a_from_b[0, 3])
+    pose.position.y = float(a_from_b[1, 3])
+    pose.position.z = float(a_from_b[2, 3])
+    o = pose.orientation
+    o.w, o.x, o.y, o.z = quat_wxyz_from_rotation(a_from_b)
+    return pose
+
+
+# --- gripper --------------------------------------------------------------------------------
+def gripper_from_proto(msg: common_pb2.GripperSpec) -> GripperSpec:
+    """A wire ``GripperSpec`` -> core ``GripperSpec``: the preset (``spot`` when empty) with
+    every non-zero dimension overriding it. Cached: a stream repeats the same spec."""
+    return _gripper_from_bytes(msg.SerializeToString(deterministic=True))
+
+
+@functools.lru_cache(maxsize=256)
+def _gripper_from_bytes(data: bytes) -> GripperSpec:
+    msg = common_pb2.GripperSpec.FromString(data)
+    base = gripper_from_name(msg.preset) if msg.preset else SPOT
+    overrides = {k: getattr(msg, k) for k in _GRIPPER_DIMENSIONS if getattr(msg, k) != 0.0}
+    if not overrides:
+        return base
+    for k, v in overrides.items():
+        if not math.isfinite(v) or v <= 0.0:
+            raise InvalidInput(f"gripper.{k} must be a positive length in metres, got {v!r}")
+    fields = base.to_dict()
+    fields.update(overrides)
+    # A modified preset is a different gripper: its name must not alias the preset's.
+    fields["name"] = f"{base.name}-custom"
+    return GripperSpec(**fields)
+
+
+def gripper_to_proto(g: GripperSpec) -> common_pb2.GripperSpec:
+    msg = common_pb2.GripperSpec(preset=g.name)
+    for k in _GRIPPER_DIMENSIONS:
+        setattr(msg, k, float(getattr(g, k)))
+    return msg
+
+
+# --- request fields -------------------------------------------------------------------------
+def k_from_request(k: int) -> int:
+    if k == 0:
+        return DEFAULT_K
+    if k > MAX_K:
+        raise InvalidInput(f"k must be in [1, {MAX_K}] (0 means {DEFAULT_K}), got {k}")
+    return int(k)
+
+
+def rotation_weight_from_request(w: float) -> float | None:
+    if w == 0.0:
+        return None
+    if not math.isfinite(w) or w < 0.0:
+        raise InvalidInput(f"rotation_weight must be a positive number of metres per radian, got {w!r}")
+    return float(w)
+
+
+def resolution_from_request(params: decomposer_pb2.DecomposeParameters) -> int:
+    return int(params.resolution) if params.resolution else DEFAULT_RESOLUTION
+
+
+def require_id(value: str, name: str) -> str:
+    if not value:
+        raise InvalidInput(f"{name}: required")
+    return value
+
+
+# --- records -> messages --------------------------------------------------------------------
+def artifact_to_proto(ref: Any, msg: common_pb2.ArtifactRef | None = None) -> common_pb2.ArtifactRef:
+    out = msg if msg is not None else common_pb2.ArtifactRef()
+    out.id = ref.id
+    out.kind = ref.kind
+    out.size_bytes = int(ref.size_bytes)
+    return out
+
+
+def mesh_to_proto(rec: Any) -> decomposer_pb2.UploadMeshResponse:
+    """MeshRecord(mesh_id, stats: dict, artifact) -> UploadMeshResponse."""
+    msg = decomposer_pb2.UploadMeshResponse(mesh_id=rec.mesh_id)
+    s = rec.stats
+    st = msg.stats
+    st.vertices = int(s["vertices"])
+    st.faces = int(s["faces"])
+    st.bounds_min.x, st.bounds_min.y, st.bounds_min.z = (float(v) for v in s["bounds_min"])
+    st.bounds_max.x, st.bounds_max.y, st.bounds_max.z = (float(v) for v in s["bounds_max"])
+    st.watertight = bool(s["watertight"])
+    st.components = int(s["components"])
+    artifact_to_proto(rec.artifact, msg.artifact)
+    return msg
+
+
+def superquadric_to_proto(sq: Any, msg: common_pb2.Superquadric) -> common_pb2.Superquadric:
+    msg.epsilon1, msg.epsilon2 = (float(v) for v in sq.epsilon)
+    msg.scale.x, msg.scale.y, msg.scale.z = (float(v) for v in sq.scale)
+    fill_pose(msg.pose, sq.object_from_sq)
+    return msg
+
+
+def sqset_to_proto(rec: Any, msg: decomposer_pb2.SuperquadricSet | None = None) -> decomposer_pb2.SuperquadricSet:
+    """SQSetRecord(mesh_id, superquadrics, seconds, iou, artifact) -> SuperquadricSet."""
+    out = msg if msg is not None else decomposer_pb2.SuperquadricSet()
+    out.mesh_id = rec.mesh_id
+    for sq in rec.superquadrics:
+        superquadric_to_proto(sq, out.superquadrics.add())
+    out.seconds = float(rec.seconds)
+    out.iou = float(rec.iou)
+    if rec.artifact is not None:
+        artifact_to_proto(rec.artifact, out.artifact)
+    return out
+
+
+def job_to_proto(rec: Any, msg: common_pb2.Job | None = None) -> common_pb2.Job:
+    """JobRecord(id, kind, state, progress, message, result) -> Job."""
+    out = msg if msg is not None else common_pb2.Job()
+    out.id = rec.id
+    out.kind = rec.kind
+    out.state = _JOB_STATES.get(rec.state, common_pb2.Job.STATE_UNSPECIFIED)
+    out.progress = float(rec.progress)
+    out.message = rec.message or ""
+    if rec.result is not None:
+        artifact_to_proto(rec.result, out.result)
+    return out
+
+
+def is_job(rec: Any) -> bool:
+    """True for a JobRecord (what the engine returns when work went to the queue)."""
+    return hasattr(rec, "state") and hasattr(rec, "progress")
+
+
+def decompose_to_proto(rec: Any) -> decomposer_pb2.DecomposeResponse:
+    msg = decomposer_pb2.DecomposeResponse()
+    if is_job(rec):
+        job_to_proto(rec, msg.job)
+    else:
+        sqset_to_proto(rec, msg.superquadrics)
+    return msg
+
+
+def _candidates_to_proto(grasp_set: Any, out: Iterable[Any]) -> None:
+    """Every candidate of a GraspSet (n of them), vectorised quaternion conversion."""
+    t = np.asarray(grasp_set.object_from_grasp, dtype=np.float64)
+    if len(t) == 0:
+        return
+    quats = quat_wxyz_from_matrix(t[:, :3, :3])
+    add = out.add  # type: ignore[attr-defined]
+    for i in range(len(t)):
+        g = add()
+        p = g.pose.position
+        p.x, p.y, p.z = (float(v) for v in t[i, :3, 3])
+        o = g.pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in quats[i])
+        g.superquadric_index = int(grasp_set.superquadric_index[i])
+        g.valid = bool(grasp_set.valid[i])
+        g.reason = str(grasp_set.reason[i])
+
+
+def plan_to_proto(rec: Any, *, include_candidates: bool = False) -> grasp_planner_pb2.PlanGraspsResponse:
+    """GraspPlanRecord or JobRecord -> PlanGraspsResponse (summary, or job)."""
+    msg = grasp_planner_pb2.PlanGraspsResponse()
+    if is_job(rec):
+        job_to_proto(rec, msg.job)
+        return msg
+    s = msg.summary
+    s.object_id = rec.object_id
+    s.grasp_set_id = rec.grasp_set_id
+    s.candidates = int(rec.candidates)
+    s.valid = int(rec.valid)
+    for reason, count in rec.rejected.items():
+        s.rejected[str(reason)] = int(count)
+    s.superquadrics = int(rec.superquadrics)
+    s.seconds = float(rec.seconds)
+    if rec.artifact is not None:
+        artifact_to_proto(rec.artifact, s.artifact)
+    if include_candidates:
+        _candidates_to_proto(rec.grasp_set, msg.candidates)
+    return msg
+
+
+def fill_nearest(
+    msg: grasp_planner_pb2.NearestGraspsResponse,
+    result: Any,
+    world_from_object: FloatArray | None,
+) -> grasp_planner_pb2.NearestGraspsResponse:
+    """Write a NearestResult into a response: poses are world_from_grasp when
+    ``world_from_object`` is given, else object_from_grasp."""
+    add = msg.grasps.add
+    for ng in result.grasps:
+        t = ng.object_from_grasp if world_from_object is None else world_from_object @ ng.object_from_grasp
+        g = add()
+        fill_pose(g.pose, t)
+        g.superquadric_index = int(ng.superquadric_index)
+        g.translation_distance = float(ng.translation_distance)
+        g.rotation_distance = float(ng.rotation_distance)
+        g.valid = True  # the index only holds validated grasps
+        g.reason = str(ng.reason)
+        g.score = float(ng.score)
+    msg.superquadrics_tried.extend(int(i) for i in result.superquadrics_tried)
+    return msg
+
+
+def invert_rigid(a_from_b: FloatArray) -> FloatArray:
+    """``b_from_a`` of a (4, 4) rigid transform (transpose, not a general inverse)."""
+    out = np.zeros((4, 4))
+    rt = a_from_b[:3, :3].T
+    out[:3, :3] = rt
+    out[:3, 3] = -rt @ a_from_b[:3, 3]
+    out[3, 3] = 1.0
+    return out
+
+
+class NearestQuery:
+    """A NearestGraspsRequest checked and converted for ``Engine.nearest_grasps``.
+
+    Attributes
+    ----------
+    object_id : str
+    object_from_gripper : (4, 4) float
+    world_from_object : (4, 4) float or None (request poses are in the object frame)
+    k : int
+    gripper : GripperSpec
+    rotation_weight : float or None (the engine's default)
+    """
+
+    __slots__ = ("object_id", "object_from_gripper", "world_from_object", "k", "gripper", "rotation_weight")
+
+    def __init__(self, req: grasp_planner_pb2.NearestGraspsRequest, object_id: str | None = None) -> None:
+        self.object_id = require_id(object_id if object_id is not None else req.object_id, "object_id")
+        if not req.HasField("gripper_pose"):
+            raise InvalidInput("gripper_pose: required")
+        gripper_pose = matrix_from_pose(req.gripper_pose, name="gripper_pose")
+        if req.HasField("world_from_object"):
+            self.world_from_object: FloatArray | None = matrix_from_pose(
+                req.world_from_object, name="world_from_object")
+            # gripper_pose is world_from_gripper: object_from_gripper = object_from_world @ it.
+            self.object_from_gripper = invert_rigid(self.world_from_object) @ gripper_pose
+        else:
+            self.world_from_object = None
+            self.object_from_gripper = gripper_pose
+        self.k = k_from_request(req.k)
+        self.gripper = gripper_from_proto(req.gripper) if req.HasField("gripper") else SPOT
+        self.rotation_weight = rotation_weight_from_request(req.rotation_weight)

@@ -1,0 +1,44 @@
+"""The one table from the project's typed errors to gRPC and HTTP status codes.
+
+Both the gRPC servicers and the REST app map errors through :func:`status_of`, so the two
+wire protocols can never disagree about what an error means.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import grpc
+
+from ..core.errors import FailedPrecondition, InvalidInput, NotFound, ResourceExhausted
+
+
+@dataclass(frozen=True)
+class WireStatus:
+    grpc_code: grpc.StatusCode
+    http_status: int
+
+    @property
+    def name(self) -> str:
+        """The gRPC code's name (``INVALID_ARGUMENT``): the ``code`` of a REST error body."""
+        return self.grpc_code.name
+
+
+# Order matters: the first matching class wins (InvalidInput is also a ValueError).
+_TABLE: tuple[tuple[type[BaseException], WireStatus], ...] = (
+    (InvalidInput, WireStatus(grpc.StatusCode.INVALID_ARGUMENT, 422)),
+    (NotFound, WireStatus(grpc.StatusCode.NOT_FOUND, 404)),
+    (FailedPrecondition, WireStatus(grpc.StatusCode.FAILED_PRECONDITION, 409)),
+    (ResourceExhausted, WireStatus(grpc.StatusCode.RESOURCE_EXHAUSTED, 413)),
+)
+
+INTERNAL = WireStatus(grpc.StatusCode.INTERNAL, 500)
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = tuple(cls for cls, _ in _TABLE)
+
+
+def status_of(err: BaseException) -> WireStatus:
+    """The wire status of an error; anything not ours is INTERNAL (500)."""
+    for cls, status in _TABLE:
+        if isinstance(err, cls):
+            return status
+    return INTERNAL

@@ -1,0 +1,278 @@
+"""The REST app: the same operations as gRPC, JSON = the proto3 JSON mapping of the messages.
+
+Each route validates its body with a strict model generated from the proto
+(:mod:`sqgrasp.api.schemas`), parses it into the proto message with ``json_format`` and goes
+through the same conversions as the gRPC servicers (:mod:`sqgrasp.api.convert`), so a REST
+answer is ``MessageToDict`` of the gRPC answer for the same request.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from typing import Annotated, Any
+
+from fastapi import APIRouter, FastAPI, File, Form, Query, Request, UploadFile
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+from prometheus_client import (
+    CONTENT_TYPE_LATEST,
+    CollectorRegistry,
+    Counter,
+    Histogram,
+    generate_latest,
+)
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+import sqgrasp
+from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
+
+from ..core.errors import InvalidInput, SQGraspError
+from . import SERVICES, convert
+from .errors import INTERNAL, status_of
+from .model_input import images_from_request, options_from_proto
+from .schemas import ErrorBody, Status, model_for, request_dict
+
+log = logging.getLogger(__name__)
+
+# --- models (generated from the proto descriptors) ------------------------------------------
+MeshOut = model_for(decomposer_pb2.UploadMeshResponse.DESCRIPTOR, request=False)
+SuperquadricSetOut = model_for(decomposer_pb2.SuperquadricSet.DESCRIPTOR, request=False)
+DecomposeOut = model_for(decomposer_pb2.DecomposeResponse.DESCRIPTOR, request=False)
+DecomposeBody = model_for(decomposer_pb2.DecomposeParameters.DESCRIPTOR, request=True,
+                          name="DecomposeParametersIn")
+PlanBody = model_for(grasp_planner_pb2.PlanGraspsRequest.DESCRIPTOR, request=True, exclude=("object_id",),
+                     name="PlanGraspsBody")
+PlanOut = model_for(grasp_planner_pb2.PlanGraspsResponse.DESCRIPTOR, request=False)
+NearestBody = model_for(grasp_planner_pb2.NearestGraspsRequest.DESCRIPTOR, request=True,
+                        exclude=("object_id",), name="NearestGraspsBody")
+NearestOut = model_for(grasp_planner_pb2.NearestGraspsResponse.DESCRIPTOR, request=False)
+BuildModelBody = model_for(model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True)
+JobOut = model_for(common_pb2.Job.DESCRIPTOR, request=False)
+
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {"model": ErrorBody, "description": "no such mesh, object or job"},
+    409: {"model": ErrorBody, "description": "not in a state to serve this (FAILED_PRECONDITION)"},
+    413: {"model": ErrorBody, "description": "over a size limit (RESOURCE_EXHAUSTED)"},
+    422: {"model": ErrorBody, "description": "invalid request: the message names the field"},
+}
+_JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
+    202: {"description": "queued as a job: the body holds `job` (poll GET /v1/jobs/{id})"},
+}
+
+def _json(msg: Any, status_code: int = 200) -> JSONResponse:
+    return JSONResponse(convert.to_json(msg), status_code=status_code)
+
+
+def _error(status: int, code: str, message: str, details: list[dict[str, Any]] | None = None) -> JSONResponse:
+    body: dict[str, Any] = {"error": {"code": code, "message": message}}
+    if details is not None:
+        body["error"]["details"] = details
+    return JSONResponse(body, status_code=status)
+
+
+def _parse(body: Any, msg: Any, what: str) -> Any:
+    return convert.from_json(request_dict(body), msg, what=what)
+
+
+# --- routers -----------------------------------------------------------------------------
+def _decomposition_router(engine: Any) -> APIRouter:
+    r = APIRouter(prefix="/v1/meshes", tags=["decomposition"], responses=_ERRORS)
+
+    @r.post("", status_code=201, response_model=MeshOut, summary="Upload a mesh")
+    async def upload_mesh(
+        request: Request,
+        file: Annotated[UploadFile, File(description="the mesh file (obj, ply, stl, off, glb)")],
+        scale: Annotated[float, Form(description="metres per file unit", gt=0, allow_inf_nan=False)] = 1.0,
+        format: Annotated[str | None, Form(description="file format; default: the file name's extension")] = None,  # noqa: A002
+    ) -> Response:
+        form = await request.form()
+        unknown = sorted(set(form.keys()) - {"file", "scale", "format"})
+        if unknown:
+            raise InvalidInput(f"unknown form fields {unknown}; expected file, scale, format")
+        name = file.filename or ""
+        file_type = format or (name.rsplit(".", 1)[-1] if "." in name else "")
+        if not file_type:
+            raise InvalidInput(f"format: cannot tell the mesh format of file {file.filename!r}; pass `format`")
+        data = await file.read()
+        rec = await run_in_threadpool(engine.upload_mesh, data, file_type, scale)
+        return _json(convert.mesh_to_proto(rec), 201)
+
+    @r.get("/{mesh_id}", response_model=MeshOut, summary="A mesh's id and stats")
+    def get_mesh(mesh_id: str) -> Response:
+        return _json(convert.mesh_to_proto(engine.get_mesh(mesh_id)))
+
+    @r.post("/{mesh_id}/superquadrics", response_model=DecomposeOut, responses=_JOB_ACCEPTED,
+            summary="Decompose a mesh into superquadrics (inline, or a job for big meshes)")
+    def decompose(mesh_id: str, body: DecomposeBody | None = None) -> Response:  # type: ignore[valid-type]
+        params = _parse(body, decomposer_pb2.DecomposeParameters(), "body") if body else decomposer_pb2.DecomposeParameters()
+        rec = engine.decompose(mesh_id, resolution=convert.resolution_from_request(params), as_job=params.as_job)
+        return _json(convert.decompose_to_proto(rec), 202 if convert.is_job(rec) else 200)
+
+    @r.get("/{mesh_id}/superquadrics", response_model=SuperquadricSetOut, summary="A computed superquadric set")
+    def get_superquadrics(
+        mesh_id: str,
+        resolution: Annotated[int, Query(ge=0, le=512, strict=True, description="SDF samples per axis; 0 = 100")] = 0,
+    ) -> Response:
+        params = decomposer_pb2.DecomposeParameters(resolution=resolution)
+        rec = engine.get_superquadrics(mesh_id, resolution=convert.resolution_from_request(params))
+        return _json(convert.sqset_to_proto(rec))
+
+    return r
+
+
+def _grasp_router(engine: Any) -> APIRouter:
+    r = APIRouter(prefix="/v1/objects", tags=["grasp"], responses=_ERRORS)
+
+    @r.post("/{object_id}/grasps", response_model=PlanOut, responses=_JOB_ACCEPTED,
+            summary="Plan and validate grasps for an object (named by its mesh id)")
+    def plan_grasps(object_id: str, body: PlanBody | None = None) -> Response:  # type: ignore[valid-type]
+        req = _parse(body, grasp_planner_pb2.PlanGraspsRequest(), "body") if body else grasp_planner_pb2.PlanGraspsRequest()
+        rec = engine.plan_grasps(object_id, convert.gripper_from_proto(req.gripper), as_job=req.as_job)
+        msg = convert.plan_to_proto(rec, include_candidates=req.include_candidates)
+        return _json(msg, 202 if convert.is_job(rec) else 200)
+
+    @r.post("/{object_id}/grasps:nearest", response_model=NearestOut,
+            summary="The nearest validated grasps to a gripper pose")
+    def nearest_grasps(object_id: str, body: NearestBody) -> Response:  # type: ignore[valid-type]
+        t0 = time.perf_counter()
+        req = _parse(body, grasp_planner_pb2.NearestGraspsRequest(), "body")
+        q = convert.NearestQuery(req, object_id=object_id)
+        result = engine.nearest_grasps(q.object_id, q.object_from_gripper, k=q.k, gripper=q.gripper,
+                                       rotation_weight=q.rotation_weight)
+        msg = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=q.object_id)
+        convert.fill_nearest(msg, result, q.world_from_object)
+        msg.server_seconds = time.perf_counter() - t0
+        return _json(msg)
+
+    return r
+
+
+def _model_router(engine: Any) -> APIRouter:
+    r = APIRouter(prefix="/v1/models", tags=["model"], responses=_ERRORS)
+
+    @r.post("", status_code=202, response_model=JobOut, summary="Build a model from images (a job)")
+    def build_model(body: BuildModelBody) -> Response:  # type: ignore[valid-type]
+        req = _parse(body, model_builder_pb2.BuildModelRequest(), "body")
+        if not req.HasField("options"):
+            raise InvalidInput("options: required")
+        job = engine.build_model(images_from_request(req), options_from_proto(req.options))
+        return _json(convert.job_to_proto(job), 202)
+
+    return r
+
+
+def _jobs_router(engine: Any) -> APIRouter:
+    r = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses=_ERRORS)
+
+    @r.get("/{job_id}", response_model=JobOut, summary="A job's state and progress")
+    def get_job(job_id: str) -> Response:
+        return _json(convert.job_to_proto(engine.get_job(job_id)))
+
+    return r
+
+
+# --- operations: health, readiness, metrics --------------------------------------------------
+def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
+    r = APIRouter(tags=["operations"])
+
+    @r.get("/healthz", response_model=Status, summary="The process is up")
+    def healthz() -> dict[str, str]:
+        return {"status": "ok"}
+
+    @r.get("/readyz", response_model=Status, responses={503: {"model": ErrorBody}},
+           summary="The artifact store is reachable")
+    def readyz() -> Any:
+        try:
+            ready = bool(engine.ready())
+        except Exception:  # noqa: BLE001 - a failing ping means "not ready"
+            log.warning("readiness check failed", exc_info=True)
+            ready = False
+        if ready:
+            return {"status": "ready"}
+        return _error(503, "UNAVAILABLE", "artifact store not reachable")
+
+    @r.get("/metrics", response_class=Response, summary="Prometheus metrics",
+           responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}})
+    def metrics() -> Response:
+        return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
+
+    return r
+
+
+def _install_metrics(app: FastAPI, registry: CollectorRegistry) -> None:
+    requests = Counter("sqgrasp_http_requests", "HTTP requests answered", ["method", "route", "status"],
+                       registry=registry)
+    latency = Histogram("sqgrasp_http_request_seconds", "HTTP request latency", ["method", "route"],
+                        registry=registry,
+                        buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60))
+
+    @app.middleware("http")
+    async def observe(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        t0 = time.perf_counter()
+        response = await call_next(request)
+        route = request.scope.get("route")
+        # The route template, not the raw path: ids must not explode the label set.
+        name = getattr(route, "path", "unmatched")
+        latency.labels(request.method, name).observe(time.perf_counter() - t0)
+        requests.labels(request.method, name, str(response.status_code)).inc()
+        return response
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(SQGraspError)
+    async def domain_error(_request: Request, err: SQGraspError) -> JSONResponse:
+        status = status_of(err)
+        return _error(status.http_status, status.name, str(err))
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_request: Request, err: RequestValidationError) -> JSONResponse:
+        details = [
+            {"field": ".".join(str(p) for p in e.get("loc", ())), "message": e.get("msg", ""), "type": e.get("type", "")}
+            for e in err.errors()
+        ]
+        summary = "; ".join(f"{d['field']}: {d['message']}" for d in details[:5]) or "invalid request"
+        return _error(422, "INVALID_ARGUMENT", summary, details)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_request: Request, err: StarletteHTTPException) -> JSONResponse:
+        codes = {404: "NOT_FOUND", 405: "UNIMPLEMENTED", 413: "RESOURCE_EXHAUSTED"}
+        return _error(err.status_code, codes.get(err.status_code, "INVALID_ARGUMENT" if err.status_code < 500 else "INTERNAL"),
+                      str(err.detail))
+
+    @app.exception_handler(Exception)
+    async def internal_error(_request: Request, err: Exception) -> JSONResponse:
+        log.exception("internal error", exc_info=err)
+        return _error(INTERNAL.http_status, INTERNAL.name, f"internal error: {type(err).__name__}")
+
+
+def create_app(engine: Any, services: Sequence[str] = SERVICES) -> FastAPI:
+    """The REST app for ``services`` over ``engine``.
+
+    Parameters
+    ----------
+    engine : the Engine every route calls.
+    services : any of ``("decomposition", "grasp", "model")``; job and operations routes are
+        always there.
+    """
+    unknown = [s for s in services if s not in SERVICES]
+    if unknown or not services:
+        raise InvalidInput(f"services must be a non-empty subset of {SERVICES}, got {list(services)}")
+    app = FastAPI(
+        title="SuperQ-GRASP",
+        version=sqgrasp.__version__,
+        description="Mesh -> superquadrics -> validated grasps for large objects. JSON bodies are the "
+                    "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).",
+    )
+    registry = CollectorRegistry()
+    _install_error_handlers(app)
+    _install_metrics(app, registry)
+    app.include_router(_ops_router(engine, registry))
+    builders = {"decomposition": _decomposition_router, "grasp": _grasp_router, "model": _model_router}
+    for name in services:
+        app.include_router(builders[name](engine))
+    app.include_router(_jobs_router(engine))
+    app.state.engine = engine
+    return app

@@ -1,0 +1,88 @@
+"""``sqgrasp serve``: the gRPC server and the REST app of one or all services, in one process.
+
+Shutdown is graceful: on SIGTERM/SIGINT gRPC health turns NOT_SERVING at once (load
+balancers stop sending), uvicorn stops accepting and finishes in-flight requests, then the
+gRPC server stops with a grace period so running calls and streams complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from types import FrameType
+from typing import Any
+
+import uvicorn
+
+from . import SERVICES
+from .grpc_server import begin_shutdown, create_server, stop_server
+from .rest import create_app
+
+log = logging.getLogger(__name__)
+
+DEFAULT_GRACE_S = 5.0
+
+
+class _Uvicorn(uvicorn.Server):
+    """uvicorn that tells us when a stop signal arrives and does not re-raise it on exit
+    (the base class does, which would kill the process before gRPC has drained)."""
+
+    def __init__(self, config: uvicorn.Config, on_signal: Callable[[], None]) -> None:
+        super().__init__(config)
+        self._on_signal = on_signal
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        originals = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in originals.items():
+                signal.signal(sig, handler)
+
+    def _handle(self, sig: int, frame: FrameType | None) -> None:
+        log.info("signal %s: shutting down", signal.Signals(sig).name)
+        self._on_signal()
+        self.handle_exit(sig, frame)
+
+
+def serve(settings: Any, services: Sequence[str] = SERVICES, grace: float = DEFAULT_GRACE_S,
+          engine: Any = None) -> int:
+    """Run the chosen services until SIGTERM/SIGINT; returns the exit code.
+
+    Parameters
+    ----------
+    settings : sqgrasp Settings (host, http_port, grpc_port, store, redis_url, ...).
+    services : any of ``("decomposition", "grasp", "model")``.
+    grace : seconds in-flight requests get to finish on shutdown.
+    engine : an Engine to serve; default ``create_engine(settings)``.
+    """
+    if engine is None:
+        from ..engine import create_engine
+
+        engine = create_engine(settings)
+    grpc_server, grpc_port = create_server(engine, f"{settings.host}:{settings.grpc_port}", services)
+    app = create_app(engine, services)
+    config = uvicorn.Config(
+        app, host=settings.host, port=settings.http_port, log_config=None, access_log=False,
+        timeout_graceful_shutdown=int(max(grace, 1)), lifespan="off",
+    )
+
+    http = _Uvicorn(config, lambda: begin_shutdown(grpc_server))
+    log.info("serving %s: gRPC on %s:%d, HTTP on %s:%d, store %s", ",".join(services), settings.host,
+             grpc_port, settings.host, settings.http_port, settings.store)
+    try:
+        http.run()
+    finally:
+        stop_server(grpc_server, grace)
+        close = getattr(engine, "close", None)
+        if callable(close):
+            close()
+        log.info("stopped")
+    return 0 if http.started else 1
