@@ -165,11 +165,12 @@ def _gripper_from_bytes(data: bytes) -> GripperSpec:
     msg = common_pb2.GripperSpec.FromString(data)
     base = gripper_from_name(msg.preset) if msg.preset else SPOT
     overrides = {k: getattr(msg, k) for k in _GRIPPER_DIMENSIONS if getattr(msg, k) != 0.0}
-    if not overrides:
-        return base
     for k, v in overrides.items():
         if not math.isfinite(v) or v <= 0.0:
             raise InvalidInput(f"gripper.{k} must be a positive length in metres, got {v!r}")
+    overrides = {k: v for k, v in overrides.items() if v != getattr(base, k)}
+    if not overrides:
+        return base
     fields = base.to_dict()
     fields.update(overrides)
     # A modified preset is a different gripper: its name must not alias the preset's.
