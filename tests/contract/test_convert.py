@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from superq.v1 import common_pb2, grasp_planner_pb2
 
 from sqgrasp.api import convert
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.transforms import matrix_from_pq
+from superq.v1 import common_pb2, grasp_planner_pb2
 
 
 def _pose(p, q_wxyz) -> common_pb2.Pose:
