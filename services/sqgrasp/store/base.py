@@ -1,0 +1,136 @@
+"""The artifact store interface: a small surface over immutable, content-addressed blobs.
+
+Every artifact is a payload (bytes) plus a metadata record beside it: kind, inputs,
+params, versions, seconds taken, created (unix time), size and the payload's sha256.
+Writes are put-if-absent (an artifact never changes once stored); every ``get`` checks the
+hash, and a payload that fails it is dropped and reported as missing so the caller
+recomputes it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+from ..core.errors import NotFound, ResourceExhausted
+from .keys import parse_id
+
+# Redis caps a string value at 512 MiB; the local store uses the same ceiling so the two
+# backends accept the same artifacts.
+HARD_MAX_ARTIFACT_BYTES = 512 * 1024 * 1024
+
+
+class CorruptArtifact(NotFound):
+    """A stored payload did not match its recorded sha256; it has been removed."""
+
+
+@dataclass(frozen=True)
+class ArtifactRef:
+    """A handle on a stored artifact. size_bytes: payload size."""
+
+    id: str
+    kind: str
+    size_bytes: int
+
+
+class ArtifactStore(ABC):
+    """get / put_if_absent / exists / metadata / ping. Thread-safe in both backends."""
+
+    def __init__(self, max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES) -> None:
+        if not 0 < max_artifact_bytes <= HARD_MAX_ARTIFACT_BYTES:
+            raise ValueError(
+                f"max_artifact_bytes must be in (0, {HARD_MAX_ARTIFACT_BYTES}], got {max_artifact_bytes}"
+            )
+        self.max_artifact_bytes = int(max_artifact_bytes)
+
+    # --- the surface ----------------------------------------------------------------
+    def get(self, artifact_id: str) -> bytes:
+        """The payload, verified against its sha256.
+
+        Raises NotFound if absent, CorruptArtifact (a NotFound) if the hash fails; the
+        corrupt artifact is deleted so the next put_if_absent stores a fresh one.
+        """
+        parse_id(artifact_id)
+        found = self._read(artifact_id)
+        if found is None:
+            raise NotFound(f"artifact {artifact_id} not found")
+        payload, meta = found
+        digest = hashlib.sha256(payload).hexdigest()
+        if digest != meta.get("sha256") or len(payload) != meta.get("size"):
+            self._delete(artifact_id)
+            raise CorruptArtifact(
+                f"artifact {artifact_id} is corrupt (sha256 {digest[:12]}..., "
+                f"recorded {str(meta.get('sha256'))[:12]}...); removed, recompute it"
+            )
+        return payload
+
+    def put_if_absent(self, artifact_id: str, payload: bytes, metadata: dict[str, Any]) -> ArtifactRef:
+        """Store ``payload`` under ``artifact_id`` unless it exists; atomic either way.
+
+        metadata : provenance (inputs, params, versions, seconds, plus free-form extras);
+        kind, size, sha256 and created are filled in here. Raises ResourceExhausted above
+        the size limit. Returns the ref of what is stored (the earlier one if it existed).
+        """
+        kind, _ = parse_id(artifact_id)
+        data = bytes(payload)
+        if len(data) > self.max_artifact_bytes:
+            raise ResourceExhausted(
+                f"artifact {artifact_id} is {len(data)} bytes; the store limit is {self.max_artifact_bytes}"
+            )
+        meta = {
+            "inputs": [],
+            "params": {},
+            "versions": {},
+            "seconds": 0.0,
+            **metadata,
+            "id": artifact_id,
+            "kind": kind,
+            "size": len(data),
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "created": time.time(),
+        }
+        self._write_if_absent(artifact_id, data, meta)
+        return ArtifactRef(artifact_id, kind, len(data))
+
+    def exists(self, artifact_id: str) -> bool:
+        """True if a committed artifact is stored (its hash is checked on ``get``)."""
+        parse_id(artifact_id)
+        return self._read_meta(artifact_id) is not None
+
+    def metadata(self, artifact_id: str) -> dict[str, Any]:
+        """The metadata record; NotFound if absent."""
+        parse_id(artifact_id)
+        meta = self._read_meta(artifact_id)
+        if meta is None:
+            raise NotFound(f"artifact {artifact_id} not found")
+        return meta
+
+    def ref(self, artifact_id: str) -> ArtifactRef:
+        meta = self.metadata(artifact_id)
+        return ArtifactRef(artifact_id, str(meta["kind"]), int(meta["size"]))
+
+    @abstractmethod
+    def ping(self) -> bool:
+        """True when the backend is reachable and writable; never raises."""
+
+    @property
+    @abstractmethod
+    def url(self) -> str:
+        """What ``open_store`` takes to open the same store (a directory or redis:// URL)."""
+
+    # --- what a backend implements --------------------------------------------------
+    @abstractmethod
+    def _read(self, artifact_id: str) -> tuple[bytes, dict[str, Any]] | None: ...
+
+    @abstractmethod
+    def _read_meta(self, artifact_id: str) -> dict[str, Any] | None: ...
+
+    @abstractmethod
+    def _write_if_absent(self, artifact_id: str, payload: bytes, meta: dict[str, Any]) -> bool:
+        """Commit payload and metadata together; False if the artifact already existed."""
+
+    @abstractmethod
+    def _delete(self, artifact_id: str) -> None: ...

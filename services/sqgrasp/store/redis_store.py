@@ -1,0 +1,112 @@
+"""Artifact store on Redis, shared by every service and worker that points at it.
+
+Each artifact is one Redis hash ``<prefix>:<id>`` with two fields, ``payload`` (bytes) and
+``meta`` (JSON). It is created by a small Lua script that writes both fields only if the
+key does not exist (the put-if-absent, like ``SET NX`` but for the pair), so a reader sees
+all of an artifact or nothing, and the optional TTL covers both at once.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from typing import Any
+
+import redis
+
+from .base import HARD_MAX_ARTIFACT_BYTES, ArtifactStore
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PREFIX = "sqgrasp:v1:artifact"
+
+# KEYS[1] = artifact key; ARGV = payload, meta json, ttl seconds (0 = none).
+_PUT_NX = """
+if redis.call('EXISTS', KEYS[1]) == 1 then return 0 end
+redis.call('HSET', KEYS[1], 'payload', ARGV[1], 'meta', ARGV[2])
+if tonumber(ARGV[3]) > 0 then redis.call('EXPIRE', KEYS[1], ARGV[3]) end
+return 1
+"""
+
+
+class RedisStore(ArtifactStore):
+    """url : redis://host:port/db. ttl_s : expire artifacts after this many seconds (None: never)."""
+
+    def __init__(
+        self,
+        url: str,
+        max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES,
+        ttl_s: int | None = None,
+        prefix: str = DEFAULT_PREFIX,
+        client: redis.Redis | None = None,
+    ) -> None:
+        super().__init__(max_artifact_bytes)
+        if ttl_s is not None and ttl_s <= 0:
+            raise ValueError(f"ttl_s must be > 0 or None, got {ttl_s}")
+        self._url = url
+        self.client = client if client is not None else redis.Redis.from_url(url, decode_responses=False)
+        if self.client.connection_pool.connection_kwargs.get("decode_responses"):
+            # Payloads are binary; a decoding client would corrupt them on read.
+            raise ValueError("RedisStore needs a client with decode_responses=False")
+        self.ttl_s = ttl_s
+        self.prefix = prefix
+        self._put = self.client.register_script(_PUT_NX)
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    def key(self, artifact_id: str) -> str:
+        return f"{self.prefix}:{artifact_id}"
+
+    def ping(self) -> bool:
+        try:
+            return bool(self.client.ping())
+        except redis.RedisError:
+            return False
+
+    def _wrap(self, what: str, artifact_id: str, err: redis.RedisError) -> RuntimeError:
+        return RuntimeError(f"redis store {what} failed [key={self.key(artifact_id)}]: {err}")
+
+    @staticmethod
+    def _parse_meta(artifact_id: str, raw: bytes | None) -> dict[str, Any] | None:
+        if raw is None:
+            return None
+        try:
+            return json.loads(raw)
+        except ValueError:
+            log.warning("artifact %s has unreadable metadata", artifact_id)
+            return {}  # fails the hash check in get(), which deletes it
+
+    def _read_meta(self, artifact_id: str) -> dict[str, Any] | None:
+        try:
+            raw = self.client.hget(self.key(artifact_id), "meta")
+        except redis.RedisError as err:
+            raise self._wrap("metadata read", artifact_id, err) from err
+        return self._parse_meta(artifact_id, raw)
+
+    def _read(self, artifact_id: str) -> tuple[bytes, dict[str, Any]] | None:
+        try:
+            payload, raw = self.client.hmget(self.key(artifact_id), ["payload", "meta"])
+        except redis.RedisError as err:
+            raise self._wrap("read", artifact_id, err) from err
+        meta = self._parse_meta(artifact_id, raw)
+        if meta is None and payload is None:
+            return None
+        return (payload or b""), (meta or {})
+
+    def _write_if_absent(self, artifact_id: str, payload: bytes, meta: dict[str, Any]) -> bool:
+        try:
+            done = self._put(
+                keys=[self.key(artifact_id)],
+                args=[payload, json.dumps(meta, sort_keys=True), int(self.ttl_s or 0)],
+            )
+        except redis.RedisError as err:
+            raise self._wrap("write", artifact_id, err) from err
+        return bool(done)
+
+    def _delete(self, artifact_id: str) -> None:
+        try:
+            self.client.delete(self.key(artifact_id))
+        except redis.RedisError as err:
+            raise self._wrap("delete", artifact_id, err) from err
