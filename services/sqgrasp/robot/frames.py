@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from superq.v1 import common_pb2
 
+from ..api.convert import fill_pose, matrix_from_pose
 from ..core.errors import InvalidInput
 from ..core.transforms import (
     ROLL_180_ABOUT_X,
@@ -126,20 +127,13 @@ def roll_twin_nearest(world_from_grasp: ArrayLike, world_from_hand: ArrayLike) -
 
 
 def pose_msg_from_matrix(a_from_b: ArrayLike) -> common_pb2.Pose:
-    """(4, 4) transform -> ``superq.v1.Pose`` (quaternion fields set by name, w first)."""
-    p, q = pq_from_matrix(check_transform(a_from_b))
-    return common_pb2.Pose(
-        position=common_pb2.Vector3(x=p[0], y=p[1], z=p[2]),
-        orientation=common_pb2.Quaternion(w=q[0], x=q[1], y=q[2], z=q[3]),
-    )
+    """(4, 4) transform -> ``superq.v1.Pose`` (the API layer's converter: w first, by name)."""
+    return fill_pose(common_pb2.Pose(), check_transform(a_from_b))
 
 
-def matrix_from_pose_msg(pose: common_pb2.Pose) -> FloatArray:
-    """``superq.v1.Pose`` -> (4, 4) transform; an unset orientation is the identity."""
-    o = pose.orientation
-    quat = (o.w, o.x, o.y, o.z) if (o.w, o.x, o.y, o.z) != (0.0, 0.0, 0.0, 0.0) else (1.0, 0, 0, 0)
-    p = pose.position
-    return matrix_from_pq((p.x, p.y, p.z), quat)
+def matrix_from_pose_msg(pose: common_pb2.Pose, name: str = "pose") -> FloatArray:
+    """``superq.v1.Pose`` -> (4, 4) transform, validated (unit quaternion) by the API layer."""
+    return matrix_from_pose(pose, name=name)
 
 
 # --- bosdyn geometry protos -----------------------------------------------------------------
