@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import grpc
-import numpy as np
 from numpy.typing import ArrayLike
 
 from superq.v1 import (
@@ -34,8 +33,15 @@ from superq.v1 import (
 )
 
 from ..core.errors import InvalidInput
-from ..core.transforms import check_transform
-from .answers import Answer, SeqBook, answer_from_response, build_request
+from .answers import (
+    Answer,
+    SeqBook,
+    answer_from_response,
+    as_pose,
+    build_request,
+    plan_request,
+    upload_request,
+)
 from .client import Superseded
 from .connection import (
     RETRYABLE_CODES,
@@ -47,9 +53,6 @@ from .connection import (
 
 log = logging.getLogger(__name__)
 
-
-def _pose(value: ArrayLike | None, name: str) -> np.ndarray:
-    return np.eye(4) if value is None else check_transform(value, name=name).copy()
 
 
 class AsyncNearestStream:
@@ -82,8 +85,8 @@ class AsyncNearestStream:
         """Send a pose without waiting for its answer; returns its ``seq``."""
         if self._error is not None:
             raise self._error
-        req = self._book.add(self.object_id, _pose(world_from_hand, "world_from_hand"),
-                             _pose(world_from_object, "world_from_object"), self.k, self.gripper,
+        req = self._book.add(self.object_id, as_pose(world_from_hand, "world_from_hand"),
+                             as_pose(world_from_object, "world_from_object"), self.k, self.gripper,
                              self.rotation_weight)
         self._waiters[req.seq] = asyncio.get_running_loop().create_future()
         call = self._call
@@ -210,13 +213,8 @@ class AsyncGraspPlannerClient:
     """asyncio twin of ``GraspPlannerClient``."""
 
     def __init__(self, address: str | None = None, config: ConnectionConfig | None = None) -> None:
-        base = config or ConnectionConfig.from_env(address)
-        if address is not None and base.address != address:
-            base = ConnectionConfig(address=address, tls=base.tls,
-                                    root_certificates=base.root_certificates, token=base.token,
-                                    timeout_s=base.timeout_s, backoff=base.backoff)
-        self.config = base
-        self.channel = open_aio_channel(base)
+        self.config = ConnectionConfig.resolve(address, config)
+        self.channel = open_aio_channel(self.config)
         self.planner = grasp_planner_pb2_grpc.GraspPlannerStub(self.channel)
         self.decomposer = decomposer_pb2_grpc.DecomposerStub(self.channel)
 
@@ -232,8 +230,7 @@ class AsyncGraspPlannerClient:
         return await self._unary(self.decomposer.UploadMesh, req, "UploadMesh")
 
     async def plan(self, object_id: str, gripper: str = "spot") -> grasp_planner_pb2.GraspSetSummary:
-        req = grasp_planner_pb2.PlanGraspsRequest(object_id=object_id)
-        req.gripper.preset = gripper
+        req = plan_request(object_id, gripper)
         return (await self._unary(self.planner.PlanGrasps, req, f"PlanGrasps({object_id})")).summary
 
     async def ensure_object(self, object_id: str | None = None,
@@ -241,14 +238,9 @@ class AsyncGraspPlannerClient:
                             file_type: str | None = None, scale: float = 1.0,
                             gripper: str = "spot", plan: bool = True) -> str:
         """As ``GraspPlannerClient.ensure_object``."""
-        if mesh_path is not None:
-            path = Path(mesh_path)
-            mesh_bytes = path.read_bytes()
-            file_type = file_type or path.suffix.lstrip(".")
-        if mesh_bytes is not None:
-            if not file_type:
-                raise InvalidInput("file_type is needed with mesh_bytes (obj, ply, stl, off, glb)")
-            object_id = (await self.upload_mesh(mesh_bytes, file_type, scale)).mesh_id
+        upload = upload_request(mesh_path, mesh_bytes, file_type, scale)
+        if upload is not None:
+            object_id = (await self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")).mesh_id
         if not object_id:
             raise InvalidInput("ensure_object needs an object_id or a mesh")
         if plan:
@@ -261,8 +253,8 @@ class AsyncGraspPlannerClient:
     async def nearest(self, object_id: str, world_from_hand: ArrayLike,
                       world_from_object: ArrayLike | None = None, k: int = 5,
                       gripper: str = "spot") -> Answer:
-        hand = _pose(world_from_hand, "world_from_hand")
-        obj = _pose(world_from_object, "world_from_object")
+        hand = as_pose(world_from_hand, "world_from_hand")
+        obj = as_pose(world_from_object, "world_from_object")
         req = build_request(object_id, 0, hand, obj, k, gripper)
         t0 = time.perf_counter()
         resp = await self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")

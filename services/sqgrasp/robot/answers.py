@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from superq.v1 import grasp_planner_pb2
+from superq.v1 import decomposer_pb2, grasp_planner_pb2
 
 from ..core.errors import InvalidInput
+from ..core.transforms import check_transform
 from .frames import matrix_from_pose_msg, pose_msg_from_matrix, world_from_gripper_of_hand
 
 FloatArray = NDArray[np.float64]
@@ -75,6 +77,31 @@ class Answer:
         if not self.grasps:
             return np.zeros((0, 4, 4))
         return np.stack([g.world_from_grasp for g in self.grasps])
+
+
+def as_pose(value: ArrayLike | None, name: str) -> FloatArray:
+    """A validated copy of a (4, 4) pose; None is the identity (object frame = world)."""
+    return np.eye(4) if value is None else check_transform(value, name=name).copy()
+
+
+def upload_request(mesh_path: str | Path | None, mesh_bytes: bytes | None,
+                   file_type: str | None, scale: float) -> decomposer_pb2.UploadMeshRequest | None:
+    """The UploadMesh request for a mesh given as a file or as bytes; None when neither."""
+    if mesh_path is not None:
+        path = Path(mesh_path)
+        mesh_bytes = path.read_bytes()
+        file_type = file_type or path.suffix.lstrip(".")
+    if mesh_bytes is None:
+        return None
+    if not file_type:
+        raise InvalidInput("file_type is needed with mesh_bytes (obj, ply, stl, off, glb)")
+    return decomposer_pb2.UploadMeshRequest(data=mesh_bytes, format=file_type, scale=scale)
+
+
+def plan_request(object_id: str, gripper: str) -> grasp_planner_pb2.PlanGraspsRequest:
+    req = grasp_planner_pb2.PlanGraspsRequest(object_id=object_id)
+    req.gripper.preset = gripper
+    return req
 
 
 def build_request(object_id: str, seq: int, world_from_hand: FloatArray,

@@ -36,8 +36,15 @@ from superq.v1 import (
 )
 
 from ..core.errors import InvalidInput
-from ..core.transforms import check_transform
-from .answers import Answer, SeqBook, answer_from_response, build_request
+from .answers import (
+    Answer,
+    SeqBook,
+    answer_from_response,
+    as_pose,
+    build_request,
+    plan_request,
+    upload_request,
+)
 from .connection import (
     RETRYABLE_CODES,
     ConnectionConfig,
@@ -55,9 +62,6 @@ _END = None  # sentinel that ends a request iterator
 class Superseded(LookupError):
     """The request was dropped because a newer pose replaced it while the stream reconnected."""
 
-
-def _pose(value: ArrayLike | None, name: str) -> FloatArray:
-    return np.eye(4) if value is None else check_transform(value, name=name).copy()
 
 
 class NearestStream:
@@ -94,8 +98,8 @@ class NearestStream:
 
     def submit(self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None) -> int:
         """Send a hand pose (and the object pose) without waiting; returns its ``seq``."""
-        hand = _pose(world_from_hand, "world_from_hand")
-        obj = _pose(world_from_object, "world_from_object")
+        hand = as_pose(world_from_hand, "world_from_hand")
+        obj = as_pose(world_from_object, "world_from_object")
         with self._cond:
             self._raise_if_failed()
             req = self._book.add(self.object_id, hand, obj, self.k, self.gripper,
@@ -265,13 +269,8 @@ class GraspPlannerClient:
     """
 
     def __init__(self, address: str | None = None, config: ConnectionConfig | None = None) -> None:
-        base = config or ConnectionConfig.from_env(address)
-        if address is not None and base.address != address:
-            base = ConnectionConfig(address=address, tls=base.tls,
-                                    root_certificates=base.root_certificates, token=base.token,
-                                    timeout_s=base.timeout_s, backoff=base.backoff)
-        self.config = base
-        self.channel = open_channel(base)
+        self.config = ConnectionConfig.resolve(address, config)
+        self.channel = open_channel(self.config)
         self.planner = grasp_planner_pb2_grpc.GraspPlannerStub(self.channel)
         self.decomposer = decomposer_pb2_grpc.DecomposerStub(self.channel)
 
@@ -299,8 +298,7 @@ class GraspPlannerClient:
                            f"GetMesh({mesh_id})")
 
     def plan(self, object_id: str, gripper: str = "spot") -> grasp_planner_pb2.GraspSetSummary:
-        req = grasp_planner_pb2.PlanGraspsRequest(object_id=object_id)
-        req.gripper.preset = gripper
+        req = plan_request(object_id, gripper)
         return self._unary(self.planner.PlanGrasps, req, f"PlanGrasps({object_id})").summary
 
     def ensure_object(self, object_id: str | None = None, mesh_path: str | Path | None = None,
@@ -312,14 +310,9 @@ class GraspPlannerClient:
         ``plan`` the validated grasp set is built now (it is cached server-side), so the first
         streamed answer does not pay for planning.
         """
-        if mesh_path is not None:
-            path = Path(mesh_path)
-            mesh_bytes = path.read_bytes()
-            file_type = file_type or path.suffix.lstrip(".")
-        if mesh_bytes is not None:
-            if not file_type:
-                raise InvalidInput("file_type is needed with mesh_bytes (obj, ply, stl, off, glb)")
-            object_id = self.upload_mesh(mesh_bytes, file_type, scale).mesh_id
+        upload = upload_request(mesh_path, mesh_bytes, file_type, scale)
+        if upload is not None:
+            object_id = (self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")).mesh_id
         if not object_id:
             raise InvalidInput("ensure_object needs an object_id or a mesh")
         if plan:
@@ -332,8 +325,8 @@ class GraspPlannerClient:
                 world_from_object: ArrayLike | None = None, k: int = 5, gripper: str = "spot",
                 ) -> Answer:
         """One unary NearestGrasps query; grasps come back in the world frame."""
-        hand = _pose(world_from_hand, "world_from_hand")
-        obj = _pose(world_from_object, "world_from_object")
+        hand = as_pose(world_from_hand, "world_from_hand")
+        obj = as_pose(world_from_object, "world_from_object")
         req = build_request(object_id, 0, hand, obj, k, gripper)
         t0 = time.perf_counter()
         resp = self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")

@@ -6,6 +6,7 @@ Nothing secret lives in the repository: a token and certificates come from the e
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -105,6 +106,12 @@ class ConnectionConfig:
         return cls(address=address or env.get("SQ_ROBOT_ADDRESS", DEFAULT_ADDRESS), tls=tls,
                    root_certificates=roots, token=env.get("SQ_ROBOT_TOKEN") or None,
                    timeout_s=float(env.get("SQ_ROBOT_TIMEOUT_S", "5.0")))
+
+    @classmethod
+    def resolve(cls, address: str | None, config: ConnectionConfig | None) -> ConnectionConfig:
+        """``config`` (default: from the environment) with ``address`` overriding its own."""
+        base = config or cls.from_env(address)
+        return base if address is None else dataclasses.replace(base, address=address)
 
     def check(self) -> None:
         host, sep, port = self.address.rpartition(":")

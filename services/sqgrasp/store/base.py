@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core.errors import NotFound, ResourceExhausted
-from .keys import parse_id
+from .keys import parse_id, to_jsonable
 
 # Redis caps a string value at 512 MiB; the local store uses the same ceiling so the two
 # backends accept the same artifacts.
@@ -85,7 +85,7 @@ class ArtifactStore(ABC):
             "params": {},
             "versions": {},
             "seconds": 0.0,
-            **metadata,
+            **to_jsonable(metadata),
             "id": artifact_id,
             "kind": kind,
             "size": len(data),

@@ -30,16 +30,16 @@ MESH_KEY_VERSION = "1"
 MESH_QUANTUM_M = 1e-8
 
 
-def _canonical(value: Any) -> Any:
+def to_jsonable(value: Any) -> Any:
     """Plain JSON types only; tuples -> lists, numpy -> Python, dataclasses -> dicts."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _canonical(dataclasses.asdict(value))
+        return to_jsonable(dataclasses.asdict(value))
     if isinstance(value, dict):
-        return {str(k): _canonical(v) for k, v in value.items()}
+        return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_canonical(v) for v in value]
+        return [to_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _canonical(value.tolist())
+        return to_jsonable(value.tolist())
     if isinstance(value, (np.bool_, bool)):
         return bool(value)
     if isinstance(value, (np.integer, int)):
@@ -56,7 +56,7 @@ def _canonical(value: Any) -> Any:
 
 def canonical_json(value: Any) -> str:
     """Deterministic JSON (sorted keys, no spaces) of parameters."""
-    return json.dumps(_canonical(value), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return json.dumps(to_jsonable(value), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def artifact_id(kind: str, inputs: list[str], params: dict[str, Any], version: str) -> str:
