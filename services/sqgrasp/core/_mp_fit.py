@@ -1,0 +1,278 @@
+"""Fit one superquadric to one Marching Primitives region (reference-notes section 2.4, step 2).
+
+Private to :mod:`sqgrasp.core.marching_primitives`; normalised units (grid half side = 1).
+
+Only the voxels that can matter are ever evaluated: the active band ``|d| < 3 T`` and the
+carve set ``d < nanRange`` both lie inside the SQ's oriented box grown by that margin,
+because the radial distance is never shorter than the Euclidean distance to the surface. So
+each evaluation covers the axis-aligned hull of that grown box, clipped to the region's
+padded box, instead of the whole padded box (up to ~60^3 voxels in the reference).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._mp_kernel import radial_distance
+from ._mp_lm import Samples, SQState, levenberg_marquardt, residual
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_SQRT2 = float(np.sqrt(2.0))
+_ROT_Z45 = np.array(
+    [[np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0], [np.sin(np.pi / 4), np.cos(np.pi / 4), 0.0], [0.0, 0.0, 1.0]]
+)
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The per-region constants, already in normalised units."""
+
+    truncation: float
+    w: float
+    tolerance: float
+    relative_tolerance: float
+    switch_tolerance: float
+    max_switch: int
+    iter_min: int
+    max_opti_iter: int
+    max_iter: int
+    active_multiplier: float
+    nan_range: float
+    scale_init_ratio: float
+    scale_max: float  # upper bound of a semi-axis: the grid half side (1 in these units)
+    eps_min: float
+    padding: int
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The normalised SDF: values (nx, ny, nz) with NaN where carved, axes (3 x (n_d,)), spacing."""
+
+    values: FloatArray
+    axes: tuple[FloatArray, FloatArray, FloatArray]
+    spacing: float
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        s = self.values.shape
+        return (int(s[0]), int(s[1]), int(s[2]))
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """state: the fitted SQ; carve: flat voxel indices explained by it (sdf <= 0 and d < nanRange);
+    n_in / n_out / n_in_strict: the acceptance counts over voxels inside the SQ;
+    valid: (6,) the final size check (low x, y, z; high x, y, z)."""
+
+    state: SQState
+    carve: IntArray
+    n_in: int
+    n_out: int
+    n_in_strict: int
+    valid: NDArray[np.bool_]
+
+
+@dataclass
+class _Window:
+    """Voxels of a sub-box: flat indices (m,), observed sdf (m,), radial distance d (m,)."""
+
+    flat: IntArray
+    sdf: FloatArray
+    dist: FloatArray
+
+
+def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArray) -> _Window:
+    """Radial distance of ``state`` at every voxel of the padded box [lo, hi] (inclusive) that
+    lies within ``margin`` of the SQ's oriented bounding box."""
+    half = np.abs(state.rot) @ (state.scale + margin)
+    i0 = np.zeros(3, dtype=np.intp)
+    i1 = np.zeros(3, dtype=np.intp)
+    for d in range(3):
+        ax = grid.axes[d]
+        i0[d] = max(lo[d], int(np.ceil((state.t[d] - half[d] - ax[0]) / grid.spacing - 1e-9)))
+        i1[d] = min(hi[d], int(np.floor((state.t[d] + half[d] - ax[0]) / grid.spacing + 1e-9)))
+    if np.any(i1 < i0):
+        empty = np.zeros(0)
+        return _Window(np.zeros(0, dtype=np.intp), empty, empty)
+    cx = grid.axes[0][i0[0]:i1[0] + 1] - state.t[0]
+    cy = grid.axes[1][i0[1]:i1[1] + 1] - state.t[1]
+    cz = grid.axes[2][i0[2]:i1[2] + 1] - state.t[2]
+    r = state.rot
+    # q_k = sum_d R[d, k] (p_d - t_d), by broadcasting three 1-D arrays (no point list).
+    q = [
+        (r[0, k] * cx)[:, None, None] + (r[1, k] * cy)[None, :, None] + (r[2, k] * cz)[None, None, :]
+        for k in range(3)
+    ]
+    dist = radial_distance(q[0], q[1], q[2], state.eps[0], state.eps[1], state.scale).ravel()
+    nx, ny, nz = grid.shape
+    ii = np.arange(i0[0], i1[0] + 1)[:, None, None] * (ny * nz)
+    jj = np.arange(i0[1], i1[1] + 1)[None, :, None] * nz
+    kk = np.arange(i0[2], i1[2] + 1)[None, None, :]
+    flat = (ii + jj + kk).ravel()
+    sub = grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
+    return _Window(flat, sub, dist)
+
+
+def _coords(grid: Grid, flat: IntArray) -> FloatArray:
+    """(3, m) coordinates of flat voxel indices."""
+    i, j, k = np.unravel_index(flat, grid.shape)
+    return np.stack([grid.axes[0][i], grid.axes[1][j], grid.axes[2][k]])
+
+
+def _size_valid(state: SQState, t_lb: FloatArray, t_ub: FloatArray, trunc: float) -> NDArray[np.bool_]:
+    """(6,) do the six axis end points t +- a_k R[:, k] stay within the box grown by trunc."""
+    ends = state.rot * state.scale  # column k = a_k R[:, k]
+    pts = np.concatenate([state.t[:, None] - ends, state.t[:, None] + ends], axis=1)  # (3, 6)
+    return np.concatenate([pts.min(axis=1) >= t_lb - trunc, pts.max(axis=1) <= t_ub + trunc])
+
+
+def _scale_limit(state_rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float) -> FloatArray:
+    """(3,) semi-axis upper bounds: mean |R^T (corner - t)| over the 8 box corners, capped."""
+    body = np.abs((corners - t) @ state_rot)  # (8, 3)
+    return np.minimum(body.mean(axis=0), cap)
+
+
+def _duality_side(e: float, a_min: float) -> float:
+    """Equal semi-axes of the 45-degree dual of a superellipse with exponent e."""
+    if e <= 1.0:
+        return ((1.0 - _SQRT2) * e + _SQRT2) * a_min
+    return ((_SQRT2 / 2.0 - 1.0) * e + 2.0 - _SQRT2 / 2.0) * a_min
+
+
+def switch_candidates(state: SQState) -> list[SQState]:
+    """Axis-mismatch and duality alternatives of a fit (the EMS switching of MP).
+
+    Two cyclic relabellings of the axes (exponents swapped), then, for each pair of axes whose
+    lengths are within 20%, the shape rotated 45 degrees about the third axis with the dual
+    exponent ``2 - e``.
+    """
+    e1, e2 = float(state.eps[0]), float(state.eps[1])
+    a0, a1, a2 = (float(v) for v in state.scale)
+    r0 = state.rot
+    r1 = r0[:, [1, 2, 0]]
+    r2 = r0[:, [2, 0, 1]]
+    t = state.t
+    out = [
+        SQState(np.array([e2, e1]), np.array([a1, a2, a0]), r1, t.copy()),
+        SQState(np.array([e2, e1]), np.array([a2, a0, a1]), r2, t.copy()),
+    ]
+    ratio = np.array([a1 / a0, a2 / a1, a0 / a2])
+    if 0.8 < ratio[0] < 1.2:
+        s = _duality_side(e2, min(a0, a1))
+        out.append(SQState(np.array([e1, 2.0 - e2]), np.array([s, s, a2]), r0 @ _ROT_Z45, t.copy()))
+    if 0.8 < ratio[1] < 1.2:
+        s = _duality_side(e1, min(a1, a2))
+        out.append(SQState(np.array([e2, 2.0 - e1]), np.array([s, s, a0]), r1 @ _ROT_Z45, t.copy()))
+    if 0.8 < ratio[2] < 1.2:
+        s = _duality_side(e1, min(a2, a0))
+        out.append(SQState(np.array([e2, 2.0 - e1]), np.array([s, s, a1]), r2 @ _ROT_Z45, t.copy()))
+    return out
+
+
+def _weights(d: FloatArray, sdf: FloatArray, sigma2: float, cfg: FitSettings) -> FloatArray:
+    """Outlier weights: voxels observed inside get the posterior of being an inlier."""
+    trunc = cfg.truncation
+    weight = np.ones_like(sdf)
+    inside = sdf < 0.0
+    const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
+    diff = np.clip(d[inside], -trunc, trunc) - sdf[inside]
+    p = np.exp(-(diff * diff) / (2.0 * sigma2))
+    weight[inside] = p / (const + p)
+    return weight
+
+
+def fit_superquadric_tsdf(
+    grid: Grid, x_init: SQState, lo: IntArray, hi: IntArray, cfg: FitSettings
+) -> FitResult:
+    """The per-region fit of MP (``fitSuperquadricTSDF``) on the padded box [lo, hi]."""
+    trunc = cfg.truncation
+    band = cfg.active_multiplier * trunc
+    t_lb = np.array([grid.axes[d][lo[d]] for d in range(3)])
+    t_ub = np.array([grid.axes[d][hi[d]] for d in range(3)])
+    corners = np.array([[x, y, z] for x in (t_lb[0], t_ub[0]) for y in (t_lb[1], t_ub[1])
+                        for z in (t_lb[2], t_ub[2])])
+    lb = np.concatenate([[cfg.eps_min, cfg.eps_min], [trunc] * 3, t_lb])
+    ub = np.concatenate([[2.0, 2.0], [cfg.scale_max] * 3, t_ub])
+
+    def bounds_for(s: SQState) -> FloatArray:
+        u = ub.copy()
+        u[2:5] = np.maximum(_scale_limit(s.rot, s.t, corners, cfg.scale_max), lb[2:5])
+        return u
+
+    x = x_init.clipped(lb, bounds_for(x_init))
+    cost = 0.0
+    switched = 0
+    sigma2 = float(np.exp(trunc) ** 2)
+    for it in range(cfg.max_iter):
+        if not _size_valid(x, t_lb, t_ub, trunc).all():
+            break
+        win = _window(grid, x, band, lo, hi)
+        active = (np.abs(win.dist) < band) & ~np.isnan(win.sdf)
+        n_active = int(np.count_nonzero(active))
+        if n_active == 0:
+            break
+        flat = win.flat[active]
+        sdf_a = win.sdf[active]
+        weight = _weights(win.dist[active], sdf_a, sigma2, cfg)
+        samples = Samples(_coords(grid, flat), sdf_a, np.sqrt(weight), trunc)
+        sum_w = float(weight.sum())
+        ub_x = bounds_for(x)
+        x_n, cost_n = levenberg_marquardt(x.clipped(lb, ub_x), samples, lb, ub_x, cfg.max_opti_iter)
+        sigma2_n = max(cost_n / sum_w, 1e-300)
+        cost_n /= n_active
+        rel = abs(cost - cost_n) / cost_n if cost_n > 0 else 0.0
+        if (cost_n < cfg.tolerance and it > 0) or (
+            rel < cfg.relative_tolerance and switched >= cfg.max_switch and it > cfg.iter_min
+        ):
+            x = x_n
+            break
+        if rel < cfg.switch_tolerance and it != 0 and switched < cfg.max_switch:
+            x, cost, sigma2 = _switch(x, x_n, cost, cost_n, sigma2_n, samples, sum_w, n_active, lb,
+                                      bounds_for, cfg)
+            switched += 1
+        else:
+            x, cost, sigma2 = x_n, cost_n, sigma2_n
+
+    fin = _window(grid, x, max(cfg.nan_range, 0.0), lo, hi)
+    obs = fin.sdf
+    carve = fin.flat[(fin.dist < cfg.nan_range) & (obs <= 0.0)]
+    inside = fin.dist <= 0.0
+    obs_in = obs[inside]
+    nan_in = np.isnan(obs_in)
+    n_strict = int(np.count_nonzero(obs_in <= 0.0))
+    return FitResult(
+        state=x,
+        carve=carve,
+        n_in=n_strict + int(np.count_nonzero(nan_in)),
+        n_out=int(np.count_nonzero(obs_in > 0.0)),
+        n_in_strict=n_strict,
+        valid=_size_valid(x, t_lb, t_ub, trunc),
+    )
+
+
+def _switch(
+    x: SQState, x_n: SQState, cost: float, cost_n: float, sigma2_n: float, samples: Samples,
+    sum_w: float, n_active: int, lb: FloatArray, bounds_for, cfg: FitSettings,  # type: ignore[no-untyped-def]
+) -> tuple[SQState, float, float]:
+    """Try the switching candidates of the previous iterate ``x``, best first; keep the first
+    refit that beats both the current and the previous average cost, else take ``x_n``.
+
+    A candidate outside the bounds starts from its projection onto them (the reference's
+    ``except ValueError`` branch, which wrongly kept the unswitched result).
+    """
+    # Candidates start from their projection onto the bounds (e = 2 - e may leave (0, 2]).
+    cands = [c.clipped(lb, bounds_for(c)) for c in switch_candidates(x)]
+    costs = np.array([float(np.sum(residual(c, samples) ** 2)) for c in cands])
+    keep = np.flatnonzero(np.isfinite(costs))
+    order = keep[np.argsort(costs[keep], kind="stable")]
+    best = min(cost_n, cost)
+    for i in order:
+        x_s, cost_s = levenberg_marquardt(cands[i], samples, lb, bounds_for(cands[i]), cfg.max_opti_iter)
+        if cost_s / n_active < best:
+            return x_s, cost_s / n_active, max(cost_s / sum_w, 1e-300)
+    return x_n, cost_n, sigma2_n

@@ -1,0 +1,240 @@
+"""Triangle preparation and exact point-to-triangle distances for the SDF builder.
+
+Private helpers of :mod:`sqgrasp.core.sdf`. Everything is vectorised over points and
+candidate triangles; the closest-point test is Ericson's (Real-Time Collision Detection,
+5.1.5) written with per-triangle precomputed dot products so a (point, triangle) pair costs
+two dot products plus the region selection.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# Rows of the per-triangle table gathered for every candidate pair (see TriangleTable).
+_AX, _AY, _AZ, _BX, _BY, _BZ, _CX, _CY, _CZ, _AA, _AC_AB, _CC, _INV_DEN = range(13)
+_N_COLS = 13
+
+# Points per work chunk: (chunk x k) pairs of 13 gathered floats stay within a few MB, so
+# the temporaries live in cache and fresh-page faults (slow on small VMs) are rare.
+_CHUNK_POINTS = 8192
+
+# Odd 64-bit multipliers for the face hash (fixed: the hash must be deterministic).
+_HASH_CORNER = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64).view(np.int64)
+_HASH_FACE = np.array([0xD6E8FEB86659FD93, 0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53], dtype=np.uint64).view(np.int64)
+
+
+@dataclass(frozen=True)
+class TriangleTable:
+    """Unique, non-degenerate triangles and the quantities the distance test needs.
+
+    Attributes
+    ----------
+    vertices : (f, 3, 3) float, metres, the triangles' corners a, b, c.
+    normals : (f, 3) float, unit normals by the (arbitrary) winding, (b - a) x (c - a).
+    cols : (13, f + 1) float, column-major table gathered per pair: a (3), ab (3), ac (3),
+        ab.ab, ab.ac, ac.ac, 1 / |ab x ac|^2. The extra last column is a sentinel triangle
+        far away, used for missing candidates.
+    """
+
+    vertices: FloatArray
+    normals: FloatArray
+    cols: FloatArray
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def sentinel(self) -> int:
+        return self.n_faces
+
+
+def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float) -> FloatArray:
+    """(f, 3, 3) corners of the mesh's distinct, non-degenerate triangles.
+
+    Duplicate faces (same corners in any order, e.g. double-sided copies with reversed
+    winding, which the shared chairs are full of) change no distance, and zero-area faces
+    bound no volume; dropping both halves the work on typical downloaded models.
+
+    Parameters
+    ----------
+    vertices : (v, 3) float, metres.
+    faces : (f, 3) int.
+    length_scale : metres; corners closer than ``1e-9 * length_scale`` count as equal.
+    """
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    if len(tri) == 0:
+        return tri.reshape(0, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.einsum("ij,ij->i", cross, cross)
+    tri = tri[area2 > (1e-12 * length_scale**2) ** 2]
+    # Hash the quantised corners, sort the three corner hashes (so corner order and winding
+    # do not matter) and hash again; equal faces get equal keys. Two distinct faces share a
+    # key only through a 64-bit collision (~f**2 / 2**64, about 1e-8 for 600k faces).
+    q = np.rint(tri / (1e-9 * length_scale)).astype(np.int64)
+    corner = q @ _HASH_CORNER
+    corner.sort(axis=1)
+    key = corner @ _HASH_FACE
+    _, first = np.unique(key, return_index=True)
+    return tri[np.sort(first)]
+
+
+def triangle_table(tri: FloatArray, far: float) -> TriangleTable:
+    """Precompute the per-triangle columns of the distance test.
+
+    Parameters
+    ----------
+    tri : (f, 3, 3) float, non-degenerate triangles [m].
+    far : metres; the sentinel triangle is placed this far from the origin.
+    """
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac = b - a, c - a
+    cross = np.cross(ab, ac)
+    den = np.einsum("ij,ij->i", cross, cross)
+    cols = np.zeros((_N_COLS, len(tri) + 1))
+    cols[0:3, :-1] = a.T
+    cols[3:6, :-1] = ab.T
+    cols[6:9, :-1] = ac.T
+    cols[_AA, :-1] = np.einsum("ij,ij->i", ab, ab)
+    cols[_AC_AB, :-1] = np.einsum("ij,ij->i", ab, ac)
+    cols[_CC, :-1] = np.einsum("ij,ij->i", ac, ac)
+    cols[_INV_DEN, :-1] = 1.0 / den
+    # Sentinel: a small right triangle at distance ~far, so a missing candidate never wins.
+    cols[0:3, -1] = far
+    cols[3, -1] = cols[7, -1] = 1.0
+    cols[_AA, -1] = cols[_CC, -1] = cols[_INV_DEN, -1] = 1.0
+    normals = cross / np.sqrt(den)[:, None]
+    return TriangleTable(vertices=tri, normals=normals, cols=cols)
+
+
+def bisect_to_size(tri: FloatArray, max_edge: float) -> tuple[FloatArray, IntArray]:
+    """Split triangles at the midpoint of their longest edge until every edge <= max_edge.
+
+    Longest-edge bisection makes about ``area / max_edge**2 + perimeter / max_edge`` pieces,
+    so long slivers cost pieces along their length only (uniform n x n subdivision would
+    cost n**2). The pieces are used only as search samples; distances are always taken to
+    the parent triangle.
+
+    Parameters
+    ----------
+    tri : (f, 3, 3) float [m].
+    max_edge : metres, > 0.
+
+    Returns
+    -------
+    pieces : (m, 3, 3) float [m], parent : (m,) int index into ``tri``.
+    """
+    done_t: list[FloatArray] = []
+    done_p: list[IntArray] = []
+    cur, parent = tri, np.arange(len(tri))
+    while len(cur):
+        e = np.stack([np.linalg.norm(cur[:, (i + 1) % 3] - cur[:, (i + 2) % 3], axis=1) for i in range(3)], axis=1)
+        longest = np.argmax(e, axis=1)  # index of the corner opposite the longest edge
+        small = e[np.arange(len(cur)), longest] <= max_edge
+        done_t.append(cur[small])
+        done_p.append(parent[small])
+        cur, parent, longest = cur[~small], parent[~small], longest[~small]
+        if not len(cur):
+            break
+        # Rotate corners so corner 0 is opposite the longest edge (1-2), then split 1-2.
+        idx = (longest[:, None] + np.arange(3)[None, :]) % 3
+        r = np.take_along_axis(cur, idx[:, :, None], axis=1)
+        mid = 0.5 * (r[:, 1] + r[:, 2])
+        left = np.stack([r[:, 0], r[:, 1], mid], axis=1)
+        right = np.stack([r[:, 0], mid, r[:, 2]], axis=1)
+        cur = np.concatenate([left, right])
+        parent = np.concatenate([parent, parent])
+    return np.concatenate(done_t), np.concatenate(done_p)
+
+
+def _closest_chunk(points: FloatArray, cols: FloatArray, cand: IntArray) -> tuple[FloatArray, IntArray, FloatArray]:
+    """Nearest of the candidate triangles for a chunk of points (Ericson 5.1.5)."""
+    g = np.take(cols, cand, axis=1)  # (13, p, k)
+    px, py, pz = (points[:, i : i + 1] for i in range(3))
+    apx, apy, apz = px - g[_AX], py - g[_AY], pz - g[_AZ]
+    abx, aby, abz, acx, acy, acz = g[_BX], g[_BY], g[_BZ], g[_CX], g[_CY], g[_CZ]
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    aa, abac, cc = g[_AA], g[_AC_AB], g[_CC]
+    d3, d4 = d1 - aa, d2 - abac  # ab.bp, ac.bp
+    d5, d6 = d1 - abac, d2 - cc  # ab.cp, ac.cp
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    # Interior first, then each Voronoi region overrides in increasing priority (Ericson
+    # tests A, B, AB, C, AC, BC in that order and returns at the first match). The
+    # denominators are squared edge lengths or the Gram determinant: never zero here.
+    v = vb * g[_INV_DEN]
+    w = vc * g[_INV_DEN]
+    e43, e56 = d4 - d3, d5 - d6
+    m = (va <= 0) & (e43 >= 0) & (e56 >= 0)
+    wbc = e43 / (e43 + e56 + (e43 + e56 == 0))
+    v = np.where(m, 1.0 - wbc, v)
+    w = np.where(m, wbc, w)
+    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    v = np.where(m, 0.0, v)
+    w = np.where(m, d2 / cc, w)
+    m = (d6 >= 0) & (d5 <= d6)
+    v = np.where(m, 0.0, v)
+    w = np.where(m, 1.0, w)
+    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    v = np.where(m, d1 / aa, v)
+    w = np.where(m, 0.0, w)
+    m = (d3 >= 0) & (d4 <= d3)
+    v = np.where(m, 1.0, v)
+    w = np.where(m, 0.0, w)
+    m = (d1 <= 0) & (d2 <= 0)
+    v = np.where(m, 0.0, v)
+    w = np.where(m, 0.0, w)
+    dx = apx - v * abx - w * acx
+    dy = apy - v * aby - w * acy
+    dz = apz - v * abz - w * acz
+    dist2 = dx * dx + dy * dy + dz * dz
+    best = np.argmin(dist2, axis=1)  # first minimum: ties resolve by candidate order
+    rows = np.arange(len(points))
+    foot = points - np.stack([dx[rows, best], dy[rows, best], dz[rows, best]], axis=1)
+    return dist2[rows, best], cand[rows, best], foot
+
+
+def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArray,
+                          workers: int | None = None) -> tuple[FloatArray, IntArray, FloatArray]:
+    """Exact distance from each point to the nearest of its candidate triangles.
+
+    Parameters
+    ----------
+    points : (p, 3) float [m].
+    table : the triangles.
+    cand : (p, k) int indices into the table; ``table.sentinel`` marks "no candidate".
+    workers : threads (numpy releases the GIL in its kernels); default all CPUs.
+
+    Returns
+    -------
+    dist : (p,) float [m], face : (p,) int (the sentinel if no candidate), foot : (p, 3)
+    float [m], the closest point on that face.
+    """
+    p = len(points)
+    dist2 = np.zeros(p)
+    face = np.zeros(p, dtype=np.int64)
+    foot = np.zeros((p, 3))
+    starts = range(0, p, _CHUNK_POINTS)
+
+    def run(s: int) -> None:
+        e = min(s + _CHUNK_POINTS, p)
+        dist2[s:e], face[s:e], foot[s:e] = _closest_chunk(points[s:e], table.cols, cand[s:e])
+
+    n = workers or os.cpu_count() or 1
+    if n <= 1 or p <= _CHUNK_POINTS:
+        for s in starts:
+            run(s)
+    else:
+        with ThreadPoolExecutor(max_workers=n) as pool:
+            list(pool.map(run, starts))
+    return np.sqrt(dist2), face, foot

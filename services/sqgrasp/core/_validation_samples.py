@@ -1,0 +1,183 @@
+"""Area-weighted surface samples with exterior normals, and their cell index (validation helper).
+
+The antipodal test counts surface *samples*, not triangles, so its counts are a measure of
+contact area and do not change when a mesh is subdivided: a mesh is sampled once at a fixed
+density [samples / m^2]. Samples are grouped into cubic cells; a cKDTree over the cell centres
+finds the cells near a closing region in one vectorised call, and the cells' samples are then
+tested exactly. Querying cells instead of samples keeps the per-candidate Python lists short.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from itertools import chain
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from .constants import tol
+from .sdf_grid import SDFGrid
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def unique_faces(faces: NDArray[np.int64]) -> IntArray:
+    """Faces with exact duplicates removed (same vertex set, any order or winding).
+
+    Downloaded soups often store double-sided faces twice; counting both would double the
+    contact area there.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    return f[np.sort(first)]
+
+
+def sample_surface(vertices: FloatArray, faces: IntArray, density: float,
+                   seed: int) -> tuple[FloatArray, FloatArray]:
+    """Seeded area-weighted samples on a triangle mesh.
+
+    Systematic sampling along the cumulative face area: ``m = round(area * density)`` points at
+    equal steps of area with one random offset, so every face gets its expected count within
+    one sample; each point is then uniform inside its triangle.
+
+    Parameters
+    ----------
+    vertices : (nv, 3) float [m]
+    faces : (nf, 3) int
+    density : float
+        Samples per square metre.
+    seed : int
+
+    Returns
+    -------
+    points : (m, 3) float [m]
+    normals : (m, 3) float
+        Unit normals from the faces' winding (not yet oriented). The positions do not depend
+        on the winding.
+    """
+    tri = vertices[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    dbl_area = np.linalg.norm(cross, axis=1)
+    total = 0.5 * float(dbl_area.sum())
+    m = max(1, round(total * density))
+    rng = np.random.default_rng(seed)
+    cum = np.cumsum(0.5 * dbl_area)
+    pos = (rng.random() + np.arange(m)) * (total / m)
+    face = np.minimum(np.searchsorted(cum, pos, side="right"), len(faces) - 1)
+    r = rng.random((m, 2))
+    s = np.sqrt(r[:, 0])
+    a, b, c = 1.0 - s, s * (1.0 - r[:, 1]), s * r[:, 1]
+    # Positions from the faces' vertices in index order, so that flipping a face's winding
+    # flips its sample normals but leaves the sample positions unchanged.
+    t = vertices[np.sort(faces[face], axis=1)]
+    points = a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]
+    normals = cross[face] / np.maximum(dbl_area[face], tol.zero)[:, None]
+    return points, normals
+
+
+def orient_normals(points: FloatArray, normals: FloatArray,
+                   sdf: SDFGrid) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Flip normals to point to the exterior and flag samples on interior faces.
+
+    The SDF is sampled one voxel along each side of the face: the exterior side has the larger
+    value. This is the directional derivative of the SDF over a 2-voxel stencil, wider than
+    ``SDFGrid.gradient``'s, so it is not fooled by the interpolation kink at the surface.
+    Where both sides are negative the face lies inside the solid (the overlapping parts of a
+    polygon soup) and is not a surface anything could touch.
+
+    Parameters
+    ----------
+    points, normals : (m, 3) float
+    sdf : SDFGrid
+
+    Returns
+    -------
+    normals : (m, 3) float, oriented outward
+    on_surface : (m,) bool, False for samples on interior faces
+    """
+    h = sdf.spacing
+    d_plus = sdf.sample(points + h * normals)
+    d_minus = sdf.sample(points - h * normals)
+    flip = d_minus > d_plus
+    out = np.where(flip[:, None], -normals, normals)
+    on_surface = np.maximum(d_plus, d_minus) > 0.0
+    log.debug("oriented %d samples: %d flipped, %d on interior faces dropped",
+              len(points), int(flip.sum()), int((~on_surface).sum()))
+    return out, on_surface
+
+
+@dataclass(frozen=True)
+class CellIndex:
+    """Samples sorted by cubic cell, with a KD-tree over the occupied cells' centres.
+
+    points, normals : (m, 3) float, sorted so each cell's samples are contiguous
+    start, count : (nc,) int, the slice of each occupied cell
+    cell_size : float [m]
+    tree : cKDTree over the (nc, 3) cell centres
+    """
+
+    points: FloatArray
+    normals: FloatArray
+    start: IntArray
+    count: IntArray
+    cell_size: float
+    tree: cKDTree
+
+    @classmethod
+    def build(cls, points: FloatArray, normals: FloatArray, cell_size: float) -> CellIndex:
+        key3 = np.floor((points - points.min(axis=0)) / cell_size).astype(np.int64)
+        dims = key3.max(axis=0) + 1
+        key = (key3[:, 0] * dims[1] + key3[:, 1]) * dims[2] + key3[:, 2]
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        uniq, start, count = np.unique(key, return_index=True, return_counts=True)
+        k3 = np.stack(np.unravel_index(uniq, tuple(dims)), axis=1)
+        centres = points.min(axis=0) + (k3 + 0.5) * cell_size
+        return cls(points=points[order], normals=normals[order], start=start.astype(np.int64),
+                   count=count.astype(np.int64), cell_size=float(cell_size),
+                   tree=cKDTree(centres))
+
+    @property
+    def centres(self) -> FloatArray:
+        return np.asarray(self.tree.data)
+
+    def pairs_near_boxes(self, rotation: FloatArray, box_centre: FloatArray,
+                         half: FloatArray) -> tuple[IntArray, IntArray]:
+        """(candidate, sample) index pairs whose cell may overlap each oriented box.
+
+        Parameters
+        ----------
+        rotation : (n, 3, 3) float
+            Box axes in the object frame (columns).
+        box_centre : (n, 3) float [m], object frame
+        half : (3,) float [m], half extents along the box axes
+
+        Returns
+        -------
+        cand, sample : (p,) int, grouped by ascending candidate
+        """
+        radius = float(np.linalg.norm(half)) + 0.5 * np.sqrt(3.0) * self.cell_size
+        near = self.tree.query_ball_point(box_centre, radius, return_sorted=False)
+        n_near = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+        if n_near.sum() == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        cell = np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(n_near.sum()))
+        cand = np.repeat(np.arange(len(near)), n_near)
+        # Separating-axis test on the box's own axes: the cell (an axis-aligned cube) projects
+        # onto box axis k with half width (s/2) * sum_j |R_jk|.
+        rot = rotation[cand]
+        d = np.einsum("pj,pjk->pk", self.centres[cell] - box_centre[cand], rot)
+        reach = half + 0.5 * self.cell_size * np.abs(rot).sum(axis=1)
+        keep = np.all(np.abs(d) <= reach, axis=1)
+        cand, cell = cand[keep], cell[keep]
+        cnt = self.count[cell]
+        total = int(cnt.sum())
+        # Expand each kept cell into its contiguous run of samples.
+        run_start = np.repeat(self.start[cell] - np.cumsum(cnt) + cnt, cnt)
+        sample = run_start + np.arange(total)
+        return np.repeat(cand, cnt), sample

@@ -1,0 +1,361 @@
+"""Grasp candidates on superquadrics (paper §IV-B), with the reference's weaknesses fixed.
+
+Per superquadric the jaws close along its *shortest* axis, so candidates lie on the
+cross-section through the SQ centre perpendicular to that axis: a 2-D superellipse
+
+    x = a cos^eps(w),  y = b sin^eps(w)        (signed powers)
+
+whose (a, b, eps) come from the SQ (reference-notes §3.1): shortest z -> (ax, ay, eps2),
+shortest y -> (ax, az, eps1), shortest x -> (ay, az, eps1).
+
+The first quadrant of the curve is turned into a *path* from (a, 0) to (0, b):
+
+- eps >= 1: the curve itself (its derivative is bounded, no discontinuity).
+- eps < 1 (box-like): the parametric derivative blows up at w -> 0 and w -> pi/2, which is
+  where the flat sides are. The boundary angles are where the derivative magnitude reaches
+  ``derivative_threshold`` *scaled as the reference does*: |dy/dw| = thr * eps * b near the
+  right side and |dx/dw| = thr * eps * a near the top, i.e. the dimensionless conditions
+  ``sin^(eps-1) cos = thr`` and ``cos^(eps-1) sin = thr`` (the paper's unscaled |x'| = 4
+  depends on the unit of length, so it is not used). The path is then: the straight
+  "asymptotic" segment from (a, 0) to the right boundary point, the curve between the two
+  boundary points, and the straight segment from the top boundary point to (0, b).
+
+The whole closed path (the other quadrants by reflection) is sampled at points *evenly spaced
+in arc length* (no RNG, so no duplicates; the quadrant boundaries are counted once because
+the closed path is sampled as one loop starting at (a, 0)). At each path point with outward
+unit normal n (the analytic curve normal on the curve, the segment normal on a segment):
+
+    position = point + l_t * n,        approach (+x of the grasp) = -n  (toward the object),
+
+with l_t = ``tolerance_ratio * gripper.finger_length``. The grasp's z is the closing axis (the
+SQ axis normal to the plane, in the object frame) and y = z x x, so frames are right-handed.
+The reference instead inflated the axes, pointed the gripper at the SQ centre and drew angles
+at random with replacement (reference-notes §3.3, §9.1 item 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import brentq
+
+from .errors import InvalidInput
+from .gripper import GripperSpec
+from .superquadric import Superquadric
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# Dense parameter grid used to tabulate arc length on the curved part of a quarter. The
+# parametric speed there is bounded (by eps*a for eps >= 1, by thr*eps*max(a, b) for eps < 1),
+# so 2048 chords give the arc length to ~1e-7 relative error, far below any grasp tolerance.
+_ARC_TABLE_SIZE = 2048
+# A boundary segment shorter than this fraction of the quarter's size is dropped (eps close to
+# 1 puts the boundary point within 1e-30 of the axis end point).
+_MIN_SEGMENT_FRACTION = 1e-9
+
+# (plane-normal axis) -> (in-plane axis u, in-plane axis v, index into epsilon) of the
+# superellipse of that cross-section (reference-notes §3.1).
+_PLANE_AXES: dict[int, tuple[int, int, int]] = {2: (0, 1, 1), 1: (0, 2, 0), 0: (1, 2, 0)}
+
+
+@dataclass(frozen=True)
+class SamplingParams:
+    """Parameters of the candidate sampler.
+
+    Attributes
+    ----------
+    per_sq : int
+        Candidates on the primary plane (perpendicular to the shortest axis) of each SQ.
+    tolerance_ratio : float
+        l_t / finger length: the palm centre stands off the surface by l_t along the normal.
+    derivative_threshold : float
+        Boundary of the continuous part for eps < 1, on the reference's scaled derivative
+        |dy/dw| / (eps b) (and |dx/dw| / (eps a)); the paper's value is 4.
+    second_plane_ratio : float
+        Also sample the plane perpendicular to the second-shortest axis when
+        (a_second - a_min) / a_min < this ratio (strict, as the reference).
+    second_plane_per_sq : int or None
+        Candidates on that second plane; None uses ``per_sq`` (the reference used 20).
+    """
+
+    per_sq: int = 50
+    tolerance_ratio: float = 0.3
+    derivative_threshold: float = 4.0
+    second_plane_ratio: float = 0.25
+    second_plane_per_sq: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("per_sq", "second_plane_per_sq"):
+            v = getattr(self, name)
+            if v is None and name == "second_plane_per_sq":
+                continue
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise InvalidInput(f"SamplingParams.{name} must be an integer >= 1, got {v!r}")
+        if not (np.isfinite(self.tolerance_ratio) and self.tolerance_ratio >= 0.0):
+            raise InvalidInput(
+                f"SamplingParams.tolerance_ratio must be finite and >= 0, got {self.tolerance_ratio!r}"
+            )
+        if not (np.isfinite(self.derivative_threshold) and self.derivative_threshold > 1.0):
+            # At or below 1 the scaled derivative never reaches the threshold on (0, pi/4].
+            raise InvalidInput(
+                "SamplingParams.derivative_threshold must be finite and > 1, "
+                f"got {self.derivative_threshold!r}"
+            )
+        if not (np.isfinite(self.second_plane_ratio) and self.second_plane_ratio >= 0.0):
+            raise InvalidInput(
+                "SamplingParams.second_plane_ratio must be finite and >= 0, "
+                f"got {self.second_plane_ratio!r}"
+            )
+
+
+class _QuarterPath:
+    """First-quadrant path of a superellipse from (a, 0) to (0, b), tabulated by arc length."""
+
+    def __init__(self, a: float, b: float, eps: float, threshold: float) -> None:
+        self.a, self.b, self.eps = a, b, eps
+        self.seg_right = 0.0  # length of the straight segment at the right side (near (a, 0))
+        self.seg_top = 0.0  # length of the straight segment at the top (near (0, b))
+        w_lo, w_hi = 0.0, np.pi / 2
+        if eps < 1.0:
+            w_r = _boundary_angle(eps, threshold)
+            w_t = np.pi / 2 - w_r  # same condition with sin and cos swapped
+            self.p_right = self._curve(np.array([w_r]))[0]
+            self.p_top = self._curve(np.array([w_t]))[0]
+            self.seg_right = float(np.hypot(a - self.p_right[0], self.p_right[1]))
+            self.seg_top = float(np.hypot(self.p_top[0], b - self.p_top[1]))
+            tiny = _MIN_SEGMENT_FRACTION * max(a, b)
+            if self.seg_right < tiny or self.seg_top < tiny:
+                self.seg_right = self.seg_top = 0.0
+            else:
+                w_lo, w_hi = w_r, w_t
+                # Outward unit normals of the two segments (perpendicular to the chord).
+                self.n_right = _unit(np.array([self.p_right[1], a - self.p_right[0]]))
+                self.n_top = _unit(np.array([b - self.p_top[1], self.p_top[0]]))
+        self.w_table = np.linspace(w_lo, w_hi, _ARC_TABLE_SIZE)
+        pts = self._curve(self.w_table)
+        self.s_table = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        self.curve_length = float(self.s_table[-1])
+        self.length = self.seg_right + self.curve_length + self.seg_top
+
+    def _curve(self, w: FloatArray) -> FloatArray:
+        """(n,) angles in [0, pi/2] -> (n, 2) curve points (cos, sin >= 0 there)."""
+        c = np.clip(np.cos(w), 0.0, 1.0)
+        s = np.clip(np.sin(w), 0.0, 1.0)
+        return np.stack([self.a * c**self.eps, self.b * s**self.eps], axis=-1)
+
+    def _curve_normal(self, w: FloatArray) -> FloatArray:
+        """(n,) angles -> (n, 2) outward unit normals, the gradient of (x/a)^(2/e) + (y/b)^(2/e).
+
+        With x/a = cos^e and y/b = sin^e the gradient is proportional to
+        (cos^(2-e) / a, sin^(2-e) / b): finite and NaN-free at w = 0 and pi/2 since e < 2.
+        """
+        c = np.clip(np.cos(w), 0.0, 1.0)
+        s = np.clip(np.sin(w), 0.0, 1.0)
+        g = np.stack([c ** (2.0 - self.eps) / self.a, s ** (2.0 - self.eps) / self.b], axis=-1)
+        return g / np.linalg.norm(g, axis=-1, keepdims=True)
+
+    def evaluate(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Arc positions (n,) in [0, length] -> points (n, 2) and outward unit normals (n, 2)."""
+        s = np.clip(np.asarray(s, dtype=np.float64), 0.0, self.length)
+        pts = np.zeros((len(s), 2))
+        nrm = np.zeros((len(s), 2))
+        on_right = s < self.seg_right
+        on_top = s > self.seg_right + self.curve_length
+        on_curve = ~(on_right | on_top)
+        if np.any(on_curve):
+            w = np.interp(s[on_curve] - self.seg_right, self.s_table, self.w_table)
+            pts[on_curve] = self._curve(w)
+            nrm[on_curve] = self._curve_normal(w)
+        if np.any(on_right):
+            f = (s[on_right] / self.seg_right)[:, None]
+            pts[on_right] = (1.0 - f) * np.array([self.a, 0.0]) + f * self.p_right
+            nrm[on_right] = self.n_right
+        if np.any(on_top):
+            f = ((s[on_top] - self.seg_right - self.curve_length) / self.seg_top)[:, None]
+            pts[on_top] = (1.0 - f) * self.p_top + f * np.array([0.0, self.b])
+            nrm[on_top] = self.n_top
+        return pts, nrm
+
+
+def _unit(v: FloatArray) -> FloatArray:
+    return v / np.linalg.norm(v)
+
+
+def _boundary_angle(eps: float, threshold: float) -> float:
+    """Angle w in (0, pi/4) where sin^(eps-1)(w) cos(w) = threshold, for eps < 1.
+
+    Solved for u = ln sin(w) so that eps close to 1 (root sin w ~ threshold^(1/(eps-1)), far
+    below float resolution of w near 0) stays well conditioned. h(u) is strictly decreasing.
+    """
+    log_thr = float(np.log(threshold))
+
+    def h(u: float) -> float:
+        return (eps - 1.0) * u + 0.5 * np.log1p(-np.exp(2.0 * u)) - log_thr
+
+    u_hi = float(np.log(np.sin(np.pi / 4)))
+    u_lo = log_thr / (eps - 1.0) - 1.0  # h(u_lo) = (1 - eps) + log(cos) > 0
+    u = brentq(h, u_lo, u_hi, xtol=1e-14, rtol=1e-14, maxiter=200)
+    return float(np.arcsin(np.exp(u)))
+
+
+class SuperellipsePath:
+    """Closed sampling path of a 2-D superellipse (the quarter path reflected to all quadrants).
+
+    Parameters
+    ----------
+    a, b : float
+        Semi-axes along the plane's u and v axes [m].
+    eps : float
+        Exponent in (0, 2).
+    threshold : float
+        Scaled derivative threshold of the eps < 1 boundary points.
+    """
+
+    def __init__(self, a: float, b: float, eps: float, threshold: float = 4.0) -> None:
+        self.quarter = _QuarterPath(float(a), float(b), float(eps), float(threshold))
+        self.length = 4.0 * self.quarter.length
+
+    def samples(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """n points evenly spaced in arc length from (a, 0), counter-clockwise.
+
+        Returns
+        -------
+        points : (n, 2) float
+            On the path [m].
+        normals : (n, 2) float
+            Outward unit normals.
+        """
+        q_len = self.quarter.length
+        arc = np.arange(n, dtype=np.float64) * (self.length / n)
+        quadrant = np.minimum((arc // q_len).astype(np.int64), 3)
+        s = arc - quadrant * q_len
+        # Quadrants II and IV traverse the first-quadrant path backwards (mirror images).
+        backwards = (quadrant == 1) | (quadrant == 3)
+        pts, nrm = self.quarter.evaluate(np.where(backwards, q_len - s, s))
+        sign = np.ones((n, 2))
+        sign[(quadrant == 1) | (quadrant == 2), 0] = -1.0
+        sign[(quadrant == 2) | (quadrant == 3), 1] = -1.0
+        return pts * sign, nrm * sign
+
+
+def superellipse_samples(
+    a: float, b: float, eps: float, n: int, tolerance: float, threshold: float = 4.0
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Evenly spaced (in arc length) samples around a whole 2-D superellipse path.
+
+    Parameters
+    ----------
+    a, b : float
+        Semi-axes along the plane's u and v axes [m].
+    eps : float
+        Exponent in (0, 2).
+    n : int
+        Number of samples around the closed path, starting at (a, 0), counter-clockwise.
+    tolerance : float
+        Offset l_t along the outward normal [m].
+    threshold : float
+        Scaled derivative threshold of the eps < 1 boundary points.
+
+    Returns
+    -------
+    positions : (n, 2) float
+        Path point + tolerance * outward normal [m].
+    normals : (n, 2) float
+        Outward unit normals (the approach is their negative).
+    path_points : (n, 2) float
+        The points on the path itself [m].
+    """
+    pts, nrm = SuperellipsePath(a, b, eps, threshold).samples(n)
+    return pts + tolerance * nrm, nrm, pts
+
+
+def _plane_grasps(
+    sq: Superquadric, normal_axis: int, n: int, tolerance: float, threshold: float
+) -> FloatArray:
+    """(n, 4, 4) object_from_grasp on the SQ cross-section perpendicular to ``normal_axis``."""
+    u, v, e_idx = _PLANE_AXES[normal_axis]
+    scale = sq.scale
+    pos2, nrm2, _ = superellipse_samples(
+        scale[u], scale[v], sq.epsilon[e_idx], n, tolerance, threshold
+    )
+    rot = sq.object_from_sq[:3, :3]
+    origin = sq.object_from_sq[:3, 3]
+    ax_u, ax_v, ax_z = rot[:, u], rot[:, v], rot[:, normal_axis]
+    positions = origin + pos2[:, :1] * ax_u + pos2[:, 1:] * ax_v
+    approach = -(nrm2[:, :1] * ax_u + nrm2[:, 1:] * ax_v)
+    approach /= np.linalg.norm(approach, axis=1, keepdims=True)
+    closing = np.broadcast_to(ax_z, approach.shape)
+    y_axis = np.cross(closing, approach)
+    out = np.zeros((n, 4, 4))
+    out[:, :3, 0] = approach
+    out[:, :3, 1] = y_axis
+    out[:, :3, 2] = closing
+    out[:, :3, 3] = positions
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def sample_planes(sq: Superquadric, params: SamplingParams) -> list[tuple[int, int]]:
+    """The (plane-normal axis, sample count) pairs sampled on this SQ.
+
+    The primary plane is perpendicular to the shortest axis (ties: the lower axis index);
+    the second is perpendicular to the second-shortest axis when it is within
+    ``second_plane_ratio`` of the shortest.
+    """
+    a = np.asarray(sq.scale)
+    order = np.argsort(a, kind="stable")
+    planes = [(int(order[0]), int(params.per_sq))]
+    ratio = (a[order[1]] - a[order[0]]) / a[order[0]]
+    if ratio < params.second_plane_ratio:
+        n2 = params.per_sq if params.second_plane_per_sq is None else params.second_plane_per_sq
+        planes.append((int(order[1]), int(n2)))
+    return planes
+
+
+def sample_superquadric(
+    sq: Superquadric, gripper: GripperSpec, params: SamplingParams | None = None
+) -> FloatArray:
+    """Grasp candidates on one superquadric.
+
+    Parameters
+    ----------
+    sq : Superquadric
+        In the object frame [m].
+    gripper : GripperSpec
+        Only ``finger_length`` is used here (l_t = tolerance_ratio * finger_length).
+    params : SamplingParams, optional
+
+    Returns
+    -------
+    (n, 4, 4) float
+        ``object_from_grasp`` poses; n = per_sq, plus the second-plane count when sampled.
+    """
+    params = SamplingParams() if params is None else params
+    tolerance = params.tolerance_ratio * gripper.finger_length
+    parts = [
+        _plane_grasps(sq, axis, n, tolerance, params.derivative_threshold)
+        for axis, n in sample_planes(sq, params)
+    ]
+    return np.concatenate(parts, axis=0)
+
+
+def sample_candidates(
+    sqs: list[Superquadric], gripper: GripperSpec, params: SamplingParams | None = None
+) -> tuple[FloatArray, IntArray]:
+    """Grasp candidates on every superquadric.
+
+    Returns
+    -------
+    object_from_grasp : (n, 4, 4) float
+    superquadric_index : (n,) int64
+        Index into ``sqs`` of the SQ each candidate was sampled on.
+    """
+    params = SamplingParams() if params is None else params
+    if len(sqs) == 0:
+        return np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
+    poses = [sample_superquadric(sq, gripper, params) for sq in sqs]
+    index = np.concatenate([np.full(len(p), i, dtype=np.int64) for i, p in enumerate(poses)])
+    return np.concatenate(poses, axis=0), index

@@ -1,0 +1,246 @@
+"""Gripper validation of grasp candidates against the original mesh (paper Sec. IV-C).
+
+A candidate ``object_from_grasp`` (grasp frame of DESIGN.md: +x approach, z the jaw closing
+axis) is valid when, in this order:
+
+1. **collision** -- none of the gripper's boxes (fingers, palm, wrist), each inflated by the
+   clearance ``eps = clearance_ratio * opening`` on every side, touches the mesh surface
+   (python-fcl, BVH built once) or lies wholly inside the object (SDF sign at the part's
+   centre). Inflating by ``eps`` in every axis means every mesh point is more than ``eps``
+   (Euclidean) from the real gripper, the paper's ``d(p, M) >= eps``.
+2. **antipodal** -- inside the closing region C(g) (the box between the jaws) at least
+   ``min_contacts`` surface samples have an outward normal within ``max_angle_deg`` of +z
+   (surface facing the +z jaw, which closes along -z) and as many within that angle of -z.
+3. **width** -- the object's width between the jaws, ``max z`` of the +z-facing contacts minus
+   ``min z`` of the -z-facing ones (grasp frame), is in (0, opening). A width <= 0 means the
+   +z-facing surface lies *below* the -z-facing one: the jaws sit in a gap between two parts
+   (e.g. between two chair legs) and would close on nothing; the reference counted such
+   poses as antipodal.
+
+Counts are of area-weighted surface samples at ``surface_density`` per m^2, so they measure
+contact area and do not depend on the mesh resolution: with the default 20,000 /m^2 each
+sample stands for 0.5 cm^2 (mean spacing ~7 mm) and ``min_contacts = 5`` asks for at least
+2.5 cm^2 of surface facing each jaw inside C(g). The reference counted cropped *triangles*
+instead (0.2 cm^2 on its 657k-face chair, 100 cm^2 on a coarse one).
+
+Sample normals come from the faces' winding, which polygon soups get wrong; with an SDF each
+normal is flipped to point to the exterior and samples on faces buried inside the solid
+(overlapping parts) are dropped. Without an SDF the winding is trusted.
+
+Not modelled (as in the paper): friction, which surface each jaw touches first.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from ._validation_collision import BoxCollider
+from ._validation_samples import CellIndex, orient_normals, sample_surface, unique_faces
+from .errors import InvalidInput
+from .gripper import GripperSpec
+from .sdf_grid import SDFGrid
+from .transforms import check_transform
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+
+REASONS = ("ok", "collision", "antipodal", "width")
+# Upper bound on surface samples (memory ~50 B each): area * density beyond this is refused.
+_MAX_SAMPLES = 5_000_000
+# Candidates per vectorised antipodal block: bounds the (candidate, sample) pair arrays.
+_BLOCK = 512
+
+
+@dataclass(frozen=True)
+class ValidationParams:
+    """Thresholds of the validation; defaults are the paper's (k = 5, theta = 30 deg).
+
+    clearance_ratio : clearance eps as a fraction of the gripper opening (0.03 * 0.09 m =
+        2.7 mm for Spot, as in the reference).
+    min_contacts : k, samples needed on each jaw's side.
+    max_angle_deg : theta, largest angle between a contact's outward normal and the jaw axis.
+    surface_density : area-weighted surface samples per m^2 (see the module docstring).
+    seed : seed of the surface sampler.
+    """
+
+    clearance_ratio: float = 0.03
+    min_contacts: int = 5
+    max_angle_deg: float = 30.0
+    surface_density: float = 20_000.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
+            raise InvalidInput(f"clearance_ratio must be in [0, 1), got {self.clearance_ratio!r}")
+        if not (isinstance(self.min_contacts, (int, np.integer)) and self.min_contacts >= 1):
+            raise InvalidInput(f"min_contacts must be an integer >= 1, got {self.min_contacts!r}")
+        if not (np.isfinite(self.max_angle_deg) and 0.0 < self.max_angle_deg < 90.0):
+            raise InvalidInput(f"max_angle_deg must be in (0, 90), got {self.max_angle_deg!r}")
+        if not (np.isfinite(self.surface_density) and self.surface_density > 0.0):
+            raise InvalidInput(f"surface_density must be > 0 per m^2, got {self.surface_density!r}")
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """Per-candidate outcome; arrays of length n, in input order.
+
+    valid : (n,) bool
+    reason : (n,) str, one of "ok", "collision", "antipodal", "width"
+    contacts : (n, 2) int, samples facing the +z and the -z jaw inside C(g)
+        (0 for colliding candidates, whose antipodal test is skipped)
+    width : (n,) float [m], object width between the jaws (nan where a side has no contact)
+    """
+
+    valid: BoolArray
+    reason: NDArray[np.str_]
+    contacts: IntArray
+    width: FloatArray
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+
+
+class GraspValidator:
+    """Validates grasp candidates on one mesh with one gripper.
+
+    The fcl BVH, the surface samples and their index are built once here; ``validate`` is
+    then vectorised over candidates.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The original object mesh in the object frame [m]; any winding, need not be closed.
+    gripper : GripperSpec
+    sdf : SDFGrid or None
+        Signed distance of the same object (object frame). Orients sample normals and tells
+        parts inside the object; without it the winding is trusted and, unless the mesh is
+        watertight, a part wholly inside is not detected.
+    params : ValidationParams
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, sdf: SDFGrid | None = None,
+                 params: ValidationParams = ValidationParams()) -> None:
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise InvalidInput(f"mesh must be a trimesh.Trimesh with faces, got {mesh!r}")
+        if not np.all(np.isfinite(mesh.vertices)):
+            raise InvalidInput("mesh vertices are not finite")
+        if not isinstance(gripper, GripperSpec):
+            raise InvalidInput(f"gripper must be a GripperSpec, got {type(gripper).__name__}")
+        if sdf is not None and not isinstance(sdf, SDFGrid):
+            raise InvalidInput(f"sdf must be an SDFGrid or None, got {type(sdf).__name__}")
+        self.mesh, self.gripper, self.sdf, self.params = mesh, gripper, sdf, params
+        self.clearance = params.clearance_ratio * gripper.opening
+        n_expected = float(mesh.area) * params.surface_density
+        if n_expected > _MAX_SAMPLES:
+            raise InvalidInput(f"surface_density {params.surface_density} /m^2 on {mesh.area:.3g} m^2"
+                               f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})")
+        self.collider = BoxCollider(mesh, gripper, self.clearance, sdf)
+
+        t0 = time.perf_counter()
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        points, normals = sample_surface(vertices, unique_faces(mesh.faces),
+                                         params.surface_density, params.seed)
+        if sdf is not None:
+            normals, on_surface = orient_normals(points, normals, sdf)
+            points, normals = points[on_surface], normals[on_surface]
+        lo, hi = gripper.closing_region()
+        self._region_centre = 0.5 * (lo + hi)
+        self._region_half = 0.5 * (hi - lo)
+        # Cells a quarter of the region's thinnest side, but not much smaller than the sample
+        # spacing: fewer cells means shorter KD-tree answers, larger ones more samples to test.
+        spacing = 1.0 / np.sqrt(params.surface_density)
+        cell = max(0.25 * float((hi - lo).min()), 1.5 * spacing)
+        self.index = CellIndex.build(points, normals, cell)
+        self.sample_seconds = time.perf_counter() - t0
+        self._cos = float(np.cos(np.deg2rad(params.max_angle_deg)))
+        log.info("validator: %d faces, BVH %.2f s, %d samples in %d cells, %.2f s",
+                 len(mesh.faces), self.collider.bvh_seconds, len(points),
+                 len(self.index.start), self.sample_seconds)
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.index.points)
+
+    def validate(self, object_from_grasp: FloatArray) -> ValidationResult:
+        """Validate candidates.
+
+        Parameters
+        ----------
+        object_from_grasp : (n, 4, 4) or (4, 4) float
+            Grasp poses in the object frame [m].
+
+        Returns
+        -------
+        ValidationResult with arrays of length n (1 for a single (4, 4) pose).
+        """
+        g = np.asanyarray(object_from_grasp, dtype=np.float64)
+        if g.shape != (0, 4, 4):  # check_transform cannot reduce over an empty batch
+            g = check_transform(g, name="object_from_grasp")
+        if g.ndim == 2:
+            g = g[None]
+        n = len(g)
+        t0 = time.perf_counter()
+        collided = self.collider.collides(g) if n else np.zeros(0, dtype=bool)
+        t1 = time.perf_counter()
+        contacts = np.zeros((n, 2), dtype=np.int64)
+        width = np.full(n, np.nan)
+        free = np.flatnonzero(~collided)
+        for s in range(0, len(free), _BLOCK):
+            idx = free[s:s + _BLOCK]
+            contacts[idx], width[idx] = self._antipodal(g[idx])
+        t2 = time.perf_counter()
+
+        k = self.params.min_contacts
+        antipodal = (contacts >= k).all(axis=1)
+        fits = (width > 0.0) & (width < self.gripper.opening)  # False for nan
+        reason = np.full(n, "ok", dtype="<U9")
+        reason[~fits] = "width"
+        reason[~antipodal] = "antipodal"
+        reason[collided] = "collision"
+        return ValidationResult(
+            valid=reason == "ok", reason=reason, contacts=contacts, width=width,
+            timings={"collision_s": t1 - t0, "antipodal_s": t2 - t1},
+        )
+
+    def _antipodal(self, g: FloatArray) -> tuple[IntArray, FloatArray]:
+        """Contact counts (m, 2) and widths (m,) [m] for a block of candidates (m, 4, 4)."""
+        m = len(g)
+        rot, t = g[:, :3, :3], g[:, :3, 3]
+        centre = np.einsum("nij,j->ni", rot, self._region_centre) + t
+        cand, sample = self.index.pairs_near_boxes(rot, centre, self._region_half)
+        counts = np.zeros((m, 2), dtype=np.int64)
+        width = np.full(m, np.nan)
+        if len(cand) == 0:
+            return counts, width
+        r = rot[cand]
+        local = np.einsum("pj,pjk->pk", self.index.points[sample] - t[cand], r)
+        inside = np.all(np.abs(local - self._region_centre) <= self._region_half, axis=1)
+        cand, sample, local, r = cand[inside], sample[inside], local[inside], r[inside]
+        nz = np.einsum("pj,pj->p", self.index.normals[sample], r[:, :, 2])
+        z = local[:, 2]
+        pos, neg = nz >= self._cos, nz <= -self._cos
+        counts[:, 0] = np.bincount(cand[pos], minlength=m)
+        counts[:, 1] = np.bincount(cand[neg], minlength=m)
+        top = _group_reduce(np.maximum, cand[pos], z[pos], m, -np.inf)
+        bottom = _group_reduce(np.minimum, cand[neg], z[neg], m, np.inf)
+        both = (counts > 0).all(axis=1)
+        width[both] = top[both] - bottom[both]
+        return counts, width
+
+
+def _group_reduce(ufunc: np.ufunc, group: IntArray, values: FloatArray, m: int,
+                  fill: float) -> FloatArray:
+    """Reduce ``values`` per group id in [0, m); ``group`` ascending. Empty groups get fill."""
+    out = np.full(m, fill)
+    if len(group) == 0:
+        return out
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    out[group[starts]] = ufunc.reduceat(values, starts)
+    return out

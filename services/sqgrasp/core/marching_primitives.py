@@ -1,0 +1,332 @@
+"""Marching Primitives (Liu et al., CVPR 2023): a truncated SDF -> a set of superquadrics.
+
+The whole algorithm of reference-notes section 2.4 with the bugs of section 2.5 fixed:
+
+1. **Connectivity marching.** Threshold the SDF at ``(3/5)^k * nanmin(sdf)`` (k = 0..8, a
+   level inside the object), stop once the level is above ``-0.3 T``; label the set
+   26-connected; keep components of at least ``min_area`` voxels.
+2. **Per region** (padded box of ``padding_voxels``): start at the centroid voxel (or the
+   nearest region voxel), then up to ``max_iter`` rounds of: size check, active band
+   ``|d_SQ| < 3 T``, outlier weights, a bounded nonlinear least-squares fit of the truncated
+   radial distance (``max_opti_iter`` Levenberg-Marquardt iterations, analytic Jacobian),
+   the variance update, the stopping rules and the switching between axis-mismatch and
+   duality alternatives; when the final size check fails, the box is extended and refitted.
+3. **Accept or reject** by the voxel counts inside the SQ, and carve: NaN the voxels the
+   accepted SQ explains (or the region's voxels on rejection).
+
+Fixes against the reference: rotations are held as matrices during the fit and converted
+with intrinsic ZYX both ways (:func:`eul2rotm` / :func:`rotm2eul`); a switching candidate
+that starts outside the bounds is projected onto them and its own result is used; the
+marching level uses ``np.nanmin``.
+
+Units. The reference works on a grid normalised to [-1, 1]; some of its constants are in those
+units (the upper bound 1 of a semi-axis, the first variance ``exp(T)^2``, the absolute cost
+tolerance). Here the grid is mapped to the same normalised frame (centre at the grid centre,
+half of its longest side = 1) before fitting and the SQs are mapped back to metres, so every
+such constant is relative to the grid and the result does not depend on the length unit.
+
+Parallelism. All regions of one pass are fitted against the SDF as it was at the start of the
+pass, then carved in label order, so regions are independent and may be fitted by worker
+threads (numpy releases the GIL in its loops); the result does not depend on the number of
+workers. The reference carves region by region; on the shared chairs this changes the SQ count
+by about one and the IoU by well under 0.01 (bench/bench_mp.py prints both).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+from scipy.spatial.transform import Rotation
+
+from ._mp_fit import FitResult, FitSettings, Grid, fit_superquadric_tsdf
+from ._mp_lm import SQState
+from .constants import tol
+from .errors import InvalidInput
+from .sdf_grid import SDFGrid
+from .superquadric import Superquadric
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_N_LEVELS = 9  # connRatio = [1, r, ..., r^8]
+_STOP_LEVEL = 0.3  # stop when the marching level is above -0.3 T
+_STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
+_REJECT_OUT_FRACTION = 0.3
+
+
+@dataclass(frozen=True)
+class MPParams:
+    """Marching Primitives settings; defaults of reference-notes section 2.3.
+
+    The grid-dependent values are derived from the SDF grid when left at ``None``:
+    ``padding_voxels = ceil(12 * truncation_ratio)`` (15) and ``min_area = ceil(N / 20)`` with N
+    the longest grid side (5 for 100^3).
+    """
+
+    truncation_ratio: float = 1.2  # truncation T = ratio * spacing; the SDF is clipped to +-T
+    padding_voxels: int | None = None  # region box padding and extension step
+    min_area: int | None = None  # smallest region (voxels)
+    max_division: int = 50  # most marching passes
+    scale_init_ratio: float = 0.1  # first semi-axes = ratio * padded box extent
+    nan_range_ratio: float = 0.5  # carve band = ratio * spacing
+    w: float = 0.99  # outlier prior
+    tolerance: float = 1e-6  # absolute average-cost stop (normalised units^2)
+    relative_tolerance: float = 1e-4
+    switch_tolerance: float = 0.1
+    max_switch: int = 2
+    iter_min: int = 2
+    max_opti_iter: int = 2  # LM iterations per least-squares call
+    max_iter: int = 15  # outer rounds per region
+    active_multiplier: float = 3.0  # active band |d| < multiplier * T
+    conn_ratio: float = 0.6  # marching levels ratio^k * nanmin(sdf), k = 0..8
+    workers: int = 0  # 0 = os.cpu_count(); 1 = no threads
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, name: str) -> None:
+            if not ok:
+                raise InvalidInput(f"MPParams.{name} is out of range: {getattr(self, name)!r}")
+
+        def is_int(v: object) -> bool:
+            return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+        def finite(v: object) -> bool:
+            return isinstance(v, int | float | np.floating | np.integer) and math.isfinite(float(v))  # type: ignore[arg-type]
+
+        need(finite(self.truncation_ratio) and self.truncation_ratio > 0, "truncation_ratio")
+        need(self.padding_voxels is None or (is_int(self.padding_voxels) and self.padding_voxels >= 0),
+             "padding_voxels")
+        need(self.min_area is None or (is_int(self.min_area) and self.min_area >= 1), "min_area")
+        need(is_int(self.max_division) and self.max_division >= 1, "max_division")
+        need(finite(self.scale_init_ratio) and self.scale_init_ratio > 0, "scale_init_ratio")
+        need(finite(self.nan_range_ratio) and self.nan_range_ratio >= 0, "nan_range_ratio")
+        need(finite(self.w) and 0 <= self.w < 1, "w")
+        for name in ("tolerance", "relative_tolerance", "switch_tolerance", "active_multiplier"):
+            need(finite(getattr(self, name)) and getattr(self, name) > 0, name)
+        for name in ("max_switch", "iter_min"):
+            need(is_int(getattr(self, name)) and getattr(self, name) >= 0, name)
+        for name in ("max_opti_iter", "max_iter"):
+            need(is_int(getattr(self, name)) and getattr(self, name) >= 1, name)
+        need(finite(self.conn_ratio) and 0 < self.conn_ratio < 1, "conn_ratio")
+        need(is_int(self.workers) and self.workers >= 0, "workers")
+
+
+def eul2rotm(euler_zyx: ArrayLike) -> FloatArray:
+    """(3, 3) rotation ``Rz(z) Ry(y) Rx(x)`` of MP's angles (z, y, x) [rad] (intrinsic ZYX)."""
+    e = np.asanyarray(euler_zyx, dtype=np.float64)
+    if e.shape != (3,):
+        raise InvalidInput(f"euler angles must have shape (3,), got {e.shape}")
+    return Rotation.from_euler("ZYX", e).as_matrix()
+
+
+def rotm2eul(rotation: ArrayLike) -> FloatArray:
+    """(3,) intrinsic ZYX angles (z, y, x) [rad] of a rotation matrix: the inverse of
+    :func:`eul2rotm` (the reference used extrinsic 'zyx' here, which is not)."""
+    r = np.asanyarray(rotation, dtype=np.float64)
+    if r.shape != (3, 3):
+        raise InvalidInput(f"rotation must have shape (3, 3), got {r.shape}")
+    return Rotation.from_matrix(r).as_euler("ZYX")
+
+
+@dataclass(frozen=True)
+class _Region:
+    """A marching region: its voxels (flat indices), padded box [lo, hi], start point (3,)."""
+
+    voxels: IntArray
+    bbox_lo: IntArray
+    bbox_hi: IntArray
+    start: FloatArray
+
+
+@dataclass(frozen=True)
+class _Normaliser:
+    """Grid frame <-> normalised frame: p_n = (p - centre) / half_side."""
+
+    centre: FloatArray
+    half_side: float
+
+
+def _settings(sdf: SDFGrid, params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings:
+    pad = params.padding_voxels
+    if pad is None:
+        pad = math.ceil(12.0 * params.truncation_ratio - 1e-9)
+    return FitSettings(
+        truncation=trunc_n,
+        w=params.w,
+        tolerance=params.tolerance,
+        relative_tolerance=params.relative_tolerance,
+        switch_tolerance=params.switch_tolerance,
+        max_switch=params.max_switch,
+        iter_min=params.iter_min,
+        max_opti_iter=params.max_opti_iter,
+        max_iter=params.max_iter,
+        active_multiplier=params.active_multiplier,
+        nan_range=params.nan_range_ratio * spacing_n,
+        scale_init_ratio=params.scale_init_ratio,
+        scale_max=1.0,
+        eps_min=tol.min_epsilon,
+        padding=int(pad),
+    )
+
+
+def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid) -> list[_Region]:
+    """26-connected components of ``values <= level`` with at least ``min_area`` voxels."""
+    mask = values <= level
+    labels, n = ndimage.label(mask, structure=_STRUCTURE_26)
+    if n == 0:
+        return []
+    areas = np.bincount(labels.ravel(), minlength=n + 1)
+    shape = np.asarray(values.shape)
+    out: list[_Region] = []
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None or areas[k] < min_area:
+            continue
+        offset = np.array([s.start for s in sl], dtype=np.intp)
+        idx = np.argwhere(labels[sl] == k) + offset  # (m, 3), C order
+        lo = idx.min(axis=0)
+        hi = idx.max(axis=0)
+        # Start at the centroid voxel if it is in the region, else at the nearest region voxel.
+        centre = np.floor(idx.mean(axis=0)).astype(np.intp)
+        d2 = np.sum((idx - centre) ** 2, axis=1)
+        start_idx = idx[int(np.argmin(d2))]
+        start = np.array([grid.axes[d][start_idx[d]] for d in range(3)])
+        out.append(_Region(
+            voxels=np.ravel_multi_index(idx.T, values.shape),
+            bbox_lo=np.maximum(lo - pad, 0),
+            bbox_hi=np.minimum(hi + pad, shape - 1),
+            start=start,
+        ))
+    return out
+
+
+def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> FitResult:
+    """Fit, and while the size check fails, extend the box by the padding and refit."""
+    lo = region.bbox_lo.copy()
+    hi = region.bbox_hi.copy()
+    top = np.asarray(grid.shape, dtype=np.intp) - 1
+    while True:
+        extent = (hi - lo).astype(np.float64) * grid.spacing
+        x_init = SQState(np.array([1.0, 1.0]), cfg.scale_init_ratio * extent, np.eye(3), region.start.copy())
+        res = fit_superquadric_tsdf(grid, x_init, lo, hi, cfg)
+        if res.valid.all():
+            return res
+        grow_lo = ~res.valid[:3]
+        grow_hi = ~res.valid[3:]
+        if np.any(lo[grow_lo] == 0) or np.any(hi[grow_hi] == top[grow_hi]) or cfg.padding == 0:
+            return res  # the box already touches the grid border where it would grow
+        lo = np.where(grow_lo, np.maximum(lo - cfg.padding, 0), lo)
+        hi = np.where(grow_hi, np.minimum(hi + cfg.padding, top), hi)
+
+
+def _accepted(res: FitResult, min_area: int) -> bool:
+    total = res.n_in + res.n_out
+    if total == 0:
+        return False
+    return not (res.n_out / total > _REJECT_OUT_FRACTION or res.n_in < min_area or res.n_in_strict <= 1)
+
+
+def marching_primitives(
+    sdf: SDFGrid,
+    params: MPParams = MPParams(),  # noqa: B008 - frozen dataclass, safe as a default
+    progress: Callable[[float, str], None] | None = None,
+) -> list[Superquadric]:
+    """Decompose a truncated SDF into superquadrics.
+
+    Parameters
+    ----------
+    sdf : SDFGrid
+        Signed distances [m] on a regular grid, negative inside. Values are clipped to
+        ``+-truncation_ratio * spacing`` as in the reference.
+    params : MPParams
+        Algorithm settings.
+    progress : callable (fraction in [0, 1], message), optional
+        Called after every marching pass.
+
+    Returns
+    -------
+    list of Superquadric
+        In the object (grid) frame, metres, in the order they were accepted.
+    """
+    if not isinstance(params, MPParams):
+        raise InvalidInput(f"params must be MPParams, got {type(params).__name__}")
+    values_m = np.asarray(sdf.values, dtype=np.float64)
+    if np.all(np.isnan(values_m)):
+        raise InvalidInput("SDF has no finite value")
+    shape = np.asarray(values_m.shape)
+    half_side = 0.5 * sdf.spacing * float(shape.max() - 1)
+    norm = _Normaliser(sdf.origin + 0.5 * sdf.spacing * (shape - 1), half_side)
+    spacing_n = sdf.spacing / half_side
+    trunc_n = params.truncation_ratio * spacing_n
+    values = np.clip(values_m / half_side, -trunc_n, trunc_n)
+    axes = tuple((sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - norm.centre[d]) / half_side
+                 for d in range(3))
+    cfg = _settings(sdf, params, trunc_n, spacing_n)
+    min_area = params.min_area if params.min_area is not None else math.ceil(int(shape.max()) / 20)
+    workers = params.workers or (os.cpu_count() or 1)
+    ratios = params.conn_ratio ** np.arange(_N_LEVELS)
+
+    states: list[SQState] = []
+    initial_inside = max(int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n)), 1)
+    level_idx = 0
+    n_division = 0
+    pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+    try:
+        while n_division < params.max_division:
+            vmin = float(np.nanmin(values)) if not np.all(np.isnan(values)) else 0.0
+            level = ratios[level_idx] * vmin
+            if level > -_STOP_LEVEL * trunc_n:
+                break
+            grid = Grid(values, axes, spacing_n)  # type: ignore[arg-type]
+            regions = _regions(values, level, min_area, cfg.padding, grid)
+            if not regions:
+                level_idx += 1
+                if level_idx >= _N_LEVELS:
+                    break
+                continue
+            level_idx = 0
+            # Fit against the pass-start SDF (read-only), then carve in label order.
+            if pool is not None and len(regions) > 1:
+                results = list(pool.map(lambda r: _fit_region(grid, r, cfg), regions))
+            else:
+                results = [_fit_region(grid, r, cfg) for r in regions]
+            flat = values.reshape(-1)  # the fits are done: carve in place
+            n_acc = 0
+            for region, res in zip(regions, results, strict=True):
+                if _accepted(res, min_area):
+                    flat[res.carve] = np.nan
+                    states.append(res.state)
+                    n_acc += 1
+                else:
+                    flat[region.voxels] = np.nan
+            n_division += 1
+            if progress is not None:
+                left = int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n))
+                progress(min(1.0, 1.0 - left / initial_inside),
+                         f"pass {n_division}: {len(regions)} regions, {n_acc} accepted, {len(states)} SQs")
+            log.debug("MP pass %d: %d regions, %d accepted", n_division, len(regions), n_acc)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
+    if progress is not None:
+        progress(1.0, f"{len(states)} superquadrics")
+    return [_to_superquadric(s, norm) for s in states]
+
+
+def _to_superquadric(state: SQState, norm: _Normaliser) -> Superquadric:
+    """Normalised state -> object-frame Superquadric [m] via its MP row (intrinsic ZYX)."""
+    row = np.concatenate([
+        state.eps,
+        state.scale * norm.half_side,
+        rotm2eul(state.rot),
+        state.t * norm.half_side + norm.centre,
+    ])
+    return Superquadric.from_mp_row(row)

@@ -1,0 +1,155 @@
+"""Signed distance fields of shapes with known answers (sphere, boxes, soups, holes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.sdf import compute_sdf
+from sqgrasp.core.shapes import box_mesh
+
+R = 0.3  # sphere radius [m]
+
+
+@pytest.fixture(scope="module")
+def sphere() -> trimesh.Trimesh:
+    # 20480 faces: the chord error (~R * 1.2e-4 = 0.036 mm) is < 0.003 voxel at 48^3.
+    return trimesh.creation.icosphere(subdivisions=5, radius=R)
+
+
+@pytest.fixture(scope="module")
+def sphere_sdf(sphere: trimesh.Trimesh):
+    return compute_sdf(sphere, resolution=48)
+
+
+def _box_sdf(p: np.ndarray, half: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Analytic SDF of an axis-aligned box [m]."""
+    q = np.abs(p - centre) - half
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    return outside + inside
+
+
+def test_grid_is_fitted_and_coordinates_are_the_samples(sphere: trimesh.Trimesh, sphere_sdf) -> None:
+    g = sphere_sdf
+    assert g.shape == (48, 48, 48)
+    side = float(np.max(sphere.extents)) * 1.25
+    np.testing.assert_allclose(g.spacing, side / 47, rtol=1e-12)
+    np.testing.assert_allclose(g.origin + 0.5 * side, sphere.bounds.mean(axis=0), atol=1e-12)
+    np.testing.assert_allclose(g.upper(), g.origin + side, atol=1e-12)
+    i, j, k = 5, 17, 40
+    np.testing.assert_array_equal(g.points().reshape(48, 48, 48, 3)[i, j, k], g.origin + g.spacing * np.array([i, j, k]))
+    np.testing.assert_allclose(g.truncation, 3.0 * g.spacing, rtol=1e-12)
+
+
+def test_sphere_matches_analytic_in_band_and_is_clipped_outside(sphere_sdf) -> None:
+    g = sphere_sdf
+    p, v = g.points(), g.values.ravel()
+    analytic = np.linalg.norm(p, axis=1) - R
+    band = np.abs(analytic) <= g.truncation - 0.01 * g.spacing
+    err_vox = np.abs(v[band] - analytic[band]) / g.spacing
+    assert band.sum() > 10_000
+    assert err_vox.max() <= 0.01  # chord error of the mesh + rounding, in voxels
+    assert np.all(np.abs(v) <= g.truncation + 1e-15)
+    far = np.abs(analytic) > g.truncation + 0.01 * g.spacing
+    np.testing.assert_array_equal(np.abs(v[far]), g.truncation)
+    # Signs right everywhere (no grid point is within the chord error of the surface here).
+    assert np.all(np.sign(v) == np.sign(analytic))
+
+
+def test_band_values_are_exact_point_triangle_distances(sphere: trimesh.Trimesh, sphere_sdf) -> None:
+    # Brute force over every face with trimesh's own closest-point-on-triangle routine
+    # (trimesh.proximity.closest_point is not used: its candidate search can miss the
+    # nearest face by ~1e-7 m).
+    g = sphere_sdf
+    p, v = g.points(), g.values.ravel()
+    idx = np.flatnonzero(np.abs(v) < g.truncation)
+    pick = idx[np.random.default_rng(0).choice(len(idx), 40, replace=False)]
+    tri = sphere.triangles
+    for i in pick:
+        foot = trimesh.triangles.closest_point(tri, np.repeat(p[i][None], len(tri), axis=0))
+        d = np.min(np.linalg.norm(foot - p[i], axis=1))
+        assert abs(abs(v[i]) - d) <= 1e-12, (i, v[i], d)
+
+
+def test_box_matches_analytic_sdf() -> None:
+    half, centre = np.array([0.2, 0.1, 0.05]), np.array([0.01, -0.02, 0.03])
+    mesh = box_mesh(2 * half, trimesh.transformations.translation_matrix(centre))
+    g = compute_sdf(mesh, resolution=40)
+    analytic = np.clip(_box_sdf(g.points(), half, centre), -g.truncation, g.truncation)
+    np.testing.assert_allclose(g.values.ravel(), analytic, atol=1e-9)
+    assert np.count_nonzero(g.values < 0) > 100  # the box is 5+ voxels thick: it has an inside
+
+
+def test_sphere_with_a_hole_keeps_its_inside(sphere: trimesh.Trimesh) -> None:
+    # Remove a cap of faces: a hole about 0.7 voxel across at 48^3 (spacing 15.96 mm).
+    n_vox = 48
+    spacing = 2 * R * 1.25 / (n_vox - 1)
+    c = sphere.triangles_center
+    keep = np.linalg.norm(c - np.array([0.0, 0.0, R]), axis=1) > 0.35 * spacing
+    holed = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
+    assert not holed.is_watertight and keep.sum() < len(sphere.faces)
+    g = compute_sdf(holed, resolution=n_vox)
+    analytic = np.linalg.norm(g.points(), axis=1) - R
+    wrong = np.sign(g.values.ravel()) != np.sign(analytic)
+    assert wrong.mean() < 1e-4
+    assert np.count_nonzero(g.values < 0) > 0.9 * np.count_nonzero(analytic < 0)
+
+
+def test_soup_of_intersecting_boxes_with_flipped_winding() -> None:
+    half_a, ca = np.array([0.2, 0.08, 0.08]), np.array([0.0, 0.0, 0.0])
+    half_b, cb = np.array([0.06, 0.06, 0.25]), np.array([0.1, 0.02, 0.1])
+    a = box_mesh(2 * half_a, trimesh.transformations.translation_matrix(ca))
+    b = box_mesh(2 * half_b, trimesh.transformations.translation_matrix(cb))
+    b.invert()  # inconsistent winding between the parts
+    soup = trimesh.util.concatenate([a, b])
+    assert not soup.is_watertight or not soup.is_winding_consistent or soup.body_count == 2
+    g = compute_sdf(soup, resolution=48)
+    p, v = g.points(), g.values.ravel()
+    union = np.minimum(_box_sdf(p, half_a, ca), _box_sdf(p, half_b, cb))
+    decided = np.abs(union) > 1e-9
+    assert np.mean(np.sign(v[decided]) != np.sign(union[decided])) < 1e-4
+    # Outside the union the nearest soup point is on the union's boundary: exact values.
+    out = union > 0
+    np.testing.assert_allclose(v[out], np.minimum(union[out], g.truncation), atol=1e-9)
+
+
+def test_open_sheet_is_outside_from_both_sides() -> None:
+    sheet = trimesh.Trimesh(vertices=[[-0.2, -0.2, 0.0], [0.2, -0.2, 0.0], [0.2, 0.2, 0.0], [-0.2, 0.2, 0.0]],
+                            faces=[[0, 1, 2], [0, 2, 3]], process=False)
+    g = compute_sdf(sheet, resolution=24)
+    assert np.all(g.values >= 0)
+    p = g.points()
+    near = np.abs(g.values.ravel()) < g.truncation
+    inside_xy = np.all(np.abs(p[:, :2]) <= 0.2, axis=1)
+    np.testing.assert_allclose(g.values.ravel()[near & inside_xy], np.abs(p[near & inside_xy, 2]), atol=1e-12)
+
+
+def test_deterministic(sphere: trimesh.Trimesh) -> None:
+    a = compute_sdf(sphere, resolution=32)
+    b = compute_sdf(sphere, resolution=32)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.origin, b.origin)
+
+
+@pytest.mark.parametrize("res", [7, 513, 0, -5, 10.5, True])
+def test_bad_resolution(sphere: trimesh.Trimesh, res) -> None:
+    with pytest.raises(InvalidInput, match="resolution"):
+        compute_sdf(sphere, resolution=res)
+
+
+def test_empty_and_degenerate_meshes() -> None:
+    with pytest.raises(InvalidInput, match="empty"):
+        compute_sdf(trimesh.Trimesh())
+    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False)
+    with pytest.raises(InvalidInput, match="zero area"):
+        compute_sdf(flat)
+
+
+def test_bad_band_and_padding(sphere: trimesh.Trimesh) -> None:
+    with pytest.raises(InvalidInput, match="band_voxels"):
+        compute_sdf(sphere, band_voxels=0.5)
+    with pytest.raises(InvalidInput, match="padding"):
+        compute_sdf(sphere, padding=float("nan"))
