@@ -1,0 +1,507 @@
+"""The domain service layer both gRPC and REST call: artifacts in, artifacts out.
+
+Every product is an artifact keyed by its inputs' ids, its parameters and
+``ALGORITHM_VERSIONS``: mesh -> sdf -> superquadrics -> grasp set. The Engine looks an
+artifact up before computing it and stores what it computes, so the same request never
+computes twice, in this process or in any other process on the same store. Long work can
+run as a job (``as_job=True``); the job runs this same code through ``execute``.
+
+The geometry core is called only through ``sqgrasp.core.pipeline``. Errors are the core's
+typed errors (InvalidInput, NotFound, FailedPrecondition, ResourceExhausted).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.errors import FailedPrecondition, InvalidInput, NotFound
+from .core.gripper import SPOT, GripperSpec, gripper_from_dict
+from .core.mesh_io import load_mesh_bytes, mesh_stats
+from .jobs.base import InProcessJobQueue, JobQueue
+from .jobs.records import JobRecord, Progress
+from .records import (
+    BuildOptions,
+    GraspPlanRecord,
+    ImageInput,
+    MeshRecord,
+    NearestResult,
+    SQSetRecord,
+)
+from .settings import Settings
+from .store import codecs, keys
+from .store.base import ArtifactRef, ArtifactStore, CorruptArtifact
+from .store.factory import open_store
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RESOLUTION = 100
+MAX_K = 1000
+IMAGES_VERSION = "1"
+MODEL_VERSION = "1"
+# A pose whose rotation part is further than this from orthonormal is not a rigid transform.
+ROTATION_TOLERANCE = 1e-4
+
+__all__ = [
+    "BuildOptions", "Engine", "GraspPlanRecord", "ImageInput", "JobRecord", "MeshRecord",
+    "NearestResult", "SQSetRecord", "create_engine",
+]
+
+
+def _scaled(progress: Progress | None, lo: float, hi: float) -> Progress | None:
+    """A progress callback that maps a step's 0..1 onto [lo, hi] of the whole job."""
+    if progress is None:
+        return None
+    return lambda f, m: progress(lo + (hi - lo) * float(f), m)
+
+
+class _KeyLocks:
+    """One lock per artifact id being computed, so concurrent requests in this process wait
+    for the first instead of computing the same artifact twice. Locks are always taken in
+    the order grasps -> superquadrics -> sdf, so they cannot deadlock."""
+
+    def __init__(self) -> None:
+        self._guard = threading.Lock()
+        self._locks: dict[str, tuple[threading.Lock, int]] = {}
+
+    @contextmanager
+    def hold(self, key: str) -> Iterator[None]:
+        with self._guard:
+            lock, n = self._locks.get(key, (threading.Lock(), 0))
+            self._locks[key] = (lock, n + 1)
+        try:
+            with lock:
+                yield
+        finally:
+            with self._guard:
+                lock, n = self._locks[key]
+                if n == 1:
+                    del self._locks[key]
+                else:
+                    self._locks[key] = (lock, n - 1)
+
+
+class _LRU:
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._d: OrderedDict[str, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: str) -> Any | None:
+        with self._lock:
+            v = self._d.get(key)
+            if v is not None:
+                self._d.move_to_end(key)
+            return v
+
+    def put(self, key: str, value: Any) -> None:
+        with self._lock:
+            self._d[key] = value
+            self._d.move_to_end(key)
+            while len(self._d) > self.size:
+                self._d.popitem(last=False)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+
+def _check_pose(t: NDArray[np.float64] | Any, name: str) -> NDArray[np.float64]:
+    m = np.asarray(t, dtype=np.float64)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        raise InvalidInput(f"{name} must be a finite (4, 4) transform, got shape {m.shape}")
+    r = m[:3, :3]
+    err = float(np.abs(r.T @ r - np.eye(3)).max())
+    if err > ROTATION_TOLERANCE or np.linalg.det(r) < 0 or not np.allclose(m[3], (0, 0, 0, 1)):
+        raise InvalidInput(f"{name} is not a rigid transform (rotation error {err:.2g}, last row {m[3].tolist()})")
+    return m
+
+
+class Engine:
+    """See the module docstring. ``pipeline`` defaults to ``sqgrasp.core.pipeline``."""
+
+    def __init__(self, store: ArtifactStore, jobs: JobQueue, settings: Settings,
+                 pipeline: ModuleType | Any | None = None) -> None:
+        self.store = store
+        self.jobs = jobs
+        self.settings = settings
+        self._pipeline = pipeline
+        self._locks = _KeyLocks()
+        self._indexes = _LRU(settings.nearest_cache_size)
+        self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
+        jobs.bind(self.execute)
+
+    @property
+    def pipeline(self) -> Any:
+        if self._pipeline is None:
+            from .core import pipeline
+
+            self._pipeline = pipeline
+        return self._pipeline
+
+    def ready(self) -> bool:
+        """True when the store (and the job broker, if any) answers."""
+        return self.store.ping() and self.jobs.ping()
+
+    def close(self) -> None:
+        self.jobs.close()
+
+    # --- keys ------------------------------------------------------------------------
+    def _version(self, step: str) -> str:
+        return f"{step}-{self.pipeline.ALGORITHM_VERSIONS[step]}"
+
+    def _decompose_params(self, resolution: int) -> Any:
+        if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
+            raise InvalidInput(f"resolution must be an integer, got {resolution!r}")
+        return self.pipeline.DecomposeParams(resolution=int(resolution))
+
+    def sdf_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
+        self._decompose_params(resolution)
+        return keys.artifact_id("sdf", [mesh_id], {"resolution": int(resolution)}, self._version("sdf"))
+
+    def superquadrics_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
+        params = self._decompose_params(resolution)
+        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)], {"mp": params.mp},
+                                self._version("mp"))
+
+    def grasp_set_id(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> str:
+        memo = (mesh_id, gripper, int(resolution))
+        gid = self._grasp_ids.get(memo)
+        if gid is None:
+            inputs = [mesh_id, self.sdf_id(mesh_id, resolution), self.superquadrics_id(mesh_id, resolution)]
+            params = {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()}
+            gid = keys.artifact_id("grasps", inputs, params, self._version("grasps"))
+            if len(self._grasp_ids) > 4096:  # bounded memo; recomputing an id is cheap
+                self._grasp_ids.clear()
+            self._grasp_ids[memo] = gid
+        return gid
+
+    # --- meshes ----------------------------------------------------------------------
+    def upload_mesh(self, data: bytes, file_type: str, scale: float = 1.0) -> MeshRecord:
+        """Parse, scale to metres, store under the id of the normalised content.
+
+        Bad bytes raise InvalidInput (ResourceExhausted if too large) and store nothing.
+        """
+        t0 = time.perf_counter()
+        mesh = load_mesh_bytes(data, file_type, scale)
+        params = {"file_type": str(file_type).lower(), "scale": float(scale), "file_bytes": len(data)}
+        return self._store_mesh(mesh, params, time.perf_counter() - t0)
+
+    def _store_mesh(self, mesh: Any, params: dict[str, Any], seconds: float = 0.0) -> MeshRecord:
+        mid = keys.mesh_id(mesh.vertices, mesh.faces)
+        try:
+            self.store.get(mid)  # verifies the hash; a corrupt copy is dropped and rewritten
+            return self.get_mesh(mid)
+        except NotFound:
+            pass
+        stats = mesh_stats(mesh).to_dict()
+        ref = self.store.put_if_absent(mid, codecs.encode_mesh(mesh), {
+            "inputs": [], "params": params, "versions": {"mesh_key": keys.MESH_KEY_VERSION},
+            "seconds": seconds, "stats": stats,
+        })
+        log.info("stored mesh %s (%d faces, %d bytes)", mid, stats["faces"], ref.size_bytes)
+        return MeshRecord(mid, stats, ref)
+
+    def _check_mesh_id(self, mesh_id: str) -> None:
+        kind, _ = keys.parse_id(mesh_id)
+        if kind != "mesh":
+            raise InvalidInput(f"not a mesh id (kind {kind!r}): {mesh_id!r}")
+
+    def get_mesh(self, mesh_id: str) -> MeshRecord:
+        self._check_mesh_id(mesh_id)
+        try:
+            meta = self.store.metadata(mesh_id)
+        except NotFound:
+            raise NotFound(f"mesh {mesh_id} not found; upload it first") from None
+        return MeshRecord(mesh_id, dict(meta.get("stats", {})), ArtifactRef(mesh_id, "mesh", int(meta["size"])))
+
+    def _load_mesh(self, mesh_id: str) -> Any:
+        self._check_mesh_id(mesh_id)
+        try:
+            return codecs.decode_mesh(self.store.get(mesh_id))
+        except CorruptArtifact:
+            raise NotFound(f"mesh {mesh_id} was corrupt in the store and has been removed; upload it again") from None
+        except NotFound:
+            raise NotFound(f"mesh {mesh_id} not found; upload it first") from None
+
+    def _require_mesh(self, mesh_id: str) -> None:
+        self._check_mesh_id(mesh_id)
+        if not self.store.exists(mesh_id):
+            raise NotFound(f"mesh {mesh_id} not found; upload it first")
+
+    def _cached(self, artifact_id: str, decode: Any) -> tuple[Any, dict[str, Any]] | None:
+        """(decoded value, metadata) of a stored artifact, or None if absent or corrupt."""
+        try:
+            payload = self.store.get(artifact_id)
+            return decode(payload), self.store.metadata(artifact_id)
+        except CorruptArtifact as err:
+            log.warning("%s", err)
+            return None
+        except NotFound:
+            return None
+
+    # --- superquadrics ---------------------------------------------------------------
+    def decompose(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION,
+                  as_job: bool = False) -> SQSetRecord | JobRecord:
+        """The mesh's superquadrics: stored, computed now, or (as_job) a job computing them."""
+        sq_id = self.superquadrics_id(mesh_id, resolution)
+        rec = self._sq_record(mesh_id, sq_id)
+        if rec is not None:
+            return rec
+        self._require_mesh(mesh_id)
+        if as_job:
+            return self.jobs.submit("decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)})
+        return self._compute_superquadrics(mesh_id, int(resolution))
+
+    def get_superquadrics(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> SQSetRecord:
+        """NotFound unless they were computed already."""
+        rec = self._sq_record(mesh_id, self.superquadrics_id(mesh_id, resolution))
+        if rec is None:
+            self._require_mesh(mesh_id)
+            raise NotFound(f"superquadrics of mesh {mesh_id} at resolution {resolution} not computed yet")
+        return rec
+
+    def _sq_record(self, mesh_id: str, sq_id: str) -> SQSetRecord | None:
+        found = self._cached(sq_id, codecs.decode_superquadrics)
+        if found is None:
+            return None
+        sqs, meta = found
+        return SQSetRecord(mesh_id, sqs, float(meta.get("seconds", 0.0)), float(meta.get("iou", 0.0)),
+                           ArtifactRef(sq_id, "superquadrics", int(meta["size"])))
+
+    def _sdf(self, mesh_id: str, mesh: Any, resolution: int) -> tuple[Any, float]:
+        """(SDFGrid, seconds it took when computed), stored or computed now."""
+        sdf_id = self.sdf_id(mesh_id, resolution)
+        with self._locks.hold(sdf_id):
+            found = self._cached(sdf_id, codecs.decode_sdf)
+            if found is not None:
+                return found[0], 0.0
+            t0 = time.perf_counter()
+            sdf = self.pipeline.build_sdf(mesh, self._decompose_params(resolution))
+            dt = time.perf_counter() - t0
+            self.store.put_if_absent(sdf_id, codecs.encode_sdf(sdf), {
+                "inputs": [mesh_id], "params": {"resolution": resolution},
+                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": dt, "shape": list(sdf.shape),
+            })
+            return sdf, dt
+
+    def _compute_superquadrics(self, mesh_id: str, resolution: int,
+                               progress: Progress | None = None) -> SQSetRecord:
+        sq_id = self.superquadrics_id(mesh_id, resolution)
+        with self._locks.hold(sq_id):
+            rec = self._sq_record(mesh_id, sq_id)
+            if rec is not None:
+                return rec
+            params = self._decompose_params(resolution)
+            mesh = self._load_mesh(mesh_id)
+            if progress:
+                progress(0.0, "computing signed distance field")
+            sdf, sdf_seconds = self._sdf(mesh_id, mesh, resolution)
+            t0 = time.perf_counter()
+            sqs = self.pipeline.decompose_sdf(sdf, params, progress=_scaled(progress, 0.1, 0.95))
+            mp_seconds = time.perf_counter() - t0
+            iou = self._iou(sqs, sdf)
+            seconds = sdf_seconds + mp_seconds
+            ref = self.store.put_if_absent(sq_id, codecs.encode_superquadrics(sqs), {
+                "inputs": [self.sdf_id(mesh_id, resolution)], "params": {"mp": params.mp, "resolution": resolution},
+                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": seconds,
+                "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds}, "iou": iou, "count": len(sqs),
+                "mesh_id": mesh_id,
+            })
+            if progress:
+                progress(1.0, f"{len(sqs)} superquadrics")
+            log.info("decomposed %s into %d SQs (IoU %.3f) in %.2f s", mesh_id, len(sqs), iou, seconds)
+            return SQSetRecord(mesh_id, sqs, seconds, iou, ref)
+
+    def _iou(self, sqs: list[Any], sdf: Any) -> float:
+        # The pipeline reports IoU only from its all-in-one decompose(), which would rebuild a
+        # stored SDF; so the Engine runs the steps itself and calls the same metric.
+        return float(self.pipeline.volume_iou(sqs, sdf))
+
+    # --- grasps ----------------------------------------------------------------------
+    def plan_grasps(self, mesh_id: str, gripper: GripperSpec = SPOT, as_job: bool = False,
+                    resolution: int = DEFAULT_RESOLUTION) -> GraspPlanRecord | JobRecord:
+        """The validated grasp set of the mesh for ``gripper``: stored, computed now, or a job."""
+        if not isinstance(gripper, GripperSpec):
+            raise InvalidInput(f"gripper must be a GripperSpec, got {type(gripper).__name__}")
+        gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
+        rec = self._plan_record(mesh_id, gs_id)
+        if rec is not None:
+            return rec
+        self._require_mesh(mesh_id)
+        if as_job:
+            return self.jobs.submit("plan", gs_id, {"mesh_id": mesh_id, "gripper": gripper.to_dict(),
+                                                    "resolution": int(resolution)})
+        return self._compute_plan(mesh_id, gripper, int(resolution))
+
+    def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
+        found = self._cached(gs_id, codecs.decode_grasp_set)
+        if found is None:
+            return None
+        gs, meta = found
+        counts = gs.reason_counts()
+        return GraspPlanRecord(
+            object_id=mesh_id, grasp_set_id=gs_id, candidates=len(gs), valid=gs.n_valid,
+            rejected={k: v for k, v in counts.items() if k != "ok"},
+            superquadrics=int(meta.get("superquadrics", 0)), seconds=float(meta.get("seconds", 0.0)),
+            artifact=ArtifactRef(gs_id, "grasps", int(meta["size"])), grasp_set=gs,
+        )
+
+    def _compute_plan(self, mesh_id: str, gripper: GripperSpec, resolution: int,
+                      progress: Progress | None = None) -> GraspPlanRecord:
+        gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
+        with self._locks.hold(gs_id):
+            rec = self._plan_record(mesh_id, gs_id)
+            if rec is not None:
+                return rec
+            sq_rec = self._compute_superquadrics(mesh_id, resolution, _scaled(progress, 0.0, 0.5))
+            mesh = self._load_mesh(mesh_id)
+            sdf, _ = self._sdf(mesh_id, mesh, resolution)
+            t0 = time.perf_counter()
+            gs = self.pipeline.plan_grasps(mesh, sdf, sq_rec.superquadrics, gripper, self.pipeline.PlanParams(),
+                                           progress=_scaled(progress, 0.5, 1.0))
+            dt = time.perf_counter() - t0
+            self.store.put_if_absent(gs_id, codecs.encode_grasp_set(gs), {
+                "inputs": [mesh_id, self.sdf_id(mesh_id, resolution), sq_rec.artifact.id],
+                "params": {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()},
+                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": dt,
+                "superquadrics": len(sq_rec.superquadrics), "valid": gs.n_valid, "candidates": len(gs),
+                "mesh_id": mesh_id,
+            })
+            log.info("planned %d grasps (%d valid) on %s in %.2f s", len(gs), gs.n_valid, mesh_id, dt)
+            rec = self._plan_record(mesh_id, gs_id)
+            if rec is None:
+                raise RuntimeError(f"grasp set {gs_id} vanished right after it was stored")
+            return rec
+
+    def nearest_grasps(self, mesh_id: str, object_from_gripper: NDArray[np.float64], k: int = 5,
+                       gripper: GripperSpec = SPOT, rotation_weight: float | None = None) -> NearestResult:
+        """The k nearest valid grasps to a gripper pose in the object frame.
+
+        The query index of each grasp set is cached in memory (LRU); the first query on an
+        object plans its grasps if no stored set exists.
+        """
+        t0 = time.perf_counter()
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_K:
+            raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}")
+        if rotation_weight is not None and not (np.isfinite(rotation_weight) and rotation_weight >= 0):
+            raise InvalidInput(f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}")
+        pose = _check_pose(object_from_gripper, "object_from_gripper")
+        index = self._query_index(mesh_id, gripper)
+        found = index.query(pose, int(k), rotation_weight)
+        grasps = list(getattr(found, "grasps", found))
+        tried = getattr(found, "superquadrics_tried", None)
+        if tried is None:
+            tried = list(dict.fromkeys(int(g.superquadric_index) for g in grasps))
+        return NearestResult(grasps, [int(i) for i in tried], time.perf_counter() - t0)
+
+    def _query_index(self, mesh_id: str, gripper: GripperSpec) -> Any:
+        gs_id = self.grasp_set_id(mesh_id, gripper, DEFAULT_RESOLUTION)
+        index = self._indexes.get(gs_id)
+        if index is not None:
+            return index
+        with self._locks.hold(f"index:{gs_id}"):
+            index = self._indexes.get(gs_id)
+            if index is None:
+                plan = self.plan_grasps(mesh_id, gripper)
+                assert isinstance(plan, GraspPlanRecord)
+                sqs = self.get_superquadrics(mesh_id, DEFAULT_RESOLUTION).superquadrics
+                index = self.pipeline.make_query_index(plan.grasp_set, sqs)
+                self._indexes.put(gs_id, index)
+        return index
+
+    # --- model building --------------------------------------------------------------
+    def build_model(self, images: list[ImageInput], options: BuildOptions | None = None) -> JobRecord:
+        """Store the images as an artifact and submit the model-building job on them."""
+        options = options or BuildOptions()
+        if not images:
+            raise InvalidInput("build_model needs at least one image")
+        for i, im in enumerate(images):
+            if not im.data:
+                raise InvalidInput(f"image {i} ({im.name!r}) is empty")
+            if im.world_from_camera is not None:
+                _check_pose(im.world_from_camera, f"image {i} world_from_camera")
+        if not (np.isfinite(options.metres_per_unit) and options.metres_per_unit > 0):
+            raise InvalidInput(f"metres_per_unit must be > 0, got {options.metres_per_unit!r}")
+        names = [im.name for im in images]
+        poses = [None if im.world_from_camera is None else np.asarray(im.world_from_camera, dtype=np.float64)
+                 for im in images]
+        digests = [f"blob:sha256:{hashlib.sha256(im.data).hexdigest()}" for im in images]
+        images_id = keys.artifact_id("images", digests, {"names": names, "poses": poses}, IMAGES_VERSION)
+        if not self.store.exists(images_id):
+            self.store.put_if_absent(images_id, codecs.encode_images(names, [im.data for im in images], poses), {
+                "inputs": digests, "params": {"names": names}, "versions": {"images": IMAGES_VERSION},
+                "count": len(images),
+            })
+        opts = asdict(options)
+        model_id = keys.artifact_id("model", [images_id], opts, MODEL_VERSION)
+        return self.jobs.submit("build_model", model_id, {"images_id": images_id, "options": opts,
+                                                          "model_id": model_id})
+
+    def _run_build_model(self, images_id: str, options: dict[str, Any], model_id: str,
+                         progress: Progress | None) -> ArtifactRef:
+        found = self._cached(model_id, lambda b: json.loads(b.decode()))
+        if found is not None:
+            return self.store.ref(found[0]["mesh_id"])
+        builder = getattr(self.pipeline, "build_model", None)
+        if builder is None:
+            raise FailedPrecondition(
+                "model building from images is not available in this build (the radiance-field "
+                "builder is a separate issue); upload a mesh with UploadMesh / POST /v1/meshes instead"
+            )
+        names, blobs, poses = codecs.decode_images(self.store.get(images_id))
+        t0 = time.perf_counter()
+        mesh = builder([ImageInput(n, b, p) for n, b, p in zip(names, blobs, poses, strict=True)],
+                       BuildOptions(**options), progress=_scaled(progress, 0.0, 0.95))
+        mesh_rec = self._store_mesh(mesh, {"file_type": "model", "model_id": model_id})
+        self.store.put_if_absent(model_id, json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(), {
+            "inputs": [images_id], "params": options, "versions": {"model": MODEL_VERSION},
+            "seconds": time.perf_counter() - t0, "mesh_id": mesh_rec.mesh_id,
+        })
+        return mesh_rec.artifact
+
+    # --- jobs ------------------------------------------------------------------------
+    def execute(self, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
+        """Run one job's work now (called by the job runners); returns the result artifact."""
+        if kind == "decompose":
+            return self._compute_superquadrics(str(args["mesh_id"]), int(args["resolution"]), progress).artifact
+        if kind == "plan":
+            gripper = gripper_from_dict(dict(args["gripper"]))
+            return self._compute_plan(str(args["mesh_id"]), gripper, int(args["resolution"]), progress).artifact
+        if kind == "build_model":
+            return self._run_build_model(str(args["images_id"]), dict(args["options"]), str(args["model_id"]),
+                                         progress)
+        raise InvalidInput(f"unknown job kind {kind!r}")
+
+    def get_job(self, job_id: str) -> JobRecord:
+        return self.jobs.get(job_id)
+
+    def watch_job(self, job_id: str, timeout: float) -> Iterator[JobRecord]:
+        return self.jobs.watch(job_id, timeout)
+
+
+def create_engine(settings: Settings, inline_jobs: bool = False) -> Engine:
+    """The Engine for ``settings``: its store, and RQ jobs when ``redis_url`` is set.
+
+    inline_jobs : force the in-process queue (what a worker process uses for itself).
+    """
+    store = open_store(settings.store, settings.max_artifact_bytes, settings.artifact_ttl_s)
+    jobs: JobQueue
+    if settings.redis_url and not inline_jobs:
+        from .jobs.rq_queue import RQJobQueue
+
+        jobs = RQJobQueue(settings.redis_url, job_timeout_s=settings.job_timeout_s)
+    else:
+        jobs = InProcessJobQueue()
+    return Engine(store, jobs, settings)

@@ -1,0 +1,101 @@
+"""The job functions: one code path for the embedded thread runner and the RQ workers.
+
+``run_job`` runs one job with an executor (the Engine's ``execute``) and a progress
+callback. The in-process queue calls it directly; an RQ worker calls ``rq_run``, which
+takes the worker's Engine and turns progress callbacks into RQ job-meta updates.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import TYPE_CHECKING, Any
+
+from ..core.errors import InvalidInput
+from ..store.base import ArtifactRef
+from .records import KINDS, Executor, Progress, error_message, ref_to_dict
+
+if TYPE_CHECKING:
+    from ..engine import Engine
+
+log = logging.getLogger(__name__)
+
+# Progress is written to Redis at most this often (plus the first and last update): the
+# core may report every iteration, and each update is a Redis round trip.
+META_UPDATE_INTERVAL_S = 0.2
+
+_worker_engine: Engine | None = None
+_worker_lock = threading.Lock()
+
+
+def run_job(executor: Executor, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
+    """Run job ``kind`` with ``args``; returns the result ArtifactRef."""
+    if kind not in KINDS:
+        raise InvalidInput(f"unknown job kind {kind!r}; known: {KINDS}")
+    t0 = time.perf_counter()
+    progress(0.0, f"{kind} started")
+    ref = executor(kind, args, progress)
+    log.info("job %s done in %.2f s -> %s", kind, time.perf_counter() - t0, ref.id)
+    return ref
+
+
+def set_worker_engine(engine: Engine | None) -> None:
+    """Install the Engine that ``rq_run`` uses in this worker process."""
+    global _worker_engine
+    with _worker_lock:
+        _worker_engine = engine
+
+
+def _engine() -> Engine:
+    """The worker's Engine; built from ``SQ_*`` settings when started by a plain ``rq worker``."""
+    global _worker_engine
+    with _worker_lock:
+        if _worker_engine is None:
+            from ..engine import create_engine
+            from ..settings import Settings
+
+            _worker_engine = create_engine(Settings(), inline_jobs=True)
+        return _worker_engine
+
+
+class _MetaProgress:
+    """Progress callback that writes (progress, message) into the RQ job's meta, throttled."""
+
+    def __init__(self, job: Any) -> None:
+        self.job = job
+        self.progress = 0.0
+        self.last_write = 0.0
+
+    def __call__(self, fraction: float, message: str) -> None:
+        self.progress = max(self.progress, min(1.0, float(fraction)))
+        now = time.monotonic()
+        if now - self.last_write < META_UPDATE_INTERVAL_S and self.progress < 1.0:
+            return
+        self.last_write = now
+        self.write(progress=self.progress, message=str(message))
+
+    def write(self, **meta: Any) -> None:
+        if self.job is None:
+            return
+        self.job.meta.update(meta)
+        self.job.save_meta()
+
+
+def rq_run(kind: str, args: dict[str, Any]) -> dict[str, Any]:
+    """RQ entry point (enqueued by name): run the job on this worker's Engine.
+
+    Returns the result ArtifactRef as a dict (JSON-serialisable for RQ's JSONSerializer).
+    """
+    from rq import get_current_job
+
+    engine = _engine()
+    reporter = _MetaProgress(get_current_job())
+    try:
+        ref = run_job(engine.execute, kind, args, reporter)
+    except Exception as err:
+        reporter.write(message=error_message(err))
+        raise
+    result = ref_to_dict(ref)
+    reporter.write(progress=1.0, message="done", result=result)
+    return result

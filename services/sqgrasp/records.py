@@ -1,0 +1,86 @@
+"""Plain records the Engine returns; the API layer converts them to proto / JSON."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.superquadric import Superquadric
+from .jobs.records import JobRecord
+from .store.base import ArtifactRef
+
+if TYPE_CHECKING:
+    from .core.grasp_query import NearestGrasp
+    from .core.grasp_set import GraspSet
+
+__all__ = [
+    "ArtifactRef", "BuildOptions", "GraspPlanRecord", "ImageInput", "JobRecord", "MeshRecord",
+    "NearestResult", "SQSetRecord",
+]
+
+
+@dataclass(frozen=True)
+class MeshRecord:
+    """An uploaded mesh. stats: counts, bounds [m], watertight, components (MeshStats.to_dict)."""
+
+    mesh_id: str
+    stats: dict[str, Any]
+    artifact: ArtifactRef
+
+
+@dataclass(frozen=True)
+class SQSetRecord:
+    """The superquadrics of a mesh. seconds: compute time recorded when it was made."""
+
+    mesh_id: str
+    superquadrics: list[Superquadric]
+    seconds: float
+    iou: float
+    artifact: ArtifactRef
+
+
+@dataclass(frozen=True)
+class GraspPlanRecord:
+    """A validated grasp set. rejected: invalid candidates per reason."""
+
+    object_id: str
+    grasp_set_id: str
+    candidates: int
+    valid: int
+    rejected: dict[str, int]
+    superquadrics: int
+    seconds: float
+    artifact: ArtifactRef
+    grasp_set: GraspSet = field(repr=False)
+
+
+@dataclass(frozen=True)
+class NearestResult:
+    """grasps: nearest first; superquadrics_tried: SQ indices in the order they were tried."""
+
+    grasps: list[NearestGrasp]
+    superquadrics_tried: list[int]
+    seconds: float
+
+
+@dataclass(frozen=True)
+class ImageInput:
+    """One image for model building. world_from_camera: (4, 4) OpenCV camera pose, optional."""
+
+    name: str
+    data: bytes = field(repr=False)
+    world_from_camera: NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Model-building options (proto BuildOptions). intrinsics: width, height, fx, fy, cx, cy."""
+
+    name: str = ""
+    intrinsics: dict[str, float] | None = None
+    metres_per_unit: float = 1.0
+    iterations: int = 0
+    seed: int = 0

@@ -1,0 +1,41 @@
+"""Engine fixtures: a local store, in-process jobs and the counting fake pipeline."""
+
+from __future__ import annotations
+
+import pytest
+from fake_pipeline import FakePipeline  # pytest puts this folder on sys.path (rootdir-less tests)
+
+from sqgrasp.core.shapes import box_chair
+from sqgrasp.engine import Engine
+from sqgrasp.jobs import InProcessJobQueue
+from sqgrasp.settings import Settings
+from sqgrasp.store.local import LocalStore
+
+
+@pytest.fixture
+def settings(tmp_path) -> Settings:
+    return Settings(store=str(tmp_path / "store"), nearest_cache_size=2)
+
+
+@pytest.fixture
+def make_engine(settings):
+    """make_engine() -> (Engine, FakePipeline): a new "process" on the same store."""
+    made: list[Engine] = []
+
+    def make() -> tuple[Engine, FakePipeline]:
+        fake = FakePipeline()
+        e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=fake)
+        made.append(e)
+        return e, fake
+
+    yield make
+    for e in made:
+        e.close()
+
+
+@pytest.fixture
+def chair_obj() -> bytes:
+    m = box_chair()
+    lines = ["v " + " ".join(repr(float(c)) for c in row) for row in m.vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in m.faces]
+    return "\n".join(lines).encode()

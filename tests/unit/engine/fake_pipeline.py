@@ -1,0 +1,119 @@
+"""A small, deterministic stand-in for ``sqgrasp.core.pipeline`` with call counters.
+
+It has the pipeline's API and real data types (SDFGrid, Superquadric, GraspSet) but
+trivial geometry (the mesh's bounding box), so Engine tests check caching, keys, jobs and
+errors in milliseconds; the real pipeline is exercised by the integration tests.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.grasp_set import GraspSet
+from sqgrasp.core.sdf_grid import SDFGrid
+from sqgrasp.core.superquadric import Superquadric, superquadrics_inside
+
+
+@dataclass(frozen=True)
+class MPParams:
+    iterations: int = 3
+
+
+@dataclass(frozen=True)
+class DecomposeParams:
+    resolution: int = 100
+    mp: MPParams = field(default_factory=MPParams)
+
+    def __post_init__(self) -> None:
+        if not 8 <= self.resolution <= 512:
+            raise InvalidInput(f"resolution must be an integer in [8, 512], got {self.resolution!r}")
+
+
+@dataclass(frozen=True)
+class PlanParams:
+    per_sq: int = 4
+
+
+@dataclass(frozen=True)
+class NearestGrasp:
+    object_from_grasp: np.ndarray
+    superquadric_index: int
+    translation_distance: float
+    rotation_distance: float
+    score: float
+    reason: str
+
+
+class Index:
+    def __init__(self, gs: GraspSet) -> None:
+        self.gs = gs
+
+    def query(self, object_from_gripper, k, rotation_weight=None):
+        ok = np.flatnonzero(self.gs.valid)
+        d = np.linalg.norm(self.gs.object_from_grasp[ok, :3, 3] - object_from_gripper[:3, 3], axis=1)
+        order = ok[np.argsort(d, kind="stable")][:k]
+        return [NearestGrasp(self.gs.object_from_grasp[i], int(self.gs.superquadric_index[i]),
+                             float(np.linalg.norm(self.gs.object_from_grasp[i, :3, 3] - object_from_gripper[:3, 3])),
+                             0.0, 0.0, "ok") for i in order]
+
+
+class FakePipeline:
+    ALGORITHM_VERSIONS = {"sdf": "1", "mp": "1", "grasps": "1"}
+    DecomposeParams = DecomposeParams
+    PlanParams = PlanParams
+
+    def __init__(self) -> None:
+        self.calls: Counter[str] = Counter()
+
+    def build_sdf(self, mesh, params):
+        self.calls["build_sdf"] += 1
+        lo, hi = mesh.bounds
+        n = params.resolution
+        spacing = float((hi - lo).max() * 1.2 / (n - 1))
+        origin = (lo + hi) / 2 - spacing * (n - 1) / 2
+        sdf = SDFGrid(values=np.zeros((n, n, n)), origin=origin, spacing=spacing, truncation=0.1)
+        p = sdf.points()
+        c, h = (lo + hi) / 2, (hi - lo) / 2
+        q = np.abs(p - c) - h
+        d = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+        return SDFGrid(values=np.clip(d, -0.1, 0.1).reshape(n, n, n), origin=origin, spacing=spacing,
+                       truncation=0.1)
+
+    def decompose_sdf(self, sdf, params, progress=None):
+        self.calls["decompose_sdf"] += 1
+        for i in range(params.mp.iterations):
+            if progress:
+                progress((i + 1) / params.mp.iterations, f"iteration {i + 1}")
+        inside = sdf.points()[sdf.values.ravel() < 0]
+        lo, hi = inside.min(axis=0), inside.max(axis=0)
+        t = np.eye(4)
+        t[:3, 3] = (lo + hi) / 2
+        return [Superquadric((0.1, 0.1), tuple((hi - lo) / 2 + sdf.spacing / 2), t)]
+
+    def volume_iou(self, sqs, sdf):
+        occ = sdf.values.ravel() < 0
+        sq = superquadrics_inside(sqs, sdf.points())
+        return float(np.count_nonzero(occ & sq) / max(1, np.count_nonzero(occ | sq)))
+
+    def plan_grasps(self, mesh, sdf, sqs, gripper, params, progress=None):
+        self.calls["plan_grasps"] += 1
+        poses, idx = [], []
+        for i, sq in enumerate(sqs):
+            for j in range(params.per_sq):
+                t = np.eye(4)
+                t[:3, 3] = sq.position + [0.1 * j, 0.0, 0.0]
+                poses.append(t)
+                idx.append(i)
+        valid = np.arange(len(poses)) % 2 == 0
+        if progress:
+            progress(1.0, "planned")
+        return GraspSet(np.array(poses), np.array(idx), valid,
+                        np.where(valid, "ok", "collision"), gripper.name)
+
+    def make_query_index(self, grasp_set, sqs):
+        self.calls["make_query_index"] += 1
+        return Index(grasp_set)
