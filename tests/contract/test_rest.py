@@ -1,0 +1,258 @@
+"""Every REST route, explicit cases: status codes, proto3 JSON bodies, strictness, errors,
+and proto <-> JSON parity with the gRPC answers."""
+
+from __future__ import annotations
+
+import base64
+import math
+from typing import Any
+
+import grpc
+import pytest
+from google.protobuf import json_format
+from superq.v1 import grasp_planner_pb2, grasp_planner_pb2_grpc
+
+from sqgrasp.api.rest import create_app
+from sqgrasp.settings import Settings
+
+from .conftest import TEST_RESOLUTION
+
+POSE = {"position": {"x": 0.8, "y": 0, "z": 0.4}, "orientation": {"w": 0, "x": 0, "y": 0, "z": 1}}
+
+
+def _error(r: Any, status: int, code: str) -> str:
+    assert r.status_code == status, r.text
+    body = r.json()
+    assert set(body) == {"error"} and body["error"]["code"] == code, body
+    return str(body["error"]["message"])
+
+
+# --- operations -------------------------------------------------------------------------------
+def test_healthz_readyz_openapi_docs(client: Any) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert client.get("/readyz").json() == {"status": "ready"}
+    spec = client.get("/openapi.json").json()
+    for path in ("/v1/meshes", "/v1/meshes/{mesh_id}", "/v1/meshes/{mesh_id}/superquadrics",
+                 "/v1/objects/{object_id}/grasps", "/v1/objects/{object_id}/grasps:nearest", "/v1/models",
+                 "/v1/jobs/{job_id}", "/healthz", "/readyz", "/metrics"):
+        assert path in spec["paths"], path
+    schemas = spec["components"]["schemas"]
+    # response models mirror the proto JSON: camelCase names, uint64 as strings
+    assert {"seq", "grasps", "serverSeconds", "objectId", "superquadricsTried"} <= set(
+        schemas["NearestGraspsResponse"]["properties"])
+    assert schemas["NearestGraspsResponse"]["properties"]["seq"]["type"] == "string"
+    docs = client.get("/docs")
+    assert docs.status_code == 200 and "swagger" in docs.text.lower()
+
+
+def test_readyz_is_503_when_the_store_is_unreachable(tmp_path: Any) -> None:
+    from fastapi.testclient import TestClient
+
+    from sqgrasp.api.rest import create_app as make
+    from sqgrasp.engine import create_engine
+
+    # A Redis store on a port nothing listens on (port 1 is never a redis-server here).
+    engine = create_engine(Settings(store="redis://127.0.0.1:1/0"))
+    try:
+        with TestClient(make(engine)) as c:
+            assert c.get("/healthz").status_code == 200  # the process is up ...
+            _error(c.get("/readyz"), 503, "UNAVAILABLE")  # ... but not ready
+    finally:
+        engine.close()
+
+
+def test_metrics_count_requests_by_route(client: Any, object_id: str) -> None:
+    client.get(f"/v1/meshes/{object_id}")
+    client.get("/v1/meshes/mesh:sha256:" + "0" * 64)
+    text = client.get("/metrics").text
+    assert 'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="200"}' in text
+    assert 'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="404"}' in text
+    assert "sqgrasp_http_request_seconds_bucket" in text
+
+
+def test_unknown_route_and_method_use_the_error_body(client: Any) -> None:
+    _error(client.get("/v1/nothing"), 404, "NOT_FOUND")
+    _error(client.delete("/v1/meshes/x"), 405, "UNIMPLEMENTED")
+
+
+# --- meshes -----------------------------------------------------------------------------------
+def test_upload_mesh_multipart(client: Any, chair_ply: bytes) -> None:
+    r = client.post("/v1/meshes", files={"file": ("chair.ply", chair_ply)}, data={"scale": "1"})
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert body["meshId"].startswith("mesh:sha256:")
+    assert body["stats"]["faces"] == "72" and body["stats"]["components"] == 6  # uint64 -> string in proto3 JSON
+    assert body["artifact"]["kind"] == "mesh" and body["artifact"]["sizeBytes"].isdigit()
+    # no scale: 1; explicit format overrides the file name
+    r2 = client.post("/v1/meshes", files={"file": ("blob.bin", chair_ply)}, data={"format": "ply"})
+    assert r2.status_code == 201 and r2.json()["meshId"] == body["meshId"]
+    got = client.get(f"/v1/meshes/{body['meshId']}")
+    assert got.status_code == 200 and got.json() == body
+
+
+@pytest.mark.parametrize(
+    ("files", "data", "fragment"),
+    [
+        ({"file": ("notes.txt", b"hello")}, {"scale": "1"}, "txt"),
+        ({"file": ("chair.obj", b"this is not an obj")}, {"scale": "1"}, ""),
+        ({"file": ("chair.ply", b"ply")}, {"scale": "abc"}, "scale"),
+        ({"file": ("chair.ply", b"ply")}, {"scale": "-1"}, "scale"),
+        ({"file": ("chair.ply", b"ply")}, {"scale": "nan"}, "scale"),
+        ({"file": ("chair.ply", b"ply")}, {"scale": "1", "colour": "red"}, "colour"),
+        ({"file": ("noext", b"ply")}, {}, "format"),
+        ({}, {"scale": "1"}, "file"),
+    ],
+)
+def test_upload_mesh_rejects(client: Any, files: dict[str, Any], data: dict[str, str], fragment: str) -> None:
+    msg = _error(client.post("/v1/meshes", files=files or None, data=data), 422, "INVALID_ARGUMENT")
+    assert fragment in msg
+
+
+def test_get_mesh_errors(client: Any) -> None:
+    _error(client.get("/v1/meshes/mesh:sha256:" + "0" * 64), 404, "NOT_FOUND")
+    assert "not a mesh id" in _error(client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT")
+
+
+def test_decompose_and_get_superquadrics(client: Any, object_id: str) -> None:
+    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": TEST_RESOLUTION})
+    assert r.status_code == 200, r.text
+    sqs = r.json()["superquadrics"]
+    assert sqs["meshId"] == object_id and len(sqs["superquadrics"]) >= 1
+    sq = sqs["superquadrics"][0]
+    assert set(sq) == {"epsilon1", "epsilon2", "scale", "pose"}
+    q = sq["pose"]["orientation"]
+    assert math.isclose(sum(v * v for v in q.values()), 1.0, abs_tol=1e-9)
+    got = client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": TEST_RESOLUTION})
+    assert got.status_code == 200 and got.json() == sqs
+    _error(client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": 77}), 404, "NOT_FOUND")
+
+
+def test_decompose_as_job_is_202_and_pollable(client: Any, object_id: str) -> None:
+    import time
+
+    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": TEST_RESOLUTION + 2, "asJob": True})
+    assert r.status_code == 202, r.text
+    job = r.json()["job"]
+    assert job["kind"] == "decompose" and job["state"] in ("QUEUED", "RUNNING", "SUCCEEDED")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job['id']}").json()
+        if job["state"] in ("SUCCEEDED", "FAILED"):
+            break
+        time.sleep(0.2)
+    assert job["state"] == "SUCCEEDED" and job["progress"] == 1.0 and job["result"]["kind"] == "superquadrics"
+    _error(client.get("/v1/jobs/plan-" + "0" * 32), 404, "NOT_FOUND")
+
+
+@pytest.mark.parametrize(
+    "body",
+    [{"resolution": "32"}, {"resolution": 32.5}, {"resolution": -1}, {"asJob": "yes"}, {"resolutions": 32},
+     {"resolution": True}],
+)
+def test_decompose_strict_body(client: Any, object_id: str, body: dict[str, Any]) -> None:
+    _error(client.post(f"/v1/meshes/{object_id}/superquadrics", json=body), 422, "INVALID_ARGUMENT")
+
+
+def test_decompose_rejects_non_json(client: Any, object_id: str) -> None:
+    r = client.post(f"/v1/meshes/{object_id}/superquadrics", content=b"{oops", headers={"content-type": "application/json"})
+    _error(r, 422, "INVALID_ARGUMENT")
+
+
+# --- grasps -----------------------------------------------------------------------------------
+def test_plan_grasps(client: Any, object_id: str) -> None:
+    r = client.post(f"/v1/objects/{object_id}/grasps", json={})
+    assert r.status_code == 200, r.text
+    s = r.json()["summary"]
+    assert s["objectId"] == object_id and 0 < s["valid"] <= s["candidates"]
+    assert s["valid"] + sum(s["rejected"].values()) == s["candidates"]
+    assert r.json()["candidates"] == []
+    both = client.post(f"/v1/objects/{object_id}/grasps",
+                       json={"gripper": {"preset": "spot"}, "include_candidates": True}).json()
+    assert both["summary"] == s and len(both["candidates"]) == s["candidates"]
+    # no body at all: the defaults
+    assert client.post(f"/v1/objects/{object_id}/grasps").json()["summary"] == s
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "code"),
+    [({"gripper": {"preset": "octopus"}}, 422, "INVALID_ARGUMENT"),
+     ({"gripper": {"opening": "wide"}}, 422, "INVALID_ARGUMENT"),
+     ({"gripper": "spot"}, 422, "INVALID_ARGUMENT"),
+     ({"objectId": "mesh:x"}, 422, "INVALID_ARGUMENT")],  # the id comes from the path only
+)
+def test_plan_grasps_rejects(client: Any, object_id: str, body: dict[str, Any], status: int, code: str) -> None:
+    _error(client.post(f"/v1/objects/{object_id}/grasps", json=body), status, code)
+    _error(client.post("/v1/objects/mesh:sha256:" + "5" * 64 + "/grasps", json={}), 404, "NOT_FOUND")
+
+
+def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
+    camel = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": POSE, "k": 5, "seq": 7})
+    snake = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripper_pose": POSE, "k": 5, "seq": "7"})
+    assert camel.status_code == snake.status_code == 200, camel.text
+    a, b = camel.json(), snake.json()
+    assert a["seq"] == "7" and 1 <= len(a["grasps"]) <= 5 and "pose" in a["grasps"][0]
+    a.pop("serverSeconds"), b.pop("serverSeconds")
+    assert a == b
+
+
+@pytest.mark.parametrize(
+    ("body", "fragment"),
+    [
+        ({"k": 5}, "gripper_pose: required"),
+        ({"gripperPose": {**POSE, "orientation": {"w": 0}}}, "gripper_pose.orientation"),
+        ({"gripperPose": {"position": {"x": "0.8"}, "orientation": {"w": 1}}}, "gripperPose.position.x"),
+        ({"gripperPose": POSE, "k": 5.5}, "k"),
+        ({"gripperPose": POSE, "k": 101}, "k must be"),
+        ({"gripperPose": POSE, "kk": 5}, "kk"),
+        ({"gripperPose": POSE, "seq": -3}, "seq"),
+        ({"gripperPose": POSE, "rotationWeight": -1}, "rotation_weight"),
+    ],
+)
+def test_nearest_grasps_rejects(client: Any, object_id: str, body: dict[str, Any], fragment: str) -> None:
+    msg = _error(client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 422, "INVALID_ARGUMENT")
+    assert fragment in msg
+
+
+def test_nearest_grasps_unknown_object(client: Any) -> None:
+    _error(client.post("/v1/objects/mesh:sha256:" + "6" * 64 + "/grasps:nearest", json={"gripperPose": POSE}),
+           404, "NOT_FOUND")
+
+
+def test_rest_and_grpc_answer_the_same_json(client: Any, channel: grpc.Channel, object_id: str) -> None:
+    """Parity: REST JSON of a nearest-grasps answer == MessageToDict of the gRPC answer."""
+    body = {"gripperPose": POSE, "worldFromObject": {"position": {"x": 1.0, "y": 2.0, "z": 0.0},
+                                                     "orientation": {"w": 1.0}}, "k": 4, "seq": "11"}
+    rest = client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body).json()
+    req = json_format.ParseDict({**body, "objectId": object_id}, grasp_planner_pb2.NearestGraspsRequest())
+    answer = grasp_planner_pb2_grpc.GraspPlannerStub(channel).NearestGrasps(req)
+    expected = json_format.MessageToDict(answer, always_print_fields_with_no_presence=True)
+    rest.pop("serverSeconds"), expected.pop("serverSeconds")
+    assert rest == expected
+    # ... and the JSON parses back into the same message
+    back = json_format.ParseDict(rest, grasp_planner_pb2.NearestGraspsResponse())
+    answer.server_seconds = 0.0
+    assert back == answer
+
+
+# --- models and jobs ----------------------------------------------------------------------------
+def test_build_model_returns_a_job(client: Any) -> None:
+    img = base64.b64encode(b"\x89PNG not really").decode()
+    body = {"options": {"name": "thing", "metresPerUnit": 1.0},
+            "images": [{"imageName": f"v{i}.png", "data": img} for i in range(3)]}
+    r = client.post("/v1/models", json=body)
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["kind"] == "build_model" and job["id"]
+    assert client.get(f"/v1/jobs/{job['id']}").json()["id"] == job["id"]
+    _error(client.post("/v1/models", json={"images": body["images"]}), 422, "INVALID_ARGUMENT")
+    _error(client.post("/v1/models", json={**body, "images": [{"imageName": "a", "data": "***"}]}), 422,
+           "INVALID_ARGUMENT")
+
+
+def test_one_service_app_serves_only_its_routes(engine: Any) -> None:
+    from fastapi.testclient import TestClient
+
+    with TestClient(create_app(engine, services=("grasp",))) as c:
+        paths = set(c.get("/openapi.json").json()["paths"])
+    assert "/v1/objects/{object_id}/grasps:nearest" in paths and "/v1/jobs/{job_id}" in paths
+    assert "/v1/meshes" not in paths and "/v1/models" not in paths
