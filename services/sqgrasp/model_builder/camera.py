@@ -1,0 +1,76 @@
+"""Pinhole cameras in the OpenCV convention (x right, y down, z forward), poses world_from_camera."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.errors import InvalidInput
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8 or self.width > 8192 or self.height > 8192:
+            raise InvalidInput(f"image size must be 8..8192 px, got {self.width}x{self.height}")
+        if not (self.fx > 0 and self.fy > 0 and np.isfinite(self.cx) and np.isfinite(self.cy)):
+            raise InvalidInput(f"focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
+
+    def scaled(self, factor: float) -> Intrinsics:
+        """The same camera for an image resized by ``factor``."""
+        return Intrinsics(max(8, round(self.width * factor)), max(8, round(self.height * factor)),
+                          self.fx * factor, self.fy * factor, self.cx * factor, self.cy * factor)
+
+
+# Spot's hand camera (reference-notes §1.1): 640x480, f = 552 px.
+SPOT_HAND_CAMERA = Intrinsics(640, 480, 552.0291012161067, 552.0291012161067, 320.0, 240.0)
+
+
+def look_at(eye: FloatArray, target: FloatArray, up: FloatArray = np.array([0.0, 0.0, 1.0])) -> FloatArray:
+    """world_from_camera (4, 4) for a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:  # looking straight along up: pick any perpendicular
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    t = np.eye(4)
+    t[:3, 0], t[:3, 1], t[:3, 2], t[:3, 3] = x, y, z, eye
+    return t
+
+
+def camera_rays(intr: Intrinsics, world_from_camera: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per-pixel ray origins and unit directions in the world, each (h*w, 3), row-major pixels."""
+    u, v = np.meshgrid(np.arange(intr.width) + 0.5, np.arange(intr.height) + 0.5)
+    d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+    d = d_cam.reshape(-1, 3) @ world_from_camera[:3, :3].T
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = np.broadcast_to(world_from_camera[:3, 3], d.shape).copy()
+    return o, d
+
+
+def orbit_poses(n: int, radius: float, elevations_deg: tuple[float, ...] = (15.0, 40.0),
+                target: FloatArray = np.zeros(3)) -> list[FloatArray]:
+    """``n`` world_from_camera poses on rings around ``target``, deterministic."""
+    per_ring = int(np.ceil(n / len(elevations_deg)))
+    poses = []
+    for r, el in enumerate(elevations_deg):
+        for i in range(per_ring):
+            az = 2 * np.pi * (i + 0.5 * r) / per_ring
+            e = np.radians(el)
+            eye = target + radius * np.array([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)])
+            poses.append(look_at(eye, target))
+    return poses[:n]

@@ -1,0 +1,146 @@
+"""A voxel radiance field in torch: density and colour on a dense grid, volume-rendered.
+
+The representation is the plainest that trains on a CPU in seconds (Plenoxels-style, without
+spherical harmonics): ``density`` (R^3) and ``colour`` (3 x R^3) grids inside an axis-aligned
+box, trilinearly interpolated with ``grid_sample``; rays are sampled in the box, alpha
+composited over a known background colour. Everything is seeded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+from torch import nn
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    resolution: int = 64  # voxels per axis
+    samples_per_ray: int = 64
+    rays_per_batch: int = 4096
+    iterations: int = 600
+    learning_rate: float = 0.1
+    tv_weight: float = 1e-4  # total variation on density: suppresses floaters
+    background: float = 1.0  # background grey level in [0, 1] of the training images
+    seed: int = 0
+
+
+class VoxelRadianceField(nn.Module):
+    """Density and colour grids over the box [lower, upper] (world units)."""
+
+    def __init__(self, lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int) -> None:
+        super().__init__()
+        self.register_buffer("lower", torch.as_tensor(np.asarray(lower), dtype=torch.float32))
+        self.register_buffer("upper", torch.as_tensor(np.asarray(upper), dtype=torch.float32))
+        r = resolution
+        # Stored as (1, C, D=z, H=y, W=x), the layout grid_sample indexes with (x, y, z).
+        self.density_raw = nn.Parameter(torch.full((1, 1, r, r, r), -3.0))
+        self.colour_raw = nn.Parameter(torch.zeros((1, 3, r, r, r)))
+
+    @property
+    def voxel_size(self) -> float:
+        return float((self.upper - self.lower).max()) / (self.density_raw.shape[-1] - 1)
+
+    def query(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Density (n,) [1/unit] and colour (n, 3) in [0, 1] at (n, 3) world points."""
+        g = (2.0 * (points - self.lower) / (self.upper - self.lower) - 1.0).view(1, -1, 1, 1, 3)
+        raw_d = F.grid_sample(self.density_raw, g, align_corners=True, padding_mode="zeros").view(-1)
+        raw_c = F.grid_sample(self.colour_raw, g, align_corners=True, padding_mode="border").view(3, -1).T
+        # Scaled so that raw values of a few units give opaque voxels at any box size.
+        sigma = F.softplus(raw_d) * (4.0 / self.voxel_size)
+        return sigma, torch.sigmoid(raw_c)
+
+    def render(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, background: float,
+               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Composite colour (n, 3) and opacity (n,) along rays clipped to the box."""
+        near, far, hit = ray_box(origins, dirs, self.lower, self.upper)
+        t = torch.linspace(0.0, 1.0, n_samples + 1)[:-1].expand(len(origins), n_samples)
+        if generator is not None:  # stratified jitter while training
+            t = t + torch.rand(t.shape, generator=generator) / n_samples
+        else:
+            t = t + 0.5 / n_samples
+        z = near[:, None] + (far - near)[:, None] * t
+        delta = ((far - near) / n_samples)[:, None].expand_as(z)
+        pts = origins[:, None, :] + dirs[:, None, :] * z[..., None]
+        sigma, rgb = self.query(pts.reshape(-1, 3))
+        sigma = sigma.view(z.shape) * hit[:, None]
+        alpha = 1.0 - torch.exp(-sigma * delta)
+        trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=1), dim=1)[:, :-1]
+        w = alpha * trans
+        acc = w.sum(dim=1)
+        colour = (w[..., None] * rgb.view(*z.shape, 3)).sum(dim=1) + (1.0 - acc)[:, None] * background
+        return colour, acc
+
+    def render_depth(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int,
+                     chunk: int = 16384) -> torch.Tensor:
+        """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never does."""
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(origins), chunk):
+                o, d = origins[s:s + chunk], dirs[s:s + chunk]
+                near, far, hit = ray_box(o, d, self.lower, self.upper)
+                t = (torch.arange(n_samples, dtype=torch.float32) + 0.5) / n_samples
+                z = near[:, None] + (far - near)[:, None] * t
+                delta = ((far - near) / n_samples)[:, None]
+                sigma, _ = self.query((o[:, None, :] + d[:, None, :] * z[..., None]).reshape(-1, 3))
+                optical = torch.cumsum(sigma.view(z.shape) * delta, dim=1) * hit[:, None]
+                reached = optical >= np.log(2.0)
+                first = torch.argmax(reached.int(), dim=1)
+                depth = torch.gather(z, 1, first[:, None])[:, 0]
+                out.append(torch.where(reached.any(dim=1), depth, torch.full_like(depth, float("inf"))))
+        return torch.cat(out)
+
+    def density_grid(self) -> NDArray[np.float64]:
+        """(R, R, R) density at the grid vertices, indexed [x, y, z]."""
+        with torch.no_grad():
+            d = F.softplus(self.density_raw[0, 0]) * (4.0 / self.voxel_size)
+        return d.permute(2, 1, 0).cpu().numpy().astype(np.float64)
+
+    def tv_loss(self) -> torch.Tensor:
+        d = self.density_raw[0, 0]
+        return ((d[1:] - d[:-1]) ** 2).mean() + ((d[:, 1:] - d[:, :-1]) ** 2).mean() + \
+            ((d[:, :, 1:] - d[:, :, :-1]) ** 2).mean()
+
+
+def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Slab test: entry/exit distances (n,) and a hit mask (n,) float for rays vs the box."""
+    inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
+    t0, t1 = (lower - origins) * inv, (upper - origins) * inv
+    near = torch.minimum(t0, t1).amax(dim=1).clamp(min=0.0)
+    far = torch.maximum(t0, t1).amin(dim=1)
+    hit = (far > near).float()
+    far = torch.where(far > near, far, near + 1e-3)
+    return near, far, hit
+
+
+def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: NDArray[np.float64],
+                lower: NDArray[np.float64], upper: NDArray[np.float64], params: FieldParams,
+                progress=None) -> tuple[VoxelRadianceField, list[float]]:
+    """Fit the field to pixels. ``images`` (n_px, 3) uint8 with ray origins/dirs (n_px, 3)."""
+    torch.manual_seed(params.seed)
+    gen = torch.Generator().manual_seed(params.seed)
+    field = VoxelRadianceField(lower, upper, params.resolution)
+    opt = torch.optim.Adam(field.parameters(), lr=params.learning_rate)
+    target = torch.as_tensor(images, dtype=torch.float32) / 255.0
+    o = torch.as_tensor(origins, dtype=torch.float32)
+    d = torch.as_tensor(dirs, dtype=torch.float32)
+    n = len(target)
+    losses: list[float] = []
+    for it in range(params.iterations):
+        idx = torch.randint(0, n, (min(params.rays_per_batch, n),), generator=gen)
+        colour, _ = field.render(o[idx], d[idx], params.samples_per_ray, params.background, gen)
+        loss = F.mse_loss(colour, target[idx]) + params.tv_weight * field.tv_loss()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+        if progress is not None and (it % 25 == 0 or it == params.iterations - 1):
+            psnr = -10.0 * math.log10(max(losses[-1], 1e-10))
+            progress((it + 1) / params.iterations, f"training step {it + 1}/{params.iterations}, PSNR {psnr:.1f} dB")
+    return field, losses

@@ -1,0 +1,50 @@
+"""Synthetic views of a mesh: ray-cast (embree when available), textured, Lambert-shaded.
+
+Used to make test data for the model builder and the evaluation's "reconstructed" variant.
+The procedural texture gives SIFT something to match, so pycolmap can recover the poses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from .camera import Intrinsics, camera_rays
+
+LIGHT_DIRECTION = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
+
+
+def texture_color(points: NDArray[np.float64], cell: float) -> NDArray[np.float64]:
+    """(n, 3) RGB in [0, 1] of a deterministic 3-D pattern with period ``cell`` metres."""
+    k = np.floor(points / cell).astype(np.int64)
+    h = (k[:, 0] * 73856093) ^ (k[:, 1] * 19349663) ^ (k[:, 2] * 83492791)
+    rgb = np.stack([(h >> s) & 255 for s in (0, 8, 16)], axis=1).astype(np.float64) / 255.0
+    return 0.25 + 0.75 * rgb
+
+
+def render(mesh: trimesh.Trimesh, intr: Intrinsics, world_from_camera: NDArray[np.float64],
+           background: float = 1.0, cell: float | None = None) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+    """Render one view.
+
+    Returns
+    -------
+    rgb : (h, w, 3) uint8 image.
+    depth : (h, w) float z-depth along the optical axis [m], 0 where the ray misses.
+    """
+    origins, dirs = camera_rays(intr, world_from_camera)
+    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    n_px = intr.width * intr.height
+    rgb = np.full((n_px, 3), background)
+    depth = np.zeros(n_px)
+    if len(ray_idx):
+        cell = cell or float(mesh.extents.max()) / 12.0
+        normals = mesh.face_normals[tri_idx]
+        # Shade both sides alike: polygon soups are not consistently wound.
+        normals = normals * np.sign(-(normals * dirs[ray_idx]).sum(axis=1, keepdims=True) + 1e-12)
+        shade = 0.35 + 0.65 * np.clip(normals @ LIGHT_DIRECTION, 0.0, 1.0)
+        rgb[ray_idx] = texture_color(locs, cell) * shade[:, None]
+        z_axis = world_from_camera[:3, 2]
+        depth[ray_idx] = (locs - world_from_camera[:3, 3]) @ z_axis
+    img = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(intr.height, intr.width, 3)
+    return img, depth.reshape(intr.height, intr.width)
