@@ -129,7 +129,7 @@ def cmd_query(args: argparse.Namespace) -> int:
 
         object_from_gripper = invert_transform(_parse_pose(args.world_from_object)) @ object_from_gripper
     res = engine.nearest_grasps(mesh.mesh_id, object_from_gripper, k=args.k,
-                                gripper=_gripper(args.gripper))
+                                gripper=_gripper(args.gripper), resolution=args.resolution)
     grasps = [
         {**_grasp_dict(g.object_from_grasp), "superquadric": g.superquadric_index,
          "translation_distance": g.translation_distance,
