@@ -386,7 +386,8 @@ class Engine:
             return rec
 
     def nearest_grasps(self, mesh_id: str, object_from_gripper: NDArray[np.float64], k: int = 5,
-                       gripper: GripperSpec = SPOT, rotation_weight: float | None = None) -> NearestResult:
+                       gripper: GripperSpec = SPOT, rotation_weight: float | None = None,
+                       resolution: int = DEFAULT_RESOLUTION) -> NearestResult:
         """The k nearest valid grasps to a gripper pose in the object frame.
 
         The query index of each grasp set is cached in memory (LRU); the first query on an
@@ -398,7 +399,7 @@ class Engine:
         if rotation_weight is not None and not (np.isfinite(rotation_weight) and rotation_weight >= 0):
             raise InvalidInput(f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}")
         pose = _check_pose(object_from_gripper, "object_from_gripper")
-        index = self._query_index(mesh_id, gripper)
+        index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
         grasps = list(getattr(found, "grasps", found))
         tried = getattr(found, "superquadrics_tried", None)
@@ -406,17 +407,17 @@ class Engine:
             tried = list(dict.fromkeys(int(g.superquadric_index) for g in grasps))
         return NearestResult(grasps, [int(i) for i in tried], time.perf_counter() - t0)
 
-    def _query_index(self, mesh_id: str, gripper: GripperSpec) -> Any:
-        gs_id = self.grasp_set_id(mesh_id, gripper, DEFAULT_RESOLUTION)
+    def _query_index(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> Any:
+        gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
         index = self._indexes.get(gs_id)
         if index is not None:
             return index
         with self._locks.hold(f"index:{gs_id}"):
             index = self._indexes.get(gs_id)
             if index is None:
-                plan = self.plan_grasps(mesh_id, gripper)
+                plan = self.plan_grasps(mesh_id, gripper, resolution=resolution)
                 assert isinstance(plan, GraspPlanRecord)
-                sqs = self.get_superquadrics(mesh_id, DEFAULT_RESOLUTION).superquadrics
+                sqs = self.get_superquadrics(mesh_id, resolution).superquadrics
                 index = self.pipeline.make_query_index(plan.grasp_set, sqs)
                 self._indexes.put(gs_id, index)
         return index
