@@ -195,9 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .api.cli import register as register_serve
     from .jobs.cli import register as register_worker
+    from .robot.cli import register as register_robot
 
     # robot and eval sub-commands register here when their packages land (issues 4, 5).
-    for register in (register_serve, register_worker):
+    for register in (register_serve, register_worker, register_robot):
         register(sub)
     return parser
 

@@ -1,11 +1,16 @@
-"""The whole robot loop on the simulated arm: stream, pick, pre-grasp, grasp, close.
+"""The whole robot loop: stream, pick, pre-grasp, grasp, close — simulated, dry or on a Spot.
 
-Every tick the simulated hand pose is published into the stream and its answer awaited (the
-robot's control rate is the stream's rate). After ``settle_ticks`` answers the first of the k
-nearest grasps that passes the safety checks is chosen, turned into Spot commands and executed
-on the simulation, which keeps publishing its pose while it moves. The report holds the
-per-answer latency, the commands (proto3 JSON) and the hand's error against the chosen grasp at
-the moment the gripper closed.
+Every tick the hand pose is published into the stream and its answer awaited (the robot's
+control rate is the stream's rate). After ``settle_ticks`` answers the first of the k nearest
+grasps that passes the safety checks is chosen (``pick_grasp``) and turned into Spot commands.
+
+- ``run_sim_loop`` executes them on ``sim.SimulatedArm``, which keeps publishing its pose into
+  the stream while it moves;
+- ``plan_dry_run`` stops after the pick: the commands are only built (``--dry-run``);
+- ``run_robot_loop`` sends them to a connected ``spot.SpotRobot`` and waits for each.
+
+The report holds the per-answer latency, the commands (proto3 JSON) and the hand's error
+against the chosen grasp at the moment the gripper closed.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from ..core.errors import FailedPrecondition
 from ..core.transforms import grasp_rotation_distance
 from .answers import Answer
 from .frames import world_from_gripper_of_hand
-from .safety import SPOT_LIMITS, ReachabilityLimits, Verdict, choose_grasp
+from .safety import SPOT_LIMITS, ReachabilityLimits, RobotPlacement, Verdict, choose_grasp
 from .sim import SimulatedArm
 from .spot import GraspMotion, SpotCommand, grasp_commands
 
@@ -33,6 +38,16 @@ FloatArray = NDArray[np.float64]
 class PoseStream(Protocol):
     def query(self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None,
               timeout: float | None = None) -> Answer: ...
+
+
+class Robot(Protocol):
+    """What ``run_robot_loop`` needs: ``spot.SpotRobot`` or ``sim.SimulatedSpot``."""
+
+    def world_from_hand(self) -> FloatArray: ...
+
+    def placement(self) -> RobotPlacement: ...
+
+    def execute(self, steps: list[SpotCommand]) -> dict[str, FloatArray]: ...
 
 
 @dataclass(frozen=True)
@@ -70,21 +85,105 @@ class LoopReport:
     sim_seconds: float = 0.0
     wall_seconds: float = 0.0
 
+    def latency_ms(self, percentile: float) -> float | None:
+        """A percentile of the per-answer latency [ms]; None before any answer."""
+        if not self.latencies_s:
+            return None
+        return float(np.percentile(np.asarray(self.latencies_s) * 1e3, percentile))
+
     def to_json(self) -> dict[str, Any]:
-        """The issue's JSON: answers, p50/p99 [ms], errors and each command as proto3 JSON."""
-        lat = np.asarray(self.latencies_s) * 1e3
+        """The issue's JSON: answers, p50/p99 [ms], errors and each command as proto3 JSON.
+
+        Errors are null when nothing was executed (a dry run): JSON has no NaN.
+        """
         return {
             "answers": self.answers,
-            "p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
-            "p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
-            "position_error_m": self.position_error_m,
-            "rotation_error_deg": self.rotation_error_deg,
+            "p50_ms": self.latency_ms(50),
+            "p99_ms": self.latency_ms(99),
+            "position_error_m": _finite_or_none(self.position_error_m),
+            "rotation_error_deg": _finite_or_none(self.rotation_error_deg),
             "chosen_index": self.chosen_index,
             "refusals": [v.reason for v in self.verdicts if not v.ok],
             "sim_seconds": self.sim_seconds,
             "wall_seconds": self.wall_seconds,
             "commands": [c.to_json() for c in self.commands],
         }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def pick_grasp(ans: Answer, placement: RobotPlacement, world_from_hand: ArrayLike,
+               config: LoopConfig, report: LoopReport) -> None:
+    """Choose the first of the answer's grasps that passes safety; build its commands.
+
+    Fills ``report.chosen_index``, ``verdicts``, ``world_from_grasp`` and ``commands``.
+
+    Raises
+    ------
+    FailedPrecondition
+        The answer holds no grasp.
+    GraspRefused
+        No offered grasp passed the safety checks (nothing is built, nothing sent).
+    """
+    if not ans.grasps:
+        raise FailedPrecondition("the service returned no grasp for the current pose")
+    index, report.verdicts = choose_grasp(ans.world_from_grasps, placement, config.limits,
+                                          config.motion.pregrasp_m)
+    report.chosen_index = index
+    report.world_from_grasp = ans.world_from_grasps[index]
+    report.commands = grasp_commands(report.world_from_grasp, config.motion, world_from_hand)
+    log.info("chose grasp #%d of %d (%s)", index, len(ans.grasps), report.verdicts[-1].reason)
+
+
+def _hand_error(report: LoopReport) -> None:
+    """Position [m] and rotation [deg] of the gripper at close against the chosen grasp."""
+    assert report.world_from_hand_at_close is not None and report.world_from_grasp is not None
+    grasp_of_hand = world_from_gripper_of_hand(report.world_from_hand_at_close)
+    report.position_error_m = float(np.linalg.norm(grasp_of_hand[:3, 3]
+                                                   - report.world_from_grasp[:3, 3]))
+    report.rotation_error_deg = float(np.degrees(grasp_rotation_distance(
+        grasp_of_hand[:3, :3], report.world_from_grasp[:3, :3])))
+
+
+def _sim_ticker(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
+                config: LoopConfig, report: LoopReport) -> Any:
+    obj = np.asanyarray(world_from_object, dtype=np.float64)
+
+    def tick() -> Answer:
+        t0 = time.perf_counter()
+        ans = stream.query(sim.world_from_hand, obj)
+        report.answers += 1
+        report.latencies_s.append(ans.latency_s)
+        sim.step()
+        if config.realtime:
+            time.sleep(max(0.0, sim.dt - (time.perf_counter() - t0)))
+        return ans
+
+    return tick
+
+
+def _settle(tick: Any, config: LoopConfig) -> Answer:
+    ans = None
+    for _ in range(max(1, config.settle_ticks)):
+        ans = tick()
+    assert ans is not None
+    return ans
+
+
+def plan_dry_run(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
+                 config: LoopConfig = LoopConfig()) -> LoopReport:
+    """Stream from ``sim``'s pose (which stays put: nothing is sent), pick, build the commands."""
+    report = LoopReport()
+    t_wall = time.perf_counter()
+    hold = SimulatedArm(sim.world_from_hand, world_from_body=sim.world_from_body,
+                        ground_z=sim.ground_z, frame_name=sim.frame_name, rate_hz=sim.rate_hz)
+    ans = _settle(_sim_ticker(stream, hold, world_from_object, config, report), config)
+    pick_grasp(ans, hold.placement(), hold.world_from_hand, config, report)
+    report.sim_seconds = hold.time_s
+    report.wall_seconds = time.perf_counter() - t_wall
+    return report
 
 
 def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
@@ -99,32 +198,10 @@ def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: Array
         The service returned no grasp, or the arm did not arrive in time.
     """
     report = LoopReport()
-    obj = np.asanyarray(world_from_object, dtype=np.float64)
     t_wall = time.perf_counter()
-
-    def tick() -> Answer:
-        t0 = time.perf_counter()
-        ans = stream.query(sim.world_from_hand, obj)
-        report.answers += 1
-        report.latencies_s.append(ans.latency_s)
-        sim.step()
-        if config.realtime:
-            time.sleep(max(0.0, sim.dt - (time.perf_counter() - t0)))
-        return ans
-
-    ans = None
-    for _ in range(max(1, config.settle_ticks)):
-        ans = tick()
-    assert ans is not None
-    if not ans.grasps:
-        raise FailedPrecondition("the service returned no grasp for the current pose")
-    placement = sim.placement()
-    index, report.verdicts = choose_grasp(ans.world_from_grasps, placement, config.limits,
-                                          config.motion.pregrasp_m)
-    report.chosen_index = index
-    report.world_from_grasp = ans.world_from_grasps[index]
-    report.commands = grasp_commands(report.world_from_grasp, config.motion, sim.world_from_hand)
-    log.info("chose grasp #%d of %d (%s)", index, len(ans.grasps), report.verdicts[-1].reason)
+    tick = _sim_ticker(stream, sim, world_from_object, config, report)
+    ans = _settle(tick, config)
+    pick_grasp(ans, sim.placement(), sim.world_from_hand, config, report)
 
     for step in report.commands:
         sim.send(step.command)
@@ -138,12 +215,37 @@ def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: Array
         if step.name == "close":
             report.world_from_hand_at_close = sim.world_from_hand.copy()
 
-    hand = report.world_from_hand_at_close
-    grasp_of_hand = world_from_gripper_of_hand(hand)
-    report.position_error_m = float(np.linalg.norm(grasp_of_hand[:3, 3]
-                                                   - report.world_from_grasp[:3, 3]))
-    report.rotation_error_deg = float(np.degrees(grasp_rotation_distance(
-        grasp_of_hand[:3, :3], report.world_from_grasp[:3, :3])))
+    _hand_error(report)
     report.sim_seconds = sim.time_s
+    report.wall_seconds = time.perf_counter() - t_wall
+    return report
+
+
+def run_robot_loop(stream: PoseStream, robot: Robot, world_from_object: ArrayLike,
+                   config: LoopConfig = LoopConfig(), rate_hz: float = 20.0,
+                   execute: bool = True) -> LoopReport:
+    """The loop on a connected Spot: its hand pose (odom/vision) streams at ``rate_hz``.
+
+    With ``execute`` the commands are sent and each waited for (``SpotRobot.execute``); without,
+    it is a dry run on the real robot's poses and nothing is sent.
+    """
+    report = LoopReport()
+    obj = np.asanyarray(world_from_object, dtype=np.float64)
+    t_wall = time.perf_counter()
+
+    def tick() -> Answer:
+        t0 = time.perf_counter()
+        ans = stream.query(robot.world_from_hand(), obj)
+        report.answers += 1
+        report.latencies_s.append(ans.latency_s)
+        time.sleep(max(0.0, 1.0 / rate_hz - (time.perf_counter() - t0)))
+        return ans
+
+    ans = _settle(tick, config)
+    pick_grasp(ans, robot.placement(), ans.world_from_hand, config, report)
+    if execute:
+        hands = robot.execute(report.commands)
+        report.world_from_hand_at_close = hands["close"]
+        _hand_error(report)
     report.wall_seconds = time.perf_counter() - t_wall
     return report

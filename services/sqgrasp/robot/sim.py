@@ -19,7 +19,7 @@ from bosdyn.api import robot_command_pb2
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..core.errors import InvalidInput
+from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform, rotation_angle
 from .frames import ODOM_FRAME_NAME, matrix_from_se3
 from .safety import RobotPlacement
@@ -187,3 +187,50 @@ def spot_ready_pose(world_from_body: ArrayLike) -> FloatArray:
     body_from_hand = np.eye(4)
     body_from_hand[:3, 3] = (0.6, 0.0, 0.2)
     return check_transform(world_from_body, name="world_from_body") @ body_from_hand
+
+
+# Spot's body origin stands about this high above the ground (body frame at the hips' centre).
+SPOT_STANDING_BODY_HEIGHT_M = 0.52
+
+
+def spot_standing_body(ground_z: float = 0.0) -> FloatArray:
+    """``world_from_body`` of a Spot standing level at the world origin, facing +x."""
+    body = np.eye(4)
+    body[2, 3] = ground_z + SPOT_STANDING_BODY_HEIGHT_M
+    return body
+
+
+class SimulatedSpot:
+    """``SimulatedArm`` behind ``spot.SpotRobot``'s interface, for ``loop.run_robot_loop``.
+
+    ``execute`` runs each step to arrival the way ``SpotRobot.execute`` blocks on the robot;
+    the hand pose is not streamed meanwhile (as on the real robot path).
+    """
+
+    def __init__(self, sim: SimulatedArm, max_ticks_per_step: int = 2000) -> None:
+        self.sim = sim
+        self.frame_name = sim.frame_name
+        self.max_ticks_per_step = max_ticks_per_step
+
+    def world_from_hand(self) -> FloatArray:
+        return self.sim.world_from_hand.copy()
+
+    def placement(self) -> RobotPlacement:
+        return self.sim.placement()
+
+    def execute(self, steps: list) -> dict[str, FloatArray]:  # list[spot.SpotCommand]
+        hands: dict[str, FloatArray] = {}
+        for step in steps:
+            self.sim.send(step.command)
+            for _ in range(self.max_ticks_per_step):
+                if self.sim.arrived():
+                    break
+                self.sim.step()
+            else:
+                raise FailedPrecondition(f"simulated arm did not finish {step.name!r} in "
+                                         f"{self.max_ticks_per_step} ticks")
+            hands[step.name] = self.world_from_hand()
+        return hands
+
+    def close(self) -> None:
+        """Nothing to release (the real robot returns its lease here)."""

@@ -33,7 +33,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform
+from .connection import ServiceUnavailable
 from .frames import (
+    BODY_FRAME_NAME,
+    HAND_FRAME_NAME,
     ODOM_FRAME_NAME,
     WORLD_FRAMES,
     offset_along_approach,
@@ -41,6 +44,7 @@ from .frames import (
     se3_from_matrix,
     world_from_hand_for_grasp,
 )
+from .safety import RobotPlacement
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -171,52 +175,110 @@ def credentials_from_env(environ: dict[str, str] | None = None) -> tuple[str, st
     return user, password
 
 
+SPOT_PORT = 443  # the robot's secure gRPC port
+
+
+def split_robot_address(address: str) -> tuple[str, int]:
+    """``host`` or ``host:port`` -> (host, port); the port defaults to Spot's 443."""
+    host, sep, port = address.rpartition(":")
+    if not sep:
+        host, port = address, str(SPOT_PORT)
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InvalidInput(f"robot address must be host or host:port, got {address!r}")
+    return host, int(port)
+
+
 class SpotRobot:
     """A connected Spot with an arm: poses in, ``RobotCommand`` protos out.
 
-    Connecting authenticates with credentials from the environment, waits for time sync,
-    checks the arm and the e-stop, takes the lease (kept alive), powers on and stands.
+    Connecting authenticates with credentials from the environment (never from a file), waits
+    for time sync and checks the arm. With ``take_control`` (not for a dry run, which only reads
+    poses) it also checks the e-stop, takes the lease (kept alive), powers on and stands.
+
+    Raises
+    ------
+    FailedPrecondition
+        No credentials in the environment; no arm; e-stopped.
+    ServiceUnavailable
+        The robot did not answer (or refused the credentials); the message says which.
     """
 
-    def __init__(self, hostname: str, frame_name: str = ODOM_FRAME_NAME) -> None:
+    def __init__(self, address: str, frame_name: str = ODOM_FRAME_NAME, take_control: bool = True,
+                 environ: dict[str, str] | None = None, timeout_s: float = 10.0) -> None:
         # Imported here: only a real robot needs the SDK's networking stack.
         import bosdyn.client
-        from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
-        from bosdyn.client.robot_command import RobotCommandClient, blocking_stand
+        from bosdyn.client.exceptions import Error as BosdynError
+        from bosdyn.client.robot_command import RobotCommandClient
         from bosdyn.client.robot_state import RobotStateClient
 
         if frame_name not in WORLD_FRAMES:
             raise InvalidInput(f"frame_name must be one of {WORLD_FRAMES}, got {frame_name!r}")
-        user, password = credentials_from_env()
+        host, port = split_robot_address(address)
+        user, password = credentials_from_env(environ)
+        self.address = f"{host}:{port}"
         self.frame_name = frame_name
+        self._keepalive: Any = None
         sdk = bosdyn.client.create_standard_sdk("sqgrasp-robot")
-        self.robot = sdk.create_robot(hostname)
-        self.robot.authenticate(user, password)
-        self.robot.time_sync.wait_for_sync()
-        if not self.robot.has_arm():
-            raise FailedPrecondition(f"robot {hostname} has no arm")
+        self.robot = sdk.create_robot(host)
+        if port != SPOT_PORT:
+            self.robot.update_secure_channel_port(port)
+        try:
+            self.robot.authenticate(user, password, timeout=timeout_s)
+            self.robot.time_sync.wait_for_sync(timeout_sec=timeout_s)
+            if not self.robot.has_arm(timeout=timeout_s):
+                raise FailedPrecondition(f"robot {self.address} has no arm")
+            self.state_client = self.robot.ensure_client(RobotStateClient.default_service_name)
+            self.command_client = self.robot.ensure_client(RobotCommandClient.default_service_name)
+            if take_control:
+                self._take_control()
+        except BosdynError as err:
+            raise ServiceUnavailable(f"Spot at {self.address} did not answer: "
+                                     f"{type(err).__name__}: {err}") from None
+
+    def _take_control(self) -> None:
+        from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
+        from bosdyn.client.robot_command import blocking_stand
+
         if self.robot.is_estopped():
-            raise FailedPrecondition(f"robot {hostname} is e-stopped; release the e-stop first")
-        self.state_client = self.robot.ensure_client(RobotStateClient.default_service_name)
-        self.command_client = self.robot.ensure_client(RobotCommandClient.default_service_name)
+            raise FailedPrecondition(f"robot {self.address} is e-stopped; release the e-stop first")
         lease_client = self.robot.ensure_client(LeaseClient.default_service_name)
         self._keepalive = LeaseKeepAlive(lease_client, must_acquire=True, return_at_exit=True)
         self.robot.power_on(timeout_sec=20)
         blocking_stand(self.command_client, timeout_sec=10)
 
-    def _snapshot(self) -> Any:
-        return self.state_client.get_robot_state().kinematic_state.transforms_snapshot
+    def _state(self) -> Any:
+        return self.state_client.get_robot_state()
 
-    def world_from(self, frame: str) -> FloatArray:
+    def world_from(self, frame: str, state: Any = None) -> FloatArray:
+        """(4, 4) pose of a robot frame (``hand``, ``body``, ...) in ``frame_name`` [m]."""
         from bosdyn.client.frame_helpers import get_a_tform_b
 
-        return get_a_tform_b(self._snapshot(), self.frame_name, frame).to_matrix()
+        snapshot = (state or self._state()).kinematic_state.transforms_snapshot
+        return get_a_tform_b(snapshot, self.frame_name, frame).to_matrix()
+
+    def world_from_hand(self) -> FloatArray:
+        return self.world_from(HAND_FRAME_NAME)
+
+    def placement(self) -> RobotPlacement:
+        """Body pose and ground height (the lowest foot) in ``frame_name``."""
+        state = self._state()
+        world_from_body = self.world_from(BODY_FRAME_NAME, state)
+        feet = [f.foot_position_rt_body for f in state.foot_state]
+        if not feet:
+            raise FailedPrecondition(f"robot {self.address} reports no foot positions")
+        feet_body = np.array([[f.x, f.y, f.z, 1.0] for f in feet])
+        ground_z = float(np.min((world_from_body @ feet_body.T)[2]))
+        return RobotPlacement(world_from_body=world_from_body, ground_z=ground_z)
 
     def execute(self, steps: list[SpotCommand], arm_timeout_s: float = 30.0,
-                gripper_wait_s: float = 1.0) -> None:
-        """Send each step and wait for it (arm: until it arrives; gripper: a fixed wait)."""
+                gripper_wait_s: float = 1.0) -> dict[str, FloatArray]:
+        """Send each step and wait for it (arm: until it arrives; gripper: a fixed wait).
+
+        Returns the hand pose in ``frame_name`` after each step, by step name.
+        """
         from bosdyn.client.robot_command import block_until_arm_arrives
 
+        hands: dict[str, FloatArray] = {}
         for step in steps:
             log.info("spot: %s", step.name)
             cmd_id = self.command_client.robot_command(step.command)
@@ -226,6 +288,10 @@ class SpotRobot:
                                              f"{arm_timeout_s} s")
             else:
                 time.sleep(gripper_wait_s)
+            hands[step.name] = self.world_from_hand()
+        return hands
 
     def close(self) -> None:
-        self._keepalive.shutdown()
+        if self._keepalive is not None:
+            self._keepalive.shutdown()
+            self._keepalive = None

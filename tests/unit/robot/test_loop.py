@@ -10,9 +10,9 @@ from google.protobuf import json_format
 from scipy.spatial.transform import Rotation
 
 from sqgrasp.robot.client import GraspPlannerClient
-from sqgrasp.robot.loop import LoopConfig, run_sim_loop
+from sqgrasp.robot.loop import LoopConfig, run_robot_loop, run_sim_loop
 from sqgrasp.robot.safety import GraspRefused, ReachabilityLimits
-from sqgrasp.robot.sim import SimulatedArm, spot_ready_pose
+from sqgrasp.robot.sim import SimulatedArm, SimulatedSpot, spot_ready_pose
 from sqgrasp.robot.spot import GraspMotion
 
 BODY = np.eye(4)
@@ -66,3 +66,21 @@ def test_sim_loop_skips_refused_grasps_and_refuses_when_none_pass(
         with pytest.raises(GraspRefused, match="from the body > max 0.5 m"):
             run_sim_loop(stream, sim2, bar_pose(1.0, 0.0), strict)
         assert sim2.received == []
+
+
+def test_robot_loop_executes_through_the_robot_interface(bar_server: RestartableServer) -> None:
+    # run_robot_loop is the real-robot path; SimulatedSpot puts the simulated arm behind the
+    # same interface as SpotRobot (world_from_hand, placement, execute), so it runs end to end.
+    sim = SimulatedArm(spot_ready_pose(BODY), world_from_body=BODY.copy())
+    with GraspPlannerClient(bar_server.address) as client, client.stream(BAR_ID, k=5) as stream:
+        dry = run_robot_loop(stream, SimulatedSpot(sim), bar_pose(1.0, 20.0),
+                             LoopConfig(settle_ticks=3), rate_hz=1000.0, execute=False)
+        assert sim.received == [] and np.isnan(dry.position_error_m)
+        assert dry.to_json()["position_error_m"] is None  # JSON has no NaN
+        report = run_robot_loop(stream, SimulatedSpot(sim), bar_pose(1.0, 20.0),
+                                LoopConfig(settle_ticks=3), rate_hz=1000.0)
+    assert [c.name for c in report.commands] == ["open", "pregrasp", "grasp", "close"]
+    assert sim.received == [c.command for c in report.commands]
+    np.testing.assert_allclose(report.world_from_grasp, dry.world_from_grasp, atol=1e-12)
+    assert report.position_error_m <= 0.005 and report.rotation_error_deg <= 2.0
+    assert report.answers == 3 and len(report.latencies_s) == 3
