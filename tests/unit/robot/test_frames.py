@@ -100,3 +100,21 @@ def test_roll_twin_nearest_picks_the_twin_closer_to_the_hand() -> None:
     np.testing.assert_allclose(chosen[:3, :3], np.diag([1.0, -1.0, -1.0]), atol=1e-12)
     assert grasp_rotation_distance(chosen[:3, :3], grasp[:3, :3]) < 1e-9  # same grasp
     np.testing.assert_allclose(roll_twin_nearest(grasp, np.eye(4)), grasp)
+
+
+def test_side_grasp_matches_spots_horizontal_grasp_up_to_the_roll_twin() -> None:
+    # A grasp approaching along world +x whose jaws close along world y (side to side). Spot's
+    # manipulation API calls this a "horizontal" grasp and constrains hand y to world +z; the
+    # service's frame gives y = z cross x = -Z, and its 180-degree roll twin gives +Z: the same
+    # grasp. From a hand rolled 80 degrees (y nearly up) the +Z twin is the one commanded.
+    g = np.eye(4)
+    g[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    g[:3, 3] = (1.0, 0.0, 0.6)
+    hand = world_from_hand_for_grasp(g)
+    np.testing.assert_allclose(hand[:3, 0], (1.0, 0.0, 0.0), atol=1e-12)  # approach
+    assert abs(hand[:3, 2] @ np.array([0.0, 1.0, 0.0])) == pytest.approx(1.0)  # jaws side to side
+    rolled = np.eye(4)
+    rolled[:3, :3] = Rotation.from_euler("x", 80, degrees=True).as_matrix()
+    twin = world_from_hand_for_grasp(roll_twin_nearest(g, rolled))
+    assert grasp_rotation_distance(twin[:3, :3], hand[:3, :3]) < 1e-12
+    assert twin[:3, 1] @ np.array([0.0, 0.0, 1.0]) == pytest.approx(1.0)
