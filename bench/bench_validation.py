@@ -116,7 +116,7 @@ def bench(name: str, mesh: trimesh.Trimesh, gripper: GripperSpec = SPOT) -> None
     total = time.perf_counter() - t0
     reasons = {k: int((r.reason == k).sum()) for k in ("ok", "collision", "antipodal", "width")}
     n_free = N_CANDIDATES - reasons["collision"]
-    print(f"{name}: {len(mesh.faces)} faces, sdf={'yes %.2fs' % sdf_s if sdf else 'no'}; "
+    print(f"{name}: {len(mesh.faces)} faces, sdf={f'yes {sdf_s:.2f}s' if sdf else 'no'}; "
           f"setup {build_s:.2f} s (BVH {v.collider.bvh_seconds:.2f} s, samples "
           f"{v.sample_seconds:.2f} s, {v.n_samples} samples)")
     print(f"  {N_CANDIDATES} candidates in {total * 1e3:.0f} ms = {N_CANDIDATES / total:,.0f} /s; "

@@ -7,9 +7,9 @@ keep taking SQs until at least ``k`` valid grasps are in hand, and rank those by
 distance ``translation + rotation_weight * angle``, with the angle the minimum over a grasp
 and its 180° roll twin (a parallel-jaw grasp rolled about its approach axis is the same grasp).
 
-Everything expensive (per-SQ arrays of valid grasps, the SQ surface samples and their
-KD-trees) is built once in :class:`NearestGraspIndex`; a query is a best-first walk over a
-few SQs and one vectorised ranking.
+Everything expensive (the valid grasps grouped by SQ, their roll twins, the SQ surface
+samples and their KD-tree) is built once in :class:`NearestGraspIndex`; a query is one
+KD-tree search that orders the nearest SQs and one vectorised ranking of their grasps.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .errors import InvalidInput
 from .grasp_set import GraspSet
 from .sq_distance import SuperquadricDistance
 from .superquadric import Superquadric
-from .transforms import ROLL_180_ABOUT_X, check_transform
+from .transforms import ROLL_180_ABOUT_X, check_transform, invert_transform
 
 FloatArray = NDArray[np.float64]
 
@@ -85,11 +85,15 @@ class NearestGraspIndex:
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Rotations of the roll twins, so a query ranks both without a matrix product per grasp.
         self.twin_rotations = np.ascontiguousarray(self.rotations @ ROLL_180_ABOUT_X)
-        counts = np.bincount(self.owner, minlength=len(sqs)) if len(self.owner) else np.zeros(len(sqs), int)
+        counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
         self.n_superquadrics = len(sqs)
-        self.distance = SuperquadricDistance(sqs) if sqs else None
+        # Only SQs with valid grasps are ever visited, so only they are indexed by distance;
+        # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
+        self._sq_ids = np.flatnonzero(self.has_valid)
+        self.distance = (SuperquadricDistance([sqs[i] for i in self._sq_ids])
+                         if len(self._sq_ids) else None)
 
     @property
     def n_valid(self) -> int:
@@ -109,7 +113,9 @@ class NearestGraspIndex:
             Metres per radian in the ranking; default ``DEFAULT_ROTATION_WEIGHT_M_PER_RAD``.
         """
         pose = check_transform(object_from_gripper, name="object_from_gripper")
-        if isinstance(k, bool) or int(k) != k or k < 1:
+        if pose.shape != (4, 4):
+            raise InvalidInput(f"object_from_gripper: expected one (4, 4) pose, got {pose.shape}")
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise InvalidInput(f"k must be a positive integer, got {k!r}")
         w = DEFAULT_ROTATION_WEIGHT_M_PER_RAD if rotation_weight is None else float(rotation_weight)
         if not np.isfinite(w) or w < 0:
@@ -121,31 +127,50 @@ class NearestGraspIndex:
         tried: list[int] = []
         surface: dict[int, float] = {}
         taken = 0
-        for sq, d in self.distance.nearest_first(position, self.has_valid):
+        for j, d in self.distance.nearest_first(position):
+            sq = int(self._sq_ids[j])
             tried.append(sq)
             surface[sq] = d
             taken += int(self.start[sq + 1] - self.start[sq])
             if taken >= k:
                 break
-        rows = np.concatenate([np.arange(self.start[i], self.start[i + 1]) for i in tried])
+        if len(tried) == 1:
+            rows = np.arange(self.start[tried[0]], self.start[tried[0] + 1])
+        else:
+            rows = np.concatenate([np.arange(self.start[i], self.start[i + 1]) for i in tried])
 
         translation = np.linalg.norm(self.positions[rows] - position, axis=1)
         rotation = _angle_to(pose[:3, :3], self.rotations[rows], self.twin_rotations[rows])
         score = translation + w * rotation
         best = np.lexsort((rows, score))[:k]  # ties broken by grasp order: deterministic
-        out = []
-        for rank, j in enumerate(best):
-            row, sq = int(rows[j]), int(self.owner[rows[j]])
-            out.append(NearestGrasp(
-                object_from_grasp=self.poses[row].copy(),
+        chosen = rows[best]
+        poses = self.poses[chosen]  # a copy: answers never alias the index
+        owners = self.owner[chosen].tolist()
+        t_best, r_best, s_best = translation[best].tolist(), rotation[best].tolist(), score[best].tolist()
+        out = [
+            NearestGrasp(
+                object_from_grasp=poses[rank],
                 superquadric_index=sq,
-                translation_distance=float(translation[j]),
-                rotation_distance=float(rotation[j]),
-                score=float(score[j]),
+                translation_distance=t_best[rank],
+                rotation_distance=r_best[rank],
+                score=s_best[rank],
                 reason=(f"rank {rank + 1}: valid grasp on SQ {sq}, "
                         f"{surface[sq]:.3f} m from the gripper to its surface"),
-            ))
+            )
+            for rank, sq in enumerate(owners)
+        ]
         return NearestAnswer(out, tried)
+
+    def query_in_world(self, world_from_gripper: FloatArray, world_from_object: FloatArray,
+                       k: int = 5, rotation_weight: float | None = None) -> NearestAnswer:
+        """:meth:`query` for a gripper pose in the world and the object's pose there.
+
+        The answers stay in the object frame (``object_from_grasp``); compose them with
+        ``world_from_object`` to command the robot.
+        """
+        gripper = check_transform(world_from_gripper, name="world_from_gripper")
+        obj = check_transform(world_from_object, name="world_from_object")
+        return self.query(invert_transform(obj) @ gripper, k, rotation_weight)
 
 
 def _angle_to(rotation: FloatArray, rotations: FloatArray, twins: FloatArray) -> FloatArray:

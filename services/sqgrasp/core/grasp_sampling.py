@@ -20,9 +20,12 @@ The first quadrant of the curve is turned into a *path* from (a, 0) to (0, b):
   "asymptotic" segment from (a, 0) to the right boundary point, the curve between the two
   boundary points, and the straight segment from the top boundary point to (0, b).
 
-The whole closed path (the other quadrants by reflection) is sampled at points *evenly spaced
-in arc length* (no RNG, so no duplicates; the quadrant boundaries are counted once because
-the closed path is sampled as one loop starting at (a, 0)). At each path point with outward
+The whole closed path (the other quadrants by reflection) is sampled at n points *evenly spaced
+in arc length*, at arc positions (k + 1/2) L / n counted counter-clockwise from (a, 0): no RNG,
+so no duplicates, and no sample on an axis end, where the path's normal is only one-sided
+(the segments' chords tilt there). For an even n the set is its own mirror image about both
+in-plane axes (n divisible by 4 puts n/4 in each quadrant); an odd n cannot be mirror
+symmetric about both. At each path point with outward
 unit normal n (the analytic curve normal on the curve, the segment normal on a segment):
 
     position = point + l_t * n,        approach (+x of the grasp) = -n  (toward the object),
@@ -219,7 +222,10 @@ class SuperellipsePath:
         self.length = 4.0 * self.quarter.length
 
     def samples(self, n: int) -> tuple[FloatArray, FloatArray]:
-        """n points evenly spaced in arc length from (a, 0), counter-clockwise.
+        """n points evenly spaced in arc length, at (k + 1/2) L / n from (a, 0), counter-clockwise.
+
+        Half a step off the axis ends so that, for even n, the set is mirror symmetric about
+        both axes (see the module docstring).
 
         Returns
         -------
@@ -229,7 +235,7 @@ class SuperellipsePath:
             Outward unit normals.
         """
         q_len = self.quarter.length
-        arc = np.arange(n, dtype=np.float64) * (self.length / n)
+        arc = (np.arange(n, dtype=np.float64) + 0.5) * (self.length / n)
         quadrant = np.minimum((arc // q_len).astype(np.int64), 3)
         s = arc - quadrant * q_len
         # Quadrants II and IV traverse the first-quadrant path backwards (mirror images).
@@ -253,7 +259,8 @@ def superellipse_samples(
     eps : float
         Exponent in (0, 2).
     n : int
-        Number of samples around the closed path, starting at (a, 0), counter-clockwise.
+        Number of samples around the closed path, counter-clockwise from half a step past
+        (a, 0).
     tolerance : float
         Offset l_t along the outward normal [m].
     threshold : float

@@ -3,28 +3,23 @@
 Used by the nearest-grasp query to order SQs by the distance from the gripper to each SQ's
 *surface* (the reference ordered them by centre distance, reference-notes §9.1 item 8).
 
-Two ingredients:
-
-- **Lower bound, all SQs at once.** In an SQ's canonical frame G(x) = F(x)^(eps1/2) - 1 (F the
-  inside-outside function) is a nested p-norm of (|x|/ax, |y|/ay, |z|/az) minus 1, so G + 1 is
-  positively 1-homogeneous and convex for eps <= 2. By Euler's relation G / |grad G| is the
-  signed distance from the point to the tangent plane at its radial projection x / (G + 1), a
-  supporting plane of the convex SQ; hence it never exceeds the true signed distance (outside
-  and inside). One vectorised evaluation gives it for every SQ.
-- **Distance, on demand.** The distance to the nearest of ~2000 precomputed surface samples
-  per SQ, spread evenly by area (arc-length rings), from a small KD-tree per SQ. It is an upper
-  bound of the true distance, larger by at most the samples' covering radius (a few mm on a
-  0.5 m SQ; the tests measure the error against a 400k-sample brute force).
-
-:meth:`SuperquadricDistance.nearest_first` visits SQs best-first: it refines SQs in order of
-their lower bound and yields an SQ as soon as its sample distance is not above the next lower
-bound, so it yields SQs exactly in the order of their sample distances while querying only the
-few KD-trees that can matter.
+- **Surface samples.** About 2000 points per SQ spread evenly by area (arc-length rings),
+  all SQs' samples in one KD-tree in the object frame, each labelled with its SQ. The distance
+  to an SQ is the distance to its nearest sample: larger than the true distance by at most the
+  samples' covering radius (a few mm on a 0.5 m SQ; the tests measure it against a fine
+  triangulation).
+- **Order without a per-SQ search.** The k nearest samples of the whole tree, in order,
+  contain every SQ whose nearest sample is nearer than the k-th one, and the first sample of
+  each SQ in that list *is* its nearest: so the SQs come out exactly in the order of their
+  sample distances from one query, and a larger k (x4) is asked for only when more SQs are
+  wanted than that list holds.
+- **Inside.** The sign comes from the inside-outside function (exact), evaluated for all SQs
+  at once. An SQ that contains the point has a negative distance and comes first (the
+  deepest first).
 """
 
 from __future__ import annotations
 
-import heapq
 from collections.abc import Iterator
 
 import numpy as np
@@ -37,8 +32,11 @@ from .superquadric import Superquadric
 FloatArray = NDArray[np.float64]
 
 # Samples per SQ: 2000 puts the covering radius near 1 cm on a 0.5 m SQ, so the sample
-# distance is within ~3 mm (p95) of the true one; a KD-tree query stays ~5 us at this size.
+# distance is within a few mm of the true one (tests: p95 < 6 mm, max < 12 mm on SQs up to 0.5 m across).
 DEFAULT_SAMPLES = 2000
+# Samples asked of the KD-tree first: enough to hold the nearest two or three SQs of an
+# object seen from outside (one query of ~30 us); x4 each time more SQs are wanted.
+_FIRST_K = 64
 
 
 def _pnorm2(u: FloatArray, v: FloatArray, p: FloatArray) -> FloatArray:
@@ -66,16 +64,15 @@ def even_surface_samples(sq: Superquadric, n: int) -> FloatArray:
     # sizes average ~2/pi of the largest, make about n points.
     h = float(np.sqrt(half_profile * ring_path.length * 2.0 / np.pi / max(n, 8)))
     n_half = max(2, int(np.ceil(half_profile / h)))
+    # A multiple of 4 samples of the closed profile, none on an axis (half-step offset):
+    # exactly half of them have r > 0, and the poles are added explicitly.
     loop, _ = profile_path.samples(4 * ((n_half + 1) // 2))
-    # The loop starts at (a_r, 0) and runs counter-clockwise: keep the half with r >= 0.
-    half = loop[loop[:, 0] >= -1e-15]
-    parts = []
-    for r, z in half:
-        frac = max(float(r), 0.0) / a_r
+    parts = [np.array([[0.0, 0.0, az], [0.0, 0.0, -az]])]
+    for r, z in loop[loop[:, 0] > 0.0]:
+        frac = float(r) / a_r
         m = int(round(frac * ring_path.length / h))
         if m <= 1:
-            parts.append(np.array([[0.0, 0.0, z]]))  # a pole
-            continue
+            continue  # a ring smaller than the spacing: the pole covers it
         ring, _ = ring_path.samples(m)
         parts.append(np.column_stack([ring * frac, np.full(m, z)]))
     return np.vstack(parts)
@@ -89,7 +86,7 @@ class SuperquadricDistance:
     sqs : list of Superquadric
         In the object frame [m].
     samples_per_sq : int
-        Precomputed surface samples per SQ.
+        Precomputed surface samples per SQ (about; see ``even_surface_samples``).
     """
 
     def __init__(self, sqs: list[Superquadric], samples_per_sq: int = DEFAULT_SAMPLES) -> None:
@@ -101,52 +98,57 @@ class SuperquadricDistance:
         self.inv_scale = 1.0 / scale
         self.p_outer = 2.0 / eps[:, 0]  # exponent of (r, |z|/az)
         self.p_inner = 2.0 / eps[:, 1]  # exponent of (|x|/ax, |y|/ay)
-        self.samples = [even_surface_samples(sq, samples_per_sq) for sq in sqs]
-        self.trees = [cKDTree(s) for s in self.samples]
+        local = [even_surface_samples(sq, samples_per_sq) for sq in sqs]
+        # Object-frame samples of all SQs, contiguous per SQ: SQ i owns [start[i], start[i+1]).
+        self.samples = (np.vstack([p @ r.T + o for p, r, o in zip(local, self.rotation, self.origin,
+                                                                  strict=True)])
+                        if sqs else np.zeros((0, 3)))
+        counts = np.array([len(p) for p in local], dtype=np.int64)
+        self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.owner = np.repeat(np.arange(self.n), counts)
+        self.tree = cKDTree(self.samples) if sqs else None
 
     def to_local(self, point: ArrayLike) -> FloatArray:
         """(3,) object-frame point -> (s, 3) the point in each SQ's canonical frame."""
         p = np.asarray(point, dtype=np.float64)
         return np.einsum("sji,sj->si", self.rotation, p - self.origin)
 
-    def _g_and_grad(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """G (s,) and its gradient (s, 3) at canonical-frame points x (s, 3), one per SQ."""
-        u = np.abs(x) * self.inv_scale
-        r = _pnorm2(u[:, 0], u[:, 1], self.p_inner)
-        n1 = _pnorm2(r, u[:, 2], self.p_outer)
-        r_safe = np.where(r > 0.0, r, 1.0)
-        n1_safe = np.where(n1 > 0.0, n1, 1.0)
-        # dN1/dr * dr/du = (r/N1)^(p1-1) (u/r)^(p2-1) for x, y;  (w/N1)^(p1-1) for z.
-        d_outer_r = (r / n1_safe) ** (self.p_outer - 1.0)
-        d_inner = (u[:, :2] / r_safe[:, None]) ** (self.p_inner - 1.0)[:, None]
-        grad = np.zeros_like(x)
-        grad[:, :2] = d_outer_r[:, None] * d_inner
-        grad[:, 2] = (u[:, 2] / n1_safe) ** (self.p_outer - 1.0)
-        grad *= np.sign(x) * self.inv_scale
-        return n1 - 1.0, grad
+    def radial_norm(self, local: FloatArray) -> FloatArray:
+        """F^(eps1/2) (s,) at canonical-frame points (s, 3), one per SQ: < 1 inside.
 
-    def lower_bound(self, local: FloatArray) -> FloatArray:
-        """Lower bound (s,) [m] of the signed distance, from canonical-frame points (s, 3)."""
-        g, grad = self._g_and_grad(local)
-        norm = np.sqrt(np.einsum("si,si->s", grad, grad))
-        # Only the exact centre has a zero gradient: it is inside, deepest possible.
-        return np.where(norm > 0.0, g / np.where(norm > 0.0, norm, 1.0), -np.inf)
+        The nested p-norm of (|x|/ax, |y|/ay, |z|/az), computed without overflow (F itself
+        overflows far from a box-like SQ, its exponents reaching 200).
+        """
+        u = np.abs(local) * self.inv_scale
+        return _pnorm2(_pnorm2(u[:, 0], u[:, 1], self.p_inner), u[:, 2], self.p_outer)
 
-    def sample_distance(self, i: int, local_point: FloatArray, inside: bool) -> float:
-        """Signed distance [m] from a canonical-frame point (3,) to SQ i's nearest sample."""
-        d, _ = self.trees[i].query(local_point)
-        return -float(d) if inside else float(d)
+    def inside(self, point: ArrayLike) -> NDArray[np.bool_]:
+        """(s,) bool: the object-frame point (3,) is strictly inside each SQ."""
+        return self.radial_norm(self.to_local(point)) < 1.0
+
+    def _sample_distance(self, i: int, point: FloatArray) -> float:
+        d = self.samples[self.start[i]:self.start[i + 1]] - point
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
     def distance(self, point: ArrayLike) -> FloatArray:
-        """Signed sample distance [m] from one object-frame point (3,) to every SQ, (s,)."""
-        local = self.to_local(point)
-        inside = self.lower_bound(local) < 0.0
-        return np.array([self.sample_distance(i, local[i], bool(inside[i])) for i in range(self.n)])
+        """Signed sample distance [m] from one object-frame point (3,) to every SQ, (s,).
+
+        Negative inside. Brute force over all samples; :meth:`nearest_first` is the fast path.
+        """
+        p = np.asarray(point, dtype=np.float64)
+        if self.n == 0:
+            return np.zeros(0)
+        d2 = np.einsum("ij,ij->i", self.samples - p, self.samples - p)
+        d = np.sqrt(np.minimum.reduceat(d2, self.start[:-1]))
+        return np.where(self.inside(p), -d, d)
 
     def nearest_first(
         self, point: ArrayLike, candidates: NDArray[np.bool_] | None = None
     ) -> Iterator[tuple[int, float]]:
         """Yield (SQ index, signed distance [m]) nearest surface first, lazily.
+
+        SQs containing the point come first (most negative distance first), then the others
+        by increasing sample distance; ties keep the lower index.
 
         Parameters
         ----------
@@ -155,17 +157,31 @@ class SuperquadricDistance:
         candidates : (s,) bool, optional
             Only these SQs are visited.
         """
-        local = self.to_local(point)
-        bound = self.lower_bound(local)
-        idx = np.arange(self.n) if candidates is None else np.flatnonzero(candidates)
-        order = idx[np.argsort(bound[idx], kind="stable")]
-        ready: list[tuple[float, int]] = []  # heap of refined (distance, index)
-        for i in order:
-            lb = float(bound[i])
-            while ready and ready[0][0] <= lb:
-                d, j = heapq.heappop(ready)
-                yield j, d
-            heapq.heappush(ready, (self.sample_distance(int(i), local[i], lb < 0.0), int(i)))
-        while ready:
-            d, j = heapq.heappop(ready)
-            yield j, d
+        if self.n == 0:
+            return
+        p = np.asarray(point, dtype=np.float64)
+        inside = self.inside(p)
+        if candidates is not None:
+            inside &= np.asarray(candidates, dtype=bool)
+        done = set(np.flatnonzero(~np.asarray(candidates, dtype=bool)).tolist()
+                   if candidates is not None else ())
+        if inside.any():
+            idx = np.flatnonzero(inside)
+            depth = np.array([-self._sample_distance(int(i), p) for i in idx])
+            for j in np.argsort(depth, kind="stable"):
+                done.add(int(idx[j]))
+                yield int(idx[j]), float(depth[j])
+        n_samples = len(self.samples)
+        k = min(_FIRST_K, n_samples)
+        assert self.tree is not None
+        while len(done) < self.n:
+            d, i = self.tree.query(p, k=k)
+            # The first sample of an SQ in the list is its nearest one (the list is sorted).
+            for dist, sq in zip(np.atleast_1d(d).tolist(), self.owner[np.atleast_1d(i)].tolist(),
+                                strict=True):
+                if sq not in done:
+                    done.add(sq)
+                    yield sq, dist
+            if k >= n_samples:
+                break
+            k = min(4 * k, n_samples)
