@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import radial_distance
-from ._mp_lm import Samples, SQState, levenberg_marquardt, residual
+from ._mp_kernel import box_distances
+from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf, sum_of_squares
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -47,6 +47,14 @@ class FitSettings:
     scale_max: float  # upper bound of a semi-axis: the grid half side (1 in these units)
     eps_min: float
     padding: int
+    optimizer: str = "lm"  # "lm": analytic-Jacobian LM; "reference": scipy TRF as MPS.py
+
+
+def _optimise(state: SQState, samples: Samples, lb: FloatArray, ub: FloatArray,
+              cfg: FitSettings) -> tuple[SQState, float]:
+    if cfg.optimizer == "reference":
+        return reference_trf(state, samples, lb, ub, cfg.max_opti_iter)
+    return levenberg_marquardt(state, samples, lb, ub, cfg.max_opti_iter)
 
 
 @dataclass(frozen=True)
@@ -99,16 +107,9 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
     if np.any(i1 < i0):
         empty = np.zeros(0)
         return _Window(np.zeros(0, dtype=np.intp), empty, empty)
-    cx = grid.axes[0][i0[0]:i1[0] + 1] - state.t[0]
-    cy = grid.axes[1][i0[1]:i1[1] + 1] - state.t[1]
-    cz = grid.axes[2][i0[2]:i1[2] + 1] - state.t[2]
-    r = state.rot
-    # q_k = sum_d R[d, k] (p_d - t_d), by broadcasting three 1-D arrays (no point list).
-    q = [
-        (r[0, k] * cx)[:, None, None] + (r[1, k] * cy)[None, :, None] + (r[2, k] * cz)[None, None, :]
-        for k in range(3)
-    ]
-    dist = radial_distance(q[0], q[1], q[2], state.eps[0], state.eps[1], state.scale).ravel()
+    dist = box_distances(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
+                         grid.axes[2][i0[2]:i1[2] + 1], state.rot, state.t,
+                         float(state.eps[0]), float(state.eps[1]), state.scale)
     nx, ny, nz = grid.shape
     ii = np.arange(i0[0], i1[0] + 1)[:, None, None] * (ny * nz)
     jj = np.arange(i0[1], i1[1] + 1)[None, :, None] * nz
@@ -222,7 +223,7 @@ def fit_superquadric_tsdf(
         samples = Samples(_coords(grid, flat), sdf_a, np.sqrt(weight), trunc)
         sum_w = float(weight.sum())
         ub_x = bounds_for(x)
-        x_n, cost_n = levenberg_marquardt(x.clipped(lb, ub_x), samples, lb, ub_x, cfg.max_opti_iter)
+        x_n, cost_n = _optimise(x.clipped(lb, ub_x), samples, lb, ub_x, cfg)
         sigma2_n = max(cost_n / sum_w, 1e-300)
         cost_n /= n_active
         rel = abs(cost - cost_n) / cost_n if cost_n > 0 else 0.0
@@ -267,12 +268,12 @@ def _switch(
     """
     # Candidates start from their projection onto the bounds (e = 2 - e may leave (0, 2]).
     cands = [c.clipped(lb, bounds_for(c)) for c in switch_candidates(x)]
-    costs = np.array([float(np.sum(residual(c, samples) ** 2)) for c in cands])
+    costs = np.array([sum_of_squares(c, samples) for c in cands])
     keep = np.flatnonzero(np.isfinite(costs))
     order = keep[np.argsort(costs[keep], kind="stable")]
     best = min(cost_n, cost)
     for i in order:
-        x_s, cost_s = levenberg_marquardt(cands[i], samples, lb, bounds_for(cands[i]), cfg.max_opti_iter)
+        x_s, cost_s = _optimise(cands[i], samples, lb, bounds_for(cands[i]), cfg)
         if cost_s / n_active < best:
             return x_s, cost_s / n_active, max(cost_s / sum_w, 1e-300)
     return x_n, cost_n, sigma2_n

@@ -1,12 +1,14 @@
-"""Marching Primitives' truncated radial superquadric distance and its analytic Jacobian.
+"""Marching Primitives' truncated radial superquadric distance, compiled (numba).
 
-Private to :mod:`sqgrasp.core.marching_primitives`. Everything here works in the
-normalised units of that module (grid half side = 1) on points in the SQ's canonical frame.
+Private to :mod:`sqgrasp.core.marching_primitives`. Everything here works in the normalised
+units of that module (grid half side = 1).
 
-The radial distance of a point ``q`` (canonical frame) is ``d = |q| (1 - F(q)^(-e1/2))``
-with the inside-outside function ``F``. Fractional powers are evaluated through logarithms
-that the value and all eleven derivatives share, so one call costs about ten transcendental
-evaluations per point and never overflows (``F`` itself is only ever held as ``log F``).
+The radial distance of a grid-frame point ``p`` to an SQ with rotation ``R`` (body -> grid)
+and centre ``t`` is ``d = |q| (1 - F(q)^(-e1/2))`` with ``q = R^T (p - t)`` and the
+inside-outside function ``F``. Fractional powers are evaluated through logarithms that the
+value and all eleven derivatives share, and ``F`` is only ever held as ``log F`` (it
+overflows for small exponents far from the SQ). ``F`` is floored at ``min_inside_outside``
+as in the reference.
 
 Derivatives (``H = |q| G``, ``G = F^(-e1/2)``, ``bF = B/F``, ``cF = C/F``, ``xA = X/A``):
 
@@ -16,11 +18,19 @@ Derivatives (``H = |q| G``, ``G = F^(-e1/2)``, ``bF = B/F``, ``cF = C/F``, ``xA 
 - ``dd/dq  = (1 - G) q/|q| + H (bF xA / qx, bF yA / qy, cF / qz)``
 
 where ``X = (|qx|/ax)^(2/e2)``, ``Y`` likewise, ``A = X + Y``, ``B = A^(e2/e1)``,
-``C = (|qz|/az)^(2/e1)`` and ``F = B + C``.
+``C = (|qz|/az)^(2/e1)`` and ``F = B + C``. The rotation enters through a body-frame
+increment ``R <- R exp([w]x)`` (``dq/dw = [q]x``) and the centre through ``dq/dt = -R^T``.
+
+The kernels loop over points once, without temporaries, and accumulate the Gauss-Newton
+normal equations in the same pass. Sums run over fixed blocks of points that are added in
+order, so results are bit-for-bit the same on every run and for any thread count.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -28,97 +38,185 @@ from .constants import tol
 
 FloatArray = NDArray[np.float64]
 
-# Smallest magnitude that enters a logarithm: keeps log finite for points on an SQ axis.
-_TINY = 1e-300
-_LOG_F_MIN = float(np.log(tol.min_inside_outside))
+_TINY = 1e-300  # smallest magnitude that enters a logarithm (points on an SQ axis)
+_LOG_F_MIN = math.log(tol.min_inside_outside)
+_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
-def _logs(
-    q0: FloatArray, q1: FloatArray, q2: FloatArray, e1: float, e2: float, a: FloatArray
-) -> tuple[FloatArray, ...]:
-    """Shared logarithms: log X, log Y, log C, log A, log B, log F (clamped), X/A."""
+@nb.njit(**_JIT)
+def _point(qx: float, qy: float, qz: float, e1: float, e2: float,
+           lax: float, lay: float, laz: float) -> tuple[float, ...]:
+    """Shared terms at one canonical-frame point: d, |q|, G, log X, log Y, log C, log A,
+    log B, log F (floored), X/A, clamped (1.0 if F sat on its floor)."""
     k2 = 2.0 / e2
     k1 = 2.0 / e1
-    lx = k2 * (np.log(np.maximum(np.abs(q0), _TINY)) - np.log(a[0]))
-    ly = k2 * (np.log(np.maximum(np.abs(q1), _TINY)) - np.log(a[1]))
-    lc = k1 * (np.log(np.maximum(np.abs(q2), _TINY)) - np.log(a[2]))
-    x = np.exp(lx)
-    s = x + np.exp(ly)
-    np.maximum(s, _TINY, out=s)
-    la = np.log(s)
-    x /= s  # X / A, in [0, 1]
+    lx = k2 * (math.log(max(abs(qx), _TINY)) - lax)
+    ly = k2 * (math.log(max(abs(qy), _TINY)) - lay)
+    lc = k1 * (math.log(max(abs(qz), _TINY)) - laz)
+    x = math.exp(lx)
+    s = max(x + math.exp(ly), _TINY)
+    la = math.log(s)
+    xa = x / s
     lb = (e2 / e1) * la
-    lf = np.logaddexp(lb, lc)
-    return lx, ly, lc, la, lb, lf, x
+    hi = max(lb, lc)
+    lf = hi + math.log1p(math.exp(-abs(lb - lc)))
+    clamped = 0.0
+    if lf < _LOG_F_MIN:
+        lf = _LOG_F_MIN
+        clamped = 1.0
+    g = math.exp(-0.5 * e1 * lf)
+    n = math.sqrt(qx * qx + qy * qy + qz * qz)
+    return n * (1.0 - g), n, g, lx, ly, lc, la, lb, lf, xa, clamped
 
 
-def radial_distance(
-    q0: FloatArray, q1: FloatArray, q2: FloatArray, e1: float, e2: float, a: FloatArray
-) -> FloatArray:
-    """Untruncated radial distance ``|q| (1 - F^(-e1/2))`` at canonical-frame points.
+@nb.njit(**_JIT)
+def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
+              a: FloatArray) -> FloatArray:
+    """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
+    n_pts = points.shape[1]
+    out = np.zeros(n_pts)
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    for i in range(n_pts):
+        px = points[0, i] - t[0]
+        py = points[1, i] - t[1]
+        pz = points[2, i] - t[2]
+        qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
+        qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
+        qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+        out[i] = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+    return out
 
-    Parameters
-    ----------
-    q0, q1, q2 : (...) float
-        Canonical-frame coordinates (any common shape).
-    e1, e2 : float
-        Shape exponents (> 0).
-    a : (3,) float
-        Semi-axes (> 0).
 
-    Returns
-    -------
-    (...) float, negative inside.
+@nb.njit(**_JIT)
+def box_distances(x: FloatArray, y: FloatArray, z: FloatArray, rot: FloatArray, t: FloatArray,
+                  e1: float, e2: float, a: FloatArray) -> FloatArray:
+    """(len(x) * len(y) * len(z),) radial distance at the grid points of the box spanned by
+    the 1-D coordinate arrays x, y, z, in C order (z fastest)."""
+    nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
+    out = np.zeros(nx * ny * nz)
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    m = 0
+    for i in range(nx):
+        px = x[i] - t[0]
+        for j in range(ny):
+            py = y[j] - t[1]
+            bx = rot[0, 0] * px + rot[1, 0] * py
+            by = rot[0, 1] * px + rot[1, 1] * py
+            bz = rot[0, 2] * px + rot[1, 2] * py
+            for k in range(nz):
+                pz = z[k] - t[2]
+                qx = bx + rot[2, 0] * pz
+                qy = by + rot[2, 1] * pz
+                qz = bz + rot[2, 2] * pz
+                out[m] = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                m += 1
+    return out
+
+
+_BLOCK = 512  # points per partial sum (fixed: the summation order never depends on threads)
+
+
+@nb.njit(**_JIT)
+def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+         rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+    """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
+    n_pts = points.shape[1]
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    total = 0.0
+    for b0 in range(0, n_pts, _BLOCK):
+        part = 0.0
+        for i in range(b0, min(b0 + _BLOCK, n_pts)):
+            px = points[0, i] - t[0]
+            py = points[1, i] - t[1]
+            pz = points[2, i] - t[2]
+            qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
+            qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
+            qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            d = min(max(d, -trunc), trunc)
+            r = (d - sdf[i]) * sqrt_w[i]
+            part += r * r
+        total += part
+    return total
+
+
+@nb.njit(**_JIT)
+def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                     rot: FloatArray, t: FloatArray, e1: float, e2: float,
+                     a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the weighted truncated residuals.
+
+    Parameter order: e1, e2, ax, ay, az, w0, w1, w2 (body-frame rotation increment),
+    tx, ty, tz. A sample whose distance is truncated has a zero Jacobian row.
     """
-    _, _, _, _, _, lf, _ = _logs(q0, q1, q2, e1, e2, a)
-    np.maximum(lf, _LOG_F_MIN, out=lf)
-    g = np.exp(-0.5 * e1 * lf)
-    n = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    return n * (1.0 - g)
-
-
-def radial_distance_jac(
-    q: FloatArray, e1: float, e2: float, a: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Radial distance and its derivatives at (3, n) canonical-frame points.
-
-    Returns
-    -------
-    d : (n,) float
-        Radial distance.
-    d_shape : (5, n) float
-        Derivatives with respect to (e1, e2, ax, ay, az).
-    d_q : (3, n) float
-        Derivatives with respect to the canonical coordinates (qx, qy, qz).
-    """
-    q0, q1, q2 = q[0], q[1], q[2]
-    lx, ly, lc, la, lb, lf, xa = _logs(q0, q1, q2, e1, e2, a)
-    clamped = lf < _LOG_F_MIN
-    np.maximum(lf, _LOG_F_MIN, out=lf)
-    bf = np.exp(lb - lf)
-    bf[clamped] = 0.0  # F held at its floor: no dependence on the parameters there
-    cf = 1.0 - bf
-    cf[clamped] = 0.0
-    ya = 1.0 - xa
-    g = np.exp(-0.5 * e1 * lf)
-    n = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    h = n * g
-    d = n - h
-
-    d_shape = np.zeros((5, q.shape[1]))
-    half_h = 0.5 * h
-    d_shape[0] = half_h * (lf - bf * lb - cf * lc)
-    hb = h * bf
-    d_shape[1] = 0.5 * hb * (la - xa * lx - ya * ly)
-    d_shape[2] = -hb * xa / a[0]
-    d_shape[3] = -hb * ya / a[1]
-    d_shape[4] = -h * cf / a[2]
-
-    # 1/q with 0 on an axis (the matching X/A or C/F factor vanishes there).
-    inv = np.reciprocal(np.where(np.abs(q) > _TINY, q, np.inf))
-    radial = (1.0 - g) / np.maximum(n, _TINY)
-    d_q = radial * q
-    d_q[0] += hb * xa * inv[0]
-    d_q[1] += hb * ya * inv[1]
-    d_q[2] += h * cf * inv[2]
-    return d, d_shape, d_q
+    n_pts = points.shape[1]
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    hess = np.zeros((11, 11))
+    grad = np.zeros(11)
+    jr = np.zeros(11)
+    part_h = np.zeros((11, 11))
+    part_g = np.zeros(11)
+    total = 0.0
+    for b0 in range(0, n_pts, _BLOCK):
+        part_h[:, :] = 0.0
+        part_g[:] = 0.0
+        part = 0.0
+        for i in range(b0, min(b0 + _BLOCK, n_pts)):
+            px = points[0, i] - t[0]
+            py = points[1, i] - t[1]
+            pz = points[2, i] - t[2]
+            qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
+            qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
+            qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+            d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
+                qx, qy, qz, e1, e2, lax, lay, laz)
+            sw = sqrt_w[i]
+            dc = min(max(d, -trunc), trunc)
+            r = (dc - sdf[i]) * sw
+            part += r * r
+            if abs(d) >= trunc or sw == 0.0:
+                continue  # truncated: the residual does not move with the parameters
+            if clamped > 0.0:
+                bf = 0.0
+                cf = 0.0
+            else:
+                bf = math.exp(lb - lf)
+                cf = 1.0 - bf
+            ya = 1.0 - xa
+            h = n * g
+            hb = h * bf
+            jr[0] = 0.5 * h * (lf - bf * lb - cf * lc)
+            jr[1] = 0.5 * hb * (la - xa * lx - ya * ly)
+            jr[2] = -hb * xa / a[0]
+            jr[3] = -hb * ya / a[1]
+            jr[4] = -h * cf / a[2]
+            radial = (1.0 - g) / max(n, _TINY)
+            dq0 = radial * qx
+            dq1 = radial * qy
+            dq2 = radial * qz
+            if abs(qx) > _TINY:
+                dq0 += hb * xa / qx
+            if abs(qy) > _TINY:
+                dq1 += hb * ya / qy
+            if abs(qz) > _TINY:
+                dq2 += h * cf / qz
+            jr[5] = dq1 * qz - dq2 * qy
+            jr[6] = dq2 * qx - dq0 * qz
+            jr[7] = dq0 * qy - dq1 * qx
+            jr[8] = -(rot[0, 0] * dq0 + rot[0, 1] * dq1 + rot[0, 2] * dq2)
+            jr[9] = -(rot[1, 0] * dq0 + rot[1, 1] * dq1 + rot[1, 2] * dq2)
+            jr[10] = -(rot[2, 0] * dq0 + rot[2, 1] * dq1 + rot[2, 2] * dq2)
+            for u in range(11):
+                ju = jr[u] * sw
+                part_g[u] += ju * r
+                for v in range(u, 11):
+                    part_h[u, v] += ju * jr[v] * sw
+        total += part
+        for u in range(11):
+            grad[u] += part_g[u]
+            for v in range(u, 11):
+                hess[u, v] += part_h[u, v]
+    for u in range(11):
+        for v in range(u):
+            hess[u, v] = hess[v, u]
+    return total, hess, grad

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import radial_distance, radial_distance_jac
+from ._mp_kernel import cost, distances, normal_equations
 
 FloatArray = NDArray[np.float64]
 
@@ -58,38 +58,25 @@ class Samples:
     truncation: float
 
 
-def _local(state: SQState, points: FloatArray) -> FloatArray:
-    """(3, n) canonical-frame coordinates of (3, n) grid-frame points."""
-    return state.rot.T @ (points - state.t[:, None])
-
-
 def residual(state: SQState, s: Samples) -> FloatArray:
-    """(n,) weighted truncated residuals."""
-    q = _local(state, s.points)
-    d = radial_distance(q[0], q[1], q[2], state.eps[0], state.eps[1], state.scale)
+    """(n,) weighted truncated residuals ``(clip(d, +-T) - sdf) sqrt_w``."""
+    d = distances(s.points, state.rot, state.t, state.eps[0], state.eps[1], state.scale)
     np.clip(d, -s.truncation, s.truncation, out=d)
     d -= s.sdf
     d *= s.sqrt_w
     return d
 
 
-def residual_jac(state: SQState, s: Samples) -> tuple[FloatArray, FloatArray]:
-    """(n,) residuals and their (11, n) Jacobian (rows in the order of ``N_PARAMS``)."""
-    q = _local(state, s.points)
-    d, d_shape, d_q = radial_distance_jac(q, state.eps[0], state.eps[1], state.scale)
-    # Where the distance is truncated it does not move with the parameters.
-    live = (np.abs(d) < s.truncation) * s.sqrt_w
-    np.clip(d, -s.truncation, s.truncation, out=d)
-    r = (d - s.sdf) * s.sqrt_w
-    jac = np.zeros((N_PARAMS, q.shape[1]))
-    jac[0:5] = d_shape
-    # q = R^T (p - t): dq/dw = [q]x (body-frame increment), dq/dt = -R^T.
-    jac[5] = d_q[1] * q[2] - d_q[2] * q[1]
-    jac[6] = d_q[2] * q[0] - d_q[0] * q[2]
-    jac[7] = d_q[0] * q[1] - d_q[1] * q[0]
-    jac[8:11] = -(state.rot @ d_q)
-    jac *= live
-    return r, jac
+def sum_of_squares(state: SQState, s: Samples) -> float:
+    """Sum of squared weighted truncated residuals at ``state``."""
+    return float(cost(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot, state.t,
+                      state.eps[0], state.eps[1], state.scale))
+
+
+def _normal(state: SQState, s: Samples) -> tuple[float, FloatArray, FloatArray]:
+    c, hess, grad = normal_equations(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot,
+                                     state.t, state.eps[0], state.eps[1], state.scale)
+    return float(c), hess, grad
 
 
 def rotation_exp(w: FloatArray) -> FloatArray:
@@ -134,12 +121,16 @@ def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> 
 
 
 def levenberg_marquardt(
-    state: SQState, s: Samples, lb: FloatArray, ub: FloatArray, n_iter: int
+    state: SQState, s: Samples, lb: FloatArray, ub: FloatArray, n_iter: int,
+    max_trials: int | None = None,
 ) -> tuple[SQState, float]:
-    """``n_iter`` LM iterations from ``state`` (assumed inside the box).
+    """``n_iter`` Levenberg-Marquardt iterations from ``state`` (assumed inside the box).
 
-    Each iteration is one trial step; a rejected trial raises the damping and the next one
-    retries from the same point, as a trust-region method with that evaluation budget would.
+    An iteration ends with an accepted step, as in a trust-region method's iteration
+    count (MATLAB ``lsqnonlin``'s ``MaxIterations``): a rejected trial raises the damping
+    and retries from the same point, up to ``max_trials`` trials in all (default
+    ``n_iter + 4``). Without the retries a call whose first trials overshoot returns its
+    start unchanged, which the outer loop reads as convergence and stops too early.
 
     Returns
     -------
@@ -148,25 +139,54 @@ def levenberg_marquardt(
     cost : float
         Sum of squared weighted residuals there.
     """
-    r, jac = residual_jac(state, s)
-    cost = float(r @ r)
+    trials = n_iter + 4 if max_trials is None else max_trials
+    cost0, hess, grad = _normal(state, s)
     lam = _LAMBDA0
-    for it in range(n_iter):
-        hess = jac @ jac.T
-        grad = jac @ r
+    done = 0
+    for _ in range(trials):
         step = _step(hess, grad, lam, state.boxed(), lb, ub)
         trial = _apply(state, step, lb, ub)
-        last = it == n_iter - 1
+        last = done == n_iter - 1
         if last:
-            r_new = residual(trial, s)
+            cost_new = sum_of_squares(trial, s)
         else:
-            r_new, jac_new = residual_jac(trial, s)
-        cost_new = float(r_new @ r_new)
-        if np.isfinite(cost_new) and cost_new < cost:
-            state, cost, r = trial, cost_new, r_new
-            if not last:
-                jac = jac_new
+            cost_new, hess_new, grad_new = _normal(trial, s)
+        if np.isfinite(cost_new) and cost_new < cost0:
+            state, cost0 = trial, cost_new
+            done += 1
+            if done == n_iter:
+                break
+            hess, grad = hess_new, grad_new
             lam = max(lam / 10.0, _LAMBDA_MIN)
         else:
             lam = min(lam * 10.0, _LAMBDA_MAX)
-    return state, cost
+    return state, cost0
+
+
+def reference_trf(
+    state: SQState, s: Samples, lb: FloatArray, ub: FloatArray, n_iter: int,
+) -> tuple[SQState, float]:
+    """The reference's optimiser, for comparison: ``scipy.optimize.least_squares`` (TRF) on
+    the MP row parameters (intrinsic ZYX Euler angles in [-2 pi, 2 pi]) with a 3-point
+    numerical Jacobian and ``max_nfev = n_iter``, as ``MPS.py`` calls it.
+
+    Returns the state reached and its sum of squared residuals.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    def to_state(x: FloatArray) -> SQState:
+        return SQState(x[0:2].copy(), x[2:5].copy(), Rotation.from_euler("ZYX", x[5:8]).as_matrix(),
+                       x[8:11].copy())
+
+    lo = np.concatenate([lb[:5], np.full(3, -2.0 * np.pi), lb[5:]])
+    hi = np.concatenate([ub[:5], np.full(3, 2.0 * np.pi), ub[5:]])
+    eul = Rotation.from_matrix(state.rot).as_euler("ZYX")
+    x0 = np.clip(np.concatenate([state.eps, state.scale, eul, state.t]), lo, hi)
+    # least_squares needs lb < x0 < ub strictly inside for TRF; nudge points on a bound.
+    span = hi - lo
+    x0 = np.clip(x0, lo + 1e-10 * span, hi - 1e-10 * span)
+    res = least_squares(lambda x: residual(to_state(x), s), x0, bounds=(lo, hi),
+                        max_nfev=n_iter, jac="3-point", method="trf")
+    out = to_state(res.x)
+    return out, sum_of_squares(out, s)

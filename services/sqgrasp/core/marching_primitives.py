@@ -37,8 +37,9 @@ from __future__ import annotations
 import logging
 import math
 import os
+import warnings
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +91,10 @@ class MPParams:
     active_multiplier: float = 3.0  # active band |d| < multiplier * T
     conn_ratio: float = 0.6  # marching levels ratio^k * nanmin(sdf), k = 0..8
     workers: int = 0  # 0 = os.cpu_count(); 1 = no threads
+    # "lm": bounded Levenberg-Marquardt with the analytic Jacobian (this implementation);
+    # "reference": scipy least_squares TRF with a 3-point numerical Jacobian, as MPS.py
+    # (about 20x slower; for comparison in bench/bench_mp.py).
+    optimizer: str = "lm"
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str) -> None:
@@ -118,6 +123,7 @@ class MPParams:
             need(is_int(getattr(self, name)) and getattr(self, name) >= 1, name)
         need(finite(self.conn_ratio) and 0 < self.conn_ratio < 1, "conn_ratio")
         need(is_int(self.workers) and self.workers >= 0, "workers")
+        need(self.optimizer in ("lm", "reference"), "optimizer")
 
 
 def eul2rotm(euler_zyx: ArrayLike) -> FloatArray:
@@ -134,7 +140,11 @@ def rotm2eul(rotation: ArrayLike) -> FloatArray:
     r = np.asanyarray(rotation, dtype=np.float64)
     if r.shape != (3, 3):
         raise InvalidInput(f"rotation must have shape (3, 3), got {r.shape}")
-    return Rotation.from_matrix(r).as_euler("ZYX")
+    with warnings.catch_warnings():
+        # At gimbal lock scipy sets the third angle to 0 and warns; the angles still
+        # reproduce the matrix, which is all an MP row needs.
+        warnings.simplefilter("ignore", UserWarning)
+        return Rotation.from_matrix(r).as_euler("ZYX")
 
 
 @dataclass(frozen=True)
@@ -175,41 +185,54 @@ def _settings(sdf: SDFGrid, params: MPParams, trunc_n: float, spacing_n: float) 
         scale_max=1.0,
         eps_min=tol.min_epsilon,
         padding=int(pad),
+        optimizer=params.optimizer,
     )
 
 
-def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid) -> list[_Region]:
-    """26-connected components of ``values <= level`` with at least ``min_area`` voxels."""
-    mask = values <= level
-    labels, n = ndimage.label(mask, structure=_STRUCTURE_26)
+def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid,
+             lo: IntArray, hi: IntArray) -> list[_Region]:
+    """26-connected components of ``values <= level`` with at least ``min_area`` voxels.
+
+    Only the block [lo, hi] (inclusive) is labelled: it holds every voxel that was ever
+    inside. Regions come in the order MATLAB's ``regionprops`` gives them (by their first
+    voxel in column-major order, x fastest), because carving is sequential and so the order
+    matters.
+    """
+    block = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
+    labels, n = ndimage.label(block <= level, structure=_STRUCTURE_26)
     if n == 0:
         return []
     areas = np.bincount(labels.ravel(), minlength=n + 1)
     shape = np.asarray(values.shape)
-    out: list[_Region] = []
+    found: list[tuple[int, _Region]] = []
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None or areas[k] < min_area:
             continue
         offset = np.array([s.start for s in sl], dtype=np.intp)
-        idx = np.argwhere(labels[sl] == k) + offset  # (m, 3), C order
-        lo = idx.min(axis=0)
-        hi = idx.max(axis=0)
+        idx = np.argwhere(labels[sl] == k) + offset + lo  # (m, 3) grid indices, C order
+        first = int(np.ravel_multi_index(idx.T, values.shape, order="F").min())
+        c_lo = idx.min(axis=0)
+        c_hi = idx.max(axis=0)
         # Start at the centroid voxel if it is in the region, else at the nearest region voxel.
         centre = np.floor(idx.mean(axis=0)).astype(np.intp)
         d2 = np.sum((idx - centre) ** 2, axis=1)
         start_idx = idx[int(np.argmin(d2))]
         start = np.array([grid.axes[d][start_idx[d]] for d in range(3)])
-        out.append(_Region(
+        found.append((first, _Region(
             voxels=np.ravel_multi_index(idx.T, values.shape),
-            bbox_lo=np.maximum(lo - pad, 0),
-            bbox_hi=np.minimum(hi + pad, shape - 1),
+            bbox_lo=np.maximum(c_lo - pad, 0),
+            bbox_hi=np.minimum(c_hi + pad, shape - 1),
             start=start,
-        ))
-    return out
+        )))
+    found.sort(key=lambda fr: fr[0])
+    return [r for _, r in found]
 
 
-def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> FitResult:
-    """Fit, and while the size check fails, extend the box by the padding and refit."""
+def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> tuple[FitResult, IntArray, IntArray]:
+    """Fit, and while the size check fails, extend the box by the padding and refit.
+
+    Returns the fit and the final padded box [lo, hi] (inclusive): the fit read no voxel
+    outside it."""
     lo = region.bbox_lo.copy()
     hi = region.bbox_hi.copy()
     top = np.asarray(grid.shape, dtype=np.intp) - 1
@@ -218,11 +241,11 @@ def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> FitResult:
         x_init = SQState(np.array([1.0, 1.0]), cfg.scale_init_ratio * extent, np.eye(3), region.start.copy())
         res = fit_superquadric_tsdf(grid, x_init, lo, hi, cfg)
         if res.valid.all():
-            return res
+            return res, lo, hi
         grow_lo = ~res.valid[:3]
         grow_hi = ~res.valid[3:]
         if np.any(lo[grow_lo] == 0) or np.any(hi[grow_hi] == top[grow_hi]) or cfg.padding == 0:
-            return res  # the box already touches the grid border where it would grow
+            return res, lo, hi  # the box already touches the grid border where it would grow
         lo = np.where(grow_lo, np.maximum(lo - cfg.padding, 0), lo)
         hi = np.where(grow_hi, np.minimum(hi + cfg.padding, top), hi)
 
@@ -232,6 +255,44 @@ def _accepted(res: FitResult, min_area: int) -> bool:
     if total == 0:
         return False
     return not (res.n_out / total > _REJECT_OUT_FRACTION or res.n_in < min_area or res.n_in_strict <= 1)
+
+
+def _march_pass(values: FloatArray, axes: tuple[FloatArray, ...], spacing: float,
+                regions: list[_Region], cfg: FitSettings, min_area: int,
+                pool: ThreadPoolExecutor | None, states: list[SQState]) -> int:
+    """Fit and carve the regions of one pass, in order, as the reference does: region i is
+    fitted to the SDF as carved by regions 0..i-1. Returns how many were accepted.
+
+    With a thread pool every region is first fitted to the SDF as it was at the start of
+    the pass (a snapshot); a speculative fit is kept only when no earlier region of the pass
+    changed a voxel inside its final box (the only voxels it read), and is otherwise redone
+    on the current SDF. So the result is the sequential one whatever the number of workers.
+    """
+    speculative: list[Future[tuple[FitResult, IntArray, IntArray]]] | None = None
+    if pool is not None and len(regions) > 1:
+        snapshot = Grid(values.copy(), axes, spacing)  # type: ignore[arg-type]
+        speculative = [pool.submit(_fit_region, snapshot, r, cfg) for r in regions]
+    live = Grid(values, axes, spacing)  # type: ignore[arg-type]
+    dirty = np.zeros(values.shape, dtype=bool) if speculative is not None else None
+    flat = values.reshape(-1)
+    n_acc = 0
+    for i, region in enumerate(regions):
+        if speculative is not None and dirty is not None:
+            res, lo, hi = speculative[i].result()
+            if dirty[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].any():
+                res, lo, hi = _fit_region(live, region, cfg)
+        else:
+            res, lo, hi = _fit_region(live, region, cfg)
+        if _accepted(res, min_area):
+            changed = res.carve
+            states.append(res.state)
+            n_acc += 1
+        else:
+            changed = region.voxels
+        flat[changed] = np.nan
+        if dirty is not None:
+            dirty.reshape(-1)[changed] = True
+    return n_acc
 
 
 def marching_primitives(
@@ -276,37 +337,32 @@ def marching_primitives(
 
     states: list[SQState] = []
     initial_inside = max(int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n)), 1)
+    inside_any = np.argwhere(values <= 0.0)
+    if len(inside_any) == 0:
+        return []
+    block_lo = inside_any.min(axis=0)
+    block_hi = inside_any.max(axis=0)
     level_idx = 0
     n_division = 0
     pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
     try:
         while n_division < params.max_division:
-            vmin = float(np.nanmin(values)) if not np.all(np.isnan(values)) else 0.0
-            level = ratios[level_idx] * vmin
+            block = values[block_lo[0]:block_hi[0] + 1, block_lo[1]:block_hi[1] + 1,
+                           block_lo[2]:block_hi[2] + 1]
+            if np.all(np.isnan(block)):
+                break
+            level = ratios[level_idx] * float(np.nanmin(block))
             if level > -_STOP_LEVEL * trunc_n:
                 break
-            grid = Grid(values, axes, spacing_n)  # type: ignore[arg-type]
-            regions = _regions(values, level, min_area, cfg.padding, grid)
+            regions = _regions(values, level, min_area, cfg.padding, Grid(values, axes, spacing_n),
+                               block_lo, block_hi)
             if not regions:
                 level_idx += 1
                 if level_idx >= _N_LEVELS:
                     break
                 continue
             level_idx = 0
-            # Fit against the pass-start SDF (read-only), then carve in label order.
-            if pool is not None and len(regions) > 1:
-                results = list(pool.map(lambda r: _fit_region(grid, r, cfg), regions))
-            else:
-                results = [_fit_region(grid, r, cfg) for r in regions]
-            flat = values.reshape(-1)  # the fits are done: carve in place
-            n_acc = 0
-            for region, res in zip(regions, results, strict=True):
-                if _accepted(res, min_area):
-                    flat[res.carve] = np.nan
-                    states.append(res.state)
-                    n_acc += 1
-                else:
-                    flat[region.voxels] = np.nan
+            n_acc = _march_pass(values, axes, spacing_n, regions, cfg, min_area, pool, states)
             n_division += 1
             if progress is not None:
                 left = int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n))
@@ -322,11 +378,20 @@ def marching_primitives(
 
 
 def _to_superquadric(state: SQState, norm: _Normaliser) -> Superquadric:
-    """Normalised state -> object-frame Superquadric [m] via its MP row (intrinsic ZYX)."""
-    row = np.concatenate([
-        state.eps,
-        state.scale * norm.half_side,
-        rotm2eul(state.rot),
-        state.t * norm.half_side + norm.centre,
-    ])
-    return Superquadric.from_mp_row(row)
+    """Normalised state -> object-frame Superquadric [m].
+
+    The rotation goes over as a matrix (re-orthonormalised: LM updates multiply small
+    rotations and drift by ~1e-15 a step), not through Euler angles, which lose a degree
+    of freedom at gimbal lock; :func:`rotm2eul` gives the MP row angles when wanted.
+    """
+    u, _, vt = np.linalg.svd(state.rot)
+    rot = u @ vt
+    if np.linalg.det(rot) < 0:  # cannot happen for products of rotations; guard anyway
+        rot = u @ np.diag([1.0, 1.0, -1.0]) @ vt
+    object_from_sq = np.eye(4)
+    object_from_sq[:3, :3] = rot
+    object_from_sq[:3, 3] = state.t * norm.half_side + norm.centre
+    eps = np.clip(state.eps, tol.min_epsilon, 2.0)
+    a = state.scale * norm.half_side
+    return Superquadric((float(eps[0]), float(eps[1])), (float(a[0]), float(a[1]), float(a[2])),
+                        object_from_sq)
