@@ -13,21 +13,22 @@ typed errors (InvalidInput, NotFound, FailedPrecondition, ResourceExhausted).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .core.errors import FailedPrecondition, InvalidInput, NotFound
+from .core.errors import InvalidInput, NotFound
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .jobs.base import InProcessJobQueue, JobQueue
@@ -128,15 +129,86 @@ def _check_pose(t: NDArray[np.float64] | Any, name: str) -> NDArray[np.float64]:
     return m
 
 
+MIN_IMAGES = 3
+MAX_IMAGES = 400
+MIN_FIELD_RESOLUTION, MAX_FIELD_RESOLUTION = 8, 256
+_IMAGE_FORMATS = frozenset({"PNG", "JPEG"})
+
+#: builder(images, options, progress) -> (mesh in metres, info dict); the default trains a
+#: radiance field (sqgrasp.model_builder), tests inject a cheaper one.
+ModelBuilderFn = Callable[[list[ImageInput], BuildOptions, Progress | None], tuple[Any, dict[str, Any]]]
+
+
+def _check_build_request(images: list[ImageInput], options: BuildOptions) -> None:
+    """InvalidInput naming the first thing wrong with a model-building request."""
+    from PIL import Image, UnidentifiedImageError
+
+    from .model_builder.camera import Intrinsics
+
+    if not MIN_IMAGES <= len(images) <= MAX_IMAGES:
+        raise InvalidInput(f"build_model needs {MIN_IMAGES}..{MAX_IMAGES} images, got {len(images)}")
+    if not (np.isfinite(options.metres_per_unit) and options.metres_per_unit > 0):
+        raise InvalidInput(f"metres_per_unit must be > 0, got {options.metres_per_unit!r}")
+    if options.field_resolution and not MIN_FIELD_RESOLUTION <= options.field_resolution <= MAX_FIELD_RESOLUTION:
+        raise InvalidInput(f"field_resolution must be 0 (default) or {MIN_FIELD_RESOLUTION}..{MAX_FIELD_RESOLUTION}, "
+                           f"got {options.field_resolution}")
+    if not options.intrinsics:
+        raise InvalidInput("options.intrinsics: required (width, height, fx, fy, cx, cy of the camera)")
+    intr = Intrinsics(**options.intrinsics)  # raises InvalidInput on a bad size or focal length
+    seen: set[str] = set()
+    for i, im in enumerate(images):
+        if im.name in seen:
+            raise InvalidInput(f"image {i}: duplicate name {im.name!r}")
+        seen.add(im.name)
+    for i, im in enumerate(images):
+        if not im.data:
+            raise InvalidInput(f"image {i} ({im.name!r}) is empty")
+        try:
+            with Image.open(io.BytesIO(im.data)) as decoded:  # reads the header only
+                fmt, size = decoded.format, decoded.size
+        except (UnidentifiedImageError, OSError):
+            raise InvalidInput(f"image {i} ({im.name!r}) is not a PNG or JPEG") from None
+        if fmt not in _IMAGE_FORMATS:
+            raise InvalidInput(f"image {i} ({im.name!r}) is {fmt}; send PNG or JPEG")
+        if size != (intr.width, intr.height):
+            raise InvalidInput(f"image {i} ({im.name!r}) is {size[0]}x{size[1]} px, the intrinsics say "
+                               f"{intr.width}x{intr.height}")
+        if im.world_from_camera is not None:
+            _check_pose(im.world_from_camera, f"image {i} world_from_camera")
+
+
+def _radiance_field_builder(images: list[ImageInput], options: BuildOptions,
+                            progress: Progress | None) -> tuple[Any, dict[str, Any]]:
+    """The real builder: poses (given or pycolmap) -> voxel radiance field -> metric mesh."""
+    from .model_builder import build
+    from .model_builder.camera import Intrinsics
+    from .model_builder.radiance_field import FieldParams
+
+    if not options.intrinsics:
+        raise InvalidInput("options.intrinsics: required")
+    field_params = FieldParams(seed=int(options.seed))
+    if options.iterations:
+        field_params = replace(field_params, iterations=int(options.iterations))
+    if options.field_resolution:
+        field_params = replace(field_params, resolution=int(options.field_resolution))
+    opts = build.BuildOptions(name=options.name or "model", metres_per_unit=float(options.metres_per_unit),
+                              field=field_params)
+    result = build.build_model(
+        [build.ImageInput(im.name, im.data, im.world_from_camera) for im in images],
+        Intrinsics(**options.intrinsics), opts, progress)
+    return result.mesh, dict(result.info)
+
+
 class Engine:
     """See the module docstring. ``pipeline`` defaults to ``sqgrasp.core.pipeline``."""
 
     def __init__(self, store: ArtifactStore, jobs: JobQueue, settings: Settings,
-                 pipeline: ModuleType | Any | None = None) -> None:
+                 pipeline: ModuleType | Any | None = None, model_builder: ModelBuilderFn | None = None) -> None:
         self.store = store
         self.jobs = jobs
         self.settings = settings
         self._pipeline = pipeline
+        self._model_builder = model_builder or _radiance_field_builder
         self._locks = _KeyLocks()
         self._indexes = _LRU(settings.nearest_cache_size)
         self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
@@ -424,17 +496,14 @@ class Engine:
 
     # --- model building --------------------------------------------------------------
     def build_model(self, images: list[ImageInput], options: BuildOptions | None = None) -> JobRecord:
-        """Store the images as an artifact and submit the model-building job on them."""
+        """Check the images, store them as an artifact and submit the model-building job.
+
+        Everything a client can get wrong (count, empty or undecodable images, sizes that
+        disagree with the intrinsics, bad poses, scale) raises InvalidInput here, before
+        anything is stored; the job itself only trains and meshes.
+        """
         options = options or BuildOptions()
-        if not images:
-            raise InvalidInput("build_model needs at least one image")
-        for i, im in enumerate(images):
-            if not im.data:
-                raise InvalidInput(f"image {i} ({im.name!r}) is empty")
-            if im.world_from_camera is not None:
-                _check_pose(im.world_from_camera, f"image {i} world_from_camera")
-        if not (np.isfinite(options.metres_per_unit) and options.metres_per_unit > 0):
-            raise InvalidInput(f"metres_per_unit must be > 0, got {options.metres_per_unit!r}")
+        _check_build_request(images, options)
         names = [im.name for im in images]
         poses = [None if im.world_from_camera is None else np.asarray(im.world_from_camera, dtype=np.float64)
                  for im in images]
@@ -453,23 +522,21 @@ class Engine:
     def _run_build_model(self, images_id: str, options: dict[str, Any], model_id: str,
                          progress: Progress | None) -> ArtifactRef:
         found = self._cached(model_id, lambda b: json.loads(b.decode()))
-        if found is not None:
+        if found is not None and self.store.exists(found[0]["mesh_id"]):
             return self.store.ref(found[0]["mesh_id"])
-        builder = getattr(self.pipeline, "build_model", None)
-        if builder is None:
-            raise FailedPrecondition(
-                "model building from images is not available in this build (the radiance-field "
-                "builder is a separate issue); upload a mesh with UploadMesh / POST /v1/meshes instead"
-            )
         names, blobs, poses = codecs.decode_images(self.store.get(images_id))
         t0 = time.perf_counter()
-        mesh = builder([ImageInput(n, b, p) for n, b, p in zip(names, blobs, poses, strict=True)],
-                       BuildOptions(**options), progress=_scaled(progress, 0.0, 0.95))
+        mesh, info = self._model_builder(
+            [ImageInput(n, b, p) for n, b, p in zip(names, blobs, poses, strict=True)],
+            BuildOptions(**options), _scaled(progress, 0.0, 0.95))
         mesh_rec = self._store_mesh(mesh, {"file_type": "model", "model_id": model_id})
+        seconds = time.perf_counter() - t0
         self.store.put_if_absent(model_id, json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(), {
             "inputs": [images_id], "params": options, "versions": {"model": MODEL_VERSION},
-            "seconds": time.perf_counter() - t0, "mesh_id": mesh_rec.mesh_id,
+            "seconds": seconds, "mesh_id": mesh_rec.mesh_id, "build": keys.to_jsonable(info),
         })
+        log.info("built model %s -> mesh %s (%d faces) in %.1f s", model_id, mesh_rec.mesh_id,
+                 mesh_rec.stats.get("faces", 0), seconds)
         return mesh_rec.artifact
 
     # --- jobs ------------------------------------------------------------------------

@@ -82,5 +82,6 @@ class BuildOptions:
     name: str = ""
     intrinsics: dict[str, float] | None = None
     metres_per_unit: float = 1.0
-    iterations: int = 0
+    iterations: int = 0  # training steps; 0 = the builder's default
     seed: int = 0
+    field_resolution: int = 0  # radiance-field voxels per axis; 0 = the builder's default

@@ -4,9 +4,11 @@ planned object, an in-process gRPC server on port 0 with a real channel, and the
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import grpc
+import numpy as np
 import pytest
 
 from sqgrasp.api.grpc_server import create_server, stop_server
@@ -17,7 +19,13 @@ from sqgrasp.settings import Settings
 
 # The contract tests decompose at this resolution where the RPC lets them choose (speed);
 # grasp planning and queries run at the engine's default resolution.
-TEST_RESOLUTION = 32
+TEST_RESOLUTION = 64
+
+
+@pytest.fixture(scope="session")
+def resolution() -> int:
+    """The SDF resolution the contract tests ask for where an RPC takes one."""
+    return TEST_RESOLUTION
 
 
 @pytest.fixture(scope="session")
@@ -37,12 +45,59 @@ def chair_ply() -> bytes:
     return mesh_to_bytes(box_chair(), "ply")
 
 
+@dataclass(frozen=True)
+class ModelViews:
+    """Rendered views of a 0.4 x 0.3 x 0.2 m box for model building: PNG bytes, OpenCV
+    world_from_camera (4, 4) poses [m], and the camera's intrinsics (px)."""
+
+    pngs: list[bytes]
+    world_from_camera: list[np.ndarray]
+    intrinsics: dict[str, float]
+    iterations: int
+    field_resolution: int
+
+
+@pytest.fixture(scope="session")
+def model_views() -> ModelViews:
+    """Six 32 x 32 px views; a 24^3 field trained for 30 steps: a few seconds on a CPU."""
+    import io
+
+    import trimesh
+    from PIL import Image
+
+    from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
+    from sqgrasp.model_builder.render import render
+
+    intr = Intrinsics(32, 32, 40.0, 40.0, 16.0, 16.0)
+    box = trimesh.creation.box((0.4, 0.3, 0.2))
+    poses = orbit_poses(6, 1.2)
+    pngs = []
+    for p in poses:
+        rgb, _ = render(box, intr, p)
+        buf = io.BytesIO()
+        Image.fromarray(rgb).save(buf, format="PNG")
+        pngs.append(buf.getvalue())
+    return ModelViews(pngs, poses, {"width": 32, "height": 32, "fx": 40.0, "fy": 40.0, "cx": 16.0, "cy": 16.0},
+                      iterations=30, field_resolution=24)
+
+
 @pytest.fixture(scope="session")
 def object_id(engine: Any, chair_ply: bytes) -> str:
     """The chair's mesh id, with its spot grasp set planned."""
     rec = engine.upload_mesh(chair_ply, "ply", 1.0)
     engine.plan_grasps(rec.mesh_id)
     return rec.mesh_id
+
+
+@pytest.fixture(scope="session")
+def stored(engine: Any) -> Any:
+    """stored() -> the set of artifact files in the engine's local store (to check that a
+    rejected request stored nothing)."""
+
+    def files() -> set[str]:
+        return {str(p.relative_to(engine.store.root)) for p in engine.store.root.rglob("*") if p.is_file()}
+
+    return files
 
 
 @pytest.fixture(scope="session")

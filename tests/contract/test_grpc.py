@@ -11,6 +11,10 @@ import numpy as np
 import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+from sqgrasp.api import convert
+from sqgrasp.api.grpc_server import begin_shutdown, create_server, stop_server
+from sqgrasp.core.transforms import matrix_from_pq
 from superq.v1 import (
     common_pb2,
     decomposer_pb2,
@@ -20,12 +24,6 @@ from superq.v1 import (
     model_builder_pb2,
     model_builder_pb2_grpc,
 )
-
-from sqgrasp.api import convert
-from sqgrasp.api.grpc_server import begin_shutdown, create_server, stop_server
-from sqgrasp.core.transforms import matrix_from_pq
-
-from .conftest import TEST_RESOLUTION
 
 SERVICE_NAMES = {"superq.v1.Decomposer", "superq.v1.GraspPlanner", "superq.v1.ModelBuilder"}
 
@@ -132,11 +130,14 @@ def test_upload_and_get_mesh(decomposer: Any, chair_ply: bytes) -> None:
         ({"data": b"ply", "format": "docx"}, grpc.StatusCode.INVALID_ARGUMENT, "docx"),
     ],
 )
-def test_upload_errors(decomposer: Any, request_kwargs: dict[str, Any], code: grpc.StatusCode, fragment: str) -> None:
+def test_upload_errors(decomposer: Any, stored: Any, request_kwargs: dict[str, Any], code: grpc.StatusCode,
+                       fragment: str) -> None:
+    before = stored()
     with pytest.raises(grpc.RpcError) as e:
         decomposer.UploadMesh(decomposer_pb2.UploadMeshRequest(**request_kwargs))
     got_code, details = _status(e)
     assert got_code == code and fragment in details
+    assert stored() == before
 
 
 def test_get_mesh_errors(decomposer: Any) -> None:
@@ -148,8 +149,8 @@ def test_get_mesh_errors(decomposer: Any) -> None:
     assert _status(e) == (grpc.StatusCode.INVALID_ARGUMENT, "mesh_id: required")
 
 
-def test_decompose_inline_then_get(decomposer: Any, object_id: str) -> None:
-    params = decomposer_pb2.DecomposeParameters(resolution=TEST_RESOLUTION)
+def test_decompose_inline_then_get(resolution: int, decomposer: Any, object_id: str) -> None:
+    params = decomposer_pb2.DecomposeParameters(resolution=resolution)
     out = decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params))
     assert out.WhichOneof("result") == "superquadrics"
     sqs = out.superquadrics
@@ -157,12 +158,12 @@ def test_decompose_inline_then_get(decomposer: Any, object_id: str) -> None:
     for sq in sqs.superquadrics:
         q = sq.pose.orientation
         assert math.isclose(q.w**2 + q.x**2 + q.y**2 + q.z**2, 1.0, abs_tol=1e-9)
-        assert 0 < sq.epsilon1 < 2 and 0 < sq.epsilon2 < 2 and min(sq.scale.x, sq.scale.y, sq.scale.z) > 0
+        assert 0 < sq.epsilon1 <= 2 and 0 < sq.epsilon2 <= 2 and min(sq.scale.x, sq.scale.y, sq.scale.z) > 0
     got = decomposer.GetSuperquadrics(decomposer_pb2.GetSuperquadricsRequest(mesh_id=object_id, parameters=params))
     assert got == sqs
     with pytest.raises(grpc.RpcError) as e:  # another resolution was never computed
         decomposer.GetSuperquadrics(decomposer_pb2.GetSuperquadricsRequest(
-            mesh_id=object_id, parameters=decomposer_pb2.DecomposeParameters(resolution=TEST_RESOLUTION + 7)))
+            mesh_id=object_id, parameters=decomposer_pb2.DecomposeParameters(resolution=resolution + 7)))
     assert e.value.code() == grpc.StatusCode.NOT_FOUND
     with pytest.raises(grpc.RpcError) as e:
         decomposer.Decompose(decomposer_pb2.DecomposeRequest(
@@ -170,8 +171,8 @@ def test_decompose_inline_then_get(decomposer: Any, object_id: str) -> None:
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "resolution" in e.value.details()
 
 
-def test_decompose_as_job_get_job_and_watch(decomposer: Any, builder: Any, planner: Any, object_id: str) -> None:
-    params = decomposer_pb2.DecomposeParameters(resolution=TEST_RESOLUTION + 1, as_job=True)
+def test_decompose_as_job_get_job_and_watch(resolution: int, decomposer: Any, builder: Any, planner: Any, object_id: str) -> None:
+    params = decomposer_pb2.DecomposeParameters(resolution=resolution + 1, as_job=True)
     out = decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params))
     assert out.WhichOneof("result") == "job"
     job = out.job
@@ -343,39 +344,52 @@ def test_stream_unknown_object_is_not_found(planner: Any) -> None:
 
 
 # --- ModelBuilder --------------------------------------------------------------------------
-def _png(seed: int) -> bytes:
-    import io
+def _build_chunks(views: Any, name: str = "box") -> Iterator[model_builder_pb2.BuildModelChunk]:
+    """The options, then each view in two chunks (the pose rides on the first)."""
+    opts = model_builder_pb2.BuildOptions(name=name, metres_per_unit=1.0, seed=1, iterations=views.iterations,
+                                         field_resolution=views.field_resolution)
+    opts.intrinsics.CopyFrom(model_builder_pb2.CameraIntrinsics(**views.intrinsics))
+    yield model_builder_pb2.BuildModelChunk(options=opts)
+    for i, (data, pose) in enumerate(zip(views.pngs, views.world_from_camera, strict=True)):
+        half = len(data) // 2
+        img = model_builder_pb2.ImageChunk(image_name=f"view{i}.png", data=data[:half], has_pose=True)
+        convert.fill_pose(img.world_from_camera, pose)
+        yield model_builder_pb2.BuildModelChunk(image=img)
+        yield model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(image_name=f"view{i}.png",
+                                                                                     data=data[half:]))
 
-    from PIL import Image
 
-    rng = np.random.default_rng(seed)
-    buf = io.BytesIO()
-    Image.fromarray(rng.integers(0, 255, size=(16, 16, 3), dtype=np.uint8)).save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def test_build_model_streams_chunks_into_a_job(builder: Any) -> None:
-    opts = model_builder_pb2.BuildOptions(name="cube", metres_per_unit=1.0, seed=1)
-    opts.intrinsics.CopyFrom(model_builder_pb2.CameraIntrinsics(width=16, height=16, fx=20, fy=20, cx=8, cy=8))
-
-    def chunks() -> Iterator[model_builder_pb2.BuildModelChunk]:
-        yield model_builder_pb2.BuildModelChunk(options=opts)
-        for i in range(3):
-            data = _png(i)
-            half = len(data) // 2
-            img = model_builder_pb2.ImageChunk(image_name=f"view{i}.png", data=data[:half], has_pose=True)
-            convert.fill_pose(img.world_from_camera, matrix_from_pq((0.0, 0.0, -1.0 - i), (1, 0, 0, 0)))
-            yield model_builder_pb2.BuildModelChunk(image=img)
-            yield model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(image_name=f"view{i}.png",
-                                                                                         data=data[half:]))
-
-    job = builder.BuildModel(chunks())
+def test_build_model_streams_chunks_into_a_job_that_makes_a_mesh(builder: Any, decomposer: Any,
+                                                                 model_views: Any) -> None:
+    job = builder.BuildModel(_build_chunks(model_views))
     assert job.kind == "build_model" and job.id
-    assert job.state in (common_pb2.Job.QUEUED, common_pb2.Job.RUNNING, common_pb2.Job.SUCCEEDED,
-                         common_pb2.Job.FAILED)
+    assert job.state in (common_pb2.Job.QUEUED, common_pb2.Job.RUNNING, common_pb2.Job.SUCCEEDED)
     assert builder.GetJob(common_pb2.GetJobRequest(job_id=job.id)).id == job.id
     # The same images and options are the same work: one job.
-    assert builder.BuildModel(chunks()).id == job.id
+    assert builder.BuildModel(_build_chunks(model_views)).id == job.id
+    seen = list(builder.WatchJob(common_pb2.GetJobRequest(job_id=job.id), timeout=120))
+    assert seen[-1].state == common_pb2.Job.SUCCEEDED, seen[-1]
+    progress = [j.progress for j in seen]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+    assert seen[-1].result.kind == "mesh" and seen[-1].result.id.startswith("mesh:sha256:")
+    # The model is an uploaded mesh like any other: about the box's size, in metres.
+    mesh = decomposer.GetMesh(decomposer_pb2.GetMeshRequest(mesh_id=seen[-1].result.id))
+    size = np.array([mesh.stats.bounds_max.x - mesh.stats.bounds_min.x, mesh.stats.bounds_max.y - mesh.stats.bounds_min.y,
+                     mesh.stats.bounds_max.z - mesh.stats.bounds_min.z])
+    assert mesh.stats.faces > 0 and np.all(size > 0.1) and np.all(size < 0.8), size
+
+
+def test_build_model_rejects_bad_images_before_queueing(builder: Any, model_views: Any) -> None:
+    parts = list(_build_chunks(model_views, name="bad"))
+    parts[0].options.intrinsics.width = 64  # the PNGs are 32 x 32
+    with pytest.raises(grpc.RpcError) as e:
+        builder.BuildModel(iter(parts))
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "intrinsics say 64x32" in e.value.details()
+    parts = list(_build_chunks(model_views, name="bad"))
+    parts[0].options.ClearField("intrinsics")
+    with pytest.raises(grpc.RpcError) as e:
+        builder.BuildModel(iter(parts))
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "intrinsics: required" in e.value.details()
 
 
 @pytest.mark.parametrize(

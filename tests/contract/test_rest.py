@@ -10,12 +10,11 @@ from typing import Any
 import grpc
 import pytest
 from google.protobuf import json_format
-from superq.v1 import grasp_planner_pb2, grasp_planner_pb2_grpc
 
+from sqgrasp.api import convert
 from sqgrasp.api.rest import create_app
 from sqgrasp.settings import Settings
-
-from .conftest import TEST_RESOLUTION
+from superq.v1 import common_pb2, grasp_planner_pb2, grasp_planner_pb2_grpc
 
 POSE = {"position": {"x": 0.8, "y": 0, "z": 0.4}, "orientation": {"w": 0, "x": 0, "y": 0, "z": 1}}
 
@@ -103,18 +102,23 @@ def test_upload_mesh_multipart(client: Any, chair_ply: bytes) -> None:
         ({}, {"scale": "1"}, "file"),
     ],
 )
-def test_upload_mesh_rejects(client: Any, files: dict[str, Any], data: dict[str, str], fragment: str) -> None:
+def test_upload_mesh_rejects(client: Any, stored: Any, files: dict[str, Any], data: dict[str, str],
+                             fragment: str) -> None:
+    before = stored()
     msg = _error(client.post("/v1/meshes", files=files or None, data=data), 422, "INVALID_ARGUMENT")
     assert fragment in msg
+    assert stored() == before
 
 
 def test_get_mesh_errors(client: Any) -> None:
     _error(client.get("/v1/meshes/mesh:sha256:" + "0" * 64), 404, "NOT_FOUND")
-    assert "not a mesh id" in _error(client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT")
+    assert "path.mesh_id" in _error(client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT")
+    _error(client.get("/v1/meshes/0/superquadrics"), 422, "INVALID_ARGUMENT")
+    _error(client.get("/v1/jobs/deploy-" + "0" * 32), 422, "INVALID_ARGUMENT")
 
 
-def test_decompose_and_get_superquadrics(client: Any, object_id: str) -> None:
-    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": TEST_RESOLUTION})
+def test_decompose_and_get_superquadrics(resolution: int, client: Any, object_id: str) -> None:
+    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": resolution})
     assert r.status_code == 200, r.text
     sqs = r.json()["superquadrics"]
     assert sqs["meshId"] == object_id and len(sqs["superquadrics"]) >= 1
@@ -122,15 +126,22 @@ def test_decompose_and_get_superquadrics(client: Any, object_id: str) -> None:
     assert set(sq) == {"epsilon1", "epsilon2", "scale", "pose"}
     q = sq["pose"]["orientation"]
     assert math.isclose(sum(v * v for v in q.values()), 1.0, abs_tol=1e-9)
-    got = client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": TEST_RESOLUTION})
+    got = client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": resolution})
     assert got.status_code == 200 and got.json() == sqs
     _error(client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": 77}), 404, "NOT_FOUND")
 
 
-def test_decompose_as_job_is_202_and_pollable(client: Any, object_id: str) -> None:
+@pytest.mark.parametrize("value", ["abc", "64.5", "-1", "513", "true"])
+def test_get_superquadrics_rejects_bad_resolution(client: Any, object_id: str, value: str) -> None:
+    msg = _error(client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": value}), 422,
+                 "INVALID_ARGUMENT")
+    assert "resolution" in msg
+
+
+def test_decompose_as_job_is_202_and_pollable(resolution: int, client: Any, object_id: str) -> None:
     import time
 
-    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": TEST_RESOLUTION + 2, "asJob": True})
+    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": resolution + 2, "asJob": True})
     assert r.status_code == 202, r.text
     job = r.json()["job"]
     assert job["kind"] == "decompose" and job["state"] in ("QUEUED", "RUNNING", "SUCCEEDED")
@@ -198,7 +209,7 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
 @pytest.mark.parametrize(
     ("body", "fragment"),
     [
-        ({"k": 5}, "gripper_pose: required"),
+        ({"k": 5}, "body.gripperPose: Field required"),
         ({"gripperPose": {**POSE, "orientation": {"w": 0}}}, "gripper_pose.orientation"),
         ({"gripperPose": {"position": {"x": "0.8"}, "orientation": {"w": 1}}}, "gripperPose.position.x"),
         ({"gripperPose": POSE, "k": 5.5}, "k"),
@@ -235,18 +246,45 @@ def test_rest_and_grpc_answer_the_same_json(client: Any, channel: grpc.Channel, 
 
 
 # --- models and jobs ----------------------------------------------------------------------------
-def test_build_model_returns_a_job(client: Any) -> None:
-    img = base64.b64encode(b"\x89PNG not really").decode()
-    body = {"options": {"name": "thing", "metresPerUnit": 1.0},
-            "images": [{"imageName": f"v{i}.png", "data": img} for i in range(3)]}
-    r = client.post("/v1/models", json=body)
+def _model_body(views: Any) -> dict[str, Any]:
+    images = []
+    for i, (data, pose) in enumerate(zip(views.pngs, views.world_from_camera, strict=True)):
+        wire = json_format.MessageToDict(convert.fill_pose(common_pb2.Pose(), pose))
+        images.append({"imageName": f"view{i}.png", "data": base64.b64encode(data).decode(),
+                       "worldFromCamera": wire, "hasPose": True})
+    return {"options": {"name": "box", "metresPerUnit": 1.0, "seed": "1", "iterations": views.iterations,
+                        "fieldResolution": views.field_resolution, "intrinsics": views.intrinsics}, "images": images}
+
+
+def test_build_model_is_a_pollable_job_that_makes_a_mesh(client: Any, model_views: Any) -> None:
+    import time
+
+    r = client.post("/v1/models", json=_model_body(model_views))
     assert r.status_code == 202, r.text
     job = r.json()
     assert job["kind"] == "build_model" and job["id"]
-    assert client.get(f"/v1/jobs/{job['id']}").json()["id"] == job["id"]
+    deadline = time.monotonic() + 120
+    while job["state"] not in ("SUCCEEDED", "FAILED") and time.monotonic() < deadline:
+        time.sleep(0.1)
+        job = client.get(f"/v1/jobs/{job['id']}").json()
+    assert job["state"] == "SUCCEEDED" and job["progress"] == 1.0, job
+    assert job["result"]["kind"] == "mesh"
+    mesh = client.get(f"/v1/meshes/{job['result']['id']}")
+    assert mesh.status_code == 200 and int(mesh.json()["stats"]["faces"]) > 0
+
+
+def test_build_model_rejects(client: Any, model_views: Any, stored: Any) -> None:
+    body = _model_body(model_views)
+    before = stored()
     _error(client.post("/v1/models", json={"images": body["images"]}), 422, "INVALID_ARGUMENT")
     _error(client.post("/v1/models", json={**body, "images": [{"imageName": "a", "data": "***"}]}), 422,
            "INVALID_ARGUMENT")
+    not_png = [{**im, "data": base64.b64encode(b"\x89PNG not really").decode()} for im in body["images"]]
+    assert "not a PNG" in _error(client.post("/v1/models", json={**body, "images": not_png}), 422,
+                                 "INVALID_ARGUMENT")
+    assert "3..400 images" in _error(client.post("/v1/models", json={**body, "images": body["images"][:2]}),
+                                     422, "INVALID_ARGUMENT")
+    assert stored() == before  # nothing half-stored
 
 
 def test_one_service_app_serves_only_its_routes(engine: Any) -> None:

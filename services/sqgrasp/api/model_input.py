@@ -67,4 +67,5 @@ def options_from_proto(opts: model_builder_pb2.BuildOptions) -> Any:
         metres_per_unit=opts.metres_per_unit or 1.0,
         iterations=int(opts.iterations),
         seed=int(opts.seed),
+        field_resolution=int(opts.field_resolution),
     )

@@ -13,7 +13,7 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Annotated, Any
 
-from fastapi import APIRouter, FastAPI, File, Form, Query, Request, UploadFile
+from fastapi import APIRouter, FastAPI, File, Form, Path, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import (
@@ -30,6 +30,7 @@ import sqgrasp
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
 
 from ..core.errors import InvalidInput, SQGraspError
+from ..jobs.records import KINDS as JOB_KINDS
 from . import SERVICES, convert
 from .errors import INTERNAL, status_of
 from .model_input import images_from_request, options_from_proto
@@ -47,10 +48,17 @@ PlanBody = model_for(grasp_planner_pb2.PlanGraspsRequest.DESCRIPTOR, request=Tru
                      name="PlanGraspsBody")
 PlanOut = model_for(grasp_planner_pb2.PlanGraspsResponse.DESCRIPTOR, request=False)
 NearestBody = model_for(grasp_planner_pb2.NearestGraspsRequest.DESCRIPTOR, request=True,
-                        exclude=("object_id",), name="NearestGraspsBody")
+                        exclude=("object_id",), required=("gripper_pose",), name="NearestGraspsBody")
 NearestOut = model_for(grasp_planner_pb2.NearestGraspsResponse.DESCRIPTOR, request=False)
-BuildModelBody = model_for(model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True)
+BuildModelBody = model_for(model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options",))
 JobOut = model_for(common_pb2.Job.DESCRIPTOR, request=False)
+
+# Path ids, as the store and the job queue spell them (documented in OpenAPI, checked by FastAPI).
+MeshId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")]
+ObjectId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$",
+                               description="the object's mesh id: mesh:sha256:<64 hex>")]
+JobId = Annotated[str, Path(pattern=rf"^({'|'.join(JOB_KINDS)})-[0-9a-f]{{32}}$",
+                            description="a job id: <kind>-<32 hex>")]
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "no such mesh, object or job"},
@@ -101,20 +109,20 @@ def _decomposition_router(engine: Any) -> APIRouter:
         return _json(convert.mesh_to_proto(rec), 201)
 
     @r.get("/{mesh_id}", response_model=MeshOut, summary="A mesh's id and stats")
-    def get_mesh(mesh_id: str) -> Response:
+    def get_mesh(mesh_id: MeshId) -> Response:
         return _json(convert.mesh_to_proto(engine.get_mesh(mesh_id)))
 
     @r.post("/{mesh_id}/superquadrics", response_model=DecomposeOut, responses=_JOB_ACCEPTED,
             summary="Decompose a mesh into superquadrics (inline, or a job for big meshes)")
-    def decompose(mesh_id: str, body: DecomposeBody | None = None) -> Response:  # type: ignore[valid-type]
+    def decompose(mesh_id: MeshId, body: DecomposeBody | None = None) -> Response:  # type: ignore[valid-type]
         params = _parse(body, decomposer_pb2.DecomposeParameters(), "body") if body else decomposer_pb2.DecomposeParameters()
         rec = engine.decompose(mesh_id, resolution=convert.resolution_from_request(params), as_job=params.as_job)
         return _json(convert.decompose_to_proto(rec), 202 if convert.is_job(rec) else 200)
 
     @r.get("/{mesh_id}/superquadrics", response_model=SuperquadricSetOut, summary="A computed superquadric set")
     def get_superquadrics(
-        mesh_id: str,
-        resolution: Annotated[int, Query(ge=0, le=512, strict=True, description="SDF samples per axis; 0 = 100")] = 0,
+        mesh_id: MeshId,
+        resolution: Annotated[int, Query(ge=0, le=512, description="SDF samples per axis; 0 = 100")] = 0,
     ) -> Response:
         params = decomposer_pb2.DecomposeParameters(resolution=resolution)
         rec = engine.get_superquadrics(mesh_id, resolution=convert.resolution_from_request(params))
@@ -128,7 +136,7 @@ def _grasp_router(engine: Any) -> APIRouter:
 
     @r.post("/{object_id}/grasps", response_model=PlanOut, responses=_JOB_ACCEPTED,
             summary="Plan and validate grasps for an object (named by its mesh id)")
-    def plan_grasps(object_id: str, body: PlanBody | None = None) -> Response:  # type: ignore[valid-type]
+    def plan_grasps(object_id: ObjectId, body: PlanBody | None = None) -> Response:  # type: ignore[valid-type]
         req = _parse(body, grasp_planner_pb2.PlanGraspsRequest(), "body") if body else grasp_planner_pb2.PlanGraspsRequest()
         rec = engine.plan_grasps(object_id, convert.gripper_from_proto(req.gripper), as_job=req.as_job)
         msg = convert.plan_to_proto(rec, include_candidates=req.include_candidates)
@@ -136,7 +144,7 @@ def _grasp_router(engine: Any) -> APIRouter:
 
     @r.post("/{object_id}/grasps:nearest", response_model=NearestOut,
             summary="The nearest validated grasps to a gripper pose")
-    def nearest_grasps(object_id: str, body: NearestBody) -> Response:  # type: ignore[valid-type]
+    def nearest_grasps(object_id: ObjectId, body: NearestBody) -> Response:  # type: ignore[valid-type]
         t0 = time.perf_counter()
         req = _parse(body, grasp_planner_pb2.NearestGraspsRequest(), "body")
         q = convert.NearestQuery(req, object_id=object_id)
@@ -168,7 +176,7 @@ def _jobs_router(engine: Any) -> APIRouter:
     r = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses=_ERRORS)
 
     @r.get("/{job_id}", response_model=JobOut, summary="A job's state and progress")
-    def get_job(job_id: str) -> Response:
+    def get_job(job_id: JobId) -> Response:
         return _json(convert.job_to_proto(engine.get_job(job_id)))
 
     return r

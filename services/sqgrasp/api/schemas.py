@@ -69,6 +69,7 @@ def model_for(
     *,
     request: bool,
     exclude: tuple[str, ...] = (),
+    required: tuple[str, ...] = (),
     name: str | None = None,
     doc: str | None = None,
 ) -> type[BaseModel]:
@@ -79,10 +80,11 @@ def model_for(
     descriptor : the message descriptor (``Msg.DESCRIPTOR``).
     request : strict request model (True) or response model (False).
     exclude : proto field names left out (e.g. ids that come from the URL path).
+    required : request fields that must be present (proto3 has no "required"; the API does).
     name : the model (OpenAPI component) name; default ``<Message>`` / ``<Message>In``.
     """
     model_name = name or (descriptor.name + ("In" if request else ""))
-    key = (descriptor.full_name, request, tuple(sorted(exclude)), model_name)
+    key = (descriptor.full_name, request, tuple(sorted(exclude)) + tuple(sorted(required)), model_name)
     if key in _cache:
         return _cache[key]
     fields: dict[str, Any] = {}
@@ -102,7 +104,9 @@ def model_for(
             if request
             else {"alias": f.json_name}
         )
-        if request or f.has_presence:
+        if request and f.name in required:
+            fields[f.name] = (typ, Field(**alias))
+        elif request or f.has_presence:
             # Requests: every field optional (proto3 defaults); responses: fields with
             # presence (messages, oneof members) appear only when set.
             fields[f.name] = (typ | None, Field(default=None, **alias))

@@ -6,11 +6,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from fake_pipeline import FakePipeline
 
 from sqgrasp.core.errors import InvalidInput, NotFound
 from sqgrasp.core.gripper import PANDA, SPOT
-from sqgrasp.engine import GraspPlanRecord, ImageInput, JobRecord, SQSetRecord
+from sqgrasp.core.shapes import box_chair
+from sqgrasp.engine import BuildOptions, Engine, GraspPlanRecord, ImageInput, JobRecord, SQSetRecord
+from sqgrasp.jobs import InProcessJobQueue
 from sqgrasp.store.keys import parse_id
+from sqgrasp.store.local import LocalStore
 
 R = 16  # SDF resolution for these tests: the fake pipeline is linear in R^3
 
@@ -221,17 +225,83 @@ def test_plan_as_job_reports_progress_across_both_steps(make_engine, chair_obj):
     assert [r.progress for r in seen] == sorted(r.progress for r in seen)
 
 
-def test_build_model_stores_images_and_fails_clearly_without_a_builder(make_engine):
+def _png(seed: int, size: tuple[int, int] = (16, 12)) -> bytes:
+    import io
+
+    from PIL import Image
+
+    rng = np.random.default_rng(seed)
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 255, size=(size[1], size[0], 3), dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+INTRINSICS = {"width": 16, "height": 12, "fx": 20.0, "fy": 20.0, "cx": 8.0, "cy": 6.0}
+
+
+def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
+    calls = []
+
+    def builder(images, options, progress):
+        calls.append((len(images), options.iterations))
+        progress(0.5, "half way")
+        return box_chair(), {"views": np.int64(len(images))}
+
+    e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=FakePipeline(),
+               model_builder=builder)
+    try:
+        images = [ImageInput(f"v{i}.png", _png(i)) for i in range(3)]
+        job = e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7))
+        assert job.kind == "build_model"
+        final = list(e.watch_job(job.id, timeout=10))[-1]
+        assert final.state == "succeeded" and final.result.kind == "mesh", final
+        assert e.get_mesh(final.result.id).stats["faces"] == 72
+        assert calls == [(3, 7)]
+        ids = _stored_ids(e)
+        assert any(i.startswith("images:") for i in ids) and any(i.startswith("model:") for i in ids)
+        # The same images and options again: a new job (the first one is done) that computes nothing.
+        again = list(e.watch_job(e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7)).id,
+                                 timeout=10))[-1]
+        assert again.result == final.result and calls == [(3, 7)]
+    finally:
+        e.close()
+
+
+@pytest.mark.parametrize(
+    ("images", "options", "match"),
+    [
+        ([], {"intrinsics": INTRINSICS}, "3..400 images"),
+        ([("a.png", b"x")] * 3, {"intrinsics": INTRINSICS}, "duplicate name"),
+        ([("a.png", b""), ("b.png", b"x"), ("c.png", b"x")], {"intrinsics": INTRINSICS}, "empty"),
+        ([("a.png", b"\x89PNG..."), ("b.png", b"x"), ("c.png", b"x")], {"intrinsics": INTRINSICS}, "not a PNG"),
+        ("pngs", {}, "intrinsics: required"),
+        ("pngs", {"intrinsics": {**INTRINSICS, "width": 20}}, "16x12 px, the intrinsics say 20x12"),
+        ("pngs", {"intrinsics": {**INTRINSICS, "fx": 0.0}}, "focal"),
+        ("pngs", {"intrinsics": INTRINSICS, "metres_per_unit": -1.0}, "metres_per_unit"),
+    ],
+)
+def test_build_model_rejects_bad_requests_storing_nothing(make_engine, images, options, match):
     e, _ = make_engine()
-    job = e.build_model([ImageInput("a.png", b"\x89PNG..."), ImageInput("b.png", b"\x89PNG!!")])
-    assert job.kind == "build_model"
-    final = list(e.watch_job(job.id, timeout=10))[-1]
-    assert final.state == "failed" and "not available" in final.message
-    assert any(i.startswith("images:") for i in _stored_ids(e))
-    with pytest.raises(InvalidInput, match="at least one image"):
-        e.build_model([])
-    with pytest.raises(InvalidInput, match="empty"):
-        e.build_model([ImageInput("a.png", b"")])
+    if images == "pngs":
+        images = [(f"v{i}.png", _png(i)) for i in range(3)]
+    with pytest.raises(InvalidInput, match=match):
+        e.build_model([ImageInput(n, d) for n, d in images], BuildOptions(**options))
+    assert _stored_ids(e) == set()
+
+
+def test_build_model_failure_in_the_job_is_reported(settings):
+    def builder(images, options, progress):
+        raise InvalidInput("the radiance field has no opaque region")
+
+    e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=FakePipeline(),
+               model_builder=builder)
+    try:
+        job = e.build_model([ImageInput(f"v{i}.png", _png(i)) for i in range(3)], BuildOptions(intrinsics=INTRINSICS))
+        final = list(e.watch_job(job.id, timeout=10))[-1]
+        assert final.state == "failed" and "no opaque region" in final.message
+        assert not any(i.startswith("model:") for i in _stored_ids(e))
+    finally:
+        e.close()
 
 
 def test_execute_rejects_unknown_kinds(make_engine):
