@@ -1,0 +1,97 @@
+"""``sqgrasp eval``: run the Table I protocol and write the report.
+
+    sqgrasp eval --out DIR [--objects NAME_OR_MESH ...] [--scale S] [--quick]
+
+Without ``--objects`` every dataset object is run (``--objects list`` prints their names);
+a mesh file (obj, ply, stl, off, glb; z up; ``--scale`` metres per unit) runs that mesh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+# The harness (numpy, trimesh, the core) is imported when the command runs, so building the
+# CLI's parser stays cheap; the choices below are checked again by EvalConfig.
+VARIANTS = ("reconstructed", "original")
+QUICK_HELP = "3 small objects (box_1, table_1, mp_chair6), 2 views, coarse grids"
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The parsed command written back (for the report), defaults left out."""
+    parts = ["sqgrasp", "eval", "--out", args.out]
+    if args.objects:
+        parts += ["--objects", *args.objects]
+    if args.quick:
+        parts.append("--quick")
+    for flag, value, default in (("--scale", args.scale, 1.0), ("--views", args.views, None),
+                                 ("--resolution", args.resolution, None),
+                                 ("--samples", args.samples, None),
+                                 ("--variant", args.variant, "reconstructed"),
+                                 ("--gripper", args.gripper, "spot"), ("--seed", args.seed, 0)):
+        if value != default:
+            parts += [flag, str(value)]
+    if args.no_pictures:
+        parts.append("--no-pictures")
+    return " ".join(shlex.quote(str(p)) for p in parts)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from ..core.gripper import gripper_from_name
+    from .dataset import dataset_names
+    from .harness import full_config, quick_config, run
+    from .report import result_rows, write_report
+    from .sampler import SamplerParams
+
+    if args.objects == ["list"]:
+        sys.stdout.write("\n".join(dataset_names()) + "\n")
+        return 0
+    overrides: dict[str, object] = {"scale": args.scale, "variant": args.variant, "seed": args.seed,
+                                    "gripper": gripper_from_name(args.gripper),
+                                    "pictures": not args.no_pictures}
+    if args.views is not None:
+        overrides["n_views"] = args.views
+    if args.resolution is not None:
+        overrides["resolution"] = args.resolution
+    if args.samples is not None:
+        overrides["sampler"] = SamplerParams(n_samples=args.samples)
+    objects = tuple(args.objects) if args.objects else None
+    cfg = (quick_config if args.quick else full_config)(objects, **overrides)
+    def progress(message: str) -> None:
+        if args.verbose:
+            sys.stderr.write(message + "\n")
+
+    t0 = time.perf_counter()
+    results = run(cfg, progress)
+    wall = time.perf_counter() - t0
+    command = _command_line(args)
+    files = write_report(results, cfg, Path(args.out), command, wall)
+    for r in result_rows(results):
+        sys.stdout.write(f"{r['object']:<18} {r['method']:<14} mNum {r['mNum']:6.2f}  "
+                         f"mTD {r['mTD']:5.2f} m  mRD {r['mRD']:6.2f} deg  "
+                         f"views_ok {r['views_ok']}/{r['views']}\n")
+    sys.stdout.write(f"wrote {len(files)} files to {args.out} ({wall:.1f} s)\n")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("eval", help="Table I protocol: SuperQ-GRASP vs sampler baselines, report")
+    p.add_argument("--out", required=True, help="output folder (report.md, CSVs, PNGs)")
+    p.add_argument("--objects", nargs="+", default=None,
+                   help="dataset object names or mesh files ('list' prints the names; default all)")
+    p.add_argument("--scale", type=float, default=1.0, help="metres per mesh-file unit (default 1)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"small run: {QUICK_HELP}")
+    p.add_argument("--views", type=int, default=None, help="viewpoints per object (even; default 8)")
+    p.add_argument("--resolution", type=int, default=None, help="SDF samples per axis (default 100)")
+    p.add_argument("--samples", type=int, default=None, help="sampler baseline samples per cloud")
+    p.add_argument("--variant", choices=VARIANTS, default="reconstructed",
+                   help="mesh the methods see: NeRF-like reconstruction (default) or the original")
+    p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-pictures", action="store_true", help="skip the PNGs")
+    p.add_argument("--verbose", action="store_true", help="progress on stderr")
+    p.set_defaults(func=cmd_eval)

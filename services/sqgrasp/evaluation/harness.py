@@ -1,0 +1,333 @@
+"""The Table I protocol: every method on every object from every viewpoint, judged alike.
+
+Per object (paper section V, reference-notes section 6):
+
+1. the ground-truth mesh ``gt`` and the mesh the methods see, ``model``: the NeRF-like
+   reconstruction of ``gt`` (``degrade.reconstruct_like_nerf``) or ``gt`` itself;
+2. ``n_views`` viewpoints on two hemispheres about the bounding-box centre, and the gripper
+   pose of each (same origin as the camera, approach along the optical axis);
+3. each method returns up to ``top_k`` grasps for that gripper pose:
+
+   - **SuperQ-GRASP**: ``decompose(model)`` -> ``plan_grasps`` (validated on ``model``, the
+     only mesh the robot has) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
+   - **Sampler+Mesh**: the GPD-style sampler on a cloud sampled from all of ``model``, best
+     ``top_k`` by its score. It does not depend on the viewpoint, so it runs once per object
+     and every view judges the same grasps (only the chosen grasp differs);
+   - **Sampler+Depth**: the sampler on the single-view cloud ray-cast from ``gt`` (a sensor
+     sees the real object) at the Spot hand camera's intrinsics, hands approaching from the
+     camera's side (within 90 degrees of the optical axis);
+
+4. every returned grasp is judged by one ``GraspValidator`` on ``gt`` (with an SDF of ``gt``,
+   so normals of polygon soups point outward); ``metrics.evaluate_view`` picks the valid
+   grasp of least rotation and ``metrics.summarise`` gives mNum, mTD and mRD.
+
+Everything is seeded from ``EvalConfig.seed`` and the object's name, so a run repeats.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from ..core.errors import SQGraspError
+from ..core.grasp_validation import GraspValidator
+from ..core.gripper import SPOT, GripperSpec
+from ..core.metrics import chamfer_distance, volume_iou
+from ..core.pipeline import DecomposeParams, build_sdf, decompose, make_query_index, plan_grasps
+from ..core.superquadric import Superquadric
+from .clouds import DEPTH_RANGE_M, depth_cloud, mesh_cloud
+from .dataset import QUICK_OBJECTS, EvalObject, dataset_names, load_object
+from .degrade import DegradeParams, reconstruct_like_nerf
+from .metrics import Summary, ViewResult, evaluate_view, summarise
+from .sampler import SamplerParams, sample_grasps
+from .viewpoints import DEFAULT_RADIUS_M, Viewpoint, viewpoints
+
+log = logging.getLogger(__name__)
+
+METHODS: tuple[str, ...] = ("SuperQ-GRASP", "Sampler+Mesh", "Sampler+Depth")
+VARIANTS: tuple[str, ...] = ("reconstructed", "original")
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """One evaluation run.
+
+    objects : dataset names or mesh files; ``scale`` [m per file unit] applies to files.
+    n_views : viewpoints per object, half per hemisphere (the paper's 8).
+    radius : inner hemisphere radius [m] (the reference's 1.6 m; outer 1.5x). Raised to
+        ``0.5 * diagonal + 0.5`` for objects so large the camera would be inside them.
+    resolution : SDF samples per axis for the decomposition and the judge's SDF.
+    variant : "reconstructed" (the paper's NeRF meshes) or "original" (the methods see gt).
+    top_k : grasps each method returns per view (the paper's 50).
+    cloud_points : surface samples of the Sampler+Mesh cloud before thinning (the reference's
+        100k mesh points).
+    """
+
+    objects: tuple[str, ...]
+    scale: float = 1.0
+    n_views: int = 8
+    radius: float = DEFAULT_RADIUS_M
+    resolution: int = 100
+    variant: str = "reconstructed"
+    top_k: int = 50
+    seed: int = 0
+    gripper: GripperSpec = SPOT
+    degrade: DegradeParams = field(default_factory=DegradeParams)
+    sampler: SamplerParams = field(default_factory=lambda: SamplerParams(n_samples=600))
+    cloud_points: int = 100_000
+    chamfer_samples: int = 20_000
+    pictures: bool = True
+
+    def __post_init__(self) -> None:
+        from ..core.errors import InvalidInput
+
+        if not self.objects:
+            raise InvalidInput("no objects to evaluate")
+        if self.variant not in VARIANTS:
+            raise InvalidInput(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise InvalidInput(f"scale must be > 0 m per unit, got {self.scale}")
+        if self.top_k < 1:
+            raise InvalidInput(f"top_k must be >= 1, got {self.top_k}")
+        DecomposeParams(resolution=self.resolution)  # validates the resolution
+
+
+def full_config(objects: tuple[str, ...] | None = None, **overrides: object) -> EvalConfig:
+    """The documented full run: every dataset object (or ``objects``), the paper's protocol."""
+    return EvalConfig(objects=tuple(objects or dataset_names()), **overrides)  # type: ignore[arg-type]
+
+
+def quick_config(objects: tuple[str, ...] | None = None, **overrides: object) -> EvalConfig:
+    """A small run for the test suite: 3 objects, 2 views, coarse grids, fewer samples."""
+    base: dict[str, object] = {
+        "n_views": 2, "resolution": 56, "degrade": DegradeParams(resolution=64),
+        "sampler": SamplerParams(n_samples=120), "cloud_points": 20_000, "chamfer_samples": 4_000,
+    }
+    base.update(overrides)
+    return EvalConfig(objects=tuple(objects or QUICK_OBJECTS), **base)  # type: ignore[arg-type]
+
+
+@dataclass
+class MethodView:
+    """What one method returned at one view, judged on the ground truth.
+
+    object_from_grasp : (n, 4, 4) [m]; valid : (n,) bool; reason : (n,) str (the judge's).
+    """
+
+    object_from_grasp: np.ndarray
+    valid: np.ndarray
+    reason: np.ndarray
+    result: ViewResult
+
+
+@dataclass
+class MethodResult:
+    method: str
+    views: list[MethodView]
+    summary: Summary
+    error: str = ""  # why the method produced nothing on this object, if it failed
+
+    @property
+    def returned_mean(self) -> float:
+        return float(np.mean([v.result.n_returned for v in self.views])) if self.views else 0.0
+
+
+@dataclass
+class Fidelity:
+    """How well the SQs explain the object (the decomposition of ``model``).
+
+    iou_model : volume IoU of the SQ union against the occupancy of the mesh it decomposed.
+    iou_gt : the same against the ground truth's occupancy.
+    chamfer_m : symmetric Chamfer distance [m] between the SQ union's surface and ``gt``.
+    model_chamfer_m : the same between ``model`` and ``gt`` (0 for the original variant):
+        how far the reconstruction itself is off.
+    """
+
+    n_sq: int = 0
+    iou_model: float = float("nan")
+    iou_gt: float = float("nan")
+    chamfer_m: float = float("nan")
+    chamfer_pct: float = float("nan")  # of the gt bounding-box diagonal
+    model_chamfer_m: float = float("nan")
+    candidates: int = 0
+    candidates_valid: int = 0  # valid on ``model`` (SuperQ-GRASP's own check)
+
+
+@dataclass
+class ObjectResult:
+    name: str
+    category: str
+    source: str
+    variant: str
+    faces: int  # ground-truth faces
+    diagonal: float  # gt bounding-box diagonal [m]
+    views: list[Viewpoint]
+    methods: dict[str, MethodResult]
+    fidelity: Fidelity
+    seconds: dict[str, float]
+    gt: trimesh.Trimesh = field(repr=False)
+    superquadrics: list[Superquadric] = field(repr=False, default_factory=list)
+
+
+def object_seed(seed: int, name: str) -> int:
+    """A stable per-object seed (crc32 of the name, not Python's salted ``hash``)."""
+    return int((seed * 1_000_003 + zlib.crc32(name.encode())) % (2**31 - 1))
+
+
+def mesh_chamfer(a: trimesh.Trimesh, b: trimesh.Trimesh, n: int, seed: int) -> float:
+    """Symmetric Chamfer distance [m] between two mesh surfaces (``n`` samples on each)."""
+    rng = np.random.default_rng(seed)
+    pa, _ = trimesh.sample.sample_surface(a, n, seed=rng)
+    pb, _ = trimesh.sample.sample_surface(b, n, seed=rng)
+    return float(0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean()))
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def add(self, stage: str, t0: float) -> float:
+        now = time.perf_counter()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - t0
+        return now
+
+
+def _judge(judge: GraspValidator, view: Viewpoint, grasps: np.ndarray) -> MethodView:
+    grasps = np.asarray(grasps, dtype=float).reshape(-1, 4, 4)
+    if len(grasps) == 0:
+        return MethodView(grasps, np.zeros(0, bool), np.zeros(0, "<U9"), ViewResult(0, 0))
+    res = judge.validate(grasps)
+    return MethodView(grasps, res.valid, res.reason,
+                      evaluate_view(view.object_from_gripper, grasps, res.valid))
+
+
+def _failed(method: str, views: list[Viewpoint], err: Exception) -> MethodResult:
+    log.warning("%s failed: %s", method, err)
+    empty = [MethodView(np.zeros((0, 4, 4)), np.zeros(0, bool), np.zeros(0, "<U9"), ViewResult(0, 0))
+             for _ in views]
+    return MethodResult(method, empty, summarise([v.result for v in empty]),
+                        error=f"{type(err).__name__}: {err}")
+
+
+def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, views: list[Viewpoint],
+            gt: trimesh.Trimesh, gt_sdf: object, fid: Fidelity, timer: _Timer, seed: int,
+            ) -> tuple[MethodResult, list[Superquadric]]:
+    t = time.perf_counter()
+    dec = decompose(model, DecomposeParams(resolution=cfg.resolution))
+    for k, v in dec.seconds.items():
+        timer.seconds[f"superq_{k}"] = v
+    t = timer.add("superq_decompose_total", t)
+    sqs = dec.superquadrics
+    fid.n_sq, fid.iou_model = len(sqs), float(dec.iou)
+    if sqs:
+        fid.iou_gt = volume_iou(sqs, gt_sdf)  # type: ignore[arg-type]
+        fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
+        t = timer.add("fidelity", t)
+    gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper)
+    fid.candidates, fid.candidates_valid = len(gs.valid), int(np.count_nonzero(gs.valid))
+    t = timer.add("superq_plan", t)
+    index = make_query_index(gs, sqs)
+    t = timer.add("superq_index", t)
+    out = []
+    for view in views:
+        ans = index.query(view.object_from_gripper, k=cfg.top_k)
+        t = timer.add("superq_query", t)
+        poses = np.stack([g.object_from_grasp for g in ans.grasps]) if ans.grasps else np.zeros((0, 4, 4))
+        out.append(_judge(judge, view, poses))
+        t = timer.add("judge", t)
+    return MethodResult(METHODS[0], out, summarise([v.result for v in out])), sqs
+
+
+def _sampler_mesh(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator,
+                  views: list[Viewpoint], timer: _Timer, seed: int) -> MethodResult:
+    t = time.perf_counter()
+    cloud = mesh_cloud(model, n_points=cfg.cloud_points, seed=seed)
+    t = timer.add("sampler_mesh_cloud", t)
+    g = sample_grasps(cloud, cfg.gripper, cfg.sampler, seed=seed, top_k=cfg.top_k)
+    t = timer.add("sampler_mesh_sample", t)
+    out = []
+    for view in views:
+        out.append(_judge(judge, view, g.object_from_grasp))
+        t = timer.add("judge", t)
+    return MethodResult(METHODS[1], out, summarise([v.result for v in out]))
+
+
+def _sampler_depth(cfg: EvalConfig, gt: trimesh.Trimesh, judge: GraspValidator,
+                   views: list[Viewpoint], timer: _Timer, seed: int) -> MethodResult:
+    t = time.perf_counter()
+    out = []
+    for view in views:
+        cloud = depth_cloud(gt, view.object_from_camera, depth_range=DEPTH_RANGE_M)
+        t = timer.add("sampler_depth_render", t)
+        g = sample_grasps(cloud, cfg.gripper, cfg.sampler, seed=seed + view.index,
+                          approach_towards=view.object_from_camera[:3, 2],
+                          max_approach_angle=np.pi / 2, top_k=cfg.top_k)
+        t = timer.add("sampler_depth_sample", t)
+        out.append(_judge(judge, view, g.object_from_grasp))
+        t = timer.add("judge", t)
+    return MethodResult(METHODS[2], out, summarise([v.result for v in out]))
+
+
+def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = None) -> ObjectResult:
+    """Every method on one object from every viewpoint (see the module docstring)."""
+    say = progress or (lambda _m: None)
+    seed = object_seed(cfg.seed, obj.name)
+    timer = _Timer()
+    gt = obj.mesh
+    t = time.perf_counter()
+    model = reconstruct_like_nerf(gt, seed=seed, params=cfg.degrade) if cfg.variant == "reconstructed" else gt
+    t = timer.add("degrade", t)
+    fid = Fidelity()
+    fid.model_chamfer_m = 0.0 if model is gt else mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
+    diagonal = float(np.linalg.norm(gt.extents))
+    radius = max(cfg.radius, 0.5 * diagonal + 0.5)
+    views = viewpoints(gt.bounds.mean(axis=0), n_views=cfg.n_views, radius=radius, seed=seed)
+    t = timer.add("setup", t)
+    gt_sdf = build_sdf(gt, DecomposeParams(resolution=cfg.resolution))
+    judge = GraspValidator(gt, cfg.gripper, sdf=gt_sdf)
+    timer.add("judge_setup", t)
+
+    methods: dict[str, MethodResult] = {}
+    sqs: list[Superquadric] = []
+    say(f"{obj.name}: {METHODS[0]}")
+    try:
+        methods[METHODS[0]], sqs = _superq(cfg, model, judge, views, gt, gt_sdf, fid, timer, seed)
+    except SQGraspError as err:
+        methods[METHODS[0]] = _failed(METHODS[0], views, err)
+    if np.isfinite(fid.chamfer_m):
+        fid.chamfer_pct = 100.0 * fid.chamfer_m / diagonal
+    say(f"{obj.name}: {METHODS[1]}")
+    try:
+        methods[METHODS[1]] = _sampler_mesh(cfg, model, judge, views, timer, seed)
+    except SQGraspError as err:
+        methods[METHODS[1]] = _failed(METHODS[1], views, err)
+    say(f"{obj.name}: {METHODS[2]}")
+    try:
+        methods[METHODS[2]] = _sampler_depth(cfg, gt, judge, views, timer, seed)
+    except SQGraspError as err:
+        methods[METHODS[2]] = _failed(METHODS[2], views, err)
+    return ObjectResult(obj.name, obj.category, obj.source, cfg.variant, len(gt.faces), diagonal,
+                        views, methods, fid, timer.seconds, gt, sqs)
+
+
+def run(cfg: EvalConfig, progress: Progress | None = None) -> list[ObjectResult]:
+    """Every object of ``cfg`` in order (objects are loaded one at a time)."""
+    results = []
+    for name in cfg.objects:
+        t0 = time.perf_counter()
+        obj = load_object(name, scale=cfg.scale, seed=cfg.seed)
+        res = run_object(obj, cfg, progress)
+        res.seconds["object_total"] = time.perf_counter() - t0
+        log.info("%s: %s", name, ", ".join(
+            f"{m} mNum {r.summary.mNum:.1f}" for m, r in res.methods.items()))
+        results.append(res)
+    return results

@@ -1,0 +1,101 @@
+"""Report pieces on hand-made results: paper table transcription, means, wins, gripper outline."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from sqgrasp.core.gripper import SPOT
+from sqgrasp.evaluation.harness import METHODS, Fidelity, MethodResult, MethodView, ObjectResult
+from sqgrasp.evaluation.metrics import ViewResult, summarise
+from sqgrasp.evaluation.paper_table import PAPER_METHOD, TABLE_I
+from sqgrasp.evaluation.pictures import gripper_segments
+from sqgrasp.evaluation.report import fmt, method_means, wins
+
+PAPER_TEX = Path(__file__).resolve().parents[3].parent / "shared" / "paper" / "superq-grasp-paper.tex"
+
+
+def _paper_rows_from_tex(tex: str) -> dict[str, dict[str, tuple[float, ...]]]:
+    start = tex.index(r"\label{quantitative}")
+    body = tex[start:tex.index(r"\end{table*}", start)]
+    out: dict[str, dict[str, tuple[float, ...]]] = {}
+    names: list[str] = []
+    for row in re.split(r"\\hline|\\hhline\{[^}]*\}", body):
+        heads = re.findall(r"\\multicolumn\{3\}\{c\|\}\{([^}]*)\}", row)
+        if heads:
+            names = heads
+            continue
+        for method in ("SuperQ-GRASP", "CG+Mesh", "CG+Depth"):
+            if method in row:
+                nums = [float(x) for x in re.findall(r"\d+\.\d+", row[row.index(method) + len(method):])]
+                assert len(nums) == 3 * len(names)
+                for i, n in enumerate(names):
+                    out.setdefault(n, {})[method] = tuple(nums[3 * i:3 * i + 3])
+    return out
+
+
+def test_paper_table_matches_the_paper_source() -> None:
+    if not PAPER_TEX.exists():
+        pytest.skip(f"paper source not present at {PAPER_TEX}")
+    parsed = _paper_rows_from_tex(PAPER_TEX.read_text())
+    assert len(parsed) == len(TABLE_I) == 20
+    for row in TABLE_I:
+        for method, figures in row.figures.items():
+            assert parsed[row.object][method] == pytest.approx(figures, abs=1e-9)
+    assert set(PAPER_METHOD) == set(METHODS)
+    slots = [r.slot for r in TABLE_I if r.slot]
+    assert len(slots) == 15 and len(set(slots)) == 15
+
+
+def _result(name: str, per_method: dict[str, list[ViewResult]]) -> ObjectResult:
+    methods = {}
+    for m in METHODS:
+        views = [MethodView(np.zeros((v.n_returned, 4, 4)), np.zeros(v.n_returned, bool),
+                            np.zeros(v.n_returned, "<U9"), v) for v in per_method[m]]
+        methods[m] = MethodResult(m, views, summarise([v.result for v in views]))
+    return ObjectResult(name, "box", "procedural", "original", 12, 1.0, [], methods, Fidelity(), {},
+                        trimesh.creation.box())
+
+
+def _ok(n_valid: int, td: float, rd: float) -> ViewResult:
+    return ViewResult(50, n_valid, 0, td, rd, np.array([0.0, 0.0, rd]))
+
+
+def test_means_and_wins_over_objects() -> None:
+    a = _result("a", {"SuperQ-GRASP": [_ok(10, 1.0, 10.0), _ok(20, 1.2, 20.0)],
+                      "Sampler+Mesh": [_ok(30, 2.0, 40.0), ViewResult(50, 0)],
+                      "Sampler+Depth": [ViewResult(0, 0), ViewResult(0, 0)]})
+    b = _result("b", {"SuperQ-GRASP": [ViewResult(50, 0), ViewResult(50, 0)],
+                      "Sampler+Mesh": [_ok(4, 1.5, 5.0), _ok(4, 1.5, 5.0)],
+                      "Sampler+Depth": [_ok(1, 1.0, 90.0), ViewResult(10, 0)]})
+    means = method_means([a, b])
+    assert means["SuperQ-GRASP"]["mNum"] == pytest.approx((15 + 0) / 2)
+    assert means["SuperQ-GRASP"]["mTD"] == pytest.approx(1.1)  # only object a has a valid view
+    assert means["Sampler+Mesh"]["mRD"] == pytest.approx((40 + 5) / 2)
+    assert means["Sampler+Depth"]["objects_ok"] == 1
+    w = wins([a, b])
+    # mNum on a: SuperQ-GRASP 15 and Sampler+Mesh 15, a tie that counts for both; b: Mesh.
+    assert w["SuperQ-GRASP"]["mNum"] == 1 and w["Sampler+Mesh"]["mNum"] == 2
+    assert w["SuperQ-GRASP"]["mTD"] == 1 and w["Sampler+Depth"]["mTD"] == 1
+    assert w["SuperQ-GRASP"]["mRD"] == 1 and w["Sampler+Mesh"]["mRD"] == 1
+
+
+def test_fmt_shows_nan_as_a_dash() -> None:
+    assert fmt(float("nan")) == "–"
+    assert fmt(1.23456) == "1.23" and fmt(2, 1) == "2.0"
+
+
+def test_gripper_outline_at_a_known_pose() -> None:
+    pose = np.eye(4)
+    pose[:3, 3] = [1.0, 2.0, 3.0]
+    seg = gripper_segments(pose, SPOT)
+    assert seg.shape == (4, 2, 3)
+    w = SPOT.opening / 2
+    np.testing.assert_allclose(seg[0], [[1, 2, 3 - w], [1 + SPOT.finger_length, 2, 3 - w]])
+    np.testing.assert_allclose(seg[1, :, 2], 3 + w)
+    two = gripper_segments(np.stack([pose, pose]), SPOT)
+    assert two.shape == (8, 2, 3)
