@@ -1,11 +1,21 @@
-"""Grasp validation throughput (issue 2, paper Sec. IV-C): validations/s, split, BVH seconds.
+"""Grasp validation throughput (issue 2, paper Sec. IV-C): validations/s, split, set-up seconds.
 
 Meshes: the 657k-face benchmark chair (shared chair2 at 0.9 m, subdivided) and chair2 itself.
-Candidates: ~2,000 seeded poses near the surface (approach against a surface normal, palm 5-50
-mm off the surface, random roll), the regime of SQ grasp candidates. Baseline, in the same
-run: the reference's approach re-implemented naively on a handful of candidates -- a freshly
-built trimesh proximity query per candidate, signed distance of 240 gripper points, then the
-closing-region triangle crop with face-normal counts.
+Two candidate sets per mesh:
+
+- **SQ candidates**: the mesh decomposed by ``sqgrasp.core.pipeline`` (SDF 100^3, Marching
+  Primitives defaults) and sampled with ``sample_candidates``: what ``plan_grasps`` validates.
+- **near-surface poses**: 2,000 seeded poses near random surface points (approach against a
+  face normal with the palm 5-50 mm off, or jaws closing along the normal around a point under
+  the surface, random roll): a harder mix for the collision test.
+
+Baseline, in the same run, on a few candidates: the reference's per-candidate approach
+(reference-notes §4, §9.3) rebuilt with the tools here -- a fresh ray-casting scene of the whole
+mesh per candidate (embree via trimesh; the reference used Open3D's ``RaycastingScene``), the
+240 gripper points tested for being inside by ray parity, then the closing-region triangle
+crop with face-normal counts. It skips the reference's point-to-surface distance, so it is
+cheaper than the reference and the ratio is conservative. The reference's own figure on the
+657k-face chair (3.7 validations/s, reference-notes §9.3/§10.3) is printed beside it.
 
 Run: ``.venv/bin/python bench/bench_validation.py`` (or ``sqgrasp bench validation``).
 """
@@ -18,10 +28,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from sqgrasp.core import pipeline
+from sqgrasp.core.grasp_sampling import SamplingParams, sample_candidates
 from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT, GripperSpec
 from sqgrasp.core.mesh_io import load_mesh
-from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import large_test_chair
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -80,11 +91,12 @@ def gripper_points(gripper: GripperSpec, per_segment: int = 20) -> np.ndarray:
 
 def naive_validate(mesh: trimesh.Trimesh, gripper: GripperSpec, g: np.ndarray,
                    k: int = 5, theta: float = np.pi / 6) -> bool:
-    """The reference's per-candidate approach: rebuild the query, 240 points, triangle crop."""
+    """The reference's per-candidate approach: a fresh ray scene, 240 points, triangle crop."""
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
     fresh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)  # nothing cached
     pts = trimesh.transform_points(gripper_points(gripper), g)
-    d = trimesh.proximity.signed_distance(fresh, pts)  # > 0 inside
-    collision = bool(np.any(-d < 0.03 * gripper.opening))
+    collision = bool(np.any(RayMeshIntersector(fresh).contains_points(pts)))
     lo, hi = gripper.closing_region()
     local = trimesh.transform_points(fresh.vertices, np.linalg.inv(g))
     vin = np.all((local >= lo) & (local <= hi), axis=1)
@@ -94,42 +106,46 @@ def naive_validate(mesh: trimesh.Trimesh, gripper: GripperSpec, g: np.ndarray,
     return (not collision) and antipodal
 
 
-def sdf_or_none(mesh: trimesh.Trimesh) -> SDFGrid | None:
-    try:
-        from sqgrasp.core.sdf import compute_sdf  # lands with the SDF task
-    except ImportError:
-        return None
-    return compute_sdf(mesh)
+REFERENCE_PER_S = 3.7  # reference-notes §9.3: 0.27 s per candidate on the 657k-face chair
+
+
+def run_set(label: str, v: GraspValidator, g: np.ndarray) -> float:
+    """Validate g (after a warm-up), print the figures; returns seconds per candidate."""
+    v.validate(g[:50])
+    t0 = time.perf_counter()
+    r = v.validate(g)
+    total = time.perf_counter() - t0
+    n = len(g)
+    reasons = {k: int((r.reason == k).sum()) for k in ("ok", "collision", "antipodal", "width")}
+    n_free = n - reasons["collision"]
+    print(f"  {label}: {n} candidates in {total * 1e3:.0f} ms = {n / total:,.0f} /s; collision "
+          f"{r.timings['collision_s'] * 1e3:.0f} ms ({r.timings['collision_s'] / n * 1e6:.0f} "
+          f"us/cand), antipodal {r.timings['antipodal_s'] * 1e3:.0f} ms on {n_free} free "
+          f"({r.timings['antipodal_s'] / max(n_free, 1) * 1e6:.0f} us/cand); {reasons}")
+    return total / n
 
 
 def bench(name: str, mesh: trimesh.Trimesh, gripper: GripperSpec = SPOT) -> None:
     t0 = time.perf_counter()
-    sdf = sdf_or_none(mesh)
-    sdf_s = time.perf_counter() - t0
+    dec = pipeline.decompose(mesh)
+    dec_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    v = GraspValidator(mesh, gripper, sdf=sdf, params=ValidationParams())
+    v = GraspValidator(mesh, gripper, sdf=dec.sdf, params=ValidationParams())
     build_s = time.perf_counter() - t0
-    g = poses_near_surface(mesh, N_CANDIDATES, seed=0)
-    v.validate(g[:50])  # warm-up
-    t0 = time.perf_counter()
-    r = v.validate(g)
-    total = time.perf_counter() - t0
-    reasons = {k: int((r.reason == k).sum()) for k in ("ok", "collision", "antipodal", "width")}
-    n_free = N_CANDIDATES - reasons["collision"]
-    print(f"{name}: {len(mesh.faces)} faces, sdf={f'yes {sdf_s:.2f}s' if sdf else 'no'}; "
-          f"setup {build_s:.2f} s (BVH {v.collider.bvh_seconds:.2f} s, samples "
-          f"{v.sample_seconds:.2f} s, {v.n_samples} samples)")
-    print(f"  {N_CANDIDATES} candidates in {total * 1e3:.0f} ms = {N_CANDIDATES / total:,.0f} /s; "
-          f"collision {r.timings['collision_s'] * 1e3:.0f} ms "
-          f"({r.timings['collision_s'] / N_CANDIDATES * 1e6:.0f} us/cand), antipodal "
-          f"{r.timings['antipodal_s'] * 1e3:.0f} ms on {n_free} free "
-          f"({r.timings['antipodal_s'] / max(n_free, 1) * 1e6:.0f} us/cand); {reasons}")
+    print(f"{name}: {len(mesh.faces)} faces; decompose {dec_s:.2f} s (SDF {dec.seconds['sdf']:.2f} s,"
+          f" {len(dec.superquadrics)} SQs); validator set-up {build_s:.2f} s (BVH "
+          f"{v.collider.bvh_seconds:.2f} s, {v.n_samples} surface samples {v.sample_seconds:.2f} s)")
+    sq_poses, _ = sample_candidates(dec.superquadrics, gripper, SamplingParams())
+    per = run_set("SQ candidates", v, sq_poses)
+    run_set("near-surface poses", v, poses_near_surface(mesh, N_CANDIDATES, seed=0))
     t0 = time.perf_counter()
     for i in range(N_BASELINE):
-        naive_validate(mesh, gripper, g[i])
+        naive_validate(mesh, gripper, sq_poses[i])
     naive = (time.perf_counter() - t0) / N_BASELINE
-    print(f"  naive baseline: {naive:.3f} s/cand ({1 / naive:.2f} /s) on {N_BASELINE} candidates;"
-          f" speed-up x{naive * N_CANDIDATES / total:,.0f}")
+    print(f"  baseline (fresh ray scene per candidate): {naive:.3f} s/cand ({1 / naive:.2f} /s) on "
+          f"{N_BASELINE} SQ candidates; ratio x{naive / per:,.0f} on SQ candidates"
+          + (f"; x{1 / (per * REFERENCE_PER_S):,.0f} against the reference's {REFERENCE_PER_S} /s"
+             if len(mesh.faces) > 500_000 else ""))
 
 
 def main() -> None:

@@ -37,13 +37,23 @@ def unique_faces(faces: NDArray[np.int64]) -> IntArray:
     return f[np.sort(first)]
 
 
+# The R2 low-discrepancy sequence (Roberts 2018): j * (1/g, 1/g^2) mod 1 with g the plastic
+# number fills the unit square evenly for every prefix length j.
+_PLASTIC = 1.324717957244746
+_R2_STEP = np.array([1.0 / _PLASTIC, 1.0 / _PLASTIC**2])
+
+
 def sample_surface(vertices: FloatArray, faces: IntArray, density: float,
                    seed: int) -> tuple[FloatArray, FloatArray]:
-    """Seeded area-weighted samples on a triangle mesh.
+    """Seeded, stratified area-weighted samples on a triangle mesh.
 
     Systematic sampling along the cumulative face area: ``m = round(area * density)`` points at
     equal steps of area with one random offset, so every face gets its expected count within
-    one sample; each point is then uniform inside its triangle.
+    one sample. Inside a face the samples follow the R2 low-discrepancy sequence (from a
+    random start per face, folded into the triangle), so any part of a face also holds its
+    expected count within a few samples: a large face of a coarse mesh and the many small
+    faces of its subdivision give the same counts in a closing region, where independent
+    uniform points would scatter them by the square root of the count.
 
     Parameters
     ----------
@@ -68,14 +78,18 @@ def sample_surface(vertices: FloatArray, faces: IntArray, density: float,
     rng = np.random.default_rng(seed)
     cum = np.cumsum(0.5 * dbl_area)
     pos = (rng.random() + np.arange(m)) * (total / m)
-    face = np.minimum(np.searchsorted(cum, pos, side="right"), len(faces) - 1)
-    r = rng.random((m, 2))
-    s = np.sqrt(r[:, 0])
-    a, b, c = 1.0 - s, s * (1.0 - r[:, 1]), s * r[:, 1]
+    face = np.minimum(np.searchsorted(cum, pos, side="right"), len(faces) - 1)  # ascending
+    # Rank of each sample within its face, for the face's own R2 sequence.
+    first = np.flatnonzero(np.r_[True, face[1:] != face[:-1]])
+    rank = np.arange(m) - np.repeat(first, np.diff(np.r_[first, m]))
+    start = rng.random((len(faces), 2))[face]
+    uv = np.mod(start + rank[:, None] * _R2_STEP, 1.0)
+    fold = uv.sum(axis=1) > 1.0  # the square's upper triangle maps onto the lower one
+    uv[fold] = 1.0 - uv[fold]
     # Positions from the faces' vertices in index order, so that flipping a face's winding
     # flips its sample normals but leaves the sample positions unchanged.
     t = vertices[np.sort(faces[face], axis=1)]
-    points = a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]
+    points = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
     normals = cross[face] / np.maximum(dbl_area[face], tol.zero)[:, None]
     return points, normals
 

@@ -219,12 +219,14 @@ class GraspValidator:
         width = np.full(m, np.nan)
         if len(cand) == 0:
             return counts, width
-        r = rot[cand]
-        local = np.einsum("pj,pjk->pk", self.index.points[sample] - t[cand], r)
+        # Pairs come grouped by candidate: repeating per-candidate values is several times
+        # cheaper than gathering them with ``rot[cand]``.
+        per = np.bincount(cand, minlength=m)
+        r = np.repeat(rot, per, axis=0)
+        local = np.einsum("pj,pjk->pk", self.index.points[sample] - np.repeat(t, per, axis=0), r)
         inside = np.all(np.abs(local - self._region_centre) <= self._region_half, axis=1)
-        cand, sample, local, r = cand[inside], sample[inside], local[inside], r[inside]
-        nz = np.einsum("pj,pj->p", self.index.normals[sample], r[:, :, 2])
-        z = local[:, 2]
+        cand, sample, z = cand[inside], sample[inside], local[inside, 2]
+        nz = np.einsum("pj,pj->p", self.index.normals[sample], r[inside, :, 2])
         pos, neg = nz >= self._cos, nz <= -self._cos
         counts[:, 0] = np.bincount(cand[pos], minlength=m)
         counts[:, 1] = np.bincount(cand[neg], minlength=m)

@@ -9,12 +9,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.grasp_sampling import sample_candidates
 from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import box_chair, box_mesh
+from sqgrasp.core.superquadric import Superquadric
+from sqgrasp.core.transforms import matrix_from_pq
 
 EPS = 0.03 * SPOT.opening
 BOX = np.array([0.1, 0.1, 0.06])  # 0.06 m thick along z: fits the 0.09 m opening
@@ -301,3 +305,103 @@ def test_bad_mesh_raises() -> None:
         GraspValidator(trimesh.Trimesh(), SPOT)
     with pytest.raises(InvalidInput, match="samples"):
         GraspValidator(box_mesh([10.0, 10.0, 10.0]), SPOT, params=ValidationParams(surface_density=1e6))
+
+
+# ---------------------------------------------------------------- SQ candidates on the chair
+
+
+def chair_sqs() -> list[Superquadric]:
+    """One box-like SQ per part of the box chair, by hand (not Marching Primitives)."""
+    return [Superquadric((0.1, 0.1), tuple(0.5 * p.extents), matrix_from_pq(p.bounds.mean(axis=0), [1, 0, 0, 0]))
+            for p in box_chair().split(only_watertight=False)]
+
+
+@pytest.fixture(scope="module")
+def chair_candidates() -> tuple[np.ndarray, np.ndarray, object]:
+    g, idx = sample_candidates(chair_sqs(), SPOT)
+    return g, idx, GraspValidator(box_chair(), SPOT, sdf=chair_sdf()).validate(g)
+
+
+def exterior_samples(parts: list[trimesh.Trimesh], n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Independent area-weighted samples of the chair's outer surface with outward normals:
+    trimesh's sampler on each box, dropping points strictly inside another box."""
+    area = sum(p.area for p in parts)
+    pts, nrm = [], []
+    for i, part in enumerate(parts):
+        p, face = trimesh.sample.sample_surface(part, round(n * part.area / area), seed=seed + i)
+        keep = np.ones(len(p), dtype=bool)
+        for j, other in enumerate(parts):
+            if j != i:
+                lo, hi = other.bounds
+                keep &= ~np.all((p > lo + 1e-6) & (p < hi - 1e-6), axis=1)
+        pts.append(p[keep])
+        nrm.append(part.face_normals[face][keep])
+    return np.vstack(pts), np.vstack(nrm)
+
+
+def test_sq_candidates_on_the_chair_validate_independently(chair_candidates) -> None:
+    """Every valid grasp among the SQ candidates is collision-free (trimesh closest points,
+    slightly smaller gripper) and has antipodal contact area on both jaws (trimesh's own
+    samples at 10x the density, outward normals from the boxes' geometry)."""
+    g, idx, r = chair_candidates
+    parts = box_chair().split(only_watertight=False)
+    assert r.valid.sum() >= 300 and (r.reason == "collision").sum() >= 50
+    # Every part gets valid grasps: legs from the side, the seat across its thickness.
+    assert (np.bincount(idx[r.valid], minlength=6) >= 15).all()
+    density = 10 * ValidationParams().surface_density
+    pts, nrm = exterior_samples(parts, round(density * sum(p.area for p in parts)), seed=11)
+    lo, hi = SPOT.closing_region()
+    cos = np.cos(np.radians(30.0))
+    need = 0.5 * ValidationParams().min_contacts * 10  # half the validator's area, in samples
+    valid = np.flatnonzero(r.valid)
+    tree = cKDTree(pts)
+    centre = np.einsum("nij,j->ni", g[valid, :3, :3], 0.5 * (lo + hi)) + g[valid, :3, 3]
+    near = tree.query_ball_point(centre, 0.5 * float(np.linalg.norm(hi - lo)))
+    for i, cand in zip(valid, near, strict=True):
+        local = (pts[cand] - g[i, :3, 3]) @ g[i, :3, :3]
+        inside = np.all((local >= lo) & (local <= hi), axis=1)
+        nz = nrm[cand][inside] @ g[i, :3, 2]
+        up, down = nz >= cos, nz <= -cos
+        assert up.sum() >= need and down.sum() >= need, (i, up.sum(), down.sum())
+        width = local[inside][up, 2].max() - local[inside][down, 2].min()
+        assert 0.0 < width < SPOT.opening
+        assert width == pytest.approx(r.width[i], abs=2e-3)
+    for i in valid[:: max(1, len(valid) // 30)]:  # ~30 of them: the closest-point check is slow
+        assert_collision_free(box_chair(), parts, g[i])
+
+
+def test_valid_sq_candidates_pushed_two_cm_into_the_chair_collide(chair_candidates) -> None:
+    """Each valid grasp moved along its approach until its palm centre is 2 cm inside the
+    surface it faces (ray cast from the palm) is rejected for collision."""
+    g, _, r = chair_candidates
+    mesh = box_chair()
+    valid = np.flatnonzero(r.valid)
+    origins, dirs = g[valid, :3, 3], g[valid, :3, 0]
+    loc, ray, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=True)
+    first = np.full(len(valid), np.inf)
+    np.minimum.at(first, ray, np.einsum("ij,ij->i", loc - origins[ray], dirs[ray]))
+    hit = np.isfinite(first)
+    assert hit.mean() > 0.9  # nearly all face a surface straight ahead
+    pushed = g[valid[hit]].copy()
+    pushed[:, :3, 3] += dirs[hit] * (first[hit] + 0.02)[:, None]
+    out = GraspValidator(mesh, SPOT, sdf=chair_sdf()).validate(pushed)
+    assert out.reason.tolist() == ["collision"] * len(pushed)
+    # SQ candidates stand off l_t = 0.3 L = 27 mm from the SQ, here the box faces.
+    np.testing.assert_allclose(np.median(first[hit]), 0.3 * SPOT.finger_length, atol=1e-3)
+
+
+def test_sq_candidate_answers_do_not_depend_on_mesh_resolution(chair_candidates) -> None:
+    g, _, r = chair_candidates
+    coarse = box_chair()
+    v, f = coarse.vertices, coarse.faces
+    for _ in range(3):
+        v, f = trimesh.remesh.subdivide(v, f)
+    fine = trimesh.Trimesh(v, f, process=False)
+    assert len(fine.faces) == 64 * len(coarse.faces)
+    rf = GraspValidator(fine, SPOT, sdf=chair_sdf()).validate(g)
+    np.testing.assert_array_equal(rf.reason, r.reason)
+    both = r.valid
+    # Stratified samples: the counts agree within sampling noise (measured p95 12%, max 25%).
+    rel = np.abs(rf.contacts[both] - r.contacts[both]) / r.contacts[both]
+    assert np.percentile(rel, 95) < 0.15 and rel.max() < 0.3
+    np.testing.assert_allclose(rf.width[both], r.width[both], atol=2e-3)
