@@ -1,0 +1,227 @@
+"""Marching Primitives: known answers (single SQs, a box chair, a shared chair), the analytic
+Jacobian, switching candidates, determinism and parameter checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sqgrasp.core import mesh_io, pipeline
+from sqgrasp.core._mp_fit import switch_candidates
+from sqgrasp.core._mp_lm import Samples, SQState, _apply, _normal, residual
+from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives, rotm2eul
+from sqgrasp.core.metrics import superquadric_occupancy, volume_iou
+from sqgrasp.core.sdf import compute_sdf
+from sqgrasp.core.sdf_grid import SDFGrid
+from sqgrasp.core.shapes import box_chair, superquadric_mesh
+from sqgrasp.core.superquadric import Superquadric
+
+
+def _pose(euler_zyx_deg: tuple[float, float, float], position: tuple[float, float, float]) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("ZYX", euler_zyx_deg, degrees=True).as_matrix()
+    t[:3, 3] = position
+    return t
+
+
+def _occupancy_iou(a: list[Superquadric], b: list[Superquadric], sdf: SDFGrid, n: int = 96) -> float:
+    """IoU of two SQ unions on a grid n^3 over the same box as ``sdf`` (finer than it)."""
+    spacing = sdf.spacing * (max(sdf.shape) - 1) / (n - 1)
+    fine = SDFGrid(np.zeros((n, n, n)), sdf.origin, spacing, 1.0)
+    occ_a = superquadric_occupancy(a, fine)
+    occ_b = superquadric_occupancy(b, fine)
+    return float(np.count_nonzero(occ_a & occ_b) / np.count_nonzero(occ_a | occ_b))
+
+
+# (epsilon, scale [m], ZYX Euler [deg], parameters comparable?) -- a grid of 40^3 with a
+# wide margin (padding 0.5), so the reference's scale bound (mean distance to the corners of
+# the region's box) does not bind. The (1.5, 0.5) square-ish disc converges to its dual
+# (45 degrees about z, exponent 2 - 0.5, longer sides): the same occupancy within 10%, other
+# parameters, which is what MP's duality switching means; only its occupancy is compared.
+SINGLE_CASES = [
+    ((0.2, 0.2), (0.30, 0.20, 0.10), (0.0, 0.0, 0.0), True),
+    ((1.0, 1.0), (0.20, 0.15, 0.10), (30.0, 20.0, 10.0), True),
+    ((0.8, 0.3), (0.25, 0.12, 0.08), (-40.0, 10.0, 25.0), True),
+    ((1.2, 1.2), (0.10, 0.10, 0.10), (0.0, 0.0, 0.0), True),
+    ((1.5, 0.5), (0.20, 0.20, 0.10), (10.0, 0.0, 70.0), False),
+]
+
+
+@pytest.mark.parametrize(("eps", "scale", "euler", "comparable"), SINGLE_CASES)
+def test_single_superquadric_is_recovered(eps, scale, euler, comparable) -> None:
+    truth = Superquadric(eps, scale, _pose(euler, (0.05, -0.02, 0.01)))
+    sdf = compute_sdf(superquadric_mesh(truth), resolution=40, padding=0.5)
+    out = marching_primitives(sdf, MPParams(workers=1))
+    assert len(out) == 1, [s.to_dict() for s in out]
+    got = out[0]
+    # Occupancy against the true SQ on a 96^3 grid: within the voxel size of the fit grid.
+    assert _occupancy_iou([got], [truth], sdf) >= 0.9
+    # The centre is found to well under a voxel (symmetry makes it unambiguous).
+    assert np.linalg.norm(got.position - truth.position) <= 0.5 * sdf.spacing
+    if comparable:
+        # Axis permutations and sign flips are equivalent, so compare sorted semi-axes.
+        np.testing.assert_allclose(np.sort(got.scale), np.sort(scale), rtol=0.05)
+
+
+def test_ellipsoid_parameters_and_axes() -> None:
+    """An ellipsoid: exponents near 1 and each semi-axis along the right direction."""
+    truth = Superquadric((1.0, 1.0), (0.2, 0.15, 0.1), _pose((30.0, 20.0, 10.0), (0.0, 0.0, 0.0)))
+    sdf = compute_sdf(superquadric_mesh(truth), resolution=40, padding=0.5)
+    (got,) = marching_primitives(sdf, MPParams(workers=1))
+    np.testing.assert_allclose(got.epsilon, (1.0, 1.0), atol=0.1)
+    for k in range(3):
+        # The fitted axis with the same length as true axis k points the same way (up to sign).
+        j = int(np.argmin(np.abs(np.asarray(got.scale) - truth.scale[k])))
+        cos = abs(float(got.rotation[:, j] @ truth.rotation[:, k]))
+        assert cos >= np.cos(np.radians(5.0))
+
+
+def test_box_chair_decomposes_into_its_parts() -> None:
+    """Six boxes (4 legs, seat, backrest; parts 4 voxels thick) -> about one SQ per box,
+    IoU >= 0.95. (A box may come out as its dual: e2 = 2 turned 45 degrees is also a box.)"""
+    sdf = compute_sdf(box_chair(leg=0.1, seat_thickness=0.1), resolution=48)
+    out = marching_primitives(sdf, MPParams(workers=1))
+    assert 5 <= len(out) <= 10
+    assert volume_iou(out, sdf) >= 0.95
+    for sq in out:  # boxes: at least one flat exponent
+        assert min(sq.epsilon) <= 0.2
+
+
+def test_same_input_same_output_for_any_worker_count() -> None:
+    sdf = compute_sdf(box_chair(leg=0.08, seat_thickness=0.08), resolution=40)
+    runs = [marching_primitives(sdf, MPParams(workers=w)) for w in (1, 1, 2, 3)]
+    ref = [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in runs[0]]
+    for other in runs[1:]:
+        assert [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in other] == ref
+
+
+def test_shared_chair6_at_100() -> None:
+    """The shared chair6 through the real pipeline (100^3 SDF): issue 2's IoU target."""
+    mesh = mesh_io.load_mesh("tests/data/mp-chair6.obj")
+    dec = pipeline.decompose(mesh)
+    assert 8 <= len(dec.superquadrics) <= 30
+    assert dec.iou >= 0.885
+
+
+def test_reference_optimiser_recovers_a_sphere() -> None:
+    """The scipy TRF baseline (bench comparison) runs the same algorithm."""
+    truth = Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4))
+    sdf = compute_sdf(superquadric_mesh(truth, 24, 48), resolution=24, padding=0.5)
+    out = marching_primitives(sdf, MPParams(workers=1, optimizer="reference"))
+    assert len(out) == 1
+    assert _occupancy_iou(out, [truth], sdf, n=48) >= 0.85
+
+
+@pytest.mark.parametrize(("e1", "e2"), [(0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (0.05, 0.1)])
+def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> None:
+    rng = np.random.default_rng(0)
+    state = SQState(np.array([e1, e2]), np.array([0.3, 0.2, 0.1]),
+                    Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
+    pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 500)) * 0.2)
+    s = Samples(pts, rng.normal(size=500) * 0.01, rng.random(500), 10.0)
+    cost, hess, grad = _normal(state, s)
+    r = residual(state, s)
+    free = np.full(8, np.inf)
+    jac = np.zeros((11, 500))
+    h = 1e-6
+    for k in range(11):
+        step = np.zeros(11)
+        step[k] = h
+        plus = residual(_apply(state, step, -free, free), s)
+        step[k] = -h
+        jac[k] = (plus - residual(_apply(state, step, -free, free), s)) / (2 * h)
+    assert cost == pytest.approx(float(r @ r), rel=1e-12)
+    np.testing.assert_allclose(grad, jac @ r, rtol=1e-5, atol=1e-7 * np.abs(jac @ r).max())
+    np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-5, atol=1e-7 * np.abs(jac @ jac.T).max())
+
+
+def test_kernel_distance_matches_superquadric_radial_distance() -> None:
+    rng = np.random.default_rng(1)
+    sq = Superquadric((0.4, 1.3), (0.3, 0.2, 0.1), _pose((20.0, -35.0, 50.0), (0.1, 0.2, -0.1)))
+    pts = sq.position + rng.normal(size=(300, 3)) * 0.3
+    s = Samples(np.ascontiguousarray(pts.T), np.zeros(300), np.ones(300), 1e9)
+    state = SQState(np.array(sq.epsilon), np.array(sq.scale), sq.rotation, sq.position)
+    np.testing.assert_allclose(residual(state, s), sq.radial_distance(pts), rtol=1e-9, atol=1e-12)
+
+
+def test_axis_mismatch_candidates_of_an_ellipsoid_are_the_same_shape() -> None:
+    """With e1 = e2 = 1 a cyclic relabelling of the axes describes exactly the same solid."""
+    rng = np.random.default_rng(2)
+    state = SQState(np.array([1.0, 1.0]), np.array([0.3, 0.2, 0.1]),
+                    Rotation.from_euler("ZYX", [0.3, 0.2, -0.4]).as_matrix(), np.array([0.0, 0.1, 0.0]))
+    pts = np.ascontiguousarray(rng.normal(size=(3, 200)) * 0.3)
+    s = Samples(pts, np.zeros(200), np.ones(200), 1e9)
+    cands = switch_candidates(state)
+    assert len(cands) == 2  # no two semi-axes within 20%: no duality candidate
+    for c in cands:
+        np.testing.assert_allclose(residual(c, s), residual(state, s), rtol=1e-9, atol=1e-12)
+
+
+def test_duality_candidate_for_equal_sides() -> None:
+    """A square cross-section (e2 small, a1 = a2) gets its 45-degree dual with exponent 2 - e2."""
+    state = SQState(np.array([0.5, 0.2]), np.array([0.2, 0.2, 0.1]), np.eye(3), np.zeros(3))
+    cands = switch_candidates(state)
+    dual = [c for c in cands if abs(c.eps[1] - 1.8) < 1e-12]
+    assert len(dual) == 1
+    d = dual[0]
+    assert d.scale[0] == d.scale[1] and d.scale[2] == pytest.approx(0.1)
+    np.testing.assert_allclose(d.rot[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    assert abs(float(d.rot[:, 0] @ [1.0, 0.0, 0.0])) == pytest.approx(np.cos(np.pi / 4))
+
+
+@pytest.mark.parametrize("euler", [(0.3, -0.2, 1.0), (2.5, 1.2, -3.0), (0.1, np.pi / 2, 0.0)])
+def test_euler_zyx_is_intrinsic_both_ways(euler) -> None:
+    rot = eul2rotm(euler)
+    z, y, x = euler
+
+    def rz(a: float) -> np.ndarray:
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+    def ry(a: float) -> np.ndarray:
+        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+    def rx(a: float) -> np.ndarray:
+        return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+    np.testing.assert_allclose(rot, rz(z) @ ry(y) @ rx(x), atol=1e-12)
+    np.testing.assert_allclose(eul2rotm(rotm2eul(rot)), rot, atol=1e-9)  # also at gimbal lock
+
+
+def test_marching_stops_on_an_sdf_with_no_inside() -> None:
+    sdf = SDFGrid(np.full((10, 10, 10), 0.03), np.zeros(3), 0.01, 0.03)
+    assert marching_primitives(sdf, MPParams(workers=1)) == []
+
+
+def test_progress_is_reported() -> None:
+    sdf = compute_sdf(box_chair(leg=0.08, seat_thickness=0.08), resolution=32)
+    seen: list[tuple[float, str]] = []
+    marching_primitives(sdf, MPParams(workers=1), progress=lambda f, m: seen.append((f, m)))
+    assert seen and seen[-1][0] == 1.0
+    assert all(0.0 <= f <= 1.0 for f, _ in seen)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"truncation_ratio": 0.0}, {"truncation_ratio": float("nan")}, {"padding_voxels": -1},
+        {"min_area": 0}, {"max_division": 0}, {"scale_init_ratio": -0.1}, {"w": 1.0},
+        {"tolerance": 0.0}, {"max_switch": -1}, {"max_opti_iter": 0}, {"max_iter": 0},
+        {"active_multiplier": float("inf")}, {"conn_ratio": 1.0}, {"workers": -1},
+        {"max_iter": 2.5}, {"optimizer": "newton"},
+    ],
+)
+def test_bad_params_are_rejected(kwargs) -> None:
+    with pytest.raises(InvalidInput):
+        MPParams(**kwargs)
+
+
+def test_bad_inputs_are_rejected() -> None:
+    sdf = SDFGrid(np.full((8, 8, 8), np.nan), np.zeros(3), 0.01, 0.03)
+    with pytest.raises(InvalidInput):
+        marching_primitives(sdf, MPParams())
+    with pytest.raises(InvalidInput):
+        marching_primitives(SDFGrid(np.zeros((8, 8, 8)), np.zeros(3), 0.01, 0.03), {"w": 0.9})  # type: ignore[arg-type]
+    with pytest.raises(InvalidInput):
+        eul2rotm([0.0, 1.0])
