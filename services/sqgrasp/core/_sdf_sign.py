@@ -1,9 +1,12 @@
 """Inside/outside for the SDF builder without trusting winding or watertightness.
 
-Private helpers of :mod:`sqgrasp.core.sdf`. The exterior is flooded from the grid border
-through grid points far enough from the surface that a 6-connected path cannot slip
-through it; grid points near the surface take the side of their nearest surface point that
-the flood labels say they are on.
+Private helpers of :mod:`sqgrasp.core.sdf`. Everything here works on lower bounds ``lb``
+of the unsigned distance at the grid points [m]. The one fact used throughout: the open
+ball of radius ``lb[a]`` around grid point ``a`` holds no surface, so a straight segment
+from ``a`` to ``b`` with ``lb[a] + lb[b] > |a - b|`` crosses no surface and ``a``, ``b``
+are on the same side of everything. Labels built only from such certified segments cannot
+leak through a closed surface, whatever its winding, and need no special case for
+intersecting, nested or duplicated parts.
 """
 
 from __future__ import annotations
@@ -11,92 +14,206 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+States = NDArray[np.int8]
 
-EXTERIOR, BLOCKED, INTERIOR = np.int8(1), np.int8(0), np.int8(-1)
+EXTERIOR, UNKNOWN, INTERIOR = np.int8(1), np.int8(0), np.int8(-1)
 
-# Probe distances along the foot -> point direction, in voxels. The first probe is 1.5
-# voxels out: after rounding to a grid point it is still >= 0.63 voxel on the same side of
-# the local surface, i.e. past the blocking threshold (0.6) and so labelled if nothing else
-# is near; the later ones step over a second nearby surface.
-_PROBES = (1.5, 2.5, 3.5)
+# Relative margin on every certificate: distances are exact to ~1e-16 relative, and a
+# surface exactly half-way between two grid points must not count as "not crossed".
+_MARGIN = 1.0 + 1e-9
+_SIX = ndimage.generate_binary_structure(3, 1)
+# Probe distances beyond the nearest surface point for the one-crossing rule [voxels].
+_CROSS_PROBES = (0.75, 1.25, 1.75, 2.5)
+# Certificates for near points are looked for among grid points within this many voxels.
+_CERTIFY_RADIUS = 2
 
 
-def flood_states(blocked: NDArray[np.bool_]) -> NDArray[np.int8]:
-    """Label each grid point EXTERIOR, INTERIOR or BLOCKED.
+def _neighbour(flat: IntArray, n: int, offset: tuple[int, int, int]) -> tuple[IntArray, NDArray[np.bool_]]:
+    """Flat index of ``flat + offset`` on an (n, n, n) C-order grid, and whether it is on the grid."""
+    i, j, k = flat // (n * n), (flat // n) % n, flat % n
+    a, b, c = i + offset[0], j + offset[1], k + offset[2]
+    ok = (a >= 0) & (a < n) & (b >= 0) & (b < n) & (c >= 0) & (c < n)
+    return (a * n + b) * n + c, ok
+
+
+def free_states(lb: FloatArray, n: int, spacing: float, near: IntArray,
+                hole_voxels: float) -> tuple[States, dict[str, int]]:
+    """EXTERIOR / INTERIOR for grid points farther than half a voxel from the surface.
+
+    1. Free points (``lb > spacing / 2``) are 6-connected by certified unit segments;
+       ``ndimage.label`` finds the components. A near point ``a`` with two free
+       6-neighbours ``b``, ``c`` and ``lb[a] + lb[b] > spacing`` (and the same for c)
+       certifies a path b - a - c, so such components are merged.
+    2. Components touching the grid border are exterior, the others interior.
+    3. Hole closing: a hole in the surface wider than a voxel connects the inside with
+       the exterior. At the coarser scale ``lb > hole_voxels * spacing`` such a hole is
+       closed; where that scale has interior points that step 2 called exterior, the
+       exterior component is re-split by growing both scales' labels through it at equal
+       speed (a geodesic Voronoi split), so the hole is closed about where it narrows.
 
     Parameters
     ----------
-    blocked : (nx, ny, nz) bool, grid points within the blocking distance of the surface.
+    lb : (n**3,) float, lower bounds of the unsigned distance [m] (C order).
+    n : grid points per axis; spacing : m.
+    near : (p,) int, flat indices of the grid points with ``lb <= spacing / 2``.
+    hole_voxels : coarse scale of step 3 [voxels].
 
     Returns
     -------
-    (nx, ny, nz) int8: EXTERIOR where a 6-connected path of unblocked points reaches the
-    grid border, INTERIOR for the other unblocked points, BLOCKED elsewhere.
+    states : (n, n, n) int8, EXTERIOR / INTERIOR on free points, UNKNOWN on near points;
+    counts : merges and the grid points re-labelled by hole closing.
     """
-    free = ~blocked
-    labels, n = ndimage.label(free, structure=ndimage.generate_binary_structure(3, 1))
+    free = (lb > 0.5 * spacing * _MARGIN).reshape(n, n, n)
+    labels, n_lab = ndimage.label(free, structure=_SIX)
+    flat_labels = labels.ravel()
+    # Step 1: components bridged by a near point.
+    rows, cols = [], []
+    for axis in range(3):
+        for step in (-1, 1):
+            off = [0, 0, 0]
+            off[axis] = step
+            b, ok = _neighbour(near, n, (off[0], off[1], off[2]))
+            b = np.where(ok, b, 0)
+            hit = ok & (flat_labels[b] > 0) & (lb[near] + lb[b] > spacing * _MARGIN)
+            rows.append(near[hit])
+            cols.append(flat_labels[b[hit]])
+    a_idx, lab = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((lab, a_idx))
+    a_idx, lab = a_idx[order], lab[order]
+    same = (a_idx[1:] == a_idx[:-1]) & (lab[1:] != lab[:-1])
+    merges = int(same.sum())
+    if merges:
+        graph = coo_matrix((np.ones(merges), (lab[:-1][same], lab[1:][same])), shape=(n_lab + 1, n_lab + 1))
+        _, comp = connected_components(graph, directed=False)
+        relabel = comp.astype(np.int64) + 1
+        relabel[0] = 0  # label 0 (not free) has no edges, so its component is its own
+        labels = relabel[labels]
+        n_lab = int(relabel.max())
+    # Step 2.
     border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
                              labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
-    lut = np.full(n + 1, INTERIOR, dtype=np.int8)
+    lut = np.full(n_lab + 1, INTERIOR, dtype=np.int8)
     lut[np.unique(border)] = EXTERIOR
-    lut[0] = BLOCKED
-    return lut[labels]
+    lut[0] = UNKNOWN
+    states = lut[labels]
+    # Step 3.
+    closed = _close_holes(states, (lb > hole_voxels * spacing * _MARGIN).reshape(n, n, n))
+    return states, {"bridged_components": merges, "hole_closed_points": closed}
 
 
-def _state_at(states: NDArray[np.int8], origin: FloatArray, spacing: float, x: FloatArray) -> NDArray[np.int8]:
-    """State of the grid point nearest each of the (p, 3) points x [m]; EXTERIOR off the grid."""
-    ijk = np.rint((x - origin) / spacing).astype(np.int64)
-    shape = np.asarray(states.shape)
-    inside = np.all((ijk >= 0) & (ijk < shape), axis=1)
-    out = np.full(len(x), EXTERIOR, dtype=np.int8)
-    i = ijk[inside]
-    out[inside] = states[i[:, 0], i[:, 1], i[:, 2]]
-    return out
+def _close_holes(states: States, coarse_free: NDArray[np.bool_]) -> int:
+    """Re-split the fine exterior where the coarse scale finds an inside (in place)."""
+    labels, n_lab = ndimage.label(coarse_free, structure=_SIX)
+    if n_lab == 0:
+        return 0
+    border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
+                             labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
+    outer = np.zeros(n_lab + 1, dtype=bool)
+    outer[np.unique(border)] = True
+    outer[0] = False
+    coarse_out = outer[labels]
+    leaked = coarse_free & ~coarse_out & (states == EXTERIOR)
+    if not leaked.any():
+        return 0
+    region = states == EXTERIOR
+    grown = np.zeros(states.shape, dtype=np.int8)
+    grown[coarse_out] = EXTERIOR
+    grown[leaked] = INTERIOR
+    todo = region & (grown == UNKNOWN)
+    # Both labels advance one 6-step per round through the fine exterior; a point reached
+    # by both in the same round stays exterior. Rounds <= the region's geodesic depth.
+    for _ in range(int(np.prod(states.shape))):
+        if not todo.any():
+            break
+        ext = ndimage.binary_dilation(grown == EXTERIOR, structure=_SIX) & todo
+        inn = ndimage.binary_dilation(grown == INTERIOR, structure=_SIX) & todo & ~ext
+        if not (ext.any() or inn.any()):
+            break
+        grown[ext] = EXTERIOR
+        grown[inn] = INTERIOR
+        todo &= ~(ext | inn)
+    flip = region & (grown == INTERIOR)
+    states[flip] = INTERIOR
+    return int(flip.sum())
 
 
-def blocked_signs(states: NDArray[np.int8], origin: FloatArray, spacing: float, points: FloatArray,
-                  foot: FloatArray, normal: FloatArray) -> tuple[NDArray[np.int8], dict[str, int]]:
-    """Signs (+1 outside, -1 inside) of grid points near the surface.
+def near_signs(states: States, lb: FloatArray, spacing: float, origin: FloatArray, near: IntArray,
+               points: FloatArray, foot: FloatArray, normal: FloatArray) -> tuple[NDArray[np.int8], dict[str, int]]:
+    """Signs (+1 outside, -1 inside) of the grid points within half a voxel of the surface.
 
-    A point p near the surface lies on one side of its nearest surface point q. Probing
-    the flood states along u = (p - q)/|p - q| (the face normal when p is on the surface)
-    at q + t u, t in 1.5, 2.5, 3.5 voxels, gives p's side: the first labelled probe decides.
-    A sheet seen from either side is therefore outside, a face buried inside a volume
-    inside. If all probes on p's side are blocked, the first labelled probe on the other
-    side decides with the opposite sign (a surface separates them); if none is labelled,
-    the point is called outside (conservative for grasping) and counted.
+    1. *Certified*: the nearest grid point ``b`` within 2 voxels that already has a label
+       and a certified segment (``lb[a] + lb[b] > |a - b|``) gives its label; decided
+       near points serve as ``b`` for later ones.
+    2. *One crossing*: a point with no certified neighbour is in a part or gap thinner
+       than about a voxel. Its nearest surface point ``q`` is on a face it sees directly;
+       a labelled grid point just beyond that face (``q - t u``, ``u`` from ``q`` toward
+       the point, t = 0.75 .. 2.5 voxels) is on the other side of one surface, so the
+       point takes the opposite label: inside a thin plate, outside in a thin gap.
+       (Wrong only where that face is an internal face of an intersecting soup inside a
+       thin part; counted as ``crossed``.)
+    3. Otherwise outside (conservative for grasping); counted as ``undecided``.
 
     Parameters
     ----------
-    states : grid labels from :func:`flood_states`.
-    origin : (3,) m; spacing : m.
-    points, foot : (p, 3) float [m], the grid points and their nearest surface points.
-    normal : (p, 3) float, unit normal of the nearest face (any orientation).
+    states : (n, n, n) int8 from :func:`free_states`; filled in for the near points.
+    lb : (n**3,) float, lower bounds of the unsigned distance [m].
+    spacing : m; origin : (3,) m.
+    near : (p,) int, flat indices of the near points.
+    points, foot : (p, 3) float [m], the near points and their nearest surface points.
+    normal : (p, 3) float, unit normal of each nearest face (any orientation).
 
     Returns
     -------
-    sign : (p,) int8, and counts of how each sign was decided.
+    sign : (p,) int8, and counts of how the signs were decided.
     """
-    u = points - foot
-    length = np.linalg.norm(u, axis=1)
-    on_surface = length < 1e-6 * spacing
-    u = np.where(on_surface[:, None], normal, u / np.where(on_surface, 1.0, length)[:, None])
-    sign = np.zeros(len(points), dtype=np.int8)
-    todo = np.ones(len(points), dtype=bool)
-    counts: dict[str, int] = {}
-    for direction, name in ((1.0, "same_side"), (-1.0, "other_side")):
-        for t in _PROBES:
-            idx = np.flatnonzero(todo)
-            if not len(idx):
+    n = states.shape[0]
+    flat_states = states.reshape(-1)
+    todo = np.ones(len(near), dtype=bool)
+    r = _CERTIFY_RADIUS
+    offsets = [(i, j, k) for i in range(-r, r + 1) for j in range(-r, r + 1) for k in range(-r, r + 1)
+               if 0 < i * i + j * j + k * k <= r * r + 1]
+    offsets.sort(key=lambda o: (o[0] ** 2 + o[1] ** 2 + o[2] ** 2, o))
+    certified = 0
+    for off in offsets:
+        idx = np.flatnonzero(todo)
+        if not len(idx):
+            break
+        b, ok = _neighbour(near[idx], n, off)
+        b = np.where(ok, b, 0)
+        length = spacing * float(np.sqrt(off[0] ** 2 + off[1] ** 2 + off[2] ** 2))
+        s = flat_states[b]
+        hit = ok & (s != UNKNOWN) & (lb[near[idx]] + lb[b] > length * _MARGIN)
+        flat_states[near[idx[hit]]] = s[hit]
+        todo[idx[hit]] = False
+        certified += int(hit.sum())
+    crossed = 0
+    if todo.any():
+        idx = np.flatnonzero(todo)
+        u = points[idx] - foot[idx]
+        length = np.linalg.norm(u, axis=1)
+        on_surface = length < 1e-9 * spacing
+        u = np.where(on_surface[:, None], normal[idx], u / np.where(on_surface, 1.0, length)[:, None])
+        for t in _CROSS_PROBES:
+            live = todo[idx]
+            if not live.any():
                 break
-            s = _state_at(states, origin, spacing, foot[idx] + (direction * t * spacing) * u[idx])
-            hit = s != BLOCKED
-            sign[idx[hit]] = np.int8(direction) * s[hit]
-            todo[idx[hit]] = False
-            counts[name] = counts.get(name, 0) + int(hit.sum())
-    sign[todo] = EXTERIOR
-    counts["undecided"] = int(todo.sum())
-    return sign, counts
+            j = idx[live]
+            probe = foot[j] - (t * spacing) * u[live]
+            ijk = np.rint((probe - origin) / spacing).astype(np.int64)
+            ok = np.all((ijk >= 0) & (ijk < n), axis=1)
+            ijk = np.where(ok[:, None], ijk, 0)
+            b = (ijk[:, 0] * n + ijk[:, 1]) * n + ijk[:, 2]
+            beyond = np.einsum("ij,ij->i", origin + spacing * ijk - foot[j], u[live]) < 0
+            s = flat_states[b]
+            hit = ok & beyond & (s != UNKNOWN)
+            flat_states[near[j[hit]]] = -s[hit]
+            todo[j[hit]] = False
+            crossed += int(hit.sum())
+    undecided = int(todo.sum())
+    flat_states[near[todo]] = EXTERIOR
+    return flat_states[near].copy(), {"certified": certified, "crossed": crossed, "undecided": undecided}

@@ -8,12 +8,14 @@ two dot products plus the region selection.
 
 from __future__ import annotations
 
+import itertools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -61,8 +63,9 @@ def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float)
     """(f, 3, 3) corners of the mesh's distinct, non-degenerate triangles.
 
     Duplicate faces (same corners in any order, e.g. double-sided copies with reversed
-    winding, which the shared chairs are full of) change no distance, and zero-area faces
-    bound no volume; dropping both halves the work on typical downloaded models.
+    winding, which the shared chairs are full of) change no distance, would count twice
+    in any crossing parity, and zero-area faces bound no volume; dropping both halves the
+    work on typical downloaded models.
 
     Parameters
     ----------
@@ -70,21 +73,28 @@ def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float)
     faces : (f, 3) int.
     length_scale : metres; corners closer than ``1e-9 * length_scale`` count as equal.
     """
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    if len(tri) == 0:
-        return tri.reshape(0, 3, 3)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return np.zeros((0, 3, 3))
+    # Merge vertices by their quantised position (one 64-bit hash per vertex; two distinct
+    # positions share a hash with probability ~v**2 / 2**64), so faces that repeat a
+    # triangle through separate vertex copies get equal corner ids.
+    q = np.rint(vertices / (1e-9 * length_scale)).astype(np.int64)
+    _, vid = np.unique(q @ _HASH_CORNER, return_inverse=True)
+    f = np.sort(vid.reshape(-1)[faces], axis=1)
+    valid = np.flatnonzero((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]))  # else zero area
+    f = f[valid]
+    nv = int(vid.max()) + 1
+    if nv < 2_000_000:  # nv**3 < 2**63: the key is exact
+        key = (f[:, 0] * nv + f[:, 1]) * nv + f[:, 2]
+    else:
+        key = f @ _HASH_FACE
+    _, first = np.unique(key, return_index=True)
+    tri = vertices[faces[np.sort(valid[first])]]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area2 = np.einsum("ij,ij->i", cross, cross)
-    tri = tri[area2 > (1e-12 * length_scale**2) ** 2]
-    # Hash the quantised corners, sort the three corner hashes (so corner order and winding
-    # do not matter) and hash again; equal faces get equal keys. Two distinct faces share a
-    # key only through a 64-bit collision (~f**2 / 2**64, about 1e-8 for 600k faces).
-    q = np.rint(tri / (1e-9 * length_scale)).astype(np.int64)
-    corner = q @ _HASH_CORNER
-    corner.sort(axis=1)
-    key = corner @ _HASH_FACE
-    _, first = np.unique(key, return_index=True)
-    return tri[np.sort(first)]
+    return tri[area2 > (1e-12 * length_scale**2) ** 2]
 
 
 def triangle_table(tri: FloatArray, far: float) -> TriangleTable:
@@ -135,15 +145,22 @@ def bisect_to_size(tri: FloatArray, max_edge: float) -> tuple[FloatArray, IntArr
     done_t: list[FloatArray] = []
     done_p: list[IntArray] = []
     cur, parent = tri, np.arange(len(tri))
+    limit = max_edge * max_edge
     while len(cur):
-        e = np.stack([np.linalg.norm(cur[:, (i + 1) % 3] - cur[:, (i + 2) % 3], axis=1) for i in range(3)], axis=1)
+        # Squared length of the edge opposite each corner i: |c[i+1] - c[i+2]|^2 (slices,
+        # not fancy indexing: this runs on every face of 600k-face meshes).
+        e = np.stack([_sq_norm(cur[:, (i + 1) % 3] - cur[:, (i + 2) % 3]) for i in range(3)], axis=1)
         longest = np.argmax(e, axis=1)  # index of the corner opposite the longest edge
-        small = e[np.arange(len(cur)), longest] <= max_edge
+        small = np.take_along_axis(e, longest[:, None], axis=1)[:, 0] <= limit
+        if small.all():
+            if not done_t:  # nothing was split (fine meshes): no copy
+                return cur, parent
+            done_t.append(cur)
+            done_p.append(parent)
+            break
         done_t.append(cur[small])
         done_p.append(parent[small])
         cur, parent, longest = cur[~small], parent[~small], longest[~small]
-        if not len(cur):
-            break
         # Rotate corners so corner 0 is opposite the longest edge (1-2), then split 1-2.
         idx = (longest[:, None] + np.arange(3)[None, :]) % 3
         r = np.take_along_axis(cur, idx[:, :, None], axis=1)
@@ -153,6 +170,11 @@ def bisect_to_size(tri: FloatArray, max_edge: float) -> tuple[FloatArray, IntArr
         cur = np.concatenate([left, right])
         parent = np.concatenate([parent, parent])
     return np.concatenate(done_t), np.concatenate(done_p)
+
+
+def _sq_norm(v: FloatArray) -> FloatArray:
+    """(n,) squared lengths of (n, 3) vectors."""
+    return np.einsum("ij,ij->i", v, v)
 
 
 def _closest_chunk(points: FloatArray, cols: FloatArray, cand: IntArray) -> tuple[FloatArray, IntArray, FloatArray]:
@@ -238,3 +260,43 @@ def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArr
         with ThreadPoolExecutor(max_workers=n) as pool:
             list(pool.map(run, starts))
     return np.sqrt(dist2), face, foot
+
+
+def closest_in_ball(tree: cKDTree, parent: IntArray, table: TriangleTable, points: FloatArray,
+                    radius: FloatArray) -> tuple[FloatArray, IntArray, FloatArray]:
+    """Exact distance from each point to the nearest face with a search sample within ``radius``.
+
+    Every face with a point within ``radius - cover`` of p has a sample within ``radius``
+    (``cover``: the samples' covering radius), so with ``radius >= d + cover`` for a known
+    upper bound d of p's distance the result is the exact distance to the whole mesh.
+
+    Parameters
+    ----------
+    tree : k-d tree of the (m, 3) search samples [m]; parent : (m,) their faces.
+    table : the faces.
+    points : (p, 3) float [m]; radius : (p,) float [m].
+
+    Returns
+    -------
+    dist : (p,) [m] (``inf``-like far value where no sample is within radius), face : (p,)
+    int, foot : (p, 3) [m].
+    """
+    found = tree.query_ball_point(points, r=radius, workers=-1, return_sorted=False)
+    counts = np.fromiter((len(x) for x in found), dtype=np.int64, count=len(found))
+    faces = parent[np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=int(counts.sum()))]
+    starts = np.cumsum(counts) - counts
+    dist = np.zeros(len(points))
+    face = np.zeros(len(points), dtype=np.int64)
+    foot = np.zeros((len(points), 3))
+    # Rectangular blocks of similar candidate counts (padded with the far sentinel) keep
+    # the vectorised test's padding waste below 8 candidates per point.
+    width = np.maximum(8, -(-counts // 8) * 8)
+    for w in np.unique(width):
+        sel = np.flatnonzero(width == w)
+        c = counts[sel]
+        rows = np.repeat(np.arange(len(sel)), c)
+        cols = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+        cand = np.full((len(sel), int(w)), table.sentinel, dtype=np.int64)
+        cand[rows, cols] = faces[np.repeat(starts[sel], c) + cols]
+        dist[sel], face[sel], foot[sel] = closest_on_candidates(points[sel], table, cand)
+    return dist, face, foot
