@@ -3,9 +3,10 @@
 Object: the shared chair2 decomposed by ``sqgrasp.core.pipeline`` (SDF 100^3, Marching
 Primitives defaults), candidates sampled and validated with the Spot gripper, then
 ``NearestGraspIndex`` built once. Queries: seeded gripper poses (uniform random rotation) at
-0.05-1.5 m from the object's bounding box centre plus its extent, i.e. from touching the
-chair to a robot standing back. Baseline in the same run: a brute-force ranking of *all*
-valid grasps by the same score (no SQ ordering), vectorised numpy.
+0.05-1.5 m beyond the object's bounding sphere, i.e. from touching the chair to a robot
+standing back. Baseline in the same run, interleaved pose by pose: a brute-force ranking of
+*all* valid grasps by the same score (no SQ ordering, no answer objects), vectorised numpy.
+Wall-clock and thread-CPU percentiles are both printed (see ``main``).
 
 Run: ``.venv/bin/python bench/bench_query.py`` (or ``sqgrasp bench query``).
 """
@@ -74,29 +75,30 @@ def main() -> None:
     poses = gripper_poses(0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), N_QUERIES, seed=0)
     for p in poses[:50]:  # warm-up
         index.query(p, K)
-    ours: list[float] = []
-    tried: list[int] = []
-    for p in poses:
-        s = time.perf_counter()
-        ans = index.query(p, K)
-        ours.append(time.perf_counter() - s)
-        tried.append(len(ans.superquadrics_tried))
     pos = np.ascontiguousarray(index.positions)
     rot = np.ascontiguousarray(index.rotations)
     w = DEFAULT_ROTATION_WEIGHT_M_PER_RAD
-    base: list[float] = []
+    # Wall clock, and this thread's CPU time: on a shared machine the wall-clock tail is the
+    # scheduler's (both methods alike), the CPU-time tail is the code's. Interleaved per pose.
+    ours, base, ours_cpu, base_cpu = [], [], [], []
+    tried: list[int] = []
     for p in poses:
-        s = time.perf_counter()
+        c, s = time.thread_time(), time.perf_counter()
+        ans = index.query(p, K)
+        ours.append(time.perf_counter() - s)
+        ours_cpu.append(time.thread_time() - c)
+        tried.append(len(ans.superquadrics_tried))
+        c, s = time.thread_time(), time.perf_counter()
         brute_force(pos, rot, p, K, w)
         base.append(time.perf_counter() - s)
-    o50, o99 = percentiles(ours)
-    b50, b99 = percentiles(base)
-    print(f"  NearestGraspIndex.query k={K}: p50 {o50:.3f} ms, p99 {o99:.3f} ms "
-          f"(max {1e3 * max(ours):.3f} ms) over {N_QUERIES} poses; SQs tried mean "
-          f"{np.mean(tried):.2f}, max {max(tried)}")
-    print(f"  brute-force ranking of all {index.n_valid} valid grasps: p50 {b50:.3f} ms, "
-          f"p99 {b99:.3f} ms; ratio p50 x{b50 / o50:.2f}, p99 x{b99 / o99:.2f} (>1: index faster)")
-
+        base_cpu.append(time.thread_time() - c)
+    for label, a, b in (("wall", ours, base), ("cpu", ours_cpu, base_cpu)):
+        o50, o99 = percentiles(a)
+        b50, b99 = percentiles(b)
+        print(f"  [{label}] NearestGraspIndex.query k={K}: p50 {o50:.3f} ms, p99 {o99:.3f} ms; "
+              f"brute-force ranking of all {index.n_valid} valid grasps: p50 {b50:.3f} ms, "
+              f"p99 {b99:.3f} ms; ratio brute/index p50 x{b50 / o50:.2f}, p99 x{b99 / o99:.2f}")
+    print(f"  {N_QUERIES} poses, SQs tried per query: mean {np.mean(tried):.2f}, max {max(tried)}")
 
 if __name__ == "__main__":
     main()

@@ -81,7 +81,8 @@ class ValidationParams:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
             raise InvalidInput(f"clearance_ratio must be in [0, 1), got {self.clearance_ratio!r}")
-        if not (isinstance(self.min_contacts, (int, np.integer)) and self.min_contacts >= 1):
+        if (isinstance(self.min_contacts, bool) or not isinstance(self.min_contacts, (int, np.integer))
+                or self.min_contacts < 1):
             raise InvalidInput(f"min_contacts must be an integer >= 1, got {self.min_contacts!r}")
         if not (np.isfinite(self.max_angle_deg) and 0.0 < self.max_angle_deg < 90.0):
             raise InvalidInput(f"max_angle_deg must be in (0, 90), got {self.max_angle_deg!r}")

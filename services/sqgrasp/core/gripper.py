@@ -37,7 +37,7 @@ class GripperSpec:
         for k, v in asdict(self).items():
             if k == "name":
                 continue
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 2.0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 2.0):
                 raise InvalidInput(f"gripper {k} must be in (0, 2) m, got {v!r}")
 
     def boxes(self) -> list[tuple[str, FloatArray, FloatArray]]:

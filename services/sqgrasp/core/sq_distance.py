@@ -34,9 +34,10 @@ FloatArray = NDArray[np.float64]
 # Samples per SQ: 2000 puts the covering radius near 1 cm on a 0.5 m SQ, so the sample
 # distance is within a few mm of the true one (tests: p95 < 6 mm, max < 12 mm on SQs up to 0.5 m across).
 DEFAULT_SAMPLES = 2000
-# Samples asked of the KD-tree first: enough to hold the nearest two or three SQs of an
-# object seen from outside (one query of ~30 us); x4 each time more SQs are wanted.
-_FIRST_K = 64
+# Samples asked of the KD-tree first: the nearest 16 nearly always hold the nearest SQ, all
+# a query usually needs (a k = 16 search costs ~15 us, k = 64 ~2x that); x4 each time more
+# SQs are wanted.
+_FIRST_K = 16
 
 
 def _pnorm2(u: FloatArray, v: FloatArray, p: FloatArray) -> FloatArray:
@@ -96,6 +97,9 @@ class SuperquadricDistance:
         scale = np.array([sq.scale for sq in sqs], dtype=np.float64).reshape(-1, 3)
         eps = np.array([sq.epsilon for sq in sqs], dtype=np.float64).reshape(-1, 2)
         self.inv_scale = 1.0 / scale
+        # Every SQ with eps <= 2 lies inside the sphere of radius |scale| about its centre
+        # (its box corner): points outside it need no inside-outside evaluation.
+        self.bound_sq = np.einsum("si,si->s", scale, scale)
         self.p_outer = 2.0 / eps[:, 0]  # exponent of (r, |z|/az)
         self.p_inner = 2.0 / eps[:, 1]  # exponent of (|x|/ax, |y|/ay)
         local = [even_surface_samples(sq, samples_per_sq) for sq in sqs]
@@ -113,18 +117,27 @@ class SuperquadricDistance:
         p = np.asarray(point, dtype=np.float64)
         return np.einsum("sji,sj->si", self.rotation, p - self.origin)
 
-    def radial_norm(self, local: FloatArray) -> FloatArray:
-        """F^(eps1/2) (s,) at canonical-frame points (s, 3), one per SQ: < 1 inside.
+    def radial_norm(self, local: FloatArray, which: NDArray[np.int64] | None = None) -> FloatArray:
+        """F^(eps1/2) at canonical-frame points, one per SQ: < 1 inside.
 
-        The nested p-norm of (|x|/ax, |y|/ay, |z|/az), computed without overflow (F itself
-        overflows far from a box-like SQ, its exponents reaching 200).
+        ``local`` is (s, 3), or (len(which), 3) for the SQs ``which``. The nested p-norm of
+        (|x|/ax, |y|/ay, |z|/az), computed without overflow (F itself overflows far from a
+        box-like SQ, its exponents reaching 200).
         """
-        u = np.abs(local) * self.inv_scale
-        return _pnorm2(_pnorm2(u[:, 0], u[:, 1], self.p_inner), u[:, 2], self.p_outer)
+        sel = slice(None) if which is None else which
+        u = np.abs(local) * self.inv_scale[sel]
+        return _pnorm2(_pnorm2(u[:, 0], u[:, 1], self.p_inner[sel]), u[:, 2], self.p_outer[sel])
 
     def inside(self, point: ArrayLike) -> NDArray[np.bool_]:
         """(s,) bool: the object-frame point (3,) is strictly inside each SQ."""
-        return self.radial_norm(self.to_local(point)) < 1.0
+        p = np.asarray(point, dtype=np.float64)
+        d = p - self.origin
+        near = np.flatnonzero(np.einsum("si,si->s", d, d) < self.bound_sq)
+        out = np.zeros(self.n, dtype=bool)
+        if len(near):
+            local = np.einsum("sji,sj->si", self.rotation[near], d[near])
+            out[near] = self.radial_norm(local, near) < 1.0
+        return out
 
     def _sample_distance(self, i: int, point: FloatArray) -> float:
         d = self.samples[self.start[i]:self.start[i + 1]] - point

@@ -292,7 +292,7 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
     assert r.valid.shape == (0,) and r.contacts.shape == (0, 2) and r.width.shape == (0,)
 
 
-@pytest.mark.parametrize("kw", [{"min_contacts": 0}, {"max_angle_deg": 95.0},
+@pytest.mark.parametrize("kw", [{"min_contacts": 0}, {"min_contacts": True}, {"max_angle_deg": 95.0},
                                 {"clearance_ratio": -0.1}, {"surface_density": 0.0},
                                 {"surface_density": float("nan")}])
 def test_bad_params_raise(kw: dict) -> None:

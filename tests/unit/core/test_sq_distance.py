@@ -129,3 +129,17 @@ def test_far_points_and_box_like_sqs_do_not_overflow() -> None:
 def test_empty() -> None:
     d = SuperquadricDistance([])
     assert list(d.nearest_first(np.zeros(3))) == [] and d.distance(np.zeros(3)).shape == (0,)
+
+
+def test_inside_agrees_with_the_inside_outside_function(sqs: list[Superquadric],
+                                                        index: SuperquadricDistance) -> None:
+    rng = np.random.default_rng(4)
+    n_inside = 0
+    for p in rng.normal(0.0, 0.3, (300, 3)):
+        want = [sq.inside_outside(p[None])[0] < 1.0 for sq in sqs]
+        assert index.inside(p).tolist() == want
+        n_inside += sum(want)
+        np.testing.assert_allclose(index.radial_norm(index.to_local(p)),
+                                   [sq.inside_outside(p[None])[0] ** (sq.epsilon[0] / 2) for sq in sqs],
+                                   rtol=1e-9)
+    assert n_inside >= 10
