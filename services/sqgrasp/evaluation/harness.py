@@ -96,6 +96,8 @@ class EvalConfig:
             raise InvalidInput(f"variant must be one of {VARIANTS}, got {self.variant!r}")
         if not (np.isfinite(self.scale) and self.scale > 0):
             raise InvalidInput(f"scale must be > 0 m per unit, got {self.scale}")
+        if self.n_views < 2 or self.n_views % 2 or self.n_views > 192:
+            raise InvalidInput(f"n_views must be even and in [2, 192], got {self.n_views}")
         if self.top_k < 1:
             raise InvalidInput(f"top_k must be >= 1, got {self.top_k}")
         DecomposeParams(resolution=self.resolution)  # validates the resolution
@@ -320,11 +322,15 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
 
 
 def run(cfg: EvalConfig, progress: Progress | None = None) -> list[ObjectResult]:
-    """Every object of ``cfg`` in order (objects are loaded one at a time)."""
+    """Every object of ``cfg`` in order.
+
+    All objects are loaded first (they are small), so a misspelt name or a missing file is
+    refused before minutes of work rather than after.
+    """
+    objects = [load_object(name, scale=cfg.scale, seed=cfg.seed) for name in cfg.objects]
     results = []
-    for name in cfg.objects:
+    for name, obj in zip(cfg.objects, objects, strict=True):
         t0 = time.perf_counter()
-        obj = load_object(name, scale=cfg.scale, seed=cfg.seed)
         res = run_object(obj, cfg, progress)
         res.seconds["object_total"] = time.perf_counter() - t0
         log.info("%s: %s", name, ", ".join(

@@ -211,7 +211,8 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         f"top {cfg.top_k} grasps per method and view, SDF resolution {cfg.resolution}, "
         f"variant `{cfg.variant}`"
         + (f" (degradation grid {cfg.degrade.resolution}, noise {cfg.degrade.noise}, "
-           f"{cfg.degrade.floaters} floaters, {cfg.degrade.holes} holes, Taubin "
+           f"{cfg.degrade.floaters} floaters, {cfg.degrade.holes} holes of radius "
+           f"{cfg.degrade.hole_radius} voxel, Taubin "
            f"{cfg.degrade.taubin_iterations})" if cfg.variant == "reconstructed" else "")
         + f", sampler {cfg.sampler.n_samples} samples, gripper `{cfg.gripper.name}`, seed {cfg.seed}.",
         "",
@@ -307,6 +308,12 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "- Sampler+Depth ray-casts the ground-truth mesh at the Spot hand camera (640x480, "
         "f = 552 px), depth range 0.2-4 m (the reference's 2 m cut dropped most 2.4 m views), "
         "and keeps hands approaching from the camera's side.",
+        "- The reconstructed variant (`degrade.reconstruct_like_nerf`) resamples the object by "
+        "marching cubes on a coarse density grid with noise, floaters, holes and Taubin "
+        "smoothing. Its holes are pinholes (0.8 voxel): the core's SDF floods through a hole "
+        "wider than about one of its voxels and the whole volume then reads as outside "
+        "(measured on box_1: SQ-union IoU against the ground truth 0.96 without holes, 0.0 "
+        "with 1-voxel holes), a limit of `core/sdf.py` rather than of this protocol.",
         "- The baselines stand in for Contact-GraspNet, whose weights cannot be downloaded here.",
         "",
     ]
