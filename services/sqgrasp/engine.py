@@ -118,13 +118,22 @@ class _LRU:
         return len(self._d)
 
 
+_EYE3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
 def _check_pose(t: NDArray[np.float64] | Any, name: str) -> NDArray[np.float64]:
+    """``t`` as a (4, 4) float64 rigid transform, or InvalidInput naming ``name``.
+
+    On the streaming path (once per answer), so it sticks to a few small numpy calls
+    (np.allclose alone would cost more than the rest of the check).
+    """
     m = np.asarray(t, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+    if m.shape != (4, 4) or not np.isfinite(m).all():
         raise InvalidInput(f"{name} must be a finite (4, 4) transform, got shape {m.shape}")
     r = m[:3, :3]
-    err = float(np.abs(r.T @ r - np.eye(3)).max())
-    if err > ROTATION_TOLERANCE or np.linalg.det(r) < 0 or not np.allclose(m[3], (0, 0, 0, 1)):
+    err = float(np.abs(r.T @ r - _EYE3).max())
+    if err > ROTATION_TOLERANCE or np.linalg.det(r) < 0 or float(np.abs(m[3] - _LAST_ROW).max()) > 1e-9:
         raise InvalidInput(f"{name} is not a rigid transform (rotation error {err:.2g}, last row {m[3].tolist()})")
     return m
 
