@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import box_distances
+from ._mp_kernel import active_band, box_distances
 from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf, sum_of_squares
 
 FloatArray = NDArray[np.float64]
@@ -94,9 +94,10 @@ class _Window:
     dist: FloatArray
 
 
-def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArray) -> _Window:
-    """Radial distance of ``state`` at every voxel of the padded box [lo, hi] (inclusive) that
-    lies within ``margin`` of the SQ's oriented bounding box."""
+def _box(grid: Grid, state: SQState, margin: float, lo: IntArray,
+         hi: IntArray) -> tuple[IntArray, IntArray] | None:
+    """Index range [i0, i1] (inclusive) of the voxels of the padded box [lo, hi] within
+    ``margin`` of the SQ's oriented bounding box, or None if there are none."""
     half = np.abs(state.rot) @ (state.scale + margin)
     i0 = np.zeros(3, dtype=np.intp)
     i1 = np.zeros(3, dtype=np.intp)
@@ -105,8 +106,33 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
         i0[d] = max(lo[d], int(np.ceil((state.t[d] - half[d] - ax[0]) / grid.spacing - 1e-9)))
         i1[d] = min(hi[d], int(np.floor((state.t[d] + half[d] - ax[0]) / grid.spacing + 1e-9)))
     if np.any(i1 < i0):
+        return None
+    return i0, i1
+
+
+def _active(grid: Grid, state: SQState, band: float, lo: IntArray,
+            hi: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The active set: points (3, m), observed SDF (m,) and radial distance (m,) of the
+    voxels of [lo, hi] with |d| < band and an SDF that is not NaN."""
+    box = _box(grid, state, band, lo, hi)
+    if box is None:
+        return np.zeros((3, 0)), np.zeros(0), np.zeros(0)
+    i0, i1 = box
+    return active_band(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
+                       grid.axes[2][i0[2]:i1[2] + 1],
+                       grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1],
+                       state.rot, state.t, float(state.eps[0]), float(state.eps[1]),
+                       state.scale, band)
+
+
+def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArray) -> _Window:
+    """Radial distance of ``state`` at every voxel of the padded box [lo, hi] (inclusive) that
+    lies within ``margin`` of the SQ's oriented bounding box."""
+    box = _box(grid, state, margin, lo, hi)
+    if box is None:
         empty = np.zeros(0)
         return _Window(np.zeros(0, dtype=np.intp), empty, empty)
+    i0, i1 = box
     dist = box_distances(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
                          grid.axes[2][i0[2]:i1[2] + 1], state.rot, state.t,
                          float(state.eps[0]), float(state.eps[1]), state.scale)
@@ -117,12 +143,6 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
     flat = (ii + jj + kk).ravel()
     sub = grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
     return _Window(flat, sub, dist)
-
-
-def _coords(grid: Grid, flat: IntArray) -> FloatArray:
-    """(3, m) coordinates of flat voxel indices."""
-    i, j, k = np.unravel_index(flat, grid.shape)
-    return np.stack([grid.axes[0][i], grid.axes[1][j], grid.axes[2][k]])
 
 
 def _size_valid(state: SQState, t_lb: FloatArray, t_ub: FloatArray, trunc: float) -> NDArray[np.bool_]:
@@ -212,15 +232,12 @@ def fit_superquadric_tsdf(
     for it in range(cfg.max_iter):
         if not _size_valid(x, t_lb, t_ub, trunc).all():
             break
-        win = _window(grid, x, band, lo, hi)
-        active = (np.abs(win.dist) < band) & ~np.isnan(win.sdf)
-        n_active = int(np.count_nonzero(active))
+        pts, sdf_a, dist_a = _active(grid, x, band, lo, hi)
+        n_active = len(sdf_a)
         if n_active == 0:
             break
-        flat = win.flat[active]
-        sdf_a = win.sdf[active]
-        weight = _weights(win.dist[active], sdf_a, sigma2, cfg)
-        samples = Samples(_coords(grid, flat), sdf_a, np.sqrt(weight), trunc)
+        weight = _weights(dist_a, sdf_a, sigma2, cfg)
+        samples = Samples(pts, sdf_a, np.sqrt(weight), trunc)
         sum_w = float(weight.sum())
         ub_x = bounds_for(x)
         x_n, cost_n = _optimise(x.clipped(lb, ub_x), samples, lb, ub_x, cfg)

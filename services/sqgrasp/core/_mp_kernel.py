@@ -220,3 +220,120 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
         for v in range(u):
             hess[u, v] = hess[v, u]
     return total, hess, grad
+
+
+@nb.njit(**_JIT)
+def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, rot: FloatArray,
+                t: FloatArray, e1: float, e2: float, a: FloatArray,
+                band: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The samples of the box spanned by x, y, z (sdf_box: its (nx, ny, nz) observed SDF)
+    whose SDF is not NaN and whose radial distance is within ``band``: their grid-frame
+    points (3, m), observed SDF (m,) and radial distance (m,), in C order.
+
+    Carved (NaN) voxels are skipped before the distance is evaluated."""
+    nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
+    cap = nx * ny * nz
+    pts = np.zeros((3, cap))
+    obs = np.zeros(cap)
+    dist = np.zeros(cap)
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    m = 0
+    for i in range(nx):
+        px = x[i] - t[0]
+        for j in range(ny):
+            py = y[j] - t[1]
+            bx = rot[0, 0] * px + rot[1, 0] * py
+            by = rot[0, 1] * px + rot[1, 1] * py
+            bz = rot[0, 2] * px + rot[1, 2] * py
+            for k in range(nz):
+                v = sdf_box[i, j, k]
+                if math.isnan(v):
+                    continue
+                pz = z[k] - t[2]
+                qx = bx + rot[2, 0] * pz
+                qy = by + rot[2, 1] * pz
+                qz = bz + rot[2, 2] * pz
+                d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                if abs(d) < band:
+                    pts[0, m] = x[i]
+                    pts[1, m] = y[j]
+                    pts[2, m] = z[k]
+                    obs[m] = v
+                    dist[m] = d
+                    m += 1
+    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
+
+
+# Indices of the boxed unknowns (e1, e2, ax, ay, az, tx, ty, tz) among the 11 parameters.
+_BOXED = np.array([0, 1, 2, 3, 4, 8, 9, 10])
+
+
+@nb.njit(**_JIT)
+def _cholesky_solve(a: FloatArray, b: FloatArray, free: NDArray[np.bool_], out: FloatArray) -> bool:
+    """Solve a[free, free] x = b[free] (SPD) into out[free] (other entries 0); False if a
+    pivot is not positive."""
+    idx = np.flatnonzero(free)
+    m = idx.shape[0]
+    low = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            acc = a[idx[i], idx[j]]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                low[i, i] = math.sqrt(acc)
+            else:
+                low[i, j] = acc / low[j, j]
+    y = np.zeros(m)
+    for i in range(m):
+        acc = b[idx[i]]
+        for k in range(i):
+            acc -= low[i, k] * y[k]
+        y[i] = acc / low[i, i]
+    out[:] = 0.0
+    for i in range(m - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, m):
+            acc -= low[k, i] * out[idx[k]]
+        out[idx[i]] = acc / low[i, i]
+    return True
+
+
+@nb.njit(**_JIT)
+def damped_step(hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray,
+                ub: FloatArray) -> FloatArray:
+    """Levenberg-Marquardt step (11,) of ``(H + lam diag(H)) s = -g``, with the boxed
+    unknowns that sit on a bound and would leave it held fixed (one active-set pass)."""
+    diag = np.zeros(11)
+    dmax = 1.0
+    for i in range(11):
+        dmax = max(dmax, hess[i, i])
+    for i in range(11):
+        diag[i] = max(hess[i, i], 1e-12 * dmax)
+    a = hess.copy()
+    for i in range(11):
+        a[i, i] += lam * diag[i]
+    neg = -grad
+    free = np.ones(11, dtype=np.bool_)
+    step = np.zeros(11)
+    for _ in range(2):
+        if not _cholesky_solve(a, neg, free, step):
+            for i in range(11):
+                step[i] = neg[i] / diag[i] / (1.0 + lam) if free[i] else 0.0
+        blocked = False
+        for k in range(8):
+            p = _BOXED[k]
+            on_lb = x8[k] <= lb[k] + 1e-12 * (1.0 + abs(lb[k]))
+            on_ub = x8[k] >= ub[k] - 1e-12 * (1.0 + abs(ub[k]))
+            if free[p] and ((on_lb and step[p] < 0.0) or (on_ub and step[p] > 0.0)):
+                free[p] = False
+                blocked = True
+        if not blocked:
+            break
+    if not np.all(free):
+        for i in range(11):
+            if not free[i]:
+                step[i] = 0.0
+    return step

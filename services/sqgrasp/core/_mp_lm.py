@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import cost, distances, normal_equations
+from ._mp_kernel import cost, damped_step, distances, normal_equations
 
 FloatArray = NDArray[np.float64]
 
@@ -92,27 +92,8 @@ def _step(
     hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray, ub: FloatArray
 ) -> FloatArray:
     """Damped Gauss-Newton step (11,) with boxed unknowns that sit on a bound and would
-    leave it held fixed (a projected, active-set step)."""
-    diag = np.maximum(np.diag(hess), 1e-12 * max(1.0, float(np.max(np.diag(hess)))))
-    a = hess + lam * np.diag(diag)
-    free = np.ones(N_PARAMS, dtype=bool)
-    at_lb = x8 <= lb + 1e-12 * (1.0 + np.abs(lb))
-    at_ub = x8 >= ub - 1e-12 * (1.0 + np.abs(ub))
-    step = np.zeros(N_PARAMS)
-    for _ in range(2):
-        idx = np.flatnonzero(free)
-        try:
-            step[:] = 0.0
-            step[idx] = np.linalg.solve(a[np.ix_(idx, idx)], -grad[idx])
-        except np.linalg.LinAlgError:
-            step[:] = 0.0
-            step[idx] = -grad[idx] / diag[idx] / (1.0 + lam)
-        sb = step[_BOXED]
-        blocked = (at_lb & (sb < 0)) | (at_ub & (sb > 0))
-        if not blocked.any():
-            break
-        free[_BOXED[blocked]] = False
-    return step
+    leave it held fixed (a projected, active-set step); see ``_mp_kernel.damped_step``."""
+    return damped_step(hess, grad, lam, x8, lb, ub)
 
 
 def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> SQState:

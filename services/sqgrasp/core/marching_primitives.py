@@ -90,7 +90,10 @@ class MPParams:
     max_iter: int = 15  # outer rounds per region
     active_multiplier: float = 3.0  # active band |d| < multiplier * T
     conn_ratio: float = 0.6  # marching levels ratio^k * nanmin(sdf), k = 0..8
-    workers: int = 0  # 0 = os.cpu_count(); 1 = no threads
+    # Threads for speculative region fits (0 = os.cpu_count()). Off by default: on the shared
+    # chairs most speculative fits are redone (neighbouring regions carve inside each
+    # other's padded boxes), so on 2 cores threads did not pay (bench/bench_mp.py).
+    workers: int = 1
     # "lm": bounded Levenberg-Marquardt with the analytic Jacobian (this implementation);
     # "reference": scipy least_squares TRF with a 3-point numerical Jacobian, as MPS.py
     # (about 20x slower; for comparison in bench/bench_mp.py).

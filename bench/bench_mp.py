@@ -1,0 +1,99 @@
+"""Marching Primitives speed and quality (issue 2): seconds, SQ count and volume IoU.
+
+Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 scaled to
+0.9 m and subdivided, ``core.shapes.large_test_chair``). Each gets one 100^3 SDF from
+``pipeline.build_sdf``; MP then runs on that same SDF in several settings:
+
+- **default**: this implementation (analytic Jacobian in a compiled kernel, active band
+  only, threads for the speculative region fits);
+- **workers=1**: the same without threads (same output, bit for bit);
+- **reference optimiser**: the same algorithm with ``scipy.optimize.least_squares`` (TRF,
+  3-point numerical Jacobian, ``max_nfev = 2``) on the MP row, as ``MPS.py`` does. This is
+  the baseline of the ratios; it also shows what the reference's optimiser makes of this SDF.
+
+Wall seconds are the best of ``--repeat`` runs after one warm-up run (the warm-up pays the
+one-off compile-cache load, printed as "first call"); CPU seconds are for the same run, so a
+busy machine shows up as wall >> CPU. The reference's own figures on its inflated mesh2sdf
+SDF (reference-notes section 10.2) are printed beside them.
+
+Run: ``.venv/bin/python bench/bench_mp.py`` (``--quick`` skips the reference optimiser on the
+657k chair, the slowest line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from sqgrasp.core import pipeline
+from sqgrasp.core.marching_primitives import MPParams, marching_primitives
+from sqgrasp.core.mesh_io import load_mesh
+from sqgrasp.core.metrics import volume_iou
+from sqgrasp.core.sdf_grid import SDFGrid
+from sqgrasp.core.shapes import large_test_chair
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+LOCAL = Path(__file__).resolve().parents[1] / "tests" / "data"
+# Reference MPS.py on a 2-core CPU (reference-notes section 10.2): SQs, seconds, voxel IoU.
+REFERENCE = {"chair6": (19, "7.5-9.3", 0.885), "chair2": (31, "16-18", 0.947),
+             "chair2 657k": (36, "24-34", None)}
+
+
+def _mesh_path(name: str) -> Path:
+    for folder in (DATA, LOCAL):
+        p = folder / f"mp-{name}.obj"
+        if p.exists():
+            return p
+    raise FileNotFoundError(f"mp-{name}.obj not in {DATA} or {LOCAL}")
+
+
+def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, int, float]:
+    """Best wall seconds, its CPU seconds, SQ count, IoU."""
+    best = (float("inf"), 0.0)
+    sqs = []
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        sqs = marching_primitives(sdf, params)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        if wall < best[0]:
+            best = (wall, cpu)
+    return best[0], best[1], len(sqs), volume_iou(sqs, sdf)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per setting (best is kept)")
+    ap.add_argument("--quick", action="store_true", help="no reference optimiser on the 657k chair")
+    args = ap.parse_args()
+
+    meshes = {
+        "chair6": load_mesh(_mesh_path("chair6")),
+        "chair2": load_mesh(_mesh_path("chair2")),
+        "chair2 657k": large_test_chair(str(_mesh_path("chair2"))),
+    }
+    w0 = time.perf_counter()
+    marching_primitives(pipeline.build_sdf(meshes["chair6"]), MPParams())
+    print(f"first call in this process (compile-cache load + run): {time.perf_counter() - w0:.2f} s\n")
+
+    header = f"{'mesh':<12} {'setting':<20} {'SQs':>4} {'IoU':>7} {'wall s':>8} {'cpu s':>8} {'x ref':>7}"
+    print(header)
+    print("-" * len(header))
+    for name, mesh in meshes.items():
+        sdf = pipeline.build_sdf(mesh)
+        settings = [("default", MPParams(), args.repeat), ("workers=1", MPParams(workers=1), args.repeat)]
+        if not (args.quick and name == "chair2 657k"):
+            settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
+        rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]
+        ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
+        for label, wall, cpu, n, iou in rows:
+            ratio = f"{ref_wall / wall:7.1f}" if ref_wall else "      -"
+            print(f"{name:<12} {label:<20} {n:>4} {iou:>7.4f} {wall:>8.3f} {cpu:>8.3f} {ratio}")
+        n_ref, secs, iou_ref = REFERENCE[name]
+        iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
+        print(f"{name:<12} {'(reference MPS.py)':<20} {n_ref:>4} {iou_txt:>7} {secs:>8}   (its own SDF)")
+        print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
+
+
+if __name__ == "__main__":
+    main()
