@@ -97,8 +97,8 @@ class SuperquadricDistance:
         scale = np.array([sq.scale for sq in sqs], dtype=np.float64).reshape(-1, 3)
         eps = np.array([sq.epsilon for sq in sqs], dtype=np.float64).reshape(-1, 2)
         self.inv_scale = 1.0 / scale
-        # Every SQ with eps <= 2 lies inside the sphere of radius |scale| about its centre
-        # (its box corner): points outside it need no inside-outside evaluation.
+        # Every SQ lies inside its box [-a, a]^3 (each term of F is <= F), so inside the sphere
+        # of radius |scale| about its centre: points outside it need no inside-outside test.
         self.bound_sq = np.einsum("si,si->s", scale, scale)
         self.p_outer = 2.0 / eps[:, 0]  # exponent of (r, |z|/az)
         self.p_inner = 2.0 / eps[:, 1]  # exponent of (|x|/ax, |y|/ay)
@@ -161,7 +161,7 @@ class SuperquadricDistance:
         """Yield (SQ index, signed distance [m]) nearest surface first, lazily.
 
         SQs containing the point come first (most negative distance first), then the others
-        by increasing sample distance; ties keep the lower index.
+        by increasing sample distance (equal distances in the KD-tree's fixed order).
 
         Parameters
         ----------
