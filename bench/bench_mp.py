@@ -5,8 +5,9 @@ Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 
 ``pipeline.build_sdf``; MP then runs on that same SDF in several settings:
 
 - **default**: this implementation (analytic Jacobian in a compiled kernel, active band
-  only, threads for the speculative region fits);
-- **workers=1**: the same without threads (same output, bit for bit);
+  only, one thread);
+- **workers=2**: the same with two threads for speculative region fits (same output, bit
+  for bit);
 - **reference optimiser**: the same algorithm with ``scipy.optimize.least_squares`` (TRF,
   3-point numerical Jacobian, ``max_nfev = 2``) on the MP row, as ``MPS.py`` does. This is
   the baseline of the ratios; it also shows what the reference's optimiser makes of this SDF.
@@ -72,16 +73,19 @@ def main() -> None:
         "chair2": load_mesh(_mesh_path("chair2")),
         "chair2 657k": large_test_chair(str(_mesh_path("chair2"))),
     }
+    warm = pipeline.build_sdf(meshes["chair6"])
     w0 = time.perf_counter()
-    marching_primitives(pipeline.build_sdf(meshes["chair6"]), MPParams())
-    print(f"first call in this process (compile-cache load + run): {time.perf_counter() - w0:.2f} s\n")
+    marching_primitives(warm, MPParams())
+    print(f"first MP call in this process (compiled-kernel cache load + run, chair6): "
+          f"{time.perf_counter() - w0:.2f} s\n")
 
     header = f"{'mesh':<12} {'setting':<20} {'SQs':>4} {'IoU':>7} {'wall s':>8} {'cpu s':>8} {'x ref':>7}"
     print(header)
     print("-" * len(header))
     for name, mesh in meshes.items():
         sdf = pipeline.build_sdf(mesh)
-        settings = [("default", MPParams(), args.repeat), ("workers=1", MPParams(workers=1), args.repeat)]
+        settings = [("default (1 thread)", MPParams(), args.repeat),
+                    ("workers=2", MPParams(workers=2), args.repeat)]
         if not (args.quick and name == "chair2 657k"):
             settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]

@@ -11,6 +11,7 @@ distance ``d`` of :mod:`._mp_kernel`; its Jacobian is analytic.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,7 +163,9 @@ def reference_trf(
 
     lo = np.concatenate([lb[:5], np.full(3, -2.0 * np.pi), lb[5:]])
     hi = np.concatenate([ub[:5], np.full(3, 2.0 * np.pi), ub[5:]])
-    eul = Rotation.from_matrix(state.rot).as_euler("ZYX")
+    with warnings.catch_warnings():  # at gimbal lock the angles still give the matrix
+        warnings.simplefilter("ignore", UserWarning)
+        eul = Rotation.from_matrix(state.rot).as_euler("ZYX")
     x0 = np.clip(np.concatenate([state.eps, state.scale, eul, state.t]), lo, hi)
     # least_squares needs lb < x0 < ub strictly inside for TRF; nudge points on a bound.
     span = hi - lo

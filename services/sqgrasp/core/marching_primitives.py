@@ -25,11 +25,24 @@ tolerance). Here the grid is mapped to the same normalised frame (centre at the 
 half of its longest side = 1) before fitting and the SQs are mapped back to metres, so every
 such constant is relative to the grid and the result does not depend on the length unit.
 
-Parallelism. All regions of one pass are fitted against the SDF as it was at the start of the
-pass, then carved in label order, so regions are independent and may be fitted by worker
-threads (numpy releases the GIL in its loops); the result does not depend on the number of
-workers. The reference carves region by region; on the shared chairs this changes the SQ count
-by about one and the IoU by well under 0.01 (bench/bench_mp.py prints both).
+Order. As in the reference, the regions of a pass are fitted one after another (in
+``regionprops`` order) and each is carved before the next is fitted, so a region sees the
+voxels its predecessors explained as NaN. With ``workers > 1`` all regions of a pass are
+first fitted speculatively on a snapshot by threads (the compiled kernels release the GIL);
+a speculative fit is kept only if no earlier region changed a voxel of its final box, else
+it is redone, so the output is the sequential one for any worker count.
+
+Speed. The distance, the active-band selection, the cost and the Gauss-Newton normal
+equations with the analytic Jacobian are compiled loops (``_mp_kernel``, numba, cached on
+disk); only the active band ``|d| < 3 T`` of non-carved voxels is ever gathered, inside the
+SQ's oriented box grown by the band. ``optimizer="reference"`` swaps in scipy's TRF with a
+numerical Jacobian (the reference's optimiser) for comparison.
+
+Known limit. The reference's SDF (mesh2sdf, ``level = 2/N``) is the shell one voxel outside
+the surface, so its parts are ~2 voxels thicker than in this project's exact SDF. Parts
+thinner than ~2.4 voxels (the lower semi-axis bound is T = 1.2 voxels) or shallower than
+0.3 T (the stop level) cannot be fitted faithfully; on the shared chair2, whose slats are
+~2 voxels thick, that caps the IoU near 0.86 (reference optimiser on the same SDF: 0.75).
 """
 
 from __future__ import annotations
