@@ -17,12 +17,14 @@ from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
 from ..core.errors import InvalidInput
+from ..core.transforms import check_transform
 from .camera import Intrinsics, camera_rays
-from .radiance_field import FieldParams, VoxelRadianceField, train_field
+from .radiance_field import FieldParams, VoxelRadianceField, select_device, train_field
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
 
+MIN_IMAGES = 3
 MAX_IMAGES = 400
 
 
@@ -43,6 +45,7 @@ class BuildOptions:
     field: FieldParams = field(default_factory=FieldParams)
     smooth_iterations: int = 5  # Taubin, as the reference's README uses
     min_component_ratio: float = 0.02  # drop floaters smaller than this share of the faces
+    hull: bool = True  # visual-hull prior from the silhouettes; False: the dense, prior-free variant
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.metres_per_unit) and self.metres_per_unit > 0):
@@ -69,10 +72,16 @@ def decode_image(img: ImageInput, intr: Intrinsics) -> NDArray[np.uint8]:
     return arr
 
 
-def object_box(poses: list[NDArray[np.float64]], images: list[NDArray[np.uint8]], intr: Intrinsics,
-               background: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Box around the object: the point nearest every optical axis, and a radius that covers
-    every foreground (non-background) pixel's ray within each view."""
+def foreground_mask(image: NDArray[np.uint8], background: float) -> NDArray[np.bool_]:
+    """(h, w) True where an (h, w, 3) uint8 view differs from the plain background grey
+    ``background`` in [0, 1] by more than 12 levels in some channel."""
+    return np.abs(image.astype(np.float64) - background * 255.0).max(axis=2) > 12.0
+
+
+def object_box(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]], intr: Intrinsics,
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Cube (lower, upper (3,), world units) around the object: centred on the point nearest
+    every optical axis, with a radius that covers every foreground pixel's ray in each view."""
     a = np.zeros((3, 3))
     b = np.zeros(3)
     for p in poses:
@@ -82,9 +91,7 @@ def object_box(poses: list[NDArray[np.float64]], images: list[NDArray[np.uint8]]
         b += m @ p[:3, 3]
     centre = np.linalg.lstsq(a, b, rcond=None)[0]
     radius = 0.0
-    bg = background * 255.0
-    for p, im in zip(poses, images, strict=True):
-        fg = np.abs(im.astype(np.float64) - bg).max(axis=2) > 12.0
+    for p, fg in zip(poses, masks, strict=True):
         if not fg.any():
             continue
         v, u = np.nonzero(fg)
@@ -100,6 +107,48 @@ def object_box(poses: list[NDArray[np.float64]], images: list[NDArray[np.uint8]]
     return centre - r, centre + r
 
 
+def grid_centres(lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int) -> NDArray[np.float64]:
+    """(R^3, 3) grid vertices of the box, C order over [x, y, z] (z fastest)."""
+    axes = [np.linspace(lower[d], upper[d], resolution) for d in range(3)]
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+
+
+def project(points: NDArray[np.float64], world_from_camera: NDArray[np.float64], intr: Intrinsics,
+            ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
+    """Pixel column u, row v (n,), in-image mask (n,) and distance from the camera (n,) of
+    (n, 3) world points; points behind the camera are never in the image."""
+    cam = (points - world_from_camera[:3, 3]) @ world_from_camera[:3, :3]
+    z = cam[:, 2]
+    front = z > 1e-6
+    safe_z = np.where(front, z, 1.0)
+    u = np.floor(intr.fx * cam[:, 0] / safe_z + intr.cx).astype(np.int64)
+    v = np.floor(intr.fy * cam[:, 1] / safe_z + intr.cy).astype(np.int64)
+    ok = front & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    return u, v, ok, np.linalg.norm(cam, axis=1)
+
+
+def visual_hull(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]], intr: Intrinsics,
+                lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int,
+                ) -> NDArray[np.bool_]:
+    """(R, R, R) [x, y, z]: grid vertices that project onto foreground in every view that sees
+    them. The masks are dilated by about a voxel's footprint first, so the hull contains the
+    object even where the vertex lattice straddles the silhouette."""
+    from scipy import ndimage
+
+    centres = grid_centres(lower, upper, resolution)
+    voxel = float((upper - lower).max()) / (resolution - 1)
+    keep = np.ones(len(centres), dtype=bool)
+    for world_from_camera, fg in zip(poses, masks, strict=True):
+        u, v, ok, dist = project(centres, world_from_camera, intr)
+        grow = int(np.ceil(intr.fx * voxel / max(float(dist.min()), 1e-9)))
+        grown = ndimage.binary_dilation(fg, iterations=max(1, grow))
+        seen_fg = np.ones(len(centres), dtype=bool)
+        seen_fg[ok] = grown[v[ok], u[ok]]
+        keep &= seen_fg
+    return keep.reshape(resolution, resolution, resolution)
+
+
 def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: Intrinsics,
                 resolution: int, n_samples: int) -> NDArray[np.bool_]:
     """Occupancy (R, R, R) indexed [x, y, z] of the object as a solid.
@@ -110,10 +159,8 @@ def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: 
     (depth at its pixel beyond it by more than a voxel; background pixels have infinite
     depth, which also carves the visual hull). What no view carves is the object.
     """
-    lower, upper = rf.lower.numpy().astype(np.float64), rf.upper.numpy().astype(np.float64)
-    axes = [np.linspace(lower[d], upper[d], resolution) for d in range(3)]
-    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-    centres = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    lower, upper = rf.lower.cpu().numpy().astype(np.float64), rf.upper.cpu().numpy().astype(np.float64)
+    centres = grid_centres(lower, upper, resolution)
     voxel = float((upper - lower).max()) / (resolution - 1)
     free = np.zeros(len(centres), dtype=bool)
     for world_from_camera in poses:
@@ -121,13 +168,7 @@ def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: 
         depth = rf.render_depth(torch.as_tensor(o, dtype=torch.float32),
                                 torch.as_tensor(d, dtype=torch.float32), n_samples).numpy()
         depth = depth.reshape(intr.height, intr.width)
-        cam = (centres - world_from_camera[:3, 3]) @ world_from_camera[:3, :3]
-        z = cam[:, 2]
-        front = z > 1e-6
-        u = np.floor(intr.fx * cam[:, 0] / np.where(front, z, 1.0) + intr.cx).astype(np.int64)
-        v = np.floor(intr.fy * cam[:, 1] / np.where(front, z, 1.0) + intr.cy).astype(np.int64)
-        ok = front & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-        dist = np.linalg.norm(cam, axis=1)
+        u, v, ok, dist = project(centres, world_from_camera, intr)
         seen_depth = np.full(len(centres), -np.inf)
         seen_depth[ok] = depth[v[ok], u[ok]]
         free |= ok & (dist < seen_depth - voxel)
@@ -158,12 +199,32 @@ def extract_mesh(solid: NDArray[np.bool_], lower: NDArray[np.float64], upper: ND
     return mesh
 
 
+def _check_images(images: list[ImageInput]) -> None:
+    if not MIN_IMAGES <= len(images) <= MAX_IMAGES:
+        raise InvalidInput(f"need {MIN_IMAGES}..{MAX_IMAGES} images, got {len(images)}")
+    for i, im in enumerate(images):
+        if not im.data:
+            raise InvalidInput(f"image {i} ({im.name!r}) is empty")
+        if im.world_from_camera is not None:
+            check_transform(im.world_from_camera, name=f"image {i} ({im.name!r}) world_from_camera")
+
+
 def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions = BuildOptions(),
                 progress: Progress | None = None) -> BuildResult:
-    """Build a metric mesh from views of one object on a plain background."""
+    """Build a metric mesh from views of one object on a plain background.
+
+    images : 3..400 PNG/JPEG views, each ``intr.width`` x ``intr.height``; with
+        world_from_camera (4, 4, OpenCV axes, world units) on every one, or poses are
+        estimated with pycolmap (its frame, scale unknown: say it with ``metres_per_unit``).
+    Returns the mesh in metres in the poses' world frame (scaled by ``metres_per_unit``), the
+    poses in metres (None for views SfM did not register) and ``info`` (JSON-able: pose
+    source, device, registered views, final loss / PSNR, seconds per stage, box [m]).
+
+    Raises InvalidInput for bad images or poses, FailedPrecondition when pycolmap cannot
+    register enough views.
+    """
     report = progress or (lambda _f, _m: None)
-    if not 3 <= len(images) <= MAX_IMAGES:
-        raise InvalidInput(f"need 3..{MAX_IMAGES} images, got {len(images)}")
+    _check_images(images)
     t0 = time.perf_counter()
     pixels = [decode_image(im, intr) for im in images]
     report(0.02, f"decoded {len(pixels)} images")
@@ -175,36 +236,55 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
         from .poses import estimate_poses
 
         report(0.05, "estimating camera poses with pycolmap")
-        poses, _ = estimate_poses(pixels, intr, seed=opts.field.seed)
+        poses = estimate_poses(pixels, intr, seed=opts.field.seed).world_from_camera
         pose_source = "pycolmap"
     t1 = time.perf_counter()
     used = [i for i, p in enumerate(poses) if p is not None]
+    used_poses: list[NDArray[np.float64]] = [poses[i] for i in used]  # type: ignore[misc]
     # Downscale for training: a CPU fits a 64^3 field to ~100k pixels in seconds.
     factor = min(1.0, opts.max_image_side / max(intr.width, intr.height))
     small = intr.scaled(factor)
-    ims, origins, dirs = [], [], []
-    for i in used:
+    background = opts.field.background
+    masks = [foreground_mask(pixels[i], background) for i in used]
+    lower, upper = object_box(used_poses, masks, intr)
+    ims, origins, dirs, small_masks = [], [], [], []
+    for i, pose in zip(used, used_poses, strict=True):
         im = np.asarray(Image.fromarray(pixels[i]).resize((small.width, small.height), Image.BILINEAR))
-        o, d = camera_rays(small, poses[i])  # type: ignore[arg-type]
+        o, d = camera_rays(small, pose)
         ims.append(im.reshape(-1, 3))
         origins.append(o)
         dirs.append(d)
-    lower, upper = object_box([poses[i] for i in used], [pixels[i] for i in used], intr,  # type: ignore[misc]
-                              opts.field.background)
-    report(0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views")
+        small_masks.append(foreground_mask(im, background))
+    hull = None
+    if opts.hull:
+        from scipy import ndimage
+
+        # The silhouettes bound the object: start the density empty outside their hull, and
+        # train on the pixels whose rays can meet it (foreground plus a 2-pixel rim, which
+        # pins the silhouette's edge); the other rays see background through empty space.
+        hull = visual_hull(used_poses, small_masks, small, lower, upper, opts.field.resolution)
+        rim = [ndimage.binary_dilation(m, iterations=2).ravel() for m in small_masks]
+        ims = [im[k] for im, k in zip(ims, rim, strict=True)]
+        origins = [o[k] for o, k in zip(origins, rim, strict=True)]
+        dirs = [d[k] for d, k in zip(dirs, rim, strict=True)]
+    device = select_device(opts.field.device)
+    report(0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views ({device})")
 
     def train_progress(f: float, msg: str) -> None:
         report(0.1 + 0.8 * f, msg)
 
     rf, losses = train_field(np.concatenate(ims), np.concatenate(origins), np.concatenate(dirs),
-                             lower, upper, opts.field, train_progress)
+                             lower, upper, opts.field, train_progress, occupancy=hull)
     t2 = time.perf_counter()
-    report(0.92, "extracting the mesh (marching cubes)")
-    solid = carve_solid(rf, [poses[i] for i in used], small, opts.field.resolution,  # type: ignore[misc]
-                        opts.field.samples_per_ray)
+    report(0.92, "carving the solid from the field's depth maps")
+    solid = carve_solid(rf, used_poses, small, opts.field.resolution, opts.field.samples_per_ray)
+    if hull is not None:
+        solid &= hull
+    t3 = time.perf_counter()
+    report(0.96, "extracting the mesh (marching cubes)")
     mesh = extract_mesh(solid, lower, upper, opts)
     mesh.apply_scale(opts.metres_per_unit)
-    scaled_poses = []
+    scaled_poses: list[NDArray[np.float64] | None] = []
     for p in poses:
         if p is None:
             scaled_poses.append(None)
@@ -212,11 +292,13 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
         q = p.copy()
         q[:3, 3] *= opts.metres_per_unit
         scaled_poses.append(q)
+    t4 = time.perf_counter()
     report(1.0, f"mesh with {len(mesh.faces)} faces")
     info = {
-        "pose_source": pose_source, "registered": len(used), "images": len(images),
+        "pose_source": pose_source, "device": str(device), "hull": opts.hull, "registered": len(used), "images": len(images),
+        "train_pixels": int(sum(len(i) for i in ims)),
         "final_loss": losses[-1], "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
-        "seconds": {"poses": t1 - t0, "train": t2 - t1, "mesh": time.perf_counter() - t2},
+        "seconds": {"poses": t1 - t0, "train": t2 - t1, "carve": t3 - t2, "mesh": t4 - t3},
         "box_lower": (lower * opts.metres_per_unit).tolist(), "box_upper": (upper * opts.metres_per_unit).tolist(),
     }
     log.info("built model %s: %s", opts.name, info)

@@ -37,11 +37,23 @@ class Intrinsics:
 SPOT_HAND_CAMERA = Intrinsics(640, 480, 552.0291012161067, 552.0291012161067, 320.0, 240.0)
 
 
-def look_at(eye: FloatArray, target: FloatArray, up: FloatArray = np.array([0.0, 0.0, 1.0])) -> FloatArray:
-    """world_from_camera (4, 4) for a camera at ``eye`` looking at ``target`` (OpenCV axes)."""
+Z_UP = np.array([0.0, 0.0, 1.0])
+
+
+def look_at(eye: FloatArray, target: FloatArray, up: FloatArray | None = None) -> FloatArray:
+    """world_from_camera (4, 4) for a camera at ``eye`` looking at ``target`` (OpenCV axes).
+
+    eye, target, up : (3,) world points / direction (up defaults to +z). The camera's +z
+    points at the target, +x is along ``z x up`` (image right) and +y = z x x points
+    down the image, so ``up`` appears at the top of the picture.
+    """
     eye, target = np.asarray(eye, float), np.asarray(target, float)
+    up = Z_UP if up is None else np.asarray(up, float)
     z = target - eye
-    z /= np.linalg.norm(z)
+    norm = np.linalg.norm(z)
+    if not norm > 1e-12:
+        raise InvalidInput(f"look_at: eye and target coincide at {eye}")
+    z = z / norm
     x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:  # looking straight along up: pick any perpendicular
         x = np.cross(z, [1.0, 0.0, 0.0])
@@ -63,8 +75,17 @@ def camera_rays(intr: Intrinsics, world_from_camera: FloatArray) -> tuple[FloatA
 
 
 def orbit_poses(n: int, radius: float, elevations_deg: tuple[float, ...] = (15.0, 40.0),
-                target: FloatArray = np.zeros(3)) -> list[FloatArray]:
-    """``n`` world_from_camera poses on rings around ``target``, deterministic."""
+                target: FloatArray | None = None) -> list[FloatArray]:
+    """``n`` world_from_camera (4, 4) poses looking at ``target`` (default the origin).
+
+    The cameras sit on rings of ``radius`` (world units) at the given elevations [deg]
+    above the target's horizontal plane (negative: below), ceil(n / rings) per ring at even
+    azimuths, successive rings offset by half a step; deterministic. The first n are returned.
+    """
+    if n < 1 or not radius > 0 or not elevations_deg:
+        raise InvalidInput(f"orbit_poses needs n >= 1, radius > 0 and an elevation, got {n}, {radius}, "
+                           f"{elevations_deg}")
+    target = np.zeros(3) if target is None else np.asarray(target, float)
     per_ring = int(np.ceil(n / len(elevations_deg)))
     poses = []
     for r, el in enumerate(elevations_deg):

@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import logging
 import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,18 +24,56 @@ from .camera import Intrinsics
 log = logging.getLogger(__name__)
 
 
-def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int = 0,
-                   ) -> tuple[list[NDArray[np.float64] | None], NDArray[np.float64]]:
-    """world_from_camera (4, 4) per image (None where not registered), and sparse points (m, 3).
+@dataclass(frozen=True)
+class PoseEstimate:
+    """world_from_camera (4, 4) per input image, None where SfM did not register it; the
+    sparse points (m, 3) in the same frame; seconds per stage (extract, match, map)."""
 
-    Raises FailedPrecondition when fewer than 3 images register (too little texture or overlap).
+    world_from_camera: list[NDArray[np.float64] | None]
+    points: NDArray[np.float64]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def registered(self) -> int:
+        return sum(p is not None for p in self.world_from_camera)
+
+
+@contextmanager
+def _quiet_colmap() -> Iterator[None]:
+    """COLMAP logs every step at INFO through glog; keep warnings and errors only."""
+    import pycolmap
+
+    level = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = 1
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = level
+
+
+def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int = 0,
+                   max_seconds: int = 300) -> PoseEstimate:
+    """Camera poses of (h, w, 3) uint8 views taken with the pinhole camera ``intr``.
+
+    SIFT on the CPU, exhaustive matching, incremental mapping with the intrinsics held
+    fixed; the largest reconstruction is kept. Its frame and scale are COLMAP's (arbitrary).
+    The views need texture that SIFT can match across views (a textured scene, not a
+    plain-background object alone) and overlap between neighbours.
+
+    Raises InvalidInput for fewer than 3 images or images of the wrong size, and
+    FailedPrecondition when fewer than 3 images register.
     """
     import pycolmap  # heavy import, only when poses must be estimated
 
     if len(images) < 3:
         raise InvalidInput(f"pose estimation needs at least 3 images, got {len(images)}")
-    pycolmap.set_random_seed(seed)
-    with tempfile.TemporaryDirectory(prefix="sqgrasp-sfm-") as tmp:
+    for i, im in enumerate(images):
+        if im.shape != (intr.height, intr.width, 3) or im.dtype != np.uint8:
+            raise InvalidInput(f"image {i} is {im.shape} {im.dtype}; the intrinsics say "
+                               f"({intr.height}, {intr.width}, 3) uint8")
+    seconds: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="sqgrasp-sfm-") as tmp, _quiet_colmap():
+        pycolmap.set_random_seed(seed)
         root = Path(tmp)
         img_dir = root / "images"
         img_dir.mkdir()
@@ -47,34 +89,62 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.use_gpu = False
         extraction.num_threads = 2
+        t0 = time.perf_counter()
         pycolmap.extract_features(db, img_dir, camera_mode=pycolmap.CameraMode.SINGLE,
                                   reader_options=reader, extraction_options=extraction,
                                   device=pycolmap.Device.cpu)
+        t1 = time.perf_counter()
         pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
+        t2 = time.perf_counter()
         opts = pycolmap.IncrementalPipelineOptions()
         opts.random_seed = seed
         opts.num_threads = 2
+        opts.max_runtime_seconds = max(1, int(max_seconds))
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False
         opts.ba_refine_extra_params = False
         out = root / "sparse"
         out.mkdir()
         maps = pycolmap.incremental_mapping(db, img_dir, out, options=opts)
+        seconds = {"extract": t1 - t0, "match": t2 - t1, "map": time.perf_counter() - t2}
         if not maps:
-            raise FailedPrecondition("pose estimation failed: no images could be registered "
-                                     "(too little texture or overlap between views)")
+            raise FailedPrecondition(
+                f"pose estimation failed: none of the {len(images)} images could be registered "
+                "(too little texture for SIFT or too little overlap between views)")
         rec = max(maps.values(), key=lambda r: r.num_reg_images())
         poses: list[NDArray[np.float64] | None] = [None] * len(images)
         for image in rec.images.values():
             if not image.has_pose:
                 continue
-            cam_from_world = image.cam_from_world()
             m = np.eye(4)
-            m[:3, :4] = cam_from_world.inverse().matrix()
+            m[:3, :4] = image.cam_from_world().inverse().matrix()
             poses[names.index(image.name)] = m
         n_reg = sum(p is not None for p in poses)
         if n_reg < 3:
-            raise FailedPrecondition(f"pose estimation registered only {n_reg} of {len(images)} images")
+            raise FailedPrecondition(f"pose estimation registered only {n_reg} of {len(images)} images "
+                                     "(too little texture for SIFT or too little overlap between views)")
         points = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
-        log.info("pycolmap registered %d/%d images, %d points", n_reg, len(images), len(points))
-        return poses, points
+        log.info("pycolmap registered %d/%d images, %d points in %s", n_reg, len(images), len(points), seconds)
+        return PoseEstimate(poses, points, seconds)
+
+
+def similarity_transform(src: NDArray[np.float64], dst: NDArray[np.float64],
+                         ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """Least-squares similarity (Umeyama 1991): scale s, rotation R (3, 3), translation t (3,)
+    minimising sum |s R src_i + t - dst_i|^2 over (n, 3) point pairs, n >= 3 not collinear.
+    """
+    src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
+        raise InvalidInput(f"similarity_transform needs two (n>=3, 3) arrays, got {src.shape} and {dst.shape}")
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    xs, xd = src - mu_s, dst - mu_d
+    var_s = float((xs ** 2).sum()) / len(src)
+    if not var_s > 1e-18:
+        raise InvalidInput("similarity_transform: the source points all coincide")
+    u, sv, vt = np.linalg.svd(xd.T @ xs / len(src))
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:  # a reflection would fit better: forbid it
+        sign[2, 2] = -1.0
+    rot = u @ sign @ vt
+    scale = float(np.trace(np.diag(sv) @ sign)) / var_s
+    return scale, rot, mu_d - scale * rot @ mu_s

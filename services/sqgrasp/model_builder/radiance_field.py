@@ -17,6 +17,8 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 from torch import nn
 
+from ..core.errors import InvalidInput
+
 
 @dataclass(frozen=True)
 class FieldParams:
@@ -28,18 +30,58 @@ class FieldParams:
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images
     seed: int = 0
+    device: str = "auto"  # "auto": CUDA when torch sees a GPU, else the CPU; or "cpu", "cuda", "cuda:1"
+
+
+def select_device(name: str = "auto") -> torch.device:
+    """The torch device to train on: ``auto`` picks CUDA when available, else the CPU.
+
+    Raises InvalidInput for an unknown name or a CUDA device that this machine lacks.
+    """
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError:
+        raise InvalidInput(f"unknown torch device {name!r} (use auto, cpu or cuda[:i])") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InvalidInput(f"device {name!r} asked for, but torch sees no CUDA GPU here")
+    if dev.type not in ("cpu", "cuda"):
+        raise InvalidInput(f"device {name!r} is not supported (use auto, cpu or cuda[:i])")
+    return dev
 
 
 class VoxelRadianceField(nn.Module):
     """Density and colour grids over the box [lower, upper] (world units)."""
 
-    def __init__(self, lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int) -> None:
+    def __init__(self, lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int,
+                 occupancy: NDArray[np.bool_] | None = None) -> None:
+        """``occupancy`` (R, R, R) indexed [x, y, z], optional: where the object may be (the
+        visual hull); the density starts empty (raw -12, optical depth ~0) outside it."""
         super().__init__()
         self.register_buffer("lower", torch.as_tensor(np.asarray(lower), dtype=torch.float32))
         self.register_buffer("upper", torch.as_tensor(np.asarray(upper), dtype=torch.float32))
         r = resolution
         # Stored as (1, C, D=z, H=y, W=x), the layout grid_sample indexes with (x, y, z).
-        self.density_raw = nn.Parameter(torch.full((1, 1, r, r, r), -3.0))
+        density = torch.full((1, 1, r, r, r), -3.0)
+        # Rays are sampled only inside the clip box: the whole box, or the occupancy's
+        # bounding box (one voxel wider), so the samples are not spent on known-empty space.
+        clip_lower, clip_upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        if occupancy is not None:
+            if occupancy.shape != (r, r, r):
+                raise InvalidInput(f"occupancy must be {(r, r, r)}, got {occupancy.shape}")
+            if not occupancy.any():
+                raise InvalidInput("occupancy prior is empty: the silhouettes share no common volume "
+                                   "(poses inconsistent with the images?)")
+            inside = torch.as_tensor(np.ascontiguousarray(occupancy.transpose(2, 1, 0)))
+            density[0, 0][~inside] = -12.0
+            idx = np.argwhere(occupancy)
+            origin, step = clip_lower, (clip_upper - clip_lower) / (r - 1)
+            clip_lower = origin + step * np.maximum(idx.min(axis=0) - 1, 0)
+            clip_upper = origin + step * np.minimum(idx.max(axis=0) + 1, r - 1)
+        self.register_buffer("clip_lower", torch.as_tensor(clip_lower, dtype=torch.float32))
+        self.register_buffer("clip_upper", torch.as_tensor(clip_upper, dtype=torch.float32))
+        self.density_raw = nn.Parameter(density)
         self.colour_raw = nn.Parameter(torch.zeros((1, 3, r, r, r)))
 
     @property
@@ -58,10 +100,10 @@ class VoxelRadianceField(nn.Module):
     def render(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, background: float,
                generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Composite colour (n, 3) and opacity (n,) along rays clipped to the box."""
-        near, far, hit = ray_box(origins, dirs, self.lower, self.upper)
-        t = torch.linspace(0.0, 1.0, n_samples + 1)[:-1].expand(len(origins), n_samples)
+        near, far, hit = ray_box(origins, dirs, self.clip_lower, self.clip_upper)
+        t = torch.linspace(0.0, 1.0, n_samples + 1, device=origins.device)[:-1].expand(len(origins), n_samples)
         if generator is not None:  # stratified jitter while training
-            t = t + torch.rand(t.shape, generator=generator) / n_samples
+            t = t + torch.rand(t.shape, generator=generator, device=origins.device) / n_samples
         else:
             t = t + 0.5 / n_samples
         z = near[:, None] + (far - near)[:, None] * t
@@ -78,13 +120,17 @@ class VoxelRadianceField(nn.Module):
 
     def render_depth(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int,
                      chunk: int = 16384) -> torch.Tensor:
-        """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never does."""
+        """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never does.
+
+        ``origins``, ``dirs`` (n, 3) on any device; the result is on the CPU.
+        """
         out = []
+        dev = self.lower.device
         with torch.no_grad():
             for s in range(0, len(origins), chunk):
-                o, d = origins[s:s + chunk], dirs[s:s + chunk]
-                near, far, hit = ray_box(o, d, self.lower, self.upper)
-                t = (torch.arange(n_samples, dtype=torch.float32) + 0.5) / n_samples
+                o, d = origins[s:s + chunk].to(dev), dirs[s:s + chunk].to(dev)
+                near, far, hit = ray_box(o, d, self.clip_lower, self.clip_upper)
+                t = (torch.arange(n_samples, dtype=torch.float32, device=dev) + 0.5) / n_samples
                 z = near[:, None] + (far - near)[:, None] * t
                 delta = ((far - near) / n_samples)[:, None]
                 sigma, _ = self.query((o[:, None, :] + d[:, None, :] * z[..., None]).reshape(-1, 3))
@@ -92,7 +138,7 @@ class VoxelRadianceField(nn.Module):
                 reached = optical >= np.log(2.0)
                 first = torch.argmax(reached.int(), dim=1)
                 depth = torch.gather(z, 1, first[:, None])[:, 0]
-                out.append(torch.where(reached.any(dim=1), depth, torch.full_like(depth, float("inf"))))
+                out.append(torch.where(reached.any(dim=1), depth, torch.full_like(depth, float("inf"))).cpu())
         return torch.cat(out)
 
     def density_grid(self) -> NDArray[np.float64]:
@@ -121,20 +167,30 @@ def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lower: torch.Tensor, uppe
 
 def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: NDArray[np.float64],
                 lower: NDArray[np.float64], upper: NDArray[np.float64], params: FieldParams,
-                progress=None) -> tuple[VoxelRadianceField, list[float]]:
-    """Fit the field to pixels. ``images`` (n_px, 3) uint8 with ray origins/dirs (n_px, 3)."""
+                progress=None, occupancy: NDArray[np.bool_] | None = None,
+                ) -> tuple[VoxelRadianceField, list[float]]:
+    """Fit the field to pixels on ``params.device`` (see ``select_device``).
+
+    ``images`` (n_px, 3) uint8 pixels with their ray origins and unit directions (n_px, 3) in
+    world units; ``lower``, ``upper`` (3,) the box; ``occupancy`` an optional (R, R, R) [x, y, z]
+    prior of where the object may be (see ``VoxelRadianceField``). Returns the field (on that device) and the
+    loss per iteration. Seeded: the same inputs give the same field on the CPU (CUDA's
+    grid_sample backward adds atomically, so GPU runs agree only to float rounding).
+    """
+    device = select_device(params.device)
     torch.manual_seed(params.seed)
-    gen = torch.Generator().manual_seed(params.seed)
-    field = VoxelRadianceField(lower, upper, params.resolution)
+    pick = torch.Generator().manual_seed(params.seed)  # batch indices: drawn on the CPU
+    jitter = torch.Generator(device=device).manual_seed(params.seed)
+    field = VoxelRadianceField(lower, upper, params.resolution, occupancy).to(device)
     opt = torch.optim.Adam(field.parameters(), lr=params.learning_rate)
-    target = torch.as_tensor(images, dtype=torch.float32) / 255.0
-    o = torch.as_tensor(origins, dtype=torch.float32)
-    d = torch.as_tensor(dirs, dtype=torch.float32)
+    target = (torch.as_tensor(images, dtype=torch.float32) / 255.0).to(device)
+    o = torch.as_tensor(origins, dtype=torch.float32).to(device)
+    d = torch.as_tensor(dirs, dtype=torch.float32).to(device)
     n = len(target)
     losses: list[float] = []
     for it in range(params.iterations):
-        idx = torch.randint(0, n, (min(params.rays_per_batch, n),), generator=gen)
-        colour, _ = field.render(o[idx], d[idx], params.samples_per_ray, params.background, gen)
+        idx = torch.randint(0, n, (min(params.rays_per_batch, n),), generator=pick).to(device)
+        colour, _ = field.render(o[idx], d[idx], params.samples_per_ray, params.background, jitter)
         loss = F.mse_loss(colour, target[idx]) + params.tv_weight * field.tv_loss()
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -16,10 +16,23 @@ LIGHT_DIRECTION = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
 
 
 def texture_color(points: NDArray[np.float64], cell: float) -> NDArray[np.float64]:
-    """(n, 3) RGB in [0, 1] of a deterministic 3-D pattern with period ``cell`` metres."""
-    k = np.floor(points / cell).astype(np.int64)
-    h = (k[:, 0] * 73856093) ^ (k[:, 1] * 19349663) ^ (k[:, 2] * 83492791)
-    rgb = np.stack([(h >> s) & 255 for s in (0, 8, 16)], axis=1).astype(np.float64) / 255.0
+    """(n, 3) RGB in [0, 1] of a deterministic 3-D pattern: cubes of side ``cell`` metres, each
+    one colour drawn from a well-mixed hash of its integer cell index.
+
+    The hash must mix every bit (murmur3's finaliser): a plain XOR of products leaves the low
+    bits periodic (a checkerboard), and SIFT then matches cells one period apart, which
+    gives pycolmap a self-consistent but wrong reconstruction.
+    """
+    k = np.floor(points / cell).astype(np.int64).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        h = k[:, 0] * np.uint64(0x9E3779B97F4A7C15) + k[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) \
+            + k[:, 2] * np.uint64(0x165667B19E3779F9)
+        h ^= h >> np.uint64(33)
+        h *= np.uint64(0xFF51AFD7ED558CCD)
+        h ^= h >> np.uint64(33)
+        h *= np.uint64(0xC4CEB9FE1A85EC53)
+        h ^= h >> np.uint64(33)
+    rgb = np.stack([(h >> np.uint64(s)) & np.uint64(255) for s in (0, 8, 16)], axis=1).astype(np.float64) / 255.0
     return 0.25 + 0.75 * rgb
 
 
@@ -43,7 +56,9 @@ def render(mesh: trimesh.Trimesh, intr: Intrinsics, world_from_camera: NDArray[n
         # Shade both sides alike: polygon soups are not consistently wound.
         normals = normals * np.sign(-(normals * dirs[ray_idx]).sum(axis=1, keepdims=True) + 1e-12)
         shade = 0.35 + 0.65 * np.clip(normals @ LIGHT_DIRECTION, 0.0, 1.0)
-        rgb[ray_idx] = texture_color(locs, cell) * shade[:, None]
+        # Look the texture up a hair behind the visible side: a face lying on a cell boundary
+        # (the floor at z = 0) would otherwise flicker between two cells with rounding.
+        rgb[ray_idx] = texture_color(locs - normals * (1e-3 * cell), cell) * shade[:, None]
         z_axis = world_from_camera[:3, 2]
         depth[ray_idx] = (locs - world_from_camera[:3, 3]) @ z_axis
     img = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(intr.height, intr.width, 3)

@@ -1,0 +1,100 @@
+"""Camera poses from images alone (pycolmap) and the similarity alignment used to check them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from conftest import SMALL
+from scipy.spatial.transform import Rotation
+
+from sqgrasp.core.errors import FailedPrecondition, InvalidInput
+from sqgrasp.model_builder.build import ImageInput, build_model
+from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
+from sqgrasp.model_builder.poses import PoseEstimate, estimate_poses, similarity_transform
+from sqgrasp.model_builder.render import render
+from sqgrasp.model_builder.synthetic import on_textured_ground
+
+SFM_CAMERA = Intrinsics(256, 192, 230.0, 230.0, 128.0, 96.0)
+RADIUS = 1.3
+
+
+def test_similarity_transform_recovers_a_known_one() -> None:
+    rng = np.random.default_rng(4)
+    src = rng.normal(size=(30, 3))
+    rot = Rotation.random(random_state=5).as_matrix()
+    dst = 2.7 * src @ rot.T + np.array([0.3, -1.0, 4.0]) + rng.normal(scale=1e-9, size=src.shape)
+    scale, r, t = similarity_transform(src, dst)
+    assert scale == pytest.approx(2.7, rel=1e-9)
+    np.testing.assert_allclose(r, rot, atol=1e-9)
+    np.testing.assert_allclose(t, [0.3, -1.0, 4.0], atol=1e-8)
+
+
+def test_similarity_transform_never_returns_a_reflection() -> None:
+    src = np.random.default_rng(1).normal(size=(10, 3))
+    mirrored = src * np.array([1.0, 1.0, -1.0])
+    _, r, _ = similarity_transform(src, mirrored)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("src,dst", [(np.zeros((2, 3)), np.zeros((2, 3))), (np.zeros((4, 3)), np.zeros((5, 3))),
+                                     (np.ones((4, 3)), np.zeros((4, 3)))])
+def test_similarity_transform_rejects_degenerate_input(src: np.ndarray, dst: np.ndarray) -> None:
+    with pytest.raises(InvalidInput, match="similarity_transform"):
+        similarity_transform(src, dst)
+
+
+@pytest.fixture(scope="module")
+def ground_scene() -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """20 views of a box on a 2.5 m textured floor, one ring 30 degrees up (18 degrees apart)."""
+    box = trimesh.creation.box((0.4, 0.3, 0.2))
+    box.apply_translation([0.0, 0.0, 0.1])
+    scene = on_textured_ground(box, 2.5)
+    poses = orbit_poses(20, RADIUS, (30.0,), target=np.array([0.0, 0.0, 0.1]))
+    return [render(scene, SFM_CAMERA, p, cell=0.03)[0] for p in poses], poses
+
+
+@pytest.fixture(scope="module")
+def estimate(ground_scene) -> PoseEstimate:
+    images, _ = ground_scene
+    return estimate_poses(images, SFM_CAMERA, seed=0)
+
+
+def test_recovered_camera_centres_match_up_to_a_similarity(estimate: PoseEstimate, ground_scene) -> None:
+    _, truth = ground_scene
+    assert estimate.registered == 20
+    assert len(estimate.points) > 300
+    assert set(estimate.seconds) == {"extract", "match", "map"}
+    got = np.array([p[:3, 3] for p in estimate.world_from_camera])  # type: ignore[index]
+    want = np.array([p[:3, 3] for p in truth])
+    scale, rot, t = similarity_transform(got, want)
+    residual = np.linalg.norm(scale * got @ rot.T + t - want, axis=1)
+    # Measured: RMS 3-7 mm on a 1.3 m ring (0.2-0.5 %), worst view under 1.2 cm.
+    assert np.sqrt(np.mean(residual ** 2)) < 0.01 * RADIUS
+    assert residual.max() < 0.02 * RADIUS
+    # The orientations agree too, after the same rotation: within a degree.
+    for p, q in zip(estimate.world_from_camera, truth, strict=True):
+        rel = (rot @ p[:3, :3]).T @ q[:3, :3]  # type: ignore[index]
+        assert np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))) < 1.0
+
+
+def test_an_object_alone_on_plain_background_does_not_register() -> None:
+    # What the model builder sees for masked captures: too few SIFT features off the object.
+    box = trimesh.creation.box((0.4, 0.3, 0.2))
+    images = [render(box, SMALL, p)[0] for p in orbit_poses(6, 1.1, (10.0, 40.0))]
+    with pytest.raises(FailedPrecondition, match="pose estimation"):
+        estimate_poses(images, SMALL)
+
+
+def test_build_without_poses_reports_the_failed_registration(box_views: list[ImageInput]) -> None:
+    unposed = [ImageInput(v.name, v.data) for v in box_views[:6]]
+    with pytest.raises(FailedPrecondition, match="too little texture"):
+        build_model(unposed, SMALL)
+
+
+def test_pose_estimation_checks_its_input() -> None:
+    with pytest.raises(InvalidInput, match="at least 3 images"):
+        estimate_poses([np.zeros((72, 96, 3), np.uint8)] * 2, SMALL)
+    with pytest.raises(InvalidInput, match=r"image 1 is \(10, 10, 3\)"):
+        estimate_poses([np.zeros((72, 96, 3), np.uint8), np.zeros((10, 10, 3), np.uint8),
+                        np.zeros((72, 96, 3), np.uint8)], SMALL)
