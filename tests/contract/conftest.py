@@ -101,8 +101,16 @@ def stored(engine: Any) -> Any:
 
 
 @pytest.fixture(scope="session")
-def grpc_server(engine: Any) -> Iterator[tuple[grpc.Server, int]]:
-    server, port = create_server(engine, "127.0.0.1:0")
+def registry() -> Any:
+    """The prometheus registry the gRPC server and the REST app share (as in ``serve``)."""
+    from prometheus_client import CollectorRegistry
+
+    return CollectorRegistry()
+
+
+@pytest.fixture(scope="session")
+def grpc_server(engine: Any, registry: Any) -> Iterator[tuple[grpc.Server, int]]:
+    server, port = create_server(engine, "127.0.0.1:0", registry=registry)
     try:
         yield server, port
     finally:
@@ -120,8 +128,8 @@ def channel(grpc_server: tuple[grpc.Server, int]) -> Iterator[grpc.Channel]:
 
 
 @pytest.fixture(scope="session")
-def app(engine: Any) -> Any:
-    return create_app(engine)
+def app(engine: Any, registry: Any) -> Any:
+    return create_app(engine, registry=registry)
 
 
 @pytest.fixture(scope="session")

@@ -69,6 +69,23 @@ def test_metrics_count_requests_by_route(client: Any, object_id: str) -> None:
     assert "sqgrasp_http_request_seconds_bucket" in text
 
 
+def test_metrics_include_the_grpc_side(client: Any, channel: grpc.Channel, object_id: str) -> None:
+    stub = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
+    req = json_format.ParseDict({"objectId": object_id, "gripperPose": POSE, "k": 2},
+                                grasp_planner_pb2.NearestGraspsRequest())
+    stub.NearestGrasps(req)
+    answers = list(stub.StreamNearestGrasps(iter([req] * 3)))
+    with pytest.raises(grpc.RpcError):
+        stub.NearestGrasps(grasp_planner_pb2.NearestGraspsRequest())
+    text = client.get("/metrics").text
+    assert len(answers) == 3
+    assert 'sqgrasp_grpc_requests_total{code="OK",method="/superq.v1.GraspPlanner/NearestGrasps"}' in text
+    assert 'sqgrasp_grpc_requests_total{code="INVALID_ARGUMENT",method="/superq.v1.GraspPlanner/NearestGrasps"}' in text
+    streamed = [ln for ln in text.splitlines()
+                if ln.startswith('sqgrasp_grpc_stream_messages_total{method="/superq.v1.GraspPlanner/StreamNearestGrasps"}')]
+    assert streamed and float(streamed[0].split()[-1]) >= 3
+
+
 def test_unknown_route_and_method_use_the_error_body(client: Any) -> None:
     _error(client.get("/v1/nothing"), 404, "NOT_FOUND")
     _error(client.delete("/v1/meshes/x"), 405, "UNIMPLEMENTED")

@@ -55,6 +55,10 @@ def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(t
             for name in ("", *SERVICES):
                 status = health.Check(health_pb2.HealthCheckRequest(service=name), timeout=5).status
                 assert status == health_pb2.HealthCheckResponse.SERVING, name
+        metrics = httpx.get(f"http://127.0.0.1:{http}/metrics", timeout=5).text
+        checks = [ln for ln in metrics.splitlines()
+                  if ln.startswith('sqgrasp_grpc_requests_total{code="OK",method="/grpc.health.v1.Health/Check"}')]
+        assert checks and float(checks[0].split()[-1]) >= 4, metrics
         assert (tmp_path / "store").is_dir()  # the embedded store is the directory given
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0, log.read_text()

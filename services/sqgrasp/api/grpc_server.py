@@ -31,6 +31,7 @@ from superq.v1 import (
 
 from ..core.errors import InvalidInput
 from . import SERVICES
+from .grpc_metrics import MetricsInterceptor
 from .grpc_servicers import DecomposerServicer, GraspPlannerServicer, ModelBuilderServicer
 
 log = logging.getLogger(__name__)
@@ -98,6 +99,7 @@ def create_server(
     *,
     max_workers: int = DEFAULT_MAX_WORKERS,
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+    registry: Any = None,
 ) -> tuple[grpc.Server, int]:
     """Build and start a gRPC server for ``services`` over ``engine``.
 
@@ -106,6 +108,8 @@ def create_server(
     engine : the Engine every servicer calls.
     addr : "host:port"; port 0 picks a free one.
     services : any of ``("decomposition", "grasp", "model")``.
+    registry : a prometheus ``CollectorRegistry`` to record RPC metrics in (the one the REST
+        app's /metrics exports); None records none.
 
     Returns
     -------
@@ -115,8 +119,10 @@ def create_server(
     unknown = [s for s in services if s not in _REGISTRY]
     if unknown or not services:
         raise InvalidInput(f"services must be a non-empty subset of {SERVICES}, got {list(services)}")
+    interceptors = [] if registry is None else [MetricsInterceptor(registry)]
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix="grpc"),
+        interceptors=interceptors,
         options=[
             ("grpc.max_receive_message_length", max_message_bytes),
             ("grpc.max_send_message_length", max_message_bytes),

@@ -256,7 +256,7 @@ def _install_error_handlers(app: FastAPI) -> None:
         return _error(INTERNAL.http_status, INTERNAL.name, f"internal error: {type(err).__name__}")
 
 
-def create_app(engine: Any, services: Sequence[str] = SERVICES) -> FastAPI:
+def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: CollectorRegistry | None = None) -> FastAPI:
     """The REST app for ``services`` over ``engine``.
 
     Parameters
@@ -264,6 +264,8 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES) -> FastAPI:
     engine : the Engine every route calls.
     services : any of ``("decomposition", "grasp", "model")``; job and operations routes are
         always there.
+    registry : the prometheus registry /metrics exports (share it with the gRPC server to
+        export its metrics too); default a new one.
     """
     unknown = [s for s in services if s not in SERVICES]
     if unknown or not services:
@@ -274,7 +276,7 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES) -> FastAPI:
         description="Mesh -> superquadrics -> validated grasps for large objects. JSON bodies are the "
                     "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).",
     )
-    registry = CollectorRegistry()
+    registry = registry if registry is not None else CollectorRegistry()
     _install_error_handlers(app)
     _install_metrics(app, registry)
     app.include_router(_ops_router(engine, registry))

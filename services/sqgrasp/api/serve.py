@@ -16,6 +16,7 @@ from types import FrameType
 from typing import Any
 
 import uvicorn
+from prometheus_client import CollectorRegistry
 
 from . import SERVICES
 from .grpc_server import begin_shutdown, create_server, stop_server
@@ -67,8 +68,10 @@ def serve(settings: Any, services: Sequence[str] = SERVICES, grace: float = DEFA
         from ..engine import create_engine
 
         engine = create_engine(settings)
-    grpc_server, grpc_port = create_server(engine, f"{settings.host}:{settings.grpc_port}", services)
-    app = create_app(engine, services)
+    registry = CollectorRegistry()  # one /metrics for both protocols
+    grpc_server, grpc_port = create_server(engine, f"{settings.host}:{settings.grpc_port}", services,
+                                           registry=registry)
+    app = create_app(engine, services, registry=registry)
     config = uvicorn.Config(
         app, host=settings.host, port=settings.http_port, log_config=None, access_log=False,
         timeout_graceful_shutdown=int(max(grace, 1)), lifespan="off",
