@@ -41,6 +41,7 @@ from ..core.grasp_validation import GraspValidator
 from ..core.gripper import SPOT, GripperSpec
 from ..core.metrics import chamfer_distance, volume_iou
 from ..core.pipeline import DecomposeParams, build_sdf, decompose, make_query_index, plan_grasps
+from ..core.sdf_grid import SDFGrid
 from ..core.superquadric import Superquadric
 from .clouds import DEPTH_RANGE_M, depth_cloud, mesh_cloud
 from .dataset import QUICK_OBJECTS, EvalObject, dataset_names, load_object
@@ -221,7 +222,7 @@ def _failed(method: str, views: list[Viewpoint], err: Exception) -> MethodResult
 
 
 def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, views: list[Viewpoint],
-            gt: trimesh.Trimesh, gt_sdf: object, fid: Fidelity, timer: _Timer, seed: int,
+            gt: trimesh.Trimesh, gt_sdf: SDFGrid, fid: Fidelity, timer: _Timer, seed: int,
             ) -> tuple[MethodResult, list[Superquadric]]:
     t = time.perf_counter()
     dec = decompose(model, DecomposeParams(resolution=cfg.resolution))
@@ -231,7 +232,7 @@ def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, view
     sqs = dec.superquadrics
     fid.n_sq, fid.iou_model = len(sqs), float(dec.iou)
     if sqs:
-        fid.iou_gt = volume_iou(sqs, gt_sdf)  # type: ignore[arg-type]
+        fid.iou_gt = volume_iou(sqs, gt_sdf)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
     gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper)
