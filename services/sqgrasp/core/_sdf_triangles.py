@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -28,9 +30,7 @@ _N_COLS = 13
 # the temporaries live in cache and fresh-page faults (slow on small VMs) are rare.
 _CHUNK_POINTS = 8192
 
-# Odd 64-bit multipliers for the face hash (fixed: the hash must be deterministic).
-_HASH_CORNER = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64).view(np.int64)
-_HASH_FACE = np.array([0xD6E8FEB86659FD93, 0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53], dtype=np.uint64).view(np.int64)
+_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 @dataclass(frozen=True)
@@ -60,41 +60,117 @@ class TriangleTable:
 
 
 def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float) -> FloatArray:
-    """(f, 3, 3) corners of the mesh's distinct, non-degenerate triangles.
+    """(f, 3, 3) corners of the mesh's distinct, non-degenerate triangles, in face order.
 
     Duplicate faces (same corners in any order, e.g. double-sided copies with reversed
     winding, which the shared chairs are full of) change no distance, would count twice
     in any crossing parity, and zero-area faces bound no volume; dropping both halves the
-    work on typical downloaded models.
+    work on typical downloaded models. The first of each set of duplicates is kept.
 
     Parameters
     ----------
     vertices : (v, 3) float, metres.
     faces : (f, 3) int.
-    length_scale : metres; corners closer than ``1e-9 * length_scale`` count as equal.
+    length_scale : metres; corners closer than ``1e-9 * length_scale`` count as equal
+        (positions are compared after rounding to that quantum, exactly, not by hash).
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
     if len(faces) == 0:
         return np.zeros((0, 3, 3))
-    # Merge vertices by their quantised position (one 64-bit hash per vertex; two distinct
-    # positions share a hash with probability ~v**2 / 2**64), so faces that repeat a
-    # triangle through separate vertex copies get equal corner ids.
     q = np.rint(vertices / (1e-9 * length_scale)).astype(np.int64)
-    _, vid = np.unique(q @ _HASH_CORNER, return_inverse=True)
-    f = np.sort(vid.reshape(-1)[faces], axis=1)
-    valid = np.flatnonzero((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]))  # else zero area
-    f = f[valid]
-    nv = int(vid.max()) + 1
-    if nv < 2_000_000:  # nv**3 < 2**63: the key is exact
-        key = (f[:, 0] * nv + f[:, 1]) * nv + f[:, 2]
-    else:
-        key = f @ _HASH_FACE
-    _, first = np.unique(key, return_index=True)
-    tri = vertices[faces[np.sort(valid[first])]]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area2 = np.einsum("ij,ij->i", cross, cross)
-    return tri[area2 > (1e-12 * length_scale**2) ** 2]
+    keep = _distinct_faces(_first_ids(q)[faces], vertices, faces, (1e-12 * length_scale**2) ** 2)
+    return vertices[faces[keep]]
+
+
+@nb.njit(**_JIT)
+def _slot(a: int, b: int, c: int, mask: int) -> int:
+    """Start slot of the open-addressing tables for the key (a, b, c)."""
+    h = (np.uint64(a) * np.uint64(0x9E3779B97F4A7C15)) ^ (np.uint64(b) * np.uint64(0xC2B2AE3D27D4EB4F)) \
+        ^ (np.uint64(c) * np.uint64(0x165667B19E3779F9))
+    h ^= h >> np.uint64(29)
+    return np.int64(h & np.uint64(mask))
+
+
+@nb.njit(**_JIT)
+def _hash_table(count: int) -> IntArray:
+    """An empty (-1) open-addressing table for ``count`` keys: a power of two >= 2 count."""
+    size = 1
+    while size < 2 * count:
+        size *= 2
+    return np.full(size, -1, dtype=np.int64)
+
+
+@nb.njit(**_JIT)
+def _first_ids(q: IntArray) -> IntArray:
+    """(v,) id of each row of q (v, 3): equal rows get equal ids, numbered by first occurrence."""
+    v = q.shape[0]
+    table = _hash_table(v)
+    size = table.shape[0]
+    ids = np.zeros(v, dtype=np.int64)
+    for i in range(v):
+        s = _slot(q[i, 0], q[i, 1], q[i, 2], size - 1)
+        while True:
+            j = table[s]
+            if j < 0:
+                table[s] = i
+                ids[i] = i
+                break
+            if q[j, 0] == q[i, 0] and q[j, 1] == q[i, 1] and q[j, 2] == q[i, 2]:
+                ids[i] = ids[j]
+                break
+            s = (s + 1) & (size - 1)
+    return ids
+
+
+@nb.njit(**_JIT)
+def _distinct_faces(f: IntArray, vertices: FloatArray, faces: IntArray, min_area2: float) -> IntArray:
+    """Indices of the first face of each distinct corner-id set f (m, 3) (any order), where
+    that face's |ab x ac|^2 exceeds min_area2 [m^4]; repeated corner ids are zero area."""
+    m = f.shape[0]
+    table = _hash_table(m)
+    size = table.shape[0]
+    keep = np.zeros(m, dtype=np.int64)
+    n_keep = 0
+    for i in range(m):
+        a, b, c = _sort3(f[i, 0], f[i, 1], f[i, 2])
+        if a == b or b == c:
+            continue
+        s = _slot(a, b, c, size - 1)
+        while True:
+            j = table[s]
+            if j < 0:
+                table[s] = i
+                if _area2(vertices, faces[i, 0], faces[i, 1], faces[i, 2]) > min_area2:
+                    keep[n_keep] = i
+                    n_keep += 1
+                break
+            x, y, z = _sort3(f[j, 0], f[j, 1], f[j, 2])
+            if x == a and y == b and z == c:
+                break
+            s = (s + 1) & (size - 1)
+    return keep[:n_keep]
+
+
+@nb.njit(**_JIT)
+def _sort3(a: int, b: int, c: int) -> tuple[int, int, int]:
+    """The three values in increasing order."""
+    if a > b:
+        a, b = b, a
+    if b > c:
+        b, c = c, b
+    if a > b:
+        a, b = b, a
+    return a, b, c
+
+
+@nb.njit(**_JIT)
+def _area2(v: FloatArray, i: int, j: int, k: int) -> float:
+    """|(v_j - v_i) x (v_k - v_i)|^2 [m^4]."""
+    ux, uy, uz = v[j, 0] - v[i, 0], v[j, 1] - v[i, 1], v[j, 2] - v[i, 2]
+    wx, wy, wz = v[k, 0] - v[i, 0], v[k, 1] - v[i, 1], v[k, 2] - v[i, 2]
+    cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+    return cx * cx + cy * cy + cz * cz
 
 
 def triangle_table(tri: FloatArray, far: float) -> TriangleTable:
@@ -172,6 +248,21 @@ def bisect_to_size(tri: FloatArray, max_edge: float) -> tuple[FloatArray, IntArr
     return np.concatenate(done_t), np.concatenate(done_p)
 
 
+def run_chunks(run: Callable[[int], None], p: int, chunk: int, workers: int | None = None) -> None:
+    """Call ``run(s)`` for s = 0, chunk, 2 chunk, ... < p, on threads when there is more than
+    one chunk (the callees release the GIL: numpy kernels or nogil numba). ``workers``
+    defaults to the CPUs this process may run on. Chunks are fixed by ``chunk``, not by the
+    thread count, so per-chunk results are the same for any number of workers."""
+    n = workers or len(os.sched_getaffinity(0)) or 1
+    starts = range(0, p, chunk)
+    if n <= 1 or p <= chunk:
+        for s in starts:
+            run(s)
+    else:
+        with ThreadPoolExecutor(max_workers=n) as pool:
+            list(pool.map(run, starts))
+
+
 def _sq_norm(v: FloatArray) -> FloatArray:
     """(n,) squared lengths of (n, 3) vectors."""
     return np.einsum("ij,ij->i", v, v)
@@ -235,7 +326,7 @@ def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArr
     points : (p, 3) float [m].
     table : the triangles.
     cand : (p, k) int indices into the table; ``table.sentinel`` marks "no candidate".
-    workers : threads (numpy releases the GIL in its kernels); default all CPUs.
+    workers : threads (numpy releases the GIL in its kernels); default: the usable CPUs.
 
     Returns
     -------
@@ -246,19 +337,12 @@ def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArr
     dist2 = np.zeros(p)
     face = np.zeros(p, dtype=np.int64)
     foot = np.zeros((p, 3))
-    starts = range(0, p, _CHUNK_POINTS)
 
     def run(s: int) -> None:
         e = min(s + _CHUNK_POINTS, p)
         dist2[s:e], face[s:e], foot[s:e] = _closest_chunk(points[s:e], table.cols, cand[s:e])
 
-    n = workers or os.cpu_count() or 1
-    if n <= 1 or p <= _CHUNK_POINTS:
-        for s in starts:
-            run(s)
-    else:
-        with ThreadPoolExecutor(max_workers=n) as pool:
-            list(pool.map(run, starts))
+    run_chunks(run, p, _CHUNK_POINTS, workers)
     return np.sqrt(dist2), face, foot
 
 

@@ -14,17 +14,16 @@ Winding and watertightness are never trusted: downloaded models are soups of int
 open, inconsistently wound parts with double-sided duplicates, and NeRF marching-cubes
 meshes have holes.
 
-1. *Unsigned distance in the band.* Duplicate and zero-area faces are dropped. Faces are
-   cut by longest-edge bisection into pieces with edges <= one voxel, whose centroids are
-   search samples (every surface point is within ``cover`` <= 0.66 voxel of one). Grid
-   points that can be within the band (a cube dilation of the sample voxels) take the
-   faces of their 8 nearest samples (k-d tree) as candidates and get the exact distance
-   to the nearest candidate (Ericson's closest point on a triangle). Faces that were no
-   candidate are at least ``d_8 - cover`` away, a certified *lower bound* ``lb``. Points
-   with ``lb`` < 0.6 voxel (where signs are decided) then check every face with a sample
-   within ``d + cover``: their distance is exact. The other band points try their 6 grid
-   neighbours' nearest faces for two sweeps (SDFGen's fast-sweeping idea); their values
-   are upper bounds, ``info`` reports how many and the bound on their error.
+1. *Unsigned distance in the band* (:mod:`._sdf_cells`, compiled with numba). Duplicate
+   and zero-area faces are dropped. Every face is listed in the grid cells (one per grid
+   point) its bounding box touches. Each grid point within reach of an occupied cell
+   visits cells in increasing order of their distance, tests the faces there (a bounding
+   disk rejects most before Ericson's exact closest point on a triangle) and stops when
+   the next cell is farther than the best face found or than the search radius
+   ``max(band, 2.5)`` voxels. So every distance in the band is *exact* (not a bound), and
+   ``lb = min(d, radius)`` is a certified lower bound everywhere. Threads share the
+   points; the result does not depend on their number. (The previous k-d tree stage,
+   :mod:`._sdf_kdtree`, is kept for ``bench/bench_sdf.py`` to compare against.)
 2. *Inside/outside by certified segments* (:mod:`._sdf_sign`). The open ball of radius
    ``lb`` around a grid point holds no surface, so two grid points with ``lb_a + lb_b >
    |a - b|`` are joined by a segment that crosses nothing. Points with ``lb`` > half a
@@ -51,45 +50,42 @@ Limits
 Accuracy (measured with ``bench/bench_sdf.py``): a 20,480-face icosphere (r = 0.3 m) at
 48^3 against the analytic sphere: max |error| 0.0054 voxel over 26,960 band points (the
 mesh's own chord error is ~0.003 voxel), no wrong sign on the whole grid. Against a
-brute-force generalised winding number on the shared chairs at 100^3: every sign agrees
-on grid points >= 1 voxel from the surface; within 1 voxel chair6 differs on 8 of 13,642
-points and chair2 on ~700 of 20,108 (chair2 has inconsistently wound, intersecting parts
-where the winding number itself is unreliable).
+brute-force generalised winding number (of the distinct faces) on the shared chairs at
+100^3: every sign agrees on grid points >= 1 voxel from the surface (all band points and
+30,000 random others checked); within 1 voxel chair6 agrees on all 13,642 points and chair2
+differs on 354 of 20,108 (chair2 has inconsistently wound, intersecting parts where the
+winding number itself is unreliable; the previous k-d tree stage, whose weaker lower
+bounds left more points to the parity rule, differed on 8 and 692).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import trimesh
 from scipy import ndimage
-from scipy.spatial import cKDTree
 
+from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles, triangle_rows
 from ._sdf_sign import free_states, near_signs
-from ._sdf_triangles import (
-    bisect_to_size,
-    closest_in_ball,
-    closest_on_candidates,
-    triangle_table,
-    unique_triangles,
-)
+from ._sdf_triangles import unique_triangles
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
 
 log = logging.getLogger(__name__)
 
 MIN_RESOLUTION, MAX_RESOLUTION = 8, 512
-# Search samples: face pieces with edges <= this many voxels (covering radius <= 0.58 voxel).
-SAMPLE_EDGE_VOXELS = 1.0
-# Nearest samples whose faces give the first pass's distance.
-K_NEAREST = 8
-# Points whose lower bound is within this many voxels get exact distances (pass 2).
-EXACT_VOXELS = 0.6
 # Holes up to about twice this many voxels across are closed (see the module docstring).
 HOLE_VOXELS = 1.5
+# Distances are searched to at least this many voxels whatever the band: the sign stage's
+# certificates need lower bounds up to ~2.3 voxels (segments to grid points 2 voxels away).
+MIN_SEARCH_VOXELS = 2.5
+
+Distances = Callable[[np.ndarray, np.ndarray, float, int, float], dict[str, Any]]
 
 
 def _check_args(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxels: float) -> None:
@@ -139,6 +135,18 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     ------
     InvalidInput for a bad resolution, padding or band, or an empty mesh.
     """
+    return build_sdf(mesh, resolution, padding, band_voxels, cell_distances)
+
+
+def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxels: float,
+              distances: Distances) -> SDFGrid:
+    """:func:`compute_sdf` with a chosen unsigned-distance stage.
+
+    ``distances(tri, origin, spacing, n, band_voxels)`` gets the (f, 3, 3) distinct
+    triangles [m] and the grid and returns the dict described in
+    :func:`cell_distances`; ``bench/bench_sdf.py`` passes the previous k-d tree stage
+    (:func:`._sdf_kdtree.kdtree_distances`) to compare against.
+    """
     _check_args(mesh, resolution, padding, band_voxels)
     n = int(resolution)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -159,45 +167,8 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     if len(tri) == 0:
         raise InvalidInput(f"SDF of a mesh whose {len(faces)} faces all have zero area")
     lap("unique")
-    table = triangle_table(tri, far=1e6 * spacing * n)
-    pieces, parent = bisect_to_size(tri, SAMPLE_EDGE_VOXELS * spacing)
-    samples = (pieces[:, 0] + pieces[:, 1] + pieces[:, 2]) / 3.0
-    cover = float(np.sqrt(max(np.max(np.einsum("ij,ij->i", d, d)) for d in (pieces[:, i] - samples for i in range(3)))))
-    lap("prepare")
-
-    # Grid points that can be within the band: a cube dilation of the sample voxels.
-    ijk = np.clip(np.rint((samples - origin) / spacing).astype(np.int64), 0, n - 1)
-    mark = np.zeros((n, n, n), dtype=np.uint8)
-    mark[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = 1
-    radius = int(np.floor(band_voxels + cover / spacing + 0.5))
-    near_mask = ndimage.maximum_filter(mark, size=2 * radius + 1, mode="constant")
-    flat = np.flatnonzero(near_mask)
-    points = origin + spacing * np.stack(np.unravel_index(flat, (n, n, n)), axis=1)
-    lap("band")
-
-    tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-    bound = trunc + cover + 1e-9 * spacing
-    lap("tree")
-    # Pass 1: the faces of the k nearest samples give a distance d and a lower bound lb.
-    # Pass 2: points within EXACT_VOXELS of the surface (where signs are decided) check
-    # every face with a sample within d + cover, which makes their distance exact.
-    # Pass 3: two sweeps in which every other band point also tries its 6 neighbours'
-    # nearest faces (the fast-sweeping idea of SDFGen), which removes most misses.
-    dist, face, foot, lb = _search(tree, parent, table, points, bound, cover, K_NEAREST)
-    exact = (lb >= dist) | (lb >= trunc)
-    todo = np.flatnonzero(~exact & (lb < EXACT_VOXELS * spacing))
-    if len(todo):
-        # A face nearer than min(d, cap) has a sample within that + cover: the result is
-        # exact where it is below the cap, and a lower bound >= cap elsewhere.
-        cap = EXACT_VOXELS * spacing
-        radius = np.minimum(dist[todo], cap) + cover + 1e-9 * spacing
-        d2, f2, q2 = closest_in_ball(tree, parent, table, points[todo], radius)
-        better = d2 < dist[todo]
-        j = todo[better]
-        dist[j], face[j], foot[j] = d2[better], f2[better], q2[better]
-        lb[todo] = np.minimum(dist[todo], cap)
-        exact[todo] = dist[todo] <= cap
-    _sweep_neighbour_faces(flat, n, table, points, dist, face, foot, ~exact)
+    res = distances(tri, origin, spacing, n, float(band_voxels))
+    flat, points, dist, lb, exact, foot = (res[k] for k in ("flat", "points", "dist", "lb", "exact", "foot"))
     lap("distance")
 
     lb_grid = np.full(n**3, np.inf)
@@ -206,7 +177,7 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
     sign = states.reshape(-1)[flat]
     nsign, near_counts = near_signs(states, lb_grid, spacing, origin, flat[near], points[near], foot[near],
-                                    table.normals[np.minimum(face[near], table.n_faces - 1)])
+                                    res["normal"][near])
     sign[near] = nsign
     values = np.where(states.reshape(-1) == -1, -trunc, trunc)
     values[flat] = sign * np.minimum(dist, trunc)
@@ -215,12 +186,12 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     in_band = dist <= trunc
     uncertified = in_band & ~exact
     info: dict[str, Any] = {
-        "method": "exact point-triangle distance in band (k-d tree on face pieces) + certified-segment fill sign",
+        "method": res["info"].get("method", "exact point-triangle distance in band") + " + certified-segment fill sign",
         "seconds": {**seconds, "total": float(sum(seconds.values()))},
         "cpu_seconds": {**cpu, "total": float(sum(cpu.values()))},
         "faces": int(len(faces)),
         "unique_faces": int(len(tri)),
-        "search_samples": int(len(samples)),
+        **{k: v for k, v in res["info"].items() if k != "method"},
         "band_points": int(in_band.sum()),
         "searched_points": int(len(flat)),
         "uncertified_points": int(uncertified.sum()),
@@ -233,57 +204,49 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     return SDFGrid(values=values.reshape(n, n, n), origin=origin, spacing=spacing, truncation=trunc, info=info)
 
 
-def _search(tree: cKDTree, parent: np.ndarray, table: Any, points: np.ndarray, bound: float, cover: float,
-            k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Nearest face among the faces of the k nearest samples, and a lower bound on the distance.
+def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
+                   band_voxels: float) -> dict[str, Any]:
+    """Exact unsigned distances on every grid point within the search radius of the surface.
 
-    A face none of whose samples is among the k nearest has all its samples at least the
-    k-th distance away (or beyond ``bound`` when fewer than k are within it), so all its
-    points at least that minus ``cover``. The lower bound is the smaller of that and the
-    distance found; where the two are equal the distance is exact.
+    The search radius is ``max(band_voxels, MIN_SEARCH_VOXELS)`` voxels; the grid points
+    searched are those whose cell is within that reach of a cell holding a triangle (the
+    others are farther, ``lb = inf``).
+
+    Parameters
+    ----------
+    tri : (f, 3, 3) distinct non-degenerate triangles [m]; origin : (3,) m; spacing : m;
+    n : grid points per axis; band_voxels : band [voxels].
 
     Returns
     -------
-    dist (p,) [m], face (p,) int, foot (p, 3) [m], lb (p,) [m].
+    dict with ``flat`` (p,) sorted flat grid indices, ``points`` (p, 3) [m], ``dist`` (p,)
+    [m] (exact below the radius, ``inf`` beyond), ``lb`` (p,) [m] = min(dist, radius),
+    ``exact`` (p,) bool (all True), ``foot`` (p, 3) [m] the nearest surface points,
+    ``normal`` (p, 3) unit normals of the nearest faces (any orientation), ``info`` counts.
     """
-    k = min(k, tree.n)
-    dd, ii = tree.query(points, k=k, distance_upper_bound=bound, workers=-1)
-    dd, ii = dd.reshape(len(points), k), ii.reshape(len(points), k)
-    cand = np.where(ii < tree.n, parent[np.minimum(ii, tree.n - 1)], table.sentinel)
-    dist, face, foot = closest_on_candidates(points, table, cand)
-    kth = np.where(np.isfinite(dd[:, -1]), dd[:, -1], bound)
-    if k == tree.n:  # every sample was a candidate: only faces beyond the bound were not
-        kth = np.where(np.isfinite(dd[:, -1]), np.inf, bound)
-    return dist, face, foot, np.minimum(dist, kth - cover)
-
-
-def _sweep_neighbour_faces(flat: np.ndarray, n: int, table: Any, points: np.ndarray, dist: np.ndarray,
-                           face: np.ndarray, foot: np.ndarray, which: np.ndarray, sweeps: int = 2) -> None:
-    """Let the ``which`` points also try their 6 grid neighbours' nearest faces (in place).
-
-    ``flat`` (p,) are the points' flat grid indices (sorted), ``dist``, ``face``, ``foot``
-    their current nearest-face results; neighbours outside ``flat`` offer nothing.
-    """
-    idx = np.flatnonzero(which)
-    if not len(idx):
-        return
-    nbr = np.full((len(idx), 6), -1, dtype=np.int64)
-    i, j, k = flat[idx] // (n * n), (flat[idx] // n) % n, flat[idx] % n
-    col = 0
-    for axis, c in enumerate((i, j, k)):
-        for step in (-1, 1):
-            ok = (c + step >= 0) & (c + step < n)
-            g = flat[idx] + step * (n * n, n, 1)[axis]
-            pos = np.searchsorted(flat, g)
-            pos = np.minimum(pos, len(flat) - 1)
-            nbr[:, col] = np.where(ok & (flat[pos] == g), pos, -1)
-            col += 1
-    for _ in range(sweeps):
-        cand = np.where(nbr >= 0, face[np.maximum(nbr, 0)], table.sentinel)
-        cand = np.concatenate([face[idx, None], cand], axis=1)
-        d, f, q = closest_on_candidates(points[idx], table, cand)
-        better = d < dist[idx]
-        if not better.any():
-            break
-        j2 = idx[better]
-        dist[j2], face[j2], foot[j2] = d[better], f[better], q[better]
+    radius_vox = max(float(band_voxels), MIN_SEARCH_VOXELS)
+    radius = radius_vox * spacing * (1.0 + 1e-12)
+    kc = cell_size(n)
+    nc = -(-n // kc)
+    # Triangles in cell order, so a cell's triangles are near each other in memory.
+    centre_ijk = np.floor(((tri.sum(axis=1) / 3.0 - origin) / spacing + 0.5) / kc).astype(np.int64)
+    centre_ijk = np.clip(centre_ijk, 0, nc - 1)
+    order = np.argsort((centre_ijk[:, 0] * nc + centre_ijk[:, 1]) * nc + centre_ijk[:, 2], kind="stable")
+    tri = np.ascontiguousarray(tri[order])
+    rows = triangle_rows(tri)
+    start, entries, disks = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    # Grid points that can have a triangle within the radius: cells within reach of an
+    # occupied cell (the offset bound (|o| - 1) * kc + 1/2 of _sdf_cells must be < radius).
+    reach = int(math.ceil((radius_vox - 0.5) / kc))
+    occupied = (np.diff(start) > 0).reshape(nc, nc, nc)
+    cells = ndimage.maximum_filter(occupied.view(np.uint8), size=2 * reach + 1, mode="constant")
+    if kc > 1:
+        cells = np.repeat(np.repeat(np.repeat(cells, kc, 0), kc, 1), kc, 2)[:n, :n, :n]
+    flat = np.flatnonzero(cells)
+    ijk = np.stack(np.unravel_index(flat, (n, n, n)), axis=1)
+    dist, face, foot = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius)
+    normal = rows[np.maximum(face, 0), 16:19]
+    return {"flat": flat, "points": origin + spacing * ijk, "dist": dist, "lb": np.minimum(dist, radius),
+            "exact": np.ones(len(flat), dtype=bool), "foot": foot, "normal": normal,
+            "info": {"method": "exact point-triangle distance in band (cell-bucketed triangle search)",
+                     "cell_entries": int(len(entries)), "grid_points_per_cell_edge": kc}}
