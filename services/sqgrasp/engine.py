@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .core.errors import InvalidInput, NotFound
+from .core.errors import FailedPrecondition, InvalidInput, NotFound
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .jobs.base import InProcessJobQueue, JobQueue
@@ -341,9 +341,15 @@ class Engine:
         if rec is not None:
             return rec
         self._require_mesh(mesh_id)
-        if as_job:
+        if as_job or self._too_big_inline(mesh_id):
             return self.jobs.submit("decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)})
         return self._compute_superquadrics(mesh_id, int(resolution))
+
+    def _too_big_inline(self, mesh_id: str) -> bool:
+        """Meshes over ``settings.inline_face_limit`` faces are computed as jobs even when
+        the caller asked for an inline answer: a request would time out first."""
+        faces = int(self.store.metadata(mesh_id).get("stats", {}).get("faces", 0))
+        return faces > self.settings.inline_face_limit
 
     def get_superquadrics(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> SQSetRecord:
         """NotFound unless they were computed already."""
@@ -421,7 +427,7 @@ class Engine:
         if rec is not None:
             return rec
         self._require_mesh(mesh_id)
-        if as_job:
+        if as_job or self._too_big_inline(mesh_id):
             return self.jobs.submit("plan", gs_id, {"mesh_id": mesh_id, "gripper": gripper.to_dict(),
                                                     "resolution": int(resolution)})
         return self._compute_plan(mesh_id, gripper, int(resolution))
@@ -497,7 +503,10 @@ class Engine:
             index = self._indexes.get(gs_id)
             if index is None:
                 plan = self.plan_grasps(mesh_id, gripper, resolution=resolution)
-                assert isinstance(plan, GraspPlanRecord)
+                if not isinstance(plan, GraspPlanRecord):
+                    raise FailedPrecondition(
+                        f"the grasps of {mesh_id} are being planned as job {plan.id} (a big mesh); "
+                        f"query again when GetJob says SUCCEEDED")
                 sqs = self.get_superquadrics(mesh_id, resolution).superquadrics
                 index = self.pipeline.make_query_index(plan.grasp_set, sqs)
                 self._indexes.put(gs_id, index)

@@ -113,7 +113,9 @@ class Topology:
 
 
 @pytest.fixture(scope="module")
-def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Topology]:
+def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory,
+             request: pytest.FixtureRequest) -> Iterator[Topology]:
+    failed_before = request.session.testsfailed
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     redis_port = int(redis_url.rsplit(":", 1)[1].split("/")[0])
     procs = _plan_processes(compose, redis_port, tmp_path_factory.mktemp("topology"))
@@ -135,6 +137,9 @@ def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterat
             time.sleep(0.2)
         yield Topology({p.name: p for p in procs}, redis_url)
     finally:
+        if request.session.testsfailed > failed_before:  # the services' side of a failure
+            for p in procs:
+                sys.__stderr__.write(f"\n--- {p.name} log (last lines) ---\n{p.tail(40)}\n")
         for p in procs:
             if p.popen is not None and p.popen.poll() is None:
                 p.popen.send_signal(signal.SIGTERM)

@@ -304,6 +304,26 @@ def test_build_model_failure_in_the_job_is_reported(settings):
         e.close()
 
 
+def test_big_meshes_become_jobs_and_queries_wait_for_them(settings, chair_obj):
+    from sqgrasp.core.errors import FailedPrecondition
+
+    small_limit = settings.model_copy(update={"inline_face_limit": 50})  # the chair has 72 faces
+    e = Engine(LocalStore(small_limit.store), InProcessJobQueue(), small_limit, pipeline=FakePipeline())
+    try:
+        mid = e.upload_mesh(chair_obj, "obj").mesh_id
+        with pytest.raises(FailedPrecondition, match="being planned as job plan-"):
+            e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R)
+        job = e.decompose(mid, resolution=R)  # inline asked, a job given
+        assert isinstance(job, JobRecord) and job.kind == "decompose"
+        plan_job = e.plan_grasps(mid, SPOT, resolution=R)
+        assert isinstance(plan_job, JobRecord)
+        assert list(e.watch_job(plan_job.id, timeout=10))[-1].state == "succeeded"
+        assert isinstance(e.plan_grasps(mid, SPOT, resolution=R), GraspPlanRecord)  # stored: inline now
+        assert e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R).grasps
+    finally:
+        e.close()
+
+
 def test_execute_rejects_unknown_kinds(make_engine):
     e, _ = make_engine()
     with pytest.raises(InvalidInput, match="unknown job kind"):
