@@ -161,3 +161,82 @@ def test_bad_band_and_padding(sphere: trimesh.Trimesh) -> None:
         compute_sdf(sphere, band_voxels=0.5)
     with pytest.raises(InvalidInput, match="padding"):
         compute_sdf(sphere, padding=float("nan"))
+
+
+def _brute_distance(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(p,) distance [m] from each point to the nearest of all triangles (trimesh's routine)."""
+    out = np.zeros(len(p))
+    for i, x in enumerate(p):
+        foot = trimesh.triangles.closest_point(tri, np.repeat(x[None], len(tri), axis=0))
+        out[i] = np.min(np.linalg.norm(foot - x, axis=1))
+    return out
+
+
+@pytest.mark.parametrize("kc", [1, 2, 3])
+def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
+    # Small slivers, one large slanted triangle (listed only in the cells it can cross) and
+    # a random soup, on a grid with cells of 1, 2 and 3 grid points per edge.
+    from sqgrasp.core._sdf_cells import bucket_triangles, nearest_triangles, triangle_rows
+
+    rng = np.random.default_rng(3)
+    centres = rng.uniform(0.2, 0.8, size=(60, 1, 3))
+    small = centres + rng.normal(scale=0.03, size=(60, 3, 3)) * np.array([1.0, 0.1, 0.1])
+    big = np.array([[[0.05, 0.1, 0.9], [0.95, 0.2, 0.1], [0.5, 0.9, 0.5]]])
+    tri = np.ascontiguousarray(np.concatenate([small, big]))
+    n, spacing, origin = 24, 1.0 / 23, np.zeros(3)
+    nc = -(-n // kc)
+    rows = triangle_rows(tri)
+    start, entries, disks = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    ijk = rng.integers(0, n, size=(300, 3))
+    radius = 2.5 * spacing
+    dist, face, foot = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius)
+    truth = _brute_distance(tri, origin + spacing * ijk)
+    hit = truth < radius * (1 - 1e-9)
+    assert 50 < hit.sum() < 300  # both cases occur
+    np.testing.assert_allclose(dist[hit], truth[hit], rtol=0, atol=1e-12)
+    assert np.all(np.isinf(dist[truth > radius * (1 + 1e-9)]))
+    # The reported face and foot agree with the distance.
+    np.testing.assert_allclose(np.linalg.norm(foot[hit] - (origin + spacing * ijk[hit]), axis=1), dist[hit], atol=1e-12)
+    f_foot = trimesh.triangles.closest_point(tri[face[hit]], origin + spacing * ijk[hit])
+    np.testing.assert_allclose(f_foot, foot[hit], atol=1e-12)
+    # Bit-for-bit the same on one thread.
+    d1, f1, q1 = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius, workers=1)
+    np.testing.assert_array_equal(d1, dist)
+    np.testing.assert_array_equal(f1, face)
+    np.testing.assert_array_equal(q1, foot)
+
+
+def test_unique_triangles_drops_duplicates_and_zero_area() -> None:
+    from sqgrasp.core._sdf_triangles import unique_triangles
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0], [2, 0, 0]], dtype=float)
+    # Face 1 repeats face 0 reversed; face 2 repeats it through a vertex copy (4 == 1);
+    # face 4 has a repeated corner, face 5 three collinear corners.
+    f = np.array([[0, 1, 2], [2, 1, 0], [0, 4, 2], [0, 1, 3], [0, 0, 3], [0, 1, 5]])
+    tri = unique_triangles(v, f, 1.0)
+    np.testing.assert_array_equal(tri, v[f[[0, 3]]])
+
+
+def test_deterministic_across_thread_counts_and_exact_in_band(sphere: trimesh.Trimesh, monkeypatch) -> None:
+    from sqgrasp.core import _sdf_triangles
+
+    a = compute_sdf(sphere, resolution=40)
+    real = _sdf_triangles.os.sched_getaffinity
+    monkeypatch.setattr(_sdf_triangles.os, "sched_getaffinity", lambda pid: {0})
+    b = compute_sdf(sphere, resolution=40)
+    monkeypatch.setattr(_sdf_triangles.os, "sched_getaffinity", real)
+    np.testing.assert_array_equal(a.values, b.values)
+    assert a.info["uncertified_points"] == 0 and a.info["max_error_bound"] == 0.0
+
+
+def test_previous_kdtree_stage_agrees(sphere: trimesh.Trimesh) -> None:
+    # The k-d tree stage kept for the bench: exact where it says so, upper bounds elsewhere.
+    from sqgrasp.core._sdf_kdtree import kdtree_distances
+    from sqgrasp.core.sdf import build_sdf
+
+    new = compute_sdf(sphere, resolution=32)
+    old = build_sdf(sphere, 32, 0.125, 3.0, kdtree_distances)
+    np.testing.assert_array_equal(np.sign(new.values), np.sign(old.values))
+    assert np.all(np.abs(old.values) >= np.abs(new.values) - 1e-12)
+    near = np.abs(new.values) < 0.6 * new.spacing
+    np.testing.assert_allclose(old.values[near], new.values[near], atol=1e-12)
