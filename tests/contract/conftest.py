@@ -62,6 +62,13 @@ def model_views() -> ModelViews:
     """Six 32 x 32 px views; a 24^3 field trained for 30 steps: a few seconds on a CPU."""
     import io
 
+    import torch
+
+    # The build job trains in a thread of this process, beside the gRPC server's threads and
+    # on a runner whose cores other test processes share: one intra-op thread avoids
+    # oversubscription (measured ~3x faster than torch's default on a busy 2-core box).
+    torch.set_num_threads(1)
+
     import trimesh
     from PIL import Image
 
