@@ -118,14 +118,14 @@ def _closest(rows: FloatArray, t: int, px: float, py: float, pz: float) -> tuple
 
 
 @nb.njit(**_JIT)
-def _axis_cells(tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: float, kc: int,
-                nc: int) -> tuple[int, int]:
-    """Cells [c0, c1] along axis d touched by triangle t's bounding box."""
+def _axis_box(tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: float, kc: int,
+              nc: int) -> tuple[float, float, int, int]:
+    """Triangle t's bounding interval along axis d [grid units] and the cells [c0, c1] it touches."""
     lo = (min(tri[t, 0, d], tri[t, 1, d], tri[t, 2, d]) - origin[d]) / spacing
     hi = (max(tri[t, 0, d], tri[t, 1, d], tri[t, 2, d]) - origin[d]) / spacing
     c0 = int(math.floor((lo + 0.5) / kc))
     c1 = int(math.floor((hi + 0.5) / kc))
-    return min(max(c0, 0), nc - 1), min(max(c1, 0), nc - 1)
+    return lo, hi, min(max(c0, 0), nc - 1), min(max(c1, 0), nc - 1)
 
 
 @nb.njit(**_JIT)
@@ -143,14 +143,16 @@ def _touches(rows: FloatArray, t: int, ci: int, cj: int, ck: int, kc: int, origi
 
 @nb.njit(**_JIT)
 def _bucket(rows: FloatArray, tri: FloatArray, origin: FloatArray, spacing: float, kc: int, nc: int,
-            fill: bool, start: IntArray, entries: IntArray, disks: FloatArray) -> int:
-    """Count (fill=False: into start[c + 1]) or write (fill=True) the cell entries of every
-    triangle and a copy of its bounding disk per entry."""
+            fill: bool, counts: IntArray, cell_index: IntArray, cursor: IntArray, entries: IntArray,
+            disks: FloatArray, boxes: FloatArray) -> int:
+    """Count the cell entries of every triangle (fill=False: into ``counts`` per cell) or
+    write them (fill=True): triangle index, a copy of its bounding disk, and the union of
+    the entries' bounding boxes clipped to the cell, per occupied cell."""
     total = 0
     for t in range(tri.shape[0]):
-        i0, i1 = _axis_cells(tri, t, 0, origin, spacing, kc, nc)
-        j0, j1 = _axis_cells(tri, t, 1, origin, spacing, kc, nc)
-        k0, k1 = _axis_cells(tri, t, 2, origin, spacing, kc, nc)
+        xlo, xhi, i0, i1 = _axis_box(tri, t, 0, origin, spacing, kc, nc)
+        ylo, yhi, j0, j1 = _axis_box(tri, t, 1, origin, spacing, kc, nc)
+        zlo, zhi, k0, k1 = _axis_box(tri, t, 2, origin, spacing, kc, nc)
         big = (i1 - i0 + 1) * (j1 - j0 + 1) * (k1 - k0 + 1) > 8
         for ci in range(i0, i1 + 1):
             for cj in range(j0, j1 + 1):
@@ -158,38 +160,53 @@ def _bucket(rows: FloatArray, tri: FloatArray, origin: FloatArray, spacing: floa
                     if big and not _touches(rows, t, ci, cj, ck, kc, origin, spacing):
                         continue
                     c = (ci * nc + cj) * nc + ck
-                    if fill:
-                        e = start[c]
-                        entries[e] = t
-                        for i in range(_N_DISK):
-                            disks[e, i] = rows[t, 13 + i]
-                        start[c] += 1
-                    else:
-                        start[c + 1] += 1
                     total += 1
+                    if not fill:
+                        counts[c] += 1
+                        continue
+                    k = cell_index[c]
+                    e = cursor[k]
+                    cursor[k] += 1
+                    entries[e] = t
+                    for i in range(_N_DISK):
+                        disks[e, i] = rows[t, 13 + i]
+                    for d, (lo, hi, cc) in enumerate(((xlo, xhi, ci), (ylo, yhi, cj), (zlo, zhi, ck))):
+                        # Clipped to the cell and widened by a hair against rounding.
+                        lo = max(lo, cc * kc - 0.5) - 1e-9
+                        hi = min(hi, (cc + 1) * kc - 0.5) + 1e-9
+                        boxes[k, d] = min(boxes[k, d], lo)
+                        boxes[k, 3 + d] = max(boxes[k, 3 + d], hi)
     return total
 
 
 def bucket_triangles(tri: FloatArray, rows: FloatArray, origin: FloatArray, spacing: float, kc: int,
-                     nc: int) -> tuple[IntArray, IntArray, FloatArray]:
-    """CSR lists of the triangles touching each cell.
+                     nc: int) -> tuple[IntArray, IntArray, IntArray, FloatArray, FloatArray]:
+    """Lists of the triangles touching each cell (compressed over the occupied cells).
 
     Returns
     -------
-    start : (nc**3 + 1,) int, entries : (m,) int; cell c holds ``entries[start[c]:start[c + 1]]``
+    cell_index : (nc**3,) int, the occupied-cell number of each cell, -1 if empty;
+    start : (k + 1,) int, entries : (m,) int; occupied cell i holds ``entries[start[i]:start[i + 1]]``
     (triangle indices, increasing); disks : (m, 7) float, each entry's bounding disk
-    (centre [m], unit normal, radius [m]), stored in entry order so a cell's rejection
-    tests read consecutive memory.
+    (centre [m], unit normal, radius [m]), in entry order so a cell's rejection tests read
+    consecutive memory; boxes : (k, 6) float, per occupied cell the box (lo, hi) [grid
+    units] holding every listed triangle's part in that cell.
     """
-    start = np.zeros(nc**3 + 1, dtype=np.int64)
-    total = _bucket(rows, tri, origin, spacing, kc, nc, False, start, np.zeros(0, dtype=np.int64),
-                    np.zeros((0, _N_DISK)))
-    np.cumsum(start, out=start)
+    counts = np.zeros(nc**3, dtype=np.int64)
+    empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros((0, _N_DISK))
+    total = _bucket(rows, tri, origin, spacing, kc, nc, False, counts, empty_i, empty_i, empty_i, empty_f,
+                    np.zeros((0, 6)))
+    occupied = np.flatnonzero(counts)
+    cell_index = np.full(nc**3, -1, dtype=np.int64)
+    cell_index[occupied] = np.arange(len(occupied))
+    start = np.zeros(len(occupied) + 1, dtype=np.int64)
+    np.cumsum(counts[occupied], out=start[1:])
     entries = np.zeros(total, dtype=np.int64)
     disks = np.zeros((total, _N_DISK))
-    cursor = start[:-1].copy()
-    _bucket(rows, tri, origin, spacing, kc, nc, True, cursor, entries, disks)
-    return start, entries, disks
+    boxes = np.zeros((len(occupied), 6))
+    boxes[:, :3], boxes[:, 3:] = np.inf, -np.inf
+    _bucket(rows, tri, origin, spacing, kc, nc, True, counts, cell_index, start[:-1].copy(), entries, disks, boxes)
+    return cell_index, start, entries, disks, boxes
 
 
 def search_offsets(radius_voxels: float, kc: int) -> tuple[IntArray, FloatArray]:
@@ -210,8 +227,8 @@ def search_offsets(radius_voxels: float, kc: int) -> tuple[IntArray, FloatArray]
 
 
 @nb.njit(**_JIT)
-def _search(ijk: IntArray, s0: int, s1: int, rows: FloatArray, start: IntArray, entries: IntArray,
-            disks: FloatArray, offsets: IntArray, bounds: FloatArray, origin: FloatArray, spacing: float, kc: int, nc: int,
+def _search(ijk: IntArray, s0: int, s1: int, rows: FloatArray, cell_index: IntArray, start: IntArray,
+            entries: IntArray, disks: FloatArray, boxes: FloatArray, offsets: IntArray, bounds: FloatArray, origin: FloatArray, spacing: float, kc: int, nc: int,
             radius: float, dist: FloatArray, face: IntArray, foot: FloatArray) -> None:
     """Nearest triangle within ``radius`` [m] of grid points ``ijk[s0:s1]`` (outputs in place)."""
     for p in range(s0, s1):
@@ -238,16 +255,16 @@ def _search(ijk: IntArray, s0: int, s1: int, rows: FloatArray, start: IntArray, 
             a, b, c = ci + offsets[o, 0], cj + offsets[o, 1], ck + offsets[o, 2]
             if a < 0 or a >= nc or b < 0 or b >= nc or c < 0 or c >= nc:
                 continue
-            cell = (a * nc + b) * nc + c
-            e0, e1 = start[cell], start[cell + 1]
-            if e0 == e1:
+            cell = cell_index[(a * nc + b) * nc + c]
+            if cell < 0:
                 continue
-            # This point's own distance to the cell (the bound is for the worst grid point).
-            da = max(0.0, (a * kc - 0.5) - gi, gi - ((a + 1) * kc - 0.5))
-            db = max(0.0, (b * kc - 0.5) - gj, gj - ((b + 1) * kc - 0.5))
-            dc = max(0.0, (c * kc - 0.5) - gk, gk - ((c + 1) * kc - 0.5))
+            # This point's own distance to the triangles' box in that cell [grid units].
+            da = max(0.0, boxes[cell, 0] - gi, gi - boxes[cell, 3])
+            db = max(0.0, boxes[cell, 1] - gj, gj - boxes[cell, 4])
+            dc = max(0.0, boxes[cell, 2] - gk, gk - boxes[cell, 5])
             if (da * da + db * db + dc * dc) * spacing * spacing >= best2:
                 continue
+            e0, e1 = start[cell], start[cell + 1]
             for e in range(e0, e1):
                 # Lower bound from the triangle's bounding disk (centre c, normal n, radius
                 # r, in the triangle's plane): with h = n.(p - c) and s the in-plane
@@ -276,16 +293,16 @@ def _search(ijk: IntArray, s0: int, s1: int, rows: FloatArray, start: IntArray, 
         foot[p, 0], foot[p, 1], foot[p, 2] = fx, fy, fz
 
 
-def nearest_triangles(ijk: IntArray, rows: FloatArray, start: IntArray, entries: IntArray, disks: FloatArray,
-                      origin: FloatArray,
+def nearest_triangles(ijk: IntArray, rows: FloatArray, buckets: tuple[IntArray, IntArray, IntArray, FloatArray,
+                      FloatArray], origin: FloatArray,
                       spacing: float, kc: int, nc: int, radius: float,
                       workers: int | None = None) -> tuple[FloatArray, IntArray, FloatArray]:
     """Exact distance from grid points to the nearest triangle, where it is below ``radius``.
 
     Parameters
     ----------
-    ijk : (p, 3) int grid indices; rows : (f, 20) from :func:`triangle_rows`; start, entries,
-    disks : from :func:`bucket_triangles`; origin : (3,) m; spacing : m; kc : grid points per cell
+    ijk : (p, 3) int grid indices; rows : (f, 20) from :func:`triangle_rows`; buckets : the
+    result of :func:`bucket_triangles`; origin : (3,) m; spacing : m; kc : grid points per cell
     edge; nc : cells per axis; radius : m; workers : threads (default: the CPUs this process
     may run on).
 
@@ -303,7 +320,7 @@ def nearest_triangles(ijk: IntArray, rows: FloatArray, start: IntArray, entries:
     origin = np.ascontiguousarray(origin, dtype=np.float64)
 
     def run(s: int) -> None:
-        _search(ijk, s, min(s + _TASK_POINTS, p), rows, start, entries, disks, offsets, bounds, origin, spacing, kc, nc,
+        _search(ijk, s, min(s + _TASK_POINTS, p), rows, *buckets, offsets, bounds, origin, spacing, kc, nc,
                 radius, dist, face, foot)
 
     run_chunks(run, p, _TASK_POINTS, workers)

@@ -228,25 +228,20 @@ def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
     radius = radius_vox * spacing * (1.0 + 1e-12)
     kc = cell_size(n)
     nc = -(-n // kc)
-    # Triangles in cell order, so a cell's triangles are near each other in memory.
-    centre_ijk = np.floor(((tri.sum(axis=1) / 3.0 - origin) / spacing + 0.5) / kc).astype(np.int64)
-    centre_ijk = np.clip(centre_ijk, 0, nc - 1)
-    order = np.argsort((centre_ijk[:, 0] * nc + centre_ijk[:, 1]) * nc + centre_ijk[:, 2], kind="stable")
-    tri = np.ascontiguousarray(tri[order])
     rows = triangle_rows(tri)
-    start, entries, disks = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    buckets = bucket_triangles(tri, rows, origin, spacing, kc, nc)
     # Grid points that can have a triangle within the radius: cells within reach of an
     # occupied cell (the offset bound (|o| - 1) * kc + 1/2 of _sdf_cells must be < radius).
     reach = int(math.ceil((radius_vox - 0.5) / kc))
-    occupied = (np.diff(start) > 0).reshape(nc, nc, nc)
+    occupied = (buckets[0] >= 0).reshape(nc, nc, nc)
     cells = ndimage.maximum_filter(occupied.view(np.uint8), size=2 * reach + 1, mode="constant")
     if kc > 1:
         cells = np.repeat(np.repeat(np.repeat(cells, kc, 0), kc, 1), kc, 2)[:n, :n, :n]
     flat = np.flatnonzero(cells)
     ijk = np.stack(np.unravel_index(flat, (n, n, n)), axis=1)
-    dist, face, foot = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius)
+    dist, face, foot = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius)
     normal = rows[np.maximum(face, 0), 16:19]
     return {"flat": flat, "points": origin + spacing * ijk, "dist": dist, "lb": np.minimum(dist, radius),
             "exact": np.ones(len(flat), dtype=bool), "foot": foot, "normal": normal,
             "info": {"method": "exact point-triangle distance in band (cell-bucketed triangle search)",
-                     "cell_entries": int(len(entries)), "grid_points_per_cell_edge": kc}}
+                     "cell_entries": int(len(buckets[2])), "grid_points_per_cell_edge": kc}}

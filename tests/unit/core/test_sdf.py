@@ -186,10 +186,10 @@ def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     n, spacing, origin = 24, 1.0 / 23, np.zeros(3)
     nc = -(-n // kc)
     rows = triangle_rows(tri)
-    start, entries, disks = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    buckets = bucket_triangles(tri, rows, origin, spacing, kc, nc)
     ijk = rng.integers(0, n, size=(300, 3))
     radius = 2.5 * spacing
-    dist, face, foot = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius)
+    dist, face, foot = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius)
     truth = _brute_distance(tri, origin + spacing * ijk)
     hit = truth < radius * (1 - 1e-9)
     assert 50 < hit.sum() < 300  # both cases occur
@@ -200,7 +200,7 @@ def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     f_foot = trimesh.triangles.closest_point(tri[face[hit]], origin + spacing * ijk[hit])
     np.testing.assert_allclose(f_foot, foot[hit], atol=1e-12)
     # Bit-for-bit the same on one thread.
-    d1, f1, q1 = nearest_triangles(ijk, rows, start, entries, disks, origin, spacing, kc, nc, radius, workers=1)
+    d1, f1, q1 = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius, workers=1)
     np.testing.assert_array_equal(d1, dist)
     np.testing.assert_array_equal(f1, face)
     np.testing.assert_array_equal(q1, foot)
