@@ -474,18 +474,20 @@ class Engine:
 
     def nearest_grasps(self, mesh_id: str, object_from_gripper: NDArray[np.float64], k: int = 5,
                        gripper: GripperSpec = SPOT, rotation_weight: float | None = None,
-                       resolution: int = DEFAULT_RESOLUTION) -> NearestResult:
+                       resolution: int = DEFAULT_RESOLUTION, pose_checked: bool = False) -> NearestResult:
         """The k nearest valid grasps to a gripper pose in the object frame.
 
         The query index of each grasp set is cached in memory (LRU); the first query on an
-        object plans its grasps if no stored set exists.
+        object plans its grasps if no stored set exists. ``pose_checked``: the caller built
+        ``object_from_gripper`` from validated wire poses (a unit quaternion is a rotation by
+        construction), so the rigid-transform check is skipped on the streaming path.
         """
         t0 = time.perf_counter()
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_K:
             raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}")
         if rotation_weight is not None and not (np.isfinite(rotation_weight) and rotation_weight >= 0):
             raise InvalidInput(f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}")
-        pose = _check_pose(object_from_gripper, "object_from_gripper")
+        pose = object_from_gripper if pose_checked else _check_pose(object_from_gripper, "object_from_gripper")
         index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
         grasps = list(getattr(found, "grasps", found))

@@ -323,6 +323,25 @@ def plan_to_proto(rec: Any, *, include_candidates: bool = False) -> grasp_planne
     return msg
 
 
+# Object-frame answers repeat the same few hundred validated grasps: their wire form
+# (position, quaternion) is memoised by the pose's bytes. Bounded; cleared when full.
+_WIRE_POSES: dict[bytes, tuple[tuple[float, float, float], tuple[float, float, float, float]]] = {}
+_WIRE_POSES_MAX = 100_000
+
+
+def _cached_wire_pose(a_from_b: FloatArray) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(position, quaternion w, x, y, z) of a (4, 4) transform, as :func:`fill_pose` writes them."""
+    key = a_from_b.tobytes()
+    hit = _WIRE_POSES.get(key)
+    if hit is None:
+        hit = ((float(a_from_b[0, 3]), float(a_from_b[1, 3]), float(a_from_b[2, 3])),
+               quat_wxyz_from_rotation(a_from_b))
+        if len(_WIRE_POSES) >= _WIRE_POSES_MAX:
+            _WIRE_POSES.clear()
+        _WIRE_POSES[key] = hit
+    return hit
+
+
 def fill_nearest(
     msg: grasp_planner_pb2.NearestGraspsResponse,
     result: Any,
@@ -332,9 +351,14 @@ def fill_nearest(
     ``world_from_object`` is given, else object_from_grasp."""
     add = msg.grasps.add
     for ng in result.grasps:
-        t = ng.object_from_grasp if world_from_object is None else world_from_object @ ng.object_from_grasp
         g = add()
-        fill_pose(g.pose, t)
+        if world_from_object is None:
+            pos, quat = _cached_wire_pose(ng.object_from_grasp)
+            p, o = g.pose.position, g.pose.orientation
+            p.x, p.y, p.z = pos
+            o.w, o.x, o.y, o.z = quat
+        else:
+            fill_pose(g.pose, world_from_object @ ng.object_from_grasp)
         g.superquadric_index = int(ng.superquadric_index)
         g.translation_distance = float(ng.translation_distance)
         g.rotation_distance = float(ng.rotation_distance)

@@ -132,7 +132,7 @@ class GraspPlannerServicer(_JobsMixin, grasp_planner_pb2_grpc.GraspPlannerServic
         t0 = time.perf_counter()
         q = convert.NearestQuery(request)
         result = self.engine.nearest_grasps(q.object_id, q.object_from_gripper, k=q.k, gripper=q.gripper,
-                                            rotation_weight=q.rotation_weight)
+                                            rotation_weight=q.rotation_weight, pose_checked=True)
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=request.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
