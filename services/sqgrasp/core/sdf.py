@@ -70,7 +70,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles, triangle_rows
+from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles
 from ._sdf_sign import free_states, near_signs
 from ._sdf_triangles import unique_triangles
 from .errors import InvalidInput
@@ -228,8 +228,7 @@ def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
     radius = radius_vox * spacing * (1.0 + 1e-12)
     kc = cell_size(n)
     nc = -(-n // kc)
-    rows = triangle_rows(tri)
-    buckets = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    buckets = bucket_triangles(tri, origin, spacing, n, kc)
     # Grid points that can have a triangle within the radius: cells within reach of an
     # occupied cell (the offset bound (|o| - 1) * kc + 1/2 of _sdf_cells must be < radius).
     reach = int(math.ceil((radius_vox - 0.5) / kc))
@@ -239,8 +238,10 @@ def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
         cells = np.repeat(np.repeat(np.repeat(cells, kc, 0), kc, 1), kc, 2)[:n, :n, :n]
     flat = np.flatnonzero(cells)
     ijk = np.stack(np.unravel_index(flat, (n, n, n)), axis=1)
-    dist, face, foot = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius)
-    normal = rows[np.maximum(face, 0), 16:19]
+    dist, face, foot = nearest_triangles(ijk, tri, buckets, origin, spacing, n, kc, radius)
+    t = tri[np.maximum(face, 0)]
+    normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     return {"flat": flat, "points": origin + spacing * ijk, "dist": dist, "lb": np.minimum(dist, radius),
             "exact": np.ones(len(flat), dtype=bool), "foot": foot, "normal": normal,
             "info": {"method": "exact point-triangle distance in band (cell-bucketed triangle search)",

@@ -176,7 +176,7 @@ def _brute_distance(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
 def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     # Small slivers, one large slanted triangle (listed only in the cells it can cross) and
     # a random soup, on a grid with cells of 1, 2 and 3 grid points per edge.
-    from sqgrasp.core._sdf_cells import bucket_triangles, nearest_triangles, triangle_rows
+    from sqgrasp.core._sdf_cells import bucket_triangles, nearest_triangles
 
     rng = np.random.default_rng(3)
     centres = rng.uniform(0.2, 0.8, size=(60, 1, 3))
@@ -184,12 +184,10 @@ def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     big = np.array([[[0.05, 0.1, 0.9], [0.95, 0.2, 0.1], [0.5, 0.9, 0.5]]])
     tri = np.ascontiguousarray(np.concatenate([small, big]))
     n, spacing, origin = 24, 1.0 / 23, np.zeros(3)
-    nc = -(-n // kc)
-    rows = triangle_rows(tri)
-    buckets = bucket_triangles(tri, rows, origin, spacing, kc, nc)
+    buckets = bucket_triangles(tri, origin, spacing, n, kc)
     ijk = rng.integers(0, n, size=(300, 3))
     radius = 2.5 * spacing
-    dist, face, foot = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius)
+    dist, face, foot = nearest_triangles(ijk, tri, buckets, origin, spacing, n, kc, radius)
     truth = _brute_distance(tri, origin + spacing * ijk)
     hit = truth < radius * (1 - 1e-9)
     assert 50 < hit.sum() < 300  # both cases occur
@@ -200,7 +198,7 @@ def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     f_foot = trimesh.triangles.closest_point(tri[face[hit]], origin + spacing * ijk[hit])
     np.testing.assert_allclose(f_foot, foot[hit], atol=1e-12)
     # Bit-for-bit the same on one thread.
-    d1, f1, q1 = nearest_triangles(ijk, rows, buckets, origin, spacing, kc, nc, radius, workers=1)
+    d1, f1, q1 = nearest_triangles(ijk, tri, buckets, origin, spacing, n, kc, radius, workers=1)
     np.testing.assert_array_equal(d1, dist)
     np.testing.assert_array_equal(f1, face)
     np.testing.assert_array_equal(q1, foot)
