@@ -85,6 +85,9 @@ class NearestGraspIndex:
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Rotations of the roll twins, so a query ranks both without a matrix product per grasp.
         self.twin_rotations = np.ascontiguousarray(self.rotations @ ROLL_180_ABOUT_X)
+        # Row-flattened (n, 9) copies: trace(A^T B) is then one matrix-vector product.
+        self._rot_flat = self.rotations.reshape(-1, 9)
+        self._twin_flat = self.twin_rotations.reshape(-1, 9)
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
@@ -135,14 +138,24 @@ class NearestGraspIndex:
             if taken >= k:
                 break
         if len(tried) == 1:
-            rows = np.arange(self.start[tried[0]], self.start[tried[0] + 1])
+            # The common case: one SQ holds >= k grasps; its rows are one contiguous slice.
+            lo, hi = int(self.start[tried[0]]), int(self.start[tried[0] + 1])
+            rows = np.arange(lo, hi)
+            sel: slice | NDArray[np.int64] = slice(lo, hi)
         else:
             rows = np.concatenate([np.arange(self.start[i], self.start[i + 1]) for i in tried])
+            sel = rows
 
-        translation = np.linalg.norm(self.positions[rows] - position, axis=1)
-        rotation = _angle_to(pose[:3, :3], self.rotations[rows], self.twin_rotations[rows])
+        diff = self.positions[sel] - position
+        translation = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        r = pose[:3, :3].ravel()
+        cos = np.maximum(self._rot_flat[sel] @ r, self._twin_flat[sel] @ r)
+        rotation = np.arccos(np.minimum(np.maximum((cos - 1.0) * 0.5, -1.0), 1.0))
         score = translation + w * rotation
-        best = np.lexsort((rows, score))[:k]  # ties broken by grasp order: deterministic
+        if len(tried) == 1:
+            best = np.argsort(score, kind="stable")[:k]  # rows increase: ties by grasp order
+        else:
+            best = np.lexsort((rows, score))[:k]  # ties broken by grasp order: deterministic
         chosen = rows[best]
         poses = self.poses[chosen]  # a copy: answers never alias the index
         owners = self.owner[chosen].tolist()
@@ -171,13 +184,3 @@ class NearestGraspIndex:
         gripper = check_transform(world_from_gripper, name="world_from_gripper")
         obj = check_transform(world_from_object, name="world_from_object")
         return self.query(invert_transform(obj) @ gripper, k, rotation_weight)
-
-
-def _angle_to(rotation: FloatArray, rotations: FloatArray, twins: FloatArray) -> FloatArray:
-    """Geodesic angle [rad] from one (3, 3) rotation to each of (n, 3, 3), twin minimum.
-
-    trace(A^T B) = sum(A * B), so the angle needs no matrix product per grasp.
-    """
-    cos_a = (np.einsum("ij,nij->n", rotation, rotations) - 1.0) * 0.5
-    cos_b = (np.einsum("ij,nij->n", rotation, twins) - 1.0) * 0.5
-    return np.arccos(np.clip(np.maximum(cos_a, cos_b), -1.0, 1.0))

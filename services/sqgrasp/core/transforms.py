@@ -40,6 +40,9 @@ def check_quaternion_wxyz(quat_wxyz: ArrayLike, *, name: str = "quaternion") -> 
     return q / norm
 
 
+_EYE3 = np.eye(3)
+
+
 def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArray:
     """Validate a (4, 4) or (n, 4, 4) rigid transform and return it as float64."""
     t = np.asanyarray(a_from_b, dtype=np.float64)
@@ -48,7 +51,9 @@ def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArr
     if not np.all(np.isfinite(t)):
         raise InvalidInput(f"{name}: not finite")
     rot = t[..., :3, :3]
-    err = np.abs(np.einsum("...ji,...jk->...ik", rot, rot) - np.eye(3)).max()
+    # One pose (the query hot path): a plain 3x3 product is ~10x cheaper than the einsum.
+    gram = rot.T @ rot if t.ndim == 2 else np.einsum("...ji,...jk->...ik", rot, rot)
+    err = np.abs(gram - _EYE3).max()
     if err > 1e-6:
         raise InvalidInput(f"{name}: rotation part is not orthonormal (max |R^T R - I| = {err:.3g})")
     return t
