@@ -249,7 +249,7 @@ def test_nearest_grasps_object_frame(planner: Any, object_id: str) -> None:
         t = _matrix(g)
         # translation_distance is the distance from the gripper to the grasp origin
         assert g.translation_distance == pytest.approx(np.linalg.norm(t[:3, 3] - [0.8, 0.0, 0.4]), abs=1e-9)
-        assert 0.0 <= g.rotation_distance <= math.pi / 2 + 1e-9  # the roll twin halves the range
+        assert 0.0 <= g.rotation_distance <= math.pi + 1e-9  # geodesic angle, roll-twin minimum
     assert len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0), k=1)).grasps) == 1
     assert len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0))).grasps) <= 5  # k 0 = 5
 
