@@ -8,6 +8,10 @@ Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 
   only, one thread);
 - **workers=2**: the same with two threads for speculative region fits (same output, bit
   for bit);
+- **shell offset 0**: the reference's semi-axis floor T and stop level -0.3 T applied to
+  this exact SDF unchanged (``MPParams(shell_offset_voxels=0)``; the default moves them in by
+  the one-voxel mesh2sdf shell, see the ``marching_primitives`` docstring), to show what the
+  thin-part change does to SQ count and IoU;
 - **reference optimiser**: the same algorithm with ``scipy.optimize.least_squares`` (TRF,
   3-point numerical Jacobian, ``max_nfev = 2``) on the MP row, as ``MPS.py`` does. This is
   the baseline of the ratios; it also shows what the reference's optimiser makes of this SDF.
@@ -85,7 +89,8 @@ def main() -> None:
     for name, mesh in meshes.items():
         sdf = pipeline.build_sdf(mesh)
         settings = [("default (1 thread)", MPParams(), args.repeat),
-                    ("workers=2", MPParams(workers=2), args.repeat)]
+                    ("workers=2", MPParams(workers=2), args.repeat),
+                    ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]
         if not (args.quick and name == "chair2 657k"):
             settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]

@@ -38,11 +38,27 @@ disk); only the active band ``|d| < 3 T`` of non-carved voxels is ever gathered,
 SQ's oriented box grown by the band. ``optimizer="reference"`` swaps in scipy's TRF with a
 numerical Jacobian (the reference's optimiser) for comparison.
 
-Known limit. The reference's SDF (mesh2sdf, ``level = 2/N``) is the shell one voxel outside
-the surface, so its parts are ~2 voxels thicker than in this project's exact SDF. Parts
-thinner than ~2.4 voxels (the lower semi-axis bound is T = 1.2 voxels) or shallower than
-0.3 T (the stop level) cannot be fitted faithfully; on the shared chair2, whose slats are
-~2 voxels thick, that caps the IoU near 0.86 (reference optimiser on the same SDF: 0.75).
+Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
+is the shell one voxel outside the surface, so its parts are ~2 voxels thicker than in this
+project's exact SDF, and two of its thresholds were set on that shell: the semi-axis lower
+bound T (1.2 voxels) and the stop level -0.3 T. On the exact SDF they sit one voxel further
+in, so a plate thinner than 2T = 2.4 voxels cannot be fitted (its SQ is wider than the
+plate, or none is accepted) and voxels less than 0.36 voxel deep never seed a region. Both
+are moved in by ``shell_offset_voxels`` (default 1, the mesh2sdf shell): the floor becomes
+``max(T - offset, 0.1 voxel)`` and the stop depth ``max(0.3 T - offset, 0)`` (marching then
+ends when no region is found at any of the 9 levels or nothing lies strictly inside). Regions
+as thick as 2T are fitted exactly as before; ``shell_offset_voxels=0`` is the reference's
+rule on this SDF. Measured (``bench/bench_mp.py``): shared chair2 24 SQs IoU 0.860 -> 28 SQs
+0.890, the 657k chair 0.862 -> 0.893, chair6 0.985 -> 0.984 (14 -> 16 SQs). Still short of
+the issue's 0.947 (the reference's figure against its own, inflated occupancy): chair2's
+parts are sheets 1.5-3 voxels apart whose surfaces lie within 0.05 voxel of grid planes
+(1,850 of its 9,150 inside voxels are within 0.05 voxel of the surface), so every 0.1-voxel
+error of an SQ face flips a whole layer of voxels; on the one-voxel-inflated SDF this MP with
+``shell_offset_voxels=0`` reaches 0.937 against the inflated occupancy, as the reference
+does with its rotm2eul fix.
+Tried and not kept (no gain on chair2): a last pass at level 0 over the uncovered inside
+voxels with the same fit and acceptance tests (its regions are surface shells and are
+rejected), and a floor tied to the region's depth, ``min(T, depth)`` (same output).
 """
 
 from __future__ import annotations
@@ -73,7 +89,8 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 _N_LEVELS = 9  # connRatio = [1, r, ..., r^8]
-_STOP_LEVEL = 0.3  # stop when the marching level is above -0.3 T
+_STOP_LEVEL = 0.3  # stop when the marching level is above -0.3 T (on the reference's shell)
+_SCALE_FLOOR_VOXELS = 0.1  # smallest semi-axis floor: keeps the radial distance finite
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
 _REJECT_OUT_FRACTION = 0.3
 
@@ -111,6 +128,12 @@ class MPParams:
     # "reference": scipy least_squares TRF with a 3-point numerical Jacobian, as MPS.py
     # (about 20x slower; for comparison in bench/bench_mp.py).
     optimizer: str = "lm"
+    # Offset [voxels] between the surface this SDF puts at 0 and the surface the reference's
+    # thresholds were set on: mesh2sdf's shell lies one voxel (level 2/N) outside the mesh,
+    # so the reference's semi-axis floor T and stop level -0.3 T sit one voxel further out
+    # than on an exact SDF. Both are moved in by this offset (module docstring, "Thin parts");
+    # 0 applies them unchanged to this SDF.
+    shell_offset_voxels: float = 1.0
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str) -> None:
@@ -138,6 +161,7 @@ class MPParams:
         for name in ("max_opti_iter", "max_iter"):
             need(is_int(getattr(self, name)) and getattr(self, name) >= 1, name)
         need(finite(self.conn_ratio) and 0 < self.conn_ratio < 1, "conn_ratio")
+        need(finite(self.shell_offset_voxels) and self.shell_offset_voxels >= 0, "shell_offset_voxels")
         need(is_int(self.workers) and self.workers >= 0, "workers")
         need(self.optimizer in ("lm", "reference"), "optimizer")
 
@@ -199,6 +223,7 @@ def _settings(sdf: SDFGrid, params: MPParams, trunc_n: float, spacing_n: float) 
         nan_range=params.nan_range_ratio * spacing_n,
         scale_init_ratio=params.scale_init_ratio,
         scale_max=1.0,
+        scale_min=max(trunc_n - params.shell_offset_voxels * spacing_n, _SCALE_FLOOR_VOXELS * spacing_n),
         eps_min=tol.min_epsilon,
         padding=int(pad),
         optimizer=params.optimizer,
@@ -352,7 +377,9 @@ def marching_primitives(
     ratios = params.conn_ratio ** np.arange(_N_LEVELS)
 
     states: list[SQState] = []
-    initial_inside = max(int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n)), 1)
+    # Marching stops at levels above -stop_depth (or once nothing lies strictly inside).
+    stop_depth = max(_STOP_LEVEL * trunc_n - params.shell_offset_voxels * spacing_n, 0.0)
+    initial_inside = max(int(np.count_nonzero(values < -stop_depth)), 1)
     inside_any = np.argwhere(values <= 0.0)
     if len(inside_any) == 0:
         return []
@@ -368,7 +395,7 @@ def marching_primitives(
             if np.all(np.isnan(block)):
                 break
             level = ratios[level_idx] * float(np.nanmin(block))
-            if level > -_STOP_LEVEL * trunc_n:
+            if level > -stop_depth or level >= 0.0:
                 break
             regions = _regions(values, level, min_area, cfg.padding, Grid(values, axes, spacing_n),
                                block_lo, block_hi)
@@ -381,7 +408,7 @@ def marching_primitives(
             n_acc = _march_pass(values, axes, spacing_n, regions, cfg, min_area, pool, states)
             n_division += 1
             if progress is not None:
-                left = int(np.count_nonzero(values < -_STOP_LEVEL * trunc_n))
+                left = int(np.count_nonzero(values < -stop_depth))
                 progress(min(1.0, 1.0 - left / initial_inside),
                          f"pass {n_division}: {len(regions)} regions, {n_acc} accepted, {len(states)} SQs")
             log.debug("MP pass %d: %d regions, %d accepted", n_division, len(regions), n_acc)

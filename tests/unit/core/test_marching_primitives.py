@@ -89,6 +89,29 @@ def test_box_chair_decomposes_into_its_parts() -> None:
         assert min(sq.epsilon) <= 0.2
 
 
+def _box_sdf(n: int, centre: np.ndarray, half: tuple[float, float, float]) -> SDFGrid:
+    """Exact SDF of an axis-aligned box on an n^3 grid of spacing 1 (voxel units), clipped at 3."""
+    ax = np.arange(n, dtype=np.float64)
+    grid = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"))
+    q = np.abs(grid - centre[:, None, None, None]) - np.asarray(half)[:, None, None, None]
+    d = np.linalg.norm(np.maximum(q, 0.0), axis=0) + np.minimum(q.max(axis=0), 0.0)
+    return SDFGrid(np.clip(d, -3.0, 3.0), np.zeros(3), 1.0, 3.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_slab_thinner_than_the_truncation_is_recovered(seed: int) -> None:
+    """A plate 1.5 voxels thick (half 0.75 < T = 1.2 voxels, deepest sample <= 0.3 T deep for
+    some offsets) at a random sub-voxel offset: one SQ, its occupancy the plate's. With the
+    reference's thresholds applied to the exact surface (shell_offset_voxels=0) such a plate
+    can come out with no SQ at all (the semi-axis floor T is wider than the plate)."""
+    rng = np.random.default_rng(seed)
+    sdf = _box_sdf(40, 20.0 + rng.uniform(0.0, 1.0, 3), (12.0, 0.75, 5.0))
+    out = marching_primitives(sdf, MPParams(workers=1))
+    assert len(out) == 1
+    assert volume_iou(out, sdf) >= 0.9
+    assert min(out[0].scale) < 1.2  # below the reference's floor T
+
+
 def test_same_input_same_output_for_any_worker_count() -> None:
     sdf = compute_sdf(box_chair(leg=0.08, seat_thickness=0.08), resolution=40)
     runs = [marching_primitives(sdf, MPParams(workers=w)) for w in (1, 1, 2, 3)]
@@ -103,6 +126,15 @@ def test_shared_chair6_at_100() -> None:
     dec = pipeline.decompose(mesh)
     assert 8 <= len(dec.superquadrics) <= 30
     assert dec.iou >= 0.885
+
+
+def test_shared_chair2_at_100() -> None:
+    """The shared chair2 (slats ~2 voxels thick at 100^3): measured 0.890 with 28 SQs; the
+    reference's thresholds on this exact SDF give 0.860 (module docstring, "Thin parts")."""
+    mesh = mesh_io.load_mesh("tests/data/mp-chair2.obj")
+    dec = pipeline.decompose(mesh)
+    assert 15 <= len(dec.superquadrics) <= 40
+    assert dec.iou >= 0.88
 
 
 def test_reference_optimiser_recovers_a_sphere() -> None:
@@ -209,7 +241,8 @@ def test_progress_is_reported() -> None:
         {"min_area": 0}, {"max_division": 0}, {"scale_init_ratio": -0.1}, {"w": 1.0},
         {"tolerance": 0.0}, {"max_switch": -1}, {"max_opti_iter": 0}, {"max_iter": 0},
         {"active_multiplier": float("inf")}, {"conn_ratio": 1.0}, {"workers": -1},
-        {"max_iter": 2.5}, {"optimizer": "newton"},
+        {"max_iter": 2.5}, {"optimizer": "newton"}, {"shell_offset_voxels": -1.0},
+        {"shell_offset_voxels": float("nan")},
     ],
 )
 def test_bad_params_are_rejected(kwargs) -> None:
