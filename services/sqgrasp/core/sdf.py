@@ -15,15 +15,17 @@ open, inconsistently wound parts with double-sided duplicates, and NeRF marching
 meshes have holes.
 
 1. *Unsigned distance in the band* (:mod:`._sdf_cells`, compiled with numba). Duplicate
-   and zero-area faces are dropped. Every face is listed in the grid cells (one per grid
-   point) its bounding box touches. Each grid point within reach of an occupied cell
-   visits cells in increasing order of their distance, tests the faces there (a bounding
-   disk rejects most before Ericson's exact closest point on a triangle) and stops when
-   the next cell is farther than the best face found or than the search radius
-   ``max(band, 2.5)`` voxels. So every distance in the band is *exact* (not a bound), and
-   ``lb = min(d, radius)`` is a certified lower bound everywhere. Threads share the
-   points; the result does not depend on their number. (The previous k-d tree stage,
-   :mod:`._sdf_kdtree`, is kept for ``bench/bench_sdf.py`` to compare against.)
+   and zero-area faces are dropped (exact comparison of quantised corners). Every face is
+   listed in the grid cells (one per grid point, or k^3 points above 160 per axis) its
+   bounding box touches. Each grid point within reach of an occupied cell visits cells
+   in increasing order of their distance, skips cells whose triangles' box is no nearer
+   than the best face found, rejects most faces by a bounding disk before Ericson's exact
+   closest point on a triangle, and stops when the next cell is farther than the best
+   face or than the search radius ``max(band, 2.5)`` voxels. So every distance in the
+   band is *exact* (not a bound), and ``lb = min(d, radius)`` is a certified lower bound
+   everywhere. Threads share fixed chunks of points; the result does not depend on their
+   number. (The previous k-d tree stage, :mod:`._sdf_kdtree`, whose values beyond 0.6
+   voxel were partly upper bounds, is kept for ``bench/bench_sdf.py`` to compare against.)
 2. *Inside/outside by certified segments* (:mod:`._sdf_sign`). The open ball of radius
    ``lb`` around a grid point holds no surface, so two grid points with ``lb_a + lb_b >
    |a - b|`` are joined by a segment that crosses nothing. Points with ``lb`` > half a
