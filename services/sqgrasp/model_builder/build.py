@@ -1,5 +1,23 @@
 """Images -> metric mesh: decode, poses (given or pycolmap), fit a voxel radiance field,
-extract the surface with marching cubes, clean it, scale it to metres."""
+extract the surface with marching cubes, clean it, scale it to metres.
+
+The views show one object on a plain background (grey level ``FieldParams.background``),
+as masked captures are. Stages:
+
+1. the object box from the optical axes and the foreground pixels;
+2. the visual hull of the silhouettes on the field's grid (``BuildOptions.hull``): the
+   density starts empty outside it, rays are sampled only in its bounding box, and only the
+   pixels whose rays can meet it are trained (a 10x smaller set for a compact object);
+3. the radiance field (``radiance_field.train_field``) on the chosen torch device;
+4. carving: each view's depth from the field frees the voxels it sees past, which also
+   closes the unseen inside (a density threshold gives a hollow shell);
+5. marching cubes of the solid, floaters dropped, Taubin smoothing, scaled to metres.
+
+Measured with ``bench/bench_model.py`` (24 views of 128 x 96 px, 64^3, 200 steps, CPU): a
+0.4 x 0.3 x 0.2 m box comes back with volume IoU 0.946 and bounds within 1.2 cm (the
+dense variant without the hull: 0.48, bounds 21 cm off); the shared chair2 0.50 (its thin
+legs are a voxel or two at this grid).
+"""
 
 from __future__ import annotations
 
@@ -150,14 +168,14 @@ def visual_hull(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]]
 
 
 def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: Intrinsics,
-                resolution: int, n_samples: int) -> NDArray[np.bool_]:
+                resolution: int, n_samples: int, margin_voxels: float = 1.0) -> NDArray[np.bool_]:
     """Occupancy (R, R, R) indexed [x, y, z] of the object as a solid.
 
     A radiance field leaves the unseen inside of an object unconstrained (often empty), so
     thresholding its density gives a hollow, gappy shell. Instead each view's depth map is
     rendered from the field, and a voxel is free space when some view sees past it
-    (depth at its pixel beyond it by more than a voxel; background pixels have infinite
-    depth, which also carves the visual hull). What no view carves is the object.
+    (depth at its pixel beyond it by more than ``margin_voxels``; background pixels have
+    infinite depth, which also carves the visual hull). What no view carves is the object.
     """
     lower, upper = rf.lower.cpu().numpy().astype(np.float64), rf.upper.cpu().numpy().astype(np.float64)
     centres = grid_centres(lower, upper, resolution)
@@ -171,7 +189,7 @@ def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: 
         u, v, ok, dist = project(centres, world_from_camera, intr)
         seen_depth = np.full(len(centres), -np.inf)
         seen_depth[ok] = depth[v[ok], u[ok]]
-        free |= ok & (dist < seen_depth - voxel)
+        free |= ok & (dist < seen_depth - margin_voxels * voxel)
     return ~free.reshape(resolution, resolution, resolution)
 
 
@@ -267,6 +285,7 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
         ims = [im[k] for im, k in zip(ims, rim, strict=True)]
         origins = [o[k] for o, k in zip(origins, rim, strict=True)]
         dirs = [d[k] for d, k in zip(dirs, rim, strict=True)]
+    t_hull = time.perf_counter()
     device = select_device(opts.field.device)
     report(0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views ({device})")
 
@@ -298,7 +317,8 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
         "pose_source": pose_source, "device": str(device), "hull": opts.hull, "registered": len(used), "images": len(images),
         "train_pixels": int(sum(len(i) for i in ims)),
         "final_loss": losses[-1], "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
-        "seconds": {"poses": t1 - t0, "train": t2 - t1, "carve": t3 - t2, "mesh": t4 - t3},
+        "seconds": {"poses": t1 - t0, "hull": t_hull - t1, "train": t2 - t_hull, "carve": t3 - t2,
+                    "mesh": t4 - t3},
         "box_lower": (lower * opts.metres_per_unit).tolist(), "box_upper": (upper * opts.metres_per_unit).tolist(),
     }
     log.info("built model %s: %s", opts.name, info)

@@ -32,6 +32,17 @@ class FieldParams:
     seed: int = 0
     device: str = "auto"  # "auto": CUDA when torch sees a GPU, else the CPU; or "cpu", "cuda", "cuda:1"
 
+    def __post_init__(self) -> None:
+        checks = [(8 <= self.resolution <= 256, "resolution must be in [8, 256]"),
+                  (4 <= self.samples_per_ray <= 1024, "samples_per_ray must be in [4, 1024]"),
+                  (1 <= self.rays_per_batch <= 1 << 20, "rays_per_batch must be in [1, 2^20]"),
+                  (1 <= self.iterations <= 100_000, "iterations must be in [1, 100000]"),
+                  (self.learning_rate > 0 and self.tv_weight >= 0, "learning_rate must be > 0, tv_weight >= 0"),
+                  (0.0 <= self.background <= 1.0, "background must be a grey level in [0, 1]")]
+        for ok, msg in checks:
+            if not ok:
+                raise InvalidInput(f"field parameters: {msg}, got {self}")
+
 
 def select_device(name: str = "auto") -> torch.device:
     """The torch device to train on: ``auto`` picks CUDA when available, else the CPU.
@@ -83,10 +94,12 @@ class VoxelRadianceField(nn.Module):
         self.register_buffer("clip_upper", torch.as_tensor(clip_upper, dtype=torch.float32))
         self.density_raw = nn.Parameter(density)
         self.colour_raw = nn.Parameter(torch.zeros((1, 3, r, r, r)))
+        # A Python float: reading it from the buffers would synchronise a GPU on every query.
+        self._voxel_size = float(np.max(np.asarray(upper) - np.asarray(lower))) / (r - 1)
 
     @property
     def voxel_size(self) -> float:
-        return float((self.upper - self.lower).max()) / (self.density_raw.shape[-1] - 1)
+        return self._voxel_size
 
     def query(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Density (n,) [1/unit] and colour (n, 3) in [0, 1] at (n, 3) world points."""
@@ -187,7 +200,7 @@ def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: N
     o = torch.as_tensor(origins, dtype=torch.float32).to(device)
     d = torch.as_tensor(dirs, dtype=torch.float32).to(device)
     n = len(target)
-    losses: list[float] = []
+    history: list[torch.Tensor] = []  # read back in one go: a float() per step would sync a GPU
     for it in range(params.iterations):
         idx = torch.randint(0, n, (min(params.rays_per_batch, n),), generator=pick).to(device)
         colour, _ = field.render(o[idx], d[idx], params.samples_per_ray, params.background, jitter)
@@ -195,8 +208,9 @@ def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: N
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        losses.append(float(loss.detach()))
+        history.append(loss.detach())
         if progress is not None and (it % 25 == 0 or it == params.iterations - 1):
-            psnr = -10.0 * math.log10(max(losses[-1], 1e-10))
+            psnr = -10.0 * math.log10(max(float(history[-1]), 1e-10))
             progress((it + 1) / params.iterations, f"training step {it + 1}/{params.iterations}, PSNR {psnr:.1f} dB")
+    losses = torch.stack(history).cpu().tolist() if history else []
     return field, losses

@@ -41,7 +41,7 @@ def test_box_comes_back_as_a_metric_solid(built, box_mesh: trimesh.Trimesh) -> N
     assert result.info["pose_source"] == "given"
     assert result.info["device"] == "cpu"
     assert result.info["registered"] == len(result.world_from_camera) == 15
-    assert set(result.info["seconds"]) == {"poses", "train", "carve", "mesh"}
+    assert set(result.info["seconds"]) == {"poses", "hull", "train", "carve", "mesh"}
 
 
 def test_progress_rises_to_one(built) -> None:

@@ -82,3 +82,10 @@ def test_trained_field_renders_the_depth_of_the_box(box_mesh: trimesh.Trimesh, b
     assert np.median(err) < 0.015
     assert np.quantile(err, 0.9) < 0.035
     assert phantom < 0.002 * len(err)
+
+
+@pytest.mark.parametrize("bad", [{"resolution": 4}, {"iterations": 0}, {"samples_per_ray": 1},
+                                 {"rays_per_batch": 0}, {"learning_rate": 0.0}, {"background": 1.5}])
+def test_field_parameters_are_checked(bad: dict[str, float]) -> None:
+    with pytest.raises(InvalidInput, match="field parameters"):
+        FieldParams(**bad)  # type: ignore[arg-type]
