@@ -152,9 +152,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         scripts = [s for s in scripts if any(o in s.stem for o in args.only)]
     if not scripts:
         raise SystemExit(f"sqgrasp: no benchmarks found in {BENCH_DIR}")
-    for s in scripts:
-        print(f"== {s.stem}", flush=True)
-        runpy.run_path(str(s), run_name="__main__")
+    saved = sys.argv
+    try:
+        for s in scripts:
+            print(f"== {s.stem}", flush=True)
+            sys.argv = [str(s)]  # each benchmark parses its own (default) arguments
+            runpy.run_path(str(s), run_name="__main__")
+    finally:
+        sys.argv = saved
     return 0
 
 
