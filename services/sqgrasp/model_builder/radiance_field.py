@@ -25,7 +25,7 @@ class FieldParams:
     resolution: int = 64  # voxels per axis
     samples_per_ray: int = 64
     rays_per_batch: int = 4096
-    iterations: int = 600
+    iterations: int = 300  # bench: a box at 64^3 reaches IoU 0.93 by 100 steps, 0.95 by 200
     learning_rate: float = 0.1
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images

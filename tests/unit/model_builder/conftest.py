@@ -9,16 +9,11 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from mb_scene import BOX_EXTENTS, ELEVATIONS, SMALL
 
 from sqgrasp.model_builder.build import ImageInput
-from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
+from sqgrasp.model_builder.camera import orbit_poses
 from sqgrasp.model_builder.synthetic import views
-
-BOX_EXTENTS = (0.4, 0.3, 0.2)
-# 96 x 72 px with a 70-degree horizontal field of view.
-SMALL = Intrinsics(96, 72, 68.0, 68.0, 48.0, 36.0)
-# Rings below and above: without low views the underside is never seen and stays solid.
-ELEVATIONS = (-35.0, 5.0, 45.0)
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
-from conftest import BOX_EXTENTS, SMALL
+from mb_scene import BOX_EXTENTS, SMALL
 from PIL import Image
 
 from sqgrasp.core.errors import InvalidInput

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from conftest import SMALL
+from mb_scene import SMALL
 from scipy.spatial.transform import Rotation
 
 from sqgrasp.core.errors import FailedPrecondition, InvalidInput

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
-from conftest import SMALL
+from mb_scene import SMALL
 from scipy import ndimage
 
 from sqgrasp.core.errors import InvalidInput
