@@ -8,8 +8,8 @@ reference's CSV header). Values are metres, negative inside, point-to-triangle d
 within the band ``|d| <= band_voxels * spacing`` and clipped to ``+-truncation =
 +-band_voxels * spacing`` beyond it.
 
-Method (fill + exact distance)
-------------------------------
+Method (fill + exact distance, winding-number fallback for large holes)
+----------------------------------------------------------------------
 Winding and watertightness are never trusted: downloaded models are soups of intersecting,
 open, inconsistently wound parts with double-sided duplicates, and NeRF marching-cubes
 meshes have holes.
@@ -34,20 +34,55 @@ meshes have holes.
    they have a certified segment to. So a closed surface cannot leak whatever its winding,
    a sheet is outside from both sides, a face buried inside another part is inside, and
    intersecting or nested parts need no special case.
-3. *Holes.* At the coarser scale ``lb > 1.5 voxels`` a hole up to ~3 voxels across is
-   closed; interior found there but exterior at the fine scale (a leak) is split off again
-   by growing both labels through the leaked region at equal speed.
-4. *Thin parts.* A near point with no certified neighbour is in a part (or gap) thinner
+3. *Small holes.* At the coarser scale ``lb > 1.5 voxels`` a hole up to ~3 voxels across
+   is closed; interior found there but exterior at the fine scale (a leak) is split off
+   again by growing both labels through the leaked region at equal speed.
+4. *Large holes and open boundaries: generalised winding number fallback*
+   (:mod:`._sdf_winding`). A wider hole, or a NeRF mesh of an object on the ground with no
+   bottom at all, lets the fill reach the whole inside. The winding number ``w`` (signed
+   solid angle of the faces over 4 pi) is 1 inside a closed surface, 0 outside, and
+   harmonic across a hole (~1/2 on the missing patch), so ``|w| >= 1/2`` closes the hole
+   about where the missing faces would be; ``|w|`` rather than ``w`` because the winding
+   of a part may be inward. It is evaluated fast (Barnes-Hut over a dense octree of
+   the faces, first-order dipoles with beta = 2, as in Barill et al. 2018, numba), and only
+   where needed: *candidates* are exterior points inside the mesh's bounding box that
+   see the grid border along at most 2 of the 6 axis directions through surface-free grid
+   points (an interior reached through one opening sees out about one way; the real
+   exterior mostly three or more ways). ``w`` at the candidates on a checkerboard decides
+   whether anything leaked (some ``|w| >= 0.6``); only then are all candidates evaluated
+   and the 6-connected groups with ``|w| >= 1/2`` holding such a probe become interior.
+   The fill keeps every sign where it did not leak, so intersecting, inconsistently
+   wound soups (where a plain winding number is wrong inside overlaps of parts wound
+   oppositely) keep their signs: on the shared chairs the exterior's ``|w|`` stays below
+   0.17, no probe leaks, and no sign changes.
+5. *Thin parts.* A near point with no certified neighbour is in a part (or gap) thinner
    than ~a voxel; it takes the opposite label of a labelled grid point just beyond its
    nearest face (one surface crossed): inside a thin plate, outside in a thin gap.
 
 Limits
 ------
-- Holes wider than ~3 voxels leak: the enclosed volume reads as outside.
+- A leaked region is recovered only through the winding number: where overlapping parts
+  of a soup are wound oppositely *and* leak, ``|w|`` can cancel to ~0 there and the region
+  stays outside; a leaked region whose points all see out along 3 or more axis directions
+  (e.g. a box missing three faces around a corner) is not a candidate and stays outside
+  (both are ambiguous shapes anyway).
+- The closure of a hole follows ``|w| = 1/2``: a smooth cap over the opening, not the
+  missing surface itself (flat for a planar opening such as an open box bottom; a
+  curved opening, a sphere's cap, is closed flatter than the sphere).
 - An exterior pocket wider than 3 voxels reached only through an opening narrower than ~3
   voxels reads as inside (indistinguishable from a hole at this resolution).
-- Rule 4 is parity, not a certificate: an internal face of an intersecting soup inside a
+- Rule 5 is parity, not a certificate: an internal face of an intersecting soup inside a
   part thinner than ~a voxel flips the sign of the points next to it.
+
+Holes (measured by ``tests/unit/core/test_sdf.py`` and ``bench/bench_sdf.py``; occupancy
+IoU against the true solid): a box (0.6 x 0.4 x 0.5 m) with its bottom removed at 64^3:
+1.0 (0.0 by the fill alone); the box with a hole 6 voxels across in its top: 1.0; the
+sphere with a cap 6 / 16 / 24 voxels across removed: 0.9994 / 0.996 / 0.988; the
+NeRF-like degraded box (``evaluation.degrade``, hole radius 3 voxels) at 100^3: 0.983
+(was 0.0008), and with its bottom cut away: 0.973; chair2 with the faces within 10 cm of
+its centre removed: 0.949 against the intact chair's SDF (0.658 by the fill alone).
+Cost: candidates and probes on every mesh (40-130 ms at 100^3, most of it the octree of
+the 657k-face chair), the full evaluation only on leaking meshes.
 
 Accuracy (measured with ``bench/bench_sdf.py``): a 20,480-face icosphere (r = 0.3 m) at
 48^3 against the analytic sphere: max |error| 0.0054 voxel over 26,960 band points (the
@@ -73,8 +108,9 @@ import trimesh
 from scipy import ndimage
 
 from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles
-from ._sdf_sign import free_states, near_signs
+from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
 from ._sdf_triangles import unique_triangles
+from ._sdf_winding import leaked_interior
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
 
@@ -117,7 +153,7 @@ def grid_frame(bounds: np.ndarray, resolution: int, padding: float) -> tuple[np.
 
 def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0.125,
                 band_voxels: float = 3.0) -> SDFGrid:
-    """Truncated signed distance field of a mesh (any winding, soups, holes up to ~3 voxels).
+    """Truncated signed distance field of a mesh (any winding, soups, holes, open boundaries).
 
     Parameters
     ----------
@@ -177,6 +213,12 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
     lb_grid[flat] = lb
     near = lb <= 0.5 * spacing * (1.0 + 1e-9)
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
+    box = (np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
+           np.floor((vertices.max(0) - origin) / spacing).astype(np.int64))
+    leaked, winding_counts = leaked_interior(
+        states == EXTERIOR, (lb_grid <= 0.5 * spacing * (1.0 + 1e-9)).reshape(n, n, n), tri, origin, spacing, box)
+    states[leaked] = INTERIOR
+    lap("winding")
     sign = states.reshape(-1)[flat]
     nsign, near_counts = near_signs(states, lb_grid, spacing, origin, flat[near], points[near], foot[near],
                                     res["normal"][near])
@@ -199,7 +241,7 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
         "uncertified_points": int(uncertified.sum()),
         "max_error_bound": float(np.max(dist[uncertified] - lb[uncertified], initial=0.0)),
         "near_points": int(near.sum()),
-        "sign_decided": {**sign_counts, **near_counts},
+        "sign_decided": {**sign_counts, **winding_counts, **near_counts},
         "interior_points": int(np.count_nonzero(values < 0)),
     }
     log.debug("compute_sdf %s", info)

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
 
 from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.sdf import compute_sdf
 from sqgrasp.core.shapes import box_mesh
 
 R = 0.3  # sphere radius [m]
+DATA = Path(__file__).resolve().parents[2] / "data"
 
 
 @pytest.fixture(scope="module")
@@ -238,3 +242,112 @@ def test_previous_kdtree_stage_agrees(sphere: trimesh.Trimesh) -> None:
     assert np.all(np.abs(old.values) >= np.abs(new.values) - 1e-12)
     near = np.abs(new.values) < 0.6 * new.spacing
     np.testing.assert_allclose(old.values[near], new.values[near], atol=1e-12)
+
+
+# --- Large holes and open boundaries: the winding-number fallback -----------------------
+
+HALF = np.array([0.3, 0.2, 0.25])  # half extents of the holed boxes [m]
+
+
+def _fine_box() -> trimesh.Trimesh:
+    # 3072 faces, so a hole of a few voxels removes whole faces only near its centre.
+    return box_mesh(2 * HALF).subdivide().subdivide().subdivide().subdivide()
+
+
+def _occupancy_iou(g, inside: np.ndarray) -> float:
+    s = g.values.ravel() < 0
+    return float((s & inside).sum() / (s | inside).sum())
+
+
+def test_box_with_open_bottom_keeps_its_inside() -> None:
+    # An object on the ground reconstructed by NeRF: no bottom at all (an open boundary the
+    # size of the footprint), which the flood fill enters everywhere.
+    box = _fine_box()
+    open_bottom = trimesh.Trimesh(box.vertices, box.faces[box.triangles_center[:, 2] > -HALF[2] + 1e-9])
+    assert not open_bottom.is_watertight
+    g = compute_sdf(open_bottom, resolution=64)
+    truth = np.all(np.abs(g.points()) <= HALF, axis=1)
+    assert _occupancy_iou(g, truth) >= 0.9  # measured 1.0
+    assert g.info["sign_decided"]["winding_leaks"] > 0
+    # The walls and the top keep their exact distances and signs.
+    band = np.abs(g.values.ravel()) < g.truncation
+    above = g.points()[:, 2] > -HALF[2] + g.truncation
+    analytic = _box_sdf(g.points(), HALF, np.zeros(3))
+    np.testing.assert_allclose(g.values.ravel()[band & above], analytic[band & above], atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", ["box", "sphere"])
+def test_hole_six_voxels_across_keeps_the_inside(sphere: trimesh.Trimesh, shape: str) -> None:
+    mesh = _fine_box() if shape == "box" else sphere
+    spacing = 2 * float(np.max(mesh.extents)) * 1.25 / 2 / 63  # 64^3 grid
+    centre = np.array([0.05, 0.0, HALF[2]]) if shape == "box" else np.array([0.0, 0.0, R])
+    keep = np.linalg.norm(mesh.triangles_center - centre, axis=1) > 3.0 * spacing
+    holed = trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+    # The opening really is ~6 voxels across: the removed faces span >= 5.5 voxels.
+    gone = mesh.triangles[~keep].reshape(-1, 3)
+    assert np.ptp(gone[:, 0]) >= 5.5 * spacing
+    g = compute_sdf(holed, resolution=64)
+    p = g.points()
+    truth = np.all(np.abs(p) <= HALF, axis=1) if shape == "box" else np.linalg.norm(p, axis=1) < R
+    assert _occupancy_iou(g, truth) >= 0.9  # measured 1.0 (box), 0.9994 (sphere)
+    assert g.info["sign_decided"]["winding_filled_points"] > 0
+
+
+def test_watertight_box_is_unchanged_by_the_fallback() -> None:
+    g = compute_sdf(_fine_box(), resolution=64)
+    analytic = np.clip(_box_sdf(g.points(), HALF, np.zeros(3)), -g.truncation, g.truncation)
+    np.testing.assert_allclose(g.values.ravel(), analytic, atol=1e-9)
+    # Nothing leaked, so no winding number was evaluated at all.
+    assert g.info["sign_decided"]["winding_probes"] == 0 and g.info["sign_decided"]["winding_filled_points"] == 0
+
+
+def test_holed_soup_with_an_inverted_part() -> None:
+    # Two intersecting boxes, one wound inward, with a hole ~8 voxels across in the other:
+    # |w| keeps the inverted part inside, the fill keeps the sub-voxel details.
+    a = box_mesh([0.4, 0.16, 0.16]).subdivide().subdivide().subdivide()
+    b = box_mesh([0.12, 0.12, 0.5], trimesh.transformations.translation_matrix([0.1, 0.02, 0.1]))
+    b = b.subdivide().subdivide().subdivide()
+    b.invert()
+    keep = np.linalg.norm(a.triangles_center - [-0.1, 0.0, 0.08], axis=1) > 0.05
+    soup = trimesh.util.concatenate([trimesh.Trimesh(a.vertices, a.faces[keep]), b])
+    g = compute_sdf(soup, resolution=48)
+    p = g.points()
+    truth = np.all(np.abs(p) <= [0.2, 0.08, 0.08], axis=1) | np.all(np.abs(p - [0.1, 0.02, 0.1]) <= [0.06, 0.06, 0.25], axis=1)
+    assert _occupancy_iou(g, truth) >= 0.98
+
+
+def test_shared_chair_with_a_hole_in_a_thin_part() -> None:
+    # chair2 is a soup of open, intersecting parts; removing the faces within 10 cm of the
+    # point nearest its centre opens a 2-4 voxel thick part that the fill then loses.
+    chair = load_mesh(DATA / "mp-chair2.obj")
+    intact = compute_sdf(chair, resolution=100)
+    c = chair.triangles_center
+    q = c[np.argmin(np.linalg.norm(c - chair.bounds.mean(axis=0), axis=1))]
+    holed = trimesh.Trimesh(chair.vertices, chair.faces[np.linalg.norm(c - q, axis=1) > 0.1], process=False)
+    g = compute_sdf(holed, resolution=100)
+    assert g.info["sign_decided"]["winding_filled_points"] > 0
+    assert _occupancy_iou(g, intact.values.ravel() < 0) >= 0.9  # measured 0.949 (0.658 by the fill alone)
+
+
+def test_intact_chairs_never_trigger_the_fallback() -> None:
+    # The soups' exterior has |w| <= 0.17: the leak test finds nothing, the signs are the fill's.
+    for name in ("mp-chair6.obj", "mp-chair2.obj"):
+        g = compute_sdf(load_mesh(DATA / name), resolution=100)
+        assert g.info["sign_decided"]["winding_probes"] > 0
+        assert g.info["sign_decided"]["winding_leaks"] == 0
+
+
+def test_winding_numbers_fast_matches_exact() -> None:
+    from sqgrasp.core._sdf_winding import build_winding_tree, winding_numbers
+
+    s = trimesh.creation.icosphere(subdivisions=4, radius=R)
+    tree = build_winding_tree(s.triangles, np.full(3, -0.4), 0.8, 0.01)
+    assert tree.depth >= 4
+    p = np.random.default_rng(1).uniform(-0.45, 0.45, size=(2000, 3))
+    fast = winding_numbers(tree, p)
+    exact = winding_numbers(tree, p, beta=1e9)  # every leaf summed exactly
+    assert np.abs(fast - exact).max() < 0.05  # measured 0.032 (first order, beta = 2)
+    r = np.linalg.norm(p, axis=1)
+    clear = np.abs(r - R) > 0.01  # off the polyhedron's chord error
+    np.testing.assert_allclose(exact[clear], (r[clear] < R).astype(float), atol=1e-9)
+    np.testing.assert_array_equal(winding_numbers(tree, p, workers=1), fast)
