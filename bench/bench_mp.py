@@ -38,19 +38,17 @@ from sqgrasp.core.metrics import volume_iou
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import large_test_chair
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-LOCAL = Path(__file__).resolve().parents[1] / "tests" / "data"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
 # Reference MPS.py on a 2-core CPU (reference-notes section 10.2): SQs, seconds, voxel IoU.
 REFERENCE = {"chair6": (19, "7.5-9.3", 0.885), "chair2": (31, "16-18", 0.947),
              "chair2 657k": (36, "24-34", None)}
 
 
 def _mesh_path(name: str) -> Path:
-    for folder in (DATA, LOCAL):
-        p = folder / f"mp-{name}.obj"
-        if p.exists():
-            return p
-    raise FileNotFoundError(f"mp-{name}.obj not in {DATA} or {LOCAL}")
+    p = DATA / f"mp-{name}.obj"
+    if not p.exists():
+        raise FileNotFoundError(f"{p} is missing")
+    return p
 
 
 def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, int, float]:

@@ -25,7 +25,7 @@ from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.transforms import ROLL_180_ABOUT_X
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
 N_QUERIES = 2000
 K = 10
 

@@ -35,7 +35,7 @@ from sqgrasp.core.gripper import SPOT, GripperSpec
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.shapes import large_test_chair
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
 N_CANDIDATES = 2000
 N_BASELINE = 3
 

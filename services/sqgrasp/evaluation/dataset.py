@@ -21,7 +21,8 @@ from .urdf import load_urdf_visuals
 
 log = logging.getLogger(__name__)
 
-SHARED_DATA = Path(__file__).resolve().parents[3].parent / "shared" / "data"
+# The shared real chairs travel with the repository (tests/data, MIT licence beside them).
+SHARED_DATA = Path(__file__).resolve().parents[3] / "tests" / "data"
 
 # The Marching Primitives chairs come y-up in model units; real chairs are ~0.9 m tall.
 REAL_CHAIRS: dict[str, tuple[str, float]] = {
