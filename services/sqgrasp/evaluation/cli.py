@@ -1,6 +1,7 @@
 """``sqgrasp eval``: run the Table I protocol and write the report.
 
     sqgrasp eval --out DIR [--objects NAME_OR_MESH ...] [--scale S] [--quick]
+                 [--variant reconstructed|built|original]
 
 Without ``--objects`` every dataset object is run (``--objects list`` prints their names);
 a mesh file (obj, ply, stl, off, glb; z up; ``--scale`` metres per unit) runs that mesh.
@@ -16,7 +17,7 @@ from pathlib import Path
 
 # The harness (numpy, trimesh, the core) is imported when the command runs, so building the
 # CLI's parser stays cheap; the choices below are checked again by EvalConfig.
-VARIANTS = ("reconstructed", "original")
+VARIANTS = ("reconstructed", "built", "original")
 QUICK_HELP = "3 small objects (box_1, table_1, mp_chair6), 2 views, coarse grids"
 
 
@@ -89,7 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--resolution", type=int, default=None, help="SDF samples per axis (default 100)")
     p.add_argument("--samples", type=int, default=None, help="sampler baseline samples per cloud")
     p.add_argument("--variant", choices=VARIANTS, default="reconstructed",
-                   help="mesh the methods see: NeRF-like reconstruction (default) or the original")
+                   help="mesh the methods see: NeRF-like reconstruction (default), the model "
+                        "builder's mesh of rendered views (built), or the original")
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-pictures", action="store_true", help="skip the PNGs")

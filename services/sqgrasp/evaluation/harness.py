@@ -3,7 +3,9 @@
 Per object (paper section V, reference-notes section 6):
 
 1. the ground-truth mesh ``gt`` and the mesh the methods see, ``model``: the NeRF-like
-   reconstruction of ``gt`` (``degrade.reconstruct_like_nerf``) or ``gt`` itself;
+   reconstruction of ``gt`` (``degrade.reconstruct_like_nerf``, variant "reconstructed"),
+   the model builder's mesh of rendered views of ``gt`` (``built.build_from_views``, variant
+   "built") or ``gt`` itself (variant "original");
 2. ``n_views`` viewpoints on two hemispheres about the bounding-box centre, and the gripper
    pose of each (same origin as the camera, approach along the optical axis);
 3. each method returns up to ``top_k`` grasps for that gripper pose:
@@ -36,13 +38,15 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from ..core.errors import SQGraspError
+from ..core.errors import FailedPrecondition, SQGraspError
 from ..core.grasp_validation import GraspValidator
 from ..core.gripper import SPOT, GripperSpec
 from ..core.metrics import chamfer_distance, volume_iou
 from ..core.pipeline import DecomposeParams, build_sdf, decompose, make_query_index, plan_grasps
 from ..core.sdf_grid import SDFGrid
 from ..core.superquadric import Superquadric
+from ..model_builder.quality import mesh_volume_iou
+from .built import BuildParams, build_from_views
 from .clouds import DEPTH_RANGE_M, depth_cloud, mesh_cloud
 from .dataset import QUICK_OBJECTS, EvalObject, dataset_names, load_object
 from .degrade import DegradeParams, reconstruct_like_nerf
@@ -53,7 +57,7 @@ from .viewpoints import DEFAULT_RADIUS_M, Viewpoint, viewpoints
 log = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = ("SuperQ-GRASP", "Sampler+Mesh", "Sampler+Depth")
-VARIANTS: tuple[str, ...] = ("reconstructed", "original")
+VARIANTS: tuple[str, ...] = ("reconstructed", "built", "original")
 
 Progress = Callable[[str], None]
 
@@ -67,7 +71,9 @@ class EvalConfig:
     radius : inner hemisphere radius [m] (the reference's 1.6 m; outer 1.5x). Raised to
         ``0.5 * diagonal + 0.5`` for objects so large the camera would be inside them.
     resolution : SDF samples per axis for the decomposition and the judge's SDF.
-    variant : "reconstructed" (the paper's NeRF meshes) or "original" (the methods see gt).
+    variant : "reconstructed" (NeRF-like degradation of gt, as the paper's NeRF meshes),
+        "built" (the model builder run on rendered views of gt, ``build``) or "original"
+        (the methods see gt).
     top_k : grasps each method returns per view (the paper's 50).
     cloud_points : surface samples of the Sampler+Mesh cloud before thinning (the reference's
         100k mesh points).
@@ -83,6 +89,7 @@ class EvalConfig:
     seed: int = 0
     gripper: GripperSpec = SPOT
     degrade: DegradeParams = field(default_factory=DegradeParams)
+    build: BuildParams = field(default_factory=BuildParams)
     sampler: SamplerParams = field(default_factory=lambda: SamplerParams(n_samples=600))
     cloud_points: int = 100_000
     chamfer_samples: int = 20_000
@@ -104,6 +111,10 @@ class EvalConfig:
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
+#: The built variant's settings in ``quick_config``: a coarse, short build (seconds per object).
+QUICK_BUILD = BuildParams(n_views=12, width=64, resolution=32, iterations=60)
+
+
 def full_config(objects: tuple[str, ...] | None = None, **overrides: object) -> EvalConfig:
     """The documented full run: every dataset object (or ``objects``), the paper's protocol."""
     return EvalConfig(objects=tuple(objects or dataset_names()), **overrides)  # type: ignore[arg-type]
@@ -113,6 +124,7 @@ def quick_config(objects: tuple[str, ...] | None = None, **overrides: object) ->
     """A small run for the test suite: 3 objects, 2 views, coarse grids, fewer samples."""
     base: dict[str, object] = {
         "n_views": 2, "resolution": 56, "degrade": DegradeParams(resolution=64),
+        "build": QUICK_BUILD,
         "sampler": SamplerParams(n_samples=120), "cloud_points": 20_000, "chamfer_samples": 4_000,
     }
     base.update(overrides)
@@ -152,7 +164,10 @@ class Fidelity:
     iou_gt : the same against the ground truth's occupancy.
     chamfer_m : symmetric Chamfer distance [m] between the SQ union's surface and ``gt``.
     model_chamfer_m : the same between ``model`` and ``gt`` (0 for the original variant):
-        how far the reconstruction itself is off.
+        how far the reconstruction (or the built model) itself is off.
+    model_iou_gt : volume IoU of ``model`` against ``gt`` (``model_builder.quality``, 64^3;
+        1 for the original variant).
+    error : why there is no model (the build failed), else "".
     """
 
     n_sq: int = 0
@@ -161,8 +176,10 @@ class Fidelity:
     chamfer_m: float = float("nan")
     chamfer_pct: float = float("nan")  # of the gt bounding-box diagonal
     model_chamfer_m: float = float("nan")
+    model_iou_gt: float = float("nan")
     candidates: int = 0
     candidates_valid: int = 0  # valid on ``model`` (SuperQ-GRASP's own check)
+    error: str = ""
 
 
 @dataclass
@@ -280,17 +297,44 @@ def _sampler_depth(cfg: EvalConfig, gt: trimesh.Trimesh, judge: GraspValidator,
     return MethodResult(METHODS[2], out, summarise([v.result for v in out]))
 
 
+def _model(cfg: EvalConfig, obj: EvalObject, seed: int, fid: Fidelity, timer: _Timer,
+           say: Progress) -> trimesh.Trimesh | None:
+    """The mesh the methods see, with its fidelity against gt; None when the build failed."""
+    gt = obj.mesh
+    t = time.perf_counter()
+    if cfg.variant == "original":
+        fid.model_chamfer_m, fid.model_iou_gt = 0.0, 1.0
+        return gt
+    if cfg.variant == "reconstructed":
+        model = reconstruct_like_nerf(gt, seed=seed, params=cfg.degrade)
+        t = timer.add("degrade", t)
+    else:
+        say(f"{obj.name}: building a model from {cfg.build.n_views} rendered views")
+        try:
+            model, stages = build_from_views(gt, seed, cfg.build, name=obj.name)
+        except SQGraspError as err:
+            log.warning("%s: the model build failed: %s", obj.name, err)
+            fid.error = f"build: {type(err).__name__}: {err}"
+            timer.add("build", t)
+            return None
+        for k, v in stages.items():
+            timer.seconds[f"build_{k}"] = v
+        t = timer.add("build", t)
+    fid.model_chamfer_m = mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
+    fid.model_iou_gt = mesh_volume_iou(model, gt)
+    timer.add("model_fidelity", t)
+    return model
+
+
 def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = None) -> ObjectResult:
     """Every method on one object from every viewpoint (see the module docstring)."""
     say = progress or (lambda _m: None)
     seed = object_seed(cfg.seed, obj.name)
     timer = _Timer()
     gt = obj.mesh
-    t = time.perf_counter()
-    model = reconstruct_like_nerf(gt, seed=seed, params=cfg.degrade) if cfg.variant == "reconstructed" else gt
-    t = timer.add("degrade", t)
     fid = Fidelity()
-    fid.model_chamfer_m = 0.0 if model is gt else mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
+    model = _model(cfg, obj, seed, fid, timer, say)
+    t = time.perf_counter()
     diagonal = float(np.linalg.norm(gt.extents))
     radius = max(cfg.radius, 0.5 * diagonal + 0.5)
     views = viewpoints(gt.bounds.mean(axis=0), n_views=cfg.n_views, radius=radius, seed=seed)
@@ -303,6 +347,8 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
     sqs: list[Superquadric] = []
     say(f"{obj.name}: {METHODS[0]}")
     try:
+        if model is None:
+            raise FailedPrecondition(f"no model to plan on ({fid.error})")
         methods[METHODS[0]], sqs = _superq(cfg, model, judge, views, gt, gt_sdf, fid, timer, seed)
     except SQGraspError as err:
         methods[METHODS[0]] = _failed(METHODS[0], views, err)
@@ -310,6 +356,8 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
         fid.chamfer_pct = 100.0 * fid.chamfer_m / diagonal
     say(f"{obj.name}: {METHODS[1]}")
     try:
+        if model is None:
+            raise FailedPrecondition(f"no model to sample ({fid.error})")
         methods[METHODS[1]] = _sampler_mesh(cfg, model, judge, views, timer, seed)
     except SQGraspError as err:
         methods[METHODS[1]] = _failed(METHODS[1], views, err)

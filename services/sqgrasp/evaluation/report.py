@@ -6,8 +6,10 @@ Files in the output folder:
   and the rest of the summary (no timings, so two runs with one seed give the same file);
 - ``views.csv``: one row per (object, method, view): the view, grasps returned and valid,
   the chosen grasp's TD, RD and folded Euler angles;
-- ``fidelity.csv``: one row per object: SQ count, IoU, Chamfer distances;
-- ``timings.csv``: ``object, stage, seconds``;
+- ``fidelity.csv``: one row per object: SQ count, IoU, Chamfer distances, and how far the
+  mesh the methods saw (reconstructed or built) is from the ground truth;
+- ``timings.csv``: ``object, stage, seconds`` (the built variant's ``build`` and its
+  ``build_*`` stages too: seconds stay out of the other CSVs so that they repeat);
 - ``pictures/<object>.png`` and ``charts/{mNum,mTD,mRD}.png``;
 - ``report.md``, which shows the same numbers as the CSVs, rounded.
 """
@@ -28,12 +30,12 @@ RESULT_COLUMNS = ("object", "category", "source", "variant", "method", "mNum", "
                   "mRD_euler", "mRD_ref_signed", "views", "views_ok", "returned_mean", "error")
 FIDELITY_COLUMNS = ("object", "category", "source", "variant", "faces", "diagonal_m", "n_sq",
                     "iou_model", "iou_gt", "chamfer_m", "chamfer_pct", "model_chamfer_m",
-                    "candidates", "candidates_valid")
+                    "model_iou_gt", "candidates", "candidates_valid", "error")
 VIEW_COLUMNS = ("object", "method", "view", "hemisphere", "radius_m", "elevation_deg",
                 "azimuth_deg", "returned", "valid", "TD_m", "RD_deg", "euler_x_deg",
                 "euler_y_deg", "euler_z_deg")
 #: Stages shown in the report's timing table (all stages are in timings.csv).
-REPORT_STAGES = ("degrade", "superq_sdf", "superq_mp", "superq_plan", "superq_query",
+REPORT_STAGES = ("degrade", "build", "superq_sdf", "superq_mp", "superq_plan", "superq_query",
                  "sampler_mesh_sample", "sampler_depth_render", "sampler_depth_sample", "judge",
                  "object_total")
 CHART_METRICS = (("mNum", ""), ("mTD", "m"), ("mRD", "deg"))
@@ -96,8 +98,9 @@ def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
                      "variant": r.variant, "faces": r.faces, "diagonal_m": r.diagonal,
                      "n_sq": f.n_sq, "iou_model": f.iou_model, "iou_gt": f.iou_gt,
                      "chamfer_m": f.chamfer_m, "chamfer_pct": f.chamfer_pct,
-                     "model_chamfer_m": f.model_chamfer_m, "candidates": f.candidates,
-                     "candidates_valid": f.candidates_valid})
+                     "model_chamfer_m": f.model_chamfer_m, "model_iou_gt": f.model_iou_gt,
+                     "candidates": f.candidates, "candidates_valid": f.candidates_valid,
+                     "error": f.error})
     return rows
 
 
@@ -172,6 +175,32 @@ def _paper_section(results: list[ObjectResult]) -> list[str]:
     return lines
 
 
+VARIANT_TEXT = {
+    "reconstructed": "the methods see a NeRF-like reconstruction of each object "
+                     "(`degrade.reconstruct_like_nerf`: marching cubes of a noisy coarse density, "
+                     "floaters, pinholes, Taubin smoothing)",
+    "built": "the methods see the mesh that this project's model builder "
+             "(`model_builder.build.build_model`) makes from rendered views of each object "
+             "with known poses",
+    "original": "the methods see each object's ground-truth mesh itself",
+}
+
+
+def _variant_config(cfg: EvalConfig) -> str:
+    if cfg.variant == "reconstructed":
+        d = cfg.degrade
+        return (f" (degradation grid {d.resolution}, noise {d.noise}, {d.floaters} floaters, "
+                f"{d.holes} holes of radius {d.hole_radius} voxel, Taubin {d.taubin_iterations})")
+    if cfg.variant == "built":
+        b = cfg.build
+        intr = b.intrinsics()
+        return (f" ({b.n_views} views of {intr.width}x{intr.height} px at elevations "
+                f"{', '.join(f'{e:g}' for e in b.elevations_deg)} deg, field grid {b.resolution}^3, "
+                f"{b.iterations} steps, {b.samples_per_ray} samples/ray, {b.rays_per_batch} rays/step, "
+                f"device {b.device}, {b.threads} torch threads)")
+    return ""
+
+
 def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, command: str,
                  wall_seconds: float) -> dict[str, Path]:
     """All files of the module docstring into ``out``; returns them by name."""
@@ -205,15 +234,14 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
     lines = [
         "# SuperQ-GRASP evaluation: Table I protocol",
         "",
+        f"**Variant: `{cfg.variant}`**: {VARIANT_TEXT[cfg.variant]}; the ground-truth mesh "
+        "judges every grasp.",
+        "",
         f"Command: `{command}`  ",
         f"Wall time: {wall_seconds:.1f} s for {len(results)} objects.  ",
         f"Config: {cfg.n_views} views per object (half at r = {cfg.radius:.2f} m, half at 1.5 r), "
         f"top {cfg.top_k} grasps per method and view, SDF resolution {cfg.resolution}, "
-        f"variant `{cfg.variant}`"
-        + (f" (degradation grid {cfg.degrade.resolution}, noise {cfg.degrade.noise}, "
-           f"{cfg.degrade.floaters} floaters, {cfg.degrade.holes} holes of radius "
-           f"{cfg.degrade.hole_radius} voxel, Taubin "
-           f"{cfg.degrade.taubin_iterations})" if cfg.variant == "reconstructed" else "")
+        f"variant `{cfg.variant}`" + _variant_config(cfg)
         + f", sampler {cfg.sampler.n_samples} samples, gripper `{cfg.gripper.name}`, seed {cfg.seed}.",
         "",
         "Every method's grasps are judged by one `GraspValidator` on the object's ground-truth "
@@ -263,20 +291,26 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "",
         "## Decomposition fidelity",
         "",
-        "SQs from the mesh the methods see (the reconstruction in the `reconstructed` variant). "
+        f"SQs from the mesh the methods see (variant `{cfg.variant}`: the reconstruction, the "
+        "built model or the ground truth itself). "
         "IoU is the voxel IoU of the SQ union against the occupancy of the mesh it decomposed "
         "(model) and of the ground truth (gt), on the SDF grid; Chamfer is the symmetric "
         "Chamfer distance between the SQ union's surface and the ground-truth surface, in "
-        "metres and in % of the ground truth's bounding-box diagonal; the last column is the "
-        "same distance between the reconstructed mesh and the ground truth.",
+        "metres and in % of the ground truth's bounding-box diagonal. The model-vs-gt columns "
+        "compare the mesh the methods saw with the ground truth (Chamfer, and volume IoU on a "
+        "64^3 grid): how far the reconstruction or the build itself is off."
+        + (" The build's seconds are the `build` stage below (per stage in `timings.csv`)."
+           if cfg.variant == "built" else ""),
         "",
     ]
     lines += _table(["object", "faces", "diagonal [m]", "SQs", "IoU model", "IoU gt", "Chamfer [m]",
-                     "Chamfer [% diag]", "model vs gt Chamfer [m]", "candidates valid/all"],
+                     "Chamfer [% diag]", "model vs gt Chamfer [m]", "candidates valid/all",
+                     "model vs gt IoU", "error"],
                     [[str(f["object"]), str(f["faces"]), fmt(f["diagonal_m"]), str(f["n_sq"]),
                       fmt(f["iou_model"], 3), fmt(f["iou_gt"], 3), fmt(f["chamfer_m"], 4),
                       fmt(f["chamfer_pct"]), fmt(f["model_chamfer_m"], 4),
-                      f"{f['candidates_valid']}/{f['candidates']}"] for f in fid_rows])
+                      f"{f['candidates_valid']}/{f['candidates']}", fmt(f["model_iou_gt"], 3),
+                      str(f["error"])] for f in fid_rows])
     lines += ["## Seconds per stage", "",
               "Totals per object over all views (query, render and sampling stages summed over "
               "the views; `judge` is the ground-truth validation of every method's grasps). "
@@ -314,6 +348,12 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "wider than about one of its voxels and the whole volume then reads as outside "
         "(measured on box_1: SQ-union IoU against the ground truth 0.96 without holes, 0.0 "
         "with 1-voxel holes), a limit of `core/sdf.py` rather than of this protocol.",
+        "- The built variant (`evaluation.built`) renders the ground truth (textured, Lambert, "
+        "white background) from rings of cameras above the bounding-box centre (never from "
+        "below: the object stands on the floor), turned about the vertical by a seeded angle, "
+        "and runs `build_model` with those known poses on a seeded CPU field; its mesh is in "
+        "the object's frame, in metres. Parts thinner than about a field voxel come back "
+        "thickened or missing, the underside stays as the visual hull leaves it.",
         "- The baselines stand in for Contact-GraspNet, whose weights cannot be downloaded here.",
         "",
     ]
