@@ -294,35 +294,45 @@ def leaked_interior(exterior: NDArray[np.bool_], blocked: NDArray[np.bool_], tri
     n = exterior.shape[0]
     counts = {"winding_candidates": 0, "winding_probes": 0, "winding_leaks": 0, "winding_filled_points": 0}
     inside = np.zeros(exterior.shape, dtype=bool)
-    in_box = np.zeros(exterior.shape, dtype=bool)
     lo, hi = np.maximum(box[0], 0), np.minimum(box[1], n - 1)
     if np.any(hi < lo):
         return inside, counts
-    in_box[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
-    cand = exterior & in_box
+    # Work on the box grown by one point: blocked points lie within half a voxel of the
+    # surface, so inside it; a ray that leaves it is clear.
+    c0, c1 = np.maximum(lo - 1, 0), np.minimum(hi + 1, n - 1)
+    crop = tuple(slice(int(c0[d]), int(c1[d]) + 1) for d in range(3))
+    shape = tuple(int(c1[d] - c0[d] + 1) for d in range(3))
+    cand = np.zeros(shape, dtype=bool)
+    inner = tuple(slice(int(lo[d] - c0[d]), int(hi[d] - c0[d]) + 1) for d in range(3))
+    cand[inner] = exterior[crop][inner]
     if not cand.any():
         return inside, counts
-    cand &= _clear_rays(blocked) <= MAX_CLEAR_RAYS
-    i = np.arange(n)
-    probe = cand & ((i[:, None, None] + i[None, :, None] + i[None, None, :]) % 2 == 0)
+    cand &= _clear_rays(blocked[crop]) <= MAX_CLEAR_RAYS
+    g = [np.arange(c0[d], c1[d] + 1) for d in range(3)]
+    probe = cand & ((g[0][:, None, None] + g[1][None, :, None] + g[2][None, None, :]) % 2 == 0)
     counts["winding_candidates"], counts["winding_probes"] = int(cand.sum()), int(probe.sum())
     if not probe.any():
         return inside, counts
     side = spacing * (n - 1)
     tree = build_winding_tree(tri, origin - 0.5 * spacing, side + spacing, LEAF_VOXELS * spacing)
+    corner = origin + spacing * c0
+
+    def winding_at(flat: IntArray) -> FloatArray:
+        return np.abs(winding_numbers(tree, corner + spacing * np.stack(np.unravel_index(flat, shape), axis=1)))
+
     probe_flat = np.flatnonzero(probe)
-    w_probe = np.abs(winding_numbers(tree, origin + spacing * np.stack(np.unravel_index(probe_flat, exterior.shape), 1)))
+    w_probe = winding_at(probe_flat)
     leaks = probe_flat[w_probe >= LEAK_WINDING]
     counts["winding_leaks"] = int(len(leaks))
     if not len(leaks):
         return inside, counts
     rest = np.flatnonzero(cand & ~probe)
-    w_rest = np.abs(winding_numbers(tree, origin + spacing * np.stack(np.unravel_index(rest, exterior.shape), 1)))
-    enclosed = np.zeros(n**3, dtype=bool)
+    w_rest = winding_at(rest)
+    enclosed = np.zeros(cand.size, dtype=bool)
     enclosed[probe_flat[w_probe >= 0.5]] = True
     enclosed[rest[w_rest >= 0.5]] = True
-    labels, _ = ndimage.label(enclosed.reshape(exterior.shape), structure=_SIX)
+    labels, _ = ndimage.label(enclosed.reshape(shape), structure=_SIX)
     keep = np.unique(labels.ravel()[leaks])
-    inside = np.isin(labels, keep[keep > 0])
+    inside[crop] = np.isin(labels, keep[keep > 0])
     counts["winding_filled_points"] = int(inside.sum())
     return inside, counts

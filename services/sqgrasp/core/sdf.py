@@ -77,11 +77,11 @@ Limits
 Holes (measured by ``tests/unit/core/test_sdf.py`` and ``bench/bench_sdf.py``; occupancy
 IoU against the true solid): a box (0.6 x 0.4 x 0.5 m) with its bottom removed at 64^3:
 1.0 (0.0 by the fill alone); the box with a hole 6 voxels across in its top: 1.0; the
-sphere with a cap 6 / 16 / 24 voxels across removed: 0.9994 / 0.996 / 0.988; the
+sphere with a cap 6 / 16 / 24 voxels across removed: 0.9996 / 0.998 / 0.988; the
 NeRF-like degraded box (``evaluation.degrade``, hole radius 3 voxels) at 100^3: 0.983
-(was 0.0008), and with its bottom cut away: 0.973; chair2 with the faces within 10 cm of
+(was 0.0008), and with its bottom cut away: 0.983; chair2 with the faces within 10 cm of
 its centre removed: 0.949 against the intact chair's SDF (0.658 by the fill alone).
-Cost: candidates and probes on every mesh (40-130 ms at 100^3, most of it the octree of
+Cost: candidates and probes on every mesh (50-150 ms at 100^3 on 2 cores: chair6, chair2,
 the 657k-face chair), the full evaluation only on leaking meshes.
 
 Accuracy (measured with ``bench/bench_sdf.py``): a 20,480-face icosphere (r = 0.3 m) at
@@ -177,13 +177,14 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
 
 
 def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxels: float,
-              distances: Distances) -> SDFGrid:
+              distances: Distances, winding: bool = True) -> SDFGrid:
     """:func:`compute_sdf` with a chosen unsigned-distance stage.
 
     ``distances(tri, origin, spacing, n, band_voxels)`` gets the (f, 3, 3) distinct
     triangles [m] and the grid and returns the dict described in
     :func:`cell_distances`; ``bench/bench_sdf.py`` passes the previous k-d tree stage
-    (:func:`._sdf_kdtree.kdtree_distances`) to compare against.
+    (:func:`._sdf_kdtree.kdtree_distances`) to compare against. ``winding=False`` skips
+    the winding-number fallback (step 4), for the bench's fill-only baseline.
     """
     _check_args(mesh, resolution, padding, band_voxels)
     n = int(resolution)
@@ -215,9 +216,11 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
     box = (np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
            np.floor((vertices.max(0) - origin) / spacing).astype(np.int64))
-    leaked, winding_counts = leaked_interior(
-        states == EXTERIOR, (lb_grid <= 0.5 * spacing * (1.0 + 1e-9)).reshape(n, n, n), tri, origin, spacing, box)
-    states[leaked] = INTERIOR
+    winding_counts: dict[str, int] = {}
+    if winding:
+        leaked, winding_counts = leaked_interior(
+            states == EXTERIOR, (lb_grid <= 0.5 * spacing * (1.0 + 1e-9)).reshape(n, n, n), tri, origin, spacing, box)
+        states[leaked] = INTERIOR
     lap("winding")
     sign = states.reshape(-1)[flat]
     nsign, near_counts = near_signs(states, lb_grid, spacing, origin, flat[near], points[near], foot[near],
