@@ -30,3 +30,10 @@ def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str], tmp_path: P
     assert "n_views" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["eval", "--out", str(tmp_path), "--variant", "nerf"])
+
+
+def test_the_cli_offers_every_harness_variant() -> None:
+    # The CLI keeps its own copy so that building the parser does not import the harness.
+    from sqgrasp.evaluation import cli, harness
+
+    assert cli.VARIANTS == harness.VARIANTS == ("reconstructed", "built", "original")
