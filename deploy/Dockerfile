@@ -34,5 +34,8 @@ USER sqgrasp
 # REST and gRPC of whichever service runs; the compose file sets SQ_HTTP_PORT/SQ_GRPC_PORT.
 EXPOSE 8080 50051
 ENV SQ_HOST=0.0.0.0 SQ_STORE=/tmp/sqgrasp-store
+# /app is read-only for this user: numba's compiled-kernel cache (SDF, Marching Primitives)
+# goes to a writable folder, so each container compiles once (~15 s), not each process.
+ENV NUMBA_CACHE_DIR=/tmp/numba-cache
 STOPSIGNAL SIGTERM
 CMD ["sqgrasp", "serve"]
