@@ -37,11 +37,10 @@ class DegradeParams:
     noise_sigma: float = 1.5  # voxels: the correlation length of the density noise
     floaters: int = 6
     holes: int = 4
-    # Pinholes: faces within 0.8 voxel of a centre go. The core's SDF floods through a hole
-    # wider than about one of its voxels (core/sdf.py, Limits) and the whole volume then
-    # reads as outside: measured on box_1 at SDF resolution 100, a 1-voxel radius already
-    # takes the SQ union's IoU against the ground truth from 0.96 to 0.
-    hole_radius: float = 0.8
+    # Holes: faces within 2 voxels of a centre go (openings ~4 voxels across, as NeRF
+    # marching cubes leaves where views were missing). The core's SDF keeps the inside
+    # through them (its winding-number fallback, core/sdf.py).
+    hole_radius: float = 2.0
     taubin_iterations: int = 5
 
     def __post_init__(self) -> None:

@@ -344,10 +344,8 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "and keeps hands approaching from the camera's side.",
         "- The reconstructed variant (`degrade.reconstruct_like_nerf`) resamples the object by "
         "marching cubes on a coarse density grid with noise, floaters, holes and Taubin "
-        "smoothing. Its holes are pinholes (0.8 voxel): the core's SDF floods through a hole "
-        "wider than about one of its voxels and the whole volume then reads as outside "
-        "(measured on box_1: SQ-union IoU against the ground truth 0.96 without holes, 0.0 "
-        "with 1-voxel holes), a limit of `core/sdf.py` rather than of this protocol.",
+        "smoothing. Its holes are 2 voxels in radius; the core's SDF keeps the inside through "
+        "them with its winding-number fallback (`core/sdf.py`).",
         "- The built variant (`evaluation.built`) renders the ground truth (textured, Lambert, "
         "white background) from rings of cameras above the bounding-box centre (never from "
         "below: the object stands on the floor), turned about the vertical by a seeded angle, "
