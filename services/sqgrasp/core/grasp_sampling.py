@@ -81,14 +81,14 @@ class SamplingParams:
         Also sample the plane perpendicular to the second-shortest axis when
         (a_second - a_min) / a_min < this ratio (strict, as the reference).
     second_plane_per_sq : int or None
-        Candidates on that second plane; None uses ``per_sq`` (the reference used 20).
+        Candidates on that second plane (the reference used 20); None uses ``per_sq``.
     """
 
     per_sq: int = 50
     tolerance_ratio: float = 0.3
     derivative_threshold: float = 4.0
     second_plane_ratio: float = 0.25
-    second_plane_per_sq: int | None = None
+    second_plane_per_sq: int | None = 20  # as the reference: 50-70 candidates per SQ
 
     def __post_init__(self) -> None:
         for name in ("per_sq", "second_plane_per_sq"):

@@ -30,7 +30,7 @@ from .superquadric import Superquadric
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "3", "grasps": "2"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "3", "grasps": "3"}
 
 Progress = Callable[[float, str], None]
 

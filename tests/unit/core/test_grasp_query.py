@@ -13,7 +13,7 @@ import pytest
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_query import DEFAULT_ROTATION_WEIGHT_M_PER_RAD, NearestGraspIndex
-from sqgrasp.core.grasp_sampling import sample_candidates
+from sqgrasp.core.grasp_sampling import SamplingParams, sample_candidates
 from sqgrasp.core.grasp_set import GraspSet
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.superquadric import Superquadric
@@ -37,7 +37,8 @@ def chair_like_sqs() -> list[Superquadric]:
 
 
 def grasp_set(sqs: list[Superquadric], valid_rule=None) -> GraspSet:
-    g, idx = sample_candidates(sqs, SPOT)
+    # 50 candidates on each plane: the counts below are written for that.
+    g, idx = sample_candidates(sqs, SPOT, SamplingParams(per_sq=50, second_plane_per_sq=50))
     valid = np.ones(len(g), dtype=bool) if valid_rule is None else valid_rule(g, idx)
     return GraspSet(g, idx, valid, np.where(valid, "ok", "collision"), "spot")
 

@@ -83,18 +83,18 @@ def test_counts_default_and_configurable() -> None:
     assert len(sample_superquadric(flat, SPOT, SamplingParams(per_sq=12))) == 12
     # 2nd shortest within 25% of the shortest: a second plane perpendicular to it.
     bar = sq_at((1, 1), (0.3, 0.034, 0.03))
-    assert sample_planes(bar, SamplingParams()) == [(2, 50), (1, 50)]
-    assert len(sample_superquadric(bar, SPOT)) == 100
-    assert len(sample_superquadric(bar, SPOT, SamplingParams(second_plane_per_sq=20))) == 70
+    assert sample_planes(bar, SamplingParams()) == [(2, 50), (1, 20)]  # the reference's 20
+    assert len(sample_superquadric(bar, SPOT)) == 70
+    assert len(sample_superquadric(bar, SPOT, SamplingParams(second_plane_per_sq=None))) == 100
     # Strictly within: a ratio of exactly 25% is not (the reference's strict '<').
     edge = sq_at((1, 1), (0.3, 0.0375, 0.03))
     assert sample_planes(edge, SamplingParams()) == [(2, 50)]
-    assert sample_planes(edge, SamplingParams(second_plane_ratio=0.3)) == [(2, 50), (1, 50)]
+    assert sample_planes(edge, SamplingParams(second_plane_ratio=0.3)) == [(2, 50), (1, 20)]
 
 
 def test_second_plane_candidates_close_along_the_second_shortest_axis() -> None:
     sq = sq_at((1, 1), (0.034, 0.3, 0.03), tilted_pose())
-    g = sample_superquadric(sq, SPOT)
+    g = sample_superquadric(sq, SPOT, SamplingParams(second_plane_per_sq=50))
     z = g[:, :3, 2]
     first, second = np.abs(z[:50] @ sq.rotation[:, 2]), np.abs(z[50:] @ sq.rotation[:, 0])
     np.testing.assert_allclose(first, 1.0, atol=1e-12)
@@ -105,8 +105,8 @@ def test_sample_candidates_indexes_the_sqs() -> None:
     sqs = [sq_at((1, 1), (0.2, 0.1, 0.03)), sq_at((0.2, 0.2), (0.3, 0.034, 0.03)),
            sq_at((1, 0.5), (0.1, 0.2, 0.05))]
     g, idx = sample_candidates(sqs, SPOT)
-    assert g.shape == (200, 4, 4) and idx.dtype == np.int64
-    assert np.bincount(idx).tolist() == [50, 100, 50]
+    assert g.shape == (170, 4, 4) and idx.dtype == np.int64
+    assert np.bincount(idx).tolist() == [50, 70, 50]
     for i, sq in enumerate(sqs):
         np.testing.assert_array_equal(g[idx == i], sample_superquadric(sq, SPOT))
     g0, i0 = sample_candidates([], SPOT)
