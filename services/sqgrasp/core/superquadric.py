@@ -164,8 +164,11 @@ def inside_outside_local(
     a = np.asanyarray(scale, dtype=np.float64)
     e1 = max(float(epsilon[0]), tol.min_epsilon)
     e2 = max(float(epsilon[1]), tol.min_epsilon)
-    xy = (p[:, 0] / a[0]) ** (2.0 / e2) + (p[:, 1] / a[1]) ** (2.0 / e2)
-    return xy ** (e2 / e1) + (p[:, 2] / a[2]) ** (2.0 / e1)
+    # Far outside a box-like SQ the powers overflow to inf, which is the right answer
+    # (F > 1: outside); only the warning is silenced.
+    with np.errstate(over="ignore"):
+        xy = (p[:, 0] / a[0]) ** (2.0 / e2) + (p[:, 1] / a[1]) ** (2.0 / e2)
+        return xy ** (e2 / e1) + (p[:, 2] / a[2]) ** (2.0 / e1)
 
 
 def superquadrics_inside(sqs: list[Superquadric], points_object: ArrayLike) -> NDArray[np.bool_]:
