@@ -81,7 +81,7 @@ def main() -> None:
     print(f"first MP call in this process (compiled-kernel cache load + run, chair6): "
           f"{time.perf_counter() - w0:.2f} s\n")
 
-    header = f"{'mesh':<12} {'setting':<20} {'SQs':>4} {'IoU':>7} {'wall s':>8} {'cpu s':>8} {'x ref':>7}"
+    header = f"{'mesh':<12} {'setting':<20} {'SQs':>4} {'IoU':>7} {'wall s':>8} {'cpu s':>8} {'x ref':>7} {'(cpu)':>7}"
     print(header)
     print("-" * len(header))
     for name, mesh in meshes.items():
@@ -93,13 +93,19 @@ def main() -> None:
             settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]
         ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
+        ref_cpu = rows[-1][2] if ref_wall else None
         for label, wall, cpu, n, iou in rows:
-            ratio = f"{ref_wall / wall:7.1f}" if ref_wall else "      -"
+            ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall else "      -       -"
             print(f"{name:<12} {label:<20} {n:>4} {iou:>7.4f} {wall:>8.3f} {cpu:>8.3f} {ratio}")
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
         print(f"{name:<12} {'(reference MPS.py)':<20} {n_ref:>4} {iou_txt:>7} {secs:>8}   (its own SDF)")
-        print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
+        # The IoU above is taken on the fitting grid (as the reference's); on a grid twice as
+        # fine the same SQs must be right to half a voxel, so it reads lower.
+        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=2 * sdf.values.shape[0]))
+        fine_iou = volume_iou(marching_primitives(sdf, MPParams()), fine)
+        print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}; "
+              f"default SQs' IoU on a {fine.values.shape[0]}^3 grid {fine_iou:.4f}\n")
 
 
 if __name__ == "__main__":
