@@ -53,7 +53,6 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 
-REASONS = ("ok", "collision", "antipodal", "width")
 # Upper bound on surface samples (memory ~50 B each): area * density beyond this is refused.
 _MAX_SAMPLES = 5_000_000
 # Candidates per vectorised antipodal block: bounds the (candidate, sample) pair arrays.
