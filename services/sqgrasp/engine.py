@@ -490,11 +490,8 @@ class Engine:
         pose = object_from_gripper if pose_checked else _check_pose(object_from_gripper, "object_from_gripper")
         index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
-        grasps = list(getattr(found, "grasps", found))
-        tried = getattr(found, "superquadrics_tried", None)
-        if tried is None:
-            tried = list(dict.fromkeys(int(g.superquadric_index) for g in grasps))
-        return NearestResult(grasps, [int(i) for i in tried], time.perf_counter() - t0)
+        return NearestResult(list(found.grasps), [int(i) for i in found.superquadrics_tried],
+                             time.perf_counter() - t0)
 
     def _query_index(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> Any:
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.grasp_query import NearestAnswer, NearestGrasp
 from sqgrasp.core.grasp_set import GraspSet
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.superquadric import Superquadric, superquadrics_inside
@@ -38,27 +39,21 @@ class PlanParams:
     per_sq: int = 4
 
 
-@dataclass(frozen=True)
-class NearestGrasp:
-    object_from_grasp: np.ndarray
-    superquadric_index: int
-    translation_distance: float
-    rotation_distance: float
-    score: float
-    reason: str
-
-
 class Index:
-    def __init__(self, gs: GraspSet) -> None:
+    """Nearest valid grasps by translation only; every SQ counts as tried (the real index's
+    answer type, so the Engine reads the same fields it reads from the real one)."""
+
+    def __init__(self, gs: GraspSet, n_sqs: int) -> None:
         self.gs = gs
+        self.n_sqs = n_sqs
 
     def query(self, object_from_gripper, k, rotation_weight=None):
         ok = np.flatnonzero(self.gs.valid)
         d = np.linalg.norm(self.gs.object_from_grasp[ok, :3, 3] - object_from_gripper[:3, 3], axis=1)
-        order = ok[np.argsort(d, kind="stable")][:k]
-        return [NearestGrasp(self.gs.object_from_grasp[i], int(self.gs.superquadric_index[i]),
-                             float(np.linalg.norm(self.gs.object_from_grasp[i, :3, 3] - object_from_gripper[:3, 3])),
-                             0.0, 0.0, "ok") for i in order]
+        order = np.argsort(d, kind="stable")[:k]
+        grasps = [NearestGrasp(self.gs.object_from_grasp[ok[j]], int(self.gs.superquadric_index[ok[j]]),
+                               float(d[j]), 0.0, float(d[j]), "ok") for j in order]
+        return NearestAnswer(grasps, list(range(self.n_sqs)))
 
 
 class FakePipeline:
@@ -116,4 +111,4 @@ class FakePipeline:
 
     def make_query_index(self, grasp_set, sqs):
         self.calls["make_query_index"] += 1
-        return Index(grasp_set)
+        return Index(grasp_set, len(sqs))
