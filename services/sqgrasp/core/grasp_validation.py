@@ -180,9 +180,7 @@ class GraspValidator:
         -------
         ValidationResult with arrays of length n (1 for a single (4, 4) pose).
         """
-        g = np.asanyarray(object_from_grasp, dtype=np.float64)
-        if g.shape != (0, 4, 4):  # check_transform cannot reduce over an empty batch
-            g = check_transform(g, name="object_from_grasp")
+        g = check_transform(object_from_grasp, name="object_from_grasp")
         if g.ndim == 2:
             g = g[None]
         n = len(g)

@@ -53,7 +53,7 @@ def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArr
     rot = t[..., :3, :3]
     # One pose (the query hot path): a plain 3x3 product is ~10x cheaper than the einsum.
     gram = rot.T @ rot if t.ndim == 2 else np.einsum("...ji,...jk->...ik", rot, rot)
-    err = np.abs(gram - _EYE3).max()
+    err = np.abs(gram - _EYE3).max(initial=0.0)  # initial: an empty (0, 4, 4) batch is valid
     if err > 1e-6:
         raise InvalidInput(f"{name}: rotation part is not orthonormal (max |R^T R - I| = {err:.3g})")
     return t
