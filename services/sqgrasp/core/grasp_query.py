@@ -83,15 +83,13 @@ class NearestGraspIndex:
         self.owner = owner[order]
         self.positions = np.ascontiguousarray(self.poses[:, :3, 3])
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
-        # Rotations of the roll twins, so a query ranks both without a matrix product per grasp.
-        self.twin_rotations = np.ascontiguousarray(self.rotations @ ROLL_180_ABOUT_X)
-        # Row-flattened (n, 9) copies: trace(A^T B) is then one matrix-vector product.
+        # Row-flattened (n, 9) rotations and those of their roll twins (precomputed, so a query
+        # ranks both without a matrix product per grasp): trace(A^T B) is one matrix-vector product.
         self._rot_flat = self.rotations.reshape(-1, 9)
-        self._twin_flat = self.twin_rotations.reshape(-1, 9)
+        self._twin_flat = (self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9)
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
-        self.n_superquadrics = len(sqs)
         # Only SQs with valid grasps are ever visited, so only they are indexed by distance;
         # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
         self._sq_ids = np.flatnonzero(self.has_valid)
