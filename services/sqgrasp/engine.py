@@ -550,7 +550,7 @@ class Engine:
         seconds = time.perf_counter() - t0
         self.store.put_if_absent(model_id, json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(), {
             "inputs": [images_id], "params": options, "versions": {"model": MODEL_VERSION},
-            "seconds": seconds, "mesh_id": mesh_rec.mesh_id, "build": keys.to_jsonable(info),
+            "seconds": seconds, "mesh_id": mesh_rec.mesh_id, "build": info,
         })
         log.info("built model %s -> mesh %s (%d faces) in %.1f s", model_id, mesh_rec.mesh_id,
                  mesh_rec.stats.get("faces", 0), seconds)
