@@ -67,7 +67,6 @@ class BoxCollider:
         self._mesh_obj = fcl.CollisionObject(bvh, fcl.Transform())
         self.bvh_seconds = time.perf_counter() - t0
         parts = gripper.boxes()
-        self.part_names = [name for name, _, _ in parts]
         # Fingers first: on candidates near the surface they are the parts that hit most.
         self._centres = np.stack([c for _, c, _ in parts])  # (4, 3) grasp frame
         self._boxes = [fcl.CollisionObject(fcl.Box(*distinct_extents(ext + 2.0 * clearance)),
