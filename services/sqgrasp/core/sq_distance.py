@@ -151,7 +151,8 @@ class SuperquadricDistance:
         p = np.asarray(point, dtype=np.float64)
         if self.n == 0:
             return np.zeros(0)
-        d2 = np.einsum("ij,ij->i", self.samples - p, self.samples - p)
+        diff = self.samples - p
+        d2 = np.einsum("ij,ij->i", diff, diff)
         d = np.sqrt(np.minimum.reduceat(d2, self.start[:-1]))
         return np.where(self.inside(p), -d, d)
 
