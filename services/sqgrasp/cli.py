@@ -203,7 +203,6 @@ def build_parser() -> argparse.ArgumentParser:
     from .jobs.cli import register as register_worker
     from .robot.cli import register as register_robot
 
-    # robot and eval sub-commands register here when their packages land (issues 4, 5).
     for register in (register_serve, register_worker, register_robot, register_eval):
         register(sub)
     return parser
