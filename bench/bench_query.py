@@ -41,12 +41,15 @@ def gripper_poses(centre: np.ndarray, reach: float, n: int, seed: int) -> np.nda
     return g
 
 
-def brute_force(positions: np.ndarray, rotations: np.ndarray, pose: np.ndarray, k: int,
-                w: float) -> np.ndarray:
-    """Indices of the k best valid grasps over the whole set by translation + w * angle."""
+def brute_force(positions: np.ndarray, rotations: np.ndarray, twins: np.ndarray,
+                pose: np.ndarray, k: int, w: float) -> np.ndarray:
+    """Indices of the k best valid grasps over the whole set by translation + w * angle.
+
+    ``twins`` (the roll twins' rotations) are precomputed once, as the index does.
+    """
     t = np.linalg.norm(positions - pose[:3, 3], axis=1)
     c1 = np.einsum("ij,nij->n", pose[:3, :3], rotations)
-    c2 = np.einsum("ij,nij->n", pose[:3, :3], rotations @ ROLL_180_ABOUT_X)
+    c2 = np.einsum("ij,nij->n", pose[:3, :3], twins)
     ang = np.arccos(np.clip((np.maximum(c1, c2) - 1.0) * 0.5, -1.0, 1.0))
     score = t + w * ang
     best = np.argpartition(score, k)[:k] if len(score) > k else np.arange(len(score))
@@ -77,6 +80,7 @@ def main() -> None:
         index.query(p, K)
     pos = np.ascontiguousarray(index.positions)
     rot = np.ascontiguousarray(index.rotations)
+    twins = np.ascontiguousarray(rot @ ROLL_180_ABOUT_X)
     w = DEFAULT_ROTATION_WEIGHT_M_PER_RAD
     # Wall clock, and this thread's CPU time: on a shared machine the wall-clock tail is the
     # scheduler's (both methods alike), the CPU-time tail is the code's. Interleaved per pose.
@@ -89,7 +93,7 @@ def main() -> None:
         ours_cpu.append(time.thread_time() - c)
         tried.append(len(ans.superquadrics_tried))
         c, s = time.thread_time(), time.perf_counter()
-        brute_force(pos, rot, p, K, w)
+        brute_force(pos, rot, twins, p, K, w)
         base.append(time.perf_counter() - s)
         base_cpu.append(time.thread_time() - c)
     for label, a, b in (("wall", ours, base), ("cpu", ours_cpu, base_cpu)):
