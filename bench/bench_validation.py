@@ -30,6 +30,7 @@ import trimesh
 
 from sqgrasp.core import pipeline
 from sqgrasp.core.grasp_sampling import SamplingParams, sample_candidates
+from sqgrasp.core.grasp_set import REASONS
 from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT, GripperSpec
 from sqgrasp.core.mesh_io import load_mesh
@@ -116,7 +117,7 @@ def run_set(label: str, v: GraspValidator, g: np.ndarray) -> float:
     r = v.validate(g)
     total = time.perf_counter() - t0
     n = len(g)
-    reasons = {k: int((r.reason == k).sum()) for k in ("ok", "collision", "antipodal", "width")}
+    reasons = {k: int((r.reason == k).sum()) for k in REASONS}
     n_free = n - reasons["collision"]
     print(f"  {label}: {n} candidates in {total * 1e3:.0f} ms = {n / total:,.0f} /s; collision "
           f"{r.timings['collision_s'] * 1e3:.0f} ms ({r.timings['collision_s'] / n * 1e6:.0f} "
