@@ -212,14 +212,15 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
 
     lb_grid = np.full(n**3, np.inf)
     lb_grid[flat] = lb
-    near = lb <= 0.5 * spacing * (1.0 + 1e-9)
+    near_grid = lb_grid <= 0.5 * spacing * (1.0 + 1e-9)
+    near = near_grid[flat]
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
     box = (np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
            np.floor((vertices.max(0) - origin) / spacing).astype(np.int64))
     winding_counts: dict[str, int] = {}
     if winding:
         leaked, winding_counts = leaked_interior(
-            states == EXTERIOR, (lb_grid <= 0.5 * spacing * (1.0 + 1e-9)).reshape(n, n, n), tri, origin, spacing, box)
+            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box)
         states[leaked] = INTERIOR
     lap("winding")
     sign = states.reshape(-1)[flat]
