@@ -205,7 +205,7 @@ class _Normaliser:
     half_side: float
 
 
-def _settings(sdf: SDFGrid, params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings:
+def _settings(params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings:
     pad = params.padding_voxels
     if pad is None:
         pad = math.ceil(12.0 * params.truncation_ratio - 1e-9)
@@ -371,7 +371,7 @@ def marching_primitives(
     values = np.clip(values_m / half_side, -trunc_n, trunc_n)
     axes = tuple((sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - norm.centre[d]) / half_side
                  for d in range(3))
-    cfg = _settings(sdf, params, trunc_n, spacing_n)
+    cfg = _settings(params, trunc_n, spacing_n)
     min_area = params.min_area if params.min_area is not None else math.ceil(int(shape.max()) / 20)
     workers = params.workers or (os.cpu_count() or 1)
     ratios = params.conn_ratio ** np.arange(_N_LEVELS)
