@@ -47,8 +47,8 @@ class FitSettings:
     scale_max: float  # upper bound of a semi-axis: the grid half side (1 in these units)
     eps_min: float
     padding: int
+    scale_min: float  # lower bound of a semi-axis (MPS.py uses the truncation; see MPParams)
     optimizer: str = "lm"  # "lm": analytic-Jacobian LM; "reference": scipy TRF as MPS.py
-    scale_min: float | None = None  # lower bound of a semi-axis (None: the truncation, as MPS.py)
 
 
 def _optimise(state: SQState, samples: Samples, lb: FloatArray, ub: FloatArray,
@@ -218,8 +218,7 @@ def fit_superquadric_tsdf(
     t_ub = np.array([grid.axes[d][hi[d]] for d in range(3)])
     corners = np.array([[x, y, z] for x in (t_lb[0], t_ub[0]) for y in (t_lb[1], t_ub[1])
                         for z in (t_lb[2], t_ub[2])])
-    smin = trunc if cfg.scale_min is None else cfg.scale_min
-    lb = np.concatenate([[cfg.eps_min, cfg.eps_min], [smin] * 3, t_lb])
+    lb = np.concatenate([[cfg.eps_min, cfg.eps_min], [cfg.scale_min] * 3, t_lb])
     ub = np.concatenate([[2.0, 2.0], [cfg.scale_max] * 3, t_ub])
 
     def bounds_for(s: SQState) -> FloatArray:
