@@ -15,9 +15,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..core.errors import InvalidInput
+from ..model_builder.camera import SPOT_HAND_CAMERA, Intrinsics, camera_rays
 
-# Spot hand camera (reference-notes section 6 and 9.2): 640 x 480, f = 552.029 px.
-SPOT_HAND_CAMERA = {"width": 640, "height": 480, "fx": 552.029, "fy": 552.029, "cx": 320.0, "cy": 240.0}
 # The reference cut depth at 2 m, which drops most of the 2.4 m outer views (notes 9.1 item 9);
 # 4 m keeps every protocol view.
 DEPTH_RANGE_M = (0.2, 4.0)
@@ -66,34 +65,26 @@ def mesh_cloud(mesh: trimesh.Trimesh, n_points: int = 100_000, voxel: float = 0.
 
 
 def depth_image(mesh: trimesh.Trimesh, object_from_camera: np.ndarray,
-                camera: dict[str, float] | None = None) -> np.ndarray:
+                camera: Intrinsics = SPOT_HAND_CAMERA) -> np.ndarray:
     """Ray-cast z-depth (height, width) [m] of ``mesh`` seen from an OpenCV camera; 0 = no hit."""
-    cam = camera or SPOT_HAND_CAMERA
-    w, h = int(cam["width"]), int(cam["height"])
-    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)  # pixel centres
-    rays_cam = np.stack([(u - cam["cx"]) / cam["fx"], (v - cam["cy"]) / cam["fy"], np.ones_like(u)], -1)
-    rays_cam = rays_cam.reshape(-1, 3)
-    rot, origin = object_from_camera[:3, :3], object_from_camera[:3, 3]
-    dirs = rays_cam @ rot.T
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    locs, ray_idx, _ = mesh.ray.intersects_location(
-        np.broadcast_to(origin, dirs.shape), dirs, multiple_hits=False)
-    depth = np.zeros(w * h)
-    depth[ray_idx] = (locs - origin) @ rot[:, 2]  # z-depth along the optical axis
-    return depth.reshape(h, w)
+    origins, dirs = camera_rays(camera, object_from_camera)
+    locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    depth = np.zeros(camera.width * camera.height)
+    # z-depth along the optical axis
+    depth[ray_idx] = (locs - object_from_camera[:3, 3]) @ object_from_camera[:3, 2]
+    return depth.reshape(camera.height, camera.width)
 
 
 def depth_cloud(mesh: trimesh.Trimesh, object_from_camera: np.ndarray,
-                camera: dict[str, float] | None = None, depth_range: tuple[float, float] = DEPTH_RANGE_M,
+                camera: Intrinsics = SPOT_HAND_CAMERA, depth_range: tuple[float, float] = DEPTH_RANGE_M,
                 voxel: float = 0.005) -> Cloud:
     """The single-view cloud: depth image -> points in the object frame, normals toward the camera."""
-    cam = camera or SPOT_HAND_CAMERA
     if not depth_range[0] < depth_range[1]:
         raise InvalidInput(f"depth range must be (near, far) with near < far, got {depth_range}")
-    depth = depth_image(mesh, object_from_camera, cam)
+    depth = depth_image(mesh, object_from_camera, camera)
     v, u = np.nonzero((depth > depth_range[0]) & (depth < depth_range[1]))
     z = depth[v, u]
-    pts_cam = np.stack([(u + 0.5 - cam["cx"]) / cam["fx"] * z, (v + 0.5 - cam["cy"]) / cam["fy"] * z, z], 1)
+    pts_cam = np.stack([(u + 0.5 - camera.cx) / camera.fx * z, (v + 0.5 - camera.cy) / camera.fy * z, z], 1)
     pts = pts_cam @ object_from_camera[:3, :3].T + object_from_camera[:3, 3]
     if len(pts) == 0:
         return Cloud(np.zeros((0, 3)), np.zeros((0, 3)))
