@@ -7,6 +7,7 @@ import trimesh
 
 from ..core.errors import InvalidInput
 from ..core.sdf import compute_sdf
+from .build import grid_centres
 
 
 def mesh_volume_iou(a: trimesh.Trimesh, b: trimesh.Trimesh, resolution: int = 64) -> float:
@@ -21,8 +22,7 @@ def mesh_volume_iou(a: trimesh.Trimesh, b: trimesh.Trimesh, resolution: int = 64
     sa, sb = compute_sdf(a, resolution), compute_sdf(b, resolution)
     lo = np.minimum(a.bounds[0], b.bounds[0])
     hi = np.maximum(a.bounds[1], b.bounds[1])
-    axes = [np.linspace(lo[d], hi[d], resolution) for d in range(3)]
-    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    grid = grid_centres(lo, hi, resolution)
     in_a, in_b = sa.sample(grid) <= 0.0, sb.sample(grid) <= 0.0
     union = int((in_a | in_b).sum())
     return float((in_a & in_b).sum()) / union if union else 0.0
