@@ -221,10 +221,14 @@ class _Timer:
         return now
 
 
+def _no_grasps() -> MethodView:
+    return MethodView(np.zeros((0, 4, 4)), np.zeros(0, bool), np.zeros(0, "<U9"), ViewResult(0, 0))
+
+
 def _judge(judge: GraspValidator, view: Viewpoint, grasps: np.ndarray) -> MethodView:
     grasps = np.asarray(grasps, dtype=float).reshape(-1, 4, 4)
     if len(grasps) == 0:
-        return MethodView(grasps, np.zeros(0, bool), np.zeros(0, "<U9"), ViewResult(0, 0))
+        return _no_grasps()
     res = judge.validate(grasps)
     return MethodView(grasps, res.valid, res.reason,
                       evaluate_view(view.object_from_gripper, grasps, res.valid))
@@ -232,8 +236,7 @@ def _judge(judge: GraspValidator, view: Viewpoint, grasps: np.ndarray) -> Method
 
 def _failed(method: str, views: list[Viewpoint], err: Exception) -> MethodResult:
     log.warning("%s failed: %s", method, err)
-    empty = [MethodView(np.zeros((0, 4, 4)), np.zeros(0, bool), np.zeros(0, "<U9"), ViewResult(0, 0))
-             for _ in views]
+    empty = [_no_grasps() for _ in views]
     return MethodResult(method, empty, summarise([v.result for v in empty]),
                         error=f"{type(err).__name__}: {err}")
 
