@@ -265,7 +265,7 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
 
 
 # Indices of the boxed unknowns (e1, e2, ax, ay, az, tx, ty, tz) among the 11 parameters.
-_BOXED = np.array([0, 1, 2, 3, 4, 8, 9, 10])
+BOXED = np.array([0, 1, 2, 3, 4, 8, 9, 10])
 
 
 @nb.njit(**_JIT)
@@ -324,7 +324,7 @@ def damped_step(hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, 
                 step[i] = neg[i] / diag[i] / (1.0 + lam) if free[i] else 0.0
         blocked = False
         for k in range(8):
-            p = _BOXED[k]
+            p = BOXED[k]
             on_lb = x8[k] <= lb[k] + 1e-12 * (1.0 + abs(lb[k]))
             on_ub = x8[k] >= ub[k] - 1e-12 * (1.0 + abs(ub[k]))
             if free[p] and ((on_lb and step[p] < 0.0) or (on_ub and step[p] > 0.0)):

@@ -17,13 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import cost, damped_step, distances, normal_equations
+from ._mp_kernel import BOXED, cost, damped_step, distances, normal_equations
 
 FloatArray = NDArray[np.float64]
 
-N_PARAMS = 11  # e1, e2, ax, ay, az, w0, w1, w2, tx, ty, tz
-# Indices of the boxed unknowns inside the 11-vector, and their slot in the 8-vector bounds.
-_BOXED = np.array([0, 1, 2, 3, 4, 8, 9, 10])
 _LAMBDA0 = 1e-3
 _LAMBDA_MIN, _LAMBDA_MAX = 1e-9, 1e9
 
@@ -89,16 +86,8 @@ def rotation_exp(w: FloatArray) -> FloatArray:
     return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)
 
 
-def _step(
-    hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray, ub: FloatArray
-) -> FloatArray:
-    """Damped Gauss-Newton step (11,) with boxed unknowns that sit on a bound and would
-    leave it held fixed (a projected, active-set step); see ``_mp_kernel.damped_step``."""
-    return damped_step(hess, grad, lam, x8, lb, ub)
-
-
 def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> SQState:
-    x8 = np.clip(state.boxed() + step[_BOXED], lb, ub)
+    x8 = np.clip(state.boxed() + step[BOXED], lb, ub)
     return state.with_boxed(x8, state.rot @ rotation_exp(step[5:8]))
 
 
@@ -126,7 +115,8 @@ def levenberg_marquardt(
     lam = _LAMBDA0
     done = 0
     for _ in range(trials):
-        step = _step(hess, grad, lam, state.boxed(), lb, ub)
+        # Damped Gauss-Newton step; boxed unknowns on a bound that would leave it are held.
+        step = damped_step(hess, grad, lam, state.boxed(), lb, ub)
         trial = _apply(state, step, lb, ub)
         last = done == n_iter - 1
         if last:
