@@ -37,6 +37,7 @@ from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.metrics import volume_iou
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import large_test_chair
+from sqgrasp.core.superquadric import Superquadric
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
 # Reference MPS.py on a 2-core CPU (reference-notes section 10.2): SQs, seconds, voxel IoU.
@@ -51,8 +52,8 @@ def _mesh_path(name: str) -> Path:
     return p
 
 
-def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, int, float]:
-    """Best wall seconds, its CPU seconds, SQ count, IoU."""
+def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, list[Superquadric], float]:
+    """Best wall seconds, its CPU seconds, the SQs, IoU."""
     best = (float("inf"), 0.0)
     sqs = []
     for _ in range(repeat):
@@ -61,7 +62,7 @@ def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, int
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         if wall < best[0]:
             best = (wall, cpu)
-    return best[0], best[1], len(sqs), volume_iou(sqs, sdf)
+    return best[0], best[1], sqs, volume_iou(sqs, sdf)
 
 
 def main() -> None:
@@ -94,16 +95,16 @@ def main() -> None:
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]
         ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
         ref_cpu = rows[-1][2] if ref_wall else None
-        for label, wall, cpu, n, iou in rows:
+        for label, wall, cpu, sqs, iou in rows:
             ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall else "      -       -"
-            print(f"{name:<12} {label:<20} {n:>4} {iou:>7.4f} {wall:>8.3f} {cpu:>8.3f} {ratio}")
+            print(f"{name:<12} {label:<20} {len(sqs):>4} {iou:>7.4f} {wall:>8.3f} {cpu:>8.3f} {ratio}")
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
         print(f"{name:<12} {'(reference MPS.py)':<20} {n_ref:>4} {iou_txt:>7} {secs:>8}   (its own SDF)")
         # The IoU above is taken on the fitting grid (as the reference's); on a grid twice as
         # fine the same SQs must be right to half a voxel, so it reads lower.
         fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=2 * sdf.values.shape[0]))
-        fine_iou = volume_iou(marching_primitives(sdf, MPParams()), fine)
+        fine_iou = volume_iou(rows[0][3], fine)  # the default row's SQs
         print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}; "
               f"default SQs' IoU on a {fine.values.shape[0]}^3 grid {fine_iou:.4f}\n")
 
