@@ -41,6 +41,12 @@ def _neighbour(flat: IntArray, n: int, offset: tuple[int, int, int]) -> tuple[In
     return (a * n + b) * n + c, ok
 
 
+def _border_labels(labels: NDArray[np.integer]) -> NDArray[np.integer]:
+    """The distinct labels on the six faces of an (n, n, n) label grid."""
+    return np.unique(np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
+                                     labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()]))
+
+
 def free_states(lb: FloatArray, n: int, spacing: float, near: IntArray,
                 hole_voxels: float) -> tuple[States, dict[str, int]]:
     """EXTERIOR / INTERIOR for grid points farther than half a voxel from the surface.
@@ -95,10 +101,8 @@ def free_states(lb: FloatArray, n: int, spacing: float, near: IntArray,
         labels = relabel[labels]
         n_lab = int(relabel.max())
     # Step 2.
-    border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
-                             labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
     lut = np.full(n_lab + 1, INTERIOR, dtype=np.int8)
-    lut[np.unique(border)] = EXTERIOR
+    lut[_border_labels(labels)] = EXTERIOR
     lut[0] = UNKNOWN
     states = lut[labels]
     # Step 3.
@@ -111,10 +115,8 @@ def _close_holes(states: States, coarse_free: NDArray[np.bool_]) -> int:
     labels, n_lab = ndimage.label(coarse_free, structure=_SIX)
     if n_lab == 0:
         return 0
-    border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
-                             labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
     outer = np.zeros(n_lab + 1, dtype=bool)
-    outer[np.unique(border)] = True
+    outer[_border_labels(labels)] = True
     outer[0] = False
     coarse_out = outer[labels]
     leaked = coarse_free & ~coarse_out & (states == EXTERIOR)
