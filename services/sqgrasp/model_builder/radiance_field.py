@@ -154,12 +154,6 @@ class VoxelRadianceField(nn.Module):
                 out.append(torch.where(reached.any(dim=1), depth, torch.full_like(depth, float("inf"))).cpu())
         return torch.cat(out)
 
-    def density_grid(self) -> NDArray[np.float64]:
-        """(R, R, R) density at the grid vertices, indexed [x, y, z]."""
-        with torch.no_grad():
-            d = F.softplus(self.density_raw[0, 0]) * (4.0 / self.voxel_size)
-        return d.permute(2, 1, 0).cpu().numpy().astype(np.float64)
-
     def tv_loss(self) -> torch.Tensor:
         d = self.density_raw[0, 0]
         return ((d[1:] - d[:-1]) ** 2).mean() + ((d[:, 1:] - d[:, :-1]) ** 2).mean() + \
