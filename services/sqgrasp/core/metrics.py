@@ -9,6 +9,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
+from .shapes import superquadric_mesh
 from .superquadric import Superquadric
 
 FloatArray = NDArray[np.float64]
@@ -59,8 +60,6 @@ def union_surface_samples(sqs: list[Superquadric], n: int, seed: int = 0) -> Flo
     Samples on each SQ's surface (area-weighted over the set) that lie inside another SQ are
     dropped: they are not on the union's surface.
     """
-    from .shapes import superquadric_mesh
-
     if not sqs:
         raise InvalidInput("no superquadrics to sample")
     meshes = [superquadric_mesh(sq, 48, 96) for sq in sqs]
