@@ -75,10 +75,11 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
           f"{intr.width}x{intr.height}, grid {field.resolution}^3, {field.samples_per_ray} samples/ray, "
           f"{field.rays_per_batch} rays/step, {field.iterations} steps")
     # Warm-up: torch's first steps (allocator, kernels) are not what is being measured.
-    warm = objects()["box 0.4x0.3x0.2 m"]
+    objs = objects()
+    warm = objs["box 0.4x0.3x0.2 m"]
     build_model(views(warm, intr, orbit_poses(6, 1.2, ELEVATIONS)), intr,
                 replace(base, field=replace(field, iterations=3)))
-    for name, mesh in objects().items():
+    for name, mesh in objs.items():
         # The bounding sphere spans 90% of the narrower field of view.
         half_fov = np.arctan(0.5 * intr.height / intr.fy)
         radius = 0.5 * float(np.linalg.norm(mesh.extents)) / np.sin(0.9 * half_fov)
