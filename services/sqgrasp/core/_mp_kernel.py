@@ -200,26 +200,53 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
                 dq1 += hb * ya / qy
             if abs(qz) > _TINY:
                 dq2 += h * cf / qz
-            jr[5] = dq1 * qz - dq2 * qy
-            jr[6] = dq2 * qx - dq0 * qz
-            jr[7] = dq0 * qy - dq1 * qx
-            jr[8] = -(rot[0, 0] * dq0 + rot[0, 1] * dq1 + rot[0, 2] * dq2)
-            jr[9] = -(rot[1, 0] * dq0 + rot[1, 1] * dq1 + rot[1, 2] * dq2)
-            jr[10] = -(rot[2, 0] * dq0 + rot[2, 1] * dq1 + rot[2, 2] * dq2)
-            for u in range(11):
-                ju = jr[u] * sw
-                part_g[u] += ju * r
-                for v in range(u, 11):
-                    part_h[u, v] += ju * jr[v] * sw
+            pose_jacobian(dq0, dq1, dq2, qx, qy, qz, rot, jr)
+            add_row(jr, r, sw, part_h, part_g)
         total += part
-        for u in range(11):
-            grad[u] += part_g[u]
-            for v in range(u, 11):
-                hess[u, v] += part_h[u, v]
+        add_block(part_h, part_g, hess, grad)
+    symmetrize(hess)
+    return total, hess, grad
+
+
+@nb.njit(**_JIT)
+def pose_jacobian(dq0: float, dq1: float, dq2: float, qx: float, qy: float, qz: float,
+                  rot: FloatArray, jr: FloatArray) -> None:
+    """jr[5:11] from dd/dq (3) at the canonical-frame point q: the body-frame rotation
+    increment (``dq/dw = [q]x``) and the centre (``dq/dt = -R^T``)."""
+    jr[5] = dq1 * qz - dq2 * qy
+    jr[6] = dq2 * qx - dq0 * qz
+    jr[7] = dq0 * qy - dq1 * qx
+    jr[8] = -(rot[0, 0] * dq0 + rot[0, 1] * dq1 + rot[0, 2] * dq2)
+    jr[9] = -(rot[1, 0] * dq0 + rot[1, 1] * dq1 + rot[1, 2] * dq2)
+    jr[10] = -(rot[2, 0] * dq0 + rot[2, 1] * dq1 + rot[2, 2] * dq2)
+
+
+@nb.njit(**_JIT)
+def add_row(jr: FloatArray, r: float, sw: float, part_h: FloatArray, part_g: FloatArray) -> None:
+    """Add one weighted Jacobian row (unweighted jr (11,), weighted residual r) to the upper
+    triangle of the block's ``J^T J`` and to its ``J^T r``."""
+    for u in range(11):
+        ju = jr[u] * sw
+        part_g[u] += ju * r
+        for v in range(u, 11):
+            part_h[u, v] += ju * jr[v] * sw
+
+
+@nb.njit(**_JIT)
+def add_block(part_h: FloatArray, part_g: FloatArray, hess: FloatArray, grad: FloatArray) -> None:
+    """Add a block's partial sums to the totals (upper triangle), in a fixed order."""
+    for u in range(11):
+        grad[u] += part_g[u]
+        for v in range(u, 11):
+            hess[u, v] += part_h[u, v]
+
+
+@nb.njit(**_JIT)
+def symmetrize(hess: FloatArray) -> None:
+    """Copy the upper triangle of (11, 11) to the lower."""
     for u in range(11):
         for v in range(u):
             hess[u, v] = hess[v, u]
-    return total, hess, grad
 
 
 @nb.njit(**_JIT)

@@ -1,6 +1,7 @@
 """Bounded Levenberg-Marquardt for one superquadric against a fixed set of SDF samples.
 
-Private to :mod:`sqgrasp.core.marching_primitives`; normalised units (grid half side = 1).
+Private to :mod:`sqgrasp.core.marching_primitives` (normalised units, grid half side = 1)
+and :mod:`sqgrasp.core.sq_refinement` (voxels), which brings its own :class:`Objective`.
 
 The unknowns are (e1, e2, ax, ay, az) and the position t, each boxed, plus the rotation,
 which is unbounded: a step perturbs it by a body-frame rotation vector ``w``
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +57,17 @@ class Samples:
     sqrt_w: FloatArray
     truncation: float
 
+    def cost(self, state: SQState) -> float:
+        """Sum of squared weighted truncated residuals at ``state``."""
+        return float(cost(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot, state.t,
+                          state.eps[0], state.eps[1], state.scale))
+
+    def normal(self, state: SQState) -> tuple[float, FloatArray, FloatArray]:
+        """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) at ``state``."""
+        c, hess, grad = normal_equations(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot,
+                                         state.t, state.eps[0], state.eps[1], state.scale)
+        return float(c), hess, grad
+
 
 def residual(state: SQState, s: Samples) -> FloatArray:
     """(n,) weighted truncated residuals ``(clip(d, +-T) - sdf) sqrt_w``."""
@@ -67,14 +80,15 @@ def residual(state: SQState, s: Samples) -> FloatArray:
 
 def sum_of_squares(state: SQState, s: Samples) -> float:
     """Sum of squared weighted truncated residuals at ``state``."""
-    return float(cost(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot, state.t,
-                      state.eps[0], state.eps[1], state.scale))
+    return s.cost(state)
 
 
-def _normal(state: SQState, s: Samples) -> tuple[float, FloatArray, FloatArray]:
-    c, hess, grad = normal_equations(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot,
-                                     state.t, state.eps[0], state.eps[1], state.scale)
-    return float(c), hess, grad
+class Objective(Protocol):
+    """A least-squares cost of one SQ: its value, and its Gauss-Newton normal equations."""
+
+    def cost(self, state: SQState) -> float: ...
+
+    def normal(self, state: SQState) -> tuple[float, FloatArray, FloatArray]: ...
 
 
 def rotation_exp(w: FloatArray) -> FloatArray:
@@ -92,7 +106,7 @@ def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> 
 
 
 def levenberg_marquardt(
-    state: SQState, s: Samples, lb: FloatArray, ub: FloatArray, n_iter: int,
+    state: SQState, s: Objective, lb: FloatArray, ub: FloatArray, n_iter: int,
     max_trials: int | None = None,
 ) -> tuple[SQState, float]:
     """``n_iter`` Levenberg-Marquardt iterations from ``state`` (assumed inside the box).
@@ -111,7 +125,7 @@ def levenberg_marquardt(
         Sum of squared weighted residuals there.
     """
     trials = n_iter + 4 if max_trials is None else max_trials
-    cost0, hess, grad = _normal(state, s)
+    cost0, hess, grad = s.normal(state)
     lam = _LAMBDA0
     done = 0
     for _ in range(trials):
@@ -120,9 +134,9 @@ def levenberg_marquardt(
         trial = _apply(state, step, lb, ub)
         last = done == n_iter - 1
         if last:
-            cost_new = sum_of_squares(trial, s)
+            cost_new = s.cost(trial)
         else:
-            cost_new, hess_new, grad_new = _normal(trial, s)
+            cost_new, hess_new, grad_new = s.normal(trial)
         if np.isfinite(cost_new) and cost_new < cost0:
             state, cost0 = trial, cost_new
             done += 1

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import switch_candidates
-from sqgrasp.core._mp_lm import Samples, SQState, _apply, _normal, residual
+from sqgrasp.core._mp_lm import Samples, SQState, _apply, residual
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives, rotm2eul
 from sqgrasp.core.metrics import superquadric_occupancy, volume_iou
@@ -121,20 +121,22 @@ def test_same_input_same_output_for_any_worker_count() -> None:
 
 
 def test_shared_chair6_at_100() -> None:
-    """The shared chair6 through the real pipeline (100^3 SDF): issue 2's IoU target."""
-    mesh = mesh_io.load_mesh("tests/data/mp-chair6.obj")
-    dec = pipeline.decompose(mesh)
-    assert 8 <= len(dec.superquadrics) <= 30
-    assert dec.iou >= 0.885
+    """Marching Primitives alone on the shared chair6's 100^3 SDF: issue 2's fitting-grid IoU
+    target (measured 0.984 with 16 SQs)."""
+    sdf = pipeline.build_sdf(mesh_io.load_mesh("tests/data/mp-chair6.obj"))
+    sqs = marching_primitives(sdf)
+    assert 8 <= len(sqs) <= 30
+    assert volume_iou(sqs, sdf) >= 0.885
 
 
 def test_shared_chair2_at_100() -> None:
-    """The shared chair2 (slats ~2 voxels thick at 100^3): measured 0.890 with 28 SQs; the
-    reference's thresholds on this exact SDF give 0.860 (module docstring, "Thin parts")."""
-    mesh = mesh_io.load_mesh("tests/data/mp-chair2.obj")
-    dec = pipeline.decompose(mesh)
-    assert 15 <= len(dec.superquadrics) <= 40
-    assert dec.iou >= 0.88
+    """Marching Primitives alone on the shared chair2 (slats ~2 voxels thick at 100^3):
+    measured 0.890 with 28 SQs; the reference's thresholds on this exact SDF give 0.860
+    (module docstring, "Thin parts")."""
+    sdf = pipeline.build_sdf(mesh_io.load_mesh("tests/data/mp-chair2.obj"))
+    sqs = marching_primitives(sdf)
+    assert 15 <= len(sqs) <= 40
+    assert volume_iou(sqs, sdf) >= 0.88
 
 
 def test_reference_optimiser_recovers_a_sphere() -> None:
@@ -153,7 +155,7 @@ def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> 
                     Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
     pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 500)) * 0.2)
     s = Samples(pts, rng.normal(size=500) * 0.01, rng.random(500), 10.0)
-    cost, hess, grad = _normal(state, s)
+    cost, hess, grad = s.normal(state)
     r = residual(state, s)
     free = np.full(8, np.inf)
     jac = np.zeros((11, 500))
