@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
 from .shapes import superquadric_mesh
-from .superquadric import Superquadric
+from .superquadric import Superquadric, superquadrics_inside
 
 FloatArray = NDArray[np.float64]
 
@@ -52,6 +52,38 @@ def volume_iou(sqs: list[Superquadric], sdf: SDFGrid) -> float:
     if union == 0:
         return 1.0
     return float(np.count_nonzero(pred & target)) / union
+
+
+def sampled_volume_iou(sqs: list[Superquadric], occupancy: SDFGrid, n: int = 1_000_000,
+                       seed: int = 0) -> float:
+    """Volume IoU of the SQ union and the shape, estimated at ``n`` uniform random points.
+
+    Unlike :func:`volume_iou` this does not depend on where the grid planes fall: a face only
+    counts as right where it is right. The shape's occupancy at a point is the trilinear
+    interpolation of ``occupancy`` (an SDF of the shape, best finer than the fitting grid;
+    2x was within 0.003 of 3x on the shared chairs) being <= 0. The points are drawn in the
+    box holding both the shape (its inside samples grown by one spacing) and every SQ's
+    bounding box, clipped to the grid. Standard error about ``sqrt(iou (1 - iou) / m)``
+    with m the points in the union (~0.001 at the default n on the shared chairs).
+    """
+    if n < 1000:
+        raise InvalidInput(f"sampled_volume_iou needs at least 1000 points, got {n}")
+    inside = np.argwhere(np.asarray(occupancy.values) <= 0.0)
+    boxes = [] if len(inside) == 0 else [
+        (occupancy.origin + occupancy.spacing * (inside.min(axis=0) - 1),
+         occupancy.origin + occupancy.spacing * (inside.max(axis=0) + 1))]
+    for sq in sqs:
+        half = np.abs(sq.object_from_sq[:3, :3]) @ np.asarray(sq.scale)
+        boxes.append((sq.object_from_sq[:3, 3] - half, sq.object_from_sq[:3, 3] + half))
+    if not boxes:
+        return 1.0
+    lo = np.maximum(np.min([b[0] for b in boxes], axis=0), occupancy.origin)
+    hi = np.minimum(np.max([b[1] for b in boxes], axis=0), occupancy.upper())
+    pts = lo + np.random.default_rng(seed).random((n, 3)) * (hi - lo)
+    shape = occupancy.sample(pts) <= 0.0
+    pred = superquadrics_inside(sqs, pts) if sqs else np.zeros(n, dtype=bool)
+    union = int(np.count_nonzero(shape | pred))
+    return 1.0 if union == 0 else float(np.count_nonzero(shape & pred)) / union
 
 
 def union_surface_samples(sqs: list[Superquadric], n: int, seed: int = 0) -> FloatArray:

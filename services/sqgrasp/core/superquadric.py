@@ -176,5 +176,9 @@ def superquadrics_inside(sqs: list[Superquadric], points_object: ArrayLike) -> N
     p = np.asanyarray(points_object, dtype=np.float64)
     inside = np.zeros(len(p), dtype=bool)
     for sq in sqs:
-        inside |= sq.inside_outside(p) <= 1.0
+        # F is only evaluated in the SQ's bounding box (F > 1 everywhere outside it).
+        half = np.abs(sq.object_from_sq[:3, :3]) @ np.asarray(sq.scale)
+        centre = sq.object_from_sq[:3, 3]
+        near = np.flatnonzero(np.all(np.abs(p - centre) <= half, axis=1) & ~inside)
+        inside[near[sq.inside_outside(p[near]) <= 1.0]] = True
     return inside

@@ -1,0 +1,223 @@
+"""A near-Euclidean superquadric distance and the union residual's normal equations (numba).
+
+Private to :mod:`sqgrasp.core.sq_refinement`. Lengths are in voxels of the SDF grid.
+
+Distance. With the inside-outside function ``F`` and ``G = F^(e1/2)`` (homogeneous of degree
+one, like a norm), the first-order distance to the level set ``G = 1`` is
+
+    d = (G - 1) / |grad G| = (1 - 1/G) / |grad log G|
+
+(Taubin's approximation applied to ``G``). It is exact for a sphere and on the faces of a box,
+unlike Marching Primitives' radial distance, which along a long face grows with the angle
+between the face and the ray through the centre (a 28 x 4 voxel plank reads up to 7x the
+true distance near its ends). ``G`` is only held through logarithms:
+
+    lx = (2/e2) log(|qx|/ax),  ly likewise,  lz = (2/e1) log(|qz|/az)
+    log S = lse(lx, ly),  l1 = (e2/e1) log S,  log F = lse(l1, lz),  log G = e1/2 log F
+
+with ``lse`` = log-sum-exp and the soft-max weights ``wx = exp(lx - log S)``,
+``w1 = exp(l1 - log F)`` (``wy = 1 - wx``, ``wz = 1 - w1``), which give
+
+    d log G / dq = (w1 wx / qx, w1 wy / qy, wz / qz).
+
+Every derivative of ``d`` follows by the chain rule from the derivatives of the three leaf
+logarithms (``_partial``); the rotation and centre enter as in ``_mp_kernel`` (body-frame
+increment ``R <- R exp([w]x)``, parameter order e1, e2, ax, ay, az, w0, w1, w2, tx, ty, tz).
+
+Residual. Superquadric ``i`` of a set is refitted with the others held: at a sample with
+observed truncated SDF ``y`` the union's distance is ``min(clip(d_i, +-T), cap)``, ``cap``
+being the other superquadrics' clipped minimum, so the residual is
+``min(clip(d_i, +-T), cap) - y``; its Jacobian is that of ``d_i`` where ``|d_i| < T`` and
+``d_i < cap``, else zero.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from ._mp_kernel import add_block, add_row, pose_jacobian, symmetrize
+
+FloatArray = NDArray[np.float64]
+
+_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
+# Smallest |q| component [voxels] that enters a logarithm; a coordinate this close to an SQ
+# symmetry plane contributes no gradient (the symmetric choice at a crease).
+_TINY = 1e-9
+_BLOCK = 512  # points per partial sum (fixed order: bit-for-bit repeatable)
+
+
+@nb.njit(**_JIT)
+def _lse(a: float, b: float) -> float:
+    m = max(a, b)
+    return m + math.log(math.exp(a - m) + math.exp(b - m))
+
+
+@nb.njit(**_JIT)
+def _terms(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float,
+           laz: float) -> tuple[float, ...]:
+    """Shared terms at one canonical-frame point: d, lx, ly, lz, log S, l1, log F, wx, wy,
+    w1, w2, 1/G, gx, gy, gz, |grad log G|, and the three signed, floored coordinates."""
+    ux, uy, uz = max(abs(qx), _TINY), max(abs(qy), _TINY), max(abs(qz), _TINY)
+    sx = ux if qx >= 0.0 else -ux
+    sy = uy if qy >= 0.0 else -uy
+    sz = uz if qz >= 0.0 else -uz
+    k2 = 2.0 / e2
+    lx = k2 * (math.log(ux) - lax)
+    ly = k2 * (math.log(uy) - lay)
+    lz = (2.0 / e1) * (math.log(uz) - laz)
+    ls = _lse(lx, ly)
+    wx = math.exp(lx - ls)
+    wy = math.exp(ly - ls)
+    l1 = (e2 / e1) * ls
+    lf = _lse(l1, lz)
+    w1 = math.exp(l1 - lf)
+    w2 = math.exp(lz - lf)
+    inv_g = math.exp(-0.5 * e1 * lf)
+    gx = w1 * wx / sx if ux > _TINY else 0.0
+    gy = w1 * wy / sy if uy > _TINY else 0.0
+    gz = w2 / sz if uz > _TINY else 0.0
+    gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+    gn = max(gn, 1e-300)
+    d = (1.0 - inv_g) / gn
+    return d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz
+
+
+@nb.njit(**_JIT)
+def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: float, dqy: float,
+             dqz: float, e1: float, e2: float, t: tuple[float, ...]) -> float:
+    """d(d) for given derivatives of lx, ly, lz, e2/e1, e1 and q (one direction)."""
+    d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz = t
+    dls = wx * dlx + wy * dly
+    dl1 = (e2 / e1) * dls + ls * dr21
+    dlf = w1 * dl1 + w2 * dlz
+    dlg = 0.5 * e1 * dlf + 0.5 * lf * de1
+    dwx = wx * wy * (dlx - dly)
+    dw1 = w1 * w2 * (dl1 - dlz)
+    dgx = ((dw1 * wx + w1 * dwx) - gx * dqx) / sx if gx != 0.0 else 0.0
+    dgy = ((dw1 * wy - w1 * dwx) - gy * dqy) / sy if gy != 0.0 else 0.0
+    dgz = (-dw1 - gz * dqz) / sz if gz != 0.0 else 0.0
+    dgn = (gx * dgx + gy * dgy + gz * dgz) / gn
+    return (inv_g * dlg - d * dgn) / gn
+
+
+@nb.njit(**_JIT)
+def _local(points: FloatArray, i: int, rot: FloatArray, t: FloatArray) -> tuple[float, float, float]:
+    px = points[0, i] - t[0]
+    py = points[1, i] - t[1]
+    pz = points[2, i] - t[2]
+    return (rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz,
+            rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz,
+            rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz)
+
+
+@nb.njit(**_JIT)
+def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
+              a: FloatArray) -> FloatArray:
+    """(n,) near-Euclidean signed distance [voxels] of (3, n) points, negative inside."""
+    out = np.zeros(points.shape[1])
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    for i in range(points.shape[1]):
+        qx, qy, qz = _local(points, i, rot, t)
+        out[i] = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+    return out
+
+
+@nb.njit(**_JIT)
+def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
+    """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) at one canonical-frame point q (3,)."""
+    out = np.zeros(8)
+    t = _terms(q[0], q[1], q[2], e1, e2, math.log(a[0]), math.log(a[1]), math.log(a[2]))
+    _fill_gradient(t, e1, e2, a, out)
+    return out
+
+
+@nb.njit(**_JIT)
+def _fill_gradient(t: tuple[float, ...], e1: float, e2: float, a: FloatArray, out: FloatArray) -> None:
+    """out (8,) = dd/d(e1, e2, ax, ay, az, qx, qy, qz) from the point's shared terms t."""
+    lx, ly, lz = t[1], t[2], t[3]
+    sx, sy, sz = t[16], t[17], t[18]
+    k2, k1 = 2.0 / e2, 2.0 / e1
+    out[0] = _partial(0.0, 0.0, -lz / e1, -e2 / (e1 * e1), 1.0, 0.0, 0.0, 0.0, e1, e2, t)
+    out[1] = _partial(-lx / e2, -ly / e2, 0.0, 1.0 / e1, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
+    out[2] = _partial(-k2 / a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
+    out[3] = _partial(0.0, -k2 / a[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
+    out[4] = _partial(0.0, 0.0, -k1 / a[2], 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
+    out[5] = _partial(k2 / sx, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, e1, e2, t) if t[12] != 0.0 else 0.0
+    out[6] = _partial(0.0, k2 / sy, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, e1, e2, t) if t[13] != 0.0 else 0.0
+    out[7] = _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t[14] != 0.0 else 0.0
+
+
+@nb.njit(**_JIT)
+def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float, rot: FloatArray,
+               t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+    """Sum over (3, n) points of ``(min(clip(d, +-T), cap) - y)^2``."""
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    n_pts = points.shape[1]
+    total = 0.0
+    for b0 in range(0, n_pts, _BLOCK):
+        part = 0.0
+        for i in range(b0, min(b0 + _BLOCK, n_pts)):
+            qx, qy, qz = _local(points, i, rot, t)
+            d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
+            part += r * r
+        total += part
+    return total
+
+
+@nb.njit(**_JIT)
+def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
+                           rot: FloatArray, t: FloatArray, e1: float, e2: float,
+                           a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the union residual (module docstring)."""
+    n_pts = points.shape[1]
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    hess = np.zeros((11, 11))
+    grad = np.zeros(11)
+    part_h = np.zeros((11, 11))
+    part_g = np.zeros(11)
+    g8 = np.zeros(8)
+    jr = np.zeros(11)
+    total = 0.0
+    for b0 in range(0, n_pts, _BLOCK):
+        part_h[:, :] = 0.0
+        part_g[:] = 0.0
+        part = 0.0
+        for i in range(b0, min(b0 + _BLOCK, n_pts)):
+            qx, qy, qz = _local(points, i, rot, t)
+            terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
+            d = terms[0]
+            dc = min(max(d, -trunc), trunc)
+            r = min(dc, cap[i]) - y[i]
+            part += r * r
+            if abs(d) >= trunc or d >= cap[i]:
+                continue  # the residual does not move with this SQ here
+            _fill_gradient(terms, e1, e2, a, g8)
+            for u in range(5):
+                jr[u] = g8[u]
+            pose_jacobian(g8[5], g8[6], g8[7], qx, qy, qz, rot, jr)
+            add_row(jr, r, 1.0, part_h, part_g)
+        total += part
+        add_block(part_h, part_g, hess, grad)
+    symmetrize(hess)
+    return total, hess, grad
+
+
+@nb.njit(**_JIT)
+def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArray, t: FloatArray,
+              e1: float, e2: float, a: FloatArray, cap: FloatArray) -> None:
+    """``cap = min(cap, d)`` in place at the (3, n) points inside the box [lo, hi] (3,) [voxels],
+    with d this SQ's distance; outside the box (its band) d is not evaluated."""
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    for i in range(points.shape[1]):
+        if (points[0, i] < lo[0] or points[0, i] > hi[0] or points[1, i] < lo[1]
+                or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
+            continue
+        qx, qy, qz = _local(points, i, rot, t)
+        d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+        if d < cap[i]:
+            cap[i] = d

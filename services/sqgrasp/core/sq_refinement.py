@@ -1,0 +1,198 @@
+"""Refine a superquadric set against the SDF it came from (after Marching Primitives).
+
+Why. Marching Primitives fits each region alone, with the *radial* distance (along the ray
+through the SQ centre), two Levenberg-Marquardt iterations per call and a 1.2-voxel
+truncation. The radial distance overstates the distance along a long face by the secant of
+the angle to that ray (up to 7x near the ends of a 28 x 4 voxel plank), so the fitted faces
+of planks and slats sit off the true surface by a fraction of a voxel. On the fitting grid
+that hardly shows (faces only need to be right to within a voxel there), but the true volume
+IoU of the shared chairs' MP sets is only 0.83 (chair6) and 0.76 (chair2) (Monte Carlo,
+``metrics.sampled_volume_iou``), and grasps are placed on these surfaces.
+
+What. Block coordinate descent on one objective, the union's SDF residual: superquadric ``i``
+is refitted with the others held, to ``min(clip(d_i, +-T), cap_i) - clip(sdf, +-T)`` over
+the grid samples around it, where ``d_i`` is a near-Euclidean distance (exact on spheres and
+box faces, ``_refine_kernel``) and ``cap_i`` the others' clipped minimum. A few bounded
+Levenberg-Marquardt iterations per SQ with the analytic Jacobian; a step is only taken when
+it lowers that cost, so every round lowers the union's cost. The SQs are visited in order and
+each sees its predecessors' new poses (Gauss-Seidel), so the result is deterministic.
+Nothing is added or removed: the count and the rough layout are Marching Primitives'.
+
+Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 2x finer SDF):
+
+    mesh     SQs   true IoU MP -> refined   grid IoU MP -> refined   refinement
+    chair6    16        0.832 -> 0.974          0.984 -> 0.949         0.12 s
+    chair2    28        0.762 -> 0.923          0.890 -> 0.867         0.19 s
+
+The voxel IoU on the fitting grid goes *down*: the shared chairs' faces lie within a few
+hundredths of a voxel of grid planes, so a face placed exactly on the surface leaves each of
+those samples on either side by chance, while Marching Primitives' faces, biased outward by
+the radial distance, cover them (and miss the true surface elsewhere: 0.76). Settings were
+chosen on the true IoU: a truncation of 0.6-1.0 voxel, 1-3 rounds and 3-8 iterations all
+gave 0.90-0.925 on chair2; a second round gained < 0.002 for twice the time.
+
+All lengths inside are in voxels of the SDF grid (points are grid indices).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _refine_kernel as rk
+from ._mp_lm import SQState, levenberg_marquardt
+from .constants import tol
+from .errors import InvalidInput
+from .sdf_grid import SDFGrid
+from .superquadric import Superquadric
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Settings of :func:`refine_superquadrics` (lengths in voxels of the SDF grid)."""
+
+    rounds: int = 1  # passes over all SQs (0 = no refinement; a second pass gained < 0.002 IoU)
+    truncation_voxels: float = 0.8  # residual truncation: only the surface band counts
+    iterations: int = 5  # Levenberg-Marquardt iterations per SQ and round
+    max_shift_voxels: float = 1.5  # per round: centre and each semi-axis move at most this
+    scale_min_voxels: float = 0.1  # smallest semi-axis
+
+    def __post_init__(self) -> None:
+        checks = [
+            (isinstance(self.rounds, int) and 0 <= self.rounds <= 20, "rounds must be an integer in [0, 20]"),
+            (0.1 <= self.truncation_voxels <= 5.0, "truncation_voxels must be in [0.1, 5]"),
+            (isinstance(self.iterations, int) and 1 <= self.iterations <= 100,
+             "iterations must be an integer in [1, 100]"),
+            (0.0 < self.max_shift_voxels <= 10.0, "max_shift_voxels must be in (0, 10]"),
+            (0.0 < self.scale_min_voxels <= 5.0, "scale_min_voxels must be in (0, 5]"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InvalidInput(f"refinement: {message}")
+
+
+@dataclass(frozen=True)
+class _Union:
+    """The samples of one SQ's refit: points (3, n) [voxels], y (n,) clipped SDF, cap (n,)."""
+
+    points: FloatArray
+    y: FloatArray
+    cap: FloatArray
+    truncation: float
+
+    def cost(self, s: SQState) -> float:
+        return float(rk.union_cost(self.points, self.y, self.cap, self.truncation, s.rot, s.t,
+                                   s.eps[0], s.eps[1], s.scale))
+
+    def normal(self, s: SQState) -> tuple[float, FloatArray, FloatArray]:
+        c, hess, grad = rk.union_normal_equations(self.points, self.y, self.cap, self.truncation,
+                                                  s.rot, s.t, s.eps[0], s.eps[1], s.scale)
+        return float(c), hess, grad
+
+
+def _to_voxels(sq: Superquadric, sdf: SDFGrid) -> SQState:
+    t = (sq.object_from_sq[:3, 3] - sdf.origin) / sdf.spacing
+    return SQState(np.asarray(sq.epsilon, dtype=np.float64), np.asarray(sq.scale) / sdf.spacing,
+                   np.ascontiguousarray(sq.object_from_sq[:3, :3]), t)
+
+
+def _to_metres(s: SQState, sdf: SDFGrid) -> Superquadric:
+    m = np.eye(4)
+    m[:3, :3] = s.rot
+    m[:3, 3] = sdf.origin + sdf.spacing * s.t
+    return Superquadric((float(s.eps[0]), float(s.eps[1])), tuple(sdf.spacing * s.scale), m)
+
+
+Box = tuple[NDArray[np.intp], NDArray[np.intp]]
+
+
+def _box(s: SQState, grow: float, shape: tuple[int, int, int]) -> Box:
+    """Index bounds (lo, hi inclusive) of the grid box holding the SQ's oriented box grown by ``grow``."""
+    half = np.abs(s.rot) @ s.scale + grow
+    lo = np.maximum(np.floor(s.t - half), 0).astype(np.intp)
+    hi = np.minimum(np.ceil(s.t + half), np.asarray(shape) - 1).astype(np.intp)
+    return lo, hi
+
+
+def refine_superquadrics(sqs: list[Superquadric], sdf: SDFGrid,
+                         params: RefineParams = RefineParams()) -> list[Superquadric]:
+    """Refit every SQ of the set to the SDF with the others held (module docstring).
+
+    Parameters
+    ----------
+    sqs : the superquadrics [m], object frame (as Marching Primitives returns them).
+    sdf : the SDF grid they were fitted to.
+
+    Returns
+    -------
+    The same number of superquadrics, in the same order.
+    """
+    if params.rounds == 0 or not sqs:
+        return list(sqs)
+    if not np.all(np.isfinite(sdf.values)):
+        raise InvalidInput("refinement needs a finite SDF grid")
+    trunc = params.truncation_voxels
+    shift = params.max_shift_voxels
+    y_grid = np.clip(np.asarray(sdf.values) / sdf.spacing, -trunc, trunc)
+    states = [_to_voxels(sq, sdf) for sq in sqs]
+    for _ in range(params.rounds):
+        bands = [_box(s, trunc, sdf.shape) for s in states]
+        for i in range(len(states)):
+            states[i] = _refit(i, states, bands, y_grid, trunc, shift, params)
+            bands[i] = _box(states[i], trunc, sdf.shape)
+    return [_to_metres(s, sdf) for s in states]
+
+
+def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, trunc: float,
+           shift: float, params: RefineParams) -> SQState:
+    """SQ i refitted with the others held; ``bands[j]`` is the box of SQ j's band |d| < T."""
+    s = states[i]
+    lo, hi = _box(s, trunc + 2.0 * shift, y_grid.shape)
+    idx = [np.arange(lo[d], hi[d] + 1, dtype=np.float64) for d in range(3)]
+    gx, gy, gz = np.meshgrid(*idx, indexing="ij")
+    pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
+    y = y_grid[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].ravel()
+    # The others' clipped distance: each only inside its own band's box (beyond, d >= T).
+    cap = np.full(pts.shape[1], trunc)
+    for j, (lo_j, hi_j) in enumerate(bands):
+        if j != i and np.all(lo_j <= hi) and np.all(hi_j >= lo):
+            o = states[j]
+            rk.lower_cap(pts, lo_j.astype(np.float64), hi_j.astype(np.float64), o.rot, o.t, o.eps[0],
+                         o.eps[1], o.scale, cap)
+    np.maximum(cap, -trunc, out=cap)
+    # Fit on the samples near the surface whose residual this SQ can change (those not
+    # covered deep by the others); the other free samples of the box only check the result.
+    d = rk.distances(pts, s.rot, s.t, s.eps[0], s.eps[1], s.scale)
+    free = cap > -trunc
+    near = free & (np.abs(d) < trunc + shift)
+    if np.count_nonzero(near) < 11:
+        return s
+    u = _union(pts, y, cap, near, trunc)
+    lb = np.concatenate([[tol.min_epsilon, tol.min_epsilon], np.maximum(s.scale - shift, params.scale_min_voxels),
+                         s.t - shift])
+    ub = np.concatenate([[2.0, 2.0], s.scale + shift, s.t + shift])
+    start = s.clipped(lb, ub)
+    out, fitted_cost = levenberg_marquardt(start, u, lb, ub, params.iterations)
+    if out is start or not np.all(np.isfinite(out.scale)):
+        return s
+    # The new surface band must stay inside the sample box (nothing beyond it was looked at;
+    # the rotation is unbounded), and the cost over every free sample of the box, fitted or
+    # not, must go down.
+    new_lo, new_hi = _box(out, trunc, y_grid.shape)
+    if np.any(new_lo < lo) or np.any(new_hi > hi):
+        return s
+    rest = free & ~near
+    if np.any(rest):
+        r = _union(pts, y, cap, rest, trunc)
+        if fitted_cost + r.cost(out) >= u.cost(start) + r.cost(start):
+            return s
+    return out
+
+
+def _union(pts: FloatArray, y: FloatArray, cap: FloatArray, mask: NDArray[np.bool_], trunc: float) -> _Union:
+    return _Union(np.ascontiguousarray(pts[:, mask]), np.ascontiguousarray(y[mask]),
+                  np.ascontiguousarray(cap[mask]), trunc)

@@ -1,0 +1,138 @@
+"""Union refinement after Marching Primitives: the distance kernel, known answers (single SQs
+started off their truth), the shared chairs' true volume IoU, determinism and checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sqgrasp.core import _refine_kernel as rk
+from sqgrasp.core import mesh_io, pipeline
+from sqgrasp.core.errors import InvalidInput
+from sqgrasp.core.marching_primitives import marching_primitives
+from sqgrasp.core.metrics import sampled_volume_iou
+from sqgrasp.core.sdf import compute_sdf
+from sqgrasp.core.shapes import superquadric_mesh
+from sqgrasp.core.sq_refinement import RefineParams, refine_superquadrics
+from sqgrasp.core.superquadric import Superquadric
+
+
+def _pose(euler_zyx_deg, position) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("ZYX", euler_zyx_deg, degrees=True).as_matrix()
+    t[:3, 3] = position
+    return t
+
+
+def test_distance_is_exact_on_a_sphere_and_on_box_faces() -> None:
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(3, 500)) * 3.0
+    d = rk.distances(pts, np.eye(3), np.zeros(3), 1.0, 1.0, np.array([2.0, 2.0, 2.0]))
+    np.testing.assert_allclose(d, np.linalg.norm(pts, axis=0) - 2.0, atol=1e-12)
+    # Box 8 x 10 x 6 (e = 0.01): points off the middle of a face, one inside.
+    pts = np.array([[5.0, 0.3, -0.2], [1.0, 6.0, 0.1], [0.2, 0.1, -3.5], [3.5, 0.0, 0.5]]).T
+    d = rk.distances(pts, np.eye(3), np.zeros(3), 0.01, 0.01, np.array([4.0, 5.0, 3.0]))
+    np.testing.assert_allclose(d, [1.0, 1.0, 0.5, -0.5], atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_gradient_matches_central_differences(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        e1, e2 = rng.uniform(0.05, 1.9, 2)
+        a = rng.uniform(0.5, 5.0, 3)
+        q = rng.normal(size=3) * a * rng.uniform(0.3, 1.6)
+        x = np.concatenate([[e1, e2], a, q])
+
+        def f(v: np.ndarray) -> float:
+            return float(rk.distances(np.ascontiguousarray(v[5:8].reshape(3, 1)), np.eye(3), np.zeros(3),
+                                      v[0], v[1], np.ascontiguousarray(v[2:5]))[0])
+
+        num = np.zeros(8)
+        for k in range(8):
+            h = 1e-6 * max(1.0, abs(x[k]))
+            up, dn = x.copy(), x.copy()
+            up[k] += h
+            dn[k] -= h
+            num[k] = (f(up) - f(dn)) / (2 * h)
+        np.testing.assert_allclose(rk.gradient(q, e1, e2, a), num, rtol=1e-5, atol=1e-6 * np.abs(num).max())
+
+
+# (epsilon, scale [m], ZYX Euler [deg]); the start is 0.2-0.4 voxel off, 8% too large and
+# turned by ~4 degrees.
+SINGLE = [
+    ((0.1, 0.1), (0.30, 0.20, 0.10), (0.0, 0.0, 0.0)),
+    ((1.0, 1.0), (0.20, 0.15, 0.10), (30.0, 20.0, 10.0)),
+    ((0.1, 1.0), (0.10, 0.10, 0.30), (10.0, 40.0, 0.0)),
+    ((0.5, 0.3), (0.25, 0.12, 0.08), (-40.0, 10.0, 25.0)),
+]
+
+
+@pytest.mark.parametrize(("eps", "scale", "euler"), SINGLE)
+def test_a_superquadric_started_off_its_truth_is_recovered(eps, scale, euler) -> None:
+    truth = Superquadric(eps, scale, _pose(euler, (0.05, -0.02, 0.01)))
+    sdf = compute_sdf(superquadric_mesh(truth, 96, 192), resolution=40, padding=0.5)
+    sp = sdf.spacing
+    start = Superquadric(eps, tuple(1.08 * np.asarray(scale)),
+                         _pose(np.asarray(euler) + [3.0, -2.0, 2.0], truth.position + sp * np.array([0.4, -0.3, 0.2])))
+    (got,) = refine_superquadrics([start], sdf)
+    assert np.linalg.norm(got.position - truth.position) <= 0.05 * sp
+    np.testing.assert_allclose(got.scale, scale, rtol=0.01)
+    # Axes (up to sign): the cylinder's own axis is a symmetry, so only matched lengths count.
+    for k in range(3):
+        if np.sum(np.isclose(scale, scale[k])) == 1:
+            assert abs(got.rotation[:, k] @ truth.rotation[:, k]) >= np.cos(np.radians(0.5))
+    # The mesh's tessellation rounds a sharp SQ's edges a little: its exponent reads higher.
+    np.testing.assert_allclose(got.epsilon, eps, atol=0.06)
+
+
+@pytest.fixture(scope="module")
+def shared_chairs(chair6_path, chair2_path):
+    out = {}
+    for name, path in (("chair6", chair6_path), ("chair2", chair2_path)):
+        mesh = mesh_io.load_mesh(path)
+        sdf = compute_sdf(mesh, 100)
+        out[name] = (sdf, compute_sdf(mesh, 200), marching_primitives(sdf), pipeline.decompose_sdf(sdf))
+    return out
+
+
+@pytest.mark.parametrize(("name", "floor"), [("chair6", 0.95), ("chair2", 0.90)])
+def test_shared_chairs_true_volume_iou_rises(shared_chairs, name: str, floor: float) -> None:
+    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.83 -> 0.97, chair2 0.76 -> 0.92."""
+    sdf, fine, mp, refined = shared_chairs[name]
+    assert len(refined) == len(mp)
+    before, after = sampled_volume_iou(mp, fine), sampled_volume_iou(refined, fine)
+    assert after >= floor
+    assert after >= before + 0.1
+
+
+def test_same_input_same_output(shared_chairs) -> None:
+    sdf, _, mp, refined = shared_chairs["chair6"]
+    again = refine_superquadrics(mp, sdf)
+    assert [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in again] == \
+        [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in refined]
+
+
+def test_zero_rounds_is_the_identity(shared_chairs) -> None:
+    sdf, _, mp, _ = shared_chairs["chair6"]
+    assert refine_superquadrics(mp, sdf, RefineParams(rounds=0)) == mp
+    assert refine_superquadrics([], sdf) == []
+
+
+def test_sampled_volume_iou_known_answers() -> None:
+    sphere = Superquadric((1.0, 1.0), (0.2, 0.2, 0.2), np.eye(4))
+    sdf = compute_sdf(superquadric_mesh(sphere, 64, 128), resolution=64)
+    assert sampled_volume_iou([sphere], sdf, n=200_000) >= 0.97
+    half = Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4))
+    assert abs(sampled_volume_iou([half], sdf, n=200_000) - 0.125) <= 0.01  # (1/2)^3
+    assert sampled_volume_iou([], sdf, n=10_000) == 0.0
+    with pytest.raises(InvalidInput, match="at least 1000"):
+        sampled_volume_iou([sphere], sdf, n=10)
+
+
+@pytest.mark.parametrize("kwargs", [{"rounds": -1}, {"rounds": 1.5}, {"truncation_voxels": 0.0},
+                                    {"iterations": 0}, {"max_shift_voxels": 0.0}, {"scale_min_voxels": -1.0}])
+def test_bad_params_are_rejected(kwargs) -> None:
+    with pytest.raises(InvalidInput, match="refinement"):
+        RefineParams(**kwargs)
