@@ -16,6 +16,15 @@ Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 
   3-point numerical Jacobian, ``max_nfev = 2``) on the MP row, as ``MPS.py`` does. This is
   the baseline of the ratios; it also shows what the reference's optimiser makes of this SDF.
 
+- **default + refinement**: the default followed by the union refinement
+  (``core.sq_refinement``, what ``pipeline.decompose_sdf`` runs), its time also shown alone.
+
+Two IoUs: **grid IoU** is the voxel IoU on the 100^3 fitting grid against the SDF occupancy
+(the reference's measure, ``metrics.volume_iou``); **true IoU** is the volume IoU estimated
+at 10^6 random points against a 2x finer SDF of the mesh (``metrics.sampled_volume_iou``),
+which does not depend on where the grid planes fall. The "default + refinement" row's ratio
+includes the refinement, which the reference does not have.
+
 Wall seconds are the best of ``--repeat`` runs after one warm-up run (the warm-up pays the
 one-off compile-cache load, printed as "first call"); CPU seconds are for the same run, so a
 busy machine shows up as wall >> CPU. The reference's own figures on its inflated mesh2sdf
@@ -34,9 +43,10 @@ from pathlib import Path
 from sqgrasp.core import pipeline
 from sqgrasp.core.marching_primitives import MPParams, marching_primitives
 from sqgrasp.core.mesh_io import load_mesh
-from sqgrasp.core.metrics import volume_iou
+from sqgrasp.core.metrics import sampled_volume_iou, volume_iou
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import large_test_chair
+from sqgrasp.core.sq_refinement import refine_superquadrics
 from sqgrasp.core.superquadric import Superquadric
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
@@ -78,15 +88,18 @@ def main() -> None:
     }
     warm = pipeline.build_sdf(meshes["chair6"])
     w0 = time.perf_counter()
-    marching_primitives(warm, MPParams())
-    print(f"first MP call in this process (compiled-kernel cache load + run, chair6): "
+    refine_superquadrics(marching_primitives(warm, MPParams()), warm)
+    print(f"first MP + refinement call in this process (compiled-kernel cache load + run, chair6): "
           f"{time.perf_counter() - w0:.2f} s\n")
 
-    header = f"{'mesh':<12} {'setting':<20} {'SQs':>4} {'IoU':>7} {'wall s':>8} {'cpu s':>8} {'x ref':>7} {'(cpu)':>7}"
+    header = (f"{'mesh':<12} {'setting':<22} {'SQs':>4} {'grid IoU':>8} {'true IoU':>8} {'wall s':>8} "
+              f"{'cpu s':>8} {'x ref':>7} {'(cpu)':>7}")
     print(header)
     print("-" * len(header))
     for name, mesh in meshes.items():
         sdf = pipeline.build_sdf(mesh)
+        # The true volume IoU: Monte Carlo against an SDF twice as fine (metrics.sampled_volume_iou).
+        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=2 * sdf.values.shape[0]))
         settings = [("default (1 thread)", MPParams(), args.repeat),
                     ("workers=2", MPParams(workers=2), args.repeat),
                     ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]
@@ -95,18 +108,31 @@ def main() -> None:
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]
         ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
         ref_cpu = rows[-1][2] if ref_wall else None
+        mp_wall, mp_cpu, mp_sqs = rows[0][1], rows[0][2], rows[0][3]
+        r_wall, r_cpu, refined = _refine(sdf, mp_sqs, args.repeat)
+        rows.insert(1, ("  refinement alone", r_wall, r_cpu, refined, None))
+        rows.insert(2, ("default + refinement", mp_wall + r_wall, mp_cpu + r_cpu, refined,
+                        volume_iou(refined, sdf)))
         for label, wall, cpu, sqs, iou in rows:
-            ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall else "      -       -"
-            print(f"{name:<12} {label:<20} {len(sqs):>4} {iou:>7.4f} {wall:>8.3f} {cpu:>8.3f} {ratio}")
+            ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall and iou is not None else "      -       -"
+            grid = f"{iou:8.4f}" if iou is not None else f"{'':>8}"
+            true = f"{sampled_volume_iou(sqs, fine):8.4f}" if iou is not None else f"{'':>8}"
+            print(f"{name:<12} {label:<22} {len(sqs):>4} {grid} {true} {wall:>8.3f} {cpu:>8.3f} {ratio}")
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
-        print(f"{name:<12} {'(reference MPS.py)':<20} {n_ref:>4} {iou_txt:>7} {secs:>8}   (its own SDF)")
-        # The IoU above is taken on the fitting grid (as the reference's); on a grid twice as
-        # fine the same SQs must be right to half a voxel, so it reads lower.
-        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=2 * sdf.values.shape[0]))
-        fine_iou = volume_iou(rows[0][3], fine)  # the default row's SQs
-        print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}; "
-              f"default SQs' IoU on a {fine.values.shape[0]}^3 grid {fine_iou:.4f}\n")
+        print(f"{name:<12} {'(reference MPS.py)':<22} {n_ref:>4} {iou_txt:>8} {'':>8} {secs:>8}   (its own SDF)")
+        print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
+
+
+def _refine(sdf: SDFGrid, sqs: list[Superquadric], repeat: int) -> tuple[float, float, list[Superquadric]]:
+    """Best wall seconds of the union refinement, its CPU seconds, the refined SQs."""
+    best, out = (float("inf"), 0.0), sqs
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = refine_superquadrics(sqs, sdf)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        best = min(best, (wall, cpu))
+    return best[0], best[1], out
 
 
 if __name__ == "__main__":

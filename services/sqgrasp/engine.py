@@ -253,7 +253,7 @@ class Engine:
 
     def superquadrics_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
         params = self._decompose_params(resolution)
-        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)], {"mp": params.mp},
+        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)], {"mp": params.mp, "refine": params.refine},
                                 self._version("mp"))
 
     def grasp_set_id(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> str:
@@ -401,7 +401,7 @@ class Engine:
             iou = self._iou(sqs, sdf)
             seconds = sdf_seconds + mp_seconds
             ref = self.store.put_if_absent(sq_id, codecs.encode_superquadrics(sqs), {
-                "inputs": [self.sdf_id(mesh_id, resolution)], "params": {"mp": params.mp, "resolution": resolution},
+                "inputs": [self.sdf_id(mesh_id, resolution)], "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
                 "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": seconds,
                 "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds}, "iou": iou, "count": len(sqs),
                 "mesh_id": mesh_id,

@@ -59,6 +59,11 @@ does with its rotm2eul fix.
 Tried and not kept (no gain on chair2): a last pass at level 0 over the uncovered inside
 voxels with the same fit and acceptance tests (its regions are surface shells and are
 rejected), and a floor tied to the region's depth, ``min(T, depth)`` (same output).
+
+The fitting-grid IoU hides how far the faces are from the surface: estimated at random
+points against a finer SDF (``metrics.sampled_volume_iou``) these SQ sets score 0.83
+(chair6) and 0.76 (chair2). ``pipeline.decompose_sdf`` therefore follows this module with
+``core.sq_refinement`` (0.97 and 0.92); this module itself stays the algorithm of the paper.
 """
 
 from __future__ import annotations

@@ -25,12 +25,13 @@ from .marching_primitives import MPParams, marching_primitives
 from .metrics import volume_iou
 from .sdf import compute_sdf
 from .sdf_grid import SDFGrid
+from .sq_refinement import RefineParams, refine_superquadrics
 from .superquadric import Superquadric
 
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "3", "grasps": "3"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "4", "grasps": "3"}
 
 Progress = Callable[[float, str], None]
 
@@ -41,10 +42,13 @@ def _noop(_fraction: float, _message: str) -> None:
 
 @dataclass(frozen=True)
 class DecomposeParams:
-    """resolution: SDF samples per axis (the reference's 100); mp: Marching Primitives settings."""
+    """resolution: SDF samples per axis (the reference's 100); mp: Marching Primitives
+    settings; refine: the union refinement after it (``core.sq_refinement``;
+    ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged)."""
 
     resolution: int = 100
     mp: MPParams = field(default_factory=MPParams)
+    refine: RefineParams = field(default_factory=RefineParams)
 
     def __post_init__(self) -> None:
         if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 512:
@@ -73,8 +77,14 @@ def build_sdf(mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams()
 def decompose_sdf(
     sdf: SDFGrid, params: DecomposeParams = DecomposeParams(), progress: Progress | None = None
 ) -> list[Superquadric]:
-    """Marching Primitives on an SDF grid; superquadrics in the object frame [m]."""
-    return marching_primitives(sdf, params.mp, progress=progress)
+    """Marching Primitives on an SDF grid, then the union refinement; SQs in the object frame [m].
+
+    Progress: Marching Primitives reports up to 0.9, the refinement the rest.
+    """
+    report = progress or _noop
+    sqs = marching_primitives(sdf, params.mp, progress=lambda f, m: report(0.9 * f, m))
+    report(0.9, f"refining {len(sqs)} superquadrics")
+    return refine_superquadrics(sqs, sdf, params.refine)
 
 
 def decompose(

@@ -25,9 +25,15 @@ class MPParams:
 
 
 @dataclass(frozen=True)
+class RefineParams:
+    rounds: int = 1
+
+
+@dataclass(frozen=True)
 class DecomposeParams:
     resolution: int = 100
     mp: MPParams = field(default_factory=MPParams)
+    refine: RefineParams = field(default_factory=RefineParams)
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 512:
