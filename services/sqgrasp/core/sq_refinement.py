@@ -21,8 +21,8 @@ Nothing is added or removed: the count and the rough layout are Marching Primiti
 Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 2x finer SDF):
 
     mesh     SQs   true IoU MP -> refined   grid IoU MP -> refined   refinement
-    chair6    16        0.832 -> 0.974          0.984 -> 0.949         0.12 s
-    chair2    28        0.762 -> 0.923          0.890 -> 0.867         0.19 s
+    chair6    16        0.832 -> 0.974          0.984 -> 0.949         0.13 s
+    chair2    28        0.762 -> 0.923          0.890 -> 0.867         0.20 s
 
 The voxel IoU on the fitting grid goes *down*: the shared chairs' faces lie within a few
 hundredths of a voxel of grid planes, so a face placed exactly on the surface leaves each of
