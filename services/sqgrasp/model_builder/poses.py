@@ -39,7 +39,7 @@ class PoseEstimate:
 
 
 @contextmanager
-def _quiet_colmap() -> Iterator[None]:
+def quiet_colmap() -> Iterator[None]:
     """COLMAP logs every step at INFO through glog; keep warnings and errors only."""
     import pycolmap
 
@@ -72,7 +72,7 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
             raise InvalidInput(f"image {i} is {im.shape} {im.dtype}; the intrinsics say "
                                f"({intr.height}, {intr.width}, 3) uint8")
     seconds: dict[str, float] = {}
-    with tempfile.TemporaryDirectory(prefix="sqgrasp-sfm-") as tmp, _quiet_colmap():
+    with tempfile.TemporaryDirectory(prefix="sqgrasp-sfm-") as tmp, quiet_colmap():
         pycolmap.set_random_seed(seed)
         root = Path(tmp)
         img_dir = root / "images"

@@ -1,0 +1,222 @@
+"""Object pose from one camera image: SIFT matches to reference views of the model, then PnP.
+
+The paper's step 4 (DESIGN.md): the robot's camera image is registered against views of
+the object model with known poses; matched reference pixels are lifted to 3-D points on the
+model by the reference's depth, and a perspective-n-point solve gives the camera's pose in
+the object frame. With the camera's pose in the world (from the robot's kinematics) that
+places the object: ``world_from_object = world_from_camera @ camera_from_object``.
+
+Departures from the reference (reference-notes section 7.3): SIFT (pycolmap, CPU) instead
+of LoFTR (CUDA-only there); matches are mutual nearest neighbours with Lowe's ratio test;
+the matches of the best few references by match count go into one PnP (their 3-D points
+are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and its failure is
+reported (the reference ignores ``solvePnPRansac``'s flag); the reference's 3-D points come
+from its depth (rendered from the model, or measured), not from a ray cast per call.
+
+Frames: every pose is ``a_from_b`` (4, 4), metres; cameras in the OpenCV convention
+(x right, y down, z forward), pixel centres at +0.5 as in COLMAP and ``camera_rays``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from ..core.errors import FailedPrecondition, InvalidInput
+from ..core.transforms import check_transform
+from ..model_builder.camera import Intrinsics, orbit_poses
+from ..model_builder.poses import quiet_colmap
+from ..model_builder.render import render
+
+FloatArray = NDArray[np.float64]
+
+RATIO = 0.8  # Lowe's ratio test on descriptor distances
+MIN_INLIERS = 15  # fewer PnP inliers than this: the object is not considered found
+MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
+CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
+_MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
+
+
+@dataclass(frozen=True)
+class Features:
+    """SIFT keypoints (n, 2) [px] and unit descriptors (n, 128) float32 of one image."""
+
+    xy: NDArray[np.float64]
+    descriptors: NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class ReferenceView:
+    """A view of the object with its pose: image (h, w, 3) uint8, z-depth (h, w) [m] (0 where
+    the object is not seen), ``object_from_camera`` (4, 4) and the camera."""
+
+    rgb: NDArray[np.uint8]
+    depth: FloatArray
+    object_from_camera: FloatArray
+    intrinsics: Intrinsics
+    features: Features = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        _check_image(self.rgb, self.intrinsics, "reference image")
+        if self.depth.shape != self.rgb.shape[:2] or not np.all(np.isfinite(self.depth)):
+            raise InvalidInput(f"reference depth must be a finite {self.rgb.shape[:2]} array, got {self.depth.shape}")
+        object.__setattr__(self, "object_from_camera",
+                           check_transform(self.object_from_camera, name="reference object_from_camera"))
+        object.__setattr__(self, "features", sift_features(self.rgb))
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """The estimate: poses (4, 4) [m], the references whose matches were used (best first),
+    the matches with a point on the model, the PnP inliers among them and their RMS
+    reprojection error [px]."""
+
+    world_from_object: FloatArray
+    object_from_camera: FloatArray
+    references: tuple[int, ...]
+    matches: int
+    inliers: int
+    rms_error_px: float
+
+
+def _check_image(rgb: NDArray[np.uint8], intr: Intrinsics, what: str) -> None:
+    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.shape == (intr.height, intr.width, 3)):
+        shape = getattr(rgb, "shape", None)
+        raise InvalidInput(f"{what} must be ({intr.height}, {intr.width}, 3) uint8 as its intrinsics say, "
+                           f"got {shape} {getattr(rgb, 'dtype', type(rgb).__name__)}")
+
+
+def sift_features(rgb: NDArray[np.uint8], max_features: int = 4096) -> Features:
+    """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``."""
+    import pycolmap  # heavy import, only when poses are estimated
+
+    grey = np.ascontiguousarray((rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0)
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.use_gpu = False
+    opts.num_threads = 1  # deterministic
+    opts.sift.max_num_features = max_features
+    with quiet_colmap():
+        kp, desc = pycolmap.Sift(opts, device=pycolmap.Device.cpu).extract(grey)
+    desc = np.asarray(desc, dtype=np.float32)
+    norms = np.linalg.norm(desc, axis=1, keepdims=True)
+    return Features(np.asarray(kp[:, :2], dtype=np.float64), desc / np.maximum(norms, 1e-12))
+
+
+def match(a: Features, b: Features, ratio: float = RATIO) -> NDArray[np.intp]:
+    """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test."""
+    if len(a.xy) < 2 or len(b.xy) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    dist_ab, nn_ab = cKDTree(b.descriptors).query(a.descriptors, k=2)
+    _, nn_ba = cKDTree(a.descriptors).query(b.descriptors, k=1)
+    i = np.flatnonzero((dist_ab[:, 0] < ratio * dist_ab[:, 1]) & (nn_ba[nn_ab[:, 0]] == np.arange(len(a.xy))))
+    return np.stack([i, nn_ab[i, 0]], axis=1)
+
+
+def _lift(view: ReferenceView, xy: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Object-frame points (n, 3) [m] of reference pixels ``xy`` (n, 2) and which are usable
+    (seen, not on a depth edge)."""
+    h, w = view.depth.shape
+    col = np.clip(np.floor(xy[:, 0]).astype(int), 1, w - 2)
+    row = np.clip(np.floor(xy[:, 1]).astype(int), 1, h - 2)
+    patch = np.stack([view.depth[row + dr, col + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)], axis=1)
+    z = view.depth[row, col]
+    ok = (patch.min(axis=1) > 0) & (patch.max(axis=1) - patch.min(axis=1) < _MAX_DEPTH_STEP)
+    k = view.intrinsics
+    cam = np.stack([(xy[:, 0] - k.cx) / k.fx * z, (xy[:, 1] - k.cy) / k.fy * z, z], axis=1)
+    obj = cam @ view.object_from_camera[:3, :3].T + view.object_from_camera[:3, 3]
+    return obj, ok
+
+
+def _pnp(xy: FloatArray, xyz: FloatArray, intr: Intrinsics) -> tuple[FloatArray, NDArray[np.bool_]] | None:
+    """camera_from_object (4, 4) and the inlier mask, or None when PnP fails."""
+    import pycolmap
+
+    camera = pycolmap.Camera(model="PINHOLE", width=intr.width, height=intr.height,
+                             params=[intr.fx, intr.fy, intr.cx, intr.cy])
+    est = pycolmap.AbsolutePoseEstimationOptions()
+    est.ransac.max_error = MAX_ERROR_PX
+    est.ransac.random_seed = 0  # deterministic
+    with quiet_colmap():
+        out = pycolmap.estimate_and_refine_absolute_pose(xy, xyz, camera, est)
+    if out is None:
+        return None
+    m = np.eye(4)
+    m[:3, :4] = out["cam_from_world"].matrix()
+    return m, np.asarray(out["inlier_mask"], dtype=bool)
+
+
+def estimate_object_pose(rgb: NDArray[np.uint8], intr: Intrinsics, world_from_camera: FloatArray,
+                         references: list[ReferenceView], min_inliers: int = MIN_INLIERS,
+                         pool: int = CANDIDATE_REFERENCES) -> ObjectPose:
+    """Pose of the object in the world from one image (module docstring).
+
+    Parameters
+    ----------
+    rgb : (h, w, 3) uint8 image from the robot's camera ``intr``.
+    world_from_camera : (4, 4) that camera's pose in the world [m] (OpenCV axes).
+    references : views of the object model with their poses (:func:`render_references`).
+    pool : how many of the best-matching references pool their matches (1: the closest
+        reference alone, as the paper's code does).
+
+    Raises InvalidInput for a bad image, pose or empty reference list, and FailedPrecondition
+    when no reference gives ``min_inliers`` PnP inliers (the object is not found).
+    """
+    _check_image(rgb, intr, "image")
+    world_from_camera = check_transform(world_from_camera, name="world_from_camera")
+    if not references:
+        raise InvalidInput("object pose estimation needs at least one reference view")
+    if not (isinstance(pool, int) and pool >= 1):
+        raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
+    query = sift_features(rgb)
+    pairs = [match(query, ref.features) for ref in references]
+    order = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))[:pool]
+    # Every reference's 3-D points are in the object frame, so the matches of the best few
+    # references go into one PnP (a query keypoint matched in several counts once per match:
+    # RANSAC keeps the consistent ones).
+    xy_parts, xyz_parts = [], []
+    for r in order:
+        ref, p = references[r], pairs[r]
+        xyz, ok = _lift(ref, ref.features.xy[p[:, 1]])
+        xy_parts.append(query.xy[p[ok, 0]])
+        xyz_parts.append(xyz[ok])
+    xy, xyz = np.concatenate(xy_parts), np.concatenate(xyz_parts)
+    solved = _pnp(xy, xyz, intr) if len(xy) >= max(min_inliers, 4) else None
+    n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
+    if solved is None or n_in < min_inliers:
+        counts = ", ".join(str(len(pairs[i])) for i in order)
+        raise FailedPrecondition(f"object not found: the best references gave {counts} SIFT matches "
+                                 f"({len(xy)} on the model) and {n_in} PnP inliers, fewer than {min_inliers}")
+    camera_from_object, inl = solved
+    cam = xyz[inl] @ camera_from_object[:3, :3].T + camera_from_object[:3, 3]
+    proj = np.stack([intr.fx * cam[:, 0] / cam[:, 2] + intr.cx, intr.fy * cam[:, 1] / cam[:, 2] + intr.cy], axis=1)
+    rms = float(np.sqrt(np.mean(np.sum((proj - xy[inl]) ** 2, axis=1))))
+    return ObjectPose(world_from_camera @ camera_from_object, np.linalg.inv(camera_from_object),
+                      tuple(order), len(xy), n_in, rms)
+
+
+def render_references(mesh: trimesh.Trimesh, intr: Intrinsics, n: int = 24, distance: float | None = None,
+                      elevations_deg: tuple[float, ...] = (15.0, 40.0),
+                      cell: float | None = None) -> list[ReferenceView]:
+    """``n`` reference views of the object mesh (object frame, metres) on orbits about its
+    centre at ``distance`` (default 2.5 x its largest extent), with the renderer's
+    procedural texture (``model_builder.render``) — the appearance of a model built from
+    images would be the images themselves (:class:`ReferenceView` takes any)."""
+    centre = mesh.bounds.mean(axis=0)
+    radius = distance or 2.5 * float(mesh.extents.max())
+    out = []
+    for pose in orbit_poses(n, radius, elevations_deg, target=centre):
+        rgb, depth = render(mesh, intr, pose, cell=cell)
+        out.append(ReferenceView(rgb, depth, pose, intr))
+    return out
+
+
+def reference_from_image(mesh: trimesh.Trimesh, rgb: NDArray[np.uint8], intr: Intrinsics,
+                         object_from_camera: FloatArray) -> ReferenceView:
+    """A reference from a real photo of the object with its pose in the model's frame (e.g.
+    a model-building image and its pose): the depth is ray-cast on the model mesh."""
+    _, depth = render(mesh, intr, check_transform(object_from_camera, name="object_from_camera"))
+    return ReferenceView(rgb, depth, object_from_camera, intr)
