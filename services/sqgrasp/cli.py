@@ -1,4 +1,4 @@
-"""``sqgrasp`` command line: decompose, plan and query a mesh; serve; worker; robot; eval; bench.
+"""``sqgrasp`` command line: decompose, plan and query a mesh; serve; worker; robot; eval; locate; bench.
 
 The mesh commands run on the embedded local artifact store (``--store``, default
 ``.sqgrasp/store``), so a second call on the same mesh reuses the SDF, superquadrics and
@@ -201,9 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .api.cli import register as register_serve
     from .evaluation.cli import register as register_eval
     from .jobs.cli import register as register_worker
+    from .perception.cli import register as register_locate
     from .robot.cli import register as register_robot
 
-    for register in (register_serve, register_worker, register_robot, register_eval):
+    for register in (register_serve, register_worker, register_robot, register_eval, register_locate):
         register(sub)
     return parser
 

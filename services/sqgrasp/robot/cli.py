@@ -29,25 +29,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cli_args import pose_arg, pose_text
 from ..core.errors import InvalidInput
-from ..core.transforms import matrix_from_pq, pq_from_matrix
 from .frames import ODOM_FRAME_NAME, WORLD_FRAMES
 
 FloatArray = NDArray[np.float64]
-
-
-def _pose_arg(text: str) -> FloatArray:
-    """argparse type: 'x y z qw qx qy qz' (metres, scalar-first unit quaternion) -> (4, 4)."""
-    try:
-        vals = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {text!r}") from None
-    if len(vals) != 7:
-        raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
-    try:
-        return matrix_from_pq(vals[:3], vals[3:])
-    except InvalidInput as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def _limits_arg(text: str) -> Any:
@@ -101,16 +87,11 @@ def _vec(v: Any) -> FloatArray:
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
 
-def _pose_text(t: FloatArray) -> str:
-    p, q = pq_from_matrix(t)
-    return " ".join(f"{v:.4f}" for v in (*p, *q))
-
-
 def _print_text(report: Any, object_id: str, world_from_object: FloatArray, mode: str) -> None:
     """The human summary; every line starts with '#' so dry-run output parses as protobuf text."""
     chosen = report.verdicts[-1].reason if report.verdicts else "-"
     lines = [
-        f"# object {object_id} at world_from_object {_pose_text(world_from_object)}",
+        f"# object {object_id} at world_from_object {pose_text(world_from_object)}",
         f"# {mode}: chose grasp #{report.chosen_index} of the nearest ({chosen}); "
         f"refused before it: {[v.reason for v in report.verdicts if not v.ok]}",
         f"# answers {report.answers}, latency per answer p50 {report.latency_ms(50):.2f} ms, "
@@ -228,7 +209,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--no-follow-arm", action="store_true",
                    help="do not let the body follow the arm (follow_arm_command)")
     p.add_argument("--gripper", default="spot", help="gripper preset of the grasp set (default spot)")
-    p.add_argument("--world-from-object", type=_pose_arg, default=None, metavar="'x y z qw qx qy qz'",
+    p.add_argument("--world-from-object", type=pose_arg, default=None, metavar="'x y z qw qx qy qz'",
                    help="object pose in the world frame (default sim: on the ground ahead)")
     p.add_argument("--object-distance", type=float, default=1.0, metavar="M",
                    help="sim: object centre distance ahead of the body [m] (default 1.0)")

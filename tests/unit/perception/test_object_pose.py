@@ -91,3 +91,38 @@ def test_bad_inputs_are_rejected(box, references) -> None:
         op.estimate_object_pose(rgb, CAMERA, pose, [])
     with pytest.raises(InvalidInput, match="reference depth"):
         op.ReferenceView(rgb, np.zeros((10, 10)), pose, CAMERA)
+
+
+def test_locate_command_prints_the_pose_the_robot_command_takes(box, references, tmp_path, capsys) -> None:
+    """``sqgrasp locate`` with a references directory (photos + poses, depth ray-cast on the
+    model) prints world_from_object within 1 cm / 1 deg; bad input exits 2 with the reason."""
+    import json
+
+    from sqgrasp.cli import main
+    from sqgrasp.cli_args import pose_arg, pose_text
+    from sqgrasp.model_builder.synthetic import encode_png
+
+    model = tmp_path / "box.obj"
+    box.export(model)
+    refs = tmp_path / "refs"
+    refs.mkdir()
+    entries = []
+    for i, ref in enumerate(references):
+        (refs / f"r{i}.png").write_bytes(encode_png(ref.rgb))
+        entries.append({"image": f"r{i}.png", "object_from_camera": pose_text(ref.object_from_camera)})
+    (refs / "references.json").write_text(json.dumps(entries))
+    rgb, object_from_camera = _view(box, 100.0, 10.0, 2.0)
+    (tmp_path / "q.png").write_bytes(encode_png(rgb))
+    world_from_object = _world_from_object()
+    argv = ["locate", str(model), "--image", str(tmp_path / "q.png"), "--intrinsics", "276 276 160 120",
+            "--world-from-camera", pose_text(world_from_object @ object_from_camera), "--references", str(refs)]
+    assert main([*argv, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    got = pose_arg(out["world_from_object"])
+    # pose_text keeps 4 decimals: 0.1 mm and ~0.01 deg
+    assert np.linalg.norm(got[:3, 3] - world_from_object[:3, 3]) <= 0.01
+    assert np.degrees(Rotation.from_matrix(got[:3, :3].T @ world_from_object[:3, :3]).magnitude()) <= 1.0
+    assert out["inliers"] >= op.MIN_INLIERS
+    (refs / "references.json").write_text("[]")
+    assert main(argv) == 2
+    assert "non-empty list" in capsys.readouterr().err

@@ -1,0 +1,31 @@
+"""Argument types shared by the ``sqgrasp`` sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.errors import InvalidInput
+from .core.transforms import matrix_from_pq, pq_from_matrix
+
+
+def pose_arg(text: str) -> NDArray[np.float64]:
+    """argparse type: 'x y z qw qx qy qz' (metres, scalar-first unit quaternion) -> (4, 4)."""
+    try:
+        vals = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {text!r}") from None
+    if len(vals) != 7:
+        raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
+    try:
+        return matrix_from_pq(vals[:3], vals[3:])
+    except InvalidInput as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def pose_text(t: NDArray[np.float64]) -> str:
+    """(4, 4) -> 'x y z qw qx qy qz', 4 decimals (what :func:`pose_arg` reads)."""
+    p, q = pq_from_matrix(t)
+    return " ".join(f"{v:.4f}" for v in (*p, *q))

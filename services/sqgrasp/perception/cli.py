@@ -1,0 +1,116 @@
+"""``sqgrasp locate``: the object's pose in the world from one camera image.
+
+    sqgrasp locate MODEL --image view.png --intrinsics "fx fy cx cy" \
+        --world-from-camera "x y z qw qx qy qz" --references refs/ [--json]
+
+``--references DIR`` holds ``references.json``, a list of ``{"image": "name.png",
+"object_from_camera": "x y z qw qx qy qz"}`` (photos of the object with their poses in the
+model's frame, e.g. the model-building images), optionally with ``"intrinsics": "fx fy cx
+cy"`` when they differ from the query's; their depth is ray-cast on MODEL. Without it,
+``--render-references N`` renders N views of MODEL with the renderer's procedural texture,
+which matches only images made by that renderer (synthetic scenes, tests).
+The printed ``world_from_object`` is what ``sqgrasp robot --world-from-object`` takes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
+
+from ..cli_args import pose_arg, pose_text
+from ..core.errors import InvalidInput
+from ..core.mesh_io import load_mesh
+from ..model_builder.camera import Intrinsics
+
+
+def _image(path: Path) -> NDArray[np.uint8]:
+    try:
+        with Image.open(io.BytesIO(path.read_bytes())) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except OSError as err:
+        raise InvalidInput(f"cannot read image {path}: {err}") from None
+
+
+def _intrinsics(text: str, rgb: NDArray[np.uint8]) -> Intrinsics:
+    try:
+        fx, fy, cx, cy = (float(v) for v in text.replace(",", " ").split())
+    except ValueError:
+        raise InvalidInput(f"intrinsics want 4 numbers 'fx fy cx cy' [px], got {text!r}") from None
+    return Intrinsics(rgb.shape[1], rgb.shape[0], fx, fy, cx, cy)
+
+
+def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[Any]:
+    from .object_pose import reference_from_image, render_references
+
+    if args.references is None:
+        return render_references(mesh, intr, n=args.render_references)
+    root = Path(args.references)
+    try:
+        entries = json.loads((root / "references.json").read_text())
+    except (OSError, ValueError) as err:
+        raise InvalidInput(f"cannot read {root / 'references.json'}: {err}") from None
+    if not isinstance(entries, list) or not entries:
+        raise InvalidInput(f"{root / 'references.json'} must be a non-empty list")
+    out = []
+    for i, e in enumerate(entries):
+        try:
+            rgb = _image(root / e["image"])
+            pose = pose_arg(e["object_from_camera"])
+            k = _intrinsics(e["intrinsics"], rgb) if "intrinsics" in e else intr
+        except (KeyError, TypeError, argparse.ArgumentTypeError) as err:
+            raise InvalidInput(f"references.json entry {i}: {err}") from None
+        out.append(reference_from_image(mesh, rgb, k, pose))
+    return out
+
+
+def cmd_locate(args: argparse.Namespace) -> int:
+    from .object_pose import estimate_object_pose
+
+    t0 = time.perf_counter()
+    mesh = load_mesh(args.model, scale=args.scale)
+    rgb = _image(Path(args.image))
+    intr = _intrinsics(args.intrinsics, rgb)
+    refs = _references(args, mesh, intr)
+    t1 = time.perf_counter()
+    est = estimate_object_pose(rgb, intr, args.world_from_camera, refs)
+    payload = {
+        "world_from_object": pose_text(est.world_from_object),
+        "object_from_camera": pose_text(est.object_from_camera),
+        "references": list(est.references),
+        "matches": est.matches,
+        "inliers": est.inliers,
+        "rms_error_px": est.rms_error_px,
+        "seconds": {"references": t1 - t0, "estimate": time.perf_counter() - t1},
+    }
+    if args.json:
+        json.dump(payload, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(f"world_from_object {payload['world_from_object']} ({est.inliers} inliers of "
+                         f"{est.matches} matches, {est.rms_error_px:.2f} px RMS)\n")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("locate", help="the object's world pose from one camera image",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("model", help="the object's mesh (obj, ply, stl, off, glb), its frame is the object frame")
+    p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
+    p.add_argument("--image", required=True, help="the camera image (png, jpeg)")
+    p.add_argument("--intrinsics", required=True, help="'fx fy cx cy' [px] of that image")
+    p.add_argument("--world-from-camera", required=True, type=pose_arg,
+                   help="'x y z qw qx qy qz': the camera's pose in the world (OpenCV axes)")
+    p.add_argument("--references", default=None, help="directory with references.json and its images")
+    p.add_argument("--render-references", type=int, default=24,
+                   help="without --references: render this many textured views of the model (synthetic only)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_locate)
