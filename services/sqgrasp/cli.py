@@ -29,12 +29,9 @@ BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 def _engine(args: argparse.Namespace) -> Any:
     from .engine import create_engine
-    from .settings import Settings
+    from .settings import load_settings
 
-    overrides: dict[str, Any] = {}
-    if args.store:
-        overrides["store"] = args.store
-    return create_engine(Settings(**overrides))
+    return create_engine(load_settings(store=args.store or None))
 
 
 def _upload(engine: Any, args: argparse.Namespace) -> Any:

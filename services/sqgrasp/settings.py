@@ -7,10 +7,13 @@ an import-time singleton, so tests inject their own values.
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, ValidationInfo, field_validator
+from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from .core.errors import InvalidInput
 
 # Values people paste from examples and forget to replace; rejected so a misconfigured
 # deployment fails at start-up instead of at the first request.
@@ -37,7 +40,8 @@ class Settings(BaseSettings):
     Each field reads ``SQ_<FIELD>`` from the environment, e.g. ``SQ_STORE=redis://redis:6379/0``.
     """
 
-    model_config = SettingsConfigDict(env_prefix="SQ_", extra="forbid", frozen=True)
+    # hide_input_in_errors: a validation error must not echo the token back into logs.
+    model_config = SettingsConfigDict(env_prefix="SQ_", extra="forbid", frozen=True, hide_input_in_errors=True)
 
     store: str = Field(".sqgrasp/store", description="artifact store: a directory or redis://host:port/db")
     redis_url: str | None = Field(None, description="Redis for jobs; None = embedded in-process jobs")
@@ -52,12 +56,19 @@ class Settings(BaseSettings):
     inline_face_limit: int = Field(200_000, ge=0)
     nearest_cache_size: int = Field(32, ge=1, description="NearestGraspIndex objects kept in memory")
     job_timeout_s: int = Field(3600, gt=0)
+    # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
+    # and HTTP. A token needs TLS: over plaintext it leaks.
+    api_token: str | None = Field(None, min_length=16, repr=False,
+                                  description="bearer token required by every call (None = open)")
+    tls_cert_file: str | None = Field(None, description="PEM certificate chain: serve gRPC and HTTPS")
+    tls_key_file: str | None = Field(None, description="PEM private key of tls_cert_file")
     # Upstream addresses when a service runs alone (None when all run in one process).
     decomposer_addr: str | None = None
     grasp_planner_addr: str | None = None
     model_builder_addr: str | None = None
 
-    @field_validator("store", "redis_url", "decomposer_addr", "grasp_planner_addr", "model_builder_addr")
+    @field_validator("store", "redis_url", "decomposer_addr", "grasp_planner_addr", "model_builder_addr",
+                     "api_token", "tls_cert_file", "tls_key_file")
     @classmethod
     def _no_placeholders(cls, v: str | None, info: ValidationInfo) -> str | None:
         return _reject_placeholder(v, str(info.field_name))
@@ -68,6 +79,24 @@ class Settings(BaseSettings):
         if v is not None and not v.startswith(("redis://", "rediss://", "unix://")):
             raise ValueError(f"redis_url must start with redis://, rediss:// or unix://, got {v!r}")
         return v
+
+    @model_validator(mode="after")
+    def _security(self) -> Settings:
+        if (self.tls_cert_file is None) != (self.tls_key_file is None):
+            raise ValueError("tls_cert_file and tls_key_file go together (SQ_TLS_CERT_FILE, SQ_TLS_KEY_FILE)")
+        if self.api_token is not None and self.tls_cert_file is None:
+            raise ValueError("api_token needs TLS (SQ_TLS_CERT_FILE and SQ_TLS_KEY_FILE): a token over "
+                             "plaintext leaks")
+        return self
+
+    def tls_pair(self) -> tuple[bytes, bytes] | None:
+        """(certificate chain, private key) PEM bytes, or None without TLS."""
+        if self.tls_cert_file is None or self.tls_key_file is None:
+            return None
+        try:
+            return Path(self.tls_cert_file).read_bytes(), Path(self.tls_key_file).read_bytes()
+        except OSError as err:
+            raise ValueError(f"cannot read the TLS files: {err}") from None
 
     @field_validator("log_level")
     @classmethod
@@ -82,5 +111,11 @@ def load_settings(**overrides: object) -> Settings:
     """Settings from the environment with explicit overrides (None values are ignored).
 
     Entry points pass their command-line options here so flags win over ``SQ_*`` variables.
+    A bad value raises InvalidInput naming the setting (and never its value).
     """
-    return Settings(**{k: v for k, v in overrides.items() if v is not None})
+    try:
+        return Settings(**{k: v for k, v in overrides.items() if v is not None})
+    except ValidationError as err:
+        problems = "; ".join(
+            f"{'SQ_' + str(e['loc'][0]).upper() + ': ' if e['loc'] else ''}{e['msg']}" for e in err.errors())
+        raise InvalidInput(f"bad settings: {problems}") from None

@@ -31,6 +31,7 @@ from superq.v1 import (
 
 from ..core.errors import InvalidInput
 from . import SERVICES
+from .auth import TokenInterceptor
 from .grpc_metrics import MetricsInterceptor
 from .grpc_servicers import DecomposerServicer, GraspPlannerServicer, ModelBuilderServicer
 
@@ -100,6 +101,8 @@ def create_server(
     max_workers: int = DEFAULT_MAX_WORKERS,
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     registry: Any = None,
+    token: str | None = None,
+    tls: tuple[bytes, bytes] | None = None,
 ) -> tuple[grpc.Server, int]:
     """Build and start a gRPC server for ``services`` over ``engine``.
 
@@ -110,6 +113,9 @@ def create_server(
     services : any of ``("decomposition", "grasp", "model")``.
     registry : a prometheus ``CollectorRegistry`` to record RPC metrics in (the one the REST
         app's /metrics exports); None records none.
+    token : when set, every call but health and reflection needs ``authorization: Bearer
+        <token>`` (:mod:`sqgrasp.api.auth`).
+    tls : (certificate chain, private key) PEM bytes: serve TLS instead of plaintext.
 
     Returns
     -------
@@ -119,7 +125,9 @@ def create_server(
     unknown = [s for s in services if s not in _REGISTRY]
     if unknown or not services:
         raise InvalidInput(f"services must be a non-empty subset of {SERVICES}, got {list(services)}")
-    interceptors = [] if registry is None else [MetricsInterceptor(registry)]
+    interceptors: list[grpc.ServerInterceptor] = [] if registry is None else [MetricsInterceptor(registry)]
+    if token is not None:
+        interceptors.append(TokenInterceptor(token))
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix="grpc"),
         interceptors=interceptors,
@@ -141,7 +149,10 @@ def create_server(
         (*full_names, health_pb2.DESCRIPTOR.services_by_name["Health"].full_name, reflection.SERVICE_NAME),
         server,
     )
-    port = server.add_insecure_port(addr)
+    if tls is None:
+        port = server.add_insecure_port(addr)
+    else:
+        port = server.add_secure_port(addr, grpc.ssl_server_credentials([(tls[1], tls[0])]))
     if port == 0:
         raise RuntimeError(f"gRPC server could not bind {addr}")
     server.start()

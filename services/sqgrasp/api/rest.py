@@ -32,6 +32,7 @@ from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_build
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
 from . import SERVICES, convert
+from .auth import install_token_auth
 from .errors import INTERNAL, status_of
 from .model_input import images_from_request, options_from_proto
 from .schemas import ErrorBody, Status, model_for, request_dict
@@ -256,7 +257,8 @@ def _install_error_handlers(app: FastAPI) -> None:
         return _error(INTERNAL.http_status, INTERNAL.name, f"internal error: {type(err).__name__}")
 
 
-def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: CollectorRegistry | None = None) -> FastAPI:
+def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: CollectorRegistry | None = None,
+               token: str | None = None) -> FastAPI:
     """The REST app for ``services`` over ``engine``.
 
     Parameters
@@ -266,6 +268,8 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: Collec
         always there.
     registry : the prometheus registry /metrics exports (share it with the gRPC server to
         export its metrics too); default a new one.
+    token : when set, every route but health, readiness, metrics and docs needs
+        ``Authorization: Bearer <token>`` (:mod:`sqgrasp.api.auth`).
     """
     unknown = [s for s in services if s not in SERVICES]
     if unknown or not services:
@@ -279,6 +283,8 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: Collec
     registry = registry if registry is not None else CollectorRegistry()
     _install_error_handlers(app)
     _install_metrics(app, registry)
+    if token is not None:
+        install_token_auth(app, token)  # installed last: runs first, before metrics count the call
     app.include_router(_ops_router(engine, registry))
     builders = {"decomposition": _decomposition_router, "grasp": _grasp_router, "model": _model_router}
     for name in services:

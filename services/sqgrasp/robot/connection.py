@@ -164,11 +164,17 @@ class ServiceUnavailable(SQGraspError):
     """The grasp service could not be reached (after the configured retries)."""
 
 
+class Unauthenticated(SQGraspError):
+    """The service refused the call's credentials (no token, or the wrong one): not retried."""
+
+
 _TYPED = {
     grpc.StatusCode.INVALID_ARGUMENT: InvalidInput,
     grpc.StatusCode.NOT_FOUND: NotFound,
     grpc.StatusCode.FAILED_PRECONDITION: FailedPrecondition,
     grpc.StatusCode.RESOURCE_EXHAUSTED: ResourceExhausted,
+    grpc.StatusCode.UNAUTHENTICATED: Unauthenticated,
+    grpc.StatusCode.PERMISSION_DENIED: Unauthenticated,
 }
 
 
