@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-shot set-up of a fresh machine: .venv with the pinned packages, the project installed
-# editable, the gRPC stubs built; with --test also redis-server and openssl from Debian.
+# editable, the gRPC stubs built; with --test also redis-server, openssl and nodejs (the
+# viewer's script is checked with node) from Debian.
 # Idempotent: a stamp of the lock file skips pip when nothing changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -8,10 +9,10 @@ cd "$(dirname "$0")/.."
 want_redis=0
 for a in "$@"; do [[ $a == --test ]] && want_redis=1; done
 
-if [[ $want_redis == 1 ]] && ! { command -v redis-server && command -v openssl; } >/dev/null 2>&1; then
-  echo "bootstrap: installing redis-server and openssl (Debian)"
+if [[ $want_redis == 1 ]] && ! { command -v redis-server && command -v openssl && command -v node; } >/dev/null 2>&1; then
+  echo "bootstrap: installing redis-server, openssl and nodejs (Debian)"
   export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq && apt-get install -y -qq redis-server openssl >/dev/null
+  apt-get update -qq && apt-get install -y -qq redis-server openssl nodejs >/dev/null
 fi
 
 PY=${PYTHON:-python3.11}

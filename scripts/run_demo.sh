@@ -27,6 +27,7 @@ cat <<MSG
        -d '{"gripperPose": {"position": {"x": 0.8, "z": 0.4}, "orientation": {"w": 1}}, "k": 3}' \\
        http://127.0.0.1:$http/v1/objects/<meshId>/grasps:nearest
   .venv/bin/sqgrasp robot --sim --object <meshId> --address 127.0.0.1:$grpc      # simulated Spot loop
+  browser: http://127.0.0.1:$http/viewer?object=<meshId>                          # mesh, superquadrics, grasps
 Ctrl-C stops the server.
 MSG
 exec $S serve --store "$store" --host 127.0.0.1 --http-port "$http" --grpc-port "$grpc"

@@ -307,6 +307,10 @@ class Engine:
             raise NotFound(f"mesh {mesh_id} not found; upload it first") from None
         return MeshRecord(mesh_id, dict(meta.get("stats", {})), ArtifactRef(mesh_id, "mesh", int(meta["size"])))
 
+    def load_mesh(self, mesh_id: str) -> Any:
+        """The stored mesh (trimesh, metres) of ``mesh_id``; NotFound if absent or corrupt."""
+        return self._load_mesh(mesh_id)
+
     def _load_mesh(self, mesh_id: str) -> Any:
         self._check_mesh_id(mesh_id)
         try:

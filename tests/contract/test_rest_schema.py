@@ -31,6 +31,8 @@ ROUTES = [
     ("/healthz", "GET"),
     ("/readyz", "GET"),
     ("/metrics", "GET"),
+    ("/viewer", "GET"),
+    ("/viewer/meshes/{mesh_id}/geometry", "GET"),
 ]
 
 

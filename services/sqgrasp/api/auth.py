@@ -2,7 +2,7 @@
 
 With ``SQ_API_TOKEN`` set, every call must carry ``authorization: Bearer <token>`` (gRPC
 metadata or HTTP header); the robot client sends it from ``SQ_ROBOT_TOKEN``. Health,
-readiness, reflection, metrics and the API docs stay open: load balancers, orchestrators and
+readiness, reflection, metrics, the API docs and the viewer's static page stay open: load balancers, orchestrators and
 Prometheus probe them without credentials, and they reveal nothing about stored objects.
 Tokens are compared in constant time. The settings refuse a token without TLS (a token over
 plaintext leaks), so a token-protected deployment also serves gRPC and HTTPS with
@@ -22,7 +22,9 @@ from fastapi.responses import JSONResponse, Response
 # gRPC methods anyone may call: health checks and server reflection.
 OPEN_GRPC_PREFIXES = ("/grpc.health.v1.Health/", "/grpc.reflection.")
 # REST paths anyone may call.
-OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/docs", "/openapi.json", "/docs/oauth2-redirect"})
+# The viewer's page and script are static and hold no data (the page sends the token on its calls).
+OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/docs", "/openapi.json", "/docs/oauth2-redirect",
+                        "/viewer", "/viewer/viewer.js"})
 _CHALLENGE = {"www-authenticate": 'Bearer realm="sqgrasp"'}
 
 

@@ -31,6 +31,7 @@ from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_build
 
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
+from ..viewer.routes import viewer_router
 from . import SERVICES, convert
 from .auth import install_token_auth
 from .errors import INTERNAL, status_of
@@ -290,5 +291,6 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: Collec
     for name in services:
         app.include_router(builders[name](engine))
     app.include_router(_jobs_router(engine))
+    app.include_router(viewer_router(engine))
     app.state.engine = engine
     return app

@@ -1,0 +1,1 @@
+"""A browser viewer of an object: its mesh, superquadrics and grasp candidates (REST app, /viewer)."""
