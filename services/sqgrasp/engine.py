@@ -38,6 +38,7 @@ from .records import (
     GraspPlanRecord,
     ImageInput,
     MeshRecord,
+    ModelViews,
     NearestResult,
     SQSetRecord,
 )
@@ -51,7 +52,7 @@ log = logging.getLogger(__name__)
 DEFAULT_RESOLUTION = 100
 MAX_K = 1000
 IMAGES_VERSION = "1"
-MODEL_VERSION = "1"
+MODEL_VERSION = "2"  # 2: the build's camera poses are kept (Engine.model_views)
 # A pose whose rotation part is further than this from orthonormal is not a rigid transform.
 ROTATION_TOLERANCE = 1e-4
 
@@ -205,7 +206,11 @@ def _radiance_field_builder(images: list[ImageInput], options: BuildOptions,
     result = build.build_model(
         [build.ImageInput(im.name, im.data, im.world_from_camera) for im in images],
         Intrinsics(**options.intrinsics), opts, progress)
-    return result.mesh, dict(result.info)
+    info = dict(result.info)
+    # The poses in the mesh's frame (metres): the model's views double as the references of
+    # object pose estimation (Engine.model_views).
+    info["world_from_camera"] = [None if p is None else np.asarray(p).tolist() for p in result.world_from_camera]
+    return result.mesh, info
 
 
 class Engine:
@@ -539,6 +544,29 @@ class Engine:
         model_id = keys.artifact_id("model", [images_id], opts, MODEL_VERSION)
         return self.jobs.submit("build_model", model_id, {"images_id": images_id, "options": opts,
                                                           "model_id": model_id})
+
+    def model_views(self, mesh_id: str) -> ModelViews:
+        """The images a built model's mesh was made from, with their poses in the mesh's frame:
+        the references of object pose estimation (``perception.object_pose``).
+
+        NotFound for an unknown mesh; FailedPrecondition for a mesh that was uploaded rather
+        than built from images, or built before the views were kept.
+        """
+        self._require_mesh(mesh_id)
+        model_id = self.store.metadata(mesh_id).get("params", {}).get("model_id")
+        if not model_id:
+            raise FailedPrecondition(f"mesh {mesh_id} was uploaded, not built from images: it has no views")
+        try:
+            meta = self.store.metadata(model_id)
+        except NotFound:
+            raise FailedPrecondition(f"the model record of mesh {mesh_id} is gone; build it again") from None
+        poses = meta.get("build", {}).get("world_from_camera")
+        intrinsics = meta.get("params", {}).get("intrinsics")
+        if poses is None or not intrinsics:
+            raise FailedPrecondition(f"mesh {mesh_id} was built before its views were kept; build it again")
+        names, blobs, _ = codecs.decode_images(self.store.get(meta["inputs"][0]))
+        return ModelViews(names, blobs, [None if p is None else np.asarray(p, dtype=np.float64) for p in poses],
+                          dict(intrinsics))
 
     def _run_build_model(self, images_id: str, options: dict[str, Any], model_id: str,
                          progress: Progress | None) -> ArtifactRef:

@@ -76,6 +76,18 @@ class ImageInput:
 
 
 @dataclass(frozen=True)
+class ModelViews:
+    """The images a model was built from: names, encoded bytes, ``object_from_camera`` (4, 4)
+    [m] in the model mesh's frame (None where a pose could not be recovered), and the camera
+    (width, height, fx, fy, cx, cy)."""
+
+    names: list[str]
+    data: list[bytes] = field(repr=False)
+    object_from_camera: list[NDArray[np.float64] | None]
+    intrinsics: dict[str, float]
+
+
+@dataclass(frozen=True)
 class BuildOptions:
     """Model-building options (proto BuildOptions). intrinsics: width, height, fx, fy, cx, cy."""
 

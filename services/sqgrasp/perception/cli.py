@@ -3,7 +3,9 @@
     sqgrasp locate MODEL --image view.png --intrinsics "fx fy cx cy" \
         --world-from-camera "x y z qw qx qy qz" --references refs/ [--json]
 
-``--references DIR`` holds ``references.json``, a list of ``{"image": "name.png",
+``--object MESH_ID`` instead of MODEL takes a model built by the service (``--store``): its
+mesh and its own views (the images it was built from, with their poses) are the references.
+Otherwise ``--references DIR`` holds ``references.json``, a list of ``{"image": "name.png",
 "object_from_camera": "x y z qw qx qy qz"}`` (photos of the object with their poses in the
 model's frame, e.g. the model-building images), optionally with ``"intrinsics": "fx fy cx
 cy"`` when they differ from the query's; their depth is ray-cast on MODEL. Without it,
@@ -51,6 +53,8 @@ def _intrinsics(text: str, rgb: NDArray[np.uint8]) -> Intrinsics:
 def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[Any]:
     from .object_pose import reference_from_image, render_references
 
+    if args.references is None and args.object is not None:
+        return _model_references(args, mesh)
     if args.references is None:
         return render_references(mesh, intr, n=args.render_references)
     root = Path(args.references)
@@ -72,11 +76,42 @@ def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[A
     return out
 
 
+def _engine(args: argparse.Namespace) -> Any:
+    from ..engine import create_engine
+    from ..settings import load_settings
+
+    return create_engine(load_settings(store=args.store))
+
+
+def _model_references(args: argparse.Namespace, mesh: Any) -> list[Any]:
+    from .object_pose import references_from_views
+
+    engine = _engine(args)
+    try:
+        views = engine.model_views(args.object)
+    finally:
+        engine.close()
+    return references_from_views(mesh, views.names, views.data, views.object_from_camera,
+                                 Intrinsics(**{k: views.intrinsics[k] for k in ("width", "height", "fx", "fy", "cx", "cy")}))
+
+
+def _model_mesh(args: argparse.Namespace) -> Any:
+    if (args.model is None) == (args.object is None):
+        raise InvalidInput("give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)")
+    if args.model is not None:
+        return load_mesh(args.model, scale=args.scale)
+    engine = _engine(args)
+    try:
+        return engine.load_mesh(args.object)
+    finally:
+        engine.close()
+
+
 def cmd_locate(args: argparse.Namespace) -> int:
     from .object_pose import estimate_object_pose
 
     t0 = time.perf_counter()
-    mesh = load_mesh(args.model, scale=args.scale)
+    mesh = _model_mesh(args)
     rgb = _image(Path(args.image))
     intr = _intrinsics(args.intrinsics, rgb)
     refs = _references(args, mesh, intr)
@@ -103,7 +138,10 @@ def cmd_locate(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser("locate", help="the object's world pose from one camera image",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("model", help="the object's mesh (obj, ply, stl, off, glb), its frame is the object frame")
+    p.add_argument("model", nargs="?", default=None,
+                   help="the object's mesh (obj, ply, stl, off, glb), its frame is the object frame")
+    p.add_argument("--object", default=None, help="instead of MODEL: the mesh id of a model the service built")
+    p.add_argument("--store", default=None, help="artifact store dir or redis:// URL, for --object")
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
     p.add_argument("--image", required=True, help="the camera image (png, jpeg)")
     p.add_argument("--intrinsics", required=True, help="'fx fy cx cy' [px] of that image")

@@ -220,3 +220,26 @@ def reference_from_image(mesh: trimesh.Trimesh, rgb: NDArray[np.uint8], intr: In
     a model-building image and its pose): the depth is ray-cast on the model mesh."""
     _, depth = render(mesh, intr, check_transform(object_from_camera, name="object_from_camera"))
     return ReferenceView(rgb, depth, object_from_camera, intr)
+
+
+def references_from_views(mesh: trimesh.Trimesh, names: list[str], data: list[bytes],
+                          object_from_camera: list[FloatArray | None], intr: Intrinsics) -> list[ReferenceView]:
+    """References from a built model's own views (``Engine.model_views``): each encoded image
+    with a pose becomes a :func:`reference_from_image` on the model mesh."""
+    import io
+
+    from PIL import Image
+
+    out = []
+    for name, blob, pose in zip(names, data, object_from_camera, strict=True):
+        if pose is None:
+            continue  # a view whose pose the structure-from-motion did not recover
+        try:
+            with Image.open(io.BytesIO(blob)) as im:
+                rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
+        except OSError as err:
+            raise InvalidInput(f"view {name!r} cannot be decoded: {err}") from None
+        out.append(reference_from_image(mesh, rgb, intr, pose))
+    if not out:
+        raise FailedPrecondition("the model has no view with a pose to use as a reference")
+    return out

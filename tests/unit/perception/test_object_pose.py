@@ -126,3 +126,55 @@ def test_locate_command_prints_the_pose_the_robot_command_takes(box, references,
     (refs / "references.json").write_text("[]")
     assert main(argv) == 2
     assert "non-empty list" in capsys.readouterr().err
+
+
+def test_a_built_models_own_views_are_the_references(box, tmp_path, capsys) -> None:
+    """Engine.model_views hands the images a model was built from, with their poses in the
+    mesh's frame, to the pose estimation (`sqgrasp locate --object`). The radiance-field
+    training is replaced by a builder that returns the box (its contract: the mesh and the
+    poses, in info["world_from_camera"]); matching and PnP are real."""
+    import json
+
+    from sqgrasp.cli import main
+    from sqgrasp.cli_args import pose_arg, pose_text
+    from sqgrasp.engine import BuildOptions, Engine, ImageInput
+    from sqgrasp.jobs import InProcessJobQueue
+    from sqgrasp.model_builder.camera import orbit_poses
+    from sqgrasp.model_builder.synthetic import encode_png
+    from sqgrasp.settings import Settings
+    from sqgrasp.store.local import LocalStore
+
+    def builder(images, options, progress):
+        return box, {"world_from_camera": [im.world_from_camera.tolist() for im in images]}
+
+    settings = Settings(store=str(tmp_path / "store"))
+    engine = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, model_builder=builder)
+    poses = orbit_poses(12, 1.0, target=np.zeros(3))
+    images = [ImageInput(f"v{i}.png", encode_png(render(box, CAMERA, p, cell=CELL)[0]), p) for i, p in enumerate(poses)]
+    intrinsics = {"width": CAMERA.width, "height": CAMERA.height, "fx": CAMERA.fx, "fy": CAMERA.fy,
+                  "cx": CAMERA.cx, "cy": CAMERA.cy}
+    try:
+        job = engine.build_model(images, BuildOptions(intrinsics=intrinsics))
+        mesh_id = list(engine.watch_job(job.id, timeout=30))[-1].result.id
+        views = engine.model_views(mesh_id)
+        assert views.names == [im.name for im in images] and views.intrinsics == intrinsics
+        np.testing.assert_allclose(views.object_from_camera[3], poses[3])
+        refs = op.references_from_views(engine.load_mesh(mesh_id), views.names, views.data,
+                                        views.object_from_camera, CAMERA)
+        assert len(refs) == 12
+        uploaded = engine.upload_mesh(box.export(file_type="ply"), "ply", 2.0).mesh_id
+        with pytest.raises(FailedPrecondition, match="uploaded, not built"):
+            engine.model_views(uploaded)
+    finally:
+        engine.close()
+    rgb, object_from_camera = _view(box, 290.0, 5.0, 2.4)
+    (tmp_path / "q.png").write_bytes(encode_png(rgb))
+    world_from_object = _world_from_object()
+    assert main(["locate", "--object", mesh_id, "--store", settings.store, "--image", str(tmp_path / "q.png"),
+                 "--intrinsics", "276 276 160 120", "--world-from-camera",
+                 pose_text(world_from_object @ object_from_camera), "--json"]) == 0
+    got = pose_arg(json.loads(capsys.readouterr().out)["world_from_object"])
+    assert np.linalg.norm(got[:3, 3] - world_from_object[:3, 3]) <= 0.01
+    assert main(["locate", "model.obj", "--object", mesh_id, "--image", "q.png", "--intrinsics", "1 1 1 1",
+                 "--world-from-camera", "0 0 0 1 0 0 0"]) == 2
+    assert "either MODEL" in capsys.readouterr().err
