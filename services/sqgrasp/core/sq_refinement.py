@@ -21,15 +21,18 @@ Nothing is added or removed: the count and the rough layout are Marching Primiti
 Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 2x finer SDF):
 
     mesh     SQs   true IoU MP -> refined   grid IoU MP -> refined   refinement
-    chair6    16        0.832 -> 0.974          0.984 -> 0.949         0.13 s
-    chair2    28        0.762 -> 0.923          0.890 -> 0.867         0.20 s
+    chair6    16        0.832 -> 0.979          0.984 -> 0.996         0.065 s
+    chair2    28        0.762 -> 0.927          0.890 -> 0.874         0.12 s
 
-The voxel IoU on the fitting grid goes *down*: the shared chairs' faces lie within a few
+On chair2 the voxel IoU on the fitting grid goes *down*: its faces lie within a few
 hundredths of a voxel of grid planes, so a face placed exactly on the surface leaves each of
 those samples on either side by chance, while Marching Primitives' faces, biased outward by
-the radial distance, cover them (and miss the true surface elsewhere: 0.76). Settings were
-chosen on the true IoU: a truncation of 0.6-1.0 voxel, 1-3 rounds and 3-8 iterations all
-gave 0.90-0.925 on chair2; a second round gained < 0.002 for twice the time.
+the radial distance, cover them (and miss the true surface elsewhere: 0.76). What is left on
+chair2 is mostly its contoured seat, which a box-like SQ cannot follow (splitting the two seat
+SQs in two or three and refitting gained 0.007). Settings were chosen on the true IoU: a
+truncation of 0.6-1.0 voxel, 1-3 rounds, 3-8 iterations and fitting sets of |d| < T up to
+T + shift all gave 0.90-0.927 on chair2; |d| < T was both the best and the cheapest, and a
+second round gained < 0.002 for twice the time.
 
 All lengths inside are in voxels of the SDF grid (points are grid indices).
 """
@@ -168,7 +171,7 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
     # covered deep by the others); the other free samples of the box only check the result.
     d = rk.distances(pts, s.rot, s.t, s.eps[0], s.eps[1], s.scale)
     free = cap > -trunc
-    near = free & (np.abs(d) < trunc + shift)
+    near = free & (np.abs(d) < trunc)
     if np.count_nonzero(near) < 11:
         return s
     u = _union(pts, y, cap, near, trunc)
@@ -181,16 +184,23 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
         return s
     # The new surface band must stay inside the sample box (nothing beyond it was looked at;
     # the rotation is unbounded), and the cost over every free sample of the box, fitted or
-    # not, must go down.
+    # not, must go down from the SQ's pose before the refit.
     new_lo, new_hi = _box(out, trunc, y_grid.shape)
     if np.any(new_lo < lo) or np.any(new_hi > hi):
         return s
     rest = free & ~near
-    if np.any(rest):
-        r = _union(pts, y, cap, rest, trunc)
-        if fitted_cost + r.cost(out) >= u.cost(start) + r.cost(start):
-            return s
+    rest_pts = np.ascontiguousarray(pts[:, rest])
+    d_rest = rk.distances(rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale)
+    after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest], trunc)
+    if after >= _union_cost(d[free], cap[free], y[free], trunc):
+        return s
     return out
+
+
+def _union_cost(d: FloatArray, cap: FloatArray, y: FloatArray, trunc: float) -> float:
+    """The union residual's sum of squares from this SQ's distances d (kernel docstring)."""
+    r = np.minimum(np.clip(d, -trunc, trunc), cap) - y
+    return float(np.sum(r * r))  # not r @ r: a BLAS call that wakes its thread pool
 
 
 def _union(pts: FloatArray, y: FloatArray, cap: FloatArray, mask: NDArray[np.bool_], trunc: float) -> _Union:

@@ -99,7 +99,7 @@ def shared_chairs(chair6_path, chair2_path):
 
 @pytest.mark.parametrize(("name", "floor"), [("chair6", 0.95), ("chair2", 0.90)])
 def test_shared_chairs_true_volume_iou_rises(shared_chairs, name: str, floor: float) -> None:
-    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.83 -> 0.97, chair2 0.76 -> 0.92."""
+    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.83 -> 0.98, chair2 0.76 -> 0.93."""
     sdf, fine, mp, refined = shared_chairs[name]
     assert len(refined) == len(mp)
     before, after = sampled_volume_iou(mp, fine), sampled_volume_iou(refined, fine)
