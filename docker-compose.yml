@@ -9,6 +9,10 @@ x-sqgrasp-env: &sqgrasp-env
   SQ_REDIS_URL: redis://redis:6379/0
   SQ_HOST: 0.0.0.0
   SQ_LOG_LEVEL: INFO
+  # Beyond a closed network, require a bearer token and serve TLS (README, "Security"):
+  # SQ_API_TOKEN: ${SQ_API_TOKEN}
+  # SQ_TLS_CERT_FILE: /run/secrets/sqgrasp-cert.pem
+  # SQ_TLS_KEY_FILE: /run/secrets/sqgrasp-key.pem
 
 x-sqgrasp-service: &sqgrasp-service
   build:
