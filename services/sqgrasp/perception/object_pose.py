@@ -9,9 +9,10 @@ places the object: ``world_from_object = world_from_camera @ camera_from_object`
 Departures from the reference (reference-notes section 7.3): SIFT (pycolmap, CPU) instead
 of LoFTR (CUDA-only there); matches are mutual nearest neighbours with Lowe's ratio test;
 the matches of the best few references by match count go into one PnP (their 3-D points
-are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and its failure is
-reported (the reference ignores ``solvePnPRansac``'s flag); the reference's 3-D points come
-from its depth (rendered from the model, or measured), not from a ray cast per call.
+are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and
+its failure is reported (the reference ignores ``solvePnPRansac``'s flag); the 3-D points
+come from each reference's depth (rendered, or ray-cast on the model once when the
+reference is made), not from a ray cast per call.
 
 Frames: every pose is ``a_from_b`` (4, 4), metres; cameras in the OpenCV convention
 (x right, y down, z forward), pixel centres at +0.5 as in COLMAP and ``camera_rays``.
