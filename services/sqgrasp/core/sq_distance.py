@@ -20,6 +20,7 @@ Used by the nearest-grasp query to order SQs by the distance from the gripper to
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Iterator
 
 import numpy as np
@@ -111,6 +112,9 @@ class SuperquadricDistance:
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.owner = np.repeat(np.arange(self.n), counts)
         self.tree = cKDTree(self.samples) if sqs else None
+        # Each SQ's samples lie within radius |scale| of its centre (see bound_sq), so
+        # |p - centre| - |scale| is a lower bound of the distance to its nearest sample.
+        self.bound = np.sqrt(self.bound_sq)
 
     def to_local(self, point: ArrayLike) -> FloatArray:
         """(3,) object-frame point -> (s, 3) the point in each SQ's canonical frame."""
@@ -162,7 +166,11 @@ class SuperquadricDistance:
         """Yield (SQ index, signed distance [m]) nearest surface first, lazily.
 
         SQs containing the point come first (most negative distance first), then the others
-        by increasing sample distance (equal distances in the KD-tree's fixed order).
+        by increasing sample distance (equal distances: the KD-tree's order among the nearest
+        samples, SQ index order beyond them).
+
+        Lazy: the first SQs come from one small k-NN query; the others are found best-first
+        by bounding spheres, so only the SQs that are yielded (or nearly) are measured.
 
         Parameters
         ----------
@@ -185,17 +193,30 @@ class SuperquadricDistance:
             for j in np.argsort(depth, kind="stable"):
                 done.add(int(idx[j]))
                 yield int(idx[j]), float(depth[j])
-        n_samples = len(self.samples)
-        k = min(_FIRST_K, n_samples)
         assert self.tree is not None
-        while len(done) < self.n:
-            d, i = self.tree.query(p, k=k)
-            # The first sample of an SQ in the list is its nearest one (the list is sorted).
-            for dist, sq in zip(np.atleast_1d(d).tolist(), self.owner[np.atleast_1d(i)].tolist(),
-                                strict=True):
-                if sq not in done:
-                    done.add(sq)
-                    yield sq, dist
-            if k >= n_samples:
-                break
-            k = min(4 * k, n_samples)
+        d, i = self.tree.query(p, k=min(_FIRST_K, len(self.samples)))
+        # The first sample of an SQ in the list is its nearest one (the list is sorted).
+        for dist, sq in zip(np.atleast_1d(d).tolist(), self.owner[np.atleast_1d(i)].tolist(), strict=True):
+            if sq not in done:
+                done.add(sq)
+                yield sq, dist
+        if len(done) < self.n:
+            # The rest best-first: an SQ's exact sample distance is only computed once its
+            # lower bound (distance to its bounding sphere) comes up, and an SQ is yielded when
+            # no bound left is smaller. Growing k-NN queries instead walked thousands of samples
+            # of the near SQs when those held no valid grasp (query p99 1 ms on chair2).
+            lower = np.maximum(np.sqrt(np.einsum("si,si->s", self.origin - p, self.origin - p)) - self.bound, 0.0)
+            order = np.argsort(lower, kind="stable").tolist()
+            heap: list[tuple[float, int]] = []
+            nxt = 0
+            while len(done) < self.n:
+                while nxt < len(order) and (not heap or heap[0][0] > lower[order[nxt]]):
+                    sq = order[nxt]
+                    nxt += 1
+                    if sq not in done:
+                        heapq.heappush(heap, (self._sample_distance(sq, p), sq))
+                if not heap:
+                    break
+                dist, sq = heapq.heappop(heap)
+                done.add(sq)
+                yield sq, dist

@@ -87,6 +87,21 @@ def test_nearest_first_is_the_order_of_the_distances(index: SuperquadricDistance
         np.testing.assert_allclose([x for _, x in order], np.sort(d), atol=1e-12)
 
 
+def test_nearest_first_order_with_many_superquadrics() -> None:
+    """30 SQs: most are found best-first by their bounding spheres (past the first k-NN
+    batch); the order is still exactly that of the brute-force distances."""
+    rng = np.random.default_rng(5)
+    shapes = [(0.1, 0.1), (1.0, 1.0), (0.5, 1.5), (1.8, 0.3), (0.02, 1.0)]
+    many = SuperquadricDistance([Superquadric(shapes[i % 5], tuple(rng.uniform(0.02, 0.2, 3)),
+                                              matrix_from_pq(rng.normal(0, 0.5, 3), rng.normal(size=4)))
+                                 for i in range(30)])
+    for p in rng.normal(0.0, 1.0, (40, 3)):
+        order = list(many.nearest_first(p))
+        d = many.distance(p)
+        assert [i for i, _ in order] == np.lexsort((np.arange(many.n), d)).tolist()
+        np.testing.assert_allclose([x for _, x in order], np.sort(d), atol=1e-12)
+
+
 def test_nearest_first_is_lazy_and_respects_candidates(index: SuperquadricDistance) -> None:
     p = np.array([2.0, 0.0, 0.0])
     first = next(index.nearest_first(p))
