@@ -209,7 +209,8 @@ def _radiance_field_builder(images: list[ImageInput], options: BuildOptions,
     info = dict(result.info)
     # The poses in the mesh's frame (metres): the model's views double as the references of
     # object pose estimation (Engine.model_views).
-    info["world_from_camera"] = [None if p is None else np.asarray(p).tolist() for p in result.world_from_camera]
+    info["world_from_camera"] = [None if p is None else np.asarray(p).tolist()
+                                 for p in result.world_from_camera]
     return result.mesh, info
 
 
@@ -258,8 +259,8 @@ class Engine:
 
     def superquadrics_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
         params = self._decompose_params(resolution)
-        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)], {"mp": params.mp, "refine": params.refine},
-                                self._version("mp"))
+        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)],
+                                {"mp": params.mp, "refine": params.refine}, self._version("mp"))
 
     def grasp_set_id(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> str:
         memo = (mesh_id, gripper, int(resolution))
@@ -314,9 +315,6 @@ class Engine:
 
     def load_mesh(self, mesh_id: str) -> Any:
         """The stored mesh (trimesh, metres) of ``mesh_id``; NotFound if absent or corrupt."""
-        return self._load_mesh(mesh_id)
-
-    def _load_mesh(self, mesh_id: str) -> Any:
         self._check_mesh_id(mesh_id)
         try:
             return codecs.decode_mesh(self.store.get(mesh_id))
@@ -400,7 +398,7 @@ class Engine:
             if rec is not None:
                 return rec
             params = self._decompose_params(resolution)
-            mesh = self._load_mesh(mesh_id)
+            mesh = self.load_mesh(mesh_id)
             if progress:
                 progress(0.0, "computing signed distance field")
             sdf, sdf_seconds = self._sdf(mesh_id, mesh, resolution)
@@ -410,7 +408,8 @@ class Engine:
             iou = self._iou(sqs, sdf)
             seconds = sdf_seconds + mp_seconds
             ref = self.store.put_if_absent(sq_id, codecs.encode_superquadrics(sqs), {
-                "inputs": [self.sdf_id(mesh_id, resolution)], "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
+                "inputs": [self.sdf_id(mesh_id, resolution)],
+                "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
                 "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": seconds,
                 "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds}, "iou": iou, "count": len(sqs),
                 "mesh_id": mesh_id,
@@ -462,7 +461,7 @@ class Engine:
             if rec is not None:
                 return rec
             sq_rec = self._compute_superquadrics(mesh_id, resolution, _scaled(progress, 0.0, 0.5))
-            mesh = self._load_mesh(mesh_id)
+            mesh = self.load_mesh(mesh_id)
             sdf, _ = self._sdf(mesh_id, mesh, resolution)
             t0 = time.perf_counter()
             gs = self.pipeline.plan_grasps(mesh, sdf, sq_rec.superquadrics, gripper, self.pipeline.PlanParams(),
