@@ -99,7 +99,9 @@ def test_report_numbers_match_the_csv(quick_run: Path) -> None:
     assert [c[0] for c in ftable] == [f["object"] for f in fid] == list(QUICK_OBJECTS)
     for cells, f in zip(ftable, fid, strict=True):
         assert cells[3] == f["n_sq"]
-        assert _same(cells[5], f["iou_gt"], 3) and _same(cells[6], f["chamfer_m"], 4)
+        assert _same(cells[5], f["iou_gt"], 3) and _same(cells[6], f["true_iou_gt"], 3)
+        assert _same(cells[7], f["chamfer_m"], 4)
+        assert 0.5 <= float(f["true_iou_gt"]) <= 1.0  # the SQs explain the ground truth
     paper = _report_table(report, "### SuperQ-GRASP (paper: SuperQ-GRASP)")
     by_slot = {c[-1]: c for c in paper}
     ours = {r["object"]: r for r in rows if r["method"] == "SuperQ-GRASP"}

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from ..core.errors import FailedPrecondition, SQGraspError
 from ..core.grasp_validation import GraspValidator
 from ..core.gripper import SPOT, GripperSpec
-from ..core.metrics import chamfer_distance, volume_iou
+from ..core.metrics import chamfer_distance, sampled_volume_iou, volume_iou
 from ..core.pipeline import DecomposeParams, build_sdf, decompose, make_query_index, plan_grasps
 from ..core.sdf_grid import SDFGrid
 from ..core.superquadric import Superquadric
@@ -111,6 +111,9 @@ class EvalConfig:
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
+#: Random points of the true volume IoU (standard error ~0.002 on a chair).
+TRUE_IOU_POINTS = 300_000
+
 #: The built variant's settings in ``quick_config``: a coarse, short build (seconds per object).
 QUICK_BUILD = BuildParams(n_views=12, width=64, resolution=32, iterations=60)
 
@@ -161,7 +164,9 @@ class Fidelity:
     """How well the SQs explain the object (the decomposition of ``model``).
 
     iou_model : volume IoU of the SQ union against the occupancy of the mesh it decomposed.
-    iou_gt : the same against the ground truth's occupancy.
+    iou_gt : the same against the ground truth's occupancy (both voxel IoUs on the SDF grid).
+    true_iou_gt : volume IoU against the ground truth at random points (an SDF of it twice as
+        fine, ``metrics.sampled_volume_iou``): independent of where the grid planes fall.
     chamfer_m : symmetric Chamfer distance [m] between the SQ union's surface and ``gt``.
     model_chamfer_m : the same between ``model`` and ``gt`` (0 for the original variant):
         how far the reconstruction (or the built model) itself is off.
@@ -173,6 +178,7 @@ class Fidelity:
     n_sq: int = 0
     iou_model: float = float("nan")
     iou_gt: float = float("nan")
+    true_iou_gt: float = float("nan")
     chamfer_m: float = float("nan")
     chamfer_pct: float = float("nan")  # of the gt bounding-box diagonal
     model_chamfer_m: float = float("nan")
@@ -253,6 +259,8 @@ def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, view
     fid.n_sq, fid.iou_model = len(sqs), float(dec.iou)
     if sqs:
         fid.iou_gt = volume_iou(sqs, gt_sdf)
+        fine = build_sdf(gt, DecomposeParams(resolution=min(2 * cfg.resolution, 512)))
+        fid.true_iou_gt = sampled_volume_iou(sqs, fine, n=TRUE_IOU_POINTS, seed=seed)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
     gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper)

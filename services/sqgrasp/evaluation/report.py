@@ -29,7 +29,7 @@ from .paper_table import PAPER_METHOD, TABLE_I
 RESULT_COLUMNS = ("object", "category", "source", "variant", "method", "mNum", "mTD", "mRD",
                   "mRD_euler", "mRD_ref_signed", "views", "views_ok", "returned_mean", "error")
 FIDELITY_COLUMNS = ("object", "category", "source", "variant", "faces", "diagonal_m", "n_sq",
-                    "iou_model", "iou_gt", "chamfer_m", "chamfer_pct", "model_chamfer_m",
+                    "iou_model", "iou_gt", "true_iou_gt", "chamfer_m", "chamfer_pct", "model_chamfer_m",
                     "model_iou_gt", "candidates", "candidates_valid", "error")
 VIEW_COLUMNS = ("object", "method", "view", "hemisphere", "radius_m", "elevation_deg",
                 "azimuth_deg", "returned", "valid", "TD_m", "RD_deg", "euler_x_deg",
@@ -96,7 +96,7 @@ def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
         f = r.fidelity
         rows.append({"object": r.name, "category": r.category, "source": r.source,
                      "variant": r.variant, "faces": r.faces, "diagonal_m": r.diagonal,
-                     "n_sq": f.n_sq, "iou_model": f.iou_model, "iou_gt": f.iou_gt,
+                     "n_sq": f.n_sq, "iou_model": f.iou_model, "iou_gt": f.iou_gt, "true_iou_gt": f.true_iou_gt,
                      "chamfer_m": f.chamfer_m, "chamfer_pct": f.chamfer_pct,
                      "model_chamfer_m": f.model_chamfer_m, "model_iou_gt": f.model_iou_gt,
                      "candidates": f.candidates, "candidates_valid": f.candidates_valid,
@@ -294,7 +294,9 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         f"SQs from the mesh the methods see (variant `{cfg.variant}`: the reconstruction, the "
         "built model or the ground truth itself). "
         "IoU is the voxel IoU of the SQ union against the occupancy of the mesh it decomposed "
-        "(model) and of the ground truth (gt), on the SDF grid; Chamfer is the symmetric "
+        "(model) and of the ground truth (gt), on the SDF grid; true IoU gt is the volume IoU "
+        "against the ground truth at random points (a twice finer SDF of it), which does not "
+        "depend on where the grid planes fall; Chamfer is the symmetric "
         "Chamfer distance between the SQ union's surface and the ground-truth surface, in "
         "metres and in % of the ground truth's bounding-box diagonal. The model-vs-gt columns "
         "compare the mesh the methods saw with the ground truth (Chamfer, and volume IoU on a "
@@ -303,11 +305,11 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
            if cfg.variant == "built" else ""),
         "",
     ]
-    lines += _table(["object", "faces", "diagonal [m]", "SQs", "IoU model", "IoU gt", "Chamfer [m]",
+    lines += _table(["object", "faces", "diagonal [m]", "SQs", "IoU model", "IoU gt", "true IoU gt", "Chamfer [m]",
                      "Chamfer [% diag]", "model vs gt Chamfer [m]", "candidates valid/all",
                      "model vs gt IoU", "error"],
                     [[str(f["object"]), str(f["faces"]), fmt(f["diagonal_m"]), str(f["n_sq"]),
-                      fmt(f["iou_model"], 3), fmt(f["iou_gt"], 3), fmt(f["chamfer_m"], 4),
+                      fmt(f["iou_model"], 3), fmt(f["iou_gt"], 3), fmt(f["true_iou_gt"], 3), fmt(f["chamfer_m"], 4),
                       fmt(f["chamfer_pct"]), fmt(f["model_chamfer_m"], 4),
                       f"{f['candidates_valid']}/{f['candidates']}", fmt(f["model_iou_gt"], 3),
                       str(f["error"])] for f in fid_rows])
