@@ -10,7 +10,7 @@ store=${SQ_STORE:-.sqgrasp/store}
 http=${SQ_HTTP_PORT:-8080}
 grpc=${SQ_GRPC_PORT:-50051}
 
-echo "== 1. decompose $mesh (SDF 100^3 -> Marching Primitives)"
+echo "== 1. decompose $mesh (SDF 100^3 -> Marching Primitives -> refinement)"
 $S decompose "$mesh" --store "$store"
 echo "== 2. plan: sample grasps on every superquadric, validate on the mesh (spot gripper)"
 $S plan "$mesh" --store "$store" --gripper spot

@@ -72,7 +72,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
         "wall_seconds": time.perf_counter() - t0,
         "artifact": rec.artifact.id,
     }
-    _emit(args, payload, f"{len(sqs)} superquadrics, IoU {rec.iou:.3f}, {rec.seconds:.2f} s "
+    _emit(args, payload, f"{len(sqs)} superquadrics, voxel IoU {rec.iou:.3f} on the SDF grid, {rec.seconds:.2f} s "
                          f"(mesh {mesh.mesh_id})")
     return 0
 
