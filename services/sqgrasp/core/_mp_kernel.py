@@ -70,6 +70,17 @@ def _point(qx: float, qy: float, qz: float, e1: float, e2: float,
 
 
 @nb.njit(**_JIT)
+def local_point(points: FloatArray, i: int, rot: FloatArray, t: FloatArray) -> tuple[float, float, float]:
+    """Canonical-frame coordinates ``R^T (p_i - t)`` of column i of the (3, n) points."""
+    px = points[0, i] - t[0]
+    py = points[1, i] - t[1]
+    pz = points[2, i] - t[2]
+    return (rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz,
+            rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz,
+            rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz)
+
+
+@nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
     """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
@@ -77,12 +88,7 @@ def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2:
     out = np.zeros(n_pts)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     for i in range(n_pts):
-        px = points[0, i] - t[0]
-        py = points[1, i] - t[1]
-        pz = points[2, i] - t[2]
-        qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
-        qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
-        qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+        qx, qy, qz = local_point(points, i, rot, t)
         out[i] = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
     return out
 
@@ -126,12 +132,7 @@ def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
     for b0 in range(0, n_pts, _BLOCK):
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            px = points[0, i] - t[0]
-            py = points[1, i] - t[1]
-            pz = points[2, i] - t[2]
-            qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
-            qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
-            qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+            qx, qy, qz = local_point(points, i, rot, t)
             d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
             d = min(max(d, -trunc), trunc)
             r = (d - sdf[i]) * sqrt_w[i]
@@ -162,12 +163,7 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
         part_g[:] = 0.0
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            px = points[0, i] - t[0]
-            py = points[1, i] - t[1]
-            pz = points[2, i] - t[2]
-            qx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz
-            qy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
-            qz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+            qx, qy, qz = local_point(points, i, rot, t)
             d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
                 qx, qy, qz, e1, e2, lax, lay, laz)
             sw = sqrt_w[i]

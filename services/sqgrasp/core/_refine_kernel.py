@@ -39,7 +39,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import add_block, add_row, pose_jacobian, symmetrize
+from ._mp_kernel import add_block, add_row, local_point, pose_jacobian, symmetrize
 
 FloatArray = NDArray[np.float64]
 
@@ -105,23 +105,13 @@ def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: f
 
 
 @nb.njit(**_JIT)
-def _local(points: FloatArray, i: int, rot: FloatArray, t: FloatArray) -> tuple[float, float, float]:
-    px = points[0, i] - t[0]
-    py = points[1, i] - t[1]
-    pz = points[2, i] - t[2]
-    return (rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz,
-            rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz,
-            rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz)
-
-
-@nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
     """(n,) near-Euclidean signed distance [voxels] of (3, n) points, negative inside."""
     out = np.zeros(points.shape[1])
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     for i in range(points.shape[1]):
-        qx, qy, qz = _local(points, i, rot, t)
+        qx, qy, qz = local_point(points, i, rot, t)
         out[i] = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
     return out
 
@@ -161,7 +151,7 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
     for b0 in range(0, n_pts, _BLOCK):
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = _local(points, i, rot, t)
+            qx, qy, qz = local_point(points, i, rot, t)
             d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
@@ -188,7 +178,7 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
         part_g[:] = 0.0
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = _local(points, i, rot, t)
+            qx, qy, qz = local_point(points, i, rot, t)
             terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
             d = terms[0]
             dc = min(max(d, -trunc), trunc)
@@ -217,7 +207,7 @@ def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArra
         if (points[0, i] < lo[0] or points[0, i] > hi[0] or points[1, i] < lo[1]
                 or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
             continue
-        qx, qy, qz = _local(points, i, rot, t)
+        qx, qy, qz = local_point(points, i, rot, t)
         d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
         if d < cap[i]:
             cap[i] = d
