@@ -27,7 +27,8 @@ log = logging.getLogger("sqgrasp")
 BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 
-def _engine(args: argparse.Namespace) -> Any:
+def engine_from_args(args: argparse.Namespace) -> Any:
+    """The Engine on ``args.store`` (default: the settings' store), for the sub-commands."""
     from .engine import create_engine
     from .settings import load_settings
 
@@ -58,7 +59,7 @@ def _emit(args: argparse.Namespace, payload: dict[str, Any], summary: str) -> No
 
 
 def cmd_decompose(args: argparse.Namespace) -> int:
-    engine = _engine(args)
+    engine = engine_from_args(args)
     t0 = time.perf_counter()
     mesh = _upload(engine, args)
     rec = engine.decompose(mesh.mesh_id, resolution=args.resolution)
@@ -83,7 +84,7 @@ def _grasp_dict(object_from_grasp: np.ndarray) -> dict[str, Any]:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    engine = _engine(args)
+    engine = engine_from_args(args)
     mesh = _upload(engine, args)
     rec = engine.plan_grasps(mesh.mesh_id, _gripper(args.gripper), resolution=args.resolution)
     gs = rec.grasp_set
@@ -118,7 +119,7 @@ def _parse_pose(text: str) -> np.ndarray:
 
 
 def cmd_query(args: argparse.Namespace) -> int:
-    engine = _engine(args)
+    engine = engine_from_args(args)
     mesh = _upload(engine, args)
     object_from_gripper = _parse_pose(args.gripper_pose)
     if args.world_from_object:

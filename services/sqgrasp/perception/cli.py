@@ -53,8 +53,6 @@ def _intrinsics(text: str, rgb: NDArray[np.uint8]) -> Intrinsics:
 def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[Any]:
     from .object_pose import reference_from_image, render_references
 
-    if args.references is None and args.object is not None:
-        return _model_references(args, mesh)
     if args.references is None:
         return render_references(mesh, intr, n=args.render_references)
     root = Path(args.references)
@@ -76,45 +74,33 @@ def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[A
     return out
 
 
-def _engine(args: argparse.Namespace) -> Any:
-    from ..engine import create_engine
-    from ..settings import load_settings
+def _from_store(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The mesh of the built model ``--object`` and, without ``--references``, its views."""
+    from ..cli import engine_from_args
 
-    return create_engine(load_settings(store=args.store))
-
-
-def _model_references(args: argparse.Namespace, mesh: Any) -> list[Any]:
-    from .object_pose import references_from_views
-
-    engine = _engine(args)
+    engine = engine_from_args(args)
     try:
-        views = engine.model_views(args.object)
+        mesh = engine.load_mesh(args.object)
+        views = engine.model_views(args.object) if args.references is None else None
     finally:
         engine.close()
-    return references_from_views(mesh, views.names, views.data, views.object_from_camera,
-                                 Intrinsics(**{k: views.intrinsics[k] for k in ("width", "height", "fx", "fy", "cx", "cy")}))
-
-
-def _model_mesh(args: argparse.Namespace) -> Any:
-    if (args.model is None) == (args.object is None):
-        raise InvalidInput("give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)")
-    if args.model is not None:
-        return load_mesh(args.model, scale=args.scale)
-    engine = _engine(args)
-    try:
-        return engine.load_mesh(args.object)
-    finally:
-        engine.close()
+    return mesh, views
 
 
 def cmd_locate(args: argparse.Namespace) -> int:
-    from .object_pose import estimate_object_pose
+    from .object_pose import estimate_object_pose, references_from_views
 
+    if (args.model is None) == (args.object is None):
+        raise InvalidInput("give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)")
     t0 = time.perf_counter()
-    mesh = _model_mesh(args)
+    mesh, views = _from_store(args) if args.object is not None else (load_mesh(args.model, scale=args.scale), None)
     rgb = _image(Path(args.image))
     intr = _intrinsics(args.intrinsics, rgb)
-    refs = _references(args, mesh, intr)
+    if views is not None:
+        refs = references_from_views(mesh, views.names, views.data, views.object_from_camera,
+                                     Intrinsics(**views.intrinsics))
+    else:
+        refs = _references(args, mesh, intr)
     t1 = time.perf_counter()
     est = estimate_object_pose(rgb, intr, args.world_from_camera, refs)
     payload = {

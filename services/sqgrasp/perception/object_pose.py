@@ -227,20 +227,11 @@ def references_from_views(mesh: trimesh.Trimesh, names: list[str], data: list[by
                           object_from_camera: list[FloatArray | None], intr: Intrinsics) -> list[ReferenceView]:
     """References from a built model's own views (``Engine.model_views``): each encoded image
     with a pose becomes a :func:`reference_from_image` on the model mesh."""
-    import io
+    from ..model_builder.build import ImageInput, decode_image
 
-    from PIL import Image
-
-    out = []
-    for name, blob, pose in zip(names, data, object_from_camera, strict=True):
-        if pose is None:
-            continue  # a view whose pose the structure-from-motion did not recover
-        try:
-            with Image.open(io.BytesIO(blob)) as im:
-                rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
-        except OSError as err:
-            raise InvalidInput(f"view {name!r} cannot be decoded: {err}") from None
-        out.append(reference_from_image(mesh, rgb, intr, pose))
+    out = [reference_from_image(mesh, decode_image(ImageInput(name, blob), intr), intr, pose)
+           for name, blob, pose in zip(names, data, object_from_camera, strict=True)
+           if pose is not None]  # a view whose pose the structure-from-motion did not recover
     if not out:
         raise FailedPrecondition("the model has no view with a pose to use as a reference")
     return out
