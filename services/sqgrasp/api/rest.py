@@ -36,7 +36,7 @@ from . import SERVICES, convert
 from .auth import install_token_auth
 from .errors import INTERNAL, status_of
 from .model_input import images_from_request, options_from_proto
-from .schemas import ErrorBody, Status, model_for, request_dict
+from .schemas import ErrorBody, MeshId, Status, model_for, request_dict
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,6 @@ BuildModelBody = model_for(model_builder_pb2.BuildModelRequest.DESCRIPTOR, reque
 JobOut = model_for(common_pb2.Job.DESCRIPTOR, request=False)
 
 # Path ids, as the store and the job queue spell them (documented in OpenAPI, checked by FastAPI).
-MeshId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")]
 ObjectId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$",
                                description="the object's mesh id: mesh:sha256:<64 hex>")]
 JobId = Annotated[str, Path(pattern=rf"^({'|'.join(JOB_KINDS)})-[0-9a-f]{{32}}$",

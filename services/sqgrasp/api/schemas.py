@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
+from fastapi import Path
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, create_model
 
@@ -137,3 +138,6 @@ class ErrorBody(BaseModel):
 
 class Status(BaseModel):
     status: str
+
+# A mesh id in a path, as the store spells it (documented in OpenAPI, checked by FastAPI).
+MeshId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")]

@@ -11,15 +11,14 @@ from __future__ import annotations
 from pathlib import Path as FilePath
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Query
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.concurrency import run_in_threadpool
 
-from ..api.schemas import ErrorBody
+from ..api.schemas import ErrorBody, MeshId
 from .scene import MAX_DISPLAY_FACES, display_mesh
 
 STATIC = FilePath(__file__).resolve().parent / "static"
-MeshId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")]
 
 
 def viewer_router(engine: Any) -> APIRouter:
