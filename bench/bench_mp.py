@@ -21,8 +21,9 @@ Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 
 
 Two IoUs: **grid IoU** is the voxel IoU on the 100^3 fitting grid against the SDF occupancy
 (the reference's measure, ``metrics.volume_iou``); **true IoU** is the volume IoU estimated
-at 10^6 random points against a 2x finer SDF of the mesh (``metrics.sampled_volume_iou``),
-which does not depend on where the grid planes fall. The "default + refinement" row's ratio
+at 10^6 random points against a 3x finer SDF of the mesh (``metrics.sampled_volume_iou``),
+which does not depend on where the grid planes fall (on chair2 a 2x SDF reads 0.003 lower,
+a 4x one 0.0004 higher). The "default + refinement" row's ratio
 includes the refinement, which the reference does not have.
 
 Wall seconds are the best of ``--repeat`` runs after one warm-up run (the warm-up pays the
@@ -98,8 +99,8 @@ def main() -> None:
     print("-" * len(header))
     for name, mesh in meshes.items():
         sdf = pipeline.build_sdf(mesh)
-        # The true volume IoU: Monte Carlo against an SDF twice as fine (metrics.sampled_volume_iou).
-        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=2 * sdf.values.shape[0]))
+        # The true volume IoU: Monte Carlo against an SDF 3x as fine (metrics.sampled_volume_iou).
+        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=3 * sdf.values.shape[0]))
         settings = [("default (1 thread)", MPParams(), args.repeat),
                     ("workers=2", MPParams(workers=2), args.repeat),
                     ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]

@@ -24,6 +24,17 @@ Every derivative of ``d`` follows by the chain rule from the derivatives of the 
 logarithms (``_partial``); the rotation and centre enter as in ``_mp_kernel`` (body-frame
 increment ``R <- R exp([w]x)``, parameter order e1, e2, ax, ay, az, w0, w1, w2, tx, ty, tz).
 
+Box bound. Taubin's distance misjudges points near a sharp SQ's edges: just outside a thin
+box-like plank, past both its bottom face and a side face, the soft-max picks the face with
+the larger *ratio* ``|q|/a``, not the nearer face, and reads 0.17 voxel where the point is
+1.56 voxels away (measured on the shared chair2's seat); inside it can read the depth to the
+far face of the long axis. Because the SQ lies inside its box ``|q| <= a``, the signed
+distance to that box is a lower bound of the true signed distance everywhere (outside the box
+the distance to the SQ is at least the distance to the box; inside the SQ the depth is at
+most the depth in the box). The distance used is therefore ``max(d_taubin, d_box)``: exact on
+box-like SQs near their edges, unchanged on round ones (where the box bound is slack), and
+the gradient is that of whichever term is larger.
+
 Residual. Superquadric ``i`` of a set is refitted with the others held: at a sample with
 observed truncated SDF ``y`` the union's distance is ``min(clip(d_i, +-T), cap)``, ``cap``
 being the other superquadrics' clipped minimum, so the residual is
@@ -87,6 +98,49 @@ def _terms(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, la
 
 
 @nb.njit(**_JIT)
+def _box_distance(qx: float, qy: float, qz: float, a: FloatArray) -> float:
+    """Signed distance [voxels] from a canonical-frame point to the box |q| <= a (negative inside)."""
+    ox, oy, oz = abs(qx) - a[0], abs(qy) - a[1], abs(qz) - a[2]
+    if ox > 0.0 or oy > 0.0 or oz > 0.0:
+        px, py, pz = max(ox, 0.0), max(oy, 0.0), max(oz, 0.0)
+        return math.sqrt(px * px + py * py + pz * pz)
+    return max(ox, max(oy, oz))
+
+
+@nb.njit(**_JIT)
+def _fill_box_gradient(qx: float, qy: float, qz: float, a: FloatArray, out: FloatArray) -> None:
+    """out (8,) = d(box distance)/d(e1, e2, ax, ay, az, qx, qy, qz) (zero for the exponents)."""
+    q = (qx, qy, qz)
+    o = (abs(qx) - a[0], abs(qy) - a[1], abs(qz) - a[2])
+    out[:] = 0.0
+    if o[0] > 0.0 or o[1] > 0.0 or o[2] > 0.0:
+        n = math.sqrt(max(o[0], 0.0) ** 2 + max(o[1], 0.0) ** 2 + max(o[2], 0.0) ** 2)
+        for k in range(3):
+            if o[k] > 0.0:
+                out[2 + k] = -o[k] / n
+                out[5 + k] = (o[k] / n) if q[k] >= 0.0 else -(o[k] / n)
+        return
+    k = 0
+    if o[1] > o[k]:
+        k = 1
+    if o[2] > o[k]:
+        k = 2
+    out[2 + k] = -1.0
+    out[5 + k] = 1.0 if q[k] >= 0.0 else -1.0
+
+
+@nb.njit(**_JIT)
+def _distance(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float,
+              laz: float, a: FloatArray) -> tuple[float, bool, tuple[float, ...]]:
+    """(d, whether the box bound is the larger term, Taubin's shared terms) at one point."""
+    terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
+    d_box = _box_distance(qx, qy, qz, a)
+    if d_box > terms[0]:
+        return d_box, True, terms
+    return terms[0], False, terms
+
+
+@nb.njit(**_JIT)
 def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: float, dqy: float,
              dqz: float, e1: float, e2: float, t: tuple[float, ...]) -> float:
     """d(d) for given derivatives of lx, ly, lz, e2/e1, e1 and q (one direction)."""
@@ -112,16 +166,19 @@ def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2:
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     for i in range(points.shape[1]):
         qx, qy, qz = local_point(points, i, rot, t)
-        out[i] = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+        out[i] = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
     return out
 
 
 @nb.njit(**_JIT)
 def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
-    """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) at one canonical-frame point q (3,)."""
+    """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) of the distance at one canonical-frame point q (3,)."""
     out = np.zeros(8)
-    t = _terms(q[0], q[1], q[2], e1, e2, math.log(a[0]), math.log(a[1]), math.log(a[2]))
-    _fill_gradient(t, e1, e2, a, out)
+    _d, on_box, t = _distance(q[0], q[1], q[2], e1, e2, math.log(a[0]), math.log(a[1]), math.log(a[2]), a)
+    if on_box:
+        _fill_box_gradient(q[0], q[1], q[2], a, out)
+    else:
+        _fill_gradient(t, e1, e2, a, out)
     return out
 
 
@@ -152,7 +209,7 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
         total += part
@@ -179,14 +236,15 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
-            d = terms[0]
-            dc = min(max(d, -trunc), trunc)
-            r = min(dc, cap[i]) - y[i]
+            d, on_box, terms = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)
+            r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
             if abs(d) >= trunc or d >= cap[i]:
                 continue  # the residual does not move with this SQ here
-            _fill_gradient(terms, e1, e2, a, g8)
+            if on_box:
+                _fill_box_gradient(qx, qy, qz, a, g8)
+            else:
+                _fill_gradient(terms, e1, e2, a, g8)
             for u in range(5):
                 jr[u] = g8[u]
             pose_jacobian(g8[5], g8[6], g8[7], qx, qy, qz, rot, jr)
@@ -208,6 +266,6 @@ def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArra
                 or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
             continue
         qx, qy, qz = local_point(points, i, rot, t)
-        d = _terms(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+        d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
         if d < cap[i]:
             cap[i] = d

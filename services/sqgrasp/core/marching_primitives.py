@@ -62,8 +62,8 @@ rejected), and a floor tied to the region's depth, ``min(T, depth)`` (same outpu
 
 The fitting-grid IoU hides how far the faces are from the surface: estimated at random
 points against a finer SDF (``metrics.sampled_volume_iou``) these SQ sets score 0.83
-(chair6) and 0.76 (chair2). ``pipeline.decompose_sdf`` therefore follows this module with
-``core.sq_refinement`` (0.98 and 0.93); this module itself stays the algorithm of the paper.
+(chair6) and 0.77 (chair2). ``pipeline.decompose_sdf`` therefore follows this module with
+``core.sq_refinement`` (0.997 and 0.948); this module itself stays the algorithm of the paper.
 """
 
 from __future__ import annotations

@@ -12,27 +12,42 @@ IoU of the shared chairs' MP sets is only 0.83 (chair6) and 0.76 (chair2) (Monte
 What. Block coordinate descent on one objective, the union's SDF residual: superquadric ``i``
 is refitted with the others held, to ``min(clip(d_i, +-T), cap_i) - clip(sdf, +-T)`` over
 the grid samples around it, where ``d_i`` is a near-Euclidean distance (exact on spheres and
-box faces, ``_refine_kernel``) and ``cap_i`` the others' clipped minimum. A few bounded
-Levenberg-Marquardt iterations per SQ with the analytic Jacobian; a step is only taken when
-it lowers that cost, so every round lowers the union's cost. The SQs are visited in order and
-each sees its predecessors' new poses (Gauss-Seidel), so the result is deterministic.
-Nothing is added or removed: the count and the rough layout are Marching Primitives'.
+box faces, and near a box-like SQ's edges through a box bound, ``_refine_kernel``) and
+``cap_i`` the others' clipped minimum. A few bounded Levenberg-Marquardt iterations per SQ
+with the analytic Jacobian; a step is only taken when it lowers that cost, so every round
+lowers the union's cost. The SQs are visited in order and each sees its predecessors' new
+poses (Gauss-Seidel), so the result is deterministic. Nothing is added or removed: the count
+and the rough layout are Marching Primitives'. Per round the centre and semi-axes move at
+most 0.75 voxel and the exponents 0.05: the shape class is Marching Primitives' (left free,
+a rail's e1 drifted from 0.14 to 0.75 in three rounds and lost 0.9% of the union's volume).
 
-Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 2x finer SDF):
+Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 3x finer SDF):
 
-    mesh     SQs   true IoU MP -> refined   grid IoU MP -> refined   refinement
-    chair6    16        0.832 -> 0.979          0.984 -> 0.996         0.065 s
-    chair2    28        0.762 -> 0.927          0.890 -> 0.874         0.12 s
+    mesh          SQs   true IoU MP -> refined   grid IoU MP -> refined
+    chair6         16        0.833 -> 0.997          0.984 -> 0.9996
+    chair2         28        0.766 -> 0.948          0.890 -> 0.936
+    chair2 657k    28        0.762 -> 0.945 (2x)     0.893 -> 0.939
 
-On chair2 the voxel IoU on the fitting grid goes *down*: its faces lie within a few
-hundredths of a voxel of grid planes, so a face placed exactly on the surface leaves each of
-those samples on either side by chance, while Marching Primitives' faces, biased outward by
-the radial distance, cover them (and miss the true surface elsewhere: 0.76). What is left on
-chair2 is mostly its contoured seat, which a box-like SQ cannot follow (splitting the two seat
-SQs in two or three and refitting gained 0.007). Settings were chosen on the true IoU: a
-truncation of 0.6-1.0 voxel, 1-3 rounds, 3-8 iterations and fitting sets of |d| < T up to
-T + shift all gave 0.90-0.927 on chair2; |d| < T was both the best and the cheapest, and a
-second round gained < 0.002 for twice the time.
+The refinement costs about a third of Marching Primitives' time (chair6 0.15 s, chair2 0.3 s
+on this session's AMD EPYC, where Marching Primitives takes 0.74 s and 0.86 s).
+
+What was left on chair2 after the first version (0.927) was not the seat's shape: Taubin's
+distance read 0.17 voxel for points 1.56 voxels past the seat's bottom edge, which pinned
+the seat's bottom face 0.18 voxel low over its whole area (2.6% of the union as false
+positive). With the box bound the same settings give 0.948. Left now: faces within 0.1
+voxel of where they should be (1.9% false positive within 1 mm outside, 1.6% false negative
+within 1 mm inside) and small steps of the real shape (the seat's 8 mm lip over its side
+rails) whose surfaces lie on grid planes, so the 100^3 samples cannot see them.
+Refitting against a finer SDF (150^3: true IoU 0.961) costs a second SDF, 1.2 s.
+
+On chair2 the voxel IoU on the fitting grid stays below the true IoU: its faces lie within a
+few hundredths of a voxel of grid planes (1,572 outside samples within 0.02 voxel of the
+surface), so a face placed exactly on the surface leaves each of those samples on either
+side by chance. Tried and not kept: a second residual on samples left on the wrong side of
+the union's surface (a squared hinge, weight 1-10: grid IoU 0.932-0.916, true IoU lower);
+more rounds (3: 0.944 true at 2x, 4: 0.945, each +0.15 s); truncations 0.7 and 0.9 (0.946,
+0.941); interior depths measured past the soup's buried faces (the seat's boards overlap;
+0.9449 at 2x either way, +0.8 s of SDF).
 
 All lengths inside are in voxels of the SDF grid (points are grid indices).
 """
@@ -58,11 +73,12 @@ FloatArray = NDArray[np.float64]
 class RefineParams:
     """Settings of :func:`refine_superquadrics` (lengths in voxels of the SDF grid)."""
 
-    rounds: int = 1  # passes over all SQs (0 = no refinement; a second pass gained < 0.002 IoU)
+    rounds: int = 2  # passes over all SQs (0 = no refinement)
     truncation_voxels: float = 0.8  # residual truncation: only the surface band counts
     iterations: int = 5  # Levenberg-Marquardt iterations per SQ and round
-    max_shift_voxels: float = 1.5  # per round: centre and each semi-axis move at most this
+    max_shift_voxels: float = 0.75  # per round: centre and each semi-axis move at most this
     scale_min_voxels: float = 0.1  # smallest semi-axis
+    max_epsilon_shift: float = 0.05  # per round: each exponent moves at most this
 
     def __post_init__(self) -> None:
         checks = [
@@ -72,6 +88,7 @@ class RefineParams:
              "iterations must be an integer in [1, 100]"),
             (0.0 < self.max_shift_voxels <= 10.0, "max_shift_voxels must be in (0, 10]"),
             (0.0 < self.scale_min_voxels <= 5.0, "scale_min_voxels must be in (0, 5]"),
+            (0.0 <= self.max_epsilon_shift <= 2.0, "max_epsilon_shift must be in [0, 2]"),
         ]
         for ok, message in checks:
             if not ok:
@@ -175,9 +192,10 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
     if np.count_nonzero(near) < 11:
         return s
     u = _union(pts, y, cap, near, trunc)
-    lb = np.concatenate([[tol.min_epsilon, tol.min_epsilon], np.maximum(s.scale - shift, params.scale_min_voxels),
+    de = params.max_epsilon_shift
+    lb = np.concatenate([np.maximum(s.eps - de, tol.min_epsilon), np.maximum(s.scale - shift, params.scale_min_voxels),
                          s.t - shift])
-    ub = np.concatenate([[2.0, 2.0], s.scale + shift, s.t + shift])
+    ub = np.concatenate([np.minimum(s.eps + de, 2.0), s.scale + shift, s.t + shift])
     start = s.clipped(lb, ub)
     out, fitted_cost = levenberg_marquardt(start, u, lb, ub, params.iterations)
     if out is start or not np.all(np.isfinite(out.scale)):

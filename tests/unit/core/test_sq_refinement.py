@@ -36,6 +36,42 @@ def test_distance_is_exact_on_a_sphere_and_on_box_faces() -> None:
     np.testing.assert_allclose(d, [1.0, 1.0, 0.5, -0.5], atol=1e-6)
 
 
+def _box_sdf(q: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Exact signed distance of (3, n) points to the box |q| <= half, negative inside."""
+    o = np.abs(q) - half[:, None]
+    return np.linalg.norm(np.maximum(o, 0.0), axis=0) + np.minimum(o.max(axis=0), 0.0)
+
+
+def test_distance_is_exact_near_a_thin_planks_edges() -> None:
+    """Taubin's first-order distance alone picks the face of the larger ratio |q|/a: past both
+    the bottom and a side face of a 3 x 42 x 30 plank it read 0.17 for a point 1.56 away
+    (the shared chair2's seat), and inside it reads the depth to the far, long-axis face."""
+    half = np.array([1.5, 21.0, 15.0])
+    pts = np.array([[-1.6, -22.56, 10.0], [1.0, 20.0, 0.0], [0.0, 0.0, 14.5], [1.7, 21.3, 15.2]]).T
+    d = rk.distances(np.ascontiguousarray(pts), np.eye(3), np.zeros(3), 0.01, 0.01, half)
+    np.testing.assert_allclose(d, _box_sdf(pts, half), atol=1e-3)
+    # A sharp box: within 1% of a voxel of the exact box distance within 2 voxels of it (the
+    # refinement's band is 0.8; farther out Taubin's term can read a few % long).
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-1.3, 1.3, size=(3, 5000)) * (half + 2.0)[:, None]
+    exact = _box_sdf(pts, half)
+    near = np.abs(exact) < 2.0
+    d = rk.distances(np.ascontiguousarray(pts[:, near]), np.eye(3), np.zeros(3), 0.01, 0.01, half)
+    assert near.sum() > 1000
+    np.testing.assert_allclose(d, exact[near], atol=0.01)
+
+
+def test_distance_is_never_below_the_box_bound() -> None:
+    """The SQ lies in its box, so the box's signed distance bounds the true one from below."""
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        e1, e2 = rng.uniform(0.05, 1.9, 2)
+        half = rng.uniform(0.5, 5.0, 3)
+        pts = np.ascontiguousarray(rng.normal(size=(3, 400)) * half[:, None] * 1.5)
+        d = rk.distances(pts, np.eye(3), np.zeros(3), e1, e2, half)
+        assert np.all(d >= _box_sdf(pts, half) - 1e-12)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_gradient_matches_central_differences(seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -97,9 +133,9 @@ def shared_chairs(chair6_path, chair2_path):
     return out
 
 
-@pytest.mark.parametrize(("name", "floor"), [("chair6", 0.95), ("chair2", 0.90)])
+@pytest.mark.parametrize(("name", "floor"), [("chair6", 0.985), ("chair2", 0.94)])
 def test_shared_chairs_true_volume_iou_rises(shared_chairs, name: str, floor: float) -> None:
-    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.83 -> 0.98, chair2 0.76 -> 0.93."""
+    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.832 -> 0.995, chair2 0.762 -> 0.945."""
     sdf, fine, mp, refined = shared_chairs[name]
     assert len(refined) == len(mp)
     before, after = sampled_volume_iou(mp, fine), sampled_volume_iou(refined, fine)
@@ -132,7 +168,8 @@ def test_sampled_volume_iou_known_answers() -> None:
 
 
 @pytest.mark.parametrize("kwargs", [{"rounds": -1}, {"rounds": 1.5}, {"truncation_voxels": 0.0},
-                                    {"iterations": 0}, {"max_shift_voxels": 0.0}, {"scale_min_voxels": -1.0}])
+                                    {"iterations": 0}, {"max_shift_voxels": 0.0}, {"scale_min_voxels": -1.0},
+                                    {"max_epsilon_shift": -0.1}])
 def test_bad_params_are_rejected(kwargs) -> None:
     with pytest.raises(InvalidInput, match="refinement"):
         RefineParams(**kwargs)
