@@ -1,0 +1,38 @@
+"""Load or build the compiled-kernel cache before the first real request.
+
+The SDF, Marching Primitives and refinement kernels are numba functions cached on disk
+(``__pycache__``, or ``NUMBA_CACHE_DIR``). A fresh checkout or container compiles them on
+first use: measured 21 s on a 2-core AMD EPYC (2026-12-17), which a client would otherwise
+see as its first decomposition call (a 20 s deadline ran out in CI). With the cache present
+this takes ~0.5 s (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
+
+Run: ``.venv/bin/python -m sqgrasp.core.warmup``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+
+def warm_up() -> float:
+    """Run every compiled kernel once on a small chair of boxes: its SDF at 32^3, MP, the
+    refinement of several SQs, and winding numbers at its vertices (the SDF's hole fallback,
+    which an intact mesh never reaches); returns the seconds taken."""
+    from . import pipeline
+    from ._sdf_winding import build_winding_tree, winding_numbers
+    from .shapes import box_chair
+
+    t0 = time.perf_counter()
+    chair = box_chair()
+    pipeline.decompose(chair, pipeline.DecomposeParams(resolution=32))
+    tri = np.asarray(chair.vertices)[np.asarray(chair.faces)]
+    lo, extent = chair.bounds[0], float(np.max(chair.extents))
+    winding_numbers(build_winding_tree(tri, lo, extent, extent / 8), np.asarray(chair.vertices))
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    sys.stdout.write(f"compiled kernels ready in {warm_up():.1f} s\n")
