@@ -8,8 +8,9 @@ distance ``translation + rotation_weight * angle``, with the angle the minimum o
 and its 180° roll twin (a parallel-jaw grasp rolled about its approach axis is the same grasp).
 
 Everything expensive (the valid grasps grouped by SQ, their roll twins, the SQ surface
-samples and their KD-tree) is built once in :class:`NearestGraspIndex`; a query is one
-KD-tree search that orders the nearest SQs and one vectorised ranking of their grasps.
+samples) is built once in :class:`NearestGraspIndex`; a query is two compiled passes
+(``_query_kernel``): the nearest SQs in surface order until k valid grasps are in hand, and
+the ranking of their grasps (ties by grasp order).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._query_kernel import rank_rows
 from .errors import InvalidInput
 from .grasp_set import GraspSet
 from .sq_distance import SuperquadricDistance
@@ -85,14 +87,15 @@ class NearestGraspIndex:
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Row-flattened (n, 9) rotations and those of their roll twins (precomputed, so a query
         # ranks both without a matrix product per grasp): trace(A^T B) is one matrix-vector product.
-        self._rot_flat = self.rotations.reshape(-1, 9)
-        self._twin_flat = (self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9)
+        self._rot_flat = np.ascontiguousarray(self.rotations.reshape(-1, 9))
+        self._twin_flat = np.ascontiguousarray((self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9))
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
         # Only SQs with valid grasps are ever visited, so only they are indexed by distance;
         # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
         self._sq_ids = np.flatnonzero(self.has_valid)
+        self._counts = np.ascontiguousarray(counts[self._sq_ids])  # valid grasps per indexed SQ
         self.distance = (SuperquadricDistance([sqs[i] for i in self._sq_ids])
                          if len(self._sq_ids) else None)
 
@@ -124,40 +127,16 @@ class NearestGraspIndex:
         if self.distance is None or self.n_valid == 0:
             return NearestAnswer([], [])
 
-        position = pose[:3, 3]
-        tried: list[int] = []
-        surface: dict[int, float] = {}
-        taken = 0
-        for j, d in self.distance.nearest_first(position):
-            sq = int(self._sq_ids[j])
-            tried.append(sq)
-            surface[sq] = d
-            taken += int(self.start[sq + 1] - self.start[sq])
-            if taken >= k:
-                break
-        if len(tried) == 1:
-            # The common case: one SQ holds >= k grasps; its rows are one contiguous slice.
-            lo, hi = int(self.start[tried[0]]), int(self.start[tried[0] + 1])
-            rows = np.arange(lo, hi)
-            sel: slice | NDArray[np.int64] = slice(lo, hi)
-        else:
-            rows = np.concatenate([np.arange(self.start[i], self.start[i + 1]) for i in tried])
-            sel = rows
-
-        diff = self.positions[sel] - position
-        translation = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        r = pose[:3, :3].ravel()
-        cos = np.maximum(self._rot_flat[sel] @ r, self._twin_flat[sel] @ r)
-        rotation = np.arccos(np.minimum(np.maximum((cos - 1.0) * 0.5, -1.0), 1.0))
-        score = translation + w * rotation
-        if len(tried) == 1:
-            best = np.argsort(score, kind="stable")[:k]  # rows increase: ties by grasp order
-        else:
-            best = np.lexsort((rows, score))[:k]  # ties broken by grasp order: deterministic
-        chosen = rows[best]
+        position = np.ascontiguousarray(pose[:3, 3])
+        order, surface_m = self.distance.order(position, self._counts, k)
+        tried = self._sq_ids[order]
+        chosen, t_best, r_best, s_best = rank_rows(tried, self.start, self.positions, self._rot_flat,
+                                                    self._twin_flat, position,
+                                                    np.ascontiguousarray(pose[:3, :3]).reshape(9), w, k)
+        surface = dict(zip(tried.tolist(), surface_m.tolist(), strict=True))
         poses = self.poses[chosen]  # a copy: answers never alias the index
         owners = self.owner[chosen].tolist()
-        t_best, r_best, s_best = translation[best].tolist(), rotation[best].tolist(), score[best].tolist()
+        t_best, r_best, s_best = t_best.tolist(), r_best.tolist(), s_best.tolist()
         out = [
             NearestGrasp(
                 object_from_grasp=poses[rank],
@@ -170,7 +149,7 @@ class NearestGraspIndex:
             )
             for rank, sq in enumerate(owners)
         ]
-        return NearestAnswer(out, tried)
+        return NearestAnswer(out, tried.tolist())
 
     def query_in_world(self, world_from_gripper: FloatArray, world_from_object: FloatArray,
                        k: int = 5, rotation_weight: float | None = None) -> NearestAnswer:

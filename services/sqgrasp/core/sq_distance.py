@@ -3,30 +3,28 @@
 Used by the nearest-grasp query to order SQs by the distance from the gripper to each SQ's
 *surface* (the reference ordered them by centre distance, reference-notes §9.1 item 8).
 
-- **Surface samples.** About 2000 points per SQ spread evenly by area (arc-length rings),
-  all SQs' samples in one KD-tree in the object frame, each labelled with its SQ. The distance
-  to an SQ is the distance to its nearest sample: larger than the true distance by at most the
-  samples' covering radius (a few mm on a 0.5 m SQ; the tests measure it against a fine
-  triangulation).
-- **Order without a per-SQ search.** The k nearest samples of the whole tree, in order,
-  contain every SQ whose nearest sample is nearer than the k-th one, and the first sample of
-  each SQ in that list *is* its nearest: so the SQs come out exactly in the order of their
-  sample distances from one query, and a larger k (x4) is asked for only when more SQs are
-  wanted than that list holds.
-- **Inside.** The sign comes from the inside-outside function (exact), evaluated for all SQs
-  at once. An SQ that contains the point has a negative distance and comes first (the
-  deepest first).
+- **Surface samples.** About 2000 points per SQ spread evenly by area (arc-length rings), in
+  the object frame, contiguous per SQ. The distance to an SQ is the distance to its nearest
+  sample: larger than the true distance by at most the samples' covering radius (a few mm on
+  a 0.5 m SQ; the tests measure it against a fine triangulation).
+- **Order without measuring every SQ.** Best-first by bounding spheres: an SQ's samples lie
+  within ``|scale|`` of its centre, so ``|p - centre| - |scale|`` bounds its sample distance
+  from below, and an SQ is measured only once its bound is the smallest left. The result is
+  exactly the order of the brute-force sample distances (ties by SQ index). One compiled pass
+  (``_query_kernel.surface_order``); the previous numpy version (a KD-tree's first 16
+  neighbours, then a heap) took 0.12 ms at the median per query on a 2-core AMD EPYC.
+- **Inside.** The sign comes from the inside-outside function (exact). An SQ that contains
+  the point has a negative distance and comes first (the deepest first).
 """
 
 from __future__ import annotations
 
-import heapq
 from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
+from ._query_kernel import surface_order
 from .grasp_sampling import SuperellipsePath
 from .superquadric import Superquadric
 
@@ -35,10 +33,6 @@ FloatArray = NDArray[np.float64]
 # Samples per SQ: 2000 puts the covering radius near 1 cm on a 0.5 m SQ, so the sample
 # distance is within a few mm of the true one (tests: p95 < 6 mm, max < 12 mm on SQs up to 0.5 m across).
 DEFAULT_SAMPLES = 2000
-# Samples asked of the KD-tree first: the nearest 16 nearly always hold the nearest SQ, all
-# a query usually needs (a k = 16 search costs ~15 us, k = 64 ~2x that); x4 each time more
-# SQs are wanted.
-_FIRST_K = 16
 
 
 def _pnorm2(u: FloatArray, v: FloatArray, p: FloatArray) -> FloatArray:
@@ -110,11 +104,12 @@ class SuperquadricDistance:
                         if sqs else np.zeros((0, 3)))
         counts = np.array([len(p) for p in local], dtype=np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.owner = np.repeat(np.arange(self.n), counts)
-        self.tree = cKDTree(self.samples) if sqs else None
+        self.samples = np.ascontiguousarray(self.samples)
+        self.rotation = np.ascontiguousarray(self.rotation)
         # Each SQ's samples lie within radius |scale| of its centre (see bound_sq), so
         # |p - centre| - |scale| is a lower bound of the distance to its nearest sample.
         self.bound = np.sqrt(self.bound_sq)
+        self._all = np.ones(self.n, dtype=bool)
 
     def to_local(self, point: ArrayLike) -> FloatArray:
         """(3,) object-frame point -> (s, 3) the point in each SQ's canonical frame."""
@@ -160,17 +155,26 @@ class SuperquadricDistance:
         d = np.sqrt(np.minimum.reduceat(d2, self.start[:-1]))
         return np.where(self.inside(p), -d, d)
 
+    def order(self, point: ArrayLike, weight: NDArray[np.int64] | None = None, need: int | None = None,
+              candidates: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.int64], FloatArray]:
+        """SQ indices (m,) nearest surface first and their signed sample distances (m,) [m].
+
+        SQs containing the point come first (most negative distance first), then the others
+        by increasing sample distance; equal distances by SQ index. Stops once the SQs
+        returned hold ``need`` of ``weight`` (s,) (default: every SQ). Only ``candidates`` (s,)
+        bool are visited.
+        """
+        p = np.ascontiguousarray(point, dtype=np.float64).reshape(3)
+        w = np.ones(self.n, dtype=np.int64) if weight is None else np.ascontiguousarray(weight, dtype=np.int64)
+        c = self._all if candidates is None else np.ascontiguousarray(candidates, dtype=bool)
+        total = int(w.sum()) if need is None else int(need)
+        return surface_order(p, self.rotation, self.origin, self.inv_scale, self.p_inner, self.p_outer,
+                             self.bound_sq, self.bound, self.samples, self.start, c, w, total)
+
     def nearest_first(
         self, point: ArrayLike, candidates: NDArray[np.bool_] | None = None
     ) -> Iterator[tuple[int, float]]:
-        """Yield (SQ index, signed distance [m]) nearest surface first, lazily.
-
-        SQs containing the point come first (most negative distance first), then the others
-        by increasing sample distance (equal distances: the KD-tree's order among the nearest
-        samples, SQ index order beyond them).
-
-        Lazy: the first SQs come from one small k-NN query; the others are found best-first
-        by bounding spheres, so only the SQs that are yielded (or nearly) are measured.
+        """Yield (SQ index, signed distance [m]) nearest surface first (see :meth:`order`).
 
         Parameters
         ----------
@@ -181,42 +185,5 @@ class SuperquadricDistance:
         """
         if self.n == 0:
             return
-        p = np.asarray(point, dtype=np.float64)
-        inside = self.inside(p)
-        if candidates is not None:
-            inside &= np.asarray(candidates, dtype=bool)
-        done = set(np.flatnonzero(~np.asarray(candidates, dtype=bool)).tolist()
-                   if candidates is not None else ())
-        if inside.any():
-            idx = np.flatnonzero(inside)
-            depth = np.array([-self._sample_distance(int(i), p) for i in idx])
-            for j in np.argsort(depth, kind="stable"):
-                done.add(int(idx[j]))
-                yield int(idx[j]), float(depth[j])
-        assert self.tree is not None
-        d, i = self.tree.query(p, k=min(_FIRST_K, len(self.samples)))
-        # The first sample of an SQ in the list is its nearest one (the list is sorted).
-        for dist, sq in zip(np.atleast_1d(d).tolist(), self.owner[np.atleast_1d(i)].tolist(), strict=True):
-            if sq not in done:
-                done.add(sq)
-                yield sq, dist
-        if len(done) < self.n:
-            # The rest best-first: an SQ's exact sample distance is only computed once its
-            # lower bound (distance to its bounding sphere) comes up, and an SQ is yielded when
-            # no bound left is smaller. Growing k-NN queries instead walked thousands of samples
-            # of the near SQs when those held no valid grasp (query p99 1 ms on chair2).
-            lower = np.maximum(np.sqrt(np.einsum("si,si->s", self.origin - p, self.origin - p)) - self.bound, 0.0)
-            order = np.argsort(lower, kind="stable").tolist()
-            heap: list[tuple[float, int]] = []
-            nxt = 0
-            while len(done) < self.n:
-                while nxt < len(order) and (not heap or heap[0][0] > lower[order[nxt]]):
-                    sq = order[nxt]
-                    nxt += 1
-                    if sq not in done:
-                        heapq.heappush(heap, (self._sample_distance(sq, p), sq))
-                if not heap:
-                    break
-                dist, sq = heapq.heappop(heap)
-                done.add(sq)
-                yield sq, dist
+        ids, dist = self.order(point, candidates=candidates)
+        yield from zip(ids.tolist(), dist.tolist(), strict=True)

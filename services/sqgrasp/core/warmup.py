@@ -1,6 +1,6 @@
 """Load or build the compiled-kernel cache before the first real request.
 
-The SDF, Marching Primitives and refinement kernels are numba functions cached on disk
+The SDF, Marching Primitives, refinement and query kernels are numba functions cached on disk
 (``__pycache__``, or ``NUMBA_CACHE_DIR``). A fresh checkout or container compiles them on
 first use: measured 21 s on a 2-core AMD EPYC (2026-12-17), which a client would otherwise
 see as its first decomposition call (a 20 s deadline ran out in CI). With the cache present
@@ -19,15 +19,19 @@ import numpy as np
 
 def warm_up() -> float:
     """Run every compiled kernel once on a small chair of boxes: its SDF at 32^3, MP, the
-    refinement of several SQs, and winding numbers at its vertices (the SDF's hole fallback,
-    which an intact mesh never reaches); returns the seconds taken."""
+    refinement of several SQs, a nearest-grasp query, and winding numbers at its vertices
+    (the SDF's hole fallback, which an intact mesh never reaches); returns the seconds taken."""
     from . import pipeline
     from ._sdf_winding import build_winding_tree, winding_numbers
+    from .gripper import SPOT
     from .shapes import box_chair
 
     t0 = time.perf_counter()
     chair = box_chair()
-    pipeline.decompose(chair, pipeline.DecomposeParams(resolution=32))
+    parts = pipeline.decompose(chair, pipeline.DecomposeParams(resolution=32))
+    grasps = pipeline.plan_grasps(chair, parts.sdf, parts.superquadrics, SPOT)
+    if grasps.valid.any():
+        pipeline.make_query_index(grasps, parts.superquadrics).query(np.eye(4), k=5)
     tri = np.asarray(chair.vertices)[np.asarray(chair.faces)]
     lo, extent = chair.bounds[0], float(np.max(chair.extents))
     winding_numbers(build_winding_tree(tri, lo, extent, extent / 8), np.asarray(chair.vertices))

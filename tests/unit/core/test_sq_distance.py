@@ -102,7 +102,22 @@ def test_nearest_first_order_with_many_superquadrics() -> None:
         np.testing.assert_allclose([x for _, x in order], np.sort(d), atol=1e-12)
 
 
-def test_nearest_first_is_lazy_and_respects_candidates(index: SuperquadricDistance) -> None:
+def test_order_stops_once_the_weight_is_reached(index: SuperquadricDistance) -> None:
+    """``order(p, weight, need)`` is the prefix of the full order whose weights first reach
+    ``need`` (the query's "SQs until k valid grasps")."""
+    rng = np.random.default_rng(7)
+    weight = rng.integers(0, 4, index.n)
+    for p in rng.normal(0.0, 0.8, (40, 3)):
+        full, _ = index.order(p)
+        for need in (1, 3, 7, int(weight.sum()) + 1):
+            ids, dist = index.order(p, weight, need)
+            reached = np.flatnonzero(np.cumsum(weight[full]) >= need)
+            stop = int(reached[0]) + 1 if len(reached) else len(full)
+            assert ids.tolist() == full[:stop].tolist()
+            np.testing.assert_allclose(dist, index.distance(p)[ids], atol=1e-12)
+
+
+def test_nearest_first_starts_at_the_nearest_and_respects_candidates(index: SuperquadricDistance) -> None:
     p = np.array([2.0, 0.0, 0.0])
     first = next(index.nearest_first(p))
     assert first[0] == int(np.argmin(index.distance(p)))
