@@ -26,10 +26,11 @@ Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 3x
     mesh          SQs   true IoU MP -> refined   grid IoU MP -> refined
     chair6         16        0.833 -> 0.997          0.984 -> 0.9996
     chair2         28        0.766 -> 0.948          0.890 -> 0.936
-    chair2 657k    28        0.762 -> 0.945 (2x)     0.893 -> 0.939
+    chair2 657k    28        0.766 -> 0.949          0.893 -> 0.939
 
-The refinement costs about a third of Marching Primitives' time (chair6 0.15 s, chair2 0.3 s
-on this session's AMD EPYC, where Marching Primitives takes 0.74 s and 0.86 s).
+The refinement costs about a third of Marching Primitives' time (chair6 0.15 s, chair2
+0.3-0.4 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes 0.75 s and
+0.86-1.1 s).
 
 What was left on chair2 after the first version (0.927) was not the seat's shape: Taubin's
 distance read 0.17 voxel for points 1.56 voxels past the seat's bottom edge, which pinned
