@@ -86,16 +86,16 @@ class NearestGraspIndex:
         self.positions = np.ascontiguousarray(self.poses[:, :3, 3])
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Row-flattened (n, 9) rotations and those of their roll twins (precomputed, so a query
-        # ranks both without a matrix product per grasp): trace(A^T B) is one matrix-vector product.
-        self._rot_flat = np.ascontiguousarray(self.rotations.reshape(-1, 9))
-        self._twin_flat = np.ascontiguousarray((self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9))
+        # ranks both without a matrix product per grasp): trace(A^T B) is a 9-term dot product.
+        self._rot_flat = self.rotations.reshape(-1, 9)
+        self._twin_flat = (self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9)
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
         # Only SQs with valid grasps are ever visited, so only they are indexed by distance;
         # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
         self._sq_ids = np.flatnonzero(self.has_valid)
-        self._counts = np.ascontiguousarray(counts[self._sq_ids])  # valid grasps per indexed SQ
+        self._counts = counts[self._sq_ids]  # valid grasps per indexed SQ
         self.distance = (SuperquadricDistance([sqs[i] for i in self._sq_ids])
                          if len(self._sq_ids) else None)
 

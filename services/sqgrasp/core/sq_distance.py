@@ -104,8 +104,6 @@ class SuperquadricDistance:
                         if sqs else np.zeros((0, 3)))
         counts = np.array([len(p) for p in local], dtype=np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.samples = np.ascontiguousarray(self.samples)
-        self.rotation = np.ascontiguousarray(self.rotation)
         # Each SQ's samples lie within radius |scale| of its centre (see bound_sq), so
         # |p - centre| - |scale| is a lower bound of the distance to its nearest sample.
         self.bound = np.sqrt(self.bound_sq)
@@ -138,14 +136,12 @@ class SuperquadricDistance:
             out[near] = self.radial_norm(local, near) < 1.0
         return out
 
-    def _sample_distance(self, i: int, point: FloatArray) -> float:
-        d = self.samples[self.start[i]:self.start[i + 1]] - point
-        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
-
     def distance(self, point: ArrayLike) -> FloatArray:
         """Signed sample distance [m] from one object-frame point (3,) to every SQ, (s,).
 
-        Negative inside. Brute force over all samples; :meth:`nearest_first` is the fast path.
+        Negative inside. Brute force over all samples, vectorised over the SQs (the reference
+        the tests hold :meth:`order`'s compiled per-point loops to); :meth:`order` is the
+        fast path.
         """
         p = np.asarray(point, dtype=np.float64)
         if self.n == 0:
