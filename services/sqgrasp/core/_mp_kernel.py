@@ -81,6 +81,15 @@ def local_point(points: FloatArray, i: int, rot: FloatArray, t: FloatArray) -> t
 
 
 @nb.njit(**_JIT)
+def box_gap2(qx: float, qy: float, qz: float, a: FloatArray) -> float:
+    """Squared distance from the canonical-frame point q to the box |q| <= a (0 inside)."""
+    gx = max(abs(qx) - a[0], 0.0)
+    gy = max(abs(qy) - a[1], 0.0)
+    gz = max(abs(qz) - a[2], 0.0)
+    return gx * gx + gy * gy + gz * gz
+
+
+@nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
     """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
@@ -128,13 +137,17 @@ def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
     """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
     n_pts = points.shape[1]
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
-            d = min(max(d, -trunc), trunc)
+            if box_gap2(qx, qy, qz, a) >= trunc2:
+                d = trunc  # d >= the distance to the SQ's box >= trunc: it clips to trunc
+            else:
+                d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                d = min(max(d, -trunc), trunc)
             r = (d - sdf[i]) * sqrt_w[i]
             part += r * r
         total += part
@@ -157,6 +170,7 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
     jr = np.zeros(11)
     part_h = np.zeros((11, 11))
     part_g = np.zeros(11)
+    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
         part_h[:, :] = 0.0
@@ -164,9 +178,14 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
+            sw = sqrt_w[i]
+            if box_gap2(qx, qy, qz, a) >= trunc2:
+                # d >= the distance to the SQ's box >= trunc: truncated, a zero Jacobian row
+                r = (trunc - sdf[i]) * sw
+                part += r * r
+                continue
             d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
                 qx, qy, qz, e1, e2, lax, lay, laz)
-            sw = sqrt_w[i]
             dc = min(max(d, -trunc), trunc)
             r = (dc - sdf[i]) * sw
             part += r * r
@@ -253,13 +272,17 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
     whose SDF is not NaN and whose radial distance is within ``band``: their grid-frame
     points (3, m), observed SDF (m,) and radial distance (m,), in C order.
 
-    Carved (NaN) voxels are skipped before the distance is evaluated."""
+    Carved (NaN) voxels are skipped before the distance is evaluated, and so are voxels
+    at least ``band`` from the SQ's box ``|q| <= a``: the radial distance is ``|q - s|`` for
+    the surface point ``s`` on the ray through ``q``, which lies in the box, so it is never
+    below the distance to the box (about a third of the window on the chairs)."""
     nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
     cap = nx * ny * nz
     pts = np.zeros((3, cap))
     obs = np.zeros(cap)
     dist = np.zeros(cap)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    band2 = band * band
     m = 0
     for i in range(nx):
         px = x[i] - t[0]
@@ -276,6 +299,8 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
                 qx = bx + rot[2, 0] * pz
                 qy = by + rot[2, 1] * pz
                 qz = bz + rot[2, 2] * pz
+                if box_gap2(qx, qy, qz, a) >= band2:
+                    continue  # d >= the distance to the SQ's box >= band: skip the logarithms
                 d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
                 if abs(d) < band:
                     pts[0, m] = x[i]

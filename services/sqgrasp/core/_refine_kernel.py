@@ -50,7 +50,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import add_block, add_row, local_point, pose_jacobian, symmetrize
+from ._mp_kernel import add_block, add_row, box_gap2, local_point, pose_jacobian, symmetrize
 
 FloatArray = NDArray[np.float64]
 
@@ -171,6 +171,27 @@ def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2:
 
 
 @nb.njit(**_JIT)
+def clipped_distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
+                      a: FloatArray, trunc: float) -> FloatArray:
+    """(n,) the distance of :func:`distances` clipped to [-trunc, trunc].
+
+    Points at least ``trunc`` from the SQ's box read ``trunc`` without evaluating the
+    distance: it is never below the box's (``_distance``), so it would clip to that anyway.
+    """
+    out = np.zeros(points.shape[1])
+    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    trunc2 = trunc * trunc
+    for i in range(points.shape[1]):
+        qx, qy, qz = local_point(points, i, rot, t)
+        if box_gap2(qx, qy, qz, a) >= trunc2:
+            out[i] = trunc
+            continue
+        d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
+        out[i] = min(max(d, -trunc), trunc)
+    return out
+
+
+@nb.njit(**_JIT)
 def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
     """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) of the distance at one canonical-frame point q (3,)."""
     out = np.zeros(8)
@@ -204,12 +225,16 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
     """Sum over (3, n) points of ``(min(clip(d, +-T), cap) - y)^2``."""
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     n_pts = points.shape[1]
+    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
+            if box_gap2(qx, qy, qz, a) >= trunc2:
+                d = trunc  # the distance is never below the box's: it clips to trunc
+            else:
+                d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
         total += part
@@ -229,6 +254,7 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
     part_g = np.zeros(11)
     g8 = np.zeros(8)
     jr = np.zeros(11)
+    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
         part_h[:, :] = 0.0
@@ -236,6 +262,10 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
+            if box_gap2(qx, qy, qz, a) >= trunc2:
+                r = min(trunc, cap[i]) - y[i]  # clipped to trunc: a zero Jacobian row
+                part += r * r
+                continue
             d, on_box, terms = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
@@ -257,15 +287,19 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
 
 @nb.njit(**_JIT)
 def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArray, t: FloatArray,
-              e1: float, e2: float, a: FloatArray, cap: FloatArray) -> None:
+              e1: float, e2: float, a: FloatArray, trunc: float, cap: FloatArray) -> None:
     """``cap = min(cap, d)`` in place at the (3, n) points inside the box [lo, hi] (3,) [voxels],
-    with d this SQ's distance; outside the box (its band) d is not evaluated."""
+    with d this SQ's distance; outside the box (its band) d is not evaluated, nor where the
+    SQ's box is at least ``trunc`` away (there d >= trunc >= cap: caps start at trunc)."""
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    trunc2 = trunc * trunc
     for i in range(points.shape[1]):
         if (points[0, i] < lo[0] or points[0, i] > hi[0] or points[1, i] < lo[1]
                 or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
             continue
         qx, qy, qz = local_point(points, i, rot, t)
+        if box_gap2(qx, qy, qz, a) >= trunc2:
+            continue
         d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
         if d < cap[i]:
             cap[i] = d

@@ -183,11 +183,11 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
         if j != i and np.all(lo_j <= hi) and np.all(hi_j >= lo):
             o = states[j]
             rk.lower_cap(pts, lo_j.astype(np.float64), hi_j.astype(np.float64), o.rot, o.t, o.eps[0],
-                         o.eps[1], o.scale, cap)
+                         o.eps[1], o.scale, trunc, cap)
     np.maximum(cap, -trunc, out=cap)
     # Fit on the samples near the surface whose residual this SQ can change (those not
     # covered deep by the others); the other free samples of the box only check the result.
-    d = rk.distances(pts, s.rot, s.t, s.eps[0], s.eps[1], s.scale)
+    d = rk.clipped_distances(pts, s.rot, s.t, s.eps[0], s.eps[1], s.scale, trunc)
     free = cap > -trunc
     near = free & (np.abs(d) < trunc)
     if np.count_nonzero(near) < 11:
@@ -209,7 +209,7 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
         return s
     rest = free & ~near
     rest_pts = np.ascontiguousarray(pts[:, rest])
-    d_rest = rk.distances(rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale)
+    d_rest = rk.clipped_distances(rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale, trunc)
     after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest], trunc)
     if after >= _union_cost(d[free], cap[free], y[free], trunc):
         return s

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import switch_candidates
+from sqgrasp.core._mp_kernel import active_band, distances
 from sqgrasp.core._mp_lm import Samples, SQState, _apply, residual
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives, rotm2eul
@@ -148,6 +149,19 @@ def test_reference_optimiser_recovers_a_sphere() -> None:
     assert _occupancy_iou(out, [truth], sdf, n=48) >= 0.85
 
 
+def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
+    """(11, n) central differences of the residual over the 11 LM parameters (step h)."""
+    free = np.full(8, np.inf)
+    jac = np.zeros((11, s.sdf.shape[0]))
+    for k in range(11):
+        step = np.zeros(11)
+        step[k] = h
+        plus = residual(_apply(state, step, -free, free), s)
+        step[k] = -h
+        jac[k] = (plus - residual(_apply(state, step, -free, free), s)) / (2 * h)
+    return jac
+
+
 @pytest.mark.parametrize(("e1", "e2"), [(0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (0.05, 0.1)])
 def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> None:
     rng = np.random.default_rng(0)
@@ -157,18 +171,52 @@ def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> 
     s = Samples(pts, rng.normal(size=500) * 0.01, rng.random(500), 10.0)
     cost, hess, grad = s.normal(state)
     r = residual(state, s)
-    free = np.full(8, np.inf)
-    jac = np.zeros((11, 500))
-    h = 1e-6
-    for k in range(11):
-        step = np.zeros(11)
-        step[k] = h
-        plus = residual(_apply(state, step, -free, free), s)
-        step[k] = -h
-        jac[k] = (plus - residual(_apply(state, step, -free, free), s)) / (2 * h)
+    jac = _central_jacobian(state, s, 1e-6)
     assert cost == pytest.approx(float(r @ r), rel=1e-12)
     np.testing.assert_allclose(grad, jac @ r, rtol=1e-5, atol=1e-7 * np.abs(jac @ r).max())
     np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-5, atol=1e-7 * np.abs(jac @ jac.T).max())
+
+
+@pytest.mark.parametrize(("e1", "e2"), [(0.1, 0.1), (1.0, 1.0)])
+def test_truncated_samples_give_the_plain_clipped_residual(e1: float, e2: float) -> None:
+    """The kernels skip the distance of samples at least T from the SQ's box (it clips to T
+    there); cost and normal equations must still be those of the plain clipped residual."""
+    rng = np.random.default_rng(3)
+    state = SQState(np.array([e1, e2]), np.array([0.3, 0.05, 0.1]),
+                    Rotation.from_euler("ZYX", [0.7, 0.2, -0.4]).as_matrix(), np.array([0.0, 0.1, 0.0]))
+    pts = np.ascontiguousarray(state.t[:, None] + rng.uniform(-0.5, 0.5, size=(3, 2000)))
+    s = Samples(pts, rng.normal(size=2000) * 0.02, rng.random(2000), 0.05)
+    r = residual(state, s)
+    gap = np.linalg.norm(np.maximum(np.abs(state.rot.T @ (pts - state.t[:, None])) - state.scale[:, None], 0.0),
+                         axis=0)
+    assert np.count_nonzero(gap >= s.truncation) > 1000  # most samples take the shortcut
+    cost, hess, grad = s.normal(state)
+    assert cost == pytest.approx(float(r @ r), rel=1e-12)
+    assert s.cost(state) == cost
+    jac = _central_jacobian(state, s, 1e-7)
+    np.testing.assert_allclose(grad, jac @ r, rtol=1e-5, atol=1e-7 * np.abs(jac @ r).max())
+    np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-5, atol=1e-7 * np.abs(jac @ jac.T).max())
+
+
+def test_active_band_is_the_plain_band_filter() -> None:
+    """active_band skips voxels far from the SQ's box; its output must be exactly the voxels
+    with a finite SDF and |d| < band, in C order, with their distances."""
+    rng = np.random.default_rng(4)
+    x, y, z = (np.linspace(-0.6, 0.6, n) for n in (23, 19, 21))
+    sdf_box = rng.normal(size=(23, 19, 21)) * 0.05
+    sdf_box[rng.random(sdf_box.shape) < 0.1] = np.nan
+    rot = Rotation.from_euler("ZYX", [0.5, -0.3, 0.9]).as_matrix()
+    t = np.array([0.05, -0.02, 0.1])
+    a = np.array([0.4, 0.08, 0.15])
+    gx, gy, gz = np.meshgrid(x, y, z, indexing="ij")
+    grid_pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
+    for e1, e2 in [(0.1, 0.2), (1.0, 1.0), (1.7, 0.6)]:
+        d = distances(grid_pts, rot, t, e1, e2, a)
+        keep = np.isfinite(sdf_box.ravel()) & (np.abs(d) < 0.1)
+        pts, obs, dist = active_band(x, y, z, sdf_box, rot, t, e1, e2, a, 0.1)
+        np.testing.assert_array_equal(pts, grid_pts[:, keep])
+        np.testing.assert_array_equal(obs, sdf_box.ravel()[keep])
+        np.testing.assert_array_equal(dist, d[keep])
 
 
 def test_kernel_distance_matches_superquadric_radial_distance() -> None:

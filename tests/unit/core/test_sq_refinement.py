@@ -72,6 +72,30 @@ def test_distance_is_never_below_the_box_bound() -> None:
         assert np.all(d >= _box_sdf(pts, half) - 1e-12)
 
 
+def test_truncation_shortcuts_give_the_plain_clipped_values() -> None:
+    """clipped_distances, union_cost and lower_cap skip points at least T from the SQ's box;
+    they must give what the plain distance gives after clipping."""
+    rng = np.random.default_rng(5)
+    rot = Rotation.from_euler("ZYX", [0.3, 0.8, -0.2]).as_matrix()
+    t = np.array([1.0, -2.0, 0.5])
+    a = np.array([6.0, 1.5, 3.0])
+    pts = np.ascontiguousarray(t[:, None] + rng.uniform(-9.0, 9.0, size=(3, 4000)))
+    trunc = 0.8
+    y = rng.uniform(-trunc, trunc, 4000)
+    for e1, e2 in [(0.05, 0.1), (1.0, 1.0), (1.6, 0.4)]:
+        raw = rk.distances(pts, rot, t, e1, e2, a)
+        d = np.clip(raw, -trunc, trunc)
+        np.testing.assert_array_equal(rk.clipped_distances(pts, rot, t, e1, e2, a, trunc), d)
+        cap = np.minimum(rng.uniform(-trunc, 2 * trunc, 4000), trunc)
+        r = np.minimum(d, cap) - y
+        assert rk.union_cost(pts, y, cap, trunc, rot, t, e1, e2, a) == pytest.approx(float(r @ r), rel=1e-12)
+        c, _hess, _grad = rk.union_normal_equations(pts, y, cap, trunc, rot, t, e1, e2, a)
+        assert c == pytest.approx(float(r @ r), rel=1e-12)
+        lowered = cap.copy()
+        rk.lower_cap(pts, np.full(3, -1e9), np.full(3, 1e9), rot, t, e1, e2, a, trunc, lowered)
+        np.testing.assert_array_equal(lowered, np.minimum(cap, raw))  # not clipped below
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_gradient_matches_central_differences(seed: int) -> None:
     rng = np.random.default_rng(seed)
