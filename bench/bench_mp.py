@@ -31,6 +31,18 @@ one-off compile-cache load, printed as "first call"); CPU seconds are for the sa
 busy machine shows up as wall >> CPU. The reference's own figures on its inflated mesh2sdf
 SDF (reference-notes section 10.2) are printed beside them.
 
+**The reference itself** (``--reference-mps FILE``): SuperQ-GRASP's own
+``grasp_pose_prediction/Marching_Primitives/MPS.py`` (github.com/TuXun1999/SuperQ-GRASP, commit
+6e2fa501, the code reference-notes section 10 timed), run in this process on the same SDF in
+its own input format (normalised grid, x-fastest flat order), with its own defaults
+(``parseInputArgs``). It is not part of this repository: fetch that file yourself; it needs
+scikit-image and scikit-learn, e.g. ``pip install --target /tmp/refsite scikit-image
+scikit-learn`` and ``--reference-site /tmp/refsite`` (appended to ``sys.path``, after this
+project's numpy and scipy). Its ``rotm2eul`` is wrapped: scipy >= 1.15 rejects the
+non-rotation matrices its element-wise ``axis * rotz(45)`` makes (scipy 1.10, its pin,
+accepted them), so a rejected matrix is converted with ``assume_valid=True``. Its rows
+print with their IoUs, and the ``x MPS`` column gives each setting's speed-up over it.
+
 Run: ``.venv/bin/python bench/bench_mp.py`` (``--quick`` skips the reference optimiser on the
 657k chair, the slowest line).
 """
@@ -38,11 +50,16 @@ Run: ``.venv/bin/python bench/bench_mp.py`` (``--quick`` skips the reference opt
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import sys
 import time
 from pathlib import Path
+from types import ModuleType
+
+import numpy as np
 
 from sqgrasp.core import pipeline
-from sqgrasp.core.marching_primitives import MPParams, marching_primitives
+from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.metrics import sampled_volume_iou, volume_iou
 from sqgrasp.core.sdf_grid import SDFGrid
@@ -76,11 +93,69 @@ def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, lis
     return best[0], best[1], sqs, volume_iou(sqs, sdf)
 
 
+def _load_reference(path: Path, site: Path | None) -> ModuleType:
+    """Import the reference MPS.py from ``path`` (module docstring), rotm2eul wrapped."""
+    if site is not None:
+        sys.path.append(str(site))
+    spec = importlib.util.spec_from_file_location("reference_mps", path)
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rotation = module.R  # scipy.spatial.transform.Rotation, as the reference imports it
+
+    def rotm2eul(rot: np.ndarray) -> np.ndarray:
+        try:
+            return rotation.from_matrix(rot).as_euler("zyx", degrees=False)
+        except ValueError:
+            return rotation.from_matrix(rot, assume_valid=True).as_euler("zyx", degrees=False)
+
+    module.rotm2eul = rotm2eul
+    return module
+
+
+def _run_reference(module: ModuleType, sdf: SDFGrid) -> tuple[float, float, list[Superquadric]]:
+    """The reference MPS on ``sdf``: wall and CPU seconds, its SQs in the object frame [m].
+
+    Its input: the grid normalised as this MP normalises it (half side 1, so its fixed
+    semi-axis bound of 1 means the same), values clipped to +-1.2 spacing, flattened with x
+    fastest, and the grid points in that order."""
+    values = np.asarray(sdf.values, dtype=np.float64)
+    shape = np.asarray(values.shape)
+    half = 0.5 * sdf.spacing * float(shape.max() - 1)
+    centre = sdf.origin + 0.5 * sdf.spacing * (shape - 1)
+    spacing = sdf.spacing / half
+    trunc = 1.2 * spacing
+    axes = [(sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - centre[d]) / half for d in range(3)]
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    grid = {"size": [int(n) for n in shape], "truncation": trunc, "interval": spacing,
+            "points": np.stack([g.ravel(order="F") for g in (gx, gy, gz)]),
+            "x": axes[0], "y": axes[1], "z": axes[2]}
+    flat = np.clip(values / half, -trunc, trunc).ravel(order="F")
+    para = module.parseInputArgs(grid, [])
+    para.verbose = False
+    w0, c0 = time.perf_counter(), time.process_time()
+    rows = module.MPS(flat, grid, para)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    sqs = []
+    for row in rows:  # [e1, e2, ax, ay, az, intrinsic ZYX Euler, t], normalised units
+        object_from_sq = np.eye(4)
+        object_from_sq[:3, :3] = eul2rotm(row[5:8])
+        object_from_sq[:3, 3] = row[8:11] * half + centre
+        eps = np.clip(row[0:2], 0.01, 2.0)  # its own floor on the exponents
+        sqs.append(Superquadric((float(eps[0]), float(eps[1])), tuple(float(v) for v in row[2:5] * half),
+                                object_from_sq))
+    return wall, cpu, sqs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per setting (best is kept)")
     ap.add_argument("--quick", action="store_true", help="no reference optimiser on the 657k chair")
+    ap.add_argument("--reference-mps", type=Path, help="the reference MPS.py (module docstring)")
+    ap.add_argument("--reference-site", type=Path, help="a folder with scikit-image and scikit-learn")
     args = ap.parse_args()
+    reference = _load_reference(args.reference_mps, args.reference_site) if args.reference_mps else None
 
     meshes = {
         "chair6": load_mesh(_mesh_path("chair6")),
@@ -94,7 +169,7 @@ def main() -> None:
           f"{time.perf_counter() - w0:.2f} s\n")
 
     header = (f"{'mesh':<12} {'setting':<22} {'SQs':>4} {'grid IoU':>8} {'true IoU':>8} {'wall s':>8} "
-              f"{'cpu s':>8} {'x ref':>7} {'(cpu)':>7}")
+              f"{'cpu s':>8} {'x ref':>7} {'(cpu)':>7}" + (f" {'x MPS':>7}" if reference else ""))
     print(header)
     print("-" * len(header))
     for name, mesh in meshes.items():
@@ -114,8 +189,14 @@ def main() -> None:
         rows.insert(1, ("  refinement alone", r_wall, r_cpu, refined, None))
         rows.insert(2, ("default + refinement", mp_wall + r_wall, mp_cpu + r_cpu, refined,
                         volume_iou(refined, sdf)))
+        mps_wall = None
+        if reference is not None and not (args.quick and name == "chair2 657k"):
+            mps_wall, mps_cpu, mps_sqs = _run_reference(reference, sdf)
+            rows.append(("reference MPS.py", mps_wall, mps_cpu, mps_sqs, volume_iou(mps_sqs, sdf)))
         for label, wall, cpu, sqs, iou in rows:
             ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall and iou is not None else "      -       -"
+            if reference is not None:
+                ratio += f" {mps_wall / wall:7.1f}" if mps_wall and iou is not None else "       -"
             grid = f"{iou:8.4f}" if iou is not None else f"{'':>8}"
             true = f"{sampled_volume_iou(sqs, fine):8.4f}" if iou is not None else f"{'':>8}"
             print(f"{name:<12} {label:<22} {len(sqs):>4} {grid} {true} {wall:>8.3f} {cpu:>8.3f} {ratio}")

@@ -244,8 +244,17 @@ def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Gr
     voxel in column-major order, x fastest), because carving is sequential and so the order
     matters.
     """
-    block = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
-    labels, n = ndimage.label(block <= level, structure=_STRUCTURE_26)
+    mask = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] <= level
+    # Label only the bounding box of the voxels at or below the level (deep levels and late
+    # passes keep few): the components, and so the regions, are the same.
+    crop = []
+    for d in range(3):
+        hit = np.flatnonzero(mask.any(axis=tuple(e for e in range(3) if e != d)))
+        if len(hit) == 0:
+            return []
+        crop.append(slice(int(hit[0]), int(hit[-1]) + 1))
+    lo = lo + np.array([c.start for c in crop], dtype=np.intp)
+    labels, n = ndimage.label(mask[tuple(crop)], structure=_STRUCTURE_26)
     if n == 0:
         return []
     areas = np.bincount(labels.ravel(), minlength=n + 1)
