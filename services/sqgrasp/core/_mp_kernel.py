@@ -385,3 +385,25 @@ def damped_step(hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, 
             if not free[i]:
                 step[i] = 0.0
     return step
+
+
+@nb.njit(**_JIT)
+def apply_step(x8: FloatArray, rot: FloatArray, step: FloatArray, lb: FloatArray,
+               ub: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A step (11,) applied: the boxed unknowns x8 (8,) moved and clipped to [lb, ub], and the
+    rotation (3, 3) times ``exp([w]x)`` (Rodrigues) of the body-frame rotation vector
+    w = step[5:8] [rad]."""
+    out = np.zeros(8)
+    for k in range(8):
+        out[k] = min(max(x8[k] + step[BOXED[k]], lb[k]), ub[k])
+    w0, w1, w2 = step[5], step[6], step[7]
+    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if theta < 1e-12:
+        c1, c2 = 1.0, 0.0
+    else:
+        c1, c2 = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    k = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    # The products go through BLAS (np.dot), as numpy's ``@`` does, so the result is the
+    # one the earlier numpy form gave, bit for bit.
+    exp_w = (np.eye(3) + c1 * k) + c2 * np.dot(k, k)
+    return out, np.dot(rot, exp_w)

@@ -19,12 +19,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import BOXED, cost, damped_step, distances, normal_equations
+from . import _lm_kernel as lm_kernel
+from ._mp_kernel import apply_step, cost, distances, normal_equations
 
 FloatArray = NDArray[np.float64]
-
-_LAMBDA0 = 1e-3
-_LAMBDA_MIN, _LAMBDA_MAX = 1e-9, 1e9
 
 
 @dataclass(frozen=True)
@@ -68,6 +66,9 @@ class Samples:
                                          state.t, state.eps[0], state.eps[1], state.scale)
         return float(c), hess, grad
 
+    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
+        return lm_kernel.MP_SAMPLES, self.points, self.sdf, self.sqrt_w, self.truncation
+
 
 def residual(state: SQState, s: Samples) -> FloatArray:
     """(n,) weighted truncated residuals ``(clip(d, +-T) - sdf) sqrt_w``."""
@@ -84,25 +85,17 @@ def sum_of_squares(state: SQState, s: Samples) -> float:
 
 
 class Objective(Protocol):
-    """A least-squares cost of one SQ: its value, and its Gauss-Newton normal equations."""
+    """A least-squares objective of one SQ, as the compiled LM takes it: its kind
+    (``_lm_kernel.MP_SAMPLES`` or ``UNION``), points (3, n), the two per-sample arrays (n,)
+    and the truncation."""
 
-    def cost(self, state: SQState) -> float: ...
-
-    def normal(self, state: SQState) -> tuple[float, FloatArray, FloatArray]: ...
-
-
-def rotation_exp(w: FloatArray) -> FloatArray:
-    """(3, 3) rotation matrix of the rotation vector w (3,) [rad] (Rodrigues)."""
-    theta = float(np.sqrt(w @ w))
-    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-12:
-        return np.eye(3) + k
-    return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)
+    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]: ...
 
 
 def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> SQState:
-    x8 = np.clip(state.boxed() + step[BOXED], lb, ub)
-    return state.with_boxed(x8, state.rot @ rotation_exp(step[5:8]))
+    """``state`` moved by an LM step (11,): boxed unknowns clipped to [lb, ub] (8,)."""
+    x8, rot = apply_step(state.boxed(), state.rot, step, lb, ub)
+    return SQState(x8[0:2], x8[2:5], rot, x8[5:8])
 
 
 def levenberg_marquardt(
@@ -113,40 +106,27 @@ def levenberg_marquardt(
 
     An iteration ends with an accepted step, as in a trust-region method's iteration
     count (MATLAB ``lsqnonlin``'s ``MaxIterations``): a rejected trial raises the damping
-    and retries from the same point, up to ``max_trials`` trials in all (default
+    tenfold and retries from the same point, up to ``max_trials`` trials in all (default
     ``n_iter + 4``). Without the retries a call whose first trials overshoot returns its
-    start unchanged, which the outer loop reads as convergence and stops too early.
+    start unchanged, which the outer loop reads as convergence and stops too early. The
+    step solves ``(H + lam diag(H)) s = -g`` (``_mp_kernel.damped_step``), lam starts at
+    1e-3 and falls tenfold after an accepted step. The loop is compiled
+    (``_lm_kernel.levenberg_marquardt``).
 
     Returns
     -------
     state : SQState
-        The best state found.
+        The best state found; ``state`` itself when no step was accepted.
     cost : float
         Sum of squared weighted residuals there.
     """
     trials = n_iter + 4 if max_trials is None else max_trials
-    cost0, hess, grad = s.normal(state)
-    lam = _LAMBDA0
-    done = 0
-    for _ in range(trials):
-        # Damped Gauss-Newton step; boxed unknowns on a bound that would leave it are held.
-        step = damped_step(hess, grad, lam, state.boxed(), lb, ub)
-        trial = _apply(state, step, lb, ub)
-        last = done == n_iter - 1
-        if last:
-            cost_new = s.cost(trial)
-        else:
-            cost_new, hess_new, grad_new = s.normal(trial)
-        if np.isfinite(cost_new) and cost_new < cost0:
-            state, cost0 = trial, cost_new
-            done += 1
-            if done == n_iter:
-                break
-            hess, grad = hess_new, grad_new
-            lam = max(lam / 10.0, _LAMBDA_MIN)
-        else:
-            lam = min(lam * 10.0, _LAMBDA_MAX)
-    return state, cost0
+    kind, points, values, extra, trunc = s.arrays()
+    x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(kind, points, values, extra, trunc, state.boxed(),
+                                                          state.rot, lb, ub, n_iter, trials)
+    if not moved:
+        return state, float(cost0)
+    return SQState(x8[0:2], x8[2:5], rot, x8[5:8]), float(cost0)
 
 
 def reference_trf(

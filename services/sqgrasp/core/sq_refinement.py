@@ -61,6 +61,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _refine_kernel as rk
+from ._lm_kernel import UNION
 from ._mp_lm import SQState, levenberg_marquardt
 from .constants import tol
 from .errors import InvalidInput
@@ -105,14 +106,9 @@ class _Union:
     cap: FloatArray
     truncation: float
 
-    def cost(self, s: SQState) -> float:
-        return float(rk.union_cost(self.points, self.y, self.cap, self.truncation, s.rot, s.t,
-                                   s.eps[0], s.eps[1], s.scale))
-
-    def normal(self, s: SQState) -> tuple[float, FloatArray, FloatArray]:
-        c, hess, grad = rk.union_normal_equations(self.points, self.y, self.cap, self.truncation,
-                                                  s.rot, s.t, s.eps[0], s.eps[1], s.scale)
-        return float(c), hess, grad
+    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
+        """The objective as the compiled LM takes it (``_mp_lm.Objective``)."""
+        return UNION, self.points, self.y, self.cap, self.truncation
 
 
 def _to_voxels(sq: Superquadric, sdf: SDFGrid) -> SQState:

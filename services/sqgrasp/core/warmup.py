@@ -1,7 +1,7 @@
 """Load or build the compiled-kernel cache before the first real request.
 
 The SDF, Marching Primitives, refinement and query kernels are numba functions cached on disk
-(``__pycache__``, or ``NUMBA_CACHE_DIR``). A fresh checkout or container compiles them on
+(in a folder named by the core's source, ``core._numba_cache``). A fresh checkout or container compiles them on
 first use: measured 21 s on a 2-core AMD EPYC (2026-12-17), which a client would otherwise
 see as its first decomposition call (a 20 s deadline ran out in CI). With the cache present
 this takes ~0.5 s (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
