@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import active_band, box_distances
+from ._mp_fit_kernel import box_range, iteration_setup, scale_upper, size_valid
+from ._mp_kernel import box_distances
 from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf, sum_of_squares
 
 FloatArray = NDArray[np.float64]
@@ -95,45 +96,13 @@ class _Window:
     dist: FloatArray
 
 
-def _box(grid: Grid, state: SQState, margin: float, lo: IntArray,
-         hi: IntArray) -> tuple[IntArray, IntArray] | None:
-    """Index range [i0, i1] (inclusive) of the voxels of the padded box [lo, hi] within
-    ``margin`` of the SQ's oriented bounding box, or None if there are none."""
-    half = np.abs(state.rot) @ (state.scale + margin)
-    i0 = np.zeros(3, dtype=np.intp)
-    i1 = np.zeros(3, dtype=np.intp)
-    for d in range(3):
-        ax = grid.axes[d]
-        i0[d] = max(lo[d], int(np.ceil((state.t[d] - half[d] - ax[0]) / grid.spacing - 1e-9)))
-        i1[d] = min(hi[d], int(np.floor((state.t[d] + half[d] - ax[0]) / grid.spacing + 1e-9)))
-    if np.any(i1 < i0):
-        return None
-    return i0, i1
-
-
-def _active(grid: Grid, state: SQState, band: float, lo: IntArray,
-            hi: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The active set: points (3, m), observed SDF (m,) and radial distance (m,) of the
-    voxels of [lo, hi] with |d| < band and an SDF that is not NaN."""
-    box = _box(grid, state, band, lo, hi)
-    if box is None:
-        return np.zeros((3, 0)), np.zeros(0), np.zeros(0)
-    i0, i1 = box
-    return active_band(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
-                       grid.axes[2][i0[2]:i1[2] + 1],
-                       grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1],
-                       state.rot, state.t, float(state.eps[0]), float(state.eps[1]),
-                       state.scale, band)
-
-
 def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArray) -> _Window:
     """Radial distance of ``state`` at every voxel of the padded box [lo, hi] (inclusive) that
     lies within ``margin`` of the SQ's oriented bounding box."""
-    box = _box(grid, state, margin, lo, hi)
-    if box is None:
+    i0, i1 = box_range(*grid.axes, grid.spacing, lo, hi, state.boxed(), state.rot, margin)
+    if np.any(i1 < i0):
         empty = np.zeros(0)
         return _Window(np.zeros(0, dtype=np.intp), empty, empty)
-    i0, i1 = box
     dist = box_distances(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
                          grid.axes[2][i0[2]:i1[2] + 1], state.rot, state.t,
                          float(state.eps[0]), float(state.eps[1]), state.scale)
@@ -144,19 +113,6 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
     flat = (ii + jj + kk).ravel()
     sub = grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
     return _Window(flat, sub, dist)
-
-
-def _size_valid(state: SQState, t_lb: FloatArray, t_ub: FloatArray, trunc: float) -> NDArray[np.bool_]:
-    """(6,) do the six axis end points t +- a_k R[:, k] stay within the box grown by trunc."""
-    ends = state.rot * state.scale  # column k = a_k R[:, k]
-    pts = np.concatenate([state.t[:, None] - ends, state.t[:, None] + ends], axis=1)  # (3, 6)
-    return np.concatenate([pts.min(axis=1) >= t_lb - trunc, pts.max(axis=1) <= t_ub + trunc])
-
-
-def _scale_limit(state_rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float) -> FloatArray:
-    """(3,) semi-axis upper bounds: mean |R^T (corner - t)| over the 8 box corners, capped."""
-    body = np.abs((corners - t) @ state_rot)  # (8, 3)
-    return np.minimum(body.mean(axis=0), cap)
 
 
 def _duality_side(e: float, a_min: float) -> float:
@@ -196,18 +152,6 @@ def switch_candidates(state: SQState) -> list[SQState]:
     return out
 
 
-def _weights(d: FloatArray, sdf: FloatArray, sigma2: float, cfg: FitSettings) -> FloatArray:
-    """Outlier weights: voxels observed inside get the posterior of being an inlier."""
-    trunc = cfg.truncation
-    weight = np.ones_like(sdf)
-    inside = sdf < 0.0
-    const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
-    diff = np.clip(d[inside], -trunc, trunc) - sdf[inside]
-    p = np.exp(-(diff * diff) / (2.0 * sigma2))
-    weight[inside] = p / (const + p)
-    return weight
-
-
 def fit_superquadric_tsdf(
     grid: Grid, x_init: SQState, lo: IntArray, hi: IntArray, cfg: FitSettings
 ) -> FitResult:
@@ -223,25 +167,29 @@ def fit_superquadric_tsdf(
 
     def bounds_for(s: SQState) -> FloatArray:
         u = ub.copy()
-        u[2:5] = np.maximum(_scale_limit(s.rot, s.t, corners, cfg.scale_max), lb[2:5])
+        u[2:5] = scale_upper(s.rot, s.t, corners, cfg.scale_max, lb[2:5])
         return u
 
     x = x_init.clipped(lb, bounds_for(x_init))
     cost = 0.0
     switched = 0
     sigma2 = float(np.exp(trunc) ** 2)
+    ax, ay, az = grid.axes
     for it in range(cfg.max_iter):
-        if not _size_valid(x, t_lb, t_ub, trunc).all():
+        if not size_valid(x.boxed(), x.rot, t_lb, t_ub, trunc).all():
             break
-        pts, sdf_a, dist_a = _active(grid, x, band, lo, hi)
+        # The active band |d| < band of non-carved voxels, their outlier weights (observed
+        # inside: the posterior of being an inlier), and the bounds for this iterate.
+        inlier_const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
+        pts, sdf_a, weight, sqrt_w, ub_x, x8_c = iteration_setup(
+            grid.values, ax, ay, az, grid.spacing, lo, hi, x.boxed(), x.rot, band, trunc, sigma2,
+            inlier_const, corners, lb, ub, cfg.scale_max)
         n_active = len(sdf_a)
         if n_active == 0:
             break
-        weight = _weights(dist_a, sdf_a, sigma2, cfg)
-        samples = Samples(pts, sdf_a, np.sqrt(weight), trunc)
+        samples = Samples(pts, sdf_a, sqrt_w, trunc)
         sum_w = float(weight.sum())
-        ub_x = bounds_for(x)
-        x_n, cost_n = _optimise(x.clipped(lb, ub_x), samples, lb, ub_x, cfg)
+        x_n, cost_n = _optimise(x.with_boxed(x8_c), samples, lb, ub_x, cfg)
         sigma2_n = max(cost_n / sum_w, 1e-300)
         cost_n /= n_active
         rel = abs(cost - cost_n) / cost_n if cost_n > 0 else 0.0
@@ -270,7 +218,7 @@ def fit_superquadric_tsdf(
         n_in=n_strict + int(np.count_nonzero(nan_in)),
         n_out=int(np.count_nonzero(obs_in > 0.0)),
         n_in_strict=n_strict,
-        valid=_size_valid(x, t_lb, t_ub, trunc),
+        valid=size_valid(x.boxed(), x.rot, t_lb, t_ub, trunc),
     )
 
 

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import switch_candidates
+from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
 from sqgrasp.core._mp_kernel import active_band, distances
 from sqgrasp.core._mp_lm import Samples, SQState, _apply, residual
 from sqgrasp.core.errors import InvalidInput
@@ -217,6 +218,57 @@ def test_active_band_is_the_plain_band_filter() -> None:
         np.testing.assert_array_equal(pts, grid_pts[:, keep])
         np.testing.assert_array_equal(obs, sdf_box.ravel()[keep])
         np.testing.assert_array_equal(dist, d[keep])
+
+
+def test_iteration_setup_is_the_numpy_form() -> None:
+    """The compiled per-iteration set-up of a region fit equals, bit for bit, the numpy form
+    it replaced: the band of the SQ's grown box, the outlier weights and the scale bounds."""
+    rng = np.random.default_rng(6)
+    axes = tuple(np.linspace(-1.0, 1.0, 41) for _ in range(3))
+    spacing = 2.0 / 40
+    values = rng.normal(size=(41, 41, 41)) * 0.05
+    values[rng.random(values.shape) < 0.05] = np.nan
+    lo, hi = np.array([3, 5, 2]), np.array([35, 30, 38])
+    t_lb = np.array([axes[d][lo[d]] for d in range(3)])
+    t_ub = np.array([axes[d][hi[d]] for d in range(3)])
+    corners = np.array([[x, y, z] for x in (t_lb[0], t_ub[0]) for y in (t_lb[1], t_ub[1]) for z in (t_lb[2], t_ub[2])])
+    lb = np.concatenate([[0.01, 0.01], [0.06] * 3, t_lb])
+    ub = np.concatenate([[2.0, 2.0], [1.0] * 3, t_ub])
+    trunc, band, sigma2, w = 0.06, 0.18, 0.003, 0.99
+    const = w / ((1.0 - w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
+    for seed in range(5):
+        r = np.random.default_rng(seed)
+        rot = Rotation.from_euler("ZYX", r.uniform(-np.pi, np.pi, 3)).as_matrix()
+        x8 = np.concatenate([r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)])
+        pts, obs, weight, sqrt_w, ub_x, x8_c = iteration_setup(
+            values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0)
+        # numpy form: the grown box's index range, the band, weights, bounds
+        half = np.abs(rot) @ (x8[2:5] + band)
+        i0 = np.maximum(lo, np.ceil((x8[5:8] - half - axes[0][0]) / spacing - 1e-9).astype(int))
+        i1 = np.minimum(hi, np.floor((x8[5:8] + half - axes[0][0]) / spacing + 1e-9).astype(int))
+        gx, gy, gz = np.meshgrid(*(axes[d][i0[d]:i1[d] + 1] for d in range(3)), indexing="ij")
+        grid_pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
+        sub = values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
+        d = distances(grid_pts, rot, x8[5:8], x8[0], x8[1], x8[2:5])
+        keep = np.isfinite(sub) & (np.abs(d) < band)
+        assert np.count_nonzero(keep) > 100 and np.count_nonzero(sub[keep] < 0.0) > 10  # a real band
+        np.testing.assert_array_equal(pts, grid_pts[:, keep])
+        np.testing.assert_array_equal(obs, sub[keep])
+        want = np.ones(np.count_nonzero(keep))
+        inside = sub[keep] < 0.0
+        diff = np.clip(d[keep][inside], -trunc, trunc) - sub[keep][inside]
+        p = np.exp(-(diff * diff) / (2.0 * sigma2))
+        want[inside] = p / (const + p)
+        np.testing.assert_array_equal(weight, want)
+        np.testing.assert_array_equal(sqrt_w, np.sqrt(want))
+        limit = np.maximum(np.minimum(np.abs((corners - x8[5:8]) @ rot).mean(axis=0), 1.0), lb[2:5])
+        np.testing.assert_array_equal(ub_x, np.concatenate([ub[:2], limit, ub[5:]]))
+        np.testing.assert_array_equal(x8_c, np.clip(x8, lb, ub_x))
+        ends = rot * x8[2:5]
+        ends_pts = np.concatenate([x8[5:8, None] - ends, x8[5:8, None] + ends], axis=1)
+        np.testing.assert_array_equal(size_valid(x8, rot, t_lb, t_ub, trunc),
+                                      np.concatenate([ends_pts.min(axis=1) >= t_lb - trunc,
+                                                      ends_pts.max(axis=1) <= t_ub + trunc]))
 
 
 def test_kernel_distance_matches_superquadric_radial_distance() -> None:
