@@ -157,16 +157,17 @@ def refine_superquadrics(sqs: list[Superquadric], sdf: SDFGrid,
     y_grid = np.clip(np.asarray(sdf.values) / sdf.spacing, -trunc, trunc)
     states = [_to_voxels(sq, sdf) for sq in sqs]
     for _ in range(params.rounds):
-        bands = [_box(s, trunc, sdf.shape) for s in states]
+        bands = np.array([_box(s, trunc, sdf.shape) for s in states], dtype=np.float64)  # (n, 2, 3)
         for i in range(len(states)):
             states[i] = _refit(i, states, bands, y_grid, trunc, shift, params)
             bands[i] = _box(states[i], trunc, sdf.shape)
     return [_to_metres(s, sdf) for s in states]
 
 
-def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, trunc: float,
+def _refit(i: int, states: list[SQState], bands: FloatArray, y_grid: FloatArray, trunc: float,
            shift: float, params: RefineParams) -> SQState:
-    """SQ i refitted with the others held; ``bands[j]`` is the box of SQ j's band |d| < T."""
+    """SQ i refitted with the others held; ``bands[j]`` (2, 3) is the box (lo, hi inclusive)
+    [voxels] of SQ j's band |d| < T."""
     s = states[i]
     lo, hi = _box(s, trunc + 2.0 * shift, y_grid.shape)
     idx = [np.arange(lo[d], hi[d] + 1, dtype=np.float64) for d in range(3)]
@@ -175,11 +176,11 @@ def _refit(i: int, states: list[SQState], bands: list[Box], y_grid: FloatArray, 
     y = y_grid[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].ravel()
     # The others' clipped distance: each only inside its own band's box (beyond, d >= T).
     cap = np.full(pts.shape[1], trunc)
-    for j, (lo_j, hi_j) in enumerate(bands):
-        if j != i and np.all(lo_j <= hi) and np.all(hi_j >= lo):
+    overlap = np.all(bands[:, 0] <= hi, axis=1) & np.all(bands[:, 1] >= lo, axis=1)
+    for j in np.flatnonzero(overlap):
+        if j != i:
             o = states[j]
-            rk.lower_cap(pts, lo_j.astype(np.float64), hi_j.astype(np.float64), o.rot, o.t, o.eps[0],
-                         o.eps[1], o.scale, trunc, cap)
+            rk.lower_cap(pts, bands[j, 0], bands[j, 1], o.rot, o.t, o.eps[0], o.eps[1], o.scale, trunc, cap)
     np.maximum(cap, -trunc, out=cap)
     # Fit on the samples near the surface whose residual this SQ can change (those not
     # covered deep by the others); the other free samples of the box only check the result.
