@@ -53,6 +53,7 @@ import argparse
 import importlib.util
 import sys
 import time
+import warnings
 from pathlib import Path
 from types import ModuleType
 
@@ -105,10 +106,12 @@ def _load_reference(path: Path, site: Path | None) -> ModuleType:
     rotation = module.R  # scipy.spatial.transform.Rotation, as the reference imports it
 
     def rotm2eul(rot: np.ndarray) -> np.ndarray:
-        try:
-            return rotation.from_matrix(rot).as_euler("zyx", degrees=False)
-        except ValueError:
-            return rotation.from_matrix(rot, assume_valid=True).as_euler("zyx", degrees=False)
+        with warnings.catch_warnings():  # scipy's gimbal-lock notice, as in the reference's runs
+            warnings.simplefilter("ignore", UserWarning)
+            try:
+                return rotation.from_matrix(rot).as_euler("zyx", degrees=False)
+            except ValueError:
+                return rotation.from_matrix(rot, assume_valid=True).as_euler("zyx", degrees=False)
 
     module.rotm2eul = rotm2eul
     return module
