@@ -25,17 +25,23 @@ tolerance). Here the grid is mapped to the same normalised frame (centre at the 
 half of its longest side = 1) before fitting and the SQs are mapped back to metres, so every
 such constant is relative to the grid and the result does not depend on the length unit.
 
-Order. As in the reference, the regions of a pass are fitted one after another (in
-``regionprops`` order) and each is carved before the next is fitted, so a region sees the
-voxels its predecessors explained as NaN. With ``workers > 1`` all regions of a pass are
+Order. As in the original MATLAB ``MPS.m``, the regions of a pass are fitted one after
+another (in ``regionprops`` order) and each is carved before the next is fitted, so a region
+sees the voxels its predecessors explained as NaN. (SuperQ-GRASP's Python port, ``MPS.py``,
+fits every region of a pass to the pass's starting SDF and carves them all afterwards.) With ``workers > 1`` all regions of a pass are
 first fitted speculatively on a snapshot by threads (the compiled kernels release the GIL);
 a speculative fit is kept only if no earlier region changed a voxel of its final box, else
 it is redone, so the output is the sequential one for any worker count.
 
 Speed. The distance, the active-band selection, the cost and the Gauss-Newton normal
 equations with the analytic Jacobian are compiled loops (``_mp_kernel``, numba, cached on
-disk); only the active band ``|d| < 3 T`` of non-carved voxels is ever gathered, inside the
-SQ's oriented box grown by the band. ``optimizer="reference"`` swaps in scipy's TRF with a
+disk), and so are each iteration's set-up (``_mp_fit_kernel``) and the Levenberg-Marquardt
+solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels is ever
+gathered, inside the SQ's oriented box grown by the band, and a sample at least T from the
+SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
+(``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
+same process on the same SDF: chair6 0.51 s (23x), chair2 0.71 s (28x); with the
+refinement 0.64 s (18x) and 0.93 s (21x). ``optimizer="reference"`` swaps in scipy's TRF with a
 numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)

@@ -28,9 +28,9 @@ Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 3x
     chair2         28        0.766 -> 0.948          0.890 -> 0.936
     chair2 657k    28        0.766 -> 0.949          0.893 -> 0.939
 
-The refinement costs about a third of Marching Primitives' time (chair6 0.15 s, chair2
-0.3-0.4 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes 0.75 s and
-0.86-1.1 s).
+The refinement costs a quarter to a third of Marching Primitives' time (chair6 0.10-0.14 s,
+chair2 0.18-0.29 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes
+0.4-0.6 s and 0.5-0.8 s; the machine's speed varied by a third over the day).
 
 What was left on chair2 after the first version (0.927) was not the seat's shape: Taubin's
 distance read 0.17 voxel for points 1.56 voxels past the seat's bottom edge, which pinned
