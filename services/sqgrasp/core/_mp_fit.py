@@ -136,8 +136,10 @@ def switch_candidates(state: SQState) -> list[SQState]:
     r2 = r0[:, [2, 0, 1]]
     t = state.t
     out = [
-        SQState(np.array([e2, e1]), np.array([a1, a2, a0]), r1, t.copy()),
-        SQState(np.array([e2, e1]), np.array([a2, a0, a1]), r2, t.copy()),
+        # C order, as every other rotation: the kernels are compiled once per memory layout
+        # (a column-permuted view is F order).
+        SQState(np.array([e2, e1]), np.array([a1, a2, a0]), np.ascontiguousarray(r1), t.copy()),
+        SQState(np.array([e2, e1]), np.array([a2, a0, a1]), np.ascontiguousarray(r2), t.copy()),
     ]
     ratio = np.array([a1 / a0, a2 / a1, a0 / a2])
     if 0.8 < ratio[0] < 1.2:

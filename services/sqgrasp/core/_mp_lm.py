@@ -122,8 +122,10 @@ def levenberg_marquardt(
     """
     trials = n_iter + 4 if max_trials is None else max_trials
     kind, points, values, extra, trunc = s.arrays()
+    # C order: the kernel is compiled once per memory layout of its arguments.
     x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(kind, points, values, extra, trunc, state.boxed(),
-                                                          state.rot, lb, ub, n_iter, trials)
+                                                          np.ascontiguousarray(state.rot), lb, ub, n_iter,
+                                                          trials)
     if not moved:
         return state, float(cost0)
     return SQState(x8[0:2], x8[2:5], rot, x8[5:8]), float(cost0)
