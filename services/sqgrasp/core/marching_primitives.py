@@ -40,8 +40,8 @@ solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels 
 gathered, inside the SQ's oriented box grown by the band, and a sample at least T from the
 SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
 (``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
-same process on the same SDF, over three runs: chair6 0.34-0.51 s (23-31x), chair2
-0.50-0.71 s (24-47x); with the refinement 18-25x and 20-32x. ``optimizer="reference"`` swaps in scipy's TRF with a
+same process on the same SDF, over four runs: chair6 0.33-0.51 s (23-31x), chair2
+0.46-0.71 s (24-47x); with the refinement 18-25x and 20-32x. ``optimizer="reference"`` swaps in scipy's TRF with a
 numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
