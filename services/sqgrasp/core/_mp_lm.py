@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _lm_kernel as lm_kernel
-from ._mp_kernel import apply_step, cost, distances, normal_equations
+from ._mp_kernel import cost, distances
 
 FloatArray = NDArray[np.float64]
 
@@ -60,12 +60,6 @@ class Samples:
         return float(cost(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot, state.t,
                           state.eps[0], state.eps[1], state.scale))
 
-    def normal(self, state: SQState) -> tuple[float, FloatArray, FloatArray]:
-        """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) at ``state``."""
-        c, hess, grad = normal_equations(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot,
-                                         state.t, state.eps[0], state.eps[1], state.scale)
-        return float(c), hess, grad
-
     def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
         return lm_kernel.MP_SAMPLES, self.points, self.sdf, self.sqrt_w, self.truncation
 
@@ -90,12 +84,6 @@ class Objective(Protocol):
     and the truncation."""
 
     def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]: ...
-
-
-def _apply(state: SQState, step: FloatArray, lb: FloatArray, ub: FloatArray) -> SQState:
-    """``state`` moved by an LM step (11,): boxed unknowns clipped to [lb, ub] (8,)."""
-    x8, rot = apply_step(state.boxed(), state.rot, step, lb, ub)
-    return SQState(x8[0:2], x8[2:5], rot, x8[5:8])
 
 
 def levenberg_marquardt(

@@ -102,8 +102,7 @@ def _box_distance(qx: float, qy: float, qz: float, a: FloatArray) -> float:
     """Signed distance [voxels] from a canonical-frame point to the box |q| <= a (negative inside)."""
     ox, oy, oz = abs(qx) - a[0], abs(qy) - a[1], abs(qz) - a[2]
     if ox > 0.0 or oy > 0.0 or oz > 0.0:
-        px, py, pz = max(ox, 0.0), max(oy, 0.0), max(oz, 0.0)
-        return math.sqrt(px * px + py * py + pz * pz)
+        return math.sqrt(box_gap2(qx, qy, qz, a))
     return max(ox, max(oy, oz))
 
 

@@ -28,10 +28,11 @@ such constant is relative to the grid and the result does not depend on the leng
 Order. As in the original MATLAB ``MPS.m``, the regions of a pass are fitted one after
 another (in ``regionprops`` order) and each is carved before the next is fitted, so a region
 sees the voxels its predecessors explained as NaN. (SuperQ-GRASP's Python port, ``MPS.py``,
-fits every region of a pass to the pass's starting SDF and carves them all afterwards.) With ``workers > 1`` all regions of a pass are
-first fitted speculatively on a snapshot by threads (the compiled kernels release the GIL);
-a speculative fit is kept only if no earlier region changed a voxel of its final box, else
-it is redone, so the output is the sequential one for any worker count.
+fits every region of a pass to the pass's starting SDF and carves them all afterwards.)
+With ``workers > 1`` all regions of a pass are first fitted speculatively on a snapshot by
+threads (the compiled kernels release the GIL); a speculative fit is kept only if no earlier
+region changed a voxel of its final box, else it is redone, so the output is the sequential
+one for any worker count.
 
 Speed. The distance, the active-band selection, the cost and the Gauss-Newton normal
 equations with the analytic Jacobian are compiled loops (``_mp_kernel``, numba, cached on
@@ -41,8 +42,8 @@ gathered, inside the SQ's oriented box grown by the band, and a sample at least 
 SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
 (``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
 same process on the same SDF, over four runs: chair6 0.33-0.51 s (23-31x), chair2
-0.46-0.71 s (24-47x); with the refinement 18-25x and 20-32x. ``optimizer="reference"`` swaps in scipy's TRF with a
-numerical Jacobian (the reference's optimiser) for comparison.
+0.46-0.71 s (24-47x); with the refinement 18-25x and 20-32x. ``optimizer="reference"``
+swaps in scipy's TRF with a numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
 is the shell one voxel outside the surface, so its parts are ~2 voxels thicker than in this

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import switch_candidates
 from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
-from sqgrasp.core._mp_kernel import active_band, distances
-from sqgrasp.core._mp_lm import Samples, SQState, _apply, residual
+from sqgrasp.core._mp_kernel import active_band, apply_step, distances, normal_equations
+from sqgrasp.core._mp_lm import Samples, SQState, residual
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives, rotm2eul
 from sqgrasp.core.metrics import superquadric_occupancy, volume_iou
@@ -150,6 +150,18 @@ def test_reference_optimiser_recovers_a_sphere() -> None:
     assert _occupancy_iou(out, [truth], sdf, n=48) >= 0.85
 
 
+def _moved(state: SQState, step: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SQState:
+    """``state`` moved by an LM step (11,), as the compiled LM moves it (``apply_step``)."""
+    x8, rot = apply_step(state.boxed(), state.rot, step, lb, ub)
+    return SQState(x8[0:2], x8[2:5], rot, x8[5:8])
+
+
+def _normal(state: SQState, s: Samples) -> tuple[float, np.ndarray, np.ndarray]:
+    """Cost, J^T J and J^T r of the samples at ``state`` (the kernel the LM uses)."""
+    return normal_equations(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot, state.t,
+                            state.eps[0], state.eps[1], state.scale)
+
+
 def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
     """(11, n) central differences of the residual over the 11 LM parameters (step h)."""
     free = np.full(8, np.inf)
@@ -157,9 +169,9 @@ def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
     for k in range(11):
         step = np.zeros(11)
         step[k] = h
-        plus = residual(_apply(state, step, -free, free), s)
+        plus = residual(_moved(state, step, -free, free), s)
         step[k] = -h
-        jac[k] = (plus - residual(_apply(state, step, -free, free), s)) / (2 * h)
+        jac[k] = (plus - residual(_moved(state, step, -free, free), s)) / (2 * h)
     return jac
 
 
@@ -170,7 +182,7 @@ def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> 
                     Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
     pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 500)) * 0.2)
     s = Samples(pts, rng.normal(size=500) * 0.01, rng.random(500), 10.0)
-    cost, hess, grad = s.normal(state)
+    cost, hess, grad = _normal(state, s)
     r = residual(state, s)
     jac = _central_jacobian(state, s, 1e-6)
     assert cost == pytest.approx(float(r @ r), rel=1e-12)
@@ -191,7 +203,7 @@ def test_truncated_samples_give_the_plain_clipped_residual(e1: float, e2: float)
     gap = np.linalg.norm(np.maximum(np.abs(state.rot.T @ (pts - state.t[:, None])) - state.scale[:, None], 0.0),
                          axis=0)
     assert np.count_nonzero(gap >= s.truncation) > 1000  # most samples take the shortcut
-    cost, hess, grad = s.normal(state)
+    cost, hess, grad = _normal(state, s)
     assert cost == pytest.approx(float(r @ r), rel=1e-12)
     assert s.cost(state) == cost
     jac = _central_jacobian(state, s, 1e-7)
