@@ -35,7 +35,9 @@ SDF (reference-notes section 10.2) are printed beside them.
 ``grasp_pose_prediction/Marching_Primitives/MPS.py`` (github.com/TuXun1999/SuperQ-GRASP, commit
 6e2fa501, the code reference-notes section 10 timed), run in this process on the same SDF in
 its own input format (normalised grid, x-fastest flat order), with its own defaults
-(``parseInputArgs``). It is not part of this repository: fetch that file yourself; it needs
+(``parseInputArgs``), ``--reference-repeat`` times (default 2; its best time is the baseline of
+the ``x MPS`` column, and after each of its runs MP and the refinement are timed again, best
+of ``--repeat``, to print the ratio run by run). It is not part of this repository: fetch that file yourself; it needs
 scikit-image and scikit-learn, e.g. ``pip install --target /tmp/refsite scikit-image
 scikit-learn`` and ``--reference-site /tmp/refsite`` (appended to ``sys.path``, after this
 project's numpy and scipy). Its ``rotm2eul`` is wrapped: scipy >= 1.15 rejects the
@@ -157,6 +159,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="no reference optimiser on the 657k chair")
     ap.add_argument("--reference-mps", type=Path, help="the reference MPS.py (module docstring)")
     ap.add_argument("--reference-site", type=Path, help="a folder with scikit-image and scikit-learn")
+    ap.add_argument("--reference-repeat", type=int, default=2,
+                    help="runs of the reference MPS.py per mesh (the x MPS column uses the best)")
     args = ap.parse_args()
     reference = _load_reference(args.reference_mps, args.reference_site) if args.reference_mps else None
 
@@ -193,8 +197,16 @@ def main() -> None:
         rows.insert(2, ("default + refinement", mp_wall + r_wall, mp_cpu + r_cpu, refined,
                         volume_iou(refined, sdf)))
         mps_wall = None
+        pairs: list[tuple[float, float]] = []
         if reference is not None and not (args.quick and name == "chair2 657k"):
-            mps_wall, mps_cpu, mps_sqs = _run_reference(reference, sdf)
+            # Each reference run is followed by a fresh best-of-repeat of MP and the refinement,
+            # so that each ratio compares runs minutes apart at most (the machine's speed drifts).
+            for _ in range(args.reference_repeat):
+                wall, cpu, mps_sqs = _run_reference(reference, sdf)
+                if mps_wall is None or wall < mps_wall:
+                    mps_wall, mps_cpu = wall, cpu
+                own = _run(sdf, MPParams(), args.repeat)[0]
+                pairs.append((wall / own, wall / (own + _refine(sdf, mp_sqs, args.repeat)[0])))
             rows.append(("reference MPS.py", mps_wall, mps_cpu, mps_sqs, volume_iou(mps_sqs, sdf)))
         for label, wall, cpu, sqs, iou in rows:
             ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall and iou is not None else "      -       -"
@@ -206,6 +218,9 @@ def main() -> None:
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
         print(f"{name:<12} {'(reference MPS.py)':<22} {n_ref:>4} {iou_txt:>8} {'':>8} {secs:>8}   (its own SDF)")
+        if pairs:
+            print(f"{'':<12} x MPS.py run by run (MP, MP + refinement): "
+                  + ", ".join(f"{a:.1f} / {b:.1f}" for a, b in pairs))
         print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
 
 

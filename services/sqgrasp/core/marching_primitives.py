@@ -41,8 +41,9 @@ solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels 
 gathered, inside the SQ's oriented box grown by the band, and a sample at least T from the
 SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
 (``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
-same process on the same SDF, over four runs: chair6 0.33-0.51 s (23-31x), chair2
-0.46-0.71 s (24-47x); with the refinement 18-25x and 20-32x. ``optimizer="reference"``
+same process on the same SDF, each of its runs followed by this MP's best of 5, three such
+pairs: chair6 0.36-0.51 s (23-38x), chair2 0.5-0.74 s (33-38x); with the refinement 20-31x
+and 25-28x. ``optimizer="reference"``
 swaps in scipy's TRF with a numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
@@ -55,8 +56,9 @@ are moved in by ``shell_offset_voxels`` (default 1, the mesh2sdf shell): the flo
 ``max(T - offset, 0.1 voxel)`` and the stop depth ``max(0.3 T - offset, 0)`` (marching then
 ends when no region is found at any of the 9 levels or nothing lies strictly inside). Regions
 as thick as 2T are fitted exactly as before; ``shell_offset_voxels=0`` is the reference's
-rule on this SDF. Measured (``bench/bench_mp.py``): shared chair2 24 SQs IoU 0.860 -> 28 SQs
-0.890, the 657k chair 0.862 -> 0.893, chair6 0.985 -> 0.984 (14 -> 16 SQs). Still short of
+rule on this SDF. Measured (``bench/bench_mp.py``, with the tie rule below): shared chair2
+27 SQs IoU 0.831 -> 32 SQs 0.893, the 657k chair 0.834 -> 0.895, chair6 0.985 -> 0.984
+(14 -> 16 SQs). Still short of
 the issue's 0.947 (the reference's figure against its own, inflated occupancy): chair2's
 parts are sheets 1.5-3 voxels apart whose surfaces lie within 0.05 voxel of grid planes
 (1,850 of its 9,150 inside voxels are within 0.05 voxel of the surface), so every 0.1-voxel
@@ -67,10 +69,27 @@ Tried and not kept (no gain on chair2): a last pass at level 0 over the uncovere
 voxels with the same fit and acceptance tests (its regions are surface shells and are
 rejected), and a floor tied to the region's depth, ``min(T, depth)`` (same output).
 
+Ties (departure from the reference). The first level of every pass is the minimum itself,
+``values <= nanmin``. In general position that set is the deepest voxel alone, below any
+``min_area`` > 1, and marching goes on to the level 0.6 ``nanmin``; only the truncation makes a
+plateau there (every voxel deeper than T reads -T), which is the region the first pass is
+meant to fit. But the faces of CAD models often lie parallel to grid planes, and then whole
+layers of voxels hold exactly the same distance: on chair2 a pass met a minimum of -1.1
+voxels shared by 6 voxels and a later one -0.987 shared by 1,178, and the reference fits such
+a plateau as a region. Which regions a pass gets then depends on exact equality, and noise of
+1e-9 voxel on the SDF changed chair2 from 28 to 32 SQs (eight noise seeds, all 32). So a
+plateau at the minimum above -T counts as its first voxel alone (``_regions(deepest_only=
+True)``), as it would with the ties broken; chair2 now gives the 32 SQs of the broken ties
+(true IoU with the refinement 0.948 -> 0.950 at a 4x SDF, mean of 4 estimates; the same with
+noise of any of 8 seeds). chair6 keeps its 16 SQs: its last bits still matter through the
+switching, where candidates of near-square parts have costs equal to ~1e-10 (14-15 SQs with
+noise, same IoU). The marching of the reference on generic input, a scanned or NeRF mesh, is
+unchanged.
+
 The fitting-grid IoU hides how far the faces are from the surface: estimated at random
 points against a finer SDF (``metrics.sampled_volume_iou``) these SQ sets score 0.83
 (chair6) and 0.77 (chair2). ``pipeline.decompose_sdf`` therefore follows this module with
-``core.sq_refinement`` (0.997 and 0.948); this module itself stays the algorithm of the paper.
+``core.sq_refinement`` (0.997 and 0.950); this module itself stays the algorithm of the paper.
 """
 
 from __future__ import annotations
@@ -243,15 +262,21 @@ def _settings(params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings
 
 
 def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid,
-             lo: IntArray, hi: IntArray) -> list[_Region]:
+             lo: IntArray, hi: IntArray, deepest_only: bool = False) -> list[_Region]:
     """26-connected components of ``values <= level`` with at least ``min_area`` voxels.
 
     Only the block [lo, hi] (inclusive) is labelled: it holds every voxel that was ever
     inside. Regions come in the order MATLAB's ``regionprops`` gives them (by their first
     voxel in column-major order, x fastest), because carving is sequential and so the order
-    matters.
+    matters. ``deepest_only``: the set is the first voxel (C order) holding the block's
+    minimum alone, what ``values <= nanmin`` is in general position (module docstring, "Ties").
     """
-    mask = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] <= level
+    block = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
+    if deepest_only:
+        mask = np.zeros(block.shape, dtype=bool)
+        mask.flat[int(np.nanargmin(block))] = True
+    else:
+        mask = block <= level
     # Label only the bounding box of the voxels at or below the level (deep levels and late
     # passes keep few): the components, and so the regions, are the same.
     crop = []
@@ -415,11 +440,15 @@ def marching_primitives(
                            block_lo[2]:block_hi[2] + 1]
             if np.all(np.isnan(block)):
                 break
-            level = ratios[level_idx] * float(np.nanmin(block))
+            deepest = float(np.nanmin(block))
+            level = ratios[level_idx] * deepest
             if level > -stop_depth or level >= 0.0:
                 break
+            # At the first level (the minimum itself) a plateau of tied values counts as one
+            # voxel unless it is the truncation's (module docstring, "Ties").
+            tie_free = level_idx == 0 and deepest > -trunc_n
             regions = _regions(values, level, min_area, cfg.padding, Grid(values, axes, spacing_n),
-                               block_lo, block_hi)
+                               block_lo, block_hi, deepest_only=tie_free)
             if not regions:
                 level_idx += 1
                 if level_idx >= _N_LEVELS:

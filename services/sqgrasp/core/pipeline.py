@@ -31,7 +31,7 @@ from .superquadric import Superquadric
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "6", "grasps": "3"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "7", "grasps": "3"}
 
 Progress = Callable[[float, str], None]
 

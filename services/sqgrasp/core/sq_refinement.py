@@ -24,13 +24,17 @@ a rail's e1 drifted from 0.14 to 0.75 in three rounds and lost 0.9% of the union
 Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 3x finer SDF):
 
     mesh          SQs   true IoU MP -> refined   grid IoU MP -> refined
-    chair6         16        0.833 -> 0.997          0.984 -> 0.9996
-    chair2         28        0.766 -> 0.948          0.890 -> 0.936
-    chair2 657k    28        0.766 -> 0.949          0.893 -> 0.939
+    chair6         16        0.833 -> 0.997          0.984 -> 1.000
+    chair2         32        0.770 -> 0.949          0.893 -> 0.936
+    chair2 657k    32        0.770 -> 0.949          0.895 -> 0.937
 
-The refinement costs a quarter to a third of Marching Primitives' time (chair6 0.10-0.14 s,
-chair2 0.18-0.29 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes
-0.4-0.6 s and 0.5-0.8 s; the machine's speed varied by a third over the day).
+(Against a 4x finer SDF, mean of 6 estimates: chair6 0.997, chair2 0.950, 657k chair 0.951,
+standard errors 0.0001-0.0004.) Four LM iterations per SQ and round: five gave the same
+IoUs (chair2 0.9499 both) in 17% more time.
+
+The refinement costs a sixth to a third of Marching Primitives' time (chair6 0.08-0.11 s,
+chair2 0.16-0.24 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes
+0.36-0.51 s and 0.5-0.74 s; the machine's speed varied by a third over the day).
 
 What was left on chair2 after the first version (0.927) was not the seat's shape: Taubin's
 distance read 0.17 voxel for points 1.56 voxels past the seat's bottom edge, which pinned
@@ -77,7 +81,7 @@ class RefineParams:
 
     rounds: int = 2  # passes over all SQs (0 = no refinement)
     truncation_voxels: float = 0.8  # residual truncation: only the surface band counts
-    iterations: int = 5  # Levenberg-Marquardt iterations per SQ and round
+    iterations: int = 4  # Levenberg-Marquardt iterations per SQ and round (5: same IoU, +17% time)
     max_shift_voxels: float = 0.75  # per round: centre and each semi-axis move at most this
     scale_min_voxels: float = 0.1  # smallest semi-axis
     max_epsilon_shift: float = 0.05  # per round: each exponent moves at most this

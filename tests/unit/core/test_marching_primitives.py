@@ -8,12 +8,18 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import mesh_io, pipeline
-from sqgrasp.core._mp_fit import switch_candidates
+from sqgrasp.core._mp_fit import Grid, switch_candidates
 from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
 from sqgrasp.core._mp_kernel import active_band, apply_step, distances, normal_equations
 from sqgrasp.core._mp_lm import Samples, SQState, residual
 from sqgrasp.core.errors import InvalidInput
-from sqgrasp.core.marching_primitives import MPParams, eul2rotm, marching_primitives, rotm2eul
+from sqgrasp.core.marching_primitives import (
+    MPParams,
+    _regions,
+    eul2rotm,
+    marching_primitives,
+    rotm2eul,
+)
 from sqgrasp.core.metrics import superquadric_occupancy, volume_iou
 from sqgrasp.core.sdf import compute_sdf
 from sqgrasp.core.sdf_grid import SDFGrid
@@ -133,12 +139,38 @@ def test_shared_chair6_at_100() -> None:
 
 def test_shared_chair2_at_100() -> None:
     """Marching Primitives alone on the shared chair2 (slats ~2 voxels thick at 100^3):
-    measured 0.890 with 28 SQs; the reference's thresholds on this exact SDF give 0.860
-    (module docstring, "Thin parts")."""
+    measured 0.893 with 32 SQs; the reference's thresholds on this exact SDF give 0.860
+    (module docstring, "Thin parts"). Its grid-aligned faces give plateaus of equal depths
+    (module docstring, "Ties"): breaking them by 1e-9 voxel changes nothing."""
     sdf = pipeline.build_sdf(mesh_io.load_mesh("tests/data/mp-chair2.obj"))
     sqs = marching_primitives(sdf)
     assert 15 <= len(sqs) <= 40
     assert volume_iou(sqs, sdf) >= 0.88
+    noise = 1e-9 * sdf.spacing * np.random.default_rng(0).standard_normal(sdf.values.shape)
+    jittered = SDFGrid(np.clip(sdf.values + noise, -sdf.truncation, sdf.truncation), sdf.origin,
+                       sdf.spacing, sdf.truncation)
+    again = marching_primitives(jittered)
+    assert len(again) == len(sqs)
+    assert abs(volume_iou(again, sdf) - volume_iou(sqs, sdf)) < 0.002
+
+
+def test_a_plateau_at_the_minimum_is_one_voxel() -> None:
+    """The first marching level is the minimum itself: a plateau of equal values there (a
+    layer of a grid-aligned plate) is taken as the single deepest voxel it is in general
+    position, too small for a region; the truncation's plateau at -T stays a region."""
+    sdf = _box_sdf(40, np.array([20.0, 20.0, 20.0]), (10.0, 8.0, 1.1))  # centre layer 1.1 deep
+    values = np.asarray(sdf.values)
+    assert np.count_nonzero(values == values.min()) > 100  # the plateau
+    grid = Grid(values, (np.arange(40.0),) * 3, 1.0)
+    lo, hi = np.zeros(3, dtype=np.intp), np.full(3, 39, dtype=np.intp)
+    plain = _regions(values, float(values.min()), 5, 15, grid, lo, hi)
+    assert [len(r.voxels) for r in plain] == [int(np.count_nonzero(values == values.min()))]
+    assert _regions(values, float(values.min()), 5, 15, grid, lo, hi, deepest_only=True) == []
+    single = _regions(values, float(values.min()), 1, 15, grid, lo, hi, deepest_only=True)
+    assert len(single) == 1 and len(single[0].voxels) == 1
+    # Through marching_primitives: the plate is still found (at the next level).
+    out = marching_primitives(sdf, MPParams())
+    assert len(out) == 1 and volume_iou(out, sdf) >= 0.9
 
 
 def test_reference_optimiser_recovers_a_sphere() -> None:
