@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ._mp_fit_kernel import box_range, iteration_setup, scale_upper, size_valid
 from ._mp_kernel import box_distances
-from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf, sum_of_squares
+from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -236,7 +236,7 @@ def _switch(
     """
     # Candidates start from their projection onto the bounds (e = 2 - e may leave (0, 2]).
     cands = [c.clipped(lb, bounds_for(c)) for c in switch_candidates(x)]
-    costs = np.array([sum_of_squares(c, samples) for c in cands])
+    costs = np.array([samples.cost(c) for c in cands])
     keep = np.flatnonzero(np.isfinite(costs))
     order = keep[np.argsort(costs[keep], kind="stable")]
     best = min(cost_n, cost)

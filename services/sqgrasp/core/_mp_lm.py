@@ -73,11 +73,6 @@ def residual(state: SQState, s: Samples) -> FloatArray:
     return d
 
 
-def sum_of_squares(state: SQState, s: Samples) -> float:
-    """Sum of squared weighted truncated residuals at ``state``."""
-    return s.cost(state)
-
-
 class Objective(Protocol):
     """A least-squares objective of one SQ, as the compiled LM takes it: its kind
     (``_lm_kernel.MP_SAMPLES`` or ``UNION``), points (3, n), the two per-sample arrays (n,)
@@ -147,4 +142,4 @@ def reference_trf(
     res = least_squares(lambda x: residual(to_state(x), s), x0, bounds=(lo, hi),
                         max_nfev=n_iter, jac="3-point", method="trf")
     out = to_state(res.x)
-    return out, sum_of_squares(out, s)
+    return out, s.cost(out)
