@@ -159,12 +159,22 @@ def shared_chairs(chair6_path, chair2_path):
 
 @pytest.mark.parametrize(("name", "floor"), [("chair6", 0.985), ("chair2", 0.94)])
 def test_shared_chairs_true_volume_iou_rises(shared_chairs, name: str, floor: float) -> None:
-    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.832 -> 0.995, chair2 0.762 -> 0.945."""
+    """Measured (Monte Carlo against a 2x finer SDF): chair6 0.832 -> 0.995, chair2 0.764 -> 0.946."""
     sdf, fine, mp, refined = shared_chairs[name]
     assert len(refined) == len(mp)
     before, after = sampled_volume_iou(mp, fine), sampled_volume_iou(refined, fine)
     assert after >= floor
     assert after >= before + 0.1
+
+
+@pytest.mark.slow
+def test_shared_chair2_meets_the_issue_iou_against_a_3x_sdf(shared_chairs, chair2_path) -> None:
+    """Issue 2's chair2 target, 0.947, for what ``decompose`` returns: the true volume IoU
+    against a 3x finer SDF of the mesh, mean of three estimates (measured 0.949; a 2x SDF
+    reads ~0.003 lower, a 4x one ~0.001 higher)."""
+    fine = compute_sdf(mesh_io.load_mesh(chair2_path), 300)
+    refined = shared_chairs["chair2"][3]
+    assert np.mean([sampled_volume_iou(refined, fine, seed=s) for s in range(3)]) >= 0.947
 
 
 def test_same_input_same_output(shared_chairs) -> None:
