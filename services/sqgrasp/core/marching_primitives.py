@@ -41,9 +41,9 @@ solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels 
 gathered, inside the SQ's oriented box grown by the band, and a sample at least T from the
 SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
 (``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
-same process on the same SDF, each of its runs followed by this MP's best of 5, seven such
-pairs: chair6 0.37-0.52 s (23-38x), chair2 0.49-0.74 s (31-44x); with the refinement 20-31x
-and 23-33x. ``optimizer="reference"``
+same process on the same SDF, each of its runs followed by this MP's best of 5, nine such
+pairs: chair6 0.35-0.52 s (23-38x), chair2 0.49-0.74 s (31-46x); with the refinement 18-31x
+(median 22x) and 23-36x. ``optimizer="reference"``
 swaps in scipy's TRF with a numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
