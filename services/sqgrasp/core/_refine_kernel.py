@@ -160,7 +160,10 @@ def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: f
 @nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
-    """(n,) near-Euclidean signed distance [voxels] of (3, n) points, negative inside."""
+    """(n,) near-Euclidean signed distance [voxels] of (3, n) points, negative inside.
+
+    Unclipped, without shortcuts: the form the tests check the distance and
+    :func:`clipped_distances` against (the refinement itself calls the latter)."""
     out = np.zeros(points.shape[1])
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     for i in range(points.shape[1]):

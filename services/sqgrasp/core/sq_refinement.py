@@ -211,15 +211,16 @@ def _refit(i: int, states: list[SQState], bands: FloatArray, y_grid: FloatArray,
     rest = free & ~near
     rest_pts = np.ascontiguousarray(pts[:, rest])
     d_rest = rk.clipped_distances(rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale, trunc)
-    after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest], trunc)
-    if after >= _union_cost(d[free], cap[free], y[free], trunc):
+    after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest])
+    if after >= _union_cost(d[free], cap[free], y[free]):
         return s
     return out
 
 
-def _union_cost(d: FloatArray, cap: FloatArray, y: FloatArray, trunc: float) -> float:
-    """The union residual's sum of squares from this SQ's distances d (kernel docstring)."""
-    r = np.minimum(np.clip(d, -trunc, trunc), cap) - y
+def _union_cost(d: FloatArray, cap: FloatArray, y: FloatArray) -> float:
+    """The union residual's sum of squares from this SQ's distances d, already clipped to
+    [-trunc, trunc] (``rk.clipped_distances``; kernel docstring)."""
+    r = np.minimum(d, cap) - y
     return float(np.sum(r * r))  # not r @ r: a BLAS call that wakes its thread pool
 
 

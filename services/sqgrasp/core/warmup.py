@@ -1,11 +1,11 @@
 """Load or build the compiled-kernel cache before the first real request.
 
 The SDF, Marching Primitives, refinement and query kernels are numba functions cached on disk
-(in a folder named by the core's source, ``core._numba_cache``). A fresh checkout or container compiles them on
-first use: 29-39 s on a 2-core AMD EPYC (2026-12-17; the larger figure once the LM and the
-fit set-up were compiled too), which a client would otherwise
-see as its first decomposition call (a 20 s deadline ran out in CI). With the cache present
-this takes ~0.5 s (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
+(in a folder named by the core's source, ``core._numba_cache``). A fresh checkout or
+container compiles them on first use: 29-51 s on a 2-core AMD EPYC (2026-12-17; the larger
+figures once the LM and the fit set-up were compiled too, and in CI), which a client would
+otherwise see as its first decomposition call (a 20 s deadline ran out in CI). With the cache
+present this takes ~0.5 s (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
 
 Run: ``.venv/bin/python -m sqgrasp.core.warmup``.
 """
