@@ -21,6 +21,12 @@ where ``X = (|qx|/ax)^(2/e2)``, ``Y`` likewise, ``A = X + Y``, ``B = A^(e2/e1)``
 ``C = (|qz|/az)^(2/e1)`` and ``F = B + C``. The rotation enters through a body-frame
 increment ``R <- R exp([w]x)`` (``dq/dw = [q]x``) and the centre through ``dq/dt = -R^T``.
 
+Most samples never need the logarithms: a sample at least T from the SQ's box clips to T
+(the radial distance is never below the distance to the box), and :func:`radial_bounds`
+brackets ``d`` from lp-norm inequalities alone, which decides most of the rest (on chair6's
+fits, 640k of the 680k band-pass voxels outside the band and 131k of 686k LM samples that
+clip). The decided samples get exactly the values the full evaluation gives.
+
 The kernels loop over points once, without temporaries, and accumulate the Gauss-Newton
 normal equations in the same pass. Sums run over fixed blocks of points that are added in
 order, so results are bit-for-bit the same on every run and for any thread count.
@@ -90,6 +96,57 @@ def box_gap2(qx: float, qy: float, qz: float, a: FloatArray) -> float:
 
 
 @nb.njit(**_JIT)
+def radial_bounds(qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float, e2: float,
+                  g_floor: float) -> tuple[float, float]:
+    """Lower and upper bounds of the radial distance ``d`` at the canonical-frame point q,
+    without a logarithm (``inv_a``: (3,) reciprocal semi-axes; ``g_floor``: ``G`` at the
+    floor of ``F``, ``exp(e1/2 log min_inside_outside)``).
+
+    ``G = F^(e1/2) = L_p1(L_p2(|qx|/ax, |qy|/ay), |qz|/az)`` with ``p = 2/e``, and an L_p
+    norm falls as p grows: for e in [1, 2] it lies between the L_2 and the L_1 norm, for
+    e <= 1 between the L_inf and the L_2 norm. Both bounds are monotone in their arguments,
+    so they compose into bounds of ``G``, and ``d = |q| (1 - 1/G)`` grows with ``G``.
+    Callers skip a sample's logarithms where the bounds already decide it (its distance
+    clips to a truncation or lies outside a band); they keep a relative margin
+    (``decided``) for the rounding of the exact evaluation.
+    """
+    u = abs(qx) * inv_a[0]
+    v = abs(qy) * inv_a[1]
+    w = abs(qz) * inv_a[2]
+    l2 = math.sqrt(u * u + v * v)
+    if e2 >= 1.0:
+        in_lo, in_hi = l2, u + v
+    else:
+        in_lo, in_hi = max(u, v), l2
+    if e1 >= 1.0:
+        g_lo, g_hi = math.sqrt(in_lo * in_lo + w * w), in_hi + w
+    else:
+        g_lo, g_hi = max(in_lo, w), math.sqrt(in_hi * in_hi + w * w)
+    n = math.sqrt(qx * qx + qy * qy + qz * qz)
+    return n * (1.0 - 1.0 / max(g_lo, g_floor)), n * (1.0 - 1.0 / max(g_hi, g_floor))
+
+
+_DECIDED_MARGIN = 1e-9  # relative: far above the rounding of either form of d
+
+
+@nb.njit(**_JIT)
+def decided(d_lo: float, d_hi: float, limit: float) -> float:
+    """+limit if ``d >= limit`` surely, -limit if ``d <= -limit`` surely, else 0 (bounds
+    from :func:`radial_bounds`, limit > 0)."""
+    if d_lo - _DECIDED_MARGIN * (1.0 + abs(d_lo)) >= limit:
+        return limit
+    if d_hi + _DECIDED_MARGIN * (1.0 + abs(d_hi)) <= -limit:
+        return -limit
+    return 0.0
+
+
+@nb.njit(**_JIT)
+def g_floor(e1: float) -> float:
+    """``G`` where ``F`` sits on its floor ``min_inside_outside``."""
+    return math.exp(0.5 * e1 * _LOG_F_MIN)
+
+
+@nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
     """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
@@ -137,6 +194,8 @@ def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
     """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
     n_pts = points.shape[1]
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    inv_a = 1.0 / a
+    gf = g_floor(e1)
     trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
@@ -146,8 +205,10 @@ def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
             if box_gap2(qx, qy, qz, a) >= trunc2:
                 d = trunc  # d >= the distance to the SQ's box >= trunc: it clips to trunc
             else:
-                d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
-                d = min(max(d, -trunc), trunc)
+                d = decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), trunc)
+                if d == 0.0:
+                    d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                    d = min(max(d, -trunc), trunc)
             r = (d - sdf[i]) * sqrt_w[i]
             part += r * r
         total += part
@@ -170,6 +231,8 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
     jr = np.zeros(11)
     part_h = np.zeros((11, 11))
     part_g = np.zeros(11)
+    inv_a = 1.0 / a
+    gf = g_floor(e1)
     trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
@@ -182,6 +245,11 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
             if box_gap2(qx, qy, qz, a) >= trunc2:
                 # d >= the distance to the SQ's box >= trunc: truncated, a zero Jacobian row
                 r = (trunc - sdf[i]) * sw
+                part += r * r
+                continue
+            dc = decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), trunc)
+            if dc != 0.0:  # truncated either side: a zero Jacobian row
+                r = (dc - sdf[i]) * sw
                 part += r * r
                 continue
             d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
@@ -282,6 +350,8 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
     obs = np.zeros(cap)
     dist = np.zeros(cap)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
+    inv_a = 1.0 / a
+    gf = g_floor(e1)
     band2 = band * band
     m = 0
     for i in range(nx):
@@ -301,6 +371,8 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
                 qz = bz + rot[2, 2] * pz
                 if box_gap2(qx, qy, qz, a) >= band2:
                     continue  # d >= the distance to the SQ's box >= band: skip the logarithms
+                if decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), band) != 0.0:
+                    continue  # |d| >= band by the bounds (most of the rest outside the band)
                 d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
                 if abs(d) < band:
                     pts[0, m] = x[i]

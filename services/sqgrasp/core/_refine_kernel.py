@@ -236,7 +236,11 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
             if box_gap2(qx, qy, qz, a) >= trunc2:
                 d = trunc  # the distance is never below the box's: it clips to trunc
             else:
-                d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
+                bound = min(trunc, cap[i])
+                if _box_distance(qx, qy, qz, a) >= bound:
+                    d = bound  # d >= the box's distance >= min(T, cap): the residual is fixed
+                else:
+                    d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
         total += part
@@ -268,6 +272,13 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
                 r = min(trunc, cap[i]) - y[i]  # clipped to trunc: a zero Jacobian row
                 part += r * r
                 continue
+            bound = min(trunc, cap[i])
+            if _box_distance(qx, qy, qz, a) >= bound:
+                # d >= the box's distance >= min(T, cap): the residual is min(T, cap) - y
+                # whatever d is, with a zero Jacobian row (the test below would skip it)
+                r = bound - y[i]
+                part += r * r
+                continue
             d, on_box, terms = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
@@ -292,7 +303,8 @@ def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArra
               e1: float, e2: float, a: FloatArray, trunc: float, cap: FloatArray) -> None:
     """``cap = min(cap, d)`` in place at the (3, n) points inside the box [lo, hi] (3,) [voxels],
     with d this SQ's distance; outside the box (its band) d is not evaluated, nor where the
-    SQ's box is at least ``trunc`` away (there d >= trunc >= cap: caps start at trunc)."""
+    SQ's box is at least ``trunc`` away (there d >= trunc >= cap: caps start at trunc) or
+    at least the current cap away (d is never below the box's distance)."""
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     trunc2 = trunc * trunc
     for i in range(points.shape[1]):
@@ -300,8 +312,8 @@ def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArra
                 or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
             continue
         qx, qy, qz = local_point(points, i, rot, t)
-        if box_gap2(qx, qy, qz, a) >= trunc2:
-            continue
+        if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= cap[i]:
+            continue  # d >= the box's distance >= cap: no change
         d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
         if d < cap[i]:
             cap[i] = d

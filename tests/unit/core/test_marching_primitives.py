@@ -10,7 +10,16 @@ from scipy.spatial.transform import Rotation
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import Grid, switch_candidates
 from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
-from sqgrasp.core._mp_kernel import active_band, apply_step, distances, normal_equations
+from sqgrasp.core._mp_kernel import (
+    active_band,
+    apply_step,
+    decided,
+    distances,
+    g_floor,
+    local_point,
+    normal_equations,
+    radial_bounds,
+)
 from sqgrasp.core._mp_lm import Samples, SQState, residual
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import (
@@ -241,6 +250,40 @@ def test_truncated_samples_give_the_plain_clipped_residual(e1: float, e2: float)
     jac = _central_jacobian(state, s, 1e-7)
     np.testing.assert_allclose(grad, jac @ r, rtol=1e-5, atol=1e-7 * np.abs(jac @ r).max())
     np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-5, atol=1e-7 * np.abs(jac @ jac.T).max())
+
+
+@pytest.mark.parametrize(("e1", "e2"), [(0.05, 0.1), (0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (2.0, 2.0), (0.9, 1.1)])
+def test_radial_bounds_enclose_the_radial_distance(e1: float, e2: float) -> None:
+    """The logarithm-free bounds the kernels use to skip samples hold at points inside, on
+    and outside the SQ, including its centre (where F sits on its floor)."""
+    rng = np.random.default_rng(11)
+    rot = Rotation.from_euler("ZYX", [0.3, -0.8, 0.5]).as_matrix()
+    t = np.array([0.1, -0.2, 0.05])
+    a = np.array([0.3, 0.05, 0.12])
+    pts = t[:, None] + rng.uniform(-0.5, 0.5, size=(3, 4000)) * rng.choice([0.05, 0.3, 1.0], size=4000)
+    pts = np.ascontiguousarray(np.concatenate([pts, t[:, None]], axis=1))
+    d = distances(pts, rot, t, e1, e2, a)
+    inv_a = 1.0 / a
+    gf = g_floor(e1)
+    for i in range(pts.shape[1]):
+        d_lo, d_hi = radial_bounds(*local_point(pts, i, rot, t), inv_a, e1, e2, gf)
+        slack = 1e-12 * (1.0 + abs(d[i]))
+        assert d_lo - slack <= d[i] <= d_hi + slack, (i, d_lo, d[i], d_hi)
+        for limit in (0.01, 0.05, 0.2):
+            sure = decided(d_lo, d_hi, limit)
+            assert sure == 0.0 or (sure > 0 and d[i] >= limit) or (sure < 0 and d[i] <= -limit)
+
+
+def test_radial_bounds_are_exact_for_an_ellipsoid() -> None:
+    """For e1 = e2 = 1 the lower bound is the ellipsoid norm itself, so it equals d."""
+    rng = np.random.default_rng(12)
+    a = np.array([0.4, 0.2, 0.1])
+    pts = np.ascontiguousarray(rng.uniform(-0.6, 0.6, size=(3, 500)))
+    rot, t = np.eye(3), np.zeros(3)
+    d = distances(pts, rot, t, 1.0, 1.0, a)
+    lows = np.array([radial_bounds(*local_point(pts, i, rot, t), 1.0 / a, 1.0, 1.0, g_floor(1.0))[0]
+                     for i in range(pts.shape[1])])
+    np.testing.assert_allclose(lows, d, rtol=1e-12, atol=1e-12)
 
 
 def test_active_band_is_the_plain_band_filter() -> None:

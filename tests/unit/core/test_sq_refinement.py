@@ -96,6 +96,52 @@ def test_truncation_shortcuts_give_the_plain_clipped_values() -> None:
         np.testing.assert_array_equal(lowered, np.minimum(cap, raw))  # not clipped below
 
 
+@pytest.mark.parametrize(("e1", "e2"), [(0.1, 0.2), (1.0, 1.0), (1.6, 0.4)])
+def test_union_normal_equations_match_central_differences(e1: float, e2: float) -> None:
+    """J^T J and J^T r of the union residual min(clip(d, +-T), cap) - y, with caps below T
+    (samples covered by the others: the kernel skips those whose box distance is already
+    at least min(T, cap)), against central differences over the 11 LM parameters."""
+    from sqgrasp.core._mp_kernel import apply_step
+
+    rng = np.random.default_rng(7)
+    rot = Rotation.from_euler("ZYX", [0.4, -0.6, 0.3]).as_matrix()
+    t = np.array([0.5, -1.0, 0.2])
+    a = np.array([5.0, 1.5, 3.0])
+    trunc = 0.8
+    pts = np.ascontiguousarray(t[:, None] + rng.uniform(-7.0, 7.0, size=(3, 6000)))
+    cap = np.minimum(rng.uniform(-trunc, 2 * trunc, 6000), trunc)
+    y = rng.uniform(-trunc, trunc, 6000)
+    x8 = np.concatenate([[e1, e2], a, t])
+    free = np.full(8, np.inf)
+
+    def values(step: np.ndarray) -> np.ndarray:
+        x, r = apply_step(x8, rot, step, -free, free)
+        d = np.clip(rk.distances(pts, r, x[5:8], x[0], x[1], x[2:5]), -trunc, trunc)
+        return np.minimum(d, cap)
+
+    # Keep samples away from the kinks (|d| = T, d = cap), where differences straddle them.
+    base = rk.distances(pts, rot, t, e1, e2, a)
+    smooth = (np.abs(np.abs(base) - trunc) > 1e-3) & (np.abs(base - cap) > 1e-3)
+    box = _box_sdf(rot.T @ (pts - t[:, None]), a)
+    skipped = smooth & (box >= np.minimum(trunc, cap)) & (box < trunc)
+    assert np.count_nonzero(skipped) > 100  # the new shortcut is exercised
+    pts, cap, y, base = (np.ascontiguousarray(v[..., smooth]) for v in (pts, cap, y, base))
+    jac = np.zeros((11, pts.shape[1]))
+    h = 1e-6
+    for k in range(11):
+        step = np.zeros(11)
+        step[k] = h
+        up = values(step)
+        step[k] = -h
+        jac[k] = (up - values(step)) / (2 * h)
+    r = np.minimum(np.clip(base, -trunc, trunc), cap) - y
+    cost, hess, grad = rk.union_normal_equations(pts, y, cap, trunc, rot, t, e1, e2, a)
+    assert cost == pytest.approx(float(r @ r), rel=1e-12)
+    assert np.count_nonzero(np.abs(jac).sum(axis=0)) > 200  # rows that move
+    np.testing.assert_allclose(grad, jac @ r, rtol=1e-4, atol=1e-6 * np.abs(jac @ r).max())
+    np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-4, atol=1e-6 * np.abs(jac @ jac.T).max())
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_gradient_matches_central_differences(seed: int) -> None:
     rng = np.random.default_rng(seed)
