@@ -52,21 +52,12 @@ def normal(kind: int, points: FloatArray, values: FloatArray, extra: FloatArray,
 @nb.njit(**_JIT)
 def levenberg_marquardt(kind: int, points: FloatArray, values: FloatArray, extra: FloatArray,
                         trunc: float, x8: FloatArray, rot: FloatArray, lb: FloatArray, ub: FloatArray,
-                        n_iter: int, max_trials: int,
-                        start_terms: FloatArray) -> tuple[FloatArray, FloatArray, float, bool]:
+                        n_iter: int, max_trials: int) -> tuple[FloatArray, FloatArray, float, bool]:
     """``n_iter`` accepted LM steps from (x8, rot), at most ``max_trials`` trials in all.
-
-    ``start_terms``: for ``MP_SAMPLES``, the samples' distance terms at (x8, rot)
-    (``_mp_kernel.N_TERMS``, n) as ``_mp_kernel.active_band`` gave them, which the first
-    normal equations reuse; (N_TERMS, 0) when there are none.
 
     Returns the best state (x8, rot), its cost, and whether any step was accepted.
     """
-    if kind == MP_SAMPLES and start_terms.shape[1] == points.shape[1] and points.shape[1] > 0:
-        cost0, hess, grad = mk.normal_equations_from_terms(points, start_terms, values, extra, trunc, rot,
-                                                           x8[5:8], x8[0], x8[1], x8[2:5])
-    else:
-        cost0, hess, grad = normal(kind, points, values, extra, trunc, x8, rot)
+    cost0, hess, grad = normal(kind, points, values, extra, trunc, x8, rot)
     hess_new, grad_new = hess, grad
     lam = _LAMBDA0
     done = 0

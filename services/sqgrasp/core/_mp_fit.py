@@ -53,10 +53,10 @@ class FitSettings:
 
 
 def _optimise(state: SQState, samples: Samples, lb: FloatArray, ub: FloatArray,
-              cfg: FitSettings, start_terms: FloatArray | None = None) -> tuple[SQState, float]:
+              cfg: FitSettings) -> tuple[SQState, float]:
     if cfg.optimizer == "reference":
         return reference_trf(state, samples, lb, ub, cfg.max_opti_iter)
-    return levenberg_marquardt(state, samples, lb, ub, cfg.max_opti_iter, start_terms=start_terms)
+    return levenberg_marquardt(state, samples, lb, ub, cfg.max_opti_iter)
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,7 @@ def fit_superquadric_tsdf(
         # The active band |d| < band of non-carved voxels, their outlier weights (observed
         # inside: the posterior of being an inlier), and the bounds for this iterate.
         inlier_const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
-        pts, sdf_a, weight, sqrt_w, ub_x, x8_c, terms = iteration_setup(
+        pts, sdf_a, weight, sqrt_w, ub_x, x8_c = iteration_setup(
             grid.values, ax, ay, az, grid.spacing, lo, hi, x.boxed(), x.rot, band, trunc, sigma2,
             inlier_const, corners, lb, ub, cfg.scale_max)
         n_active = len(sdf_a)
@@ -191,7 +191,7 @@ def fit_superquadric_tsdf(
             break
         samples = Samples(pts, sdf_a, sqrt_w, trunc)
         sum_w = float(weight.sum())
-        x_n, cost_n = _optimise(x.with_boxed(x8_c), samples, lb, ub_x, cfg, start_terms=terms)
+        x_n, cost_n = _optimise(x.with_boxed(x8_c), samples, lb, ub_x, cfg)
         sigma2_n = max(cost_n / sum_w, 1e-300)
         cost_n /= n_active
         rel = abs(cost - cost_n) / cost_n if cost_n > 0 else 0.0

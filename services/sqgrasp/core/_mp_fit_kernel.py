@@ -15,7 +15,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import N_TERMS, active_band
+from ._mp_kernel import active_band
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -76,23 +76,19 @@ def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: Floa
                     spacing: float, lo: IntArray, hi: IntArray, x8: FloatArray, rot: FloatArray,
                     band: float, trunc: float, sigma2: float, inlier_const: float,
                     corners: FloatArray, lb: FloatArray, ub: FloatArray, scale_max: float,
-                    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-                               FloatArray]:
+                    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """The active set of the SQ (x8, rot) in the padded box [lo, hi], its weights and bounds.
 
     Returns points (3, m), observed SDF (m,), weights (m,) and their square roots (m,), the
-    upper bounds (8,) for this iterate, the iterate clipped to them (8,), and the samples'
-    distance terms at that clipped iterate (``_mp_kernel.N_TERMS``, m) for the LM's first
-    normal equations, or (N_TERMS, 0) when the clipping moved the iterate.
+    upper bounds (8,) for this iterate, and the iterate clipped to them (8,).
     """
     i0, i1 = box_range(ax, ay, az, spacing, lo, hi, x8, rot, band)
     if i1[0] < i0[0] or i1[1] < i0[1] or i1[2] < i0[2]:
-        pts, obs, terms = np.zeros((3, 0)), np.zeros(0), np.zeros((N_TERMS, 0))
+        pts, obs, dist = np.zeros((3, 0)), np.zeros(0), np.zeros(0)
     else:
-        pts, obs, terms = active_band(ax[i0[0]:i1[0] + 1], ay[i0[1]:i1[1] + 1], az[i0[2]:i1[2] + 1],
-                                      values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1],
-                                      rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
-    dist = terms[0]
+        pts, obs, dist = active_band(ax[i0[0]:i1[0] + 1], ay[i0[1]:i1[1] + 1], az[i0[2]:i1[2] + 1],
+                                     values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1],
+                                     rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
     # Outlier weights: voxels observed inside get the posterior of being an inlier.
     weight = np.ones(obs.shape[0])
     for i in range(obs.shape[0]):
@@ -104,10 +100,6 @@ def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: Floa
     ub_x = ub.copy()
     ub_x[2:5] = scale_upper(rot, x8[5:8], corners, scale_max, lb[2:5])
     x8_c = np.zeros(8)
-    moved = False
     for k in range(8):
         x8_c[k] = min(max(x8[k], lb[k]), ub_x[k])
-        moved = moved or x8_c[k] != x8[k]
-    if moved:
-        terms = np.zeros((N_TERMS, 0))
-    return pts, obs, weight, sqrt_w, ub_x, x8_c, terms
+    return pts, obs, weight, sqrt_w, ub_x, x8_c

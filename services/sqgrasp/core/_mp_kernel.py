@@ -215,9 +215,6 @@ def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
     return total
 
 
-N_TERMS = 11  # the shared terms of _point, as active_band returns them per sample
-
-
 @nb.njit(**_JIT)
 def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
                      rot: FloatArray, t: FloatArray, e1: float, e2: float,
@@ -227,23 +224,6 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
     Parameter order: e1, e2, ax, ay, az, w0, w1, w2 (body-frame rotation increment),
     tx, ty, tz. A sample whose distance is truncated has a zero Jacobian row.
     """
-    return _normal_equations(points, np.zeros((N_TERMS, 0)), False, sdf, sqrt_w, trunc, rot, t, e1, e2, a)
-
-
-@nb.njit(**_JIT)
-def normal_equations_from_terms(points: FloatArray, terms: FloatArray, sdf: FloatArray,
-                                sqrt_w: FloatArray, trunc: float, rot: FloatArray, t: FloatArray,
-                                e1: float, e2: float, a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
-    """:func:`normal_equations` at the state whose per-sample terms (N_TERMS, n) are given
-    (those :func:`active_band` returns for the same points and state): the same result, bit
-    for bit, without evaluating the distance again."""
-    return _normal_equations(points, terms, True, sdf, sqrt_w, trunc, rot, t, e1, e2, a)
-
-
-@nb.njit(**_JIT)
-def _normal_equations(points: FloatArray, terms: FloatArray, use_terms: bool, sdf: FloatArray,
-                      sqrt_w: FloatArray, trunc: float, rot: FloatArray, t: FloatArray, e1: float,
-                      e2: float, a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
     n_pts = points.shape[1]
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     hess = np.zeros((11, 11))
@@ -272,13 +252,8 @@ def _normal_equations(points: FloatArray, terms: FloatArray, use_terms: bool, sd
                 r = (dc - sdf[i]) * sw
                 part += r * r
                 continue
-            if use_terms:
-                d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = (
-                    terms[0, i], terms[1, i], terms[2, i], terms[3, i], terms[4, i], terms[5, i],
-                    terms[6, i], terms[7, i], terms[8, i], terms[9, i], terms[10, i])
-            else:
-                d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
-                    qx, qy, qz, e1, e2, lax, lay, laz)
+            d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
+                qx, qy, qz, e1, e2, lax, lay, laz)
             dc = min(max(d, -trunc), trunc)
             r = (dc - sdf[i]) * sw
             part += r * r
@@ -363,9 +338,7 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
                 band: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The samples of the box spanned by x, y, z (sdf_box: its (nx, ny, nz) observed SDF)
     whose SDF is not NaN and whose radial distance is within ``band``: their grid-frame
-    points (3, m), observed SDF (m,) and the shared terms of ``_point`` (N_TERMS, m), in C
-    order; row 0 of the terms is the radial distance. The LM's first normal equations at
-    this state reuse the terms (:func:`normal_equations_from_terms`).
+    points (3, m), observed SDF (m,) and radial distance (m,), in C order.
 
     Carved (NaN) voxels are skipped before the distance is evaluated, and so are voxels
     at least ``band`` from the SQ's box ``|q| <= a``: the radial distance is ``|q - s|`` for
@@ -375,7 +348,7 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
     cap = nx * ny * nz
     pts = np.zeros((3, cap))
     obs = np.zeros(cap)
-    terms = np.zeros((N_TERMS, cap))
+    dist = np.zeros(cap)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     inv_a = 1.0 / a
     gf = g_floor(e1)
@@ -400,16 +373,15 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
                     continue  # d >= the distance to the SQ's box >= band: skip the logarithms
                 if decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), band) != 0.0:
                     continue  # |d| >= band by the bounds (most of the rest outside the band)
-                shared = _point(qx, qy, qz, e1, e2, lax, lay, laz)
-                if abs(shared[0]) < band:
+                d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                if abs(d) < band:
                     pts[0, m] = x[i]
                     pts[1, m] = y[j]
                     pts[2, m] = z[k]
                     obs[m] = v
-                    for c in range(N_TERMS):
-                        terms[c, m] = shared[c]
+                    dist[m] = d
                     m += 1
-    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), np.ascontiguousarray(terms[:, :m])
+    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
 
 
 # Indices of the boxed unknowns (e1, e2, ax, ay, az, tx, ty, tz) among the 11 parameters.

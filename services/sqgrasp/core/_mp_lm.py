@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _lm_kernel as lm_kernel
-from ._mp_kernel import N_TERMS, cost, distances
+from ._mp_kernel import cost, distances
 
 FloatArray = NDArray[np.float64]
 
@@ -81,18 +81,11 @@ class Objective(Protocol):
     def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]: ...
 
 
-_NO_TERMS = np.zeros((N_TERMS, 0))
-
-
 def levenberg_marquardt(
     state: SQState, s: Objective, lb: FloatArray, ub: FloatArray, n_iter: int,
-    max_trials: int | None = None, start_terms: FloatArray | None = None,
+    max_trials: int | None = None,
 ) -> tuple[SQState, float]:
     """``n_iter`` Levenberg-Marquardt iterations from ``state`` (assumed inside the box).
-
-    ``start_terms`` (``_mp_kernel.N_TERMS``, n): the samples' distance terms at ``state``
-    exactly, from ``_mp_fit_kernel.iteration_setup``; the first normal equations reuse them
-    (same result, one distance evaluation per sample fewer).
 
     An iteration ends with an accepted step, as in a trust-region method's iteration
     count (MATLAB ``lsqnonlin``'s ``MaxIterations``): a rejected trial raises the damping
@@ -115,7 +108,7 @@ def levenberg_marquardt(
     # C order: the kernel is compiled once per memory layout of its arguments.
     x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(kind, points, values, extra, trunc, state.boxed(),
                                                           np.ascontiguousarray(state.rot), lb, ub, n_iter,
-                                                          trials, _NO_TERMS if start_terms is None else start_terms)
+                                                          trials)
     if not moved:
         return state, float(cost0)
     return SQState(x8[0:2], x8[2:5], rot, x8[5:8]), float(cost0)

@@ -18,7 +18,6 @@ from sqgrasp.core._mp_kernel import (
     g_floor,
     local_point,
     normal_equations,
-    normal_equations_from_terms,
     radial_bounds,
 )
 from sqgrasp.core._mp_lm import Samples, SQState, residual
@@ -289,7 +288,7 @@ def test_radial_bounds_are_exact_for_an_ellipsoid() -> None:
 
 def test_active_band_is_the_plain_band_filter() -> None:
     """active_band skips voxels far from the SQ's box; its output must be exactly the voxels
-    with a finite SDF and |d| < band, in C order, with their distances (row 0 of the terms)."""
+    with a finite SDF and |d| < band, in C order, with their distances."""
     rng = np.random.default_rng(4)
     x, y, z = (np.linspace(-0.6, 0.6, n) for n in (23, 19, 21))
     sdf_box = rng.normal(size=(23, 19, 21)) * 0.05
@@ -302,18 +301,10 @@ def test_active_band_is_the_plain_band_filter() -> None:
     for e1, e2 in [(0.1, 0.2), (1.0, 1.0), (1.7, 0.6)]:
         d = distances(grid_pts, rot, t, e1, e2, a)
         keep = np.isfinite(sdf_box.ravel()) & (np.abs(d) < 0.1)
-        pts, obs, terms = active_band(x, y, z, sdf_box, rot, t, e1, e2, a, 0.1)
+        pts, obs, dist = active_band(x, y, z, sdf_box, rot, t, e1, e2, a, 0.1)
         np.testing.assert_array_equal(pts, grid_pts[:, keep])
         np.testing.assert_array_equal(obs, sdf_box.ravel()[keep])
-        np.testing.assert_array_equal(terms[0], d[keep])
-        # The terms reproduce the normal equations at this state bit for bit.
-        sdf, sqrt_w = obs * 0.5, rng.random(obs.shape[0])
-        for trunc in (0.03, 0.1):
-            plain = normal_equations(pts, sdf, sqrt_w, trunc, rot, t, e1, e2, a)
-            reused = normal_equations_from_terms(pts, terms, sdf, sqrt_w, trunc, rot, t, e1, e2, a)
-            assert plain[0] == reused[0]
-            np.testing.assert_array_equal(plain[1], reused[1])
-            np.testing.assert_array_equal(plain[2], reused[2])
+        np.testing.assert_array_equal(dist, d[keep])
 
 
 def test_iteration_setup_is_the_numpy_form() -> None:
@@ -336,7 +327,7 @@ def test_iteration_setup_is_the_numpy_form() -> None:
         r = np.random.default_rng(seed)
         rot = Rotation.from_euler("ZYX", r.uniform(-np.pi, np.pi, 3)).as_matrix()
         x8 = np.concatenate([r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)])
-        pts, obs, weight, sqrt_w, ub_x, x8_c, terms = iteration_setup(
+        pts, obs, weight, sqrt_w, ub_x, x8_c = iteration_setup(
             values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0)
         # numpy form: the grown box's index range, the band, weights, bounds
         half = np.abs(rot) @ (x8[2:5] + band)
@@ -360,21 +351,11 @@ def test_iteration_setup_is_the_numpy_form() -> None:
         limit = np.maximum(np.minimum(np.abs((corners - x8[5:8]) @ rot).mean(axis=0), 1.0), lb[2:5])
         np.testing.assert_array_equal(ub_x, np.concatenate([ub[:2], limit, ub[5:]]))
         np.testing.assert_array_equal(x8_c, np.clip(x8, lb, ub_x))
-        # The distance terms come back only for the state the LM starts from (the clipped one).
-        if np.array_equal(x8_c, x8):
-            np.testing.assert_array_equal(terms[0], d[keep])
-        else:
-            assert terms.shape == (11, 0)
         ends = rot * x8[2:5]
         ends_pts = np.concatenate([x8[5:8, None] - ends, x8[5:8, None] + ends], axis=1)
         np.testing.assert_array_equal(size_valid(x8, rot, t_lb, t_ub, trunc),
                                       np.concatenate([ends_pts.min(axis=1) >= t_lb - trunc,
                                                       ends_pts.max(axis=1) <= t_ub + trunc]))
-    # An iterate beyond its scale bound starts the LM clipped: no terms for it.
-    x8 = np.array([0.5, 0.5, 0.99, 0.2, 0.1, 0.0, 0.0, 0.0])
-    out = iteration_setup(values, *axes, spacing, lo, hi, x8, np.eye(3), band, trunc, sigma2, const, corners,
-                          lb, ub, 1.0)
-    assert out[5][2] < x8[2] and out[0].shape[1] > 100 and out[6].shape == (11, 0)
 
 
 def test_kernel_distance_matches_superquadric_radial_distance() -> None:
