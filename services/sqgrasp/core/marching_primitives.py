@@ -261,6 +261,18 @@ def _settings(params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings
     )
 
 
+def _bounding_box(mask: NDArray[np.bool_]) -> tuple[slice, slice, slice] | None:
+    """The smallest block holding every True voxel of the 3-D mask, None if there is none
+    (projections: far cheaper than ``np.argwhere`` on a 100^3 grid)."""
+    crop = []
+    for d in range(3):
+        hit = np.flatnonzero(mask.any(axis=tuple(e for e in range(3) if e != d)))
+        if len(hit) == 0:
+            return None
+        crop.append(slice(int(hit[0]), int(hit[-1]) + 1))
+    return crop[0], crop[1], crop[2]
+
+
 def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid,
              lo: IntArray, hi: IntArray, deepest_only: bool = False) -> list[_Region]:
     """26-connected components of ``values <= level`` with at least ``min_area`` voxels.
@@ -279,14 +291,11 @@ def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Gr
         mask = block <= level
     # Label only the bounding box of the voxels at or below the level (deep levels and late
     # passes keep few): the components, and so the regions, are the same.
-    crop = []
-    for d in range(3):
-        hit = np.flatnonzero(mask.any(axis=tuple(e for e in range(3) if e != d)))
-        if len(hit) == 0:
-            return []
-        crop.append(slice(int(hit[0]), int(hit[-1]) + 1))
+    crop = _bounding_box(mask)
+    if crop is None:
+        return []
     lo = lo + np.array([c.start for c in crop], dtype=np.intp)
-    labels, n = ndimage.label(mask[tuple(crop)], structure=_STRUCTURE_26)
+    labels, n = ndimage.label(mask[crop], structure=_STRUCTURE_26)
     if n == 0:
         return []
     areas = np.bincount(labels.ravel(), minlength=n + 1)
@@ -414,7 +423,9 @@ def marching_primitives(
     norm = _Normaliser(sdf.origin + 0.5 * sdf.spacing * (shape - 1), half_side)
     spacing_n = sdf.spacing / half_side
     trunc_n = params.truncation_ratio * spacing_n
-    values = np.clip(values_m / half_side, -trunc_n, trunc_n)
+    values = values_m / half_side
+    np.maximum(values, -trunc_n, out=values)  # np.clip, 3x faster; NaN stays NaN either way
+    np.minimum(values, trunc_n, out=values)
     axes = tuple((sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - norm.centre[d]) / half_side
                  for d in range(3))
     cfg = _settings(params, trunc_n, spacing_n)
@@ -426,11 +437,11 @@ def marching_primitives(
     # Marching stops at levels above -stop_depth (or once nothing lies strictly inside).
     stop_depth = max(_STOP_LEVEL * trunc_n - params.shell_offset_voxels * spacing_n, 0.0)
     initial_inside = max(int(np.count_nonzero(values < -stop_depth)), 1)
-    inside_any = np.argwhere(values <= 0.0)
-    if len(inside_any) == 0:
+    inside_box = _bounding_box(values <= 0.0)
+    if inside_box is None:
         return []
-    block_lo = inside_any.min(axis=0)
-    block_hi = inside_any.max(axis=0)
+    block_lo = np.array([sl.start for sl in inside_box], dtype=np.intp)
+    block_hi = np.array([sl.stop - 1 for sl in inside_box], dtype=np.intp)
     level_idx = 0
     n_division = 0
     pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None

@@ -158,26 +158,27 @@ def refine_superquadrics(sqs: list[Superquadric], sdf: SDFGrid,
         raise InvalidInput("refinement needs a finite SDF grid")
     trunc = params.truncation_voxels
     shift = params.max_shift_voxels
-    y_grid = np.clip(np.asarray(sdf.values) / sdf.spacing, -trunc, trunc)
+    values = np.asarray(sdf.values)
     states = [_to_voxels(sq, sdf) for sq in sqs]
     for _ in range(params.rounds):
         bands = np.array([_box(s, trunc, sdf.shape) for s in states], dtype=np.float64)  # (n, 2, 3)
         for i in range(len(states)):
-            states[i] = _refit(i, states, bands, y_grid, trunc, shift, params)
+            states[i] = _refit(i, states, bands, values, sdf.spacing, trunc, shift, params)
             bands[i] = _box(states[i], trunc, sdf.shape)
     return [_to_metres(s, sdf) for s in states]
 
 
-def _refit(i: int, states: list[SQState], bands: FloatArray, y_grid: FloatArray, trunc: float,
-           shift: float, params: RefineParams) -> SQState:
+def _refit(i: int, states: list[SQState], bands: FloatArray, values: FloatArray, spacing: float,
+           trunc: float, shift: float, params: RefineParams) -> SQState:
     """SQ i refitted with the others held; ``bands[j]`` (2, 3) is the box (lo, hi inclusive)
-    [voxels] of SQ j's band |d| < T."""
+    [voxels] of SQ j's band |d| < T; ``values`` the SDF [m] on its grid of ``spacing`` [m]."""
     s = states[i]
-    lo, hi = _box(s, trunc + 2.0 * shift, y_grid.shape)
+    lo, hi = _box(s, trunc + 2.0 * shift, values.shape)
     idx = [np.arange(lo[d], hi[d] + 1, dtype=np.float64) for d in range(3)]
     gx, gy, gz = np.meshgrid(*idx, indexing="ij")
     pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
-    y = y_grid[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].ravel()
+    # The clipped SDF [voxels] of the box only (clipping the whole grid cost ~5 ms a call).
+    y = np.clip(values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] / spacing, -trunc, trunc).ravel()
     # The others' clipped distance: each only inside its own band's box (beyond, d >= T).
     cap = np.full(pts.shape[1], trunc)
     overlap = np.all(bands[:, 0] <= hi, axis=1) & np.all(bands[:, 1] >= lo, axis=1)
@@ -205,7 +206,7 @@ def _refit(i: int, states: list[SQState], bands: FloatArray, y_grid: FloatArray,
     # The new surface band must stay inside the sample box (nothing beyond it was looked at;
     # the rotation is unbounded), and the cost over every free sample of the box, fitted or
     # not, must go down from the SQ's pose before the refit.
-    new_lo, new_hi = _box(out, trunc, y_grid.shape)
+    new_lo, new_hi = _box(out, trunc, values.shape)
     if np.any(new_lo < lo) or np.any(new_hi > hi):
         return s
     rest = free & ~near
