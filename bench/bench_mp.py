@@ -36,9 +36,11 @@ SDF (reference-notes section 10.2) are printed beside them.
 6e2fa501, the code reference-notes section 10 timed), run in this process on the same SDF in
 its own input format (normalised grid, x-fastest flat order), with its own defaults
 (``parseInputArgs``), ``--reference-repeat`` times (default 2; its best time is the baseline of
-the ``x MPS`` column, and after each of its runs MP and the refinement are timed again, best
-of ``--repeat``, to print the ratio run by run). It is not part of this repository: fetch that file yourself; it needs
-scikit-image and scikit-learn, e.g. ``pip install --target /tmp/refsite scikit-image
+the ``x MPS`` column). Just before and just after each of its runs MP and the refinement are
+timed again, best of ``--repeat``, and the ratios are printed run by run against both: the
+machine's speed drifts by up to ~40% for seconds at a time, which a 0.3 s run feels and a
+10-20 s reference run averages out. It is not part of this repository: fetch that file
+yourself; it needs scikit-image and scikit-learn, e.g. ``pip install --target /tmp/refsite scikit-image
 scikit-learn`` and ``--reference-site /tmp/refsite`` (appended to ``sys.path``, after this
 project's numpy and scipy). Its ``rotm2eul`` is wrapped: scipy >= 1.15 rejects the
 non-rotation matrices its element-wise ``axis * rotz(45)`` makes (scipy 1.10, its pin,
@@ -188,25 +190,31 @@ def main() -> None:
                     ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]
         if not (args.quick and name == "chair2 657k"):
             settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
-        rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings]
+        rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings[:1]]
+        mp_wall, mp_cpu, mp_sqs = rows[0][1], rows[0][2], rows[0][3]
+        # The refinement is timed right after MP, before the reference optimiser: after
+        # scipy's BLAS calls an OpenBLAS thread spins for ~0.1 s on the other core, and the
+        # refinement's 0.1 s runs then read up to 50% slow (CPU time twice the wall time).
+        r_wall, r_cpu, refined = _refine(sdf, mp_sqs, args.repeat)
+        rows += [(label, *_run(sdf, p, rep)) for label, p, rep in settings[1:]]
         ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
         ref_cpu = rows[-1][2] if ref_wall else None
-        mp_wall, mp_cpu, mp_sqs = rows[0][1], rows[0][2], rows[0][3]
-        r_wall, r_cpu, refined = _refine(sdf, mp_sqs, args.repeat)
         rows.insert(1, ("  refinement alone", r_wall, r_cpu, refined, None))
         rows.insert(2, ("default + refinement", mp_wall + r_wall, mp_cpu + r_cpu, refined,
                         volume_iou(refined, sdf)))
         mps_wall = None
-        pairs: list[tuple[float, float]] = []
+        pairs: list[tuple[float, tuple[float, float], tuple[float, float]]] = []
         if reference is not None and not (args.quick and name == "chair2 657k"):
-            # Each reference run is followed by a fresh best-of-repeat of MP and the refinement,
-            # so that each ratio compares runs minutes apart at most (the machine's speed drifts).
+            # Each reference run is bracketed by a fresh best-of-repeat of MP and the refinement
+            # just before and just after it, so that each ratio compares runs seconds apart
+            # (the machine's speed drifts by up to ~40% within minutes).
             for _ in range(args.reference_repeat):
+                before = _mp_and_refinement(sdf, mp_sqs, args.repeat)
                 wall, cpu, mps_sqs = _run_reference(reference, sdf)
+                after = _mp_and_refinement(sdf, mp_sqs, args.repeat)
                 if mps_wall is None or wall < mps_wall:
                     mps_wall, mps_cpu = wall, cpu
-                own = _run(sdf, MPParams(), args.repeat)[0]
-                pairs.append((wall / own, wall / (own + _refine(sdf, mp_sqs, args.repeat)[0])))
+                pairs.append((wall, before, after))
             rows.append(("reference MPS.py", mps_wall, mps_cpu, mps_sqs, volume_iou(mps_sqs, sdf)))
         for label, wall, cpu, sqs, iou in rows:
             ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall and iou is not None else "      -       -"
@@ -218,10 +226,17 @@ def main() -> None:
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
         print(f"{name:<12} {'(reference MPS.py)':<22} {n_ref:>4} {iou_txt:>8} {'':>8} {secs:>8}   (its own SDF)")
-        if pairs:
-            print(f"{'':<12} x MPS.py run by run (MP, MP + refinement): "
-                  + ", ".join(f"{a:.1f} / {b:.1f}" for a, b in pairs))
+        for wall, before, after in pairs:
+            print(f"{'':<12} MPS.py run {wall:.2f} s: x MP, x MP + refinement, timed just before "
+                  f"{wall / before[0]:.1f}, {wall / sum(before):.1f}; just after {wall / after[0]:.1f}, "
+                  f"{wall / sum(after):.1f}")
         print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
+
+
+def _mp_and_refinement(sdf: SDFGrid, sqs: list[Superquadric], repeat: int) -> tuple[float, float]:
+    """Best wall seconds of MP (default settings) and of the refinement of ``sqs``, each of
+    ``repeat`` runs."""
+    return _run(sdf, MPParams(), repeat)[0], _refine(sdf, sqs, repeat)[0]
 
 
 def _refine(sdf: SDFGrid, sqs: list[Superquadric], repeat: int) -> tuple[float, float, list[Superquadric]]:

@@ -38,13 +38,17 @@ Speed. The distance, the active-band selection, the cost and the Gauss-Newton no
 equations with the analytic Jacobian are compiled loops (``_mp_kernel``, numba, cached on
 disk), and so are each iteration's set-up (``_mp_fit_kernel``) and the Levenberg-Marquardt
 solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels is ever
-gathered, inside the SQ's oriented box grown by the band, and a sample at least T from the
-SQ's box skips the distance (it clips to T). Measured on a 2-core AMD EPYC, 2026-12-17
-(``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
-same process on the same SDF, each of its runs followed by this MP's best of 5, nine such
-pairs: chair6 0.35-0.52 s (23-38x), chair2 0.49-0.74 s (31-46x); with the refinement 18-31x
-(median 22x) and 23-36x. ``optimizer="reference"``
-swaps in scipy's TRF with a numerical Jacobian (the reference's optimiser) for comparison.
+gathered, inside the SQ's oriented box grown by the band; a sample at least T from the SQ's
+box skips the distance (it clips to T), and so does one whose distance logarithm-free
+lp-norm bounds already place beyond the band or the truncation (``_mp_kernel.radial_bounds``).
+Measured on a 2-core AMD EPYC, 2026-12-17 (``bench/bench_mp.py --reference-mps``), against
+SuperQ-GRASP's own ``MPS.py`` run in the same process on the same SDF (8.4-11.3 s on chair6,
+15.9-22.1 s on chair2), each of its runs paired with this MP's best of 5 timed next to it
+(after it, or before and after it), 16 such timings in five runs: chair6 0.28-0.30 s in the
+table rows (22-40x), chair2 0.39-0.56 s (35-53x); with the refinement 18-32x for chair6
+(median 26x; 14 of 16 at least 20x, the two below in seconds when the same MP took 0.37 s
+and over 0.39 s) and 27-40x for chair2. ``optimizer="reference"`` swaps in scipy's TRF with
+a numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
 is the shell one voxel outside the surface, so its parts are ~2 voxels thicker than in this
