@@ -25,7 +25,11 @@ RUN PYTHONPATH=/app/services python -m sqgrasp.protogen \
 
 FROM ${PYTHON_IMAGE} AS runtime
 ENV PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 PATH=/opt/venv/bin:$PATH
-RUN groupadd --system --gid 10001 sqgrasp \
+# libgomp1: numba's OpenMP threading layer, for the threaded Marching Primitives kernels
+# (core/_threads.py; without it they run on one core).
+RUN apt-get update && apt-get install -y --no-install-recommends libgomp1 \
+ && rm -rf /var/lib/apt/lists/* \
+ && groupadd --system --gid 10001 sqgrasp \
  && useradd --system --uid 10001 --gid sqgrasp --home-dir /app --shell /usr/sbin/nologin sqgrasp
 COPY --from=builder /opt/venv /opt/venv
 COPY --from=builder --chown=root:root /app /app

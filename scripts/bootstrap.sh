@@ -14,6 +14,13 @@ if [[ $want_redis == 1 ]] && ! { command -v redis-server && command -v openssl &
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq && apt-get install -y -qq redis-server openssl nodejs >/dev/null
 fi
+# libgomp: numba's OpenMP layer for the threaded MP kernels (core/_threads.py); optional,
+# without it they run on one core, so a machine without apt rights still sets up.
+if [[ $(ldconfig -p 2>/dev/null | grep -c 'libgomp\.so\.1') == 0 ]] && command -v apt-get >/dev/null 2>&1 && [[ $(id -u) == 0 ]]; then
+  echo "bootstrap: installing libgomp1 (Debian)"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libgomp1 >/dev/null 2>&1 \
+    || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libgomp1 >/dev/null; } || true
+fi
 
 PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null 2>&1 || PY=python3

@@ -40,6 +40,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _threads  # noqa: F401 - sets the threading layer before any parallel kernel compiles
 from .constants import tol
 
 FloatArray = NDArray[np.float64]
@@ -147,6 +148,23 @@ def g_floor(e1: float) -> float:
 
 
 @nb.njit(**_JIT)
+def _shape_logs(a: FloatArray, e1: float) -> tuple[float, float, float, FloatArray, float]:
+    """Per-SQ constants of the kernels: log a (3 floats), 1/a (3,), :func:`g_floor`."""
+    return math.log(a[0]), math.log(a[1]), math.log(a[2]), 1.0 / a, g_floor(e1)
+
+
+@nb.njit(**_JIT)
+def settled(qx: float, qy: float, qz: float, a: FloatArray, inv_a: FloatArray, e1: float,
+            e2: float, gf: float, limit: float) -> float:
+    """+limit if the radial distance at q is surely at least ``limit`` (the sample is at
+    least that far from the SQ's box, or :func:`radial_bounds` say so), -limit if it is
+    surely at most -limit, else 0: the samples whose logarithms can be skipped."""
+    if box_gap2(qx, qy, qz, a) >= limit * limit:
+        return limit  # d >= the distance to the SQ's box >= limit
+    return decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), limit)
+
+
+@nb.njit(**_JIT)
 def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
               a: FloatArray) -> FloatArray:
     """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
@@ -189,29 +207,54 @@ _BLOCK = 512  # points per partial sum (fixed: the summation order never depends
 
 
 @nb.njit(**_JIT)
+def _cost_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
+                b0: int, b1: int) -> float:
+    """The sum of :func:`cost` over the points b0..b1-1 (one block)."""
+    lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
+    part = 0.0
+    for i in range(b0, b1):
+        qx, qy, qz = local_point(points, i, rot, t)
+        d = settled(qx, qy, qz, a, inv_a, e1, e2, gf, trunc)  # +-trunc where it surely clips
+        if d == 0.0:
+            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            d = min(max(d, -trunc), trunc)
+        r = (d - sdf[i]) * sqrt_w[i]
+        part += r * r
+    return part
+
+
+@nb.njit(**_JIT)
 def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
          rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
     """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
     n_pts = points.shape[1]
-    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
-    inv_a = 1.0 / a
-    gf = g_floor(e1)
-    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
-        part = 0.0
-        for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = local_point(points, i, rot, t)
-            if box_gap2(qx, qy, qz, a) >= trunc2:
-                d = trunc  # d >= the distance to the SQ's box >= trunc: it clips to trunc
-            else:
-                d = decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), trunc)
-                if d == 0.0:
-                    d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
-                    d = min(max(d, -trunc), trunc)
-            r = (d - sdf[i]) * sqrt_w[i]
-            part += r * r
-        total += part
+        total += _cost_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts))
+    return total
+
+
+@nb.njit(parallel=True, **_JIT)
+def _cost_blocks(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                 rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
+                 parts: FloatArray) -> None:
+    n_pts = points.shape[1]
+    for b in nb.prange(parts.shape[0]):
+        parts[b] = _cost_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK,
+                               min((b + 1) * _BLOCK, n_pts))
+
+
+@nb.njit(**_JIT)
+def cost_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                  rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+    """:func:`cost` with its blocks spread over threads, summed in block order afterwards:
+    the same result bit for bit (``_threads``)."""
+    parts = np.zeros((points.shape[1] + _BLOCK - 1) // _BLOCK)
+    _cost_blocks(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, parts)
+    total = 0.0
+    for b in range(parts.shape[0]):
+        total += parts[b]
     return total
 
 
@@ -225,70 +268,105 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
     tx, ty, tz. A sample whose distance is truncated has a zero Jacobian row.
     """
     n_pts = points.shape[1]
-    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     hess = np.zeros((11, 11))
     grad = np.zeros(11)
     jr = np.zeros(11)
     part_h = np.zeros((11, 11))
     part_g = np.zeros(11)
-    inv_a = 1.0 / a
-    gf = g_floor(e1)
-    trunc2 = trunc * trunc
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
         part_h[:, :] = 0.0
         part_g[:] = 0.0
-        part = 0.0
-        for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = local_point(points, i, rot, t)
-            sw = sqrt_w[i]
-            if box_gap2(qx, qy, qz, a) >= trunc2:
-                # d >= the distance to the SQ's box >= trunc: truncated, a zero Jacobian row
-                r = (trunc - sdf[i]) * sw
-                part += r * r
-                continue
-            dc = decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), trunc)
-            if dc != 0.0:  # truncated either side: a zero Jacobian row
-                r = (dc - sdf[i]) * sw
-                part += r * r
-                continue
-            d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
-                qx, qy, qz, e1, e2, lax, lay, laz)
-            dc = min(max(d, -trunc), trunc)
-            r = (dc - sdf[i]) * sw
-            part += r * r
-            if abs(d) >= trunc or sw == 0.0:
-                continue  # truncated: the residual does not move with the parameters
-            if clamped > 0.0:
-                bf = 0.0
-                cf = 0.0
-            else:
-                bf = math.exp(lb - lf)
-                cf = 1.0 - bf
-            ya = 1.0 - xa
-            h = n * g
-            hb = h * bf
-            jr[0] = 0.5 * h * (lf - bf * lb - cf * lc)
-            jr[1] = 0.5 * hb * (la - xa * lx - ya * ly)
-            jr[2] = -hb * xa / a[0]
-            jr[3] = -hb * ya / a[1]
-            jr[4] = -h * cf / a[2]
-            radial = (1.0 - g) / max(n, _TINY)
-            dq0 = radial * qx
-            dq1 = radial * qy
-            dq2 = radial * qz
-            if abs(qx) > _TINY:
-                dq0 += hb * xa / qx
-            if abs(qy) > _TINY:
-                dq1 += hb * ya / qy
-            if abs(qz) > _TINY:
-                dq2 += h * cf / qz
-            pose_jacobian(dq0, dq1, dq2, qx, qy, qz, rot, jr)
-            add_row(jr, r, sw, part_h, part_g)
-        total += part
+        total += _normal_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts),
+                               part_h, part_g, jr)
         add_block(part_h, part_g, hess, grad)
     symmetrize(hess)
     return total, hess, grad
+
+
+@nb.njit(parallel=True, **_JIT)
+def _normal_blocks(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                   rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
+                   parts: FloatArray, parts_h: FloatArray, parts_g: FloatArray) -> None:
+    n_pts = points.shape[1]
+    for b in nb.prange(parts.shape[0]):
+        jr = np.zeros(11)
+        parts[b] = _normal_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK,
+                                 min((b + 1) * _BLOCK, n_pts), parts_h[b], parts_g[b], jr)
+
+
+@nb.njit(**_JIT)
+def normal_equations_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                              rot: FloatArray, t: FloatArray, e1: float, e2: float,
+                              a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+    """:func:`normal_equations` with its blocks spread over threads, summed in block order
+    afterwards: the same result bit for bit (``_threads``)."""
+    n_blocks = (points.shape[1] + _BLOCK - 1) // _BLOCK
+    parts = np.zeros(n_blocks)
+    parts_h = np.zeros((n_blocks, 11, 11))
+    parts_g = np.zeros((n_blocks, 11))
+    _normal_blocks(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, parts, parts_h, parts_g)
+    hess = np.zeros((11, 11))
+    grad = np.zeros(11)
+    total = 0.0
+    for b in range(n_blocks):
+        total += parts[b]
+        add_block(parts_h[b], parts_g[b], hess, grad)
+    symmetrize(hess)
+    return total, hess, grad
+
+
+@nb.njit(**_JIT)
+def _normal_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
+                  rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray, b0: int,
+                  b1: int, part_h: FloatArray, part_g: FloatArray, jr: FloatArray) -> float:
+    """Add the points b0..b1-1 (one block) to the block's upper-triangle ``J^T J`` part_h
+    (11, 11) and ``J^T r`` part_g (11,), which start at zero; returns the block's cost.
+    jr (11,) is scratch."""
+    lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
+    part = 0.0
+    for i in range(b0, b1):
+        qx, qy, qz = local_point(points, i, rot, t)
+        sw = sqrt_w[i]
+        dc = settled(qx, qy, qz, a, inv_a, e1, e2, gf, trunc)
+        if dc != 0.0:  # surely truncated, either side: a zero Jacobian row
+            r = (dc - sdf[i]) * sw
+            part += r * r
+            continue
+        d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
+            qx, qy, qz, e1, e2, lax, lay, laz)
+        dc = min(max(d, -trunc), trunc)
+        r = (dc - sdf[i]) * sw
+        part += r * r
+        if abs(d) >= trunc or sw == 0.0:
+            continue  # truncated: the residual does not move with the parameters
+        if clamped > 0.0:
+            bf = 0.0
+            cf = 0.0
+        else:
+            bf = math.exp(lb - lf)
+            cf = 1.0 - bf
+        ya = 1.0 - xa
+        h = n * g
+        hb = h * bf
+        jr[0] = 0.5 * h * (lf - bf * lb - cf * lc)
+        jr[1] = 0.5 * hb * (la - xa * lx - ya * ly)
+        jr[2] = -hb * xa / a[0]
+        jr[3] = -hb * ya / a[1]
+        jr[4] = -h * cf / a[2]
+        radial = (1.0 - g) / max(n, _TINY)
+        dq0 = radial * qx
+        dq1 = radial * qy
+        dq2 = radial * qz
+        if abs(qx) > _TINY:
+            dq0 += hb * xa / qx
+        if abs(qy) > _TINY:
+            dq1 += hb * ya / qy
+        if abs(qz) > _TINY:
+            dq2 += h * cf / qz
+        pose_jacobian(dq0, dq1, dq2, qx, qy, qz, rot, jr)
+        add_row(jr, r, sw, part_h, part_g)
+    return part
 
 
 @nb.njit(**_JIT)
@@ -349,10 +427,7 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
     pts = np.zeros((3, cap))
     obs = np.zeros(cap)
     dist = np.zeros(cap)
-    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
-    inv_a = 1.0 / a
-    gf = g_floor(e1)
-    band2 = band * band
+    lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
     m = 0
     for i in range(nx):
         px = x[i] - t[0]
@@ -369,10 +444,8 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
                 qx = bx + rot[2, 0] * pz
                 qy = by + rot[2, 1] * pz
                 qz = bz + rot[2, 2] * pz
-                if box_gap2(qx, qy, qz, a) >= band2:
-                    continue  # d >= the distance to the SQ's box >= band: skip the logarithms
-                if decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), band) != 0.0:
-                    continue  # |d| >= band by the bounds (most of the rest outside the band)
+                if settled(qx, qy, qz, a, inv_a, e1, e2, gf, band) != 0.0:
+                    continue  # surely |d| >= band: skip the logarithms
                 d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
                 if abs(d) < band:
                     pts[0, m] = x[i]

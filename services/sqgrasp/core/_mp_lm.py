@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _lm_kernel as lm_kernel
-from ._mp_kernel import cost, distances
+from . import _threads
+from ._mp_kernel import cost, cost_parallel, distances
 
 FloatArray = NDArray[np.float64]
 
@@ -46,6 +47,11 @@ class SQState:
         return self.with_boxed(np.clip(self.boxed(), lb, ub))
 
 
+def _parallel(n_samples: int) -> bool:
+    """Whether an MP sample set this large is evaluated on all cores (``_threads``)."""
+    return _threads.PARALLEL and n_samples >= _threads.PARALLEL_MIN_SAMPLES
+
+
 @dataclass(frozen=True)
 class Samples:
     """The SDF samples one LM call fits: points (3, n) grid frame, sdf (n,), sqrt_w (n,)."""
@@ -57,8 +63,9 @@ class Samples:
 
     def cost(self, state: SQState) -> float:
         """Sum of squared weighted truncated residuals at ``state``."""
-        return float(cost(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot, state.t,
-                          state.eps[0], state.eps[1], state.scale))
+        kernel = cost_parallel if _parallel(self.points.shape[1]) else cost
+        return float(kernel(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot, state.t,
+                            state.eps[0], state.eps[1], state.scale))
 
     def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
         return lm_kernel.MP_SAMPLES, self.points, self.sdf, self.sqrt_w, self.truncation
@@ -105,10 +112,11 @@ def levenberg_marquardt(
     """
     trials = n_iter + 4 if max_trials is None else max_trials
     kind, points, values, extra, trunc = s.arrays()
+    parallel = kind == lm_kernel.MP_SAMPLES and _parallel(points.shape[1])
     # C order: the kernel is compiled once per memory layout of its arguments.
     x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(kind, points, values, extra, trunc, state.boxed(),
                                                           np.ascontiguousarray(state.rot), lb, ub, n_iter,
-                                                          trials)
+                                                          trials, parallel)
     if not moved:
         return state, float(cost0)
     return SQState(x8[0:2], x8[2:5], rot, x8[5:8]), float(cost0)

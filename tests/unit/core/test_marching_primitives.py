@@ -3,21 +3,27 @@ Jacobian, switching candidates, determinism and parameter checks."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from sqgrasp.core import _lm_kernel as lm_kernel
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import Grid, switch_candidates
 from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
 from sqgrasp.core._mp_kernel import (
     active_band,
     apply_step,
+    cost,
+    cost_parallel,
     decided,
     distances,
     g_floor,
     local_point,
     normal_equations,
+    normal_equations_parallel,
     radial_bounds,
 )
 from sqgrasp.core._mp_lm import Samples, SQState, residual
@@ -139,11 +145,43 @@ def test_same_input_same_output_for_any_worker_count() -> None:
 
 def test_shared_chair6_at_100() -> None:
     """Marching Primitives alone on the shared chair6's 100^3 SDF: issue 2's fitting-grid IoU
-    target (measured 0.984 with 16 SQs)."""
+    target (measured 0.984 with 16 SQs). The seat's fit has 13,000 samples, so the threaded
+    LM kernels run (``_threads``); two decompositions at once in two Python threads (as the
+    service runs them) give the same SQs, bit for bit."""
     sdf = pipeline.build_sdf(mesh_io.load_mesh("tests/data/mp-chair6.obj"))
     sqs = marching_primitives(sdf)
     assert 8 <= len(sqs) <= 30
     assert volume_iou(sqs, sdf) >= 0.885
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        both = list(pool.map(marching_primitives, [sdf, sdf]))
+    ref = [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in sqs]
+    for other in both:
+        assert [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in other] == ref
+
+
+def test_threaded_kernels_give_the_serial_bits() -> None:
+    """cost_parallel and normal_equations_parallel spread the 512-sample blocks over threads
+    and add the block sums in order: the serial kernels' results bit for bit, and so is the
+    LM that calls them."""
+    rng = np.random.default_rng(21)
+    state = SQState(np.array([0.4, 1.3]), np.array([0.3, 0.2, 0.1]),
+                    Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
+    pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 6001)) * 0.25)
+    sdf, sqrt_w, trunc = rng.normal(size=6001) * 0.02, rng.random(6001), 0.06
+    args = (pts, sdf, sqrt_w, trunc, state.rot, state.t, state.eps[0], state.eps[1], state.scale)
+    assert cost_parallel(*args) == cost(*args)
+    serial, threaded = normal_equations(*args), normal_equations_parallel(*args)
+    assert serial[0] == threaded[0]
+    np.testing.assert_array_equal(serial[1], threaded[1])
+    np.testing.assert_array_equal(serial[2], threaded[2])
+    lb = np.concatenate([[0.01, 0.01], [0.01] * 3, state.t - 0.2])
+    ub = np.concatenate([[2.0, 2.0], [1.0] * 3, state.t + 0.2])
+    runs = [lm_kernel.levenberg_marquardt(lm_kernel.MP_SAMPLES, pts, sdf, sqrt_w, trunc, state.boxed(), state.rot,
+                                          lb, ub, 3, 7, parallel) for parallel in (False, True)]
+    assert runs[0][3]  # steps were taken
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]
 
 
 def test_shared_chair2_at_100() -> None:

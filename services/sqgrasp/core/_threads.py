@@ -1,0 +1,50 @@
+"""Threads for the compiled kernels: numba's threading layer, chosen once, thread-safe only.
+
+The Marching Primitives LM spreads the blocks of its largest sample sets (a chair seat's
+13,000 samples) over the cores (``_mp_kernel.normal_equations_parallel``); the blocks' sums
+are added in block order afterwards, so the result is the serial one bit for bit. Below
+``PARALLEL_MIN_SAMPLES`` a parallel launch costs more than it saves.
+
+- Layer: only a thread-safe one (TBB or OpenMP). The service fits meshes in several threads
+  at once, and numba's fallback, the workqueue layer, aborts the process on concurrent
+  launches. Without a thread-safe layer (no libgomp or TBB) ``PARALLEL`` is False and the
+  serial kernels run.
+- Waiting threads sleep (``OMP_WAIT_POLICY=PASSIVE``, unless already set): by default GNU
+  OpenMP's idle threads spin, and on this 2-core machine a spinning thread slowed the
+  single-threaded code beside it by up to 50% (measured 2026-12-17).
+- GNU OpenMP is not fork safe: a process that forks after a parallel launch must not launch
+  again in the child. Nothing here forks (the job worker runs jobs in process; uvicorn's
+  workers are spawned).
+
+Measured (2-core AMD EPYC, 2026-12-17, threaded and serial interleaved in one process, best
+of 10 each, five processes): chair6 MP 0.239-0.256 s against 0.283-0.297 s (1.15-1.21x),
+chair2 0.384-0.390 s against 0.389-0.409 s (1.01-1.05x: few of its fits are that large);
+the refinement after it unchanged (its sample sets are small, and the waiting thread
+sleeps). A threshold of 1,024 samples gave 0.94-1.15x, less steady.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before libgomp is loaded
+
+import numba  # noqa: E402 - after the environment it reads
+
+PARALLEL_MIN_SAMPLES = 4096  # LM sample sets at least this large use both cores
+
+
+def _threadsafe_layer() -> bool:
+    """Whether numba can load a thread-safe threading layer (TBB or OpenMP) here."""
+    for name in ("tbbpool", "omppool"):
+        try:
+            __import__(f"numba.np.ufunc.{name}")
+        except (ImportError, OSError):
+            continue
+        return True
+    return False
+
+
+PARALLEL = _threadsafe_layer() and (numba.config.NUMBA_NUM_THREADS or 1) > 1
+if PARALLEL:
+    numba.config.THREADING_LAYER = "threadsafe"
