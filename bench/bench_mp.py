@@ -185,7 +185,7 @@ def main() -> None:
         sdf = pipeline.build_sdf(mesh)
         # The true volume IoU: Monte Carlo against an SDF 3x as fine (metrics.sampled_volume_iou).
         fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=3 * sdf.values.shape[0]))
-        settings = [("default (1 thread)", MPParams(), args.repeat),
+        settings = [("default", MPParams(), args.repeat),
                     ("workers=2", MPParams(workers=2), args.repeat),
                     ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]
         if not (args.quick and name == "chair2 657k"):

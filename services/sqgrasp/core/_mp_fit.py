@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _threads
 from ._mp_fit_kernel import box_range, iteration_setup, scale_upper, size_valid
 from ._mp_kernel import box_distances
 from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf
@@ -177,6 +178,7 @@ def fit_superquadric_tsdf(
     switched = 0
     sigma2 = float(np.exp(trunc) ** 2)
     ax, ay, az = grid.axes
+    band_parallel_min = _threads.PARALLEL_MIN_WINDOW if _threads.PARALLEL else 0
     for it in range(cfg.max_iter):
         if not size_valid(x.boxed(), x.rot, t_lb, t_ub, trunc).all():
             break
@@ -185,7 +187,7 @@ def fit_superquadric_tsdf(
         inlier_const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
         pts, sdf_a, weight, sqrt_w, ub_x, x8_c = iteration_setup(
             grid.values, ax, ay, az, grid.spacing, lo, hi, x.boxed(), x.rot, band, trunc, sigma2,
-            inlier_const, corners, lb, ub, cfg.scale_max)
+            inlier_const, corners, lb, ub, cfg.scale_max, band_parallel_min)
         n_active = len(sdf_a)
         if n_active == 0:
             break

@@ -15,7 +15,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from ._mp_kernel import active_band
+from ._mp_kernel import active_band, active_band_parallel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -76,8 +76,11 @@ def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: Floa
                     spacing: float, lo: IntArray, hi: IntArray, x8: FloatArray, rot: FloatArray,
                     band: float, trunc: float, sigma2: float, inlier_const: float,
                     corners: FloatArray, lb: FloatArray, ub: FloatArray, scale_max: float,
+                    parallel_min: int,
                     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """The active set of the SQ (x8, rot) in the padded box [lo, hi], its weights and bounds.
+    A window of at least ``parallel_min`` voxels is scanned on all cores (same result; 0:
+    never).
 
     Returns points (3, m), observed SDF (m,), weights (m,) and their square roots (m,), the
     upper bounds (8,) for this iterate, and the iterate clipped to them (8,).
@@ -86,9 +89,12 @@ def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: Floa
     if i1[0] < i0[0] or i1[1] < i0[1] or i1[2] < i0[2]:
         pts, obs, dist = np.zeros((3, 0)), np.zeros(0), np.zeros(0)
     else:
-        pts, obs, dist = active_band(ax[i0[0]:i1[0] + 1], ay[i0[1]:i1[1] + 1], az[i0[2]:i1[2] + 1],
-                                     values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1],
-                                     rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
+        x, y, z = ax[i0[0]:i1[0] + 1], ay[i0[1]:i1[1] + 1], az[i0[2]:i1[2] + 1]
+        box = values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1]
+        if 0 < parallel_min <= x.shape[0] * y.shape[0] * z.shape[0]:
+            pts, obs, dist = active_band_parallel(x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
+        else:
+            pts, obs, dist = active_band(x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
     # Outlier weights: voxels observed inside get the posterior of being an inlier.
     weight = np.ones(obs.shape[0])
     for i in range(obs.shape[0]):

@@ -427,34 +427,79 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
     pts = np.zeros((3, cap))
     obs = np.zeros(cap)
     dist = np.zeros(cap)
-    lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
     m = 0
     for i in range(nx):
-        px = x[i] - t[0]
-        for j in range(ny):
-            py = y[j] - t[1]
-            bx = rot[0, 0] * px + rot[1, 0] * py
-            by = rot[0, 1] * px + rot[1, 1] * py
-            bz = rot[0, 2] * px + rot[1, 2] * py
-            for k in range(nz):
-                v = sdf_box[i, j, k]
-                if math.isnan(v):
-                    continue
-                pz = z[k] - t[2]
-                qx = bx + rot[2, 0] * pz
-                qy = by + rot[2, 1] * pz
-                qz = bz + rot[2, 2] * pz
-                if settled(qx, qy, qz, a, inv_a, e1, e2, gf, band) != 0.0:
-                    continue  # surely |d| >= band: skip the logarithms
-                d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
-                if abs(d) < band:
-                    pts[0, m] = x[i]
-                    pts[1, m] = y[j]
-                    pts[2, m] = z[k]
-                    obs[m] = v
-                    dist[m] = d
-                    m += 1
+        m = _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist, m)
     return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
+
+
+@nb.njit(parallel=True, **_JIT)
+def _band_slabs(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, rot: FloatArray,
+                t: FloatArray, e1: float, e2: float, a: FloatArray, band: float, pts: FloatArray,
+                obs: FloatArray, dist: FloatArray, counts: NDArray[np.int64]) -> None:
+    per_slab = y.shape[0] * z.shape[0]
+    for i in nb.prange(x.shape[0]):
+        counts[i] = _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist,
+                               i * per_slab) - i * per_slab
+
+
+@nb.njit(**_JIT)
+def active_band_parallel(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray,
+                         rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
+                         band: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`active_band` with its x slabs spread over threads, each into its own part of
+    the buffers, then joined in slab order: the same samples in the same order."""
+    nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
+    cap = nx * ny * nz
+    pts = np.zeros((3, cap))
+    obs = np.zeros(cap)
+    dist = np.zeros(cap)
+    counts = np.zeros(nx, dtype=np.int64)
+    _band_slabs(x, y, z, sdf_box, rot, t, e1, e2, a, band, pts, obs, dist, counts)
+    m = 0
+    for i in range(nx):  # compact in place, slab by slab (each moves down, never up)
+        src = i * ny * nz
+        for c in range(counts[i]):
+            pts[0, m] = pts[0, src + c]
+            pts[1, m] = pts[1, src + c]
+            pts[2, m] = pts[2, src + c]
+            obs[m] = obs[src + c]
+            dist[m] = dist[src + c]
+            m += 1
+    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
+
+
+@nb.njit(**_JIT)
+def _band_slab(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, i: int,
+               rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray, band: float,
+               pts: FloatArray, obs: FloatArray, dist: FloatArray, m: int) -> int:
+    """The band samples of the slab x[i], written from index m on; returns the next index."""
+    lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
+    px = x[i] - t[0]
+    for j in range(y.shape[0]):
+        py = y[j] - t[1]
+        bx = rot[0, 0] * px + rot[1, 0] * py
+        by = rot[0, 1] * px + rot[1, 1] * py
+        bz = rot[0, 2] * px + rot[1, 2] * py
+        for k in range(z.shape[0]):
+            v = sdf_box[i, j, k]
+            if math.isnan(v):
+                continue
+            pz = z[k] - t[2]
+            qx = bx + rot[2, 0] * pz
+            qy = by + rot[2, 1] * pz
+            qz = bz + rot[2, 2] * pz
+            if settled(qx, qy, qz, a, inv_a, e1, e2, gf, band) != 0.0:
+                continue  # surely |d| >= band: skip the logarithms
+            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            if abs(d) < band:
+                pts[0, m] = x[i]
+                pts[1, m] = y[j]
+                pts[2, m] = z[k]
+                obs[m] = v
+                dist[m] = d
+                m += 1
+    return m
 
 
 # Indices of the boxed unknowns (e1, e2, ax, ay, az, tx, ty, tz) among the 11 parameters.

@@ -2,8 +2,11 @@
 
 The Marching Primitives LM spreads the blocks of its largest sample sets (a chair seat's
 13,000 samples) over the cores (``_mp_kernel.normal_equations_parallel``); the blocks' sums
-are added in block order afterwards, so the result is the serial one bit for bit. Below
-``PARALLEL_MIN_SAMPLES`` a parallel launch costs more than it saves.
+are added in block order afterwards, so the result is the serial one bit for bit. The band
+pass of a large window (the seat's: 130,000 voxels) scans its x slabs on all cores and joins
+them in slab order (``_mp_kernel.active_band_parallel``), again the serial result. Below
+``PARALLEL_MIN_SAMPLES`` and ``PARALLEL_MIN_WINDOW`` a parallel launch costs more than it
+saves.
 
 - Layer: only a thread-safe one (TBB or OpenMP). The service fits meshes in several threads
   at once, and numba's fallback, the workqueue layer, aborts the process on concurrent
@@ -20,7 +23,9 @@ Measured (2-core AMD EPYC, 2026-12-17, threaded and serial interleaved in one pr
 of 10 each, five processes): chair6 MP 0.239-0.256 s against 0.283-0.297 s (1.15-1.21x),
 chair2 0.384-0.390 s against 0.389-0.409 s (1.01-1.05x: few of its fits are that large);
 the refinement after it unchanged (its sample sets are small, and the waiting thread
-sleeps). A threshold of 1,024 samples gave 0.94-1.15x, less steady.
+sleeps). A threshold of 1,024 samples gave 0.94-1.15x, less steady. The threaded band pass
+on top (windows of 16,384 voxels or more): chair6 1.04-1.09x more, chair2 1.00x (32,768:
+no gain; 8,192: 1.04-1.10x on chair6, the same on chair2).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before libgomp is loaded
 import numba  # noqa: E402 - after the environment it reads
 
 PARALLEL_MIN_SAMPLES = 4096  # LM sample sets at least this large use both cores
+PARALLEL_MIN_WINDOW = 16384  # band-pass windows [voxels] at least this large use both cores
 
 
 def _threadsafe_layer() -> bool:

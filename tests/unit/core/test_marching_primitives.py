@@ -347,7 +347,8 @@ def test_active_band_is_the_plain_band_filter() -> None:
 
 def test_iteration_setup_is_the_numpy_form() -> None:
     """The compiled per-iteration set-up of a region fit equals, bit for bit, the numpy form
-    it replaced: the band of the SQ's grown box, the outlier weights and the scale bounds."""
+    it replaced: the band of the SQ's grown box, the outlier weights and the scale bounds;
+    serial and threaded alike."""
     rng = np.random.default_rng(6)
     axes = tuple(np.linspace(-1.0, 1.0, 41) for _ in range(3))
     spacing = 2.0 / 40
@@ -366,7 +367,12 @@ def test_iteration_setup_is_the_numpy_form() -> None:
         rot = Rotation.from_euler("ZYX", r.uniform(-np.pi, np.pi, 3)).as_matrix()
         x8 = np.concatenate([r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)])
         pts, obs, weight, sqrt_w, ub_x, x8_c = iteration_setup(
-            values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0)
+            values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0, 0)
+        # The threaded scan (parallel_min = 1: every window) gives the same arrays, bit for bit.
+        for serial, threaded in zip((pts, obs, weight, sqrt_w, ub_x, x8_c), iteration_setup(
+                values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0, 1),
+                strict=True):
+            np.testing.assert_array_equal(serial, threaded)
         # numpy form: the grown box's index range, the band, weights, bounds
         half = np.abs(rot) @ (x8[2:5] + band)
         i0 = np.maximum(lo, np.ceil((x8[5:8] - half - axes[0][0]) / spacing - 1e-9).astype(int))
