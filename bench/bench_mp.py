@@ -5,7 +5,7 @@ Meshes: the shared chair6 and chair2, and the 657k-face benchmark chair (chair2 
 ``pipeline.build_sdf``; MP then runs on that same SDF in several settings:
 
 - **default**: this implementation (analytic Jacobian in a compiled kernel, active band
-  only, one thread);
+  only; the largest LM sample sets and band-pass windows on both cores, ``core._threads``);
 - **workers=2**: the same with two threads for speculative region fits (same output, bit
   for bit);
 - **shell offset 0**: the reference's semi-axis floor T and stop level -0.3 T applied to
