@@ -41,14 +41,16 @@ solve (``_lm_kernel``); only the active band ``|d| < 3 T`` of non-carved voxels 
 gathered, inside the SQ's oriented box grown by the band; a sample at least T from the SQ's
 box skips the distance (it clips to T), and so does one whose distance logarithm-free
 lp-norm bounds already place beyond the band or the truncation (``_mp_kernel.radial_bounds``).
-Measured on a 2-core AMD EPYC, 2026-12-17 (``bench/bench_mp.py --reference-mps``), against
-SuperQ-GRASP's own ``MPS.py`` run in the same process on the same SDF (8.4-11.3 s on chair6,
-15.9-22.1 s on chair2), each of its runs paired with this MP's best of 5 timed next to it
-(after it, or before and after it), 16 such timings in five runs: chair6 0.28-0.30 s in the
-table rows (22-40x), chair2 0.39-0.56 s (35-53x); with the refinement 18-32x for chair6
-(median 26x; 14 of 16 at least 20x, the two below in seconds when the same MP took 0.37 s
-and over 0.39 s) and 27-40x for chair2. ``optimizer="reference"`` swaps in scipy's TRF with
-a numerical Jacobian (the reference's optimiser) for comparison.
+The largest LM sample sets and band-pass windows (a seat's) run on both cores, with the
+serial result bit for bit (``_threads``). Measured on a 2-core AMD EPYC, 2026-12-17
+(``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
+same process on the same SDF (9.6-10.3 s on chair6, 18.9-23.1 s on chair2), each of its runs
+bracketed by this MP's best of 5 just before and just after it, 8 such timings in two runs:
+chair6 0.28-0.30 s in the table rows (28-40x), chair2 0.46-0.47 s (37-45x); with the
+refinement chair6 0.35-0.37 s (23-29x, median 26x) and chair2 0.60-0.62 s (30-34x). (Before
+the threads, 16 timings: chair6 22-40x, with the refinement 18-32x; the lowest came in
+seconds when the machine ran this MP 40% slow.) ``optimizer="reference"`` swaps in scipy's
+TRF with a numerical Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
 is the shell one voxel outside the surface, so its parts are ~2 voxels thicker than in this
