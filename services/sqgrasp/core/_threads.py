@@ -45,7 +45,7 @@ def _threadsafe_layer() -> bool:
     for name in ("tbbpool", "omppool"):
         try:
             __import__(f"numba.np.ufunc.{name}")
-        except (ImportError, OSError):
+        except Exception:  # noqa: BLE001 - a probe: any failure to load means no such layer
             continue
         return True
     return False
