@@ -40,7 +40,7 @@ EXPOSE 8080 50051
 ENV SQ_HOST=0.0.0.0 SQ_STORE=/tmp/sqgrasp-store
 # /app is read-only for this user: numba's compiled-kernel cache (SDF, Marching Primitives)
 # goes to a writable folder (a subfolder per source version, core/_numba_cache.py), so each
-# container compiles once (30-50 s on 2 cores), not each process.
+# container compiles once (30-60 s on 2 cores), not each process.
 ENV NUMBA_CACHE_DIR=/tmp/numba-cache
 STOPSIGNAL SIGTERM
 CMD ["sqgrasp", "serve"]

@@ -40,5 +40,5 @@ if [[ ! -f $stamp || $(cat "$stamp") != "$want" ]]; then
   echo "$want" >"$stamp"
 fi
 .venv/bin/python -m sqgrasp.protogen
-# Compile the numba kernels now (a fresh checkout: ~20 s), not inside the first timed call.
+# Compile the numba kernels now (a fresh checkout: 30-60 s), not inside the first timed call.
 .venv/bin/python -m sqgrasp.core.warmup
