@@ -40,17 +40,22 @@ PARALLEL_MIN_SAMPLES = 4096  # LM sample sets at least this large use both cores
 PARALLEL_MIN_WINDOW = 16384  # band-pass windows [voxels] at least this large use both cores
 
 
-def _threadsafe_layer() -> bool:
-    """Whether numba can load a thread-safe threading layer (TBB or OpenMP) here."""
-    for name in ("tbbpool", "omppool"):
-        try:
-            __import__(f"numba.np.ufunc.{name}")
-        except Exception:  # noqa: BLE001 - a probe: any failure to load means no such layer
-            continue
-        return True
-    return False
+def _start_threadsafe_layer() -> bool:
+    """Select a thread-safe threading layer and start it, as numba's first parallel launch
+    would (so the choice, and any failure, happens here, not inside a decomposition); False,
+    with numba's default left in place, if none loads (no libgomp, no usable TBB)."""
+    if (numba.config.NUMBA_NUM_THREADS or 1) < 2:
+        return False
+    from numba.np.ufunc import parallel
 
-
-PARALLEL = _threadsafe_layer() and (numba.config.NUMBA_NUM_THREADS or 1) > 1
-if PARALLEL:
+    previous = numba.config.THREADING_LAYER
     numba.config.THREADING_LAYER = "threadsafe"
+    try:
+        parallel._launch_threads()
+    except Exception:  # noqa: BLE001 - a probe: any failure to load means no such layer
+        numba.config.THREADING_LAYER = previous
+        return False
+    return True
+
+
+PARALLEL = _start_threadsafe_layer()
