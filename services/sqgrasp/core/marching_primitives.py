@@ -47,7 +47,9 @@ serial result bit for bit (``_threads``). Measured on a 2-core AMD EPYC, 2026-12
 same process on the same SDF (9.6-10.3 s on chair6, 18.9-23.1 s on chair2), each of its runs
 bracketed by this MP's best of 5 just before and just after it, 8 such timings in two runs:
 chair6 0.28-0.30 s in the table rows (28-40x), chair2 0.46-0.47 s (37-45x); with the
-refinement chair6 0.35-0.37 s (23-29x, median 26x) and chair2 0.60-0.62 s (30-34x). (Before
+refinement chair6 0.35-0.37 s (23-29x, median 26x) and chair2 0.60-0.62 s (30-34x). A third
+run, with the machine ~35% slow throughout (``MPS.py`` 13-14 s on chair6): chair6 22-32x
+with the refinement, chair2 27-34x. (Before
 the threads, 16 timings: chair6 22-40x, with the refinement 18-32x; the lowest came in
 seconds when the machine ran this MP 40% slow.) ``optimizer="reference"`` swaps in scipy's
 TRF with a numerical Jacobian (the reference's optimiser) for comparison.
