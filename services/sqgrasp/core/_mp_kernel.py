@@ -98,10 +98,10 @@ def box_gap2(qx: float, qy: float, qz: float, a: FloatArray) -> float:
 
 @nb.njit(**_JIT)
 def radial_bounds(qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float, e2: float,
-                  g_floor: float) -> tuple[float, float]:
+                  gf: float) -> tuple[float, float]:
     """Lower and upper bounds of the radial distance ``d`` at the canonical-frame point q,
-    without a logarithm (``inv_a``: (3,) reciprocal semi-axes; ``g_floor``: ``G`` at the
-    floor of ``F``, ``exp(e1/2 log min_inside_outside)``).
+    without a logarithm (``inv_a``: (3,) reciprocal semi-axes; ``gf``: ``G`` at the floor of
+    ``F``, :func:`g_floor`).
 
     ``G = F^(e1/2) = L_p1(L_p2(|qx|/ax, |qy|/ay), |qz|/az)`` with ``p = 2/e``, and an L_p
     norm falls as p grows: for e in [1, 2] it lies between the L_2 and the L_1 norm, for
@@ -124,7 +124,7 @@ def radial_bounds(qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float,
     else:
         g_lo, g_hi = max(in_lo, w), math.sqrt(in_hi * in_hi + w * w)
     n = math.sqrt(qx * qx + qy * qy + qz * qz)
-    return n * (1.0 - 1.0 / max(g_lo, g_floor)), n * (1.0 - 1.0 / max(g_hi, g_floor))
+    return n * (1.0 - 1.0 / max(g_lo, gf)), n * (1.0 - 1.0 / max(g_hi, gf))
 
 
 _DECIDED_MARGIN = 1e-9  # relative: far above the rounding of either form of d

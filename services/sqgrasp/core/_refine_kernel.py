@@ -233,14 +233,11 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            if box_gap2(qx, qy, qz, a) >= trunc2:
-                d = trunc  # the distance is never below the box's: it clips to trunc
+            bound = min(trunc, cap[i])
+            if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= bound:
+                d = bound  # d >= the box's distance >= min(T, cap): the residual is fixed
             else:
-                bound = min(trunc, cap[i])
-                if _box_distance(qx, qy, qz, a) >= bound:
-                    d = bound  # d >= the box's distance >= min(T, cap): the residual is fixed
-                else:
-                    d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
+                d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
             r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
             part += r * r
         total += part
@@ -268,14 +265,11 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
         part = 0.0
         for i in range(b0, min(b0 + _BLOCK, n_pts)):
             qx, qy, qz = local_point(points, i, rot, t)
-            if box_gap2(qx, qy, qz, a) >= trunc2:
-                r = min(trunc, cap[i]) - y[i]  # clipped to trunc: a zero Jacobian row
-                part += r * r
-                continue
             bound = min(trunc, cap[i])
-            if _box_distance(qx, qy, qz, a) >= bound:
+            if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= bound:
                 # d >= the box's distance >= min(T, cap): the residual is min(T, cap) - y
-                # whatever d is, with a zero Jacobian row (the test below would skip it)
+                # whatever d is, with a zero Jacobian row (the test below would skip it);
+                # the squared box gap first, as it needs no square root
                 r = bound - y[i]
                 part += r * r
                 continue

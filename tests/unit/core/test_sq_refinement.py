@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import _refine_kernel as rk
 from sqgrasp.core import mesh_io, pipeline
+from sqgrasp.core._mp_kernel import apply_step
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import marching_primitives
 from sqgrasp.core.metrics import sampled_volume_iou
@@ -101,8 +102,6 @@ def test_union_normal_equations_match_central_differences(e1: float, e2: float) 
     """J^T J and J^T r of the union residual min(clip(d, +-T), cap) - y, with caps below T
     (samples covered by the others: the kernel skips those whose box distance is already
     at least min(T, cap)), against central differences over the 11 LM parameters."""
-    from sqgrasp.core._mp_kernel import apply_step
-
     rng = np.random.default_rng(7)
     rot = Rotation.from_euler("ZYX", [0.4, -0.6, 0.3]).as_matrix()
     t = np.array([0.5, -1.0, 0.2])
