@@ -53,7 +53,9 @@ ELEVATIONS = (-30.0, 10.0, 50.0)
 def objects() -> dict[str, trimesh.Trimesh]:
     box = trimesh.creation.box((0.4, 0.3, 0.2))
     chair = load_mesh(CHAIR)
-    chair.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # y-up -> z-up
+    chair.apply_transform(
+        trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])
+    )  # y-up -> z-up
     chair.apply_translation(-chair.bounds.mean(axis=0))
     return {"box 0.4x0.3x0.2 m": box, "chair2 (0.39x0.51x0.77 m)": chair}
 
@@ -63,22 +65,34 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
     n_views = 18 if quick else 24
     side = 96 if quick else 128
     intr = SPOT_HAND_CAMERA.scaled(side / SPOT_HAND_CAMERA.width)
-    field = FieldParams(resolution=resolution or (40 if quick else 64), samples_per_ray=48, rays_per_batch=2048,
-                        iterations=100 if quick else 200, seed=0)
+    field = FieldParams(
+        resolution=resolution or (40 if quick else 64),
+        samples_per_ray=48,
+        rays_per_batch=2048,
+        iterations=100 if quick else 200,
+        seed=0,
+    )
     base = BuildOptions(max_image_side=side, field=field)
     variants = {
         "hull": base,
         "dense (baseline)": replace(base, hull=False),
-        "hull, half the iterations": replace(base, field=replace(field, iterations=field.iterations // 2)),
+        "hull, half the iterations": replace(
+            base, field=replace(field, iterations=field.iterations // 2)
+        ),
     }
-    print(f"device {select_device(field.device)}, torch threads {torch.get_num_threads()}, {n_views} views "
-          f"{intr.width}x{intr.height}, grid {field.resolution}^3, {field.samples_per_ray} samples/ray, "
-          f"{field.rays_per_batch} rays/step, {field.iterations} steps")
+    print(
+        f"device {select_device(field.device)}, torch threads {torch.get_num_threads()}, {n_views} views "
+        f"{intr.width}x{intr.height}, grid {field.resolution}^3, {field.samples_per_ray} samples/ray, "
+        f"{field.rays_per_batch} rays/step, {field.iterations} steps"
+    )
     # Warm-up: torch's first steps (allocator, kernels) are not what is being measured.
     objs = objects()
     warm = objs["box 0.4x0.3x0.2 m"]
-    build_model(views(warm, intr, orbit_poses(6, 1.2, ELEVATIONS)), intr,
-                replace(base, field=replace(field, iterations=3)))
+    build_model(
+        views(warm, intr, orbit_poses(6, 1.2, ELEVATIONS)),
+        intr,
+        replace(base, field=replace(field, iterations=3)),
+    )
     for name, mesh in objs.items():
         # The bounding sphere spans 90% of the narrower field of view.
         half_fov = np.arctan(0.5 * intr.height / intr.fy)
@@ -87,10 +101,14 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
         t0 = time.perf_counter()
         imgs = views(mesh, intr, poses)
         render_s = time.perf_counter() - t0
-        print(f"\n{name}: camera ring radius {radius:.2f} m, render {render_s:.2f} s "
-              f"({1000 * render_s / n_views:.1f} ms/view)")
-        print(f"  {'variant':28s} {'hull s':>7s} {'train s':>8s} {'carve s':>8s} {'mesh s':>7s} {'total s':>8s} "
-              f"{'IoU':>6s} {'bounds err cm':>14s} {'faces':>6s}")
+        print(
+            f"\n{name}: camera ring radius {radius:.2f} m, render {render_s:.2f} s "
+            f"({1000 * render_s / n_views:.1f} ms/view)"
+        )
+        print(
+            f"  {'variant':28s} {'hull s':>7s} {'train s':>8s} {'carve s':>8s} {'mesh s':>7s} {'total s':>8s} "
+            f"{'IoU':>6s} {'bounds err cm':>14s} {'faces':>6s}"
+        )
         rows = {}
         for vname, opts in variants.items():
             res = build_model(imgs, intr, opts)
@@ -99,18 +117,24 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
             iou = mesh_volume_iou(res.mesh, mesh)
             err = 100 * float(np.abs(res.mesh.bounds - mesh.bounds).max())
             rows[vname] = (total, iou, err)
-            print(f"  {vname:28s} {sec['hull']:7.2f} {sec['train']:8.2f} {sec['carve']:8.2f} {sec['mesh']:7.2f} {total:8.2f} "
-                  f"{iou:6.3f} {err:14.1f} {len(res.mesh.faces):6d}")
+            print(
+                f"  {vname:28s} {sec['hull']:7.2f} {sec['train']:8.2f} {sec['carve']:8.2f} {sec['mesh']:7.2f} {total:8.2f} "
+                f"{iou:6.3f} {err:14.1f} {len(res.mesh.faces):6d}"
+            )
         h, d = rows["hull"], rows["dense (baseline)"]
-        print(f"  ratios hull/dense: time {h[0] / d[0]:.2f}, IoU {h[1] / d[1]:.3f}, "
-              f"bounds error {h[2] / max(d[2], 1e-9):.2f}")
+        print(
+            f"  ratios hull/dense: time {h[0] / d[0]:.2f}, IoU {h[1] / d[1]:.3f}, "
+            f"bounds error {h[2] / max(d[2], 1e-9):.2f}"
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer, smaller views and a coarser grid")
     ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
-    ap.add_argument("--resolution", type=int, default=None, help="grid side (default 64; 40 with --quick)")
+    ap.add_argument(
+        "--resolution", type=int, default=None, help="grid side (default 64; 40 with --quick)"
+    )
     args = ap.parse_args()
     run(args.quick, args.threads, args.resolution)
 

@@ -72,10 +72,15 @@ from sqgrasp.core.shapes import large_test_chair
 from sqgrasp.core.sq_refinement import refine_superquadrics
 from sqgrasp.core.superquadric import Superquadric
 
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
+DATA = (
+    Path(__file__).resolve().parents[1] / "tests" / "data"
+)  # the shared chairs, carried in the repo
 # Reference MPS.py on a 2-core CPU (reference-notes section 10.2): SQs, seconds, voxel IoU.
-REFERENCE = {"chair6": (19, "7.5-9.3", 0.885), "chair2": (31, "16-18", 0.947),
-             "chair2 657k": (36, "24-34", None)}
+REFERENCE = {
+    "chair6": (19, "7.5-9.3", 0.885),
+    "chair2": (31, "16-18", 0.947),
+    "chair2 657k": (36, "24-34", None),
+}
 
 
 def _mesh_path(name: str) -> Path:
@@ -85,7 +90,9 @@ def _mesh_path(name: str) -> Path:
     return p
 
 
-def _run(sdf: SDFGrid, params: MPParams, repeat: int) -> tuple[float, float, list[Superquadric], float]:
+def _run(
+    sdf: SDFGrid, params: MPParams, repeat: int
+) -> tuple[float, float, list[Superquadric], float]:
     """Best wall seconds, its CPU seconds, the SQs, IoU."""
     best = (float("inf"), 0.0)
     sqs = []
@@ -133,11 +140,19 @@ def _run_reference(module: ModuleType, sdf: SDFGrid) -> tuple[float, float, list
     centre = sdf.origin + 0.5 * sdf.spacing * (shape - 1)
     spacing = sdf.spacing / half
     trunc = 1.2 * spacing
-    axes = [(sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - centre[d]) / half for d in range(3)]
+    axes = [
+        (sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - centre[d]) / half for d in range(3)
+    ]
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-    grid = {"size": [int(n) for n in shape], "truncation": trunc, "interval": spacing,
-            "points": np.stack([g.ravel(order="F") for g in (gx, gy, gz)]),
-            "x": axes[0], "y": axes[1], "z": axes[2]}
+    grid = {
+        "size": [int(n) for n in shape],
+        "truncation": trunc,
+        "interval": spacing,
+        "points": np.stack([g.ravel(order="F") for g in (gx, gy, gz)]),
+        "x": axes[0],
+        "y": axes[1],
+        "z": axes[2],
+    }
     flat = np.clip(values / half, -trunc, trunc).ravel(order="F")
     para = module.parseInputArgs(grid, [])
     para.verbose = False
@@ -150,8 +165,13 @@ def _run_reference(module: ModuleType, sdf: SDFGrid) -> tuple[float, float, list
         object_from_sq[:3, :3] = eul2rotm(row[5:8])
         object_from_sq[:3, 3] = row[8:11] * half + centre
         eps = np.clip(row[0:2], 0.01, 2.0)  # its own floor on the exponents
-        sqs.append(Superquadric((float(eps[0]), float(eps[1])), tuple(float(v) for v in row[2:5] * half),
-                                object_from_sq))
+        sqs.append(
+            Superquadric(
+                (float(eps[0]), float(eps[1])),
+                tuple(float(v) for v in row[2:5] * half),
+                object_from_sq,
+            )
+        )
     return wall, cpu, sqs
 
 
@@ -160,11 +180,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per setting (best is kept)")
     ap.add_argument("--quick", action="store_true", help="no reference optimiser on the 657k chair")
     ap.add_argument("--reference-mps", type=Path, help="the reference MPS.py (module docstring)")
-    ap.add_argument("--reference-site", type=Path, help="a folder with scikit-image and scikit-learn")
-    ap.add_argument("--reference-repeat", type=int, default=2,
-                    help="runs of the reference MPS.py per mesh (the x MPS column uses the best)")
+    ap.add_argument(
+        "--reference-site", type=Path, help="a folder with scikit-image and scikit-learn"
+    )
+    ap.add_argument(
+        "--reference-repeat",
+        type=int,
+        default=2,
+        help="runs of the reference MPS.py per mesh (the x MPS column uses the best)",
+    )
     args = ap.parse_args()
-    reference = _load_reference(args.reference_mps, args.reference_site) if args.reference_mps else None
+    reference = (
+        _load_reference(args.reference_mps, args.reference_site) if args.reference_mps else None
+    )
 
     meshes = {
         "chair6": load_mesh(_mesh_path("chair6")),
@@ -174,20 +202,28 @@ def main() -> None:
     warm = pipeline.build_sdf(meshes["chair6"])
     w0 = time.perf_counter()
     refine_superquadrics(marching_primitives(warm, MPParams()), warm)
-    print(f"first MP + refinement call in this process (compiled-kernel cache load + run, chair6): "
-          f"{time.perf_counter() - w0:.2f} s\n")
+    print(
+        f"first MP + refinement call in this process (compiled-kernel cache load + run, chair6): "
+        f"{time.perf_counter() - w0:.2f} s\n"
+    )
 
-    header = (f"{'mesh':<12} {'setting':<22} {'SQs':>4} {'grid IoU':>8} {'true IoU':>8} {'wall s':>8} "
-              f"{'cpu s':>8} {'x ref':>7} {'(cpu)':>7}" + (f" {'x MPS':>7}" if reference else ""))
+    header = (
+        f"{'mesh':<12} {'setting':<22} {'SQs':>4} {'grid IoU':>8} {'true IoU':>8} {'wall s':>8} "
+        f"{'cpu s':>8} {'x ref':>7} {'(cpu)':>7}" + (f" {'x MPS':>7}" if reference else "")
+    )
     print(header)
     print("-" * len(header))
     for name, mesh in meshes.items():
         sdf = pipeline.build_sdf(mesh)
         # The true volume IoU: Monte Carlo against an SDF 3x as fine (metrics.sampled_volume_iou).
-        fine = pipeline.build_sdf(mesh, pipeline.DecomposeParams(resolution=3 * sdf.values.shape[0]))
-        settings = [("default", MPParams(), args.repeat),
-                    ("workers=2", MPParams(workers=2), args.repeat),
-                    ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat)]
+        fine = pipeline.build_sdf(
+            mesh, pipeline.DecomposeParams(resolution=3 * sdf.values.shape[0])
+        )
+        settings = [
+            ("default", MPParams(), args.repeat),
+            ("workers=2", MPParams(workers=2), args.repeat),
+            ("shell offset 0", MPParams(shell_offset_voxels=0.0), args.repeat),
+        ]
         if not (args.quick and name == "chair2 657k"):
             settings.append(("reference optimiser", MPParams(workers=1, optimizer="reference"), 1))
         rows = [(label, *_run(sdf, p, rep)) for label, p, rep in settings[:1]]
@@ -200,8 +236,16 @@ def main() -> None:
         ref_wall = rows[-1][1] if rows[-1][0] == "reference optimiser" else None
         ref_cpu = rows[-1][2] if ref_wall else None
         rows.insert(1, ("  refinement alone", r_wall, r_cpu, refined, None))
-        rows.insert(2, ("default + refinement", mp_wall + r_wall, mp_cpu + r_cpu, refined,
-                        volume_iou(refined, sdf)))
+        rows.insert(
+            2,
+            (
+                "default + refinement",
+                mp_wall + r_wall,
+                mp_cpu + r_cpu,
+                refined,
+                volume_iou(refined, sdf),
+            ),
+        )
         mps_wall = None
         pairs: list[tuple[float, tuple[float, float], tuple[float, float]]] = []
         if reference is not None and not (args.quick and name == "chair2 657k"):
@@ -217,19 +261,29 @@ def main() -> None:
                 pairs.append((wall, before, after))
             rows.append(("reference MPS.py", mps_wall, mps_cpu, mps_sqs, volume_iou(mps_sqs, sdf)))
         for label, wall, cpu, sqs, iou in rows:
-            ratio = f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}" if ref_wall and iou is not None else "      -       -"
+            ratio = (
+                f"{ref_wall / wall:7.1f} {ref_cpu / cpu:7.1f}"
+                if ref_wall and iou is not None
+                else "      -       -"
+            )
             if reference is not None:
                 ratio += f" {mps_wall / wall:7.1f}" if mps_wall and iou is not None else "       -"
             grid = f"{iou:8.4f}" if iou is not None else f"{'':>8}"
             true = f"{sampled_volume_iou(sqs, fine):8.4f}" if iou is not None else f"{'':>8}"
-            print(f"{name:<12} {label:<22} {len(sqs):>4} {grid} {true} {wall:>8.3f} {cpu:>8.3f} {ratio}")
+            print(
+                f"{name:<12} {label:<22} {len(sqs):>4} {grid} {true} {wall:>8.3f} {cpu:>8.3f} {ratio}"
+            )
         n_ref, secs, iou_ref = REFERENCE[name]
         iou_txt = f"{iou_ref:.3f}" if iou_ref else "-"
-        print(f"{name:<12} {'(reference MPS.py)':<22} {n_ref:>4} {iou_txt:>8} {'':>8} {secs:>8}   (its own SDF)")
+        print(
+            f"{name:<12} {'(reference MPS.py)':<22} {n_ref:>4} {iou_txt:>8} {'':>8} {secs:>8}   (its own SDF)"
+        )
         for wall, before, after in pairs:
-            print(f"{'':<12} MPS.py run {wall:.2f} s: x MP, x MP + refinement, timed just before "
-                  f"{wall / before[0]:.1f}, {wall / sum(before):.1f}; just after {wall / after[0]:.1f}, "
-                  f"{wall / sum(after):.1f}")
+            print(
+                f"{'':<12} MPS.py run {wall:.2f} s: x MP, x MP + refinement, timed just before "
+                f"{wall / before[0]:.1f}, {wall / sum(before):.1f}; just after {wall / after[0]:.1f}, "
+                f"{wall / sum(after):.1f}"
+            )
         print(f"{'':<12} faces {len(mesh.faces)}, inside voxels {int((sdf.values <= 0).sum())}\n")
 
 
@@ -239,7 +293,9 @@ def _mp_and_refinement(sdf: SDFGrid, sqs: list[Superquadric], repeat: int) -> tu
     return _run(sdf, MPParams(), repeat)[0], _refine(sdf, sqs, repeat)[0]
 
 
-def _refine(sdf: SDFGrid, sqs: list[Superquadric], repeat: int) -> tuple[float, float, list[Superquadric]]:
+def _refine(
+    sdf: SDFGrid, sqs: list[Superquadric], repeat: int
+) -> tuple[float, float, list[Superquadric]]:
     """Best wall seconds of the union refinement, its CPU seconds, the refined SQs."""
     best, out = (float("inf"), 0.0), sqs
     for _ in range(repeat):

@@ -29,7 +29,9 @@ from sqgrasp.perception.object_pose import estimate_object_pose, render_referenc
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 
 
-def _queries(mesh: trimesh.Trimesh, cell: float, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def _queries(
+    mesh: trimesh.Trimesh, cell: float, n: int, seed: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     centre = mesh.bounds.mean(axis=0)
     out = []
@@ -50,7 +52,10 @@ def main() -> None:
     world_from_object = np.eye(4)
     world_from_object[:3, :3] = Rotation.from_euler("z", 37.0, degrees=True).as_matrix()
     world_from_object[:3, 3] = [2.0, -1.0, 0.0]
-    scenes = {"box": trimesh.creation.box((0.6, 0.4, 0.8)), "chair2": load_mesh(DATA / "mp-chair2.obj")}
+    scenes = {
+        "box": trimesh.creation.box((0.6, 0.4, 0.8)),
+        "chair2": load_mesh(DATA / "mp-chair2.obj"),
+    }
     header = f"{'object':<8} {'pool':>4} {'found':>6} {'t med mm':>9} {'t max mm':>9} {'r med deg':>10} {'r max deg':>10} {'s/image':>8}"
     print(header)
     print("-" * len(header))
@@ -65,20 +70,31 @@ def main() -> None:
             for rgb, object_from_camera in queries:
                 t0 = time.perf_counter()
                 try:
-                    est = estimate_object_pose(rgb, SPOT_HAND_CAMERA, world_from_object @ object_from_camera, refs,
-                                               pool=pool)
+                    est = estimate_object_pose(
+                        rgb,
+                        SPOT_HAND_CAMERA,
+                        world_from_object @ object_from_camera,
+                        refs,
+                        pool=pool,
+                    )
                 except FailedPrecondition:
                     secs.append(time.perf_counter() - t0)
                     continue
                 secs.append(time.perf_counter() - t0)
                 found += 1
-                errs_t.append(1000 * np.linalg.norm(est.world_from_object[:3, 3] - world_from_object[:3, 3]))
+                errs_t.append(
+                    1000 * np.linalg.norm(est.world_from_object[:3, 3] - world_from_object[:3, 3])
+                )
                 rel = est.world_from_object[:3, :3].T @ world_from_object[:3, :3]
                 errs_r.append(np.degrees(Rotation.from_matrix(rel).magnitude()))
-            print(f"{name:<8} {pool:>4} {found:>3}/{len(queries):<2} {_fmt(errs_t, np.median, 9)} "
-                  f"{_fmt(errs_t, np.max, 9)} {_fmt(errs_r, np.median, 10)} {_fmt(errs_r, np.max, 10)} "
-                  f"{np.median(secs):8.2f}")
-        print(f"{'':<8} 24 references rendered and their SIFT extracted in {t_refs:.1f} s (once per model)\n")
+            print(
+                f"{name:<8} {pool:>4} {found:>3}/{len(queries):<2} {_fmt(errs_t, np.median, 9)} "
+                f"{_fmt(errs_t, np.max, 9)} {_fmt(errs_r, np.median, 10)} {_fmt(errs_r, np.max, 10)} "
+                f"{np.median(secs):8.2f}"
+            )
+        print(
+            f"{'':<8} 24 references rendered and their SIFT extracted in {t_refs:.1f} s (once per model)\n"
+        )
 
 
 if __name__ == "__main__":

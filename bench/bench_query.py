@@ -25,7 +25,9 @@ from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.transforms import ROLL_180_ABOUT_X
 
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
+DATA = (
+    Path(__file__).resolve().parents[1] / "tests" / "data"
+)  # the shared chairs, carried in the repo
 N_QUERIES = 2000
 K = 10
 
@@ -41,8 +43,14 @@ def gripper_poses(centre: np.ndarray, reach: float, n: int, seed: int) -> np.nda
     return g
 
 
-def brute_force(positions: np.ndarray, rotations: np.ndarray, twins: np.ndarray,
-                pose: np.ndarray, k: int, w: float) -> np.ndarray:
+def brute_force(
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    twins: np.ndarray,
+    pose: np.ndarray,
+    k: int,
+    w: float,
+) -> np.ndarray:
     """Indices of the k best valid grasps over the whole set by translation + w * angle.
 
     ``twins`` (the roll twins' rotations) are precomputed once, as the index does.
@@ -70,9 +78,11 @@ def main() -> None:
     t2 = time.perf_counter()
     index = NearestGraspIndex(gs, dec.superquadrics)
     t3 = time.perf_counter()
-    print(f"chair2: {len(mesh.faces)} faces -> {len(dec.superquadrics)} SQs (decompose "
-          f"{t1 - t0:.2f} s), {len(gs)} candidates, {gs.n_valid} valid (plan {t2 - t1:.2f} s), "
-          f"index {1e3 * (t3 - t2):.1f} ms; {gs.reason_counts()}")
+    print(
+        f"chair2: {len(mesh.faces)} faces -> {len(dec.superquadrics)} SQs (decompose "
+        f"{t1 - t0:.2f} s), {len(gs)} candidates, {gs.n_valid} valid (plan {t2 - t1:.2f} s), "
+        f"index {1e3 * (t3 - t2):.1f} ms; {gs.reason_counts()}"
+    )
 
     lo, hi = mesh.bounds
     poses = gripper_poses(0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)), N_QUERIES, seed=0)
@@ -99,10 +109,13 @@ def main() -> None:
     for label, a, b in (("wall", ours, base), ("cpu", ours_cpu, base_cpu)):
         o50, o99 = percentiles(a)
         b50, b99 = percentiles(b)
-        print(f"  [{label}] NearestGraspIndex.query k={K}: p50 {o50:.3f} ms, p99 {o99:.3f} ms; "
-              f"brute-force ranking of all {index.n_valid} valid grasps: p50 {b50:.3f} ms, "
-              f"p99 {b99:.3f} ms; ratio brute/index p50 x{b50 / o50:.2f}, p99 x{b99 / o99:.2f}")
+        print(
+            f"  [{label}] NearestGraspIndex.query k={K}: p50 {o50:.3f} ms, p99 {o99:.3f} ms; "
+            f"brute-force ranking of all {index.n_valid} valid grasps: p50 {b50:.3f} ms, "
+            f"p99 {b99:.3f} ms; ratio brute/index p50 x{b50 / o50:.2f}, p99 x{b99 / o99:.2f}"
+        )
     print(f"  {N_QUERIES} poses, SQs tried per query: mean {np.mean(tried):.2f}, max {max(tried)}")
+
 
 if __name__ == "__main__":
     main()

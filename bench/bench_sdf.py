@@ -52,8 +52,11 @@ def best_of(n, fn, *args):  # noqa: ANN001, ANN202 - bench helper
 
 def main() -> None:
     print(f"load average {os.getloadavg()}, CPUs usable {len(os.sched_getaffinity(0))}")
-    meshes = {"chair6": load_mesh(DATA / "mp-chair6.obj"), "chair2": load_mesh(DATA / "mp-chair2.obj"),
-              "chair2-657k": large_test_chair(str(DATA / "mp-chair2.obj"))}
+    meshes = {
+        "chair6": load_mesh(DATA / "mp-chair6.obj"),
+        "chair2": load_mesh(DATA / "mp-chair2.obj"),
+        "chair2-657k": large_test_chair(str(DATA / "mp-chair2.obj")),
+    }
     rng = np.random.default_rng(0)
     for name, mesh in meshes.items():
         compute_sdf(mesh, resolution=16)  # warm imports and compiled kernels
@@ -65,22 +68,30 @@ def main() -> None:
         pick = rng.choice(band, min(2000, len(band)), replace=False)
         _, bwall, _ = timed(trimesh.proximity.signed_distance, mesh, g.points()[pick])
         base = bwall * len(band) / len(pick)
-        print(f"{name:12s} faces {len(mesh.faces):7d}  100^3: wall {wall:6.3f} s  cpu {cpu:6.3f} s  "
-              f"stages (cpu) { {k: round(v, 3) for k, v in g.info['cpu_seconds'].items()} }")
-        print(f"{'':12s} previous method: wall {owall:6.3f} s  cpu {ocpu:6.3f} s  ratio wall {owall / wall:5.1f}x  "
-              f"cpu {ocpu / cpu:5.1f}x;  values differing {int(differ.sum())} (signs {int(sign_differ.sum())}, "
-              f"previous upper bounds {old.info['uncertified_points']}, now exact everywhere: "
-              f"{g.info['uncertified_points'] == 0})")
-        print(f"{'':12s} trimesh on the {len(band)} band points (extrapolated) {base:7.2f} s  ratio {base / wall:6.1f}x; "
-              f"inside {np.mean(g.values < 0):.4%}  near-surface signs {g.info['sign_decided']}")
+        print(
+            f"{name:12s} faces {len(mesh.faces):7d}  100^3: wall {wall:6.3f} s  cpu {cpu:6.3f} s  "
+            f"stages (cpu) { {k: round(v, 3) for k, v in g.info['cpu_seconds'].items()} }"
+        )
+        print(
+            f"{'':12s} previous method: wall {owall:6.3f} s  cpu {ocpu:6.3f} s  ratio wall {owall / wall:5.1f}x  "
+            f"cpu {ocpu / cpu:5.1f}x;  values differing {int(differ.sum())} (signs {int(sign_differ.sum())}, "
+            f"previous upper bounds {old.info['uncertified_points']}, now exact everywhere: "
+            f"{g.info['uncertified_points'] == 0})"
+        )
+        print(
+            f"{'':12s} trimesh on the {len(band)} band points (extrapolated) {base:7.2f} s  ratio {base / wall:6.1f}x; "
+            f"inside {np.mean(g.values < 0):.4%}  near-surface signs {g.info['sign_decided']}"
+        )
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
     g = compute_sdf(sphere, resolution=48)
     analytic = np.linalg.norm(g.points(), axis=1) - 0.3
     v = g.values.ravel()
     band = np.abs(analytic) <= g.truncation - 0.01 * g.spacing
     err = np.abs(v[band] - analytic[band]) / g.spacing
-    print(f"sphere 48^3: band points {band.sum()}, max |error| {err.max():.4f} voxel "
-          f"(mesh chord error ~0.003 voxel), wrong signs {np.count_nonzero(np.sign(v) != np.sign(analytic))}")
+    print(
+        f"sphere 48^3: band points {band.sum()}, max |error| {err.max():.4f} voxel "
+        f"(mesh chord error ~0.003 voxel), wrong signs {np.count_nonzero(np.sign(v) != np.sign(analytic))}"
+    )
     holes()
 
 
@@ -102,15 +113,44 @@ def holes() -> None:
     q = c[np.argmin(np.linalg.norm(c - chair.bounds.mean(axis=0), axis=1))]
     chair_truth = compute_sdf(chair).values.ravel() < 0
     cases = [
-        ("box, open bottom", 64, _without(box, box.triangles_center[:, 2] > -half[2] + 1e-9), in_box),
-        ("box, hole 6 vox", 64, _without(box, np.linalg.norm(box.triangles_center - [0.05, 0, half[2]], axis=1)
-                                         > 3 * sp64), in_box),
-        *[(f"sphere, hole {2 * r} vox", 64, _without(sphere, np.linalg.norm(sphere.triangles_center - [0, 0, 0.3], axis=1)
-                                                      > r * sp64), in_sphere) for r in (3, 8, 12)],
+        (
+            "box, open bottom",
+            64,
+            _without(box, box.triangles_center[:, 2] > -half[2] + 1e-9),
+            in_box,
+        ),
+        (
+            "box, hole 6 vox",
+            64,
+            _without(
+                box, np.linalg.norm(box.triangles_center - [0.05, 0, half[2]], axis=1) > 3 * sp64
+            ),
+            in_box,
+        ),
+        *[
+            (
+                f"sphere, hole {2 * r} vox",
+                64,
+                _without(
+                    sphere, np.linalg.norm(sphere.triangles_center - [0, 0, 0.3], axis=1) > r * sp64
+                ),
+                in_sphere,
+            )
+            for r in (3, 8, 12)
+        ],
         ("nerf box, holes r=3", 100, nerf, in_box),
-        ("nerf box, no bottom", 100, _without(nerf_flat, nerf_flat.triangles_center[:, 2] > nerf_flat.bounds[0][2] + 0.01),
-         in_box),
-        ("chair2, 10 cm hole", 100, _without(chair, np.linalg.norm(c - q, axis=1) > 0.1), lambda p: chair_truth),
+        (
+            "nerf box, no bottom",
+            100,
+            _without(nerf_flat, nerf_flat.triangles_center[:, 2] > nerf_flat.bounds[0][2] + 0.01),
+            in_box,
+        ),
+        (
+            "chair2, 10 cm hole",
+            100,
+            _without(chair, np.linalg.norm(c - q, axis=1) > 0.1),
+            lambda p: chair_truth,
+        ),
     ]
     for name, res, mesh, truth_fn in cases:
         build_sdf(mesh, 16, 0.125, 3.0, cell_distances)  # warm
@@ -119,8 +159,10 @@ def holes() -> None:
             g, wall, _ = best_of(3, build_sdf, mesh, res, 0.125, 3.0, cell_distances, winding)
             s, t = g.values.ravel() < 0, truth_fn(g.points())
             row.append((float((s & t).sum() / (s | t).sum()), wall))
-        print(f"{name:22s} {res}^3 faces {len(mesh.faces):6d}  IoU {row[0][0]:.4f} in {row[0][1]:.3f} s;  "
-              f"fill alone IoU {row[1][0]:.4f} in {row[1][1]:.3f} s")
+        print(
+            f"{name:22s} {res}^3 faces {len(mesh.faces):6d}  IoU {row[0][0]:.4f} in {row[0][1]:.3f} s;  "
+            f"fill alone IoU {row[1][0]:.4f} in {row[1][1]:.3f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -94,11 +94,16 @@ class Figures:
         p50, p99 = np.percentile(self.lat, [50, 99]) * 1e3
         s50 = float(np.percentile(self.server, 50)) * 1e3
         ratio = f"{self.rate / baseline.rate:5.2f}x" if baseline is not None else "  1.00x"
-        return (f"{self.name:<26} {len(self.lat):>6} {p50:>8.3f} {p99:>8.3f} {s50:>10.3f} "
-                f"{self.rate:>10.0f} {ratio:>8}")
+        return (
+            f"{self.name:<26} {len(self.lat):>6} {p50:>8.3f} {p99:>8.3f} {s50:>10.3f} "
+            f"{self.rate:>10.0f} {ratio:>8}"
+        )
 
 
-def unary(stub: grasp_planner_pb2_grpc.GraspPlannerStub, reqs: list[grasp_planner_pb2.NearestGraspsRequest]) -> Figures:
+def unary(
+    stub: grasp_planner_pb2_grpc.GraspPlannerStub,
+    reqs: list[grasp_planner_pb2.NearestGraspsRequest],
+) -> Figures:
     lat, srv = [], []
     t0 = time.perf_counter()
     for r in reqs:
@@ -109,8 +114,11 @@ def unary(stub: grasp_planner_pb2_grpc.GraspPlannerStub, reqs: list[grasp_planne
     return Figures("baseline: unary calls", lat, srv, time.perf_counter() - t0)
 
 
-def lockstep(stub: grasp_planner_pb2_grpc.GraspPlannerStub, reqs: list[grasp_planner_pb2.NearestGraspsRequest],
-             name: str = "1 stream, lock-step") -> Figures:
+def lockstep(
+    stub: grasp_planner_pb2_grpc.GraspPlannerStub,
+    reqs: list[grasp_planner_pb2.NearestGraspsRequest],
+    name: str = "1 stream, lock-step",
+) -> Figures:
     """One stream; each request goes out when the previous answer has come back."""
     go: queue.Queue[bool] = queue.Queue()
     sent: dict[int, float] = {}
@@ -132,8 +140,11 @@ def lockstep(stub: grasp_planner_pb2_grpc.GraspPlannerStub, reqs: list[grasp_pla
     return Figures(name, lat, srv, wall)
 
 
-def pipelined(stub: grasp_planner_pb2_grpc.GraspPlannerStub,
-              reqs: list[grasp_planner_pb2.NearestGraspsRequest], window: int) -> Figures:
+def pipelined(
+    stub: grasp_planner_pb2_grpc.GraspPlannerStub,
+    reqs: list[grasp_planner_pb2.NearestGraspsRequest],
+    window: int,
+) -> Figures:
     """One stream with up to ``window`` requests in flight (a robot that keeps sending)."""
     sent: dict[int, float] = {}
     slots = threading.Semaphore(window)
@@ -179,8 +190,12 @@ def concurrent(channel: grpc.Channel, object_id: str, n_streams: int, per_stream
         if isinstance(r, BaseException):
             raise r
     figs = [r for r in results if isinstance(r, Figures)]
-    return Figures(f"{n_streams} streams, lock-step", [x for f in figs for x in f.lat],
-                   [x for f in figs for x in f.server], wall)
+    return Figures(
+        f"{n_streams} streams, lock-step",
+        [x for f in figs for x in f.lat],
+        [x for f in figs for x in f.server],
+        wall,
+    )
 
 
 def main() -> int:
@@ -194,40 +209,68 @@ def main() -> int:
         object_id = engine.upload_mesh(CHAIR.read_bytes(), "obj", 1.0).mesh_id
         plan = engine.plan_grasps(object_id)
         engine.close()
-        print(f"chair6: {plan.valid} valid of {plan.candidates} candidates on {plan.superquadrics} SQs "
-              f"(planned in {time.perf_counter() - t0:.1f} s)")
+        print(
+            f"chair6: {plan.valid} valid of {plan.candidates} candidates on {plan.superquadrics} SQs "
+            f"(planned in {time.perf_counter() - t0:.1f} s)"
+        )
         port = _free_port()
         server = subprocess.Popen(
-            [str(Path(sys.executable).parent / "sqgrasp"), "serve", "--service", "grasp", "--store", store,
-             "--host", "127.0.0.1", "--grpc-port", str(port), "--http-port", str(_free_port())],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "SQ_LOG_LEVEL": "WARNING"})
+            [
+                str(Path(sys.executable).parent / "sqgrasp"),
+                "serve",
+                "--service",
+                "grasp",
+                "--store",
+                store,
+                "--host",
+                "127.0.0.1",
+                "--grpc-port",
+                str(port),
+                "--http-port",
+                str(_free_port()),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env={**os.environ, "SQ_LOG_LEVEL": "WARNING"},
+        )
         try:
             channel = grpc.insecure_channel(f"127.0.0.1:{port}")
             grpc.channel_ready_future(channel).result(timeout=60)
-            health = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(service=""))
+            health = health_pb2_grpc.HealthStub(channel).Check(
+                health_pb2.HealthCheckRequest(service="")
+            )
             assert health.status == health_pb2.HealthCheckResponse.SERVING
             stub = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
             reqs = _requests(object_id, N_POSES, SEED)
             stub.NearestGrasps(reqs[0])  # builds the server's query index
             lockstep(stub, reqs[:200])  # warm-up: threads, connections, caches
             base = unary(stub, reqs)
-            rows = [lockstep(stub, reqs), pipelined(stub, reqs, WINDOW),
-                    concurrent(channel, object_id, N_STREAMS, N_POSES // 4)]
+            rows = [
+                lockstep(stub, reqs),
+                pipelined(stub, reqs, WINDOW),
+                concurrent(channel, object_id, N_STREAMS, N_POSES // 4),
+            ]
             channel.close()
         finally:
             server.send_signal(signal.SIGINT)
             server.wait(timeout=30)
-    print(f"\nStreamNearestGrasps, {N_POSES} poses, k = {K}, loopback, server in its own process "
-          f"({os.cpu_count()} CPUs)")
-    print(f"{'mode':<26} {'answers':>6} {'p50 ms':>8} {'p99 ms':>8} {'server p50':>10} {'answers/s':>10} "
-          f"{'vs unary':>8}")
+    print(
+        f"\nStreamNearestGrasps, {N_POSES} poses, k = {K}, loopback, server in its own process "
+        f"({os.cpu_count()} CPUs)"
+    )
+    print(
+        f"{'mode':<26} {'answers':>6} {'p50 ms':>8} {'p99 ms':>8} {'server p50':>10} {'answers/s':>10} "
+        f"{'vs unary':>8}"
+    )
     print(base.row(None))
     for r in rows:
         print(r.row(base))
     one = rows[0]
     p99 = float(np.percentile(one.lat, 99)) * 1e3
-    print(f"\ngoal for one stream: p99 <= 3 ms (lock-step: {p99:.2f} ms), >= 2000 answers/s "
-          f"(lock-step {one.rate:.0f}/s, {WINDOW} in flight {rows[1].rate:.0f}/s)")
+    print(
+        f"\ngoal for one stream: p99 <= 3 ms (lock-step: {p99:.2f} ms), >= 2000 answers/s "
+        f"(lock-step {one.rate:.0f}/s, {WINDOW} in flight {rows[1].rate:.0f}/s)"
+    )
     return 0
 
 

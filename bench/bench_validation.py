@@ -36,7 +36,9 @@ from sqgrasp.core.gripper import SPOT, GripperSpec
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.shapes import large_test_chair
 
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data"  # the shared chairs, carried in the repo
+DATA = (
+    Path(__file__).resolve().parents[1] / "tests" / "data"
+)  # the shared chairs, carried in the repo
 N_CANDIDATES = 2000
 N_BASELINE = 3
 
@@ -52,8 +54,9 @@ def _frames(x: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.nda
     return z, np.cross(z, x)
 
 
-def poses_near_surface(mesh: trimesh.Trimesh, n: int, seed: int,
-                       gripper: GripperSpec = SPOT) -> np.ndarray:
+def poses_near_surface(
+    mesh: trimesh.Trimesh, n: int, seed: int, gripper: GripperSpec = SPOT
+) -> np.ndarray:
     """(n, 4, 4) seeded grasp poses near random surface points.
 
     Half approach against the surface normal with the palm 5-50 mm off the surface; half close
@@ -82,16 +85,19 @@ def gripper_points(gripper: GripperSpec, per_segment: int = 20) -> np.ndarray:
     """The reference's 240 gripper points (4 segments x 20 x 3 y-offsets), grasp frame."""
     w, ll, t = gripper.opening, gripper.finger_length, gripper.finger_thickness
     s = np.linspace(0, 1, per_segment)[:, None]
-    segs = [np.array([-ll, 0, 0]) * (1 - s),
-            np.array([0, 0, w / 2]) + s * np.array([ll, 0, 0]),
-            np.array([0, 0, -w / 2]) + s * np.array([ll, 0, 0]),
-            np.array([0, 0, w / 2]) + s * np.array([0, 0, -w])]
+    segs = [
+        np.array([-ll, 0, 0]) * (1 - s),
+        np.array([0, 0, w / 2]) + s * np.array([ll, 0, 0]),
+        np.array([0, 0, -w / 2]) + s * np.array([ll, 0, 0]),
+        np.array([0, 0, w / 2]) + s * np.array([0, 0, -w]),
+    ]
     base = np.vstack(segs)
     return np.vstack([base + [0, dy, 0] for dy in (-t / 2, 0.0, t / 2)])
 
 
-def naive_validate(mesh: trimesh.Trimesh, gripper: GripperSpec, g: np.ndarray,
-                   k: int = 5, theta: float = np.pi / 6) -> bool:
+def naive_validate(
+    mesh: trimesh.Trimesh, gripper: GripperSpec, g: np.ndarray, k: int = 5, theta: float = np.pi / 6
+) -> bool:
     """The reference's per-candidate approach: a fresh ray scene, 240 points, triangle crop."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
@@ -119,10 +125,12 @@ def run_set(label: str, v: GraspValidator, g: np.ndarray) -> float:
     n = len(g)
     reasons = {k: int((r.reason == k).sum()) for k in REASONS}
     n_free = n - reasons["collision"]
-    print(f"  {label}: {n} candidates in {total * 1e3:.0f} ms = {n / total:,.0f} /s; collision "
-          f"{r.timings['collision_s'] * 1e3:.0f} ms ({r.timings['collision_s'] / n * 1e6:.0f} "
-          f"us/cand), antipodal {r.timings['antipodal_s'] * 1e3:.0f} ms on {n_free} free "
-          f"({r.timings['antipodal_s'] / max(n_free, 1) * 1e6:.0f} us/cand); {reasons}")
+    print(
+        f"  {label}: {n} candidates in {total * 1e3:.0f} ms = {n / total:,.0f} /s; collision "
+        f"{r.timings['collision_s'] * 1e3:.0f} ms ({r.timings['collision_s'] / n * 1e6:.0f} "
+        f"us/cand), antipodal {r.timings['antipodal_s'] * 1e3:.0f} ms on {n_free} free "
+        f"({r.timings['antipodal_s'] / max(n_free, 1) * 1e6:.0f} us/cand); {reasons}"
+    )
     return total / n
 
 
@@ -133,9 +141,11 @@ def bench(name: str, mesh: trimesh.Trimesh, gripper: GripperSpec = SPOT) -> None
     t0 = time.perf_counter()
     v = GraspValidator(mesh, gripper, sdf=dec.sdf, params=ValidationParams())
     build_s = time.perf_counter() - t0
-    print(f"{name}: {len(mesh.faces)} faces; decompose {dec_s:.2f} s (SDF {dec.seconds['sdf']:.2f} s,"
-          f" {len(dec.superquadrics)} SQs); validator set-up {build_s:.2f} s (BVH "
-          f"{v.collider.bvh_seconds:.2f} s, {v.n_samples} surface samples {v.sample_seconds:.2f} s)")
+    print(
+        f"{name}: {len(mesh.faces)} faces; decompose {dec_s:.2f} s (SDF {dec.seconds['sdf']:.2f} s,"
+        f" {len(dec.superquadrics)} SQs); validator set-up {build_s:.2f} s (BVH "
+        f"{v.collider.bvh_seconds:.2f} s, {v.n_samples} surface samples {v.sample_seconds:.2f} s)"
+    )
     sq_poses, _ = sample_candidates(dec.superquadrics, gripper, SamplingParams())
     per = run_set("SQ candidates", v, sq_poses)
     run_set("near-surface poses", v, poses_near_surface(mesh, N_CANDIDATES, seed=0))
@@ -143,10 +153,15 @@ def bench(name: str, mesh: trimesh.Trimesh, gripper: GripperSpec = SPOT) -> None
     for i in range(N_BASELINE):
         naive_validate(mesh, gripper, sq_poses[i])
     naive = (time.perf_counter() - t0) / N_BASELINE
-    print(f"  baseline (fresh ray scene per candidate): {naive:.3f} s/cand ({1 / naive:.2f} /s) on "
-          f"{N_BASELINE} SQ candidates; ratio x{naive / per:,.0f} on SQ candidates"
-          + (f"; x{1 / (per * REFERENCE_PER_S):,.0f} against the reference's {REFERENCE_PER_S} /s"
-             if len(mesh.faces) > 500_000 else ""))
+    print(
+        f"  baseline (fresh ray scene per candidate): {naive:.3f} s/cand ({1 / naive:.2f} /s) on "
+        f"{N_BASELINE} SQ candidates; ratio x{naive / per:,.0f} on SQ candidates"
+        + (
+            f"; x{1 / (per * REFERENCE_PER_S):,.0f} against the reference's {REFERENCE_PER_S} /s"
+            if len(mesh.faces) > 500_000
+            else ""
+        )
+    )
 
 
 def main() -> None:

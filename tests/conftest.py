@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = ROOT / "tests" / "data"  # copies of ../shared/data (MIT), so a clean checkout is complete
+SHARED_DATA = (
+    ROOT / "tests" / "data"
+)  # copies of ../shared/data (MIT), so a clean checkout is complete
 
 
 def free_port() -> int:
@@ -50,13 +52,27 @@ def redis_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A real redis-server on a free loopback port for the whole session."""
     exe = shutil.which("redis-server")
     if exe is None:
-        pytest.fail("redis-server not installed: run `make test` (it installs it) or apt-get install redis-server")
+        pytest.fail(
+            "redis-server not installed: run `make test` (it installs it) or apt-get install redis-server"
+        )
     port = free_port()
     d = tmp_path_factory.mktemp("redis")
     proc = subprocess.Popen(
-        [exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-         "--dir", str(d)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            exe,
+            "--port",
+            str(port),
+            "--bind",
+            "127.0.0.1",
+            "--save",
+            "",
+            "--appendonly",
+            "no",
+            "--dir",
+            str(d),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:

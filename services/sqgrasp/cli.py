@@ -73,8 +73,12 @@ def cmd_decompose(args: argparse.Namespace) -> int:
         "wall_seconds": time.perf_counter() - t0,
         "artifact": rec.artifact.id,
     }
-    _emit(args, payload, f"{len(sqs)} superquadrics, voxel IoU {rec.iou:.3f} on the SDF grid, {rec.seconds:.2f} s "
-                         f"(mesh {mesh.mesh_id})")
+    _emit(
+        args,
+        payload,
+        f"{len(sqs)} superquadrics, voxel IoU {rec.iou:.3f} on the SDF grid, {rec.seconds:.2f} s "
+        f"(mesh {mesh.mesh_id})",
+    )
     return 0
 
 
@@ -89,8 +93,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     rec = engine.plan_grasps(mesh.mesh_id, _gripper(args.gripper), resolution=args.resolution)
     gs = rec.grasp_set
     grasps = [
-        {**_grasp_dict(gs.object_from_grasp[i]), "superquadric": int(gs.superquadric_index[i]),
-         "valid": bool(gs.valid[i]), "reason": str(gs.reason[i])}
+        {
+            **_grasp_dict(gs.object_from_grasp[i]),
+            "superquadric": int(gs.superquadric_index[i]),
+            "valid": bool(gs.valid[i]),
+            "reason": str(gs.reason[i]),
+        }
         for i in range(len(gs.valid))
     ]
     payload = {
@@ -103,8 +111,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "grasps": grasps,
         "seconds": rec.seconds,
     }
-    _emit(args, payload, f"{rec.valid} valid of {len(grasps)} candidates on {rec.superquadrics} SQs "
-                         f"(rejected: {rec.rejected}), {rec.seconds:.2f} s")
+    _emit(
+        args,
+        payload,
+        f"{rec.valid} valid of {len(grasps)} candidates on {rec.superquadrics} SQs "
+        f"(rejected: {rec.rejected}), {rec.seconds:.2f} s",
+    )
     return 0
 
 
@@ -112,9 +124,13 @@ def _parse_pose(text: str) -> np.ndarray:
     try:
         vals = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        raise SystemExit(f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {text!r}") from None
+        raise SystemExit(
+            f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {text!r}"
+        ) from None
     if len(vals) != 7:
-        raise SystemExit(f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
+        raise SystemExit(
+            f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {len(vals)}"
+        )
     return matrix_from_pq(vals[:3], vals[3:])
 
 
@@ -125,21 +141,39 @@ def cmd_query(args: argparse.Namespace) -> int:
     if args.world_from_object:
         from .core.transforms import invert_transform
 
-        object_from_gripper = invert_transform(_parse_pose(args.world_from_object)) @ object_from_gripper
-    res = engine.nearest_grasps(mesh.mesh_id, object_from_gripper, k=args.k,
-                                gripper=_gripper(args.gripper), resolution=args.resolution)
+        object_from_gripper = (
+            invert_transform(_parse_pose(args.world_from_object)) @ object_from_gripper
+        )
+    res = engine.nearest_grasps(
+        mesh.mesh_id,
+        object_from_gripper,
+        k=args.k,
+        gripper=_gripper(args.gripper),
+        resolution=args.resolution,
+    )
     grasps = [
-        {**_grasp_dict(g.object_from_grasp), "superquadric": g.superquadric_index,
-         "translation_distance": g.translation_distance,
-         "rotation_distance_deg": float(np.degrees(g.rotation_distance)),
-         "score": g.score, "reason": g.reason}
+        {
+            **_grasp_dict(g.object_from_grasp),
+            "superquadric": g.superquadric_index,
+            "translation_distance": g.translation_distance,
+            "rotation_distance_deg": float(np.degrees(g.rotation_distance)),
+            "score": g.score,
+            "reason": g.reason,
+        }
         for g in res.grasps
     ]
-    payload = {"mesh_id": mesh.mesh_id, "grasps": grasps,
-               "superquadrics_tried": list(res.superquadrics_tried), "seconds": res.seconds}
+    payload = {
+        "mesh_id": mesh.mesh_id,
+        "grasps": grasps,
+        "superquadrics_tried": list(res.superquadrics_tried),
+        "seconds": res.seconds,
+    }
     lines = [f"{len(grasps)} nearest grasps (SQs tried {list(res.superquadrics_tried)}):"]
-    lines += [f"  SQ {g['superquadric']:>2}  {g['translation_distance']:.3f} m  "
-              f"{g['rotation_distance_deg']:6.1f} deg  {g['reason']}" for g in grasps]
+    lines += [
+        f"  SQ {g['superquadric']:>2}  {g['translation_distance']:.3f} m  "
+        f"{g['rotation_distance_deg']:6.1f} deg  {g['reason']}"
+        for g in grasps
+    ]
     _emit(args, payload, "\n".join(lines))
     return 0
 
@@ -165,7 +199,9 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("mesh", help="mesh file (obj, ply, stl, off, glb)")
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
     p.add_argument("--resolution", type=int, default=100, help="SDF samples per axis (default 100)")
-    p.add_argument("--store", default=None, help="artifact store dir or redis:// URL (default .sqgrasp/store)")
+    p.add_argument(
+        "--store", default=None, help="artifact store dir or redis:// URL (default .sqgrasp/store)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -178,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     _mesh_args(p)
     p.set_defaults(func=cmd_decompose)
 
-    p = sub.add_parser("plan", help="sample grasps on the superquadrics and validate them on the mesh")
+    p = sub.add_parser(
+        "plan", help="sample grasps on the superquadrics and validate them on the mesh"
+    )
     _mesh_args(p)
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.set_defaults(func=cmd_plan)
@@ -186,8 +224,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("query", help="nearest valid grasps to a gripper pose")
     _mesh_args(p)
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
-    p.add_argument("--gripper-pose", required=True,
-                   help="'x y z qw qx qy qz': object_from_gripper, or world_from_gripper with --world-from-object")
+    p.add_argument(
+        "--gripper-pose",
+        required=True,
+        help="'x y z qw qx qy qz': object_from_gripper, or world_from_gripper with --world-from-object",
+    )
     p.add_argument("--world-from-object", default=None, help="'x y z qw qx qy qz'")
     p.add_argument("--k", type=int, default=5)
     p.set_defaults(func=cmd_query)
@@ -202,7 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
     from .perception.cli import register as register_locate
     from .robot.cli import register as register_robot
 
-    for register in (register_serve, register_worker, register_robot, register_eval, register_locate):
+    for register in (
+        register_serve,
+        register_worker,
+        register_robot,
+        register_eval,
+        register_locate,
+    ):
         register(sub)
     return parser
 

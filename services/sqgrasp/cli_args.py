@@ -16,7 +16,9 @@ def pose_arg(text: str) -> NDArray[np.float64]:
     try:
         vals = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"want 7 numbers 'x y z qw qx qy qz', got {text!r}"
+        ) from None
     if len(vals) != 7:
         raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
     try:

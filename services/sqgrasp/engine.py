@@ -57,8 +57,15 @@ MODEL_VERSION = "2"  # 2: the build's camera poses are kept (Engine.model_views)
 ROTATION_TOLERANCE = 1e-4
 
 __all__ = [
-    "BuildOptions", "Engine", "GraspPlanRecord", "ImageInput", "JobRecord", "MeshRecord",
-    "NearestResult", "SQSetRecord", "create_engine",
+    "BuildOptions",
+    "Engine",
+    "GraspPlanRecord",
+    "ImageInput",
+    "JobRecord",
+    "MeshRecord",
+    "NearestResult",
+    "SQSetRecord",
+    "create_engine",
 ]
 
 
@@ -134,8 +141,14 @@ def _check_pose(t: NDArray[np.float64] | Any, name: str) -> NDArray[np.float64]:
         raise InvalidInput(f"{name} must be a finite (4, 4) transform, got shape {m.shape}")
     r = m[:3, :3]
     err = float(np.abs(r.T @ r - _EYE3).max())
-    if err > ROTATION_TOLERANCE or np.linalg.det(r) < 0 or float(np.abs(m[3] - _LAST_ROW).max()) > 1e-9:
-        raise InvalidInput(f"{name} is not a rigid transform (rotation error {err:.2g}, last row {m[3].tolist()})")
+    if (
+        err > ROTATION_TOLERANCE
+        or np.linalg.det(r) < 0
+        or float(np.abs(m[3] - _LAST_ROW).max()) > 1e-9
+    ):
+        raise InvalidInput(
+            f"{name} is not a rigid transform (rotation error {err:.2g}, last row {m[3].tolist()})"
+        )
     return m
 
 
@@ -146,7 +159,9 @@ _IMAGE_FORMATS = frozenset({"PNG", "JPEG"})
 
 #: builder(images, options, progress) -> (mesh in metres, info dict); the default trains a
 #: radiance field (sqgrasp.model_builder), tests inject a cheaper one.
-ModelBuilderFn = Callable[[list[ImageInput], BuildOptions, Progress | None], tuple[Any, dict[str, Any]]]
+ModelBuilderFn = Callable[
+    [list[ImageInput], BuildOptions, Progress | None], tuple[Any, dict[str, Any]]
+]
 
 
 def _check_build_request(images: list[ImageInput], options: BuildOptions) -> None:
@@ -156,14 +171,23 @@ def _check_build_request(images: list[ImageInput], options: BuildOptions) -> Non
     from .model_builder.camera import Intrinsics
 
     if not MIN_IMAGES <= len(images) <= MAX_IMAGES:
-        raise InvalidInput(f"build_model needs {MIN_IMAGES}..{MAX_IMAGES} images, got {len(images)}")
+        raise InvalidInput(
+            f"build_model needs {MIN_IMAGES}..{MAX_IMAGES} images, got {len(images)}"
+        )
     if not (np.isfinite(options.metres_per_unit) and options.metres_per_unit > 0):
         raise InvalidInput(f"metres_per_unit must be > 0, got {options.metres_per_unit!r}")
-    if options.field_resolution and not MIN_FIELD_RESOLUTION <= options.field_resolution <= MAX_FIELD_RESOLUTION:
-        raise InvalidInput(f"field_resolution must be 0 (default) or {MIN_FIELD_RESOLUTION}..{MAX_FIELD_RESOLUTION}, "
-                           f"got {options.field_resolution}")
+    if (
+        options.field_resolution
+        and not MIN_FIELD_RESOLUTION <= options.field_resolution <= MAX_FIELD_RESOLUTION
+    ):
+        raise InvalidInput(
+            f"field_resolution must be 0 (default) or {MIN_FIELD_RESOLUTION}..{MAX_FIELD_RESOLUTION}, "
+            f"got {options.field_resolution}"
+        )
     if not options.intrinsics:
-        raise InvalidInput("options.intrinsics: required (width, height, fx, fy, cx, cy of the camera)")
+        raise InvalidInput(
+            "options.intrinsics: required (width, height, fx, fy, cx, cy of the camera)"
+        )
     intr = Intrinsics(**options.intrinsics)  # raises InvalidInput on a bad size or focal length
     seen: set[str] = set()
     for i, im in enumerate(images):
@@ -181,14 +205,17 @@ def _check_build_request(images: list[ImageInput], options: BuildOptions) -> Non
         if fmt not in _IMAGE_FORMATS:
             raise InvalidInput(f"image {i} ({im.name!r}) is {fmt}; send PNG or JPEG")
         if size != (intr.width, intr.height):
-            raise InvalidInput(f"image {i} ({im.name!r}) is {size[0]}x{size[1]} px, the intrinsics say "
-                               f"{intr.width}x{intr.height}")
+            raise InvalidInput(
+                f"image {i} ({im.name!r}) is {size[0]}x{size[1]} px, the intrinsics say "
+                f"{intr.width}x{intr.height}"
+            )
         if im.world_from_camera is not None:
             _check_pose(im.world_from_camera, f"image {i} world_from_camera")
 
 
-def _radiance_field_builder(images: list[ImageInput], options: BuildOptions,
-                            progress: Progress | None) -> tuple[Any, dict[str, Any]]:
+def _radiance_field_builder(
+    images: list[ImageInput], options: BuildOptions, progress: Progress | None
+) -> tuple[Any, dict[str, Any]]:
     """The real builder: poses (given or pycolmap) -> voxel radiance field -> metric mesh."""
     from .model_builder import build
     from .model_builder.camera import Intrinsics
@@ -201,24 +228,37 @@ def _radiance_field_builder(images: list[ImageInput], options: BuildOptions,
         field_params = replace(field_params, iterations=int(options.iterations))
     if options.field_resolution:
         field_params = replace(field_params, resolution=int(options.field_resolution))
-    opts = build.BuildOptions(name=options.name or "model", metres_per_unit=float(options.metres_per_unit),
-                              field=field_params)
+    opts = build.BuildOptions(
+        name=options.name or "model",
+        metres_per_unit=float(options.metres_per_unit),
+        field=field_params,
+    )
     result = build.build_model(
         [build.ImageInput(im.name, im.data, im.world_from_camera) for im in images],
-        Intrinsics(**options.intrinsics), opts, progress)
+        Intrinsics(**options.intrinsics),
+        opts,
+        progress,
+    )
     info = dict(result.info)
     # The poses in the mesh's frame (metres): the model's views double as the references of
     # object pose estimation (Engine.model_views).
-    info["world_from_camera"] = [None if p is None else np.asarray(p).tolist()
-                                 for p in result.world_from_camera]
+    info["world_from_camera"] = [
+        None if p is None else np.asarray(p).tolist() for p in result.world_from_camera
+    ]
     return result.mesh, info
 
 
 class Engine:
     """See the module docstring. ``pipeline`` defaults to ``sqgrasp.core.pipeline``."""
 
-    def __init__(self, store: ArtifactStore, jobs: JobQueue, settings: Settings,
-                 pipeline: ModuleType | Any | None = None, model_builder: ModelBuilderFn | None = None) -> None:
+    def __init__(
+        self,
+        store: ArtifactStore,
+        jobs: JobQueue,
+        settings: Settings,
+        pipeline: ModuleType | Any | None = None,
+        model_builder: ModelBuilderFn | None = None,
+    ) -> None:
         self.store = store
         self.jobs = jobs
         self.settings = settings
@@ -255,18 +295,30 @@ class Engine:
 
     def sdf_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
         self._decompose_params(resolution)
-        return keys.artifact_id("sdf", [mesh_id], {"resolution": int(resolution)}, self._version("sdf"))
+        return keys.artifact_id(
+            "sdf", [mesh_id], {"resolution": int(resolution)}, self._version("sdf")
+        )
 
     def superquadrics_id(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> str:
         params = self._decompose_params(resolution)
-        return keys.artifact_id("superquadrics", [self.sdf_id(mesh_id, resolution)],
-                                {"mp": params.mp, "refine": params.refine}, self._version("mp"))
+        return keys.artifact_id(
+            "superquadrics",
+            [self.sdf_id(mesh_id, resolution)],
+            {"mp": params.mp, "refine": params.refine},
+            self._version("mp"),
+        )
 
-    def grasp_set_id(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> str:
+    def grasp_set_id(
+        self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION
+    ) -> str:
         memo = (mesh_id, gripper, int(resolution))
         gid = self._grasp_ids.get(memo)
         if gid is None:
-            inputs = [mesh_id, self.sdf_id(mesh_id, resolution), self.superquadrics_id(mesh_id, resolution)]
+            inputs = [
+                mesh_id,
+                self.sdf_id(mesh_id, resolution),
+                self.superquadrics_id(mesh_id, resolution),
+            ]
             params = {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()}
             gid = keys.artifact_id("grasps", inputs, params, self._version("grasps"))
             if len(self._grasp_ids) > 4096:  # bounded memo; recomputing an id is cheap
@@ -282,7 +334,11 @@ class Engine:
         """
         t0 = time.perf_counter()
         mesh = load_mesh_bytes(data, file_type, scale)
-        params = {"file_type": str(file_type).lower(), "scale": float(scale), "file_bytes": len(data)}
+        params = {
+            "file_type": str(file_type).lower(),
+            "scale": float(scale),
+            "file_bytes": len(data),
+        }
         return self._store_mesh(mesh, params, time.perf_counter() - t0)
 
     def _store_mesh(self, mesh: Any, params: dict[str, Any], seconds: float = 0.0) -> MeshRecord:
@@ -293,10 +349,17 @@ class Engine:
         except NotFound:
             pass
         stats = mesh_stats(mesh).to_dict()
-        ref = self.store.put_if_absent(mid, codecs.encode_mesh(mesh), {
-            "inputs": [], "params": params, "versions": {"mesh_key": keys.MESH_KEY_VERSION},
-            "seconds": seconds, "stats": stats,
-        })
+        ref = self.store.put_if_absent(
+            mid,
+            codecs.encode_mesh(mesh),
+            {
+                "inputs": [],
+                "params": params,
+                "versions": {"mesh_key": keys.MESH_KEY_VERSION},
+                "seconds": seconds,
+                "stats": stats,
+            },
+        )
         log.info("stored mesh %s (%d faces, %d bytes)", mid, stats["faces"], ref.size_bytes)
         return MeshRecord(mid, stats, ref)
 
@@ -311,7 +374,9 @@ class Engine:
             meta = self.store.metadata(mesh_id)
         except NotFound:
             raise NotFound(f"mesh {mesh_id} not found; upload it first") from None
-        return MeshRecord(mesh_id, dict(meta.get("stats", {})), ArtifactRef(mesh_id, "mesh", int(meta["size"])))
+        return MeshRecord(
+            mesh_id, dict(meta.get("stats", {})), ArtifactRef(mesh_id, "mesh", int(meta["size"]))
+        )
 
     def load_mesh(self, mesh_id: str) -> Any:
         """The stored mesh (trimesh, metres) of ``mesh_id``; NotFound if absent or corrupt."""
@@ -319,7 +384,9 @@ class Engine:
         try:
             return codecs.decode_mesh(self.store.get(mesh_id))
         except CorruptArtifact:
-            raise NotFound(f"mesh {mesh_id} was corrupt in the store and has been removed; upload it again") from None
+            raise NotFound(
+                f"mesh {mesh_id} was corrupt in the store and has been removed; upload it again"
+            ) from None
         except NotFound:
             raise NotFound(f"mesh {mesh_id} not found; upload it first") from None
 
@@ -340,8 +407,9 @@ class Engine:
             return None
 
     # --- superquadrics ---------------------------------------------------------------
-    def decompose(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION,
-                  as_job: bool = False) -> SQSetRecord | JobRecord:
+    def decompose(
+        self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION, as_job: bool = False
+    ) -> SQSetRecord | JobRecord:
         """The mesh's superquadrics: stored, computed now, or (as_job) a job computing them."""
         sq_id = self.superquadrics_id(mesh_id, resolution)
         rec = self._sq_record(mesh_id, sq_id)
@@ -349,7 +417,9 @@ class Engine:
             return rec
         self._require_mesh(mesh_id)
         if as_job or self._too_big_inline(mesh_id):
-            return self.jobs.submit("decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)})
+            return self.jobs.submit(
+                "decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)}
+            )
         return self._compute_superquadrics(mesh_id, int(resolution))
 
     def _too_big_inline(self, mesh_id: str) -> bool:
@@ -363,7 +433,9 @@ class Engine:
         rec = self._sq_record(mesh_id, self.superquadrics_id(mesh_id, resolution))
         if rec is None:
             self._require_mesh(mesh_id)
-            raise NotFound(f"superquadrics of mesh {mesh_id} at resolution {resolution} not computed yet")
+            raise NotFound(
+                f"superquadrics of mesh {mesh_id} at resolution {resolution} not computed yet"
+            )
         return rec
 
     def _sq_record(self, mesh_id: str, sq_id: str) -> SQSetRecord | None:
@@ -371,8 +443,13 @@ class Engine:
         if found is None:
             return None
         sqs, meta = found
-        return SQSetRecord(mesh_id, sqs, float(meta.get("seconds", 0.0)), float(meta.get("iou", 0.0)),
-                           ArtifactRef(sq_id, "superquadrics", int(meta["size"])))
+        return SQSetRecord(
+            mesh_id,
+            sqs,
+            float(meta.get("seconds", 0.0)),
+            float(meta.get("iou", 0.0)),
+            ArtifactRef(sq_id, "superquadrics", int(meta["size"])),
+        )
 
     def _sdf(self, mesh_id: str, mesh: Any, resolution: int) -> tuple[Any, float]:
         """(SDFGrid, seconds it took when computed), stored or computed now."""
@@ -384,14 +461,22 @@ class Engine:
             t0 = time.perf_counter()
             sdf = self.pipeline.build_sdf(mesh, self._decompose_params(resolution))
             dt = time.perf_counter() - t0
-            self.store.put_if_absent(sdf_id, codecs.encode_sdf(sdf), {
-                "inputs": [mesh_id], "params": {"resolution": resolution},
-                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": dt, "shape": list(sdf.shape),
-            })
+            self.store.put_if_absent(
+                sdf_id,
+                codecs.encode_sdf(sdf),
+                {
+                    "inputs": [mesh_id],
+                    "params": {"resolution": resolution},
+                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
+                    "seconds": dt,
+                    "shape": list(sdf.shape),
+                },
+            )
             return sdf, dt
 
-    def _compute_superquadrics(self, mesh_id: str, resolution: int,
-                               progress: Progress | None = None) -> SQSetRecord:
+    def _compute_superquadrics(
+        self, mesh_id: str, resolution: int, progress: Progress | None = None
+    ) -> SQSetRecord:
         sq_id = self.superquadrics_id(mesh_id, resolution)
         with self._locks.hold(sq_id):
             rec = self._sq_record(mesh_id, sq_id)
@@ -407,16 +492,25 @@ class Engine:
             mp_seconds = time.perf_counter() - t0
             iou = self._iou(sqs, sdf)
             seconds = sdf_seconds + mp_seconds
-            ref = self.store.put_if_absent(sq_id, codecs.encode_superquadrics(sqs), {
-                "inputs": [self.sdf_id(mesh_id, resolution)],
-                "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
-                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": seconds,
-                "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds}, "iou": iou, "count": len(sqs),
-                "mesh_id": mesh_id,
-            })
+            ref = self.store.put_if_absent(
+                sq_id,
+                codecs.encode_superquadrics(sqs),
+                {
+                    "inputs": [self.sdf_id(mesh_id, resolution)],
+                    "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
+                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
+                    "seconds": seconds,
+                    "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds},
+                    "iou": iou,
+                    "count": len(sqs),
+                    "mesh_id": mesh_id,
+                },
+            )
             if progress:
                 progress(1.0, f"{len(sqs)} superquadrics")
-            log.info("decomposed %s into %d SQs (IoU %.3f) in %.2f s", mesh_id, len(sqs), iou, seconds)
+            log.info(
+                "decomposed %s into %d SQs (IoU %.3f) in %.2f s", mesh_id, len(sqs), iou, seconds
+            )
             return SQSetRecord(mesh_id, sqs, seconds, iou, ref)
 
     def _iou(self, sqs: list[Any], sdf: Any) -> float:
@@ -425,8 +519,13 @@ class Engine:
         return float(self.pipeline.volume_iou(sqs, sdf))
 
     # --- grasps ----------------------------------------------------------------------
-    def plan_grasps(self, mesh_id: str, gripper: GripperSpec = SPOT, as_job: bool = False,
-                    resolution: int = DEFAULT_RESOLUTION) -> GraspPlanRecord | JobRecord:
+    def plan_grasps(
+        self,
+        mesh_id: str,
+        gripper: GripperSpec = SPOT,
+        as_job: bool = False,
+        resolution: int = DEFAULT_RESOLUTION,
+    ) -> GraspPlanRecord | JobRecord:
         """The validated grasp set of the mesh for ``gripper``: stored, computed now, or a job."""
         if not isinstance(gripper, GripperSpec):
             raise InvalidInput(f"gripper must be a GripperSpec, got {type(gripper).__name__}")
@@ -436,8 +535,11 @@ class Engine:
             return rec
         self._require_mesh(mesh_id)
         if as_job or self._too_big_inline(mesh_id):
-            return self.jobs.submit("plan", gs_id, {"mesh_id": mesh_id, "gripper": gripper.to_dict(),
-                                                    "resolution": int(resolution)})
+            return self.jobs.submit(
+                "plan",
+                gs_id,
+                {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)},
+            )
         return self._compute_plan(mesh_id, gripper, int(resolution))
 
     def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
@@ -447,14 +549,20 @@ class Engine:
         gs, meta = found
         counts = gs.reason_counts()
         return GraspPlanRecord(
-            object_id=mesh_id, grasp_set_id=gs_id, candidates=len(gs), valid=gs.n_valid,
+            object_id=mesh_id,
+            grasp_set_id=gs_id,
+            candidates=len(gs),
+            valid=gs.n_valid,
             rejected={k: v for k, v in counts.items() if k != "ok"},
-            superquadrics=int(meta.get("superquadrics", 0)), seconds=float(meta.get("seconds", 0.0)),
-            artifact=ArtifactRef(gs_id, "grasps", int(meta["size"])), grasp_set=gs,
+            superquadrics=int(meta.get("superquadrics", 0)),
+            seconds=float(meta.get("seconds", 0.0)),
+            artifact=ArtifactRef(gs_id, "grasps", int(meta["size"])),
+            grasp_set=gs,
         )
 
-    def _compute_plan(self, mesh_id: str, gripper: GripperSpec, resolution: int,
-                      progress: Progress | None = None) -> GraspPlanRecord:
+    def _compute_plan(
+        self, mesh_id: str, gripper: GripperSpec, resolution: int, progress: Progress | None = None
+    ) -> GraspPlanRecord:
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
         with self._locks.hold(gs_id):
             rec = self._plan_record(mesh_id, gs_id)
@@ -464,25 +572,47 @@ class Engine:
             mesh = self.load_mesh(mesh_id)
             sdf, _ = self._sdf(mesh_id, mesh, resolution)
             t0 = time.perf_counter()
-            gs = self.pipeline.plan_grasps(mesh, sdf, sq_rec.superquadrics, gripper, self.pipeline.PlanParams(),
-                                           progress=_scaled(progress, 0.5, 1.0))
+            gs = self.pipeline.plan_grasps(
+                mesh,
+                sdf,
+                sq_rec.superquadrics,
+                gripper,
+                self.pipeline.PlanParams(),
+                progress=_scaled(progress, 0.5, 1.0),
+            )
             dt = time.perf_counter() - t0
-            self.store.put_if_absent(gs_id, codecs.encode_grasp_set(gs), {
-                "inputs": [mesh_id, self.sdf_id(mesh_id, resolution), sq_rec.artifact.id],
-                "params": {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()},
-                "versions": dict(self.pipeline.ALGORITHM_VERSIONS), "seconds": dt,
-                "superquadrics": len(sq_rec.superquadrics), "valid": gs.n_valid, "candidates": len(gs),
-                "mesh_id": mesh_id,
-            })
-            log.info("planned %d grasps (%d valid) on %s in %.2f s", len(gs), gs.n_valid, mesh_id, dt)
+            self.store.put_if_absent(
+                gs_id,
+                codecs.encode_grasp_set(gs),
+                {
+                    "inputs": [mesh_id, self.sdf_id(mesh_id, resolution), sq_rec.artifact.id],
+                    "params": {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()},
+                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
+                    "seconds": dt,
+                    "superquadrics": len(sq_rec.superquadrics),
+                    "valid": gs.n_valid,
+                    "candidates": len(gs),
+                    "mesh_id": mesh_id,
+                },
+            )
+            log.info(
+                "planned %d grasps (%d valid) on %s in %.2f s", len(gs), gs.n_valid, mesh_id, dt
+            )
             rec = self._plan_record(mesh_id, gs_id)
             if rec is None:
                 raise RuntimeError(f"grasp set {gs_id} vanished right after it was stored")
             return rec
 
-    def nearest_grasps(self, mesh_id: str, object_from_gripper: NDArray[np.float64], k: int = 5,
-                       gripper: GripperSpec = SPOT, rotation_weight: float | None = None,
-                       resolution: int = DEFAULT_RESOLUTION, pose_checked: bool = False) -> NearestResult:
+    def nearest_grasps(
+        self,
+        mesh_id: str,
+        object_from_gripper: NDArray[np.float64],
+        k: int = 5,
+        gripper: GripperSpec = SPOT,
+        rotation_weight: float | None = None,
+        resolution: int = DEFAULT_RESOLUTION,
+        pose_checked: bool = False,
+    ) -> NearestResult:
         """The k nearest valid grasps to a gripper pose in the object frame.
 
         The query index of each grasp set is cached in memory (LRU); the first query on an
@@ -493,15 +623,28 @@ class Engine:
         t0 = time.perf_counter()
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_K:
             raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}")
-        if rotation_weight is not None and not (np.isfinite(rotation_weight) and rotation_weight >= 0):
-            raise InvalidInput(f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}")
-        pose = object_from_gripper if pose_checked else _check_pose(object_from_gripper, "object_from_gripper")
+        if rotation_weight is not None and not (
+            np.isfinite(rotation_weight) and rotation_weight >= 0
+        ):
+            raise InvalidInput(
+                f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}"
+            )
+        pose = (
+            object_from_gripper
+            if pose_checked
+            else _check_pose(object_from_gripper, "object_from_gripper")
+        )
         index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
-        return NearestResult(list(found.grasps), [int(i) for i in found.superquadrics_tried],
-                             time.perf_counter() - t0)
+        return NearestResult(
+            list(found.grasps),
+            [int(i) for i in found.superquadrics_tried],
+            time.perf_counter() - t0,
+        )
 
-    def _query_index(self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION) -> Any:
+    def _query_index(
+        self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION
+    ) -> Any:
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
         index = self._indexes.get(gs_id)
         if index is not None:
@@ -513,14 +656,17 @@ class Engine:
                 if not isinstance(plan, GraspPlanRecord):
                     raise FailedPrecondition(
                         f"the grasps of {mesh_id} are being planned as job {plan.id} (a big mesh); "
-                        f"query again when GetJob says SUCCEEDED")
+                        f"query again when GetJob says SUCCEEDED"
+                    )
                 sqs = self.get_superquadrics(mesh_id, resolution).superquadrics
                 index = self.pipeline.make_query_index(plan.grasp_set, sqs)
                 self._indexes.put(gs_id, index)
         return index
 
     # --- model building --------------------------------------------------------------
-    def build_model(self, images: list[ImageInput], options: BuildOptions | None = None) -> JobRecord:
+    def build_model(
+        self, images: list[ImageInput], options: BuildOptions | None = None
+    ) -> JobRecord:
         """Check the images, store them as an artifact and submit the model-building job.
 
         Everything a client can get wrong (count, empty or undecodable images, sizes that
@@ -530,19 +676,32 @@ class Engine:
         options = options or BuildOptions()
         _check_build_request(images, options)
         names = [im.name for im in images]
-        poses = [None if im.world_from_camera is None else np.asarray(im.world_from_camera, dtype=np.float64)
-                 for im in images]
+        poses = [
+            None
+            if im.world_from_camera is None
+            else np.asarray(im.world_from_camera, dtype=np.float64)
+            for im in images
+        ]
         digests = [f"blob:sha256:{hashlib.sha256(im.data).hexdigest()}" for im in images]
-        images_id = keys.artifact_id("images", digests, {"names": names, "poses": poses}, IMAGES_VERSION)
+        images_id = keys.artifact_id(
+            "images", digests, {"names": names, "poses": poses}, IMAGES_VERSION
+        )
         if not self.store.exists(images_id):
-            self.store.put_if_absent(images_id, codecs.encode_images(names, [im.data for im in images], poses), {
-                "inputs": digests, "params": {"names": names}, "versions": {"images": IMAGES_VERSION},
-                "count": len(images),
-            })
+            self.store.put_if_absent(
+                images_id,
+                codecs.encode_images(names, [im.data for im in images], poses),
+                {
+                    "inputs": digests,
+                    "params": {"names": names},
+                    "versions": {"images": IMAGES_VERSION},
+                    "count": len(images),
+                },
+            )
         opts = asdict(options)
         model_id = keys.artifact_id("model", [images_id], opts, MODEL_VERSION)
-        return self.jobs.submit("build_model", model_id, {"images_id": images_id, "options": opts,
-                                                          "model_id": model_id})
+        return self.jobs.submit(
+            "build_model", model_id, {"images_id": images_id, "options": opts, "model_id": model_id}
+        )
 
     def model_views(self, mesh_id: str) -> ModelViews:
         """The images a built model's mesh was made from, with their poses in the mesh's frame:
@@ -554,21 +713,32 @@ class Engine:
         self._require_mesh(mesh_id)
         model_id = self.store.metadata(mesh_id).get("params", {}).get("model_id")
         if not model_id:
-            raise FailedPrecondition(f"mesh {mesh_id} was uploaded, not built from images: it has no views")
+            raise FailedPrecondition(
+                f"mesh {mesh_id} was uploaded, not built from images: it has no views"
+            )
         try:
             meta = self.store.metadata(model_id)
         except NotFound:
-            raise FailedPrecondition(f"the model record of mesh {mesh_id} is gone; build it again") from None
+            raise FailedPrecondition(
+                f"the model record of mesh {mesh_id} is gone; build it again"
+            ) from None
         poses = meta.get("build", {}).get("world_from_camera")
         intrinsics = meta.get("params", {}).get("intrinsics")
         if poses is None or not intrinsics:
-            raise FailedPrecondition(f"mesh {mesh_id} was built before its views were kept; build it again")
+            raise FailedPrecondition(
+                f"mesh {mesh_id} was built before its views were kept; build it again"
+            )
         names, blobs, _ = codecs.decode_images(self.store.get(meta["inputs"][0]))
-        return ModelViews(names, blobs, [None if p is None else np.asarray(p, dtype=np.float64) for p in poses],
-                          dict(intrinsics))
+        return ModelViews(
+            names,
+            blobs,
+            [None if p is None else np.asarray(p, dtype=np.float64) for p in poses],
+            dict(intrinsics),
+        )
 
-    def _run_build_model(self, images_id: str, options: dict[str, Any], model_id: str,
-                         progress: Progress | None) -> ArtifactRef:
+    def _run_build_model(
+        self, images_id: str, options: dict[str, Any], model_id: str, progress: Progress | None
+    ) -> ArtifactRef:
         found = self._cached(model_id, lambda b: json.loads(b.decode()))
         if found is not None and self.store.exists(found[0]["mesh_id"]):
             return self.store.ref(found[0]["mesh_id"])
@@ -576,28 +746,48 @@ class Engine:
         t0 = time.perf_counter()
         mesh, info = self._model_builder(
             [ImageInput(n, b, p) for n, b, p in zip(names, blobs, poses, strict=True)],
-            BuildOptions(**options), _scaled(progress, 0.0, 0.95))
+            BuildOptions(**options),
+            _scaled(progress, 0.0, 0.95),
+        )
         mesh_rec = self._store_mesh(mesh, {"file_type": "model", "model_id": model_id})
         seconds = time.perf_counter() - t0
-        self.store.put_if_absent(model_id, json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(), {
-            "inputs": [images_id], "params": options, "versions": {"model": MODEL_VERSION},
-            "seconds": seconds, "mesh_id": mesh_rec.mesh_id, "build": info,
-        })
-        log.info("built model %s -> mesh %s (%d faces) in %.1f s", model_id, mesh_rec.mesh_id,
-                 mesh_rec.stats.get("faces", 0), seconds)
+        self.store.put_if_absent(
+            model_id,
+            json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(),
+            {
+                "inputs": [images_id],
+                "params": options,
+                "versions": {"model": MODEL_VERSION},
+                "seconds": seconds,
+                "mesh_id": mesh_rec.mesh_id,
+                "build": info,
+            },
+        )
+        log.info(
+            "built model %s -> mesh %s (%d faces) in %.1f s",
+            model_id,
+            mesh_rec.mesh_id,
+            mesh_rec.stats.get("faces", 0),
+            seconds,
+        )
         return mesh_rec.artifact
 
     # --- jobs ------------------------------------------------------------------------
     def execute(self, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
         """Run one job's work now (called by the job runners); returns the result artifact."""
         if kind == "decompose":
-            return self._compute_superquadrics(str(args["mesh_id"]), int(args["resolution"]), progress).artifact
+            return self._compute_superquadrics(
+                str(args["mesh_id"]), int(args["resolution"]), progress
+            ).artifact
         if kind == "plan":
             gripper = gripper_from_dict(dict(args["gripper"]))
-            return self._compute_plan(str(args["mesh_id"]), gripper, int(args["resolution"]), progress).artifact
+            return self._compute_plan(
+                str(args["mesh_id"]), gripper, int(args["resolution"]), progress
+            ).artifact
         if kind == "build_model":
-            return self._run_build_model(str(args["images_id"]), dict(args["options"]), str(args["model_id"]),
-                                         progress)
+            return self._run_build_model(
+                str(args["images_id"]), dict(args["options"]), str(args["model_id"]), progress
+            )
         raise InvalidInput(f"unknown job kind {kind!r}")
 
     def get_job(self, job_id: str) -> JobRecord:

@@ -17,8 +17,14 @@ if TYPE_CHECKING:
     from .core.grasp_set import GraspSet
 
 __all__ = [
-    "ArtifactRef", "BuildOptions", "GraspPlanRecord", "ImageInput", "JobRecord", "MeshRecord",
-    "NearestResult", "SQSetRecord",
+    "ArtifactRef",
+    "BuildOptions",
+    "GraspPlanRecord",
+    "ImageInput",
+    "JobRecord",
+    "MeshRecord",
+    "NearestResult",
+    "SQSetRecord",
 ]
 
 

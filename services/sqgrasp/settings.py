@@ -41,34 +41,58 @@ class Settings(BaseSettings):
     """
 
     # hide_input_in_errors: a validation error must not echo the token back into logs.
-    model_config = SettingsConfigDict(env_prefix="SQ_", extra="forbid", frozen=True, hide_input_in_errors=True)
+    model_config = SettingsConfigDict(
+        env_prefix="SQ_", extra="forbid", frozen=True, hide_input_in_errors=True
+    )
 
-    store: str = Field(".sqgrasp/store", description="artifact store: a directory or redis://host:port/db")
-    redis_url: str | None = Field(None, description="Redis for jobs; None = embedded in-process jobs")
+    store: str = Field(
+        ".sqgrasp/store", description="artifact store: a directory or redis://host:port/db"
+    )
+    redis_url: str | None = Field(
+        None, description="Redis for jobs; None = embedded in-process jobs"
+    )
     host: str = "127.0.0.1"
     http_port: Port = 8080
     grpc_port: Port = 50051
     log_level: str = "INFO"
     max_artifact_bytes: int = Field(512 * 1024 * 1024, gt=0, le=512 * 1024 * 1024)
-    artifact_ttl_s: int | None = Field(None, gt=0, description="Redis store only; None = keep forever")
+    artifact_ttl_s: int | None = Field(
+        None, gt=0, description="Redis store only; None = keep forever"
+    )
     # Meshes with more faces are decomposed as jobs by the API layer (a 100k-face mesh at the
     # default resolution takes ~10 s on 2 cores; beyond that a request would time out).
     inline_face_limit: int = Field(200_000, ge=0)
-    nearest_cache_size: int = Field(32, ge=1, description="NearestGraspIndex objects kept in memory")
+    nearest_cache_size: int = Field(
+        32, ge=1, description="NearestGraspIndex objects kept in memory"
+    )
     job_timeout_s: int = Field(3600, gt=0)
     # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
     # and HTTP. A token needs TLS: over plaintext it leaks.
-    api_token: str | None = Field(None, min_length=16, repr=False,
-                                  description="bearer token required by every call (None = open)")
-    tls_cert_file: str | None = Field(None, description="PEM certificate chain: serve gRPC and HTTPS")
+    api_token: str | None = Field(
+        None,
+        min_length=16,
+        repr=False,
+        description="bearer token required by every call (None = open)",
+    )
+    tls_cert_file: str | None = Field(
+        None, description="PEM certificate chain: serve gRPC and HTTPS"
+    )
     tls_key_file: str | None = Field(None, description="PEM private key of tls_cert_file")
     # Upstream addresses when a service runs alone (None when all run in one process).
     decomposer_addr: str | None = None
     grasp_planner_addr: str | None = None
     model_builder_addr: str | None = None
 
-    @field_validator("store", "redis_url", "decomposer_addr", "grasp_planner_addr", "model_builder_addr",
-                     "api_token", "tls_cert_file", "tls_key_file")
+    @field_validator(
+        "store",
+        "redis_url",
+        "decomposer_addr",
+        "grasp_planner_addr",
+        "model_builder_addr",
+        "api_token",
+        "tls_cert_file",
+        "tls_key_file",
+    )
     @classmethod
     def _no_placeholders(cls, v: str | None, info: ValidationInfo) -> str | None:
         return _reject_placeholder(v, str(info.field_name))
@@ -83,10 +107,14 @@ class Settings(BaseSettings):
     @model_validator(mode="after")
     def _security(self) -> Settings:
         if (self.tls_cert_file is None) != (self.tls_key_file is None):
-            raise ValueError("tls_cert_file and tls_key_file go together (SQ_TLS_CERT_FILE, SQ_TLS_KEY_FILE)")
+            raise ValueError(
+                "tls_cert_file and tls_key_file go together (SQ_TLS_CERT_FILE, SQ_TLS_KEY_FILE)"
+            )
         if self.api_token is not None and self.tls_cert_file is None:
-            raise ValueError("api_token needs TLS (SQ_TLS_CERT_FILE and SQ_TLS_KEY_FILE): a token over "
-                             "plaintext leaks")
+            raise ValueError(
+                "api_token needs TLS (SQ_TLS_CERT_FILE and SQ_TLS_KEY_FILE): a token over "
+                "plaintext leaks"
+            )
         return self
 
     def tls_pair(self) -> tuple[bytes, bytes] | None:
@@ -117,5 +145,7 @@ def load_settings(**overrides: object) -> Settings:
         return Settings(**{k: v for k, v in overrides.items() if v is not None})
     except ValidationError as err:
         problems = "; ".join(
-            f"{'SQ_' + str(e['loc'][0]).upper() + ': ' if e['loc'] else ''}{e['msg']}" for e in err.errors())
+            f"{'SQ_' + str(e['loc'][0]).upper() + ': ' if e['loc'] else ''}{e['msg']}"
+            for e in err.errors()
+        )
         raise InvalidInput(f"bad settings: {problems}") from None

@@ -84,8 +84,13 @@ def model_views() -> ModelViews:
         buf = io.BytesIO()
         Image.fromarray(rgb).save(buf, format="PNG")
         pngs.append(buf.getvalue())
-    return ModelViews(pngs, poses, {"width": 32, "height": 32, "fx": 40.0, "fy": 40.0, "cx": 16.0, "cy": 16.0},
-                      iterations=30, field_resolution=24)
+    return ModelViews(
+        pngs,
+        poses,
+        {"width": 32, "height": 32, "fx": 40.0, "fy": 40.0, "cx": 16.0, "cy": 16.0},
+        iterations=30,
+        field_resolution=24,
+    )
 
 
 @pytest.fixture(scope="session")
@@ -102,7 +107,11 @@ def stored(engine: Any) -> Any:
     rejected request stored nothing)."""
 
     def files() -> set[str]:
-        return {str(p.relative_to(engine.store.root)) for p in engine.store.root.rglob("*") if p.is_file()}
+        return {
+            str(p.relative_to(engine.store.root))
+            for p in engine.store.root.rglob("*")
+            if p.is_file()
+        }
 
     return files
 

@@ -32,16 +32,37 @@ def tls_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         pytest.fail("openssl not installed (Debian: apt-get install openssl)")
     d = tmp_path_factory.mktemp("tls")
     cert, key = d / "cert.pem", d / "key.pem"
-    subprocess.run([exe, "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=localhost",
-                    "-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            exe,
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=localhost",
+            "-addext",
+            "subjectAltName=DNS:localhost,IP:127.0.0.1",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+        ],
+        check=True,
+        capture_output=True,
+    )
     return cert, key
 
 
 @pytest.fixture(scope="module")
 def tls_server(engine, tls_files):
     cert, key = tls_files
-    server, port = create_server(engine, "127.0.0.1:0", token=TOKEN, tls=(cert.read_bytes(), key.read_bytes()))
+    server, port = create_server(
+        engine, "127.0.0.1:0", token=TOKEN, tls=(cert.read_bytes(), key.read_bytes())
+    )
     try:
         yield f"localhost:{port}", cert.read_bytes()
     finally:
@@ -49,8 +70,11 @@ def tls_server(engine, tls_files):
 
 
 def _client(address: str, roots: bytes, token: str | None) -> GraspPlannerClient:
-    return GraspPlannerClient(config=ConnectionConfig(address=address, tls=True, root_certificates=roots,
-                                                      token=token, timeout_s=20.0))
+    return GraspPlannerClient(
+        config=ConnectionConfig(
+            address=address, tls=True, root_certificates=roots, token=token, timeout_s=20.0
+        )
+    )
 
 
 def test_the_robot_client_with_the_token_plans_and_queries_over_tls(tls_server, chair_ply) -> None:
@@ -66,14 +90,21 @@ def test_the_robot_client_with_the_token_plans_and_queries_over_tls(tls_server, 
 @pytest.mark.parametrize("token", [None, "wrong-token-0123456789abcdef"])
 def test_calls_without_the_right_token_are_refused(tls_server, token) -> None:
     address, roots = tls_server
-    with _client(address, roots, token) as client, pytest.raises(Unauthenticated, match="UNAUTHENTICATED"):
+    with (
+        _client(address, roots, token) as client,
+        pytest.raises(Unauthenticated, match="UNAUTHENTICATED"),
+    ):
         client.get_mesh("mesh:sha256:" + "0" * 64)
 
 
 def test_health_needs_no_token(tls_server) -> None:
     address, roots = tls_server
-    with grpc.secure_channel(address, grpc.ssl_channel_credentials(root_certificates=roots)) as channel:
-        reply = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(), timeout=10)
+    with grpc.secure_channel(
+        address, grpc.ssl_channel_credentials(root_certificates=roots)
+    ) as channel:
+        reply = health_pb2_grpc.HealthStub(channel).Check(
+            health_pb2.HealthCheckRequest(), timeout=10
+        )
     assert reply.status == health_pb2.HealthCheckResponse.SERVING
 
 
@@ -83,11 +114,20 @@ def test_rest_needs_the_token_except_health_and_docs(engine) -> None:
     assert refused.status_code == 401
     assert refused.json()["error"]["code"] == "UNAUTHENTICATED"
     assert refused.headers["www-authenticate"].startswith("Bearer")
-    assert client.get("/v1/meshes/mesh:sha256:" + "0" * 64,
-                      headers={"authorization": "Bearer nope-nope-nope-nope"}).status_code == 401
+    assert (
+        client.get(
+            "/v1/meshes/mesh:sha256:" + "0" * 64,
+            headers={"authorization": "Bearer nope-nope-nope-nope"},
+        ).status_code
+        == 401
+    )
     # With the token the route runs (and answers its own 404 for the unknown mesh).
-    assert client.get("/v1/meshes/mesh:sha256:" + "0" * 64,
-                      headers={"authorization": f"Bearer {TOKEN}"}).status_code == 404
+    assert (
+        client.get(
+            "/v1/meshes/mesh:sha256:" + "0" * 64, headers={"authorization": f"Bearer {TOKEN}"}
+        ).status_code
+        == 404
+    )
     for open_path in ("/healthz", "/readyz", "/openapi.json"):
         assert client.get(open_path).status_code == 200, open_path
 

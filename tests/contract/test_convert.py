@@ -30,8 +30,12 @@ def test_90_degrees_about_z_round_trip() -> None:
     np.testing.assert_allclose(t[:3, :3] @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(t[:3, 3], [1.0, 2.0, 3.0])
     back = convert.fill_pose(common_pb2.Pose(), t)
-    assert (back.orientation.w, back.orientation.x, back.orientation.y, back.orientation.z) == pytest.approx(
-        (h, 0.0, 0.0, h), abs=1e-12)
+    assert (
+        back.orientation.w,
+        back.orientation.x,
+        back.orientation.y,
+        back.orientation.z,
+    ) == pytest.approx((h, 0.0, 0.0, h), abs=1e-12)
 
 
 def test_matrix_from_pose_matches_core_and_scipy() -> None:
@@ -79,8 +83,11 @@ def test_nearest_query_world_frame() -> None:
     q = convert.NearestQuery(req)
     # In the object frame the gripper is 1 m along the object's +x (world +y after the turn).
     np.testing.assert_allclose(q.object_from_gripper[:3, 3], [1.0, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(q.world_from_object @ q.object_from_gripper, convert.matrix_from_pose(
-        req.gripper_pose, name="g"), atol=1e-12)
+    np.testing.assert_allclose(
+        q.world_from_object @ q.object_from_gripper,
+        convert.matrix_from_pose(req.gripper_pose, name="g"),
+        atol=1e-12,
+    )
     assert q.k == 3 and q.gripper is SPOT and q.rotation_weight is None
 
 
@@ -122,7 +129,9 @@ def test_proto3_json_both_spellings_and_unknown_fields() -> None:
     b = convert.from_json(snake, grasp_planner_pb2.NearestGraspsRequest(), what="body")
     assert a == b and a.seq == 9
     with pytest.raises(InvalidInput, match="body: .*gripperPoze"):
-        convert.from_json({"gripperPoze": {}}, grasp_planner_pb2.NearestGraspsRequest(), what="body")
+        convert.from_json(
+            {"gripperPoze": {}}, grasp_planner_pb2.NearestGraspsRequest(), what="body"
+        )
     out = convert.to_json(a)
     assert out["objectId"] == "m" and out["seq"] == "9"  # uint64 is a string in proto3 JSON
     assert out["rotationWeight"] == 0.0  # zero values are printed
@@ -133,9 +142,20 @@ def test_job_and_artifact_conversion() -> None:
         id, kind, size_bytes = "grasps:sha256:ab", "grasps", 123
 
     class Job:
-        id, kind, state, progress, message, result = "j1", "plan", "running", 0.25, "sampling", Ref()
+        id, kind, state, progress, message, result = (
+            "j1",
+            "plan",
+            "running",
+            0.25,
+            "sampling",
+            Ref(),
+        )
 
     msg = convert.job_to_proto(Job())
-    assert msg.state == common_pb2.Job.RUNNING and msg.progress == 0.25 and msg.result.size_bytes == 123
+    assert (
+        msg.state == common_pb2.Job.RUNNING
+        and msg.progress == 0.25
+        and msg.result.size_bytes == 123
+    )
     assert convert.is_job(Job()) and not convert.is_job(Ref())
     assert convert.to_json(msg)["state"] == "RUNNING"

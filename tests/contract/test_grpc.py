@@ -55,7 +55,10 @@ def builder(channel: grpc.Channel) -> model_builder_pb2_grpc.ModelBuilderStub:
 def test_health_serving_for_the_server_and_each_service(channel: grpc.Channel) -> None:
     stub = health_pb2_grpc.HealthStub(channel)
     for name in ("", *SERVICE_NAMES):
-        assert stub.Check(health_pb2.HealthCheckRequest(service=name)).status == health_pb2.HealthCheckResponse.SERVING
+        assert (
+            stub.Check(health_pb2.HealthCheckRequest(service=name)).status
+            == health_pb2.HealthCheckResponse.SERVING
+        )
     with pytest.raises(grpc.RpcError) as e:
         stub.Check(health_pb2.HealthCheckRequest(service="superq.v1.Nope"))
     assert e.value.code() == grpc.StatusCode.NOT_FOUND
@@ -82,7 +85,9 @@ def test_health_follows_real_readiness_and_shutdown() -> None:
             assert stub.Check(req).status == health_pb2.HealthCheckResponse.NOT_SERVING
             # only the chosen service is registered
             with pytest.raises(grpc.RpcError) as e:
-                decomposer_pb2_grpc.DecomposerStub(ch).GetMesh(decomposer_pb2.GetMeshRequest(mesh_id="x"))
+                decomposer_pb2_grpc.DecomposerStub(ch).GetMesh(
+                    decomposer_pb2.GetMeshRequest(mesh_id="x")
+                )
             assert e.value.code() == grpc.StatusCode.UNIMPLEMENTED
     finally:
         stop_server(server, grace=0.1)
@@ -98,9 +103,14 @@ def server_health_ttl_passes() -> None:
 
 def test_reflection_lists_the_services(channel: grpc.Channel) -> None:
     stub = reflection_pb2_grpc.ServerReflectionStub(channel)
-    answers = list(stub.ServerReflectionInfo(iter([reflection_pb2.ServerReflectionRequest(list_services="")])))
+    answers = list(
+        stub.ServerReflectionInfo(iter([reflection_pb2.ServerReflectionRequest(list_services="")]))
+    )
     names = {s.name for s in answers[0].list_services_response.service}
-    assert SERVICE_NAMES | {"grpc.health.v1.Health", "grpc.reflection.v1alpha.ServerReflection"} <= names
+    assert (
+        SERVICE_NAMES | {"grpc.health.v1.Health", "grpc.reflection.v1alpha.ServerReflection"}
+        <= names
+    )
     # and serves the descriptors of our protos
     req = reflection_pb2.ServerReflectionRequest(file_containing_symbol="superq.v1.GraspPlanner")
     fd = list(stub.ServerReflectionInfo(iter([req])))[0].file_descriptor_response
@@ -109,15 +119,21 @@ def test_reflection_lists_the_services(channel: grpc.Channel) -> None:
 
 # --- Decomposer --------------------------------------------------------------------------------
 def test_upload_and_get_mesh(decomposer: Any, chair_ply: bytes) -> None:
-    up = decomposer.UploadMesh(decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply", scale=1.0))
+    up = decomposer.UploadMesh(
+        decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply", scale=1.0)
+    )
     assert up.mesh_id.startswith("mesh:sha256:") and up.artifact.id == up.mesh_id
     assert up.stats.faces == 72 and up.stats.vertices == 48 and up.stats.components == 6
     assert up.stats.bounds_max.z == pytest.approx(0.9, abs=1e-6) and up.stats.watertight
-    again = decomposer.UploadMesh(decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply"))  # scale 0 = 1
+    again = decomposer.UploadMesh(
+        decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply")
+    )  # scale 0 = 1
     assert again.mesh_id == up.mesh_id
     assert decomposer.GetMesh(decomposer_pb2.GetMeshRequest(mesh_id=up.mesh_id)) == up
     # millimetres: same shape, another mesh
-    mm = decomposer.UploadMesh(decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply", scale=0.5))
+    mm = decomposer.UploadMesh(
+        decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply", scale=0.5)
+    )
     assert mm.mesh_id != up.mesh_id and mm.stats.bounds_max.z == pytest.approx(0.45, abs=1e-6)
 
 
@@ -130,8 +146,13 @@ def test_upload_and_get_mesh(decomposer: Any, chair_ply: bytes) -> None:
         ({"data": b"ply", "format": "docx"}, grpc.StatusCode.INVALID_ARGUMENT, "docx"),
     ],
 )
-def test_upload_errors(decomposer: Any, stored: Any, request_kwargs: dict[str, Any], code: grpc.StatusCode,
-                       fragment: str) -> None:
+def test_upload_errors(
+    decomposer: Any,
+    stored: Any,
+    request_kwargs: dict[str, Any],
+    code: grpc.StatusCode,
+    fragment: str,
+) -> None:
     before = stored()
     with pytest.raises(grpc.RpcError) as e:
         decomposer.UploadMesh(decomposer_pb2.UploadMeshRequest(**request_kwargs))
@@ -151,44 +172,71 @@ def test_get_mesh_errors(decomposer: Any) -> None:
 
 def test_decompose_inline_then_get(resolution: int, decomposer: Any, object_id: str) -> None:
     params = decomposer_pb2.DecomposeParameters(resolution=resolution)
-    out = decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params))
+    out = decomposer.Decompose(
+        decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params)
+    )
     assert out.WhichOneof("result") == "superquadrics"
     sqs = out.superquadrics
     assert sqs.mesh_id == object_id and 1 <= len(sqs.superquadrics) <= 30 and 0.0 < sqs.iou <= 1.0
     for sq in sqs.superquadrics:
         q = sq.pose.orientation
         assert math.isclose(q.w**2 + q.x**2 + q.y**2 + q.z**2, 1.0, abs_tol=1e-9)
-        assert 0 < sq.epsilon1 <= 2 and 0 < sq.epsilon2 <= 2 and min(sq.scale.x, sq.scale.y, sq.scale.z) > 0
-    got = decomposer.GetSuperquadrics(decomposer_pb2.GetSuperquadricsRequest(mesh_id=object_id, parameters=params))
+        assert (
+            0 < sq.epsilon1 <= 2
+            and 0 < sq.epsilon2 <= 2
+            and min(sq.scale.x, sq.scale.y, sq.scale.z) > 0
+        )
+    got = decomposer.GetSuperquadrics(
+        decomposer_pb2.GetSuperquadricsRequest(mesh_id=object_id, parameters=params)
+    )
     assert got == sqs
     with pytest.raises(grpc.RpcError) as e:  # another resolution was never computed
-        decomposer.GetSuperquadrics(decomposer_pb2.GetSuperquadricsRequest(
-            mesh_id=object_id, parameters=decomposer_pb2.DecomposeParameters(resolution=resolution + 7)))
+        decomposer.GetSuperquadrics(
+            decomposer_pb2.GetSuperquadricsRequest(
+                mesh_id=object_id,
+                parameters=decomposer_pb2.DecomposeParameters(resolution=resolution + 7),
+            )
+        )
     assert e.value.code() == grpc.StatusCode.NOT_FOUND
     with pytest.raises(grpc.RpcError) as e:
-        decomposer.Decompose(decomposer_pb2.DecomposeRequest(
-            mesh_id=object_id, parameters=decomposer_pb2.DecomposeParameters(resolution=4)))
+        decomposer.Decompose(
+            decomposer_pb2.DecomposeRequest(
+                mesh_id=object_id, parameters=decomposer_pb2.DecomposeParameters(resolution=4)
+            )
+        )
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "resolution" in e.value.details()
 
 
-def test_decompose_as_job_get_job_and_watch(resolution: int, decomposer: Any, builder: Any, planner: Any, object_id: str) -> None:
+def test_decompose_as_job_get_job_and_watch(
+    resolution: int, decomposer: Any, builder: Any, planner: Any, object_id: str
+) -> None:
     params = decomposer_pb2.DecomposeParameters(resolution=resolution + 1, as_job=True)
-    out = decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params))
+    out = decomposer.Decompose(
+        decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params)
+    )
     assert out.WhichOneof("result") == "job"
     job = out.job
     assert job.kind == "decompose" and job.id
     # The same work submitted twice shares one job.
-    assert decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params)).job.id in (
-        job.id, "")
-    states = [j.state for j in builder.WatchJob(common_pb2.GetJobRequest(job_id=job.id), timeout=120)]
+    assert decomposer.Decompose(
+        decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params)
+    ).job.id in (job.id, "")
+    states = [
+        j.state for j in builder.WatchJob(common_pb2.GetJobRequest(job_id=job.id), timeout=120)
+    ]
     assert states[-1] == common_pb2.Job.SUCCEEDED, states
     done = decomposer.GetJob(common_pb2.GetJobRequest(job_id=job.id))
     assert done.state == common_pb2.Job.SUCCEEDED and done.progress == 1.0
     assert done.result.kind == "superquadrics" and done.result.id.startswith("superquadrics:")
     assert planner.GetJob(common_pb2.GetJobRequest(job_id=job.id)) == done
     # now it is stored: the same request answers inline
-    again = decomposer.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params))
-    assert again.WhichOneof("result") == "superquadrics" and again.superquadrics.artifact.id == done.result.id
+    again = decomposer.Decompose(
+        decomposer_pb2.DecomposeRequest(mesh_id=object_id, parameters=params)
+    )
+    assert (
+        again.WhichOneof("result") == "superquadrics"
+        and again.superquadrics.artifact.id == done.result.id
+    )
 
 
 def test_get_job_errors(decomposer: Any, builder: Any) -> None:
@@ -202,7 +250,9 @@ def test_get_job_errors(decomposer: Any, builder: Any) -> None:
 
 # --- GraspPlanner --------------------------------------------------------------------------
 def test_plan_grasps_summary_and_candidates(planner: Any, object_id: str) -> None:
-    out = planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(object_id=object_id, include_candidates=True))
+    out = planner.PlanGrasps(
+        grasp_planner_pb2.PlanGraspsRequest(object_id=object_id, include_candidates=True)
+    )
     s = out.summary
     assert s.object_id == object_id and s.grasp_set_id.startswith("grasps:sha256:")
     assert 0 < s.valid <= s.candidates and s.superquadrics >= 1
@@ -211,15 +261,21 @@ def test_plan_grasps_summary_and_candidates(planner: Any, object_id: str) -> Non
     assert sum(g.valid for g in out.candidates) == s.valid
     assert all(g.reason for g in out.candidates if not g.valid)
     # without the candidate list, and with the default gripper named explicitly: same set
-    named = planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(
-        object_id=object_id, gripper=common_pb2.GripperSpec(preset="spot")))
+    named = planner.PlanGrasps(
+        grasp_planner_pb2.PlanGraspsRequest(
+            object_id=object_id, gripper=common_pb2.GripperSpec(preset="spot")
+        )
+    )
     assert named.summary == s and not named.candidates
 
 
 def test_plan_grasps_errors(planner: Any, object_id: str) -> None:
     with pytest.raises(grpc.RpcError) as e:
-        planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(object_id=object_id,
-                                                               gripper=common_pb2.GripperSpec(preset="hand")))
+        planner.PlanGrasps(
+            grasp_planner_pb2.PlanGraspsRequest(
+                object_id=object_id, gripper=common_pb2.GripperSpec(preset="hand")
+            )
+        )
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "hand" in e.value.details()
     with pytest.raises(grpc.RpcError) as e:
         planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(object_id="mesh:sha256:" + "1" * 64))
@@ -229,9 +285,12 @@ def test_plan_grasps_errors(planner: Any, object_id: str) -> None:
     assert _status(e) == (grpc.StatusCode.INVALID_ARGUMENT, "object_id: required")
 
 
-def _nearest(object_id: str, p: tuple[float, float, float], q: tuple[float, float, float, float],
-             **kw: Any) -> grasp_planner_pb2.NearestGraspsRequest:
-    return grasp_planner_pb2.NearestGraspsRequest(object_id=object_id, gripper_pose=_pose(p, q), **kw)
+def _nearest(
+    object_id: str, p: tuple[float, float, float], q: tuple[float, float, float, float], **kw: Any
+) -> grasp_planner_pb2.NearestGraspsRequest:
+    return grasp_planner_pb2.NearestGraspsRequest(
+        object_id=object_id, gripper_pose=_pose(p, q), **kw
+    )
 
 
 def _matrix(g: common_pb2.Grasp) -> np.ndarray:
@@ -239,7 +298,9 @@ def _matrix(g: common_pb2.Grasp) -> np.ndarray:
 
 
 def test_nearest_grasps_object_frame(planner: Any, object_id: str) -> None:
-    out = planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (0.0, 0.0, 0.0, 1.0), k=5, seq=42))
+    out = planner.NearestGrasps(
+        _nearest(object_id, (0.8, 0.0, 0.4), (0.0, 0.0, 0.0, 1.0), k=5, seq=42)
+    )
     assert out.seq == 42 and out.object_id == object_id and 1 <= len(out.grasps) <= 5
     assert out.server_seconds > 0 and list(out.superquadrics_tried)
     scores = [g.score for g in out.grasps]
@@ -248,10 +309,17 @@ def test_nearest_grasps_object_frame(planner: Any, object_id: str) -> None:
         assert g.valid and g.superquadric_index in out.superquadrics_tried
         t = _matrix(g)
         # translation_distance is the distance from the gripper to the grasp origin
-        assert g.translation_distance == pytest.approx(np.linalg.norm(t[:3, 3] - [0.8, 0.0, 0.4]), abs=1e-9)
+        assert g.translation_distance == pytest.approx(
+            np.linalg.norm(t[:3, 3] - [0.8, 0.0, 0.4]), abs=1e-9
+        )
         assert 0.0 <= g.rotation_distance <= math.pi + 1e-9  # geodesic angle, roll-twin minimum
-    assert len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0), k=1)).grasps) == 1
-    assert len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0))).grasps) <= 5  # k 0 = 5
+    assert (
+        len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0), k=1)).grasps)
+        == 1
+    )
+    assert (
+        len(planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (1, 0, 0, 0))).grasps) <= 5
+    )  # k 0 = 5
 
 
 def test_nearest_grasps_world_frame(planner: Any, object_id: str) -> None:
@@ -265,7 +333,9 @@ def test_nearest_grasps_world_frame(planner: Any, object_id: str) -> None:
     convert.fill_pose(req.gripper_pose, world_from_gripper)
     convert.fill_pose(req.world_from_object, world_from_object)
     in_world = planner.NearestGrasps(req)
-    in_object = planner.NearestGrasps(_nearest(object_id, (0.8, 0.0, 0.4), (0.0, 0.0, 0.0, 1.0), k=5))
+    in_object = planner.NearestGrasps(
+        _nearest(object_id, (0.8, 0.0, 0.4), (0.0, 0.0, 0.0, 1.0), k=5)
+    )
     assert len(in_world.grasps) == len(in_object.grasps) >= 1
     for gw, go in zip(in_world.grasps, in_object.grasps, strict=True):
         np.testing.assert_allclose(_matrix(gw), world_from_object @ _matrix(go), atol=1e-9)
@@ -287,7 +357,9 @@ def test_nearest_grasps_world_frame(planner: Any, object_id: str) -> None:
         (lambda r: setattr(r, "object_id", "superquadrics:sha256:" + "2" * 64), "not a mesh id"),
     ],
 )
-def test_nearest_grasps_invalid_argument(planner: Any, object_id: str, mutate: Any, fragment: str) -> None:
+def test_nearest_grasps_invalid_argument(
+    planner: Any, object_id: str, mutate: Any, fragment: str
+) -> None:
     req = _nearest(object_id, (0.8, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0))
     mutate(req)
     with pytest.raises(grpc.RpcError) as e:
@@ -307,7 +379,9 @@ def _stream_requests(object_id: str, n: int) -> Iterator[grasp_planner_pb2.Neare
     for i in range(n):
         p = rng.uniform([-1.0, -1.0, 0.0], [1.0, 1.0, 1.2])
         q = rng.normal(size=4)
-        yield _nearest(object_id, tuple(p), tuple(q / np.linalg.norm(q)), k=1 + i % 5, seq=1_000_000 + i)
+        yield _nearest(
+            object_id, tuple(p), tuple(q / np.linalg.norm(q)), k=1 + i % 5, seq=1_000_000 + i
+        )
 
 
 def test_stream_answers_1000_requests_in_order(planner: Any, object_id: str) -> None:
@@ -339,28 +413,41 @@ def test_stream_bad_request_ends_the_stream_naming_its_seq(planner: Any, object_
 
 def test_stream_unknown_object_is_not_found(planner: Any) -> None:
     with pytest.raises(grpc.RpcError) as e:
-        list(planner.StreamNearestGrasps(iter([_nearest("mesh:sha256:" + "4" * 64, (0, 0, 0), (1, 0, 0, 0))])))
+        list(
+            planner.StreamNearestGrasps(
+                iter([_nearest("mesh:sha256:" + "4" * 64, (0, 0, 0), (1, 0, 0, 0))])
+            )
+        )
     assert e.value.code() == grpc.StatusCode.NOT_FOUND
 
 
 # --- ModelBuilder --------------------------------------------------------------------------
 def _build_chunks(views: Any, name: str = "box") -> Iterator[model_builder_pb2.BuildModelChunk]:
     """The options, then each view in two chunks (the pose rides on the first)."""
-    opts = model_builder_pb2.BuildOptions(name=name, metres_per_unit=1.0, seed=1, iterations=views.iterations,
-                                         field_resolution=views.field_resolution)
+    opts = model_builder_pb2.BuildOptions(
+        name=name,
+        metres_per_unit=1.0,
+        seed=1,
+        iterations=views.iterations,
+        field_resolution=views.field_resolution,
+    )
     opts.intrinsics.CopyFrom(model_builder_pb2.CameraIntrinsics(**views.intrinsics))
     yield model_builder_pb2.BuildModelChunk(options=opts)
     for i, (data, pose) in enumerate(zip(views.pngs, views.world_from_camera, strict=True)):
         half = len(data) // 2
-        img = model_builder_pb2.ImageChunk(image_name=f"view{i}.png", data=data[:half], has_pose=True)
+        img = model_builder_pb2.ImageChunk(
+            image_name=f"view{i}.png", data=data[:half], has_pose=True
+        )
         convert.fill_pose(img.world_from_camera, pose)
         yield model_builder_pb2.BuildModelChunk(image=img)
-        yield model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(image_name=f"view{i}.png",
-                                                                                     data=data[half:]))
+        yield model_builder_pb2.BuildModelChunk(
+            image=model_builder_pb2.ImageChunk(image_name=f"view{i}.png", data=data[half:])
+        )
 
 
-def test_build_model_streams_chunks_into_a_job_that_makes_a_mesh(builder: Any, decomposer: Any,
-                                                                 model_views: Any) -> None:
+def test_build_model_streams_chunks_into_a_job_that_makes_a_mesh(
+    builder: Any, decomposer: Any, model_views: Any
+) -> None:
     job = builder.BuildModel(_build_chunks(model_views))
     assert job.kind == "build_model" and job.id
     assert job.state in (common_pb2.Job.QUEUED, common_pb2.Job.RUNNING, common_pb2.Job.SUCCEEDED)
@@ -374,8 +461,13 @@ def test_build_model_streams_chunks_into_a_job_that_makes_a_mesh(builder: Any, d
     assert seen[-1].result.kind == "mesh" and seen[-1].result.id.startswith("mesh:sha256:")
     # The model is an uploaded mesh like any other: about the box's size, in metres.
     mesh = decomposer.GetMesh(decomposer_pb2.GetMeshRequest(mesh_id=seen[-1].result.id))
-    size = np.array([mesh.stats.bounds_max.x - mesh.stats.bounds_min.x, mesh.stats.bounds_max.y - mesh.stats.bounds_min.y,
-                     mesh.stats.bounds_max.z - mesh.stats.bounds_min.z])
+    size = np.array(
+        [
+            mesh.stats.bounds_max.x - mesh.stats.bounds_min.x,
+            mesh.stats.bounds_max.y - mesh.stats.bounds_min.y,
+            mesh.stats.bounds_max.z - mesh.stats.bounds_min.z,
+        ]
+    )
     assert mesh.stats.faces > 0 and np.all(size > 0.1) and np.all(size < 0.8), size
 
 
@@ -384,24 +476,46 @@ def test_build_model_rejects_bad_images_before_queueing(builder: Any, model_view
     parts[0].options.intrinsics.width = 64  # the PNGs are 32 x 32
     with pytest.raises(grpc.RpcError) as e:
         builder.BuildModel(iter(parts))
-    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "intrinsics say 64x32" in e.value.details()
+    assert (
+        e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        and "intrinsics say 64x32" in e.value.details()
+    )
     parts = list(_build_chunks(model_views, name="bad"))
     parts[0].options.ClearField("intrinsics")
     with pytest.raises(grpc.RpcError) as e:
         builder.BuildModel(iter(parts))
-    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "intrinsics: required" in e.value.details()
+    assert (
+        e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        and "intrinsics: required" in e.value.details()
+    )
 
 
 @pytest.mark.parametrize(
     ("parts", "fragment"),
     [
         ([], "options"),
-        ([model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(image_name="a", data=b"x"))],
-         "options"),
-        ([model_builder_pb2.BuildModelChunk(options=model_builder_pb2.BuildOptions()),
-          model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(data=b"x"))], "image_name: required"),
-        ([model_builder_pb2.BuildModelChunk(options=model_builder_pb2.BuildOptions()),
-          model_builder_pb2.BuildModelChunk()], "empty"),
+        (
+            [
+                model_builder_pb2.BuildModelChunk(
+                    image=model_builder_pb2.ImageChunk(image_name="a", data=b"x")
+                )
+            ],
+            "options",
+        ),
+        (
+            [
+                model_builder_pb2.BuildModelChunk(options=model_builder_pb2.BuildOptions()),
+                model_builder_pb2.BuildModelChunk(image=model_builder_pb2.ImageChunk(data=b"x")),
+            ],
+            "image_name: required",
+        ),
+        (
+            [
+                model_builder_pb2.BuildModelChunk(options=model_builder_pb2.BuildOptions()),
+                model_builder_pb2.BuildModelChunk(),
+            ],
+            "empty",
+        ),
     ],
 )
 def test_build_model_invalid_streams(builder: Any, parts: list[Any], fragment: str) -> None:

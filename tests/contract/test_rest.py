@@ -31,14 +31,24 @@ def test_healthz_readyz_openapi_docs(client: Any) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
     assert client.get("/readyz").json() == {"status": "ready"}
     spec = client.get("/openapi.json").json()
-    for path in ("/v1/meshes", "/v1/meshes/{mesh_id}", "/v1/meshes/{mesh_id}/superquadrics",
-                 "/v1/objects/{object_id}/grasps", "/v1/objects/{object_id}/grasps:nearest", "/v1/models",
-                 "/v1/jobs/{job_id}", "/healthz", "/readyz", "/metrics"):
+    for path in (
+        "/v1/meshes",
+        "/v1/meshes/{mesh_id}",
+        "/v1/meshes/{mesh_id}/superquadrics",
+        "/v1/objects/{object_id}/grasps",
+        "/v1/objects/{object_id}/grasps:nearest",
+        "/v1/models",
+        "/v1/jobs/{job_id}",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ):
         assert path in spec["paths"], path
     schemas = spec["components"]["schemas"]
     # response models mirror the proto JSON: camelCase names, uint64 as strings
     assert {"seq", "grasps", "serverSeconds", "objectId", "superquadricsTried"} <= set(
-        schemas["NearestGraspsResponse"]["properties"])
+        schemas["NearestGraspsResponse"]["properties"]
+    )
     assert schemas["NearestGraspsResponse"]["properties"]["seq"]["type"] == "string"
     docs = client.get("/docs")
     assert docs.status_code == 200 and "swagger" in docs.text.lower()
@@ -64,25 +74,44 @@ def test_metrics_count_requests_by_route(client: Any, object_id: str) -> None:
     client.get(f"/v1/meshes/{object_id}")
     client.get("/v1/meshes/mesh:sha256:" + "0" * 64)
     text = client.get("/metrics").text
-    assert 'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="200"}' in text
-    assert 'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="404"}' in text
+    assert (
+        'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="200"}'
+        in text
+    )
+    assert (
+        'sqgrasp_http_requests_total{method="GET",route="/v1/meshes/{mesh_id}",status="404"}'
+        in text
+    )
     assert "sqgrasp_http_request_seconds_bucket" in text
 
 
 def test_metrics_include_the_grpc_side(client: Any, channel: grpc.Channel, object_id: str) -> None:
     stub = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
-    req = json_format.ParseDict({"objectId": object_id, "gripperPose": POSE, "k": 2},
-                                grasp_planner_pb2.NearestGraspsRequest())
+    req = json_format.ParseDict(
+        {"objectId": object_id, "gripperPose": POSE, "k": 2},
+        grasp_planner_pb2.NearestGraspsRequest(),
+    )
     stub.NearestGrasps(req)
     answers = list(stub.StreamNearestGrasps(iter([req] * 3)))
     with pytest.raises(grpc.RpcError):
         stub.NearestGrasps(grasp_planner_pb2.NearestGraspsRequest())
     text = client.get("/metrics").text
     assert len(answers) == 3
-    assert 'sqgrasp_grpc_requests_total{code="OK",method="/superq.v1.GraspPlanner/NearestGrasps"}' in text
-    assert 'sqgrasp_grpc_requests_total{code="INVALID_ARGUMENT",method="/superq.v1.GraspPlanner/NearestGrasps"}' in text
-    streamed = [ln for ln in text.splitlines()
-                if ln.startswith('sqgrasp_grpc_stream_messages_total{method="/superq.v1.GraspPlanner/StreamNearestGrasps"}')]
+    assert (
+        'sqgrasp_grpc_requests_total{code="OK",method="/superq.v1.GraspPlanner/NearestGrasps"}'
+        in text
+    )
+    assert (
+        'sqgrasp_grpc_requests_total{code="INVALID_ARGUMENT",method="/superq.v1.GraspPlanner/NearestGrasps"}'
+        in text
+    )
+    streamed = [
+        ln
+        for ln in text.splitlines()
+        if ln.startswith(
+            'sqgrasp_grpc_stream_messages_total{method="/superq.v1.GraspPlanner/StreamNearestGrasps"}'
+        )
+    ]
     assert streamed and float(streamed[0].split()[-1]) >= 3
 
 
@@ -97,7 +126,9 @@ def test_upload_mesh_multipart(client: Any, chair_ply: bytes) -> None:
     assert r.status_code == 201, r.text
     body = r.json()
     assert body["meshId"].startswith("mesh:sha256:")
-    assert body["stats"]["faces"] == "72" and body["stats"]["components"] == 6  # uint64 -> string in proto3 JSON
+    assert (
+        body["stats"]["faces"] == "72" and body["stats"]["components"] == 6
+    )  # uint64 -> string in proto3 JSON
     assert body["artifact"]["kind"] == "mesh" and body["artifact"]["sizeBytes"].isdigit()
     # no scale: 1; explicit format overrides the file name
     r2 = client.post("/v1/meshes", files={"file": ("blob.bin", chair_ply)}, data={"format": "ply"})
@@ -119,8 +150,9 @@ def test_upload_mesh_multipart(client: Any, chair_ply: bytes) -> None:
         ({}, {"scale": "1"}, "file"),
     ],
 )
-def test_upload_mesh_rejects(client: Any, stored: Any, files: dict[str, Any], data: dict[str, str],
-                             fragment: str) -> None:
+def test_upload_mesh_rejects(
+    client: Any, stored: Any, files: dict[str, Any], data: dict[str, str], fragment: str
+) -> None:
     before = stored()
     msg = _error(client.post("/v1/meshes", files=files or None, data=data), 422, "INVALID_ARGUMENT")
     assert fragment in msg
@@ -129,7 +161,9 @@ def test_upload_mesh_rejects(client: Any, stored: Any, files: dict[str, Any], da
 
 def test_get_mesh_errors(client: Any) -> None:
     _error(client.get("/v1/meshes/mesh:sha256:" + "0" * 64), 404, "NOT_FOUND")
-    assert "path.mesh_id" in _error(client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT")
+    assert "path.mesh_id" in _error(
+        client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT"
+    )
     _error(client.get("/v1/meshes/0/superquadrics"), 422, "INVALID_ARGUMENT")
     _error(client.get("/v1/jobs/deploy-" + "0" * 32), 422, "INVALID_ARGUMENT")
 
@@ -145,20 +179,29 @@ def test_decompose_and_get_superquadrics(resolution: int, client: Any, object_id
     assert math.isclose(sum(v * v for v in q.values()), 1.0, abs_tol=1e-9)
     got = client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": resolution})
     assert got.status_code == 200 and got.json() == sqs
-    _error(client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": 77}), 404, "NOT_FOUND")
+    _error(
+        client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": 77}),
+        404,
+        "NOT_FOUND",
+    )
 
 
 @pytest.mark.parametrize("value", ["abc", "64.5", "-1", "513", "true"])
 def test_get_superquadrics_rejects_bad_resolution(client: Any, object_id: str, value: str) -> None:
-    msg = _error(client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": value}), 422,
-                 "INVALID_ARGUMENT")
+    msg = _error(
+        client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": value}),
+        422,
+        "INVALID_ARGUMENT",
+    )
     assert "resolution" in msg
 
 
 def test_decompose_as_job_is_202_and_pollable(resolution: int, client: Any, object_id: str) -> None:
     import time
 
-    r = client.post(f"/v1/meshes/{object_id}/superquadrics", json={"resolution": resolution + 2, "asJob": True})
+    r = client.post(
+        f"/v1/meshes/{object_id}/superquadrics", json={"resolution": resolution + 2, "asJob": True}
+    )
     assert r.status_code == 202, r.text
     job = r.json()["job"]
     assert job["kind"] == "decompose" and job["state"] in ("QUEUED", "RUNNING", "SUCCEEDED")
@@ -168,21 +211,35 @@ def test_decompose_as_job_is_202_and_pollable(resolution: int, client: Any, obje
         if job["state"] in ("SUCCEEDED", "FAILED"):
             break
         time.sleep(0.2)
-    assert job["state"] == "SUCCEEDED" and job["progress"] == 1.0 and job["result"]["kind"] == "superquadrics"
+    assert (
+        job["state"] == "SUCCEEDED"
+        and job["progress"] == 1.0
+        and job["result"]["kind"] == "superquadrics"
+    )
     _error(client.get("/v1/jobs/plan-" + "0" * 32), 404, "NOT_FOUND")
 
 
 @pytest.mark.parametrize(
     "body",
-    [{"resolution": "32"}, {"resolution": 32.5}, {"resolution": -1}, {"asJob": "yes"}, {"resolutions": 32},
-     {"resolution": True}],
+    [
+        {"resolution": "32"},
+        {"resolution": 32.5},
+        {"resolution": -1},
+        {"asJob": "yes"},
+        {"resolutions": 32},
+        {"resolution": True},
+    ],
 )
 def test_decompose_strict_body(client: Any, object_id: str, body: dict[str, Any]) -> None:
     _error(client.post(f"/v1/meshes/{object_id}/superquadrics", json=body), 422, "INVALID_ARGUMENT")
 
 
 def test_decompose_rejects_non_json(client: Any, object_id: str) -> None:
-    r = client.post(f"/v1/meshes/{object_id}/superquadrics", content=b"{oops", headers={"content-type": "application/json"})
+    r = client.post(
+        f"/v1/meshes/{object_id}/superquadrics",
+        content=b"{oops",
+        headers={"content-type": "application/json"},
+    )
     _error(r, 422, "INVALID_ARGUMENT")
 
 
@@ -194,8 +251,10 @@ def test_plan_grasps(client: Any, object_id: str) -> None:
     assert s["objectId"] == object_id and 0 < s["valid"] <= s["candidates"]
     assert s["valid"] + sum(s["rejected"].values()) == s["candidates"]
     assert r.json()["candidates"] == []
-    both = client.post(f"/v1/objects/{object_id}/grasps",
-                       json={"gripper": {"preset": "spot"}, "include_candidates": True}).json()
+    both = client.post(
+        f"/v1/objects/{object_id}/grasps",
+        json={"gripper": {"preset": "spot"}, "include_candidates": True},
+    ).json()
     assert both["summary"] == s and len(both["candidates"]) == s["candidates"]
     # no body at all: the defaults
     assert client.post(f"/v1/objects/{object_id}/grasps").json()["summary"] == s
@@ -203,19 +262,29 @@ def test_plan_grasps(client: Any, object_id: str) -> None:
 
 @pytest.mark.parametrize(
     ("body", "status", "code"),
-    [({"gripper": {"preset": "octopus"}}, 422, "INVALID_ARGUMENT"),
-     ({"gripper": {"opening": "wide"}}, 422, "INVALID_ARGUMENT"),
-     ({"gripper": "spot"}, 422, "INVALID_ARGUMENT"),
-     ({"objectId": "mesh:x"}, 422, "INVALID_ARGUMENT")],  # the id comes from the path only
+    [
+        ({"gripper": {"preset": "octopus"}}, 422, "INVALID_ARGUMENT"),
+        ({"gripper": {"opening": "wide"}}, 422, "INVALID_ARGUMENT"),
+        ({"gripper": "spot"}, 422, "INVALID_ARGUMENT"),
+        ({"objectId": "mesh:x"}, 422, "INVALID_ARGUMENT"),
+    ],  # the id comes from the path only
 )
-def test_plan_grasps_rejects(client: Any, object_id: str, body: dict[str, Any], status: int, code: str) -> None:
+def test_plan_grasps_rejects(
+    client: Any, object_id: str, body: dict[str, Any], status: int, code: str
+) -> None:
     _error(client.post(f"/v1/objects/{object_id}/grasps", json=body), status, code)
-    _error(client.post("/v1/objects/mesh:sha256:" + "5" * 64 + "/grasps", json={}), 404, "NOT_FOUND")
+    _error(
+        client.post("/v1/objects/mesh:sha256:" + "5" * 64 + "/grasps", json={}), 404, "NOT_FOUND"
+    )
 
 
 def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
-    camel = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": POSE, "k": 5, "seq": 7})
-    snake = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripper_pose": POSE, "k": 5, "seq": "7"})
+    camel = client.post(
+        f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": POSE, "k": 5, "seq": 7}
+    )
+    snake = client.post(
+        f"/v1/objects/{object_id}/grasps:nearest", json={"gripper_pose": POSE, "k": 5, "seq": "7"}
+    )
     assert camel.status_code == snake.status_code == 200, camel.text
     a, b = camel.json(), snake.json()
     assert a["seq"] == "7" and 1 <= len(a["grasps"]) <= 5 and "pose" in a["grasps"][0]
@@ -228,7 +297,10 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
     [
         ({"k": 5}, "body.gripperPose: Field required"),
         ({"gripperPose": {**POSE, "orientation": {"w": 0}}}, "gripper_pose.orientation"),
-        ({"gripperPose": {"position": {"x": "0.8"}, "orientation": {"w": 1}}}, "gripperPose.position.x"),
+        (
+            {"gripperPose": {"position": {"x": "0.8"}, "orientation": {"w": 1}}},
+            "gripperPose.position.x",
+        ),
         ({"gripperPose": POSE, "k": 5.5}, "k"),
         ({"gripperPose": POSE, "k": 101}, "k must be"),
         ({"gripperPose": POSE, "kk": 5}, "kk"),
@@ -236,22 +308,39 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
         ({"gripperPose": POSE, "rotationWeight": -1}, "rotation_weight"),
     ],
 )
-def test_nearest_grasps_rejects(client: Any, object_id: str, body: dict[str, Any], fragment: str) -> None:
-    msg = _error(client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 422, "INVALID_ARGUMENT")
+def test_nearest_grasps_rejects(
+    client: Any, object_id: str, body: dict[str, Any], fragment: str
+) -> None:
+    msg = _error(
+        client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 422, "INVALID_ARGUMENT"
+    )
     assert fragment in msg
 
 
 def test_nearest_grasps_unknown_object(client: Any) -> None:
-    _error(client.post("/v1/objects/mesh:sha256:" + "6" * 64 + "/grasps:nearest", json={"gripperPose": POSE}),
-           404, "NOT_FOUND")
+    _error(
+        client.post(
+            "/v1/objects/mesh:sha256:" + "6" * 64 + "/grasps:nearest", json={"gripperPose": POSE}
+        ),
+        404,
+        "NOT_FOUND",
+    )
 
 
-def test_rest_and_grpc_answer_the_same_json(client: Any, channel: grpc.Channel, object_id: str) -> None:
+def test_rest_and_grpc_answer_the_same_json(
+    client: Any, channel: grpc.Channel, object_id: str
+) -> None:
     """Parity: REST JSON of a nearest-grasps answer == MessageToDict of the gRPC answer."""
-    body = {"gripperPose": POSE, "worldFromObject": {"position": {"x": 1.0, "y": 2.0, "z": 0.0},
-                                                     "orientation": {"w": 1.0}}, "k": 4, "seq": "11"}
+    body = {
+        "gripperPose": POSE,
+        "worldFromObject": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"w": 1.0}},
+        "k": 4,
+        "seq": "11",
+    }
     rest = client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body).json()
-    req = json_format.ParseDict({**body, "objectId": object_id}, grasp_planner_pb2.NearestGraspsRequest())
+    req = json_format.ParseDict(
+        {**body, "objectId": object_id}, grasp_planner_pb2.NearestGraspsRequest()
+    )
     answer = grasp_planner_pb2_grpc.GraspPlannerStub(channel).NearestGrasps(req)
     expected = json_format.MessageToDict(answer, always_print_fields_with_no_presence=True)
     rest.pop("serverSeconds"), expected.pop("serverSeconds")
@@ -267,10 +356,25 @@ def _model_body(views: Any) -> dict[str, Any]:
     images = []
     for i, (data, pose) in enumerate(zip(views.pngs, views.world_from_camera, strict=True)):
         wire = json_format.MessageToDict(convert.fill_pose(common_pb2.Pose(), pose))
-        images.append({"imageName": f"view{i}.png", "data": base64.b64encode(data).decode(),
-                       "worldFromCamera": wire, "hasPose": True})
-    return {"options": {"name": "box", "metresPerUnit": 1.0, "seed": "1", "iterations": views.iterations,
-                        "fieldResolution": views.field_resolution, "intrinsics": views.intrinsics}, "images": images}
+        images.append(
+            {
+                "imageName": f"view{i}.png",
+                "data": base64.b64encode(data).decode(),
+                "worldFromCamera": wire,
+                "hasPose": True,
+            }
+        )
+    return {
+        "options": {
+            "name": "box",
+            "metresPerUnit": 1.0,
+            "seed": "1",
+            "iterations": views.iterations,
+            "fieldResolution": views.field_resolution,
+            "intrinsics": views.intrinsics,
+        },
+        "images": images,
+    }
 
 
 def test_build_model_is_a_pollable_job_that_makes_a_mesh(client: Any, model_views: Any) -> None:
@@ -294,13 +398,22 @@ def test_build_model_rejects(client: Any, model_views: Any, stored: Any) -> None
     body = _model_body(model_views)
     before = stored()
     _error(client.post("/v1/models", json={"images": body["images"]}), 422, "INVALID_ARGUMENT")
-    _error(client.post("/v1/models", json={**body, "images": [{"imageName": "a", "data": "***"}]}), 422,
-           "INVALID_ARGUMENT")
-    not_png = [{**im, "data": base64.b64encode(b"\x89PNG not really").decode()} for im in body["images"]]
-    assert "not a PNG" in _error(client.post("/v1/models", json={**body, "images": not_png}), 422,
-                                 "INVALID_ARGUMENT")
-    assert "3..400 images" in _error(client.post("/v1/models", json={**body, "images": body["images"][:2]}),
-                                     422, "INVALID_ARGUMENT")
+    _error(
+        client.post("/v1/models", json={**body, "images": [{"imageName": "a", "data": "***"}]}),
+        422,
+        "INVALID_ARGUMENT",
+    )
+    not_png = [
+        {**im, "data": base64.b64encode(b"\x89PNG not really").decode()} for im in body["images"]
+    ]
+    assert "not a PNG" in _error(
+        client.post("/v1/models", json={**body, "images": not_png}), 422, "INVALID_ARGUMENT"
+    )
+    assert "3..400 images" in _error(
+        client.post("/v1/models", json={**body, "images": body["images"][:2]}),
+        422,
+        "INVALID_ARGUMENT",
+    )
     assert stored() == before  # nothing half-stored
 
 

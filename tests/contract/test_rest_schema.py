@@ -42,7 +42,9 @@ def rest_schema(app: Any) -> Any:
 
 
 def test_the_route_list_is_the_whole_schema(rest_schema: Any) -> None:
-    listed = {(p, m.upper()) for p, methods in rest_schema.raw_schema["paths"].items() for m in methods}
+    listed = {
+        (p, m.upper()) for p, methods in rest_schema.raw_schema["paths"].items() for m in methods
+    }
     assert listed == set(ROUTES)
 
 
@@ -51,8 +53,13 @@ def test_every_route_conforms_to_its_openapi(rest_schema: Any, path: str, method
     strategy = rest_schema[path][method].as_strategy()
 
     @given(data=st.data())
-    @settings(max_examples=15, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=15,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     def check(data: st.DataObject) -> None:
         case = data.draw(strategy)
         case.call_and_validate(excluded_checks=[schemathesis.checks.positive_data_acceptance])

@@ -24,19 +24,27 @@ def compose() -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def validator() -> jsonschema.protocols.Validator:
-    text = resources.files("check_jsonschema.builtin_schemas.vendor").joinpath("compose-spec.json").read_text()
+    text = (
+        resources.files("check_jsonschema.builtin_schemas.vendor")
+        .joinpath("compose-spec.json")
+        .read_text()
+    )
     schema = json.loads(text)
     cls = jsonschema.validators.validator_for(schema)
     cls.check_schema(schema)
     return cls(schema)
 
 
-def test_compose_file_follows_the_spec(compose: dict[str, Any], validator: jsonschema.protocols.Validator) -> None:
+def test_compose_file_follows_the_spec(
+    compose: dict[str, Any], validator: jsonschema.protocols.Validator
+) -> None:
     errors = sorted(validator.iter_errors(compose), key=lambda e: list(e.path))
     assert not errors, "\n".join(f"{list(e.path)}: {e.message}" for e in errors)
 
 
-def test_the_validator_rejects_a_broken_file(compose: dict[str, Any], validator: jsonschema.protocols.Validator) -> None:
+def test_the_validator_rejects_a_broken_file(
+    compose: dict[str, Any], validator: jsonschema.protocols.Validator
+) -> None:
     # Guard against a schema that accepts anything: typical mistakes must be caught.
     bad = copy.deepcopy(compose)
     bad["services"]["grasp"]["depends_on"] = {"redis": {"condition": "when_ready"}}
@@ -55,7 +63,10 @@ def test_every_service_is_healthchecked_and_waits_for_redis(compose: dict[str, A
         svc = services[name]
         assert svc["depends_on"]["redis"]["condition"] == "service_healthy", name
         env = svc["environment"]
-        assert env["SQ_STORE"] == "redis://redis:6379/0" and env["SQ_REDIS_URL"] == "redis://redis:6379/0", name
+        assert (
+            env["SQ_STORE"] == "redis://redis:6379/0"
+            and env["SQ_REDIS_URL"] == "redis://redis:6379/0"
+        ), name
         assert svc["build"]["dockerfile"] == "deploy/Dockerfile"
         assert (ROOT / svc["build"]["context"] / svc["build"]["dockerfile"]).is_file()
 
@@ -74,11 +85,15 @@ def test_service_commands_and_ports_agree(compose: dict[str, Any]) -> None:
 
 def test_dockerfile_is_multi_stage_pinned_and_non_root() -> None:
     text = (ROOT / "deploy" / "Dockerfile").read_text()
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    lines = [
+        ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")
+    ]
     froms = [ln for ln in lines if ln.upper().startswith("FROM ")]
     assert len(froms) >= 2 and any(" AS builder" in f for f in froms)
     base = next(ln for ln in lines if ln.startswith("ARG PYTHON_IMAGE="))
-    assert base.startswith("ARG PYTHON_IMAGE=python:3.11.") and base.endswith("-slim-bookworm"), base
+    assert base.startswith("ARG PYTHON_IMAGE=python:3.11.") and base.endswith("-slim-bookworm"), (
+        base
+    )
     assert any("python -m sqgrasp.protogen" in ln for ln in lines)
     users = [ln for ln in lines if ln.startswith("USER ")]
     assert users and users[-1] != "USER root"

@@ -29,10 +29,10 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 def _report_table(report: str, heading: str) -> list[list[str]]:
     """Body rows of the first markdown table after ``heading``."""
-    lines = report[report.index(heading):].splitlines()[1:]
+    lines = report[report.index(heading) :].splitlines()[1:]
     start = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
     rows = []
-    for ln in lines[start + 2:]:
+    for ln in lines[start + 2 :]:
         if not ln.startswith("|"):
             break
         rows.append([c.strip() for c in ln.strip().strip("|").split("|")])
@@ -66,7 +66,9 @@ def test_quick_run_writes_every_file(quick_run: Path) -> None:
 
 def test_results_csv_has_one_row_per_object_and_method(quick_run: Path) -> None:
     rows = _rows(quick_run / "results.csv")
-    assert [(r["object"], r["method"]) for r in rows] == [(o, m) for o in QUICK_OBJECTS for m in METHODS]
+    assert [(r["object"], r["method"]) for r in rows] == [
+        (o, m) for o in QUICK_OBJECTS for m in METHODS
+    ]
     for r in rows:
         assert {"object", "method", "mNum", "mTD", "mRD", "views_ok"} <= set(r)
         assert int(r["views"]) == 2 and 0 <= int(r["views_ok"]) <= 2
@@ -80,7 +82,11 @@ def test_results_csv_has_one_row_per_object_and_method(quick_run: Path) -> None:
     assert len(views) == len(rows) * 2
     # mNum is the mean of the per-view valid counts.
     for r in rows:
-        per_view = [int(v["valid"]) for v in views if (v["object"], v["method"]) == (r["object"], r["method"])]
+        per_view = [
+            int(v["valid"])
+            for v in views
+            if (v["object"], v["method"]) == (r["object"], r["method"])
+        ]
         assert float(r["mNum"]) == pytest.approx(sum(per_view) / 2)
 
 
@@ -91,7 +97,9 @@ def test_report_numbers_match_the_csv(quick_run: Path) -> None:
     assert len(table) == len(rows)
     for cells, r in zip(table, rows, strict=True):
         assert cells[:2] == [r["object"], r["method"]]
-        for cell, key in zip(cells[2:7], ("mNum", "mTD", "mRD", "mRD_euler", "mRD_ref_signed"), strict=True):
+        for cell, key in zip(
+            cells[2:7], ("mNum", "mTD", "mRD", "mRD_euler", "mRD_ref_signed"), strict=True
+        ):
             assert _same(cell, r[key]), (r["object"], r["method"], key, cell, r[key])
         assert cells[7] == f"{r['views_ok']}/{r['views']}"
     fid = _rows(quick_run / "fidelity.csv")
@@ -116,12 +124,32 @@ def test_a_mesh_file_runs_and_the_run_repeats(tmp_path: Path) -> None:
     trimesh.creation.box(extents=[60.0, 6.0, 50.0]).export(mesh)
     outs = [tmp_path / "a", tmp_path / "b"]
     for out in outs:
-        assert main(["eval", "--out", str(out), "--quick", "--objects", str(mesh), "--scale", "0.01",
-                     "--variant", "original", "--resolution", "40", "--no-pictures"]) == 0
+        assert (
+            main(
+                [
+                    "eval",
+                    "--out",
+                    str(out),
+                    "--quick",
+                    "--objects",
+                    str(mesh),
+                    "--scale",
+                    "0.01",
+                    "--variant",
+                    "original",
+                    "--resolution",
+                    "40",
+                    "--no-pictures",
+                ]
+            )
+            == 0
+        )
     rows = _rows(outs[0] / "results.csv")
     assert [r["object"] for r in rows] == ["crate"] * 3
     assert {r["variant"] for r in rows} == {"original"}
-    assert _rows(outs[0] / "fidelity.csv")[0]["diagonal_m"].startswith("0.78")  # sqrt(.6^2+.06^2+.5^2)
+    assert _rows(outs[0] / "fidelity.csv")[0]["diagonal_m"].startswith(
+        "0.78"
+    )  # sqrt(.6^2+.06^2+.5^2)
     for name in ("results.csv", "views.csv", "fidelity.csv"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
     assert not (outs[0] / "pictures").exists()

@@ -50,13 +50,29 @@ class ServeProcess:
     def start(self) -> None:
         with self.log.open("ab") as log:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "sqgrasp", "serve", "--store", str(self.store),
-                 "--grpc-port", str(self.grpc_port), "--http-port", str(self.http_port),
-                 "--grace", "0.5"], stdout=log, stderr=log)
+                [
+                    sys.executable,
+                    "-m",
+                    "sqgrasp",
+                    "serve",
+                    "--store",
+                    str(self.store),
+                    "--grpc-port",
+                    str(self.grpc_port),
+                    "--http-port",
+                    str(self.http_port),
+                    "--grace",
+                    "0.5",
+                ],
+                stdout=log,
+                stderr=log,
+            )
         with GraspPlannerClient(config=ConnectionConfig(address=self.address)) as client:
             health = health_pb2_grpc.HealthStub(client.channel)
             try:
-                resp = health.Check(health_pb2.HealthCheckRequest(), timeout=60, wait_for_ready=True)
+                resp = health.Check(
+                    health_pb2.HealthCheckRequest(), timeout=60, wait_for_ready=True
+                )
             except Exception:
                 self.stop()
                 pytest.fail(f"sqgrasp serve did not start:\n{self.log.read_text()[-3000:]}")
@@ -101,9 +117,27 @@ def arm_target(cmd: robot_command_pb2.RobotCommand) -> tuple[str, np.ndarray]:
 
 def test_sim_loop_through_the_cli_reaches_the_grasp(service: ServeProcess, post_id: str) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "sqgrasp", "robot", "--sim", "--object", post_id, "--json",
-         "--address", service.address, "--fast", "--pregrasp", str(PREGRASP), "--k", "5"],
-        capture_output=True, text=True, timeout=120)
+        [
+            sys.executable,
+            "-m",
+            "sqgrasp",
+            "robot",
+            "--sim",
+            "--object",
+            post_id,
+            "--json",
+            "--address",
+            service.address,
+            "--fast",
+            "--pregrasp",
+            str(PREGRASP),
+            "--k",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     assert report["answers"] > 0
@@ -126,13 +160,13 @@ def test_sim_loop_through_the_cli_reaches_the_grasp(service: ServeProcess, post_
     assert frame_pre == frame_grasp == "odom"
     assert pre.mobility_command.HasField("follow_arm_request")
     np.testing.assert_allclose(world_from_pre[:3, :3], world_from_hand[:3, :3], atol=1e-9)
-    np.testing.assert_allclose(world_from_hand[:3, 3] - world_from_pre[:3, 3],
-                               PREGRASP * world_from_hand[:3, 0], atol=1e-9)
+    np.testing.assert_allclose(
+        world_from_hand[:3, 3] - world_from_pre[:3, 3], PREGRASP * world_from_hand[:3, 0], atol=1e-9
+    )
 
     # The commanded grasp is the service's own answer for the robot's start pose.
     with GraspPlannerClient(service.address) as client:
-        ans = client.nearest(post_id, spot_ready_pose(spot_standing_body()), world_from_post(),
-                             k=5)
+        ans = client.nearest(post_id, spot_ready_pose(spot_standing_body()), world_from_post(), k=5)
     chosen = ans.grasps[report["chosen_index"]].world_from_grasp
     commanded = world_from_gripper_of_hand(world_from_hand)
     np.testing.assert_allclose(commanded[:3, 3], chosen[:3, 3], atol=1e-9)
@@ -147,11 +181,15 @@ def hand_path(n: int) -> np.ndarray:
 
 
 def test_stream_resumes_with_fresh_answers_after_the_server_restarts(
-        service: ServeProcess, post_id: str) -> None:
+    service: ServeProcess, post_id: str
+) -> None:
     obj = world_from_post()
     hands = hand_path(7)
-    config = ConnectionConfig(address=service.address, timeout_s=60,
-                              backoff=BackoffPolicy(initial_s=0.05, max_s=0.5, seed=3))
+    config = ConnectionConfig(
+        address=service.address,
+        timeout_s=60,
+        backoff=BackoffPolicy(initial_s=0.05, max_s=0.5, seed=3),
+    )
     with GraspPlannerClient(config=config) as client:
         with client.stream(post_id, k=3) as stream:
             before = [stream.query(h, obj) for h in hands[:3]]

@@ -27,13 +27,28 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(tmp_path: Path) -> None:
+def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(
+    tmp_path: Path,
+) -> None:
     http, grpc_port = _free_port(), _free_port()
     log = tmp_path / "serve.log"
     with log.open("wb") as out:
-        proc = subprocess.Popen([str(BIN), "serve", "--store", str(tmp_path / "store"), "--host", "127.0.0.1",
-                                 "--http-port", str(http), "--grpc-port", str(grpc_port)],
-                                stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [
+                str(BIN),
+                "serve",
+                "--store",
+                str(tmp_path / "store"),
+                "--host",
+                "127.0.0.1",
+                "--http-port",
+                str(http),
+                "--grpc-port",
+                str(grpc_port),
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     try:
         deadline = time.monotonic() + 40
         with httpx.Client(base_url=f"http://127.0.0.1:{http}", timeout=5) as c:
@@ -48,7 +63,12 @@ def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(t
                 time.sleep(0.2)
             assert c.get("/readyz").json() == {"status": "ready"}
             paths = set(c.get("/openapi.json").json()["paths"])
-            assert {"/v1/meshes", "/v1/objects/{object_id}/grasps:nearest", "/v1/models", "/v1/jobs/{job_id}"} <= paths
+            assert {
+                "/v1/meshes",
+                "/v1/objects/{object_id}/grasps:nearest",
+                "/v1/models",
+                "/v1/jobs/{job_id}",
+            } <= paths
             assert "sqgrasp_http_requests_total" in c.get("/metrics").text
         with grpc.insecure_channel(f"127.0.0.1:{grpc_port}") as ch:
             health = health_pb2_grpc.HealthStub(ch)
@@ -56,8 +76,13 @@ def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(t
                 status = health.Check(health_pb2.HealthCheckRequest(service=name), timeout=5).status
                 assert status == health_pb2.HealthCheckResponse.SERVING, name
         metrics = httpx.get(f"http://127.0.0.1:{http}/metrics", timeout=5).text
-        checks = [ln for ln in metrics.splitlines()
-                  if ln.startswith('sqgrasp_grpc_requests_total{code="OK",method="/grpc.health.v1.Health/Check"}')]
+        checks = [
+            ln
+            for ln in metrics.splitlines()
+            if ln.startswith(
+                'sqgrasp_grpc_requests_total{code="OK",method="/grpc.health.v1.Health/Check"}'
+            )
+        ]
         assert checks and float(checks[0].split()[-1]) >= 4, metrics
         assert (tmp_path / "store").is_dir()  # the embedded store is the directory given
         proc.send_signal(signal.SIGTERM)

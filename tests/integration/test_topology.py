@@ -65,7 +65,11 @@ class Proc:
     popen: subprocess.Popen[bytes] | None = None
 
     def tail(self, n: int = 30) -> str:
-        return "\n".join(self.log.read_text(errors="replace").splitlines()[-n:]) if self.log.exists() else ""
+        return (
+            "\n".join(self.log.read_text(errors="replace").splitlines()[-n:])
+            if self.log.exists()
+            else ""
+        )
 
 
 def _localise(value: str, redis_port: int, ports: dict[str, int]) -> str:
@@ -90,8 +94,16 @@ def _plan_processes(compose: dict[str, Any], redis_port: int, logs: Path) -> lis
         test = svc["healthcheck"]["test"]
         assert test[0] == "CMD" and test[1] == "python", test
         check = [sys.executable, *(_localise(a, redis_port, ports) for a in test[2:])]
-        procs.append(Proc(name, [str(BIN / "sqgrasp"), *command[1:]], {**base, **env, "PYTHONUNBUFFERED": "1"},
-                          check, logs / f"{name}.log", {k: int(v) for k, v in ports.items()}))
+        procs.append(
+            Proc(
+                name,
+                [str(BIN / "sqgrasp"), *command[1:]],
+                {**base, **env, "PYTHONUNBUFFERED": "1"},
+                check,
+                logs / f"{name}.log",
+                {k: int(v) for k, v in ports.items()},
+            )
+        )
     return procs
 
 
@@ -113,8 +125,9 @@ class Topology:
 
 
 @pytest.fixture(scope="module")
-def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory,
-             request: pytest.FixtureRequest) -> Iterator[Topology]:
+def topology(
+    redis_url: str, tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest
+) -> Iterator[Topology]:
     failed_before = request.session.testsfailed
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     redis_port = int(redis_url.rsplit(":", 1)[1].split("/")[0])
@@ -122,7 +135,9 @@ def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory,
     try:
         for p in procs:
             with p.log.open("wb") as out:
-                p.popen = subprocess.Popen(p.argv, env=p.env, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
+                p.popen = subprocess.Popen(
+                    p.argv, env=p.env, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT
+                )
         deadline = time.monotonic() + START_TIMEOUT_S
         waiting = list(procs)
         while waiting:
@@ -133,7 +148,9 @@ def topology(redis_url: str, tmp_path_factory: pytest.TempPathFactory,
                 if _healthy(p):
                     waiting.remove(p)
             if waiting and time.monotonic() > deadline:
-                pytest.fail("not healthy in time: " + "; ".join(f"{p.name}:\n{p.tail()}" for p in waiting))
+                pytest.fail(
+                    "not healthy in time: " + "; ".join(f"{p.name}:\n{p.tail()}" for p in waiting)
+                )
             time.sleep(0.2)
         yield Topology({p.name: p for p in procs}, redis_url)
     finally:
@@ -157,8 +174,11 @@ def test_every_service_came_up_on_its_compose_command(topology: Topology) -> Non
         with httpx.Client(base_url=topology.http(name), timeout=10) as c:
             assert c.get("/readyz").json() == {"status": "ready"}
             paths = set(c.get("/openapi.json").json()["paths"])
-        own = {"decomposition": "/v1/meshes", "grasp": "/v1/objects/{object_id}/grasps:nearest",
-               "model": "/v1/models"}[name]
+        own = {
+            "decomposition": "/v1/meshes",
+            "grasp": "/v1/objects/{object_id}/grasps:nearest",
+            "model": "/v1/models",
+        }[name]
         assert own in paths and "/v1/jobs/{job_id}" in paths, name
         others = {"/v1/meshes", "/v1/objects/{object_id}/grasps:nearest", "/v1/models"} - {own}
         assert not (paths & others), (name, paths & others)
@@ -171,15 +191,23 @@ def _stream_requests(object_id: str, n: int) -> list[grasp_planner_pb2.NearestGr
     for i in range(n):
         p = rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.2])
         q = rng.normal(size=4)
-        req = grasp_planner_pb2.NearestGraspsRequest(object_id=object_id, k=1 + i % 5, seq=10_000 + i)
+        req = grasp_planner_pb2.NearestGraspsRequest(
+            object_id=object_id, k=1 + i % 5, seq=10_000 + i
+        )
         convert.fill_pose(req.gripper_pose, matrix_from_pq(tuple(p), tuple(q / np.linalg.norm(q))))
         reqs.append(req)
     return reqs
 
 
-def test_upload_rest_plan_grpc_and_stream_across_processes(topology: Topology, chair6_path: Path) -> None:
+def test_upload_rest_plan_grpc_and_stream_across_processes(
+    topology: Topology, chair6_path: Path
+) -> None:
     with httpx.Client(base_url=topology.http("decomposition"), timeout=120) as c:
-        up = c.post("/v1/meshes", files={"file": ("mp-chair6.obj", chair6_path.read_bytes())}, data={"scale": "1"})
+        up = c.post(
+            "/v1/meshes",
+            files={"file": ("mp-chair6.obj", chair6_path.read_bytes())},
+            data={"scale": "1"},
+        )
         assert up.status_code == 201, up.text
         mesh_id = up.json()["meshId"]
         d = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json={})
@@ -189,7 +217,9 @@ def test_upload_rest_plan_grpc_and_stream_across_processes(topology: Topology, c
 
     with grpc.insecure_channel(topology.grpc("grasp")) as ch:
         planner = grasp_planner_pb2_grpc.GraspPlannerStub(ch)
-        plan = planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(object_id=mesh_id), timeout=120).summary
+        plan = planner.PlanGrasps(
+            grasp_planner_pb2.PlanGraspsRequest(object_id=mesh_id), timeout=120
+        ).summary
         assert plan.object_id == mesh_id and plan.valid >= 1
         # The grasp service planned on the decomposition service's superquadrics, found in Redis.
         assert plan.superquadrics == len(sq_set["superquadrics"])
@@ -205,16 +235,21 @@ def test_upload_rest_plan_grpc_and_stream_across_processes(topology: Topology, c
             for g in a.grasps:
                 assert g.valid and g.superquadric_index < plan.superquadrics
                 q = g.pose.orientation
-                assert math.isclose(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2, 1.0, abs_tol=1e-9)
+                assert math.isclose(q.w**2 + q.x**2 + q.y**2 + q.z**2, 1.0, abs_tol=1e-9)
         for i in (0, N_POSES // 2, N_POSES - 1):  # the stream answers what the unary call answers
             assert planner.NearestGrasps(reqs[i]).grasps == answers[i].grasps
 
 
-def test_a_job_runs_on_the_worker_process_and_duplicates_share_it(topology: Topology, chair6_path: Path) -> None:
+def test_a_job_runs_on_the_worker_process_and_duplicates_share_it(
+    topology: Topology, chair6_path: Path
+) -> None:
     body = {"resolution": 64, "asJob": True}
     with httpx.Client(base_url=topology.http("decomposition"), timeout=60) as c:
-        mesh_id = c.post("/v1/meshes", files={"file": ("chair.obj", chair6_path.read_bytes())},
-                         data={"scale": "0.9"}).json()["meshId"]
+        mesh_id = c.post(
+            "/v1/meshes",
+            files={"file": ("chair.obj", chair6_path.read_bytes())},
+            data={"scale": "0.9"},
+        ).json()["meshId"]
         first = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json=body)
         second = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json=body)
     assert first.status_code == second.status_code == 202, (first.text, second.text)
@@ -223,12 +258,17 @@ def test_a_job_runs_on_the_worker_process_and_duplicates_share_it(topology: Topo
 
     # Progress, watched from another service (any service reads any job from Redis).
     with grpc.insecure_channel(topology.grpc("model")) as ch:
-        seen = list(model_builder_pb2_grpc.ModelBuilderStub(ch).WatchJob(common_pb2.GetJobRequest(job_id=job_id),
-                                                                          timeout=120))
+        seen = list(
+            model_builder_pb2_grpc.ModelBuilderStub(ch).WatchJob(
+                common_pb2.GetJobRequest(job_id=job_id), timeout=120
+            )
+        )
     assert seen[-1].state == common_pb2.Job.SUCCEEDED, seen[-1]
     progress = [j.progress for j in seen]
     assert progress == sorted(progress) and progress[-1] == 1.0
-    assert any(j.state == common_pb2.Job.RUNNING for j in seen), [(j.state, j.progress) for j in seen]
+    assert any(j.state == common_pb2.Job.RUNNING for j in seen), [
+        (j.state, j.progress) for j in seen
+    ]
     result = seen[-1].result
     assert result.kind == "superquadrics"
 
@@ -237,7 +277,9 @@ def test_a_job_runs_on_the_worker_process_and_duplicates_share_it(topology: Topo
     from rq.job import Job
     from rq.serializers import JSONSerializer
 
-    job = Job.fetch(job_id, connection=redis.Redis.from_url(topology.redis_url), serializer=JSONSerializer)
+    job = Job.fetch(
+        job_id, connection=redis.Redis.from_url(topology.redis_url), serializer=JSONSerializer
+    )
     assert job.worker_name, "no worker recorded on the job"
     assert job_id in topology.procs["worker"].tail(200)
     with httpx.Client(base_url=topology.http("grasp"), timeout=30) as c:

@@ -33,7 +33,9 @@ def _is_unit_quaternion(q: list[float]) -> bool:
     return len(q) == 4 and abs(np.linalg.norm(q) - 1.0) < 1e-6
 
 
-def test_decompose_plan_query_shapes(box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_decompose_plan_query_shapes(
+    box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     store = str(tmp_path / "store")
     d = _run(capsys, "decompose", str(box_file), "--resolution", RES, "--store", store, "--json")
     assert d["seconds"] >= 0 and len(d["superquadrics"]) >= 1
@@ -45,7 +47,18 @@ def test_decompose_plan_query_shapes(box_file: Path, tmp_path: Path, capsys: pyt
     big = max(d["superquadrics"], key=lambda s: np.prod(s["scale"]))
     np.testing.assert_allclose(sorted(big["scale"]), [0.03, 0.15, 0.25], atol=0.03)
 
-    p = _run(capsys, "plan", str(box_file), "--resolution", RES, "--store", store, "--gripper", "spot", "--json")
+    p = _run(
+        capsys,
+        "plan",
+        str(box_file),
+        "--resolution",
+        RES,
+        "--store",
+        store,
+        "--gripper",
+        "spot",
+        "--json",
+    )
     assert p["candidates"] == len(p["grasps"]) > 0
     valid = [g for g in p["grasps"] if g["valid"]]
     assert valid, "a thin board must have valid Spot grasps"
@@ -56,33 +69,73 @@ def test_decompose_plan_query_shapes(box_file: Path, tmp_path: Path, capsys: pyt
 
     # Query from a pose 0.4 m above the board looking down: the first answer is a valid grasp.
     pose = "0 0 0.4 0 0 0.7071067811865476 0.7071067811865476"
-    q = _run(capsys, "query", str(box_file), "--resolution", RES, "--store", store,
-             "--gripper-pose", pose, "--k", "3", "--json")
+    q = _run(
+        capsys,
+        "query",
+        str(box_file),
+        "--resolution",
+        RES,
+        "--store",
+        store,
+        "--gripper-pose",
+        pose,
+        "--k",
+        "3",
+        "--json",
+    )
     assert 1 <= len(q["grasps"]) <= 3
     dists = [g["translation_distance"] for g in q["grasps"]]
-    assert all(set(g) >= {"position", "orientation", "superquadric", "translation_distance",
-                          "rotation_distance_deg"} for g in q["grasps"])
+    assert all(
+        set(g)
+        >= {
+            "position",
+            "orientation",
+            "superquadric",
+            "translation_distance",
+            "rotation_distance_deg",
+        }
+        for g in q["grasps"]
+    )
     gripper = matrix_from_pq([0, 0, 0.4], [0, 0, 0.7071067811865476, 0.7071067811865476])
     for g, dist in zip(q["grasps"], dists, strict=True):
-        assert dist == pytest.approx(np.linalg.norm(np.array(g["position"]) - gripper[:3, 3]), abs=1e-9)
+        assert dist == pytest.approx(
+            np.linalg.norm(np.array(g["position"]) - gripper[:3, 3]), abs=1e-9
+        )
         assert 0.0 <= g["rotation_distance_deg"] <= 180.0
     valid_positions = {tuple(np.round(g["position"], 9)) for g in valid}
     assert all(tuple(np.round(g["position"], 9)) in valid_positions for g in q["grasps"])
 
 
-def test_same_input_same_output(box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    runs = [_run(capsys, "decompose", str(box_file), "--resolution", RES, "--store", str(tmp_path / f"s{i}"),
-                 "--json")["superquadrics"] for i in range(2)]
+def test_same_input_same_output(
+    box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    runs = [
+        _run(
+            capsys,
+            "decompose",
+            str(box_file),
+            "--resolution",
+            RES,
+            "--store",
+            str(tmp_path / f"s{i}"),
+            "--json",
+        )["superquadrics"]
+        for i in range(2)
+    ]
     assert runs[0] == runs[1]
 
 
-def test_store_is_reused(box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_store_is_reused(
+    box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     store = str(tmp_path / "store")
     first = _run(capsys, "plan", str(box_file), "--resolution", RES, "--store", store, "--json")
     files = sorted(p.name for p in Path(store).rglob("*") if p.is_file())
     second = _run(capsys, "plan", str(box_file), "--resolution", RES, "--store", store, "--json")
     assert second["grasp_set_id"] == first["grasp_set_id"] and second["grasps"] == first["grasps"]
-    assert sorted(p.name for p in Path(store).rglob("*") if p.is_file()) == files  # nothing new computed
+    assert (
+        sorted(p.name for p in Path(store).rglob("*") if p.is_file()) == files
+    )  # nothing new computed
 
 
 def test_bad_mesh_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -101,8 +154,20 @@ def test_bad_pose_is_a_clear_error(box_file: Path, tmp_path: Path) -> None:
 
 def test_scale_is_honoured(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "board_mm.stl"
-    trimesh.Trimesh(box_mesh([500.0, 300.0, 60.0]).vertices, box_mesh([500.0, 300.0, 60.0]).faces).export(path)
-    d = _run(capsys, "decompose", str(path), "--scale", "0.001", "--resolution", RES,
-             "--store", str(tmp_path / "s"), "--json")
+    trimesh.Trimesh(
+        box_mesh([500.0, 300.0, 60.0]).vertices, box_mesh([500.0, 300.0, 60.0]).faces
+    ).export(path)
+    d = _run(
+        capsys,
+        "decompose",
+        str(path),
+        "--scale",
+        "0.001",
+        "--resolution",
+        RES,
+        "--store",
+        str(tmp_path / "s"),
+        "--json",
+    )
     big = max(d["superquadrics"], key=lambda s: np.prod(s["scale"]))
     np.testing.assert_allclose(sorted(big["scale"]), [0.03, 0.15, 0.25], atol=0.03)

@@ -23,8 +23,18 @@ from fastapi.responses import JSONResponse, Response
 OPEN_GRPC_PREFIXES = ("/grpc.health.v1.Health/", "/grpc.reflection.")
 # REST paths anyone may call.
 # The viewer's page and script are static and hold no data (the page sends the token on its calls).
-OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/docs", "/openapi.json", "/docs/oauth2-redirect",
-                        "/viewer", "/viewer/viewer.js"})
+OPEN_PATHS = frozenset(
+    {
+        "/healthz",
+        "/readyz",
+        "/metrics",
+        "/docs",
+        "/openapi.json",
+        "/docs/oauth2-redirect",
+        "/viewer",
+        "/viewer/viewer.js",
+    }
+)
 _CHALLENGE = {"www-authenticate": 'Bearer realm="sqgrasp"'}
 
 
@@ -33,7 +43,9 @@ def bearer_matches(header: str | None, token: str) -> bool:
     if not header:
         return False
     scheme, _, value = header.partition(" ")
-    return scheme.lower() == "bearer" and hmac.compare_digest(value.strip().encode(), token.encode())
+    return scheme.lower() == "bearer" and hmac.compare_digest(
+        value.strip().encode(), token.encode()
+    )
 
 
 class TokenInterceptor(grpc.ServerInterceptor):
@@ -44,7 +56,10 @@ class TokenInterceptor(grpc.ServerInterceptor):
         self._token = token
 
         def deny(request: Any, context: grpc.ServicerContext) -> Any:
-            context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or wrong bearer token (authorization metadata)")
+            context.abort(
+                grpc.StatusCode.UNAUTHENTICATED,
+                "missing or wrong bearer token (authorization metadata)",
+            )
 
         self._deny_unary = grpc.unary_unary_rpc_method_handler(deny)
         self._deny_stream = grpc.stream_stream_rpc_method_handler(deny)
@@ -55,7 +70,9 @@ class TokenInterceptor(grpc.ServerInterceptor):
         handler = continuation(details)
         if handler is None or details.method.startswith(OPEN_GRPC_PREFIXES):
             return handler  # unknown methods get grpc's UNIMPLEMENTED
-        if bearer_matches(dict(details.invocation_metadata or ()).get("authorization"), self._token):
+        if bearer_matches(
+            dict(details.invocation_metadata or ()).get("authorization"), self._token
+        ):
             return handler
         if handler.request_streaming and handler.response_streaming:
             return self._deny_stream
@@ -70,8 +87,17 @@ def install_token_auth(app: FastAPI, token: str) -> None:
     """HTTP middleware: 401 with the API's error body unless the bearer token is right."""
 
     @app.middleware("http")
-    async def _require_token(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
-        if request.url.path in OPEN_PATHS or bearer_matches(request.headers.get("authorization"), token):
+    async def _require_token(
+        request: Request, call_next: Callable[[Request], Awaitable[Response]]
+    ) -> Response:
+        if request.url.path in OPEN_PATHS or bearer_matches(
+            request.headers.get("authorization"), token
+        ):
             return await call_next(request)
-        body = {"error": {"code": "UNAUTHENTICATED", "message": "missing or wrong bearer token (Authorization header)"}}
+        body = {
+            "error": {
+                "code": "UNAUTHENTICATED",
+                "message": "missing or wrong bearer token (Authorization header)",
+            }
+        }
         return JSONResponse(body, status_code=401, headers=_CHALLENGE)

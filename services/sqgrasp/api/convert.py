@@ -39,8 +39,14 @@ _JOB_STATES = {
     "failed": common_pb2.Job.FAILED,
 }
 _GRIPPER_DIMENSIONS = (
-    "opening", "finger_length", "finger_thickness", "finger_width", "palm_depth",
-    "palm_thickness", "wrist_length", "wrist_radius",
+    "opening",
+    "finger_length",
+    "finger_thickness",
+    "finger_width",
+    "palm_depth",
+    "palm_thickness",
+    "wrist_length",
+    "wrist_radius",
 )
 
 
@@ -198,7 +204,9 @@ def rotation_weight_from_request(w: float) -> float | None:
     if w == 0.0:
         return None
     if not math.isfinite(w) or w < 0.0:
-        raise InvalidInput(f"rotation_weight must be a positive number of metres per radian, got {w!r}")
+        raise InvalidInput(
+            f"rotation_weight must be a positive number of metres per radian, got {w!r}"
+        )
     return float(w)
 
 
@@ -213,7 +221,9 @@ def require_id(value: str, name: str) -> str:
 
 
 # --- records -> messages --------------------------------------------------------------------
-def artifact_to_proto(ref: Any, msg: common_pb2.ArtifactRef | None = None) -> common_pb2.ArtifactRef:
+def artifact_to_proto(
+    ref: Any, msg: common_pb2.ArtifactRef | None = None
+) -> common_pb2.ArtifactRef:
     out = msg if msg is not None else common_pb2.ArtifactRef()
     out.id = ref.id
     out.kind = ref.kind
@@ -243,7 +253,9 @@ def superquadric_to_proto(sq: Any, msg: common_pb2.Superquadric) -> common_pb2.S
     return msg
 
 
-def sqset_to_proto(rec: Any, msg: decomposer_pb2.SuperquadricSet | None = None) -> decomposer_pb2.SuperquadricSet:
+def sqset_to_proto(
+    rec: Any, msg: decomposer_pb2.SuperquadricSet | None = None
+) -> decomposer_pb2.SuperquadricSet:
     """SQSetRecord(mesh_id, superquadrics, seconds, iou, artifact) -> SuperquadricSet."""
     out = msg if msg is not None else decomposer_pb2.SuperquadricSet()
     out.mesh_id = rec.mesh_id
@@ -301,7 +313,9 @@ def _candidates_to_proto(grasp_set: Any, out: Iterable[Any]) -> None:
         g.reason = str(grasp_set.reason[i])
 
 
-def plan_to_proto(rec: Any, *, include_candidates: bool = False) -> grasp_planner_pb2.PlanGraspsResponse:
+def plan_to_proto(
+    rec: Any, *, include_candidates: bool = False
+) -> grasp_planner_pb2.PlanGraspsResponse:
     """GraspPlanRecord or JobRecord -> PlanGraspsResponse (summary, or job)."""
     msg = grasp_planner_pb2.PlanGraspsResponse()
     if is_job(rec):
@@ -329,13 +343,17 @@ _WIRE_POSES: dict[bytes, tuple[tuple[float, float, float], tuple[float, float, f
 _WIRE_POSES_MAX = 100_000
 
 
-def _cached_wire_pose(a_from_b: FloatArray) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+def _cached_wire_pose(
+    a_from_b: FloatArray,
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
     """(position, quaternion w, x, y, z) of a (4, 4) transform, as :func:`fill_pose` writes them."""
     key = a_from_b.tobytes()
     hit = _WIRE_POSES.get(key)
     if hit is None:
-        hit = ((float(a_from_b[0, 3]), float(a_from_b[1, 3]), float(a_from_b[2, 3])),
-               quat_wxyz_from_rotation(a_from_b))
+        hit = (
+            (float(a_from_b[0, 3]), float(a_from_b[1, 3]), float(a_from_b[2, 3])),
+            quat_wxyz_from_rotation(a_from_b),
+        )
         if len(_WIRE_POSES) >= _WIRE_POSES_MAX:
             _WIRE_POSES.clear()
         _WIRE_POSES[key] = hit
@@ -392,16 +410,28 @@ class NearestQuery:
     rotation_weight : float or None (the engine's default)
     """
 
-    __slots__ = ("object_id", "object_from_gripper", "world_from_object", "k", "gripper", "rotation_weight")
+    __slots__ = (
+        "object_id",
+        "object_from_gripper",
+        "world_from_object",
+        "k",
+        "gripper",
+        "rotation_weight",
+    )
 
-    def __init__(self, req: grasp_planner_pb2.NearestGraspsRequest, object_id: str | None = None) -> None:
-        self.object_id = require_id(object_id if object_id is not None else req.object_id, "object_id")
+    def __init__(
+        self, req: grasp_planner_pb2.NearestGraspsRequest, object_id: str | None = None
+    ) -> None:
+        self.object_id = require_id(
+            object_id if object_id is not None else req.object_id, "object_id"
+        )
         if not req.HasField("gripper_pose"):
             raise InvalidInput("gripper_pose: required")
         gripper_pose = matrix_from_pose(req.gripper_pose, name="gripper_pose")
         if req.HasField("world_from_object"):
             self.world_from_object: FloatArray | None = matrix_from_pose(
-                req.world_from_object, name="world_from_object")
+                req.world_from_object, name="world_from_object"
+            )
             # gripper_pose is world_from_gripper: object_from_gripper = object_from_world @ it.
             self.object_from_gripper = invert_rigid(self.world_from_object) @ gripper_pose
         else:

@@ -18,7 +18,25 @@ from typing import Any
 import grpc
 from prometheus_client import CollectorRegistry, Counter, Histogram
 
-_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300)
+_BUCKETS = (
+    0.0005,
+    0.001,
+    0.0025,
+    0.005,
+    0.01,
+    0.025,
+    0.05,
+    0.1,
+    0.25,
+    0.5,
+    1,
+    2.5,
+    5,
+    10,
+    30,
+    60,
+    300,
+)
 
 
 def _code(context: grpc.ServicerContext, failed: bool) -> str:
@@ -32,12 +50,22 @@ class MetricsInterceptor(grpc.ServerInterceptor):
     """Counts and times every RPC of the server it is installed on."""
 
     def __init__(self, registry: CollectorRegistry) -> None:
-        self.requests = Counter("sqgrasp_grpc_requests", "gRPC calls finished", ["method", "code"],
-                                registry=registry)
-        self.seconds = Histogram("sqgrasp_grpc_request_seconds", "gRPC call duration", ["method"],
-                                 registry=registry, buckets=_BUCKETS)
-        self.messages = Counter("sqgrasp_grpc_stream_messages", "responses sent on server streams", ["method"],
-                                registry=registry)
+        self.requests = Counter(
+            "sqgrasp_grpc_requests", "gRPC calls finished", ["method", "code"], registry=registry
+        )
+        self.seconds = Histogram(
+            "sqgrasp_grpc_request_seconds",
+            "gRPC call duration",
+            ["method"],
+            registry=registry,
+            buckets=_BUCKETS,
+        )
+        self.messages = Counter(
+            "sqgrasp_grpc_stream_messages",
+            "responses sent on server streams",
+            ["method"],
+            registry=registry,
+        )
 
     def _finish(self, method: str, context: grpc.ServicerContext, t0: float, failed: bool) -> None:
         self.seconds.labels(method).observe(time.perf_counter() - t0)
@@ -55,7 +83,9 @@ class MetricsInterceptor(grpc.ServerInterceptor):
 
         return call
 
-    def _streaming(self, method: str, behaviour: Callable[..., Iterator[Any]]) -> Callable[..., Iterator[Any]]:
+    def _streaming(
+        self, method: str, behaviour: Callable[..., Iterator[Any]]
+    ) -> Callable[..., Iterator[Any]]:
         sent = self.messages.labels(method)
 
         def call(request: Any, context: grpc.ServicerContext) -> Iterator[Any]:
@@ -70,17 +100,29 @@ class MetricsInterceptor(grpc.ServerInterceptor):
 
         return call
 
-    def intercept_service(self, continuation: Callable[[Any], Any], handler_call_details: Any) -> Any:
+    def intercept_service(
+        self, continuation: Callable[[Any], Any], handler_call_details: Any
+    ) -> Any:
         handler = continuation(handler_call_details)
         if handler is None:
             return None
         method = handler_call_details.method
-        kw = {"request_deserializer": handler.request_deserializer,
-              "response_serializer": handler.response_serializer}
+        kw = {
+            "request_deserializer": handler.request_deserializer,
+            "response_serializer": handler.response_serializer,
+        }
         if handler.unary_unary:
-            return grpc.unary_unary_rpc_method_handler(self._unary(method, handler.unary_unary), **kw)
+            return grpc.unary_unary_rpc_method_handler(
+                self._unary(method, handler.unary_unary), **kw
+            )
         if handler.stream_unary:
-            return grpc.stream_unary_rpc_method_handler(self._unary(method, handler.stream_unary), **kw)
+            return grpc.stream_unary_rpc_method_handler(
+                self._unary(method, handler.stream_unary), **kw
+            )
         if handler.unary_stream:
-            return grpc.unary_stream_rpc_method_handler(self._streaming(method, handler.unary_stream), **kw)
-        return grpc.stream_stream_rpc_method_handler(self._streaming(method, handler.stream_stream), **kw)
+            return grpc.unary_stream_rpc_method_handler(
+                self._streaming(method, handler.unary_stream), **kw
+            )
+        return grpc.stream_stream_rpc_method_handler(
+            self._streaming(method, handler.stream_stream), **kw
+        )

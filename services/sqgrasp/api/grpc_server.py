@@ -39,12 +39,21 @@ log = logging.getLogger(__name__)
 
 # service name -> (full proto name, servicer class, add-to-server function)
 _REGISTRY: dict[str, tuple[str, Any, Any]] = {
-    "decomposition": (decomposer_pb2.DESCRIPTOR.services_by_name["Decomposer"].full_name,
-                      DecomposerServicer, decomposer_pb2_grpc.add_DecomposerServicer_to_server),
-    "grasp": (grasp_planner_pb2.DESCRIPTOR.services_by_name["GraspPlanner"].full_name,
-              GraspPlannerServicer, grasp_planner_pb2_grpc.add_GraspPlannerServicer_to_server),
-    "model": (model_builder_pb2.DESCRIPTOR.services_by_name["ModelBuilder"].full_name,
-              ModelBuilderServicer, model_builder_pb2_grpc.add_ModelBuilderServicer_to_server),
+    "decomposition": (
+        decomposer_pb2.DESCRIPTOR.services_by_name["Decomposer"].full_name,
+        DecomposerServicer,
+        decomposer_pb2_grpc.add_DecomposerServicer_to_server,
+    ),
+    "grasp": (
+        grasp_planner_pb2.DESCRIPTOR.services_by_name["GraspPlanner"].full_name,
+        GraspPlannerServicer,
+        grasp_planner_pb2_grpc.add_GraspPlannerServicer_to_server,
+    ),
+    "model": (
+        model_builder_pb2.DESCRIPTOR.services_by_name["ModelBuilder"].full_name,
+        ModelBuilderServicer,
+        model_builder_pb2_grpc.add_ModelBuilderServicer_to_server,
+    ),
 }
 
 # A mesh upload is one message: allow what the store accepts (the engine enforces its limit).
@@ -79,7 +88,11 @@ class ReadinessHealth(health.HealthServicer):
                 log.warning("readiness check failed", exc_info=True)
                 ready = False
             self._checked_at, self._ready = now, ready
-        status = health_pb2.HealthCheckResponse.SERVING if ready else health_pb2.HealthCheckResponse.NOT_SERVING
+        status = (
+            health_pb2.HealthCheckResponse.SERVING
+            if ready
+            else health_pb2.HealthCheckResponse.NOT_SERVING
+        )
         for name in self._names:
             self.set(name, status)
         return ready
@@ -124,8 +137,12 @@ def create_server(
     """
     unknown = [s for s in services if s not in _REGISTRY]
     if unknown or not services:
-        raise InvalidInput(f"services must be a non-empty subset of {SERVICES}, got {list(services)}")
-    interceptors: list[grpc.ServerInterceptor] = [] if registry is None else [MetricsInterceptor(registry)]
+        raise InvalidInput(
+            f"services must be a non-empty subset of {SERVICES}, got {list(services)}"
+        )
+    interceptors: list[grpc.ServerInterceptor] = (
+        [] if registry is None else [MetricsInterceptor(registry)]
+    )
     if token is not None:
         interceptors.append(TokenInterceptor(token))
     server = grpc.server(
@@ -146,7 +163,11 @@ def create_server(
     health_servicer = ReadinessHealth(engine, full_names)
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
     reflection.enable_server_reflection(
-        (*full_names, health_pb2.DESCRIPTOR.services_by_name["Health"].full_name, reflection.SERVICE_NAME),
+        (
+            *full_names,
+            health_pb2.DESCRIPTOR.services_by_name["Health"].full_name,
+            reflection.SERVICE_NAME,
+        ),
         server,
     )
     if tls is None:

@@ -81,8 +81,12 @@ class _JobsMixin:
     engine: Any
 
     @_rpc
-    def GetJob(self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext) -> common_pb2.Job:  # noqa: N802
-        return convert.job_to_proto(self.engine.get_job(convert.require_id(request.job_id, "job_id")))
+    def GetJob(
+        self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext
+    ) -> common_pb2.Job:  # noqa: N802
+        return convert.job_to_proto(
+            self.engine.get_job(convert.require_id(request.job_id, "job_id"))
+        )
 
 
 class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
@@ -90,7 +94,9 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         self.engine = engine
 
     @_rpc
-    def UploadMesh(self, request: decomposer_pb2.UploadMeshRequest, context: grpc.ServicerContext) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
+    def UploadMesh(
+        self, request: decomposer_pb2.UploadMeshRequest, context: grpc.ServicerContext
+    ) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
         if not request.data:
             raise InvalidInput("data: required (the mesh file's bytes)")
         if not request.format:
@@ -100,20 +106,33 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         return convert.mesh_to_proto(rec)
 
     @_rpc
-    def GetMesh(self, request: decomposer_pb2.GetMeshRequest, context: grpc.ServicerContext) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
-        return convert.mesh_to_proto(self.engine.get_mesh(convert.require_id(request.mesh_id, "mesh_id")))
+    def GetMesh(
+        self, request: decomposer_pb2.GetMeshRequest, context: grpc.ServicerContext
+    ) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
+        return convert.mesh_to_proto(
+            self.engine.get_mesh(convert.require_id(request.mesh_id, "mesh_id"))
+        )
 
     @_rpc
-    def Decompose(self, request: decomposer_pb2.DecomposeRequest, context: grpc.ServicerContext) -> decomposer_pb2.DecomposeResponse:  # noqa: N802
+    def Decompose(
+        self, request: decomposer_pb2.DecomposeRequest, context: grpc.ServicerContext
+    ) -> decomposer_pb2.DecomposeResponse:  # noqa: N802
         mesh_id = convert.require_id(request.mesh_id, "mesh_id")
-        rec = self.engine.decompose(mesh_id, resolution=convert.resolution_from_request(request.parameters),
-                                    as_job=request.parameters.as_job)
+        rec = self.engine.decompose(
+            mesh_id,
+            resolution=convert.resolution_from_request(request.parameters),
+            as_job=request.parameters.as_job,
+        )
         return convert.decompose_to_proto(rec)
 
     @_rpc
-    def GetSuperquadrics(self, request: decomposer_pb2.GetSuperquadricsRequest, context: grpc.ServicerContext) -> decomposer_pb2.SuperquadricSet:  # noqa: N802
+    def GetSuperquadrics(
+        self, request: decomposer_pb2.GetSuperquadricsRequest, context: grpc.ServicerContext
+    ) -> decomposer_pb2.SuperquadricSet:  # noqa: N802
         mesh_id = convert.require_id(request.mesh_id, "mesh_id")
-        rec = self.engine.get_superquadrics(mesh_id, resolution=convert.resolution_from_request(request.parameters))
+        rec = self.engine.get_superquadrics(
+            mesh_id, resolution=convert.resolution_from_request(request.parameters)
+        )
         return convert.sqset_to_proto(rec)
 
 
@@ -122,28 +141,42 @@ class GraspPlannerServicer(_JobsMixin, grasp_planner_pb2_grpc.GraspPlannerServic
         self.engine = engine
 
     @_rpc
-    def PlanGrasps(self, request: grasp_planner_pb2.PlanGraspsRequest, context: grpc.ServicerContext) -> grasp_planner_pb2.PlanGraspsResponse:  # noqa: N802
+    def PlanGrasps(
+        self, request: grasp_planner_pb2.PlanGraspsRequest, context: grpc.ServicerContext
+    ) -> grasp_planner_pb2.PlanGraspsResponse:  # noqa: N802
         object_id = convert.require_id(request.object_id, "object_id")
         gripper = convert.gripper_from_proto(request.gripper)
         rec = self.engine.plan_grasps(object_id, gripper, as_job=request.as_job)
         return convert.plan_to_proto(rec, include_candidates=request.include_candidates)
 
-    def _answer(self, request: grasp_planner_pb2.NearestGraspsRequest) -> grasp_planner_pb2.NearestGraspsResponse:
+    def _answer(
+        self, request: grasp_planner_pb2.NearestGraspsRequest
+    ) -> grasp_planner_pb2.NearestGraspsResponse:
         t0 = time.perf_counter()
         q = convert.NearestQuery(request)
-        result = self.engine.nearest_grasps(q.object_id, q.object_from_gripper, k=q.k, gripper=q.gripper,
-                                            rotation_weight=q.rotation_weight, pose_checked=True)
+        result = self.engine.nearest_grasps(
+            q.object_id,
+            q.object_from_gripper,
+            k=q.k,
+            gripper=q.gripper,
+            rotation_weight=q.rotation_weight,
+            pose_checked=True,
+        )
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=request.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
         return msg
 
     @_rpc
-    def NearestGrasps(self, request: grasp_planner_pb2.NearestGraspsRequest, context: grpc.ServicerContext) -> grasp_planner_pb2.NearestGraspsResponse:  # noqa: N802
+    def NearestGrasps(
+        self, request: grasp_planner_pb2.NearestGraspsRequest, context: grpc.ServicerContext
+    ) -> grasp_planner_pb2.NearestGraspsResponse:  # noqa: N802
         return self._answer(request)
 
     def StreamNearestGrasps(  # noqa: N802
-        self, request_iterator: Iterator[grasp_planner_pb2.NearestGraspsRequest], context: grpc.ServicerContext
+        self,
+        request_iterator: Iterator[grasp_planner_pb2.NearestGraspsRequest],
+        context: grpc.ServicerContext,
     ) -> Iterator[grasp_planner_pb2.NearestGraspsResponse]:
         """One answer per request, in order (a plain loop: the order is the iteration's).
 
@@ -161,7 +194,9 @@ class ModelBuilderServicer(_JobsMixin, model_builder_pb2_grpc.ModelBuilderServic
         self.engine = engine
 
     def BuildModel(  # noqa: N802
-        self, request_iterator: Iterator[model_builder_pb2.BuildModelChunk], context: grpc.ServicerContext
+        self,
+        request_iterator: Iterator[model_builder_pb2.BuildModelChunk],
+        context: grpc.ServicerContext,
     ) -> common_pb2.Job:
         try:
             options: model_builder_pb2.BuildOptions | None = None
@@ -170,14 +205,18 @@ class ModelBuilderServicer(_JobsMixin, model_builder_pb2_grpc.ModelBuilderServic
                 part = chunk.WhichOneof("part")
                 if part == "options":
                     if i != 0:
-                        raise InvalidInput(f"chunk {i}: options must be the first message of the stream")
+                        raise InvalidInput(
+                            f"chunk {i}: options must be the first message of the stream"
+                        )
                     options = chunk.options
                 elif part == "image":
                     chunks.append(chunk.image)
                 else:
                     raise InvalidInput(f"chunk {i}: empty (set options or image)")
             if options is None:
-                raise InvalidInput("options: the first message of the stream must carry the options")
+                raise InvalidInput(
+                    "options: the first message of the stream must carry the options"
+                )
             job = self.engine.build_model(images_from_chunks(chunks), options_from_proto(options))
             return convert.job_to_proto(job)
         except Exception as err:  # noqa: BLE001 - the boundary
@@ -185,7 +224,9 @@ class ModelBuilderServicer(_JobsMixin, model_builder_pb2_grpc.ModelBuilderServic
             raise  # unreachable: abort raises
 
     @_rpc_stream
-    def WatchJob(self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext) -> Iterator[common_pb2.Job]:  # noqa: N802
+    def WatchJob(
+        self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext
+    ) -> Iterator[common_pb2.Job]:  # noqa: N802
         job_id = convert.require_id(request.job_id, "job_id")
         for rec in self.engine.watch_job(job_id, timeout=WATCH_TIMEOUT_S):
             if not context.is_active():

@@ -44,7 +44,9 @@ def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[A
     for name, blob in data.items():
         if not blob:
             raise InvalidInput(f"image {name!r}: no data")
-    return [ImageInput(name=n, data=bytes(b), world_from_camera=poses.get(n)) for n, b in data.items()]
+    return [
+        ImageInput(name=n, data=bytes(b), world_from_camera=poses.get(n)) for n, b in data.items()
+    ]
 
 
 def images_from_request(req: model_builder_pb2.BuildModelRequest) -> list[Any]:
@@ -56,11 +58,20 @@ def options_from_proto(opts: model_builder_pb2.BuildOptions) -> Any:
     from ..records import BuildOptions
 
     if not math.isfinite(opts.metres_per_unit) or opts.metres_per_unit < 0:
-        raise InvalidInput(f"options.metres_per_unit must be > 0 (0 means 1), got {opts.metres_per_unit}")
+        raise InvalidInput(
+            f"options.metres_per_unit must be > 0 (0 means 1), got {opts.metres_per_unit}"
+        )
     intrinsics = None
     if opts.HasField("intrinsics"):
         i = opts.intrinsics
-        intrinsics = {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy}
+        intrinsics = {
+            "width": i.width,
+            "height": i.height,
+            "fx": i.fx,
+            "fy": i.fy,
+            "cx": i.cx,
+            "cy": i.cy,
+        }
     return BuildOptions(
         name=opts.name,
         intrinsics=intrinsics,

@@ -44,22 +44,44 @@ log = logging.getLogger(__name__)
 MeshOut = model_for(decomposer_pb2.UploadMeshResponse.DESCRIPTOR, request=False)
 SuperquadricSetOut = model_for(decomposer_pb2.SuperquadricSet.DESCRIPTOR, request=False)
 DecomposeOut = model_for(decomposer_pb2.DecomposeResponse.DESCRIPTOR, request=False)
-DecomposeBody = model_for(decomposer_pb2.DecomposeParameters.DESCRIPTOR, request=True,
-                          name="DecomposeParametersIn")
-PlanBody = model_for(grasp_planner_pb2.PlanGraspsRequest.DESCRIPTOR, request=True, exclude=("object_id",),
-                     name="PlanGraspsBody")
+DecomposeBody = model_for(
+    decomposer_pb2.DecomposeParameters.DESCRIPTOR, request=True, name="DecomposeParametersIn"
+)
+PlanBody = model_for(
+    grasp_planner_pb2.PlanGraspsRequest.DESCRIPTOR,
+    request=True,
+    exclude=("object_id",),
+    name="PlanGraspsBody",
+)
 PlanOut = model_for(grasp_planner_pb2.PlanGraspsResponse.DESCRIPTOR, request=False)
-NearestBody = model_for(grasp_planner_pb2.NearestGraspsRequest.DESCRIPTOR, request=True,
-                        exclude=("object_id",), required=("gripper_pose",), name="NearestGraspsBody")
+NearestBody = model_for(
+    grasp_planner_pb2.NearestGraspsRequest.DESCRIPTOR,
+    request=True,
+    exclude=("object_id",),
+    required=("gripper_pose",),
+    name="NearestGraspsBody",
+)
 NearestOut = model_for(grasp_planner_pb2.NearestGraspsResponse.DESCRIPTOR, request=False)
-BuildModelBody = model_for(model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options",))
+BuildModelBody = model_for(
+    model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options",)
+)
 JobOut = model_for(common_pb2.Job.DESCRIPTOR, request=False)
 
 # Path ids, as the store and the job queue spell them (documented in OpenAPI, checked by FastAPI).
-ObjectId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$",
-                               description="the object's mesh id: mesh:sha256:<64 hex>")]
-JobId = Annotated[str, Path(pattern=rf"^({'|'.join(JOB_KINDS)})-[0-9a-f]{{32}}$",
-                            description="a job id: <kind>-<32 hex>")]
+ObjectId = Annotated[
+    str,
+    Path(
+        pattern=r"^mesh:sha256:[0-9a-f]{64}$",
+        description="the object's mesh id: mesh:sha256:<64 hex>",
+    ),
+]
+JobId = Annotated[
+    str,
+    Path(
+        pattern=rf"^({'|'.join(JOB_KINDS)})-[0-9a-f]{{32}}$",
+        description="a job id: <kind>-<32 hex>",
+    ),
+]
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "no such mesh, object or job"},
@@ -71,11 +93,14 @@ _JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
     202: {"description": "queued as a job: the body holds `job` (poll GET /v1/jobs/{id})"},
 }
 
+
 def _json(msg: Any, status_code: int = 200) -> JSONResponse:
     return JSONResponse(convert.to_json(msg), status_code=status_code)
 
 
-def _error(status: int, code: str, message: str, details: list[dict[str, Any]] | None = None) -> JSONResponse:
+def _error(
+    status: int, code: str, message: str, details: list[dict[str, Any]] | None = None
+) -> JSONResponse:
     body: dict[str, Any] = {"error": {"code": code, "message": message}}
     if details is not None:
         body["error"]["details"] = details
@@ -94,8 +119,12 @@ def _decomposition_router(engine: Any) -> APIRouter:
     async def upload_mesh(
         request: Request,
         file: Annotated[UploadFile, File(description="the mesh file (obj, ply, stl, off, glb)")],
-        scale: Annotated[float, Form(description="metres per file unit", gt=0, allow_inf_nan=False)] = 1.0,
-        format: Annotated[str | None, Form(description="file format; default: the file name's extension")] = None,  # noqa: A002
+        scale: Annotated[
+            float, Form(description="metres per file unit", gt=0, allow_inf_nan=False)
+        ] = 1.0,
+        format: Annotated[
+            str | None, Form(description="file format; default: the file name's extension")
+        ] = None,  # noqa: A002
     ) -> Response:
         form = await request.form()
         unknown = sorted(set(form.keys()) - {"file", "scale", "format"})
@@ -104,7 +133,9 @@ def _decomposition_router(engine: Any) -> APIRouter:
         name = file.filename or ""
         file_type = format or (name.rsplit(".", 1)[-1] if "." in name else "")
         if not file_type:
-            raise InvalidInput(f"format: cannot tell the mesh format of file {file.filename!r}; pass `format`")
+            raise InvalidInput(
+                f"format: cannot tell the mesh format of file {file.filename!r}; pass `format`"
+            )
         data = await file.read()
         rec = await run_in_threadpool(engine.upload_mesh, data, file_type, scale)
         return _json(convert.mesh_to_proto(rec), 201)
@@ -113,17 +144,33 @@ def _decomposition_router(engine: Any) -> APIRouter:
     def get_mesh(mesh_id: MeshId) -> Response:
         return _json(convert.mesh_to_proto(engine.get_mesh(mesh_id)))
 
-    @r.post("/{mesh_id}/superquadrics", response_model=DecomposeOut, responses=_JOB_ACCEPTED,
-            summary="Decompose a mesh into superquadrics (inline, or a job for big meshes)")
+    @r.post(
+        "/{mesh_id}/superquadrics",
+        response_model=DecomposeOut,
+        responses=_JOB_ACCEPTED,
+        summary="Decompose a mesh into superquadrics (inline, or a job for big meshes)",
+    )
     def decompose(mesh_id: MeshId, body: DecomposeBody | None = None) -> Response:  # type: ignore[valid-type]
-        params = _parse(body, decomposer_pb2.DecomposeParameters(), "body") if body else decomposer_pb2.DecomposeParameters()
-        rec = engine.decompose(mesh_id, resolution=convert.resolution_from_request(params), as_job=params.as_job)
+        params = (
+            _parse(body, decomposer_pb2.DecomposeParameters(), "body")
+            if body
+            else decomposer_pb2.DecomposeParameters()
+        )
+        rec = engine.decompose(
+            mesh_id, resolution=convert.resolution_from_request(params), as_job=params.as_job
+        )
         return _json(convert.decompose_to_proto(rec), 202 if convert.is_job(rec) else 200)
 
-    @r.get("/{mesh_id}/superquadrics", response_model=SuperquadricSetOut, summary="A computed superquadric set")
+    @r.get(
+        "/{mesh_id}/superquadrics",
+        response_model=SuperquadricSetOut,
+        summary="A computed superquadric set",
+    )
     def get_superquadrics(
         mesh_id: MeshId,
-        resolution: Annotated[int, Query(ge=0, le=512, description="SDF samples per axis; 0 = 100")] = 0,
+        resolution: Annotated[
+            int, Query(ge=0, le=512, description="SDF samples per axis; 0 = 100")
+        ] = 0,
     ) -> Response:
         params = decomposer_pb2.DecomposeParameters(resolution=resolution)
         rec = engine.get_superquadrics(mesh_id, resolution=convert.resolution_from_request(params))
@@ -135,22 +182,41 @@ def _decomposition_router(engine: Any) -> APIRouter:
 def _grasp_router(engine: Any) -> APIRouter:
     r = APIRouter(prefix="/v1/objects", tags=["grasp"], responses=_ERRORS)
 
-    @r.post("/{object_id}/grasps", response_model=PlanOut, responses=_JOB_ACCEPTED,
-            summary="Plan and validate grasps for an object (named by its mesh id)")
+    @r.post(
+        "/{object_id}/grasps",
+        response_model=PlanOut,
+        responses=_JOB_ACCEPTED,
+        summary="Plan and validate grasps for an object (named by its mesh id)",
+    )
     def plan_grasps(object_id: ObjectId, body: PlanBody | None = None) -> Response:  # type: ignore[valid-type]
-        req = _parse(body, grasp_planner_pb2.PlanGraspsRequest(), "body") if body else grasp_planner_pb2.PlanGraspsRequest()
-        rec = engine.plan_grasps(object_id, convert.gripper_from_proto(req.gripper), as_job=req.as_job)
+        req = (
+            _parse(body, grasp_planner_pb2.PlanGraspsRequest(), "body")
+            if body
+            else grasp_planner_pb2.PlanGraspsRequest()
+        )
+        rec = engine.plan_grasps(
+            object_id, convert.gripper_from_proto(req.gripper), as_job=req.as_job
+        )
         msg = convert.plan_to_proto(rec, include_candidates=req.include_candidates)
         return _json(msg, 202 if convert.is_job(rec) else 200)
 
-    @r.post("/{object_id}/grasps:nearest", response_model=NearestOut,
-            summary="The nearest validated grasps to a gripper pose")
+    @r.post(
+        "/{object_id}/grasps:nearest",
+        response_model=NearestOut,
+        summary="The nearest validated grasps to a gripper pose",
+    )
     def nearest_grasps(object_id: ObjectId, body: NearestBody) -> Response:  # type: ignore[valid-type]
         t0 = time.perf_counter()
         req = _parse(body, grasp_planner_pb2.NearestGraspsRequest(), "body")
         q = convert.NearestQuery(req, object_id=object_id)
-        result = engine.nearest_grasps(q.object_id, q.object_from_gripper, k=q.k, gripper=q.gripper,
-                                       rotation_weight=q.rotation_weight, pose_checked=True)
+        result = engine.nearest_grasps(
+            q.object_id,
+            q.object_from_gripper,
+            k=q.k,
+            gripper=q.gripper,
+            rotation_weight=q.rotation_weight,
+            pose_checked=True,
+        )
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
@@ -191,8 +257,12 @@ def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
     def healthz() -> dict[str, str]:
         return {"status": "ok"}
 
-    @r.get("/readyz", response_model=Status, responses={503: {"model": ErrorBody}},
-           summary="The artifact store is reachable")
+    @r.get(
+        "/readyz",
+        response_model=Status,
+        responses={503: {"model": ErrorBody}},
+        summary="The artifact store is reachable",
+    )
     def readyz() -> Any:
         try:
             ready = bool(engine.ready())
@@ -203,8 +273,12 @@ def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
             return {"status": "ready"}
         return _error(503, "UNAVAILABLE", "artifact store not reachable")
 
-    @r.get("/metrics", response_class=Response, summary="Prometheus metrics",
-           responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}})
+    @r.get(
+        "/metrics",
+        response_class=Response,
+        summary="Prometheus metrics",
+        responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}},
+    )
     def metrics() -> Response:
         return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
 
@@ -212,14 +286,24 @@ def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
 
 
 def _install_metrics(app: FastAPI, registry: CollectorRegistry) -> None:
-    requests = Counter("sqgrasp_http_requests", "HTTP requests answered", ["method", "route", "status"],
-                       registry=registry)
-    latency = Histogram("sqgrasp_http_request_seconds", "HTTP request latency", ["method", "route"],
-                        registry=registry,
-                        buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60))
+    requests = Counter(
+        "sqgrasp_http_requests",
+        "HTTP requests answered",
+        ["method", "route", "status"],
+        registry=registry,
+    )
+    latency = Histogram(
+        "sqgrasp_http_request_seconds",
+        "HTTP request latency",
+        ["method", "route"],
+        registry=registry,
+        buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60),
+    )
 
     @app.middleware("http")
-    async def observe(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+    async def observe(
+        request: Request, call_next: Callable[[Request], Awaitable[Response]]
+    ) -> Response:
         t0 = time.perf_counter()
         response = await call_next(request)
         route = request.scope.get("route")
@@ -239,17 +323,26 @@ def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, err: RequestValidationError) -> JSONResponse:
         details = [
-            {"field": ".".join(str(p) for p in e.get("loc", ())), "message": e.get("msg", ""), "type": e.get("type", "")}
+            {
+                "field": ".".join(str(p) for p in e.get("loc", ())),
+                "message": e.get("msg", ""),
+                "type": e.get("type", ""),
+            }
             for e in err.errors()
         ]
-        summary = "; ".join(f"{d['field']}: {d['message']}" for d in details[:5]) or "invalid request"
+        summary = (
+            "; ".join(f"{d['field']}: {d['message']}" for d in details[:5]) or "invalid request"
+        )
         return _error(422, "INVALID_ARGUMENT", summary, details)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_request: Request, err: StarletteHTTPException) -> JSONResponse:
         codes = {404: "NOT_FOUND", 405: "UNIMPLEMENTED", 413: "RESOURCE_EXHAUSTED"}
-        return _error(err.status_code, codes.get(err.status_code, "INVALID_ARGUMENT" if err.status_code < 500 else "INTERNAL"),
-                      str(err.detail))
+        return _error(
+            err.status_code,
+            codes.get(err.status_code, "INVALID_ARGUMENT" if err.status_code < 500 else "INTERNAL"),
+            str(err.detail),
+        )
 
     @app.exception_handler(Exception)
     async def internal_error(_request: Request, err: Exception) -> JSONResponse:
@@ -257,8 +350,12 @@ def _install_error_handlers(app: FastAPI) -> None:
         return _error(INTERNAL.http_status, INTERNAL.name, f"internal error: {type(err).__name__}")
 
 
-def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: CollectorRegistry | None = None,
-               token: str | None = None) -> FastAPI:
+def create_app(
+    engine: Any,
+    services: Sequence[str] = SERVICES,
+    registry: CollectorRegistry | None = None,
+    token: str | None = None,
+) -> FastAPI:
     """The REST app for ``services`` over ``engine``.
 
     Parameters
@@ -273,12 +370,14 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: Collec
     """
     unknown = [s for s in services if s not in SERVICES]
     if unknown or not services:
-        raise InvalidInput(f"services must be a non-empty subset of {SERVICES}, got {list(services)}")
+        raise InvalidInput(
+            f"services must be a non-empty subset of {SERVICES}, got {list(services)}"
+        )
     app = FastAPI(
         title="SuperQ-GRASP",
         version=sqgrasp.__version__,
         description="Mesh -> superquadrics -> validated grasps for large objects. JSON bodies are the "
-                    "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).",
+        "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).",
     )
     registry = registry if registry is not None else CollectorRegistry()
     _install_error_handlers(app)
@@ -286,7 +385,11 @@ def create_app(engine: Any, services: Sequence[str] = SERVICES, registry: Collec
     if token is not None:
         install_token_auth(app, token)  # installed last: runs first, before metrics count the call
     app.include_router(_ops_router(engine, registry))
-    builders = {"decomposition": _decomposition_router, "grasp": _grasp_router, "model": _model_router}
+    builders = {
+        "decomposition": _decomposition_router,
+        "grasp": _grasp_router,
+        "model": _model_router,
+    }
     for name in services:
         app.include_router(builders[name](engine))
     app.include_router(_jobs_router(engine))

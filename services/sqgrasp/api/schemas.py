@@ -38,15 +38,29 @@ def _scalar(field: FieldDescriptor, request: bool) -> Any:
         return Annotated[float, Field(allow_inf_nan=False)] if request else float
     if t in (FieldDescriptor.TYPE_UINT32, FieldDescriptor.TYPE_FIXED32):
         return Annotated[int, Field(ge=0, le=_U32)]
-    if t in (FieldDescriptor.TYPE_INT32, FieldDescriptor.TYPE_SINT32, FieldDescriptor.TYPE_SFIXED32):
+    if t in (
+        FieldDescriptor.TYPE_INT32,
+        FieldDescriptor.TYPE_SINT32,
+        FieldDescriptor.TYPE_SFIXED32,
+    ):
         return Annotated[int, Field(ge=-_I32 - 1, le=_I32)]
     if t in (FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED64):
         if request:
-            return Annotated[int, Field(ge=0, le=_U64)] | Annotated[str, Field(pattern=r"^[0-9]{1,20}$")]
+            return (
+                Annotated[int, Field(ge=0, le=_U64)]
+                | Annotated[str, Field(pattern=r"^[0-9]{1,20}$")]
+            )
         return Annotated[str, Field(pattern=r"^[0-9]+$")]
-    if t in (FieldDescriptor.TYPE_INT64, FieldDescriptor.TYPE_SINT64, FieldDescriptor.TYPE_SFIXED64):
+    if t in (
+        FieldDescriptor.TYPE_INT64,
+        FieldDescriptor.TYPE_SINT64,
+        FieldDescriptor.TYPE_SFIXED64,
+    ):
         if request:
-            return Annotated[int, Field(ge=-_I64 - 1, le=_I64)] | Annotated[str, Field(pattern=r"^-?[0-9]{1,19}$")]
+            return (
+                Annotated[int, Field(ge=-_I64 - 1, le=_I64)]
+                | Annotated[str, Field(pattern=r"^-?[0-9]{1,19}$")]
+            )
         return Annotated[str, Field(pattern=r"^-?[0-9]+$")]
     if t == FieldDescriptor.TYPE_BOOL:
         return bool
@@ -85,7 +99,12 @@ def model_for(
     name : the model (OpenAPI component) name; default ``<Message>`` / ``<Message>In``.
     """
     model_name = name or (descriptor.name + ("In" if request else ""))
-    key = (descriptor.full_name, request, tuple(sorted(exclude)) + tuple(sorted(required)), model_name)
+    key = (
+        descriptor.full_name,
+        request,
+        tuple(sorted(exclude)) + tuple(sorted(required)),
+        model_name,
+    )
     if key in _cache:
         return _cache[key]
     fields: dict[str, Any] = {}
@@ -101,7 +120,10 @@ def model_for(
         else:
             typ = _value_type(f, request)
         alias = (
-            {"validation_alias": AliasChoices(f.json_name, f.name), "serialization_alias": f.json_name}
+            {
+                "validation_alias": AliasChoices(f.json_name, f.name),
+                "serialization_alias": f.json_name,
+            }
             if request
             else {"alias": f.json_name}
         )
@@ -114,7 +136,12 @@ def model_for(
         else:
             fields[f.name] = (typ, Field(**alias))
     config = _REQUEST_CONFIG if request else _RESPONSE_CONFIG
-    model = create_model(model_name, __config__=config, __doc__=doc or f"JSON of superq {descriptor.full_name}.", **fields)
+    model = create_model(
+        model_name,
+        __config__=config,
+        __doc__=doc or f"JSON of superq {descriptor.full_name}.",
+        **fields,
+    )
     _cache[key] = model
     return model
 
@@ -127,7 +154,9 @@ def request_dict(body: BaseModel) -> dict[str, Any]:
 class ErrorDetail(BaseModel):
     code: str = Field(description="the gRPC status name, e.g. INVALID_ARGUMENT, NOT_FOUND")
     message: str = Field(description="what was wrong, naming the field or id")
-    details: list[dict[str, Any]] | None = Field(default=None, description="per-field validation errors")
+    details: list[dict[str, Any]] | None = Field(
+        default=None, description="per-field validation errors"
+    )
 
 
 class ErrorBody(BaseModel):
@@ -139,5 +168,8 @@ class ErrorBody(BaseModel):
 class Status(BaseModel):
     status: str
 
+
 # A mesh id in a path, as the store spells it (documented in OpenAPI, checked by FastAPI).
-MeshId = Annotated[str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")]
+MeshId = Annotated[
+    str, Path(pattern=r"^mesh:sha256:[0-9a-f]{64}$", description="a mesh id: mesh:sha256:<64 hex>")
+]

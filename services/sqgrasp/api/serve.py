@@ -40,7 +40,9 @@ class _Uvicorn(uvicorn.Server):
         if threading.current_thread() is not threading.main_thread():
             yield
             return
-        originals = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        originals = {
+            sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)
+        }
         try:
             yield
         finally:
@@ -53,8 +55,12 @@ class _Uvicorn(uvicorn.Server):
         self.handle_exit(sig, frame)
 
 
-def serve(settings: Any, services: Sequence[str] = SERVICES, grace: float = DEFAULT_GRACE_S,
-          engine: Any = None) -> int:
+def serve(
+    settings: Any,
+    services: Sequence[str] = SERVICES,
+    grace: float = DEFAULT_GRACE_S,
+    engine: Any = None,
+) -> int:
     """Run the chosen services until SIGTERM/SIGINT; returns the exit code.
 
     Parameters
@@ -70,19 +76,39 @@ def serve(settings: Any, services: Sequence[str] = SERVICES, grace: float = DEFA
         engine = create_engine(settings)
     registry = CollectorRegistry()  # one /metrics for both protocols
     tls = settings.tls_pair()
-    grpc_server, grpc_port = create_server(engine, f"{settings.host}:{settings.grpc_port}", services,
-                                           registry=registry, token=settings.api_token, tls=tls)
+    grpc_server, grpc_port = create_server(
+        engine,
+        f"{settings.host}:{settings.grpc_port}",
+        services,
+        registry=registry,
+        token=settings.api_token,
+        tls=tls,
+    )
     app = create_app(engine, services, registry=registry, token=settings.api_token)
     config = uvicorn.Config(
-        app, host=settings.host, port=settings.http_port, log_config=None, access_log=False,
-        timeout_graceful_shutdown=int(max(grace, 1)), lifespan="off",
-        ssl_certfile=settings.tls_cert_file, ssl_keyfile=settings.tls_key_file,
+        app,
+        host=settings.host,
+        port=settings.http_port,
+        log_config=None,
+        access_log=False,
+        timeout_graceful_shutdown=int(max(grace, 1)),
+        lifespan="off",
+        ssl_certfile=settings.tls_cert_file,
+        ssl_keyfile=settings.tls_key_file,
     )
 
     http = _Uvicorn(config, lambda: begin_shutdown(grpc_server))
-    log.info("serving %s: gRPC on %s:%d, HTTP%s on %s:%d, store %s%s", ",".join(services), settings.host,
-             grpc_port, "S" if tls else "", settings.host, settings.http_port, settings.store,
-             ", bearer token required" if settings.api_token else "")
+    log.info(
+        "serving %s: gRPC on %s:%d, HTTP%s on %s:%d, store %s%s",
+        ",".join(services),
+        settings.host,
+        grpc_port,
+        "S" if tls else "",
+        settings.host,
+        settings.http_port,
+        settings.store,
+        ", bearer token required" if settings.api_token else "",
+    )
     try:
         http.run()
     finally:

@@ -32,34 +32,67 @@ _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 @nb.njit(**_JIT)
-def cost(kind: int, points: FloatArray, values: FloatArray, extra: FloatArray, trunc: float,
-         x8: FloatArray, rot: FloatArray, parallel: bool) -> float:
+def cost(
+    kind: int,
+    points: FloatArray,
+    values: FloatArray,
+    extra: FloatArray,
+    trunc: float,
+    x8: FloatArray,
+    rot: FloatArray,
+    parallel: bool,
+) -> float:
     """Sum of squared residuals of the objective ``kind`` at the state (x8, rot); with
     ``parallel``, Marching Primitives' large sample sets use the threaded kernel (same bits)."""
     if kind == MP_SAMPLES:
         if parallel:
-            return mk.cost_parallel(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
+            return mk.cost_parallel(
+                points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
+            )
         return mk.cost(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
     return rk.union_cost(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
 
 
 @nb.njit(**_JIT)
-def normal(kind: int, points: FloatArray, values: FloatArray, extra: FloatArray, trunc: float,
-           x8: FloatArray, rot: FloatArray, parallel: bool) -> tuple[float, FloatArray, FloatArray]:
+def normal(
+    kind: int,
+    points: FloatArray,
+    values: FloatArray,
+    extra: FloatArray,
+    trunc: float,
+    x8: FloatArray,
+    rot: FloatArray,
+    parallel: bool,
+) -> tuple[float, FloatArray, FloatArray]:
     """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the objective ``kind`` at (x8, rot)."""
     if kind == MP_SAMPLES:
         if parallel:
-            return mk.normal_equations_parallel(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1],
-                                                x8[2:5])
-        return mk.normal_equations(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
-    return rk.union_normal_equations(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
+            return mk.normal_equations_parallel(
+                points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
+            )
+        return mk.normal_equations(
+            points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
+        )
+    return rk.union_normal_equations(
+        points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
+    )
 
 
 @nb.njit(**_JIT)
-def levenberg_marquardt(kind: int, points: FloatArray, values: FloatArray, extra: FloatArray,
-                        trunc: float, x8: FloatArray, rot: FloatArray, lb: FloatArray, ub: FloatArray,
-                        n_iter: int, max_trials: int,
-                        parallel: bool) -> tuple[FloatArray, FloatArray, float, bool]:
+def levenberg_marquardt(
+    kind: int,
+    points: FloatArray,
+    values: FloatArray,
+    extra: FloatArray,
+    trunc: float,
+    x8: FloatArray,
+    rot: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    n_iter: int,
+    max_trials: int,
+    parallel: bool,
+) -> tuple[FloatArray, FloatArray, float, bool]:
     """``n_iter`` accepted LM steps from (x8, rot), at most ``max_trials`` trials in all;
     ``parallel``: evaluate the objective with the threaded kernels (the same result).
 
@@ -76,7 +109,9 @@ def levenberg_marquardt(kind: int, points: FloatArray, values: FloatArray, extra
         if done == n_iter - 1:
             cost_new = cost(kind, points, values, extra, trunc, x8_t, rot_t, parallel)
         else:
-            cost_new, hess_new, grad_new = normal(kind, points, values, extra, trunc, x8_t, rot_t, parallel)
+            cost_new, hess_new, grad_new = normal(
+                kind, points, values, extra, trunc, x8_t, rot_t, parallel
+            )
         if math.isfinite(cost_new) and cost_new < cost0:
             x8, rot, cost0 = x8_t, rot_t, cost_new
             done += 1

@@ -26,7 +26,11 @@ IntArray = NDArray[np.intp]
 
 _SQRT2 = float(np.sqrt(2.0))
 _ROT_Z45 = np.array(
-    [[np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0], [np.sin(np.pi / 4), np.cos(np.pi / 4), 0.0], [0.0, 0.0, 1.0]]
+    [
+        [np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0],
+        [np.sin(np.pi / 4), np.cos(np.pi / 4), 0.0],
+        [0.0, 0.0, 1.0],
+    ]
 )
 
 
@@ -53,8 +57,9 @@ class FitSettings:
     optimizer: str = "lm"  # "lm": analytic-Jacobian LM; "reference": scipy TRF as MPS.py
 
 
-def _optimise(state: SQState, samples: Samples, lb: FloatArray, ub: FloatArray,
-              cfg: FitSettings) -> tuple[SQState, float]:
+def _optimise(
+    state: SQState, samples: Samples, lb: FloatArray, ub: FloatArray, cfg: FitSettings
+) -> tuple[SQState, float]:
     if cfg.optimizer == "reference":
         return reference_trf(state, samples, lb, ub, cfg.max_opti_iter)
     return levenberg_marquardt(state, samples, lb, ub, cfg.max_opti_iter)
@@ -104,15 +109,22 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
     if np.any(i1 < i0):
         empty = np.zeros(0)
         return _Window(np.zeros(0, dtype=np.intp), empty, empty)
-    dist = box_distances(grid.axes[0][i0[0]:i1[0] + 1], grid.axes[1][i0[1]:i1[1] + 1],
-                         grid.axes[2][i0[2]:i1[2] + 1], state.rot, state.t,
-                         float(state.eps[0]), float(state.eps[1]), state.scale)
+    dist = box_distances(
+        grid.axes[0][i0[0] : i1[0] + 1],
+        grid.axes[1][i0[1] : i1[1] + 1],
+        grid.axes[2][i0[2] : i1[2] + 1],
+        state.rot,
+        state.t,
+        float(state.eps[0]),
+        float(state.eps[1]),
+        state.scale,
+    )
     nx, ny, nz = grid.shape
     ii = np.arange(i0[0], i1[0] + 1)[:, None, None] * (ny * nz)
     jj = np.arange(i0[1], i1[1] + 1)[None, :, None] * nz
     kk = np.arange(i0[2], i1[2] + 1)[None, None, :]
     flat = (ii + jj + kk).ravel()
-    sub = grid.values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
+    sub = grid.values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1].ravel()
     return _Window(flat, sub, dist)
 
 
@@ -163,8 +175,14 @@ def fit_superquadric_tsdf(
     band = cfg.active_multiplier * trunc
     t_lb = np.array([grid.axes[d][lo[d]] for d in range(3)])
     t_ub = np.array([grid.axes[d][hi[d]] for d in range(3)])
-    corners = np.array([[x, y, z] for x in (t_lb[0], t_ub[0]) for y in (t_lb[1], t_ub[1])
-                        for z in (t_lb[2], t_ub[2])])
+    corners = np.array(
+        [
+            [x, y, z]
+            for x in (t_lb[0], t_ub[0])
+            for y in (t_lb[1], t_ub[1])
+            for z in (t_lb[2], t_ub[2])
+        ]
+    )
     lb = np.concatenate([[cfg.eps_min, cfg.eps_min], [cfg.scale_min] * 3, t_lb])
     ub = np.concatenate([[2.0, 2.0], [cfg.scale_max] * 3, t_ub])
 
@@ -186,8 +204,25 @@ def fit_superquadric_tsdf(
         # inside: the posterior of being an inlier), and the bounds for this iterate.
         inlier_const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
         pts, sdf_a, weight, sqrt_w, ub_x, x8_c = iteration_setup(
-            grid.values, ax, ay, az, grid.spacing, lo, hi, x.boxed(), x.rot, band, trunc, sigma2,
-            inlier_const, corners, lb, ub, cfg.scale_max, band_parallel_min)
+            grid.values,
+            ax,
+            ay,
+            az,
+            grid.spacing,
+            lo,
+            hi,
+            x.boxed(),
+            x.rot,
+            band,
+            trunc,
+            sigma2,
+            inlier_const,
+            corners,
+            lb,
+            ub,
+            cfg.scale_max,
+            band_parallel_min,
+        )
         n_active = len(sdf_a)
         if n_active == 0:
             break
@@ -203,8 +238,9 @@ def fit_superquadric_tsdf(
             x = x_n
             break
         if rel < cfg.switch_tolerance and it != 0 and switched < cfg.max_switch:
-            x, cost, sigma2 = _switch(x, x_n, cost, cost_n, sigma2_n, samples, sum_w, n_active, lb,
-                                      bounds_for, cfg)
+            x, cost, sigma2 = _switch(
+                x, x_n, cost, cost_n, sigma2_n, samples, sum_w, n_active, lb, bounds_for, cfg
+            )
             switched += 1
         else:
             x, cost, sigma2 = x_n, cost_n, sigma2_n
@@ -227,8 +263,17 @@ def fit_superquadric_tsdf(
 
 
 def _switch(
-    x: SQState, x_n: SQState, cost: float, cost_n: float, sigma2_n: float, samples: Samples,
-    sum_w: float, n_active: int, lb: FloatArray, bounds_for, cfg: FitSettings,  # type: ignore[no-untyped-def]
+    x: SQState,
+    x_n: SQState,
+    cost: float,
+    cost_n: float,
+    sigma2_n: float,
+    samples: Samples,
+    sum_w: float,
+    n_active: int,
+    lb: FloatArray,
+    bounds_for,
+    cfg: FitSettings,  # type: ignore[no-untyped-def]
 ) -> tuple[SQState, float, float]:
     """Try the switching candidates of the previous iterate ``x``, best first; keep the first
     refit that beats both the current and the previous average cost, else take ``x_n``.

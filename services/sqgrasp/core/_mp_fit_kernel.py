@@ -23,8 +23,9 @@ _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 @nb.njit(**_JIT)
-def size_valid(x8: FloatArray, rot: FloatArray, t_lb: FloatArray, t_ub: FloatArray,
-               trunc: float) -> NDArray[np.bool_]:
+def size_valid(
+    x8: FloatArray, rot: FloatArray, t_lb: FloatArray, t_ub: FloatArray, trunc: float
+) -> NDArray[np.bool_]:
     """(6,) do the six axis end points ``t +- a_k R[:, k]`` stay within [t_lb, t_ub] grown by
     trunc (low x, y, z; high x, y, z)? x8 = (e1, e2, ax, ay, az, tx, ty, tz)."""
     out = np.zeros(6, dtype=np.bool_)
@@ -41,8 +42,9 @@ def size_valid(x8: FloatArray, rot: FloatArray, t_lb: FloatArray, t_ub: FloatArr
 
 
 @nb.njit(**_JIT)
-def scale_upper(rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float,
-                floor: FloatArray) -> FloatArray:
+def scale_upper(
+    rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float, floor: FloatArray
+) -> FloatArray:
     """(3,) semi-axis upper bounds: mean ``|R^T (corner - t)|`` over the 8 box corners (8, 3),
     capped at cap, and never below floor (the lower bounds)."""
     body = np.abs(np.dot(corners - t, rot))  # (8, 3)
@@ -56,9 +58,17 @@ def scale_upper(rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float,
 
 
 @nb.njit(**_JIT)
-def box_range(ax: FloatArray, ay: FloatArray, az: FloatArray, spacing: float, lo: IntArray,
-              hi: IntArray, x8: FloatArray, rot: FloatArray,
-              margin: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def box_range(
+    ax: FloatArray,
+    ay: FloatArray,
+    az: FloatArray,
+    spacing: float,
+    lo: IntArray,
+    hi: IntArray,
+    x8: FloatArray,
+    rot: FloatArray,
+    margin: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Index range [i0, i1] (3,) each, inclusive, of the voxels of the padded box [lo, hi]
     within ``margin`` of the SQ's oriented bounding box; empty where i1 < i0."""
     half = np.dot(np.abs(rot), x8[2:5] + margin)
@@ -72,12 +82,26 @@ def box_range(ax: FloatArray, ay: FloatArray, az: FloatArray, spacing: float, lo
 
 
 @nb.njit(**_JIT)
-def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: FloatArray,
-                    spacing: float, lo: IntArray, hi: IntArray, x8: FloatArray, rot: FloatArray,
-                    band: float, trunc: float, sigma2: float, inlier_const: float,
-                    corners: FloatArray, lb: FloatArray, ub: FloatArray, scale_max: float,
-                    parallel_min: int,
-                    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+def iteration_setup(
+    values: FloatArray,
+    ax: FloatArray,
+    ay: FloatArray,
+    az: FloatArray,
+    spacing: float,
+    lo: IntArray,
+    hi: IntArray,
+    x8: FloatArray,
+    rot: FloatArray,
+    band: float,
+    trunc: float,
+    sigma2: float,
+    inlier_const: float,
+    corners: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    scale_max: float,
+    parallel_min: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """The active set of the SQ (x8, rot) in the padded box [lo, hi], its weights and bounds.
     A window of at least ``parallel_min`` voxels is scanned on all cores (same result; 0:
     never).
@@ -89,10 +113,12 @@ def iteration_setup(values: FloatArray, ax: FloatArray, ay: FloatArray, az: Floa
     if i1[0] < i0[0] or i1[1] < i0[1] or i1[2] < i0[2]:
         pts, obs, dist = np.zeros((3, 0)), np.zeros(0), np.zeros(0)
     else:
-        x, y, z = ax[i0[0]:i1[0] + 1], ay[i0[1]:i1[1] + 1], az[i0[2]:i1[2] + 1]
-        box = values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1]
+        x, y, z = ax[i0[0] : i1[0] + 1], ay[i0[1] : i1[1] + 1], az[i0[2] : i1[2] + 1]
+        box = values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1]
         if 0 < parallel_min <= x.shape[0] * y.shape[0] * z.shape[0]:
-            pts, obs, dist = active_band_parallel(x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
+            pts, obs, dist = active_band_parallel(
+                x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band
+            )
         else:
             pts, obs, dist = active_band(x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
     # Outlier weights: voxels observed inside get the posterior of being an inlier.

@@ -51,8 +51,9 @@ _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 @nb.njit(**_JIT)
-def _point(qx: float, qy: float, qz: float, e1: float, e2: float,
-           lax: float, lay: float, laz: float) -> tuple[float, ...]:
+def _point(
+    qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
+) -> tuple[float, ...]:
     """Shared terms at one canonical-frame point: d, |q|, G, log X, log Y, log C, log A,
     log B, log F (floored), X/A, clamped (1.0 if F sat on its floor)."""
     k2 = 2.0 / e2
@@ -77,14 +78,18 @@ def _point(qx: float, qy: float, qz: float, e1: float, e2: float,
 
 
 @nb.njit(**_JIT)
-def local_point(points: FloatArray, i: int, rot: FloatArray, t: FloatArray) -> tuple[float, float, float]:
+def local_point(
+    points: FloatArray, i: int, rot: FloatArray, t: FloatArray
+) -> tuple[float, float, float]:
     """Canonical-frame coordinates ``R^T (p_i - t)`` of column i of the (3, n) points."""
     px = points[0, i] - t[0]
     py = points[1, i] - t[1]
     pz = points[2, i] - t[2]
-    return (rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz,
-            rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz,
-            rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz)
+    return (
+        rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz,
+        rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz,
+        rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz,
+    )
 
 
 @nb.njit(**_JIT)
@@ -97,8 +102,9 @@ def box_gap2(qx: float, qy: float, qz: float, a: FloatArray) -> float:
 
 
 @nb.njit(**_JIT)
-def radial_bounds(qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float, e2: float,
-                  gf: float) -> tuple[float, float]:
+def radial_bounds(
+    qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float, e2: float, gf: float
+) -> tuple[float, float]:
     """Lower and upper bounds of the radial distance ``d`` at the canonical-frame point q,
     without a logarithm (``inv_a``: (3,) reciprocal semi-axes; ``gf``: ``G`` at the floor of
     ``F``, :func:`g_floor`).
@@ -154,8 +160,17 @@ def _shape_logs(a: FloatArray, e1: float) -> tuple[float, float, float, FloatArr
 
 
 @nb.njit(**_JIT)
-def settled(qx: float, qy: float, qz: float, a: FloatArray, inv_a: FloatArray, e1: float,
-            e2: float, gf: float, limit: float) -> float:
+def settled(
+    qx: float,
+    qy: float,
+    qz: float,
+    a: FloatArray,
+    inv_a: FloatArray,
+    e1: float,
+    e2: float,
+    gf: float,
+    limit: float,
+) -> float:
     """+limit if the radial distance at q is surely at least ``limit`` (the sample is at
     least that far from the SQ's box, or :func:`radial_bounds` say so), -limit if it is
     surely at most -limit, else 0: the samples whose logarithms can be skipped."""
@@ -165,8 +180,9 @@ def settled(qx: float, qy: float, qz: float, a: FloatArray, inv_a: FloatArray, e
 
 
 @nb.njit(**_JIT)
-def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
-              a: FloatArray) -> FloatArray:
+def distances(
+    points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray
+) -> FloatArray:
     """(n,) untruncated radial distance of (3, n) grid-frame points, negative inside."""
     n_pts = points.shape[1]
     out = np.zeros(n_pts)
@@ -178,8 +194,16 @@ def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2:
 
 
 @nb.njit(**_JIT)
-def box_distances(x: FloatArray, y: FloatArray, z: FloatArray, rot: FloatArray, t: FloatArray,
-                  e1: float, e2: float, a: FloatArray) -> FloatArray:
+def box_distances(
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> FloatArray:
     """(len(x) * len(y) * len(z),) radial distance at the grid points of the box spanned by
     the 1-D coordinate arrays x, y, z, in C order (z fastest)."""
     nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
@@ -207,9 +231,19 @@ _BLOCK = 512  # points per partial sum (fixed: the summation order never depends
 
 
 @nb.njit(**_JIT)
-def _cost_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
-                b0: int, b1: int) -> float:
+def _cost_block(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    b0: int,
+    b1: int,
+) -> float:
     """The sum of :func:`cost` over the points b0..b1-1 (one block)."""
     lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
     part = 0.0
@@ -225,29 +259,59 @@ def _cost_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: 
 
 
 @nb.njit(**_JIT)
-def cost(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-         rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+def cost(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> float:
     """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
     n_pts = points.shape[1]
     total = 0.0
     for b0 in range(0, n_pts, _BLOCK):
-        total += _cost_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts))
+        total += _cost_block(
+            points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts)
+        )
     return total
 
 
 @nb.njit(parallel=True, **_JIT)
-def _cost_blocks(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                 rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
-                 parts: FloatArray) -> None:
+def _cost_blocks(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    parts: FloatArray,
+) -> None:
     n_pts = points.shape[1]
     for b in nb.prange(parts.shape[0]):
-        parts[b] = _cost_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK,
-                               min((b + 1) * _BLOCK, n_pts))
+        parts[b] = _cost_block(
+            points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK, min((b + 1) * _BLOCK, n_pts)
+        )
 
 
 @nb.njit(**_JIT)
-def cost_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                  rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+def cost_parallel(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> float:
     """:func:`cost` with its blocks spread over threads, summed in block order afterwards:
     the same result bit for bit (``_threads``)."""
     parts = np.zeros((points.shape[1] + _BLOCK - 1) // _BLOCK)
@@ -259,9 +323,17 @@ def cost_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc
 
 
 @nb.njit(**_JIT)
-def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                     rot: FloatArray, t: FloatArray, e1: float, e2: float,
-                     a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+def normal_equations(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> tuple[float, FloatArray, FloatArray]:
     """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the weighted truncated residuals.
 
     Parameter order: e1, e2, ax, ay, az, w0, w1, w2 (body-frame rotation increment),
@@ -277,28 +349,75 @@ def normal_equations(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, tr
     for b0 in range(0, n_pts, _BLOCK):
         part_h[:, :] = 0.0
         part_g[:] = 0.0
-        total += _normal_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts),
-                               part_h, part_g, jr)
+        total += _normal_block(
+            points,
+            sdf,
+            sqrt_w,
+            trunc,
+            rot,
+            t,
+            e1,
+            e2,
+            a,
+            b0,
+            min(b0 + _BLOCK, n_pts),
+            part_h,
+            part_g,
+            jr,
+        )
         add_block(part_h, part_g, hess, grad)
     symmetrize(hess)
     return total, hess, grad
 
 
 @nb.njit(parallel=True, **_JIT)
-def _normal_blocks(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                   rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
-                   parts: FloatArray, parts_h: FloatArray, parts_g: FloatArray) -> None:
+def _normal_blocks(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    parts: FloatArray,
+    parts_h: FloatArray,
+    parts_g: FloatArray,
+) -> None:
     n_pts = points.shape[1]
     for b in nb.prange(parts.shape[0]):
         jr = np.zeros(11)
-        parts[b] = _normal_block(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK,
-                                 min((b + 1) * _BLOCK, n_pts), parts_h[b], parts_g[b], jr)
+        parts[b] = _normal_block(
+            points,
+            sdf,
+            sqrt_w,
+            trunc,
+            rot,
+            t,
+            e1,
+            e2,
+            a,
+            b * _BLOCK,
+            min((b + 1) * _BLOCK, n_pts),
+            parts_h[b],
+            parts_g[b],
+            jr,
+        )
 
 
 @nb.njit(**_JIT)
-def normal_equations_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                              rot: FloatArray, t: FloatArray, e1: float, e2: float,
-                              a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+def normal_equations_parallel(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> tuple[float, FloatArray, FloatArray]:
     """:func:`normal_equations` with its blocks spread over threads, summed in block order
     afterwards: the same result bit for bit (``_threads``)."""
     n_blocks = (points.shape[1] + _BLOCK - 1) // _BLOCK
@@ -317,9 +436,22 @@ def normal_equations_parallel(points: FloatArray, sdf: FloatArray, sqrt_w: Float
 
 
 @nb.njit(**_JIT)
-def _normal_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc: float,
-                  rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray, b0: int,
-                  b1: int, part_h: FloatArray, part_g: FloatArray, jr: FloatArray) -> float:
+def _normal_block(
+    points: FloatArray,
+    sdf: FloatArray,
+    sqrt_w: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    b0: int,
+    b1: int,
+    part_h: FloatArray,
+    part_g: FloatArray,
+    jr: FloatArray,
+) -> float:
     """Add the points b0..b1-1 (one block) to the block's upper-triangle ``J^T J`` part_h
     (11, 11) and ``J^T r`` part_g (11,), which start at zero; returns the block's cost.
     jr (11,) is scratch."""
@@ -333,8 +465,7 @@ def _normal_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc
             r = (dc - sdf[i]) * sw
             part += r * r
             continue
-        d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(
-            qx, qy, qz, e1, e2, lax, lay, laz)
+        d, n, g, lx, ly, lc, la, lb, lf, xa, clamped = _point(qx, qy, qz, e1, e2, lax, lay, laz)
         dc = min(max(d, -trunc), trunc)
         r = (dc - sdf[i]) * sw
         part += r * r
@@ -370,8 +501,16 @@ def _normal_block(points: FloatArray, sdf: FloatArray, sqrt_w: FloatArray, trunc
 
 
 @nb.njit(**_JIT)
-def pose_jacobian(dq0: float, dq1: float, dq2: float, qx: float, qy: float, qz: float,
-                  rot: FloatArray, jr: FloatArray) -> None:
+def pose_jacobian(
+    dq0: float,
+    dq1: float,
+    dq2: float,
+    qx: float,
+    qy: float,
+    qz: float,
+    rot: FloatArray,
+    jr: FloatArray,
+) -> None:
     """jr[5:11] from dd/dq (3) at the canonical-frame point q: the body-frame rotation
     increment (``dq/dw = [q]x``) and the centre (``dq/dt = -R^T``)."""
     jr[5] = dq1 * qz - dq2 * qy
@@ -411,9 +550,18 @@ def symmetrize(hess: FloatArray) -> None:
 
 
 @nb.njit(**_JIT)
-def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, rot: FloatArray,
-                t: FloatArray, e1: float, e2: float, a: FloatArray,
-                band: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def active_band(
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    sdf_box: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    band: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The samples of the box spanned by x, y, z (sdf_box: its (nx, ny, nz) observed SDF)
     whose SDF is not NaN and whose radial distance is within ``band``: their grid-frame
     points (3, m), observed SDF (m,) and radial distance (m,), in C order.
@@ -434,19 +582,43 @@ def active_band(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray
 
 
 @nb.njit(parallel=True, **_JIT)
-def _band_slabs(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, rot: FloatArray,
-                t: FloatArray, e1: float, e2: float, a: FloatArray, band: float, pts: FloatArray,
-                obs: FloatArray, dist: FloatArray, counts: NDArray[np.int64]) -> None:
+def _band_slabs(
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    sdf_box: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    band: float,
+    pts: FloatArray,
+    obs: FloatArray,
+    dist: FloatArray,
+    counts: NDArray[np.int64],
+) -> None:
     per_slab = y.shape[0] * z.shape[0]
     for i in nb.prange(x.shape[0]):
-        counts[i] = _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist,
-                               i * per_slab) - i * per_slab
+        counts[i] = (
+            _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist, i * per_slab)
+            - i * per_slab
+        )
 
 
 @nb.njit(**_JIT)
-def active_band_parallel(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray,
-                         rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray,
-                         band: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def active_band_parallel(
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    sdf_box: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    band: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`active_band` with its x slabs spread over threads, each into its own part of
     the buffers, then joined in slab order: the same samples in the same order."""
     nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
@@ -470,9 +642,23 @@ def active_band_parallel(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: F
 
 
 @nb.njit(**_JIT)
-def _band_slab(x: FloatArray, y: FloatArray, z: FloatArray, sdf_box: FloatArray, i: int,
-               rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray, band: float,
-               pts: FloatArray, obs: FloatArray, dist: FloatArray, m: int) -> int:
+def _band_slab(
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    sdf_box: FloatArray,
+    i: int,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    band: float,
+    pts: FloatArray,
+    obs: FloatArray,
+    dist: FloatArray,
+    m: int,
+) -> int:
     """The band samples of the slab x[i], written from index m on; returns the next index."""
     lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
     px = x[i] - t[0]
@@ -540,8 +726,9 @@ def _cholesky_solve(a: FloatArray, b: FloatArray, free: NDArray[np.bool_], out: 
 
 
 @nb.njit(**_JIT)
-def damped_step(hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray,
-                ub: FloatArray) -> FloatArray:
+def damped_step(
+    hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray, ub: FloatArray
+) -> FloatArray:
     """Levenberg-Marquardt step (11,) of ``(H + lam diag(H)) s = -g``, with the boxed
     unknowns that sit on a bound and would leave it held fixed (one active-set pass)."""
     diag = np.zeros(11)
@@ -578,8 +765,9 @@ def damped_step(hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, 
 
 
 @nb.njit(**_JIT)
-def apply_step(x8: FloatArray, rot: FloatArray, step: FloatArray, lb: FloatArray,
-               ub: FloatArray) -> tuple[FloatArray, FloatArray]:
+def apply_step(
+    x8: FloatArray, rot: FloatArray, step: FloatArray, lb: FloatArray, ub: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """A step (11,) applied: the boxed unknowns x8 (8,) moved and clipped to [lb, ub], and the
     rotation (3, 3) times ``exp([w]x)`` (Rodrigues) of the body-frame rotation vector
     w = step[5:8] [rad]."""

@@ -40,7 +40,9 @@ class SQState:
         return np.concatenate([self.eps, self.scale, self.t])
 
     def with_boxed(self, v: FloatArray, rot: FloatArray | None = None) -> SQState:
-        return SQState(v[0:2].copy(), v[2:5].copy(), self.rot if rot is None else rot, v[5:8].copy())
+        return SQState(
+            v[0:2].copy(), v[2:5].copy(), self.rot if rot is None else rot, v[5:8].copy()
+        )
 
     def clipped(self, lb: FloatArray, ub: FloatArray) -> SQState:
         """The state projected onto the box [lb, ub] (8,)."""
@@ -64,8 +66,19 @@ class Samples:
     def cost(self, state: SQState) -> float:
         """Sum of squared weighted truncated residuals at ``state``."""
         kernel = cost_parallel if _parallel(self.points.shape[1]) else cost
-        return float(kernel(self.points, self.sdf, self.sqrt_w, self.truncation, state.rot, state.t,
-                            state.eps[0], state.eps[1], state.scale))
+        return float(
+            kernel(
+                self.points,
+                self.sdf,
+                self.sqrt_w,
+                self.truncation,
+                state.rot,
+                state.t,
+                state.eps[0],
+                state.eps[1],
+                state.scale,
+            )
+        )
 
     def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
         return lm_kernel.MP_SAMPLES, self.points, self.sdf, self.sqrt_w, self.truncation
@@ -89,7 +102,11 @@ class Objective(Protocol):
 
 
 def levenberg_marquardt(
-    state: SQState, s: Objective, lb: FloatArray, ub: FloatArray, n_iter: int,
+    state: SQState,
+    s: Objective,
+    lb: FloatArray,
+    ub: FloatArray,
+    n_iter: int,
     max_trials: int | None = None,
 ) -> tuple[SQState, float]:
     """``n_iter`` Levenberg-Marquardt iterations from ``state`` (assumed inside the box).
@@ -114,16 +131,31 @@ def levenberg_marquardt(
     kind, points, values, extra, trunc = s.arrays()
     parallel = kind == lm_kernel.MP_SAMPLES and _parallel(points.shape[1])
     # C order: the kernel is compiled once per memory layout of its arguments.
-    x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(kind, points, values, extra, trunc, state.boxed(),
-                                                          np.ascontiguousarray(state.rot), lb, ub, n_iter,
-                                                          trials, parallel)
+    x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(
+        kind,
+        points,
+        values,
+        extra,
+        trunc,
+        state.boxed(),
+        np.ascontiguousarray(state.rot),
+        lb,
+        ub,
+        n_iter,
+        trials,
+        parallel,
+    )
     if not moved:
         return state, float(cost0)
     return SQState(x8[0:2], x8[2:5], rot, x8[5:8]), float(cost0)
 
 
 def reference_trf(
-    state: SQState, s: Samples, lb: FloatArray, ub: FloatArray, n_iter: int,
+    state: SQState,
+    s: Samples,
+    lb: FloatArray,
+    ub: FloatArray,
+    n_iter: int,
 ) -> tuple[SQState, float]:
     """The reference's optimiser, for comparison: ``scipy.optimize.least_squares`` (TRF) on
     the MP row parameters (intrinsic ZYX Euler angles in [-2 pi, 2 pi]) with a 3-point
@@ -135,8 +167,12 @@ def reference_trf(
     from scipy.spatial.transform import Rotation
 
     def to_state(x: FloatArray) -> SQState:
-        return SQState(x[0:2].copy(), x[2:5].copy(), Rotation.from_euler("ZYX", x[5:8]).as_matrix(),
-                       x[8:11].copy())
+        return SQState(
+            x[0:2].copy(),
+            x[2:5].copy(),
+            Rotation.from_euler("ZYX", x[5:8]).as_matrix(),
+            x[8:11].copy(),
+        )
 
     lo = np.concatenate([lb[:5], np.full(3, -2.0 * np.pi), lb[5:]])
     hi = np.concatenate([ub[:5], np.full(3, 2.0 * np.pi), ub[5:]])
@@ -147,7 +183,13 @@ def reference_trf(
     # least_squares needs lb < x0 < ub strictly inside for TRF; nudge points on a bound.
     span = hi - lo
     x0 = np.clip(x0, lo + 1e-10 * span, hi - 1e-10 * span)
-    res = least_squares(lambda x: residual(to_state(x), s), x0, bounds=(lo, hi),
-                        max_nfev=n_iter, jac="3-point", method="trf")
+    res = least_squares(
+        lambda x: residual(to_state(x), s),
+        x0,
+        bounds=(lo, hi),
+        max_nfev=n_iter,
+        jac="3-point",
+        method="trf",
+    )
     out = to_state(res.x)
     return out, s.cost(out)

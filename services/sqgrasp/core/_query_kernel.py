@@ -40,8 +40,18 @@ def _pnorm2(u: float, v: float, p: float) -> float:
 
 
 @nb.njit(**_JIT)
-def _inside(i: int, px: float, py: float, pz: float, rotation: FloatArray, origin: FloatArray,
-            inv_scale: FloatArray, p_inner: FloatArray, p_outer: FloatArray, bound_sq: FloatArray) -> bool:
+def _inside(
+    i: int,
+    px: float,
+    py: float,
+    pz: float,
+    rotation: FloatArray,
+    origin: FloatArray,
+    inv_scale: FloatArray,
+    p_inner: FloatArray,
+    p_outer: FloatArray,
+    bound_sq: FloatArray,
+) -> bool:
     """Is the point strictly inside SQ i (``SuperquadricDistance.inside``)?"""
     dx, dy, dz = px - origin[i, 0], py - origin[i, 1], pz - origin[i, 2]
     if dx * dx + dy * dy + dz * dz >= bound_sq[i]:
@@ -54,7 +64,9 @@ def _inside(i: int, px: float, py: float, pz: float, rotation: FloatArray, origi
 
 
 @nb.njit(**_JIT)
-def _sample_distance(i: int, px: float, py: float, pz: float, samples: FloatArray, start: IntArray) -> float:
+def _sample_distance(
+    i: int, px: float, py: float, pz: float, samples: FloatArray, start: IntArray
+) -> float:
     """Distance [m] from the point to the nearest sample of SQ i."""
     best = math.inf
     for j in range(start[i], start[i + 1]):
@@ -66,10 +78,21 @@ def _sample_distance(i: int, px: float, py: float, pz: float, samples: FloatArra
 
 
 @nb.njit(**_JIT)
-def surface_order(point: FloatArray, rotation: FloatArray, origin: FloatArray, inv_scale: FloatArray,
-                  p_inner: FloatArray, p_outer: FloatArray, bound_sq: FloatArray, bound: FloatArray,
-                  samples: FloatArray, start: IntArray, candidates: NDArray[np.bool_], weight: IntArray,
-                  need: int) -> tuple[IntArray, FloatArray]:
+def surface_order(
+    point: FloatArray,
+    rotation: FloatArray,
+    origin: FloatArray,
+    inv_scale: FloatArray,
+    p_inner: FloatArray,
+    p_outer: FloatArray,
+    bound_sq: FloatArray,
+    bound: FloatArray,
+    samples: FloatArray,
+    start: IntArray,
+    candidates: NDArray[np.bool_],
+    weight: IntArray,
+    need: int,
+) -> tuple[IntArray, FloatArray]:
     """SQ indices (m,) nearest surface first and their signed sample distances (m,) [m].
 
     Only ``candidates`` are visited; stops once the yielded SQs' ``weight`` sums to ``need``
@@ -86,7 +109,9 @@ def surface_order(point: FloatArray, rotation: FloatArray, origin: FloatArray, i
     inside_ids = np.zeros(n, dtype=np.int64)
     n_in = 0
     for i in range(n):
-        if candidates[i] and _inside(i, px, py, pz, rotation, origin, inv_scale, p_inner, p_outer, bound_sq):
+        if candidates[i] and _inside(
+            i, px, py, pz, rotation, origin, inv_scale, p_inner, p_outer, bound_sq
+        ):
             depth[i] = -_sample_distance(i, px, py, pz, samples, start)
             inside_ids[n_in] = i
             n_in += 1
@@ -141,9 +166,17 @@ def surface_order(point: FloatArray, rotation: FloatArray, origin: FloatArray, i
 
 
 @nb.njit(**_JIT)
-def rank_rows(sq_ids: IntArray, start: IntArray, positions: FloatArray, rot_flat: FloatArray,
-              twin_flat: FloatArray, point: FloatArray, rot: FloatArray, w: float,
-              k: int) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+def rank_rows(
+    sq_ids: IntArray,
+    start: IntArray,
+    positions: FloatArray,
+    rot_flat: FloatArray,
+    twin_flat: FloatArray,
+    point: FloatArray,
+    rot: FloatArray,
+    w: float,
+    k: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
     """The k best grasp rows of the SQs ``sq_ids`` (rows ``start[i]:start[i+1]`` of SQ i) for a
     gripper at ``point`` (3,) with rotation ``rot`` (9,) row-major: rows, translation [m],
     rotation [rad] and score, best first (ties by row)."""

@@ -68,8 +68,9 @@ def _lse(a: float, b: float) -> float:
 
 
 @nb.njit(**_JIT)
-def _terms(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float,
-           laz: float) -> tuple[float, ...]:
+def _terms(
+    qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
+) -> tuple[float, ...]:
     """Shared terms at one canonical-frame point: d, lx, ly, lz, log S, l1, log F, wx, wy,
     w1, w2, 1/G, gx, gy, gz, |grad log G|, and the three signed, floored coordinates."""
     ux, uy, uz = max(abs(qx), _TINY), max(abs(qy), _TINY), max(abs(qz), _TINY)
@@ -129,8 +130,17 @@ def _fill_box_gradient(qx: float, qy: float, qz: float, a: FloatArray, out: Floa
 
 
 @nb.njit(**_JIT)
-def _distance(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float,
-              laz: float, a: FloatArray) -> tuple[float, bool, tuple[float, ...]]:
+def _distance(
+    qx: float,
+    qy: float,
+    qz: float,
+    e1: float,
+    e2: float,
+    lax: float,
+    lay: float,
+    laz: float,
+    a: FloatArray,
+) -> tuple[float, bool, tuple[float, ...]]:
     """(d, whether the box bound is the larger term, Taubin's shared terms) at one point."""
     terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
     d_box = _box_distance(qx, qy, qz, a)
@@ -140,8 +150,19 @@ def _distance(qx: float, qy: float, qz: float, e1: float, e2: float, lax: float,
 
 
 @nb.njit(**_JIT)
-def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: float, dqy: float,
-             dqz: float, e1: float, e2: float, t: tuple[float, ...]) -> float:
+def _partial(
+    dlx: float,
+    dly: float,
+    dlz: float,
+    dr21: float,
+    de1: float,
+    dqx: float,
+    dqy: float,
+    dqz: float,
+    e1: float,
+    e2: float,
+    t: tuple[float, ...],
+) -> float:
     """d(d) for given derivatives of lx, ly, lz, e2/e1, e1 and q (one direction)."""
     d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz = t
     dls = wx * dlx + wy * dly
@@ -158,8 +179,9 @@ def _partial(dlx: float, dly: float, dlz: float, dr21: float, de1: float, dqx: f
 
 
 @nb.njit(**_JIT)
-def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
-              a: FloatArray) -> FloatArray:
+def distances(
+    points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray
+) -> FloatArray:
     """(n,) near-Euclidean signed distance [voxels] of (3, n) points, negative inside.
 
     Unclipped, without shortcuts: the form the tests check the distance and
@@ -173,8 +195,15 @@ def distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2:
 
 
 @nb.njit(**_JIT)
-def clipped_distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float,
-                      a: FloatArray, trunc: float) -> FloatArray:
+def clipped_distances(
+    points: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    trunc: float,
+) -> FloatArray:
     """(n,) the distance of :func:`distances` clipped to [-trunc, trunc].
 
     Points at least ``trunc`` from the SQ's box read ``trunc`` without evaluating the
@@ -197,7 +226,9 @@ def clipped_distances(points: FloatArray, rot: FloatArray, t: FloatArray, e1: fl
 def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
     """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) of the distance at one canonical-frame point q (3,)."""
     out = np.zeros(8)
-    _d, on_box, t = _distance(q[0], q[1], q[2], e1, e2, math.log(a[0]), math.log(a[1]), math.log(a[2]), a)
+    _d, on_box, t = _distance(
+        q[0], q[1], q[2], e1, e2, math.log(a[0]), math.log(a[1]), math.log(a[2]), a
+    )
     if on_box:
         _fill_box_gradient(q[0], q[1], q[2], a, out)
     else:
@@ -206,7 +237,9 @@ def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
 
 
 @nb.njit(**_JIT)
-def _fill_gradient(t: tuple[float, ...], e1: float, e2: float, a: FloatArray, out: FloatArray) -> None:
+def _fill_gradient(
+    t: tuple[float, ...], e1: float, e2: float, a: FloatArray, out: FloatArray
+) -> None:
     """out (8,) = dd/d(e1, e2, ax, ay, az, qx, qy, qz) from the point's shared terms t."""
     lx, ly, lz = t[1], t[2], t[3]
     sx, sy, sz = t[16], t[17], t[18]
@@ -216,14 +249,29 @@ def _fill_gradient(t: tuple[float, ...], e1: float, e2: float, a: FloatArray, ou
     out[2] = _partial(-k2 / a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[3] = _partial(0.0, -k2 / a[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[4] = _partial(0.0, 0.0, -k1 / a[2], 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
-    out[5] = _partial(k2 / sx, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, e1, e2, t) if t[12] != 0.0 else 0.0
-    out[6] = _partial(0.0, k2 / sy, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, e1, e2, t) if t[13] != 0.0 else 0.0
-    out[7] = _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t[14] != 0.0 else 0.0
+    out[5] = (
+        _partial(k2 / sx, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, e1, e2, t) if t[12] != 0.0 else 0.0
+    )
+    out[6] = (
+        _partial(0.0, k2 / sy, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, e1, e2, t) if t[13] != 0.0 else 0.0
+    )
+    out[7] = (
+        _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t[14] != 0.0 else 0.0
+    )
 
 
 @nb.njit(**_JIT)
-def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float, rot: FloatArray,
-               t: FloatArray, e1: float, e2: float, a: FloatArray) -> float:
+def union_cost(
+    points: FloatArray,
+    y: FloatArray,
+    cap: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> float:
     """Sum over (3, n) points of ``(min(clip(d, +-T), cap) - y)^2``."""
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     n_pts = points.shape[1]
@@ -245,9 +293,17 @@ def union_cost(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
 
 
 @nb.njit(**_JIT)
-def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, trunc: float,
-                           rot: FloatArray, t: FloatArray, e1: float, e2: float,
-                           a: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+def union_normal_equations(
+    points: FloatArray,
+    y: FloatArray,
+    cap: FloatArray,
+    trunc: float,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+) -> tuple[float, FloatArray, FloatArray]:
     """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the union residual (module docstring)."""
     n_pts = points.shape[1]
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
@@ -293,8 +349,18 @@ def union_normal_equations(points: FloatArray, y: FloatArray, cap: FloatArray, t
 
 
 @nb.njit(**_JIT)
-def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArray, t: FloatArray,
-              e1: float, e2: float, a: FloatArray, trunc: float, cap: FloatArray) -> None:
+def lower_cap(
+    points: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    rot: FloatArray,
+    t: FloatArray,
+    e1: float,
+    e2: float,
+    a: FloatArray,
+    trunc: float,
+    cap: FloatArray,
+) -> None:
     """``cap = min(cap, d)`` in place at the (3, n) points inside the box [lo, hi] (3,) [voxels],
     with d this SQ's distance; outside the box (its band) d is not evaluated, nor where the
     SQ's box is at least ``trunc`` away (there d >= trunc >= cap: caps start at trunc) or
@@ -302,8 +368,14 @@ def lower_cap(points: FloatArray, lo: FloatArray, hi: FloatArray, rot: FloatArra
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     trunc2 = trunc * trunc
     for i in range(points.shape[1]):
-        if (points[0, i] < lo[0] or points[0, i] > hi[0] or points[1, i] < lo[1]
-                or points[1, i] > hi[1] or points[2, i] < lo[2] or points[2, i] > hi[2]):
+        if (
+            points[0, i] < lo[0]
+            or points[0, i] > hi[0]
+            or points[1, i] < lo[1]
+            or points[1, i] > hi[1]
+            or points[2, i] < lo[2]
+            or points[2, i] > hi[2]
+        ):
             continue
         qx, qy, qz = local_point(points, i, rot, t)
         if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= cap[i]:

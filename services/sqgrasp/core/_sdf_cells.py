@@ -59,7 +59,9 @@ def cell_size(n: int) -> int:
 
 
 @nb.njit(**_JIT)
-def _closest(tri: FloatArray, t: int, px: float, py: float, pz: float) -> tuple[float, float, float, float]:
+def _closest(
+    tri: FloatArray, t: int, px: float, py: float, pz: float
+) -> tuple[float, float, float, float]:
     """Squared distance [m^2] from p to triangle t and the closest point (Ericson 5.1.5).
 
     The denominators are squared edge lengths or the Gram determinant of a
@@ -104,8 +106,9 @@ def _closest(tri: FloatArray, t: int, px: float, py: float, pz: float) -> tuple[
 
 
 @nb.njit(**_JIT)
-def _axis_box(tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: float, kc: int,
-              nc: int) -> tuple[float, float, int, int]:
+def _axis_box(
+    tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: float, kc: int, nc: int
+) -> tuple[float, float, int, int]:
     """Triangle t's bounding interval along axis d [grid units] and the cells [c0, c1] it touches."""
     lo = (min(tri[t, 0, d], tri[t, 1, d], tri[t, 2, d]) - origin[d]) / spacing
     hi = (max(tri[t, 0, d], tri[t, 1, d], tri[t, 2, d]) - origin[d]) / spacing
@@ -115,8 +118,9 @@ def _axis_box(tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: floa
 
 
 @nb.njit(**_JIT)
-def _touches(tri: FloatArray, t: int, ci: int, cj: int, ck: int, kc: int, origin: FloatArray,
-             spacing: float) -> bool:
+def _touches(
+    tri: FloatArray, t: int, ci: int, cj: int, ck: int, kc: int, origin: FloatArray, spacing: float
+) -> bool:
     """Conservative: can triangle t intersect cell (ci, cj, ck)? (centre within the half-diagonal)."""
     h = kc * spacing
     cx = origin[0] + (ci * kc - 0.5) * spacing + 0.5 * h
@@ -143,8 +147,16 @@ def _disk(tri: FloatArray, t: int, origin: FloatArray, spacing: float, n: int) -
         ey = (tri[t, i, 1] - origin[1]) / spacing - cy
         ez = (tri[t, i, 2] - origin[2]) / spacing - cz
         r2 = max(r2, ex * ex + ey * ey + ez * ez)
-    ux, uy, uz = tri[t, 1, 0] - tri[t, 0, 0], tri[t, 1, 1] - tri[t, 0, 1], tri[t, 1, 2] - tri[t, 0, 2]
-    wx, wy, wz = tri[t, 2, 0] - tri[t, 0, 0], tri[t, 2, 1] - tri[t, 0, 1], tri[t, 2, 2] - tri[t, 0, 2]
+    ux, uy, uz = (
+        tri[t, 1, 0] - tri[t, 0, 0],
+        tri[t, 1, 1] - tri[t, 0, 1],
+        tri[t, 1, 2] - tri[t, 0, 2],
+    )
+    wx, wy, wz = (
+        tri[t, 2, 0] - tri[t, 0, 0],
+        tri[t, 2, 1] - tri[t, 0, 1],
+        tri[t, 2, 2] - tri[t, 0, 2],
+    )
     nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
     inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
     r = math.sqrt(r2) * (1.0 + _MARGIN) + _MARGIN * n
@@ -152,9 +164,21 @@ def _disk(tri: FloatArray, t: int, origin: FloatArray, spacing: float, n: int) -
 
 
 @nb.njit(**_JIT)
-def _bucket(tri: FloatArray, origin: FloatArray, spacing: float, n: int, kc: int, nc: int, fill: bool,
-            counts: NDArray[np.int32], cell_index: NDArray[np.int32], cursor: IntArray,
-            entries: NDArray[np.int32], disks: NDArray[np.float32], boxes: FloatArray) -> int:
+def _bucket(
+    tri: FloatArray,
+    origin: FloatArray,
+    spacing: float,
+    n: int,
+    kc: int,
+    nc: int,
+    fill: bool,
+    counts: NDArray[np.int32],
+    cell_index: NDArray[np.int32],
+    cursor: IntArray,
+    entries: NDArray[np.int32],
+    disks: NDArray[np.float32],
+    boxes: FloatArray,
+) -> int:
     """Count the cell entries of every triangle (fill=False: into ``counts`` per cell) or
     write them (fill=True): triangle index, its bounding disk, and the union of the
     entries' bounding boxes clipped to the cell, per occupied cell."""
@@ -192,7 +216,9 @@ def _bucket(tri: FloatArray, origin: FloatArray, spacing: float, n: int, kc: int
     return total
 
 
-def bucket_triangles(tri: FloatArray, origin: FloatArray, spacing: float, n: int, kc: int) -> Buckets:
+def bucket_triangles(
+    tri: FloatArray, origin: FloatArray, spacing: float, n: int, kc: int
+) -> Buckets:
     """Lists of the triangles touching each cell (compressed over the occupied cells).
 
     Parameters
@@ -214,8 +240,21 @@ def bucket_triangles(tri: FloatArray, origin: FloatArray, spacing: float, n: int
     origin = np.ascontiguousarray(origin, dtype=np.float64)
     counts = np.zeros(nc**3, dtype=np.int32)
     none_i, none_e = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int64)
-    total = _bucket(tri, origin, spacing, n, kc, nc, False, counts, none_i, none_e, none_i,
-                    np.zeros((0, _N_DISK), dtype=np.float32), np.zeros((0, 6)))
+    total = _bucket(
+        tri,
+        origin,
+        spacing,
+        n,
+        kc,
+        nc,
+        False,
+        counts,
+        none_i,
+        none_e,
+        none_i,
+        np.zeros((0, _N_DISK), dtype=np.float32),
+        np.zeros((0, 6)),
+    )
     if total >= 2**31:
         raise MemoryError(f"SDF: {total} cell entries exceed the int32 index")
     occupied = np.flatnonzero(counts)
@@ -227,7 +266,21 @@ def bucket_triangles(tri: FloatArray, origin: FloatArray, spacing: float, n: int
     disks = np.zeros((total, _N_DISK), dtype=np.float32)
     boxes = np.zeros((len(occupied), 6))
     boxes[:, :3], boxes[:, 3:] = np.inf, -np.inf
-    _bucket(tri, origin, spacing, n, kc, nc, True, counts, cell_index, start[:-1].copy(), entries, disks, boxes)
+    _bucket(
+        tri,
+        origin,
+        spacing,
+        n,
+        kc,
+        nc,
+        True,
+        counts,
+        cell_index,
+        start[:-1].copy(),
+        entries,
+        disks,
+        boxes,
+    )
     return cell_index, start, entries, disks, boxes
 
 
@@ -249,7 +302,9 @@ def search_offsets(radius_voxels: float, kc: int) -> tuple[IntArray, FloatArray]
 
 
 @nb.njit(**_JIT)
-def _disk_rejects(disks: NDArray[np.float32], e: int, gi: int, gj: int, gk: int, best_g: float, n: int) -> bool:
+def _disk_rejects(
+    disks: NDArray[np.float32], e: int, gi: int, gj: int, gk: int, best_g: float, n: int
+) -> bool:
     """Is entry e's triangle certainly no nearer than ``best_g`` [grid units] to grid point g?
 
     ``slack`` covers the float32 rounding of the normal (a triangle point may sit up to
@@ -274,10 +329,28 @@ def _disk_rejects(disks: NDArray[np.float32], e: int, gi: int, gj: int, gk: int,
 
 
 @nb.njit(**_JIT)
-def _search(ijk: IntArray, s0: int, s1: int, tri: FloatArray, cell_index: NDArray[np.int32], start: IntArray,
-            entries: NDArray[np.int32], disks: NDArray[np.float32], boxes: FloatArray, offsets: IntArray,
-            bounds: FloatArray, origin: FloatArray, spacing: float, n: int, kc: int, nc: int, radius: float,
-            dist: FloatArray, face: IntArray, foot: FloatArray) -> None:
+def _search(
+    ijk: IntArray,
+    s0: int,
+    s1: int,
+    tri: FloatArray,
+    cell_index: NDArray[np.int32],
+    start: IntArray,
+    entries: NDArray[np.int32],
+    disks: NDArray[np.float32],
+    boxes: FloatArray,
+    offsets: IntArray,
+    bounds: FloatArray,
+    origin: FloatArray,
+    spacing: float,
+    n: int,
+    kc: int,
+    nc: int,
+    radius: float,
+    dist: FloatArray,
+    face: IntArray,
+    foot: FloatArray,
+) -> None:
     """Nearest triangle within ``radius`` [m] of grid points ``ijk[s0:s1]`` (outputs in place)."""
     for p in range(s0, s1):
         gi, gj, gk = ijk[p, 0], ijk[p, 1], ijk[p, 2]
@@ -323,9 +396,17 @@ def _search(ijk: IntArray, s0: int, s1: int, tri: FloatArray, cell_index: NDArra
         foot[p, 0], foot[p, 1], foot[p, 2] = fx, fy, fz
 
 
-def nearest_triangles(ijk: IntArray, tri: FloatArray, buckets: Buckets, origin: FloatArray, spacing: float,
-                      n: int, kc: int, radius: float,
-                      workers: int | None = None) -> tuple[FloatArray, IntArray, FloatArray]:
+def nearest_triangles(
+    ijk: IntArray,
+    tri: FloatArray,
+    buckets: Buckets,
+    origin: FloatArray,
+    spacing: float,
+    n: int,
+    kc: int,
+    radius: float,
+    workers: int | None = None,
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """Exact distance from grid points to the nearest triangle, where it is below ``radius``.
 
     Parameters
@@ -351,8 +432,24 @@ def nearest_triangles(ijk: IntArray, tri: FloatArray, buckets: Buckets, origin: 
     offsets, bounds = search_offsets(radius / spacing, kc)
 
     def run(s: int) -> None:
-        _search(ijk, s, min(s + _TASK_POINTS, p), tri, *buckets, offsets, bounds, origin, spacing, n, kc, nc,
-                radius, dist, face, foot)
+        _search(
+            ijk,
+            s,
+            min(s + _TASK_POINTS, p),
+            tri,
+            *buckets,
+            offsets,
+            bounds,
+            origin,
+            spacing,
+            n,
+            kc,
+            nc,
+            radius,
+            dist,
+            face,
+            foot,
+        )
 
     run_chunks(run, p, _TASK_POINTS, workers)
     return dist, face, foot

@@ -33,8 +33,9 @@ K_NEAREST = 8
 EXACT_VOXELS = 0.6
 
 
-def kdtree_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
-                     band_voxels: float) -> dict[str, Any]:
+def kdtree_distances(
+    tri: np.ndarray, origin: np.ndarray, spacing: float, n: int, band_voxels: float
+) -> dict[str, Any]:
     """Unsigned distances on the grid points that can be within the band (the previous method).
 
     Arguments and result as :func:`sqgrasp.core.sdf.cell_distances`, except that ``dist`` is
@@ -44,7 +45,14 @@ def kdtree_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int
     table = triangle_table(tri, far=1e6 * spacing * n)
     pieces, parent = bisect_to_size(tri, SAMPLE_EDGE_VOXELS * spacing)
     samples = (pieces[:, 0] + pieces[:, 1] + pieces[:, 2]) / 3.0
-    cover = float(np.sqrt(max(np.max(np.einsum("ij,ij->i", d, d)) for d in (pieces[:, i] - samples for i in range(3)))))
+    cover = float(
+        np.sqrt(
+            max(
+                np.max(np.einsum("ij,ij->i", d, d))
+                for d in (pieces[:, i] - samples for i in range(3))
+            )
+        )
+    )
     # Grid points that can be within the band: a cube dilation of the sample voxels.
     ijk = np.clip(np.rint((samples - origin) / spacing).astype(np.int64), 0, n - 1)
     mark = np.zeros((n, n, n), dtype=np.uint8)
@@ -71,12 +79,27 @@ def kdtree_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int
         exact[todo] = dist[todo] <= cap
     _sweep_neighbour_faces(flat, n, table, points, dist, face, foot, ~exact)
     normal = table.normals[np.minimum(face, table.n_faces - 1)]
-    return {"flat": flat, "points": points, "dist": dist, "lb": lb, "exact": exact, "foot": foot,
-            "normal": normal, "info": {"search_samples": int(len(samples))}}
+    return {
+        "flat": flat,
+        "points": points,
+        "dist": dist,
+        "lb": lb,
+        "exact": exact,
+        "foot": foot,
+        "normal": normal,
+        "info": {"search_samples": int(len(samples))},
+    }
 
 
-def _search(tree: cKDTree, parent: np.ndarray, table: Any, points: np.ndarray, bound: float, cover: float,
-            k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _search(
+    tree: cKDTree,
+    parent: np.ndarray,
+    table: Any,
+    points: np.ndarray,
+    bound: float,
+    cover: float,
+    k: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Nearest face among the faces of the k nearest samples, and a lower bound on the distance.
 
     A face none of whose samples is among the k nearest has all its samples at least the
@@ -99,8 +122,17 @@ def _search(tree: cKDTree, parent: np.ndarray, table: Any, points: np.ndarray, b
     return dist, face, foot, np.minimum(dist, kth - cover)
 
 
-def _sweep_neighbour_faces(flat: np.ndarray, n: int, table: Any, points: np.ndarray, dist: np.ndarray,
-                           face: np.ndarray, foot: np.ndarray, which: np.ndarray, sweeps: int = 2) -> None:
+def _sweep_neighbour_faces(
+    flat: np.ndarray,
+    n: int,
+    table: Any,
+    points: np.ndarray,
+    dist: np.ndarray,
+    face: np.ndarray,
+    foot: np.ndarray,
+    which: np.ndarray,
+    sweeps: int = 2,
+) -> None:
     """Let the ``which`` points also try their 6 grid neighbours' nearest faces (in place).
 
     ``flat`` (p,) are the points' flat grid indices (sorted), ``dist``, ``face``, ``foot``

@@ -33,7 +33,9 @@ _CROSS_PROBES = (0.75, 1.25, 1.75, 2.5)
 _CERTIFY_RADIUS = 2
 
 
-def _neighbour(flat: IntArray, n: int, offset: tuple[int, int, int]) -> tuple[IntArray, NDArray[np.bool_]]:
+def _neighbour(
+    flat: IntArray, n: int, offset: tuple[int, int, int]
+) -> tuple[IntArray, NDArray[np.bool_]]:
     """Flat index of ``flat + offset`` on an (n, n, n) C-order grid, and whether it is on the grid."""
     i, j, k = flat // (n * n), (flat // n) % n, flat % n
     a, b, c = i + offset[0], j + offset[1], k + offset[2]
@@ -43,12 +45,23 @@ def _neighbour(flat: IntArray, n: int, offset: tuple[int, int, int]) -> tuple[In
 
 def _border_labels(labels: NDArray[np.integer]) -> NDArray[np.integer]:
     """The distinct labels on the six faces of an (n, n, n) label grid."""
-    return np.unique(np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
-                                     labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()]))
+    return np.unique(
+        np.concatenate(
+            [
+                labels[0].ravel(),
+                labels[-1].ravel(),
+                labels[:, 0].ravel(),
+                labels[:, -1].ravel(),
+                labels[:, :, 0].ravel(),
+                labels[:, :, -1].ravel(),
+            ]
+        )
+    )
 
 
-def free_states(lb: FloatArray, n: int, spacing: float, near: IntArray,
-                hole_voxels: float) -> tuple[States, dict[str, int]]:
+def free_states(
+    lb: FloatArray, n: int, spacing: float, near: IntArray, hole_voxels: float
+) -> tuple[States, dict[str, int]]:
     """EXTERIOR / INTERIOR for grid points farther than half a voxel from the surface.
 
     1. Free points (``lb > spacing / 2``) are 6-connected by certified unit segments;
@@ -94,7 +107,9 @@ def free_states(lb: FloatArray, n: int, spacing: float, near: IntArray,
     same = (a_idx[1:] == a_idx[:-1]) & (lab[1:] != lab[:-1])
     merges = int(same.sum())
     if merges:
-        graph = coo_matrix((np.ones(merges), (lab[:-1][same], lab[1:][same])), shape=(n_lab + 1, n_lab + 1))
+        graph = coo_matrix(
+            (np.ones(merges), (lab[:-1][same], lab[1:][same])), shape=(n_lab + 1, n_lab + 1)
+        )
         _, comp = connected_components(graph, directed=False)
         relabel = comp.astype(np.int64) + 1
         relabel[0] = 0  # label 0 (not free) has no edges, so its component is its own
@@ -144,8 +159,16 @@ def _close_holes(states: States, coarse_free: NDArray[np.bool_]) -> int:
     return int(flip.sum())
 
 
-def near_signs(states: States, lb: FloatArray, spacing: float, origin: FloatArray, near: IntArray,
-               points: FloatArray, foot: FloatArray, normal: FloatArray) -> tuple[NDArray[np.int8], dict[str, int]]:
+def near_signs(
+    states: States,
+    lb: FloatArray,
+    spacing: float,
+    origin: FloatArray,
+    near: IntArray,
+    points: FloatArray,
+    foot: FloatArray,
+    normal: FloatArray,
+) -> tuple[NDArray[np.int8], dict[str, int]]:
     """Signs (+1 outside, -1 inside) of the grid points within half a voxel of the surface.
 
     1. *Certified*: the nearest grid point ``b`` within 2 voxels that already has a label
@@ -177,8 +200,13 @@ def near_signs(states: States, lb: FloatArray, spacing: float, origin: FloatArra
     flat_states = states.reshape(-1)
     todo = np.ones(len(near), dtype=bool)
     r = _CERTIFY_RADIUS
-    offsets = [(i, j, k) for i in range(-r, r + 1) for j in range(-r, r + 1) for k in range(-r, r + 1)
-               if 0 < i * i + j * j + k * k <= r * r + 1]
+    offsets = [
+        (i, j, k)
+        for i in range(-r, r + 1)
+        for j in range(-r, r + 1)
+        for k in range(-r, r + 1)
+        if 0 < i * i + j * j + k * k <= r * r + 1
+    ]
     offsets.sort(key=lambda o: (o[0] ** 2 + o[1] ** 2 + o[2] ** 2, o))
     certified = 0
     for off in offsets:
@@ -199,7 +227,9 @@ def near_signs(states: States, lb: FloatArray, spacing: float, origin: FloatArra
         u = points[idx] - foot[idx]
         length = np.linalg.norm(u, axis=1)
         on_surface = length < 1e-9 * spacing
-        u = np.where(on_surface[:, None], normal[idx], u / np.where(on_surface, 1.0, length)[:, None])
+        u = np.where(
+            on_surface[:, None], normal[idx], u / np.where(on_surface, 1.0, length)[:, None]
+        )
         for t in _CROSS_PROBES:
             live = todo[idx]
             if not live.any():
@@ -218,4 +248,8 @@ def near_signs(states: States, lb: FloatArray, spacing: float, origin: FloatArra
             crossed += int(hit.sum())
     undecided = int(todo.sum())
     flat_states[near[todo]] = EXTERIOR
-    return flat_states[near].copy(), {"certified": certified, "crossed": crossed, "undecided": undecided}
+    return flat_states[near].copy(), {
+        "certified": certified,
+        "crossed": crossed,
+        "undecided": undecided,
+    }

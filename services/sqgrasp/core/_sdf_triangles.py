@@ -86,8 +86,11 @@ def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float)
 @nb.njit(**_JIT)
 def _slot(a: int, b: int, c: int, mask: int) -> int:
     """Start slot of the open-addressing tables for the key (a, b, c)."""
-    h = (np.uint64(a) * np.uint64(0x9E3779B97F4A7C15)) ^ (np.uint64(b) * np.uint64(0xC2B2AE3D27D4EB4F)) \
+    h = (
+        (np.uint64(a) * np.uint64(0x9E3779B97F4A7C15))
+        ^ (np.uint64(b) * np.uint64(0xC2B2AE3D27D4EB4F))
         ^ (np.uint64(c) * np.uint64(0x165667B19E3779F9))
+    )
     h ^= h >> np.uint64(29)
     return np.int64(h & np.uint64(mask))
 
@@ -124,7 +127,9 @@ def _first_ids(q: IntArray) -> IntArray:
 
 
 @nb.njit(**_JIT)
-def _distinct_faces(f: IntArray, vertices: FloatArray, faces: IntArray, min_area2: float) -> IntArray:
+def _distinct_faces(
+    f: IntArray, vertices: FloatArray, faces: IntArray, min_area2: float
+) -> IntArray:
     """Indices of the first face of each distinct corner-id set f (m, 3) (any order), where
     that face's |ab x ac|^2 exceeds min_area2 [m^4]; repeated corner ids are zero area."""
     m = f.shape[0]
@@ -225,7 +230,9 @@ def bisect_to_size(tri: FloatArray, max_edge: float) -> tuple[FloatArray, IntArr
     while len(cur):
         # Squared length of the edge opposite each corner i: |c[i+1] - c[i+2]|^2 (slices,
         # not fancy indexing: this runs on every face of 600k-face meshes).
-        e = np.stack([_sq_norm(cur[:, (i + 1) % 3] - cur[:, (i + 2) % 3]) for i in range(3)], axis=1)
+        e = np.stack(
+            [_sq_norm(cur[:, (i + 1) % 3] - cur[:, (i + 2) % 3]) for i in range(3)], axis=1
+        )
         longest = np.argmax(e, axis=1)  # index of the corner opposite the longest edge
         small = np.take_along_axis(e, longest[:, None], axis=1)[:, 0] <= limit
         if small.all():
@@ -268,7 +275,9 @@ def _sq_norm(v: FloatArray) -> FloatArray:
     return np.einsum("ij,ij->i", v, v)
 
 
-def _closest_chunk(points: FloatArray, cols: FloatArray, cand: IntArray) -> tuple[FloatArray, IntArray, FloatArray]:
+def _closest_chunk(
+    points: FloatArray, cols: FloatArray, cand: IntArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """Nearest of the candidate triangles for a chunk of points (Ericson 5.1.5)."""
     g = np.take(cols, cand, axis=1)  # (13, p, k)
     px, py, pz = (points[:, i : i + 1] for i in range(3))
@@ -317,8 +326,9 @@ def _closest_chunk(points: FloatArray, cols: FloatArray, cand: IntArray) -> tupl
     return dist2[rows, best], cand[rows, best], foot
 
 
-def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArray,
-                          workers: int | None = None) -> tuple[FloatArray, IntArray, FloatArray]:
+def closest_on_candidates(
+    points: FloatArray, table: TriangleTable, cand: IntArray, workers: int | None = None
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """Exact distance from each point to the nearest of its candidate triangles.
 
     Parameters
@@ -346,8 +356,9 @@ def closest_on_candidates(points: FloatArray, table: TriangleTable, cand: IntArr
     return np.sqrt(dist2), face, foot
 
 
-def closest_in_ball(tree: cKDTree, parent: IntArray, table: TriangleTable, points: FloatArray,
-                    radius: FloatArray) -> tuple[FloatArray, IntArray, FloatArray]:
+def closest_in_ball(
+    tree: cKDTree, parent: IntArray, table: TriangleTable, points: FloatArray, radius: FloatArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """Exact distance from each point to the nearest face with a search sample within ``radius``.
 
     Every face with a point within ``radius - cover`` of p has a sample within ``radius``
@@ -367,7 +378,9 @@ def closest_in_ball(tree: cKDTree, parent: IntArray, table: TriangleTable, point
     """
     found = tree.query_ball_point(points, r=radius, workers=-1, return_sorted=False)
     counts = np.fromiter((len(x) for x in found), dtype=np.int64, count=len(found))
-    faces = parent[np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=int(counts.sum()))]
+    faces = parent[
+        np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=int(counts.sum()))
+    ]
     starts = np.cumsum(counts) - counts
     dist = np.zeros(len(points))
     face = np.zeros(len(points), dtype=np.int64)

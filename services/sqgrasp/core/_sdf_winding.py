@@ -76,7 +76,9 @@ class WindingTree:
     depth: int
 
 
-def build_winding_tree(tri: FloatArray, lo: FloatArray, extent: float, leaf_size: float) -> WindingTree:
+def build_winding_tree(
+    tri: FloatArray, lo: FloatArray, extent: float, leaf_size: float
+) -> WindingTree:
     """Octree over (f, 3, 3) triangles [m] inside the cube ``lo + [0, extent]^3`` [m], with
     leaves about ``leaf_size`` [m] or larger (depth at most 6)."""
     tri = np.ascontiguousarray(tri, dtype=np.float64)
@@ -97,7 +99,9 @@ def build_winding_tree(tri: FloatArray, lo: FloatArray, extent: float, leaf_size
 
 
 @nb.njit(**_JIT)
-def _sort_by_leaf(tri: FloatArray, lo: FloatArray, cell: float, m: int) -> tuple[IntArray, IntArray]:
+def _sort_by_leaf(
+    tri: FloatArray, lo: FloatArray, cell: float, m: int
+) -> tuple[IntArray, IntArray]:
     """Triangle indices in (leaf of the centroid, index) order and each leaf's start (counting sort)."""
     f = tri.shape[0]
     leaf = np.zeros(f, dtype=np.int64)
@@ -120,8 +124,14 @@ def _sort_by_leaf(tri: FloatArray, lo: FloatArray, cell: float, m: int) -> tuple
 
 
 @nb.njit(**_JIT)
-def _fill_nodes(tri: FloatArray, order: IntArray, leaf_start: IntArray, level_offset: IntArray, depth: int,
-                node: FloatArray) -> None:
+def _fill_nodes(
+    tri: FloatArray,
+    order: IntArray,
+    leaf_start: IntArray,
+    level_offset: IntArray,
+    depth: int,
+    node: FloatArray,
+) -> None:
     """Area vectors, centroids and radii of every node (in place).
 
     Leaves from their triangles (radius: farthest corner); a parent's radius is the
@@ -134,9 +144,21 @@ def _fill_nodes(tri: FloatArray, order: IntArray, leaf_start: IntArray, level_of
         q = base + leaf
         for e in range(leaf_start[leaf], leaf_start[leaf + 1]):
             t = order[e]
-            ux, uy, uz = tri[t, 1, 0] - tri[t, 0, 0], tri[t, 1, 1] - tri[t, 0, 1], tri[t, 1, 2] - tri[t, 0, 2]
-            vx, vy, vz = tri[t, 2, 0] - tri[t, 0, 0], tri[t, 2, 1] - tri[t, 0, 1], tri[t, 2, 2] - tri[t, 0, 2]
-            ax, ay, az = 0.5 * (uy * vz - uz * vy), 0.5 * (uz * vx - ux * vz), 0.5 * (ux * vy - uy * vx)
+            ux, uy, uz = (
+                tri[t, 1, 0] - tri[t, 0, 0],
+                tri[t, 1, 1] - tri[t, 0, 1],
+                tri[t, 1, 2] - tri[t, 0, 2],
+            )
+            vx, vy, vz = (
+                tri[t, 2, 0] - tri[t, 0, 0],
+                tri[t, 2, 1] - tri[t, 0, 1],
+                tri[t, 2, 2] - tri[t, 0, 2],
+            )
+            ax, ay, az = (
+                0.5 * (uy * vz - uz * vy),
+                0.5 * (uz * vx - ux * vz),
+                0.5 * (ux * vy - uy * vx),
+            )
             a = math.sqrt(ax * ax + ay * ay + az * az)
             node[q, 0] += ax
             node[q, 1] += ay
@@ -151,7 +173,11 @@ def _fill_nodes(tri: FloatArray, order: IntArray, leaf_start: IntArray, level_of
         for e in range(leaf_start[leaf], leaf_start[leaf + 1]):
             t = order[e]
             for c in range(3):
-                dx, dy, dz = tri[t, c, 0] - node[q, 3], tri[t, c, 1] - node[q, 4], tri[t, c, 2] - node[q, 5]
+                dx, dy, dz = (
+                    tri[t, c, 0] - node[q, 3],
+                    tri[t, c, 1] - node[q, 4],
+                    tri[t, c, 2] - node[q, 5],
+                )
                 r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
         node[q, 6] = r
     for d in range(depth - 1, -1, -1):
@@ -174,7 +200,11 @@ def _fill_nodes(tri: FloatArray, order: IntArray, leaf_start: IntArray, level_of
                     for c in range(8):
                         ch = first + ((c >> 2) * mc + ((c >> 1) & 1)) * mc + (c & 1)
                         if node[ch, 6] > 0:
-                            dx, dy, dz = node[ch, 3] - node[q, 3], node[ch, 4] - node[q, 4], node[ch, 5] - node[q, 5]
+                            dx, dy, dz = (
+                                node[ch, 3] - node[q, 3],
+                                node[ch, 4] - node[q, 4],
+                                node[ch, 5] - node[q, 5],
+                            )
                             r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz) + node[ch, 6])
                     node[q, 6] = r
 
@@ -189,14 +219,29 @@ def _solid_angle(tri: FloatArray, t: int, px: float, py: float, pz: float) -> fl
     lb = math.sqrt(bx * bx + by * by + bz * bz)
     lc = math.sqrt(cx * cx + cy * cy + cz * cz)
     det = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
-    den = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la \
+    den = (
+        la * lb * lc
+        + (ax * bx + ay * by + az * bz) * lc
+        + (bx * cx + by * cy + bz * cz) * la
         + (cx * ax + cy * ay + cz * az) * lb
+    )
     return 2.0 * math.atan2(det, den)
 
 
 @nb.njit(**_JIT)
-def _winding_chunk(points: FloatArray, s0: int, s1: int, tri: FloatArray, order: IntArray, leaf_start: IntArray,
-                   level_offset: IntArray, node: FloatArray, depth: int, beta: float, out: FloatArray) -> None:
+def _winding_chunk(
+    points: FloatArray,
+    s0: int,
+    s1: int,
+    tri: FloatArray,
+    order: IntArray,
+    leaf_start: IntArray,
+    level_offset: IntArray,
+    node: FloatArray,
+    depth: int,
+    beta: float,
+    out: FloatArray,
+) -> None:
     stack = np.zeros((8 * (depth + 1) + 1, 4), dtype=np.int64)
     for p in range(s0, s1):
         px, py, pz = points[p, 0], points[p, 1], points[p, 2]
@@ -229,8 +274,9 @@ def _winding_chunk(points: FloatArray, s0: int, s1: int, tri: FloatArray, order:
         out[p] = w
 
 
-def winding_numbers(tree: WindingTree, points: FloatArray, beta: float = BETA,
-                    workers: int | None = None) -> FloatArray:
+def winding_numbers(
+    tree: WindingTree, points: FloatArray, beta: float = BETA, workers: int | None = None
+) -> FloatArray:
     """(p,) generalised winding numbers of the tree's triangles at (p, 3) points [m].
 
     Exact up to the first-order far-field error (see the module docstring); by the
@@ -240,8 +286,19 @@ def winding_numbers(tree: WindingTree, points: FloatArray, beta: float = BETA,
     out = np.zeros(len(points))
 
     def run(s: int) -> None:
-        _winding_chunk(points, s, min(s + _TASK_POINTS, len(points)), tree.tri, tree.order, tree.leaf_start,
-                       tree.level_offset, tree.node, tree.depth, beta, out)
+        _winding_chunk(
+            points,
+            s,
+            min(s + _TASK_POINTS, len(points)),
+            tree.tri,
+            tree.order,
+            tree.leaf_start,
+            tree.level_offset,
+            tree.node,
+            tree.depth,
+            beta,
+            out,
+        )
 
     run_chunks(run, len(points), _TASK_POINTS, workers)
     # The solid angles (leaves, 2 atan2) and dipoles (N . d / |d|^3) are both 4 pi w.
@@ -263,8 +320,14 @@ def _clear_rays(blocked: NDArray[np.bool_]) -> NDArray[np.int8]:
     return count
 
 
-def leaked_interior(exterior: NDArray[np.bool_], blocked: NDArray[np.bool_], tri: FloatArray, origin: FloatArray, spacing: float,
-                    box: tuple[NDArray[np.int64], NDArray[np.int64]]) -> tuple[NDArray[np.bool_], dict[str, int]]:
+def leaked_interior(
+    exterior: NDArray[np.bool_],
+    blocked: NDArray[np.bool_],
+    tri: FloatArray,
+    origin: FloatArray,
+    spacing: float,
+    box: tuple[NDArray[np.int64], NDArray[np.int64]],
+) -> tuple[NDArray[np.bool_], dict[str, int]]:
     """Exterior grid points that a hole or open boundary let the flood fill reach.
 
     1. *Candidates*: exterior points inside the triangles' bounding box (``box``, grid
@@ -292,7 +355,12 @@ def leaked_interior(exterior: NDArray[np.bool_], blocked: NDArray[np.bool_], tri
     inside : (n, n, n) bool, the leaked exterior points to relabel interior, and counts.
     """
     n = exterior.shape[0]
-    counts = {"winding_candidates": 0, "winding_probes": 0, "winding_leaks": 0, "winding_filled_points": 0}
+    counts = {
+        "winding_candidates": 0,
+        "winding_probes": 0,
+        "winding_leaks": 0,
+        "winding_filled_points": 0,
+    }
     inside = np.zeros(exterior.shape, dtype=bool)
     lo, hi = np.maximum(box[0], 0), np.minimum(box[1], n - 1)
     if np.any(hi < lo):
@@ -318,7 +386,11 @@ def leaked_interior(exterior: NDArray[np.bool_], blocked: NDArray[np.bool_], tri
     corner = origin + spacing * c0
 
     def winding_at(flat: IntArray) -> FloatArray:
-        return np.abs(winding_numbers(tree, corner + spacing * np.stack(np.unravel_index(flat, shape), axis=1)))
+        return np.abs(
+            winding_numbers(
+                tree, corner + spacing * np.stack(np.unravel_index(flat, shape), axis=1)
+            )
+        )
 
     probe_flat = np.flatnonzero(probe)
     w_probe = winding_at(probe_flat)

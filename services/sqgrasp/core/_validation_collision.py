@@ -56,22 +56,26 @@ class BoxCollider:
         Used for the "part inside the object" test when given.
     """
 
-    def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, clearance: float,
-                 sdf: SDFGrid | None) -> None:
+    def __init__(
+        self, mesh: trimesh.Trimesh, gripper: GripperSpec, clearance: float, sdf: SDFGrid | None
+    ) -> None:
         t0 = time.perf_counter()
         bvh = fcl.BVHModel()
         bvh.beginModel(len(mesh.vertices), len(mesh.faces))
-        bvh.addSubModel(np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-                        np.ascontiguousarray(mesh.faces, dtype=np.int32))
+        bvh.addSubModel(
+            np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+            np.ascontiguousarray(mesh.faces, dtype=np.int32),
+        )
         bvh.endModel()
         self._mesh_obj = fcl.CollisionObject(bvh, fcl.Transform())
         self.bvh_seconds = time.perf_counter() - t0
         parts = gripper.boxes()
         # Fingers first: on candidates near the surface they are the parts that hit most.
         self._centres = np.stack([c for _, c, _ in parts])  # (4, 3) grasp frame
-        self._boxes = [fcl.CollisionObject(fcl.Box(*distinct_extents(ext + 2.0 * clearance)),
-                                           fcl.Transform())
-                       for _, _, ext in parts]
+        self._boxes = [
+            fcl.CollisionObject(fcl.Box(*distinct_extents(ext + 2.0 * clearance)), fcl.Transform())
+            for _, _, ext in parts
+        ]
         self._request = fcl.CollisionRequest()
         self._sdf = sdf
         self._mesh = mesh
@@ -97,7 +101,9 @@ class BoxCollider:
                     break
         free = np.flatnonzero(~hit)
         if len(free):
-            hit[free] = self._inside(centres[free].reshape(-1, 3)).reshape(len(free), -1).any(axis=1)
+            hit[free] = (
+                self._inside(centres[free].reshape(-1, 3)).reshape(len(free), -1).any(axis=1)
+            )
         return hit
 
     def _inside(self, points: FloatArray) -> BoolArray:

@@ -43,8 +43,9 @@ _PLASTIC = 1.324717957244746
 _R2_STEP = np.array([1.0 / _PLASTIC, 1.0 / _PLASTIC**2])
 
 
-def sample_surface(vertices: FloatArray, faces: IntArray, density: float,
-                   seed: int) -> tuple[FloatArray, FloatArray]:
+def sample_surface(
+    vertices: FloatArray, faces: IntArray, density: float, seed: int
+) -> tuple[FloatArray, FloatArray]:
     """Seeded, stratified area-weighted samples on a triangle mesh.
 
     Systematic sampling along the cumulative face area: ``m = round(area * density)`` points at
@@ -94,8 +95,9 @@ def sample_surface(vertices: FloatArray, faces: IntArray, density: float,
     return points, normals
 
 
-def orient_normals(points: FloatArray, normals: FloatArray,
-                   sdf: SDFGrid) -> tuple[FloatArray, NDArray[np.bool_]]:
+def orient_normals(
+    points: FloatArray, normals: FloatArray, sdf: SDFGrid
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Flip normals to point to the exterior and flag samples on interior faces.
 
     The SDF is sampled one voxel along each side of the face: the exterior side has the larger
@@ -120,8 +122,12 @@ def orient_normals(points: FloatArray, normals: FloatArray,
     flip = d_minus > d_plus
     out = np.where(flip[:, None], -normals, normals)
     on_surface = np.maximum(d_plus, d_minus) > 0.0
-    log.debug("oriented %d samples: %d flipped, %d on interior faces dropped",
-              len(points), int(flip.sum()), int((~on_surface).sum()))
+    log.debug(
+        "oriented %d samples: %d flipped, %d on interior faces dropped",
+        len(points),
+        int(flip.sum()),
+        int((~on_surface).sum()),
+    )
     return out, on_surface
 
 
@@ -152,16 +158,22 @@ class CellIndex:
         uniq, start, count = np.unique(key, return_index=True, return_counts=True)
         k3 = np.stack(np.unravel_index(uniq, tuple(dims)), axis=1)
         centres = points.min(axis=0) + (k3 + 0.5) * cell_size
-        return cls(points=points[order], normals=normals[order], start=start.astype(np.int64),
-                   count=count.astype(np.int64), cell_size=float(cell_size),
-                   tree=cKDTree(centres))
+        return cls(
+            points=points[order],
+            normals=normals[order],
+            start=start.astype(np.int64),
+            count=count.astype(np.int64),
+            cell_size=float(cell_size),
+            tree=cKDTree(centres),
+        )
 
     @property
     def centres(self) -> FloatArray:
         return np.asarray(self.tree.data)
 
-    def pairs_near_boxes(self, rotation: FloatArray, box_centre: FloatArray,
-                         half: FloatArray) -> tuple[IntArray, IntArray]:
+    def pairs_near_boxes(
+        self, rotation: FloatArray, box_centre: FloatArray, half: FloatArray
+    ) -> tuple[IntArray, IntArray]:
         """(candidate, sample) index pairs whose cell may overlap each oriented box.
 
         Parameters

@@ -96,15 +96,17 @@ class NearestGraspIndex:
         # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
         self._sq_ids = np.flatnonzero(self.has_valid)
         self._counts = counts[self._sq_ids]  # valid grasps per indexed SQ
-        self.distance = (SuperquadricDistance([sqs[i] for i in self._sq_ids])
-                         if len(self._sq_ids) else None)
+        self.distance = (
+            SuperquadricDistance([sqs[i] for i in self._sq_ids]) if len(self._sq_ids) else None
+        )
 
     @property
     def n_valid(self) -> int:
         return len(self.owner)
 
-    def query(self, object_from_gripper: FloatArray, k: int = 5,
-              rotation_weight: float | None = None) -> NearestAnswer:
+    def query(
+        self, object_from_gripper: FloatArray, k: int = 5, rotation_weight: float | None = None
+    ) -> NearestAnswer:
         """The k nearest valid grasps to a gripper pose.
 
         Parameters
@@ -130,9 +132,17 @@ class NearestGraspIndex:
         position = np.ascontiguousarray(pose[:3, 3])
         order, surface_m = self.distance.order(position, self._counts, k)
         tried = self._sq_ids[order]
-        chosen, t_best, r_best, s_best = rank_rows(tried, self.start, self.positions, self._rot_flat,
-                                                    self._twin_flat, position,
-                                                    np.ascontiguousarray(pose[:3, :3]).reshape(9), w, k)
+        chosen, t_best, r_best, s_best = rank_rows(
+            tried,
+            self.start,
+            self.positions,
+            self._rot_flat,
+            self._twin_flat,
+            position,
+            np.ascontiguousarray(pose[:3, :3]).reshape(9),
+            w,
+            k,
+        )
         surface = dict(zip(tried.tolist(), surface_m.tolist(), strict=True))
         poses = self.poses[chosen]  # a copy: answers never alias the index
         owners = self.owner[chosen].tolist()
@@ -144,15 +154,22 @@ class NearestGraspIndex:
                 translation_distance=t_best[rank],
                 rotation_distance=r_best[rank],
                 score=s_best[rank],
-                reason=(f"rank {rank + 1}: valid grasp on SQ {sq}, "
-                        f"{surface[sq]:.3f} m from the gripper to its surface"),
+                reason=(
+                    f"rank {rank + 1}: valid grasp on SQ {sq}, "
+                    f"{surface[sq]:.3f} m from the gripper to its surface"
+                ),
             )
             for rank, sq in enumerate(owners)
         ]
         return NearestAnswer(out, tried.tolist())
 
-    def query_in_world(self, world_from_gripper: FloatArray, world_from_object: FloatArray,
-                       k: int = 5, rotation_weight: float | None = None) -> NearestAnswer:
+    def query_in_world(
+        self,
+        world_from_gripper: FloatArray,
+        world_from_object: FloatArray,
+        k: int = 5,
+        rotation_weight: float | None = None,
+    ) -> NearestAnswer:
         """:meth:`query` for a gripper pose in the world and the object's pose there.
 
         The answers stay in the object frame (``object_from_grasp``); compose them with

@@ -139,7 +139,9 @@ class _QuarterPath:
                 self.n_top = _unit(np.array([b - self.p_top[1], self.p_top[0]]))
         self.w_table = np.linspace(w_lo, w_hi, _ARC_TABLE_SIZE)
         pts = self._curve(self.w_table)
-        self.s_table = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        self.s_table = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+        )
         self.curve_length = float(self.s_table[-1])
         self.length = self.seg_right + self.curve_length + self.seg_top
 

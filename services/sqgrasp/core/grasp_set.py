@@ -66,7 +66,9 @@ class GraspSet:
             raise InvalidInput(f"GraspSet.superquadric_index must be >= 0, got {index.min()}")
         valid = np.asarray(self.valid)
         if valid.shape != (n,) or (n and valid.dtype != np.bool_):
-            raise InvalidInput(f"GraspSet.valid must be ({n},) bool, got {valid.shape} {valid.dtype}")
+            raise InvalidInput(
+                f"GraspSet.valid must be ({n},) bool, got {valid.shape} {valid.dtype}"
+            )
         reason = np.asarray(self.reason, dtype=np.str_)
         if reason.shape != (n,):
             raise InvalidInput(f"GraspSet.reason must have shape ({n},), got {reason.shape}")
@@ -124,6 +126,8 @@ class GraspSet:
             raise InvalidInput(f"not a serialised grasp set ({len(data)} bytes): {err}") from None
         version = int(arrays.pop("format_version"))
         if version != _FORMAT_VERSION:
-            raise InvalidInput(f"grasp set format version {version} unsupported (want {_FORMAT_VERSION})")
+            raise InvalidInput(
+                f"grasp set format version {version} unsupported (want {_FORMAT_VERSION})"
+            )
         arrays["gripper"] = str(arrays["gripper"])
         return cls(**arrays)

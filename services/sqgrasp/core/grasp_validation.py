@@ -80,8 +80,11 @@ class ValidationParams:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
             raise InvalidInput(f"clearance_ratio must be in [0, 1), got {self.clearance_ratio!r}")
-        if (isinstance(self.min_contacts, bool) or not isinstance(self.min_contacts, (int, np.integer))
-                or self.min_contacts < 1):
+        if (
+            isinstance(self.min_contacts, bool)
+            or not isinstance(self.min_contacts, (int, np.integer))
+            or self.min_contacts < 1
+        ):
             raise InvalidInput(f"min_contacts must be an integer >= 1, got {self.min_contacts!r}")
         if not (np.isfinite(self.max_angle_deg) and 0.0 < self.max_angle_deg < 90.0):
             raise InvalidInput(f"max_angle_deg must be in (0, 90), got {self.max_angle_deg!r}")
@@ -125,8 +128,13 @@ class GraspValidator:
     params : ValidationParams
     """
 
-    def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, sdf: SDFGrid | None = None,
-                 params: ValidationParams = ValidationParams()) -> None:
+    def __init__(
+        self,
+        mesh: trimesh.Trimesh,
+        gripper: GripperSpec,
+        sdf: SDFGrid | None = None,
+        params: ValidationParams = ValidationParams(),
+    ) -> None:
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise InvalidInput(f"mesh must be a trimesh.Trimesh with faces, got {mesh!r}")
         if not np.all(np.isfinite(mesh.vertices)):
@@ -139,14 +147,17 @@ class GraspValidator:
         self.clearance = params.clearance_ratio * gripper.opening
         n_expected = float(mesh.area) * params.surface_density
         if n_expected > _MAX_SAMPLES:
-            raise InvalidInput(f"surface_density {params.surface_density} /m^2 on {mesh.area:.3g} m^2"
-                               f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})")
+            raise InvalidInput(
+                f"surface_density {params.surface_density} /m^2 on {mesh.area:.3g} m^2"
+                f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})"
+            )
         self.collider = BoxCollider(mesh, gripper, self.clearance, sdf)
 
         t0 = time.perf_counter()
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
-        points, normals = sample_surface(vertices, unique_faces(mesh.faces),
-                                         params.surface_density, params.seed)
+        points, normals = sample_surface(
+            vertices, unique_faces(mesh.faces), params.surface_density, params.seed
+        )
         if sdf is not None:
             normals, on_surface = orient_normals(points, normals, sdf)
             points, normals = points[on_surface], normals[on_surface]
@@ -160,9 +171,14 @@ class GraspValidator:
         self.index = CellIndex.build(points, normals, cell)
         self.sample_seconds = time.perf_counter() - t0
         self._cos = float(np.cos(np.deg2rad(params.max_angle_deg)))
-        log.info("validator: %d faces, BVH %.2f s, %d samples in %d cells, %.2f s",
-                 len(mesh.faces), self.collider.bvh_seconds, len(points),
-                 len(self.index.start), self.sample_seconds)
+        log.info(
+            "validator: %d faces, BVH %.2f s, %d samples in %d cells, %.2f s",
+            len(mesh.faces),
+            self.collider.bvh_seconds,
+            len(points),
+            len(self.index.start),
+            self.sample_seconds,
+        )
 
     @property
     def n_samples(self) -> int:
@@ -191,7 +207,7 @@ class GraspValidator:
         width = np.full(n, np.nan)
         free = np.flatnonzero(~collided)
         for s in range(0, len(free), _BLOCK):
-            idx = free[s:s + _BLOCK]
+            idx = free[s : s + _BLOCK]
             contacts[idx], width[idx] = self._antipodal(g[idx])
         t2 = time.perf_counter()
 
@@ -203,7 +219,10 @@ class GraspValidator:
         reason[~antipodal] = "antipodal"
         reason[collided] = "collision"
         return ValidationResult(
-            valid=reason == "ok", reason=reason, contacts=contacts, width=width,
+            valid=reason == "ok",
+            reason=reason,
+            contacts=contacts,
+            width=width,
             timings={"collision_s": t1 - t0, "antipodal_s": t2 - t1},
         )
 
@@ -235,8 +254,9 @@ class GraspValidator:
         return counts, width
 
 
-def _group_reduce(ufunc: np.ufunc, group: IntArray, values: FloatArray, m: int,
-                  fill: float) -> FloatArray:
+def _group_reduce(
+    ufunc: np.ufunc, group: IntArray, values: FloatArray, m: int, fill: float
+) -> FloatArray:
     """Reduce ``values`` per group id in [0, m); ``group`` ascending. Empty groups get fill."""
     out = np.full(m, fill)
     if len(group) == 0:

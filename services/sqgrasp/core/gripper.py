@@ -37,7 +37,9 @@ class GripperSpec:
         for k, v in asdict(self).items():
             if k == "name":
                 continue
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 2.0):
+            if isinstance(v, bool) or not (
+                isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 2.0
+            ):
                 raise InvalidInput(f"gripper {k} must be in (0, 2) m, got {v!r}")
 
     def boxes(self) -> list[tuple[str, FloatArray, FloatArray]]:
@@ -48,10 +50,16 @@ class GripperSpec:
         return [
             ("finger_pos", np.array([ll / 2, 0.0, zf]), np.array([ll, t, fw])),
             ("finger_neg", np.array([ll / 2, 0.0, -zf]), np.array([ll, t, fw])),
-            ("palm", np.array([-self.palm_depth / 2, 0.0, 0.0]),
-             np.array([self.palm_depth, self.palm_thickness, palm_z])),
-            ("wrist", np.array([-self.palm_depth - self.wrist_length / 2, 0.0, 0.0]),
-             np.array([self.wrist_length, 2 * self.wrist_radius, 2 * self.wrist_radius])),
+            (
+                "palm",
+                np.array([-self.palm_depth / 2, 0.0, 0.0]),
+                np.array([self.palm_depth, self.palm_thickness, palm_z]),
+            ),
+            (
+                "wrist",
+                np.array([-self.palm_depth - self.wrist_length / 2, 0.0, 0.0]),
+                np.array([self.wrist_length, 2 * self.wrist_radius, 2 * self.wrist_radius]),
+            ),
         ]
 
     def closing_region(self) -> tuple[FloatArray, FloatArray]:
@@ -68,13 +76,27 @@ class GripperSpec:
 # The paper's Spot values (W = L = 0.09 m, T = 0.089 m); palm/wrist sizes approximate the
 # Spot arm's gripper body behind the finger bases.
 SPOT = GripperSpec(
-    name="spot", opening=0.09, finger_length=0.09, finger_thickness=0.089, finger_width=0.012,
-    palm_depth=0.05, palm_thickness=0.089, wrist_length=0.09, wrist_radius=0.045,
+    name="spot",
+    opening=0.09,
+    finger_length=0.09,
+    finger_thickness=0.089,
+    finger_width=0.012,
+    palm_depth=0.05,
+    palm_thickness=0.089,
+    wrist_length=0.09,
+    wrist_radius=0.045,
 )
 # Franka Emika Panda hand: 80 mm stroke, ~54 mm fingers, ~20 mm finger pads.
 PANDA = GripperSpec(
-    name="panda", opening=0.08, finger_length=0.054, finger_thickness=0.02, finger_width=0.012,
-    palm_depth=0.066, palm_thickness=0.06, wrist_length=0.1, wrist_radius=0.04,
+    name="panda",
+    opening=0.08,
+    finger_length=0.054,
+    finger_thickness=0.02,
+    finger_width=0.012,
+    palm_depth=0.066,
+    palm_thickness=0.06,
+    wrist_length=0.1,
+    wrist_radius=0.04,
 )
 PRESETS: dict[str, GripperSpec] = {g.name: g for g in (SPOT, PANDA)}
 

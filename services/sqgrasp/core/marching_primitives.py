@@ -186,8 +186,11 @@ class MPParams:
             return isinstance(v, int | float | np.floating | np.integer) and math.isfinite(float(v))  # type: ignore[arg-type]
 
         need(finite(self.truncation_ratio) and self.truncation_ratio > 0, "truncation_ratio")
-        need(self.padding_voxels is None or (is_int(self.padding_voxels) and self.padding_voxels >= 0),
-             "padding_voxels")
+        need(
+            self.padding_voxels is None
+            or (is_int(self.padding_voxels) and self.padding_voxels >= 0),
+            "padding_voxels",
+        )
         need(self.min_area is None or (is_int(self.min_area) and self.min_area >= 1), "min_area")
         need(is_int(self.max_division) and self.max_division >= 1, "max_division")
         need(finite(self.scale_init_ratio) and self.scale_init_ratio > 0, "scale_init_ratio")
@@ -200,7 +203,10 @@ class MPParams:
         for name in ("max_opti_iter", "max_iter"):
             need(is_int(getattr(self, name)) and getattr(self, name) >= 1, name)
         need(finite(self.conn_ratio) and 0 < self.conn_ratio < 1, "conn_ratio")
-        need(finite(self.shell_offset_voxels) and self.shell_offset_voxels >= 0, "shell_offset_voxels")
+        need(
+            finite(self.shell_offset_voxels) and self.shell_offset_voxels >= 0,
+            "shell_offset_voxels",
+        )
         need(is_int(self.workers) and self.workers >= 0, "workers")
         need(self.optimizer in ("lm", "reference"), "optimizer")
 
@@ -262,7 +268,9 @@ def _settings(params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings
         nan_range=params.nan_range_ratio * spacing_n,
         scale_init_ratio=params.scale_init_ratio,
         scale_max=1.0,
-        scale_min=max(trunc_n - params.shell_offset_voxels * spacing_n, _SCALE_FLOOR_VOXELS * spacing_n),
+        scale_min=max(
+            trunc_n - params.shell_offset_voxels * spacing_n, _SCALE_FLOOR_VOXELS * spacing_n
+        ),
         eps_min=tol.min_epsilon,
         padding=int(pad),
         optimizer=params.optimizer,
@@ -281,8 +289,16 @@ def _bounding_box(mask: NDArray[np.bool_]) -> tuple[slice, slice, slice] | None:
     return crop[0], crop[1], crop[2]
 
 
-def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Grid,
-             lo: IntArray, hi: IntArray, deepest_only: bool = False) -> list[_Region]:
+def _regions(
+    values: FloatArray,
+    level: float,
+    min_area: int,
+    pad: int,
+    grid: Grid,
+    lo: IntArray,
+    hi: IntArray,
+    deepest_only: bool = False,
+) -> list[_Region]:
     """26-connected components of ``values <= level`` with at least ``min_area`` voxels.
 
     Only the block [lo, hi] (inclusive) is labelled: it holds every voxel that was ever
@@ -291,7 +307,7 @@ def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Gr
     matters. ``deepest_only``: the set is the first voxel (C order) holding the block's
     minimum alone, what ``values <= nanmin`` is in general position (module docstring, "Ties").
     """
-    block = values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
+    block = values[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1, lo[2] : hi[2] + 1]
     if deepest_only:
         mask = np.zeros(block.shape, dtype=bool)
         mask.flat[int(np.nanargmin(block))] = True
@@ -322,17 +338,24 @@ def _regions(values: FloatArray, level: float, min_area: int, pad: int, grid: Gr
         d2 = np.sum((idx - centre) ** 2, axis=1)
         start_idx = idx[int(np.argmin(d2))]
         start = np.array([grid.axes[d][start_idx[d]] for d in range(3)])
-        found.append((first, _Region(
-            voxels=np.ravel_multi_index(idx.T, values.shape),
-            bbox_lo=np.maximum(c_lo - pad, 0),
-            bbox_hi=np.minimum(c_hi + pad, shape - 1),
-            start=start,
-        )))
+        found.append(
+            (
+                first,
+                _Region(
+                    voxels=np.ravel_multi_index(idx.T, values.shape),
+                    bbox_lo=np.maximum(c_lo - pad, 0),
+                    bbox_hi=np.minimum(c_hi + pad, shape - 1),
+                    start=start,
+                ),
+            )
+        )
     found.sort(key=lambda fr: fr[0])
     return [r for _, r in found]
 
 
-def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> tuple[FitResult, IntArray, IntArray]:
+def _fit_region(
+    grid: Grid, region: _Region, cfg: FitSettings
+) -> tuple[FitResult, IntArray, IntArray]:
     """Fit, and while the size check fails, extend the box by the padding and refit.
 
     Returns the fit and the final padded box [lo, hi] (inclusive): the fit read no voxel
@@ -342,7 +365,9 @@ def _fit_region(grid: Grid, region: _Region, cfg: FitSettings) -> tuple[FitResul
     top = np.asarray(grid.shape, dtype=np.intp) - 1
     while True:
         extent = (hi - lo).astype(np.float64) * grid.spacing
-        x_init = SQState(np.array([1.0, 1.0]), cfg.scale_init_ratio * extent, np.eye(3), region.start.copy())
+        x_init = SQState(
+            np.array([1.0, 1.0]), cfg.scale_init_ratio * extent, np.eye(3), region.start.copy()
+        )
         res = fit_superquadric_tsdf(grid, x_init, lo, hi, cfg)
         if res.valid.all():
             return res, lo, hi
@@ -358,12 +383,21 @@ def _accepted(res: FitResult, min_area: int) -> bool:
     total = res.n_in + res.n_out
     if total == 0:
         return False
-    return not (res.n_out / total > _REJECT_OUT_FRACTION or res.n_in < min_area or res.n_in_strict <= 1)
+    return not (
+        res.n_out / total > _REJECT_OUT_FRACTION or res.n_in < min_area or res.n_in_strict <= 1
+    )
 
 
-def _march_pass(values: FloatArray, axes: tuple[FloatArray, ...], spacing: float,
-                regions: list[_Region], cfg: FitSettings, min_area: int,
-                pool: ThreadPoolExecutor | None, states: list[SQState]) -> int:
+def _march_pass(
+    values: FloatArray,
+    axes: tuple[FloatArray, ...],
+    spacing: float,
+    regions: list[_Region],
+    cfg: FitSettings,
+    min_area: int,
+    pool: ThreadPoolExecutor | None,
+    states: list[SQState],
+) -> int:
     """Fit and carve the regions of one pass, in order, as the reference does: region i is
     fitted to the SDF as carved by regions 0..i-1. Returns how many were accepted.
 
@@ -383,7 +417,7 @@ def _march_pass(values: FloatArray, axes: tuple[FloatArray, ...], spacing: float
     for i, region in enumerate(regions):
         if speculative is not None and dirty is not None:
             res, lo, hi = speculative[i].result()
-            if dirty[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].any():
+            if dirty[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1, lo[2] : hi[2] + 1].any():
                 res, lo, hi = _fit_region(live, region, cfg)
         else:
             res, lo, hi = _fit_region(live, region, cfg)
@@ -434,8 +468,10 @@ def marching_primitives(
     values = values_m / half_side
     np.maximum(values, -trunc_n, out=values)  # np.clip, 3x faster; NaN stays NaN either way
     np.minimum(values, trunc_n, out=values)
-    axes = tuple((sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - norm.centre[d]) / half_side
-                 for d in range(3))
+    axes = tuple(
+        (sdf.origin[d] + sdf.spacing * np.arange(shape[d]) - norm.centre[d]) / half_side
+        for d in range(3)
+    )
     cfg = _settings(params, trunc_n, spacing_n)
     min_area = params.min_area if params.min_area is not None else math.ceil(int(shape.max()) / 20)
     workers = params.workers or (os.cpu_count() or 1)
@@ -455,8 +491,11 @@ def marching_primitives(
     pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
     try:
         while n_division < params.max_division:
-            block = values[block_lo[0]:block_hi[0] + 1, block_lo[1]:block_hi[1] + 1,
-                           block_lo[2]:block_hi[2] + 1]
+            block = values[
+                block_lo[0] : block_hi[0] + 1,
+                block_lo[1] : block_hi[1] + 1,
+                block_lo[2] : block_hi[2] + 1,
+            ]
             if np.all(np.isnan(block)):
                 break
             deepest = float(np.nanmin(block))
@@ -466,8 +505,16 @@ def marching_primitives(
             # At the first level (the minimum itself) a plateau of tied values counts as one
             # voxel unless it is the truncation's (module docstring, "Ties").
             tie_free = level_idx == 0 and deepest > -trunc_n
-            regions = _regions(values, level, min_area, cfg.padding, Grid(values, axes, spacing_n),
-                               block_lo, block_hi, deepest_only=tie_free)
+            regions = _regions(
+                values,
+                level,
+                min_area,
+                cfg.padding,
+                Grid(values, axes, spacing_n),
+                block_lo,
+                block_hi,
+                deepest_only=tie_free,
+            )
             if not regions:
                 level_idx += 1
                 if level_idx >= _N_LEVELS:
@@ -478,8 +525,10 @@ def marching_primitives(
             n_division += 1
             if progress is not None:
                 left = int(np.count_nonzero(values < -stop_depth))
-                progress(min(1.0, 1.0 - left / initial_inside),
-                         f"pass {n_division}: {len(regions)} regions, {n_acc} accepted, {len(states)} SQs")
+                progress(
+                    min(1.0, 1.0 - left / initial_inside),
+                    f"pass {n_division}: {len(regions)} regions, {n_acc} accepted, {len(states)} SQs",
+                )
             log.debug("MP pass %d: %d regions, %d accepted", n_division, len(regions), n_acc)
     finally:
         if pool is not None:
@@ -505,5 +554,6 @@ def _to_superquadric(state: SQState, norm: _Normaliser) -> Superquadric:
     object_from_sq[:3, 3] = state.t * norm.half_side + norm.centre
     eps = np.clip(state.eps, tol.min_epsilon, 2.0)
     a = state.scale * norm.half_side
-    return Superquadric((float(eps[0]), float(eps[1])), (float(a[0]), float(a[1]), float(a[2])),
-                        object_from_sq)
+    return Superquadric(
+        (float(eps[0]), float(eps[1])), (float(a[0]), float(a[1]), float(a[2])), object_from_sq
+    )

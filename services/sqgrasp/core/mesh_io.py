@@ -43,7 +43,9 @@ def _format_of(name: str | None, file_type: str | None) -> str:
     if ft == "gltf":
         ft = "glb"
     if ft not in SUPPORTED_FORMATS:
-        raise InvalidInput(f"mesh format {ft or '(none)'!r} not supported; use one of {SUPPORTED_FORMATS}")
+        raise InvalidInput(
+            f"mesh format {ft or '(none)'!r} not supported; use one of {SUPPORTED_FORMATS}"
+        )
     return ft
 
 
@@ -77,7 +79,9 @@ def load_mesh_bytes(data: bytes, file_type: str, scale: float = 1.0) -> trimesh.
     return _checked(loaded, float(scale))
 
 
-def load_mesh(path: str | os.PathLike[str], scale: float = 1.0, file_type: str | None = None) -> trimesh.Trimesh:
+def load_mesh(
+    path: str | os.PathLike[str], scale: float = 1.0, file_type: str | None = None
+) -> trimesh.Trimesh:
     """Load a mesh file (format from ``file_type`` or the extension), scaled to metres."""
     p = os.fspath(path)
     ft = _format_of(p, file_type)
@@ -110,9 +114,13 @@ def _checked(mesh: trimesh.Trimesh, scale: float) -> trimesh.Trimesh:
     v = v * scale
     extent = float((v.max(axis=0) - v.min(axis=0)).max())
     if extent > MAX_MESH_EXTENT_M:
-        raise InvalidInput(f"mesh is {extent:.3g} m across after scale {scale}; the limit is {MAX_MESH_EXTENT_M} m (wrong unit?)")
+        raise InvalidInput(
+            f"mesh is {extent:.3g} m across after scale {scale}; the limit is {MAX_MESH_EXTENT_M} m (wrong unit?)"
+        )
     if extent < MIN_MESH_EXTENT_M:
-        raise InvalidInput(f"mesh is {extent:.3g} m across after scale {scale}; the minimum is {MIN_MESH_EXTENT_M} m (wrong unit?)")
+        raise InvalidInput(
+            f"mesh is {extent:.3g} m across after scale {scale}; the minimum is {MIN_MESH_EXTENT_M} m (wrong unit?)"
+        )
     out = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=False)
     # Degenerate (zero-area) faces carry no geometry; drop them rather than fail on them.
     area = out.area_faces
@@ -127,7 +135,11 @@ def _checked(mesh: trimesh.Trimesh, scale: float) -> trimesh.Trimesh:
 def mesh_stats(mesh: trimesh.Trimesh) -> MeshStats:
     """Counts, bounds [m], watertightness and number of connected parts."""
     lo, hi = mesh.bounds
-    ncomp = int(trimesh.graph.connected_components(mesh.face_adjacency, nodes=np.arange(len(mesh.faces)), min_len=1).__len__())
+    ncomp = int(
+        trimesh.graph.connected_components(
+            mesh.face_adjacency, nodes=np.arange(len(mesh.faces)), min_len=1
+        ).__len__()
+    )
     return MeshStats(
         vertices=len(mesh.vertices),
         faces=len(mesh.faces),

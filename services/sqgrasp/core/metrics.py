@@ -30,7 +30,10 @@ def superquadric_occupancy(sqs: list[Superquadric], sdf: SDFGrid) -> NDArray[np.
         sl = []
         for d in range(3):
             i0 = max(0, int(np.ceil((centre[d] - half[d] - sdf.origin[d]) / sdf.spacing - 1e-9)))
-            i1 = min(sdf.shape[d] - 1, int(np.floor((centre[d] + half[d] - sdf.origin[d]) / sdf.spacing + 1e-9)))
+            i1 = min(
+                sdf.shape[d] - 1,
+                int(np.floor((centre[d] + half[d] - sdf.origin[d]) / sdf.spacing + 1e-9)),
+            )
             sl.append(slice(i0, i1 + 1))
         if any(s.stop <= s.start for s in sl):
             continue
@@ -54,8 +57,9 @@ def volume_iou(sqs: list[Superquadric], sdf: SDFGrid) -> float:
     return float(np.count_nonzero(pred & target)) / union
 
 
-def sampled_volume_iou(sqs: list[Superquadric], occupancy: SDFGrid, n: int = 1_000_000,
-                       seed: int = 0) -> float:
+def sampled_volume_iou(
+    sqs: list[Superquadric], occupancy: SDFGrid, n: int = 1_000_000, seed: int = 0
+) -> float:
     """Volume IoU of the SQ union and the shape, estimated at ``n`` uniform random points.
 
     Unlike :func:`volume_iou` this does not depend on where the grid planes fall: a face only
@@ -69,9 +73,16 @@ def sampled_volume_iou(sqs: list[Superquadric], occupancy: SDFGrid, n: int = 1_0
     if n < 1000:
         raise InvalidInput(f"sampled_volume_iou needs at least 1000 points, got {n}")
     inside = np.argwhere(np.asarray(occupancy.values) <= 0.0)
-    boxes = [] if len(inside) == 0 else [
-        (occupancy.origin + occupancy.spacing * (inside.min(axis=0) - 1),
-         occupancy.origin + occupancy.spacing * (inside.max(axis=0) + 1))]
+    boxes = (
+        []
+        if len(inside) == 0
+        else [
+            (
+                occupancy.origin + occupancy.spacing * (inside.min(axis=0) - 1),
+                occupancy.origin + occupancy.spacing * (inside.max(axis=0) + 1),
+            )
+        ]
+    )
     for sq in sqs:
         half = np.abs(sq.object_from_sq[:3, :3]) @ np.asarray(sq.scale)
         boxes.append((sq.object_from_sq[:3, 3] - half, sq.object_from_sq[:3, 3] + half))
@@ -111,7 +122,9 @@ def union_surface_samples(sqs: list[Superquadric], n: int, seed: int = 0) -> Flo
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
-def chamfer_distance(sqs: list[Superquadric], mesh: trimesh.Trimesh, n: int = 20000, seed: int = 0) -> float:
+def chamfer_distance(
+    sqs: list[Superquadric], mesh: trimesh.Trimesh, n: int = 20000, seed: int = 0
+) -> float:
     """Symmetric Chamfer distance [m] between the SQ union's surface and the mesh surface.
 
     ``0.5 * (mean_a min_b |a - b| + mean_b min_a |a - b|)`` over ``n`` area-uniform samples on

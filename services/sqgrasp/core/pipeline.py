@@ -52,7 +52,9 @@ class DecomposeParams:
 
     def __post_init__(self) -> None:
         if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 512:
-            raise InvalidInput(f"resolution must be an integer in [8, 512], got {self.resolution!r}")
+            raise InvalidInput(
+                f"resolution must be an integer in [8, 512], got {self.resolution!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -88,7 +90,9 @@ def decompose_sdf(
 
 
 def decompose(
-    mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams(), progress: Progress | None = None
+    mesh: trimesh.Trimesh,
+    params: DecomposeParams = DecomposeParams(),
+    progress: Progress | None = None,
 ) -> Decomposition:
     """SDF, then Marching Primitives, with timings and the volume IoU."""
     report = progress or _noop
@@ -105,8 +109,13 @@ def decompose(
     iou = volume_iou(sqs, sdf)
     report(1.0, f"{len(sqs)} superquadrics")
     seconds = {"sdf": t1 - t0, "mp": t2 - t1, "iou": time.perf_counter() - t2}
-    log.info("decomposed %d faces into %d SQs (IoU %.3f) in %.2f s",
-             len(mesh.faces), len(sqs), iou, t2 - t0)
+    log.info(
+        "decomposed %d faces into %d SQs (IoU %.3f) in %.2f s",
+        len(mesh.faces),
+        len(sqs),
+        iou,
+        t2 - t0,
+    )
     return Decomposition(sdf=sdf, superquadrics=sqs, iou=iou, seconds=seconds)
 
 

@@ -130,12 +130,20 @@ def _check_args(mesh: trimesh.Trimesh, resolution: int, padding: float, band_vox
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
         raise InvalidInput(f"SDF resolution must be an integer, got {resolution!r}")
     if not MIN_RESOLUTION <= int(resolution) <= MAX_RESOLUTION:
-        raise InvalidInput(f"SDF resolution must be in [{MIN_RESOLUTION}, {MAX_RESOLUTION}], got {resolution}")
+        raise InvalidInput(
+            f"SDF resolution must be in [{MIN_RESOLUTION}, {MAX_RESOLUTION}], got {resolution}"
+        )
     if not (np.isfinite(padding) and 0.0 <= padding <= 10.0):
-        raise InvalidInput(f"SDF padding must be in [0, 10] (fraction of the extent), got {padding!r}")
+        raise InvalidInput(
+            f"SDF padding must be in [0, 10] (fraction of the extent), got {padding!r}"
+        )
     if not (np.isfinite(band_voxels) and 1.0 <= band_voxels <= 50.0):
         raise InvalidInput(f"SDF band_voxels must be in [1, 50], got {band_voxels!r}")
-    if mesh is None or len(getattr(mesh, "faces", ())) == 0 or len(getattr(mesh, "vertices", ())) == 0:
+    if (
+        mesh is None
+        or len(getattr(mesh, "faces", ())) == 0
+        or len(getattr(mesh, "vertices", ())) == 0
+    ):
         raise InvalidInput("SDF of an empty mesh: it has no faces")
     if not np.all(np.isfinite(mesh.vertices)):
         raise InvalidInput("SDF of a mesh with non-finite vertices")
@@ -151,8 +159,9 @@ def grid_frame(bounds: np.ndarray, resolution: int, padding: float) -> tuple[np.
     return 0.5 * (lo + hi) - 0.5 * side, side / (resolution - 1)
 
 
-def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0.125,
-                band_voxels: float = 3.0) -> SDFGrid:
+def compute_sdf(
+    mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0.125, band_voxels: float = 3.0
+) -> SDFGrid:
     """Truncated signed distance field of a mesh (any winding, soups, holes, open boundaries).
 
     Parameters
@@ -176,8 +185,14 @@ def compute_sdf(mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0
     return build_sdf(mesh, resolution, padding, band_voxels, cell_distances)
 
 
-def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxels: float,
-              distances: Distances, winding: bool = True) -> SDFGrid:
+def build_sdf(
+    mesh: trimesh.Trimesh,
+    resolution: int,
+    padding: float,
+    band_voxels: float,
+    distances: Distances,
+    winding: bool = True,
+) -> SDFGrid:
     """:func:`compute_sdf` with a chosen unsigned-distance stage.
 
     ``distances(tri, origin, spacing, n, band_voxels)`` gets the (f, 3, 3) distinct
@@ -207,7 +222,9 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
         raise InvalidInput(f"SDF of a mesh whose {len(faces)} faces all have zero area")
     lap("unique")
     res = distances(tri, origin, spacing, n, float(band_voxels))
-    flat, points, dist, lb, exact, foot = (res[k] for k in ("flat", "points", "dist", "lb", "exact", "foot"))
+    flat, points, dist, lb, exact, foot = (
+        res[k] for k in ("flat", "points", "dist", "lb", "exact", "foot")
+    )
     lap("distance")
 
     lb_grid = np.full(n**3, np.inf)
@@ -215,17 +232,21 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
     near_grid = lb_grid <= 0.5 * spacing * (1.0 + 1e-9)
     near = near_grid[flat]
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
-    box = (np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
-           np.floor((vertices.max(0) - origin) / spacing).astype(np.int64))
+    box = (
+        np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
+        np.floor((vertices.max(0) - origin) / spacing).astype(np.int64),
+    )
     winding_counts: dict[str, int] = {}
     if winding:
         leaked, winding_counts = leaked_interior(
-            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box)
+            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box
+        )
         states[leaked] = INTERIOR
     lap("winding")
     sign = states.reshape(-1)[flat]
-    nsign, near_counts = near_signs(states, lb_grid, spacing, origin, flat[near], points[near], foot[near],
-                                    res["normal"][near])
+    nsign, near_counts = near_signs(
+        states, lb_grid, spacing, origin, flat[near], points[near], foot[near], res["normal"][near]
+    )
     sign[near] = nsign
     values = np.where(states.reshape(-1) == -1, -trunc, trunc)
     values[flat] = sign * np.minimum(dist, trunc)
@@ -234,7 +255,8 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
     in_band = dist <= trunc
     uncertified = in_band & ~exact
     info: dict[str, Any] = {
-        "method": res["info"].get("method", "exact point-triangle distance in band") + " + certified-segment fill sign",
+        "method": res["info"].get("method", "exact point-triangle distance in band")
+        + " + certified-segment fill sign",
         "seconds": {**seconds, "total": float(sum(seconds.values()))},
         "cpu_seconds": {**cpu, "total": float(sum(cpu.values()))},
         "faces": int(len(faces)),
@@ -249,11 +271,14 @@ def build_sdf(mesh: trimesh.Trimesh, resolution: int, padding: float, band_voxel
         "interior_points": int(np.count_nonzero(values < 0)),
     }
     log.debug("compute_sdf %s", info)
-    return SDFGrid(values=values.reshape(n, n, n), origin=origin, spacing=spacing, truncation=trunc, info=info)
+    return SDFGrid(
+        values=values.reshape(n, n, n), origin=origin, spacing=spacing, truncation=trunc, info=info
+    )
 
 
-def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
-                   band_voxels: float) -> dict[str, Any]:
+def cell_distances(
+    tri: np.ndarray, origin: np.ndarray, spacing: float, n: int, band_voxels: float
+) -> dict[str, Any]:
     """Exact unsigned distances on every grid point within the search radius of the surface.
 
     The search radius is ``max(band_voxels, MIN_SEARCH_VOXELS)`` voxels; the grid points
@@ -290,7 +315,17 @@ def cell_distances(tri: np.ndarray, origin: np.ndarray, spacing: float, n: int,
     t = tri[np.maximum(face, 0)]
     normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    return {"flat": flat, "points": origin + spacing * ijk, "dist": dist, "lb": np.minimum(dist, radius),
-            "exact": np.ones(len(flat), dtype=bool), "foot": foot, "normal": normal,
-            "info": {"method": "exact point-triangle distance in band (cell-bucketed triangle search)",
-                     "cell_entries": int(len(buckets[2])), "grid_points_per_cell_edge": kc}}
+    return {
+        "flat": flat,
+        "points": origin + spacing * ijk,
+        "dist": dist,
+        "lb": np.minimum(dist, radius),
+        "exact": np.ones(len(flat), dtype=bool),
+        "foot": foot,
+        "normal": normal,
+        "info": {
+            "method": "exact point-triangle distance in band (cell-bucketed triangle search)",
+            "cell_entries": int(len(buckets[2])),
+            "grid_points_per_cell_edge": kc,
+        },
+    }

@@ -54,8 +54,13 @@ def cylinder_mesh(radius: float, height: float, sections: int = 64) -> trimesh.T
     return trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
 
 
-def box_chair(seat: float = 0.45, seat_height: float = 0.45, back_height: float = 0.45,
-              leg: float = 0.04, seat_thickness: float = 0.04) -> trimesh.Trimesh:
+def box_chair(
+    seat: float = 0.45,
+    seat_height: float = 0.45,
+    back_height: float = 0.45,
+    leg: float = 0.04,
+    seat_thickness: float = 0.04,
+) -> trimesh.Trimesh:
     """A chair made of 6 boxes (4 legs, seat, backrest) as a polygon soup of separate parts.
 
     z is up; the floor is z = 0. Parts overlap where they touch, as downloaded models do.
@@ -66,15 +71,26 @@ def box_chair(seat: float = 0.45, seat_height: float = 0.45, back_height: float 
         for sy in (-1, 1):
             c = [sx * (seat / 2 - leg / 2), sy * (seat / 2 - leg / 2), h / 2]
             parts.append(box_mesh([leg, leg, h], trimesh.transformations.translation_matrix(c)))
-    parts.append(box_mesh([seat, seat, seat_thickness],
-                          trimesh.transformations.translation_matrix([0, 0, seat_height - seat_thickness / 2])))
-    parts.append(box_mesh([leg, seat, back_height],
-                          trimesh.transformations.translation_matrix(
-                              [-seat / 2 + leg / 2, 0, seat_height + back_height / 2])))
+    parts.append(
+        box_mesh(
+            [seat, seat, seat_thickness],
+            trimesh.transformations.translation_matrix([0, 0, seat_height - seat_thickness / 2]),
+        )
+    )
+    parts.append(
+        box_mesh(
+            [leg, seat, back_height],
+            trimesh.transformations.translation_matrix(
+                [-seat / 2 + leg / 2, 0, seat_height + back_height / 2]
+            ),
+        )
+    )
     return trimesh.util.concatenate(parts)
 
 
-def large_test_chair(path: str, extent: float = 0.9, target_faces: int = 657_000) -> trimesh.Trimesh:
+def large_test_chair(
+    path: str, extent: float = 0.9, target_faces: int = 657_000
+) -> trimesh.Trimesh:
     """The benchmark mesh: a chair scaled to ``extent`` m across, subdivided to ~target_faces.
 
     Midpoint subdivision keeps the shape exactly; the edge length is chosen so the face

@@ -99,9 +99,13 @@ class SuperquadricDistance:
         self.p_inner = 2.0 / eps[:, 1]  # exponent of (|x|/ax, |y|/ay)
         local = [even_surface_samples(sq, samples_per_sq) for sq in sqs]
         # Object-frame samples of all SQs, contiguous per SQ: SQ i owns [start[i], start[i+1]).
-        self.samples = (np.vstack([p @ r.T + o for p, r, o in zip(local, self.rotation, self.origin,
-                                                                  strict=True)])
-                        if sqs else np.zeros((0, 3)))
+        self.samples = (
+            np.vstack(
+                [p @ r.T + o for p, r, o in zip(local, self.rotation, self.origin, strict=True)]
+            )
+            if sqs
+            else np.zeros((0, 3))
+        )
         counts = np.array([len(p) for p in local], dtype=np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         # Each SQ's samples lie within radius |scale| of its centre (see bound_sq), so
@@ -151,8 +155,13 @@ class SuperquadricDistance:
         d = np.sqrt(np.minimum.reduceat(d2, self.start[:-1]))
         return np.where(self.inside(p), -d, d)
 
-    def order(self, point: ArrayLike, weight: NDArray[np.int64] | None = None, need: int | None = None,
-              candidates: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.int64], FloatArray]:
+    def order(
+        self,
+        point: ArrayLike,
+        weight: NDArray[np.int64] | None = None,
+        need: int | None = None,
+        candidates: NDArray[np.bool_] | None = None,
+    ) -> tuple[NDArray[np.int64], FloatArray]:
         """SQ indices (m,) nearest surface first and their signed sample distances (m,) [m].
 
         SQs containing the point come first (most negative distance first), then the others
@@ -161,11 +170,28 @@ class SuperquadricDistance:
         bool are visited.
         """
         p = np.ascontiguousarray(point, dtype=np.float64).reshape(3)
-        w = np.ones(self.n, dtype=np.int64) if weight is None else np.ascontiguousarray(weight, dtype=np.int64)
+        w = (
+            np.ones(self.n, dtype=np.int64)
+            if weight is None
+            else np.ascontiguousarray(weight, dtype=np.int64)
+        )
         c = self._all if candidates is None else np.ascontiguousarray(candidates, dtype=bool)
         total = int(w.sum()) if need is None else int(need)
-        return surface_order(p, self.rotation, self.origin, self.inv_scale, self.p_inner, self.p_outer,
-                             self.bound_sq, self.bound, self.samples, self.start, c, w, total)
+        return surface_order(
+            p,
+            self.rotation,
+            self.origin,
+            self.inv_scale,
+            self.p_inner,
+            self.p_outer,
+            self.bound_sq,
+            self.bound,
+            self.samples,
+            self.start,
+            c,
+            w,
+            total,
+        )
 
     def nearest_first(
         self, point: ArrayLike, candidates: NDArray[np.bool_] | None = None

@@ -88,10 +88,15 @@ class RefineParams:
 
     def __post_init__(self) -> None:
         checks = [
-            (isinstance(self.rounds, int) and 0 <= self.rounds <= 20, "rounds must be an integer in [0, 20]"),
+            (
+                isinstance(self.rounds, int) and 0 <= self.rounds <= 20,
+                "rounds must be an integer in [0, 20]",
+            ),
             (0.1 <= self.truncation_voxels <= 5.0, "truncation_voxels must be in [0.1, 5]"),
-            (isinstance(self.iterations, int) and 1 <= self.iterations <= 100,
-             "iterations must be an integer in [1, 100]"),
+            (
+                isinstance(self.iterations, int) and 1 <= self.iterations <= 100,
+                "iterations must be an integer in [1, 100]",
+            ),
             (0.0 < self.max_shift_voxels <= 10.0, "max_shift_voxels must be in (0, 10]"),
             (0.0 < self.scale_min_voxels <= 5.0, "scale_min_voxels must be in (0, 5]"),
             (0.0 <= self.max_epsilon_shift <= 2.0, "max_epsilon_shift must be in [0, 2]"),
@@ -117,8 +122,12 @@ class _Union:
 
 def _to_voxels(sq: Superquadric, sdf: SDFGrid) -> SQState:
     t = (sq.object_from_sq[:3, 3] - sdf.origin) / sdf.spacing
-    return SQState(np.asarray(sq.epsilon, dtype=np.float64), np.asarray(sq.scale) / sdf.spacing,
-                   np.ascontiguousarray(sq.object_from_sq[:3, :3]), t)
+    return SQState(
+        np.asarray(sq.epsilon, dtype=np.float64),
+        np.asarray(sq.scale) / sdf.spacing,
+        np.ascontiguousarray(sq.object_from_sq[:3, :3]),
+        t,
+    )
 
 
 def _to_metres(s: SQState, sdf: SDFGrid) -> Superquadric:
@@ -139,8 +148,9 @@ def _box(s: SQState, grow: float, shape: tuple[int, int, int]) -> Box:
     return lo, hi
 
 
-def refine_superquadrics(sqs: list[Superquadric], sdf: SDFGrid,
-                         params: RefineParams = RefineParams()) -> list[Superquadric]:
+def refine_superquadrics(
+    sqs: list[Superquadric], sdf: SDFGrid, params: RefineParams = RefineParams()
+) -> list[Superquadric]:
     """Refit every SQ of the set to the SDF with the others held (module docstring).
 
     Parameters
@@ -168,8 +178,16 @@ def refine_superquadrics(sqs: list[Superquadric], sdf: SDFGrid,
     return [_to_metres(s, sdf) for s in states]
 
 
-def _refit(i: int, states: list[SQState], bands: FloatArray, values: FloatArray, spacing: float,
-           trunc: float, shift: float, params: RefineParams) -> SQState:
+def _refit(
+    i: int,
+    states: list[SQState],
+    bands: FloatArray,
+    values: FloatArray,
+    spacing: float,
+    trunc: float,
+    shift: float,
+    params: RefineParams,
+) -> SQState:
     """SQ i refitted with the others held; ``bands[j]`` (2, 3) is the box (lo, hi inclusive)
     [voxels] of SQ j's band |d| < T; ``values`` the SDF [m] on its grid of ``spacing`` [m]."""
     s = states[i]
@@ -178,14 +196,18 @@ def _refit(i: int, states: list[SQState], bands: FloatArray, values: FloatArray,
     gx, gy, gz = np.meshgrid(*idx, indexing="ij")
     pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
     # The clipped SDF [voxels] of the box only (clipping the whole grid cost ~5 ms a call).
-    y = np.clip(values[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] / spacing, -trunc, trunc).ravel()
+    y = np.clip(
+        values[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1, lo[2] : hi[2] + 1] / spacing, -trunc, trunc
+    ).ravel()
     # The others' clipped distance: each only inside its own band's box (beyond, d >= T).
     cap = np.full(pts.shape[1], trunc)
     overlap = np.all(bands[:, 0] <= hi, axis=1) & np.all(bands[:, 1] >= lo, axis=1)
     for j in np.flatnonzero(overlap):
         if j != i:
             o = states[j]
-            rk.lower_cap(pts, bands[j, 0], bands[j, 1], o.rot, o.t, o.eps[0], o.eps[1], o.scale, trunc, cap)
+            rk.lower_cap(
+                pts, bands[j, 0], bands[j, 1], o.rot, o.t, o.eps[0], o.eps[1], o.scale, trunc, cap
+            )
     np.maximum(cap, -trunc, out=cap)
     # Fit on the samples near the surface whose residual this SQ can change (those not
     # covered deep by the others); the other free samples of the box only check the result.
@@ -196,8 +218,13 @@ def _refit(i: int, states: list[SQState], bands: FloatArray, values: FloatArray,
         return s
     u = _union(pts, y, cap, near, trunc)
     de = params.max_epsilon_shift
-    lb = np.concatenate([np.maximum(s.eps - de, tol.min_epsilon), np.maximum(s.scale - shift, params.scale_min_voxels),
-                         s.t - shift])
+    lb = np.concatenate(
+        [
+            np.maximum(s.eps - de, tol.min_epsilon),
+            np.maximum(s.scale - shift, params.scale_min_voxels),
+            s.t - shift,
+        ]
+    )
     ub = np.concatenate([np.minimum(s.eps + de, 2.0), s.scale + shift, s.t + shift])
     start = s.clipped(lb, ub)
     out, fitted_cost = levenberg_marquardt(start, u, lb, ub, params.iterations)
@@ -211,7 +238,9 @@ def _refit(i: int, states: list[SQState], bands: FloatArray, values: FloatArray,
         return s
     rest = free & ~near
     rest_pts = np.ascontiguousarray(pts[:, rest])
-    d_rest = rk.clipped_distances(rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale, trunc)
+    d_rest = rk.clipped_distances(
+        rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale, trunc
+    )
     after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest])
     if after >= _union_cost(d[free], cap[free], y[free]):
         return s
@@ -225,6 +254,12 @@ def _union_cost(d: FloatArray, cap: FloatArray, y: FloatArray) -> float:
     return float(np.sum(r * r))  # not r @ r: a BLAS call that wakes its thread pool
 
 
-def _union(pts: FloatArray, y: FloatArray, cap: FloatArray, mask: NDArray[np.bool_], trunc: float) -> _Union:
-    return _Union(np.ascontiguousarray(pts[:, mask]), np.ascontiguousarray(y[mask]),
-                  np.ascontiguousarray(cap[mask]), trunc)
+def _union(
+    pts: FloatArray, y: FloatArray, cap: FloatArray, mask: NDArray[np.bool_], trunc: float
+) -> _Union:
+    return _Union(
+        np.ascontiguousarray(pts[:, mask]),
+        np.ascontiguousarray(y[mask]),
+        np.ascontiguousarray(cap[mask]),
+        trunc,
+    )

@@ -37,13 +37,24 @@ class Superquadric:
     def __post_init__(self) -> None:
         e = np.asarray(self.epsilon, dtype=np.float64)
         a = np.asarray(self.scale, dtype=np.float64)
-        if e.shape != (2,) or not np.all(np.isfinite(e)) or np.any(e <= 0) or np.any(e >= 2.0 + 1e-9):
-            raise InvalidInput(f"superquadric epsilon must be two values in (0, 2), got {self.epsilon}")
+        if (
+            e.shape != (2,)
+            or not np.all(np.isfinite(e))
+            or np.any(e <= 0)
+            or np.any(e >= 2.0 + 1e-9)
+        ):
+            raise InvalidInput(
+                f"superquadric epsilon must be two values in (0, 2), got {self.epsilon}"
+            )
         if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a <= 0):
-            raise InvalidInput(f"superquadric scale must be three positive values, got {self.scale}")
+            raise InvalidInput(
+                f"superquadric scale must be three positive values, got {self.scale}"
+            )
         t = np.asarray(self.object_from_sq, dtype=np.float64)
         if t.shape != (4, 4) or not np.all(np.isfinite(t)):
-            raise InvalidInput(f"superquadric object_from_sq must be a finite (4, 4), got {t.shape}")
+            raise InvalidInput(
+                f"superquadric object_from_sq must be a finite (4, 4), got {t.shape}"
+            )
         object.__setattr__(self, "epsilon", (float(e[0]), float(e[1])))
         object.__setattr__(self, "scale", (float(a[0]), float(a[1]), float(a[2])))
         object.__setattr__(self, "object_from_sq", t)

@@ -55,7 +55,9 @@ def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArr
     gram = rot.T @ rot if t.ndim == 2 else np.einsum("...ji,...jk->...ik", rot, rot)
     err = np.abs(gram - _EYE3).max(initial=0.0)  # initial: an empty (0, 4, 4) batch is valid
     if err > 1e-6:
-        raise InvalidInput(f"{name}: rotation part is not orthonormal (max |R^T R - I| = {err:.3g})")
+        raise InvalidInput(
+            f"{name}: rotation part is not orthonormal (max |R^T R - I| = {err:.3g})"
+        )
     return t
 
 
@@ -149,4 +151,3 @@ def grasp_rotation_distance(rot_a: ArrayLike, rot_b: ArrayLike) -> FloatArray:
     rel = np.einsum("...ji,...jk->...ik", a, b)  # a^T b
     twin = rel @ ROLL_180_ABOUT_X
     return np.minimum(rotation_angle(rel), rotation_angle(twin))
-

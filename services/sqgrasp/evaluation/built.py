@@ -60,8 +60,10 @@ class BuildParams:
         if not 16 <= self.width <= 640:
             raise InvalidInput(f"build image width must be in [16, 640] px, got {self.width}")
         if not self.elevations_deg or not all(0.0 <= e <= 85.0 for e in self.elevations_deg):
-            raise InvalidInput(f"build elevations must be in [0, 85] deg (the object stands on the floor), "
-                               f"got {self.elevations_deg}")
+            raise InvalidInput(
+                f"build elevations must be in [0, 85] deg (the object stands on the floor), "
+                f"got {self.elevations_deg}"
+            )
         if self.threads < 1:
             raise InvalidInput(f"build threads must be >= 1, got {self.threads}")
         self.field(0)  # validates the field's settings
@@ -71,13 +73,19 @@ class BuildParams:
         return SPOT_HAND_CAMERA.scaled(self.width / SPOT_HAND_CAMERA.width)
 
     def field(self, seed: int) -> FieldParams:
-        return FieldParams(resolution=self.resolution, samples_per_ray=self.samples_per_ray,
-                           rays_per_batch=self.rays_per_batch, iterations=self.iterations,
-                           seed=seed, device=self.device)
+        return FieldParams(
+            resolution=self.resolution,
+            samples_per_ray=self.samples_per_ray,
+            rays_per_batch=self.rays_per_batch,
+            iterations=self.iterations,
+            seed=seed,
+            device=self.device,
+        )
 
 
-def capture_poses(mesh: trimesh.Trimesh, intr: Intrinsics, params: BuildParams,
-                  seed: int) -> list[np.ndarray]:
+def capture_poses(
+    mesh: trimesh.Trimesh, intr: Intrinsics, params: BuildParams, seed: int
+) -> list[np.ndarray]:
     """``params.n_views`` object_from_camera (4, 4) poses [m, OpenCV axes] looking at the
     bounding-box centre of ``mesh``, the orbit turned about +z by a seeded angle."""
     centre = mesh.bounds.mean(axis=0)
@@ -85,11 +93,15 @@ def capture_poses(mesh: trimesh.Trimesh, intr: Intrinsics, params: BuildParams,
     radius = 0.5 * float(np.linalg.norm(mesh.extents)) / np.sin(0.9 * half_fov)
     turn = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi)
     about_z = trimesh.transformations.rotation_matrix(turn, [0.0, 0.0, 1.0], point=centre)
-    return [about_z @ p for p in orbit_poses(params.n_views, radius, params.elevations_deg, target=centre)]
+    return [
+        about_z @ p
+        for p in orbit_poses(params.n_views, radius, params.elevations_deg, target=centre)
+    ]
 
 
-def build_from_views(mesh: trimesh.Trimesh, seed: int, params: BuildParams,
-                     name: str = "model") -> tuple[trimesh.Trimesh, dict[str, float]]:
+def build_from_views(
+    mesh: trimesh.Trimesh, seed: int, params: BuildParams, name: str = "model"
+) -> tuple[trimesh.Trimesh, dict[str, float]]:
     """The model builder's mesh [m, ``mesh``'s frame] of rendered views of ``mesh``.
 
     Returns the mesh and seconds per stage: ``render`` and the builder's own stages

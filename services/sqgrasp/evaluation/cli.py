@@ -28,11 +28,15 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--objects", *args.objects]
     if args.quick:
         parts.append("--quick")
-    for flag, value, default in (("--scale", args.scale, 1.0), ("--views", args.views, None),
-                                 ("--resolution", args.resolution, None),
-                                 ("--samples", args.samples, None),
-                                 ("--variant", args.variant, "reconstructed"),
-                                 ("--gripper", args.gripper, "spot"), ("--seed", args.seed, 0)):
+    for flag, value, default in (
+        ("--scale", args.scale, 1.0),
+        ("--views", args.views, None),
+        ("--resolution", args.resolution, None),
+        ("--samples", args.samples, None),
+        ("--variant", args.variant, "reconstructed"),
+        ("--gripper", args.gripper, "spot"),
+        ("--seed", args.seed, 0),
+    ):
         if value != default:
             parts += [flag, str(value)]
     if args.no_pictures:
@@ -50,9 +54,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.objects == ["list"]:
         sys.stdout.write("\n".join(dataset_names()) + "\n")
         return 0
-    overrides: dict[str, object] = {"scale": args.scale, "variant": args.variant, "seed": args.seed,
-                                    "gripper": gripper_from_name(args.gripper),
-                                    "pictures": not args.no_pictures}
+    overrides: dict[str, object] = {
+        "scale": args.scale,
+        "variant": args.variant,
+        "seed": args.seed,
+        "gripper": gripper_from_name(args.gripper),
+        "pictures": not args.no_pictures,
+    }
     if args.views is not None:
         overrides["n_views"] = args.views
     if args.resolution is not None:
@@ -61,6 +69,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         overrides["sampler"] = SamplerParams(n_samples=args.samples)
     objects = tuple(args.objects) if args.objects else None
     cfg = (quick_config if args.quick else full_config)(objects, **overrides)
+
     def progress(message: str) -> None:
         if args.verbose:
             sys.stderr.write(message + "\n")
@@ -71,27 +80,42 @@ def cmd_eval(args: argparse.Namespace) -> int:
     command = _command_line(args)
     files = write_report(results, cfg, Path(args.out), command, wall)
     for r in result_rows(results):
-        sys.stdout.write(f"{r['object']:<18} {r['method']:<14} mNum {r['mNum']:6.2f}  "
-                         f"mTD {r['mTD']:5.2f} m  mRD {r['mRD']:6.2f} deg  "
-                         f"views_ok {r['views_ok']}/{r['views']}\n")
+        sys.stdout.write(
+            f"{r['object']:<18} {r['method']:<14} mNum {r['mNum']:6.2f}  "
+            f"mTD {r['mTD']:5.2f} m  mRD {r['mRD']:6.2f} deg  "
+            f"views_ok {r['views_ok']}/{r['views']}\n"
+        )
     sys.stdout.write(f"wrote {len(files)} files to {args.out} ({wall:.1f} s)\n")
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = subparsers.add_parser("eval", help="Table I protocol: SuperQ-GRASP vs sampler baselines, report")
+    p = subparsers.add_parser(
+        "eval", help="Table I protocol: SuperQ-GRASP vs sampler baselines, report"
+    )
     p.add_argument("--out", required=True, help="output folder (report.md, CSVs, PNGs)")
-    p.add_argument("--objects", nargs="+", default=None,
-                   help="dataset object names or mesh files ('list' prints the names; default all)")
+    p.add_argument(
+        "--objects",
+        nargs="+",
+        default=None,
+        help="dataset object names or mesh files ('list' prints the names; default all)",
+    )
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh-file unit (default 1)")
-    p.add_argument("--quick", action="store_true",
-                   help=f"small run: {QUICK_HELP}")
-    p.add_argument("--views", type=int, default=None, help="viewpoints per object (even; default 8)")
-    p.add_argument("--resolution", type=int, default=None, help="SDF samples per axis (default 100)")
+    p.add_argument("--quick", action="store_true", help=f"small run: {QUICK_HELP}")
+    p.add_argument(
+        "--views", type=int, default=None, help="viewpoints per object (even; default 8)"
+    )
+    p.add_argument(
+        "--resolution", type=int, default=None, help="SDF samples per axis (default 100)"
+    )
     p.add_argument("--samples", type=int, default=None, help="sampler baseline samples per cloud")
-    p.add_argument("--variant", choices=VARIANTS, default="reconstructed",
-                   help="mesh the methods see: NeRF-like reconstruction (default), the model "
-                        "builder's mesh of rendered views (built), or the original")
+    p.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="reconstructed",
+        help="mesh the methods see: NeRF-like reconstruction (default), the model "
+        "builder's mesh of rendered views (built), or the original",
+    )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-pictures", action="store_true", help="skip the PNGs")

@@ -55,8 +55,9 @@ def estimate_normals(points: np.ndarray, reference: np.ndarray, k: int = 12) -> 
     return normals
 
 
-def mesh_cloud(mesh: trimesh.Trimesh, n_points: int = 100_000, voxel: float = 0.005,
-               seed: int = 0) -> Cloud:
+def mesh_cloud(
+    mesh: trimesh.Trimesh, n_points: int = 100_000, voxel: float = 0.005, seed: int = 0
+) -> Cloud:
     """Points sampled on the whole surface (the reference used 100k), thinned to ``voxel``."""
     pts, face = trimesh.sample.sample_surface(mesh, n_points, seed=seed)
     keep = voxel_downsample(pts, voxel)
@@ -64,8 +65,9 @@ def mesh_cloud(mesh: trimesh.Trimesh, n_points: int = 100_000, voxel: float = 0.
     return Cloud(pts, estimate_normals(pts, ref))
 
 
-def depth_image(mesh: trimesh.Trimesh, object_from_camera: np.ndarray,
-                camera: Intrinsics = SPOT_HAND_CAMERA) -> np.ndarray:
+def depth_image(
+    mesh: trimesh.Trimesh, object_from_camera: np.ndarray, camera: Intrinsics = SPOT_HAND_CAMERA
+) -> np.ndarray:
     """Ray-cast z-depth (height, width) [m] of ``mesh`` seen from an OpenCV camera; 0 = no hit."""
     origins, dirs = camera_rays(camera, object_from_camera)
     locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
@@ -75,16 +77,22 @@ def depth_image(mesh: trimesh.Trimesh, object_from_camera: np.ndarray,
     return depth.reshape(camera.height, camera.width)
 
 
-def depth_cloud(mesh: trimesh.Trimesh, object_from_camera: np.ndarray,
-                camera: Intrinsics = SPOT_HAND_CAMERA, depth_range: tuple[float, float] = DEPTH_RANGE_M,
-                voxel: float = 0.005) -> Cloud:
+def depth_cloud(
+    mesh: trimesh.Trimesh,
+    object_from_camera: np.ndarray,
+    camera: Intrinsics = SPOT_HAND_CAMERA,
+    depth_range: tuple[float, float] = DEPTH_RANGE_M,
+    voxel: float = 0.005,
+) -> Cloud:
     """The single-view cloud: depth image -> points in the object frame, normals toward the camera."""
     if not depth_range[0] < depth_range[1]:
         raise InvalidInput(f"depth range must be (near, far) with near < far, got {depth_range}")
     depth = depth_image(mesh, object_from_camera, camera)
     v, u = np.nonzero((depth > depth_range[0]) & (depth < depth_range[1]))
     z = depth[v, u]
-    pts_cam = np.stack([(u + 0.5 - camera.cx) / camera.fx * z, (v + 0.5 - camera.cy) / camera.fy * z, z], 1)
+    pts_cam = np.stack(
+        [(u + 0.5 - camera.cx) / camera.fx * z, (v + 0.5 - camera.cy) / camera.fy * z, z], 1
+    )
     pts = pts_cam @ object_from_camera[:3, :3].T + object_from_camera[:3, 3]
     if len(pts) == 0:
         return Cloud(np.zeros((0, 3)), np.zeros((0, 3)))

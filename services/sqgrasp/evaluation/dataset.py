@@ -77,7 +77,9 @@ def dataset_names(include_registry: bool | None = None) -> list[str]:
 def _synthetic(name: str, seed: int) -> EvalObject:
     cat, _, k = name.rpartition("_")
     if cat not in BUILDERS or not k.isdigit() or int(k) < 1:
-        raise InvalidInput(f"unknown synthetic object {name!r}; known categories {sorted(BUILDERS)}")
+        raise InvalidInput(
+            f"unknown synthetic object {name!r}; known categories {sorted(BUILDERS)}"
+        )
     cat_index = sorted(BUILDERS).index(cat)
     rng = np.random.default_rng([seed, cat_index, int(k)])
     return EvalObject(name, cat, "procedural", place_on_floor(BUILDERS[cat](rng)))
@@ -96,7 +98,9 @@ def _real_chair(name: str) -> EvalObject:
 
 def _registry(name: str) -> EvalObject:
     if not registry_available():
-        raise InvalidInput(f"{name} needs the pybullet package (pybullet_data); it is not installed")
+        raise InvalidInput(
+            f"{name} needs the pybullet package (pybullet_data); it is not installed"
+        )
     import pybullet_data
 
     m = load_urdf_visuals(Path(pybullet_data.getDataPath()) / REGISTRY_URDFS[name])

@@ -45,7 +45,9 @@ class DegradeParams:
 
     def __post_init__(self) -> None:
         if not 16 <= self.resolution <= 512:
-            raise InvalidInput(f"degradation resolution must be in [16, 512], got {self.resolution}")
+            raise InvalidInput(
+                f"degradation resolution must be in [16, 512], got {self.resolution}"
+            )
         if self.noise < 0 or self.floaters < 0 or self.holes < 0 or self.hole_radius <= 0:
             raise InvalidInput(f"degradation amounts must be >= 0, got {self}")
 
@@ -53,8 +55,9 @@ class DegradeParams:
 PAD = 4  # voxels of empty margin so marching cubes closes every surface
 
 
-def occupancy_grid(mesh: trimesh.Trimesh,
-                   resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def occupancy_grid(
+    mesh: trimesh.Trimesh, resolution: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Solid occupancy of ``mesh`` on a regular grid.
 
     Returns
@@ -89,8 +92,9 @@ def occupancy_grid(mesh: trimesh.Trimesh,
     return solid, surf, lo, pitch
 
 
-def _density(occ: np.ndarray, surf: np.ndarray, p: DegradeParams,
-             rng: np.random.Generator) -> np.ndarray:
+def _density(
+    occ: np.ndarray, surf: np.ndarray, p: DegradeParams, rng: np.random.Generator
+) -> np.ndarray:
     # Voxels the surface passes through are only partly inside: 0.75 rather than 1 keeps the
     # 0.5 level close to the true surface without erasing parts one or two voxels thin.
     dens = ndimage.gaussian_filter(np.where(surf, 0.75, occ.astype(np.float64)), sigma=0.6)
@@ -107,15 +111,17 @@ def _density(occ: np.ndarray, surf: np.ndarray, p: DegradeParams,
             blobs = np.zeros(occ.shape)
             for c in picks:
                 lo = np.maximum(c - 2, 0)
-                blobs[lo[0]:c[0] + 2, lo[1]:c[1] + 2, lo[2]:c[2] + 2] = 1.0
+                blobs[lo[0] : c[0] + 2, lo[1] : c[1] + 2, lo[2] : c[2] + 2] = 1.0
             dens += ndimage.gaussian_filter(blobs, sigma=0.6) * 1.5
-    dens[:PAD // 2], dens[-PAD // 2:] = 0, 0  # keep the outer shell empty: closed surfaces
-    dens[:, :PAD // 2], dens[:, -PAD // 2:] = 0, 0
-    dens[:, :, :PAD // 2], dens[:, :, -PAD // 2:] = 0, 0
+    dens[: PAD // 2], dens[-PAD // 2 :] = 0, 0  # keep the outer shell empty: closed surfaces
+    dens[:, : PAD // 2], dens[:, -PAD // 2 :] = 0, 0
+    dens[:, :, : PAD // 2], dens[:, :, -PAD // 2 :] = 0, 0
     return dens
 
 
-def _punch_holes(mesh: trimesh.Trimesh, n: int, radius: float, rng: np.random.Generator) -> trimesh.Trimesh:
+def _punch_holes(
+    mesh: trimesh.Trimesh, n: int, radius: float, rng: np.random.Generator
+) -> trimesh.Trimesh:
     if n == 0 or len(mesh.faces) == 0:
         return mesh
     centres = mesh.triangles_center
@@ -128,8 +134,9 @@ def _punch_holes(mesh: trimesh.Trimesh, n: int, radius: float, rng: np.random.Ge
     return out
 
 
-def reconstruct_like_nerf(mesh: trimesh.Trimesh, seed: int = 0,
-                          params: DegradeParams = DegradeParams()) -> trimesh.Trimesh:
+def reconstruct_like_nerf(
+    mesh: trimesh.Trimesh, seed: int = 0, params: DegradeParams = DegradeParams()
+) -> trimesh.Trimesh:
     """The NeRF-like "reconstructed" variant of ``mesh`` (same frame, metres)."""
     rng = np.random.default_rng(seed)
     occ, surf, origin, pitch = occupancy_grid(mesh, params.resolution)

@@ -126,9 +126,13 @@ def full_config(objects: tuple[str, ...] | None = None, **overrides: object) -> 
 def quick_config(objects: tuple[str, ...] | None = None, **overrides: object) -> EvalConfig:
     """A small run for the test suite: 3 objects, 2 views, coarse grids, fewer samples."""
     base: dict[str, object] = {
-        "n_views": 2, "resolution": 56, "degrade": DegradeParams(resolution=64),
+        "n_views": 2,
+        "resolution": 56,
+        "degrade": DegradeParams(resolution=64),
         "build": QUICK_BUILD,
-        "sampler": SamplerParams(n_samples=120), "cloud_points": 20_000, "chamfer_samples": 4_000,
+        "sampler": SamplerParams(n_samples=120),
+        "cloud_points": 20_000,
+        "chamfer_samples": 4_000,
     }
     base.update(overrides)
     return EvalConfig(objects=tuple(objects or QUICK_OBJECTS), **base)  # type: ignore[arg-type]
@@ -236,20 +240,30 @@ def _judge(judge: GraspValidator, view: Viewpoint, grasps: np.ndarray) -> Method
     if len(grasps) == 0:
         return _no_grasps()
     res = judge.validate(grasps)
-    return MethodView(grasps, res.valid, res.reason,
-                      evaluate_view(view.object_from_gripper, grasps, res.valid))
+    return MethodView(
+        grasps, res.valid, res.reason, evaluate_view(view.object_from_gripper, grasps, res.valid)
+    )
 
 
 def _failed(method: str, views: list[Viewpoint], err: Exception) -> MethodResult:
     log.warning("%s failed: %s", method, err)
     empty = [_no_grasps() for _ in views]
-    return MethodResult(method, empty, summarise([v.result for v in empty]),
-                        error=f"{type(err).__name__}: {err}")
+    return MethodResult(
+        method, empty, summarise([v.result for v in empty]), error=f"{type(err).__name__}: {err}"
+    )
 
 
-def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, views: list[Viewpoint],
-            gt: trimesh.Trimesh, gt_sdf: SDFGrid, fid: Fidelity, timer: _Timer, seed: int,
-            ) -> tuple[MethodResult, list[Superquadric]]:
+def _superq(
+    cfg: EvalConfig,
+    model: trimesh.Trimesh,
+    judge: GraspValidator,
+    views: list[Viewpoint],
+    gt: trimesh.Trimesh,
+    gt_sdf: SDFGrid,
+    fid: Fidelity,
+    timer: _Timer,
+    seed: int,
+) -> tuple[MethodResult, list[Superquadric]]:
     t = time.perf_counter()
     dec = decompose(model, DecomposeParams(resolution=cfg.resolution))
     for k, v in dec.seconds.items():
@@ -272,14 +286,24 @@ def _superq(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator, view
     for view in views:
         ans = index.query(view.object_from_gripper, k=cfg.top_k)
         t = timer.add("superq_query", t)
-        poses = np.stack([g.object_from_grasp for g in ans.grasps]) if ans.grasps else np.zeros((0, 4, 4))
+        poses = (
+            np.stack([g.object_from_grasp for g in ans.grasps])
+            if ans.grasps
+            else np.zeros((0, 4, 4))
+        )
         out.append(_judge(judge, view, poses))
         t = timer.add("judge", t)
     return MethodResult(METHODS[0], out, summarise([v.result for v in out])), sqs
 
 
-def _sampler_mesh(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator,
-                  views: list[Viewpoint], timer: _Timer, seed: int) -> MethodResult:
+def _sampler_mesh(
+    cfg: EvalConfig,
+    model: trimesh.Trimesh,
+    judge: GraspValidator,
+    views: list[Viewpoint],
+    timer: _Timer,
+    seed: int,
+) -> MethodResult:
     t = time.perf_counter()
     cloud = mesh_cloud(model, n_points=cfg.cloud_points, seed=seed)
     t = timer.add("sampler_mesh_cloud", t)
@@ -292,24 +316,37 @@ def _sampler_mesh(cfg: EvalConfig, model: trimesh.Trimesh, judge: GraspValidator
     return MethodResult(METHODS[1], out, summarise([v.result for v in out]))
 
 
-def _sampler_depth(cfg: EvalConfig, gt: trimesh.Trimesh, judge: GraspValidator,
-                   views: list[Viewpoint], timer: _Timer, seed: int) -> MethodResult:
+def _sampler_depth(
+    cfg: EvalConfig,
+    gt: trimesh.Trimesh,
+    judge: GraspValidator,
+    views: list[Viewpoint],
+    timer: _Timer,
+    seed: int,
+) -> MethodResult:
     t = time.perf_counter()
     out = []
     for view in views:
         cloud = depth_cloud(gt, view.object_from_camera, depth_range=DEPTH_RANGE_M)
         t = timer.add("sampler_depth_render", t)
-        g = sample_grasps(cloud, cfg.gripper, cfg.sampler, seed=seed + view.index,
-                          approach_towards=view.object_from_camera[:3, 2],
-                          max_approach_angle=np.pi / 2, top_k=cfg.top_k)
+        g = sample_grasps(
+            cloud,
+            cfg.gripper,
+            cfg.sampler,
+            seed=seed + view.index,
+            approach_towards=view.object_from_camera[:3, 2],
+            max_approach_angle=np.pi / 2,
+            top_k=cfg.top_k,
+        )
         t = timer.add("sampler_depth_sample", t)
         out.append(_judge(judge, view, g.object_from_grasp))
         t = timer.add("judge", t)
     return MethodResult(METHODS[2], out, summarise([v.result for v in out]))
 
 
-def _model(cfg: EvalConfig, obj: EvalObject, seed: int, fid: Fidelity, timer: _Timer,
-           say: Progress) -> trimesh.Trimesh | None:
+def _model(
+    cfg: EvalConfig, obj: EvalObject, seed: int, fid: Fidelity, timer: _Timer, say: Progress
+) -> trimesh.Trimesh | None:
     """The mesh the methods see, with its fidelity against gt; None when the build failed."""
     gt = obj.mesh
     t = time.perf_counter()
@@ -377,8 +414,20 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
         methods[METHODS[2]] = _sampler_depth(cfg, gt, judge, views, timer, seed)
     except SQGraspError as err:
         methods[METHODS[2]] = _failed(METHODS[2], views, err)
-    return ObjectResult(obj.name, obj.category, obj.source, cfg.variant, len(gt.faces), diagonal,
-                        views, methods, fid, timer.seconds, gt, sqs)
+    return ObjectResult(
+        obj.name,
+        obj.category,
+        obj.source,
+        cfg.variant,
+        len(gt.faces),
+        diagonal,
+        views,
+        methods,
+        fid,
+        timer.seconds,
+        gt,
+        sqs,
+    )
 
 
 def run(cfg: EvalConfig, progress: Progress | None = None) -> list[ObjectResult]:
@@ -393,7 +442,10 @@ def run(cfg: EvalConfig, progress: Progress | None = None) -> list[ObjectResult]
         t0 = time.perf_counter()
         res = run_object(obj, cfg, progress)
         res.seconds["object_total"] = time.perf_counter() - t0
-        log.info("%s: %s", name, ", ".join(
-            f"{m} mNum {r.summary.mNum:.1f}" for m, r in res.methods.items()))
+        log.info(
+            "%s: %s",
+            name,
+            ", ".join(f"{m} mNum {r.summary.mNum:.1f}" for m, r in res.methods.items()),
+        )
         results.append(res)
     return results

@@ -37,7 +37,9 @@ class ViewResult:
     chosen: int | None = None  # index into the returned grasps
     translation: float = float("nan")  # m
     rotation_deg: float = float("nan")  # geodesic, min over the roll twin
-    euler_deg: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # (3,) signed, roll folded
+    euler_deg: np.ndarray = field(
+        default_factory=lambda: np.full(3, np.nan)
+    )  # (3,) signed, roll folded
 
 
 def folded_euler_deg(rel_rotation: np.ndarray) -> np.ndarray:
@@ -49,8 +51,9 @@ def folded_euler_deg(rel_rotation: np.ndarray) -> np.ndarray:
     return e
 
 
-def evaluate_view(object_from_gripper: np.ndarray, object_from_grasp: np.ndarray,
-                  valid: np.ndarray) -> ViewResult:
+def evaluate_view(
+    object_from_gripper: np.ndarray, object_from_grasp: np.ndarray, valid: np.ndarray
+) -> ViewResult:
     """Choose the valid grasp of least rotation and measure it.
 
     Parameters
@@ -69,7 +72,9 @@ def evaluate_view(object_from_gripper: np.ndarray, object_from_grasp: np.ndarray
     best = int(idx[int(np.argmin(rot))])
     rel = object_from_gripper[:3, :3].T @ grasps[best, :3, :3]
     return ViewResult(
-        n_returned=len(grasps), n_valid=n_valid, chosen=best,
+        n_returned=len(grasps),
+        n_valid=n_valid,
+        chosen=best,
         translation=float(np.linalg.norm(grasps[best, :3, 3] - object_from_gripper[:3, 3])),
         rotation_deg=float(np.degrees(rot.min())),
         euler_deg=folded_euler_deg(rel),

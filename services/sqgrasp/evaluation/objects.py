@@ -34,7 +34,10 @@ def _rod(p0: ArrayLike, p1: ArrayLike, radius: float, sections: int = 16) -> tri
 def _ring(centre: ArrayLike, major: float, minor: float) -> trimesh.Trimesh:
     """Horizontal torus (a rim) centred at ``centre``."""
     return trimesh.creation.torus(
-        major, minor, major_sections=48, minor_sections=10,
+        major,
+        minor,
+        major_sections=48,
+        minor_sections=10,
         transform=trimesh.transformations.translation_matrix(np.asarray(centre, dtype=float)),
     )
 
@@ -50,8 +53,15 @@ def _join(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=m.vertices, faces=m.faces, process=False)
 
 
-def _legs(rng: Rng, half_x: float, half_y: float, height: float, round_legs: bool,
-          size: float, splay: float = 0.0) -> list[trimesh.Trimesh]:
+def _legs(
+    rng: Rng,
+    half_x: float,
+    half_y: float,
+    height: float,
+    round_legs: bool,
+    size: float,
+    splay: float = 0.0,
+) -> list[trimesh.Trimesh]:
     parts = []
     for sx in (-1, 1):
         for sy in (-1, 1):
@@ -74,7 +84,13 @@ def chair(rng: Rng) -> trimesh.Trimesh:
     parts.append(_box([w, d, t_seat], [0, 0, h_seat - t_seat / 2]))
     z_st = rng.uniform(0.12, 0.2)
     for sy in (-1, 1):  # side stretchers
-        parts.append(_rod([-w / 2 + leg, sy * (d / 2 - leg), z_st], [w / 2 - leg, sy * (d / 2 - leg), z_st], 0.01))
+        parts.append(
+            _rod(
+                [-w / 2 + leg, sy * (d / 2 - leg), z_st],
+                [w / 2 - leg, sy * (d / 2 - leg), z_st],
+                0.01,
+            )
+        )
     back_h = rng.uniform(0.35, 0.5)
     x_back = -w / 2 + leg / 2
     for sy in (-1, 1):  # back posts continue the rear legs
@@ -137,8 +153,14 @@ def cart(rng: Rng) -> trimesh.Trimesh:
     h_handle = rng.uniform(0.85, 1.0)
     xh = -ln / 2 + 0.02
     for sy in (-1, 1):
-        parts.append(_rod([xh, sy * (wd / 2 - 0.03), z0], [xh - 0.05, sy * (wd / 2 - 0.03), h_handle], 0.013))
-    parts.append(_rod([xh - 0.05, -wd / 2, h_handle], [xh - 0.05, wd / 2, h_handle], rng.uniform(0.013, 0.02)))
+        parts.append(
+            _rod([xh, sy * (wd / 2 - 0.03), z0], [xh - 0.05, sy * (wd / 2 - 0.03), h_handle], 0.013)
+        )
+    parts.append(
+        _rod(
+            [xh - 0.05, -wd / 2, h_handle], [xh - 0.05, wd / 2, h_handle], rng.uniform(0.013, 0.02)
+        )
+    )
     return _join(parts)
 
 
@@ -148,19 +170,33 @@ def bucket(rng: Rng) -> trimesh.Trimesh:
     h = rng.uniform(0.30, 0.42)
     wall = rng.uniform(0.006, 0.012)
     n_ring = 8
-    parts = [trimesh.creation.cylinder(radius=r_bot, height=0.01,
-                                       transform=trimesh.transformations.translation_matrix([0, 0, 0.005]))]
+    parts = [
+        trimesh.creation.cylinder(
+            radius=r_bot,
+            height=0.01,
+            transform=trimesh.transformations.translation_matrix([0, 0, 0.005]),
+        )
+    ]
     zs = np.linspace(0, h, n_ring + 1)
     for z0, z1 in zip(zs[:-1], zs[1:], strict=True):
         r = r_bot + (r_top - r_bot) * (z0 + z1) / (2 * h)
-        parts.append(trimesh.creation.annulus(
-            r - wall, r, height=z1 - z0 + 0.002, sections=48,
-            transform=trimesh.transformations.translation_matrix([0, 0, (z0 + z1) / 2])))
+        parts.append(
+            trimesh.creation.annulus(
+                r - wall,
+                r,
+                height=z1 - z0 + 0.002,
+                sections=48,
+                transform=trimesh.transformations.translation_matrix([0, 0, (z0 + z1) / 2]),
+            )
+        )
     parts.append(_ring([0, 0, h], r_top, rng.uniform(0.008, 0.015)))
     if rng.random() < 0.8:  # bail handle: an arc of rods over the top
         arc = np.linspace(0, np.pi, 9)
         hr = r_top + 0.01
-        pts = np.stack([np.zeros_like(arc), hr * np.cos(arc), h + 0.02 + rng.uniform(0.12, 0.2) * np.sin(arc)], 1)
+        pts = np.stack(
+            [np.zeros_like(arc), hr * np.cos(arc), h + 0.02 + rng.uniform(0.12, 0.2) * np.sin(arc)],
+            1,
+        )
         parts += [_rod(a, b, 0.005) for a, b in zip(pts[:-1], pts[1:], strict=True)]
     else:  # two side grips
         for sy in (-1, 1):
@@ -202,7 +238,9 @@ def suitcase(rng: Rng) -> trimesh.Trimesh:
     ext = rng.uniform(0.2, 0.4)
     xb = -ln / 2 + 0.06
     for sy in (-1, 1):
-        parts.append(_rod([xb, sy * 0.07 + 0.0, z0 + ht - 0.05], [xb, sy * 0.07, z0 + ht + ext], 0.009))
+        parts.append(
+            _rod([xb, sy * 0.07 + 0.0, z0 + ht - 0.05], [xb, sy * 0.07, z0 + ht + ext], 0.009)
+        )
     parts.append(_box([0.03, 0.2, 0.03], [xb, 0, z0 + ht + ext]))
     zc = z0 + ht + 0.035
     parts.append(_rod([0.06, -0.07, zc], [0.06, 0.07, zc], 0.012))
@@ -210,7 +248,9 @@ def suitcase(rng: Rng) -> trimesh.Trimesh:
         parts.append(_box([0.02, 0.02, 0.04], [0.06, sy * 0.07, z0 + ht + 0.015]))
     for sx in (-1, 1):
         for sy in (-1, 1):
-            parts.append(_wheel([sx * (ln / 2 - r_w), sy * (wd / 2 - 0.03), r_w], r_w, 0.025, [0, 1, 0]))
+            parts.append(
+                _wheel([sx * (ln / 2 - r_w), sy * (wd / 2 - 0.03), r_w], r_w, 0.025, [0, 1, 0])
+            )
     return _join(parts)
 
 
@@ -224,9 +264,13 @@ def table(rng: Rng) -> trimesh.Trimesh:
     parts += _legs(rng, ln / 2 - inset, wd / 2 - inset, h - t, bool(rng.random() < 0.5), leg)
     a_h = rng.uniform(0.06, 0.1)
     for sy in (-1, 1):
-        parts.append(_box([ln - 2 * inset, 0.02, a_h], [0, sy * (wd / 2 - inset - leg / 2), h - t - a_h / 2]))
+        parts.append(
+            _box([ln - 2 * inset, 0.02, a_h], [0, sy * (wd / 2 - inset - leg / 2), h - t - a_h / 2])
+        )
     for sx in (-1, 1):
-        parts.append(_box([0.02, wd - 2 * inset, a_h], [sx * (ln / 2 - inset - leg / 2), 0, h - t - a_h / 2]))
+        parts.append(
+            _box([0.02, wd - 2 * inset, a_h], [sx * (ln / 2 - inset - leg / 2), 0, h - t - a_h / 2])
+        )
     if rng.random() < 0.4:
         parts.append(_box([ln - 2 * inset, wd - 2 * inset, 0.02], [0, 0, rng.uniform(0.15, 0.25)]))
     return _join(parts)
@@ -234,9 +278,20 @@ def table(rng: Rng) -> trimesh.Trimesh:
 
 #: category -> builder; the counts per category follow the paper's 15 synthetic objects.
 BUILDERS: dict[str, Builder] = {
-    "chair": chair, "cart": cart, "bucket": bucket, "box": box, "suitcase": suitcase,
-    "table": table, "folding_chair": folding_chair,
+    "chair": chair,
+    "cart": cart,
+    "bucket": bucket,
+    "box": box,
+    "suitcase": suitcase,
+    "table": table,
+    "folding_chair": folding_chair,
 }
 PAPER_COUNTS: dict[str, int] = {
-    "chair": 3, "cart": 3, "bucket": 2, "box": 2, "suitcase": 2, "table": 2, "folding_chair": 1,
+    "chair": 3,
+    "cart": 3,
+    "bucket": 2,
+    "box": 2,
+    "suitcase": 2,
+    "table": 2,
+    "folding_chair": 1,
 }

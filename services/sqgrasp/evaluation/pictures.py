@@ -28,7 +28,11 @@ if TYPE_CHECKING:
     from .harness import ObjectResult
 
 MAX_DRAWN_FACES = 6000  # beyond this the mesh is drawn as sampled surface points
-METHOD_COLOURS = {"SuperQ-GRASP": "tab:blue", "Sampler+Mesh": "tab:orange", "Sampler+Depth": "tab:green"}
+METHOD_COLOURS = {
+    "SuperQ-GRASP": "tab:blue",
+    "Sampler+Mesh": "tab:orange",
+    "Sampler+Depth": "tab:green",
+}
 
 
 def gripper_segments(object_from_grasp: np.ndarray, gripper: GripperSpec) -> np.ndarray:
@@ -39,11 +43,15 @@ def gripper_segments(object_from_grasp: np.ndarray, gripper: GripperSpec) -> np.
     """
     w, ll = gripper.opening / 2, gripper.finger_length
     back = gripper.palm_depth + gripper.wrist_length
-    local = np.array([
-        [[0, 0, -w], [ll, 0, -w]], [[0, 0, w], [ll, 0, w]],  # fingers
-        [[0, 0, -w], [0, 0, w]],  # palm bar
-        [[0, 0, 0], [-back, 0, 0]],  # stem toward the wrist
-    ], dtype=float)
+    local = np.array(
+        [
+            [[0, 0, -w], [ll, 0, -w]],
+            [[0, 0, w], [ll, 0, w]],  # fingers
+            [[0, 0, -w], [0, 0, w]],  # palm bar
+            [[0, 0, 0], [-back, 0, 0]],  # stem toward the wrist
+        ],
+        dtype=float,
+    )
     poses = np.asarray(object_from_grasp, dtype=float).reshape(-1, 4, 4)
     out = [transform_points(p, local.reshape(-1, 3)).reshape(-1, 2, 3) for p in poses]
     return np.concatenate(out) if out else np.zeros((0, 2, 3))
@@ -51,8 +59,9 @@ def gripper_segments(object_from_grasp: np.ndarray, gripper: GripperSpec) -> np.
 
 def _draw_mesh(ax: plt.Axes, mesh: trimesh.Trimesh) -> None:
     if len(mesh.faces) <= MAX_DRAWN_FACES:
-        ax.add_collection3d(Poly3DCollection(mesh.triangles, facecolor="0.75", edgecolor="none",
-                                             alpha=0.35))
+        ax.add_collection3d(
+            Poly3DCollection(mesh.triangles, facecolor="0.75", edgecolor="none", alpha=0.35)
+        )
     else:
         pts, _ = trimesh.sample.sample_surface(mesh, 4000, seed=0)
         ax.scatter(*np.asarray(pts).T, s=0.5, c="0.5", alpha=0.5)
@@ -66,7 +75,9 @@ def _set_limits(ax: plt.Axes, points: np.ndarray) -> None:
     ax.set_box_aspect((1, 1, 1))
 
 
-def object_picture(res: ObjectResult, gripper: GripperSpec, path: Path, view_index: int = 0) -> Path:
+def object_picture(
+    res: ObjectResult, gripper: GripperSpec, path: Path, view_index: int = 0
+) -> Path:
     """One PNG: a panel per method at view ``view_index`` (see the module docstring)."""
     view = res.views[view_index]
     fig = plt.figure(figsize=(15, 5.4))
@@ -78,45 +89,70 @@ def object_picture(res: ObjectResult, gripper: GripperSpec, path: Path, view_ind
             cmap = plt.get_cmap("tab20")
             for i, sq in enumerate(res.superquadrics):
                 sm = superquadric_mesh(sq, 10, 20)
-                ax.add_collection3d(Poly3DCollection(sm.triangles, facecolor=cmap(i % 20),
-                                                     edgecolor="none", alpha=0.25))
+                ax.add_collection3d(
+                    Poly3DCollection(
+                        sm.triangles, facecolor=cmap(i % 20), edgecolor="none", alpha=0.25
+                    )
+                )
         mv = m.views[view_index]
         for valid, colour in ((False, "red"), (True, "green")):
             sel = mv.valid == valid
             if sel.any():
-                ax.add_collection3d(Line3DCollection(gripper_segments(mv.object_from_grasp[sel], gripper),
-                                                     colors=colour, linewidths=0.8))
-        ax.add_collection3d(Line3DCollection(gripper_segments(view.object_from_gripper, gripper),
-                                             colors="blue", linewidths=2.0))
+                ax.add_collection3d(
+                    Line3DCollection(
+                        gripper_segments(mv.object_from_grasp[sel], gripper),
+                        colors=colour,
+                        linewidths=0.8,
+                    )
+                )
+        ax.add_collection3d(
+            Line3DCollection(
+                gripper_segments(view.object_from_gripper, gripper), colors="blue", linewidths=2.0
+            )
+        )
         if mv.result.chosen is not None:
             target = mv.object_from_grasp[mv.result.chosen, :3, 3]
             ax.plot(*np.stack([gripper_pos, target]).T, ":", color="black", linewidth=1.0)
         _set_limits(ax, np.vstack([res.gt.bounds, gripper_pos[None]]))
         ax.view_init(elev=25, azim=np.degrees(view.azimuth) + 60)
-        ax.set_title(f"{name}: {mv.result.n_valid} valid of {mv.result.n_returned}"
-                     + (f"\n{m.error}" if m.error else ""), fontsize=9)
+        ax.set_title(
+            f"{name}: {mv.result.n_valid} valid of {mv.result.n_returned}"
+            + (f"\n{m.error}" if m.error else ""),
+            fontsize=9,
+        )
         ax.tick_params(labelsize=6)
-    fig.suptitle(f"{res.name} ({res.variant} model; view {view.index}, {view.hemisphere} "
-                 f"r = {view.radius:.2f} m, el {np.degrees(view.elevation):.0f} deg, "
-                 f"az {np.degrees(view.azimuth):.0f} deg). Green valid, red invalid on the "
-                 f"ground truth, blue the gripper", fontsize=9)
+    fig.suptitle(
+        f"{res.name} ({res.variant} model; view {view.index}, {view.hemisphere} "
+        f"r = {view.radius:.2f} m, el {np.degrees(view.elevation):.0f} deg, "
+        f"az {np.degrees(view.azimuth):.0f} deg). Green valid, red invalid on the "
+        f"ground truth, blue the gripper",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
 
-def bar_chart(objects: list[str], values: dict[str, list[float]], metric: str, unit: str,
-              path: Path) -> Path:
+def bar_chart(
+    objects: list[str], values: dict[str, list[float]], metric: str, unit: str, path: Path
+) -> Path:
     """Grouped bars: one group per object, one bar per method (``values[method][i]``)."""
     n_methods = max(len(values), 1)
     x = np.arange(len(objects))
     width = 0.8 / n_methods
     fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * len(objects) + 2), 3.6))
     for k, (method, vals) in enumerate(values.items()):
-        v = np.nan_to_num(np.asarray(vals, dtype=float), nan=0.0)  # a method with no valid view: 0 height
-        ax.bar(x + (k - (n_methods - 1) / 2) * width, v, width, label=method,
-               color=METHOD_COLOURS.get(method))
+        v = np.nan_to_num(
+            np.asarray(vals, dtype=float), nan=0.0
+        )  # a method with no valid view: 0 height
+        ax.bar(
+            x + (k - (n_methods - 1) / 2) * width,
+            v,
+            width,
+            label=method,
+            color=METHOD_COLOURS.get(method),
+        )
     ax.set_xticks(x, objects, rotation=45, ha="right", fontsize=8)
     ax.set_ylabel(f"{metric} [{unit}]" if unit else metric)
     ax.set_title(f"{metric} per object and method")

@@ -26,18 +26,71 @@ import numpy as np
 from .harness import METHODS, EvalConfig, ObjectResult
 from .paper_table import PAPER_METHOD, TABLE_I
 
-RESULT_COLUMNS = ("object", "category", "source", "variant", "method", "mNum", "mTD", "mRD",
-                  "mRD_euler", "mRD_ref_signed", "views", "views_ok", "returned_mean", "error")
-FIDELITY_COLUMNS = ("object", "category", "source", "variant", "faces", "diagonal_m", "n_sq",
-                    "iou_model", "iou_gt", "true_iou_gt", "chamfer_m", "chamfer_pct", "model_chamfer_m",
-                    "model_iou_gt", "candidates", "candidates_valid", "error")
-VIEW_COLUMNS = ("object", "method", "view", "hemisphere", "radius_m", "elevation_deg",
-                "azimuth_deg", "returned", "valid", "TD_m", "RD_deg", "euler_x_deg",
-                "euler_y_deg", "euler_z_deg")
+RESULT_COLUMNS = (
+    "object",
+    "category",
+    "source",
+    "variant",
+    "method",
+    "mNum",
+    "mTD",
+    "mRD",
+    "mRD_euler",
+    "mRD_ref_signed",
+    "views",
+    "views_ok",
+    "returned_mean",
+    "error",
+)
+FIDELITY_COLUMNS = (
+    "object",
+    "category",
+    "source",
+    "variant",
+    "faces",
+    "diagonal_m",
+    "n_sq",
+    "iou_model",
+    "iou_gt",
+    "true_iou_gt",
+    "chamfer_m",
+    "chamfer_pct",
+    "model_chamfer_m",
+    "model_iou_gt",
+    "candidates",
+    "candidates_valid",
+    "error",
+)
+VIEW_COLUMNS = (
+    "object",
+    "method",
+    "view",
+    "hemisphere",
+    "radius_m",
+    "elevation_deg",
+    "azimuth_deg",
+    "returned",
+    "valid",
+    "TD_m",
+    "RD_deg",
+    "euler_x_deg",
+    "euler_y_deg",
+    "euler_z_deg",
+)
 #: Stages shown in the report's timing table (all stages are in timings.csv).
-REPORT_STAGES = ("degrade", "build", "superq_sdf", "superq_mp", "superq_plan", "superq_query",
-                 "sampler_mesh_sample", "sampler_depth_render", "sampler_depth_sample", "judge",
-                 "object_total")
+REPORT_STAGES = (
+    "degrade",
+    "build",
+    "superq_sdf",
+    "superq_mp",
+    "superq_plan",
+    "superq_query",
+    "sampler_mesh_sample",
+    "sampler_depth_render",
+    "sampler_depth_sample",
+    "judge",
+    "object_total",
+)
 CHART_METRICS = (("mNum", ""), ("mTD", "m"), ("mRD", "deg"))
 
 
@@ -68,11 +121,24 @@ def result_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
         for name in METHODS:
             m = r.methods[name]
             s = m.summary
-            rows.append({"object": r.name, "category": r.category, "source": r.source,
-                         "variant": r.variant, "method": name, "mNum": s.mNum, "mTD": s.mTD,
-                         "mRD": s.mRD, "mRD_euler": s.mRD_euler, "mRD_ref_signed": s.mRD_ref_signed,
-                         "views": s.views, "views_ok": s.views_ok,
-                         "returned_mean": m.returned_mean, "error": m.error})
+            rows.append(
+                {
+                    "object": r.name,
+                    "category": r.category,
+                    "source": r.source,
+                    "variant": r.variant,
+                    "method": name,
+                    "mNum": s.mNum,
+                    "mTD": s.mTD,
+                    "mRD": s.mRD,
+                    "mRD_euler": s.mRD_euler,
+                    "mRD_ref_signed": s.mRD_ref_signed,
+                    "views": s.views,
+                    "views_ok": s.views_ok,
+                    "returned_mean": m.returned_mean,
+                    "error": m.error,
+                }
+            )
     return rows
 
 
@@ -81,26 +147,49 @@ def _view_rows(results: list[ObjectResult]) -> Iterable[dict[str, object]]:
         for name in METHODS:
             for view, mv in zip(r.views, r.methods[name].views, strict=True):
                 v = mv.result
-                yield {"object": r.name, "method": name, "view": view.index,
-                       "hemisphere": view.hemisphere, "radius_m": view.radius,
-                       "elevation_deg": float(np.degrees(view.elevation)),
-                       "azimuth_deg": float(np.degrees(view.azimuth)),
-                       "returned": v.n_returned, "valid": v.n_valid, "TD_m": v.translation,
-                       "RD_deg": v.rotation_deg, "euler_x_deg": float(v.euler_deg[0]),
-                       "euler_y_deg": float(v.euler_deg[1]), "euler_z_deg": float(v.euler_deg[2])}
+                yield {
+                    "object": r.name,
+                    "method": name,
+                    "view": view.index,
+                    "hemisphere": view.hemisphere,
+                    "radius_m": view.radius,
+                    "elevation_deg": float(np.degrees(view.elevation)),
+                    "azimuth_deg": float(np.degrees(view.azimuth)),
+                    "returned": v.n_returned,
+                    "valid": v.n_valid,
+                    "TD_m": v.translation,
+                    "RD_deg": v.rotation_deg,
+                    "euler_x_deg": float(v.euler_deg[0]),
+                    "euler_y_deg": float(v.euler_deg[1]),
+                    "euler_z_deg": float(v.euler_deg[2]),
+                }
 
 
 def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
     rows = []
     for r in results:
         f = r.fidelity
-        rows.append({"object": r.name, "category": r.category, "source": r.source,
-                     "variant": r.variant, "faces": r.faces, "diagonal_m": r.diagonal,
-                     "n_sq": f.n_sq, "iou_model": f.iou_model, "iou_gt": f.iou_gt, "true_iou_gt": f.true_iou_gt,
-                     "chamfer_m": f.chamfer_m, "chamfer_pct": f.chamfer_pct,
-                     "model_chamfer_m": f.model_chamfer_m, "model_iou_gt": f.model_iou_gt,
-                     "candidates": f.candidates, "candidates_valid": f.candidates_valid,
-                     "error": f.error})
+        rows.append(
+            {
+                "object": r.name,
+                "category": r.category,
+                "source": r.source,
+                "variant": r.variant,
+                "faces": r.faces,
+                "diagonal_m": r.diagonal,
+                "n_sq": f.n_sq,
+                "iou_model": f.iou_model,
+                "iou_gt": f.iou_gt,
+                "true_iou_gt": f.true_iou_gt,
+                "chamfer_m": f.chamfer_m,
+                "chamfer_pct": f.chamfer_pct,
+                "model_chamfer_m": f.model_chamfer_m,
+                "model_iou_gt": f.model_iou_gt,
+                "candidates": f.candidates,
+                "candidates_valid": f.candidates_valid,
+                "error": f.error,
+            }
+        )
     return rows
 
 
@@ -120,7 +209,9 @@ def method_means(results: list[ObjectResult]) -> dict[str, dict[str, float]]:
             "mNum": float(np.mean([x.mNum for x in s])) if s else float("nan"),
             "mTD": float(np.mean([x.mTD for x in finite])) if finite else float("nan"),
             "mRD": float(np.mean([x.mRD for x in finite])) if finite else float("nan"),
-            "mRD_ref_signed": float(np.mean([x.mRD_ref_signed for x in finite])) if finite else float("nan"),
+            "mRD_ref_signed": float(np.mean([x.mRD_ref_signed for x in finite]))
+            if finite
+            else float("nan"),
             "objects_ok": float(len(finite)),
         }
     return out
@@ -165,23 +256,43 @@ def _paper_section(results: list[ObjectResult]) -> list[str]:
             p_rd, p_td, p_num = row.figures[paper]
             r = by_name.get(row.slot) if row.slot else None
             s = r.methods[ours].summary if r else None
-            rows.append([
-                row.object, f"{p_rd:.2f}", fmt(s.mRD_ref_signed) if s else "",
-                fmt(s.mRD) if s else "", f"{p_td:.2f}", fmt(s.mTD) if s else "",
-                f"{p_num:.2f}", fmt(s.mNum) if s else "", row.slot if r else "(not in this run)",
-            ])
-        lines += _table(["paper object", "paper mRD", "ours mRD (ref formula)", "ours mRD (geodesic)",
-                         "paper mTD [m]", "ours mTD [m]", "paper mNum", "ours mNum", "our object"], rows)
+            rows.append(
+                [
+                    row.object,
+                    f"{p_rd:.2f}",
+                    fmt(s.mRD_ref_signed) if s else "",
+                    fmt(s.mRD) if s else "",
+                    f"{p_td:.2f}",
+                    fmt(s.mTD) if s else "",
+                    f"{p_num:.2f}",
+                    fmt(s.mNum) if s else "",
+                    row.slot if r else "(not in this run)",
+                ]
+            )
+        lines += _table(
+            [
+                "paper object",
+                "paper mRD",
+                "ours mRD (ref formula)",
+                "ours mRD (geodesic)",
+                "paper mTD [m]",
+                "ours mTD [m]",
+                "paper mNum",
+                "ours mNum",
+                "our object",
+            ],
+            rows,
+        )
     return lines
 
 
 VARIANT_TEXT = {
     "reconstructed": "the methods see a NeRF-like reconstruction of each object "
-                     "(`degrade.reconstruct_like_nerf`: marching cubes of a noisy coarse density, "
-                     "floaters, pinholes, Taubin smoothing)",
+    "(`degrade.reconstruct_like_nerf`: marching cubes of a noisy coarse density, "
+    "floaters, pinholes, Taubin smoothing)",
     "built": "the methods see the mesh that this project's model builder "
-             "(`model_builder.build.build_model`) makes from rendered views of each object "
-             "with known poses",
+    "(`model_builder.build.build_model`) makes from rendered views of each object "
+    "with known poses",
     "original": "the methods see each object's ground-truth mesh itself",
 }
 
@@ -189,20 +300,25 @@ VARIANT_TEXT = {
 def _variant_config(cfg: EvalConfig) -> str:
     if cfg.variant == "reconstructed":
         d = cfg.degrade
-        return (f" (degradation grid {d.resolution}, noise {d.noise}, {d.floaters} floaters, "
-                f"{d.holes} holes of radius {d.hole_radius} voxel, Taubin {d.taubin_iterations})")
+        return (
+            f" (degradation grid {d.resolution}, noise {d.noise}, {d.floaters} floaters, "
+            f"{d.holes} holes of radius {d.hole_radius} voxel, Taubin {d.taubin_iterations})"
+        )
     if cfg.variant == "built":
         b = cfg.build
         intr = b.intrinsics()
-        return (f" ({b.n_views} views of {intr.width}x{intr.height} px at elevations "
-                f"{', '.join(f'{e:g}' for e in b.elevations_deg)} deg, field grid {b.resolution}^3, "
-                f"{b.iterations} steps, {b.samples_per_ray} samples/ray, {b.rays_per_batch} rays/step, "
-                f"device {b.device}, {b.threads} torch threads)")
+        return (
+            f" ({b.n_views} views of {intr.width}x{intr.height} px at elevations "
+            f"{', '.join(f'{e:g}' for e in b.elevations_deg)} deg, field grid {b.resolution}^3, "
+            f"{b.iterations} steps, {b.samples_per_ray} samples/ray, {b.rays_per_batch} rays/step, "
+            f"device {b.device}, {b.threads} torch threads)"
+        )
     return ""
 
 
-def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, command: str,
-                 wall_seconds: float) -> dict[str, Path]:
+def write_report(
+    results: list[ObjectResult], cfg: EvalConfig, out: Path, command: str, wall_seconds: float
+) -> dict[str, Path]:
     """All files of the module docstring into ``out``; returns them by name."""
     from .pictures import bar_chart, object_picture
 
@@ -214,8 +330,14 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
     fid_rows = _fidelity_rows(results)
     files["fidelity.csv"] = _write_csv(out / "fidelity.csv", FIDELITY_COLUMNS, fid_rows)
     files["timings.csv"] = _write_csv(
-        out / "timings.csv", ("object", "stage", "seconds"),
-        ({"object": r.name, "stage": k, "seconds": v} for r in results for k, v in sorted(r.seconds.items())))
+        out / "timings.csv",
+        ("object", "stage", "seconds"),
+        (
+            {"object": r.name, "stage": k, "seconds": v}
+            for r in results
+            for k, v in sorted(r.seconds.items())
+        ),
+    )
 
     pictures: list[Path] = []
     charts: list[Path] = []
@@ -241,7 +363,8 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         f"Wall time: {wall_seconds:.1f} s for {len(results)} objects.  ",
         f"Config: {cfg.n_views} views per object (half at r = {cfg.radius:.2f} m, half at 1.5 r), "
         f"top {cfg.top_k} grasps per method and view, SDF resolution {cfg.resolution}, "
-        f"variant `{cfg.variant}`" + _variant_config(cfg)
+        f"variant `{cfg.variant}`"
+        + _variant_config(cfg)
         + f", sampler {cfg.sampler.n_samples} samples, gripper `{cfg.gripper.name}`, seed {cfg.seed}.",
         "",
         "Every method's grasps are judged by one `GraspValidator` on the object's ground-truth "
@@ -255,23 +378,73 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "## Results per object",
         "",
     ]
-    table_rows = [[str(r["object"]), str(r["method"]), fmt(r["mNum"]), fmt(r["mTD"]), fmt(r["mRD"]),
-                   fmt(r["mRD_euler"]), fmt(r["mRD_ref_signed"]),
-                   f"{r['views_ok']}/{r['views']}", fmt(r["returned_mean"], 1),
-                   str(r["error"])] for r in rows]
-    lines += _table(["object", "method", "mNum", "mTD [m]", "mRD [deg]", "mRD Euler [deg]",
-                     "mRD ref-signed [deg]", "views_ok", "returned/view", "error"], table_rows)
+    table_rows = [
+        [
+            str(r["object"]),
+            str(r["method"]),
+            fmt(r["mNum"]),
+            fmt(r["mTD"]),
+            fmt(r["mRD"]),
+            fmt(r["mRD_euler"]),
+            fmt(r["mRD_ref_signed"]),
+            f"{r['views_ok']}/{r['views']}",
+            fmt(r["returned_mean"], 1),
+            str(r["error"]),
+        ]
+        for r in rows
+    ]
+    lines += _table(
+        [
+            "object",
+            "method",
+            "mNum",
+            "mTD [m]",
+            "mRD [deg]",
+            "mRD Euler [deg]",
+            "mRD ref-signed [deg]",
+            "views_ok",
+            "returned/view",
+            "error",
+        ],
+        table_rows,
+    )
 
     means, w = method_means(results), wins(results)
-    lines += ["## Over all objects", "",
-              "Means over objects (mTD, mRD over the objects with at least one valid view) and "
-              "the number of objects on which each method is best (ties count for each), as the "
-              "paper counts them.", ""]
-    lines += _table(["method", "mean mNum", "mean mTD [m]", "mean mRD [deg]", "mean mRD ref-signed [deg]",
-                     "objects with a valid view", "best mNum", "best mTD", "best mRD"],
-                    [[m, fmt(means[m]["mNum"]), fmt(means[m]["mTD"]), fmt(means[m]["mRD"]),
-                      fmt(means[m]["mRD_ref_signed"]), f"{int(means[m]['objects_ok'])}/{len(results)}",
-                      str(w[m]["mNum"]), str(w[m]["mTD"]), str(w[m]["mRD"])] for m in METHODS])
+    lines += [
+        "## Over all objects",
+        "",
+        "Means over objects (mTD, mRD over the objects with at least one valid view) and "
+        "the number of objects on which each method is best (ties count for each), as the "
+        "paper counts them.",
+        "",
+    ]
+    lines += _table(
+        [
+            "method",
+            "mean mNum",
+            "mean mTD [m]",
+            "mean mRD [deg]",
+            "mean mRD ref-signed [deg]",
+            "objects with a valid view",
+            "best mNum",
+            "best mTD",
+            "best mRD",
+        ],
+        [
+            [
+                m,
+                fmt(means[m]["mNum"]),
+                fmt(means[m]["mTD"]),
+                fmt(means[m]["mRD"]),
+                fmt(means[m]["mRD_ref_signed"]),
+                f"{int(means[m]['objects_ok'])}/{len(results)}",
+                str(w[m]["mNum"]),
+                str(w[m]["mTD"]),
+                str(w[m]["mRD"]),
+            ]
+            for m in METHODS
+        ],
+    )
     lines += [
         "## How mRD is computed, and what the reference did",
         "",
@@ -301,25 +474,60 @@ def write_report(results: list[ObjectResult], cfg: EvalConfig, out: Path, comman
         "metres and in % of the ground truth's bounding-box diagonal. The model-vs-gt columns "
         "compare the mesh the methods saw with the ground truth (Chamfer, and volume IoU on a "
         "64^3 grid): how far the reconstruction or the build itself is off."
-        + (" The build's seconds are the `build` stage below (per stage in `timings.csv`)."
-           if cfg.variant == "built" else ""),
+        + (
+            " The build's seconds are the `build` stage below (per stage in `timings.csv`)."
+            if cfg.variant == "built"
+            else ""
+        ),
         "",
     ]
-    lines += _table(["object", "faces", "diagonal [m]", "SQs", "IoU model", "IoU gt", "true IoU gt", "Chamfer [m]",
-                     "Chamfer [% diag]", "model vs gt Chamfer [m]", "candidates valid/all",
-                     "model vs gt IoU", "error"],
-                    [[str(f["object"]), str(f["faces"]), fmt(f["diagonal_m"]), str(f["n_sq"]),
-                      fmt(f["iou_model"], 3), fmt(f["iou_gt"], 3), fmt(f["true_iou_gt"], 3), fmt(f["chamfer_m"], 4),
-                      fmt(f["chamfer_pct"]), fmt(f["model_chamfer_m"], 4),
-                      f"{f['candidates_valid']}/{f['candidates']}", fmt(f["model_iou_gt"], 3),
-                      str(f["error"])] for f in fid_rows])
-    lines += ["## Seconds per stage", "",
-              "Totals per object over all views (query, render and sampling stages summed over "
-              "the views; `judge` is the ground-truth validation of every method's grasps). "
-              "All stages are in `timings.csv`.", ""]
-    lines += _table(["object", *REPORT_STAGES],
-                    [[r.name, *(fmt(r.seconds.get(k, float("nan"))) for k in REPORT_STAGES)]
-                     for r in results])
+    lines += _table(
+        [
+            "object",
+            "faces",
+            "diagonal [m]",
+            "SQs",
+            "IoU model",
+            "IoU gt",
+            "true IoU gt",
+            "Chamfer [m]",
+            "Chamfer [% diag]",
+            "model vs gt Chamfer [m]",
+            "candidates valid/all",
+            "model vs gt IoU",
+            "error",
+        ],
+        [
+            [
+                str(f["object"]),
+                str(f["faces"]),
+                fmt(f["diagonal_m"]),
+                str(f["n_sq"]),
+                fmt(f["iou_model"], 3),
+                fmt(f["iou_gt"], 3),
+                fmt(f["true_iou_gt"], 3),
+                fmt(f["chamfer_m"], 4),
+                fmt(f["chamfer_pct"]),
+                fmt(f["model_chamfer_m"], 4),
+                f"{f['candidates_valid']}/{f['candidates']}",
+                fmt(f["model_iou_gt"], 3),
+                str(f["error"]),
+            ]
+            for f in fid_rows
+        ],
+    )
+    lines += [
+        "## Seconds per stage",
+        "",
+        "Totals per object over all views (query, render and sampling stages summed over "
+        "the views; `judge` is the ground-truth validation of every method's grasps). "
+        "All stages are in `timings.csv`.",
+        "",
+    ]
+    lines += _table(
+        ["object", *REPORT_STAGES],
+        [[r.name, *(fmt(r.seconds.get(k, float("nan"))) for k in REPORT_STAGES)] for r in results],
+    )
     lines += _paper_section(results)
     if charts or pictures:
         lines += ["## Pictures", ""]

@@ -63,7 +63,9 @@ def _empty() -> SampledGrasps:
     return SampledGrasps(np.zeros((0, 4, 4)), np.zeros(0))
 
 
-def local_frames(cloud: Cloud, idx: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def local_frames(
+    cloud: Cloud, idx: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(normal, axis, binormal), each (m, 3), at cloud points ``idx`` (GPD's Darboux-like frame)."""
     k = min(k, len(cloud.points))
     _, nb = cKDTree(cloud.points).query(cloud.points[idx], k=k)
@@ -76,9 +78,16 @@ def local_frames(cloud: Cloud, idx: np.ndarray, k: int) -> tuple[np.ndarray, np.
     return normal, axis, binormal
 
 
-def _hands_at_point(p: np.ndarray, normal: np.ndarray, axis: np.ndarray, binormal: np.ndarray,
-                    nb_pts: np.ndarray, nb_nrm: np.ndarray, g: GripperSpec, prm: SamplerParams,
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def _hands_at_point(
+    p: np.ndarray,
+    normal: np.ndarray,
+    axis: np.ndarray,
+    binormal: np.ndarray,
+    nb_pts: np.ndarray,
+    nb_nrm: np.ndarray,
+    g: GripperSpec,
+    prm: SamplerParams,
+) -> tuple[np.ndarray, np.ndarray]:
     """Hands (h, 4, 4) and scores (h,) at one sample point; neighbours (m, 3) in the object frame."""
     phi = np.linspace(-np.pi / 2, np.pi / 2, prm.n_orientations, endpoint=False)
     c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
@@ -109,8 +118,12 @@ def _hands_at_point(p: np.ndarray, normal: np.ndarray, axis: np.ndarray, binorma
     n_neg = np.count_nonzero(inside & (nz < -cos_t), axis=2)
     # A hand pushed back beyond the neighbourhood may sit inside unseen geometry: drop it.
     seen = x0 - g.palm_depth >= -(2 * length + g.palm_depth)
-    ok = ((n_pos >= prm.min_antipodal) & (n_neg >= prm.min_antipodal)
-          & (np.count_nonzero(inside, axis=2) >= prm.min_points) & seen)
+    ok = (
+        (n_pos >= prm.min_antipodal)
+        & (n_neg >= prm.min_antipodal)
+        & (np.count_nonzero(inside, axis=2) >= prm.min_points)
+        & seen
+    )
     o_i, s_i = np.nonzero(ok)
     if len(o_i) == 0:
         return np.zeros((0, 4, 4)), np.zeros(0)
@@ -129,8 +142,13 @@ def _nms(hands: np.ndarray, score: np.ndarray, prm: SamplerParams, limit: int) -
         if kept:
             k = np.asarray(kept)
             near = np.linalg.norm(hands[k, :3, 3] - hands[i, :3, 3], axis=1) < prm.nms_distance
-            if near.any() and (grasp_rotation_distance(hands[i, :3, :3], hands[k[near], :3, :3])
-                               < prm.nms_angle).any():
+            if (
+                near.any()
+                and (
+                    grasp_rotation_distance(hands[i, :3, :3], hands[k[near], :3, :3])
+                    < prm.nms_angle
+                ).any()
+            ):
                 continue
         kept.append(int(i))
         if len(kept) >= limit:
@@ -138,9 +156,15 @@ def _nms(hands: np.ndarray, score: np.ndarray, prm: SamplerParams, limit: int) -
     return np.asarray(kept, dtype=int)
 
 
-def sample_grasps(cloud: Cloud, gripper: GripperSpec, params: SamplerParams = SamplerParams(),
-                  seed: int = 0, approach_towards: np.ndarray | None = None,
-                  max_approach_angle: float = np.pi / 2, top_k: int | None = None) -> SampledGrasps:
+def sample_grasps(
+    cloud: Cloud,
+    gripper: GripperSpec,
+    params: SamplerParams = SamplerParams(),
+    seed: int = 0,
+    approach_towards: np.ndarray | None = None,
+    max_approach_angle: float = np.pi / 2,
+    top_k: int | None = None,
+) -> SampledGrasps:
     """Antipodal hands on ``cloud``, best ``top_k`` (default ``params.top_k``) first.
 
     Parameters
@@ -160,8 +184,13 @@ def sample_grasps(cloud: Cloud, gripper: GripperSpec, params: SamplerParams = Sa
     # The neighbourhood must hold every point that could stop the hand's push along x: fingers
     # and palm of a hand whose palm is up to one finger length behind the sample point.
     half_y = max(g.finger_thickness, g.palm_thickness) / 2
-    reach = float(np.sqrt((2 * g.finger_length + g.palm_depth + 0.01) ** 2
-                          + (g.opening / 2 + g.finger_width) ** 2 + half_y ** 2))
+    reach = float(
+        np.sqrt(
+            (2 * g.finger_length + g.palm_depth + 0.01) ** 2
+            + (g.opening / 2 + g.finger_width) ** 2
+            + half_y**2
+        )
+    )
     tree = cKDTree(cloud.points)
     all_h, all_s = [], []
     for j, i in enumerate(idx):
@@ -169,8 +198,16 @@ def sample_grasps(cloud: Cloud, gripper: GripperSpec, params: SamplerParams = Sa
         # Every orientation turns about the curvature axis, which is the hand's y: only the
         # slab |y| < half_y can touch the hand.
         nb = nb[np.abs((cloud.points[nb] - cloud.points[i]) @ axis[j]) < half_y]
-        h, s = _hands_at_point(cloud.points[i], normal[j], axis[j], binormal[j],
-                               cloud.points[nb], cloud.normals[nb], g, params)
+        h, s = _hands_at_point(
+            cloud.points[i],
+            normal[j],
+            axis[j],
+            binormal[j],
+            cloud.points[nb],
+            cloud.normals[nb],
+            g,
+            params,
+        )
         all_h.append(h)
         all_s.append(s)
     hands, score = np.concatenate(all_h), np.concatenate(all_s)

@@ -54,8 +54,9 @@ def load_urdf_visuals(path: str | Path) -> trimesh.Trimesh:
         elif (b := geom.find("box")) is not None:
             part = trimesh.creation.box(extents=_floats(b.get("size"), 3, 0.0))
         elif (c := geom.find("cylinder")) is not None:
-            part = trimesh.creation.cylinder(radius=float(c.get("radius", 0)),
-                                             height=float(c.get("length", 0)))
+            part = trimesh.creation.cylinder(
+                radius=float(c.get("radius", 0)), height=float(c.get("length", 0))
+            )
         else:
             continue
         part.apply_transform(link_from_visual)

@@ -68,8 +68,9 @@ def gripper_from_camera_pose(object_from_camera: np.ndarray) -> np.ndarray:
     return out
 
 
-def viewpoints(centre: np.ndarray, n_views: int = 8, radius: float = DEFAULT_RADIUS_M,
-               seed: int = 0) -> list[Viewpoint]:
+def viewpoints(
+    centre: np.ndarray, n_views: int = 8, radius: float = DEFAULT_RADIUS_M, seed: int = 0
+) -> list[Viewpoint]:
     """``n_views`` views, half on the inner hemisphere (``radius``), half on the outer (1.5x).
 
     Parameters

@@ -69,7 +69,8 @@ class InProcessJobQueue(JobQueue):
         self._todo: queue.Queue[str | None] = queue.Queue()
         self._executor: Executor | None = None
         self._threads = [
-            threading.Thread(target=self._loop, name=f"sqgrasp-job-{i}", daemon=True) for i in range(workers)
+            threading.Thread(target=self._loop, name=f"sqgrasp-job-{i}", daemon=True)
+            for i in range(workers)
         ]
         self._started = False
 
@@ -78,7 +79,9 @@ class InProcessJobQueue(JobQueue):
 
     def submit(self, kind: str, work_key: str, args: dict[str, Any]) -> JobRecord:
         if self._executor is None:
-            raise FailedPrecondition("in-process job queue has no executor bound (create it through the Engine)")
+            raise FailedPrecondition(
+                "in-process job queue has no executor bound (create it through the Engine)"
+            )
         job_id = job_id_for(kind, work_key)
         with self._cond:
             rec = self._records.get(job_id)
@@ -129,15 +132,21 @@ class InProcessJobQueue(JobQueue):
             with self._cond:
                 rec = self._records[job_id]
                 # Progress only moves forward; sub-steps may restart their own 0..1 scale.
-                self._records[job_id] = rec.with_(progress=max(rec.progress, min(1.0, float(fraction))),
-                                                  message=str(message))
+                self._records[job_id] = rec.with_(
+                    progress=max(rec.progress, min(1.0, float(fraction))), message=str(message)
+                )
                 self._cond.notify_all()
 
         assert self._executor is not None
         try:
             ref = run_job(self._executor, kind, args, progress)
         except Exception as err:  # a job must never kill its worker thread
-            log.warning("job %s failed: %s", job_id, error_message(err), exc_info=not isinstance(err, ValueError))
+            log.warning(
+                "job %s failed: %s",
+                job_id,
+                error_message(err),
+                exc_info=not isinstance(err, ValueError),
+            )
             self._update(job_id, state="failed", message=error_message(err))
             return
         self._update(job_id, state="succeeded", progress=1.0, message="done", result=ref)

@@ -11,10 +11,15 @@ log = logging.getLogger(__name__)
 
 def register(subparsers: Any) -> None:
     """Add the ``worker`` sub-command to the ``sqgrasp`` CLI."""
-    p = subparsers.add_parser("worker", help="run an RQ worker for decomposition/planning/model jobs")
+    p = subparsers.add_parser(
+        "worker", help="run an RQ worker for decomposition/planning/model jobs"
+    )
     p.add_argument("--redis-url", default=None, help="Redis broker (default $SQ_REDIS_URL)")
-    p.add_argument("--store", default=None,
-                   help="artifact store dir or redis:// URL, shared with the services (default $SQ_STORE)")
+    p.add_argument(
+        "--store",
+        default=None,
+        help="artifact store dir or redis:// URL, shared with the services (default $SQ_STORE)",
+    )
     p.add_argument("--queue", default=None, help="queue name (default sqgrasp)")
     p.add_argument("--burst", action="store_true", help="exit when the queue is empty")
     p.add_argument("--max-jobs", type=int, default=None, help="exit after this many jobs")

@@ -49,7 +49,9 @@ _STATE: dict[str, JobState] = {
 class RQJobQueue(JobQueue):
     """Submit to and read jobs from RQ queue ``queue_name`` on ``redis_url``."""
 
-    def __init__(self, redis_url: str, queue_name: str = QUEUE_NAME, job_timeout_s: int = 3600) -> None:
+    def __init__(
+        self, redis_url: str, queue_name: str = QUEUE_NAME, job_timeout_s: int = 3600
+    ) -> None:
         self.redis_url = redis_url
         self.connection = redis.Redis.from_url(redis_url)
         self.queue = Queue(queue_name, connection=self.connection, serializer=JSONSerializer)
@@ -63,8 +65,14 @@ class RQJobQueue(JobQueue):
 
     def _enqueue(self, kind: str, job_id: str, args: dict[str, Any]) -> Job:
         return self.queue.enqueue_call(
-            TASK, args=[kind, args], job_id=job_id, unique=True, timeout=self.job_timeout_s,
-            result_ttl=RESULT_TTL_S, failure_ttl=FAILURE_TTL_S, description=f"{kind} {job_id}",
+            TASK,
+            args=[kind, args],
+            job_id=job_id,
+            unique=True,
+            timeout=self.job_timeout_s,
+            result_ttl=RESULT_TTL_S,
+            failure_ttl=FAILURE_TTL_S,
+            description=f"{kind} {job_id}",
             meta={"kind": kind, "progress": 0.0, "message": "queued"},
         )
 
@@ -84,7 +92,9 @@ class RQJobQueue(JobQueue):
                 return rec
             # Finished or failed earlier, and the Engine found no artifact: run it again.
             job.delete()
-        raise RuntimeError(f"could not enqueue job {job_id} (kept colliding with another submitter)")
+        raise RuntimeError(
+            f"could not enqueue job {job_id} (kept colliding with another submitter)"
+        )
 
     def get(self, job_id: str) -> JobRecord:
         try:

@@ -63,7 +63,9 @@ class BuildOptions:
     field: FieldParams = field(default_factory=FieldParams)
     smooth_iterations: int = 5  # Taubin, as the reference's README uses
     min_component_ratio: float = 0.02  # drop floaters smaller than this share of the faces
-    hull: bool = True  # visual-hull prior from the silhouettes; False: the dense, prior-free variant
+    hull: bool = (
+        True  # visual-hull prior from the silhouettes; False: the dense, prior-free variant
+    )
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.metres_per_unit) and self.metres_per_unit > 0):
@@ -85,8 +87,10 @@ def decode_image(img: ImageInput, intr: Intrinsics) -> NDArray[np.uint8]:
         raise InvalidInput(f"image {img.name!r} is not a readable PNG/JPEG: {err}") from None
     arr = np.asarray(im.convert("RGB"))
     if arr.shape[:2] != (intr.height, intr.width):
-        raise InvalidInput(f"image {img.name!r} is {arr.shape[1]}x{arr.shape[0]}, "
-                           f"the intrinsics say {intr.width}x{intr.height}")
+        raise InvalidInput(
+            f"image {img.name!r} is {arr.shape[1]}x{arr.shape[0]}, "
+            f"the intrinsics say {intr.width}x{intr.height}"
+        )
     return arr
 
 
@@ -96,8 +100,11 @@ def foreground_mask(image: NDArray[np.uint8], background: float) -> NDArray[np.b
     return np.abs(image.astype(np.float64) - background * 255.0).max(axis=2) > 12.0
 
 
-def object_box(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]], intr: Intrinsics,
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def object_box(
+    poses: list[NDArray[np.float64]],
+    masks: list[NDArray[np.bool_]],
+    intr: Intrinsics,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cube (lower, upper (3,), world units) around the object: centred on the point nearest
     every optical axis, with a radius that covers every foreground pixel's ray in each view."""
     a = np.zeros((3, 3))
@@ -113,7 +120,10 @@ def object_box(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]],
         if not fg.any():
             continue
         v, u = np.nonzero(fg)
-        rays = np.stack([(u + 0.5 - intr.cx) / intr.fx, (v + 0.5 - intr.cy) / intr.fy, np.ones_like(u, float)], 1)
+        rays = np.stack(
+            [(u + 0.5 - intr.cx) / intr.fx, (v + 0.5 - intr.cy) / intr.fy, np.ones_like(u, float)],
+            1,
+        )
         rays /= np.linalg.norm(rays, axis=1, keepdims=True)
         to_c = p[:3, :3].T @ (centre - p[:3, 3])
         dist = np.linalg.norm(to_c)
@@ -125,15 +135,20 @@ def object_box(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]],
     return centre - r, centre + r
 
 
-def grid_centres(lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int) -> NDArray[np.float64]:
+def grid_centres(
+    lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int
+) -> NDArray[np.float64]:
     """(R^3, 3) grid vertices of the box, C order over [x, y, z] (z fastest)."""
     axes = [np.linspace(lower[d], upper[d], resolution) for d in range(3)]
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
 
 
-def project(points: NDArray[np.float64], world_from_camera: NDArray[np.float64], intr: Intrinsics,
-            ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
+def project(
+    points: NDArray[np.float64],
+    world_from_camera: NDArray[np.float64],
+    intr: Intrinsics,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
     """Pixel column u, row v (n,), in-image mask (n,) and distance from the camera (n,) of
     (n, 3) world points; points behind the camera are never in the image."""
     cam = (points - world_from_camera[:3, 3]) @ world_from_camera[:3, :3]
@@ -146,9 +161,14 @@ def project(points: NDArray[np.float64], world_from_camera: NDArray[np.float64],
     return u, v, ok, np.linalg.norm(cam, axis=1)
 
 
-def visual_hull(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]], intr: Intrinsics,
-                lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int,
-                ) -> NDArray[np.bool_]:
+def visual_hull(
+    poses: list[NDArray[np.float64]],
+    masks: list[NDArray[np.bool_]],
+    intr: Intrinsics,
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    resolution: int,
+) -> NDArray[np.bool_]:
     """(R, R, R) [x, y, z]: grid vertices that project onto foreground in every view that sees
     them. The masks are dilated by about a voxel's footprint first, so the hull contains the
     object even where the vertex lattice straddles the silhouette."""
@@ -167,8 +187,14 @@ def visual_hull(poses: list[NDArray[np.float64]], masks: list[NDArray[np.bool_]]
     return keep.reshape(resolution, resolution, resolution)
 
 
-def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: Intrinsics,
-                resolution: int, n_samples: int, margin_voxels: float = 1.0) -> NDArray[np.bool_]:
+def carve_solid(
+    rf: VoxelRadianceField,
+    poses: list[NDArray[np.float64]],
+    intr: Intrinsics,
+    resolution: int,
+    n_samples: int,
+    margin_voxels: float = 1.0,
+) -> NDArray[np.bool_]:
     """Occupancy (R, R, R) indexed [x, y, z] of the object as a solid.
 
     A radiance field leaves the unseen inside of an object unconstrained (often empty), so
@@ -177,14 +203,20 @@ def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: 
     (depth at its pixel beyond it by more than ``margin_voxels``; background pixels have
     infinite depth, which also carves the visual hull). What no view carves is the object.
     """
-    lower, upper = rf.lower.cpu().numpy().astype(np.float64), rf.upper.cpu().numpy().astype(np.float64)
+    lower, upper = (
+        rf.lower.cpu().numpy().astype(np.float64),
+        rf.upper.cpu().numpy().astype(np.float64),
+    )
     centres = grid_centres(lower, upper, resolution)
     voxel = float((upper - lower).max()) / (resolution - 1)
     free = np.zeros(len(centres), dtype=bool)
     for world_from_camera in poses:
         o, d = camera_rays(intr, world_from_camera)
-        depth = rf.render_depth(torch.as_tensor(o, dtype=torch.float32),
-                                torch.as_tensor(d, dtype=torch.float32), n_samples).numpy()
+        depth = rf.render_depth(
+            torch.as_tensor(o, dtype=torch.float32),
+            torch.as_tensor(d, dtype=torch.float32),
+            n_samples,
+        ).numpy()
         depth = depth.reshape(intr.height, intr.width)
         u, v, ok, dist = project(centres, world_from_camera, intr)
         seen_depth = np.full(len(centres), -np.inf)
@@ -193,15 +225,21 @@ def carve_solid(rf: VoxelRadianceField, poses: list[NDArray[np.float64]], intr: 
     return ~free.reshape(resolution, resolution, resolution)
 
 
-def extract_mesh(solid: NDArray[np.bool_], lower: NDArray[np.float64], upper: NDArray[np.float64],
-                 opts: BuildOptions) -> trimesh.Trimesh:
+def extract_mesh(
+    solid: NDArray[np.bool_],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    opts: BuildOptions,
+) -> trimesh.Trimesh:
     """Marching cubes of a lightly blurred occupancy, floaters removed, Taubin-smoothed."""
     from scipy import ndimage
     from skimage.measure import marching_cubes
 
     if not solid.any():
-        raise InvalidInput("the radiance field has no opaque region: nothing to mesh "
-                           "(poses wrong, or the object is not in view)")
+        raise InvalidInput(
+            "the radiance field has no opaque region: nothing to mesh "
+            "(poses wrong, or the object is not in view)"
+        )
     spacing = (upper - lower) / (np.asarray(solid.shape) - 1)
     occupancy = ndimage.gaussian_filter(np.pad(solid, 1).astype(np.float64), sigma=0.6)
     verts, faces, _, _ = marching_cubes(occupancy, level=0.5, spacing=tuple(spacing))
@@ -227,8 +265,12 @@ def _check_images(images: list[ImageInput]) -> None:
             check_transform(im.world_from_camera, name=f"image {i} ({im.name!r}) world_from_camera")
 
 
-def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions = BuildOptions(),
-                progress: Progress | None = None) -> BuildResult:
+def build_model(
+    images: list[ImageInput],
+    intr: Intrinsics,
+    opts: BuildOptions = BuildOptions(),
+    progress: Progress | None = None,
+) -> BuildResult:
     """Build a metric mesh from views of one object on a plain background.
 
     images : 3..400 PNG/JPEG views, each ``intr.width`` x ``intr.height``; with
@@ -267,7 +309,9 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
     lower, upper = object_box(used_poses, masks, intr)
     ims, origins, dirs, small_masks = [], [], [], []
     for i, pose in zip(used, used_poses, strict=True):
-        im = np.asarray(Image.fromarray(pixels[i]).resize((small.width, small.height), Image.BILINEAR))
+        im = np.asarray(
+            Image.fromarray(pixels[i]).resize((small.width, small.height), Image.BILINEAR)
+        )
         o, d = camera_rays(small, pose)
         ims.append(im.reshape(-1, 3))
         origins.append(o)
@@ -287,13 +331,23 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
         dirs = [d[k] for d, k in zip(dirs, rim, strict=True)]
     t_hull = time.perf_counter()
     device = select_device(opts.field.device)
-    report(0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views ({device})")
+    report(
+        0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views ({device})"
+    )
 
     def train_progress(f: float, msg: str) -> None:
         report(0.1 + 0.8 * f, msg)
 
-    rf, losses = train_field(np.concatenate(ims), np.concatenate(origins), np.concatenate(dirs),
-                             lower, upper, opts.field, train_progress, occupancy=hull)
+    rf, losses = train_field(
+        np.concatenate(ims),
+        np.concatenate(origins),
+        np.concatenate(dirs),
+        lower,
+        upper,
+        opts.field,
+        train_progress,
+        occupancy=hull,
+    )
     t2 = time.perf_counter()
     report(0.92, "carving the solid from the field's depth maps")
     solid = carve_solid(rf, used_poses, small, opts.field.resolution, opts.field.samples_per_ray)
@@ -314,12 +368,23 @@ def build_model(images: list[ImageInput], intr: Intrinsics, opts: BuildOptions =
     t4 = time.perf_counter()
     report(1.0, f"mesh with {len(mesh.faces)} faces")
     info = {
-        "pose_source": pose_source, "device": str(device), "hull": opts.hull, "registered": len(used), "images": len(images),
+        "pose_source": pose_source,
+        "device": str(device),
+        "hull": opts.hull,
+        "registered": len(used),
+        "images": len(images),
         "train_pixels": int(sum(len(i) for i in ims)),
-        "final_loss": losses[-1], "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
-        "seconds": {"poses": t1 - t0, "hull": t_hull - t1, "train": t2 - t_hull, "carve": t3 - t2,
-                    "mesh": t4 - t3},
-        "box_lower": (lower * opts.metres_per_unit).tolist(), "box_upper": (upper * opts.metres_per_unit).tolist(),
+        "final_loss": losses[-1],
+        "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
+        "seconds": {
+            "poses": t1 - t0,
+            "hull": t_hull - t1,
+            "train": t2 - t_hull,
+            "carve": t3 - t2,
+            "mesh": t4 - t3,
+        },
+        "box_lower": (lower * opts.metres_per_unit).tolist(),
+        "box_upper": (upper * opts.metres_per_unit).tolist(),
     }
     log.info("built model %s: %s", opts.name, info)
     return BuildResult(mesh=mesh, world_from_camera=scaled_poses, info=info)

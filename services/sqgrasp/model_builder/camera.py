@@ -29,8 +29,14 @@ class Intrinsics:
 
     def scaled(self, factor: float) -> Intrinsics:
         """The same camera for an image resized by ``factor``."""
-        return Intrinsics(max(8, round(self.width * factor)), max(8, round(self.height * factor)),
-                          self.fx * factor, self.fy * factor, self.cx * factor, self.cy * factor)
+        return Intrinsics(
+            max(8, round(self.width * factor)),
+            max(8, round(self.height * factor)),
+            self.fx * factor,
+            self.fy * factor,
+            self.cx * factor,
+            self.cy * factor,
+        )
 
 
 # Spot's hand camera (reference-notes §1.1): 640x480, f = 552 px.
@@ -74,8 +80,12 @@ def camera_rays(intr: Intrinsics, world_from_camera: FloatArray) -> tuple[FloatA
     return o, d
 
 
-def orbit_poses(n: int, radius: float, elevations_deg: tuple[float, ...] = (15.0, 40.0),
-                target: FloatArray | None = None) -> list[FloatArray]:
+def orbit_poses(
+    n: int,
+    radius: float,
+    elevations_deg: tuple[float, ...] = (15.0, 40.0),
+    target: FloatArray | None = None,
+) -> list[FloatArray]:
     """``n`` world_from_camera (4, 4) poses looking at ``target`` (default the origin).
 
     The cameras sit on rings of ``radius`` (world units) at the given elevations [deg]
@@ -83,8 +93,10 @@ def orbit_poses(n: int, radius: float, elevations_deg: tuple[float, ...] = (15.0
     azimuths, successive rings offset by half a step; deterministic. The first n are returned.
     """
     if n < 1 or not radius > 0 or not elevations_deg:
-        raise InvalidInput(f"orbit_poses needs n >= 1, radius > 0 and an elevation, got {n}, {radius}, "
-                           f"{elevations_deg}")
+        raise InvalidInput(
+            f"orbit_poses needs n >= 1, radius > 0 and an elevation, got {n}, {radius}, "
+            f"{elevations_deg}"
+        )
     target = np.zeros(3) if target is None else np.asarray(target, float)
     per_ring = int(np.ceil(n / len(elevations_deg)))
     poses = []
@@ -92,6 +104,8 @@ def orbit_poses(n: int, radius: float, elevations_deg: tuple[float, ...] = (15.0
         for i in range(per_ring):
             az = 2 * np.pi * (i + 0.5 * r) / per_ring
             e = np.radians(el)
-            eye = target + radius * np.array([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)])
+            eye = target + radius * np.array(
+                [np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)]
+            )
             poses.append(look_at(eye, target))
     return poses[:n]

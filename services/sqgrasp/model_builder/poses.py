@@ -51,8 +51,9 @@ def quiet_colmap() -> Iterator[None]:
         pycolmap.logging.minloglevel = level
 
 
-def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int = 0,
-                   max_seconds: int = 300) -> PoseEstimate:
+def estimate_poses(
+    images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int = 0, max_seconds: int = 300
+) -> PoseEstimate:
     """Camera poses of (h, w, 3) uint8 views taken with the pinhole camera ``intr``.
 
     SIFT on the CPU, exhaustive matching, incremental mapping with the intrinsics held
@@ -69,8 +70,10 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
         raise InvalidInput(f"pose estimation needs at least 3 images, got {len(images)}")
     for i, im in enumerate(images):
         if im.shape != (intr.height, intr.width, 3) or im.dtype != np.uint8:
-            raise InvalidInput(f"image {i} is {im.shape} {im.dtype}; the intrinsics say "
-                               f"({intr.height}, {intr.width}, 3) uint8")
+            raise InvalidInput(
+                f"image {i} is {im.shape} {im.dtype}; the intrinsics say "
+                f"({intr.height}, {intr.width}, 3) uint8"
+            )
     seconds: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="sqgrasp-sfm-") as tmp, quiet_colmap():
         pycolmap.set_random_seed(seed)
@@ -90,9 +93,14 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
         extraction.use_gpu = False
         extraction.num_threads = 2
         t0 = time.perf_counter()
-        pycolmap.extract_features(db, img_dir, camera_mode=pycolmap.CameraMode.SINGLE,
-                                  reader_options=reader, extraction_options=extraction,
-                                  device=pycolmap.Device.cpu)
+        pycolmap.extract_features(
+            db,
+            img_dir,
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=pycolmap.Device.cpu,
+        )
         t1 = time.perf_counter()
         pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
         t2 = time.perf_counter()
@@ -110,7 +118,8 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
         if not maps:
             raise FailedPrecondition(
                 f"pose estimation failed: none of the {len(images)} images could be registered "
-                "(too little texture for SIFT or too little overlap between views)")
+                "(too little texture for SIFT or too little overlap between views)"
+            )
         rec = max(maps.values(), key=lambda r: r.num_reg_images())
         poses: list[NDArray[np.float64] | None] = [None] * len(images)
         for image in rec.images.values():
@@ -121,24 +130,36 @@ def estimate_poses(images: list[NDArray[np.uint8]], intr: Intrinsics, seed: int 
             poses[names.index(image.name)] = m
         n_reg = sum(p is not None for p in poses)
         if n_reg < 3:
-            raise FailedPrecondition(f"pose estimation registered only {n_reg} of {len(images)} images "
-                                     "(too little texture for SIFT or too little overlap between views)")
+            raise FailedPrecondition(
+                f"pose estimation registered only {n_reg} of {len(images)} images "
+                "(too little texture for SIFT or too little overlap between views)"
+            )
         points = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
-        log.info("pycolmap registered %d/%d images, %d points in %s", n_reg, len(images), len(points), seconds)
+        log.info(
+            "pycolmap registered %d/%d images, %d points in %s",
+            n_reg,
+            len(images),
+            len(points),
+            seconds,
+        )
         return PoseEstimate(poses, points, seconds)
 
 
-def similarity_transform(src: NDArray[np.float64], dst: NDArray[np.float64],
-                         ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+def similarity_transform(
+    src: NDArray[np.float64],
+    dst: NDArray[np.float64],
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
     """Least-squares similarity (Umeyama 1991): scale s, rotation R (3, 3), translation t (3,)
     minimising sum |s R src_i + t - dst_i|^2 over (n, 3) point pairs, n >= 3 not collinear.
     """
     src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
     if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
-        raise InvalidInput(f"similarity_transform needs two (n>=3, 3) arrays, got {src.shape} and {dst.shape}")
+        raise InvalidInput(
+            f"similarity_transform needs two (n>=3, 3) arrays, got {src.shape} and {dst.shape}"
+        )
     mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
     xs, xd = src - mu_s, dst - mu_d
-    var_s = float((xs ** 2).sum()) / len(src)
+    var_s = float((xs**2).sum()) / len(src)
     if not var_s > 1e-18:
         raise InvalidInput("similarity_transform: the source points all coincide")
     u, sv, vt = np.linalg.svd(xd.T @ xs / len(src))

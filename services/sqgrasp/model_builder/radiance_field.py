@@ -30,15 +30,22 @@ class FieldParams:
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images
     seed: int = 0
-    device: str = "auto"  # "auto": CUDA when torch sees a GPU, else the CPU; or "cpu", "cuda", "cuda:1"
+    device: str = (
+        "auto"  # "auto": CUDA when torch sees a GPU, else the CPU; or "cpu", "cuda", "cuda:1"
+    )
 
     def __post_init__(self) -> None:
-        checks = [(8 <= self.resolution <= 256, "resolution must be in [8, 256]"),
-                  (4 <= self.samples_per_ray <= 1024, "samples_per_ray must be in [4, 1024]"),
-                  (1 <= self.rays_per_batch <= 1 << 20, "rays_per_batch must be in [1, 2^20]"),
-                  (1 <= self.iterations <= 100_000, "iterations must be in [1, 100000]"),
-                  (self.learning_rate > 0 and self.tv_weight >= 0, "learning_rate must be > 0, tv_weight >= 0"),
-                  (0.0 <= self.background <= 1.0, "background must be a grey level in [0, 1]")]
+        checks = [
+            (8 <= self.resolution <= 256, "resolution must be in [8, 256]"),
+            (4 <= self.samples_per_ray <= 1024, "samples_per_ray must be in [4, 1024]"),
+            (1 <= self.rays_per_batch <= 1 << 20, "rays_per_batch must be in [1, 2^20]"),
+            (1 <= self.iterations <= 100_000, "iterations must be in [1, 100000]"),
+            (
+                self.learning_rate > 0 and self.tv_weight >= 0,
+                "learning_rate must be > 0, tv_weight >= 0",
+            ),
+            (0.0 <= self.background <= 1.0, "background must be a grey level in [0, 1]"),
+        ]
         for ok, msg in checks:
             if not ok:
                 raise InvalidInput(f"field parameters: {msg}, got {self}")
@@ -65,8 +72,13 @@ def select_device(name: str = "auto") -> torch.device:
 class VoxelRadianceField(nn.Module):
     """Density and colour grids over the box [lower, upper] (world units)."""
 
-    def __init__(self, lower: NDArray[np.float64], upper: NDArray[np.float64], resolution: int,
-                 occupancy: NDArray[np.bool_] | None = None) -> None:
+    def __init__(
+        self,
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        resolution: int,
+        occupancy: NDArray[np.bool_] | None = None,
+    ) -> None:
         """``occupancy`` (R, R, R) indexed [x, y, z], optional: where the object may be (the
         visual hull); the density starts empty (raw -12, optical depth ~0) outside it."""
         super().__init__()
@@ -77,13 +89,18 @@ class VoxelRadianceField(nn.Module):
         density = torch.full((1, 1, r, r, r), -3.0)
         # Rays are sampled only inside the clip box: the whole box, or the occupancy's
         # bounding box (one voxel wider), so the samples are not spent on known-empty space.
-        clip_lower, clip_upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        clip_lower, clip_upper = (
+            np.asarray(lower, dtype=np.float64),
+            np.asarray(upper, dtype=np.float64),
+        )
         if occupancy is not None:
             if occupancy.shape != (r, r, r):
                 raise InvalidInput(f"occupancy must be {(r, r, r)}, got {occupancy.shape}")
             if not occupancy.any():
-                raise InvalidInput("occupancy prior is empty: the silhouettes share no common volume "
-                                   "(poses inconsistent with the images?)")
+                raise InvalidInput(
+                    "occupancy prior is empty: the silhouettes share no common volume "
+                    "(poses inconsistent with the images?)"
+                )
             inside = torch.as_tensor(np.ascontiguousarray(occupancy.transpose(2, 1, 0)))
             density[0, 0][~inside] = -12.0
             idx = np.argwhere(occupancy)
@@ -104,17 +121,31 @@ class VoxelRadianceField(nn.Module):
     def query(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Density (n,) [1/unit] and colour (n, 3) in [0, 1] at (n, 3) world points."""
         g = (2.0 * (points - self.lower) / (self.upper - self.lower) - 1.0).view(1, -1, 1, 1, 3)
-        raw_d = F.grid_sample(self.density_raw, g, align_corners=True, padding_mode="zeros").view(-1)
-        raw_c = F.grid_sample(self.colour_raw, g, align_corners=True, padding_mode="border").view(3, -1).T
+        raw_d = F.grid_sample(self.density_raw, g, align_corners=True, padding_mode="zeros").view(
+            -1
+        )
+        raw_c = (
+            F.grid_sample(self.colour_raw, g, align_corners=True, padding_mode="border")
+            .view(3, -1)
+            .T
+        )
         # Scaled so that raw values of a few units give opaque voxels at any box size.
         sigma = F.softplus(raw_d) * (4.0 / self.voxel_size)
         return sigma, torch.sigmoid(raw_c)
 
-    def render(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, background: float,
-               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def render(
+        self,
+        origins: torch.Tensor,
+        dirs: torch.Tensor,
+        n_samples: int,
+        background: float,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Composite colour (n, 3) and opacity (n,) along rays clipped to the box."""
         near, far, hit = ray_box(origins, dirs, self.clip_lower, self.clip_upper)
-        t = torch.linspace(0.0, 1.0, n_samples + 1, device=origins.device)[:-1].expand(len(origins), n_samples)
+        t = torch.linspace(0.0, 1.0, n_samples + 1, device=origins.device)[:-1].expand(
+            len(origins), n_samples
+        )
         if generator is not None:  # stratified jitter while training
             t = t + torch.rand(t.shape, generator=generator, device=origins.device) / n_samples
         else:
@@ -125,14 +156,19 @@ class VoxelRadianceField(nn.Module):
         sigma, rgb = self.query(pts.reshape(-1, 3))
         sigma = sigma.view(z.shape) * hit[:, None]
         alpha = 1.0 - torch.exp(-sigma * delta)
-        trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=1), dim=1)[:, :-1]
+        trans = torch.cumprod(
+            torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=1), dim=1
+        )[:, :-1]
         w = alpha * trans
         acc = w.sum(dim=1)
-        colour = (w[..., None] * rgb.view(*z.shape, 3)).sum(dim=1) + (1.0 - acc)[:, None] * background
+        colour = (w[..., None] * rgb.view(*z.shape, 3)).sum(dim=1) + (1.0 - acc)[
+            :, None
+        ] * background
         return colour, acc
 
-    def render_depth(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int,
-                     chunk: int = 16384) -> torch.Tensor:
+    def render_depth(
+        self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, chunk: int = 16384
+    ) -> torch.Tensor:
         """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never does.
 
         ``origins``, ``dirs`` (n, 3) on any device; the result is on the CPU.
@@ -141,7 +177,7 @@ class VoxelRadianceField(nn.Module):
         dev = self.lower.device
         with torch.no_grad():
             for s in range(0, len(origins), chunk):
-                o, d = origins[s:s + chunk].to(dev), dirs[s:s + chunk].to(dev)
+                o, d = origins[s : s + chunk].to(dev), dirs[s : s + chunk].to(dev)
                 near, far, hit = ray_box(o, d, self.clip_lower, self.clip_upper)
                 t = (torch.arange(n_samples, dtype=torch.float32, device=dev) + 0.5) / n_samples
                 z = near[:, None] + (far - near)[:, None] * t
@@ -151,17 +187,25 @@ class VoxelRadianceField(nn.Module):
                 reached = optical >= np.log(2.0)
                 first = torch.argmax(reached.int(), dim=1)
                 depth = torch.gather(z, 1, first[:, None])[:, 0]
-                out.append(torch.where(reached.any(dim=1), depth, torch.full_like(depth, float("inf"))).cpu())
+                out.append(
+                    torch.where(
+                        reached.any(dim=1), depth, torch.full_like(depth, float("inf"))
+                    ).cpu()
+                )
         return torch.cat(out)
 
     def tv_loss(self) -> torch.Tensor:
         d = self.density_raw[0, 0]
-        return ((d[1:] - d[:-1]) ** 2).mean() + ((d[:, 1:] - d[:, :-1]) ** 2).mean() + \
-            ((d[:, :, 1:] - d[:, :, :-1]) ** 2).mean()
+        return (
+            ((d[1:] - d[:-1]) ** 2).mean()
+            + ((d[:, 1:] - d[:, :-1]) ** 2).mean()
+            + ((d[:, :, 1:] - d[:, :, :-1]) ** 2).mean()
+        )
 
 
-def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor
-            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def ray_box(
+    origins: torch.Tensor, dirs: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Slab test: entry/exit distances (n,) and a hit mask (n,) float for rays vs the box."""
     inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
     t0, t1 = (lower - origins) * inv, (upper - origins) * inv
@@ -172,10 +216,16 @@ def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lower: torch.Tensor, uppe
     return near, far, hit
 
 
-def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: NDArray[np.float64],
-                lower: NDArray[np.float64], upper: NDArray[np.float64], params: FieldParams,
-                progress=None, occupancy: NDArray[np.bool_] | None = None,
-                ) -> tuple[VoxelRadianceField, list[float]]:
+def train_field(
+    images: NDArray[np.uint8],
+    origins: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    params: FieldParams,
+    progress=None,
+    occupancy: NDArray[np.bool_] | None = None,
+) -> tuple[VoxelRadianceField, list[float]]:
     """Fit the field to pixels on ``params.device`` (see ``select_device``).
 
     ``images`` (n_px, 3) uint8 pixels with their ray origins and unit directions (n_px, 3) in
@@ -205,6 +255,9 @@ def train_field(images: NDArray[np.uint8], origins: NDArray[np.float64], dirs: N
         history.append(loss.detach())
         if progress is not None and (it % 25 == 0 or it == params.iterations - 1):
             psnr = -10.0 * math.log10(max(float(history[-1]), 1e-10))
-            progress((it + 1) / params.iterations, f"training step {it + 1}/{params.iterations}, PSNR {psnr:.1f} dB")
+            progress(
+                (it + 1) / params.iterations,
+                f"training step {it + 1}/{params.iterations}, PSNR {psnr:.1f} dB",
+            )
     losses = torch.stack(history).cpu().tolist() if history else []
     return field, losses

@@ -25,19 +25,32 @@ def texture_color(points: NDArray[np.float64], cell: float) -> NDArray[np.float6
     """
     k = np.floor(points / cell).astype(np.int64).astype(np.uint64)
     with np.errstate(over="ignore"):
-        h = k[:, 0] * np.uint64(0x9E3779B97F4A7C15) + k[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) \
+        h = (
+            k[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+            + k[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
             + k[:, 2] * np.uint64(0x165667B19E3779F9)
+        )
         h ^= h >> np.uint64(33)
         h *= np.uint64(0xFF51AFD7ED558CCD)
         h ^= h >> np.uint64(33)
         h *= np.uint64(0xC4CEB9FE1A85EC53)
         h ^= h >> np.uint64(33)
-    rgb = np.stack([(h >> np.uint64(s)) & np.uint64(255) for s in (0, 8, 16)], axis=1).astype(np.float64) / 255.0
+    rgb = (
+        np.stack([(h >> np.uint64(s)) & np.uint64(255) for s in (0, 8, 16)], axis=1).astype(
+            np.float64
+        )
+        / 255.0
+    )
     return 0.25 + 0.75 * rgb
 
 
-def render(mesh: trimesh.Trimesh, intr: Intrinsics, world_from_camera: NDArray[np.float64],
-           background: float = 1.0, cell: float | None = None) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+def render(
+    mesh: trimesh.Trimesh,
+    intr: Intrinsics,
+    world_from_camera: NDArray[np.float64],
+    background: float = 1.0,
+    cell: float | None = None,
+) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """Render one view.
 
     Returns

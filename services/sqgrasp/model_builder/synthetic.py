@@ -27,9 +27,14 @@ def encode_png(rgb: NDArray[np.uint8]) -> bytes:
     return buf.getvalue()
 
 
-def views(mesh: trimesh.Trimesh, intr: Intrinsics, poses: list[NDArray[np.float64]],
-          with_poses: bool = True, background: float = 1.0, cell: float | None = None,
-          ) -> list[ImageInput]:
+def views(
+    mesh: trimesh.Trimesh,
+    intr: Intrinsics,
+    poses: list[NDArray[np.float64]],
+    with_poses: bool = True,
+    background: float = 1.0,
+    cell: float | None = None,
+) -> list[ImageInput]:
     """One PNG ``ImageInput`` per world_from_camera (4, 4) pose; ``cell``: texture period [m]."""
     out = []
     for i, pose in enumerate(poses):
@@ -38,7 +43,9 @@ def views(mesh: trimesh.Trimesh, intr: Intrinsics, poses: list[NDArray[np.float6
     return out
 
 
-def on_textured_ground(mesh: trimesh.Trimesh, size: float, thickness: float = 0.01) -> trimesh.Trimesh:
+def on_textured_ground(
+    mesh: trimesh.Trimesh, size: float, thickness: float = 0.01
+) -> trimesh.Trimesh:
     """``mesh`` with a square floor slab of side ``size`` [m] whose top is at the mesh's lowest z."""
     ground = trimesh.creation.box((size, size, thickness))
     centre = mesh.bounds.mean(axis=0)

@@ -91,14 +91,21 @@ def cmd_locate(args: argparse.Namespace) -> int:
     from .object_pose import estimate_object_pose, references_from_views
 
     if (args.model is None) == (args.object is None):
-        raise InvalidInput("give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)")
+        raise InvalidInput(
+            "give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)"
+        )
     t0 = time.perf_counter()
-    mesh, views = _from_store(args) if args.object is not None else (load_mesh(args.model, scale=args.scale), None)
+    mesh, views = (
+        _from_store(args)
+        if args.object is not None
+        else (load_mesh(args.model, scale=args.scale), None)
+    )
     rgb = _image(Path(args.image))
     intr = _intrinsics(args.intrinsics, rgb)
     if views is not None:
-        refs = references_from_views(mesh, views.names, views.data, views.object_from_camera,
-                                     Intrinsics(**views.intrinsics))
+        refs = references_from_views(
+            mesh, views.names, views.data, views.object_from_camera, Intrinsics(**views.intrinsics)
+        )
     else:
         refs = _references(args, mesh, intr)
     t1 = time.perf_counter()
@@ -116,25 +123,47 @@ def cmd_locate(args: argparse.Namespace) -> int:
         json.dump(payload, sys.stdout)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(f"world_from_object {payload['world_from_object']} ({est.inliers} inliers of "
-                         f"{est.matches} matches, {est.rms_error_px:.2f} px RMS)\n")
+        sys.stdout.write(
+            f"world_from_object {payload['world_from_object']} ({est.inliers} inliers of "
+            f"{est.matches} matches, {est.rms_error_px:.2f} px RMS)\n"
+        )
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = subparsers.add_parser("locate", help="the object's world pose from one camera image",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("model", nargs="?", default=None,
-                   help="the object's mesh (obj, ply, stl, off, glb), its frame is the object frame")
-    p.add_argument("--object", default=None, help="instead of MODEL: the mesh id of a model the service built")
+    p = subparsers.add_parser(
+        "locate",
+        help="the object's world pose from one camera image",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "model",
+        nargs="?",
+        default=None,
+        help="the object's mesh (obj, ply, stl, off, glb), its frame is the object frame",
+    )
+    p.add_argument(
+        "--object", default=None, help="instead of MODEL: the mesh id of a model the service built"
+    )
     p.add_argument("--store", default=None, help="artifact store dir or redis:// URL, for --object")
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
     p.add_argument("--image", required=True, help="the camera image (png, jpeg)")
     p.add_argument("--intrinsics", required=True, help="'fx fy cx cy' [px] of that image")
-    p.add_argument("--world-from-camera", required=True, type=pose_arg,
-                   help="'x y z qw qx qy qz': the camera's pose in the world (OpenCV axes)")
-    p.add_argument("--references", default=None, help="directory with references.json and its images")
-    p.add_argument("--render-references", type=int, default=24,
-                   help="without --references: render this many textured views of the model (synthetic only)")
+    p.add_argument(
+        "--world-from-camera",
+        required=True,
+        type=pose_arg,
+        help="'x y z qw qx qy qz': the camera's pose in the world (OpenCV axes)",
+    )
+    p.add_argument(
+        "--references", default=None, help="directory with references.json and its images"
+    )
+    p.add_argument(
+        "--render-references",
+        type=int,
+        default=24,
+        help="without --references: render this many textured views of the model (synthetic only)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_locate)

@@ -64,9 +64,14 @@ class ReferenceView:
     def __post_init__(self) -> None:
         _check_image(self.rgb, self.intrinsics, "reference image")
         if self.depth.shape != self.rgb.shape[:2] or not np.all(np.isfinite(self.depth)):
-            raise InvalidInput(f"reference depth must be a finite {self.rgb.shape[:2]} array, got {self.depth.shape}")
-        object.__setattr__(self, "object_from_camera",
-                           check_transform(self.object_from_camera, name="reference object_from_camera"))
+            raise InvalidInput(
+                f"reference depth must be a finite {self.rgb.shape[:2]} array, got {self.depth.shape}"
+            )
+        object.__setattr__(
+            self,
+            "object_from_camera",
+            check_transform(self.object_from_camera, name="reference object_from_camera"),
+        )
         object.__setattr__(self, "features", sift_features(self.rgb))
 
 
@@ -85,17 +90,25 @@ class ObjectPose:
 
 
 def _check_image(rgb: NDArray[np.uint8], intr: Intrinsics, what: str) -> None:
-    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.shape == (intr.height, intr.width, 3)):
+    if not (
+        isinstance(rgb, np.ndarray)
+        and rgb.dtype == np.uint8
+        and rgb.shape == (intr.height, intr.width, 3)
+    ):
         shape = getattr(rgb, "shape", None)
-        raise InvalidInput(f"{what} must be ({intr.height}, {intr.width}, 3) uint8 as its intrinsics say, "
-                           f"got {shape} {getattr(rgb, 'dtype', type(rgb).__name__)}")
+        raise InvalidInput(
+            f"{what} must be ({intr.height}, {intr.width}, 3) uint8 as its intrinsics say, "
+            f"got {shape} {getattr(rgb, 'dtype', type(rgb).__name__)}"
+        )
 
 
 def sift_features(rgb: NDArray[np.uint8], max_features: int = 4096) -> Features:
     """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``."""
     import pycolmap  # heavy import, only when poses are estimated
 
-    grey = np.ascontiguousarray((rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0)
+    grey = np.ascontiguousarray(
+        (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
+    )
     opts = pycolmap.FeatureExtractionOptions()
     opts.use_gpu = False
     opts.num_threads = 1  # deterministic
@@ -113,7 +126,9 @@ def match(a: Features, b: Features, ratio: float = RATIO) -> NDArray[np.intp]:
         return np.zeros((0, 2), dtype=np.intp)
     dist_ab, nn_ab = cKDTree(b.descriptors).query(a.descriptors, k=2)
     _, nn_ba = cKDTree(a.descriptors).query(b.descriptors, k=1)
-    i = np.flatnonzero((dist_ab[:, 0] < ratio * dist_ab[:, 1]) & (nn_ba[nn_ab[:, 0]] == np.arange(len(a.xy))))
+    i = np.flatnonzero(
+        (dist_ab[:, 0] < ratio * dist_ab[:, 1]) & (nn_ba[nn_ab[:, 0]] == np.arange(len(a.xy)))
+    )
     return np.stack([i, nn_ab[i, 0]], axis=1)
 
 
@@ -123,7 +138,9 @@ def _lift(view: ReferenceView, xy: FloatArray) -> tuple[FloatArray, NDArray[np.b
     h, w = view.depth.shape
     col = np.clip(np.floor(xy[:, 0]).astype(int), 1, w - 2)
     row = np.clip(np.floor(xy[:, 1]).astype(int), 1, h - 2)
-    patch = np.stack([view.depth[row + dr, col + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)], axis=1)
+    patch = np.stack(
+        [view.depth[row + dr, col + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)], axis=1
+    )
     z = view.depth[row, col]
     ok = (patch.min(axis=1) > 0) & (patch.max(axis=1) - patch.min(axis=1) < _MAX_DEPTH_STEP)
     k = view.intrinsics
@@ -132,12 +149,18 @@ def _lift(view: ReferenceView, xy: FloatArray) -> tuple[FloatArray, NDArray[np.b
     return obj, ok
 
 
-def _pnp(xy: FloatArray, xyz: FloatArray, intr: Intrinsics) -> tuple[FloatArray, NDArray[np.bool_]] | None:
+def _pnp(
+    xy: FloatArray, xyz: FloatArray, intr: Intrinsics
+) -> tuple[FloatArray, NDArray[np.bool_]] | None:
     """camera_from_object (4, 4) and the inlier mask, or None when PnP fails."""
     import pycolmap
 
-    camera = pycolmap.Camera(model="PINHOLE", width=intr.width, height=intr.height,
-                             params=[intr.fx, intr.fy, intr.cx, intr.cy])
+    camera = pycolmap.Camera(
+        model="PINHOLE",
+        width=intr.width,
+        height=intr.height,
+        params=[intr.fx, intr.fy, intr.cx, intr.cy],
+    )
     est = pycolmap.AbsolutePoseEstimationOptions()
     est.ransac.max_error = MAX_ERROR_PX
     est.ransac.random_seed = 0  # deterministic
@@ -150,9 +173,14 @@ def _pnp(xy: FloatArray, xyz: FloatArray, intr: Intrinsics) -> tuple[FloatArray,
     return m, np.asarray(out["inlier_mask"], dtype=bool)
 
 
-def estimate_object_pose(rgb: NDArray[np.uint8], intr: Intrinsics, world_from_camera: FloatArray,
-                         references: list[ReferenceView], min_inliers: int = MIN_INLIERS,
-                         pool: int = CANDIDATE_REFERENCES) -> ObjectPose:
+def estimate_object_pose(
+    rgb: NDArray[np.uint8],
+    intr: Intrinsics,
+    world_from_camera: FloatArray,
+    references: list[ReferenceView],
+    min_inliers: int = MIN_INLIERS,
+    pool: int = CANDIDATE_REFERENCES,
+) -> ObjectPose:
     """Pose of the object in the world from one image (module docstring).
 
     Parameters
@@ -189,19 +217,35 @@ def estimate_object_pose(rgb: NDArray[np.uint8], intr: Intrinsics, world_from_ca
     n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
     if solved is None or n_in < min_inliers:
         counts = ", ".join(str(len(pairs[i])) for i in order)
-        raise FailedPrecondition(f"object not found: the best references gave {counts} SIFT matches "
-                                 f"({len(xy)} on the model) and {n_in} PnP inliers, fewer than {min_inliers}")
+        raise FailedPrecondition(
+            f"object not found: the best references gave {counts} SIFT matches "
+            f"({len(xy)} on the model) and {n_in} PnP inliers, fewer than {min_inliers}"
+        )
     camera_from_object, inl = solved
     cam = xyz[inl] @ camera_from_object[:3, :3].T + camera_from_object[:3, 3]
-    proj = np.stack([intr.fx * cam[:, 0] / cam[:, 2] + intr.cx, intr.fy * cam[:, 1] / cam[:, 2] + intr.cy], axis=1)
+    proj = np.stack(
+        [intr.fx * cam[:, 0] / cam[:, 2] + intr.cx, intr.fy * cam[:, 1] / cam[:, 2] + intr.cy],
+        axis=1,
+    )
     rms = float(np.sqrt(np.mean(np.sum((proj - xy[inl]) ** 2, axis=1))))
-    return ObjectPose(world_from_camera @ camera_from_object, np.linalg.inv(camera_from_object),
-                      tuple(order), len(xy), n_in, rms)
+    return ObjectPose(
+        world_from_camera @ camera_from_object,
+        np.linalg.inv(camera_from_object),
+        tuple(order),
+        len(xy),
+        n_in,
+        rms,
+    )
 
 
-def render_references(mesh: trimesh.Trimesh, intr: Intrinsics, n: int = 24, distance: float | None = None,
-                      elevations_deg: tuple[float, ...] = (15.0, 40.0),
-                      cell: float | None = None) -> list[ReferenceView]:
+def render_references(
+    mesh: trimesh.Trimesh,
+    intr: Intrinsics,
+    n: int = 24,
+    distance: float | None = None,
+    elevations_deg: tuple[float, ...] = (15.0, 40.0),
+    cell: float | None = None,
+) -> list[ReferenceView]:
     """``n`` reference views of the object mesh (object frame, metres) on orbits about its
     centre at ``distance`` (default 2.5 x its largest extent), with the renderer's
     procedural texture (``model_builder.render``) — the appearance of a model built from
@@ -215,23 +259,31 @@ def render_references(mesh: trimesh.Trimesh, intr: Intrinsics, n: int = 24, dist
     return out
 
 
-def reference_from_image(mesh: trimesh.Trimesh, rgb: NDArray[np.uint8], intr: Intrinsics,
-                         object_from_camera: FloatArray) -> ReferenceView:
+def reference_from_image(
+    mesh: trimesh.Trimesh, rgb: NDArray[np.uint8], intr: Intrinsics, object_from_camera: FloatArray
+) -> ReferenceView:
     """A reference from a real photo of the object with its pose in the model's frame (e.g.
     a model-building image and its pose): the depth is ray-cast on the model mesh."""
     _, depth = render(mesh, intr, check_transform(object_from_camera, name="object_from_camera"))
     return ReferenceView(rgb, depth, object_from_camera, intr)
 
 
-def references_from_views(mesh: trimesh.Trimesh, names: list[str], data: list[bytes],
-                          object_from_camera: list[FloatArray | None], intr: Intrinsics) -> list[ReferenceView]:
+def references_from_views(
+    mesh: trimesh.Trimesh,
+    names: list[str],
+    data: list[bytes],
+    object_from_camera: list[FloatArray | None],
+    intr: Intrinsics,
+) -> list[ReferenceView]:
     """References from a built model's own views (``Engine.model_views``): each encoded image
     with a pose becomes a :func:`reference_from_image` on the model mesh."""
     from ..model_builder.build import ImageInput, decode_image
 
-    out = [reference_from_image(mesh, decode_image(ImageInput(name, blob), intr), intr, pose)
-           for name, blob, pose in zip(names, data, object_from_camera, strict=True)
-           if pose is not None]  # a view whose pose the structure-from-motion did not recover
+    out = [
+        reference_from_image(mesh, decode_image(ImageInput(name, blob), intr), intr, pose)
+        for name, blob, pose in zip(names, data, object_from_camera, strict=True)
+        if pose is not None
+    ]  # a view whose pose the structure-from-motion did not recover
     if not out:
         raise FailedPrecondition("the model has no view with a pose to use as a reference")
     return out

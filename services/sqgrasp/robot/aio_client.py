@@ -54,12 +54,17 @@ from .connection import (
 log = logging.getLogger(__name__)
 
 
-
 class AsyncNearestStream:
     """One ``StreamNearestGrasps`` stream on an asyncio loop, kept open across restarts."""
 
-    def __init__(self, client: AsyncGraspPlannerClient, object_id: str, k: int = 5,
-                 gripper: str = "spot", rotation_weight: float = 0.0) -> None:
+    def __init__(
+        self,
+        client: AsyncGraspPlannerClient,
+        object_id: str,
+        k: int = 5,
+        gripper: str = "spot",
+        rotation_weight: float = 0.0,
+    ) -> None:
         if k < 1:
             raise InvalidInput(f"k must be >= 1, got {k}")
         self._client = client
@@ -80,14 +85,20 @@ class AsyncNearestStream:
         self._task = asyncio.get_running_loop().create_task(self._run())
         return self
 
-    async def submit(self, world_from_hand: ArrayLike,
-                     world_from_object: ArrayLike | None = None) -> int:
+    async def submit(
+        self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None
+    ) -> int:
         """Send a pose without waiting for its answer; returns its ``seq``."""
         if self._error is not None:
             raise self._error
-        req = self._book.add(self.object_id, as_pose(world_from_hand, "world_from_hand"),
-                             as_pose(world_from_object, "world_from_object"), self.k, self.gripper,
-                             self.rotation_weight)
+        req = self._book.add(
+            self.object_id,
+            as_pose(world_from_hand, "world_from_hand"),
+            as_pose(world_from_object, "world_from_object"),
+            self.k,
+            self.gripper,
+            self.rotation_weight,
+        )
         self._waiters[req.seq] = asyncio.get_running_loop().create_future()
         call = self._call
         if call is not None and self._connected.is_set():
@@ -112,12 +123,17 @@ class AsyncNearestStream:
             if fut.done():
                 self._waiters.pop(seq, None)
 
-    async def query(self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None,
-                    timeout: float | None = None) -> Answer:
+    async def query(
+        self,
+        world_from_hand: ArrayLike,
+        world_from_object: ArrayLike | None = None,
+        timeout: float | None = None,
+    ) -> Answer:
         return await self.get(await self.submit(world_from_hand, world_from_object), timeout)
 
-    async def follow(self, poses: AsyncIterable[tuple[ArrayLike, ArrayLike | None]],
-                     timeout: float | None = None) -> AsyncIterator[Answer]:
+    async def follow(
+        self, poses: AsyncIterable[tuple[ArrayLike, ArrayLike | None]], timeout: float | None = None
+    ) -> AsyncIterator[Answer]:
         """Yield the answer of each ``(world_from_hand, world_from_object)``; superseded skipped."""
         async for hand, obj in poses:
             try:
@@ -202,7 +218,8 @@ class AsyncNearestStream:
             delay = next(delays, None)
             if delay is None:
                 self._error = ServiceUnavailable(
-                    f"grasp service at {self._client.config.address} unreachable")
+                    f"grasp service at {self._client.config.address} unreachable"
+                )
                 self._fail_waiters(self._error)
                 return
             await asyncio.sleep(delay)
@@ -224,35 +241,52 @@ class AsyncGraspPlannerClient:
         except grpc.RpcError as err:
             raise typed_error(err, what) from None
 
-    async def upload_mesh(self, data: bytes, file_type: str, scale: float = 1.0
-                          ) -> decomposer_pb2.UploadMeshResponse:
+    async def upload_mesh(
+        self, data: bytes, file_type: str, scale: float = 1.0
+    ) -> decomposer_pb2.UploadMeshResponse:
         req = decomposer_pb2.UploadMeshRequest(data=data, format=file_type, scale=scale)
         return await self._unary(self.decomposer.UploadMesh, req, "UploadMesh")
 
-    async def plan(self, object_id: str, gripper: str = "spot") -> grasp_planner_pb2.GraspSetSummary:
+    async def plan(
+        self, object_id: str, gripper: str = "spot"
+    ) -> grasp_planner_pb2.GraspSetSummary:
         req = plan_request(object_id, gripper)
         return (await self._unary(self.planner.PlanGrasps, req, f"PlanGrasps({object_id})")).summary
 
-    async def ensure_object(self, object_id: str | None = None,
-                            mesh_path: str | Path | None = None, mesh_bytes: bytes | None = None,
-                            file_type: str | None = None, scale: float = 1.0,
-                            gripper: str = "spot", plan: bool = True) -> str:
+    async def ensure_object(
+        self,
+        object_id: str | None = None,
+        mesh_path: str | Path | None = None,
+        mesh_bytes: bytes | None = None,
+        file_type: str | None = None,
+        scale: float = 1.0,
+        gripper: str = "spot",
+        plan: bool = True,
+    ) -> str:
         """As ``GraspPlannerClient.ensure_object``."""
         upload = upload_request(mesh_path, mesh_bytes, file_type, scale)
         if upload is not None:
-            object_id = (await self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")).mesh_id
+            object_id = (
+                await self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")
+            ).mesh_id
         if not object_id:
             raise InvalidInput("ensure_object needs an object_id or a mesh")
         if plan:
             await self.plan(object_id, gripper)
         else:
-            await self._unary(self.decomposer.GetMesh,
-                              decomposer_pb2.GetMeshRequest(mesh_id=object_id), "GetMesh")
+            await self._unary(
+                self.decomposer.GetMesh, decomposer_pb2.GetMeshRequest(mesh_id=object_id), "GetMesh"
+            )
         return object_id
 
-    async def nearest(self, object_id: str, world_from_hand: ArrayLike,
-                      world_from_object: ArrayLike | None = None, k: int = 5,
-                      gripper: str = "spot") -> Answer:
+    async def nearest(
+        self,
+        object_id: str,
+        world_from_hand: ArrayLike,
+        world_from_object: ArrayLike | None = None,
+        k: int = 5,
+        gripper: str = "spot",
+    ) -> Answer:
         hand = as_pose(world_from_hand, "world_from_hand")
         obj = as_pose(world_from_object, "world_from_object")
         req = build_request(object_id, 0, hand, obj, k, gripper)
@@ -260,8 +294,9 @@ class AsyncGraspPlannerClient:
         resp = await self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
 
-    def stream(self, object_id: str, k: int = 5, gripper: str = "spot",
-               rotation_weight: float = 0.0) -> AsyncNearestStream:
+    def stream(
+        self, object_id: str, k: int = 5, gripper: str = "spot", rotation_weight: float = 0.0
+    ) -> AsyncNearestStream:
         """Use as ``async with client.stream(...) as s``."""
         return AsyncNearestStream(self, object_id, k, gripper, rotation_weight)
 

@@ -84,8 +84,9 @@ def as_pose(value: ArrayLike | None, name: str) -> FloatArray:
     return np.eye(4) if value is None else check_transform(value, name=name).copy()
 
 
-def upload_request(mesh_path: str | Path | None, mesh_bytes: bytes | None,
-                   file_type: str | None, scale: float) -> decomposer_pb2.UploadMeshRequest | None:
+def upload_request(
+    mesh_path: str | Path | None, mesh_bytes: bytes | None, file_type: str | None, scale: float
+) -> decomposer_pb2.UploadMeshRequest | None:
     """The UploadMesh request for a mesh given as a file or as bytes; None when neither."""
     if mesh_path is not None:
         path = Path(mesh_path)
@@ -104,10 +105,15 @@ def plan_request(object_id: str, gripper: str) -> grasp_planner_pb2.PlanGraspsRe
     return req
 
 
-def build_request(object_id: str, seq: int, world_from_hand: FloatArray,
-                  world_from_object: FloatArray, k: int,
-                  gripper: str = "spot", rotation_weight: float = 0.0,
-                  ) -> grasp_planner_pb2.NearestGraspsRequest:
+def build_request(
+    object_id: str,
+    seq: int,
+    world_from_hand: FloatArray,
+    world_from_object: FloatArray,
+    k: int,
+    gripper: str = "spot",
+    rotation_weight: float = 0.0,
+) -> grasp_planner_pb2.NearestGraspsRequest:
     """The wire request for one hand pose.
 
     ``world_from_object`` is always sent (the identity when the object frame is the world), so
@@ -119,28 +125,40 @@ def build_request(object_id: str, seq: int, world_from_hand: FloatArray,
         object_id=object_id,
         gripper_pose=pose_msg_from_matrix(world_from_gripper_of_hand(world_from_hand)),
         world_from_object=pose_msg_from_matrix(world_from_object),
-        k=k, seq=seq, rotation_weight=rotation_weight,
+        k=k,
+        seq=seq,
+        rotation_weight=rotation_weight,
     )
     req.gripper.preset = gripper
     return req
 
 
-def answer_from_response(resp: grasp_planner_pb2.NearestGraspsResponse, world_from_hand: FloatArray,
-                         world_from_object: FloatArray, latency_s: float) -> Answer:
+def answer_from_response(
+    resp: grasp_planner_pb2.NearestGraspsResponse,
+    world_from_hand: FloatArray,
+    world_from_object: FloatArray,
+    latency_s: float,
+) -> Answer:
     grasps = [
         GraspAnswer(
             world_from_grasp=matrix_from_pose_msg(g.pose),
             superquadric_index=int(g.superquadric_index),
             translation_distance=float(g.translation_distance),
             rotation_distance=float(g.rotation_distance),
-            score=float(g.score), reason=g.reason,
+            score=float(g.score),
+            reason=g.reason,
         )
         for g in resp.grasps
     ]
-    return Answer(seq=int(resp.seq), world_from_hand=world_from_hand,
-                  world_from_object=world_from_object, grasps=grasps, latency_s=latency_s,
-                  server_seconds=float(resp.server_seconds),
-                  superquadrics_tried=tuple(int(i) for i in resp.superquadrics_tried))
+    return Answer(
+        seq=int(resp.seq),
+        world_from_hand=world_from_hand,
+        world_from_object=world_from_object,
+        grasps=grasps,
+        latency_s=latency_s,
+        server_seconds=float(resp.server_seconds),
+        superquadrics_tried=tuple(int(i) for i in resp.superquadrics_tried),
+    )
 
 
 @dataclass
@@ -161,13 +179,20 @@ class SeqBook:
     superseded: set[int] = field(default_factory=set)
     dropped: int = 0  # responses thrown away: unknown, replayed or older than a delivered one
 
-    def add(self, object_id: str, world_from_hand: FloatArray, world_from_object: FloatArray,
-            k: int, gripper: str, rotation_weight: float,
-            ) -> grasp_planner_pb2.NearestGraspsRequest:
+    def add(
+        self,
+        object_id: str,
+        world_from_hand: FloatArray,
+        world_from_object: FloatArray,
+        k: int,
+        gripper: str,
+        rotation_weight: float,
+    ) -> grasp_planner_pb2.NearestGraspsRequest:
         seq = self.next_seq
         self.next_seq += 1
-        req = build_request(object_id, seq, world_from_hand, world_from_object, k, gripper,
-                            rotation_weight)
+        req = build_request(
+            object_id, seq, world_from_hand, world_from_object, k, gripper, rotation_weight
+        )
         self.pending[seq] = _Pending(req, world_from_hand, world_from_object, time.perf_counter())
         return req
 
@@ -195,5 +220,6 @@ class SeqBook:
             self.superseded.add(seq)
             del self.pending[seq]
         self.last_delivered = resp.seq
-        return answer_from_response(resp, entry.world_from_hand, entry.world_from_object,
-                                    now - entry.sent_at)
+        return answer_from_response(
+            resp, entry.world_from_hand, entry.world_from_object, now - entry.sent_at
+        )

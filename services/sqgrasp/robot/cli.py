@@ -52,9 +52,13 @@ def _limits_arg(text: str) -> Any:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def object_on_the_ground(bounds_min: FloatArray, bounds_max: FloatArray,
-                         world_from_body: FloatArray, ground_z: float,
-                         distance_m: float) -> FloatArray:
+def object_on_the_ground(
+    bounds_min: FloatArray,
+    bounds_max: FloatArray,
+    world_from_body: FloatArray,
+    ground_z: float,
+    distance_m: float,
+) -> FloatArray:
     """``world_from_object`` that stands the mesh on the ground ``distance_m`` ahead of the body.
 
     Parameters
@@ -98,9 +102,11 @@ def _print_text(report: Any, object_id: str, world_from_object: FloatArray, mode
         f"p99 {report.latency_ms(99):.2f} ms",
     ]
     if np.isfinite(report.position_error_m):
-        lines.append(f"# hand pose error at close: {report.position_error_m * 1e3:.2f} mm, "
-                     f"{report.rotation_error_deg:.3f} deg (sim {report.sim_seconds:.2f} s, "
-                     f"wall {report.wall_seconds:.2f} s)")
+        lines.append(
+            f"# hand pose error at close: {report.position_error_m * 1e3:.2f} mm, "
+            f"{report.rotation_error_deg:.3f} deg (sim {report.sim_seconds:.2f} s, "
+            f"wall {report.wall_seconds:.2f} s)"
+        )
     lines.append(f"# commands: {', '.join(c.name for c in report.commands)}")
     sys.stdout.write("\n".join(lines) + "\n")
 
@@ -123,39 +129,67 @@ def cmd_robot(args: argparse.Namespace) -> int:
     if args.object is None and args.mesh is None:
         raise InvalidInput("name the object: --object ID (already on the service) or --mesh PATH")
     if args.robot and args.world_from_object is None:
-        raise InvalidInput("--robot needs --world-from-object (the object's pose in the "
-                           f"{args.frame} frame, from pose estimation)")
+        raise InvalidInput(
+            "--robot needs --world-from-object (the object's pose in the "
+            f"{args.frame} frame, from pose estimation)"
+        )
     if not args.rate > 0:
         raise InvalidInput(f"--rate must be > 0 Hz, got {args.rate}")
-    motion = GraspMotion(pregrasp_m=args.pregrasp, frame_name=args.frame,
-                         follow_arm=not args.no_follow_arm, after=args.after)
-    config = LoopConfig(settle_ticks=args.settle, motion=motion,
-                        limits=args.limits or SPOT_LIMITS, realtime=not args.fast)
+    motion = GraspMotion(
+        pregrasp_m=args.pregrasp,
+        frame_name=args.frame,
+        follow_arm=not args.no_follow_arm,
+        after=args.after,
+    )
+    config = LoopConfig(
+        settle_ticks=args.settle,
+        motion=motion,
+        limits=args.limits or SPOT_LIMITS,
+        realtime=not args.fast,
+    )
 
     # The robot first: a missing credential or a robot that does not answer fails before
     # anything is uploaded or planned.
-    robot = (SpotRobot(args.robot, frame_name=args.frame, take_control=not args.dry_run)
-             if args.robot else None)
+    robot = (
+        SpotRobot(args.robot, frame_name=args.frame, take_control=not args.dry_run)
+        if args.robot
+        else None
+    )
     try:
         with GraspPlannerClient(args.address) as client:
-            object_id = client.ensure_object(args.object, mesh_path=args.mesh, scale=args.scale,
-                                             gripper=args.gripper)
+            object_id = client.ensure_object(
+                args.object, mesh_path=args.mesh, scale=args.scale, gripper=args.gripper
+            )
             sim = None
             if robot is None:
                 body = spot_standing_body()
-                sim = SimulatedArm(spot_ready_pose(body), world_from_body=body,
-                                   frame_name=args.frame, rate_hz=args.rate)
+                sim = SimulatedArm(
+                    spot_ready_pose(body),
+                    world_from_body=body,
+                    frame_name=args.frame,
+                    rate_hz=args.rate,
+                )
             world_from_object = args.world_from_object
             if world_from_object is None:
                 assert sim is not None
                 stats = client.get_mesh(object_id).stats
                 world_from_object = object_on_the_ground(
-                    _vec(stats.bounds_min), _vec(stats.bounds_max), sim.world_from_body,
-                    sim.ground_z, args.object_distance)
+                    _vec(stats.bounds_min),
+                    _vec(stats.bounds_max),
+                    sim.world_from_body,
+                    sim.ground_z,
+                    args.object_distance,
+                )
             with client.stream(object_id, k=args.k, gripper=args.gripper) as stream:
                 if robot is not None:
-                    report = run_robot_loop(stream, robot, world_from_object, config,
-                                            rate_hz=args.rate, execute=not args.dry_run)
+                    report = run_robot_loop(
+                        stream,
+                        robot,
+                        world_from_object,
+                        config,
+                        rate_hz=args.rate,
+                        execute=not args.dry_run,
+                    )
                 elif args.dry_run:
                     report = plan_dry_run(stream, sim, world_from_object, config)
                 else:
@@ -178,41 +212,95 @@ def cmd_robot(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``robot`` sub-command."""
     p = subparsers.add_parser(
-        "robot", help="robot-side loop: stream hand poses, pick a grasp, run it (sim or Spot)",
+        "robot",
+        help="robot-side loop: stream hand poses, pick a grasp, run it (sim or Spot)",
         description=__doc__.split("\n\n", 1)[1].split("\n\nThe service", 1)[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true", help="run on the simulated arm")
-    where.add_argument("--robot", metavar="HOST[:PORT]", default=None,
-                       help="a real Spot (credentials: BOSDYN_CLIENT_USERNAME/PASSWORD)")
-    p.add_argument("--dry-run", action="store_true",
-                   help="pick a grasp and print its commands as protobuf text; move nothing")
+    where.add_argument(
+        "--robot",
+        metavar="HOST[:PORT]",
+        default=None,
+        help="a real Spot (credentials: BOSDYN_CLIENT_USERNAME/PASSWORD)",
+    )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="pick a grasp and print its commands as protobuf text; move nothing",
+    )
     what = p.add_mutually_exclusive_group()
-    what.add_argument("--object", metavar="ID", default=None, help="an object (mesh) id on the service")
+    what.add_argument(
+        "--object", metavar="ID", default=None, help="an object (mesh) id on the service"
+    )
     what.add_argument("--mesh", metavar="PATH", default=None, help="upload this mesh first")
     p.add_argument("--scale", type=float, default=1.0, help="with --mesh: metres per mesh unit")
-    p.add_argument("--address", metavar="HOST:PORT", default=None,
-                   help="grasp service (default $SQ_ROBOT_ADDRESS or the local 127.0.0.1:50051)")
+    p.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        default=None,
+        help="grasp service (default $SQ_ROBOT_ADDRESS or the local 127.0.0.1:50051)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--k", type=int, default=5, help="nearest grasps asked per pose (default 5)")
-    p.add_argument("--rate", type=float, default=50.0, help="hand pose stream rate [Hz] (default 50)")
-    p.add_argument("--fast", action="store_true",
-                   help="sim: do not sleep to keep --rate (sim time still steps 1/rate per tick)")
-    p.add_argument("--pregrasp", type=float, default=0.15, metavar="M",
-                   help="pre-grasp back-off along the approach axis [m] (default 0.15)")
-    p.add_argument("--settle", type=int, default=10, help="answers streamed before the pick (default 10)")
-    p.add_argument("--frame", choices=WORLD_FRAMES, default=ODOM_FRAME_NAME,
-                   help="world frame of the arm commands (default odom)")
-    p.add_argument("--after", choices=("hold", "back_off"), default="hold",
-                   help="after closing: hold, or back off to the pre-grasp pose")
-    p.add_argument("--no-follow-arm", action="store_true",
-                   help="do not let the body follow the arm (follow_arm_command)")
-    p.add_argument("--gripper", default="spot", help="gripper preset of the grasp set (default spot)")
-    p.add_argument("--world-from-object", type=pose_arg, default=None, metavar="'x y z qw qx qy qz'",
-                   help="object pose in the world frame (default sim: on the ground ahead)")
-    p.add_argument("--object-distance", type=float, default=1.0, metavar="M",
-                   help="sim: object centre distance ahead of the body [m] (default 1.0)")
-    p.add_argument("--limits", type=_limits_arg, default=None, metavar="JSON",
-                   help='reachability limits, e.g. \'{"max_distance_from_body_m": 1.1}\'')
+    p.add_argument(
+        "--rate", type=float, default=50.0, help="hand pose stream rate [Hz] (default 50)"
+    )
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="sim: do not sleep to keep --rate (sim time still steps 1/rate per tick)",
+    )
+    p.add_argument(
+        "--pregrasp",
+        type=float,
+        default=0.15,
+        metavar="M",
+        help="pre-grasp back-off along the approach axis [m] (default 0.15)",
+    )
+    p.add_argument(
+        "--settle", type=int, default=10, help="answers streamed before the pick (default 10)"
+    )
+    p.add_argument(
+        "--frame",
+        choices=WORLD_FRAMES,
+        default=ODOM_FRAME_NAME,
+        help="world frame of the arm commands (default odom)",
+    )
+    p.add_argument(
+        "--after",
+        choices=("hold", "back_off"),
+        default="hold",
+        help="after closing: hold, or back off to the pre-grasp pose",
+    )
+    p.add_argument(
+        "--no-follow-arm",
+        action="store_true",
+        help="do not let the body follow the arm (follow_arm_command)",
+    )
+    p.add_argument(
+        "--gripper", default="spot", help="gripper preset of the grasp set (default spot)"
+    )
+    p.add_argument(
+        "--world-from-object",
+        type=pose_arg,
+        default=None,
+        metavar="'x y z qw qx qy qz'",
+        help="object pose in the world frame (default sim: on the ground ahead)",
+    )
+    p.add_argument(
+        "--object-distance",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="sim: object centre distance ahead of the body [m] (default 1.0)",
+    )
+    p.add_argument(
+        "--limits",
+        type=_limits_arg,
+        default=None,
+        metavar="JSON",
+        help="reachability limits, e.g. '{\"max_distance_from_body_m\": 1.1}'",
+    )
     p.set_defaults(func=cmd_robot)

@@ -63,7 +63,6 @@ class Superseded(LookupError):
     """The request was dropped because a newer pose replaced it while the stream reconnected."""
 
 
-
 class NearestStream:
     """One ``StreamNearestGrasps`` stream, kept open across server restarts.
 
@@ -71,8 +70,15 @@ class NearestStream:
     stream's own thread reads answers.
     """
 
-    def __init__(self, client: GraspPlannerClient, object_id: str, k: int = 5,
-                 gripper: str = "spot", rotation_weight: float = 0.0, history: int = 256) -> None:
+    def __init__(
+        self,
+        client: GraspPlannerClient,
+        object_id: str,
+        k: int = 5,
+        gripper: str = "spot",
+        rotation_weight: float = 0.0,
+        history: int = 256,
+    ) -> None:
         if k < 1:
             raise InvalidInput(f"k must be >= 1, got {k}")
         self._client = client
@@ -90,8 +96,9 @@ class NearestStream:
         self._closed = False
         self._call: Any = None
         self.reconnects = 0
-        self._thread = threading.Thread(target=self._run, name=f"sq-stream-{object_id[:16]}",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, name=f"sq-stream-{object_id[:16]}", daemon=True
+        )
         self._thread.start()
 
     # --- robot side -----------------------------------------------------------------------
@@ -102,8 +109,9 @@ class NearestStream:
         obj = as_pose(world_from_object, "world_from_object")
         with self._cond:
             self._raise_if_failed()
-            req = self._book.add(self.object_id, hand, obj, self.k, self.gripper,
-                                 self.rotation_weight)
+            req = self._book.add(
+                self.object_id, hand, obj, self.k, self.gripper, self.rotation_weight
+            )
             self._outbox.put(req)
             return req.seq
 
@@ -131,8 +139,12 @@ class NearestStream:
                     raise TimeoutError(f"no answer for seq {seq} within {timeout} s")
                 self._cond.wait(left)
 
-    def query(self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None,
-              timeout: float | None = None) -> Answer:
+    def query(
+        self,
+        world_from_hand: ArrayLike,
+        world_from_object: ArrayLike | None = None,
+        timeout: float | None = None,
+    ) -> Answer:
         """Send a pose and wait for its own answer."""
         return self.get(self.submit(world_from_hand, world_from_object), timeout)
 
@@ -143,8 +155,9 @@ class NearestStream:
             a = self._latest
             return a if a is not None and a.seq > newer_than else None
 
-    def follow(self, poses: Iterable[tuple[ArrayLike, ArrayLike | None]],
-               timeout: float | None = None) -> Iterator[Answer]:
+    def follow(
+        self, poses: Iterable[tuple[ArrayLike, ArrayLike | None]], timeout: float | None = None
+    ) -> Iterator[Answer]:
         """Stream ``(world_from_hand, world_from_object)`` pairs and yield each one's answer.
 
         A pose whose request was superseded by a reconnection yields nothing; the next pose's
@@ -235,9 +248,12 @@ class NearestStream:
                 log.info("stream ended by the server; reconnecting")
             delay = next(delays, None)
             if delay is None:
-                self._fail(ServiceUnavailable(
-                    f"grasp service at {self._client.config.address} unreachable after "
-                    f"{self._client.config.backoff.max_attempts} attempts"))
+                self._fail(
+                    ServiceUnavailable(
+                        f"grasp service at {self._client.config.address} unreachable after "
+                        f"{self._client.config.backoff.max_attempts} attempts"
+                    )
+                )
                 return
             with self._cond:
                 self._cond.wait_for(lambda: self._closed, timeout=delay)
@@ -278,9 +294,12 @@ class GraspPlannerClient:
         """Block until the channel connects (raises ServiceUnavailable after ``timeout``)."""
         try:
             grpc.channel_ready_future(self.channel).result(
-                timeout=self.config.timeout_s if timeout is None else timeout)
+                timeout=self.config.timeout_s if timeout is None else timeout
+            )
         except grpc.FutureTimeoutError:
-            raise ServiceUnavailable(f"grasp service at {self.config.address} not reachable") from None
+            raise ServiceUnavailable(
+                f"grasp service at {self.config.address} not reachable"
+            ) from None
 
     def _unary(self, method: Any, request: Any, what: str) -> Any:
         try:
@@ -288,22 +307,33 @@ class GraspPlannerClient:
         except grpc.RpcError as err:
             raise typed_error(err, what) from None
 
-    def upload_mesh(self, data: bytes, file_type: str, scale: float = 1.0
-                    ) -> decomposer_pb2.UploadMeshResponse:
+    def upload_mesh(
+        self, data: bytes, file_type: str, scale: float = 1.0
+    ) -> decomposer_pb2.UploadMeshResponse:
         req = decomposer_pb2.UploadMeshRequest(data=data, format=file_type, scale=scale)
         return self._unary(self.decomposer.UploadMesh, req, "UploadMesh")
 
     def get_mesh(self, mesh_id: str) -> decomposer_pb2.UploadMeshResponse:
-        return self._unary(self.decomposer.GetMesh, decomposer_pb2.GetMeshRequest(mesh_id=mesh_id),
-                           f"GetMesh({mesh_id})")
+        return self._unary(
+            self.decomposer.GetMesh,
+            decomposer_pb2.GetMeshRequest(mesh_id=mesh_id),
+            f"GetMesh({mesh_id})",
+        )
 
     def plan(self, object_id: str, gripper: str = "spot") -> grasp_planner_pb2.GraspSetSummary:
         req = plan_request(object_id, gripper)
         return self._unary(self.planner.PlanGrasps, req, f"PlanGrasps({object_id})").summary
 
-    def ensure_object(self, object_id: str | None = None, mesh_path: str | Path | None = None,
-                      mesh_bytes: bytes | None = None, file_type: str | None = None,
-                      scale: float = 1.0, gripper: str = "spot", plan: bool = True) -> str:
+    def ensure_object(
+        self,
+        object_id: str | None = None,
+        mesh_path: str | Path | None = None,
+        mesh_bytes: bytes | None = None,
+        file_type: str | None = None,
+        scale: float = 1.0,
+        gripper: str = "spot",
+        plan: bool = True,
+    ) -> str:
         """Make sure the service knows the object and has its grasps; returns the object id.
 
         Name an existing ``object_id``, or give a mesh (file or bytes + type) to upload. With
@@ -321,9 +351,14 @@ class GraspPlannerClient:
             self.get_mesh(object_id)
         return object_id
 
-    def nearest(self, object_id: str, world_from_hand: ArrayLike,
-                world_from_object: ArrayLike | None = None, k: int = 5, gripper: str = "spot",
-                ) -> Answer:
+    def nearest(
+        self,
+        object_id: str,
+        world_from_hand: ArrayLike,
+        world_from_object: ArrayLike | None = None,
+        k: int = 5,
+        gripper: str = "spot",
+    ) -> Answer:
         """One unary NearestGrasps query; grasps come back in the world frame."""
         hand = as_pose(world_from_hand, "world_from_hand")
         obj = as_pose(world_from_object, "world_from_object")
@@ -332,8 +367,9 @@ class GraspPlannerClient:
         resp = self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
 
-    def stream(self, object_id: str, k: int = 5, gripper: str = "spot",
-               rotation_weight: float = 0.0) -> NearestStream:
+    def stream(
+        self, object_id: str, k: int = 5, gripper: str = "spot", rotation_weight: float = 0.0
+    ) -> NearestStream:
         return NearestStream(self, object_id, k, gripper, rotation_weight)
 
     def close(self) -> None:

@@ -27,10 +27,16 @@ DEFAULT_ADDRESS = "127.0.0.1:50051"
 
 # Codes after which a stream is opened again: the server went away or restarted. Anything else
 # (INVALID_ARGUMENT, NOT_FOUND, FAILED_PRECONDITION, ...) is the caller's problem and is raised.
-RETRYABLE_CODES = frozenset({
-    grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED, grpc.StatusCode.ABORTED,
-    grpc.StatusCode.DEADLINE_EXCEEDED, grpc.StatusCode.INTERNAL, grpc.StatusCode.UNKNOWN,
-})
+RETRYABLE_CODES = frozenset(
+    {
+        grpc.StatusCode.UNAVAILABLE,
+        grpc.StatusCode.CANCELLED,
+        grpc.StatusCode.ABORTED,
+        grpc.StatusCode.DEADLINE_EXCEEDED,
+        grpc.StatusCode.INTERNAL,
+        grpc.StatusCode.UNKNOWN,
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -56,8 +62,12 @@ class BackoffPolicy:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not (self.initial_s > 0 and self.multiplier >= 1 and self.max_s >= self.initial_s
-                and 0 <= self.jitter < 1):
+        if not (
+            self.initial_s > 0
+            and self.multiplier >= 1
+            and self.max_s >= self.initial_s
+            and 0 <= self.jitter < 1
+        ):
             raise InvalidInput(f"invalid backoff policy {self!r}")
 
     def delays(self) -> Iterator[float]:
@@ -95,17 +105,24 @@ class ConnectionConfig:
     backoff: BackoffPolicy = field(default_factory=BackoffPolicy)
 
     @classmethod
-    def from_env(cls, address: str | None = None, environ: dict[str, str] | None = None,
-                 ) -> ConnectionConfig:
+    def from_env(
+        cls,
+        address: str | None = None,
+        environ: dict[str, str] | None = None,
+    ) -> ConnectionConfig:
         """Build from ``SQ_ROBOT_ADDRESS``, ``SQ_ROBOT_TLS`` (1/true), ``SQ_ROBOT_CA_FILE``,
         ``SQ_ROBOT_TOKEN``, ``SQ_ROBOT_TIMEOUT_S``; an explicit ``address`` wins."""
         env = os.environ if environ is None else environ
         ca_file = env.get("SQ_ROBOT_CA_FILE")
         roots = Path(ca_file).read_bytes() if ca_file else None
         tls = env.get("SQ_ROBOT_TLS", "").lower() in ("1", "true", "yes") or roots is not None
-        return cls(address=address or env.get("SQ_ROBOT_ADDRESS", DEFAULT_ADDRESS), tls=tls,
-                   root_certificates=roots, token=env.get("SQ_ROBOT_TOKEN") or None,
-                   timeout_s=float(env.get("SQ_ROBOT_TIMEOUT_S", "5.0")))
+        return cls(
+            address=address or env.get("SQ_ROBOT_ADDRESS", DEFAULT_ADDRESS),
+            tls=tls,
+            root_certificates=roots,
+            token=env.get("SQ_ROBOT_TOKEN") or None,
+            timeout_s=float(env.get("SQ_ROBOT_TIMEOUT_S", "5.0")),
+        )
 
     @classmethod
     def resolve(cls, address: str | None, config: ConnectionConfig | None) -> ConnectionConfig:
@@ -130,7 +147,8 @@ class ConnectionConfig:
         creds = grpc.ssl_channel_credentials(root_certificates=self.root_certificates)
         if self.token:
             creds = grpc.composite_channel_credentials(
-                creds, grpc.access_token_call_credentials(self.token))
+                creds, grpc.access_token_call_credentials(self.token)
+            )
         return creds
 
 

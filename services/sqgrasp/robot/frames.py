@@ -56,10 +56,21 @@ from ..core.transforms import (
 FloatArray = NDArray[np.float64]
 
 __all__ = [
-    "BODY_FRAME_NAME", "GRAV_ALIGNED_BODY_FRAME_NAME", "HAND_FRAME_NAME", "ODOM_FRAME_NAME",
-    "VISION_FRAME_NAME", "WORLD_FRAMES", "HAND_FROM_GRASP", "GRASP_FROM_HAND",
-    "world_from_gripper_of_hand", "world_from_hand_for_grasp", "offset_along_approach",
-    "roll_twin_nearest", "pose_msg_from_matrix", "matrix_from_pose_msg", "se3_from_matrix",
+    "BODY_FRAME_NAME",
+    "GRAV_ALIGNED_BODY_FRAME_NAME",
+    "HAND_FRAME_NAME",
+    "ODOM_FRAME_NAME",
+    "VISION_FRAME_NAME",
+    "WORLD_FRAMES",
+    "HAND_FROM_GRASP",
+    "GRASP_FROM_HAND",
+    "world_from_gripper_of_hand",
+    "world_from_hand_for_grasp",
+    "offset_along_approach",
+    "roll_twin_nearest",
+    "pose_msg_from_matrix",
+    "matrix_from_pose_msg",
+    "se3_from_matrix",
     "matrix_from_se3",
 ]
 

@@ -36,8 +36,12 @@ FloatArray = NDArray[np.float64]
 
 
 class PoseStream(Protocol):
-    def query(self, world_from_hand: ArrayLike, world_from_object: ArrayLike | None = None,
-              timeout: float | None = None) -> Answer: ...
+    def query(
+        self,
+        world_from_hand: ArrayLike,
+        world_from_object: ArrayLike | None = None,
+        timeout: float | None = None,
+    ) -> Answer: ...
 
 
 class Robot(Protocol):
@@ -114,8 +118,13 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def pick_grasp(ans: Answer, placement: RobotPlacement, world_from_hand: ArrayLike,
-               config: LoopConfig, report: LoopReport) -> None:
+def pick_grasp(
+    ans: Answer,
+    placement: RobotPlacement,
+    world_from_hand: ArrayLike,
+    config: LoopConfig,
+    report: LoopReport,
+) -> None:
     """Choose the first of the answer's grasps that passes safety; build its commands.
 
     Fills ``report.chosen_index``, ``verdicts``, ``world_from_grasp`` and ``commands``.
@@ -129,8 +138,9 @@ def pick_grasp(ans: Answer, placement: RobotPlacement, world_from_hand: ArrayLik
     """
     if not ans.grasps:
         raise FailedPrecondition("the service returned no grasp for the current pose")
-    index, report.verdicts = choose_grasp(ans.world_from_grasps, placement, config.limits,
-                                          config.motion.pregrasp_m)
+    index, report.verdicts = choose_grasp(
+        ans.world_from_grasps, placement, config.limits, config.motion.pregrasp_m
+    )
     report.chosen_index = index
     report.world_from_grasp = ans.world_from_grasps[index]
     report.commands = grasp_commands(report.world_from_grasp, config.motion, world_from_hand)
@@ -141,14 +151,21 @@ def _hand_error(report: LoopReport) -> None:
     """Position [m] and rotation [deg] of the gripper at close against the chosen grasp."""
     assert report.world_from_hand_at_close is not None and report.world_from_grasp is not None
     grasp_of_hand = world_from_gripper_of_hand(report.world_from_hand_at_close)
-    report.position_error_m = float(np.linalg.norm(grasp_of_hand[:3, 3]
-                                                   - report.world_from_grasp[:3, 3]))
-    report.rotation_error_deg = float(np.degrees(grasp_rotation_distance(
-        grasp_of_hand[:3, :3], report.world_from_grasp[:3, :3])))
+    report.position_error_m = float(
+        np.linalg.norm(grasp_of_hand[:3, 3] - report.world_from_grasp[:3, 3])
+    )
+    report.rotation_error_deg = float(
+        np.degrees(grasp_rotation_distance(grasp_of_hand[:3, :3], report.world_from_grasp[:3, :3]))
+    )
 
 
-def _sim_ticker(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
-                config: LoopConfig, report: LoopReport) -> Any:
+def _sim_ticker(
+    stream: PoseStream,
+    sim: SimulatedArm,
+    world_from_object: ArrayLike,
+    config: LoopConfig,
+    report: LoopReport,
+) -> Any:
     obj = np.asanyarray(world_from_object, dtype=np.float64)
 
     def tick() -> Answer:
@@ -172,13 +189,22 @@ def _settle(tick: Any, config: LoopConfig) -> Answer:
     return ans
 
 
-def plan_dry_run(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
-                 config: LoopConfig = LoopConfig()) -> LoopReport:
+def plan_dry_run(
+    stream: PoseStream,
+    sim: SimulatedArm,
+    world_from_object: ArrayLike,
+    config: LoopConfig = LoopConfig(),
+) -> LoopReport:
     """Stream from ``sim``'s pose (which stays put: nothing is sent), pick, build the commands."""
     report = LoopReport()
     t_wall = time.perf_counter()
-    hold = SimulatedArm(sim.world_from_hand, world_from_body=sim.world_from_body,
-                        ground_z=sim.ground_z, frame_name=sim.frame_name, rate_hz=sim.rate_hz)
+    hold = SimulatedArm(
+        sim.world_from_hand,
+        world_from_body=sim.world_from_body,
+        ground_z=sim.ground_z,
+        frame_name=sim.frame_name,
+        rate_hz=sim.rate_hz,
+    )
     ans = _settle(_sim_ticker(stream, hold, world_from_object, config, report), config)
     pick_grasp(ans, hold.placement(), hold.world_from_hand, config, report)
     report.sim_seconds = hold.time_s
@@ -186,8 +212,12 @@ def plan_dry_run(stream: PoseStream, sim: SimulatedArm, world_from_object: Array
     return report
 
 
-def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: ArrayLike,
-                 config: LoopConfig = LoopConfig()) -> LoopReport:
+def run_sim_loop(
+    stream: PoseStream,
+    sim: SimulatedArm,
+    world_from_object: ArrayLike,
+    config: LoopConfig = LoopConfig(),
+) -> LoopReport:
     """Run stream -> pick -> pre-grasp -> grasp -> close on ``sim``; see the module docstring.
 
     Raises
@@ -210,8 +240,10 @@ def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: Array
                 break
             tick()
         else:
-            raise FailedPrecondition(f"simulated arm did not finish {step.name!r} in "
-                                     f"{config.max_ticks_per_step} ticks (error {sim.arm_error()})")
+            raise FailedPrecondition(
+                f"simulated arm did not finish {step.name!r} in "
+                f"{config.max_ticks_per_step} ticks (error {sim.arm_error()})"
+            )
         if step.name == "close":
             report.world_from_hand_at_close = sim.world_from_hand.copy()
 
@@ -221,9 +253,14 @@ def run_sim_loop(stream: PoseStream, sim: SimulatedArm, world_from_object: Array
     return report
 
 
-def run_robot_loop(stream: PoseStream, robot: Robot, world_from_object: ArrayLike,
-                   config: LoopConfig = LoopConfig(), rate_hz: float = 20.0,
-                   execute: bool = True) -> LoopReport:
+def run_robot_loop(
+    stream: PoseStream,
+    robot: Robot,
+    world_from_object: ArrayLike,
+    config: LoopConfig = LoopConfig(),
+    rate_hz: float = 20.0,
+    execute: bool = True,
+) -> LoopReport:
     """The loop on a connected Spot: its hand pose (odom/vision) streams at ``rate_hz``.
 
     With ``execute`` the commands are sent and each waited for (``SpotRobot.execute``); without,

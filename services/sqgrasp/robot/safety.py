@@ -55,14 +55,17 @@ class ReachabilityLimits:
         if not 0.0 <= self.min_distance_from_body_m < self.max_distance_from_body_m:
             raise InvalidInput(
                 "need 0 <= min_distance_from_body_m < max_distance_from_body_m, got "
-                f"{self.min_distance_from_body_m} and {self.max_distance_from_body_m}")
+                f"{self.min_distance_from_body_m} and {self.max_distance_from_body_m}"
+            )
         if not self.min_height_above_ground_m < self.max_height_above_ground_m:
             raise InvalidInput(
                 "need min_height_above_ground_m < max_height_above_ground_m, got "
-                f"{self.min_height_above_ground_m} and {self.max_height_above_ground_m}")
+                f"{self.min_height_above_ground_m} and {self.max_height_above_ground_m}"
+            )
         if not -90.0 <= self.max_approach_elevation_deg <= 90.0:
             raise InvalidInput(
-                f"max_approach_elevation_deg must be in [-90, 90], got {self.max_approach_elevation_deg}")
+                f"max_approach_elevation_deg must be in [-90, 90], got {self.max_approach_elevation_deg}"
+            )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ReachabilityLimits:
@@ -96,8 +99,13 @@ class Verdict:
     reason: str
 
 
-def check_hand_pose(world_from_hand: ArrayLike, placement: RobotPlacement,
-                    limits: ReachabilityLimits = SPOT_LIMITS, *, what: str = "hand") -> Verdict:
+def check_hand_pose(
+    world_from_hand: ArrayLike,
+    placement: RobotPlacement,
+    limits: ReachabilityLimits = SPOT_LIMITS,
+    *,
+    what: str = "hand",
+) -> Verdict:
     """Is one commanded hand pose inside the limits? The reason names the limit and the value.
 
     Parameters
@@ -109,24 +117,41 @@ def check_hand_pose(world_from_hand: ArrayLike, placement: RobotPlacement,
     body = check_transform(placement.world_from_body, name="world_from_body")
     dist = float(np.linalg.norm(t[:3, 3] - body[:3, 3]))
     if dist > limits.max_distance_from_body_m:
-        return Verdict(False, f"{what} {dist:.3f} m from the body > max {limits.max_distance_from_body_m} m")
+        return Verdict(
+            False, f"{what} {dist:.3f} m from the body > max {limits.max_distance_from_body_m} m"
+        )
     if dist < limits.min_distance_from_body_m:
-        return Verdict(False, f"{what} {dist:.3f} m from the body < min {limits.min_distance_from_body_m} m")
+        return Verdict(
+            False, f"{what} {dist:.3f} m from the body < min {limits.min_distance_from_body_m} m"
+        )
     height = float(t[2, 3] - placement.ground_z)
     if height < limits.min_height_above_ground_m:
-        return Verdict(False, f"{what} {height:.3f} m above the ground < min {limits.min_height_above_ground_m} m")
+        return Verdict(
+            False,
+            f"{what} {height:.3f} m above the ground < min {limits.min_height_above_ground_m} m",
+        )
     if height > limits.max_height_above_ground_m:
-        return Verdict(False, f"{what} {height:.3f} m above the ground > max {limits.max_height_above_ground_m} m")
+        return Verdict(
+            False,
+            f"{what} {height:.3f} m above the ground > max {limits.max_height_above_ground_m} m",
+        )
     # World z is up in odom and vision: the elevation of the approach axis is asin(x_hand . z).
     elevation = float(np.degrees(np.arcsin(np.clip(t[2, 0], -1.0, 1.0))))
     if elevation > limits.max_approach_elevation_deg:
-        return Verdict(False, f"{what} approach points {elevation:.1f} deg up > max "
-                              f"{limits.max_approach_elevation_deg} deg")
+        return Verdict(
+            False,
+            f"{what} approach points {elevation:.1f} deg up > max "
+            f"{limits.max_approach_elevation_deg} deg",
+        )
     return Verdict(True, "reachable")
 
 
-def check_grasp(world_from_grasp: ArrayLike, placement: RobotPlacement,
-                limits: ReachabilityLimits = SPOT_LIMITS, pregrasp_m: float = 0.15) -> Verdict:
+def check_grasp(
+    world_from_grasp: ArrayLike,
+    placement: RobotPlacement,
+    limits: ReachabilityLimits = SPOT_LIMITS,
+    pregrasp_m: float = 0.15,
+) -> Verdict:
     """Both the grasp and its pre-grasp (backed off along -x) must be reachable."""
     grasp_hand = world_from_hand_for_grasp(world_from_grasp)
     v = check_hand_pose(grasp_hand, placement, limits, what="grasp")
@@ -145,9 +170,12 @@ class GraspRefused(FailedPrecondition):
         super().__init__(f"every grasp refused: {detail}")
 
 
-def choose_grasp(world_from_grasps: ArrayLike, placement: RobotPlacement,
-                 limits: ReachabilityLimits = SPOT_LIMITS,
-                 pregrasp_m: float = 0.15) -> tuple[int, list[Verdict]]:
+def choose_grasp(
+    world_from_grasps: ArrayLike,
+    placement: RobotPlacement,
+    limits: ReachabilityLimits = SPOT_LIMITS,
+    pregrasp_m: float = 0.15,
+) -> tuple[int, list[Verdict]]:
     """The first grasp, in the service's order (nearest first), that passes every check.
 
     Parameters

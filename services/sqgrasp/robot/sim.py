@@ -104,15 +104,18 @@ class SimulatedArm:
             raise InvalidInput("the simulated arm only executes arm Cartesian commands")
         cart = arm.arm_cartesian_command
         if cart.root_frame_name != self.frame_name:
-            raise InvalidInput(f"arm target in frame {cart.root_frame_name!r}; the simulation "
-                               f"runs in {self.frame_name!r}")
+            raise InvalidInput(
+                f"arm target in frame {cart.root_frame_name!r}; the simulation "
+                f"runs in {self.frame_name!r}"
+            )
         if cart.HasField("wrist_tform_tool"):
             raise InvalidInput("the simulated arm has no tool frame: leave wrist_tform_tool unset")
         points = cart.pose_trajectory_in_task.points
         if not points:
             raise InvalidInput("arm Cartesian command without trajectory points")
-        root_from_task = (matrix_from_se3(cart.root_tform_task)
-                          if cart.HasField("root_tform_task") else np.eye(4))
+        root_from_task = (
+            matrix_from_se3(cart.root_tform_task) if cart.HasField("root_tform_task") else np.eye(4)
+        )
         return root_from_task @ matrix_from_se3(points[-1].pose)
 
     @staticmethod
@@ -130,9 +133,13 @@ class SimulatedArm:
         """Advance one tick of ``1 / rate_hz`` seconds."""
         dt = self.dt
         if self.target_hand is not None:
-            self.world_from_hand = _move_toward(self.world_from_hand, self.target_hand,
-                                                self.max_speed_m_s * dt,
-                                                self.max_angular_speed_rad_s * dt, self.gain * dt)
+            self.world_from_hand = _move_toward(
+                self.world_from_hand,
+                self.target_hand,
+                self.max_speed_m_s * dt,
+                self.max_angular_speed_rad_s * dt,
+                self.gain * dt,
+            )
         if self.target_gripper is not None:
             delta = self.target_gripper - self.gripper_open
             lim = self.gripper_speed * dt
@@ -158,13 +165,15 @@ class SimulatedArm:
 
     def arrived(self, pos_tol_m: float = 1e-3, rot_tol_rad: float = np.radians(0.2)) -> bool:
         pos, rot = self.arm_error()
-        gripper_done = (self.target_gripper is None
-                        or abs(self.target_gripper - self.gripper_open) < 1e-6)
+        gripper_done = (
+            self.target_gripper is None or abs(self.target_gripper - self.gripper_open) < 1e-6
+        )
         return pos <= pos_tol_m and rot <= rot_tol_rad and gripper_done
 
 
-def _move_toward(current: FloatArray, target: FloatArray, max_step_m: float,
-                 max_step_rad: float, fraction: float) -> FloatArray:
+def _move_toward(
+    current: FloatArray, target: FloatArray, max_step_m: float, max_step_rad: float, fraction: float
+) -> FloatArray:
     """One tick of bounded-speed, first-order motion from ``current`` toward ``target``."""
     out = current.copy()
     delta = target[:3, 3] - current[:3, 3]
@@ -227,8 +236,9 @@ class SimulatedSpot:
                     break
                 self.sim.step()
             else:
-                raise FailedPrecondition(f"simulated arm did not finish {step.name!r} in "
-                                         f"{self.max_ticks_per_step} ticks")
+                raise FailedPrecondition(
+                    f"simulated arm did not finish {step.name!r} in {self.max_ticks_per_step} ticks"
+                )
             hands[step.name] = self.world_from_hand()
         return hands
 

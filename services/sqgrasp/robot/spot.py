@@ -115,19 +115,24 @@ class SpotCommand:
         return json_format.MessageToDict(self.command)
 
 
-def arm_pose_command(world_from_hand: ArrayLike, motion: GraspMotion, seconds: float
-                     ) -> robot_command_pb2.RobotCommand:
+def arm_pose_command(
+    world_from_hand: ArrayLike, motion: GraspMotion, seconds: float
+) -> robot_command_pb2.RobotCommand:
     """Arm Cartesian command to one hand pose in ``motion.frame_name`` (+ body follow)."""
     pose = se3_from_matrix(world_from_hand)
     arm = RobotCommandBuilder.arm_pose_command_from_pose(pose, motion.frame_name, seconds=seconds)
     if motion.follow_arm:
-        return RobotCommandBuilder.build_synchro_command(RobotCommandBuilder.follow_arm_command(),
-                                                         arm)
+        return RobotCommandBuilder.build_synchro_command(
+            RobotCommandBuilder.follow_arm_command(), arm
+        )
     return arm
 
 
-def grasp_commands(world_from_grasp: ArrayLike, motion: GraspMotion = GraspMotion(),
-                   world_from_hand_now: ArrayLike | None = None) -> list[SpotCommand]:
+def grasp_commands(
+    world_from_grasp: ArrayLike,
+    motion: GraspMotion = GraspMotion(),
+    world_from_hand_now: ArrayLike | None = None,
+) -> list[SpotCommand]:
     """The command sequence for one grasp (see the module docstring).
 
     Parameters
@@ -145,16 +150,26 @@ def grasp_commands(world_from_grasp: ArrayLike, motion: GraspMotion = GraspMotio
     pre_hand = world_from_hand_for_grasp(offset_along_approach(grasp, motion.pregrasp_m))
     steps = [
         SpotCommand("open", RobotCommandBuilder.claw_gripper_open_command(), gripper_open=1.0),
-        SpotCommand("pregrasp", arm_pose_command(pre_hand, motion, motion.pregrasp_seconds),
-                    world_from_hand=pre_hand),
-        SpotCommand("grasp", arm_pose_command(grasp_hand, motion, motion.grasp_seconds),
-                    world_from_hand=grasp_hand),
+        SpotCommand(
+            "pregrasp",
+            arm_pose_command(pre_hand, motion, motion.pregrasp_seconds),
+            world_from_hand=pre_hand,
+        ),
+        SpotCommand(
+            "grasp",
+            arm_pose_command(grasp_hand, motion, motion.grasp_seconds),
+            world_from_hand=grasp_hand,
+        ),
         SpotCommand("close", RobotCommandBuilder.claw_gripper_close_command(), gripper_open=0.0),
     ]
     if motion.after == "back_off":
-        steps.append(SpotCommand("back_off", arm_pose_command(pre_hand, motion,
-                                                              motion.grasp_seconds),
-                                 world_from_hand=pre_hand))
+        steps.append(
+            SpotCommand(
+                "back_off",
+                arm_pose_command(pre_hand, motion, motion.grasp_seconds),
+                world_from_hand=pre_hand,
+            )
+        )
     return steps
 
 
@@ -171,7 +186,8 @@ def credentials_from_env(environ: dict[str, str] | None = None) -> tuple[str, st
     password = env.get("BOSDYN_CLIENT_PASSWORD", "")
     if not user or not password:
         raise FailedPrecondition(
-            "set BOSDYN_CLIENT_USERNAME and BOSDYN_CLIENT_PASSWORD to command a real robot")
+            "set BOSDYN_CLIENT_USERNAME and BOSDYN_CLIENT_PASSWORD to command a real robot"
+        )
     return user, password
 
 
@@ -203,8 +219,14 @@ class SpotRobot:
         The robot did not answer (or refused the credentials); the message says which.
     """
 
-    def __init__(self, address: str, frame_name: str = ODOM_FRAME_NAME, take_control: bool = True,
-                 environ: dict[str, str] | None = None, timeout_s: float = 10.0) -> None:
+    def __init__(
+        self,
+        address: str,
+        frame_name: str = ODOM_FRAME_NAME,
+        take_control: bool = True,
+        environ: dict[str, str] | None = None,
+        timeout_s: float = 10.0,
+    ) -> None:
         # Imported here: only a real robot needs the SDK's networking stack.
         import bosdyn.client
         from bosdyn.client.exceptions import Error as BosdynError
@@ -232,8 +254,9 @@ class SpotRobot:
             if take_control:
                 self._take_control()
         except BosdynError as err:
-            raise ServiceUnavailable(f"Spot at {self.address} did not answer: "
-                                     f"{type(err).__name__}: {err}") from None
+            raise ServiceUnavailable(
+                f"Spot at {self.address} did not answer: {type(err).__name__}: {err}"
+            ) from None
 
     def _take_control(self) -> None:
         from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
@@ -270,8 +293,9 @@ class SpotRobot:
         ground_z = float(np.min((world_from_body @ feet_body.T)[2]))
         return RobotPlacement(world_from_body=world_from_body, ground_z=ground_z)
 
-    def execute(self, steps: list[SpotCommand], arm_timeout_s: float = 30.0,
-                gripper_wait_s: float = 1.0) -> dict[str, FloatArray]:
+    def execute(
+        self, steps: list[SpotCommand], arm_timeout_s: float = 30.0, gripper_wait_s: float = 1.0
+    ) -> dict[str, FloatArray]:
         """Send each step and wait for it (arm: until it arrives; gripper: a fixed wait).
 
         Returns the hand pose in ``frame_name`` after each step, by step name.
@@ -284,8 +308,9 @@ class SpotRobot:
             cmd_id = self.command_client.robot_command(step.command)
             if step.world_from_hand is not None:
                 if not block_until_arm_arrives(self.command_client, cmd_id, arm_timeout_s):
-                    raise FailedPrecondition(f"arm did not reach the {step.name} pose in "
-                                             f"{arm_timeout_s} s")
+                    raise FailedPrecondition(
+                        f"arm did not reach the {step.name} pose in {arm_timeout_s} s"
+                    )
             else:
                 time.sleep(gripper_wait_s)
             hands[step.name] = self.world_from_hand()

@@ -9,5 +9,11 @@ from .factory import open_store
 from .keys import artifact_id, mesh_id, parse_id
 
 __all__ = [
-    "ArtifactRef", "ArtifactStore", "CorruptArtifact", "artifact_id", "mesh_id", "open_store", "parse_id",
+    "ArtifactRef",
+    "ArtifactStore",
+    "CorruptArtifact",
+    "artifact_id",
+    "mesh_id",
+    "open_store",
+    "parse_id",
 ]

@@ -67,7 +67,9 @@ class ArtifactStore(ABC):
             )
         return payload
 
-    def put_if_absent(self, artifact_id: str, payload: bytes, metadata: dict[str, Any]) -> ArtifactRef:
+    def put_if_absent(
+        self, artifact_id: str, payload: bytes, metadata: dict[str, Any]
+    ) -> ArtifactRef:
         """Store ``payload`` under ``artifact_id`` unless it exists; atomic either way.
 
         metadata : provenance (inputs, params, versions, seconds, plus free-form extras);

@@ -57,7 +57,9 @@ def encode_mesh(mesh: trimesh.Trimesh) -> bytes:
     """vertices (n, 3) float64 [m], faces (m, 3) int (int32 when it fits: half the size)."""
     faces = np.asarray(mesh.faces)
     fdt = np.int32 if len(mesh.vertices) < 2**31 else np.int64
-    return _pack("mesh", vertices=np.asarray(mesh.vertices, dtype=np.float64), faces=faces.astype(fdt))
+    return _pack(
+        "mesh", vertices=np.asarray(mesh.vertices, dtype=np.float64), faces=faces.astype(fdt)
+    )
 
 
 def decode_mesh(payload: bytes) -> trimesh.Trimesh:
@@ -68,16 +70,23 @@ def decode_mesh(payload: bytes) -> trimesh.Trimesh:
 # --- SDF grid -----------------------------------------------------------------------
 def encode_sdf(sdf: SDFGrid) -> bytes:
     return _pack(
-        "sdf", values=sdf.values, origin=sdf.origin, spacing=np.float64(sdf.spacing),
-        truncation=np.float64(sdf.truncation), info=_json_array(sdf.info),
+        "sdf",
+        values=sdf.values,
+        origin=sdf.origin,
+        spacing=np.float64(sdf.spacing),
+        truncation=np.float64(sdf.truncation),
+        info=_json_array(sdf.info),
     )
 
 
 def decode_sdf(payload: bytes) -> SDFGrid:
     a = _unpack("sdf", payload, ("values", "origin", "spacing", "truncation", "info"))
     return SDFGrid(
-        values=a["values"], origin=a["origin"], spacing=float(a["spacing"]),
-        truncation=float(a["truncation"]), info=json.loads(str(a["info"])),
+        values=a["values"],
+        origin=a["origin"],
+        spacing=float(a["spacing"]),
+        truncation=float(a["truncation"]),
+        info=json.loads(str(a["info"])),
     )
 
 
@@ -96,9 +105,15 @@ def encode_superquadrics(sqs: list[Superquadric]) -> bytes:
 def decode_superquadrics(payload: bytes) -> list[Superquadric]:
     a = _unpack("superquadrics", payload, ("epsilon", "scale", "object_from_sq"))
     e, s, t = a["epsilon"], a["scale"], a["object_from_sq"]
-    if not (e.ndim == 2 and e.shape[1] == 2 and s.shape == (len(e), 3) and t.shape == (len(e), 4, 4)):
-        raise InvalidInput(f"superquadrics payload has inconsistent shapes {e.shape}, {s.shape}, {t.shape}")
-    return [Superquadric((e[i, 0], e[i, 1]), (s[i, 0], s[i, 1], s[i, 2]), t[i]) for i in range(len(e))]
+    if not (
+        e.ndim == 2 and e.shape[1] == 2 and s.shape == (len(e), 3) and t.shape == (len(e), 4, 4)
+    ):
+        raise InvalidInput(
+            f"superquadrics payload has inconsistent shapes {e.shape}, {s.shape}, {t.shape}"
+        )
+    return [
+        Superquadric((e[i, 0], e[i, 1]), (s[i, 0], s[i, 1], s[i, 2]), t[i]) for i in range(len(e))
+    ]
 
 
 # --- grasp set ----------------------------------------------------------------------
@@ -114,7 +129,9 @@ def decode_grasp_set(payload: bytes) -> GraspSet:
 
 
 # --- image bundle (model building input) --------------------------------------------
-def encode_images(names: list[str], blobs: list[bytes], world_from_camera: list[np.ndarray | None]) -> bytes:
+def encode_images(
+    names: list[str], blobs: list[bytes], world_from_camera: list[np.ndarray | None]
+) -> bytes:
     """Images as one uint8 buffer with offsets; poses (n, 4, 4) with a has_pose mask."""
     n = len(blobs)
     offsets = np.zeros(n + 1, dtype=np.int64)
@@ -125,13 +142,20 @@ def encode_images(names: list[str], blobs: list[bytes], world_from_camera: list[
         if p is not None:
             poses[i], has_pose[i] = p, True
     data = np.frombuffer(b"".join(blobs), dtype=np.uint8)
-    return _pack("images", names=_json_array(list(names)), offsets=offsets, data=data, poses=poses, has_pose=has_pose)
+    return _pack(
+        "images",
+        names=_json_array(list(names)),
+        offsets=offsets,
+        data=data,
+        poses=poses,
+        has_pose=has_pose,
+    )
 
 
 def decode_images(payload: bytes) -> tuple[list[str], list[bytes], list[np.ndarray | None]]:
     a = _unpack("images", payload, ("names", "offsets", "data", "poses", "has_pose"))
     names = json.loads(str(a["names"]))
     off, raw = a["offsets"], a["data"].tobytes()
-    blobs = [raw[off[i]:off[i + 1]] for i in range(len(off) - 1)]
+    blobs = [raw[off[i] : off[i + 1]] for i in range(len(off) - 1)]
     poses = [a["poses"][i] if a["has_pose"][i] else None for i in range(len(blobs))]
     return names, blobs, poses

@@ -51,7 +51,9 @@ def to_jsonable(value: Any) -> Any:
         return f
     if value is None or isinstance(value, str):
         return value
-    raise InvalidInput(f"artifact parameter of type {type(value).__name__} has no canonical form: {value!r}")
+    raise InvalidInput(
+        f"artifact parameter of type {type(value).__name__} has no canonical form: {value!r}"
+    )
 
 
 def canonical_json(value: Any) -> str:
@@ -71,7 +73,9 @@ def artifact_id(kind: str, inputs: list[str], params: dict[str, Any], version: s
     """
     if not KIND_RE.match(kind):
         raise InvalidInput(f"artifact kind must match {KIND_RE.pattern}, got {kind!r}")
-    body = canonical_json({"kind": kind, "inputs": list(inputs), "params": params, "version": str(version)})
+    body = canonical_json(
+        {"kind": kind, "inputs": list(inputs), "params": params, "version": str(version)}
+    )
     return f"{kind}:sha256:{hashlib.sha256(body.encode()).hexdigest()}"
 
 
@@ -103,4 +107,6 @@ def mesh_content_digest(vertices_m: ArrayLike, faces: ArrayLike) -> str:
 def mesh_id(vertices_m: ArrayLike, faces: ArrayLike) -> str:
     """Artifact id of an uploaded mesh: the same geometry in any unit file gives one id."""
     digest = mesh_content_digest(vertices_m, faces)
-    return artifact_id("mesh", [f"content:sha256:{digest}"], {"quantum_m": MESH_QUANTUM_M}, MESH_KEY_VERSION)
+    return artifact_id(
+        "mesh", [f"content:sha256:{digest}"], {"quantum_m": MESH_QUANTUM_M}, MESH_KEY_VERSION
+    )

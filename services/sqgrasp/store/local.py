@@ -28,7 +28,9 @@ META = "meta.json"
 
 
 class LocalStore(ArtifactStore):
-    def __init__(self, root: str | os.PathLike[str], max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES) -> None:
+    def __init__(
+        self, root: str | os.PathLike[str], max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES
+    ) -> None:
         super().__init__(max_artifact_bytes)
         self.root = Path(root).expanduser().resolve()
         self.root.mkdir(parents=True, exist_ok=True)
@@ -80,7 +82,10 @@ class LocalStore(ArtifactStore):
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name[:8]}-tmp-"))
         try:
-            for name, data in ((PAYLOAD, payload), (META, json.dumps(meta, sort_keys=True).encode())):
+            for name, data in (
+                (PAYLOAD, payload),
+                (META, json.dumps(meta, sort_keys=True).encode()),
+            ):
                 with open(tmp / name, "wb") as fh:
                     fh.write(data)
                     fh.flush()

@@ -44,7 +44,9 @@ class RedisStore(ArtifactStore):
         if ttl_s is not None and ttl_s <= 0:
             raise ValueError(f"ttl_s must be > 0 or None, got {ttl_s}")
         self._url = url
-        self.client = client if client is not None else redis.Redis.from_url(url, decode_responses=False)
+        self.client = (
+            client if client is not None else redis.Redis.from_url(url, decode_responses=False)
+        )
         if self.client.connection_pool.connection_kwargs.get("decode_responses"):
             # Payloads are binary; a decoding client would corrupt them on read.
             raise ValueError("RedisStore needs a client with decode_responses=False")

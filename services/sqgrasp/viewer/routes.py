@@ -24,7 +24,9 @@ STATIC = FilePath(__file__).resolve().parent / "static"
 def viewer_router(engine: Any) -> APIRouter:
     r = APIRouter(tags=["viewer"])
 
-    @r.get("/viewer", response_class=FileResponse, summary="The 3-D viewer (open ?object=<mesh id>)")
+    @r.get(
+        "/viewer", response_class=FileResponse, summary="The 3-D viewer (open ?object=<mesh id>)"
+    )
     def page() -> FileResponse:
         return FileResponse(STATIC / "viewer.html", media_type="text/html")
 
@@ -32,16 +34,30 @@ def viewer_router(engine: Any) -> APIRouter:
     def script() -> FileResponse:
         return FileResponse(STATIC / "viewer.js", media_type="text/javascript")
 
-    @r.get("/viewer/meshes/{mesh_id}/geometry", summary="A mesh's vertices and faces for display",
-           responses={404: {"model": ErrorBody, "description": "no such mesh"},
-                      422: {"model": ErrorBody, "description": "invalid request: the message names the field"}})
-    async def geometry(mesh_id: MeshId,
-                       max_faces: Annotated[int, Query(ge=100, le=MAX_DISPLAY_FACES)] = 50_000) -> JSONResponse:
+    @r.get(
+        "/viewer/meshes/{mesh_id}/geometry",
+        summary="A mesh's vertices and faces for display",
+        responses={
+            404: {"model": ErrorBody, "description": "no such mesh"},
+            422: {
+                "model": ErrorBody,
+                "description": "invalid request: the message names the field",
+            },
+        },
+    )
+    async def geometry(
+        mesh_id: MeshId, max_faces: Annotated[int, Query(ge=100, le=MAX_DISPLAY_FACES)] = 50_000
+    ) -> JSONResponse:
         def build() -> dict[str, Any]:
             mesh = engine.load_mesh(mesh_id)
             v, f, decimated = display_mesh(mesh, max_faces)
-            return {"mesh_id": mesh_id, "vertices": v.ravel().round(6).tolist(), "faces": f.ravel().tolist(),
-                    "faces_in_mesh": int(len(mesh.faces)), "decimated": decimated}
+            return {
+                "mesh_id": mesh_id,
+                "vertices": v.ravel().round(6).tolist(),
+                "faces": f.ravel().tolist(),
+                "faces_in_mesh": int(len(mesh.faces)),
+                "decimated": decimated,
+            }
 
         return JSONResponse(await run_in_threadpool(build))
 

@@ -11,7 +11,9 @@ from ..core.errors import InvalidInput
 MAX_DISPLAY_FACES = 200_000
 
 
-def display_mesh(mesh: trimesh.Trimesh, max_faces: int) -> tuple[NDArray[np.float32], NDArray[np.int32], bool]:
+def display_mesh(
+    mesh: trimesh.Trimesh, max_faces: int
+) -> tuple[NDArray[np.float32], NDArray[np.int32], bool]:
     """Vertices (n, 3) float32 [m], faces (m, 3) int32 with m <= ``max_faces``, and whether
     the mesh was decimated.
 
@@ -20,7 +22,9 @@ def display_mesh(mesh: trimesh.Trimesh, max_faces: int) -> tuple[NDArray[np.floa
     Shape-preserving enough to look at; the geometry core always uses the original mesh.
     """
     if not (isinstance(max_faces, int) and 100 <= max_faces <= MAX_DISPLAY_FACES):
-        raise InvalidInput(f"max_faces must be an integer in [100, {MAX_DISPLAY_FACES}], got {max_faces!r}")
+        raise InvalidInput(
+            f"max_faces must be an integer in [100, {MAX_DISPLAY_FACES}], got {max_faces!r}"
+        )
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     if len(f) <= max_faces:

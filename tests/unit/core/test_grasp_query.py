@@ -83,7 +83,8 @@ def index(gs: GraspSet, sqs: list[Superquadric]) -> NearestGraspIndex:
 
 
 def test_gripper_exactly_at_a_valid_grasp_gets_it_first_at_zero_distance(
-        gs: GraspSet, index: NearestGraspIndex) -> None:
+    gs: GraspSet, index: NearestGraspIndex
+) -> None:
     for i in np.flatnonzero(gs.valid)[::17]:
         ans = index.query(gs.object_from_grasp[i], k=3)
         first = ans.grasps[0]
@@ -101,12 +102,20 @@ def test_rolled_180_degrees_is_the_same_grasp(gs: GraspSet, index: NearestGraspI
     rolled[:3, :3] = rolled[:3, :3] @ ROLL_180_ABOUT_X
     first = index.query(rolled, k=1).grasps[0]
     np.testing.assert_array_equal(first.object_from_grasp, gs.object_from_grasp[i])
-    assert first.translation_distance == 0.0 and first.rotation_distance == pytest.approx(0.0, abs=1e-7)
+    assert first.translation_distance == 0.0 and first.rotation_distance == pytest.approx(
+        0.0, abs=1e-7
+    )
     # ... and a 90 degree roll is 90 degrees away from it.
     quarter = gs.object_from_grasp[i].copy()
-    quarter[:3, :3] = quarter[:3, :3] @ matrix_from_pq([0, 0, 0], [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0])[:3, :3]
-    got = [g for g in index.query(quarter, k=200, rotation_weight=0.0).grasps
-           if np.array_equal(g.object_from_grasp, gs.object_from_grasp[i])]
+    quarter[:3, :3] = (
+        quarter[:3, :3]
+        @ matrix_from_pq([0, 0, 0], [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0])[:3, :3]
+    )
+    got = [
+        g
+        for g in index.query(quarter, k=200, rotation_weight=0.0).grasps
+        if np.array_equal(g.object_from_grasp, gs.object_from_grasp[i])
+    ]
     assert got and np.degrees(got[0].rotation_distance) == pytest.approx(90.0, abs=1e-6)
 
 
@@ -121,7 +130,9 @@ def test_invalid_grasps_are_never_returned(gs: GraspSet, index: NearestGraspInde
             assert g.translation_distance > 0.0
 
 
-def test_ranking_equals_brute_force_on_the_tried_sqs(gs: GraspSet, index: NearestGraspIndex) -> None:
+def test_ranking_equals_brute_force_on_the_tried_sqs(
+    gs: GraspSet, index: NearestGraspIndex
+) -> None:
     rng = np.random.default_rng(0)
     for _ in range(30):
         pose = matrix_from_pq(rng.normal([0, 0, 0.4], 0.6), rng.normal(size=4))
@@ -132,14 +143,17 @@ def test_ranking_equals_brute_force_on_the_tried_sqs(gs: GraspSet, index: Neares
             np.testing.assert_allclose([g.score for g in ans.grasps], scores[:k], atol=1e-12)
             for g in ans.grasps:
                 assert g.score == pytest.approx(g.translation_distance + W * g.rotation_distance)
-                assert g.translation_distance == pytest.approx(np.linalg.norm(g.object_from_grasp[:3, 3] - pose[:3, 3]))
+                assert g.translation_distance == pytest.approx(
+                    np.linalg.norm(g.object_from_grasp[:3, 3] - pose[:3, 3])
+                )
                 assert 0.0 <= g.rotation_distance <= np.pi
                 assert g.superquadric_index in ans.superquadrics_tried
                 assert f"SQ {g.superquadric_index}" in g.reason
 
 
-def test_sqs_are_taken_by_surface_distance_until_k_valid(gs: GraspSet,
-                                                         index: NearestGraspIndex) -> None:
+def test_sqs_are_taken_by_surface_distance_until_k_valid(
+    gs: GraspSet, index: NearestGraspIndex
+) -> None:
     """Beside the front-right leg, below the seat: that leg first (its surface is 5 cm away),
     then the seat (21.6 cm), then the other leg (45 cm). The leg has 50 valid grasps (two
     planes, every other one valid), so k = 50 stays on it and k = 51 takes the seat too."""
@@ -186,10 +200,13 @@ def test_rotation_weight(gs: GraspSet, index: NearestGraspIndex) -> None:
     r = [g.rotation_distance for g in heavy.grasps]
     assert r == sorted(r)
     assert index.query(pose, k=10).grasps[0].score == pytest.approx(
-        index.query(pose, k=10, rotation_weight=W).grasps[0].score)
+        index.query(pose, k=10, rotation_weight=W).grasps[0].score
+    )
 
 
-def test_k_larger_than_the_set_returns_every_valid_grasp(gs: GraspSet, index: NearestGraspIndex) -> None:
+def test_k_larger_than_the_set_returns_every_valid_grasp(
+    gs: GraspSet, index: NearestGraspIndex
+) -> None:
     ans = index.query(translated([1.0, 1.0, 1.0]), k=10_000)
     assert len(ans.grasps) == gs.n_valid == index.n_valid
     assert sorted(ans.superquadrics_tried) == [0, 1, 2, 3]
@@ -218,8 +235,10 @@ def test_deterministic(gs: GraspSet, sqs: list[Superquadric], index: NearestGras
         assert [g.reason for g in a.grasps] == [g.reason for g in b.grasps]
         for ga, gb in zip(a.grasps, b.grasps, strict=True):
             np.testing.assert_array_equal(ga.object_from_grasp, gb.object_from_grasp)
-            assert (ga.translation_distance, ga.rotation_distance) == (gb.translation_distance,
-                                                                     gb.rotation_distance)
+            assert (ga.translation_distance, ga.rotation_distance) == (
+                gb.translation_distance,
+                gb.rotation_distance,
+            )
 
 
 def test_answers_do_not_alias_the_index(index: NearestGraspIndex) -> None:
@@ -247,17 +266,26 @@ def test_set_referring_to_missing_sqs_is_rejected(gs: GraspSet, sqs: list[Superq
         NearestGraspIndex(gs, sqs[:3])
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"k": 0}, "k must"), ({"k": 1.5}, "k must"), ({"k": True}, "k must"), ({"k": "3"}, "k must"),
-    ({"rotation_weight": -1.0}, "rotation_weight"), ({"rotation_weight": float("nan")}, "rotation_weight"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"k": 0}, "k must"),
+        ({"k": 1.5}, "k must"),
+        ({"k": True}, "k must"),
+        ({"k": "3"}, "k must"),
+        ({"rotation_weight": -1.0}, "rotation_weight"),
+        ({"rotation_weight": float("nan")}, "rotation_weight"),
+    ],
+)
 def test_bad_arguments_raise(index: NearestGraspIndex, kw: dict, match: str) -> None:
     with pytest.raises(InvalidInput, match=match):
         index.query(np.eye(4), **kw)
 
 
-@pytest.mark.parametrize("pose", [np.zeros((3, 4)), np.full((4, 4), np.nan), 2.0 * np.eye(4),
-                                  np.tile(np.eye(4), (2, 1, 1))])
+@pytest.mark.parametrize(
+    "pose",
+    [np.zeros((3, 4)), np.full((4, 4), np.nan), 2.0 * np.eye(4), np.tile(np.eye(4), (2, 1, 1))],
+)
 def test_bad_poses_raise(index: NearestGraspIndex, pose: np.ndarray) -> None:
     with pytest.raises(InvalidInput, match="object_from_gripper"):
         index.query(pose)

@@ -67,8 +67,9 @@ def test_frames_are_right_handed_and_close_along_the_shortest_axis(eps) -> None:
     sq = sq_at(eps, (0.2, 0.04, 0.12), tilted_pose())
     g = sample_superquadric(sq, SPOT)
     rot = g[:, :3, :3]
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", rot, rot), np.tile(np.eye(3), (len(g), 1, 1)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", rot, rot), np.tile(np.eye(3), (len(g), 1, 1)), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-12)
     np.testing.assert_array_equal(g[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (len(g), 1)))
     # Shortest axis is the SQ's y (0.04 m): every grasp closes along it.
@@ -102,8 +103,11 @@ def test_second_plane_candidates_close_along_the_second_shortest_axis() -> None:
 
 
 def test_sample_candidates_indexes_the_sqs() -> None:
-    sqs = [sq_at((1, 1), (0.2, 0.1, 0.03)), sq_at((0.2, 0.2), (0.3, 0.034, 0.03)),
-           sq_at((1, 0.5), (0.1, 0.2, 0.05))]
+    sqs = [
+        sq_at((1, 1), (0.2, 0.1, 0.03)),
+        sq_at((0.2, 0.2), (0.3, 0.034, 0.03)),
+        sq_at((1, 0.5), (0.1, 0.2, 0.05)),
+    ]
     g, idx = sample_candidates(sqs, SPOT)
     assert g.shape == (170, 4, 4) and idx.dtype == np.int64
     assert np.bincount(idx).tolist() == [50, 70, 50]
@@ -138,8 +142,9 @@ def test_tolerance_scales_with_finger_length() -> None:
     sq = sq_at((1, 1), (0.2, 0.2, 0.05))
     for gripper, ratio in ((SPOT, 0.3), (PANDA, 0.3), (SPOT, 0.5)):
         g = sample_superquadric(sq, gripper, SamplingParams(tolerance_ratio=ratio))
-        np.testing.assert_allclose(np.linalg.norm(positions(g), axis=1),
-                                   0.2 + ratio * gripper.finger_length, atol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(positions(g), axis=1), 0.2 + ratio * gripper.finger_length, atol=1e-12
+        )
 
 
 # ---------------------------------------------------------------- known answers
@@ -155,7 +160,9 @@ def test_circle_known_answer() -> None:
     np.testing.assert_allclose(p[:, 2], 0.0, atol=1e-15)
     ang = np.unwrap(np.arctan2(p[:, 1], p[:, 0]))
     np.testing.assert_allclose(ang, (np.arange(50) + 0.5) * 2 * np.pi / 50, atol=1e-6)
-    np.testing.assert_allclose(g[:, :3, 0], -p / np.linalg.norm(p, axis=1, keepdims=True), atol=1e-6)
+    np.testing.assert_allclose(
+        g[:, :3, 0], -p / np.linalg.norm(p, axis=1, keepdims=True), atol=1e-6
+    )
     # Independent: a trimesh cylinder of the same size is l_t away along the approach.
     cyl = trimesh.creation.cylinder(radius=0.2, height=0.1, sections=720)
     closest, dist = closest_on(cyl, p)
@@ -226,8 +233,10 @@ def test_box_boundary_points_meet_the_derivative_threshold() -> None:
         assert q.seg_right == pytest.approx(np.hypot(a - q.p_right[0], q.p_right[1]))
         assert q.seg_top == pytest.approx(np.hypot(q.p_top[0], b - q.p_top[1]))
     # A larger threshold moves the boundary point toward the axis end: longer curved part.
-    assert (SuperellipsePath(a, b, 0.3, 8.0).quarter.curve_length
-            > SuperellipsePath(a, b, 0.3, 4.0).quarter.curve_length)
+    assert (
+        SuperellipsePath(a, b, 0.3, 8.0).quarter.curve_length
+        > SuperellipsePath(a, b, 0.3, 4.0).quarter.curve_length
+    )
     # eps >= 1: no discontinuity, no segments.
     q1 = SuperellipsePath(a, b, 1.0).quarter
     assert q1.seg_right == q1.seg_top == 0.0
@@ -280,10 +289,19 @@ def test_quadrants_are_symmetric(eps) -> None:
 # ---------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("kw", [{"per_sq": 0}, {"per_sq": 2.5}, {"per_sq": True},
-                                {"second_plane_per_sq": 0}, {"tolerance_ratio": -0.1},
-                                {"tolerance_ratio": float("nan")}, {"derivative_threshold": 1.0},
-                                {"second_plane_ratio": float("inf")}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"per_sq": 0},
+        {"per_sq": 2.5},
+        {"per_sq": True},
+        {"second_plane_per_sq": 0},
+        {"tolerance_ratio": -0.1},
+        {"tolerance_ratio": float("nan")},
+        {"derivative_threshold": 1.0},
+        {"second_plane_ratio": float("inf")},
+    ],
+)
 def test_bad_params_raise(kw: dict) -> None:
     with pytest.raises(InvalidInput, match=next(iter(kw))):
         SamplingParams(**kw)

@@ -15,8 +15,10 @@ from sqgrasp.core.superquadric import Superquadric
 
 
 def make_set(n_valid: int = 3) -> GraspSet:
-    sqs = [Superquadric((1.0, 1.0), (0.2, 0.1, 0.03), np.eye(4)),
-           Superquadric((0.2, 0.2), (0.1, 0.3, 0.02), np.eye(4))]
+    sqs = [
+        Superquadric((1.0, 1.0), (0.2, 0.1, 0.03), np.eye(4)),
+        Superquadric((0.2, 0.2), (0.1, 0.3, 0.02), np.eye(4)),
+    ]
     g, idx = sample_candidates(sqs, SPOT)
     valid = np.zeros(len(g), dtype=bool)
     valid[:n_valid] = True
@@ -43,20 +45,29 @@ def test_empty_set_round_trips() -> None:
     assert len(back) == 0 and back.n_valid == 0 and back.reason_counts() == {}
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("object_from_grasp", np.zeros((100, 3, 4)), "object_from_grasp"),
-    ("object_from_grasp", np.full((100, 4, 4), np.nan), "non-finite"),
-    ("superquadric_index", np.zeros(99, np.int64), "superquadric_index"),
-    ("superquadric_index", np.zeros(100), "superquadric_index"),
-    ("superquadric_index", -np.ones(100, np.int64), ">= 0"),
-    ("valid", np.zeros(100, np.int64), "valid"),
-    ("reason", ["ok"] * 99, "reason"),
-    ("reason", ["collision"] * 100, "exactly for valid"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("object_from_grasp", np.zeros((100, 3, 4)), "object_from_grasp"),
+        ("object_from_grasp", np.full((100, 4, 4), np.nan), "non-finite"),
+        ("superquadric_index", np.zeros(99, np.int64), "superquadric_index"),
+        ("superquadric_index", np.zeros(100), "superquadric_index"),
+        ("superquadric_index", -np.ones(100, np.int64), ">= 0"),
+        ("valid", np.zeros(100, np.int64), "valid"),
+        ("reason", ["ok"] * 99, "reason"),
+        ("reason", ["collision"] * 100, "exactly for valid"),
+    ],
+)
 def test_inconsistent_sets_are_rejected(field: str, value, match: str) -> None:
     gs = make_set()
-    kw = {"object_from_grasp": gs.object_from_grasp, "superquadric_index": gs.superquadric_index,
-          "valid": gs.valid, "reason": gs.reason, "gripper": gs.gripper, field: value}
+    kw = {
+        "object_from_grasp": gs.object_from_grasp,
+        "superquadric_index": gs.superquadric_index,
+        "valid": gs.valid,
+        "reason": gs.reason,
+        "gripper": gs.gripper,
+        field: value,
+    }
     with pytest.raises(InvalidInput, match=match):
         GraspSet(**kw)
 
@@ -70,15 +81,27 @@ def test_foreign_bytes_are_rejected() -> None:
         GraspSet.from_bytes(buf.getvalue())
     gs = make_set()
     buf = io.BytesIO()
-    np.savez(buf, format_version=np.int64(99), object_from_grasp=gs.object_from_grasp,
-             superquadric_index=gs.superquadric_index, valid=gs.valid, reason=gs.reason,
-             gripper=np.str_("spot"))
+    np.savez(
+        buf,
+        format_version=np.int64(99),
+        object_from_grasp=gs.object_from_grasp,
+        superquadric_index=gs.superquadric_index,
+        valid=gs.valid,
+        reason=gs.reason,
+        gripper=np.str_("spot"),
+    )
     with pytest.raises(InvalidInput, match="version 99"):
         GraspSet.from_bytes(buf.getvalue())
     # A pickled object array is refused, not executed.
     buf = io.BytesIO()
-    np.savez(buf, format_version=np.int64(1), object_from_grasp=gs.object_from_grasp,
-             superquadric_index=gs.superquadric_index, valid=gs.valid,
-             reason=np.array(gs.reason, dtype=object), gripper=np.str_("spot"))
+    np.savez(
+        buf,
+        format_version=np.int64(1),
+        object_from_grasp=gs.object_from_grasp,
+        superquadric_index=gs.superquadric_index,
+        valid=gs.valid,
+        reason=np.array(gs.reason, dtype=object),
+        gripper=np.str_("spot"),
+    )
     with pytest.raises(InvalidInput):
         GraspSet.from_bytes(buf.getvalue())

@@ -70,15 +70,18 @@ def box_validator(box_sdf_grid: SDFGrid) -> GraspValidator:
 # ---------------------------------------------------------------- independent collision check
 
 
-def assert_collision_free(mesh: trimesh.Trimesh, parts: list[trimesh.Trimesh],
-                          g: np.ndarray) -> None:
+def assert_collision_free(
+    mesh: trimesh.Trimesh, parts: list[trimesh.Trimesh], g: np.ndarray
+) -> None:
     """Independent of fcl: points on the gripper boxes are >= eps from the mesh (trimesh
     closest point) and inside no closed part; no mesh vertex lies inside a gripper box."""
     pq = trimesh.proximity.ProximityQuery(mesh)
     for name, centre, ext in SPOT.boxes():
         shrunk = trimesh.creation.box(extents=ext - 1e-4)
         shrunk.apply_transform(g @ trimesh.transformations.translation_matrix(centre))
-        pts = np.vstack([shrunk.vertices, trimesh.sample.sample_surface_even(shrunk, 400, seed=1)[0]])
+        pts = np.vstack(
+            [shrunk.vertices, trimesh.sample.sample_surface_even(shrunk, 400, seed=1)[0]]
+        )
         _, dist, _ = pq.on_surface(pts)
         assert dist.min() >= EPS - 1e-4, f"{name} within {dist.min():.4f} m of the mesh"
         for part in parts:
@@ -140,7 +143,9 @@ def test_jaws_in_a_gap_fail_width() -> None:
     x = (0.01, 0.08)
     up = [(xi, y, z) for xi in x for y, z in ((-0.02, 0.015), (0.02, 0.015), (0.0, 0.04))]
     down = [(xi, y, -z) for xi, y, z in up]
-    mesh = trimesh.util.concatenate([trimesh.convex.convex_hull(up), trimesh.convex.convex_hull(down)])
+    mesh = trimesh.util.concatenate(
+        [trimesh.convex.convex_hull(up), trimesh.convex.convex_hull(down)]
+    )
     v = GraspValidator(mesh, SPOT)
     r = v.validate(pose([1, 0, 0], [0, 0, 1], [0, 0, 0])[None])
     assert r.reason.tolist() == ["width"]
@@ -170,8 +175,14 @@ def flip_top_faces(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 def test_flipped_winding_is_corrected_by_the_sdf(box_sdf_grid: SDFGrid) -> None:
     mesh = box_mesh(BOX)
     flipped = flip_top_faces(mesh)
-    g = np.stack([box_grasp(), box_grasp(0.02), pose([0, 1, 0], [0, 0, 1], [0, -0.06, 0.0]),
-                  pose([1, 0, 0], [0, 0, 1], [-0.06, 0.03, 0.01])])
+    g = np.stack(
+        [
+            box_grasp(),
+            box_grasp(0.02),
+            pose([0, 1, 0], [0, 0, 1], [0, -0.06, 0.0]),
+            pose([1, 0, 0], [0, 0, 1], [-0.06, 0.03, 0.01]),
+        ]
+    )
     ref = GraspValidator(mesh, SPOT, sdf=box_sdf_grid).validate(g)
     got = GraspValidator(flipped, SPOT, sdf=box_sdf_grid).validate(g)
     assert ref.reason.tolist() == ["ok", "collision", "ok", "ok"]
@@ -187,8 +198,12 @@ def test_flipped_winding_is_corrected_by_the_sdf(box_sdf_grid: SDFGrid) -> None:
 def test_interior_faces_of_a_soup_are_dropped() -> None:
     """Two overlapping boxes: the faces of each inside the other are no contact surface."""
     a_c, b_c, ext = np.array([-0.03, 0, 0]), np.array([0.03, 0, 0]), np.array([0.1, 0.1, 0.06])
-    soup = trimesh.util.concatenate([box_mesh(ext, trimesh.transformations.translation_matrix(a_c)),
-                                     box_mesh(ext, trimesh.transformations.translation_matrix(b_c))])
+    soup = trimesh.util.concatenate(
+        [
+            box_mesh(ext, trimesh.transformations.translation_matrix(a_c)),
+            box_mesh(ext, trimesh.transformations.translation_matrix(b_c)),
+        ]
+    )
 
     def union(p: np.ndarray) -> np.ndarray:
         return np.minimum(box_sdf(p, a_c, ext), box_sdf(p, b_c, ext))
@@ -280,8 +295,16 @@ def test_deterministic() -> None:
 # ---------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("bad", [np.zeros((3, 4)), np.zeros((2, 3, 3)), np.zeros((1, 2, 4, 4)),
-                                 np.full((1, 4, 4), np.nan), 2.0 * np.eye(4)[None]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros((3, 4)),
+        np.zeros((2, 3, 3)),
+        np.zeros((1, 2, 4, 4)),
+        np.full((1, 4, 4), np.nan),
+        2.0 * np.eye(4)[None],
+    ],
+)
 def test_bad_poses_raise(box_validator: GraspValidator, bad: np.ndarray) -> None:
     with pytest.raises(InvalidInput, match="object_from_grasp"):
         box_validator.validate(bad)
@@ -292,9 +315,17 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
     assert r.valid.shape == (0,) and r.contacts.shape == (0, 2) and r.width.shape == (0,)
 
 
-@pytest.mark.parametrize("kw", [{"min_contacts": 0}, {"min_contacts": True}, {"max_angle_deg": 95.0},
-                                {"clearance_ratio": -0.1}, {"surface_density": 0.0},
-                                {"surface_density": float("nan")}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"min_contacts": 0},
+        {"min_contacts": True},
+        {"max_angle_deg": 95.0},
+        {"clearance_ratio": -0.1},
+        {"surface_density": 0.0},
+        {"surface_density": float("nan")},
+    ],
+)
 def test_bad_params_raise(kw: dict) -> None:
     with pytest.raises(InvalidInput, match=next(iter(kw))):
         ValidationParams(**kw)
@@ -304,7 +335,9 @@ def test_bad_mesh_raises() -> None:
     with pytest.raises(InvalidInput, match="mesh"):
         GraspValidator(trimesh.Trimesh(), SPOT)
     with pytest.raises(InvalidInput, match="samples"):
-        GraspValidator(box_mesh([10.0, 10.0, 10.0]), SPOT, params=ValidationParams(surface_density=1e6))
+        GraspValidator(
+            box_mesh([10.0, 10.0, 10.0]), SPOT, params=ValidationParams(surface_density=1e6)
+        )
 
 
 # ---------------------------------------------------------------- SQ candidates on the chair
@@ -312,8 +345,12 @@ def test_bad_mesh_raises() -> None:
 
 def chair_sqs() -> list[Superquadric]:
     """One box-like SQ per part of the box chair, by hand (not Marching Primitives)."""
-    return [Superquadric((0.1, 0.1), tuple(0.5 * p.extents), matrix_from_pq(p.bounds.mean(axis=0), [1, 0, 0, 0]))
-            for p in box_chair().split(only_watertight=False)]
+    return [
+        Superquadric(
+            (0.1, 0.1), tuple(0.5 * p.extents), matrix_from_pq(p.bounds.mean(axis=0), [1, 0, 0, 0])
+        )
+        for p in box_chair().split(only_watertight=False)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -322,7 +359,9 @@ def chair_candidates() -> tuple[np.ndarray, np.ndarray, object]:
     return g, idx, GraspValidator(box_chair(), SPOT, sdf=chair_sdf()).validate(g)
 
 
-def exterior_samples(parts: list[trimesh.Trimesh], n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def exterior_samples(
+    parts: list[trimesh.Trimesh], n: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Independent area-weighted samples of the chair's outer surface with outward normals:
     trimesh's sampler on each box, dropping points strictly inside another box."""
     area = sum(p.area for p in parts)

@@ -42,14 +42,18 @@ from sqgrasp.core.shapes import box_chair, superquadric_mesh
 from sqgrasp.core.superquadric import Superquadric
 
 
-def _pose(euler_zyx_deg: tuple[float, float, float], position: tuple[float, float, float]) -> np.ndarray:
+def _pose(
+    euler_zyx_deg: tuple[float, float, float], position: tuple[float, float, float]
+) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3] = Rotation.from_euler("ZYX", euler_zyx_deg, degrees=True).as_matrix()
     t[:3, 3] = position
     return t
 
 
-def _occupancy_iou(a: list[Superquadric], b: list[Superquadric], sdf: SDFGrid, n: int = 96) -> float:
+def _occupancy_iou(
+    a: list[Superquadric], b: list[Superquadric], sdf: SDFGrid, n: int = 96
+) -> float:
     """IoU of two SQ unions on a grid n^3 over the same box as ``sdf`` (finer than it)."""
     spacing = sdf.spacing * (max(sdf.shape) - 1) / (n - 1)
     fine = SDFGrid(np.zeros((n, n, n)), sdf.origin, spacing, 1.0)
@@ -164,8 +168,12 @@ def test_threaded_kernels_give_the_serial_bits() -> None:
     and add the block sums in order: the serial kernels' results bit for bit, and so is the
     LM that calls them."""
     rng = np.random.default_rng(21)
-    state = SQState(np.array([0.4, 1.3]), np.array([0.3, 0.2, 0.1]),
-                    Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
+    state = SQState(
+        np.array([0.4, 1.3]),
+        np.array([0.3, 0.2, 0.1]),
+        Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(),
+        np.array([0.1, -0.05, 0.02]),
+    )
     pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 6001)) * 0.25)
     sdf, sqrt_w, trunc = rng.normal(size=6001) * 0.02, rng.random(6001), 0.06
     args = (pts, sdf, sqrt_w, trunc, state.rot, state.t, state.eps[0], state.eps[1], state.scale)
@@ -176,8 +184,23 @@ def test_threaded_kernels_give_the_serial_bits() -> None:
     np.testing.assert_array_equal(serial[2], threaded[2])
     lb = np.concatenate([[0.01, 0.01], [0.01] * 3, state.t - 0.2])
     ub = np.concatenate([[2.0, 2.0], [1.0] * 3, state.t + 0.2])
-    runs = [lm_kernel.levenberg_marquardt(lm_kernel.MP_SAMPLES, pts, sdf, sqrt_w, trunc, state.boxed(), state.rot,
-                                          lb, ub, 3, 7, parallel) for parallel in (False, True)]
+    runs = [
+        lm_kernel.levenberg_marquardt(
+            lm_kernel.MP_SAMPLES,
+            pts,
+            sdf,
+            sqrt_w,
+            trunc,
+            state.boxed(),
+            state.rot,
+            lb,
+            ub,
+            3,
+            7,
+            parallel,
+        )
+        for parallel in (False, True)
+    ]
     assert runs[0][3]  # steps were taken
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
@@ -194,8 +217,12 @@ def test_shared_chair2_at_100() -> None:
     assert 15 <= len(sqs) <= 40
     assert volume_iou(sqs, sdf) >= 0.88
     noise = 1e-9 * sdf.spacing * np.random.default_rng(0).standard_normal(sdf.values.shape)
-    jittered = SDFGrid(np.clip(sdf.values + noise, -sdf.truncation, sdf.truncation), sdf.origin,
-                       sdf.spacing, sdf.truncation)
+    jittered = SDFGrid(
+        np.clip(sdf.values + noise, -sdf.truncation, sdf.truncation),
+        sdf.origin,
+        sdf.spacing,
+        sdf.truncation,
+    )
     again = marching_primitives(jittered)
     assert len(again) == len(sqs)
     assert abs(volume_iou(again, sdf) - volume_iou(sqs, sdf)) < 0.002
@@ -237,8 +264,17 @@ def _moved(state: SQState, step: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> 
 
 def _normal(state: SQState, s: Samples) -> tuple[float, np.ndarray, np.ndarray]:
     """Cost, J^T J and J^T r of the samples at ``state`` (the kernel the LM uses)."""
-    return normal_equations(s.points, s.sdf, s.sqrt_w, s.truncation, state.rot, state.t,
-                            state.eps[0], state.eps[1], state.scale)
+    return normal_equations(
+        s.points,
+        s.sdf,
+        s.sqrt_w,
+        s.truncation,
+        state.rot,
+        state.t,
+        state.eps[0],
+        state.eps[1],
+        state.scale,
+    )
 
 
 def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
@@ -257,8 +293,12 @@ def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
 @pytest.mark.parametrize(("e1", "e2"), [(0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (0.05, 0.1)])
 def test_analytic_jacobian_matches_central_differences(e1: float, e2: float) -> None:
     rng = np.random.default_rng(0)
-    state = SQState(np.array([e1, e2]), np.array([0.3, 0.2, 0.1]),
-                    Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(), np.array([0.1, -0.05, 0.02]))
+    state = SQState(
+        np.array([e1, e2]),
+        np.array([0.3, 0.2, 0.1]),
+        Rotation.from_euler("ZYX", [0.4, -0.3, 1.1]).as_matrix(),
+        np.array([0.1, -0.05, 0.02]),
+    )
     pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 500)) * 0.2)
     s = Samples(pts, rng.normal(size=500) * 0.01, rng.random(500), 10.0)
     cost, hess, grad = _normal(state, s)
@@ -274,13 +314,19 @@ def test_truncated_samples_give_the_plain_clipped_residual(e1: float, e2: float)
     """The kernels skip the distance of samples at least T from the SQ's box (it clips to T
     there); cost and normal equations must still be those of the plain clipped residual."""
     rng = np.random.default_rng(3)
-    state = SQState(np.array([e1, e2]), np.array([0.3, 0.05, 0.1]),
-                    Rotation.from_euler("ZYX", [0.7, 0.2, -0.4]).as_matrix(), np.array([0.0, 0.1, 0.0]))
+    state = SQState(
+        np.array([e1, e2]),
+        np.array([0.3, 0.05, 0.1]),
+        Rotation.from_euler("ZYX", [0.7, 0.2, -0.4]).as_matrix(),
+        np.array([0.0, 0.1, 0.0]),
+    )
     pts = np.ascontiguousarray(state.t[:, None] + rng.uniform(-0.5, 0.5, size=(3, 2000)))
     s = Samples(pts, rng.normal(size=2000) * 0.02, rng.random(2000), 0.05)
     r = residual(state, s)
-    gap = np.linalg.norm(np.maximum(np.abs(state.rot.T @ (pts - state.t[:, None])) - state.scale[:, None], 0.0),
-                         axis=0)
+    gap = np.linalg.norm(
+        np.maximum(np.abs(state.rot.T @ (pts - state.t[:, None])) - state.scale[:, None], 0.0),
+        axis=0,
+    )
     assert np.count_nonzero(gap >= s.truncation) > 1000  # most samples take the shortcut
     cost, hess, grad = _normal(state, s)
     assert cost == pytest.approx(float(r @ r), rel=1e-12)
@@ -290,7 +336,9 @@ def test_truncated_samples_give_the_plain_clipped_residual(e1: float, e2: float)
     np.testing.assert_allclose(hess, jac @ jac.T, rtol=1e-5, atol=1e-7 * np.abs(jac @ jac.T).max())
 
 
-@pytest.mark.parametrize(("e1", "e2"), [(0.05, 0.1), (0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (2.0, 2.0), (0.9, 1.1)])
+@pytest.mark.parametrize(
+    ("e1", "e2"), [(0.05, 0.1), (0.3, 1.5), (1.0, 1.0), (1.8, 0.2), (2.0, 2.0), (0.9, 1.1)]
+)
 def test_radial_bounds_enclose_the_radial_distance(e1: float, e2: float) -> None:
     """The logarithm-free bounds the kernels use to skip samples hold at points inside, on
     and outside the SQ, including its centre (where F sits on its floor)."""
@@ -298,7 +346,9 @@ def test_radial_bounds_enclose_the_radial_distance(e1: float, e2: float) -> None
     rot = Rotation.from_euler("ZYX", [0.3, -0.8, 0.5]).as_matrix()
     t = np.array([0.1, -0.2, 0.05])
     a = np.array([0.3, 0.05, 0.12])
-    pts = t[:, None] + rng.uniform(-0.5, 0.5, size=(3, 4000)) * rng.choice([0.05, 0.3, 1.0], size=4000)
+    pts = t[:, None] + rng.uniform(-0.5, 0.5, size=(3, 4000)) * rng.choice(
+        [0.05, 0.3, 1.0], size=4000
+    )
     pts = np.ascontiguousarray(np.concatenate([pts, t[:, None]], axis=1))
     d = distances(pts, rot, t, e1, e2, a)
     inv_a = 1.0 / a
@@ -319,8 +369,12 @@ def test_radial_bounds_are_exact_for_an_ellipsoid() -> None:
     pts = np.ascontiguousarray(rng.uniform(-0.6, 0.6, size=(3, 500)))
     rot, t = np.eye(3), np.zeros(3)
     d = distances(pts, rot, t, 1.0, 1.0, a)
-    lows = np.array([radial_bounds(*local_point(pts, i, rot, t), 1.0 / a, 1.0, 1.0, g_floor(1.0))[0]
-                     for i in range(pts.shape[1])])
+    lows = np.array(
+        [
+            radial_bounds(*local_point(pts, i, rot, t), 1.0 / a, 1.0, 1.0, g_floor(1.0))[0]
+            for i in range(pts.shape[1])
+        ]
+    )
     np.testing.assert_allclose(lows, d, rtol=1e-12, atol=1e-12)
 
 
@@ -357,7 +411,14 @@ def test_iteration_setup_is_the_numpy_form() -> None:
     lo, hi = np.array([3, 5, 2]), np.array([35, 30, 38])
     t_lb = np.array([axes[d][lo[d]] for d in range(3)])
     t_ub = np.array([axes[d][hi[d]] for d in range(3)])
-    corners = np.array([[x, y, z] for x in (t_lb[0], t_ub[0]) for y in (t_lb[1], t_ub[1]) for z in (t_lb[2], t_ub[2])])
+    corners = np.array(
+        [
+            [x, y, z]
+            for x in (t_lb[0], t_ub[0])
+            for y in (t_lb[1], t_ub[1])
+            for z in (t_lb[2], t_ub[2])
+        ]
+    )
     lb = np.concatenate([[0.01, 0.01], [0.06] * 3, t_lb])
     ub = np.concatenate([[2.0, 2.0], [1.0] * 3, t_ub])
     trunc, band, sigma2, w = 0.06, 0.18, 0.003, 0.99
@@ -365,24 +426,63 @@ def test_iteration_setup_is_the_numpy_form() -> None:
     for seed in range(5):
         r = np.random.default_rng(seed)
         rot = Rotation.from_euler("ZYX", r.uniform(-np.pi, np.pi, 3)).as_matrix()
-        x8 = np.concatenate([r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)])
+        x8 = np.concatenate(
+            [r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)]
+        )
         pts, obs, weight, sqrt_w, ub_x, x8_c = iteration_setup(
-            values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0, 0)
+            values,
+            *axes,
+            spacing,
+            lo,
+            hi,
+            x8,
+            rot,
+            band,
+            trunc,
+            sigma2,
+            const,
+            corners,
+            lb,
+            ub,
+            1.0,
+            0,
+        )
         # The threaded scan (parallel_min = 1: every window) gives the same arrays, bit for bit.
-        for serial, threaded in zip((pts, obs, weight, sqrt_w, ub_x, x8_c), iteration_setup(
-                values, *axes, spacing, lo, hi, x8, rot, band, trunc, sigma2, const, corners, lb, ub, 1.0, 1),
-                strict=True):
+        for serial, threaded in zip(
+            (pts, obs, weight, sqrt_w, ub_x, x8_c),
+            iteration_setup(
+                values,
+                *axes,
+                spacing,
+                lo,
+                hi,
+                x8,
+                rot,
+                band,
+                trunc,
+                sigma2,
+                const,
+                corners,
+                lb,
+                ub,
+                1.0,
+                1,
+            ),
+            strict=True,
+        ):
             np.testing.assert_array_equal(serial, threaded)
         # numpy form: the grown box's index range, the band, weights, bounds
         half = np.abs(rot) @ (x8[2:5] + band)
         i0 = np.maximum(lo, np.ceil((x8[5:8] - half - axes[0][0]) / spacing - 1e-9).astype(int))
         i1 = np.minimum(hi, np.floor((x8[5:8] + half - axes[0][0]) / spacing + 1e-9).astype(int))
-        gx, gy, gz = np.meshgrid(*(axes[d][i0[d]:i1[d] + 1] for d in range(3)), indexing="ij")
+        gx, gy, gz = np.meshgrid(*(axes[d][i0[d] : i1[d] + 1] for d in range(3)), indexing="ij")
         grid_pts = np.ascontiguousarray(np.stack([gx.ravel(), gy.ravel(), gz.ravel()]))
-        sub = values[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].ravel()
+        sub = values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1].ravel()
         d = distances(grid_pts, rot, x8[5:8], x8[0], x8[1], x8[2:5])
         keep = np.isfinite(sub) & (np.abs(d) < band)
-        assert np.count_nonzero(keep) > 100 and np.count_nonzero(sub[keep] < 0.0) > 10  # a real band
+        assert (
+            np.count_nonzero(keep) > 100 and np.count_nonzero(sub[keep] < 0.0) > 10
+        )  # a real band
         np.testing.assert_array_equal(pts, grid_pts[:, keep])
         np.testing.assert_array_equal(obs, sub[keep])
         want = np.ones(np.count_nonzero(keep))
@@ -397,9 +497,12 @@ def test_iteration_setup_is_the_numpy_form() -> None:
         np.testing.assert_array_equal(x8_c, np.clip(x8, lb, ub_x))
         ends = rot * x8[2:5]
         ends_pts = np.concatenate([x8[5:8, None] - ends, x8[5:8, None] + ends], axis=1)
-        np.testing.assert_array_equal(size_valid(x8, rot, t_lb, t_ub, trunc),
-                                      np.concatenate([ends_pts.min(axis=1) >= t_lb - trunc,
-                                                      ends_pts.max(axis=1) <= t_ub + trunc]))
+        np.testing.assert_array_equal(
+            size_valid(x8, rot, t_lb, t_ub, trunc),
+            np.concatenate(
+                [ends_pts.min(axis=1) >= t_lb - trunc, ends_pts.max(axis=1) <= t_ub + trunc]
+            ),
+        )
 
 
 def test_kernel_distance_matches_superquadric_radial_distance() -> None:
@@ -414,8 +517,12 @@ def test_kernel_distance_matches_superquadric_radial_distance() -> None:
 def test_axis_mismatch_candidates_of_an_ellipsoid_are_the_same_shape() -> None:
     """With e1 = e2 = 1 a cyclic relabelling of the axes describes exactly the same solid."""
     rng = np.random.default_rng(2)
-    state = SQState(np.array([1.0, 1.0]), np.array([0.3, 0.2, 0.1]),
-                    Rotation.from_euler("ZYX", [0.3, 0.2, -0.4]).as_matrix(), np.array([0.0, 0.1, 0.0]))
+    state = SQState(
+        np.array([1.0, 1.0]),
+        np.array([0.3, 0.2, 0.1]),
+        Rotation.from_euler("ZYX", [0.3, 0.2, -0.4]).as_matrix(),
+        np.array([0.0, 0.1, 0.0]),
+    )
     pts = np.ascontiguousarray(rng.normal(size=(3, 200)) * 0.3)
     s = Samples(pts, np.zeros(200), np.ones(200), 1e9)
     cands = switch_candidates(state)
@@ -470,11 +577,23 @@ def test_progress_is_reported() -> None:
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"truncation_ratio": 0.0}, {"truncation_ratio": float("nan")}, {"padding_voxels": -1},
-        {"min_area": 0}, {"max_division": 0}, {"scale_init_ratio": -0.1}, {"w": 1.0},
-        {"tolerance": 0.0}, {"max_switch": -1}, {"max_opti_iter": 0}, {"max_iter": 0},
-        {"active_multiplier": float("inf")}, {"conn_ratio": 1.0}, {"workers": -1},
-        {"max_iter": 2.5}, {"optimizer": "newton"}, {"shell_offset_voxels": -1.0},
+        {"truncation_ratio": 0.0},
+        {"truncation_ratio": float("nan")},
+        {"padding_voxels": -1},
+        {"min_area": 0},
+        {"max_division": 0},
+        {"scale_init_ratio": -0.1},
+        {"w": 1.0},
+        {"tolerance": 0.0},
+        {"max_switch": -1},
+        {"max_opti_iter": 0},
+        {"max_iter": 0},
+        {"active_multiplier": float("inf")},
+        {"conn_ratio": 1.0},
+        {"workers": -1},
+        {"max_iter": 2.5},
+        {"optimizer": "newton"},
+        {"shell_offset_voxels": -1.0},
         {"shell_offset_voxels": float("nan")},
     ],
 )

@@ -22,7 +22,9 @@ def test_cache_folder_follows_the_source(tmp_path: Path, monkeypatch: pytest.Mon
     assert second != first and Path(second).parent == tmp_path / "cache"
 
 
-def test_a_child_process_does_not_nest_the_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_child_process_does_not_nest_the_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     (tmp_path / "_kernel.py").write_text("x = 1\n")
     monkeypatch.setattr(_numba_cache, "_PACKAGE", tmp_path)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)

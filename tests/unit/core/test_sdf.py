@@ -36,7 +36,9 @@ def _box_sdf(p: np.ndarray, half: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return outside + inside
 
 
-def test_grid_is_fitted_and_coordinates_are_the_samples(sphere: trimesh.Trimesh, sphere_sdf) -> None:
+def test_grid_is_fitted_and_coordinates_are_the_samples(
+    sphere: trimesh.Trimesh, sphere_sdf
+) -> None:
     g = sphere_sdf
     assert g.shape == (48, 48, 48)
     side = float(np.max(sphere.extents)) * 1.25
@@ -44,7 +46,9 @@ def test_grid_is_fitted_and_coordinates_are_the_samples(sphere: trimesh.Trimesh,
     np.testing.assert_allclose(g.origin + 0.5 * side, sphere.bounds.mean(axis=0), atol=1e-12)
     np.testing.assert_allclose(g.upper(), g.origin + side, atol=1e-12)
     i, j, k = 5, 17, 40
-    np.testing.assert_array_equal(g.points().reshape(48, 48, 48, 3)[i, j, k], g.origin + g.spacing * np.array([i, j, k]))
+    np.testing.assert_array_equal(
+        g.points().reshape(48, 48, 48, 3)[i, j, k], g.origin + g.spacing * np.array([i, j, k])
+    )
     np.testing.assert_allclose(g.truncation, 3.0 * g.spacing, rtol=1e-12)
 
 
@@ -63,7 +67,9 @@ def test_sphere_matches_analytic_in_band_and_is_clipped_outside(sphere_sdf) -> N
     assert np.all(np.sign(v) == np.sign(analytic))
 
 
-def test_band_values_are_exact_point_triangle_distances(sphere: trimesh.Trimesh, sphere_sdf) -> None:
+def test_band_values_are_exact_point_triangle_distances(
+    sphere: trimesh.Trimesh, sphere_sdf
+) -> None:
     # Brute force over every face with trimesh's own closest-point-on-triangle routine
     # (trimesh.proximity.closest_point is not used: its candidate search can miss the
     # nearest face by ~1e-7 m).
@@ -94,7 +100,9 @@ def test_sphere_with_a_hole_keeps_its_inside(sphere: trimesh.Trimesh, hole_voxel
     n_vox = 48
     spacing = 2 * R * 1.25 / (n_vox - 1)
     c = sphere.triangles_center
-    keep = np.linalg.norm(c - np.array([0.0, 0.0, R]), axis=1) > max(0.5 * hole_voxels * spacing, 8e-3)
+    keep = np.linalg.norm(c - np.array([0.0, 0.0, R]), axis=1) > max(
+        0.5 * hole_voxels * spacing, 8e-3
+    )
     holed = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
     assert not holed.is_watertight and keep.sum() < len(sphere.faces)
     g = compute_sdf(holed, resolution=n_vox)
@@ -129,14 +137,19 @@ def test_soup_of_intersecting_boxes_with_flipped_winding() -> None:
 
 
 def test_open_sheet_is_outside_from_both_sides() -> None:
-    sheet = trimesh.Trimesh(vertices=[[-0.2, -0.2, 0.0], [0.2, -0.2, 0.0], [0.2, 0.2, 0.0], [-0.2, 0.2, 0.0]],
-                            faces=[[0, 1, 2], [0, 2, 3]], process=False)
+    sheet = trimesh.Trimesh(
+        vertices=[[-0.2, -0.2, 0.0], [0.2, -0.2, 0.0], [0.2, 0.2, 0.0], [-0.2, 0.2, 0.0]],
+        faces=[[0, 1, 2], [0, 2, 3]],
+        process=False,
+    )
     g = compute_sdf(sheet, resolution=24)
     assert np.all(g.values >= 0)
     p = g.points()
     near = np.abs(g.values.ravel()) < g.truncation
     inside_xy = np.all(np.abs(p[:, :2]) <= 0.2, axis=1)
-    np.testing.assert_allclose(g.values.ravel()[near & inside_xy], np.abs(p[near & inside_xy, 2]), atol=1e-12)
+    np.testing.assert_allclose(
+        g.values.ravel()[near & inside_xy], np.abs(p[near & inside_xy, 2]), atol=1e-12
+    )
 
 
 def test_deterministic(sphere: trimesh.Trimesh) -> None:
@@ -155,7 +168,9 @@ def test_bad_resolution(sphere: trimesh.Trimesh, res) -> None:
 def test_empty_and_degenerate_meshes() -> None:
     with pytest.raises(InvalidInput, match="empty"):
         compute_sdf(trimesh.Trimesh())
-    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False)
+    flat = trimesh.Trimesh(
+        vertices=[[0, 0, 0], [1, 0, 0], [2, 0, 0]], faces=[[0, 1, 2]], process=False
+    )
     with pytest.raises(InvalidInput, match="zero area"):
         compute_sdf(flat)
 
@@ -198,7 +213,9 @@ def test_cell_search_is_exact_within_the_radius(kc: int) -> None:
     np.testing.assert_allclose(dist[hit], truth[hit], rtol=0, atol=1e-12)
     assert np.all(np.isinf(dist[truth > radius * (1 + 1e-9)]))
     # The reported face and foot agree with the distance.
-    np.testing.assert_allclose(np.linalg.norm(foot[hit] - (origin + spacing * ijk[hit]), axis=1), dist[hit], atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(foot[hit] - (origin + spacing * ijk[hit]), axis=1), dist[hit], atol=1e-12
+    )
     f_foot = trimesh.triangles.closest_point(tri[face[hit]], origin + spacing * ijk[hit])
     np.testing.assert_allclose(f_foot, foot[hit], atol=1e-12)
     # Bit-for-bit the same on one thread.
@@ -219,7 +236,9 @@ def test_unique_triangles_drops_duplicates_and_zero_area() -> None:
     np.testing.assert_array_equal(tri, v[f[[0, 3]]])
 
 
-def test_deterministic_across_thread_counts_and_exact_in_band(sphere: trimesh.Trimesh, monkeypatch) -> None:
+def test_deterministic_across_thread_counts_and_exact_in_band(
+    sphere: trimesh.Trimesh, monkeypatch
+) -> None:
     from sqgrasp.core import _sdf_triangles
 
     a = compute_sdf(sphere, resolution=40)
@@ -263,7 +282,9 @@ def test_box_with_open_bottom_keeps_its_inside() -> None:
     # An object on the ground reconstructed by NeRF: no bottom at all (an open boundary the
     # size of the footprint), which the flood fill enters everywhere.
     box = _fine_box()
-    open_bottom = trimesh.Trimesh(box.vertices, box.faces[box.triangles_center[:, 2] > -HALF[2] + 1e-9])
+    open_bottom = trimesh.Trimesh(
+        box.vertices, box.faces[box.triangles_center[:, 2] > -HALF[2] + 1e-9]
+    )
     assert not open_bottom.is_watertight
     g = compute_sdf(open_bottom, resolution=64)
     truth = np.all(np.abs(g.points()) <= HALF, axis=1)
@@ -298,7 +319,10 @@ def test_watertight_box_is_unchanged_by_the_fallback() -> None:
     analytic = np.clip(_box_sdf(g.points(), HALF, np.zeros(3)), -g.truncation, g.truncation)
     np.testing.assert_allclose(g.values.ravel(), analytic, atol=1e-9)
     # Nothing leaked, so no winding number was evaluated at all.
-    assert g.info["sign_decided"]["winding_probes"] == 0 and g.info["sign_decided"]["winding_filled_points"] == 0
+    assert (
+        g.info["sign_decided"]["winding_probes"] == 0
+        and g.info["sign_decided"]["winding_filled_points"] == 0
+    )
 
 
 def test_holed_soup_with_an_inverted_part() -> None:
@@ -312,7 +336,9 @@ def test_holed_soup_with_an_inverted_part() -> None:
     soup = trimesh.util.concatenate([trimesh.Trimesh(a.vertices, a.faces[keep]), b])
     g = compute_sdf(soup, resolution=48)
     p = g.points()
-    truth = np.all(np.abs(p) <= [0.2, 0.08, 0.08], axis=1) | np.all(np.abs(p - [0.1, 0.02, 0.1]) <= [0.06, 0.06, 0.25], axis=1)
+    truth = np.all(np.abs(p) <= [0.2, 0.08, 0.08], axis=1) | np.all(
+        np.abs(p - [0.1, 0.02, 0.1]) <= [0.06, 0.06, 0.25], axis=1
+    )
     assert _occupancy_iou(g, truth) >= 0.98
 
 
@@ -323,10 +349,14 @@ def test_shared_chair_with_a_hole_in_a_thin_part() -> None:
     intact = compute_sdf(chair, resolution=100)
     c = chair.triangles_center
     q = c[np.argmin(np.linalg.norm(c - chair.bounds.mean(axis=0), axis=1))]
-    holed = trimesh.Trimesh(chair.vertices, chair.faces[np.linalg.norm(c - q, axis=1) > 0.1], process=False)
+    holed = trimesh.Trimesh(
+        chair.vertices, chair.faces[np.linalg.norm(c - q, axis=1) > 0.1], process=False
+    )
     g = compute_sdf(holed, resolution=100)
     assert g.info["sign_decided"]["winding_filled_points"] > 0
-    assert _occupancy_iou(g, intact.values.ravel() < 0) >= 0.9  # measured 0.949 (0.658 by the fill alone)
+    assert (
+        _occupancy_iou(g, intact.values.ravel() < 0) >= 0.9
+    )  # measured 0.949 (0.658 by the fill alone)
 
 
 def test_intact_chairs_never_trigger_the_fallback() -> None:

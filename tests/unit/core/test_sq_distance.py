@@ -19,9 +19,14 @@ from sqgrasp.core.transforms import matrix_from_pq
 def random_sqs(seed: int = 0) -> list[Superquadric]:
     rng = np.random.default_rng(seed)
     shapes = [(0.1, 0.1), (1.0, 1.0), (0.5, 1.5), (1.8, 0.3), (0.02, 1.0)]
-    return [Superquadric(e, tuple(rng.uniform(0.04, 0.25, 3)),
-                         matrix_from_pq(rng.normal(0, 0.3, 3), rng.normal(size=4)))
-            for e in shapes]
+    return [
+        Superquadric(
+            e,
+            tuple(rng.uniform(0.04, 0.25, 3)),
+            matrix_from_pq(rng.normal(0, 0.3, 3), rng.normal(size=4)),
+        )
+        for e in shapes
+    ]
 
 
 def reference_distance(sq: Superquadric, points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
@@ -47,11 +52,14 @@ def test_surface_samples_lie_on_the_surface_and_cover_it(sqs: list[Superquadric]
         rn = sq.inside_outside(local @ sq.rotation.T + sq.position) ** (sq.epsilon[0] / 2)
         assert rn.max() < 1.0 + 1e-9 and rn.min() > 0.97
         # Both poles are there.
-        assert np.isclose(local[:, 2].max(), sq.scale[2]) and np.isclose(local[:, 2].min(), -sq.scale[2])
+        assert np.isclose(local[:, 2].max(), sq.scale[2]) and np.isclose(
+            local[:, 2].min(), -sq.scale[2]
+        )
 
 
-def test_sample_distance_matches_the_true_distance(sqs: list[Superquadric],
-                                                   index: SuperquadricDistance) -> None:
+def test_sample_distance_matches_the_true_distance(
+    sqs: list[Superquadric], index: SuperquadricDistance
+) -> None:
     rng = np.random.default_rng(1)
     for i, sq in enumerate(sqs):
         # Points up to 15 cm outside and 2 cm inside, the range where a gripper's ordering
@@ -66,7 +74,10 @@ def test_sample_distance_matches_the_true_distance(sqs: list[Superquadric],
         # The nearest sample is never nearer than the surface (up to the triangulation error),
         # and at most the samples' covering radius farther (~1 cm on these <= 0.5 m SQs).
         assert err.min() > -5e-4, err.min()
-        assert np.percentile(err, 95) < 6e-3 and err.max() < 1.2e-2, (np.percentile(err, 95), err.max())
+        assert np.percentile(err, 95) < 6e-3 and err.max() < 1.2e-2, (
+            np.percentile(err, 95),
+            err.max(),
+        )
 
 
 def test_sphere_known_answer() -> None:
@@ -92,9 +103,16 @@ def test_nearest_first_order_with_many_superquadrics() -> None:
     batch); the order is still exactly that of the brute-force distances."""
     rng = np.random.default_rng(5)
     shapes = [(0.1, 0.1), (1.0, 1.0), (0.5, 1.5), (1.8, 0.3), (0.02, 1.0)]
-    many = SuperquadricDistance([Superquadric(shapes[i % 5], tuple(rng.uniform(0.02, 0.2, 3)),
-                                              matrix_from_pq(rng.normal(0, 0.5, 3), rng.normal(size=4)))
-                                 for i in range(30)])
+    many = SuperquadricDistance(
+        [
+            Superquadric(
+                shapes[i % 5],
+                tuple(rng.uniform(0.02, 0.2, 3)),
+                matrix_from_pq(rng.normal(0, 0.5, 3), rng.normal(size=4)),
+            )
+            for i in range(30)
+        ]
+    )
     for p in rng.normal(0.0, 1.0, (40, 3)):
         order = list(many.nearest_first(p))
         d = many.distance(p)
@@ -117,7 +135,9 @@ def test_order_stops_once_the_weight_is_reached(index: SuperquadricDistance) -> 
             np.testing.assert_allclose(dist, index.distance(p)[ids], atol=1e-12)
 
 
-def test_nearest_first_starts_at_the_nearest_and_respects_candidates(index: SuperquadricDistance) -> None:
+def test_nearest_first_starts_at_the_nearest_and_respects_candidates(
+    index: SuperquadricDistance,
+) -> None:
     p = np.array([2.0, 0.0, 0.0])
     first = next(index.nearest_first(p))
     assert first[0] == int(np.argmin(index.distance(p)))
@@ -135,7 +155,9 @@ def test_surface_not_centre_distance_decides() -> None:
     ball = Superquadric((1.0, 1.0), (0.05, 0.05, 0.05), matrix_from_pq([0, 0.3, 0], [1, 0, 0, 0]))
     order = list(SuperquadricDistance([ball, slab]).nearest_first(np.zeros(3)))
     assert [i for i, _ in order] == [1, 0]
-    assert order[0][1] == pytest.approx(0.1, abs=5e-3) and order[1][1] == pytest.approx(0.25, abs=5e-3)
+    assert order[0][1] == pytest.approx(0.1, abs=5e-3) and order[1][1] == pytest.approx(
+        0.25, abs=5e-3
+    )
 
 
 def test_inside_comes_first_deepest_first() -> None:
@@ -161,15 +183,18 @@ def test_empty() -> None:
     assert list(d.nearest_first(np.zeros(3))) == [] and d.distance(np.zeros(3)).shape == (0,)
 
 
-def test_inside_agrees_with_the_inside_outside_function(sqs: list[Superquadric],
-                                                        index: SuperquadricDistance) -> None:
+def test_inside_agrees_with_the_inside_outside_function(
+    sqs: list[Superquadric], index: SuperquadricDistance
+) -> None:
     rng = np.random.default_rng(4)
     n_inside = 0
     for p in rng.normal(0.0, 0.3, (300, 3)):
         want = [sq.inside_outside(p[None])[0] < 1.0 for sq in sqs]
         assert index.inside(p).tolist() == want
         n_inside += sum(want)
-        np.testing.assert_allclose(index.radial_norm(index.to_local(p)),
-                                   [sq.inside_outside(p[None])[0] ** (sq.epsilon[0] / 2) for sq in sqs],
-                                   rtol=1e-9)
+        np.testing.assert_allclose(
+            index.radial_norm(index.to_local(p)),
+            [sq.inside_outside(p[None])[0] ** (sq.epsilon[0] / 2) for sq in sqs],
+            rtol=1e-9,
+        )
     assert n_inside >= 10

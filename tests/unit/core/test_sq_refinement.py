@@ -89,7 +89,9 @@ def test_truncation_shortcuts_give_the_plain_clipped_values() -> None:
         np.testing.assert_array_equal(rk.clipped_distances(pts, rot, t, e1, e2, a, trunc), d)
         cap = np.minimum(rng.uniform(-trunc, 2 * trunc, 4000), trunc)
         r = np.minimum(d, cap) - y
-        assert rk.union_cost(pts, y, cap, trunc, rot, t, e1, e2, a) == pytest.approx(float(r @ r), rel=1e-12)
+        assert rk.union_cost(pts, y, cap, trunc, rot, t, e1, e2, a) == pytest.approx(
+            float(r @ r), rel=1e-12
+        )
         c, _hess, _grad = rk.union_normal_equations(pts, y, cap, trunc, rot, t, e1, e2, a)
         assert c == pytest.approx(float(r @ r), rel=1e-12)
         lowered = cap.copy()
@@ -151,8 +153,16 @@ def test_gradient_matches_central_differences(seed: int) -> None:
         x = np.concatenate([[e1, e2], a, q])
 
         def f(v: np.ndarray) -> float:
-            return float(rk.distances(np.ascontiguousarray(v[5:8].reshape(3, 1)), np.eye(3), np.zeros(3),
-                                      v[0], v[1], np.ascontiguousarray(v[2:5]))[0])
+            return float(
+                rk.distances(
+                    np.ascontiguousarray(v[5:8].reshape(3, 1)),
+                    np.eye(3),
+                    np.zeros(3),
+                    v[0],
+                    v[1],
+                    np.ascontiguousarray(v[2:5]),
+                )[0]
+            )
 
         num = np.zeros(8)
         for k in range(8):
@@ -161,7 +171,9 @@ def test_gradient_matches_central_differences(seed: int) -> None:
             up[k] += h
             dn[k] -= h
             num[k] = (f(up) - f(dn)) / (2 * h)
-        np.testing.assert_allclose(rk.gradient(q, e1, e2, a), num, rtol=1e-5, atol=1e-6 * np.abs(num).max())
+        np.testing.assert_allclose(
+            rk.gradient(q, e1, e2, a), num, rtol=1e-5, atol=1e-6 * np.abs(num).max()
+        )
 
 
 # (epsilon, scale [m], ZYX Euler [deg]); the start is 0.2-0.4 voxel off, 8% too large and
@@ -179,8 +191,13 @@ def test_a_superquadric_started_off_its_truth_is_recovered(eps, scale, euler) ->
     truth = Superquadric(eps, scale, _pose(euler, (0.05, -0.02, 0.01)))
     sdf = compute_sdf(superquadric_mesh(truth, 96, 192), resolution=40, padding=0.5)
     sp = sdf.spacing
-    start = Superquadric(eps, tuple(1.08 * np.asarray(scale)),
-                         _pose(np.asarray(euler) + [3.0, -2.0, 2.0], truth.position + sp * np.array([0.4, -0.3, 0.2])))
+    start = Superquadric(
+        eps,
+        tuple(1.08 * np.asarray(scale)),
+        _pose(
+            np.asarray(euler) + [3.0, -2.0, 2.0], truth.position + sp * np.array([0.4, -0.3, 0.2])
+        ),
+    )
     (got,) = refine_superquadrics([start], sdf)
     assert np.linalg.norm(got.position - truth.position) <= 0.05 * sp
     np.testing.assert_allclose(got.scale, scale, rtol=0.01)
@@ -198,7 +215,12 @@ def shared_chairs(chair6_path, chair2_path):
     for name, path in (("chair6", chair6_path), ("chair2", chair2_path)):
         mesh = mesh_io.load_mesh(path)
         sdf = compute_sdf(mesh, 100)
-        out[name] = (sdf, compute_sdf(mesh, 200), marching_primitives(sdf), pipeline.decompose_sdf(sdf))
+        out[name] = (
+            sdf,
+            compute_sdf(mesh, 200),
+            marching_primitives(sdf),
+            pipeline.decompose_sdf(sdf),
+        )
     return out
 
 
@@ -225,8 +247,9 @@ def test_shared_chair2_meets_the_issue_iou_against_a_3x_sdf(shared_chairs, chair
 def test_same_input_same_output(shared_chairs) -> None:
     sdf, _, mp, refined = shared_chairs["chair6"]
     again = refine_superquadrics(mp, sdf)
-    assert [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in again] == \
-        [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in refined]
+    assert [(s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in again] == [
+        (s.epsilon, s.scale, s.object_from_sq.tobytes()) for s in refined
+    ]
 
 
 def test_zero_rounds_is_the_identity(shared_chairs) -> None:
@@ -246,9 +269,18 @@ def test_sampled_volume_iou_known_answers() -> None:
         sampled_volume_iou([sphere], sdf, n=10)
 
 
-@pytest.mark.parametrize("kwargs", [{"rounds": -1}, {"rounds": 1.5}, {"truncation_voxels": 0.0},
-                                    {"iterations": 0}, {"max_shift_voxels": 0.0}, {"scale_min_voxels": -1.0},
-                                    {"max_epsilon_shift": -0.1}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"rounds": -1},
+        {"rounds": 1.5},
+        {"truncation_voxels": 0.0},
+        {"iterations": 0},
+        {"max_shift_voxels": 0.0},
+        {"scale_min_voxels": -1.0},
+        {"max_epsilon_shift": -0.1},
+    ],
+)
 def test_bad_params_are_rejected(kwargs) -> None:
     with pytest.raises(InvalidInput, match="refinement"):
         RefineParams(**kwargs)

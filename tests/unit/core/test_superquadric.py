@@ -12,7 +12,9 @@ from sqgrasp.core.superquadric import Superquadric, superquadrics_inside
 from sqgrasp.core.transforms import matrix_from_pq
 
 
-def _sq(eps=(1.0, 1.0), scale=(0.1, 0.2, 0.3), euler=(0.3, -0.5, 1.1), t=(0.1, -0.2, 0.05)) -> Superquadric:
+def _sq(
+    eps=(1.0, 1.0), scale=(0.1, 0.2, 0.3), euler=(0.3, -0.5, 1.1), t=(0.1, -0.2, 0.05)
+) -> Superquadric:
     rot = Rotation.from_euler("ZYX", euler)
     return Superquadric.from_pq(eps, scale, t, rot.as_quat(scalar_first=True))
 
@@ -59,8 +61,15 @@ def test_union_inside() -> None:
     assert inside.tolist() == [True, True, False]
 
 
-@pytest.mark.parametrize("eps,scale", [((0.0, 1.0), (1, 1, 1)), ((1.0, 2.5), (1, 1, 1)),
-                                       ((1.0, 1.0), (1, -1, 1)), ((1.0, 1.0), (1, np.nan, 1))])
+@pytest.mark.parametrize(
+    "eps,scale",
+    [
+        ((0.0, 1.0), (1, 1, 1)),
+        ((1.0, 2.5), (1, 1, 1)),
+        ((1.0, 1.0), (1, -1, 1)),
+        ((1.0, 1.0), (1, np.nan, 1)),
+    ],
+)
 def test_bad_parameters(eps, scale) -> None:
     with pytest.raises(InvalidInput):
         Superquadric(eps, scale, np.eye(4))

@@ -33,13 +33,21 @@ def test_a_threadsafe_layer_or_none() -> None:
 def test_without_a_threadsafe_layer_the_serial_kernels_are_chosen() -> None:
     """A machine where no thread-safe layer loads: PARALLEL is False and numba's default
     layer is left in place (it compiles the threaded kernels, which then never launch)."""
-    out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True, timeout=120
+    )
     assert out.stdout.split() == ["False", "default"]
 
 
 def test_one_thread_means_serial() -> None:
     code = "import sqgrasp.core._threads as t; print(t.PARALLEL)"
     env = {"NUMBA_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120,
-                         env=env)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+        env=env,
+    )
     assert out.stdout.strip() == "False"

@@ -37,7 +37,9 @@ class DecomposeParams:
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 512:
-            raise InvalidInput(f"resolution must be an integer in [8, 512], got {self.resolution!r}")
+            raise InvalidInput(
+                f"resolution must be an integer in [8, 512], got {self.resolution!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -55,10 +57,21 @@ class Index:
 
     def query(self, object_from_gripper, k, rotation_weight=None):
         ok = np.flatnonzero(self.gs.valid)
-        d = np.linalg.norm(self.gs.object_from_grasp[ok, :3, 3] - object_from_gripper[:3, 3], axis=1)
+        d = np.linalg.norm(
+            self.gs.object_from_grasp[ok, :3, 3] - object_from_gripper[:3, 3], axis=1
+        )
         order = np.argsort(d, kind="stable")[:k]
-        grasps = [NearestGrasp(self.gs.object_from_grasp[ok[j]], int(self.gs.superquadric_index[ok[j]]),
-                               float(d[j]), 0.0, float(d[j]), "ok") for j in order]
+        grasps = [
+            NearestGrasp(
+                self.gs.object_from_grasp[ok[j]],
+                int(self.gs.superquadric_index[ok[j]]),
+                float(d[j]),
+                0.0,
+                float(d[j]),
+                "ok",
+            )
+            for j in order
+        ]
         return NearestAnswer(grasps, list(range(self.n_sqs)))
 
 
@@ -81,8 +94,12 @@ class FakePipeline:
         c, h = (lo + hi) / 2, (hi - lo) / 2
         q = np.abs(p - c) - h
         d = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
-        return SDFGrid(values=np.clip(d, -0.1, 0.1).reshape(n, n, n), origin=origin, spacing=spacing,
-                       truncation=0.1)
+        return SDFGrid(
+            values=np.clip(d, -0.1, 0.1).reshape(n, n, n),
+            origin=origin,
+            spacing=spacing,
+            truncation=0.1,
+        )
 
     def decompose_sdf(self, sdf, params, progress=None):
         self.calls["decompose_sdf"] += 1
@@ -112,8 +129,9 @@ class FakePipeline:
         valid = np.arange(len(poses)) % 2 == 0
         if progress:
             progress(1.0, "planned")
-        return GraspSet(np.array(poses), np.array(idx), valid,
-                        np.where(valid, "ok", "collision"), gripper.name)
+        return GraspSet(
+            np.array(poses), np.array(idx), valid, np.where(valid, "ok", "collision"), gripper.name
+        )
 
     def make_query_index(self, grasp_set, sqs):
         self.calls["make_query_index"] += 1

@@ -27,7 +27,9 @@ def _pose(x: float) -> np.ndarray:
 
 def _stored_ids(engine) -> set[str]:
     root = engine.store.root
-    return {f"{p.parent.parent.parent.name}:sha256:{p.parent.name}" for p in root.rglob("meta.json")}
+    return {
+        f"{p.parent.parent.parent.name}:sha256:{p.parent.name}" for p in root.rglob("meta.json")
+    }
 
 
 def test_upload_gives_a_content_id_and_stats(make_engine, chair_obj):
@@ -49,12 +51,15 @@ def test_a_scaled_upload_is_a_different_mesh(make_engine, chair_obj):
     assert b.stats["extent_max"] == pytest.approx(a.stats["extent_max"] / 2)
 
 
-@pytest.mark.parametrize("data, ftype, scale, match", [
-    (b"this is not a mesh", "obj", 1.0, "no"),
-    (b"", "obj", 1.0, "empty"),
-    (b"v 0 0 0\n", "xyz", 1.0, "format"),
-    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "obj", -1.0, "scale"),
-])
+@pytest.mark.parametrize(
+    "data, ftype, scale, match",
+    [
+        (b"this is not a mesh", "obj", 1.0, "no"),
+        (b"", "obj", 1.0, "empty"),
+        (b"v 0 0 0\n", "xyz", 1.0, "format"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "obj", -1.0, "scale"),
+    ],
+)
 def test_bad_uploads_raise_invalid_input_and_store_nothing(make_engine, data, ftype, scale, match):
     e, _ = make_engine()
     with pytest.raises(InvalidInput, match=match):
@@ -73,7 +78,9 @@ def test_decompose_computes_once_and_a_second_engine_computes_nothing(make_engin
     e2, p2 = make_engine()  # another process on the same store
     rec2 = e2.decompose(mid, resolution=R)
     assert rec2.artifact == rec.artifact and rec2.seconds == rec.seconds
-    np.testing.assert_array_equal(rec2.superquadrics[0].object_from_sq, rec.superquadrics[0].object_from_sq)
+    np.testing.assert_array_equal(
+        rec2.superquadrics[0].object_from_sq, rec.superquadrics[0].object_from_sq
+    )
     assert sum(p2.calls.values()) == 0
 
 
@@ -148,7 +155,12 @@ def test_plan_grasps_record_and_reuse(make_engine, chair_obj):
     mid = e.upload_mesh(chair_obj, "obj").mesh_id
     rec = e.plan_grasps(mid, SPOT, resolution=R)
     assert isinstance(rec, GraspPlanRecord)
-    assert (rec.candidates, rec.valid, rec.rejected, rec.superquadrics) == (4, 2, {"collision": 2}, 1)
+    assert (rec.candidates, rec.valid, rec.rejected, rec.superquadrics) == (
+        4,
+        2,
+        {"collision": 2},
+        1,
+    )
     assert rec.grasp_set_id == rec.artifact.id and rec.object_id == mid
     assert e.plan_grasps(mid, SPOT, resolution=R).grasp_set_id == rec.grasp_set_id
     assert p.calls["plan_grasps"] == 1 and p.calls["decompose_sdf"] == 1
@@ -181,20 +193,25 @@ def test_index_cache_is_bounded(make_engine, chair_obj):
     for g in (SPOT, PANDA, SPOT):
         e.nearest_grasps(mid, _pose(0.0), gripper=g)
     assert p.calls["make_query_index"] == 2  # LRU now: PANDA, SPOT
-    e.nearest_grasps(mid, _pose(0.0), gripper=replace(SPOT, name="wide", opening=0.12))  # evicts PANDA
+    e.nearest_grasps(
+        mid, _pose(0.0), gripper=replace(SPOT, name="wide", opening=0.12)
+    )  # evicts PANDA
     e.nearest_grasps(mid, _pose(0.0), gripper=SPOT)
     assert p.calls["make_query_index"] == 3
     e.nearest_grasps(mid, _pose(0.0), gripper=PANDA)
     assert p.calls["make_query_index"] == 4 and len(e._indexes) == 2
 
 
-@pytest.mark.parametrize("pose, k, match", [
-    (np.eye(3), 5, "shape"),
-    (np.diag([1.0, 1.0, -1.0, 1.0]), 5, "rigid"),
-    (np.full((4, 4), np.nan), 5, "finite"),
-    (np.eye(4), 0, "k must be"),
-    (np.eye(4), 2.5, "k must be"),
-])
+@pytest.mark.parametrize(
+    "pose, k, match",
+    [
+        (np.eye(3), 5, "shape"),
+        (np.diag([1.0, 1.0, -1.0, 1.0]), 5, "rigid"),
+        (np.full((4, 4), np.nan), 5, "finite"),
+        (np.eye(4), 0, "k must be"),
+        (np.eye(4), 2.5, "k must be"),
+    ],
+)
 def test_nearest_grasps_rejects_bad_requests(make_engine, chair_obj, pose, k, match):
     e, _ = make_engine()
     mid = e.upload_mesh(chair_obj, "obj").mesh_id
@@ -232,7 +249,9 @@ def _png(seed: int, size: tuple[int, int] = (16, 12)) -> bytes:
 
     rng = np.random.default_rng(seed)
     buf = io.BytesIO()
-    Image.fromarray(rng.integers(0, 255, size=(size[1], size[0], 3), dtype=np.uint8)).save(buf, format="PNG")
+    Image.fromarray(rng.integers(0, 255, size=(size[1], size[0], 3), dtype=np.uint8)).save(
+        buf, format="PNG"
+    )
     return buf.getvalue()
 
 
@@ -247,8 +266,13 @@ def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
         progress(0.5, "half way")
         return box_chair(), {"views": np.int64(len(images))}
 
-    e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=FakePipeline(),
-               model_builder=builder)
+    e = Engine(
+        LocalStore(settings.store),
+        InProcessJobQueue(),
+        settings,
+        pipeline=FakePipeline(),
+        model_builder=builder,
+    )
     try:
         images = [ImageInput(f"v{i}.png", _png(i)) for i in range(3)]
         job = e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7))
@@ -258,10 +282,16 @@ def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
         assert e.get_mesh(final.result.id).stats["faces"] == 72
         assert calls == [(3, 7)]
         ids = _stored_ids(e)
-        assert any(i.startswith("images:") for i in ids) and any(i.startswith("model:") for i in ids)
+        assert any(i.startswith("images:") for i in ids) and any(
+            i.startswith("model:") for i in ids
+        )
         # The same images and options again: a new job (the first one is done) that computes nothing.
-        again = list(e.watch_job(e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7)).id,
-                                 timeout=10))[-1]
+        again = list(
+            e.watch_job(
+                e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7)).id,
+                timeout=10,
+            )
+        )[-1]
         assert again.result == final.result and calls == [(3, 7)]
     finally:
         e.close()
@@ -273,7 +303,11 @@ def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
         ([], {"intrinsics": INTRINSICS}, "3..400 images"),
         ([("a.png", b"x")] * 3, {"intrinsics": INTRINSICS}, "duplicate name"),
         ([("a.png", b""), ("b.png", b"x"), ("c.png", b"x")], {"intrinsics": INTRINSICS}, "empty"),
-        ([("a.png", b"\x89PNG..."), ("b.png", b"x"), ("c.png", b"x")], {"intrinsics": INTRINSICS}, "not a PNG"),
+        (
+            [("a.png", b"\x89PNG..."), ("b.png", b"x"), ("c.png", b"x")],
+            {"intrinsics": INTRINSICS},
+            "not a PNG",
+        ),
         ("pngs", {}, "intrinsics: required"),
         ("pngs", {"intrinsics": {**INTRINSICS, "width": 20}}, "16x12 px, the intrinsics say 20x12"),
         ("pngs", {"intrinsics": {**INTRINSICS, "fx": 0.0}}, "focal"),
@@ -293,10 +327,18 @@ def test_build_model_failure_in_the_job_is_reported(settings):
     def builder(images, options, progress):
         raise InvalidInput("the radiance field has no opaque region")
 
-    e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=FakePipeline(),
-               model_builder=builder)
+    e = Engine(
+        LocalStore(settings.store),
+        InProcessJobQueue(),
+        settings,
+        pipeline=FakePipeline(),
+        model_builder=builder,
+    )
     try:
-        job = e.build_model([ImageInput(f"v{i}.png", _png(i)) for i in range(3)], BuildOptions(intrinsics=INTRINSICS))
+        job = e.build_model(
+            [ImageInput(f"v{i}.png", _png(i)) for i in range(3)],
+            BuildOptions(intrinsics=INTRINSICS),
+        )
         final = list(e.watch_job(job.id, timeout=10))[-1]
         assert final.state == "failed" and "no opaque region" in final.message
         assert not any(i.startswith("model:") for i in _stored_ids(e))
@@ -308,7 +350,9 @@ def test_big_meshes_become_jobs_and_queries_wait_for_them(settings, chair_obj):
     from sqgrasp.core.errors import FailedPrecondition
 
     small_limit = settings.model_copy(update={"inline_face_limit": 50})  # the chair has 72 faces
-    e = Engine(LocalStore(small_limit.store), InProcessJobQueue(), small_limit, pipeline=FakePipeline())
+    e = Engine(
+        LocalStore(small_limit.store), InProcessJobQueue(), small_limit, pipeline=FakePipeline()
+    )
     try:
         mid = e.upload_mesh(chair_obj, "obj").mesh_id
         with pytest.raises(FailedPrecondition, match="being planned as job plan-"):
@@ -318,7 +362,9 @@ def test_big_meshes_become_jobs_and_queries_wait_for_them(settings, chair_obj):
         plan_job = e.plan_grasps(mid, SPOT, resolution=R)
         assert isinstance(plan_job, JobRecord)
         assert list(e.watch_job(plan_job.id, timeout=10))[-1].state == "succeeded"
-        assert isinstance(e.plan_grasps(mid, SPOT, resolution=R), GraspPlanRecord)  # stored: inline now
+        assert isinstance(
+            e.plan_grasps(mid, SPOT, resolution=R), GraspPlanRecord
+        )  # stored: inline now
         assert e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R).grasps
     finally:
         e.close()
@@ -329,4 +375,3 @@ def test_execute_rejects_unknown_kinds(make_engine):
     with pytest.raises(InvalidInput, match="unknown job kind"):
         e.execute("train", {}, lambda f, m: None)
     assert e.ready()
-

@@ -53,7 +53,9 @@ def test_built_variant_rows_exist_and_are_finite(built_run: list[ObjectResult]) 
     assert "degrade" not in res.seconds
 
 
-def test_report_says_built_and_shows_the_model_fidelity(built_run: list[ObjectResult], tmp_path: Path) -> None:
+def test_report_says_built_and_shows_the_model_fidelity(
+    built_run: list[ObjectResult], tmp_path: Path
+) -> None:
     files = write_report(built_run, CFG, tmp_path, "sqgrasp eval --variant built", 1.0)
     report = files["report.md"].read_text()
     assert "**Variant: `built`**" in report and "model builder" in report
@@ -92,7 +94,9 @@ def test_capture_poses_look_at_the_object_from_above_and_around() -> None:
     assert dist[0] == pytest.approx(0.5 * np.linalg.norm(box.extents) / np.sin(0.9 * half_fov))
     for p, eye in zip(poses, eyes, strict=True):
         np.testing.assert_allclose(p[:3, :3].T @ p[:3, :3], np.eye(3), atol=1e-12)
-        np.testing.assert_allclose(p[:3, 2], (centre - eye) / np.linalg.norm(centre - eye), atol=1e-12)
+        np.testing.assert_allclose(
+            p[:3, 2], (centre - eye) / np.linalg.norm(centre - eye), atol=1e-12
+        )
         assert p[:3, 1] @ [0.0, 0.0, 1.0] <= 1e-12  # image "down" never points up: upright views
     elevations = np.degrees(np.arcsin((eyes[:, 2] - centre[2]) / dist))
     assert sorted({round(e, 6) for e in elevations}) == pytest.approx([10.0, 35.0, 60.0])
@@ -104,19 +108,24 @@ def test_capture_poses_look_at_the_object_from_above_and_around() -> None:
     np.testing.assert_array_equal(eyes, [p[:3, 3] for p in capture_poses(box, intr, TINY, seed=3)])
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    ({"n_views": 2}, r"needs >= 3 views"),
-    ({"width": 8}, r"width must be in \[16, 640\]"),
-    ({"elevations_deg": (-20.0, 30.0)}, r"elevations must be in \[0, 85\] deg"),
-    ({"elevations_deg": ()}, r"elevations must be in"),
-    ({"threads": 0}, r"threads must be >= 1"),
-    ({"resolution": 4}, r"resolution must be in \[8, 256\]"),
-])
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"n_views": 2}, r"needs >= 3 views"),
+        ({"width": 8}, r"width must be in \[16, 640\]"),
+        ({"elevations_deg": (-20.0, 30.0)}, r"elevations must be in \[0, 85\] deg"),
+        ({"elevations_deg": ()}, r"elevations must be in"),
+        ({"threads": 0}, r"threads must be >= 1"),
+        ({"resolution": 4}, r"resolution must be in \[8, 256\]"),
+    ],
+)
 def test_bad_build_settings_are_refused(change: dict[str, object], message: str) -> None:
     with pytest.raises(InvalidInput, match=message):
         replace(TINY, **change)
 
 
 def test_the_variant_is_checked() -> None:
-    with pytest.raises(InvalidInput, match=r"variant must be one of \('reconstructed', 'built', 'original'\)"):
+    with pytest.raises(
+        InvalidInput, match=r"variant must be one of \('reconstructed', 'built', 'original'\)"
+    ):
         quick_config(("box_1",), variant="nerf")

@@ -17,7 +17,14 @@ def test_fifteen_synthetic_objects_in_the_papers_categories() -> None:
     assert len(names) == 15
     cats = [n.rpartition("_")[0] for n in names]
     assert {c: cats.count(c) for c in set(cats)} == {
-        "chair": 3, "cart": 3, "bucket": 2, "box": 2, "suitcase": 2, "table": 2, "folding_chair": 1}
+        "chair": 3,
+        "cart": 3,
+        "bucket": 2,
+        "box": 2,
+        "suitcase": 2,
+        "table": 2,
+        "folding_chair": 1,
+    }
 
 
 @pytest.mark.parametrize("name", synthetic_names())

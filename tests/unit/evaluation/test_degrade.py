@@ -31,9 +31,13 @@ def test_same_seed_same_mesh_other_seed_other_noise() -> None:
 
 
 def test_floaters_are_detached_pieces_and_holes_open_the_surface() -> None:
-    with_floaters = reconstruct_like_nerf(BOX, 0, DegradeParams(resolution=40, noise=0.0, floaters=4, holes=0))
+    with_floaters = reconstruct_like_nerf(
+        BOX, 0, DegradeParams(resolution=40, noise=0.0, floaters=4, holes=0)
+    )
     assert len(with_floaters.split(only_watertight=False)) > 1
-    with_holes = reconstruct_like_nerf(BOX, 0, DegradeParams(resolution=40, noise=0.0, floaters=0, holes=3))
+    with_holes = reconstruct_like_nerf(
+        BOX, 0, DegradeParams(resolution=40, noise=0.0, floaters=0, holes=3)
+    )
     assert not with_holes.is_watertight
 
 

@@ -15,8 +15,9 @@ def test_list_prints_the_dataset_names(capsys: pytest.CaptureFixture[str], tmp_p
     assert capsys.readouterr().out.split() == dataset_names()
 
 
-def test_an_unknown_object_is_refused_before_any_work(capsys: pytest.CaptureFixture[str],
-                                                      tmp_path: Path) -> None:
+def test_an_unknown_object_is_refused_before_any_work(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     out = tmp_path / "out"
     assert main(["eval", "--out", str(out), "--objects", "box_1", "sofa_1"]) == 2
     assert "unknown synthetic object 'sofa_1'" in capsys.readouterr().err

@@ -44,9 +44,13 @@ def test_roll_twin_is_the_same_grasp() -> None:
 
 def test_chosen_is_the_valid_grasp_of_least_rotation() -> None:
     cur = np.eye(4)
-    grasps = np.stack([pose((0, 0, 5), (2, 0, 0)),  # least rotation but invalid
-                       pose((0, 0, 40), (0.1, 0, 0)),
-                       pose((0, 0, 20), (1.0, 0, 0))])
+    grasps = np.stack(
+        [
+            pose((0, 0, 5), (2, 0, 0)),  # least rotation but invalid
+            pose((0, 0, 40), (0.1, 0, 0)),
+            pose((0, 0, 20), (1.0, 0, 0)),
+        ]
+    )
     v = evaluate_view(cur, grasps, np.array([False, True, True]))
     assert v.chosen == 2 and v.n_valid == 2
     assert v.rotation_deg == pytest.approx(20.0, abs=1e-6)

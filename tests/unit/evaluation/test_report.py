@@ -16,12 +16,14 @@ from sqgrasp.evaluation.paper_table import PAPER_METHOD, TABLE_I
 from sqgrasp.evaluation.pictures import gripper_segments
 from sqgrasp.evaluation.report import fmt, method_means, wins
 
-PAPER_TEX = Path(__file__).resolve().parents[3].parent / "shared" / "paper" / "superq-grasp-paper.tex"
+PAPER_TEX = (
+    Path(__file__).resolve().parents[3].parent / "shared" / "paper" / "superq-grasp-paper.tex"
+)
 
 
 def _paper_rows_from_tex(tex: str) -> dict[str, dict[str, tuple[float, ...]]]:
     start = tex.index(r"\label{quantitative}")
-    body = tex[start:tex.index(r"\end{table*}", start)]
+    body = tex[start : tex.index(r"\end{table*}", start)]
     out: dict[str, dict[str, tuple[float, ...]]] = {}
     names: list[str] = []
     for row in re.split(r"\\hline|\\hhline\{[^}]*\}", body):
@@ -31,10 +33,13 @@ def _paper_rows_from_tex(tex: str) -> dict[str, dict[str, tuple[float, ...]]]:
             continue
         for method in ("SuperQ-GRASP", "CG+Mesh", "CG+Depth"):
             if method in row:
-                nums = [float(x) for x in re.findall(r"\d+\.\d+", row[row.index(method) + len(method):])]
+                nums = [
+                    float(x)
+                    for x in re.findall(r"\d+\.\d+", row[row.index(method) + len(method) :])
+                ]
                 assert len(nums) == 3 * len(names)
                 for i, n in enumerate(names):
-                    out.setdefault(n, {})[method] = tuple(nums[3 * i:3 * i + 3])
+                    out.setdefault(n, {})[method] = tuple(nums[3 * i : 3 * i + 3])
     return out
 
 
@@ -54,11 +59,29 @@ def test_paper_table_matches_the_paper_source() -> None:
 def _result(name: str, per_method: dict[str, list[ViewResult]]) -> ObjectResult:
     methods = {}
     for m in METHODS:
-        views = [MethodView(np.zeros((v.n_returned, 4, 4)), np.zeros(v.n_returned, bool),
-                            np.zeros(v.n_returned, "<U9"), v) for v in per_method[m]]
+        views = [
+            MethodView(
+                np.zeros((v.n_returned, 4, 4)),
+                np.zeros(v.n_returned, bool),
+                np.zeros(v.n_returned, "<U9"),
+                v,
+            )
+            for v in per_method[m]
+        ]
         methods[m] = MethodResult(m, views, summarise([v.result for v in views]))
-    return ObjectResult(name, "box", "procedural", "original", 12, 1.0, [], methods, Fidelity(), {},
-                        trimesh.creation.box())
+    return ObjectResult(
+        name,
+        "box",
+        "procedural",
+        "original",
+        12,
+        1.0,
+        [],
+        methods,
+        Fidelity(),
+        {},
+        trimesh.creation.box(),
+    )
 
 
 def _ok(n_valid: int, td: float, rd: float) -> ViewResult:
@@ -66,12 +89,22 @@ def _ok(n_valid: int, td: float, rd: float) -> ViewResult:
 
 
 def test_means_and_wins_over_objects() -> None:
-    a = _result("a", {"SuperQ-GRASP": [_ok(10, 1.0, 10.0), _ok(20, 1.2, 20.0)],
-                      "Sampler+Mesh": [_ok(30, 2.0, 40.0), ViewResult(50, 0)],
-                      "Sampler+Depth": [ViewResult(0, 0), ViewResult(0, 0)]})
-    b = _result("b", {"SuperQ-GRASP": [ViewResult(50, 0), ViewResult(50, 0)],
-                      "Sampler+Mesh": [_ok(4, 1.5, 5.0), _ok(4, 1.5, 5.0)],
-                      "Sampler+Depth": [_ok(1, 1.0, 90.0), ViewResult(10, 0)]})
+    a = _result(
+        "a",
+        {
+            "SuperQ-GRASP": [_ok(10, 1.0, 10.0), _ok(20, 1.2, 20.0)],
+            "Sampler+Mesh": [_ok(30, 2.0, 40.0), ViewResult(50, 0)],
+            "Sampler+Depth": [ViewResult(0, 0), ViewResult(0, 0)],
+        },
+    )
+    b = _result(
+        "b",
+        {
+            "SuperQ-GRASP": [ViewResult(50, 0), ViewResult(50, 0)],
+            "Sampler+Mesh": [_ok(4, 1.5, 5.0), _ok(4, 1.5, 5.0)],
+            "Sampler+Depth": [_ok(1, 1.0, 90.0), ViewResult(10, 0)],
+        },
+    )
     means = method_means([a, b])
     assert means["SuperQ-GRASP"]["mNum"] == pytest.approx((15 + 0) / 2)
     assert means["SuperQ-GRASP"]["mTD"] == pytest.approx(1.1)  # only object a has a valid view

@@ -27,7 +27,9 @@ def test_grasps_on_a_board_close_across_its_thickness(board: trimesh.Trimesh) ->
     closing = g.object_from_grasp[:, :3, 2]
     assert np.all(np.abs(closing[:, 0]) > np.cos(np.radians(30)))
     rot = g.object_from_grasp[:, :3, :3]
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", rot, rot), np.broadcast_to(np.eye(3), rot.shape), atol=1e-9)
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", rot, rot), np.broadcast_to(np.eye(3), rot.shape), atol=1e-9
+    )
     assert np.allclose(np.linalg.det(rot), 1.0)
 
 
@@ -36,7 +38,9 @@ def test_no_hand_part_is_inside_the_board(board: trimesh.Trimesh) -> None:
     half = board.extents / 2
     for pose in g.object_from_grasp:
         for _, centre, ext in SPOT.boxes():
-            corners = centre + ext / 2 * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            corners = centre + ext / 2 * np.array(
+                [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+            )
             pts = transform_points(pose, np.vstack([corners, centre]))
             # A finger, palm or wrist box overlapping the board would put a corner or the
             # centre inside it (the parts are smaller than the board's faces).
@@ -61,8 +65,14 @@ def test_sampler_is_deterministic(board: trimesh.Trimesh) -> None:
 
 def test_approach_filter_keeps_hands_from_the_camera_side(board: trimesh.Trimesh) -> None:
     d = np.array([0.0, 0.0, -1.0])  # from above, onto the top edge
-    g = sample_grasps(mesh_cloud(board, 20_000, seed=0), SPOT, PARAMS, seed=0,
-                      approach_towards=d, max_approach_angle=np.radians(60))
+    g = sample_grasps(
+        mesh_cloud(board, 20_000, seed=0),
+        SPOT,
+        PARAMS,
+        seed=0,
+        approach_towards=d,
+        max_approach_angle=np.radians(60),
+    )
     assert len(g) > 0
     assert np.all(g.object_from_grasp[:, :3, 0] @ d >= np.cos(np.radians(60)) - 1e-9)
 

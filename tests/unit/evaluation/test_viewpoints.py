@@ -31,11 +31,13 @@ def test_no_repeated_view_per_hemisphere_and_seeded() -> None:
     for h in ("inner", "outer"):
         keys = {(round(v.elevation, 6), round(v.azimuth, 6)) for v in a if v.hemisphere == h}
         assert len(keys) == 20
-    np.testing.assert_array_equal(np.stack([v.object_from_gripper for v in a]),
-                                  np.stack([v.object_from_gripper for v in b]))
+    np.testing.assert_array_equal(
+        np.stack([v.object_from_gripper for v in a]), np.stack([v.object_from_gripper for v in b])
+    )
     c = viewpoints(CENTRE, n_views=40, seed=8)
-    assert not np.allclose(np.stack([v.object_from_camera for v in a]),
-                           np.stack([v.object_from_camera for v in c]))
+    assert not np.allclose(
+        np.stack([v.object_from_camera for v in a]), np.stack([v.object_from_camera for v in c])
+    )
 
 
 def test_camera_looks_at_the_centre_with_image_down_toward_the_floor() -> None:

@@ -44,7 +44,9 @@ def test_job_runs_reports_progress_and_result(jobs):
     ex = Executor()
     jobs.bind(ex)
     rec = jobs.submit("decompose", KEY, {"mesh_id": "m", "resolution": 32})
-    assert rec.id == job_id_for("decompose", KEY) and rec.state == "queued" and rec.kind == "decompose"
+    assert (
+        rec.id == job_id_for("decompose", KEY) and rec.state == "queued" and rec.kind == "decompose"
+    )
     seen = list(jobs.watch(rec.id, timeout=10))
     final = seen[-1]
     assert final.state == "succeeded" and final.progress == 1.0

@@ -18,8 +18,12 @@ from sqgrasp.model_builder.quality import mesh_volume_iou
 from sqgrasp.model_builder.radiance_field import FieldParams
 from sqgrasp.model_builder.synthetic import encode_png, views
 
-FAST = BuildOptions(name="box", field=FieldParams(resolution=32, samples_per_ray=32, rays_per_batch=1024,
-                                                  iterations=60, device="cpu", seed=3))
+FAST = BuildOptions(
+    name="box",
+    field=FieldParams(
+        resolution=32, samples_per_ray=32, rays_per_batch=1024, iterations=60, device="cpu", seed=3
+    ),
+)
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +62,9 @@ def test_same_seed_same_mesh(built, box_views: list[ImageInput]) -> None:
     np.testing.assert_array_equal(again.mesh.faces, built[0].mesh.faces)
 
 
-def test_metres_per_unit_scales_the_mesh_and_the_poses(built, box_mesh: trimesh.Trimesh,
-                                                       box_poses: list[np.ndarray]) -> None:
+def test_metres_per_unit_scales_the_mesh_and_the_poses(
+    built, box_mesh: trimesh.Trimesh, box_poses: list[np.ndarray]
+) -> None:
     # The same scene in decimetres: the box and the camera positions are 10x larger numbers,
     # and metres_per_unit = 0.1 must give back the metric box.
     units = 0.1
@@ -70,7 +75,9 @@ def test_metres_per_unit_scales_the_mesh_and_the_poses(built, box_mesh: trimesh.
         q = p.copy()
         q[:3, 3] /= units
         scaled_poses.append(q)
-    result = build_model(views(scaled_box, SMALL, scaled_poses), SMALL, replace(FAST, metres_per_unit=units))
+    result = build_model(
+        views(scaled_box, SMALL, scaled_poses), SMALL, replace(FAST, metres_per_unit=units)
+    )
     np.testing.assert_allclose(result.mesh.bounds, built[0].mesh.bounds, atol=2e-3)
     assert mesh_volume_iou(result.mesh, built[0].mesh) > 0.97
     for got, want in zip(result.world_from_camera, box_poses, strict=True):
@@ -119,8 +126,11 @@ def test_a_bad_pose_is_refused(box_views: list[ImageInput]) -> None:
     skewed = np.eye(4)
     skewed[0, 1] = 0.5
     bad = ImageInput("skew.png", box_views[0].data, skewed)
-    with pytest.raises(InvalidInput, match=r"image 0 \('skew\.png'\) world_from_camera: rotation part is not "
-                                           "orthonormal"):
+    with pytest.raises(
+        InvalidInput,
+        match=r"image 0 \('skew\.png'\) world_from_camera: rotation part is not "
+        "orthonormal",
+    ):
         build_model([bad, *box_views[1:]], SMALL, FAST)
 
 

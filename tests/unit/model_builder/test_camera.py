@@ -9,7 +9,9 @@ from sqgrasp.core.errors import InvalidInput
 from sqgrasp.model_builder.camera import Intrinsics, camera_rays, look_at, orbit_poses
 
 
-@pytest.mark.parametrize("eye", [[2.0, 0.3, 0.5], [-1.0, -1.0, -2.0], [0.0, 0.0, 3.0], [0.1, 0.0, -3.0]])
+@pytest.mark.parametrize(
+    "eye", [[2.0, 0.3, 0.5], [-1.0, -1.0, -2.0], [0.0, 0.0, 3.0], [0.1, 0.0, -3.0]]
+)
 def test_look_at_is_a_right_handed_frame_facing_the_target(eye: list[float]) -> None:
     target = np.array([0.2, -0.1, 0.1])
     pose = look_at(np.array(eye), target)
@@ -52,7 +54,9 @@ def test_pixel_rays_follow_the_pinhole_model() -> None:
     _, dirs = camera_rays(intr, pose)
     # Pixel (u=39, v=0): centre at (39.5, 0.5); in the camera frame x right, y down, z ahead.
     d = dirs[0 * 40 + 39]
-    np.testing.assert_allclose(d[:2] / d[2], [(39.5 - 20.0) / 50.0, (0.5 - 15.0) / 50.0], atol=1e-12)
+    np.testing.assert_allclose(
+        d[:2] / d[2], [(39.5 - 20.0) / 50.0, (0.5 - 15.0) / 50.0], atol=1e-12
+    )
     assert d[2] > 0
 
 
@@ -78,10 +82,16 @@ def test_orbit_poses_rejects_bad_arguments(args: tuple[int, float]) -> None:
         orbit_poses(*args)
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"width": 4}, "image size"), ({"height": 10_000}, "image size"), ({"fx": 0.0}, "focal"),
-    ({"fy": -2.0}, "focal"), ({"cx": float("nan")}, "focal"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"width": 4}, "image size"),
+        ({"height": 10_000}, "image size"),
+        ({"fx": 0.0}, "focal"),
+        ({"fy": -2.0}, "focal"),
+        ({"cx": float("nan")}, "focal"),
+    ],
+)
 def test_intrinsics_reject_bad_values(kwargs: dict[str, float], match: str) -> None:
     base = {"width": 64, "height": 48, "fx": 50.0, "fy": 50.0, "cx": 32.0, "cy": 24.0}
     with pytest.raises(InvalidInput, match=match):

@@ -37,8 +37,14 @@ def test_similarity_transform_never_returns_a_reflection() -> None:
     assert np.linalg.det(r) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("src,dst", [(np.zeros((2, 3)), np.zeros((2, 3))), (np.zeros((4, 3)), np.zeros((5, 3))),
-                                     (np.ones((4, 3)), np.zeros((4, 3)))])
+@pytest.mark.parametrize(
+    "src,dst",
+    [
+        (np.zeros((2, 3)), np.zeros((2, 3))),
+        (np.zeros((4, 3)), np.zeros((5, 3))),
+        (np.ones((4, 3)), np.zeros((4, 3))),
+    ],
+)
 def test_similarity_transform_rejects_degenerate_input(src: np.ndarray, dst: np.ndarray) -> None:
     with pytest.raises(InvalidInput, match="similarity_transform"):
         similarity_transform(src, dst)
@@ -60,7 +66,9 @@ def estimate(ground_scene) -> PoseEstimate:
     return estimate_poses(images, SFM_CAMERA, seed=0)
 
 
-def test_recovered_camera_centres_match_up_to_a_similarity(estimate: PoseEstimate, ground_scene) -> None:
+def test_recovered_camera_centres_match_up_to_a_similarity(
+    estimate: PoseEstimate, ground_scene
+) -> None:
     _, truth = ground_scene
     assert estimate.registered == 20
     assert len(estimate.points) > 300
@@ -70,7 +78,7 @@ def test_recovered_camera_centres_match_up_to_a_similarity(estimate: PoseEstimat
     scale, rot, t = similarity_transform(got, want)
     residual = np.linalg.norm(scale * got @ rot.T + t - want, axis=1)
     # Measured: RMS 3-7 mm on a 1.3 m ring (0.2-0.5 %), worst view under 1.2 cm.
-    assert np.sqrt(np.mean(residual ** 2)) < 0.01 * RADIUS
+    assert np.sqrt(np.mean(residual**2)) < 0.01 * RADIUS
     assert residual.max() < 0.02 * RADIUS
     # The orientations agree too, after the same rotation: within a degree.
     for p, q in zip(estimate.world_from_camera, truth, strict=True):
@@ -96,5 +104,11 @@ def test_pose_estimation_checks_its_input() -> None:
     with pytest.raises(InvalidInput, match="at least 3 images"):
         estimate_poses([np.zeros((72, 96, 3), np.uint8)] * 2, SMALL)
     with pytest.raises(InvalidInput, match=r"image 1 is \(10, 10, 3\)"):
-        estimate_poses([np.zeros((72, 96, 3), np.uint8), np.zeros((10, 10, 3), np.uint8),
-                        np.zeros((72, 96, 3), np.uint8)], SMALL)
+        estimate_poses(
+            [
+                np.zeros((72, 96, 3), np.uint8),
+                np.zeros((10, 10, 3), np.uint8),
+                np.zeros((72, 96, 3), np.uint8),
+            ],
+            SMALL,
+        )

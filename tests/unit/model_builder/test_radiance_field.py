@@ -43,7 +43,9 @@ def test_ray_box_entry_and_exit_distances() -> None:
     np.testing.assert_allclose(far[:2].numpy(), [4.0, 1.0])
 
 
-def test_trained_field_renders_the_depth_of_the_box(box_mesh: trimesh.Trimesh, box_views, box_poses) -> None:
+def test_trained_field_renders_the_depth_of_the_box(
+    box_mesh: trimesh.Trimesh, box_views, box_poses
+) -> None:
     ims, origins, dirs, masks = [], [], [], []
     for view, pose in zip(box_views, box_poses, strict=True):
         im = decode_image(view, SMALL)
@@ -54,17 +56,27 @@ def test_trained_field_renders_the_depth_of_the_box(box_mesh: trimesh.Trimesh, b
         dirs.append(d)
     lower, upper = np.full(3, -0.35), np.full(3, 0.35)
     hull = visual_hull(box_poses, masks, SMALL, lower, upper, 32)
-    params = FieldParams(resolution=32, samples_per_ray=32, rays_per_batch=1024, iterations=80, device="cpu")
-    field, losses = train_field(np.concatenate(ims), np.concatenate(origins), np.concatenate(dirs),
-                                lower, upper, params, occupancy=hull)
+    params = FieldParams(
+        resolution=32, samples_per_ray=32, rays_per_batch=1024, iterations=80, device="cpu"
+    )
+    field, losses = train_field(
+        np.concatenate(ims),
+        np.concatenate(origins),
+        np.concatenate(dirs),
+        lower,
+        upper,
+        params,
+        occupancy=hull,
+    )
     assert len(losses) == 80
     assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
     errors, misses, phantom = [], 0, 0
     for pose in box_poses[::3]:
         _, zdepth = render(box_mesh, SMALL, pose)
         o, d = camera_rays(SMALL, pose)
-        est = field.render_depth(torch.as_tensor(o, dtype=torch.float32),
-                                 torch.as_tensor(d, dtype=torch.float32), 96).numpy()
+        est = field.render_depth(
+            torch.as_tensor(o, dtype=torch.float32), torch.as_tensor(d, dtype=torch.float32), 96
+        ).numpy()
         true = zdepth.ravel() / (d @ pose[:3, 2])  # z-depth -> distance along the ray
         hit = zdepth.ravel() > 0
         both = hit & np.isfinite(est)
@@ -84,8 +96,17 @@ def test_trained_field_renders_the_depth_of_the_box(box_mesh: trimesh.Trimesh, b
     assert phantom < 0.002 * len(err)
 
 
-@pytest.mark.parametrize("bad", [{"resolution": 4}, {"iterations": 0}, {"samples_per_ray": 1},
-                                 {"rays_per_batch": 0}, {"learning_rate": 0.0}, {"background": 1.5}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"resolution": 4},
+        {"iterations": 0},
+        {"samples_per_ray": 1},
+        {"rays_per_batch": 0},
+        {"learning_rate": 0.0},
+        {"background": 1.5},
+    ],
+)
 def test_field_parameters_are_checked(bad: dict[str, float]) -> None:
     with pytest.raises(InvalidInput, match="field parameters"):
         FieldParams(**bad)  # type: ignore[arg-type]

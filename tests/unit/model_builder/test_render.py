@@ -15,7 +15,9 @@ INTR = Intrinsics(40, 30, 36.0, 36.0, 20.0, 15.0)
 def test_depth_of_the_floor_seen_from_above_is_the_height() -> None:
     floor = trimesh.creation.box((20.0, 20.0, 0.02))
     floor.apply_translation([0.0, 0.0, -0.01])  # top face at z = 0
-    pose = look_at(np.array([0.1, 0.2, 1.5]), np.array([0.1, 0.2, 0.0]), up=np.array([0.0, 1.0, 0.0]))
+    pose = look_at(
+        np.array([0.1, 0.2, 1.5]), np.array([0.1, 0.2, 0.0]), up=np.array([0.0, 1.0, 0.0])
+    )
     rgb, depth = render(floor, INTR, pose)
     assert rgb.shape == (30, 40, 3) and rgb.dtype == np.uint8
     # z-depth (along the optical axis) of a plane facing the camera is the same at every pixel.
@@ -66,7 +68,9 @@ def test_a_face_on_a_cell_boundary_renders_one_colour_per_cell(cell: float) -> N
     # between the cells above and below from pixel to pixel.
     floor = trimesh.creation.box((4.0, 4.0, 0.02))
     floor.apply_translation([0.0, 0.0, -0.01])
-    pose = look_at(np.array([0.013, 0.007, 1.0]), np.array([0.013, 0.007, 0.0]), up=np.array([0.0, 1.0, 0.0]))
+    pose = look_at(
+        np.array([0.013, 0.007, 1.0]), np.array([0.013, 0.007, 0.0]), up=np.array([0.0, 1.0, 0.0])
+    )
     rgb, _ = render(floor, INTR, pose, cell=cell)
     origins, dirs = camera_rays(INTR, pose)
     hits = origins + dirs * (-origins[:, 2] / dirs[:, 2])[:, None]

@@ -37,21 +37,27 @@ def _world_from_object() -> np.ndarray:
 def _view(box, az_deg: float, el_deg: float, r: float) -> tuple[np.ndarray, np.ndarray]:
     """Image and object_from_camera of a camera at azimuth/elevation [deg], distance r [m]."""
     a, e = np.radians(az_deg), np.radians(el_deg)
-    object_from_camera = look_at(r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), np.zeros(3))
+    object_from_camera = look_at(
+        r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), np.zeros(3)
+    )
     rgb, _ = render(box, CAMERA, object_from_camera, cell=CELL)
     return rgb, object_from_camera
 
 
 # Novel views (between the 12 references' azimuths, other distances and elevations).
-@pytest.mark.parametrize(("az", "el", "r"), [(20.0, 25.0, 1.6), (100.0, 10.0, 2.0), (200.0, 35.0, 1.4),
-                                             (290.0, 5.0, 2.4)])
+@pytest.mark.parametrize(
+    ("az", "el", "r"),
+    [(20.0, 25.0, 1.6), (100.0, 10.0, 2.0), (200.0, 35.0, 1.4), (290.0, 5.0, 2.4)],
+)
 def test_object_pose_of_a_novel_view_is_recovered(box, references, az, el, r) -> None:
     """Measured: 1.2-2.8 mm and 0.10-0.41 deg on these views."""
     rgb, object_from_camera = _view(box, az, el, r)
     world_from_object = _world_from_object()
     est = op.estimate_object_pose(rgb, CAMERA, world_from_object @ object_from_camera, references)
     assert np.linalg.norm(est.world_from_object[:3, 3] - world_from_object[:3, 3]) <= 0.01
-    angle = Rotation.from_matrix(est.world_from_object[:3, :3].T @ world_from_object[:3, :3]).magnitude()
+    angle = Rotation.from_matrix(
+        est.world_from_object[:3, :3].T @ world_from_object[:3, :3]
+    ).magnitude()
     assert np.degrees(angle) <= 1.0
     np.testing.assert_allclose(est.object_from_camera, object_from_camera, atol=0.02)
     assert est.inliers >= op.MIN_INLIERS and est.rms_error_px <= op.MAX_ERROR_PX
@@ -67,7 +73,9 @@ def test_same_image_same_pose(box, references) -> None:
     np.testing.assert_array_equal(a.world_from_object, b.world_from_object)
 
 
-def test_reference_from_image_lifts_the_same_points_as_a_rendered_reference(box, references) -> None:
+def test_reference_from_image_lifts_the_same_points_as_a_rendered_reference(
+    box, references
+) -> None:
     ref = references[0]
     again = op.reference_from_image(box, ref.rgb, CAMERA, ref.object_from_camera)
     np.testing.assert_allclose(again.depth, ref.depth)
@@ -93,7 +101,9 @@ def test_bad_inputs_are_rejected(box, references) -> None:
         op.ReferenceView(rgb, np.zeros((10, 10)), pose, CAMERA)
 
 
-def test_locate_command_prints_the_pose_the_robot_command_takes(box, references, tmp_path, capsys) -> None:
+def test_locate_command_prints_the_pose_the_robot_command_takes(
+    box, references, tmp_path, capsys
+) -> None:
     """``sqgrasp locate`` with a references directory (photos + poses, depth ray-cast on the
     model) prints world_from_object within 1 cm / 1 deg; bad input exits 2 with the reason."""
     import json
@@ -109,19 +119,34 @@ def test_locate_command_prints_the_pose_the_robot_command_takes(box, references,
     entries = []
     for i, ref in enumerate(references):
         (refs / f"r{i}.png").write_bytes(encode_png(ref.rgb))
-        entries.append({"image": f"r{i}.png", "object_from_camera": pose_text(ref.object_from_camera)})
+        entries.append(
+            {"image": f"r{i}.png", "object_from_camera": pose_text(ref.object_from_camera)}
+        )
     (refs / "references.json").write_text(json.dumps(entries))
     rgb, object_from_camera = _view(box, 100.0, 10.0, 2.0)
     (tmp_path / "q.png").write_bytes(encode_png(rgb))
     world_from_object = _world_from_object()
-    argv = ["locate", str(model), "--image", str(tmp_path / "q.png"), "--intrinsics", "276 276 160 120",
-            "--world-from-camera", pose_text(world_from_object @ object_from_camera), "--references", str(refs)]
+    argv = [
+        "locate",
+        str(model),
+        "--image",
+        str(tmp_path / "q.png"),
+        "--intrinsics",
+        "276 276 160 120",
+        "--world-from-camera",
+        pose_text(world_from_object @ object_from_camera),
+        "--references",
+        str(refs),
+    ]
     assert main([*argv, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     got = pose_arg(out["world_from_object"])
     # pose_text keeps 4 decimals: 0.1 mm and ~0.01 deg
     assert np.linalg.norm(got[:3, 3] - world_from_object[:3, 3]) <= 0.01
-    assert np.degrees(Rotation.from_matrix(got[:3, :3].T @ world_from_object[:3, :3]).magnitude()) <= 1.0
+    assert (
+        np.degrees(Rotation.from_matrix(got[:3, :3].T @ world_from_object[:3, :3]).magnitude())
+        <= 1.0
+    )
     assert out["inliers"] >= op.MIN_INLIERS
     (refs / "references.json").write_text("[]")
     assert main(argv) == 2
@@ -148,19 +173,31 @@ def test_a_built_models_own_views_are_the_references(box, tmp_path, capsys) -> N
         return box, {"world_from_camera": [im.world_from_camera.tolist() for im in images]}
 
     settings = Settings(store=str(tmp_path / "store"))
-    engine = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, model_builder=builder)
+    engine = Engine(
+        LocalStore(settings.store), InProcessJobQueue(), settings, model_builder=builder
+    )
     poses = orbit_poses(12, 1.0, target=np.zeros(3))
-    images = [ImageInput(f"v{i}.png", encode_png(render(box, CAMERA, p, cell=CELL)[0]), p) for i, p in enumerate(poses)]
-    intrinsics = {"width": CAMERA.width, "height": CAMERA.height, "fx": CAMERA.fx, "fy": CAMERA.fy,
-                  "cx": CAMERA.cx, "cy": CAMERA.cy}
+    images = [
+        ImageInput(f"v{i}.png", encode_png(render(box, CAMERA, p, cell=CELL)[0]), p)
+        for i, p in enumerate(poses)
+    ]
+    intrinsics = {
+        "width": CAMERA.width,
+        "height": CAMERA.height,
+        "fx": CAMERA.fx,
+        "fy": CAMERA.fy,
+        "cx": CAMERA.cx,
+        "cy": CAMERA.cy,
+    }
     try:
         job = engine.build_model(images, BuildOptions(intrinsics=intrinsics))
         mesh_id = list(engine.watch_job(job.id, timeout=30))[-1].result.id
         views = engine.model_views(mesh_id)
         assert views.names == [im.name for im in images] and views.intrinsics == intrinsics
         np.testing.assert_allclose(views.object_from_camera[3], poses[3])
-        refs = op.references_from_views(engine.load_mesh(mesh_id), views.names, views.data,
-                                        views.object_from_camera, CAMERA)
+        refs = op.references_from_views(
+            engine.load_mesh(mesh_id), views.names, views.data, views.object_from_camera, CAMERA
+        )
         assert len(refs) == 12
         uploaded = engine.upload_mesh(box.export(file_type="ply"), "ply", 2.0).mesh_id
         with pytest.raises(FailedPrecondition, match="uploaded, not built"):
@@ -170,11 +207,42 @@ def test_a_built_models_own_views_are_the_references(box, tmp_path, capsys) -> N
     rgb, object_from_camera = _view(box, 290.0, 5.0, 2.4)
     (tmp_path / "q.png").write_bytes(encode_png(rgb))
     world_from_object = _world_from_object()
-    assert main(["locate", "--object", mesh_id, "--store", settings.store, "--image", str(tmp_path / "q.png"),
-                 "--intrinsics", "276 276 160 120", "--world-from-camera",
-                 pose_text(world_from_object @ object_from_camera), "--json"]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                "--object",
+                mesh_id,
+                "--store",
+                settings.store,
+                "--image",
+                str(tmp_path / "q.png"),
+                "--intrinsics",
+                "276 276 160 120",
+                "--world-from-camera",
+                pose_text(world_from_object @ object_from_camera),
+                "--json",
+            ]
+        )
+        == 0
+    )
     got = pose_arg(json.loads(capsys.readouterr().out)["world_from_object"])
     assert np.linalg.norm(got[:3, 3] - world_from_object[:3, 3]) <= 0.01
-    assert main(["locate", "model.obj", "--object", mesh_id, "--image", "q.png", "--intrinsics", "1 1 1 1",
-                 "--world-from-camera", "0 0 0 1 0 0 0"]) == 2
+    assert (
+        main(
+            [
+                "locate",
+                "model.obj",
+                "--object",
+                mesh_id,
+                "--image",
+                "q.png",
+                "--intrinsics",
+                "1 1 1 1",
+                "--world-from-camera",
+                "0 0 0 1 0 0 0",
+            ]
+        )
+        == 2
+    )
     assert "either MODEL" in capsys.readouterr().err

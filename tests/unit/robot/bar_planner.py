@@ -26,6 +26,7 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
+
 BAR_ID = "mesh:sha256:bar"
 BAR_HEIGHT = 0.45
 HALF_FINGER = 0.045  # the bar sits half a finger length in front of the palm
@@ -58,15 +59,19 @@ class BarPlanner(grasp_planner_pb2_grpc.GraspPlannerServicer):
         self.requests = 0
         self.delay_s = 0.0
 
-    def _nearest(self, req: grasp_planner_pb2.NearestGraspsRequest,
-                 context: grpc.ServicerContext) -> grasp_planner_pb2.NearestGraspsResponse:
+    def _nearest(
+        self, req: grasp_planner_pb2.NearestGraspsRequest, context: grpc.ServicerContext
+    ) -> grasp_planner_pb2.NearestGraspsResponse:
         t0 = time.perf_counter()
         self.requests += 1
         if req.object_id != BAR_ID:
             context.abort(grpc.StatusCode.NOT_FOUND, f"unknown object {req.object_id!r}")
         gripper = matrix_from_pose_msg(req.gripper_pose)
-        world_from_object = (matrix_from_pose_msg(req.world_from_object)
-                             if req.HasField("world_from_object") else np.eye(4))
+        world_from_object = (
+            matrix_from_pose_msg(req.world_from_object)
+            if req.HasField("world_from_object")
+            else np.eye(4)
+        )
         object_from_gripper = invert_transform(world_from_object) @ gripper
         trans = np.linalg.norm(self.grasps[:, :3, 3] - object_from_gripper[:3, 3], axis=1)
         rot = grasp_rotation_distance(object_from_gripper[:3, :3], self.grasps[:, :3, :3])
@@ -75,13 +80,19 @@ class BarPlanner(grasp_planner_pb2_grpc.GraspPlannerServicer):
         k = req.k or 5
         if self.delay_s:
             time.sleep(self.delay_s)
-        resp = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=req.object_id,
-                                                       superquadrics_tried=[0])
+        resp = grasp_planner_pb2.NearestGraspsResponse(
+            seq=req.seq, object_id=req.object_id, superquadrics_tried=[0]
+        )
         for i in np.argsort(score, kind="stable")[:k]:
-            resp.grasps.add(pose=pose_msg_from_matrix(world_from_object @ self.grasps[i]),
-                            superquadric_index=0, translation_distance=float(trans[i]),
-                            rotation_distance=float(rot[i]), valid=True, reason="valid",
-                            score=float(score[i]))
+            resp.grasps.add(
+                pose=pose_msg_from_matrix(world_from_object @ self.grasps[i]),
+                superquadric_index=0,
+                translation_distance=float(trans[i]),
+                rotation_distance=float(rot[i]),
+                valid=True,
+                reason="valid",
+                score=float(score[i]),
+            )
         resp.server_seconds = time.perf_counter() - t0
         return resp
 
@@ -96,9 +107,14 @@ class BarPlanner(grasp_planner_pb2_grpc.GraspPlannerServicer):
         if request.object_id != BAR_ID:
             context.abort(grpc.StatusCode.NOT_FOUND, f"unknown object {request.object_id!r}")
         n = len(self.grasps)
-        summary = grasp_planner_pb2.GraspSetSummary(object_id=BAR_ID, grasp_set_id="grasps:bar",
-                                                    candidates=n, valid=n, superquadrics=1,
-                                                    artifact=common_pb2.ArtifactRef(id="grasps:bar"))
+        summary = grasp_planner_pb2.GraspSetSummary(
+            object_id=BAR_ID,
+            grasp_set_id="grasps:bar",
+            candidates=n,
+            valid=n,
+            superquadrics=1,
+            artifact=common_pb2.ArtifactRef(id="grasps:bar"),
+        )
         return grasp_planner_pb2.PlanGraspsResponse(summary=summary)
 
 

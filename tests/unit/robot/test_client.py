@@ -41,8 +41,9 @@ def object_pose() -> np.ndarray:
 
 
 def config(address: str) -> ConnectionConfig:
-    return ConnectionConfig(address=address, timeout_s=5.0,
-                            backoff=BackoffPolicy(initial_s=0.02, max_s=0.2, seed=7))
+    return ConnectionConfig(
+        address=address, timeout_s=5.0, backoff=BackoffPolicy(initial_s=0.02, max_s=0.2, seed=7)
+    )
 
 
 def test_unary_nearest_in_world_frame(bar_server: RestartableServer) -> None:
@@ -98,7 +99,8 @@ def test_seq_book_never_delivers_stale_or_replayed_answers() -> None:
 
 
 def test_stream_resumes_with_fresh_answers_after_a_server_restart(
-        bar_server: RestartableServer) -> None:
+    bar_server: RestartableServer,
+) -> None:
     obj = object_pose()
     with GraspPlannerClient(config=config(bar_server.address)) as client:
         stream = client.stream(BAR_ID, k=1)
@@ -109,8 +111,9 @@ def test_stream_resumes_with_fresh_answers_after_a_server_restart(
         time.sleep(0.3)
         bar_server.start()
         resumed = stream.get(during[-1], timeout=10.0)
-        np.testing.assert_allclose(resumed.grasps[0].world_from_grasp, expected_grasp(0.1, obj),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            resumed.grasps[0].world_from_grasp, expected_grasp(0.1, obj), atol=1e-9
+        )
         after = [stream.query(hand_above(y, obj), obj) for y in (0.2, 0.3)]
         assert stream.reconnects >= 1
         assert stream.latest().seq == after[-1].seq
@@ -128,8 +131,9 @@ def test_asyncio_client_streams_and_reconnects(bar_server: RestartableServer) ->
         async with AsyncGraspPlannerClient(config=config(bar_server.address)) as client:
             assert await client.ensure_object(BAR_ID) == BAR_ID
             unary = await client.nearest(BAR_ID, hand_above(-0.2, obj), obj, k=1)
-            np.testing.assert_allclose(unary.grasps[0].world_from_grasp,
-                                       expected_grasp(-0.2, obj), atol=1e-9)
+            np.testing.assert_allclose(
+                unary.grasps[0].world_from_grasp, expected_grasp(-0.2, obj), atol=1e-9
+            )
             async with client.stream(BAR_ID, k=1) as stream:
 
                 async def poses():
@@ -138,16 +142,18 @@ def test_asyncio_client_streams_and_reconnects(bar_server: RestartableServer) ->
 
                 got = [a async for a in stream.follow(poses())]
                 assert [a.seq for a in got] == [1, 2, 3]
-                np.testing.assert_allclose(got[2].grasps[0].world_from_grasp,
-                                           expected_grasp(0.3, obj), atol=1e-9)
+                np.testing.assert_allclose(
+                    got[2].grasps[0].world_from_grasp, expected_grasp(0.3, obj), atol=1e-9
+                )
                 await asyncio.to_thread(bar_server.stop)
                 seq = await stream.submit(hand_above(0.1, obj), obj)
                 await asyncio.sleep(0.2)
                 await asyncio.to_thread(bar_server.start)
                 resumed = await stream.get(seq, timeout=10.0)
                 assert resumed.seq == seq and stream.reconnects >= 1
-                np.testing.assert_allclose(resumed.grasps[0].world_from_grasp,
-                                           expected_grasp(0.1, obj), atol=1e-9)
+                np.testing.assert_allclose(
+                    resumed.grasps[0].world_from_grasp, expected_grasp(0.1, obj), atol=1e-9
+                )
                 fresh = await stream.query(hand_above(-0.1, obj), obj)
                 assert fresh.seq > seq
 
@@ -155,8 +161,9 @@ def test_asyncio_client_streams_and_reconnects(bar_server: RestartableServer) ->
 
 
 def test_connection_config_from_env_and_checks() -> None:
-    cfg = ConnectionConfig.from_env(environ={"SQ_ROBOT_ADDRESS": "grasps:6000",
-                                             "SQ_ROBOT_TIMEOUT_S": "2.5"})
+    cfg = ConnectionConfig.from_env(
+        environ={"SQ_ROBOT_ADDRESS": "grasps:6000", "SQ_ROBOT_TIMEOUT_S": "2.5"}
+    )
     assert cfg.address == "grasps:6000" and cfg.timeout_s == 2.5 and not cfg.tls
     with pytest.raises(InvalidInput, match="host:port"):
         ConnectionConfig(address="nohost").check()

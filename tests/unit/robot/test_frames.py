@@ -57,8 +57,9 @@ def test_spot_quaternion_fields_are_set_by_name() -> None:
 def test_hand_grasp_mapping_round_trips() -> None:
     np.testing.assert_allclose(HAND_FROM_GRASP @ GRASP_FROM_HAND, np.eye(4), atol=1e-15)
     for t in random_poses(50, seed=3):
-        np.testing.assert_allclose(world_from_hand_for_grasp(world_from_gripper_of_hand(t)), t,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            world_from_hand_for_grasp(world_from_gripper_of_hand(t)), t, atol=1e-12
+        )
 
 
 def test_top_down_grasp_on_horizontal_bar_commands_hand_down_and_jaws_across() -> None:
@@ -78,9 +79,12 @@ def test_top_down_grasp_on_horizontal_bar_commands_hand_down_and_jaws_across() -
     # And the Spot proto carries exactly that orientation: hand x down = +90 deg pitch.
     q = se3_from_matrix(hand).rotation
     np.testing.assert_allclose(
-        Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix(), hand[:3, :3], atol=1e-12)
-    assert rotation_angle(Rotation.from_euler("y", 90, degrees=True).as_matrix().T
-                          @ hand[:3, :3]) < 1e-9
+        Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix(), hand[:3, :3], atol=1e-12
+    )
+    assert (
+        rotation_angle(Rotation.from_euler("y", 90, degrees=True).as_matrix().T @ hand[:3, :3])
+        < 1e-9
+    )
 
 
 def test_offset_along_approach_backs_off_against_x() -> None:

@@ -30,8 +30,12 @@ def bar_pose(x: float, yaw_deg: float) -> np.ndarray:
 def test_sim_loop_reaches_the_chosen_grasp(bar_server: RestartableServer, yaw_deg: float) -> None:
     sim = SimulatedArm(spot_ready_pose(BODY), world_from_body=BODY.copy())
     with GraspPlannerClient(bar_server.address) as client, client.stream(BAR_ID, k=5) as stream:
-        report = run_sim_loop(stream, sim, bar_pose(1.0, yaw_deg),
-                              LoopConfig(settle_ticks=5, motion=GraspMotion(pregrasp_m=0.15)))
+        report = run_sim_loop(
+            stream,
+            sim,
+            bar_pose(1.0, yaw_deg),
+            LoopConfig(settle_ticks=5, motion=GraspMotion(pregrasp_m=0.15)),
+        )
     assert report.position_error_m <= 0.005
     assert report.rotation_error_deg <= 2.0
     out = report.to_json()
@@ -47,7 +51,8 @@ def test_sim_loop_reaches_the_chosen_grasp(bar_server: RestartableServer, yaw_de
 
 
 def test_sim_loop_skips_refused_grasps_and_refuses_when_none_pass(
-        bar_server: RestartableServer) -> None:
+    bar_server: RestartableServer,
+) -> None:
     with GraspPlannerClient(bar_server.address) as client, client.stream(BAR_ID, k=5) as stream:
         # Hand held under the bar's middle, pointing up: the nearest grasp is the one from
         # below, which the orientation limit refuses; a later one is chosen instead.
@@ -61,8 +66,7 @@ def test_sim_loop_skips_refused_grasps_and_refuses_when_none_pass(
         assert report.position_error_m <= 0.005
         # Too strict a reach: every grasp is refused, with the reason, and nothing is sent.
         sim2 = SimulatedArm(spot_ready_pose(BODY), world_from_body=BODY.copy())
-        strict = LoopConfig(settle_ticks=2,
-                            limits=ReachabilityLimits(max_distance_from_body_m=0.5))
+        strict = LoopConfig(settle_ticks=2, limits=ReachabilityLimits(max_distance_from_body_m=0.5))
         with pytest.raises(GraspRefused, match="from the body > max 0.5 m"):
             run_sim_loop(stream, sim2, bar_pose(1.0, 0.0), strict)
         assert sim2.received == []
@@ -73,12 +77,23 @@ def test_robot_loop_executes_through_the_robot_interface(bar_server: Restartable
     # same interface as SpotRobot (world_from_hand, placement, execute), so it runs end to end.
     sim = SimulatedArm(spot_ready_pose(BODY), world_from_body=BODY.copy())
     with GraspPlannerClient(bar_server.address) as client, client.stream(BAR_ID, k=5) as stream:
-        dry = run_robot_loop(stream, SimulatedSpot(sim), bar_pose(1.0, 20.0),
-                             LoopConfig(settle_ticks=3), rate_hz=1000.0, execute=False)
+        dry = run_robot_loop(
+            stream,
+            SimulatedSpot(sim),
+            bar_pose(1.0, 20.0),
+            LoopConfig(settle_ticks=3),
+            rate_hz=1000.0,
+            execute=False,
+        )
         assert sim.received == [] and np.isnan(dry.position_error_m)
         assert dry.to_json()["position_error_m"] is None  # JSON has no NaN
-        report = run_robot_loop(stream, SimulatedSpot(sim), bar_pose(1.0, 20.0),
-                                LoopConfig(settle_ticks=3), rate_hz=1000.0)
+        report = run_robot_loop(
+            stream,
+            SimulatedSpot(sim),
+            bar_pose(1.0, 20.0),
+            LoopConfig(settle_ticks=3),
+            rate_hz=1000.0,
+        )
     assert [c.name for c in report.commands] == ["open", "pregrasp", "grasp", "close"]
     assert sim.received == [c.command for c in report.commands]
     np.testing.assert_allclose(report.world_from_grasp, dry.world_from_grasp, atol=1e-12)

@@ -35,13 +35,16 @@ def test_a_reachable_pose_passes() -> None:
     assert v.ok and v.reason == "reachable"
 
 
-@pytest.mark.parametrize(("hand", "reason"), [
-    (pose((2.5, 0.0, 0.5)), "from the body > max"),
-    (pose((0.1, 0.0, 0.5)), "from the body < min"),
-    (pose((0.8, 0.0, 0.01), pitch_deg=90), "above the ground < min"),
-    (pose((0.4, 0.0, 1.7)), "above the ground > max"),
-    (pose((0.8, 0.0, 0.5), pitch_deg=-60), "approach points 60.0 deg up"),
-])
+@pytest.mark.parametrize(
+    ("hand", "reason"),
+    [
+        (pose((2.5, 0.0, 0.5)), "from the body > max"),
+        (pose((0.1, 0.0, 0.5)), "from the body < min"),
+        (pose((0.8, 0.0, 0.01), pitch_deg=90), "above the ground < min"),
+        (pose((0.4, 0.0, 1.7)), "above the ground > max"),
+        (pose((0.8, 0.0, 0.5), pitch_deg=-60), "approach points 60.0 deg up"),
+    ],
+)
 def test_refusals_name_the_limit(hand: np.ndarray, reason: str) -> None:
     v = check_hand_pose(hand, PLACED)
     assert not v.ok
@@ -74,7 +77,9 @@ def test_choose_first_that_passes_and_refuse_with_all_reasons() -> None:
     with pytest.raises(GraspRefused) as info:
         choose_grasp(np.stack([far, below]), PLACED)
     assert len(info.value.reasons) == 2
-    assert "#0: grasp 3.000 m from the body > max 1.3 m" in str(info.value) and "#1: grasp approach points 90.0 deg up" in str(info.value)
+    assert "#0: grasp 3.000 m from the body > max 1.3 m" in str(
+        info.value
+    ) and "#1: grasp approach points 90.0 deg up" in str(info.value)
     with pytest.raises(GraspRefused, match="no grasps offered"):
         choose_grasp(np.zeros((0, 4, 4)), PLACED)
 

@@ -58,8 +58,9 @@ def test_sequence_opens_first_moves_pregrasp_then_grasp_then_closes() -> None:
 
 
 def test_back_off_returns_to_pregrasp_without_touching_the_gripper() -> None:
-    steps = grasp_commands(a_grasp(), GraspMotion(after="back_off", frame_name="vision",
-                                                  follow_arm=False))
+    steps = grasp_commands(
+        a_grasp(), GraspMotion(after="back_off", frame_name="vision", follow_arm=False)
+    )
     assert [s.name for s in steps] == ["open", "pregrasp", "grasp", "close", "back_off"]
     back = steps[-1].command
     assert not back.synchronized_command.HasField("gripper_command")
@@ -99,5 +100,7 @@ def test_motion_validation() -> None:
 def test_real_robot_needs_credentials_from_the_environment() -> None:
     with pytest.raises(FailedPrecondition, match="BOSDYN_CLIENT_USERNAME"):
         credentials_from_env({})
-    assert credentials_from_env({"BOSDYN_CLIENT_USERNAME": "u",
-                                 "BOSDYN_CLIENT_PASSWORD": "p"}) == ("u", "p")
+    assert credentials_from_env({"BOSDYN_CLIENT_USERNAME": "u", "BOSDYN_CLIENT_PASSWORD": "p"}) == (
+        "u",
+        "p",
+    )

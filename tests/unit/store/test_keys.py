@@ -42,7 +42,9 @@ def test_canonical_form_of_dataclasses_numpy_and_tuples():
     assert canonical_json({"p": P(), "n": np.int64(3), "f": np.float32(0.5), "arr": np.eye(2)}) == (
         '{"arr":[[1.0,0.0],[0.0,1.0]],"f":0.5,"n":3,"p":{"a":0.5,"b":[1,2]}}'
     )
-    assert artifact_id("x", [], {"p": P()}, "1") == artifact_id("x", [], {"p": {"a": 0.5, "b": [1, 2]}}, "1")
+    assert artifact_id("x", [], {"p": P()}, "1") == artifact_id(
+        "x", [], {"p": {"a": 0.5, "b": [1, 2]}}, "1"
+    )
 
 
 def test_bad_params_and_kinds_are_rejected():
@@ -65,12 +67,16 @@ def _obj(mesh, unit: float) -> bytes:
 def test_same_mesh_in_millimetres_and_metres_has_one_id():
     chair = box_chair()
     # Coordinates with many digits, so the millimetre file does not round-trip bit for bit.
-    chair.vertices = chair.vertices + np.random.default_rng(3).uniform(-1e-3, 1e-3, chair.vertices.shape)
+    chair.vertices = chair.vertices + np.random.default_rng(3).uniform(
+        -1e-3, 1e-3, chair.vertices.shape
+    )
     in_m = load_mesh_bytes(_obj(chair, 1.0), "obj", 1.0)
     in_mm = load_mesh_bytes(_obj(chair, 0.001), "obj", 0.001)
     assert np.any(in_m.vertices != in_mm.vertices)  # float rounding differs...
     assert np.abs(in_m.vertices - in_mm.vertices).max() < 1e-12
-    assert mesh_id(in_m.vertices, in_m.faces) == mesh_id(in_mm.vertices, in_mm.faces)  # ...the id does not
+    assert mesh_id(in_m.vertices, in_m.faces) == mesh_id(
+        in_mm.vertices, in_mm.faces
+    )  # ...the id does not
 
 
 def test_mesh_id_changes_with_geometry_and_connectivity():

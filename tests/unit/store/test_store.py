@@ -20,9 +20,17 @@ SDF = artifact_id("sdf", [MESH], {"resolution": 32}, "sdf-1")
 
 def test_put_then_get_returns_payload_and_full_metadata(store):
     t0 = time.time()
-    ref = store.put_if_absent(SDF, b"\x00\x01payload", {
-        "inputs": [MESH], "params": {"resolution": 32}, "versions": {"sdf": "1"}, "seconds": 1.5, "note": "x",
-    })
+    ref = store.put_if_absent(
+        SDF,
+        b"\x00\x01payload",
+        {
+            "inputs": [MESH],
+            "params": {"resolution": 32},
+            "versions": {"sdf": "1"},
+            "seconds": 1.5,
+            "note": "x",
+        },
+    )
     assert (ref.id, ref.kind, ref.size_bytes) == (SDF, "sdf", 9)
     assert store.get(SDF) == b"\x00\x01payload"
     assert store.exists(SDF)

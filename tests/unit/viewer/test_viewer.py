@@ -59,7 +59,10 @@ def test_geometry_route_returns_an_indexed_mesh(engine, chair_id) -> None:
     assert not g["decimated"] and len(f) == len(mesh.faces) == g["faces_in_mesh"]
     assert f.min() >= 0 and f.max() < len(v)
     np.testing.assert_allclose(v, mesh.vertices, atol=1e-6)
-    assert client.get(f"/viewer/meshes/{chair_id}/geometry", params={"max_faces": 10}).status_code == 422
+    assert (
+        client.get(f"/viewer/meshes/{chair_id}/geometry", params={"max_faces": 10}).status_code
+        == 422
+    )
     missing = client.get("/viewer/meshes/mesh:sha256:" + "1" * 64 + "/geometry")
     assert missing.status_code == 404 and missing.json()["error"]["code"] == "NOT_FOUND"
 
@@ -74,7 +77,9 @@ def test_the_calls_the_page_makes_answer_in_the_shapes_it_reads(engine, chair_id
     plan = client.post(f"/v1/objects/{chair_id}/grasps", json={"includeCandidates": True})
     assert plan.status_code == 200
     body = plan.json()
-    assert body["summary"]["candidates"] == len(body["candidates"]) and body["summary"]["valid"] >= 1
+    assert (
+        body["summary"]["candidates"] == len(body["candidates"]) and body["summary"]["valid"] >= 1
+    )
     assert sum(bool(c.get("valid")) for c in body["candidates"]) == body["summary"]["valid"]
     assert all("orientation" in c["pose"] for c in body["candidates"])
 
@@ -83,7 +88,9 @@ def test_with_a_token_the_page_is_open_and_the_data_is_not(engine, chair_id) -> 
     client = TestClient(create_app(engine, token=TOKEN))
     assert client.get("/viewer").status_code == 200
     assert client.get(f"/viewer/meshes/{chair_id}/geometry").status_code == 401
-    ok = client.get(f"/viewer/meshes/{chair_id}/geometry", headers={"authorization": f"Bearer {TOKEN}"})
+    ok = client.get(
+        f"/viewer/meshes/{chair_id}/geometry", headers={"authorization": f"Bearer {TOKEN}"}
+    )
     assert ok.status_code == 200
 
 
@@ -103,36 +110,68 @@ def test_display_decimation_keeps_the_shape_under_the_face_budget() -> None:
 def test_the_pages_geometry_helpers_agree_with_the_python_geometry(tmp_path: Path) -> None:
     node = shutil.which("node") or shutil.which("nodejs")
     if node is None:
-        pytest.fail("node is not installed (Debian: apt-get install nodejs); `make test` installs it")
+        pytest.fail(
+            "node is not installed (Debian: apt-get install nodejs); `make test` installs it"
+        )
     script = STATIC / "viewer.js"
     subprocess.run([node, "--check", str(script)], check=True)
     quats = Rotation.random(5, random_state=1).as_quat(scalar_first=True)
-    sqs = [Superquadric((0.3, 1.2), (0.2, 0.1, 0.05), matrix_from_pq([0.1, -0.2, 0.3], quats[0])),
-           Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4))]
-    wire = [{"epsilon1": s.epsilon[0], "epsilon2": s.epsilon[1],
-             "scale": dict(zip("xyz", s.scale, strict=True)),
-             "pose": {"position": dict(zip("xyz", s.position, strict=True)),
-                      "orientation": dict(zip("wxyz", s.to_dict()["orientation"], strict=True))}} for s in sqs]
+    sqs = [
+        Superquadric((0.3, 1.2), (0.2, 0.1, 0.05), matrix_from_pq([0.1, -0.2, 0.3], quats[0])),
+        Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4)),
+    ]
+    wire = [
+        {
+            "epsilon1": s.epsilon[0],
+            "epsilon2": s.epsilon[1],
+            "scale": dict(zip("xyz", s.scale, strict=True)),
+            "pose": {
+                "position": dict(zip("xyz", s.position, strict=True)),
+                "orientation": dict(zip("wxyz", s.to_dict()["orientation"], strict=True)),
+            },
+        }
+        for s in sqs
+    ]
     grasp_q = quats[1]
-    grasp = {"position": {"x": 0.5}, "orientation": dict(zip("wxyz", grasp_q, strict=True))}  # y, z omitted (proto3)
-    payload = {"quaternions": [dict(zip("wxyz", q, strict=True)) for q in quats], "superquadrics": wire,
-               "grasp": grasp}
-    run = subprocess.run([node, str(Path(__file__).with_name("viewer_check.js")), str(script)],
-                         input=json.dumps(payload), capture_output=True, text=True, check=True)
+    grasp = {
+        "position": {"x": 0.5},
+        "orientation": dict(zip("wxyz", grasp_q, strict=True)),
+    }  # y, z omitted (proto3)
+    payload = {
+        "quaternions": [dict(zip("wxyz", q, strict=True)) for q in quats],
+        "superquadrics": wire,
+        "grasp": grasp,
+    }
+    run = subprocess.run(
+        [node, str(Path(__file__).with_name("viewer_check.js")), str(script)],
+        input=json.dumps(payload),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     out = json.loads(run.stdout)
     for q, m in zip(quats, out["rotations"], strict=True):
-        np.testing.assert_allclose(np.reshape(m, (3, 3)), Rotation.from_quat(q, scalar_first=True).as_matrix(),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            np.reshape(m, (3, 3)), Rotation.from_quat(q, scalar_first=True).as_matrix(), atol=1e-12
+        )
     for sq, tri in zip(sqs, out["sqTriangles"], strict=True):
         pts = np.reshape(tri, (-1, 3))
         assert len(pts) == 8 * 12 * 6
-        np.testing.assert_allclose(sq.inside_outside(pts), 1.0, atol=1e-4)  # on the surface (float32)
+        np.testing.assert_allclose(
+            sq.inside_outside(pts), 1.0, atol=1e-4
+        )  # on the surface (float32)
     seg = np.reshape(out["gripper"], (-1, 2, 3))
     rot = Rotation.from_quat(grasp_q, scalar_first=True).as_matrix()
-    tip = np.array([0.5, 0.0, 0.0]) + rot @ [0.09, 0.0, 0.045]  # a fingertip: L along +x at z = +W/2
+    tip = np.array([0.5, 0.0, 0.0]) + rot @ [
+        0.09,
+        0.0,
+        0.045,
+    ]  # a fingertip: L along +x at z = +W/2
     assert np.min(np.linalg.norm(seg.reshape(-1, 3) - tip, axis=1)) <= 1e-6
     np.testing.assert_allclose(out["normals"][:3], [0, 0, 1])
     np.testing.assert_allclose(out["meshTriangles"][9:], [0, 0, 0, 0, 1, 0, 0, 0, 1])
-    np.testing.assert_allclose(out["projectTarget"][:2], [0, 0], atol=1e-6)  # the target is the image centre
+    np.testing.assert_allclose(
+        out["projectTarget"][:2], [0, 0], atol=1e-6
+    )  # the target is the image centre
     assert out["projectUp"][1] > 0.1 and abs(out["projectUp"][0]) < 1e-6  # +z is up on screen
     assert out["bounds"] == {"lo": [-1, 2, 0], "hi": [1, 5, 3]}
