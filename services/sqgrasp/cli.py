@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from .cli_args import pose_arg
 from .core.errors import SQGraspError
-from .core.transforms import matrix_from_pq, pq_from_matrix
+from .core.transforms import pq_from_matrix
 
 log = logging.getLogger("sqgrasp")
 
@@ -120,30 +121,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_pose(text: str) -> np.ndarray:
-    try:
-        vals = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise SystemExit(
-            f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {text!r}"
-        ) from None
-    if len(vals) != 7:
-        raise SystemExit(
-            f"sqgrasp: --gripper-pose wants 7 numbers 'x y z qw qx qy qz', got {len(vals)}"
-        )
-    return matrix_from_pq(vals[:3], vals[3:])
-
-
 def cmd_query(args: argparse.Namespace) -> int:
     engine = engine_from_args(args)
     mesh = _upload(engine, args)
-    object_from_gripper = _parse_pose(args.gripper_pose)
-    if args.world_from_object:
+    object_from_gripper = args.gripper_pose
+    if args.world_from_object is not None:
         from .core.transforms import invert_transform
 
-        object_from_gripper = (
-            invert_transform(_parse_pose(args.world_from_object)) @ object_from_gripper
-        )
+        object_from_gripper = invert_transform(args.world_from_object) @ object_from_gripper
     res = engine.nearest_grasps(
         mesh.mesh_id,
         object_from_gripper,
@@ -227,9 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--gripper-pose",
         required=True,
+        type=pose_arg,
         help="'x y z qw qx qy qz': object_from_gripper, or world_from_gripper with --world-from-object",
     )
-    p.add_argument("--world-from-object", default=None, help="'x y z qw qx qy qz'")
+    p.add_argument("--world-from-object", default=None, type=pose_arg, help="'x y z qw qx qy qz'")
     p.add_argument("--k", type=int, default=5)
     p.set_defaults(func=cmd_query)
 

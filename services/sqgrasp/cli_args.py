@@ -8,11 +8,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .core.errors import InvalidInput
-from .core.transforms import matrix_from_pq, pq_from_matrix
+from .core.transforms import pose_matrix, pq_from_matrix
 
 
 def pose_arg(text: str) -> NDArray[np.float64]:
-    """argparse type: 'x y z qw qx qy qz' (metres, scalar-first unit quaternion) -> (4, 4)."""
+    """argparse type: 'x y z qw qx qy qz' (metres, scalar-first unit quaternion) -> (4, 4).
+
+    Checked as every interface checks a pose (``core.transforms.pose_matrix``): finite,
+    within range, the quaternion unit within ``tol.rotation``.
+    """
     try:
         vals = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
@@ -22,7 +26,7 @@ def pose_arg(text: str) -> NDArray[np.float64]:
     if len(vals) != 7:
         raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
     try:
-        return matrix_from_pq(vals[:3], vals[3:])
+        return pose_matrix(vals[:3], vals[3:], name="pose")
     except InvalidInput as err:
         raise argparse.ArgumentTypeError(str(err)) from None
 

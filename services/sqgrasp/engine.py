@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from .core.errors import FailedPrecondition, InvalidInput, NotFound
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_io import load_mesh_bytes, mesh_stats
+from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
 from .jobs.records import JobRecord, Progress
 from .records import (
@@ -53,8 +54,6 @@ DEFAULT_RESOLUTION = 100
 MAX_K = 1000
 IMAGES_VERSION = "1"
 MODEL_VERSION = "2"  # 2: the build's camera poses are kept (Engine.model_views)
-# A pose whose rotation part is further than this from orthonormal is not a rigid transform.
-ROTATION_TOLERANCE = 1e-4
 
 __all__ = [
     "BuildOptions",
@@ -126,32 +125,6 @@ class _LRU:
         return len(self._d)
 
 
-_EYE3 = np.eye(3)
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
-
-
-def _check_pose(t: NDArray[np.float64] | Any, name: str) -> NDArray[np.float64]:
-    """``t`` as a (4, 4) float64 rigid transform, or InvalidInput naming ``name``.
-
-    On the streaming path (once per answer), so it sticks to a few small numpy calls
-    (np.allclose alone would cost more than the rest of the check).
-    """
-    m = np.asarray(t, dtype=np.float64)
-    if m.shape != (4, 4) or not np.isfinite(m).all():
-        raise InvalidInput(f"{name} must be a finite (4, 4) transform, got shape {m.shape}")
-    r = m[:3, :3]
-    err = float(np.abs(r.T @ r - _EYE3).max())
-    if (
-        err > ROTATION_TOLERANCE
-        or np.linalg.det(r) < 0
-        or float(np.abs(m[3] - _LAST_ROW).max()) > 1e-9
-    ):
-        raise InvalidInput(
-            f"{name} is not a rigid transform (rotation error {err:.2g}, last row {m[3].tolist()})"
-        )
-    return m
-
-
 MIN_IMAGES = 3
 MAX_IMAGES = 400
 MIN_FIELD_RESOLUTION, MAX_FIELD_RESOLUTION = 8, 256
@@ -210,7 +183,7 @@ def _check_build_request(images: list[ImageInput], options: BuildOptions) -> Non
                 f"{intr.width}x{intr.height}"
             )
         if im.world_from_camera is not None:
-            _check_pose(im.world_from_camera, f"image {i} world_from_camera")
+            check_pose(im.world_from_camera, name=f"image {i} world_from_camera")
 
 
 def _radiance_field_builder(
@@ -632,7 +605,7 @@ class Engine:
         pose = (
             object_from_gripper
             if pose_checked
-            else _check_pose(object_from_gripper, "object_from_gripper")
+            else check_pose(object_from_gripper, name="object_from_gripper")
         )
         index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)

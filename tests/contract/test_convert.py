@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from sqgrasp.api import convert
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.gripper import PANDA, SPOT
-from sqgrasp.core.transforms import matrix_from_pq
+from sqgrasp.core.transforms import matrix_from_pq, quat_wxyz_from_rotation
 from superq.v1 import common_pb2, grasp_planner_pb2
 
 
@@ -53,7 +53,7 @@ def test_quaternion_from_rotation_near_singular_angles(angle: float) -> None:
     # Shepperd's branches: every axis, angles up to 180 degrees, compared with scipy.
     for axis in np.eye(3).tolist() + [[1.0, 1.0, 1.0]]:
         r = Rotation.from_rotvec(np.asarray(axis) / np.linalg.norm(axis) * angle)
-        q = np.array(convert.quat_wxyz_from_rotation(r.as_matrix()))
+        q = np.array(quat_wxyz_from_rotation(r.as_matrix()))
         ref = r.as_quat(scalar_first=True)
         ref = ref if ref[0] >= 0 else -ref
         assert np.isclose(np.linalg.norm(q), 1.0)

@@ -147,9 +147,19 @@ def test_bad_mesh_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture
     assert not any(p.is_file() for p in (tmp_path / "s").rglob("*"))  # nothing stored
 
 
-def test_bad_pose_is_a_clear_error(box_file: Path, tmp_path: Path) -> None:
-    with pytest.raises(SystemExit, match="7 numbers"):
-        main(["query", str(box_file), "--store", str(tmp_path / "s"), "--gripper-pose", "1 2 3"])
+def test_bad_pose_is_a_clear_error(
+    box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for pose, fragment in (
+        ("1 2 3", "7 numbers"),
+        ("1e308 0 0 1 0 0 0", "pose.position.x: 1e+308 m is beyond"),
+        ("0 0 0.4 0 0 1 1", "pose.orientation: expected a unit quaternion"),
+    ):
+        with pytest.raises(SystemExit) as exit_:
+            main(["query", str(box_file), "--store", str(tmp_path / "s"), "--gripper-pose", pose])
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and "--gripper-pose" in err and fragment in err, err
+    assert not (tmp_path / "s").exists()  # refused before anything was stored
 
 
 def test_scale_is_honoured(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,10 +1,8 @@
 """Proto messages <-> engine records and numpy poses, in one place.
 
 Poses on the wire are ``Pose {position, orientation {w, x, y, z}}``; in Python they are (4, 4)
-``a_from_b`` matrices. The per-request conversions of the streaming path
-(:func:`matrix_from_pose`, :func:`fill_pose`) use plain float math instead of scipy: for a
-single pose scipy's validation and object construction cost ~20 us, several times the
-arithmetic (see bench/bench_stream.py).
+``a_from_b`` matrices, converted by :mod:`sqgrasp.wire_pose` (:func:`matrix_from_pose`,
+:func:`fill_pose`, re-exported here) with the core's checks and single-pose arithmetic.
 """
 
 from __future__ import annotations
@@ -21,10 +19,10 @@ from numpy.typing import NDArray
 
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2
 
-from ..core.constants import tol
 from ..core.errors import InvalidInput
 from ..core.gripper import SPOT, GripperSpec, gripper_from_name
-from ..core.transforms import quat_wxyz_from_matrix
+from ..core.transforms import invert_transform, quat_wxyz_from_matrix, quat_wxyz_from_rotation
+from ..wire_pose import fill_pose, matrix_from_pose
 
 FloatArray = NDArray[np.float64]
 
@@ -69,94 +67,6 @@ def from_json(data: Mapping[str, Any], msg: Message, *, what: str) -> Message:
         return json_format.ParseDict(data, msg, ignore_unknown_fields=False)
     except json_format.ParseError as err:
         raise InvalidInput(f"{what}: {err}") from None
-
-
-# --- poses ---------------------------------------------------------------------------------
-def _finite(value: float, name: str) -> float:
-    if not math.isfinite(value):
-        raise InvalidInput(f"{name}: not finite: {value!r}")
-    return value
-
-
-def matrix_from_pose(pose: common_pb2.Pose, *, name: str) -> FloatArray:
-    """A wire ``Pose`` -> (4, 4) transform, validating it.
-
-    Parameters
-    ----------
-    pose : Pose message (position [m], unit quaternion w, x, y, z).
-    name : the request field, for error messages (e.g. ``"gripper_pose"``).
-
-    Returns
-    -------
-    (4, 4) float64 rigid transform; the quaternion is normalised when its norm is within
-    ``tol.quaternion_norm`` of 1.
-
-    Raises
-    ------
-    InvalidInput
-        non-finite values, or a quaternion that is not (close to) unit length.
-    """
-    p, q = pose.position, pose.orientation
-    x = _finite(p.x, f"{name}.position.x")
-    y = _finite(p.y, f"{name}.position.y")
-    z = _finite(p.z, f"{name}.position.z")
-    qw, qx, qy, qz = q.w, q.x, q.y, q.z
-    norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    if not math.isfinite(norm) or abs(norm - 1.0) > tol.quaternion_norm:
-        raise InvalidInput(
-            f"{name}.orientation: expected a unit quaternion (w, x, y, z), got "
-            f"({qw}, {qx}, {qy}, {qz}) with norm {norm:.6g}"
-        )
-    qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
-    xx, yy, zz = qx * qx, qy * qy, qz * qz
-    xy, xz, yz = qx * qy, qx * qz, qy * qz
-    wx, wy, wz = qw * qx, qw * qy, qw * qz
-    return np.array(
-        [
-            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), x],
-            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), y],
-            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), z],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
-
-
-def quat_wxyz_from_rotation(r: FloatArray) -> tuple[float, float, float, float]:
-    """(3, 3) rotation matrix -> unit quaternion (w, x, y, z) with w >= 0, in plain floats.
-
-    Shepperd's method: divide by the largest of the four diagonal combinations, so the
-    result stays accurate near 180-degree rotations.
-    """
-    m00, m01, m02 = float(r[0, 0]), float(r[0, 1]), float(r[0, 2])
-    m10, m11, m12 = float(r[1, 0]), float(r[1, 1]), float(r[1, 2])
-    m20, m21, m22 = float(r[2, 0]), float(r[2, 1]), float(r[2, 2])
-    trace = m00 + m11 + m22
-    if trace >= m00 and trace >= m11 and trace >= m22:
-        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif m00 >= m11 and m00 >= m22:
-        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif m11 >= m22:
-        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 0.0))
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if w < 0.0:  # canonical sign: equal rotations print equal quaternions
-        n = -n
-    return w / n, x / n, y / n, z / n
-
-
-def fill_pose(pose: common_pb2.Pose, a_from_b: FloatArray) -> common_pb2.Pose:
-    """Write a (4, 4) transform into a ``Pose`` message (in place) and return it."""
-    pose.position.x = float(a_from_b[0, 3])
-    pose.position.y = float(a_from_b[1, 3])
-    pose.position.z = float(a_from_b[2, 3])
-    o = pose.orientation
-    o.w, o.x, o.y, o.z = quat_wxyz_from_rotation(a_from_b)
-    return pose
 
 
 # --- gripper --------------------------------------------------------------------------------
@@ -387,16 +297,6 @@ def fill_nearest(
     return msg
 
 
-def invert_rigid(a_from_b: FloatArray) -> FloatArray:
-    """``b_from_a`` of a (4, 4) rigid transform (transpose, not a general inverse)."""
-    out = np.zeros((4, 4))
-    rt = a_from_b[:3, :3].T
-    out[:3, :3] = rt
-    out[:3, 3] = -rt @ a_from_b[:3, 3]
-    out[3, 3] = 1.0
-    return out
-
-
 class NearestQuery:
     """A NearestGraspsRequest checked and converted for ``Engine.nearest_grasps``.
 
@@ -433,7 +333,7 @@ class NearestQuery:
                 req.world_from_object, name="world_from_object"
             )
             # gripper_pose is world_from_gripper: object_from_gripper = object_from_world @ it.
-            self.object_from_gripper = invert_rigid(self.world_from_object) @ gripper_pose
+            self.object_from_gripper = invert_transform(self.world_from_object) @ gripper_pose
         else:
             self.world_from_object = None
             self.object_from_gripper = gripper_pose

@@ -14,7 +14,7 @@ from typing import Any
 from superq.v1 import model_builder_pb2
 
 from ..core.errors import InvalidInput
-from .convert import matrix_from_pose
+from ..wire_pose import matrix_from_pose
 
 MAX_IMAGES = 400
 

@@ -9,8 +9,11 @@ from dataclasses import dataclass
 class Tolerances:
     # Below this a length is treated as zero (metres). Far below any gripper or voxel size.
     zero: float = 1e-12
-    # Quaternion norm deviation accepted on input before we call it "not a rotation".
-    quaternion_norm: float = 1e-3
+    # The one tolerance of every rotation a caller gives (core.transforms): a quaternion's norm
+    # may be off 1, and a rotation matrix's max |R^T R - I| off 0, by this much. float32
+    # rounding is ~1e-7 and four printed decimals ~1e-4; a hand-typed or misordered value is
+    # off by far more.
+    rotation: float = 1e-3
     # Smallest superquadric exponent used in powers: eps -> 0 makes |x|^(2/eps) overflow.
     min_epsilon: float = 0.01
     # Floor of the inside-outside value before F^(-eps1/2): avoids division by zero at the centre.
@@ -24,3 +27,7 @@ MAX_MESH_EXTENT_M = 50.0  # larger than any object a mobile manipulator grasps
 MIN_MESH_EXTENT_M = 1e-3  # 1 mm: smaller means a wrong unit scale
 MAX_MESH_FACES = 5_000_000  # ~0.5 GB of arrays; beyond that use a decimated mesh
 MAX_MESH_BYTES = 512 * 1024 * 1024
+
+# Pose intake: a position component beyond this is a unit or parsing error (10 km: far beyond
+# any arm's workspace or odometry frame), and would overflow the query's squared distances.
+MAX_POSITION_M = 1e4

@@ -4,14 +4,25 @@
 - A transform ``a_from_b`` is a (4, 4) float matrix mapping homogeneous points in frame b
   to frame a: ``p_a = a_from_b @ p_b``.
 - scipy is always called with ``scalar_first=True``.
+
+Poses from callers (wire messages, command lines, the engine's arguments) are checked here and
+nowhere else, against one tolerance (``constants.tol.rotation``) and one bound on positions
+(``constants.MAX_POSITION_M``): :func:`pose_matrix` for a position and quaternion,
+:func:`check_transform` for a matrix. The single-pose conversions of the streaming path
+(:func:`pose_matrix`, :func:`quat_wxyz_from_rotation`) use plain float arithmetic: for one pose,
+scipy's validation and object construction cost several times the arithmetic itself.
 """
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from .constants import MAX_POSITION_M, tol
 from .errors import InvalidInput
 
 FloatArray = NDArray[np.float64]
@@ -41,10 +52,27 @@ def check_quaternion_wxyz(quat_wxyz: ArrayLike, *, name: str = "quaternion") -> 
 
 
 _EYE3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+# What a refused quaternion's message says, since the usual cause is the order of its terms.
+_ORDER_HINT = (
+    "quaternions are scalar-first (w, x, y, z); a scalar-last (x, y, z, w) one, as ROS and "
+    "Eigen print them, must be reordered"
+)
 
 
 def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArray:
-    """Validate a (4, 4) or (n, 4, 4) rigid transform and return it as float64."""
+    """Validate (4, 4) or (n, 4, 4) rigid transforms and return them as float64.
+
+    Rigid means: finite; rotation part orthonormal (max |R^T R - I| <= ``tol.rotation``) with
+    determinant +1 (no mirror); last row (0, 0, 0, 1) within the same tolerance; every
+    translation component within +-``MAX_POSITION_M`` metres.
+
+    Raises
+    ------
+    InvalidInput
+        naming ``name`` and what is wrong.
+    """
     t = np.asanyarray(a_from_b, dtype=np.float64)
     if t.shape[-2:] != (4, 4) or t.ndim > 3:
         raise InvalidInput(f"{name}: expected shape (4, 4) or (n, 4, 4), got {t.shape}")
@@ -54,11 +82,125 @@ def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArr
     # One pose (the query hot path): a plain 3x3 product is ~10x cheaper than the einsum.
     gram = rot.T @ rot if t.ndim == 2 else np.einsum("...ji,...jk->...ik", rot, rot)
     err = np.abs(gram - _EYE3).max(initial=0.0)  # initial: an empty (0, 4, 4) batch is valid
-    if err > 1e-6:
+    if err > tol.rotation:
         raise InvalidInput(
             f"{name}: rotation part is not orthonormal (max |R^T R - I| = {err:.3g})"
         )
+    if t.ndim == 2:  # one pose: plain floats cost a fraction of the numpy calls below
+        (a, b, c, x), (d, e, f, y), (g, h, i, z), row = t.tolist()
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        mirrored = det < 0.0
+        row_err = max(abs(row[0]), abs(row[1]), abs(row[2]), abs(row[3] - 1.0))
+        reach = max(abs(x), abs(y), abs(z))
+    else:
+        mirrored = bool(np.any(np.linalg.det(rot) < 0.0))
+        row_err = np.abs(t[..., 3, :] - _LAST_ROW).max(initial=0.0)
+        reach = np.abs(t[..., :3, 3]).max(initial=0.0)
+    if mirrored:
+        raise InvalidInput(f"{name}: rotation part is a reflection (determinant -1)")
+    if row_err > tol.rotation:
+        raise InvalidInput(f"{name}: last row must be (0, 0, 0, 1), got {t[..., 3, :].tolist()}")
+    if reach > MAX_POSITION_M:
+        raise InvalidInput(
+            f"{name}: translation {reach:.3g} m is beyond +-{MAX_POSITION_M:g} m (metres expected)"
+        )
     return t
+
+
+def check_pose(a_from_b: ArrayLike, *, name: str) -> FloatArray:
+    """One (4, 4) rigid transform (not a batch), checked as :func:`check_transform` does."""
+    if np.shape(a_from_b) != (4, 4):
+        raise InvalidInput(f"{name}: expected one (4, 4) transform, got shape {np.shape(a_from_b)}")
+    return check_transform(a_from_b, name=name)
+
+
+def pose_matrix(
+    position: Sequence[float],
+    quat_wxyz: Sequence[float],
+    *,
+    name: str,
+    normalize: bool = False,
+) -> FloatArray:
+    """One pose a caller gave, position [m] and quaternion (w, x, y, z) -> (4, 4) transform.
+
+    Every check names the field (``{name}.position.x``, ``{name}.orientation``): each
+    component finite, each position component within +-``MAX_POSITION_M``, and the quaternion
+    unit within ``tol.rotation`` (then normalised, as float rounding leaves it). A quaternion
+    further from unit is refused with a hint about the (w, x, y, z) order, unless the caller
+    asks for ``normalize``; a zero or non-finite one is always refused.
+
+    Parameters
+    ----------
+    position : 3 floats (x, y, z) [m]
+    quat_wxyz : 4 floats (w, x, y, z)
+    name : the field, for messages (e.g. ``"gripper_pose"``)
+    normalize : accept any non-zero finite quaternion and scale it to unit length
+
+    Returns
+    -------
+    (4, 4) float64 rigid transform.
+    """
+    x, y, z = (float(v) for v in position)
+    for axis, v in (("x", x), ("y", y), ("z", z)):
+        if not math.isfinite(v):
+            raise InvalidInput(f"{name}.position.{axis}: not finite: {v!r}")
+        if abs(v) > MAX_POSITION_M:
+            raise InvalidInput(
+                f"{name}.position.{axis}: {v!r} m is beyond +-{MAX_POSITION_M:g} m "
+                "(positions are in metres)"
+            )
+    qw, qx, qy, qz = (float(v) for v in quat_wxyz)
+    norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if not math.isfinite(norm):
+        raise InvalidInput(
+            f"{name}.orientation: not finite: ({qw}, {qx}, {qy}, {qz}); {_ORDER_HINT}"
+        )
+    if norm < 1e-9 or (not normalize and abs(norm - 1.0) > tol.rotation):
+        raise InvalidInput(
+            f"{name}.orientation: expected a unit quaternion (w, x, y, z), got "
+            f"({qw}, {qx}, {qy}, {qz}) with norm {norm:.6g}; {_ORDER_HINT}"
+        )
+    qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), x],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), y],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), z],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def quat_wxyz_from_rotation(r: ArrayLike) -> tuple[float, float, float, float]:
+    """One (3, 3) rotation matrix (or the rotation part of a (4, 4)) -> unit quaternion
+    (w, x, y, z) with w >= 0, in plain floats: the single-pose form of
+    :func:`quat_wxyz_from_matrix`.
+
+    Shepperd's method: divide by the largest of the four diagonal combinations, so the
+    result stays accurate near 180-degree rotations.
+    """
+    m = np.asarray(r, dtype=np.float64)
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m[:3, :3].tolist()
+    trace = m00 + m11 + m22
+    if trace >= m00 and trace >= m11 and trace >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 0.0))
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:  # canonical sign: equal rotations print equal quaternions
+        n = -n
+    return w / n, x / n, y / n, z / n
 
 
 def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> FloatArray:
@@ -110,12 +252,18 @@ def pq_from_matrix(a_from_b: ArrayLike) -> tuple[FloatArray, FloatArray]:
 
 
 def invert_transform(a_from_b: ArrayLike) -> FloatArray:
-    """Inverse of rigid transforms: returns ``b_from_a``; (4, 4) or (n, 4, 4)."""
+    """Inverse of rigid transforms: returns ``b_from_a``; (4, 4) or (n, 4, 4).
+
+    The transpose of the rotation, not a general inverse: the input must be rigid.
+    """
     t = np.asanyarray(a_from_b, dtype=np.float64)
     rot_t = np.swapaxes(t[..., :3, :3], -1, -2)
     out = np.zeros_like(t)
     out[..., :3, :3] = rot_t
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rot_t, t[..., :3, 3])
+    if t.ndim == 2:  # one pose (the streaming path): a 3x3 product is cheaper than the einsum
+        out[:3, 3] = -rot_t @ t[:3, 3]
+    else:
+        out[..., :3, 3] = -np.einsum("...ij,...j->...i", rot_t, t[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
 

@@ -15,7 +15,7 @@ Frames
     top-down grasp constrains hand x to world -z; a "horizontal" (jaws side-to-side) grasp
     constrains hand y to world +z.
 ``grasp``
-    The service's grasp frame (DESIGN.md): origin at the palm centre between the finger bases,
+    The service's grasp frame: origin at the palm centre between the finger bases,
     +x the approach (palm toward object), z the jaw closing axis, y = z x x.
 ``object``
     The object's mesh frame; ``world_from_object`` comes from pose estimation or is given.
@@ -42,7 +42,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from superq.v1 import common_pb2
 
-from ..api.convert import fill_pose, matrix_from_pose
 from ..core.errors import InvalidInput
 from ..core.transforms import (
     ROLL_180_ABOUT_X,
@@ -52,6 +51,7 @@ from ..core.transforms import (
     pq_from_matrix,
     rotation_angle,
 )
+from ..wire_pose import fill_pose, matrix_from_pose
 
 FloatArray = NDArray[np.float64]
 
@@ -138,12 +138,12 @@ def roll_twin_nearest(world_from_grasp: ArrayLike, world_from_hand: ArrayLike) -
 
 
 def pose_msg_from_matrix(a_from_b: ArrayLike) -> common_pb2.Pose:
-    """(4, 4) transform -> ``superq.v1.Pose`` (the API layer's converter: w first, by name)."""
+    """(4, 4) transform -> ``superq.v1.Pose`` (fields by name, w first, as the service reads them)."""
     return fill_pose(common_pb2.Pose(), check_transform(a_from_b))
 
 
 def matrix_from_pose_msg(pose: common_pb2.Pose, name: str = "pose") -> FloatArray:
-    """``superq.v1.Pose`` -> (4, 4) transform, validated (unit quaternion) by the API layer."""
+    """``superq.v1.Pose`` -> (4, 4) transform, validated as the service validates it."""
     return matrix_from_pose(pose, name=name)
 
 

@@ -6,14 +6,18 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from sqgrasp.core.constants import tol
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.transforms import (
+    check_pose,
     check_transform,
     grasp_rotation_distance,
     invert_transform,
     matrix_from_pq,
     matrix_from_quat_wxyz,
+    pose_matrix,
     pq_from_matrix,
+    quat_wxyz_from_rotation,
     quat_wxyz_from_xyzw,
     quat_xyzw_from_wxyz,
     rotation_angle,
@@ -72,3 +76,77 @@ def test_non_rigid_transform_rejected() -> None:
     t[0, 0] = 2.0
     with pytest.raises(InvalidInput, match="orthonormal"):
         check_transform(t)
+
+
+def test_pose_matrix_90_degrees_round_trip() -> None:
+    h = np.sqrt(0.5)
+    t = pose_matrix((1.0, 2.0, 3.0), (h, 0.0, 0.0, h), name="p")
+    np.testing.assert_allclose(t[:3, :3] @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+    assert quat_wxyz_from_rotation(t) == pytest.approx((h, 0.0, 0.0, h), abs=1e-15)
+    np.testing.assert_allclose(t, matrix_from_pq((1.0, 2.0, 3.0), (h, 0.0, 0.0, h)), atol=1e-15)
+    assert check_pose(t, name="p") is not None
+
+
+@pytest.mark.parametrize(
+    ("position", "quat", "message"),
+    [
+        ((1e308, 0, 0), (1, 0, 0, 0), r"g\.position\.x: 1e\+308 m is beyond \+-10000 m"),
+        ((0, 0, -1e4 - 1), (1, 0, 0, 0), r"g\.position\.z: .* beyond"),
+        ((0, np.nan, 0), (1, 0, 0, 0), r"g\.position\.y: not finite"),
+        ((0, 0, 0), (0, 0, 0, 0), r"g\.orientation: expected a unit .* norm 0;"),
+        # a scalar-last (x, y, z, w) reading of a half-normalised input: refused with the hint
+        ((0, 0, 0), (0.0, 0.0, 1.0, 1.0), r"g\.orientation: .* norm 1\.41421; .*scalar-first"),
+        ((0, 0, 0), (1.0 + 2e-3, 0, 0, 0), r"g\.orientation: .*norm 1\.002"),
+        ((0, 0, 0), (np.inf, 0, 0, 0), r"g\.orientation: not finite"),
+    ],
+)
+def test_pose_matrix_refusals_name_the_field(
+    position: tuple[float, ...], quat: tuple[float, ...], message: str
+) -> None:
+    with pytest.raises(InvalidInput, match=message):
+        pose_matrix(position, quat, name="g")
+
+
+def test_pose_matrix_normalises_within_tolerance_or_when_asked() -> None:
+    # float rounding of a unit quaternion: accepted, normalised
+    t = pose_matrix((0, 0, 0), (1.0 + 1e-6, 0, 0, 0), name="g")
+    np.testing.assert_allclose(t, np.eye(4), atol=1e-15)
+    with pytest.raises(InvalidInput):
+        pose_matrix((0, 0, 0), (2.0, 0, 0, 0), name="g")
+    t = pose_matrix((0, 0, 0), (0.0, 0.0, 0.0, 2.0), name="g", normalize=True)
+    np.testing.assert_allclose(t[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-15)
+    with pytest.raises(InvalidInput, match="norm 0"):
+        pose_matrix((0, 0, 0), (0, 0, 0, 0), name="g", normalize=True)
+
+
+@pytest.mark.parametrize(
+    ("t", "message"),
+    [
+        (np.diag([1.0, -1.0, 1.0, 1.0]), "reflection"),
+        (np.diag([1.0, 1.0, 1.0, 0.5]), "last row"),
+        (np.array([[1, 0, 0, 0], [0, 1, 0, 2e4], [0, 0, 1, 0], [0, 0, 0, 1.0]]), "beyond"),
+    ],
+)
+def test_check_transform_refusals(t: np.ndarray, message: str) -> None:
+    with pytest.raises(InvalidInput, match=message):
+        check_transform(t, name="t")
+    with pytest.raises(InvalidInput, match=message):
+        check_transform(np.stack([np.eye(4), t]), name="t")  # the batch path too
+
+
+def test_check_transform_has_one_tolerance() -> None:
+    rot = np.eye(4)
+    rot[0, 1] = 0.5 * tol.rotation  # |R^T R - I| = tol/2: accepted
+    check_transform(rot)
+    rot[0, 1] = 2.0 * tol.rotation
+    with pytest.raises(InvalidInput, match="orthonormal"):
+        check_transform(rot)
+    with pytest.raises(InvalidInput, match="one"):
+        check_pose(np.stack([np.eye(4)] * 2), name="t")
+
+
+def test_invert_transform_single_matches_batch() -> None:
+    t = matrix_from_pq([0.3, -2.0, 1.0], [0.9, 0.1, -0.3, 0.2])
+    one = invert_transform(t)
+    np.testing.assert_allclose(one @ t, np.eye(4), atol=1e-15)
+    np.testing.assert_allclose(invert_transform(np.stack([t, t]))[1], one, atol=1e-15)
