@@ -97,9 +97,14 @@ def check_transform(a_from_b: ArrayLike, *, name: str = "transform") -> FloatArr
         row_err = np.abs(t[..., 3, :] - _LAST_ROW).max(initial=0.0)
         reach = np.abs(t[..., :3, 3]).max(initial=0.0)
     if mirrored:
-        raise InvalidInput(f"{name}: rotation part is a reflection (determinant -1)")
+        raise InvalidInput(
+            f"{name}: not a rigid transform: its rotation part is a reflection (determinant -1)"
+        )
     if row_err > tol.rotation:
-        raise InvalidInput(f"{name}: last row must be (0, 0, 0, 1), got {t[..., 3, :].tolist()}")
+        raise InvalidInput(
+            f"{name}: not a rigid transform: last row must be (0, 0, 0, 1), "
+            f"got {t[..., 3, :].tolist()}"
+        )
     if reach > MAX_POSITION_M:
         raise InvalidInput(
             f"{name}: translation {reach:.3g} m is beyond +-{MAX_POSITION_M:g} m (metres expected)"
