@@ -12,28 +12,23 @@ typed errors (InvalidInput, NotFound, FailedPrecondition, ResourceExhausted).
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import logging
-import threading
 import time
-from collections import OrderedDict
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import asdict, replace
+from collections.abc import Iterator
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .concurrency import LRU, KeyLocks
 from .core.errors import FailedPrecondition, InvalidInput, NotFound
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
-from .jobs.records import JobRecord, Progress
+from .jobs.records import JobRecord, Progress, scaled_progress
+from .model_builder.service import ModelBuilderFn, ModelBuilding
 from .records import (
     BuildOptions,
     GraspPlanRecord,
@@ -45,15 +40,13 @@ from .records import (
 )
 from .settings import Settings
 from .store import codecs, keys
-from .store.base import ArtifactRef, ArtifactStore, CorruptArtifact
+from .store.base import ArtifactRef, ArtifactStore, CorruptArtifact, cached, provenance
 from .store.factory import open_store
 
 log = logging.getLogger(__name__)
 
 DEFAULT_RESOLUTION = 100
 MAX_K = 1000
-IMAGES_VERSION = "1"
-MODEL_VERSION = "2"  # 2: the build's camera poses are kept (Engine.model_views)
 
 __all__ = [
     "BuildOptions",
@@ -66,159 +59,6 @@ __all__ = [
     "SQSetRecord",
     "create_engine",
 ]
-
-
-def _scaled(progress: Progress | None, lo: float, hi: float) -> Progress | None:
-    """A progress callback that maps a step's 0..1 onto [lo, hi] of the whole job."""
-    if progress is None:
-        return None
-    return lambda f, m: progress(lo + (hi - lo) * float(f), m)
-
-
-class _KeyLocks:
-    """One lock per artifact id being computed, so concurrent requests in this process wait
-    for the first instead of computing the same artifact twice. Locks are always taken in
-    the order grasps -> superquadrics -> sdf, so they cannot deadlock."""
-
-    def __init__(self) -> None:
-        self._guard = threading.Lock()
-        self._locks: dict[str, tuple[threading.Lock, int]] = {}
-
-    @contextmanager
-    def hold(self, key: str) -> Iterator[None]:
-        with self._guard:
-            lock, n = self._locks.get(key, (threading.Lock(), 0))
-            self._locks[key] = (lock, n + 1)
-        try:
-            with lock:
-                yield
-        finally:
-            with self._guard:
-                lock, n = self._locks[key]
-                if n == 1:
-                    del self._locks[key]
-                else:
-                    self._locks[key] = (lock, n - 1)
-
-
-class _LRU:
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._d: OrderedDict[str, Any] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key: str) -> Any | None:
-        with self._lock:
-            v = self._d.get(key)
-            if v is not None:
-                self._d.move_to_end(key)
-            return v
-
-    def put(self, key: str, value: Any) -> None:
-        with self._lock:
-            self._d[key] = value
-            self._d.move_to_end(key)
-            while len(self._d) > self.size:
-                self._d.popitem(last=False)
-
-    def __len__(self) -> int:
-        return len(self._d)
-
-
-MIN_IMAGES = 3
-MAX_IMAGES = 400
-MIN_FIELD_RESOLUTION, MAX_FIELD_RESOLUTION = 8, 256
-_IMAGE_FORMATS = frozenset({"PNG", "JPEG"})
-
-#: builder(images, options, progress) -> (mesh in metres, info dict); the default trains a
-#: radiance field (sqgrasp.model_builder), tests inject a cheaper one.
-ModelBuilderFn = Callable[
-    [list[ImageInput], BuildOptions, Progress | None], tuple[Any, dict[str, Any]]
-]
-
-
-def _check_build_request(images: list[ImageInput], options: BuildOptions) -> None:
-    """InvalidInput naming the first thing wrong with a model-building request."""
-    from PIL import Image, UnidentifiedImageError
-
-    from .model_builder.camera import Intrinsics
-
-    if not MIN_IMAGES <= len(images) <= MAX_IMAGES:
-        raise InvalidInput(
-            f"build_model needs {MIN_IMAGES}..{MAX_IMAGES} images, got {len(images)}"
-        )
-    if not (np.isfinite(options.metres_per_unit) and options.metres_per_unit > 0):
-        raise InvalidInput(f"metres_per_unit must be > 0, got {options.metres_per_unit!r}")
-    if (
-        options.field_resolution
-        and not MIN_FIELD_RESOLUTION <= options.field_resolution <= MAX_FIELD_RESOLUTION
-    ):
-        raise InvalidInput(
-            f"field_resolution must be 0 (default) or {MIN_FIELD_RESOLUTION}..{MAX_FIELD_RESOLUTION}, "
-            f"got {options.field_resolution}"
-        )
-    if not options.intrinsics:
-        raise InvalidInput(
-            "options.intrinsics: required (width, height, fx, fy, cx, cy of the camera)"
-        )
-    intr = Intrinsics(**options.intrinsics)  # raises InvalidInput on a bad size or focal length
-    seen: set[str] = set()
-    for i, im in enumerate(images):
-        if im.name in seen:
-            raise InvalidInput(f"image {i}: duplicate name {im.name!r}")
-        seen.add(im.name)
-    for i, im in enumerate(images):
-        if not im.data:
-            raise InvalidInput(f"image {i} ({im.name!r}) is empty")
-        try:
-            with Image.open(io.BytesIO(im.data)) as decoded:  # reads the header only
-                fmt, size = decoded.format, decoded.size
-        except (UnidentifiedImageError, OSError):
-            raise InvalidInput(f"image {i} ({im.name!r}) is not a PNG or JPEG") from None
-        if fmt not in _IMAGE_FORMATS:
-            raise InvalidInput(f"image {i} ({im.name!r}) is {fmt}; send PNG or JPEG")
-        if size != (intr.width, intr.height):
-            raise InvalidInput(
-                f"image {i} ({im.name!r}) is {size[0]}x{size[1]} px, the intrinsics say "
-                f"{intr.width}x{intr.height}"
-            )
-        if im.world_from_camera is not None:
-            check_pose(im.world_from_camera, name=f"image {i} world_from_camera")
-
-
-def _radiance_field_builder(
-    images: list[ImageInput], options: BuildOptions, progress: Progress | None
-) -> tuple[Any, dict[str, Any]]:
-    """The real builder: poses (given or pycolmap) -> voxel radiance field -> metric mesh."""
-    from .model_builder import build
-    from .model_builder.camera import Intrinsics
-    from .model_builder.radiance_field import FieldParams
-
-    if not options.intrinsics:
-        raise InvalidInput("options.intrinsics: required")
-    field_params = FieldParams(seed=int(options.seed))
-    if options.iterations:
-        field_params = replace(field_params, iterations=int(options.iterations))
-    if options.field_resolution:
-        field_params = replace(field_params, resolution=int(options.field_resolution))
-    opts = build.BuildOptions(
-        name=options.name or "model",
-        metres_per_unit=float(options.metres_per_unit),
-        field=field_params,
-    )
-    result = build.build_model(
-        [build.ImageInput(im.name, im.data, im.world_from_camera) for im in images],
-        Intrinsics(**options.intrinsics),
-        opts,
-        progress,
-    )
-    info = dict(result.info)
-    # The poses in the mesh's frame (metres): the model's views double as the references of
-    # object pose estimation (Engine.model_views).
-    info["world_from_camera"] = [
-        None if p is None else np.asarray(p).tolist() for p in result.world_from_camera
-    ]
-    return result.mesh, info
 
 
 class Engine:
@@ -236,9 +76,9 @@ class Engine:
         self.jobs = jobs
         self.settings = settings
         self._pipeline = pipeline
-        self._model_builder = model_builder or _radiance_field_builder
-        self._locks = _KeyLocks()
-        self._indexes = _LRU(settings.nearest_cache_size)
+        self._models = ModelBuilding(store, jobs, self._store_mesh, model_builder)
+        self._locks = KeyLocks()
+        self._indexes = LRU(settings.nearest_cache_size)
         self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
         jobs.bind(self.execute)
 
@@ -325,13 +165,7 @@ class Engine:
         ref = self.store.put_if_absent(
             mid,
             codecs.encode_mesh(mesh),
-            {
-                "inputs": [],
-                "params": params,
-                "versions": {"mesh_key": keys.MESH_KEY_VERSION},
-                "seconds": seconds,
-                "stats": stats,
-            },
+            provenance([], params, {"mesh_key": keys.MESH_KEY_VERSION}, seconds, stats=stats),
         )
         log.info("stored mesh %s (%d faces, %d bytes)", mid, stats["faces"], ref.size_bytes)
         return MeshRecord(mid, stats, ref)
@@ -368,17 +202,6 @@ class Engine:
         if not self.store.exists(mesh_id):
             raise NotFound(f"mesh {mesh_id} not found; upload it first")
 
-    def _cached(self, artifact_id: str, decode: Any) -> tuple[Any, dict[str, Any]] | None:
-        """(decoded value, metadata) of a stored artifact, or None if absent or corrupt."""
-        try:
-            payload = self.store.get(artifact_id)
-            return decode(payload), self.store.metadata(artifact_id)
-        except CorruptArtifact as err:
-            log.warning("%s", err)
-            return None
-        except NotFound:
-            return None
-
     # --- superquadrics ---------------------------------------------------------------
     def decompose(
         self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION, as_job: bool = False
@@ -412,7 +235,7 @@ class Engine:
         return rec
 
     def _sq_record(self, mesh_id: str, sq_id: str) -> SQSetRecord | None:
-        found = self._cached(sq_id, codecs.decode_superquadrics)
+        found = cached(self.store, sq_id, codecs.decode_superquadrics)
         if found is None:
             return None
         sqs, meta = found
@@ -428,7 +251,7 @@ class Engine:
         """(SDFGrid, seconds it took when computed), stored or computed now."""
         sdf_id = self.sdf_id(mesh_id, resolution)
         with self._locks.hold(sdf_id):
-            found = self._cached(sdf_id, codecs.decode_sdf)
+            found = cached(self.store, sdf_id, codecs.decode_sdf)
             if found is not None:
                 return found[0], 0.0
             t0 = time.perf_counter()
@@ -437,13 +260,13 @@ class Engine:
             self.store.put_if_absent(
                 sdf_id,
                 codecs.encode_sdf(sdf),
-                {
-                    "inputs": [mesh_id],
-                    "params": {"resolution": resolution},
-                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
-                    "seconds": dt,
-                    "shape": list(sdf.shape),
-                },
+                provenance(
+                    [mesh_id],
+                    {"resolution": resolution},
+                    dict(self.pipeline.ALGORITHM_VERSIONS),
+                    dt,
+                    shape=list(sdf.shape),
+                ),
             )
             return sdf, dt
 
@@ -461,23 +284,25 @@ class Engine:
                 progress(0.0, "computing signed distance field")
             sdf, sdf_seconds = self._sdf(mesh_id, mesh, resolution)
             t0 = time.perf_counter()
-            sqs = self.pipeline.decompose_sdf(sdf, params, progress=_scaled(progress, 0.1, 0.95))
+            sqs = self.pipeline.decompose_sdf(
+                sdf, params, progress=scaled_progress(progress, 0.1, 0.95)
+            )
             mp_seconds = time.perf_counter() - t0
             iou = self._iou(sqs, sdf)
             seconds = sdf_seconds + mp_seconds
             ref = self.store.put_if_absent(
                 sq_id,
                 codecs.encode_superquadrics(sqs),
-                {
-                    "inputs": [self.sdf_id(mesh_id, resolution)],
-                    "params": {"mp": params.mp, "refine": params.refine, "resolution": resolution},
-                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
-                    "seconds": seconds,
-                    "seconds_by_step": {"sdf": sdf_seconds, "mp": mp_seconds},
-                    "iou": iou,
-                    "count": len(sqs),
-                    "mesh_id": mesh_id,
-                },
+                provenance(
+                    [self.sdf_id(mesh_id, resolution)],
+                    {"mp": params.mp, "refine": params.refine, "resolution": resolution},
+                    dict(self.pipeline.ALGORITHM_VERSIONS),
+                    seconds,
+                    seconds_by_step={"sdf": sdf_seconds, "mp": mp_seconds},
+                    iou=iou,
+                    count=len(sqs),
+                    mesh_id=mesh_id,
+                ),
             )
             if progress:
                 progress(1.0, f"{len(sqs)} superquadrics")
@@ -516,7 +341,7 @@ class Engine:
         return self._compute_plan(mesh_id, gripper, int(resolution))
 
     def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
-        found = self._cached(gs_id, codecs.decode_grasp_set)
+        found = cached(self.store, gs_id, codecs.decode_grasp_set)
         if found is None:
             return None
         gs, meta = found
@@ -541,7 +366,9 @@ class Engine:
             rec = self._plan_record(mesh_id, gs_id)
             if rec is not None:
                 return rec
-            sq_rec = self._compute_superquadrics(mesh_id, resolution, _scaled(progress, 0.0, 0.5))
+            sq_rec = self._compute_superquadrics(
+                mesh_id, resolution, scaled_progress(progress, 0.0, 0.5)
+            )
             mesh = self.load_mesh(mesh_id)
             sdf, _ = self._sdf(mesh_id, mesh, resolution)
             t0 = time.perf_counter()
@@ -551,22 +378,22 @@ class Engine:
                 sq_rec.superquadrics,
                 gripper,
                 self.pipeline.PlanParams(),
-                progress=_scaled(progress, 0.5, 1.0),
+                progress=scaled_progress(progress, 0.5, 1.0),
             )
             dt = time.perf_counter() - t0
             self.store.put_if_absent(
                 gs_id,
                 codecs.encode_grasp_set(gs),
-                {
-                    "inputs": [mesh_id, self.sdf_id(mesh_id, resolution), sq_rec.artifact.id],
-                    "params": {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()},
-                    "versions": dict(self.pipeline.ALGORITHM_VERSIONS),
-                    "seconds": dt,
-                    "superquadrics": len(sq_rec.superquadrics),
-                    "valid": gs.n_valid,
-                    "candidates": len(gs),
-                    "mesh_id": mesh_id,
-                },
+                provenance(
+                    [mesh_id, self.sdf_id(mesh_id, resolution), sq_rec.artifact.id],
+                    {"gripper": gripper.to_dict(), "plan": self.pipeline.PlanParams()},
+                    dict(self.pipeline.ALGORITHM_VERSIONS),
+                    dt,
+                    superquadrics=len(sq_rec.superquadrics),
+                    valid=gs.n_valid,
+                    candidates=len(gs),
+                    mesh_id=mesh_id,
+                ),
             )
             log.info(
                 "planned %d grasps (%d valid) on %s in %.2f s", len(gs), gs.n_valid, mesh_id, dt
@@ -636,114 +463,19 @@ class Engine:
                 self._indexes.put(gs_id, index)
         return index
 
-    # --- model building --------------------------------------------------------------
+    # --- model building (model_builder.service) --------------------------------------
     def build_model(
         self, images: list[ImageInput], options: BuildOptions | None = None
     ) -> JobRecord:
-        """Check the images, store them as an artifact and submit the model-building job.
-
-        Everything a client can get wrong (count, empty or undecodable images, sizes that
-        disagree with the intrinsics, bad poses, scale) raises InvalidInput here, before
-        anything is stored; the job itself only trains and meshes.
-        """
-        options = options or BuildOptions()
-        _check_build_request(images, options)
-        names = [im.name for im in images]
-        poses = [
-            None
-            if im.world_from_camera is None
-            else np.asarray(im.world_from_camera, dtype=np.float64)
-            for im in images
-        ]
-        digests = [f"blob:sha256:{hashlib.sha256(im.data).hexdigest()}" for im in images]
-        images_id = keys.artifact_id(
-            "images", digests, {"names": names, "poses": poses}, IMAGES_VERSION
-        )
-        if not self.store.exists(images_id):
-            self.store.put_if_absent(
-                images_id,
-                codecs.encode_images(names, [im.data for im in images], poses),
-                {
-                    "inputs": digests,
-                    "params": {"names": names},
-                    "versions": {"images": IMAGES_VERSION},
-                    "count": len(images),
-                },
-            )
-        opts = asdict(options)
-        model_id = keys.artifact_id("model", [images_id], opts, MODEL_VERSION)
-        return self.jobs.submit(
-            "build_model", model_id, {"images_id": images_id, "options": opts, "model_id": model_id}
-        )
+        """Check the images, store them and submit the model-building job (InvalidInput,
+        before anything is stored, for anything a client can get wrong)."""
+        return self._models.build_model(images, options)
 
     def model_views(self, mesh_id: str) -> ModelViews:
-        """The images a built model's mesh was made from, with their poses in the mesh's frame:
-        the references of object pose estimation (``perception.object_pose``).
-
-        NotFound for an unknown mesh; FailedPrecondition for a mesh that was uploaded rather
-        than built from images, or built before the views were kept.
-        """
+        """The images a built model's mesh was made from, with their poses in the mesh's
+        frame. NotFound for an unknown mesh; FailedPrecondition for an uploaded one."""
         self._require_mesh(mesh_id)
-        model_id = self.store.metadata(mesh_id).get("params", {}).get("model_id")
-        if not model_id:
-            raise FailedPrecondition(
-                f"mesh {mesh_id} was uploaded, not built from images: it has no views"
-            )
-        try:
-            meta = self.store.metadata(model_id)
-        except NotFound:
-            raise FailedPrecondition(
-                f"the model record of mesh {mesh_id} is gone; build it again"
-            ) from None
-        poses = meta.get("build", {}).get("world_from_camera")
-        intrinsics = meta.get("params", {}).get("intrinsics")
-        if poses is None or not intrinsics:
-            raise FailedPrecondition(
-                f"mesh {mesh_id} was built before its views were kept; build it again"
-            )
-        names, blobs, _ = codecs.decode_images(self.store.get(meta["inputs"][0]))
-        return ModelViews(
-            names,
-            blobs,
-            [None if p is None else np.asarray(p, dtype=np.float64) for p in poses],
-            dict(intrinsics),
-        )
-
-    def _run_build_model(
-        self, images_id: str, options: dict[str, Any], model_id: str, progress: Progress | None
-    ) -> ArtifactRef:
-        found = self._cached(model_id, lambda b: json.loads(b.decode()))
-        if found is not None and self.store.exists(found[0]["mesh_id"]):
-            return self.store.ref(found[0]["mesh_id"])
-        names, blobs, poses = codecs.decode_images(self.store.get(images_id))
-        t0 = time.perf_counter()
-        mesh, info = self._model_builder(
-            [ImageInput(n, b, p) for n, b, p in zip(names, blobs, poses, strict=True)],
-            BuildOptions(**options),
-            _scaled(progress, 0.0, 0.95),
-        )
-        mesh_rec = self._store_mesh(mesh, {"file_type": "model", "model_id": model_id})
-        seconds = time.perf_counter() - t0
-        self.store.put_if_absent(
-            model_id,
-            json.dumps({"mesh_id": mesh_rec.mesh_id}).encode(),
-            {
-                "inputs": [images_id],
-                "params": options,
-                "versions": {"model": MODEL_VERSION},
-                "seconds": seconds,
-                "mesh_id": mesh_rec.mesh_id,
-                "build": info,
-            },
-        )
-        log.info(
-            "built model %s -> mesh %s (%d faces) in %.1f s",
-            model_id,
-            mesh_rec.mesh_id,
-            mesh_rec.stats.get("faces", 0),
-            seconds,
-        )
-        return mesh_rec.artifact
+        return self._models.model_views(mesh_id)
 
     # --- jobs ------------------------------------------------------------------------
     def execute(self, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
@@ -758,7 +490,7 @@ class Engine:
                 str(args["mesh_id"]), gripper, int(args["resolution"]), progress
             ).artifact
         if kind == "build_model":
-            return self._run_build_model(
+            return self._models.run(
                 str(args["images_id"]), dict(args["options"]), str(args["model_id"]), progress
             )
         raise InvalidInput(f"unknown job kind {kind!r}")

@@ -21,6 +21,13 @@ Progress = Callable[[float, str], None]
 Executor = Callable[[str, dict[str, Any], Progress], ArtifactRef]
 
 
+def scaled_progress(progress: Progress | None, lo: float, hi: float) -> Progress | None:
+    """A progress callback that maps a step's 0..1 onto [lo, hi] of the whole job."""
+    if progress is None:
+        return None
+    return lambda f, m: progress(lo + (hi - lo) * float(f), m)
+
+
 @dataclass(frozen=True)
 class JobRecord:
     """A job as clients see it. progress: 0..1; result: set once state is "succeeded"."""

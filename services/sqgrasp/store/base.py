@@ -10,13 +10,18 @@ recomputes it.
 from __future__ import annotations
 
 import hashlib
+import logging
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from ..core.errors import NotFound, ResourceExhausted
 from .keys import parse_id, to_jsonable
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 # Redis caps a string value at 512 MiB; the local store uses the same ceiling so the two
 # backends accept the same artifacts.
@@ -136,3 +141,40 @@ class ArtifactStore(ABC):
 
     @abstractmethod
     def _delete(self, artifact_id: str) -> None: ...
+
+
+def provenance(
+    inputs: list[str],
+    params: Mapping[str, Any],
+    versions: Mapping[str, Any],
+    seconds: float = 0.0,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The metadata :meth:`ArtifactStore.put_if_absent` records beside a payload.
+
+    inputs : the ids (artifacts or ``blob:`` digests) the payload was computed from
+    params : the parameters it was computed with; versions : the algorithm versions
+    seconds : how long computing it took; extra : free-form facts (counts, stats, ...)
+    """
+    return {
+        "inputs": list(inputs),
+        "params": params,
+        "versions": versions,
+        "seconds": seconds,
+        **extra,
+    }
+
+
+def cached(
+    store: ArtifactStore, artifact_id: str, decode: Callable[[bytes], T]
+) -> tuple[T, dict[str, Any]] | None:
+    """(decoded payload, metadata) of a stored artifact, or None if absent or corrupt (a
+    corrupt one is logged and has been removed, so the caller recomputes it)."""
+    try:
+        payload = store.get(artifact_id)
+        return decode(payload), store.metadata(artifact_id)
+    except CorruptArtifact as err:
+        log.warning("%s", err)
+        return None
+    except NotFound:
+        return None
