@@ -19,21 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from .cli_args import pose_arg
+from .cli_args import engine_from_args, pose_arg
 from .core.errors import SQGraspError
 from .core.transforms import pq_from_matrix
 
 log = logging.getLogger("sqgrasp")
 
 BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
-
-
-def engine_from_args(args: argparse.Namespace) -> Any:
-    """The Engine on ``args.store`` (default: the settings' store), for the sub-commands."""
-    from .engine import create_engine
-    from .settings import load_settings
-
-    return create_engine(load_settings(store=args.store or None))
 
 
 def _upload(engine: Any, args: argparse.Namespace) -> Any:

@@ -1,8 +1,10 @@
-"""Argument types shared by the ``sqgrasp`` sub-commands."""
+"""Argument types and helpers shared by the ``sqgrasp`` sub-commands (``cli`` and the
+sub-packages' ``cli`` modules import from here, never from each other)."""
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,3 +37,11 @@ def pose_text(t: NDArray[np.float64]) -> str:
     """(4, 4) -> 'x y z qw qx qy qz', 4 decimals (what :func:`pose_arg` reads)."""
     p, q = pq_from_matrix(t)
     return " ".join(f"{v:.4f}" for v in (*p, *q))
+
+
+def engine_from_args(args: argparse.Namespace) -> Any:
+    """The Engine on ``args.store`` (default: the settings' store), for the sub-commands."""
+    from .engine import create_engine  # on use: the engine pulls in the whole core
+    from .settings import load_settings
+
+    return create_engine(load_settings(store=args.store or None))

@@ -1,6 +1,6 @@
 """Jobs: RQ over Redis when a broker is configured, else an in-process thread runner.
 
-Both run the same job functions (``tasks.run_job`` -> ``Engine.execute``); a job's id is
+Both run the same job functions (``base.run_job`` -> ``Engine.execute``); a job's id is
 derived from its result artifact id, so duplicate submissions share one job.
 """
 

@@ -1,4 +1,5 @@
-"""The job-queue interface the Engine uses, and the in-process (embedded) implementation."""
+"""The job-queue interface the Engine uses, the in-process (embedded) implementation, and
+``run_job``, the one code path of a job in both it and the RQ workers (``jobs.tasks``)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,22 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from typing import Any
 
-from ..core.errors import FailedPrecondition, NotFound
-from .records import Executor, JobRecord, error_message, job_id_for
+from ..core.errors import FailedPrecondition, InvalidInput, NotFound
+from ..store.base import ArtifactRef
+from .records import KINDS, Executor, JobRecord, Progress, error_message, job_id_for
 
 log = logging.getLogger(__name__)
+
+
+def run_job(executor: Executor, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
+    """Run job ``kind`` with ``args``; returns the result ArtifactRef."""
+    if kind not in KINDS:
+        raise InvalidInput(f"unknown job kind {kind!r}; known: {KINDS}")
+    t0 = time.perf_counter()
+    progress(0.0, f"{kind} started")
+    ref = executor(kind, args, progress)
+    log.info("job %s done in %.2f s -> %s", kind, time.perf_counter() - t0, ref.id)
+    return ref
 
 
 class JobQueue(ABC):
@@ -123,8 +136,6 @@ class InProcessJobQueue(JobQueue):
             self._run(job_id)
 
     def _run(self, job_id: str) -> None:
-        from .tasks import run_job
-
         kind, args = self._args[job_id]
         self._update(job_id, state="running", message="started")
 

@@ -1,8 +1,8 @@
-"""The job functions: one code path for the embedded thread runner and the RQ workers.
+"""The RQ worker's entry point: ``rq_run``, enqueued by name (``rq_queue.TASK``).
 
-``run_job`` runs one job with an executor (the Engine's ``execute``) and a progress
-callback. The in-process queue calls it directly; an RQ worker calls ``rq_run``, which
-takes the worker's Engine and turns progress callbacks into RQ job-meta updates.
+It runs a job through the same ``base.run_job`` as the in-process queue, on this worker
+process's Engine, and turns progress callbacks into RQ job-meta updates. Nothing in the
+engine imports this module (the engine imports ``jobs.base``; this imports the engine).
 """
 
 from __future__ import annotations
@@ -10,14 +10,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from ..core.errors import InvalidInput
-from ..store.base import ArtifactRef
-from .records import KINDS, Executor, Progress, error_message, ref_to_dict
-
-if TYPE_CHECKING:
-    from ..engine import Engine
+from ..engine import Engine, create_engine
+from ..settings import Settings
+from .base import run_job
+from .records import error_message, ref_to_dict
 
 log = logging.getLogger(__name__)
 
@@ -27,17 +25,6 @@ META_UPDATE_INTERVAL_S = 0.2
 
 _worker_engine: Engine | None = None
 _worker_lock = threading.Lock()
-
-
-def run_job(executor: Executor, kind: str, args: dict[str, Any], progress: Progress) -> ArtifactRef:
-    """Run job ``kind`` with ``args``; returns the result ArtifactRef."""
-    if kind not in KINDS:
-        raise InvalidInput(f"unknown job kind {kind!r}; known: {KINDS}")
-    t0 = time.perf_counter()
-    progress(0.0, f"{kind} started")
-    ref = executor(kind, args, progress)
-    log.info("job %s done in %.2f s -> %s", kind, time.perf_counter() - t0, ref.id)
-    return ref
 
 
 def set_worker_engine(engine: Engine | None) -> None:
@@ -52,9 +39,6 @@ def _engine() -> Engine:
     global _worker_engine
     with _worker_lock:
         if _worker_engine is None:
-            from ..engine import create_engine
-            from ..settings import Settings
-
             _worker_engine = create_engine(Settings(), inline_jobs=True)
         return _worker_engine
 

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from ..cli_args import pose_arg, pose_text
+from ..cli_args import engine_from_args, pose_arg, pose_text
 from ..core.errors import InvalidInput
 from ..core.mesh_io import load_mesh
 from ..model_builder.camera import Intrinsics
@@ -76,8 +76,6 @@ def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[A
 
 def _from_store(args: argparse.Namespace) -> tuple[Any, Any]:
     """The mesh of the built model ``--object`` and, without ``--references``, its views."""
-    from ..cli import engine_from_args
-
     engine = engine_from_args(args)
     try:
         mesh = engine.load_mesh(args.object)
