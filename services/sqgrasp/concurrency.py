@@ -57,5 +57,9 @@ class LRU:
             while len(self._d) > self.size:
                 self._d.popitem(last=False)
 
+    def pop(self, key: str) -> None:
+        with self._lock:
+            self._d.pop(key, None)
+
     def __len__(self) -> int:
         return len(self._d)

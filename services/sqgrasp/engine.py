@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
@@ -22,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .concurrency import LRU, KeyLocks
-from .core.errors import FailedPrecondition, InvalidInput, NotFound
+from .core.errors import FailedPrecondition, InvalidInput, NotFound, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .core.transforms import check_pose
@@ -47,6 +48,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_RESOLUTION = 100
 MAX_K = 1000
+# A cached query index is re-checked against the store at most this often: a store that lost
+# its grasp set or mesh (a Redis restarted without persistence, an eviction, a corrupt record)
+# stops being answered from memory within this time, so queries and reads agree.
+INDEX_REVALIDATE_S = 1.0
 
 __all__ = [
     "BuildOptions",
@@ -59,6 +64,14 @@ __all__ = [
     "SQSetRecord",
     "create_engine",
 ]
+
+
+@dataclass
+class _CachedIndex:
+    """A query index in memory and when it was last found to match the store (monotonic s)."""
+
+    index: Any
+    checked_at: float
 
 
 class Engine:
@@ -446,11 +459,11 @@ class Engine:
         self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION
     ) -> Any:
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
-        index = self._indexes.get(gs_id)
+        index = self._still_stored(mesh_id, gs_id)
         if index is not None:
             return index
         with self._locks.hold(f"index:{gs_id}"):
-            index = self._indexes.get(gs_id)
+            index = self._still_stored(mesh_id, gs_id)
             if index is None:
                 plan = self.plan_grasps(mesh_id, gripper, resolution=resolution)
                 if not isinstance(plan, GraspPlanRecord):
@@ -460,8 +473,36 @@ class Engine:
                     )
                 sqs = self.get_superquadrics(mesh_id, resolution).superquadrics
                 index = self.pipeline.make_query_index(plan.grasp_set, sqs)
-                self._indexes.put(gs_id, index)
+                self._indexes.put(gs_id, _CachedIndex(index, time.monotonic()))
         return index
+
+    def _still_stored(self, mesh_id: str, gs_id: str) -> Any | None:
+        """The cached index of ``gs_id`` while the store still holds it and its mesh.
+
+        Checked at most every INDEX_REVALIDATE_S. An unreachable store keeps the index
+        (an outage is not a loss: streams go on answering); a store that no longer has the
+        grasp set or the mesh drops it, and the query then sees what the store says.
+        """
+        cached = self._indexes.get(gs_id)
+        if cached is None:
+            return None
+        now = time.monotonic()
+        if now - cached.checked_at < INDEX_REVALIDATE_S:
+            return cached.index
+        try:
+            lost = [i for i in (gs_id, mesh_id) if not self.store.exists(i)]
+        except Unavailable:
+            lost = []
+        if lost:
+            log.warning(
+                "the store no longer has %s: dropping the cached query index of %s",
+                ", ".join(lost),
+                gs_id,
+            )
+            self._indexes.pop(gs_id)
+            return None
+        cached.checked_at = now
+        return cached.index
 
     # --- model building (model_builder.service) --------------------------------------
     def build_model(

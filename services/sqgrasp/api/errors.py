@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import grpc
 
-from ..core.errors import FailedPrecondition, InvalidInput, NotFound, ResourceExhausted
+from ..core.errors import FailedPrecondition, InvalidInput, NotFound, ResourceExhausted, Unavailable
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,8 @@ _TABLE: tuple[tuple[type[BaseException], WireStatus], ...] = (
     (NotFound, WireStatus(grpc.StatusCode.NOT_FOUND, 404)),
     (FailedPrecondition, WireStatus(grpc.StatusCode.FAILED_PRECONDITION, 409)),
     (ResourceExhausted, WireStatus(grpc.StatusCode.RESOURCE_EXHAUSTED, 413)),
+    # A backend outage: the client retries (REST answers carry Retry-After), nothing changed.
+    (Unavailable, WireStatus(grpc.StatusCode.UNAVAILABLE, 503)),
 )
 
 INTERNAL = WireStatus(grpc.StatusCode.INTERNAL, 500)
@@ -42,3 +44,8 @@ def status_of(err: BaseException) -> WireStatus:
         if isinstance(err, cls):
             return status
     return INTERNAL
+
+
+def retry_after_s(err: BaseException) -> int | None:
+    """Seconds a client should wait before retrying ``err`` (None: not a retryable outage)."""
+    return err.retry_after_s if isinstance(err, Unavailable) else None

@@ -34,7 +34,7 @@ from ..jobs.records import KINDS as JOB_KINDS
 from ..viewer.routes import viewer_router
 from . import SERVICES, convert
 from .auth import install_token_auth
-from .errors import INTERNAL, status_of
+from .errors import INTERNAL, retry_after_s, status_of
 from .model_input import images_from_request, options_from_proto
 from .schemas import ErrorBody, MeshId, Status, model_for, request_dict
 
@@ -88,6 +88,14 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
     409: {"model": ErrorBody, "description": "not in a state to serve this (FAILED_PRECONDITION)"},
     413: {"model": ErrorBody, "description": "over a size limit (RESOURCE_EXHAUSTED)"},
     422: {"model": ErrorBody, "description": "invalid request: the message names the field"},
+    503: {
+        "model": ErrorBody,
+        "description": "the artifact store or job broker is unreachable (UNAVAILABLE); "
+        "nothing changed, retry after Retry-After seconds",
+        "headers": {
+            "Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}
+        },
+    },
 }
 _JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
     202: {"description": "queued as a job: the body holds `job` (poll GET /v1/jobs/{id})"},
@@ -99,12 +107,16 @@ def _json(msg: Any, status_code: int = 200) -> JSONResponse:
 
 
 def _error(
-    status: int, code: str, message: str, details: list[dict[str, Any]] | None = None
+    status: int,
+    code: str,
+    message: str,
+    details: list[dict[str, Any]] | None = None,
+    headers: dict[str, str] | None = None,
 ) -> JSONResponse:
     body: dict[str, Any] = {"error": {"code": code, "message": message}}
     if details is not None:
         body["error"]["details"] = details
-    return JSONResponse(body, status_code=status)
+    return JSONResponse(body, status_code=status, headers=headers)
 
 
 def _parse(body: Any, msg: Any, what: str) -> Any:
@@ -271,7 +283,9 @@ def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
             ready = False
         if ready:
             return {"status": "ready"}
-        return _error(503, "UNAVAILABLE", "artifact store not reachable")
+        return _error(
+            503, "UNAVAILABLE", "artifact store not reachable", headers={"retry-after": "1"}
+        )
 
     @r.get(
         "/metrics",
@@ -317,8 +331,12 @@ def _install_metrics(app: FastAPI, registry: CollectorRegistry) -> None:
 def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(SQGraspError)
     async def domain_error(_request: Request, err: SQGraspError) -> JSONResponse:
+        # Handled here (not by the catch-all below, which Starlette re-raises to the server),
+        # so the keep-alive connection stays usable after a 4xx or a 503.
         status = status_of(err)
-        return _error(status.http_status, status.name, str(err))
+        wait = retry_after_s(err)
+        headers = None if wait is None else {"retry-after": str(wait)}
+        return _error(status.http_status, status.name, str(err), headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, err: RequestValidationError) -> JSONResponse:

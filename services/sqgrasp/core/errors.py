@@ -4,6 +4,7 @@
 - ``NotFound``          -> gRPC NOT_FOUND, HTTP 404
 - ``FailedPrecondition``-> gRPC FAILED_PRECONDITION, HTTP 409
 - ``ResourceExhausted`` -> gRPC RESOURCE_EXHAUSTED, HTTP 413/429
+- ``Unavailable``       -> gRPC UNAVAILABLE, HTTP 503 with Retry-After
 """
 
 from __future__ import annotations
@@ -27,3 +28,12 @@ class FailedPrecondition(SQGraspError):
 
 class ResourceExhausted(SQGraspError):
     """A size or rate limit was exceeded."""
+
+
+class Unavailable(SQGraspError):
+    """A backend the request needs (the artifact store, the job broker) does not answer
+    right now. Nothing was changed; the same request can be retried after ``retry_after_s``."""
+
+    def __init__(self, message: str, retry_after_s: int = 1) -> None:
+        super().__init__(message)
+        self.retry_after_s = int(retry_after_s)

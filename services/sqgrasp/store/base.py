@@ -1,10 +1,14 @@
 """The artifact store interface: a small surface over immutable, content-addressed blobs.
 
 Every artifact is a payload (bytes) plus a metadata record beside it: kind, inputs,
-params, versions, seconds taken, created (unix time), size and the payload's sha256.
-Writes are put-if-absent (an artifact never changes once stored); every ``get`` checks the
-hash, and a payload that fails it is dropped and reported as missing so the caller
-recomputes it.
+params, versions, seconds taken, created (unix time), size, the payload's sha256 and
+``meta_sha256``, the sha256 of the record's own canonical JSON (without that field).
+Writes are put-if-absent (an artifact never changes once stored, so writing one twice is
+harmless). Every read checks: ``get`` the payload's hash and the record's, ``metadata`` and
+``exists`` the record's. An artifact that fails is logged, dropped and reported as missing,
+so the caller recomputes it (a derived artifact) or asks for it again (an uploaded mesh).
+The check catches corruption and edits of the store; it is not a signature (whoever can
+write the store can also rewrite both hashes).
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from ..core.errors import NotFound, ResourceExhausted
-from .keys import parse_id, to_jsonable
+from .keys import canonical_json, parse_id, to_jsonable
+
+log = logging.getLogger(__name__)
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -29,7 +35,14 @@ HARD_MAX_ARTIFACT_BYTES = 512 * 1024 * 1024
 
 
 class CorruptArtifact(NotFound):
-    """A stored payload did not match its recorded sha256; it has been removed."""
+    """A stored payload or metadata record did not match its recorded sha256; the
+    artifact has been removed."""
+
+
+def meta_digest(meta: dict[str, Any]) -> str:
+    """sha256 hex of a metadata record's canonical JSON, ``meta_sha256`` left out."""
+    body = canonical_json({k: v for k, v in meta.items() if k != "meta_sha256"})
+    return hashlib.sha256(body.encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -63,14 +76,48 @@ class ArtifactStore(ABC):
         if found is None:
             raise NotFound(f"artifact {artifact_id} not found")
         payload, meta = found
-        digest = hashlib.sha256(payload).hexdigest()
-        if digest != meta.get("sha256") or len(payload) != meta.get("size"):
-            self._delete(artifact_id)
-            raise CorruptArtifact(
-                f"artifact {artifact_id} is corrupt (sha256 {digest[:12]}..., "
-                f"recorded {str(meta.get('sha256'))[:12]}...); removed, recompute it"
-            )
+        problem = self._meta_problem(meta)
+        if problem is None:
+            digest = hashlib.sha256(payload).hexdigest()
+            if digest != meta.get("sha256") or len(payload) != meta.get("size"):
+                problem = (
+                    f"payload sha256 {digest[:12]}..., recorded {str(meta.get('sha256'))[:12]}..."
+                )
+        if problem is not None:
+            raise self._drop(artifact_id, problem)
         return payload
+
+    @staticmethod
+    def _meta_problem(meta: dict[str, Any]) -> str | None:
+        """What is wrong with a metadata record, or None when its own hash holds."""
+        try:
+            digest = meta_digest(meta)
+        except (TypeError, ValueError) as err:  # not canonical JSON: it was edited
+            return f"metadata unreadable ({err})"
+        if digest != meta.get("meta_sha256"):
+            return (
+                f"metadata sha256 {digest[:12]}..., recorded {str(meta.get('meta_sha256'))[:12]}..."
+            )
+        return None
+
+    def _drop(self, artifact_id: str, problem: str) -> CorruptArtifact:
+        """Delete a corrupt artifact, log it, and return the error to raise."""
+        log.warning("artifact %s is corrupt (%s): removed, to be recomputed", artifact_id, problem)
+        self._delete(artifact_id)
+        return CorruptArtifact(
+            f"artifact {artifact_id} is corrupt ({problem}); removed, recompute it"
+        )
+
+    def _verified_meta(self, artifact_id: str) -> dict[str, Any] | None:
+        """The metadata record if present (None if absent); CorruptArtifact (the artifact
+        dropped) if it fails its hash."""
+        meta = self._read_meta(artifact_id)
+        if meta is None:
+            return None
+        problem = self._meta_problem(meta)
+        if problem is not None:
+            raise self._drop(artifact_id, problem)
+        return meta
 
     def put_if_absent(
         self, artifact_id: str, payload: bytes, metadata: dict[str, Any]
@@ -99,18 +146,24 @@ class ArtifactStore(ABC):
             "sha256": hashlib.sha256(data).hexdigest(),
             "created": time.time(),
         }
+        meta["meta_sha256"] = meta_digest(meta)
         self._write_if_absent(artifact_id, data, meta)
         return ArtifactRef(artifact_id, kind, len(data))
 
     def exists(self, artifact_id: str) -> bool:
-        """True if a committed artifact is stored (its hash is checked on ``get``)."""
+        """True if a committed artifact with an intact metadata record is stored (the
+        payload's hash is checked on ``get``)."""
         parse_id(artifact_id)
-        return self._read_meta(artifact_id) is not None
+        try:
+            return self._verified_meta(artifact_id) is not None
+        except CorruptArtifact:
+            return False
 
     def metadata(self, artifact_id: str) -> dict[str, Any]:
-        """The metadata record; NotFound if absent."""
+        """The metadata record, its hash checked; NotFound if absent, CorruptArtifact (a
+        NotFound) if it fails the check."""
         parse_id(artifact_id)
-        meta = self._read_meta(artifact_id)
+        meta = self._verified_meta(artifact_id)
         if meta is None:
             raise NotFound(f"artifact {artifact_id} not found")
         return meta

@@ -4,6 +4,10 @@ Each artifact is one Redis hash ``<prefix>:<id>`` with two fields, ``payload`` (
 ``meta`` (JSON). It is created by a small Lua script that writes both fields only if the
 key does not exist (the put-if-absent, like ``SET NX`` but for the pair), so a reader sees
 all of an artifact or nothing, and the optional TTL covers both at once.
+
+An unreachable Redis (refused, timed out, still loading its AOF) raises ``Unavailable``:
+the services answer 503 / UNAVAILABLE and redis-py reconnects by itself on the next call,
+so the service recovers when Redis does. Other Redis errors are bugs and stay internal.
 """
 
 from __future__ import annotations
@@ -14,11 +18,15 @@ from typing import Any
 
 import redis
 
+from ..core.errors import Unavailable
 from .base import HARD_MAX_ARTIFACT_BYTES, ArtifactStore
 
 log = logging.getLogger(__name__)
 
 DEFAULT_PREFIX = "sqgrasp:v1:artifact"
+# What an outage looks like from redis-py (a restarted Redis still reading its AOF raises
+# BusyLoadingError, a ConnectionError).
+OUTAGES = (redis.ConnectionError, redis.TimeoutError)
 
 # KEYS[1] = artifact key; ARGV = payload, meta json, ttl seconds (0 = none).
 _PUT_NX = """
@@ -67,7 +75,13 @@ class RedisStore(ArtifactStore):
         except redis.RedisError:
             return False
 
-    def _wrap(self, what: str, artifact_id: str, err: redis.RedisError) -> RuntimeError:
+    def _wrap(self, what: str, artifact_id: str, err: redis.RedisError) -> Exception:
+        # The URL may hold a password: messages name the key and the error class only.
+        if isinstance(err, OUTAGES):
+            return Unavailable(
+                f"artifact store unavailable ({what} of {artifact_id}: {type(err).__name__}); "
+                f"retry shortly"
+            )
         return RuntimeError(f"redis store {what} failed [key={self.key(artifact_id)}]: {err}")
 
     @staticmethod

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import threading
 import time
 
 import pytest
 import redis
 
-from sqgrasp.core.errors import InvalidInput, NotFound, ResourceExhausted
+from sqgrasp.core.errors import InvalidInput, NotFound, ResourceExhausted, Unavailable
 from sqgrasp.store import CorruptArtifact, artifact_id, open_store
 from sqgrasp.store.local import LocalStore
 from sqgrasp.store.redis_store import RedisStore
@@ -132,11 +133,37 @@ def test_redis_store_rejects_a_decoding_client(redis_url):
         RedisStore(redis_url, client=redis.Redis.from_url(redis_url, decode_responses=True))
 
 
-def test_redis_store_unreachable_ping_is_false_and_reads_fail_with_context():
-    s = RedisStore("redis://127.0.0.1:1/0")
+def test_redis_store_unreachable_ping_is_false_and_reads_are_unavailable():
+    s = RedisStore("redis://:hunter2-secret@127.0.0.1:1/0")
     assert s.ping() is False
-    with pytest.raises(RuntimeError, match=r"redis store .* failed \[key="):
-        s.get(SDF)
+    for call in (s.get, s.exists, s.metadata, lambda i: s.put_if_absent(i, b"x", {})):
+        with pytest.raises(Unavailable, match=r"artifact store unavailable .*ConnectionError") as e:
+            call(SDF)
+        assert "hunter2" not in str(e.value)  # the URL's password never reaches a message
+
+
+def test_tampered_metadata_is_detected_dropped_and_reported_missing(tmp_path, redis_url, caplog):
+    """Edited metadata that is still valid JSON fails its own hash on every read path."""
+    for s in (LocalStore(tmp_path / "s"), RedisStore(redis_url, prefix="test:tamper")):
+        for read in (s.get, s.metadata, s.exists):
+            s.put_if_absent(SDF, b"payload", {"iou": 0.9})
+            meta = s.metadata(SDF)
+            meta["iou"] = 0.99
+            if isinstance(s, LocalStore):
+                (s.path_of(SDF) / "meta.json").write_text(json.dumps(meta))
+            else:
+                s.client.hset(s.key(SDF), "meta", json.dumps(meta))
+            caplog.clear()
+            if read == s.exists:
+                assert s.exists(SDF) is False
+            else:
+                with pytest.raises(CorruptArtifact, match="metadata sha256"):
+                    read(SDF)
+            assert "corrupt" in caplog.text
+            assert not s.exists(SDF)  # dropped: the next put stores a fresh copy
+            s.put_if_absent(SDF, b"payload", {"iou": 0.9})
+            assert s.metadata(SDF)["iou"] == 0.9
+            s._delete(SDF)
 
 
 def test_redis_ttl_applies_to_the_artifact(redis_url):
