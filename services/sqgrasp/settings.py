@@ -66,6 +66,12 @@ class Settings(BaseSettings):
         32, ge=1, description="NearestGraspIndex objects kept in memory"
     )
     job_timeout_s: int = Field(3600, gt=0)
+    # Liveness of RQ jobs: a running job's worker renews its lease every job_heartbeat_s; a
+    # job whose lease is job_dead_after_s old (its worker was killed) is retried, at most
+    # job_max_attempts runs in all, then FAILED with the reason.
+    job_heartbeat_s: float = Field(2.0, gt=0, le=60)
+    job_dead_after_s: int = Field(15, ge=3, le=3600)
+    job_max_attempts: int = Field(3, ge=1, le=10)
     # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
     # and HTTP. A token needs TLS: over plaintext it leaks.
     api_token: str | None = Field(
@@ -103,6 +109,14 @@ class Settings(BaseSettings):
         if v is not None and not v.startswith(("redis://", "rediss://", "unix://")):
             raise ValueError(f"redis_url must start with redis://, rediss:// or unix://, got {v!r}")
         return v
+
+    @model_validator(mode="after")
+    def _liveness(self) -> Settings:
+        if self.job_dead_after_s < 2 * self.job_heartbeat_s:
+            raise ValueError(
+                "job_dead_after_s must be at least twice job_heartbeat_s, or live jobs look dead"
+            )
+        return self
 
     @model_validator(mode="after")
     def _security(self) -> Settings:

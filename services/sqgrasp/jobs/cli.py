@@ -33,7 +33,7 @@ def run_worker(args: argparse.Namespace) -> int:
 
     from ..engine import create_engine
     from ..settings import load_settings
-    from .rq_queue import QUEUE_NAME
+    from .rq_queue import QUEUE_NAME, RQJobQueue
     from .tasks import set_worker_engine
 
     settings = load_settings(store=args.store, redis_url=args.redis_url)
@@ -49,10 +49,49 @@ def run_worker(args: argparse.Namespace) -> int:
     # SimpleWorker runs jobs in this process: no fork per job, so the worker's Engine (and
     # its store connection) is built once; run more worker processes to scale out.
     worker = SimpleWorker([queue], connection=connection, serializer=JSONSerializer)
+    reaper = _Reaper(
+        RQJobQueue(
+            settings.redis_url,
+            queue.name,
+            dead_after_s=settings.job_dead_after_s,
+            max_attempts=settings.job_max_attempts,
+        ),
+        interval_s=max(1.0, settings.job_dead_after_s / 5),
+    )
     log.info("worker %s on %s, store %s", worker.name, queue.name, settings.store)
+    reaper.start()
     try:
         worker.work(burst=args.burst, max_jobs=args.max_jobs, logging_level=settings.log_level)
     finally:
+        reaper.stop()
         set_worker_engine(None)
         engine.close()
     return 0
+
+
+class _Reaper:
+    """A thread that retries or fails the jobs of dead workers every ``interval_s``
+    (``RQJobQueue.reap_dead_jobs``), so a killed worker's job is taken over even while no
+    client asks about it."""
+
+    def __init__(self, jobs: Any, interval_s: float) -> None:
+        import threading
+
+        self.jobs = jobs
+        self.interval_s = interval_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sqgrasp-reaper", daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            try:
+                self.jobs.reap_dead_jobs()
+            except Exception as err:  # noqa: BLE001 - Redis away: try again next round
+                log.warning("dead-job check failed: %s", type(err).__name__)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.jobs.close()

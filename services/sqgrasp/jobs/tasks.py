@@ -66,6 +66,53 @@ class _MetaProgress:
         self.job.save_meta()
 
 
+class _Lease:
+    """Keeps a running RQ job visibly alive: a thread that sets the job's entries in RQ's
+    started registry to expire ``dead_after_s`` from now, every ``heartbeat_s``.
+
+    If this process dies (SIGKILL, OOM, power), the renewals stop and the entry expires
+    within ``dead_after_s``; ``RQJobQueue.reap_dead_jobs`` then retries or fails the job.
+    A thread rather than RQ's own heartbeat because ``SimpleWorker`` runs the job on its
+    main thread and does not beat until the job returns.
+    """
+
+    def __init__(self, job: Any, heartbeat_s: float, dead_after_s: float) -> None:
+        self.job = job
+        self.heartbeat_s = heartbeat_s
+        self.dead_after_s = dead_after_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sqgrasp-lease", daemon=True)
+
+    def renew(self) -> None:
+        from rq.registry import StartedJobRegistry
+
+        conn = self.job.connection
+        key = StartedJobRegistry(self.job.origin, connection=conn).key
+        # Members are "<job id>:<execution id>"; XX: never re-add an entry the end removed.
+        members = [m for m, _ in conn.zscan_iter(key, match=f"{self.job.id}:*")]
+        if members:
+            expiry = time.time() + self.dead_after_s
+            conn.zadd(key, dict.fromkeys(members, expiry), xx=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.heartbeat_s):
+            try:
+                self.renew()
+            except Exception as err:  # noqa: BLE001 - Redis away: the next beat tries again
+                log.warning("job %s: lease renewal failed: %s", self.job.id, type(err).__name__)
+
+    def __enter__(self) -> _Lease:
+        if self.job is not None:
+            self.renew()  # at once: RQ's own entry lasts the whole job timeout
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=self.heartbeat_s + 1)
+
+
 def rq_run(kind: str, args: dict[str, Any]) -> dict[str, Any]:
     """RQ entry point (enqueued by name): run the job on this worker's Engine.
 
@@ -74,9 +121,12 @@ def rq_run(kind: str, args: dict[str, Any]) -> dict[str, Any]:
     from rq import get_current_job
 
     engine = _engine()
-    reporter = _MetaProgress(get_current_job())
+    job = get_current_job()
+    reporter = _MetaProgress(job)
+    lease = _Lease(job, engine.settings.job_heartbeat_s, engine.settings.job_dead_after_s)
     try:
-        ref = run_job(engine.execute, kind, args, reporter)
+        with lease:
+            ref = run_job(engine.execute, kind, args, reporter)
     except Exception as err:
         reporter.write(message=error_message(err))
         raise
