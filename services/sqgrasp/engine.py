@@ -553,7 +553,12 @@ def create_engine(settings: Settings, inline_jobs: bool = False) -> Engine:
     if settings.redis_url and not inline_jobs:
         from .jobs.rq_queue import RQJobQueue
 
-        jobs = RQJobQueue(settings.redis_url, job_timeout_s=settings.job_timeout_s)
+        jobs = RQJobQueue(
+            settings.redis_url,
+            job_timeout_s=settings.job_timeout_s,
+            dead_after_s=settings.job_dead_after_s,
+            max_attempts=settings.job_max_attempts,
+        )
     else:
         jobs = InProcessJobQueue()
     return Engine(store, jobs, settings)

@@ -25,8 +25,6 @@ from ..core.errors import NotFound, ResourceExhausted
 from .keys import canonical_json, parse_id, to_jsonable
 
 log = logging.getLogger(__name__)
-
-log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 # Redis caps a string value at 512 MiB; the local store uses the same ceiling so the two
@@ -226,8 +224,5 @@ def cached(
     try:
         payload = store.get(artifact_id)
         return decode(payload), store.metadata(artifact_id)
-    except CorruptArtifact as err:
-        log.warning("%s", err)
-        return None
-    except NotFound:
+    except NotFound:  # CorruptArtifact included: ArtifactStore._drop has logged it
         return None
