@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-shot set-up of a fresh machine: .venv with the pinned packages, the project installed
-# editable, the gRPC stubs built; with --test also redis-server, openssl and nodejs (the
-# viewer's script is checked with node) from Debian.
+# editable, the gRPC stubs built; with --test also redis-server, openssl, nodejs (the
+# viewer's script is checked with node), chromium and chromium-driver (the viewer and /docs
+# are tested in a real headless browser) from Debian.
 # Idempotent: a stamp of the lock file skips pip when nothing changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,10 +10,11 @@ cd "$(dirname "$0")/.."
 want_redis=0
 for a in "$@"; do [[ $a == --test ]] && want_redis=1; done
 
-if [[ $want_redis == 1 ]] && ! { command -v redis-server && command -v openssl && command -v node; } >/dev/null 2>&1; then
-  echo "bootstrap: installing redis-server, openssl and nodejs (Debian)"
+if [[ $want_redis == 1 ]] && ! { command -v redis-server && command -v openssl && command -v node \
+    && [[ -x /usr/bin/chromium && -x /usr/bin/chromedriver ]]; } >/dev/null 2>&1; then
+  echo "bootstrap: installing redis-server, openssl, nodejs, chromium and chromium-driver (Debian; a few minutes)"
   export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq && apt-get install -y -qq redis-server openssl nodejs >/dev/null
+  apt-get update -qq && apt-get install -y -qq redis-server openssl nodejs chromium chromium-driver >/dev/null
 fi
 # libgomp: numba's OpenMP layer for the threaded MP kernels (core/_threads.py); optional,
 # without it they run on one core, so a machine without apt rights still sets up.

@@ -21,6 +21,7 @@ import numpy as np
 
 from .cli_args import engine_from_args, pose_arg
 from .core.errors import SQGraspError
+from .core.mesh_frame import UP_AXES
 from .core.transforms import pq_from_matrix
 
 log = logging.getLogger("sqgrasp")
@@ -34,7 +35,47 @@ def _upload(engine: Any, args: argparse.Namespace) -> Any:
         data = path.read_bytes()
     except OSError as err:
         raise SystemExit(f"sqgrasp: cannot read mesh {path}: {err.strerror}") from None
-    return engine.upload_mesh(data, path.suffix.lstrip("."), args.scale)
+    return engine.upload_mesh(
+        data,
+        path.suffix.lstrip("."),
+        args.scale,
+        up_axis=args.up_axis,
+        object_from_mesh=args.object_from_mesh,
+    )
+
+
+def _wait(engine: Any, rec: Any, what: str) -> None:
+    """If the engine answered a job, show its progress (stderr) until it ends; a failed job
+    ends the command with the job's message."""
+    from .jobs.progress_display import follow
+    from .jobs.records import JobRecord
+
+    if not isinstance(rec, JobRecord):
+        return
+    # The job runs on a thread of this process; no time limit but the job's own.
+    final = follow(engine.watch_job(rec.id, timeout=float("inf")), what)
+    if final.state != "succeeded":
+        raise SystemExit(f"sqgrasp: {what} failed: {final.message}")
+
+
+def _superquadrics(engine: Any, mesh_id: str, resolution: int) -> Any:
+    """The mesh's superquadric record, computed as a job with progress when not stored."""
+    rec = engine.decompose(mesh_id, resolution=resolution, as_job=True)
+    _wait(engine, rec, "decompose")
+    return engine.get_superquadrics(mesh_id, resolution)
+
+
+def _grasp_plan(engine: Any, mesh_id: str, gripper: Any, resolution: int) -> Any:
+    """The mesh's grasp-plan record for ``gripper``, planned as a job with progress when not
+    stored (its superquadrics first, if they are not stored either)."""
+    from .engine import GraspPlanRecord
+
+    rec = engine.plan_grasps(mesh_id, gripper, as_job=True, resolution=resolution)
+    _wait(engine, rec, "plan")
+    rec = engine.plan_grasps(mesh_id, gripper, resolution=resolution)
+    if not isinstance(rec, GraspPlanRecord):  # stored by the job that just succeeded
+        raise RuntimeError(f"the grasps of {mesh_id} are missing after their job succeeded")
+    return rec
 
 
 def _gripper(name: str) -> Any:
@@ -55,7 +96,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
     engine = engine_from_args(args)
     t0 = time.perf_counter()
     mesh = _upload(engine, args)
-    rec = engine.decompose(mesh.mesh_id, resolution=args.resolution)
+    rec = _superquadrics(engine, mesh.mesh_id, args.resolution)
     sqs = [sq.to_dict() for sq in rec.superquadrics]
     payload = {
         "mesh_id": mesh.mesh_id,
@@ -83,7 +124,7 @@ def _grasp_dict(object_from_grasp: np.ndarray) -> dict[str, Any]:
 def cmd_plan(args: argparse.Namespace) -> int:
     engine = engine_from_args(args)
     mesh = _upload(engine, args)
-    rec = engine.plan_grasps(mesh.mesh_id, _gripper(args.gripper), resolution=args.resolution)
+    rec = _grasp_plan(engine, mesh.mesh_id, _gripper(args.gripper), args.resolution)
     gs = rec.grasp_set
     grasps = [
         {
@@ -121,11 +162,15 @@ def cmd_query(args: argparse.Namespace) -> int:
         from .core.transforms import invert_transform
 
         object_from_gripper = invert_transform(args.world_from_object) @ object_from_gripper
+    gripper = _gripper(args.gripper)
+    # Plan first (a job with progress if the grasps are not stored), so the query below is
+    # a lookup: it never answers "being planned, query again".
+    _grasp_plan(engine, mesh.mesh_id, gripper, args.resolution)
     res = engine.nearest_grasps(
         mesh.mesh_id,
         object_from_gripper,
         k=args.k,
-        gripper=_gripper(args.gripper),
+        gripper=gripper,
         resolution=args.resolution,
     )
     grasps = [
@@ -175,6 +220,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def _mesh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("mesh", help="mesh file (obj, ply, stl, off, glb)")
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
+    p.add_argument(
+        "--up-axis",
+        choices=UP_AXES,
+        default=None,
+        help="the mesh file's up axis, turned to the object frame's +z (e.g. y for the shared "
+        "chairs); default z",
+    )
+    p.add_argument(
+        "--object-from-mesh",
+        type=pose_arg,
+        default=None,
+        metavar="'x y z qw qx qy qz'",
+        help="rigid transform from the (scaled, up-axis turned) mesh into the object frame: "
+        "metres, unit quaternion scalar first",
+    )
     p.add_argument("--resolution", type=int, default=100, help="SDF samples per axis (default 100)")
     p.add_argument(
         "--store", default=None, help="artifact store dir or redis:// URL (default .sqgrasp/store)"
@@ -198,17 +258,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("query", help="nearest valid grasps to a gripper pose")
+    p = sub.add_parser(
+        "query",
+        help="nearest valid grasps to a gripper pose (angles printed in degrees)",
+        description="The nearest valid grasps to a gripper pose. Poses in and out: metres and "
+        "unit quaternions (w, x, y, z); the printed rotation distances are in degrees.",
+    )
     _mesh_args(p)
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument(
         "--gripper-pose",
         required=True,
         type=pose_arg,
-        help="'x y z qw qx qy qz': object_from_gripper, or world_from_gripper with --world-from-object",
+        metavar="'x y z qw qx qy qz'",
+        help="object_from_gripper (or world_from_gripper with --world-from-object): position in "
+        "metres, then a unit quaternion scalar first (w x y z; ROS order x y z w is refused)",
     )
-    p.add_argument("--world-from-object", default=None, type=pose_arg, help="'x y z qw qx qy qz'")
-    p.add_argument("--k", type=int, default=5)
+    p.add_argument(
+        "--world-from-object",
+        type=pose_arg,
+        default=None,
+        metavar="'x y z qw qx qy qz'",
+        help="the object's pose in the world (metres, unit quaternion w x y z)",
+    )
+    p.add_argument("--k", type=int, default=5, help="how many grasps (default 5)")
     p.set_defaults(func=cmd_query)
 
     p = sub.add_parser("bench", help="run the benchmarks in bench/ (figures printed)")

@@ -40,8 +40,12 @@ def pose_text(t: NDArray[np.float64]) -> str:
 
 
 def engine_from_args(args: argparse.Namespace) -> Any:
-    """The Engine on ``args.store`` (default: the settings' store), for the sub-commands."""
+    """The Engine on ``args.store`` (default: the settings' store), for the sub-commands.
+
+    Its jobs run in this process (``inline_jobs``): a command waits for the work it causes,
+    so it must never hand that work to an RQ worker that may not exist.
+    """
     from .engine import create_engine  # on use: the engine pulls in the whole core
     from .settings import load_settings
 
-    return create_engine(load_settings(store=args.store or None))
+    return create_engine(load_settings(store=args.store or None), inline_jobs=True)

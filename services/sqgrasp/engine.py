@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from .concurrency import LRU, KeyLocks
 from .core.errors import FailedPrecondition, InvalidInput, NotFound, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
+from .core.mesh_frame import is_identity, object_from_mesh_transform
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
@@ -43,6 +44,7 @@ from .settings import Settings
 from .store import codecs, keys
 from .store.base import ArtifactRef, ArtifactStore, CorruptArtifact, cached, provenance
 from .store.factory import open_store
+from .viewer.live import LiveFeed
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +95,8 @@ class Engine:
         self._locks = KeyLocks()
         self._indexes = LRU(settings.nearest_cache_size)
         self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
+        # Every answered nearest-grasps query, for the viewer's live view (viewer.live).
+        self.live = LiveFeed()
         jobs.bind(self.execute)
 
     @property
@@ -153,17 +157,34 @@ class Engine:
         return gid
 
     # --- meshes ----------------------------------------------------------------------
-    def upload_mesh(self, data: bytes, file_type: str, scale: float = 1.0) -> MeshRecord:
-        """Parse, scale to metres, store under the id of the normalised content.
+    def upload_mesh(
+        self,
+        data: bytes,
+        file_type: str,
+        scale: float = 1.0,
+        up_axis: str | None = None,
+        object_from_mesh: NDArray[np.float64] | None = None,
+    ) -> MeshRecord:
+        """Parse, scale to metres, turn into the object frame, store under the id of the
+        normalised content.
 
-        Bad bytes raise InvalidInput (ResourceExhausted if too large) and store nothing.
+        up_axis : the file's up axis (x, y, z, -x, -y, -z; default z), turned to +z.
+        object_from_mesh : (4, 4) rigid transform [m] applied after that turn.
+        Both are recorded in the mesh's metadata (``params.up_axis``, ``params.object_from_mesh``:
+        the combined transform). Bad bytes or a bad frame raise InvalidInput (ResourceExhausted
+        if too large) and store nothing.
         """
         t0 = time.perf_counter()
+        to_object = object_from_mesh_transform(up_axis, object_from_mesh)
         mesh = load_mesh_bytes(data, file_type, scale)
+        if not is_identity(to_object):
+            mesh.apply_transform(to_object)
         params = {
             "file_type": str(file_type).lower(),
             "scale": float(scale),
             "file_bytes": len(data),
+            "up_axis": (up_axis or "z").strip().lower(),
+            "object_from_mesh": to_object.tolist(),
         }
         return self._store_mesh(mesh, params, time.perf_counter() - t0)
 
@@ -449,11 +470,13 @@ class Engine:
         )
         index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
-        return NearestResult(
+        result = NearestResult(
             list(found.grasps),
             [int(i) for i in found.superquadrics_tried],
             time.perf_counter() - t0,
         )
+        self.live.publish(mesh_id, pose, result)
+        return result
 
     def _query_index(
         self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION

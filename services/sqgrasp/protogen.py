@@ -16,6 +16,11 @@ SERVICES_DIR = Path(__file__).resolve().parents[1]
 PROTO_DIR = SERVICES_DIR.parent / "proto"
 
 
+#: The protos' descriptors with their comments (``--include_source_info``): the REST schema
+#: takes its field descriptions from them (``sqgrasp.api.proto_docs``).
+DESCRIPTOR_SET = SERVICES_DIR / "superq" / "v1" / "descriptors.binpb"
+
+
 def _sources() -> list[Path]:
     return sorted(PROTO_DIR.glob("superq/**/*.proto"))
 
@@ -25,6 +30,9 @@ def is_stale() -> bool:
     sources = _sources()
     if not sources:  # installed without the proto tree: stubs must already be there
         return not (SERVICES_DIR / "superq" / "v1" / "grasp_planner_pb2.py").exists()
+    newest = max(src.stat().st_mtime for src in sources)
+    if not DESCRIPTOR_SET.exists() or DESCRIPTOR_SET.stat().st_mtime < newest:
+        return True
     for src in sources:
         rel = src.relative_to(PROTO_DIR).with_suffix("")
         out = SERVICES_DIR / f"{rel}_pb2.py"
@@ -48,8 +56,11 @@ def generate() -> None:
         f"--python_out={SERVICES_DIR}",
         f"--grpc_python_out={SERVICES_DIR}",
         f"--pyi_out={SERVICES_DIR}",
+        f"--descriptor_set_out={DESCRIPTOR_SET}",
+        "--include_source_info",
         *[str(s) for s in sources],
     ]
+    DESCRIPTOR_SET.parent.mkdir(parents=True, exist_ok=True)
     rc = protoc.main(args)
     if rc != 0:
         raise RuntimeError(f"protoc failed with exit code {rc}")

@@ -133,7 +133,7 @@ def test_proto3_json_both_spellings_and_unknown_fields() -> None:
             {"gripperPoze": {}}, grasp_planner_pb2.NearestGraspsRequest(), what="body"
         )
     out = convert.to_json(a)
-    assert out["objectId"] == "m" and out["seq"] == "9"  # uint64 is a string in proto3 JSON
+    assert out["objectId"] == "m" and out["seq"] == 9  # 32-bit: a JSON number
     assert out["rotationWeight"] == 0.0  # zero values are printed
 
 

@@ -4,6 +4,7 @@ and proto <-> JSON parity with the gRPC answers."""
 from __future__ import annotations
 
 import base64
+import io
 import math
 from typing import Any
 
@@ -45,11 +46,11 @@ def test_healthz_readyz_openapi_docs(client: Any) -> None:
     ):
         assert path in spec["paths"], path
     schemas = spec["components"]["schemas"]
-    # response models mirror the proto JSON: camelCase names, uint64 as strings
+    # response models mirror the proto JSON: camelCase names, 32-bit counts as numbers
     assert {"seq", "grasps", "serverSeconds", "objectId", "superquadricsTried"} <= set(
         schemas["NearestGraspsResponse"]["properties"]
     )
-    assert schemas["NearestGraspsResponse"]["properties"]["seq"]["type"] == "string"
+    assert schemas["NearestGraspsResponse"]["properties"]["seq"]["type"] == "integer"
     docs = client.get("/docs")
     assert docs.status_code == 200 and "swagger" in docs.text.lower()
 
@@ -126,10 +127,9 @@ def test_upload_mesh_multipart(client: Any, chair_ply: bytes) -> None:
     assert r.status_code == 201, r.text
     body = r.json()
     assert body["meshId"].startswith("mesh:sha256:")
-    assert (
-        body["stats"]["faces"] == "72" and body["stats"]["components"] == 6
-    )  # uint64 -> string in proto3 JSON
-    assert body["artifact"]["kind"] == "mesh" and body["artifact"]["sizeBytes"].isdigit()
+    # counts are 32-bit, so JSON numbers (not the strings proto3 JSON makes of 64-bit ints)
+    assert body["stats"]["faces"] == 72 and body["stats"]["components"] == 6
+    assert body["artifact"]["kind"] == "mesh" and isinstance(body["artifact"]["sizeBytes"], int)
     # no scale: 1; explicit format overrides the file name
     r2 = client.post("/v1/meshes", files={"file": ("blob.bin", chair_ply)}, data={"format": "ply"})
     assert r2.status_code == 201 and r2.json()["meshId"] == body["meshId"]
@@ -283,11 +283,11 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
         f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": POSE, "k": 5, "seq": 7}
     )
     snake = client.post(
-        f"/v1/objects/{object_id}/grasps:nearest", json={"gripper_pose": POSE, "k": 5, "seq": "7"}
+        f"/v1/objects/{object_id}/grasps:nearest", json={"gripper_pose": POSE, "k": 5, "seq": 7}
     )
     assert camel.status_code == snake.status_code == 200, camel.text
     a, b = camel.json(), snake.json()
-    assert a["seq"] == "7" and 1 <= len(a["grasps"]) <= 5 and "pose" in a["grasps"][0]
+    assert a["seq"] == 7 and 1 <= len(a["grasps"]) <= 5 and "pose" in a["grasps"][0]
     a.pop("serverSeconds"), b.pop("serverSeconds")
     assert a == b
 
@@ -335,7 +335,7 @@ def test_rest_and_grpc_answer_the_same_json(
         "gripperPose": POSE,
         "worldFromObject": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"w": 1.0}},
         "k": 4,
-        "seq": "11",
+        "seq": 11,
     }
     rest = client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body).json()
     req = json_format.ParseDict(
@@ -391,7 +391,7 @@ def test_build_model_is_a_pollable_job_that_makes_a_mesh(client: Any, model_view
     assert job["state"] == "SUCCEEDED" and job["progress"] == 1.0, job
     assert job["result"]["kind"] == "mesh"
     mesh = client.get(f"/v1/meshes/{job['result']['id']}")
-    assert mesh.status_code == 200 and int(mesh.json()["stats"]["faces"]) > 0
+    assert mesh.status_code == 200 and mesh.json()["stats"]["faces"] > 0
 
 
 def test_build_model_rejects(client: Any, model_views: Any, stored: Any) -> None:
@@ -424,3 +424,48 @@ def test_one_service_app_serves_only_its_routes(engine: Any) -> None:
         paths = set(c.get("/openapi.json").json()["paths"])
     assert "/v1/objects/{object_id}/grasps:nearest" in paths and "/v1/jobs/{job_id}" in paths
     assert "/v1/meshes" not in paths and "/v1/models" not in paths
+
+
+def test_upload_takes_the_objects_frame_and_refuses_a_bad_one(
+    client: Any, chair_ply: bytes
+) -> None:
+    """up_axis and object_from_mesh (a JSON Pose) turn the mesh into the object frame; a bad
+    axis, bad JSON or a non-unit quaternion is a 422 naming the field, and stores nothing."""
+    import trimesh
+
+    plain = client.post("/v1/meshes", files={"file": ("c.ply", chair_ply)}).json()
+    turned = client.post(
+        "/v1/meshes",
+        files={"file": ("c.ply", chair_ply)},
+        data={
+            "up_axis": "y",
+            "object_from_mesh": '{"position": {"z": 0.5}, "orientation": {"w": 1}}',
+        },
+    )
+    assert turned.status_code == 201, turned.text
+    t, p = turned.json()["stats"], plain["stats"]
+    mesh = trimesh.load(io.BytesIO(chair_ply), file_type="ply")
+    lo, hi = mesh.bounds
+    # y up: the file's y span is the object's z span (shifted by 0.5 m), file z becomes -y
+    assert t["boundsMax"]["z"] - 0.5 == pytest.approx(hi[1], abs=1e-6)
+    assert t["boundsMin"]["y"] == pytest.approx(-hi[2], abs=1e-6)
+    assert turned.json()["meshId"] != plain["meshId"] and t["faces"] == p["faces"]
+    for data, field in (
+        ({"up_axis": "w"}, "up_axis"),
+        ({"object_from_mesh": "{"}, "object_from_mesh"),
+        (
+            {"object_from_mesh": '{"orientation": {"x": 0, "y": 0, "z": 0.5, "w": 2}}'},
+            "object_from_mesh",
+        ),
+    ):
+        bad = client.post("/v1/meshes", files={"file": ("c.ply", chair_ply)}, data=data)
+        assert bad.status_code == 422 and field in bad.json()["error"]["message"], bad.text
+
+
+def test_docs_and_redoc_are_served_from_packaged_assets(client: Any) -> None:
+    for page, asset in (("/docs", "swagger-ui-bundle.js"), ("/redoc", "redoc.standalone.js")):
+        html = client.get(page)
+        assert html.status_code == 200 and f"/docs-assets/{asset}" in html.text
+        assert "cdn" not in html.text.lower() and "fonts.googleapis" not in html.text
+        js = client.get(f"/docs-assets/{asset}")
+        assert js.status_code == 200 and len(js.content) > 500_000

@@ -4,48 +4,29 @@ store, real readiness on gRPC health and /readyz, and a graceful exit on SIGTERM
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import grpc
 import httpx
 import pytest
+from browser_kit import free_port, serve_argv
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 pytestmark = pytest.mark.integration
 
-BIN = Path(sys.executable).parent / "sqgrasp"
 SERVICES = ("superq.v1.Decomposer", "superq.v1.GraspPlanner", "superq.v1.ModelBuilder")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_serve_runs_all_three_services_on_the_embedded_store_and_stops_cleanly(
     tmp_path: Path,
 ) -> None:
-    http, grpc_port = _free_port(), _free_port()
+    http, grpc_port = free_port(), free_port()
     log = tmp_path / "serve.log"
     with log.open("wb") as out:
         proc = subprocess.Popen(
-            [
-                str(BIN),
-                "serve",
-                "--store",
-                str(tmp_path / "store"),
-                "--host",
-                "127.0.0.1",
-                "--http-port",
-                str(http),
-                "--grpc-port",
-                str(grpc_port),
-            ],
+            serve_argv(tmp_path / "store", http, grpc_port),
             stdout=out,
             stderr=subprocess.STDOUT,
         )

@@ -162,6 +162,62 @@ def test_bad_pose_is_a_clear_error(
     assert not (tmp_path / "s").exists()  # refused before anything was stored
 
 
+def test_a_big_mesh_is_a_job_the_command_waits_for_with_progress(
+    box_file: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Over the inline face limit the engine makes each step a job; the commands run it in
+    this process, print plain progress lines on a non-terminal stderr and answer the result
+    (the bug: decompose crashed on a JobRecord, query said "query again" for ever)."""
+    monkeypatch.setenv("SQ_INLINE_FACE_LIMIT", "1")  # the 12-face board counts as big
+    store = str(tmp_path / "store")
+    common = ["--resolution", RES, "--store", store, "--json"]
+    d = _run(capsys, "decompose", str(box_file), *common)
+    assert d["count"] == len(d["superquadrics"]) >= 1
+    q = main(["query", str(box_file), *common, "--gripper-pose", "0 0 0.4 0 0 0.7071068 0.7071068"])
+    out = capsys.readouterr()
+    assert q == 0 and json.loads(out.out)["grasps"], out.err
+    lines = [ln for ln in out.err.splitlines() if ln.startswith("plan: ")]
+    assert lines and "succeeded" in lines[-1] and "100.0%" in lines[-1], out.err
+    assert len(lines) <= 25  # bounded: a line per message or per 10 %
+
+
+def test_up_axis_turns_the_mesh_into_the_object_frame(
+    box_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The board is 0.5 x 0.3 x 0.06 m along the file's x, y, z; with up axis x its 0.5 m
+    side becomes the object frame's z. The frame is recorded in the mesh's metadata."""
+    store = str(tmp_path / "s")
+    d = _run(
+        capsys,
+        "decompose",
+        str(box_file),
+        "--up-axis",
+        "x",
+        "--resolution",
+        RES,
+        "--store",
+        store,
+        "--json",
+    )
+    big = max(d["superquadrics"], key=lambda s: np.prod(s["scale"]))
+    from sqgrasp.core.transforms import matrix_from_quat_wxyz
+
+    r = matrix_from_quat_wxyz(big["orientation"])
+    extent = np.abs(r) @ np.asarray(big["scale"])  # half extents along the object axes
+    np.testing.assert_allclose(extent, [0.03, 0.15, 0.25], atol=0.03)
+    from sqgrasp.engine import create_engine
+    from sqgrasp.settings import load_settings
+
+    meta = create_engine(load_settings(store=store)).store.metadata(d["mesh_id"])
+    assert meta["params"]["up_axis"] == "x"
+    np.testing.assert_allclose(
+        np.asarray(meta["params"]["object_from_mesh"])[:3, :3], [[0, 0, -1], [0, 1, 0], [1, 0, 0]]
+    )
+
+
 def test_scale_is_honoured(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "board_mm.stl"
     trimesh.Trimesh(

@@ -19,6 +19,8 @@ import grpc
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
 
+from .docs_pages import OPEN_DOC_PATHS
+
 # gRPC methods anyone may call: health checks and server reflection.
 OPEN_GRPC_PREFIXES = ("/grpc.health.v1.Health/", "/grpc.reflection.")
 # REST paths anyone may call.
@@ -28,11 +30,11 @@ OPEN_PATHS = frozenset(
         "/healthz",
         "/readyz",
         "/metrics",
-        "/docs",
         "/openapi.json",
         "/docs/oauth2-redirect",
         "/viewer",
         "/viewer/viewer.js",
+        *OPEN_DOC_PATHS,
     }
 )
 _CHALLENGE = {"www-authenticate": 'Bearer realm="sqgrasp"'}

@@ -102,7 +102,14 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         if not request.format:
             raise InvalidInput("format: required (obj, ply, stl, off, glb)")
         scale = request.scale if request.scale != 0.0 else 1.0
-        rec = self.engine.upload_mesh(request.data, request.format, scale)
+        to_object = (
+            convert.matrix_from_pose(request.object_from_mesh, name="object_from_mesh")
+            if request.HasField("object_from_mesh")
+            else None
+        )
+        rec = self.engine.upload_mesh(
+            request.data, request.format, scale, request.up_axis or None, to_object
+        )
         return convert.mesh_to_proto(rec)
 
     @_rpc

@@ -8,6 +8,7 @@ answer is ``MessageToDict`` of the gRPC answer for the same request.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections.abc import Awaitable, Callable, Sequence
@@ -34,6 +35,7 @@ from ..jobs.records import KINDS as JOB_KINDS
 from ..viewer.routes import viewer_router
 from . import SERVICES, convert
 from .auth import install_token_auth
+from .docs_pages import install_docs
 from .errors import INTERNAL, retry_after_s, status_of
 from .model_input import images_from_request, options_from_proto
 from .schemas import ErrorBody, MeshId, Status, model_for, request_dict
@@ -123,6 +125,20 @@ def _parse(body: Any, msg: Any, what: str) -> Any:
     return convert.from_json(request_dict(body), msg, what=what)
 
 
+_UPLOAD_FIELDS = ("file", "scale", "format", "up_axis", "object_from_mesh")
+
+
+def _parse_json_form(text: str, msg: Any, what: str) -> Any:
+    """A form field holding proto3 JSON (e.g. a Pose) -> the message; InvalidInput if not."""
+    try:
+        data = json.loads(text)
+    except ValueError as err:
+        raise InvalidInput(f"{what}: not JSON ({err.msg})") from None
+    if not isinstance(data, dict):
+        raise InvalidInput(f"{what}: want a JSON object, got {type(data).__name__}")
+    return convert.from_json(data, msg, what=what)
+
+
 # --- routers -----------------------------------------------------------------------------
 def _decomposition_router(engine: Any) -> APIRouter:
     r = APIRouter(prefix="/v1/meshes", tags=["decomposition"], responses=_ERRORS)
@@ -137,11 +153,34 @@ def _decomposition_router(engine: Any) -> APIRouter:
         format: Annotated[
             str | None, Form(description="file format; default: the file name's extension")
         ] = None,  # noqa: A002
+        up_axis: Annotated[
+            str | None,
+            Form(
+                description="the file's up axis, turned to the object frame's +z: x, y, z, -x, "
+                "-y or -z (default z; the shared chairs are y)"
+            ),
+        ] = None,
+        object_from_mesh: Annotated[
+            str | None,
+            Form(
+                description="optional rigid transform from the scaled, up-turned mesh into the "
+                'object frame, as a JSON Pose: {"position": {"x": .., "y": .., "z": ..} (metres), '
+                '"orientation": {"w": .., "x": .., "y": .., "z": ..} (unit quaternion, w first)}'
+            ),
+        ] = None,
     ) -> Response:
         form = await request.form()
-        unknown = sorted(set(form.keys()) - {"file", "scale", "format"})
+        unknown = sorted(set(form.keys()) - set(_UPLOAD_FIELDS))
         if unknown:
-            raise InvalidInput(f"unknown form fields {unknown}; expected file, scale, format")
+            raise InvalidInput(
+                f"unknown form fields {unknown}; expected {', '.join(_UPLOAD_FIELDS)}"
+            )
+        to_object = None
+        if object_from_mesh is not None:
+            to_object = convert.matrix_from_pose(
+                _parse_json_form(object_from_mesh, common_pb2.Pose(), "object_from_mesh"),
+                name="object_from_mesh",
+            )
         name = file.filename or ""
         file_type = format or (name.rsplit(".", 1)[-1] if "." in name else "")
         if not file_type:
@@ -149,7 +188,9 @@ def _decomposition_router(engine: Any) -> APIRouter:
                 f"format: cannot tell the mesh format of file {file.filename!r}; pass `format`"
             )
         data = await file.read()
-        rec = await run_in_threadpool(engine.upload_mesh, data, file_type, scale)
+        rec = await run_in_threadpool(
+            engine.upload_mesh, data, file_type, scale, up_axis, to_object
+        )
         return _json(convert.mesh_to_proto(rec), 201)
 
     @r.get("/{mesh_id}", response_model=MeshOut, summary="A mesh's id and stats")
@@ -395,8 +436,19 @@ def create_app(
         title="SuperQ-GRASP",
         version=sqgrasp.__version__,
         description="Mesh -> superquadrics -> validated grasps for large objects. JSON bodies are the "
-        "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).",
+        "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).\n\n"
+        "**Units and frames.** Metres and radians everywhere (no field is in degrees). "
+        "A pose `a_from_b` is `{position: {x, y, z}, orientation: {w, x, y, z}}`: position in "
+        "metres, orientation a unit quaternion with the scalar `w` first, as named fields. "
+        "A quaternion whose norm is not 1 within 1e-3 is refused (422) with a hint: a ROS-order "
+        "`(x, y, z, w)` array read as `(w, x, y, z)` is the usual cause. The object frame is the "
+        "uploaded mesh after its `scale`, `up_axis` turn and `object_from_mesh`, z up. Grasp "
+        "frame: origin at the palm centre, +x approach, z the jaw closing axis. Counts are JSON "
+        "numbers.",
+        docs_url=None,
+        redoc_url=None,
     )
+    install_docs(app)
     registry = registry if registry is not None else CollectorRegistry()
     _install_error_handlers(app)
     _install_metrics(app, registry)

@@ -5,11 +5,13 @@ proto. Models follow the proto3 JSON mapping:
 
 - field names in lowerCamelCase (requests also accept the proto snake_case names);
 - 64-bit integers are strings in responses (requests take a number or a decimal string);
+  the API's counts are 32-bit, so they are JSON numbers;
 - bytes are base64 strings; enums their value names.
 
 Request models are strict (no coercion: ``"0.8"`` is not a number, ``1`` is not a bool,
 unknown fields are rejected, NaN/Infinity are rejected); response models describe exactly
 what :func:`sqgrasp.api.convert.to_json` prints (fields without presence always printed).
+Descriptions (frames, units, quaternion order) are the proto comments (:mod:`.proto_docs`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from typing import Annotated, Any, Literal
 from fastapi import Path
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, create_model
+
+from .proto_docs import comment
 
 _U32 = 2**32 - 1
 _U64 = 2**64 - 1
@@ -119,7 +123,7 @@ def model_for(
             typ = list[_value_type(f, request)]  # type: ignore[misc]
         else:
             typ = _value_type(f, request)
-        alias = (
+        alias: dict[str, Any] = (
             {
                 "validation_alias": AliasChoices(f.json_name, f.name),
                 "serialization_alias": f.json_name,
@@ -127,6 +131,9 @@ def model_for(
             if request
             else {"alias": f.json_name}
         )
+        described = comment(f.full_name)
+        if described:
+            alias["description"] = described
         if request and f.name in required:
             fields[f.name] = (typ, Field(**alias))
         elif request or f.has_presence:
@@ -139,7 +146,7 @@ def model_for(
     model = create_model(
         model_name,
         __config__=config,
-        __doc__=doc or f"JSON of superq {descriptor.full_name}.",
+        __doc__=doc or comment(descriptor.full_name) or f"JSON of superq {descriptor.full_name}.",
         **fields,
     )
     _cache[key] = model
