@@ -94,7 +94,9 @@ def viewer_router(engine: Any) -> APIRouter:
         "`gripperPose` (object_from_gripper: metres, unit quaternion w x y z). A reader slower "
         "than the stream gets the newest answer only. The latest answer is sent on connect.",
         response_class=StreamingResponse,
-        responses={200: {"content": {"text/event-stream": {}}}},
+        # Not in the OpenAPI schema: an endless stream, which schema-driven clients and
+        # fuzzers would wait on for ever (the README documents it).
+        include_in_schema=False,
     )
     async def live(mesh_id: MeshId, request: Request) -> StreamingResponse:
         feed = engine.live
