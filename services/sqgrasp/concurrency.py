@@ -1,4 +1,7 @@
-"""The engine's two small concurrency helpers: per-key locks and a thread-safe LRU."""
+"""The services' small concurrency helpers: per-key locks, a thread-safe LRU, and
+:class:`Slots`, the count with a ceiling behind every admission limit (a full count refuses
+at once with :class:`~sqgrasp.core.errors.Overloaded`, RESOURCE_EXHAUSTED / HTTP 429, naming
+its setting, instead of making the caller wait in an unbounded queue)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,8 @@ from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
+
+from .core.errors import Overloaded
 
 
 class KeyLocks:
@@ -63,3 +68,37 @@ class LRU:
 
     def __len__(self) -> int:
         return len(self._d)
+
+
+class Slots:
+    """A count with a ceiling, taken without waiting (thread-safe).
+
+    ``what`` and ``setting`` name the limit in the refusal: "too many open streams: 4096 open
+    (the limit, SQ_MAX_OPEN_STREAMS); retry later".
+    """
+
+    def __init__(self, limit: int, what: str, setting: str) -> None:
+        self.limit = int(limit)
+        self.what, self.setting = what, setting
+        self._n = 0
+        self._lock = threading.Lock()
+
+    @property
+    def in_use(self) -> int:
+        return self._n
+
+    @contextmanager
+    def take(self) -> Iterator[None]:
+        """Hold one slot for the block; Overloaded if all are taken."""
+        with self._lock:
+            if self._n >= self.limit:
+                raise Overloaded(
+                    f"too many {self.what}: {self._n} running (the limit, {self.setting}); "
+                    "retry later"
+                )
+            self._n += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._n -= 1

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .concurrency import LRU, KeyLocks
+from .concurrency import LRU, KeyLocks, Slots
 from .core.errors import FailedPrecondition, InvalidInput, NotFound, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_frame import is_identity, object_from_mesh_transform
@@ -97,6 +97,13 @@ class Engine:
         self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
         # Every answered nearest-grasps query, for the viewer's live view (viewer.live).
         self.live = LiveFeed()
+        # Inline heavy work (jobs are bounded by their workers instead): beyond the limit a
+        # request is refused at once (Overloaded -> RESOURCE_EXHAUSTED / 429), not queued.
+        self.heavy = Slots(
+            settings.max_heavy_jobs,
+            "heavy requests (uploads, decompositions, plans computed inline)",
+            "SQ_MAX_HEAVY_JOBS",
+        )
         jobs.bind(self.execute)
 
     @property
@@ -174,11 +181,12 @@ class Engine:
         the combined transform). Bad bytes or a bad frame raise InvalidInput (ResourceExhausted
         if too large) and store nothing.
         """
-        t0 = time.perf_counter()
         to_object = object_from_mesh_transform(up_axis, object_from_mesh)
-        mesh = load_mesh_bytes(data, file_type, scale)
-        if not is_identity(to_object):
-            mesh.apply_transform(to_object)
+        with self.heavy.take():
+            t0 = time.perf_counter()
+            mesh = load_mesh_bytes(data, file_type, scale)
+            if not is_identity(to_object):
+                mesh.apply_transform(to_object)
         params = {
             "file_type": str(file_type).lower(),
             "scale": float(scale),
@@ -250,7 +258,8 @@ class Engine:
             return self.jobs.submit(
                 "decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)}
             )
-        return self._compute_superquadrics(mesh_id, int(resolution))
+        with self.heavy.take():
+            return self._compute_superquadrics(mesh_id, int(resolution))
 
     def _too_big_inline(self, mesh_id: str) -> bool:
         """Meshes over ``settings.inline_face_limit`` faces are computed as jobs even when
@@ -372,7 +381,8 @@ class Engine:
                 gs_id,
                 {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)},
             )
-        return self._compute_plan(mesh_id, gripper, int(resolution))
+        with self.heavy.take():
+            return self._compute_plan(mesh_id, gripper, int(resolution))
 
     def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
         found = cached(self.store, gs_id, codecs.decode_grasp_set)
@@ -446,6 +456,7 @@ class Engine:
         rotation_weight: float | None = None,
         resolution: int = DEFAULT_RESOLUTION,
         pose_checked: bool = False,
+        index: Any = None,
     ) -> NearestResult:
         """The k nearest valid grasps to a gripper pose in the object frame.
 
@@ -453,6 +464,8 @@ class Engine:
         object plans its grasps if no stored set exists. ``pose_checked``: the caller built
         ``object_from_gripper`` from validated wire poses (a unit quaternion is a rotation by
         construction), so the rigid-transform check is skipped on the streaming path.
+        ``index``: the object's index from :meth:`loaded_index`, which makes the call one
+        that never blocks (no store access, no lock).
         """
         t0 = time.perf_counter()
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_K:
@@ -468,7 +481,8 @@ class Engine:
             if pose_checked
             else check_pose(object_from_gripper, name="object_from_gripper")
         )
-        index = self._query_index(mesh_id, gripper, resolution)
+        if index is None:
+            index = self._query_index(mesh_id, gripper, resolution)
         found = index.query(pose, int(k), rotation_weight)
         result = NearestResult(
             list(found.grasps),
@@ -477,6 +491,22 @@ class Engine:
         )
         self.live.publish(mesh_id, pose, result)
         return result
+
+    def loaded_index(
+        self, mesh_id: str, gripper: GripperSpec = SPOT, resolution: int = DEFAULT_RESOLUTION
+    ) -> Any | None:
+        """The object's query index if it is in memory and was checked against the store
+        less than INDEX_REVALIDATE_S ago, else None. Never touches the store: the event loop
+        asks it before it sends a query (and so the re-check) to a thread."""
+        cached = self._indexes.get(self.grasp_set_id(mesh_id, gripper, resolution))
+        if cached is None or time.monotonic() - cached.checked_at >= INDEX_REVALIDATE_S:
+            return None
+        return cached.index
+
+    def warm_index(self, mesh_id: str, gripper: GripperSpec = SPOT) -> None:
+        """Load the object's query index into memory now (planning its grasps if none are
+        stored), so its first query answers at once."""
+        self._query_index(mesh_id, gripper)
 
     def _query_index(
         self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION

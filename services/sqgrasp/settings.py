@@ -72,6 +72,26 @@ class Settings(BaseSettings):
     job_heartbeat_s: float = Field(2.0, gt=0, le=60)
     job_dead_after_s: int = Field(15, ge=3, le=3600)
     job_max_attempts: int = Field(3, ge=1, le=10)
+    # Admission control and flow control of the serving side (README "Serving limits").
+    # Beyond a limit a request is refused at once (RESOURCE_EXHAUSTED / HTTP 429), never queued.
+    max_open_streams: int = Field(
+        4096, ge=1, description="long-lived gRPC streams open at once (nearest and job watches)"
+    )
+    max_inflight_per_stream: int = Field(
+        32, ge=1, description="requests a stream may have read but not yet answered"
+    )
+    stream_write_timeout_s: float = Field(
+        30.0, gt=0, description="a stream whose client reads no answer for this long is ended"
+    )
+    max_heavy_jobs: int = Field(
+        2, ge=1, description="uploads, decompositions and plans computed inline at once"
+    )
+    blocking_threads: int = Field(
+        8, ge=2, description="threads running store I/O and inline work off the event loop"
+    )
+    warm_recent: int = Field(
+        8, ge=0, description="query indexes of the most recently used objects loaded on start"
+    )
     # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
     # and HTTP. A token needs TLS: over plaintext it leaks.
     api_token: str | None = Field(

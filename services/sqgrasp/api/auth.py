@@ -50,15 +50,15 @@ def bearer_matches(header: str | None, token: str) -> bool:
     )
 
 
-class TokenInterceptor(grpc.ServerInterceptor):
+class TokenInterceptor(grpc.aio.ServerInterceptor):
     """Rejects calls without the right bearer token with UNAUTHENTICATED (health and
     reflection excepted)."""
 
     def __init__(self, token: str) -> None:
         self._token = token
 
-        def deny(request: Any, context: grpc.ServicerContext) -> Any:
-            context.abort(
+        async def deny(request: Any, context: grpc.aio.ServicerContext) -> Any:
+            await context.abort(
                 grpc.StatusCode.UNAUTHENTICATED,
                 "missing or wrong bearer token (authorization metadata)",
             )
@@ -68,8 +68,10 @@ class TokenInterceptor(grpc.ServerInterceptor):
         self._deny_unary_stream = grpc.unary_stream_rpc_method_handler(deny)
         self._deny_stream_unary = grpc.stream_unary_rpc_method_handler(deny)
 
-    def intercept_service(self, continuation: Callable[[Any], Any], details: Any) -> Any:
-        handler = continuation(details)
+    async def intercept_service(
+        self, continuation: Callable[[Any], Awaitable[Any]], details: Any
+    ) -> Any:
+        handler = await continuation(details)
         if handler is None or details.method.startswith(OPEN_GRPC_PREFIXES):
             return handler  # unknown methods get grpc's UNIMPLEMENTED
         if bearer_matches(

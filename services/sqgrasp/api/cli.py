@@ -21,7 +21,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     )
     setup_logging(settings.log_level)
     services = SERVICES if args.service == "all" else (args.service,)
-    return serve(settings, services, grace=args.grace)
+    return serve(settings, services, grace=args.grace, preload=args.preload or ())
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -55,5 +55,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     p.add_argument(
         "--grace", type=float, default=5.0, help="seconds in-flight calls get on shutdown"
+    )
+    p.add_argument(
+        "--preload",
+        nargs="+",
+        default=None,
+        metavar="OBJECT_ID",
+        help="mesh ids whose grasp query indexes are loaded before health reports SERVING",
     )
     p.set_defaults(func=cmd_serve)

@@ -10,7 +10,14 @@ from dataclasses import dataclass
 
 import grpc
 
-from ..core.errors import FailedPrecondition, InvalidInput, NotFound, ResourceExhausted, Unavailable
+from ..core.errors import (
+    FailedPrecondition,
+    InvalidInput,
+    NotFound,
+    Overloaded,
+    ResourceExhausted,
+    Unavailable,
+)
 
 
 @dataclass(frozen=True)
@@ -29,6 +36,8 @@ _TABLE: tuple[tuple[type[BaseException], WireStatus], ...] = (
     (InvalidInput, WireStatus(grpc.StatusCode.INVALID_ARGUMENT, 422)),
     (NotFound, WireStatus(grpc.StatusCode.NOT_FOUND, 404)),
     (FailedPrecondition, WireStatus(grpc.StatusCode.FAILED_PRECONDITION, 409)),
+    # Before ResourceExhausted, its base: an admission refusal is "retry later", not "too big".
+    (Overloaded, WireStatus(grpc.StatusCode.RESOURCE_EXHAUSTED, 429)),
     (ResourceExhausted, WireStatus(grpc.StatusCode.RESOURCE_EXHAUSTED, 413)),
     # A backend outage: the client retries (REST answers carry Retry-After), nothing changed.
     (Unavailable, WireStatus(grpc.StatusCode.UNAVAILABLE, 503)),

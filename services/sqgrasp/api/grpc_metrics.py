@@ -11,8 +11,9 @@
 
 from __future__ import annotations
 
+import inspect
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 import grpc
@@ -39,15 +40,36 @@ _BUCKETS = (
 )
 
 
-def _code(context: grpc.ServicerContext, failed: bool) -> str:
+def _code(context: grpc.aio.ServicerContext, failed: bool) -> str:
     code = context.code() if hasattr(context, "code") else None
+    if isinstance(code, int) and not isinstance(code, grpc.StatusCode):
+        code = _BY_VALUE.get(code)
     if code is None or code == grpc.StatusCode.OK:
         return "UNKNOWN" if failed else "OK"
     return str(code.name)
 
 
-class MetricsInterceptor(grpc.ServerInterceptor):
-    """Counts and times every RPC of the server it is installed on."""
+_BY_VALUE = {c.value[0]: c for c in grpc.StatusCode}
+
+
+class _CountingContext:
+    """The servicer context of a stream handler that writes its answers with
+    ``context.write``: counts each write, passes everything else through."""
+
+    def __init__(self, context: grpc.aio.ServicerContext, sent: Any) -> None:
+        self._context = context
+        self._sent = sent
+
+    async def write(self, message: Any) -> None:
+        await self._context.write(message)
+        self._sent.inc()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._context, name)
+
+
+class MetricsInterceptor(grpc.aio.ServerInterceptor):
+    """Counts and times every RPC of the (asyncio) server it is installed on."""
 
     def __init__(self, registry: CollectorRegistry) -> None:
         self.requests = Counter(
@@ -67,15 +89,15 @@ class MetricsInterceptor(grpc.ServerInterceptor):
             registry=registry,
         )
 
-    def _finish(self, method: str, context: grpc.ServicerContext, t0: float, failed: bool) -> None:
+    def _finish(self, method: str, context: Any, t0: float, failed: bool) -> None:
         self.seconds.labels(method).observe(time.perf_counter() - t0)
         self.requests.labels(method, _code(context, failed)).inc()
 
     def _unary(self, method: str, behaviour: Callable[..., Any]) -> Callable[..., Any]:
-        def call(request: Any, context: grpc.ServicerContext) -> Any:
+        async def call(request: Any, context: grpc.aio.ServicerContext) -> Any:
             t0, failed = time.perf_counter(), True
             try:
-                out = behaviour(request, context)
+                out = await behaviour(request, context)
                 failed = False
                 return out
             finally:
@@ -83,27 +105,36 @@ class MetricsInterceptor(grpc.ServerInterceptor):
 
         return call
 
-    def _streaming(
-        self, method: str, behaviour: Callable[..., Iterator[Any]]
-    ) -> Callable[..., Iterator[Any]]:
+    def _streaming(self, method: str, behaviour: Callable[..., Any]) -> Callable[..., Any]:
         sent = self.messages.labels(method)
+        if inspect.isasyncgenfunction(behaviour):
 
-        def call(request: Any, context: grpc.ServicerContext) -> Iterator[Any]:
+            async def generate(request: Any, context: grpc.aio.ServicerContext) -> Any:
+                t0, failed = time.perf_counter(), True
+                try:
+                    async for response in behaviour(request, context):
+                        sent.inc()
+                        yield response
+                    failed = False
+                finally:
+                    self._finish(method, context, t0, failed)
+
+            return generate
+
+        async def write(request: Any, context: grpc.aio.ServicerContext) -> None:
             t0, failed = time.perf_counter(), True
             try:
-                for response in behaviour(request, context):
-                    sent.inc()
-                    yield response
+                await behaviour(request, _CountingContext(context, sent))
                 failed = False
             finally:
                 self._finish(method, context, t0, failed)
 
-        return call
+        return write
 
-    def intercept_service(
-        self, continuation: Callable[[Any], Any], handler_call_details: Any
+    async def intercept_service(
+        self, continuation: Callable[[Any], Awaitable[Any]], handler_call_details: Any
     ) -> Any:
-        handler = continuation(handler_call_details)
+        handler = await continuation(handler_call_details)
         if handler is None:
             return None
         method = handler_call_details.method

@@ -1,20 +1,29 @@
 """The gRPC server: the chosen services, the standard health service and reflection.
 
-Health is real: a service reports SERVING only while ``engine.ready()`` (the store answers a
-ping). Readiness is re-checked on each health Check/Watch (at most once a second), so a
-load balancer sees the store going away, and everything turns NOT_SERVING for good when
-:func:`stop_server` begins a graceful shutdown.
+It is a ``grpc.aio`` server on its own asyncio event loop, in one daemon thread of the
+process: an open stream is a coroutine, not a thread, so thousands of idle streams cost
+memory only and never starve health checks or other calls. Blocking work goes to a bounded
+thread pool (:mod:`sqgrasp.api.admission`), so the loop itself only parses, ranks cached
+queries and writes answers. :func:`create_server` returns a handle that synchronous code
+(``sqgrasp serve``, the tests) starts and stops without touching asyncio.
+
+Health is real: a service reports SERVING only while ``engine.ready()`` (the store answers
+a ping); ``sqgrasp serve`` warms the replica (kernels, preloaded objects) before it binds.
+Readiness is re-checked on a Check/Watch at most once a second, on a thread of its own
+(a hung store never blocks the loop, and a check answers the last known status after
+``PROBE_WAIT_S``), so a load balancer sees the store going away; everything turns
+NOT_SERVING for good when :func:`stop_server` begins a graceful shutdown.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 import time
-import weakref
-from collections.abc import Sequence
-from concurrent import futures
-from typing import Any
+from collections.abc import Coroutine, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, TypeVar
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -31,11 +40,19 @@ from superq.v1 import (
 
 from ..core.errors import InvalidInput
 from . import SERVICES
+from .admission import BlockingPool, ServerLimits
 from .auth import TokenInterceptor
 from .grpc_metrics import MetricsInterceptor
-from .grpc_servicers import DecomposerServicer, GraspPlannerServicer, ModelBuilderServicer
+from .grpc_servicers import (
+    DecomposerServicer,
+    GraspPlannerServicer,
+    ModelBuilderServicer,
+    Runtime,
+)
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 # service name -> (full proto name, servicer class, add-to-server function)
 _REGISTRY: dict[str, tuple[str, Any, Any]] = {
@@ -58,52 +75,121 @@ _REGISTRY: dict[str, tuple[str, Any, Any]] = {
 
 # A mesh upload is one message: allow what the store accepts (the engine enforces its limit).
 DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024 * 1024
-# Each open stream holds a worker thread; 10 robot streams plus unary traffic fit easily.
-DEFAULT_MAX_WORKERS = 32
 READINESS_TTL_S = 1.0
+# How long a health check waits for a fresh readiness answer before it answers the last one.
+PROBE_WAIT_S = 0.5
+START_TIMEOUT_S = 30.0
 
-_HEALTH: weakref.WeakKeyDictionary[Any, ReadinessHealth] = weakref.WeakKeyDictionary()
 
+class ReadinessHealth(health.aio.HealthServicer):
+    """grpc.health.v1 over ``engine.ready()`` for the server ("") and each
+    service. Runs on the server's loop; the readiness probe runs on ``probe_pool``."""
 
-class ReadinessHealth(health.HealthServicer):
-    """grpc.health.v1 over ``engine.ready()`` for the overall server ("") and each service."""
-
-    def __init__(self, engine: Any, service_names: Sequence[str]) -> None:
+    def __init__(
+        self,
+        engine: Any,
+        service_names: Sequence[str],
+        probe_pool: ThreadPoolExecutor,
+    ) -> None:
         super().__init__()
         self._engine = engine
         self._names = ("", *service_names)
+        self._pool = probe_pool
         self._checked_at = -float("inf")
-        self._refresh_lock = threading.Lock()
-        self.refresh(force=True)
+        self._ready = False
+        self._probe: asyncio.Future[bool] | None = None
 
-    def refresh(self, force: bool = False) -> bool:
-        """Ask the engine whether it is ready and publish the answer; returns it."""
-        with self._refresh_lock:
-            now = time.monotonic()
-            if not force and now - self._checked_at < READINESS_TTL_S:
-                return self._ready
+    def _ask(self) -> bool:
+        try:
+            return bool(self._engine.ready())
+        except Exception:  # noqa: BLE001 - a failing ping means "not ready", never a crash
+            log.warning("readiness check failed", exc_info=True)
+            return False
+
+    async def refresh(self, force: bool = False) -> bool:
+        """Ask whether the server is ready (at most once per TTL) and publish the answer."""
+        now = time.monotonic()
+        if force or now - self._checked_at >= READINESS_TTL_S:
+            if self._probe is None:
+                self._probe = asyncio.get_running_loop().run_in_executor(self._pool, self._ask)
+            probe = self._probe
             try:
-                ready = bool(self._engine.ready())
-            except Exception:  # noqa: BLE001 - a failing ping means "not ready", never a crash
-                log.warning("readiness check failed", exc_info=True)
-                ready = False
-            self._checked_at, self._ready = now, ready
-        status = (
-            health_pb2.HealthCheckResponse.SERVING
-            if ready
-            else health_pb2.HealthCheckResponse.NOT_SERVING
+                ready = await asyncio.wait_for(asyncio.shield(probe), PROBE_WAIT_S)
+            except TimeoutError:
+                return self._ready  # the store is slow to answer: keep the last status
+            finally:
+                if probe.done() and self._probe is probe:
+                    self._probe = None
+            self._checked_at, self._ready = time.monotonic(), ready
+            status = (
+                health_pb2.HealthCheckResponse.SERVING
+                if ready
+                else health_pb2.HealthCheckResponse.NOT_SERVING
+            )
+            for name in self._names:
+                await self.set(name, status)
+        return self._ready
+
+    async def Check(self, request: Any, context: Any) -> Any:  # noqa: N802
+        await self.refresh()
+        return await super().Check(request, context)
+
+    async def Watch(self, request: Any, context: Any) -> Any:  # noqa: N802
+        await self.refresh()
+        return await super().Watch(request, context)
+
+
+class GrpcServer:
+    """A started ``grpc.aio`` server and the loop thread it runs on.
+
+    Attributes: ``port`` (bound), ``runtime`` (what the servicers share: the engine, the
+    limits, the blocking pool, the open-stream slots).
+    """
+
+    def __init__(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(
+            target=self._run_loop, name="sqgrasp-grpc-loop", daemon=True
         )
-        for name in self._names:
-            self.set(name, status)
-        return ready
+        self.server: grpc.aio.Server | None = None
+        self.health: ReadinessHealth | None = None
+        self.runtime: Runtime | None = None
+        self.port = 0
+        self._probe_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sqgrasp-probe")
+        self._stopped = False
+        self._thread.start()
 
-    def Check(self, request: Any, context: Any) -> Any:  # noqa: N802
-        self.refresh()
-        return super().Check(request, context)
+    def _run_loop(self) -> None:
+        asyncio.set_event_loop(self.loop)
+        self.loop.run_forever()
 
-    def Watch(self, request: Any, context: Any, send_response_callback: Any = None) -> Any:  # noqa: N802
-        self.refresh()
-        return super().Watch(request, context, send_response_callback)
+    def call(self, coro: Coroutine[Any, Any, T], timeout: float | None = None) -> T:
+        """Run ``coro`` on the server's loop from another thread and wait for its result."""
+        fut: Future[T] = asyncio.run_coroutine_threadsafe(coro, self.loop)
+        return fut.result(timeout)
+
+    def begin_shutdown(self) -> None:
+        """Every health status NOT_SERVING for good (the first step of a shutdown)."""
+        if self.health is not None and not self._stopped:
+            self.call(self.health.enter_graceful_shutdown(), timeout=5.0)
+
+    def stop(self, grace: float = 5.0) -> None:
+        """Graceful shutdown: health NOT_SERVING, refuse new calls, let running ones finish
+        for ``grace`` seconds, then end the loop thread."""
+        if self._stopped:
+            return
+        self.begin_shutdown()
+        self._stopped = True
+        if self.server is not None:
+            try:
+                self.call(self.server.stop(grace), timeout=grace + 5.0)
+            except Exception:  # noqa: BLE001 - shutting down anyway
+                log.warning("gRPC server did not stop cleanly", exc_info=True)
+        if self.runtime is not None:
+            self.runtime.pool.shutdown()
+        self._probe_pool.shutdown(wait=False, cancel_futures=True)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self._thread.join(timeout=5.0)
 
 
 def create_server(
@@ -111,12 +197,12 @@ def create_server(
     addr: str = "127.0.0.1:0",
     services: Sequence[str] = SERVICES,
     *,
-    max_workers: int = DEFAULT_MAX_WORKERS,
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     registry: Any = None,
     token: str | None = None,
     tls: tuple[bytes, bytes] | None = None,
-) -> tuple[grpc.Server, int]:
+    limits: ServerLimits | None = None,
+) -> tuple[GrpcServer, int]:
     """Build and start a gRPC server for ``services`` over ``engine``.
 
     Parameters
@@ -129,6 +215,7 @@ def create_server(
     token : when set, every call but health and reflection needs ``authorization: Bearer
         <token>`` (:mod:`sqgrasp.api.auth`).
     tls : (certificate chain, private key) PEM bytes: serve TLS instead of plaintext.
+    limits : admission and flow-control limits; default ``ServerLimits()``.
 
     Returns
     -------
@@ -140,13 +227,35 @@ def create_server(
         raise InvalidInput(
             f"services must be a non-empty subset of {SERVICES}, got {list(services)}"
         )
-    interceptors: list[grpc.ServerInterceptor] = (
+    handle = GrpcServer()
+    try:
+        handle.call(
+            _start(handle, engine, addr, services, max_message_bytes, registry, token, tls, limits),
+            timeout=START_TIMEOUT_S,
+        )
+    except BaseException:
+        handle.stop(grace=0.0)
+        raise
+    return handle, handle.port
+
+
+async def _start(
+    handle: GrpcServer,
+    engine: Any,
+    addr: str,
+    services: Sequence[str],
+    max_message_bytes: int,
+    registry: Any,
+    token: str | None,
+    tls: tuple[bytes, bytes] | None,
+    limits: ServerLimits | None,
+) -> None:
+    interceptors: list[grpc.aio.ServerInterceptor] = (
         [] if registry is None else [MetricsInterceptor(registry)]
     )
     if token is not None:
         interceptors.append(TokenInterceptor(token))
-    server = grpc.server(
-        futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix="grpc"),
+    server = grpc.aio.server(
         interceptors=interceptors,
         options=[
             ("grpc.max_receive_message_length", max_message_bytes),
@@ -155,12 +264,14 @@ def create_server(
             ("grpc.so_reuseport", 0),
         ],
     )
+    limits = limits or ServerLimits()
+    runtime = Runtime(engine, limits, BlockingPool(limits.blocking_threads))
     full_names = []
     for name in services:
         full_name, servicer_cls, add = _REGISTRY[name]
-        add(servicer_cls(engine), server)
+        add(servicer_cls(runtime), server)
         full_names.append(full_name)
-    health_servicer = ReadinessHealth(engine, full_names)
+    health_servicer = ReadinessHealth(engine, full_names, handle._probe_pool)  # noqa: SLF001
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
     reflection.enable_server_reflection(
         (
@@ -176,21 +287,22 @@ def create_server(
         port = server.add_secure_port(addr, grpc.ssl_server_credentials([(tls[1], tls[0])]))
     if port == 0:
         raise RuntimeError(f"gRPC server could not bind {addr}")
-    server.start()
-    _HEALTH[server] = health_servicer
+    await server.start()
+    handle.server, handle.health, handle.runtime, handle.port = (
+        server,
+        health_servicer,
+        runtime,
+        port,
+    )
+    await health_servicer.refresh(force=True)
     log.info("gRPC serving %s on port %d", ", ".join(full_names), port)
-    return server, port
 
 
-def begin_shutdown(server: grpc.Server) -> None:
+def begin_shutdown(server: GrpcServer) -> None:
     """Turn every health status NOT_SERVING for good (the first step of a shutdown)."""
-    health_servicer = _HEALTH.get(server)
-    if health_servicer is not None:
-        health_servicer.enter_graceful_shutdown()
+    server.begin_shutdown()
 
 
-def stop_server(server: grpc.Server, grace: float = 5.0) -> None:
+def stop_server(server: GrpcServer, grace: float = 5.0) -> None:
     """Graceful shutdown: health NOT_SERVING, refuse new calls, let running ones finish."""
-    begin_shutdown(server)
-    _HEALTH.pop(server, None)
-    server.stop(grace).wait(grace + 1.0)
+    server.stop(grace)

@@ -1,15 +1,21 @@
-"""gRPC servicers of the three services: thin adapters from messages to the Engine.
+"""gRPC servicers of the three services: thin asyncio adapters from messages to the Engine.
 
-Errors are mapped at one boundary, :func:`_rpc` (and :func:`_abort` for streams), through
-the table in :mod:`sqgrasp.api.errors`.
+They run on the server's event loop (``grpc.aio``). A method whose body may block (the store,
+decoding, inline decompositions and plans) is a plain function run on the bounded blocking
+pool by :func:`_in_pool`; only nearest queries on an object whose index is in memory, the
+parsing of requests and the writing of answers run on the loop itself.
+
+Errors are mapped at one boundary, :func:`_abort`, through the table in
+:mod:`sqgrasp.api.errors`; an admission limit answers RESOURCE_EXHAUSTED naming its setting.
 """
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import logging
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from typing import Any, TypeVar
 
 import grpc
@@ -24,9 +30,11 @@ from superq.v1 import (
     model_builder_pb2_grpc,
 )
 
+from ..concurrency import Slots
 from ..core.errors import InvalidInput
 from . import convert
-from .errors import EXPECTED_ERRORS, INTERNAL, status_of
+from .admission import BlockingPool, ServerLimits
+from .errors import INTERNAL, status_of
 from .model_input import images_from_chunks, options_from_proto
 
 log = logging.getLogger(__name__)
@@ -34,68 +42,74 @@ log = logging.getLogger(__name__)
 F = TypeVar("F", bound=Callable[..., Any])
 
 # How long a WatchJob stream stays open without a state change before the server ends it;
-# clients re-watch. Bounded so an abandoned watch does not hold a worker thread forever.
+# clients re-watch. Bounded so an abandoned watch does not hold a stream slot forever.
 WATCH_TIMEOUT_S = 600.0
+# WatchJob re-reads the job this often (on the blocking pool: one short read per watcher).
+WATCH_POLL_S = 0.2
+_END = object()  # the end of a stream's requests, in its inbox
 
 
-def _abort(context: grpc.ServicerContext, err: BaseException, prefix: str = "") -> None:
+class Runtime:
+    """What the servicers of one server share: the engine, the limits, the blocking pool and
+    the open-stream slots."""
+
+    def __init__(self, engine: Any, limits: ServerLimits, pool: BlockingPool) -> None:
+        self.engine = engine
+        self.limits = limits
+        self.pool = pool
+        self.streams = Slots(
+            limits.max_open_streams,
+            "open streams (StreamNearestGrasps, WatchJob)",
+            "SQ_MAX_OPEN_STREAMS",
+        )
+
+
+async def _abort(context: grpc.aio.ServicerContext, err: BaseException, prefix: str = "") -> None:
     """Abort the RPC with the status the error maps to (raises)."""
+    if isinstance(err, grpc.aio.AbortError):
+        raise err  # already aborted with its own status
     status = status_of(err)
     if status is INTERNAL:
-        log.exception("internal error in %s", prefix or "rpc", exc_info=err)
-        context.abort(INTERNAL.grpc_code, f"{prefix}internal error: {type(err).__name__}")
-    context.abort(status.grpc_code, f"{prefix}{err}")
+        log.error("internal error in %s", prefix or "rpc", exc_info=err)
+        await context.abort(INTERNAL.grpc_code, f"{prefix}internal error: {type(err).__name__}")
+    await context.abort(status.grpc_code, f"{prefix}{err}")
 
 
-def _rpc(method: F) -> F:
-    """Map the project's typed errors of a unary (or server-streaming) method to statuses."""
+def _in_pool(method: F) -> F:
+    """A unary RPC whose body is a plain (blocking) function: it runs on the blocking pool,
+    its typed errors mapped to statuses."""
 
     @functools.wraps(method)
-    def wrapper(self: Any, request: Any, context: grpc.ServicerContext) -> Any:
+    async def wrapper(self: Any, request: Any, context: grpc.aio.ServicerContext) -> Any:
         try:
-            return method(self, request, context)
-        except EXPECTED_ERRORS as err:
-            _abort(context, err)
+            return await self.rt.pool.run(method, self, request)
         except Exception as err:  # noqa: BLE001 - the boundary: anything else is INTERNAL
-            _abort(context, err)
+            await _abort(context, err)
 
     return wrapper  # type: ignore[return-value]
 
 
-def _rpc_stream(method: F) -> F:
-    """As :func:`_rpc` for methods that yield responses."""
-
-    @functools.wraps(method)
-    def wrapper(self: Any, request: Any, context: grpc.ServicerContext) -> Iterator[Any]:
-        try:
-            yield from method(self, request, context)
-        except EXPECTED_ERRORS as err:
-            _abort(context, err)
-        except Exception as err:  # noqa: BLE001 - the boundary
-            _abort(context, err)
-
-    return wrapper  # type: ignore[return-value]
+class _Servicer:
+    def __init__(self, runtime: Runtime) -> None:
+        self.rt = runtime
+        self.engine = runtime.engine
 
 
 class _JobsMixin:
     engine: Any
+    rt: Runtime
 
-    @_rpc
-    def GetJob(
-        self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext
-    ) -> common_pb2.Job:  # noqa: N802
+    @_in_pool
+    def GetJob(self, request: common_pb2.GetJobRequest) -> common_pb2.Job:  # noqa: N802
         return convert.job_to_proto(
             self.engine.get_job(convert.require_id(request.job_id, "job_id"))
         )
 
 
-class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
-    def __init__(self, engine: Any) -> None:
-        self.engine = engine
-
-    @_rpc
+class DecomposerServicer(_JobsMixin, _Servicer, decomposer_pb2_grpc.DecomposerServicer):
+    @_in_pool
     def UploadMesh(
-        self, request: decomposer_pb2.UploadMeshRequest, context: grpc.ServicerContext
+        self, request: decomposer_pb2.UploadMeshRequest
     ) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
         if not request.data:
             raise InvalidInput("data: required (the mesh file's bytes)")
@@ -112,17 +126,15 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         )
         return convert.mesh_to_proto(rec)
 
-    @_rpc
-    def GetMesh(
-        self, request: decomposer_pb2.GetMeshRequest, context: grpc.ServicerContext
-    ) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
+    @_in_pool
+    def GetMesh(self, request: decomposer_pb2.GetMeshRequest) -> decomposer_pb2.UploadMeshResponse:  # noqa: N802
         return convert.mesh_to_proto(
             self.engine.get_mesh(convert.require_id(request.mesh_id, "mesh_id"))
         )
 
-    @_rpc
+    @_in_pool
     def Decompose(
-        self, request: decomposer_pb2.DecomposeRequest, context: grpc.ServicerContext
+        self, request: decomposer_pb2.DecomposeRequest
     ) -> decomposer_pb2.DecomposeResponse:  # noqa: N802
         mesh_id = convert.require_id(request.mesh_id, "mesh_id")
         rec = self.engine.decompose(
@@ -132,9 +144,9 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         )
         return convert.decompose_to_proto(rec)
 
-    @_rpc
+    @_in_pool
     def GetSuperquadrics(
-        self, request: decomposer_pb2.GetSuperquadricsRequest, context: grpc.ServicerContext
+        self, request: decomposer_pb2.GetSuperquadricsRequest
     ) -> decomposer_pb2.SuperquadricSet:  # noqa: N802
         mesh_id = convert.require_id(request.mesh_id, "mesh_id")
         rec = self.engine.get_superquadrics(
@@ -143,25 +155,25 @@ class DecomposerServicer(_JobsMixin, decomposer_pb2_grpc.DecomposerServicer):
         return convert.sqset_to_proto(rec)
 
 
-class GraspPlannerServicer(_JobsMixin, grasp_planner_pb2_grpc.GraspPlannerServicer):
-    def __init__(self, engine: Any) -> None:
-        self.engine = engine
-
-    @_rpc
+class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPlannerServicer):
+    @_in_pool
     def PlanGrasps(
-        self, request: grasp_planner_pb2.PlanGraspsRequest, context: grpc.ServicerContext
+        self, request: grasp_planner_pb2.PlanGraspsRequest
     ) -> grasp_planner_pb2.PlanGraspsResponse:  # noqa: N802
         object_id = convert.require_id(request.object_id, "object_id")
         gripper = convert.gripper_from_proto(request.gripper)
         rec = self.engine.plan_grasps(object_id, gripper, as_job=request.as_job)
         return convert.plan_to_proto(rec, include_candidates=request.include_candidates)
 
-    def _answer(
+    async def _nearest(
         self, request: grasp_planner_pb2.NearestGraspsRequest
     ) -> grasp_planner_pb2.NearestGraspsResponse:
+        """One answer: on the loop when the object's index is in memory, else on the pool
+        (which loads it, or plans the grasps first if none are stored)."""
         t0 = time.perf_counter()
         q = convert.NearestQuery(request)
-        result = self.engine.nearest_grasps(
+        query = functools.partial(
+            self.engine.nearest_grasps,
             q.object_id,
             q.object_from_gripper,
             k=q.k,
@@ -169,46 +181,92 @@ class GraspPlannerServicer(_JobsMixin, grasp_planner_pb2_grpc.GraspPlannerServic
             rotation_weight=q.rotation_weight,
             pose_checked=True,
         )
+        index = self.engine.loaded_index(q.object_id, q.gripper)
+        result = query(index=index) if index is not None else await self.rt.pool.run(query)
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=request.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
         return msg
 
-    @_rpc
-    def NearestGrasps(
-        self, request: grasp_planner_pb2.NearestGraspsRequest, context: grpc.ServicerContext
-    ) -> grasp_planner_pb2.NearestGraspsResponse:  # noqa: N802
-        return self._answer(request)
+    async def NearestGrasps(  # noqa: N802
+        self, request: grasp_planner_pb2.NearestGraspsRequest, context: grpc.aio.ServicerContext
+    ) -> grasp_planner_pb2.NearestGraspsResponse:
+        try:
+            return await self._nearest(request)
+        except Exception as err:  # noqa: BLE001 - the boundary
+            await _abort(context, err)
+            raise  # unreachable: abort raises
 
-    def StreamNearestGrasps(  # noqa: N802
+    async def StreamNearestGrasps(  # noqa: N802
         self,
-        request_iterator: Iterator[grasp_planner_pb2.NearestGraspsRequest],
-        context: grpc.ServicerContext,
-    ) -> Iterator[grasp_planner_pb2.NearestGraspsResponse]:
-        """One answer per request, in order (a plain loop: the order is the iteration's).
+        request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
+        context: grpc.aio.ServicerContext,
+    ) -> None:
+        """One answer per request, in order: one task reads requests into a bounded inbox,
+        this one answers them in turn and writes each answer before the next.
 
+        Flow control: the inbox holds ``max_inflight_per_stream`` requests; when it is full
+        the reader stops reading, so a client that sends faster than it reads is held back by
+        HTTP/2 flow control, and one that reads no answer for ``stream_write_timeout_s``
+        loses the stream (RESOURCE_EXHAUSTED). Server memory per stream is bounded either way.
         A bad request ends the stream with its status; the message names the request's seq.
         """
-        for request in request_iterator:
-            try:
-                yield self._answer(request)
-            except Exception as err:  # noqa: BLE001 - the boundary (expected ones map to 4xx codes)
-                _abort(context, err, prefix=f"seq {request.seq}: ")
+        try:
+            with self.rt.streams.take():
+                await self._answer_stream(request_iterator, context)
+        except Exception as err:  # noqa: BLE001 - the boundary (Overloaded: too many streams)
+            await _abort(context, err)
 
-
-class ModelBuilderServicer(_JobsMixin, model_builder_pb2_grpc.ModelBuilderServicer):
-    def __init__(self, engine: Any) -> None:
-        self.engine = engine
-
-    def BuildModel(  # noqa: N802
+    async def _answer_stream(
         self,
-        request_iterator: Iterator[model_builder_pb2.BuildModelChunk],
-        context: grpc.ServicerContext,
+        request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
+        context: grpc.aio.ServicerContext,
+    ) -> None:
+        limits = self.rt.limits
+        inbox: asyncio.Queue[Any] = asyncio.Queue(limits.max_inflight_per_stream)
+        reader = asyncio.create_task(_read_into(request_iterator, inbox))
+        try:
+            while (request := await inbox.get()) is not _END:
+                try:
+                    answer = await self._nearest(request)
+                except Exception as err:  # noqa: BLE001 - expected ones map to 4xx codes
+                    await _abort(context, err, prefix=f"seq {request.seq}: ")
+                try:
+                    async with asyncio.timeout(limits.stream_write_timeout_s):
+                        await context.write(answer)
+                except TimeoutError:
+                    await context.abort(
+                        grpc.StatusCode.RESOURCE_EXHAUSTED,
+                        f"seq {request.seq}: the client read no answer for "
+                        f"{limits.stream_write_timeout_s:g} s with {inbox.qsize()} more requests "
+                        f"waiting (at most {limits.max_inflight_per_stream}, "
+                        "SQ_MAX_INFLIGHT_PER_STREAM; SQ_STREAM_WRITE_TIMEOUT_S): stream ended",
+                    )
+        finally:
+            reader.cancel()
+
+
+async def _read_into(requests: AsyncIterator[Any], inbox: asyncio.Queue[Any]) -> None:
+    """Move a stream's requests into its bounded inbox (waiting while it is full), then _END."""
+    try:
+        async for request in requests:
+            await inbox.put(request)
+    except Exception:  # noqa: BLE001 - the client went away: the answering side ends too
+        log.debug("stream read ended", exc_info=True)
+    await inbox.put(_END)
+
+
+class ModelBuilderServicer(_JobsMixin, _Servicer, model_builder_pb2_grpc.ModelBuilderServicer):
+    async def BuildModel(  # noqa: N802
+        self,
+        request_iterator: AsyncIterator[model_builder_pb2.BuildModelChunk],
+        context: grpc.aio.ServicerContext,
     ) -> common_pb2.Job:
         try:
             options: model_builder_pb2.BuildOptions | None = None
             chunks: list[model_builder_pb2.ImageChunk] = []
-            for i, chunk in enumerate(request_iterator):
+            i = 0
+            async for chunk in request_iterator:
                 part = chunk.WhichOneof("part")
                 if part == "options":
                     if i != 0:
@@ -220,22 +278,38 @@ class ModelBuilderServicer(_JobsMixin, model_builder_pb2_grpc.ModelBuilderServic
                     chunks.append(chunk.image)
                 else:
                     raise InvalidInput(f"chunk {i}: empty (set options or image)")
+                i += 1
             if options is None:
                 raise InvalidInput(
                     "options: the first message of the stream must carry the options"
                 )
-            job = self.engine.build_model(images_from_chunks(chunks), options_from_proto(options))
-            return convert.job_to_proto(job)
+            return await self.rt.pool.run(self._build_model, chunks, options)
         except Exception as err:  # noqa: BLE001 - the boundary
-            _abort(context, err)
+            await _abort(context, err)
             raise  # unreachable: abort raises
 
-    @_rpc_stream
-    def WatchJob(
-        self, request: common_pb2.GetJobRequest, context: grpc.ServicerContext
-    ) -> Iterator[common_pb2.Job]:  # noqa: N802
-        job_id = convert.require_id(request.job_id, "job_id")
-        for rec in self.engine.watch_job(job_id, timeout=WATCH_TIMEOUT_S):
-            if not context.is_active():
-                return
-            yield convert.job_to_proto(rec)
+    def _build_model(
+        self, chunks: list[model_builder_pb2.ImageChunk], options: model_builder_pb2.BuildOptions
+    ) -> common_pb2.Job:
+        job = self.engine.build_model(images_from_chunks(chunks), options_from_proto(options))
+        return convert.job_to_proto(job)
+
+    async def WatchJob(  # noqa: N802
+        self, request: common_pb2.GetJobRequest, context: grpc.aio.ServicerContext
+    ) -> AsyncIterator[common_pb2.Job]:
+        """The job now and on every change until it is done (or WATCH_TIMEOUT_S passes)."""
+        try:
+            job_id = convert.require_id(request.job_id, "job_id")
+            with self.rt.streams.take():
+                deadline = time.monotonic() + WATCH_TIMEOUT_S
+                last = None
+                while True:
+                    rec = await self.rt.pool.run(self.engine.get_job, job_id)
+                    if rec != last:
+                        yield convert.job_to_proto(rec)
+                        last = rec
+                    if rec.done or time.monotonic() >= deadline:
+                        return
+                    await asyncio.sleep(WATCH_POLL_S)
+        except Exception as err:  # noqa: BLE001 - the boundary
+            await _abort(context, err)

@@ -11,6 +11,7 @@ import contextlib
 import logging
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from types import FrameType
 from typing import Any
@@ -19,6 +20,7 @@ import uvicorn
 from prometheus_client import CollectorRegistry
 
 from . import SERVICES
+from .admission import ServerLimits
 from .grpc_server import begin_shutdown, create_server, stop_server
 from .rest import create_app
 
@@ -55,11 +57,28 @@ class _Uvicorn(uvicorn.Server):
         self.handle_exit(sig, frame)
 
 
+def warm_replica(engine: Any, services: Sequence[str], preload: Sequence[str] = ()) -> None:
+    """What a replica does before it serves: load the nearest-query kernels, then the query
+    indexes of ``preload``."""
+    from ..core import warmup
+
+    t0 = time.perf_counter()
+    # The query kernels only: a nearest answer takes ~0.1 ms, so loading them (~0.05-0.5 s)
+    # on the first request would be most of its time. A decomposition takes seconds; its
+    # kernels load on the first one (and all of them are compiled at set-up).
+    if "grasp" in services:
+        warmup.load_query_kernels()
+    for object_id in preload:
+        engine.warm_index(object_id)
+    log.info("warm in %.2f s (%d objects preloaded)", time.perf_counter() - t0, len(preload))
+
+
 def serve(
     settings: Any,
     services: Sequence[str] = SERVICES,
     grace: float = DEFAULT_GRACE_S,
     engine: Any = None,
+    preload: Sequence[str] = (),
 ) -> int:
     """Run the chosen services until SIGTERM/SIGINT; returns the exit code.
 
@@ -69,11 +88,15 @@ def serve(
     services : any of ``("decomposition", "grasp", "model")``.
     grace : seconds in-flight requests get to finish on shutdown.
     engine : an Engine to serve; default ``create_engine(settings)``.
+    preload : object (mesh) ids whose query indexes are loaded before the ports open.
     """
     if engine is None:
         from ..engine import create_engine
 
         engine = create_engine(settings)
+    # Warm before binding: once a port answers, a nearest query on a preloaded object takes
+    # its usual fraction of a millisecond (health cannot say SERVING too early).
+    warm_replica(engine, services, preload)
     registry = CollectorRegistry()  # one /metrics for both protocols
     tls = settings.tls_pair()
     grpc_server, grpc_port = create_server(
@@ -83,6 +106,7 @@ def serve(
         registry=registry,
         token=settings.api_token,
         tls=tls,
+        limits=ServerLimits.from_settings(settings),
     )
     app = create_app(engine, services, registry=registry, token=settings.api_token)
     config = uvicorn.Config(

@@ -3,7 +3,8 @@
 - ``InvalidInput``      -> gRPC INVALID_ARGUMENT, HTTP 422/400
 - ``NotFound``          -> gRPC NOT_FOUND, HTTP 404
 - ``FailedPrecondition``-> gRPC FAILED_PRECONDITION, HTTP 409
-- ``ResourceExhausted`` -> gRPC RESOURCE_EXHAUSTED, HTTP 413/429
+- ``ResourceExhausted`` -> gRPC RESOURCE_EXHAUSTED, HTTP 413 (over a size limit)
+- ``Overloaded``        -> gRPC RESOURCE_EXHAUSTED, HTTP 429 (over an admission limit: retry later)
 - ``Unavailable``       -> gRPC UNAVAILABLE, HTTP 503 with Retry-After
 """
 
@@ -37,3 +38,8 @@ class Unavailable(SQGraspError):
     def __init__(self, message: str, retry_after_s: int = 1) -> None:
         super().__init__(message)
         self.retry_after_s = int(retry_after_s)
+
+
+class Overloaded(ResourceExhausted):
+    """The server is at one of its admission limits (open streams, heavy requests): the
+    request was refused at once rather than queued; the message names the limit."""

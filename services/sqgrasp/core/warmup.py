@@ -39,5 +39,20 @@ def warm_up() -> float:
     return time.perf_counter() - t0
 
 
+def load_query_kernels() -> float:
+    """Load (or compile) the nearest-query kernels alone, by one query on a one-grasp index
+    of a unit sphere: what a grasp replica needs before it reports SERVING (~0.1-0.5 s from
+    the cache, no decomposition). Returns the seconds taken."""
+    from .grasp_query import NearestGraspIndex
+    from .grasp_set import GraspSet
+    from .superquadric import Superquadric
+
+    t0 = time.perf_counter()
+    sphere = Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4))
+    grasps = GraspSet(np.eye(4)[None], np.zeros(1, np.int64), np.ones(1, bool), ["ok"], "spot")
+    NearestGraspIndex(grasps, [sphere]).query(np.eye(4), k=1)
+    return time.perf_counter() - t0
+
+
 if __name__ == "__main__":
     sys.stdout.write(f"compiled kernels ready in {warm_up():.1f} s\n")
