@@ -108,6 +108,7 @@ import trimesh
 from scipy import ndimage
 
 from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles
+from ._sdf_orient import orient_consistently
 from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
 from ._sdf_triangles import unique_triangles
 from ._sdf_winding import leaked_interior
@@ -241,6 +242,16 @@ def build_sdf(
         leaked, winding_counts = leaked_interior(
             states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box
         )
+        if winding_counts.get("winding_leaks", 0) > 0:
+            # A leak may be flipped faces (a soup), not a hole: the winding number is
+            # only meaningful on consistently wound patches (``_sdf_orient``).
+            oriented, flipped = orient_consistently(tri, spacing * (n - 1))
+            winding_counts["winding_faces_flipped"] = flipped
+            if flipped:
+                leaked, counts = leaked_interior(
+                    states == EXTERIOR, near_grid.reshape(n, n, n), oriented, origin, spacing, box
+                )
+                winding_counts.update(counts)
         states[leaked] = INTERIOR
     lap("winding")
     sign = states.reshape(-1)[flat]
