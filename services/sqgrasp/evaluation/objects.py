@@ -49,8 +49,12 @@ def _wheel(centre: ArrayLike, radius: float, width: float, axis: ArrayLike) -> t
 
 
 def _join(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """The soup of the parts; ``metadata["solids"]`` keeps the watertight parts themselves,
+    whose union is the object's true occupancy (``evaluation.shape_set.solid_occupancy``)."""
     m = trimesh.util.concatenate(parts)
-    return trimesh.Trimesh(vertices=m.vertices, faces=m.faces, process=False)
+    out = trimesh.Trimesh(vertices=m.vertices, faces=m.faces, process=False)
+    out.metadata["solids"] = [trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts]
+    return out
 
 
 def _legs(
