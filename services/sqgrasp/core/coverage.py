@@ -71,19 +71,18 @@ class Coverage:
         }
 
 
-def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> FloatArray:
-    """(n, 3) area-uniform samples of the mesh surface [m]; duplicate faces count once.
+def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> tuple[FloatArray, FloatArray]:
+    """((n, 3) area-uniform samples of the mesh surface [m], (n, 3) their faces' unit normals).
 
-    Duplicates (a double-sided soup) are dropped so they do not weigh twice.
+    Faces are taken as they come (a double-sided duplicate weighs twice, which only
+    matters for a soup) and the normals' signs follow each face's winding, so use them
+    only where the sign does not matter.
     """
     if len(mesh.faces) == 0:
         raise InvalidInput("mesh has no faces")
-    faces = np.sort(np.asarray(mesh.faces), axis=1)
-    tri = np.asarray(mesh.vertices, dtype=np.float64)[faces]
-    key = np.round(tri.reshape(len(tri), -1) / max(float(np.ptp(mesh.vertices)), 1e-12) * 2**30)
-    _, first = np.unique(key, axis=0, return_index=True)
-    tri = tri[np.sort(first)]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
     if area.sum() <= 0:
         raise InvalidInput("mesh has zero surface area")
     rng = np.random.default_rng(seed)
@@ -92,7 +91,9 @@ def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> FloatArray:
     flip = u + v > 1
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     t = tri[idx]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    normals = cross[idx] / (2.0 * area[idx])[:, None]
+    return pts, normals
 
 
 def within(sqs: list[Superquadric], points: FloatArray, tolerance: float) -> NDArray[np.bool_]:
@@ -148,7 +149,7 @@ def coverage(
     """Surface and volume coverage of ``mesh`` by ``sqs`` (see the module docstring)."""
     if not np.isfinite(tolerance) or tolerance < 0:
         raise InvalidInput(f"coverage tolerance must be a finite length >= 0, got {tolerance}")
-    pts = surface_samples(mesh, samples, seed)
+    pts, _ = surface_samples(mesh, samples, seed)
     covered = within(sqs, pts, tolerance)
     inside = np.argwhere(np.asarray(sdf.values) <= 0.0)
     if len(inside):

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from .coverage import Coverage, coverage
 from .errors import InvalidInput
 from .grasp_query import NearestGraspIndex
 from .grasp_sampling import SamplingParams, sample_candidates
@@ -27,11 +28,12 @@ from .sdf import compute_sdf
 from .sdf_grid import SDFGrid
 from .sq_refinement import RefineParams, refine_superquadrics
 from .superquadric import Superquadric
+from .thin_parts import ThinPartParams, thin_part_superquadrics
 
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "3", "mp": "7", "grasps": "3"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "3"}
 
 Progress = Callable[[float, str], None]
 
@@ -44,11 +46,13 @@ def _noop(_fraction: float, _message: str) -> None:
 class DecomposeParams:
     """resolution: SDF samples per axis (the reference's 100); mp: Marching Primitives
     settings; refine: the union refinement after it (``core.sq_refinement``;
-    ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged)."""
+    ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged); thin: the pass
+    that adds SQs for the thin parts left uncovered (``core.thin_parts``; it needs the mesh)."""
 
     resolution: int = 100
     mp: MPParams = field(default_factory=MPParams)
     refine: RefineParams = field(default_factory=RefineParams)
+    thin: ThinPartParams = field(default_factory=ThinPartParams)
 
     def __post_init__(self) -> None:
         if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 512:
@@ -63,6 +67,7 @@ class Decomposition:
     superquadrics: list[Superquadric]
     iou: float  # voxel IoU of the SQ union against the SDF occupancy
     seconds: dict[str, float]
+    coverage: Coverage
 
 
 @dataclass(frozen=True)
@@ -77,16 +82,30 @@ def build_sdf(mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams()
 
 
 def decompose_sdf(
-    sdf: SDFGrid, params: DecomposeParams = DecomposeParams(), progress: Progress | None = None
+    sdf: SDFGrid,
+    params: DecomposeParams = DecomposeParams(),
+    progress: Progress | None = None,
+    mesh: trimesh.Trimesh | None = None,
 ) -> list[Superquadric]:
-    """Marching Primitives on an SDF grid, then the union refinement; SQs in the object frame [m].
+    """Marching Primitives on an SDF grid, the union refinement, then (given the mesh) the
+    thin-part pass; SQs in the object frame [m].
 
-    Progress: Marching Primitives reports up to 0.9, the refinement the rest.
+    Progress: Marching Primitives reports up to 0.8, the refinement to 0.9, the thin parts
+    the rest.
     """
     report = progress or _noop
-    sqs = marching_primitives(sdf, params.mp, progress=lambda f, m: report(0.9 * f, m))
-    report(0.9, f"refining {len(sqs)} superquadrics")
-    return refine_superquadrics(sqs, sdf, params.refine)
+    sqs = marching_primitives(sdf, params.mp, progress=lambda f, m: report(0.8 * f, m))
+    report(0.8, f"refining {len(sqs)} superquadrics")
+    sqs = refine_superquadrics(sqs, sdf, params.refine)
+    if mesh is not None and params.thin.enabled:
+        report(0.9, "fitting thin parts left uncovered")
+        sqs = thin_part_superquadrics(sqs, mesh, sdf, params.thin)
+    return sqs
+
+
+def decompose_coverage(sqs: list[Superquadric], mesh: trimesh.Trimesh, sdf: SDFGrid) -> Coverage:
+    """How much of the mesh the SQs cover, and the uncovered parts (``core.coverage``)."""
+    return coverage(sqs, mesh, sdf)
 
 
 def decompose(
@@ -94,7 +113,7 @@ def decompose(
     params: DecomposeParams = DecomposeParams(),
     progress: Progress | None = None,
 ) -> Decomposition:
-    """SDF, then Marching Primitives, with timings and the volume IoU."""
+    """SDF, Marching Primitives, refinement and thin parts, with timings, IoU and coverage."""
     report = progress or _noop
     t0 = time.perf_counter()
     report(0.0, "computing signed distance field")
@@ -104,19 +123,21 @@ def decompose(
     def mp_progress(fraction: float, message: str) -> None:
         report(0.1 + 0.85 * fraction, message)
 
-    sqs = decompose_sdf(sdf, params, progress=mp_progress)
+    sqs = decompose_sdf(sdf, params, progress=mp_progress, mesh=mesh)
     t2 = time.perf_counter()
     iou = volume_iou(sqs, sdf)
+    cov = decompose_coverage(sqs, mesh, sdf)
     report(1.0, f"{len(sqs)} superquadrics")
     seconds = {"sdf": t1 - t0, "mp": t2 - t1, "iou": time.perf_counter() - t2}
     log.info(
-        "decomposed %d faces into %d SQs (IoU %.3f) in %.2f s",
+        "decomposed %d faces into %d SQs (IoU %.3f, surface coverage %.3f) in %.2f s",
         len(mesh.faces),
         len(sqs),
         iou,
+        cov.surface,
         t2 - t0,
     )
-    return Decomposition(sdf=sdf, superquadrics=sqs, iou=iou, seconds=seconds)
+    return Decomposition(sdf=sdf, superquadrics=sqs, iou=iou, seconds=seconds, coverage=cov)
 
 
 def plan_grasps(

@@ -115,9 +115,13 @@ def _open(mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
 
 
 def _dense(mesh: trimesh.Trimesh, faces: int) -> trimesh.Trimesh:
+    """Midpoint-subdivided to about ``faces`` faces; the last pass splits only some faces
+    (T-junctions, as in many downloaded models)."""
     v, f = mesh.vertices, mesh.faces
-    while len(f) < faces:
+    while 4 * len(f) <= faces:
         v, f = trimesh.remesh.subdivide(v, f)
+    if len(f) < faces:
+        v, f = trimesh.remesh.subdivide(v, f, face_index=np.arange(-(-(faces - len(f)) // 3)))
     return trimesh.Trimesh(v, f, process=False)
 
 
