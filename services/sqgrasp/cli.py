@@ -103,6 +103,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
         "superquadrics": sqs,
         "count": len(sqs),
         "iou": rec.iou,
+        "coverage": rec.coverage,
         "seconds": rec.seconds,
         "wall_seconds": time.perf_counter() - t0,
         "artifact": rec.artifact.id,
@@ -110,8 +111,14 @@ def cmd_decompose(args: argparse.Namespace) -> int:
     _emit(
         args,
         payload,
-        f"{len(sqs)} superquadrics, voxel IoU {rec.iou:.3f} on the SDF grid, {rec.seconds:.2f} s "
-        f"(mesh {mesh.mesh_id})",
+        f"{len(sqs)} superquadrics, voxel IoU {rec.iou:.3f} on the SDF grid, "
+        + (
+            f"{100 * rec.coverage['surface']:.1f}% of the surface covered "
+            f"({len(rec.coverage['uncovered_parts'])} uncovered parts), "
+            if rec.coverage
+            else ""
+        )
+        + f"{rec.seconds:.2f} s (mesh {mesh.mesh_id})",
     )
     return 0
 

@@ -288,6 +288,7 @@ class Engine:
             float(meta.get("seconds", 0.0)),
             float(meta.get("iou", 0.0)),
             ArtifactRef(sq_id, "superquadrics", int(meta["size"])),
+            meta.get("coverage"),
         )
 
     def _sdf(self, mesh_id: str, mesh: Any, resolution: int) -> tuple[Any, float]:
@@ -328,21 +329,28 @@ class Engine:
             sdf, sdf_seconds = self._sdf(mesh_id, mesh, resolution)
             t0 = time.perf_counter()
             sqs = self.pipeline.decompose_sdf(
-                sdf, params, progress=scaled_progress(progress, 0.1, 0.95)
+                sdf, params, progress=scaled_progress(progress, 0.1, 0.95), mesh=mesh
             )
             mp_seconds = time.perf_counter() - t0
             iou = self._iou(sqs, sdf)
+            coverage = self.pipeline.decompose_coverage(sqs, mesh, sdf).to_dict()
             seconds = sdf_seconds + mp_seconds
             ref = self.store.put_if_absent(
                 sq_id,
                 codecs.encode_superquadrics(sqs),
                 provenance(
                     [self.sdf_id(mesh_id, resolution)],
-                    {"mp": params.mp, "refine": params.refine, "resolution": resolution},
+                    {
+                        "mp": params.mp,
+                        "refine": params.refine,
+                        "thin": params.thin,
+                        "resolution": resolution,
+                    },
                     dict(self.pipeline.ALGORITHM_VERSIONS),
                     seconds,
                     seconds_by_step={"sdf": sdf_seconds, "mp": mp_seconds},
                     iou=iou,
+                    coverage=coverage,
                     count=len(sqs),
                     mesh_id=mesh_id,
                 ),
@@ -352,7 +360,7 @@ class Engine:
             log.info(
                 "decomposed %s into %d SQs (IoU %.3f) in %.2f s", mesh_id, len(sqs), iou, seconds
             )
-            return SQSetRecord(mesh_id, sqs, seconds, iou, ref)
+            return SQSetRecord(mesh_id, sqs, seconds, iou, ref, coverage)
 
     def _iou(self, sqs: list[Any], sdf: Any) -> float:
         # The pipeline reports IoU only from its all-in-one decompose(), which would rebuild a

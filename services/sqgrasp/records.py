@@ -46,6 +46,8 @@ class SQSetRecord:
     seconds: float
     iou: float
     artifact: ArtifactRef
+    # core.coverage.Coverage.to_dict(): surface, volume, tolerance_m, uncovered_parts
+    coverage: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)

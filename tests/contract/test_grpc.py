@@ -178,6 +178,7 @@ def test_decompose_inline_then_get(resolution: int, decomposer: Any, object_id: 
     assert out.WhichOneof("result") == "superquadrics"
     sqs = out.superquadrics
     assert sqs.mesh_id == object_id and 1 <= len(sqs.superquadrics) <= 30 and 0.0 < sqs.iou <= 1.0
+    assert sqs.HasField("coverage") and 0.9 < sqs.coverage.surface <= 1.0
     for sq in sqs.superquadrics:
         q = sq.pose.orientation
         assert math.isclose(q.w**2 + q.x**2 + q.y**2 + q.z**2, 1.0, abs_tol=1e-9)

@@ -173,6 +173,8 @@ def test_decompose_and_get_superquadrics(resolution: int, client: Any, object_id
     assert r.status_code == 200, r.text
     sqs = r.json()["superquadrics"]
     assert sqs["meshId"] == object_id and len(sqs["superquadrics"]) >= 1
+    cov = sqs["coverage"]  # new with issue 13: how much of the mesh the SQs cover
+    assert 0.9 < cov["surface"] <= 1.0 and 0.9 < cov["volume"] <= 1.0 and cov["toleranceM"] > 0
     sq = sqs["superquadrics"][0]
     assert set(sq) == {"epsilon1", "epsilon2", "scale", "pose"}
     q = sq["pose"]["orientation"]

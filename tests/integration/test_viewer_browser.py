@@ -56,11 +56,13 @@ def chair(server: Server, chair6_path: Path) -> dict[str, Any]:
         mesh_id = up.json()["meshId"]
         plan = c.post(f"/v1/objects/{mesh_id}/grasps", json={"includeCandidates": True})
         assert plan.status_code == 200, plan.text
-        sqs = c.get(f"/v1/meshes/{mesh_id}/superquadrics").json()["superquadrics"]
+        sq_set = c.get(f"/v1/meshes/{mesh_id}/superquadrics").json()
+        sqs = sq_set["superquadrics"]
     cands = plan.json()["candidates"]
     return {
         "id": mesh_id,
         "sqs": len(sqs),
+        "coverage": sq_set["coverage"],
         "valid": sum(1 for g in cands if g["valid"]),
         "rejected": sum(1 for g in cands if not g["valid"]),
         "bounds": up.json()["stats"],
@@ -93,6 +95,9 @@ def test_the_chair_is_upright(chair: dict[str, Any]) -> None:
 def test_the_page_reports_what_the_api_planned(page: Any, chair: dict[str, Any]) -> None:
     state = page.execute_script("return window.sqgraspViewer.state;")
     assert state["superquadrics"] == chair["sqs"] > 0
+    cov = chair["coverage"]  # the decomposition's coverage, as the page shows it
+    assert state["surfaceCoverage"] == pytest.approx(cov["surface"]) and cov["surface"] > 0.95
+    assert state["uncoveredParts"] == len(cov.get("uncoveredParts", []))
     assert (state["valid"], state["rejected"]) == (chair["valid"], chair["rejected"])
     assert state["valid"] > 0 and state["rejected"] > 0 and state["error"] is None
     assert state["scaleBar"]["metres"] > 0 and 20 < state["scaleBar"]["pixels"] <= 140

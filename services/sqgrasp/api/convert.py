@@ -175,6 +175,16 @@ def sqset_to_proto(
     out.iou = float(rec.iou)
     if rec.artifact is not None:
         artifact_to_proto(rec.artifact, out.artifact)
+    cov = getattr(rec, "coverage", None)
+    if cov:
+        out.coverage.surface = float(cov["surface"])
+        out.coverage.volume = float(cov["volume"])
+        out.coverage.tolerance_m = float(cov["tolerance_m"])
+        for part in cov["uncovered_parts"]:
+            p = out.coverage.uncovered_parts.add()
+            p.lower.x, p.lower.y, p.lower.z = (float(v) for v in part["lower"])
+            p.upper.x, p.upper.y, p.upper.z = (float(v) for v in part["upper"])
+            p.area_fraction = float(part["area_fraction"])
     return out
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sqgrasp.core.coverage import coverage
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_query import NearestAnswer, NearestGrasp
 from sqgrasp.core.grasp_set import GraspSet
@@ -30,10 +31,16 @@ class RefineParams:
 
 
 @dataclass(frozen=True)
+class ThinParams:
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
 class DecomposeParams:
     resolution: int = 100
     mp: MPParams = field(default_factory=MPParams)
     refine: RefineParams = field(default_factory=RefineParams)
+    thin: ThinParams = field(default_factory=ThinParams)
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 512:
@@ -101,7 +108,7 @@ class FakePipeline:
             truncation=0.1,
         )
 
-    def decompose_sdf(self, sdf, params, progress=None):
+    def decompose_sdf(self, sdf, params, progress=None, mesh=None):
         self.calls["decompose_sdf"] += 1
         for i in range(params.mp.iterations):
             if progress:
@@ -111,6 +118,9 @@ class FakePipeline:
         t = np.eye(4)
         t[:3, 3] = (lo + hi) / 2
         return [Superquadric((0.1, 0.1), tuple((hi - lo) / 2 + sdf.spacing / 2), t)]
+
+    def decompose_coverage(self, sqs, mesh, sdf):
+        return coverage(sqs, mesh, sdf, samples=2000)  # the real measure, few samples
 
     def volume_iou(self, sqs, sdf):
         occ = sdf.values.ravel() < 0

@@ -90,9 +90,17 @@ def test_artifacts_carry_provenance(make_engine, chair_obj):
     rec = e.decompose(mid, resolution=R)
     meta = e.store.metadata(rec.artifact.id)
     assert meta["inputs"] == [e.sdf_id(mid, R)]
-    assert meta["params"] == {"mp": {"iterations": 3}, "refine": {"rounds": 1}, "resolution": R}
+    assert meta["params"] == {
+        "mp": {"iterations": 3},
+        "refine": {"rounds": 1},
+        "thin": {"enabled": True},
+        "resolution": R,
+    }
     assert meta["versions"] == {"sdf": "1", "mp": "1", "grasps": "1"}
     assert meta["iou"] == rec.iou and meta["mesh_id"] == mid and meta["seconds"] >= 0
+    # Coverage is reported with the set and read back with it.
+    assert meta["coverage"] == rec.coverage and 0.0 <= rec.coverage["surface"] <= 1.0
+    assert e.get_superquadrics(mid, resolution=R).coverage == rec.coverage
     assert e.store.metadata(e.sdf_id(mid, R))["inputs"] == [mid]
 
 

@@ -158,6 +158,17 @@ function projectToPixels(mvp, p, w, h) {
   return [(c[0] / c[3] + 1) * w / 2, (1 - c[1] / c[3]) * h / 2, c[2] / c[3]];
 }
 
+// The 12 edges of an axis-aligned box as line segments (x, y, z per end point).
+function boxSegments(lo, hi) {
+  const v = (p, k) => (p && p[k]) || 0;  // proto3 JSON leaves zeros out
+  const c = (i) => [v(i & 1 ? hi : lo, "x"), v(i & 2 ? hi : lo, "y"), v(i & 4 ? hi : lo, "z")];
+  const out = [];
+  for (let i = 0; i < 8; i++) {
+    for (const bit of [1, 2, 4]) if (!(i & bit)) out.push(...c(i), ...c(i | bit));
+  }
+  return new Float32Array(out);
+}
+
 /** Flat segments of one array per item, joined. */
 function joined(parts) {
   const out = new Float32Array(parts.reduce((n, a) => n + a.length, 0));
@@ -173,6 +184,7 @@ const COLORS = {  // RGBA 0..1; the legend's swatches are the same 8-bit colours
   invalid: [230 / 255, 51 / 255, 42 / 255, 1],
   liveGripper: [255 / 255, 213 / 255, 79 / 255, 1],
   liveNearest: [64 / 255, 196 / 255, 255 / 255, 1],
+  uncovered: [255 / 255, 64 / 255, 255 / 255, 1],
 };
 const AXES = [["x", "#ff5cad", [1, 0, 0]], ["y", "#ffe14d", [0, 1, 0]], ["z", "#5ce1ff", [0, 0, 1]]];
 
@@ -190,12 +202,14 @@ if (typeof document !== "undefined") {
   const canvas = $("view"), statusLine = $("status"), tooltip = $("tooltip");
   // preserveDrawingBuffer: screenshots (and the tests' pixel checks) read what was drawn.
   const gl = canvas.getContext("webgl", { antialias: false, preserveDrawingBuffer: true });
-  const layers = { mesh: null, sqs: null, valid: null, invalid: null, liveGripper: null, liveNearest: null };
+  const layers = { mesh: null, sqs: null, valid: null, invalid: null, liveGripper: null, liveNearest: null,
+    uncovered: null };
   const camera = { yaw: 1.15, pitch: 0.35, dist: 2.5, target: [0, 0, 0] };
   let candidates = [];  // the plan's candidates: {pose, valid, reason, superquadricIndex}
   let lastMvp = null;
   // What the page shows, for people (the status line) and for tests (this object).
   const state = { phase: "idle", objectId: null, faces: 0, superquadrics: 0, valid: 0, rejected: 0,
+    surfaceCoverage: null, uncoveredParts: 0,
     liveEvents: 0, liveSeq: 0, liveGripperPose: null, liveNearest: 0, error: null, draws: 0 };
 
   function say(text, isError) {
@@ -293,7 +307,8 @@ if (typeof document !== "undefined") {
     gl.useProgram(prog);
     gl.uniformMatrix4fv(gl.getUniformLocation(prog, "mvp"), false, mvp);
     const order = [["mesh", "show-mesh"], ["valid", "show-valid"], ["invalid", "show-invalid"],
-      ["liveNearest", "show-live"], ["liveGripper", "show-live"], ["sqs", "show-sqs"]];
+      ["liveNearest", "show-live"], ["liveGripper", "show-live"], ["uncovered", "show-uncovered"],
+      ["sqs", "show-sqs"]];
     for (const [name, box] of order) {
       const layer = layers[name];
       if (!layer || !$(box).checked || layer.count === 0) continue;
@@ -441,6 +456,11 @@ if (typeof document !== "undefined") {
       const sqs = dec.data.superquadrics.superquadrics || [];
       layers.sqs = triangleLayer(joined(sqs.map((sq) => superquadricTriangles(sq, 16, 24))), COLORS.sqs);
       state.superquadrics = sqs.length;
+      const cov = dec.data.superquadrics.coverage || null;
+      const parts = (cov && cov.uncoveredParts) || [];
+      layers.uncovered = parts.length ? lineLayer(joined(parts.map((p) => boxSegments(p.lower, p.upper))), COLORS.uncovered) : null;
+      state.surfaceCoverage = cov ? (cov.surface || 0) : null;
+      state.uncoveredParts = parts.length;
       draw();
       say("planning grasps ...");
       let plan = await call("POST", `/v1/objects/${id}/grasps`, { includeCandidates: true });
@@ -455,7 +475,10 @@ if (typeof document !== "undefined") {
       state.rejected = candidates.length - state.valid;
       const s = plan.data.summary || {};
       say(`${state.faces} faces shown${g.decimated ? ` (decimated from ${g.faces_in_mesh})` : ""}, ` +
-        `${sqs.length} superquadrics, ${s.valid || 0} valid of ${s.candidates || 0} grasp candidates (Spot gripper). ` +
+        `${sqs.length} superquadrics` +
+        (state.surfaceCoverage === null ? "" : ` covering ${(100 * state.surfaceCoverage).toFixed(1)}% of the surface` +
+          (state.uncoveredParts ? ` (${state.uncoveredParts} uncovered parts boxed)` : "")) +
+        `, ${s.valid || 0} valid of ${s.candidates || 0} grasp candidates (Spot gripper). ` +
         "Live: the gripper poses clients query this object with.");
       state.phase = "ready";
       draw();
@@ -484,7 +507,7 @@ if (typeof document !== "undefined") {
   canvas.addEventListener("wheel", (e) => { e.preventDefault(); camera.dist *= Math.exp(e.deltaY * 0.001); draw(); },
     { passive: false });
   window.addEventListener("resize", draw);
-  for (const box of ["show-mesh", "show-sqs", "show-valid", "show-invalid", "show-live"]) $(box).addEventListener("change", draw);
+  for (const box of ["show-mesh", "show-sqs", "show-valid", "show-invalid", "show-live", "show-uncovered"]) $(box).addEventListener("change", draw);
   $("load").addEventListener("click", load);
   $("token").value = sessionStorage.getItem("sqgrasp-token") || "";
   $("token").addEventListener("change", () => sessionStorage.setItem("sqgrasp-token", $("token").value));
