@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from .cli_args import engine_from_args, pose_arg
+from .core.constants import UP_AXES
 from .core.errors import SQGraspError
-from .core.mesh_frame import UP_AXES
 from .core.transforms import pq_from_matrix
 
 log = logging.getLogger("sqgrasp")

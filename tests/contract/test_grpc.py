@@ -137,6 +137,34 @@ def test_upload_and_get_mesh(decomposer: Any, chair_ply: bytes) -> None:
     assert mm.mesh_id != up.mesh_id and mm.stats.bounds_max.z == pytest.approx(0.45, abs=1e-6)
 
 
+def test_upload_takes_the_objects_frame(decomposer: Any, chair_ply: bytes) -> None:
+    """The box chair is z-up: named as y-up, its 0.9 m height turns to -y (z becomes -y), and
+    object_from_mesh then lifts it 1 m; a non-unit quaternion there is INVALID_ARGUMENT."""
+    up = decomposer.UploadMesh(
+        decomposer_pb2.UploadMeshRequest(
+            data=chair_ply,
+            format="ply",
+            up_axis="y",
+            object_from_mesh=common_pb2.Pose(
+                position=common_pb2.Vector3(z=1.0), orientation=common_pb2.Quaternion(w=1.0)
+            ),
+        )
+    )
+    assert up.stats.bounds_min.y == pytest.approx(-0.9, abs=1e-6) and up.stats.faces == 72
+    assert up.stats.bounds_min.z >= 1.0 - 0.5  # lifted by 1 m (the chair is < 0.5 m deep)
+    for kwargs, fragment in (
+        ({"up_axis": "up"}, "up_axis must be one of"),
+        ({"object_from_mesh": common_pb2.Pose(orientation=common_pb2.Quaternion(z=0.5, w=2.0))},
+         "object_from_mesh"),
+    ):  # fmt: skip
+        with pytest.raises(grpc.RpcError) as err:
+            decomposer.UploadMesh(
+                decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply", **kwargs)
+            )
+        assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        assert fragment in err.value.details()
+
+
 @pytest.mark.parametrize(
     ("request_kwargs", "code", "fragment"),
     [

@@ -25,6 +25,8 @@ tol = Tolerances()
 # Mesh intake limits: anything outside is rejected before work starts.
 MAX_MESH_EXTENT_M = 50.0  # larger than any object a mobile manipulator grasps
 MIN_MESH_EXTENT_M = 1e-3  # 1 mm: smaller means a wrong unit scale
+#: Up axes an uploaded mesh file may name (core.mesh_frame turns it to the object's +z).
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_MESH_FACES = 5_000_000  # ~0.5 GB of arrays; beyond that use a decimated mesh
 MAX_MESH_BYTES = 512 * 1024 * 1024
 

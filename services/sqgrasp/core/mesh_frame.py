@@ -11,10 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .constants import UP_AXES
 from .errors import InvalidInput
 from .transforms import check_transform
-
-UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 # Rotations (3, 3) taking each file axis to +z: quarter turns about x or y (a half turn about
 # x for -z), so the other axes stay axis-aligned and the frame stays right-handed.

@@ -261,10 +261,11 @@ class AsyncGraspPlannerClient:
         file_type: str | None = None,
         scale: float = 1.0,
         gripper: str = "spot",
+        up_axis: str = "",
         plan: bool = True,
     ) -> str:
         """As ``GraspPlannerClient.ensure_object``."""
-        upload = upload_request(mesh_path, mesh_bytes, file_type, scale)
+        upload = upload_request(mesh_path, mesh_bytes, file_type, scale, up_axis)
         if upload is not None:
             object_id = (
                 await self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")

@@ -85,9 +85,14 @@ def as_pose(value: ArrayLike | None, name: str) -> FloatArray:
 
 
 def upload_request(
-    mesh_path: str | Path | None, mesh_bytes: bytes | None, file_type: str | None, scale: float
+    mesh_path: str | Path | None,
+    mesh_bytes: bytes | None,
+    file_type: str | None,
+    scale: float,
+    up_axis: str = "",
 ) -> decomposer_pb2.UploadMeshRequest | None:
-    """The UploadMesh request for a mesh given as a file or as bytes; None when neither."""
+    """The UploadMesh request for a mesh given as a file or as bytes; None when neither.
+    up_axis: the file's up axis (x, y, z, -x, -y, -z; "" = z), turned to the object's +z."""
     if mesh_path is not None:
         path = Path(mesh_path)
         mesh_bytes = path.read_bytes()
@@ -96,7 +101,9 @@ def upload_request(
         return None
     if not file_type:
         raise InvalidInput("file_type is needed with mesh_bytes (obj, ply, stl, off, glb)")
-    return decomposer_pb2.UploadMeshRequest(data=mesh_bytes, format=file_type, scale=scale)
+    return decomposer_pb2.UploadMeshRequest(
+        data=mesh_bytes, format=file_type, scale=scale, up_axis=up_axis
+    )
 
 
 def plan_request(object_id: str, gripper: str) -> grasp_planner_pb2.PlanGraspsRequest:

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..cli_args import pose_arg, pose_text
+from ..core.constants import UP_AXES
 from ..core.errors import InvalidInput
 from .frames import ODOM_FRAME_NAME, WORLD_FRAMES
 
@@ -158,7 +159,11 @@ def cmd_robot(args: argparse.Namespace) -> int:
     try:
         with GraspPlannerClient(args.address) as client:
             object_id = client.ensure_object(
-                args.object, mesh_path=args.mesh, scale=args.scale, gripper=args.gripper
+                args.object,
+                mesh_path=args.mesh,
+                scale=args.scale,
+                gripper=args.gripper,
+                up_axis=args.up_axis or "",
             )
             sim = None
             if robot is None:
@@ -236,6 +241,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     what.add_argument("--mesh", metavar="PATH", default=None, help="upload this mesh first")
     p.add_argument("--scale", type=float, default=1.0, help="with --mesh: metres per mesh unit")
+    p.add_argument(
+        "--up-axis",
+        choices=UP_AXES,
+        default=None,
+        help="with --mesh: the file's up axis, turned to the object's +z (the shared chairs: y)",
+    )
     p.add_argument(
         "--address",
         metavar="HOST:PORT",

@@ -332,6 +332,7 @@ class GraspPlannerClient:
         file_type: str | None = None,
         scale: float = 1.0,
         gripper: str = "spot",
+        up_axis: str = "",
         plan: bool = True,
     ) -> str:
         """Make sure the service knows the object and has its grasps; returns the object id.
@@ -340,7 +341,7 @@ class GraspPlannerClient:
         ``plan`` the validated grasp set is built now (it is cached server-side), so the first
         streamed answer does not pay for planning.
         """
-        upload = upload_request(mesh_path, mesh_bytes, file_type, scale)
+        upload = upload_request(mesh_path, mesh_bytes, file_type, scale, up_axis)
         if upload is not None:
             object_id = (self._unary(self.decomposer.UploadMesh, upload, "UploadMesh")).mesh_id
         if not object_id:
