@@ -1,0 +1,92 @@
+"""Thin parts get superquadrics, and coverage says what is left (core.thin_parts, core.coverage).
+
+Shapes with known answers at the default 100^3 grid: a 1.5 cm slab and a 1 cm rod of a
+0.9 m object (1.4 and 0.9 voxels thick), and a ladder whose rungs are 0.6 voxel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from sqgrasp.core.coverage import coverage
+from sqgrasp.core.pipeline import DecomposeParams, decompose
+from sqgrasp.core.thin_parts import ThinPartParams
+from sqgrasp.evaluation.shape_set import load_set_object, solid_occupancy, true_volume_iou
+
+
+def _soup(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    m = trimesh.util.concatenate(parts)
+    return trimesh.Trimesh(m.vertices, m.faces, process=False)
+
+
+def _post_with(part: trimesh.Trimesh) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh]]:
+    """A 0.9 m post (thick: Marching Primitives fits it) with the thin part beside it."""
+    post = trimesh.creation.box([0.06, 0.06, 0.9])
+    post.apply_translation([-0.3, 0.0, 0.0])
+    return _soup([post, part]), [post, part]
+
+
+SLAB = trimesh.creation.box([0.4, 0.015, 0.8])  # 1.5 cm thick
+ROD = trimesh.creation.cylinder(0.005, segment=[[0.0, 0.0, -0.4], [0.0, 0.0, 0.4]], sections=24)
+
+
+@pytest.mark.parametrize("part", [SLAB, ROD], ids=["slab_1.5cm", "rod_1cm"])
+def test_a_thin_part_is_covered_and_fitted(part: trimesh.Trimesh) -> None:
+    mesh, solids = _post_with(part.copy())
+    dec = decompose(mesh)
+    assert dec.coverage.surface >= 0.95 and not dec.coverage.uncovered
+    assert true_volume_iou(dec.superquadrics, solids, n=200_000) >= 0.85
+    # The part's own SQ has its true thickness (not a voxel's): an SQ centred in it whose
+    # smallest semi-axis is within 1 mm of the part's half thickness.
+    half = {id(SLAB): 0.0075, id(ROD): 0.005}[id(part)]
+    thin = [sq for sq in dec.superquadrics if abs(sq.position[0]) < 0.05]
+    assert thin and min(abs(min(sq.scale) - half) for sq in thin) < 0.001
+
+
+def test_a_ladder_is_covered() -> None:
+    obj = load_set_object("ladder_a")  # 1.2-1.6 cm rungs on a 1.4-1.9 m ladder
+    dec = decompose(obj.mesh)
+    assert dec.coverage.surface >= 0.95
+    assert true_volume_iou(dec.superquadrics, obj.solids, n=200_000) >= 0.85
+
+
+def test_a_soup_with_flipped_and_duplicated_faces_decomposes_like_its_clean_version() -> None:
+    clean = load_set_object("slat_chair_a")
+    m = clean.mesh
+    rng = np.random.default_rng(3)
+    faces = m.faces.copy()
+    flip = rng.random(len(faces)) < 0.3
+    faces[flip] = faces[flip][:, ::-1]
+    faces = np.vstack([faces, faces[rng.random(len(faces)) < 0.15][:, ::-1]])
+    corners = m.vertices[faces.reshape(-1)]  # every face with its own vertices
+    soup = trimesh.Trimesh(corners, np.arange(len(corners)).reshape(-1, 3), process=False)
+    a, b = decompose(m), decompose(soup)
+    np.testing.assert_array_equal(np.sign(a.sdf.values), np.sign(b.sdf.values))
+    iou_a = true_volume_iou(a.superquadrics, clean.solids, n=200_000)
+    iou_b = true_volume_iou(b.superquadrics, clean.solids, n=200_000)
+    assert abs(iou_a - iou_b) < 0.03 and min(iou_a, iou_b) >= 0.85
+    assert b.coverage.surface >= 0.95
+
+
+def test_coverage_names_a_part_left_uncovered() -> None:
+    # The thin pass is off, so the rod 0.3 m beside the post is deliberately left
+    # uncoverable; the report must box it (and nothing else).
+    mesh, _ = _post_with(ROD.copy())
+    dec = decompose(mesh, DecomposeParams(thin=ThinPartParams(enabled=False)))
+    parts = dec.coverage.uncovered
+    assert parts, "the rod must be reported uncovered"
+    lo, hi = np.array(parts[0].lower), np.array(parts[0].upper)
+    assert np.all(lo > [-0.01, -0.01, -0.41]) and np.all(hi < [0.01, 0.01, 0.41])
+    assert hi[2] - lo[2] > 0.7  # most of the rod's length
+    assert parts[0].area_fraction == pytest.approx(1 - dec.coverage.surface, abs=0.01)
+
+
+def test_coverage_of_a_single_superquadric_shape_is_full() -> None:
+    box = trimesh.creation.box([0.5, 0.3, 0.2])
+    dec = decompose(box)
+    cov = coverage(dec.superquadrics, box, dec.sdf)
+    assert cov.surface == 1.0 and cov.volume == 1.0 and cov.uncovered == ()
+    pts = np.random.default_rng(0).uniform(-0.3, 0.3, (1000, 3))
+    assert np.array_equal(solid_occupancy([box], pts), box.contains(pts))
