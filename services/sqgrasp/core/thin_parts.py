@@ -27,7 +27,13 @@ The thickness comes from the samples on both faces of a part, so it is right to 
 of a millimetre whatever the grid (a sheet modelled as one layer of faces gets the floor
 ``min_half_thickness``). Grasps are still validated on the original mesh, so an SQ that is
 a little thick cannot make an invalid grasp valid; it only places candidates.
-Nothing here changes the SQs that came in: they are kept, and the new ones are appended.
+Before the new ones are fitted, each input SQ thinner than a voxel (smallest semi-axis,
+``tighten_voxels``) is refitted the same way to the surface samples it holds, where that
+fit is tight and smaller: Marching Primitives' SQs on a 4 mm board are about a voxel thick
+(an A-frame sign: true IoU 0.76 -> 0.90). The other input SQs are kept as they are, and
+the new ones are appended. (A floor of 2 voxels gave a slatted soup chair 121 SQs instead of
+36 and lower IoU; SQs on a bucket's 1.4-voxel wall are ~0.7 voxel in semi-axis already and
+bulge out where its curvature leaves their flat faces, which no refit of one SQ mends.)
 (Tried and not kept: dropping input SQs less than half of whose exposed surface lies
 within 0.4 voxel of the mesh, to refit Marching Primitives' loose fits of a 4 mm sign
 board and a bucket's wall tightly: the bucket fell from 0.76 to 0.54 true IoU and a
@@ -72,6 +78,9 @@ class ThinPartParams:
     keep_voxels: float = 1.0  # ... or this close, for a piece too small to cut again
     thick_depth_voxels: float = 0.5  # SDF depth that marks the face of a thick part
     min_points: int = 12  # smaller groups (and halves) are not fitted
+    # Input SQs thinner than this (smallest semi-axis) are refitted to the samples they hold
+    # when that fit is tight and smaller (0 leaves every input SQ as it is).
+    tighten_voxels: float = 1.0
     max_depth: int = 10  # cuts deep per group
     max_new: int = 256  # most SQs the pass adds
     min_half_thickness: float = 0.0005  # [m] floor of a semi-axis (a one-layer sheet)
@@ -289,6 +298,37 @@ def _on_thick_face(points: FloatArray, sdf: SDFGrid, depth: float) -> bool:
     return bool(max(deep) > 0.5)
 
 
+def _tightened(
+    sqs: list[Superquadric],
+    pts: FloatArray,
+    normals: FloatArray,
+    vox: float,
+    params: ThinPartParams,
+    cell_area: float,
+) -> list[Superquadric]:
+    """``sqs`` with each thin one (smallest semi-axis under ``tighten_voxels``) replaced by
+    the fit of the surface samples it holds, where that fit is good and smaller.
+
+    Marching Primitives cannot make an SQ thinner than its semi-axis floor or than the
+    SDF can show, so its SQs on a 4 mm board or a bucket's 9 mm wall are a voxel or more
+    too thick; the samples of both faces inside such an SQ give the true thickness. The SQ
+    keeps its place in the list (the segmentation stays Marching Primitives').
+    """
+    out = list(sqs)
+    for i, sq in enumerate(sqs):
+        if min(sq.scale) >= params.tighten_voxels * vox:
+            continue
+        held = within([sq], pts, params.uncovered_voxels * vox)
+        if np.count_nonzero(held) < params.min_points:
+            continue
+        fit, err = _fit(
+            pts[held], normals[held], params.min_half_thickness, cell_area, _FIT_SAMPLES
+        )
+        if err <= params.fit_voxels * vox and np.prod(fit.scale) < np.prod(sq.scale):
+            out[i] = fit
+    return out
+
+
 def thin_part_superquadrics(
     sqs: list[Superquadric],
     mesh: trimesh.Trimesh,
@@ -308,6 +348,8 @@ def thin_part_superquadrics(
     vox = sdf.spacing
     pts, normals = surface_samples(mesh, params.samples, params.seed)
     cell_area = float(mesh.area) / params.samples
+    if params.tighten_voxels > 0:
+        sqs = _tightened(sqs, pts, normals, vox, params, cell_area)
     covered = within(sqs, pts, params.uncovered_voxels * vox)
     miss, miss_n = pts[~covered], normals[~covered]
     added: list[Superquadric] = []

@@ -1,0 +1,105 @@
+"""Decomposition on the broad shape set: coverage, IoUs and speed, worst object first.
+
+For every object of ``evaluation.shape_set`` (32 procedural large objects, clean / soup /
+open / dense variants, ground truth from their watertight parts) it prints the SQ count,
+the grid IoU (voxel IoU against the object's own 100^3 SDF, what ``decompose`` reports),
+the true volume IoU against the parts (random points, independent of the SDF), surface and
+volume coverage within 1 cm, and the time of SDF + Marching Primitives + refinement +
+thin parts. Rows are sorted by true IoU, worst first, with the set's minimum and mean.
+
+Speed rows (the same run, so ratios hold on a noisy machine): the 100k-face and the
+700k-face slatted chairs through the default decomposition, beside Marching Primitives and
+the refinement alone (the previous default, no thin-part pass) and beside that at
+``resolution=200`` (the other way to see thin parts). Nothing is asserted.
+
+    .venv/bin/python bench/bench_decompose_set.py            # the whole set + speed rows
+    .venv/bin/python bench/bench_decompose_set.py --quick    # 8 objects + speed rows
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from sqgrasp.core.pipeline import DecomposeParams, decompose
+from sqgrasp.core.thin_parts import ThinPartParams
+from sqgrasp.evaluation.shape_set import load_set_object, set_names, true_volume_iou
+
+QUICK = (
+    "slat_chair_b", "ladder_a", "tube_rack_b", "bookshelf_a", "sign_board_a",
+    "clothes_rack_a", "bucket_a", "chair_a",
+)  # fmt: skip
+NO_THIN = DecomposeParams(thin=ThinPartParams(enabled=False))
+
+
+def _row(name: str) -> dict[str, float | str | int]:
+    obj = load_set_object(name)
+    t0 = time.perf_counter()
+    dec = decompose(obj.mesh)
+    seconds = time.perf_counter() - t0
+    return {
+        "name": name,
+        "variant": obj.variant,
+        "faces": len(obj.mesh.faces),
+        "sqs": len(dec.superquadrics),
+        "grid": dec.iou,
+        "true": true_volume_iou(dec.superquadrics, obj.solids),
+        "surface": dec.coverage.surface,
+        "volume": dec.coverage.volume,
+        "uncovered": len(dec.coverage.uncovered),
+        "seconds": seconds,
+    }
+
+
+def _timed(mesh: object, params: DecomposeParams, repeat: int) -> tuple[float, int, float]:
+    best, n, iou = float("inf"), 0, 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        dec = decompose(mesh, params)  # type: ignore[arg-type]
+        best = min(best, time.perf_counter() - t0)
+        n, iou = len(dec.superquadrics), dec.iou
+    return best, n, iou
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="8 objects instead of 32")
+    ap.add_argument("--repeat", type=int, default=2, help="best of N for the speed rows")
+    args = ap.parse_args()
+
+    names = list(QUICK) if args.quick else set_names()
+    rows = []
+    for name in names:
+        rows.append(_row(name))
+        r = rows[-1]
+        print(f"  {r['name']}: true IoU {r['true']:.3f} ({r['seconds']:.1f} s)", flush=True)
+    rows.sort(key=lambda r: float(r["true"]))
+    print("\nobject            variant  faces    SQs  grid IoU  true IoU  surface  volume  "
+          "uncovered  seconds")  # fmt: skip
+    for r in rows:
+        print(f"{r['name']:<17} {r['variant']:<7} {r['faces']:>7} {r['sqs']:>5}  "
+              f"{r['grid']:>8.3f}  {r['true']:>8.3f}  {r['surface']:>7.3f}  {r['volume']:>6.3f}  "
+              f"{r['uncovered']:>9}  {r['seconds']:>7.2f}")  # fmt: skip
+    for key in ("grid", "true", "surface", "volume"):
+        vals = [float(r[key]) for r in rows]
+        print(
+            f"{key:>8}: min {min(vals):.3f}  mean {sum(vals) / len(vals):.3f}  "
+            f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85}.get(key, 0.95) for v in vals)}"
+        )
+
+    print(f"\nspeed (best of {args.repeat}, same run): SDF + MP + refinement (+ thin parts)")
+    for name in ("slat_chair_e", "slat_chair_c"):  # 100k and 700k faces
+        mesh = load_set_object(name).mesh
+        t_new, n_new, iou_new = _timed(mesh, DecomposeParams(), args.repeat)
+        t_old, n_old, iou_old = _timed(mesh, NO_THIN, args.repeat)
+        t_200, n_200, iou_200 = _timed(
+            mesh, DecomposeParams(resolution=200, thin=ThinPartParams(enabled=False)), 1
+        )
+        print(f"  {name} ({len(mesh.faces)} faces): default {t_new:.2f} s ({n_new} SQs, grid IoU "
+              f"{iou_new:.3f}); without thin parts {t_old:.2f} s ({n_old}, {iou_old:.3f}, "
+              f"x{t_new / t_old:.2f}); resolution 200 {t_200:.2f} s ({n_200}, {iou_200:.3f}, "
+              f"default is x{t_200 / t_new:.1f} faster)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
