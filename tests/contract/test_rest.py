@@ -471,3 +471,25 @@ def test_docs_and_redoc_are_served_from_packaged_assets(client: Any) -> None:
         assert "cdn" not in html.text.lower() and "fonts.googleapis" not in html.text
         js = client.get(f"/docs-assets/{asset}")
         assert js.status_code == 200 and len(js.content) > 500_000
+
+
+def test_every_pose_field_says_its_frame_units_and_quaternion_order(client: Any) -> None:
+    """Each property holding a Pose has a description (from the proto comments) naming its
+    frames (a_from_b) or convention and its units; Pose itself says metres and (w, x, y, z)."""
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    pose_fields = []
+    for name, schema in schemas.items():
+        for prop, spec in schema.get("properties", {}).items():
+            refs = [spec.get("$ref", "")] + [a.get("$ref", "") for a in spec.get("anyOf", [])]
+            if any(r.rsplit("/", 1)[-1] in ("Pose", "PoseIn") for r in refs):
+                pose_fields.append((name, prop, spec.get("description", "")))
+    names = {p for _, p, _ in pose_fields}
+    assert {"pose", "gripperPose", "worldFromObject", "worldFromCamera"} <= names, pose_fields
+    for name, prop, text in pose_fields:
+        assert ("metres" in text or "units" in text) and "w" in text, (name, prop, text)
+        assert "_from_" in text or "camera convention" in text, (name, prop, text)
+    for pose in ("Pose", "PoseIn"):
+        props = schemas[pose]["properties"]
+        assert "metres" in props["position"]["description"]
+        assert "(w, x, y, z)" in props["orientation"]["description"]
+    assert "radians" in client.get("/openapi.json").json()["info"]["description"]
