@@ -33,7 +33,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "3"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "5"}
 
 Progress = Callable[[float, str], None]
 
@@ -72,8 +72,18 @@ class Decomposition:
 
 @dataclass(frozen=True)
 class PlanParams:
+    """sampling, validation: the candidates and their check; shallow_standoff_ratio: the
+    palm standoff (fraction of the finger length) of the fingertip copies tried for the
+    candidates that collide (0: none; see :func:`plan_grasps`)."""
+
     sampling: SamplingParams = field(default_factory=SamplingParams)
     validation: ValidationParams = field(default_factory=ValidationParams)
+    shallow_standoff_ratio: float = 0.75
+
+    def __post_init__(self) -> None:
+        r = self.shallow_standoff_ratio
+        if not (isinstance(r, int | float) and np.isfinite(r) and 0.0 <= r < 1.0):
+            raise InvalidInput(f"PlanParams.shallow_standoff_ratio must be in [0, 1), got {r!r}")
 
 
 def build_sdf(mesh: trimesh.Trimesh, params: DecomposeParams = DecomposeParams()) -> SDFGrid:
@@ -162,12 +172,32 @@ def plan_grasps(
     report(0.2, f"validating {len(sq_index)} candidates")
     v = validator or GraspValidator(mesh, gripper, sdf=sdf, params=params.validation)
     result = v.validate(object_from_grasp)
-    report(1.0, f"{int(np.count_nonzero(result.valid))} valid of {len(sq_index)}")
+    # Fingertip copies of the candidates that collide: the palm stands off the surface by
+    # l_t = 0.3 L, so 6.3 cm of a Spot finger reaches past it; a handle 1.4 cm from a wall
+    # or a lid's 1.5 cm overhang can only be held near the fingertips (a storage box got
+    # 0 of 1,440 candidates, 1,430 of them collisions). Only the valid copies are kept.
+    shift = (
+        params.shallow_standoff_ratio - params.sampling.tolerance_ratio
+    ) * gripper.finger_length
+    collided = np.flatnonzero(result.reason == "collision")
+    if params.shallow_standoff_ratio > 0 and shift > 0 and len(collided):
+        report(0.6, f"trying fingertip copies of {len(collided)} colliding candidates")
+        back = object_from_grasp[collided].copy()
+        back[:, :3, 3] -= shift * back[:, :3, 0]  # palm moved back along the approach (+x)
+        shallow = v.validate(back)
+        ok = shallow.valid
+        object_from_grasp = np.concatenate([object_from_grasp, back[ok]])
+        sq_index = np.concatenate([sq_index, sq_index[collided][ok]])
+        valid = np.concatenate([result.valid, shallow.valid[ok]])
+        reason = np.concatenate([result.reason, shallow.reason[ok]])
+    else:
+        valid, reason = result.valid, result.reason
+    report(1.0, f"{int(np.count_nonzero(valid))} valid of {len(sq_index)}")
     return GraspSet(
         object_from_grasp=object_from_grasp,
         superquadric_index=sq_index,
-        valid=result.valid,
-        reason=result.reason,
+        valid=valid,
+        reason=reason,
         gripper=gripper.name,
     )
 
