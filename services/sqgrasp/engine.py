@@ -13,6 +13,7 @@ typed errors (InvalidInput, NotFound, FailedPrecondition, ResourceExhausted).
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,13 +24,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .concurrency import LRU, KeyLocks, Slots
-from .core.errors import FailedPrecondition, InvalidInput, NotFound, Unavailable
+from .core.errors import FailedPrecondition, InvalidInput, NotFound, Overloaded, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_frame import is_identity, object_from_mesh_transform
 from .core.mesh_io import load_mesh_bytes, mesh_stats
 from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
-from .jobs.records import JobRecord, Progress, scaled_progress
+from .jobs.records import JobRecord, Progress, job_id_for, scaled_progress
 from .model_builder.service import ModelBuilderFn, ModelBuilding
 from .records import (
     BuildOptions,
@@ -94,6 +95,9 @@ class Engine:
         self._models = ModelBuilding(store, jobs, self._store_mesh, model_builder)
         self._locks = KeyLocks()
         self._indexes = LRU(settings.nearest_cache_size)
+        # Heavy jobs per client (decompose.client): job ids, pruned when they finish.
+        self._heavy_jobs: dict[str, list[str]] = {}
+        self._heavy_lock = threading.Lock()
         self._grasp_ids: dict[tuple[str, GripperSpec, int], str] = {}
         # Every answered nearest-grasps query, for the viewer's live view (viewer.live).
         self.live = LiveFeed()
@@ -246,26 +250,65 @@ class Engine:
 
     # --- superquadrics ---------------------------------------------------------------
     def decompose(
-        self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION, as_job: bool = False
+        self,
+        mesh_id: str,
+        resolution: int = DEFAULT_RESOLUTION,
+        as_job: bool = False,
+        client: str | None = None,
     ) -> SQSetRecord | JobRecord:
-        """The mesh's superquadrics: stored, computed now, or (as_job) a job computing them."""
+        """The mesh's superquadrics: stored, computed now, or (as_job, or too heavy to
+        compute inline) a job computing them. ``client`` names the caller for the limit on
+        heavy jobs (None: not limited, e.g. the CLI)."""
         sq_id = self.superquadrics_id(mesh_id, resolution)
         rec = self._sq_record(mesh_id, sq_id)
         if rec is not None:
             return rec
         self._require_mesh(mesh_id)
-        if as_job or self._too_big_inline(mesh_id):
-            return self.jobs.submit(
-                "decompose", sq_id, {"mesh_id": mesh_id, "resolution": int(resolution)}
+        heavy = self._too_heavy_inline(mesh_id, resolution)
+        if as_job or heavy:
+            return self._submit(
+                "decompose",
+                sq_id,
+                {"mesh_id": mesh_id, "resolution": int(resolution)},
+                client if heavy else None,
             )
         with self.heavy.take():
             return self._compute_superquadrics(mesh_id, int(resolution))
 
-    def _too_big_inline(self, mesh_id: str) -> bool:
-        """Meshes over ``settings.inline_face_limit`` faces are computed as jobs even when
-        the caller asked for an inline answer: a request would time out first."""
+    def _too_heavy_inline(self, mesh_id: str, resolution: int) -> bool:
+        """Meshes over ``settings.inline_face_limit`` faces and resolutions over
+        ``settings.inline_resolution_limit`` are computed as jobs even when the caller asked
+        for an inline answer: a request would time out first, holding a request thread."""
+        if int(resolution) > self.settings.inline_resolution_limit:
+            return True
         faces = int(self.store.metadata(mesh_id).get("stats", {}).get("faces", 0))
         return faces > self.settings.inline_face_limit
+
+    def _submit(
+        self, kind: str, work_key: str, args: dict[str, Any], client: str | None
+    ) -> JobRecord:
+        """Submit a job; a heavy one (``client`` given) only while that client has fewer
+        than ``settings.heavy_jobs_per_client`` heavy jobs queued or running here."""
+        if client is None:
+            return self.jobs.submit(kind, work_key, args)
+        with self._heavy_lock:
+            mine = []
+            for job_id in self._heavy_jobs.get(client, ()):
+                try:
+                    if not self.jobs.get(job_id).done:
+                        mine.append(job_id)
+                except NotFound:
+                    pass
+            new_id = job_id_for(kind, work_key)
+            limit = self.settings.heavy_jobs_per_client
+            if new_id not in mine and len(mine) >= limit:
+                raise Overloaded(
+                    f"{len(mine)} heavy jobs of this client are queued or running "
+                    f"({', '.join(mine)}); the limit is {limit}: wait for one to finish"
+                )
+            rec = self.jobs.submit(kind, work_key, args)
+            self._heavy_jobs[client] = [*(j for j in mine if j != rec.id), rec.id]
+            return rec
 
     def get_superquadrics(self, mesh_id: str, resolution: int = DEFAULT_RESOLUTION) -> SQSetRecord:
         """NotFound unless they were computed already."""
@@ -374,6 +417,7 @@ class Engine:
         gripper: GripperSpec = SPOT,
         as_job: bool = False,
         resolution: int = DEFAULT_RESOLUTION,
+        client: str | None = None,
     ) -> GraspPlanRecord | JobRecord:
         """The validated grasp set of the mesh for ``gripper``: stored, computed now, or a job."""
         if not isinstance(gripper, GripperSpec):
@@ -383,11 +427,13 @@ class Engine:
         if rec is not None:
             return rec
         self._require_mesh(mesh_id)
-        if as_job or self._too_big_inline(mesh_id):
-            return self.jobs.submit(
+        heavy = self._too_heavy_inline(mesh_id, resolution)
+        if as_job or heavy:
+            return self._submit(
                 "plan",
                 gs_id,
                 {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)},
+                client if heavy else None,
             )
         with self.heavy.take():
             return self._compute_plan(mesh_id, gripper, int(resolution))

@@ -62,6 +62,11 @@ class Settings(BaseSettings):
     # Meshes with more faces are decomposed as jobs by the API layer (a 100k-face mesh at the
     # default resolution takes ~10 s on 2 cores; beyond that a request would time out).
     inline_face_limit: int = Field(200_000, ge=0)
+    # Above this SDF resolution a decomposition or plan is a job too (256 on chair6 took
+    # 16 s and 0.7 GB inline); a client may have heavy_jobs_per_client such forced jobs
+    # queued or running at once in this process (RESOURCE_EXHAUSTED / 429 beyond).
+    inline_resolution_limit: int = Field(128, ge=8, le=512)
+    heavy_jobs_per_client: int = Field(2, ge=1, le=100)
     nearest_cache_size: int = Field(
         32, ge=1, description="NearestGraspIndex objects kept in memory"
     )

@@ -19,8 +19,15 @@ from numpy.typing import NDArray
 
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2
 
+from ..core.constants import MAX_RESOLUTION, MIN_RESOLUTION
 from ..core.errors import InvalidInput
-from ..core.gripper import SPOT, GripperSpec, gripper_from_name
+from ..core.gripper import (
+    MAX_DIMENSION_M,
+    MIN_DIMENSION_M,
+    SPOT,
+    GripperSpec,
+    gripper_from_name,
+)
 from ..core.transforms import invert_transform, quat_wxyz_from_matrix, quat_wxyz_from_rotation
 from ..wire_pose import fill_pose, matrix_from_pose
 
@@ -82,8 +89,11 @@ def _gripper_from_bytes(data: bytes) -> GripperSpec:
     base = gripper_from_name(msg.preset) if msg.preset else SPOT
     overrides = {k: getattr(msg, k) for k in _GRIPPER_DIMENSIONS if getattr(msg, k) != 0.0}
     for k, v in overrides.items():
-        if not math.isfinite(v) or v <= 0.0:
-            raise InvalidInput(f"gripper.{k} must be a positive length in metres, got {v!r}")
+        if not (math.isfinite(v) and MIN_DIMENSION_M <= v <= MAX_DIMENSION_M):
+            raise InvalidInput(
+                f"gripper.{k} must be 0 (the preset's) or in [{MIN_DIMENSION_M}, "
+                f"{MAX_DIMENSION_M}] m, got {v!r}"
+            )
     overrides = {k: v for k, v in overrides.items() if v != getattr(base, k)}
     if not overrides:
         return base
@@ -121,7 +131,25 @@ def rotation_weight_from_request(w: float) -> float | None:
 
 
 def resolution_from_request(params: decomposer_pb2.DecomposeParameters) -> int:
-    return int(params.resolution) if params.resolution else DEFAULT_RESOLUTION
+    """The SDF resolution asked for: 0 means the default; else within the core's bounds."""
+    r = int(params.resolution)
+    if r == 0:
+        return DEFAULT_RESOLUTION
+    if not MIN_RESOLUTION <= r <= MAX_RESOLUTION:
+        raise InvalidInput(
+            f"resolution must be 0 (the default, {DEFAULT_RESOLUTION}) or in "
+            f"[{MIN_RESOLUTION}, {MAX_RESOLUTION}], got {r}"
+        )
+    return r
+
+
+def client_of_peer(peer: str) -> str:
+    """The client's address without its port, from a gRPC peer (``ipv4:1.2.3.4:5678``,
+    ``ipv6:[::1]:5678``) or an HTTP client host: what the heavy-job limit counts by."""
+    host = peer.split(":", 1)[1] if peer.startswith(("ipv4:", "ipv6:")) else peer
+    if host.startswith("["):
+        return host[1 : host.find("]")]
+    return host.rsplit(":", 1)[0] if peer.startswith("ipv4:") else host
 
 
 def require_id(value: str, name: str) -> str:

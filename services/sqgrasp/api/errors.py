@@ -55,6 +55,12 @@ def status_of(err: BaseException) -> WireStatus:
     return INTERNAL
 
 
+# An admission refusal (open streams, heavy jobs) clears as soon as one finishes.
+OVERLOADED_RETRY_AFTER_S = 1
+
+
 def retry_after_s(err: BaseException) -> int | None:
     """Seconds a client should wait before retrying ``err`` (None: not a retryable outage)."""
-    return err.retry_after_s if isinstance(err, Unavailable) else None
+    if isinstance(err, Unavailable):
+        return err.retry_after_s
+    return OVERLOADED_RETRY_AFTER_S if isinstance(err, Overloaded) else None

@@ -75,18 +75,28 @@ async def _abort(context: grpc.aio.ServicerContext, err: BaseException, prefix: 
     await context.abort(status.grpc_code, f"{prefix}{err}")
 
 
-def _in_pool(method: F) -> F:
-    """A unary RPC whose body is a plain (blocking) function: it runs on the blocking pool,
-    its typed errors mapped to statuses."""
-
+def _pooled(method: F, with_client: bool) -> F:
     @functools.wraps(method)
     async def wrapper(self: Any, request: Any, context: grpc.aio.ServicerContext) -> Any:
+        args = (convert.client_of_peer(context.peer()),) if with_client else ()
         try:
-            return await self.rt.pool.run(method, self, request)
+            return await self.rt.pool.run(method, self, request, *args)
         except Exception as err:  # noqa: BLE001 - the boundary: anything else is INTERNAL
             await _abort(context, err)
 
     return wrapper  # type: ignore[return-value]
+
+
+def _in_pool(method: F) -> F:
+    """A unary RPC whose body is a plain (blocking) function: it runs on the blocking pool,
+    its typed errors mapped to statuses."""
+    return _pooled(method, with_client=False)
+
+
+def _in_pool_for_client(method: F) -> F:
+    """As :func:`_in_pool`, the body also given the caller's address (``client``: what the
+    engine's limit on heavy jobs counts by)."""
+    return _pooled(method, with_client=True)
 
 
 class _Servicer:
@@ -132,15 +142,16 @@ class DecomposerServicer(_JobsMixin, _Servicer, decomposer_pb2_grpc.DecomposerSe
             self.engine.get_mesh(convert.require_id(request.mesh_id, "mesh_id"))
         )
 
-    @_in_pool
+    @_in_pool_for_client
     def Decompose(
-        self, request: decomposer_pb2.DecomposeRequest
+        self, request: decomposer_pb2.DecomposeRequest, client: str
     ) -> decomposer_pb2.DecomposeResponse:  # noqa: N802
         mesh_id = convert.require_id(request.mesh_id, "mesh_id")
         rec = self.engine.decompose(
             mesh_id,
             resolution=convert.resolution_from_request(request.parameters),
             as_job=request.parameters.as_job,
+            client=client,
         )
         return convert.decompose_to_proto(rec)
 
@@ -156,13 +167,13 @@ class DecomposerServicer(_JobsMixin, _Servicer, decomposer_pb2_grpc.DecomposerSe
 
 
 class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPlannerServicer):
-    @_in_pool
+    @_in_pool_for_client
     def PlanGrasps(
-        self, request: grasp_planner_pb2.PlanGraspsRequest
+        self, request: grasp_planner_pb2.PlanGraspsRequest, client: str
     ) -> grasp_planner_pb2.PlanGraspsResponse:  # noqa: N802
         object_id = convert.require_id(request.object_id, "object_id")
         gripper = convert.gripper_from_proto(request.gripper)
-        rec = self.engine.plan_grasps(object_id, gripper, as_job=request.as_job)
+        rec = self.engine.plan_grasps(object_id, gripper, as_job=request.as_job, client=client)
         return convert.plan_to_proto(rec, include_candidates=request.include_candidates)
 
     async def _nearest(

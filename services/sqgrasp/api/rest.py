@@ -30,11 +30,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import sqgrasp
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
 
+from ..core.constants import MAX_MESH_BYTES
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
 from ..viewer.routes import viewer_router
 from . import SERVICES, convert
 from .auth import install_token_auth
+from .body_limit import BodyLimit
 from .docs_pages import install_docs
 from .errors import INTERNAL, retry_after_s, status_of
 from .model_input import images_from_request, options_from_proto
@@ -121,6 +123,11 @@ def _error(
     return JSONResponse(body, status_code=status, headers=headers)
 
 
+def _client(request: Request) -> str:
+    """Who is asking, for the per-client limit on heavy jobs: the peer's address."""
+    return convert.client_of_peer(request.client.host if request.client else "unknown")
+
+
 def _parse(body: Any, msg: Any, what: str) -> Any:
     return convert.from_json(request_dict(body), msg, what=what)
 
@@ -203,14 +210,21 @@ def _decomposition_router(engine: Any) -> APIRouter:
         responses=_JOB_ACCEPTED,
         summary="Decompose a mesh into superquadrics (inline, or a job for big meshes)",
     )
-    def decompose(mesh_id: MeshId, body: DecomposeBody | None = None) -> Response:  # type: ignore[valid-type]
+    def decompose(
+        request: Request,
+        mesh_id: MeshId,
+        body: DecomposeBody | None = None,  # type: ignore[valid-type]
+    ) -> Response:
         params = (
             _parse(body, decomposer_pb2.DecomposeParameters(), "body")
             if body
             else decomposer_pb2.DecomposeParameters()
         )
         rec = engine.decompose(
-            mesh_id, resolution=convert.resolution_from_request(params), as_job=params.as_job
+            mesh_id,
+            resolution=convert.resolution_from_request(params),
+            as_job=params.as_job,
+            client=_client(request),
         )
         return _json(convert.decompose_to_proto(rec), 202 if convert.is_job(rec) else 200)
 
@@ -241,14 +255,21 @@ def _grasp_router(engine: Any) -> APIRouter:
         responses=_JOB_ACCEPTED,
         summary="Plan and validate grasps for an object (named by its mesh id)",
     )
-    def plan_grasps(object_id: ObjectId, body: PlanBody | None = None) -> Response:  # type: ignore[valid-type]
+    def plan_grasps(
+        request: Request,
+        object_id: ObjectId,
+        body: PlanBody | None = None,  # type: ignore[valid-type]
+    ) -> Response:
         req = (
             _parse(body, grasp_planner_pb2.PlanGraspsRequest(), "body")
             if body
             else grasp_planner_pb2.PlanGraspsRequest()
         )
         rec = engine.plan_grasps(
-            object_id, convert.gripper_from_proto(req.gripper), as_job=req.as_job
+            object_id,
+            convert.gripper_from_proto(req.gripper),
+            as_job=req.as_job,
+            client=_client(request),
         )
         msg = convert.plan_to_proto(rec, include_candidates=req.include_candidates)
         return _json(msg, 202 if convert.is_job(rec) else 200)
@@ -464,5 +485,18 @@ def create_app(
         app.include_router(builders[name](engine))
     app.include_router(_jobs_router(engine))
     app.include_router(viewer_router(engine))
+    # Added last, so it runs first: an oversized body is refused before anything reads it.
+    app.add_middleware(BodyLimit, limit_for=body_limit)
     app.state.engine = engine
     return app
+
+
+# A mesh upload may carry a file as large as the mesh intake takes, plus the multipart
+# framing; every other body is JSON (model building's base64 images are the largest).
+UPLOAD_BODY_LIMIT = MAX_MESH_BYTES + 1024 * 1024
+JSON_BODY_LIMIT = 64 * 1024 * 1024
+
+
+def body_limit(path: str) -> int:
+    """The request-body limit (bytes) of a path."""
+    return UPLOAD_BODY_LIMIT if path == "/v1/meshes" else JSON_BODY_LIMIT

@@ -29,6 +29,8 @@ MIN_MESH_EXTENT_M = 1e-3  # 1 mm: smaller means a wrong unit scale
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_MESH_FACES = 5_000_000  # ~0.5 GB of arrays; beyond that use a decimated mesh
 MAX_MESH_BYTES = 512 * 1024 * 1024
+# SDF samples per axis: below 8 no superquadric fits; 512^3 float64 samples are 1 GiB.
+MIN_RESOLUTION, MAX_RESOLUTION = 8, 512
 
 # Pose intake: a position component beyond this is a unit or parsing error (10 km: far beyond
 # any arm's workspace or odometry frame), and would overflow the query's squared distances.

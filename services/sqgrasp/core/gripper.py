@@ -18,6 +18,12 @@ from .errors import InvalidInput
 
 FloatArray = NDArray[np.float64]
 
+# Every gripper dimension lies in [MIN_DIMENSION_M, MAX_DIMENSION_M]: below 1 mm a jaw,
+# finger or palm is not a physical part (a 2e-313 m finger made the collision boxes
+# degenerate and was planned anyway); above 2 m it is no hand a mobile manipulator carries.
+MIN_DIMENSION_M = 1e-3
+MAX_DIMENSION_M = 2.0
+
 
 @dataclass(frozen=True)
 class GripperSpec:
@@ -38,9 +44,13 @@ class GripperSpec:
             if k == "name":
                 continue
             if isinstance(v, bool) or not (
-                isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 2.0
+                isinstance(v, (int, float))
+                and np.isfinite(v)
+                and MIN_DIMENSION_M <= v <= MAX_DIMENSION_M
             ):
-                raise InvalidInput(f"gripper {k} must be in (0, 2) m, got {v!r}")
+                raise InvalidInput(
+                    f"gripper.{k} must be in [{MIN_DIMENSION_M}, {MAX_DIMENSION_M}] m, got {v!r}"
+                )
 
     def boxes(self) -> list[tuple[str, FloatArray, FloatArray]]:
         """Solid parts as (name, centre (3,), full extents (3,)) in the grasp frame [m]."""

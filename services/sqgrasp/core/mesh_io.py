@@ -12,6 +12,7 @@ import trimesh
 
 from .constants import MAX_MESH_BYTES, MAX_MESH_EXTENT_M, MAX_MESH_FACES, MIN_MESH_EXTENT_M
 from .errors import InvalidInput, ResourceExhausted
+from .mesh_records import check_complete
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "glb")
 
@@ -60,8 +61,8 @@ def load_mesh_bytes(data: bytes, file_type: str, scale: float = 1.0) -> trimesh.
 
     Raises
     ------
-    InvalidInput for empty/unreadable data, non-finite vertices, bad indices, no faces,
-    absurd sizes; ResourceExhausted when the file or mesh is too large.
+    InvalidInput for empty/unreadable or truncated data (``mesh_records``), non-finite
+    vertices, bad indices, no faces, absurd sizes; ResourceExhausted when the file or mesh is too large.
     """
     ft = _format_of(None, file_type)
     if not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
@@ -70,6 +71,7 @@ def load_mesh_bytes(data: bytes, file_type: str, scale: float = 1.0) -> trimesh.
         raise InvalidInput("mesh file is empty")
     if len(data) > MAX_MESH_BYTES:
         raise ResourceExhausted(f"mesh file is {len(data)} bytes; the limit is {MAX_MESH_BYTES}")
+    check_complete(data, ft)  # a truncated text file: trimesh would keep what it could read
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
     except Exception as err:  # trimesh raises many types for malformed files

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from .constants import MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
 from .errors import InvalidInput
 from .grasp_query import NearestGraspIndex
@@ -55,9 +56,13 @@ class DecomposeParams:
     thin: ThinPartParams = field(default_factory=ThinPartParams)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 512:
+        if (
+            not isinstance(self.resolution, int)
+            or not MIN_RESOLUTION <= self.resolution <= MAX_RESOLUTION
+        ):
             raise InvalidInput(
-                f"resolution must be an integer in [8, 512], got {self.resolution!r}"
+                f"resolution must be an integer in [{MIN_RESOLUTION}, {MAX_RESOLUTION}], "
+                f"got {self.resolution!r}"
             )
 
 
