@@ -27,8 +27,20 @@ def _reject_placeholder(value: str | None, name: str) -> str | None:
     if not v:
         raise ValueError(f"{name} must not be empty")
     if v.lower() in _PLACEHOLDERS or (v.startswith("<") and v.endswith(">")):
-        raise ValueError(f"{name} looks like a placeholder: {value!r}")
+        # Not echoed: the value may be (a placeholder for) a secret.
+        raise ValueError(f"{name} looks like a placeholder (an example value left in place)")
     return v
+
+
+def redact_url(url: str | None) -> str | None:
+    """A URL with its password (``redis://user:secret@host``) replaced by ``***``: what logs
+    and messages may show."""
+    if not url or "@" not in url or "://" not in url:
+        return url
+    scheme, rest = url.split("://", 1)
+    creds, host = rest.rsplit("@", 1)
+    user = creds.split(":", 1)[0]
+    return f"{scheme}://{user}:***@{host}" if ":" in creds else f"{scheme}://***@{host}"
 
 
 Port = Annotated[int, Field(ge=0, le=65535)]
@@ -105,6 +117,12 @@ class Settings(BaseSettings):
         repr=False,
         description="bearer token required by every call (None = open)",
     )
+    api_query_token: str | None = Field(
+        None,
+        min_length=16,
+        repr=False,
+        description="bearer token of the query scope only: reads, nearest, stream (needs api_token)",
+    )
     tls_cert_file: str | None = Field(
         None, description="PEM certificate chain: serve gRPC and HTTPS"
     )
@@ -121,6 +139,7 @@ class Settings(BaseSettings):
         "grasp_planner_addr",
         "model_builder_addr",
         "api_token",
+        "api_query_token",
         "tls_cert_file",
         "tls_key_file",
     )
@@ -154,6 +173,14 @@ class Settings(BaseSettings):
                 "api_token needs TLS (SQ_TLS_CERT_FILE and SQ_TLS_KEY_FILE): a token over "
                 "plaintext leaks"
             )
+        if self.api_query_token is not None and self.api_token is None:
+            raise ValueError("SQ_API_QUERY_TOKEN needs SQ_API_TOKEN (the build scope's) too")
+        if self.api_query_token is not None and self.api_query_token == self.api_token:
+            raise ValueError("SQ_API_QUERY_TOKEN must differ from SQ_API_TOKEN")
+        for name in ("tls_cert_file", "tls_key_file"):
+            path = getattr(self, name)
+            if path is not None and not Path(path).is_file():
+                raise ValueError(f"SQ_{name.upper()}: no such file: {path}")
         return self
 
     def tls_pair(self) -> tuple[bytes, bytes] | None:
@@ -163,7 +190,7 @@ class Settings(BaseSettings):
         try:
             return Path(self.tls_cert_file).read_bytes(), Path(self.tls_key_file).read_bytes()
         except OSError as err:
-            raise ValueError(f"cannot read the TLS files: {err}") from None
+            raise InvalidInput(f"cannot read the TLS files: {err.strerror}") from None
 
     @field_validator("log_level")
     @classmethod

@@ -116,7 +116,7 @@ def test_gripper_from_proto() -> None:
     assert g.opening == 0.12 and g.finger_length == SPOT.finger_length and g.name == "spot-custom"
     with pytest.raises(InvalidInput, match="unknown gripper preset 'robotiq'"):
         convert.gripper_from_proto(common_pb2.GripperSpec(preset="robotiq"))
-    with pytest.raises(InvalidInput, match=r"gripper\.opening must be a positive length"):
+    with pytest.raises(InvalidInput, match=r"gripper\.opening must be 0 \(the preset's\) or in"):
         convert.gripper_from_proto(common_pb2.GripperSpec(opening=-0.1))
     # round trip through the wire form
     assert convert.gripper_from_proto(convert.gripper_to_proto(PANDA)) == PANDA

@@ -4,6 +4,10 @@ With ``SQ_API_TOKEN`` set, every call must carry ``authorization: Bearer <token>
 metadata or HTTP header); the robot client sends it from ``SQ_ROBOT_TOKEN``. Health,
 readiness, reflection, metrics, the API docs and the viewer's static page stay open: load balancers, orchestrators and
 Prometheus probe them without credentials, and they reveal nothing about stored objects.
+Two scopes: ``query`` (every read, NearestGrasps, StreamNearestGrasps: what a robot needs)
+and ``build`` (upload, decompose, plan, build models: what writes the store, and costs CPU).
+``SQ_API_TOKEN`` grants both; ``SQ_QUERY_TOKEN``, when set, grants ``query`` only, and a
+build call made with it is refused PERMISSION_DENIED / 403. Messages never echo a token.
 Tokens are compared in constant time. The settings refuse a token without TLS (a token over
 plaintext leaks), so a token-protected deployment also serves gRPC and HTTPS with
 ``SQ_TLS_CERT_FILE`` / ``SQ_TLS_KEY_FILE``.
@@ -39,6 +43,42 @@ OPEN_PATHS = frozenset(
 )
 _CHALLENGE = {"www-authenticate": 'Bearer realm="sqgrasp"'}
 
+QUERY, BUILD = "query", "build"
+# gRPC methods (by their last path segment) that need the build scope; everything else a
+# token may call is a query.
+BUILD_RPCS = frozenset({"UploadMesh", "Decompose", "PlanGrasps", "BuildModel"})
+# REST: POSTs write or compute, except the nearest query; every GET is a read.
+QUERY_POST_SUFFIX = "/grasps:nearest"
+_DENIED = "this token grants the query scope only; {what} needs the build scope (SQ_API_TOKEN)"
+
+
+def rpc_scope(method: str) -> str:
+    """The scope a gRPC method (``/superq.v1.Decomposer/UploadMesh``) needs."""
+    return BUILD if method.rsplit("/", 1)[-1] in BUILD_RPCS else QUERY
+
+
+def http_scope(method: str, path: str) -> str:
+    """The scope a REST call needs."""
+    if method in ("GET", "HEAD", "OPTIONS") or path.endswith(QUERY_POST_SUFFIX):
+        return QUERY
+    return BUILD
+
+
+class Tokens:
+    """The configured tokens: ``token`` (both scopes) and optionally ``query_token``."""
+
+    def __init__(self, token: str, query_token: str | None = None) -> None:
+        self.token = token
+        self.query_token = query_token
+
+    def scopes(self, header: str | None) -> frozenset[str] | None:
+        """The scopes an ``authorization`` header grants; None if it carries no valid token."""
+        if bearer_matches(header, self.token):
+            return frozenset({QUERY, BUILD})
+        if self.query_token is not None and bearer_matches(header, self.query_token):
+            return frozenset({QUERY})
+        return None
+
 
 def bearer_matches(header: str | None, token: str) -> bool:
     """Is ``header`` (an ``authorization`` value) ``Bearer <token>``? Constant-time."""
@@ -50,23 +90,31 @@ def bearer_matches(header: str | None, token: str) -> bool:
     )
 
 
+def _denying(code: grpc.StatusCode, message: str) -> dict[tuple[bool, bool], Any]:
+    """Handlers of each streaming shape that abort with ``code``."""
+
+    async def deny(request: Any, context: grpc.aio.ServicerContext) -> Any:
+        await context.abort(code, message)
+
+    return {
+        (False, False): grpc.unary_unary_rpc_method_handler(deny),
+        (True, True): grpc.stream_stream_rpc_method_handler(deny),
+        (False, True): grpc.unary_stream_rpc_method_handler(deny),
+        (True, False): grpc.stream_unary_rpc_method_handler(deny),
+    }
+
+
 class TokenInterceptor(grpc.aio.ServerInterceptor):
-    """Rejects calls without the right bearer token with UNAUTHENTICATED (health and
-    reflection excepted)."""
+    """Rejects calls without a valid bearer token with UNAUTHENTICATED, and build calls made
+    with the query token with PERMISSION_DENIED (health and reflection excepted)."""
 
-    def __init__(self, token: str) -> None:
-        self._token = token
-
-        async def deny(request: Any, context: grpc.aio.ServicerContext) -> Any:
-            await context.abort(
-                grpc.StatusCode.UNAUTHENTICATED,
-                "missing or wrong bearer token (authorization metadata)",
-            )
-
-        self._deny_unary = grpc.unary_unary_rpc_method_handler(deny)
-        self._deny_stream = grpc.stream_stream_rpc_method_handler(deny)
-        self._deny_unary_stream = grpc.unary_stream_rpc_method_handler(deny)
-        self._deny_stream_unary = grpc.stream_unary_rpc_method_handler(deny)
+    def __init__(self, token: str, query_token: str | None = None) -> None:
+        self._tokens = Tokens(token, query_token)
+        self._unauthenticated = _denying(
+            grpc.StatusCode.UNAUTHENTICATED,
+            "missing or wrong bearer token (authorization metadata)",
+        )
+        self._denied = _denying(grpc.StatusCode.PERMISSION_DENIED, _DENIED.format(what="this call"))
 
     async def intercept_service(
         self, continuation: Callable[[Any], Awaitable[Any]], details: Any
@@ -74,34 +122,36 @@ class TokenInterceptor(grpc.aio.ServerInterceptor):
         handler = await continuation(details)
         if handler is None or details.method.startswith(OPEN_GRPC_PREFIXES):
             return handler  # unknown methods get grpc's UNIMPLEMENTED
-        if bearer_matches(
-            dict(details.invocation_metadata or ()).get("authorization"), self._token
-        ):
+        scopes = self._tokens.scopes(dict(details.invocation_metadata or ()).get("authorization"))
+        if scopes is not None and rpc_scope(details.method) in scopes:
             return handler
-        if handler.request_streaming and handler.response_streaming:
-            return self._deny_stream
-        if handler.request_streaming:
-            return self._deny_stream_unary
-        if handler.response_streaming:
-            return self._deny_unary_stream
-        return self._deny_unary
+        deny = self._unauthenticated if scopes is None else self._denied
+        return deny[(handler.request_streaming, handler.response_streaming)]
 
 
-def install_token_auth(app: FastAPI, token: str) -> None:
-    """HTTP middleware: 401 with the API's error body unless the bearer token is right."""
+def install_token_auth(app: FastAPI, token: str, query_token: str | None = None) -> None:
+    """HTTP middleware: 401 with the API's error body unless a bearer token is right, 403
+    for a build route called with the query token."""
+    tokens = Tokens(token, query_token)
 
     @app.middleware("http")
     async def _require_token(
         request: Request, call_next: Callable[[Request], Awaitable[Response]]
     ) -> Response:
-        if request.url.path in OPEN_PATHS or bearer_matches(
-            request.headers.get("authorization"), token
-        ):
+        path = request.url.path
+        if path in OPEN_PATHS:
             return await call_next(request)
-        body = {
-            "error": {
-                "code": "UNAUTHENTICATED",
-                "message": "missing or wrong bearer token (Authorization header)",
+        scopes = tokens.scopes(request.headers.get("authorization"))
+        if scopes is not None and http_scope(request.method, path) in scopes:
+            return await call_next(request)
+        if scopes is None:
+            body = {
+                "error": {
+                    "code": "UNAUTHENTICATED",
+                    "message": "missing or wrong bearer token (Authorization header)",
+                }
             }
-        }
-        return JSONResponse(body, status_code=401, headers=_CHALLENGE)
+            return JSONResponse(body, status_code=401, headers=_CHALLENGE)
+        what = f"{request.method} {path}"
+        body = {"error": {"code": "PERMISSION_DENIED", "message": _DENIED.format(what=what)}}
+        return JSONResponse(body, status_code=403)

@@ -200,6 +200,7 @@ def create_server(
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     registry: Any = None,
     token: str | None = None,
+    query_token: str | None = None,
     tls: tuple[bytes, bytes] | None = None,
     limits: ServerLimits | None = None,
 ) -> tuple[GrpcServer, int]:
@@ -213,7 +214,7 @@ def create_server(
     registry : a prometheus ``CollectorRegistry`` to record RPC metrics in (the one the REST
         app's /metrics exports); None records none.
     token : when set, every call but health and reflection needs ``authorization: Bearer
-        <token>`` (:mod:`sqgrasp.api.auth`).
+        <token>`` (:mod:`sqgrasp.api.auth`); ``query_token`` grants the query scope only.
     tls : (certificate chain, private key) PEM bytes: serve TLS instead of plaintext.
     limits : admission and flow-control limits; default ``ServerLimits()``.
 
@@ -230,7 +231,17 @@ def create_server(
     handle = GrpcServer()
     try:
         handle.call(
-            _start(handle, engine, addr, services, max_message_bytes, registry, token, tls, limits),
+            _start(
+                handle,
+                engine,
+                addr,
+                services,
+                max_message_bytes,
+                registry,
+                (token, query_token),
+                tls,
+                limits,
+            ),
             timeout=START_TIMEOUT_S,
         )
     except BaseException:
@@ -246,15 +257,16 @@ async def _start(
     services: Sequence[str],
     max_message_bytes: int,
     registry: Any,
-    token: str | None,
+    tokens: tuple[str | None, str | None],
     tls: tuple[bytes, bytes] | None,
     limits: ServerLimits | None,
 ) -> None:
+    token, query_token = tokens
     interceptors: list[grpc.aio.ServerInterceptor] = (
         [] if registry is None else [MetricsInterceptor(registry)]
     )
     if token is not None:
-        interceptors.append(TokenInterceptor(token))
+        interceptors.append(TokenInterceptor(token, query_token))
     server = grpc.aio.server(
         interceptors=interceptors,
         options=[

@@ -435,6 +435,7 @@ def create_app(
     services: Sequence[str] = SERVICES,
     registry: CollectorRegistry | None = None,
     token: str | None = None,
+    query_token: str | None = None,
 ) -> FastAPI:
     """The REST app for ``services`` over ``engine``.
 
@@ -446,7 +447,8 @@ def create_app(
     registry : the prometheus registry /metrics exports (share it with the gRPC server to
         export its metrics too); default a new one.
     token : when set, every route but health, readiness, metrics and docs needs
-        ``Authorization: Bearer <token>`` (:mod:`sqgrasp.api.auth`).
+        ``Authorization: Bearer <token>`` (:mod:`sqgrasp.api.auth`); ``query_token`` grants
+        the query scope only.
     """
     unknown = [s for s in services if s not in SERVICES]
     if unknown or not services:
@@ -474,7 +476,9 @@ def create_app(
     _install_error_handlers(app)
     _install_metrics(app, registry)
     if token is not None:
-        install_token_auth(app, token)  # installed last: runs first, before metrics count the call
+        install_token_auth(
+            app, token, query_token
+        )  # installed last: runs first, before metrics count the call
     app.include_router(_ops_router(engine, registry))
     builders = {
         "decomposition": _decomposition_router,

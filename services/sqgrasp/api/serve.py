@@ -19,6 +19,7 @@ from typing import Any
 import uvicorn
 from prometheus_client import CollectorRegistry
 
+from ..settings import redact_url
 from . import SERVICES
 from .admission import ServerLimits
 from .grpc_server import begin_shutdown, create_server, stop_server
@@ -105,10 +106,17 @@ def serve(
         services,
         registry=registry,
         token=settings.api_token,
+        query_token=settings.api_query_token,
         tls=tls,
         limits=ServerLimits.from_settings(settings),
     )
-    app = create_app(engine, services, registry=registry, token=settings.api_token)
+    app = create_app(
+        engine,
+        services,
+        registry=registry,
+        token=settings.api_token,
+        query_token=settings.api_query_token,
+    )
     config = uvicorn.Config(
         app,
         host=settings.host,
@@ -130,7 +138,7 @@ def serve(
         "S" if tls else "",
         settings.host,
         settings.http_port,
-        settings.store,
+        redact_url(settings.store),
         ", bearer token required" if settings.api_token else "",
     )
     try:

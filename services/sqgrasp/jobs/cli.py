@@ -32,7 +32,7 @@ def run_worker(args: argparse.Namespace) -> int:
     from rq.serializers import JSONSerializer
 
     from ..engine import create_engine
-    from ..settings import load_settings
+    from ..settings import load_settings, redact_url
     from .rq_queue import QUEUE_NAME, RQJobQueue
     from .tasks import set_worker_engine
 
@@ -58,7 +58,7 @@ def run_worker(args: argparse.Namespace) -> int:
         ),
         interval_s=max(1.0, settings.job_dead_after_s / 5),
     )
-    log.info("worker %s on %s, store %s", worker.name, queue.name, settings.store)
+    log.info("worker %s on %s, store %s", worker.name, queue.name, redact_url(settings.store))
     reaper.start()
     try:
         worker.work(burst=args.burst, max_jobs=args.max_jobs, logging_level=settings.log_level)

@@ -38,4 +38,4 @@ def chair_obj() -> bytes:
     m = box_chair()
     lines = ["v " + " ".join(repr(float(c)) for c in row) for row in m.vertices]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in m.faces]
-    return "\n".join(lines).encode()
+    return ("\n".join(lines) + "\n").encode()  # an OBJ ends with a newline (mesh_records)
