@@ -159,9 +159,7 @@ def _outage(service: Service, redis_server: RedisServer) -> None:
     planner = grasp_planner_pb2_grpc.GraspPlannerStub(service.channel)
     assert planner.NearestGrasps(_request(0, service.mesh_id)).grasps  # the index is built
     streams = [Stream(service.channel, service.mesh_id).start() for _ in range(STREAMS)]
-    wait_for(
-        lambda: all(len(s.seqs) > 5 or s.error for s in streams), 60, "the streams to run"
-    )
+    wait_for(lambda: all(len(s.seqs) > 5 or s.error for s in streams), 60, "the streams to run")
     assert not [s.error for s in streams if s.error]
     time.sleep(1.5)  # the AOF is fsynced every second: the planned set is on disk
     redis_server.stop()
