@@ -476,9 +476,8 @@ def create_app(
     _install_error_handlers(app)
     _install_metrics(app, registry)
     if token is not None:
-        install_token_auth(
-            app, token, query_token
-        )  # installed last: runs first, before metrics count the call
+        # Installed after the metrics: runs before them, so refused calls are not counted.
+        install_token_auth(app, token, query_token)
     app.include_router(_ops_router(engine, registry))
     builders = {
         "decomposition": _decomposition_router,

@@ -48,7 +48,9 @@ def run_worker(args: argparse.Namespace) -> int:
     queue = Queue(args.queue or QUEUE_NAME, connection=connection, serializer=JSONSerializer)
     # SimpleWorker runs jobs in this process: no fork per job, so the worker's Engine (and
     # its store connection) is built once; run more worker processes to scale out.
-    worker = SimpleWorker([queue], connection=connection, serializer=JSONSerializer)
+    worker = leased_worker_class(SimpleWorker, settings.job_dead_after_s)(
+        [queue], connection=connection, serializer=JSONSerializer
+    )
     reaper = _Reaper(
         RQJobQueue(
             settings.redis_url,
@@ -67,6 +69,18 @@ def run_worker(args: argparse.Namespace) -> int:
         set_worker_engine(None)
         engine.close()
     return 0
+
+
+def leased_worker_class(base: Any, lease_s: int) -> Any:
+    """``base`` (RQ's SimpleWorker) whose started-registry entry, execution record and
+    registration last ``lease_s`` from the start of a job, not the job timeout (an hour):
+    the job's lease (``tasks._Lease``) renews them while it runs."""
+
+    class LeasedWorker(base):  # type: ignore[misc, valid-type]
+        def get_heartbeat_ttl(self, job: Any, working_time: float = 0.0) -> int:
+            return int(lease_s)
+
+    return LeasedWorker
 
 
 class _Reaper:

@@ -73,7 +73,10 @@ class _Lease:
     If this process dies (SIGKILL, OOM, power), the renewals stop and the entry expires
     within ``dead_after_s``; ``RQJobQueue.reap_dead_jobs`` then retries or fails the job.
     A thread rather than RQ's own heartbeat because ``SimpleWorker`` runs the job on its
-    main thread and does not beat until the job returns.
+    main thread and does not beat until the job returns. The worker (``cli.LeasedWorker``)
+    opens the entry with the same ``dead_after_s``, so a worker killed before the first
+    renewal is found too; the renewals also keep the execution record and the worker's
+    registration alive for as long as the job runs.
     """
 
     def __init__(self, job: Any, heartbeat_s: float, dead_after_s: float) -> None:
@@ -84,15 +87,24 @@ class _Lease:
         self._thread = threading.Thread(target=self._run, name="sqgrasp-lease", daemon=True)
 
     def renew(self) -> None:
+        from rq.executions import Execution
         from rq.registry import StartedJobRegistry
+        from rq.worker import Worker
 
         conn = self.job.connection
         key = StartedJobRegistry(self.job.origin, connection=conn).key
         # Members are "<job id>:<execution id>"; XX: never re-add an entry the end removed.
         members = [m for m, _ in conn.zscan_iter(key, match=f"{self.job.id}:*")]
-        if members:
-            expiry = time.time() + self.dead_after_s
-            conn.zadd(key, dict.fromkeys(members, expiry), xx=True)
+        if not members:
+            return
+        ttl = int(self.dead_after_s)
+        with conn.pipeline() as pipe:
+            pipe.zadd(key, dict.fromkeys(members, time.time() + ttl), xx=True)
+            for m in members:
+                pipe.expire(Execution.from_composite_key(m.decode(), conn).key, ttl)
+            if self.job.worker_name:
+                pipe.expire(Worker.redis_worker_namespace_prefix + self.job.worker_name, ttl)
+            pipe.execute()
 
     def _run(self) -> None:
         while not self._stop.wait(self.heartbeat_s):

@@ -61,7 +61,7 @@ def test_bad_params_and_kinds_are_rejected():
 def _obj(mesh, unit: float) -> bytes:
     lines = ["v " + " ".join(repr(float(c) / unit) for c in row) for row in mesh.vertices]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
-    return "\n".join(lines).encode()
+    return ("\n".join(lines) + "\n").encode()  # an OBJ ends with a newline (mesh_records)
 
 
 def test_same_mesh_in_millimetres_and_metres_has_one_id():
