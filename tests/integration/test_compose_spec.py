@@ -71,6 +71,16 @@ def test_every_service_is_healthchecked_and_waits_for_redis(compose: dict[str, A
         assert (ROOT / svc["build"]["context"] / svc["build"]["dockerfile"]).is_file()
 
 
+def test_redis_keeps_its_data_across_a_restart(compose: dict[str, Any]) -> None:
+    """The AOF on (a restart without it loses every artifact and job: docs/reliability.md),
+    on a volume, and no eviction of artifacts under memory pressure."""
+    redis = compose["services"]["redis"]
+    command = redis["command"]
+    assert command[command.index("--appendonly") + 1] == "yes"
+    assert command[command.index("--maxmemory-policy") + 1] == "noeviction"
+    assert any(v.endswith(":/data") for v in redis["volumes"])
+
+
 def test_service_commands_and_ports_agree(compose: dict[str, Any]) -> None:
     services = compose["services"]
     for name in ("decomposition", "grasp", "model"):

@@ -189,6 +189,11 @@ def _outage(service: Service, redis_server: RedisServer) -> None:
         assert s.seqs == list(range(1, len(s.seqs) + 1)), "an answer was lost or out of order"
         assert len(s.seqs) > before, "a stream stopped answering during the outage"
     assert len(during) >= 10
+    answered = sum(len(s.seqs) for s in streams)
+    print(
+        f"\noutage {OUTAGE_S} s: {len(during)} REST reads, all 503; {STREAMS} streams, "
+        f"{answered} answers, 0 lost or out of order; one keep-alive connection throughout"
+    )
 
 
 def test_a_restart_without_persistence_gives_one_view_not_answers_from_memory(

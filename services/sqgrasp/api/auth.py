@@ -6,7 +6,7 @@ readiness, reflection, metrics, the API docs and the viewer's static page stay o
 Prometheus probe them without credentials, and they reveal nothing about stored objects.
 Two scopes: ``query`` (every read, NearestGrasps, StreamNearestGrasps: what a robot needs)
 and ``build`` (upload, decompose, plan, build models: what writes the store, and costs CPU).
-``SQ_API_TOKEN`` grants both; ``SQ_QUERY_TOKEN``, when set, grants ``query`` only, and a
+``SQ_API_TOKEN`` grants both; ``SQ_API_QUERY_TOKEN``, when set, grants ``query`` only, and a
 build call made with it is refused PERMISSION_DENIED / 403. Messages never echo a token.
 Tokens are compared in constant time. The settings refuse a token without TLS (a token over
 plaintext leaks), so a token-protected deployment also serves gRPC and HTTPS with
