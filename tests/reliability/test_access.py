@@ -32,6 +32,7 @@ from superq.v1 import decomposer_pb2, decomposer_pb2_grpc, grasp_planner_pb2, gr
 BUILD_TOKEN = "build-token-0123456789abcdef"
 QUERY_TOKEN = "query-token-0123456789abcdef"
 PLY = mesh_to_bytes(box_chair(), "ply")
+UNKNOWN = "mesh:sha256:" + "0" * 64
 
 
 @pytest.fixture(scope="module")
@@ -81,9 +82,11 @@ def test_rest_scopes(secured: dict[str, Any], caplog: pytest.LogCaptureFixture) 
             assert r.status_code == 200, (path, r.text)
         r = c.request(method, path, json=body)
         assert r.status_code == 401 and r.json()["error"]["code"] == "UNAUTHENTICATED"
+    # Build routes on an unknown mesh: the build token gets past the scope check (404 from
+    # the route itself, nothing computed), the query token does not (403).
     builds = [
-        ("post", f"/v1/meshes/{mesh_id}/superquadrics", {}),
-        ("post", f"/v1/objects/{mesh_id}/grasps", {}),
+        ("post", f"/v1/meshes/{UNKNOWN}/superquadrics", {}),
+        ("post", f"/v1/objects/{UNKNOWN}/grasps", {}),
         ("post", "/v1/models", {"options": {}}),
     ]
     for method, path, body in builds:
@@ -91,7 +94,7 @@ def test_rest_scopes(secured: dict[str, Any], caplog: pytest.LogCaptureFixture) 
         assert r.status_code == 403, (path, r.text)
         err = r.json()["error"]
         assert err["code"] == "PERMISSION_DENIED" and "build scope" in err["message"], err
-        assert c.request(method, path, json=body, headers=build).status_code != 403
+        assert c.request(method, path, json=body, headers=build).status_code in (404, 422)
     r = c.post("/v1/meshes", files={"file": ("m.ply", PLY)}, headers=query)
     assert r.status_code == 403
     assert c.post("/v1/meshes", files={"file": ("m.ply", PLY)}, headers=build).status_code == 201
@@ -121,9 +124,9 @@ def test_grpc_scopes(secured: dict[str, Any]) -> None:
         lambda md: dec.UploadMesh(
             decomposer_pb2.UploadMeshRequest(data=PLY, format="ply"), metadata=md
         ),
-        lambda md: dec.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=mesh_id), metadata=md),
+        lambda md: dec.Decompose(decomposer_pb2.DecomposeRequest(mesh_id=UNKNOWN), metadata=md),
         lambda md: planner.PlanGrasps(
-            grasp_planner_pb2.PlanGraspsRequest(object_id=mesh_id), metadata=md
+            grasp_planner_pb2.PlanGraspsRequest(object_id=UNKNOWN), metadata=md
         ),
     ]
     for call in calls:
@@ -131,7 +134,10 @@ def test_grpc_scopes(secured: dict[str, Any]) -> None:
             call(query)
         assert err.value.code() == grpc.StatusCode.PERMISSION_DENIED, err.value
         assert "build scope" in err.value.details() and QUERY_TOKEN not in err.value.details()
-        call(build)
+        try:
+            call(build)
+        except grpc.RpcError as e:  # past the scope check: the unknown mesh's own answer
+            assert e.code() == grpc.StatusCode.NOT_FOUND, e
     with pytest.raises(grpc.RpcError) as err:
         dec.GetMesh(get_mesh)
     assert err.value.code() == grpc.StatusCode.UNAUTHENTICATED
