@@ -20,6 +20,7 @@ in an unbounded queue. The limits come from :class:`~sqgrasp.settings.Settings`:
 from __future__ import annotations
 
 import asyncio
+import collections
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -51,6 +52,54 @@ class ServerLimits:
             stream_write_timeout_s=float(settings.stream_write_timeout_s),
             blocking_threads=int(settings.blocking_threads),
         )
+
+
+class AnswerTurns:
+    """Cached nearest queries computed on the event loop, at most ``batch`` per loop pass.
+
+    Every stream's answers are computed here in arrival order (FIFO across streams, so
+    each stream keeps its own order); after each batch the worker yields to the loop, so a
+    health check, a new call or a write completion waits for at most ``batch`` answers
+    (~0.2 ms each) however many streams are busy, instead of one answer per busy stream.
+    Created and used on the server's loop only.
+    """
+
+    def __init__(self, batch: int = 8) -> None:
+        self._batch = batch
+        self._todo: collections.deque[tuple[Callable[[], Any], asyncio.Future[Any]]] = (
+            collections.deque()
+        )
+        self._wake = asyncio.Event()
+        self._worker: asyncio.Task[None] | None = None
+
+    async def run(self, fn: Callable[[], T]) -> T:
+        """``fn()`` on the loop in its turn; its result or its exception."""
+        if self._worker is None:
+            self._worker = asyncio.get_running_loop().create_task(self._work())
+        fut: asyncio.Future[T] = asyncio.get_running_loop().create_future()
+        self._todo.append((fn, fut))
+        self._wake.set()
+        return await fut
+
+    async def _work(self) -> None:
+        todo = self._todo
+        while True:
+            await self._wake.wait()
+            for _ in range(min(self._batch, len(todo))):
+                fn, fut = todo.popleft()
+                if fut.done():  # its caller was cancelled
+                    continue
+                try:
+                    fut.set_result(fn())
+                except Exception as err:  # noqa: BLE001 - handed to the caller
+                    fut.set_exception(err)
+            if not todo:
+                self._wake.clear()
+            await asyncio.sleep(0)  # one loop pass: I/O, health checks, writes
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.cancel()
 
 
 class BlockingPool:

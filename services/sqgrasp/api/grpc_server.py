@@ -9,9 +9,9 @@ queries and writes answers. :func:`create_server` returns a handle that synchron
 
 Health is real: a service reports SERVING only while ``engine.ready()`` (the store answers
 a ping); ``sqgrasp serve`` warms the replica (kernels, preloaded objects) before it binds.
-Readiness is re-checked on a Check/Watch at most once a second, on a thread of its own
-(a hung store never blocks the loop, and a check answers the last known status after
-``PROBE_WAIT_S``), so a load balancer sees the store going away; everything turns
+Readiness is probed in the background twice a second, on a thread of its own, and a check
+answers the last published status at once (a slow store never delays it, nor blocks the
+loop), so a load balancer sees the store going away within a second; everything turns
 NOT_SERVING for good when :func:`stop_server` begins a graceful shutdown.
 """
 
@@ -20,7 +20,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
-import time
 from collections.abc import Coroutine, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
@@ -75,15 +74,19 @@ _REGISTRY: dict[str, tuple[str, Any, Any]] = {
 
 # A mesh upload is one message: allow what the store accepts (the engine enforces its limit).
 DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+# Readiness is probed this often in the background; a status is at most this old (plus one
+# probe) when a check reads it.
 READINESS_TTL_S = 1.0
-# How long a health check waits for a fresh readiness answer before it answers the last one.
-PROBE_WAIT_S = 0.5
 START_TIMEOUT_S = 30.0
 
 
 class ReadinessHealth(health.aio.HealthServicer):
-    """grpc.health.v1 over ``engine.ready()`` for the server ("") and each
-    service. Runs on the server's loop; the readiness probe runs on ``probe_pool``."""
+    """grpc.health.v1 over ``engine.ready()`` for the server ("") and each service.
+
+    A task on the server's loop probes ``engine.ready()`` on ``probe_pool`` twice per
+    READINESS_TTL_S and publishes the answer; Check and Watch only read the published
+    status, so a check never waits for the store (nor queues behind a slow ping).
+    """
 
     def __init__(
         self,
@@ -95,9 +98,7 @@ class ReadinessHealth(health.aio.HealthServicer):
         self._engine = engine
         self._names = ("", *service_names)
         self._pool = probe_pool
-        self._checked_at = -float("inf")
-        self._ready = False
-        self._probe: asyncio.Future[bool] | None = None
+        self._task: asyncio.Task[None] | None = None
 
     def _ask(self) -> bool:
         try:
@@ -106,37 +107,32 @@ class ReadinessHealth(health.aio.HealthServicer):
             log.warning("readiness check failed", exc_info=True)
             return False
 
-    async def refresh(self, force: bool = False) -> bool:
-        """Ask whether the server is ready (at most once per TTL) and publish the answer."""
-        now = time.monotonic()
-        if force or now - self._checked_at >= READINESS_TTL_S:
-            if self._probe is None:
-                self._probe = asyncio.get_running_loop().run_in_executor(self._pool, self._ask)
-            probe = self._probe
-            try:
-                ready = await asyncio.wait_for(asyncio.shield(probe), PROBE_WAIT_S)
-            except TimeoutError:
-                return self._ready  # the store is slow to answer: keep the last status
-            finally:
-                if probe.done() and self._probe is probe:
-                    self._probe = None
-            self._checked_at, self._ready = time.monotonic(), ready
-            status = (
-                health_pb2.HealthCheckResponse.SERVING
-                if ready
-                else health_pb2.HealthCheckResponse.NOT_SERVING
-            )
-            for name in self._names:
-                await self.set(name, status)
-        return self._ready
+    async def refresh(self) -> bool:
+        """Probe readiness once and publish it; returns it."""
+        ready = await asyncio.get_running_loop().run_in_executor(self._pool, self._ask)
+        status = (
+            health_pb2.HealthCheckResponse.SERVING
+            if ready
+            else health_pb2.HealthCheckResponse.NOT_SERVING
+        )
+        for name in self._names:
+            await self.set(name, status)
+        return ready
 
-    async def Check(self, request: Any, context: Any) -> Any:  # noqa: N802
+    async def start(self) -> None:
+        """Publish the first answer, then keep probing in the background."""
         await self.refresh()
-        return await super().Check(request, context)
+        self._task = asyncio.get_running_loop().create_task(self._probe_forever())
 
-    async def Watch(self, request: Any, context: Any) -> Any:  # noqa: N802
-        await self.refresh()
-        return await super().Watch(request, context)
+    async def _probe_forever(self) -> None:
+        while True:
+            await asyncio.sleep(READINESS_TTL_S / 2)
+            await self.refresh()
+
+    async def enter_graceful_shutdown(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+        await super().enter_graceful_shutdown()
 
 
 class GrpcServer:
@@ -187,6 +183,7 @@ class GrpcServer:
                 log.warning("gRPC server did not stop cleanly", exc_info=True)
         if self.runtime is not None:
             self.runtime.pool.shutdown()
+            self.loop.call_soon_threadsafe(self.runtime.turns.close)
         self._probe_pool.shutdown(wait=False, cancel_futures=True)
         self.loop.call_soon_threadsafe(self.loop.stop)
         self._thread.join(timeout=5.0)
@@ -306,7 +303,7 @@ async def _start(
         runtime,
         port,
     )
-    await health_servicer.refresh(force=True)
+    await health_servicer.start()
     log.info("gRPC serving %s on port %d", ", ".join(full_names), port)
 
 

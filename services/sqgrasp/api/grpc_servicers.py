@@ -33,7 +33,7 @@ from superq.v1 import (
 from ..concurrency import Slots
 from ..core.errors import InvalidInput
 from . import convert
-from .admission import BlockingPool, ServerLimits
+from .admission import AnswerTurns, BlockingPool, ServerLimits
 from .errors import INTERNAL, status_of
 from .model_input import images_from_chunks, options_from_proto
 
@@ -50,13 +50,14 @@ _END = object()  # the end of a stream's requests, in its inbox
 
 
 class Runtime:
-    """What the servicers of one server share: the engine, the limits, the blocking pool and
-    the open-stream slots."""
+    """What the servicers of one server share: the engine, the limits, the blocking pool,
+    the answer turns (cached queries, in batches on the loop) and the open-stream slots."""
 
     def __init__(self, engine: Any, limits: ServerLimits, pool: BlockingPool) -> None:
         self.engine = engine
         self.limits = limits
         self.pool = pool
+        self.turns = AnswerTurns()
         self.streams = Slots(
             limits.max_open_streams,
             "open streams (StreamNearestGrasps, WatchJob)",
@@ -179,8 +180,8 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
     async def _nearest(
         self, request: grasp_planner_pb2.NearestGraspsRequest
     ) -> grasp_planner_pb2.NearestGraspsResponse:
-        """One answer: on the loop when the object's index is in memory, else on the pool
-        (which loads it, or plans the grasps first if none are stored)."""
+        """One answer: on the loop in its turn when the object's index is in memory, else on
+        the pool (which loads it, or plans the grasps first if none are stored)."""
         t0 = time.perf_counter()
         q = convert.NearestQuery(request)
         query = functools.partial(
@@ -193,7 +194,10 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
             pose_checked=True,
         )
         index = self.engine.loaded_index(q.object_id, q.gripper)
-        result = query(index=index) if index is not None else await self.rt.pool.run(query)
+        if index is not None:
+            result = await self.rt.turns.run(functools.partial(query, index=index))
+        else:
+            result = await self.rt.pool.run(query)
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=request.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0

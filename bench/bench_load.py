@@ -1,0 +1,577 @@
+"""Fleet-scale load on one grasp replica over loopback (issue 14), each figure beside a
+baseline measured in the same run. Bounded: every phase stops by itself.
+
+Set-up: the chair ``tests/data/mp-chair6.obj`` is uploaded and planned (spot gripper) into a
+temporary local store; ``sqgrasp serve --service grasp --preload <chair>`` runs on it as a
+separate process. The baseline server is a bare ``grpc.aio`` echo server (the same framework,
+its own process, this file run with ``--echo PORT``) that sends each request's bytes back on
+the same method: the floor of Python gRPC on this machine. The client is this process
+(``grpc.aio``, raw bytes both ways, each answer parsed for its seq).
+
+Phases (figures printed as they finish):
+
+1. **lock-step**: one stream, the next request sent when the previous answer is in, for
+   ``--lockstep-s``: p50/p99 round trip, the replica beside the echo server;
+2. **pipelined**: one stream with ``--window`` requests in flight for ``--pipeline-s``:
+   answers/s, the replica as a fraction of the echo server's rate;
+3. **load**: ``--streams`` streams, each sending at ``--rate`` Hz (open loop, a fixed
+   schedule) for ``--duration`` s, a health Check every 50 ms on its own channel, the
+   replica's RSS sampled (the prober is its own process, so a busy client loop cannot delay it): errors, streams never answered, answer p50/p99/max and health
+   p99, beside one stream at the same rate for ``--single-s`` in the same run, and the same
+   load on the echo server;
+4. **new replica**: a second ``sqgrasp serve`` on the same store, started with ``--preload``
+   and without it (cold): seconds from health SERVING to the first nearest answer;
+5. **REST**: ``--rest-clients`` concurrent HTTP clients, each posting nearest queries
+   back to back for ``--rest-s``: p50/p99, beside ``GET /healthz`` (the framework's floor)
+   under the same concurrency.
+
+Requests: seeded gripper poses around the chair (positions within 1 m, random
+orientations), k = 5, object frame.
+
+Run: ``.venv/bin/python bench/bench_load.py`` (the issue's figures: the defaults, about
+3 minutes of load on 2 cores); quicker: ``--duration 10 --streams 50``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CHAIR = ROOT / "tests" / "data" / "mp-chair6.obj"
+METHOD = "/superq.v1.GraspPlanner/StreamNearestGrasps"
+START_TIMEOUT_S = 120.0
+SEED = 14
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _ms(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) * 1e3 if values else float("nan")
+
+
+# --- the echo server (run as its own process) ---------------------------------------------
+def serve_echo(port: int) -> None:
+    """A bare grpc.aio server: every message on METHOD is sent back as it came; the standard
+    health service answers SERVING (the baseline of the health probe)."""
+    import grpc
+    from grpc_health.v1 import health, health_pb2_grpc
+
+    async def echo(requests: Any, context: Any) -> None:
+        async for raw in requests:
+            await context.write(raw)
+
+    async def main() -> None:
+        server = grpc.aio.server()
+        handler = grpc.stream_stream_rpc_method_handler(echo)
+        service, method = METHOD.strip("/").split("/")
+        server.add_generic_rpc_handlers(
+            (grpc.method_handlers_generic_handler(service, {method: handler}),)
+        )
+        health_pb2_grpc.add_HealthServicer_to_server(health.aio.HealthServicer(), server)
+        server.add_insecure_port(f"127.0.0.1:{port}")
+        await server.start()
+        await server.wait_for_termination()
+
+    asyncio.run(main())
+
+
+# --- the health prober (run as its own process, so the load client's loop cannot delay it)
+def probe_health(port: int, seconds: float, out: Path) -> None:
+    """A health Check every 50 ms for ``seconds``; one latency [s] per line in ``out``
+    ("error CODE" for a failed check)."""
+    import grpc
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    lines = []
+    with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+        stub = health_pb2_grpc.HealthStub(ch)
+        stub.Check(health_pb2.HealthCheckRequest(), timeout=10.0)  # connected
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            t0 = time.perf_counter()
+            try:
+                stub.Check(health_pb2.HealthCheckRequest(), timeout=5.0)
+                lines.append(f"{time.perf_counter() - t0:.6f}")
+            except grpc.RpcError as err:
+                lines.append(f"error {err.code().name}")
+            time.sleep(0.05)
+    out.write_text("\n".join(lines) + "\n")
+
+
+# --- processes ----------------------------------------------------------------------------
+class Proc:
+    def __init__(self, argv: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+        self.log = log
+        with log.open("ab") as out:
+            self.popen = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
+
+    def rss_mb(self) -> float:
+        for line in Path(f"/proc/{self.popen.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+        return float("nan")
+
+    def stop(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+            try:
+                self.popen.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+
+
+def _replica(store: Path, tmp: Path, name: str, preload: list[str]) -> tuple[Proc, int, int]:
+    grpc_port, http_port = _free_port(), _free_port()
+    argv = [sys.executable, "-m", "sqgrasp", "serve", "--service", "grasp", "--store", str(store)]
+    argv += ["--grpc-port", str(grpc_port), "--http-port", str(http_port), "--grace", "1"]
+    if preload:
+        argv += ["--preload", *preload]
+    env = dict(os.environ, SQ_LOG_LEVEL="WARNING")
+    return Proc(argv, tmp / f"{name}.log", env), grpc_port, http_port
+
+
+async def _wait_serving(port: int, proc: Proc) -> float:
+    """Poll health until SERVING; returns the monotonic time it was first seen."""
+    import grpc
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    deadline = time.monotonic() + START_TIMEOUT_S
+    async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
+        stub = health_pb2_grpc.HealthStub(ch)
+        while time.monotonic() < deadline:
+            if proc.popen.poll() is not None:
+                raise SystemExit(f"server exited:\n{proc.log.read_text()[-2000:]}")
+            try:
+                r = await stub.Check(health_pb2.HealthCheckRequest(), timeout=1.0)
+                if r.status == health_pb2.HealthCheckResponse.SERVING:
+                    return time.monotonic()
+            except grpc.aio.AioRpcError:
+                pass
+            await asyncio.sleep(0.01)
+    raise SystemExit(f"server not SERVING in {START_TIMEOUT_S:.0f} s")
+
+
+# --- requests -----------------------------------------------------------------------------
+def _requests(object_id: str, n: int, seed: int) -> list[Any]:
+    from sqgrasp.api import convert
+    from sqgrasp.core.transforms import matrix_from_pq
+    from superq.v1 import grasp_planner_pb2
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        p = rng.uniform([-1.0, -1.0, 0.0], [1.0, 1.0, 1.2])
+        q = rng.normal(size=4)
+        r = grasp_planner_pb2.NearestGraspsRequest(object_id=object_id, k=5, seq=i)
+        convert.fill_pose(r.gripper_pose, matrix_from_pq(tuple(p), tuple(q / np.linalg.norm(q))))
+        out.append(r)
+    return out
+
+
+class Poses:
+    """Serialized requests with their seq patched in (a cheap copy per send)."""
+
+    def __init__(self, object_id: str, n: int = 512) -> None:
+        self.msgs = _requests(object_id, n, SEED)
+
+    def raw(self, seq: int) -> bytes:
+        m = self.msgs[seq % len(self.msgs)]
+        m.seq = seq
+        return m.SerializeToString()
+
+
+def _seq_parser(echo: bool) -> Callable[[bytes], int]:
+    from superq.v1 import grasp_planner_pb2
+
+    cls = (
+        grasp_planner_pb2.NearestGraspsRequest if echo else grasp_planner_pb2.NearestGraspsResponse
+    )
+    return lambda raw: cls.FromString(raw).seq
+
+
+def _stream(ch: Any) -> Any:
+    return ch.stream_stream(METHOD, request_serializer=None, response_deserializer=None)
+
+
+# --- phases -------------------------------------------------------------------------------
+async def lockstep(port: int, poses: Poses, seconds: float, echo: bool) -> list[float]:
+    import grpc
+
+    parse = _seq_parser(echo)
+    lat: list[float] = []
+    async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
+        call = _stream(ch)()
+        end = time.monotonic() + seconds
+        seq = 0
+        while time.monotonic() < end:
+            t0 = time.perf_counter()
+            await call.write(poses.raw(seq))
+            raw = await call.read()
+            lat.append(time.perf_counter() - t0)
+            assert parse(raw) == seq, "answer out of order"
+            seq += 1
+        await call.done_writing()
+        await call.read()  # EOF
+    return lat[len(lat) // 10 :]  # the first tenth warms the channel
+
+
+async def pipelined(port: int, poses: Poses, seconds: float, window: int, echo: bool) -> float:
+    """Answers per second with ``window`` requests in flight."""
+    import grpc
+
+    parse = _seq_parser(echo)
+    async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
+        call = _stream(ch)()
+        free = asyncio.Semaphore(window)
+        stop = time.monotonic() + seconds
+        sent = [0]
+
+        async def writer() -> None:
+            while time.monotonic() < stop:
+                await free.acquire()
+                await call.write(poses.raw(sent[0]))
+                sent[0] += 1
+            await call.done_writing()
+
+        task = asyncio.create_task(writer())
+        got, t0 = 0, time.perf_counter()
+        while (raw := await call.read()) is not grpc.aio.EOF:
+            assert parse(raw) == got, "answer out of order"
+            got += 1
+            free.release()
+        await task
+        return got / (time.perf_counter() - t0)
+
+
+async def load(
+    port: int,
+    poses: Poses,
+    streams: int,
+    rate_hz: float,
+    seconds: float,
+    echo: bool,
+    rss: Callable[[], float] | None = None,
+) -> dict[str, Any]:
+    """``streams`` open-loop streams at ``rate_hz`` each, a health probe every 50 ms."""
+    import grpc
+
+    parse = _seq_parser(echo)
+    lat: list[float] = []
+    answered = [0] * streams
+    errors: list[str] = []
+    health: list[float] = []
+    rss_seen: list[float] = []
+    start = time.monotonic() + 0.5
+    end = start + seconds
+
+    async def one(i: int, ch: Any) -> None:
+        call = _stream(ch)()
+        sent_at: dict[int, float] = {}
+
+        async def reader() -> None:
+            while (raw := await call.read()) is not grpc.aio.EOF:
+                seq = parse(raw)
+                lat.append(time.perf_counter() - sent_at.pop(seq))
+                answered[i] += 1
+
+        task = asyncio.create_task(reader())
+        period = 1.0 / rate_hz
+        t = start + (i / streams) * period  # spread the streams over one period
+        seq = 0
+        try:
+            while t < end:
+                await asyncio.sleep(max(0.0, t - time.monotonic()))
+                sent_at[seq] = time.perf_counter()
+                await call.write(poses.raw(seq))
+                seq += 1
+                t += period
+            await call.done_writing()
+            await asyncio.wait_for(task, timeout=30)
+        except Exception as err:  # noqa: BLE001 - counted, reported
+            errors.append(f"stream {i}: {type(err).__name__}: {err}"[:200])
+            task.cancel()
+
+    async def sample_rss() -> None:
+        while rss is not None and time.monotonic() < end:
+            rss_seen.append(rss())
+            await asyncio.sleep(0.5)
+
+    if True:
+        out = Path(tempfile.mkstemp(prefix="sqgrasp-health-")[1])
+        argv = [
+            sys.executable,
+            __file__,
+            "--probe",
+            str(port),
+            str(end - time.monotonic()),
+            str(out),
+        ]
+        prober = subprocess.Popen(argv)
+    # Streams share a few channels (as robots behind a proxy would share connections).
+    channels = [grpc.aio.insecure_channel(f"127.0.0.1:{port}") for _ in range(4)]
+    try:
+        await asyncio.gather(
+            sample_rss(), *(one(i, channels[i % len(channels)]) for i in range(streams))
+        )
+    finally:
+        for ch in channels:
+            await ch.close()
+    prober.wait(timeout=60)
+    for line in out.read_text().splitlines():
+        if line.startswith("error"):
+            errors.append(f"health: {line}")
+        elif line:
+            health.append(float(line))
+    out.unlink()
+    total = sum(answered)
+    return {
+        "lat": lat,
+        "errors": errors,
+        "silent": sum(1 for a in answered if a == 0),
+        "rate": total / seconds,
+        "offered": streams * rate_hz,
+        "health": health,
+        "rss": rss_seen,
+    }
+
+
+async def first_answer(
+    store: Path, tmp: Path, object_id: str, preload: bool, name: str
+) -> tuple[float, float]:
+    """(seconds from SERVING to the first nearest answer, from process start to SERVING)."""
+    import grpc
+
+    from superq.v1 import grasp_planner_pb2_grpc
+
+    t_start = time.monotonic()
+    proc, port, _ = _replica(store, tmp, name, [object_id] if preload else [])
+    try:
+        ready = await _wait_serving(port, proc)
+        async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
+            stub = grasp_planner_pb2_grpc.GraspPlannerStub(ch)
+            await stub.NearestGrasps(_requests(object_id, 1, SEED)[0], timeout=60)
+            return time.monotonic() - ready, ready - t_start
+    finally:
+        proc.stop()
+
+
+def rest(http_port: int, object_id: str, clients: int, seconds: float) -> tuple[list, list]:
+    """(nearest latencies, /healthz latencies), each with ``clients`` concurrent clients."""
+    import threading
+
+    import httpx
+
+    from sqgrasp.api import convert
+
+    bodies = [convert.to_json(r) for r in _requests(object_id, 64, SEED)]
+    for b in bodies:
+        b.pop("objectId", None)
+    url = f"http://127.0.0.1:{http_port}/v1/objects/{object_id}/grasps:nearest"
+
+    def run(call: Callable[[httpx.Client, int], httpx.Response]) -> list[float]:
+        lat: list[float] = []
+        end = time.monotonic() + seconds
+
+        def client() -> None:
+            with httpx.Client(timeout=10) as c:
+                i = 0
+                while time.monotonic() < end:
+                    t0 = time.perf_counter()
+                    r = call(c, i)
+                    lat.append(time.perf_counter() - t0)
+                    r.raise_for_status()
+                    i += 1
+
+        threads = [threading.Thread(target=client) for _ in range(clients)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return lat
+
+    base = f"http://127.0.0.1:{http_port}/healthz"
+    floor = run(lambda c, i: c.get(base))
+    nearest = run(lambda c, i: c.post(url, json=bodies[i % len(bodies)]))
+    return nearest, floor
+
+
+# --- main ---------------------------------------------------------------------------------
+@contextmanager
+def _planned_store() -> Iterator[tuple[Path, str]]:
+    from sqgrasp.engine import create_engine
+    from sqgrasp.settings import Settings
+
+    with tempfile.TemporaryDirectory(prefix="sqgrasp-bench-load-") as d:
+        store = Path(d) / "store"
+        engine = create_engine(Settings(store=str(store)))
+        t0 = time.perf_counter()
+        rec = engine.upload_mesh(CHAIR.read_bytes(), "obj", 1.0)
+        plan = engine.plan_grasps(rec.mesh_id)
+        engine.close()
+        print(
+            f"set-up: chair6 planned in {time.perf_counter() - t0:.1f} s "
+            f"({plan.valid} valid grasps of {plan.candidates})",
+            flush=True,
+        )
+        yield Path(d), rec.mesh_id
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--echo", type=int, help=argparse.SUPPRESS)  # run as the echo server
+    p.add_argument("--probe", nargs=3, help=argparse.SUPPRESS)  # run as the health prober
+    p.add_argument("--streams", type=int, default=200)
+    p.add_argument("--rate", type=float, default=100.0, help="requests/s per stream")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds of load")
+    p.add_argument("--single-s", type=float, default=10.0)
+    p.add_argument("--lockstep-s", type=float, default=5.0)
+    p.add_argument("--pipeline-s", type=float, default=5.0)
+    p.add_argument("--window", type=int, default=16)
+    p.add_argument("--rest-clients", type=int, default=20)
+    p.add_argument("--rest-s", type=float, default=10.0)
+    p.add_argument(
+        "--skip", nargs="*", default=[], choices=("load", "replica", "rest", "echo-load")
+    )
+    args = p.parse_args(argv)
+    if args.echo:
+        serve_echo(args.echo)
+        return 0
+    if args.probe:
+        probe_health(int(args.probe[0]), float(args.probe[1]), Path(args.probe[2]))
+        return 0
+    if not CHAIR.exists():
+        raise SystemExit(f"missing {CHAIR}")
+    with _planned_store() as (tmp, object_id):
+        store = tmp / "store"
+        echo_port = _free_port()
+        echo = Proc([sys.executable, __file__, "--echo", str(echo_port)], tmp / "echo.log")
+        replica, port, http_port = _replica(store, tmp, "replica", [object_id])
+        try:
+            asyncio.run(_wait_serving(port, replica))
+            _wait_port(echo_port)
+            poses = Poses(object_id)
+            _report_lockstep(port, echo_port, poses, args)
+            _report_pipelined(port, echo_port, poses, args)
+            if "load" not in args.skip:
+                _report_load(port, echo_port, poses, replica, args)
+            if "replica" not in args.skip:
+                _report_replica(store, tmp, object_id)
+            if "rest" not in args.skip:
+                nearest, floor = rest(http_port, object_id, args.rest_clients, args.rest_s)
+                print(
+                    f"REST nearest, {args.rest_clients} clients back to back: "
+                    f"p50 {_ms(nearest, 50):.2f} ms, p99 {_ms(nearest, 99):.2f} ms, "
+                    f"{len(nearest) / args.rest_s:.0f}/s | baseline GET /healthz same clients: "
+                    f"p50 {_ms(floor, 50):.2f} ms, p99 {_ms(floor, 99):.2f} ms, "
+                    f"{len(floor) / args.rest_s:.0f}/s",
+                    flush=True,
+                )
+        finally:
+            replica.stop()
+            echo.stop()
+    return 0
+
+
+def _wait_port(port: int) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise SystemExit("echo server did not start")
+
+
+def _report_lockstep(port: int, echo_port: int, poses: Poses, args: argparse.Namespace) -> None:
+    ours = asyncio.run(lockstep(port, poses, args.lockstep_s, echo=False))
+    base = asyncio.run(lockstep(echo_port, poses, args.lockstep_s, echo=True))
+    print(
+        f"lock-step, one stream: p50 {_ms(ours, 50):.3f} ms, p99 {_ms(ours, 99):.3f} ms "
+        f"({len(ours) / args.lockstep_s:.0f}/s) | echo server: p50 {_ms(base, 50):.3f} ms, "
+        f"p99 {_ms(base, 99):.3f} ms",
+        flush=True,
+    )
+
+
+def _report_pipelined(port: int, echo_port: int, poses: Poses, args: argparse.Namespace) -> None:
+    ours = asyncio.run(pipelined(port, poses, args.pipeline_s, args.window, echo=False))
+    base = asyncio.run(pipelined(echo_port, poses, args.pipeline_s, args.window, echo=True))
+    print(
+        f"pipelined, {args.window} in flight: {ours:.0f} answers/s | echo server: {base:.0f}/s "
+        f"-> {ours / base:.0%} of echo",
+        flush=True,
+    )
+
+
+def _report_load(
+    port: int, echo_port: int, poses: Poses, replica: Proc, args: argparse.Namespace
+) -> None:
+    single = asyncio.run(load(port, poses, 1, args.rate, args.single_s, echo=False))
+    rss0 = replica.rss_mb()
+    many = asyncio.run(
+        load(port, poses, args.streams, args.rate, args.duration, False, replica.rss_mb)
+    )
+    rss1 = replica.rss_mb()
+    print(
+        f"one stream at {args.rate:g} Hz for {args.single_s:g} s: p50 {_ms(single['lat'], 50):.2f} "
+        f"ms, p99 {_ms(single['lat'], 99):.2f} ms",
+        flush=True,
+    )
+    _print_load("replica", args, many)
+    print(
+        f"  replica RSS {rss0:.0f} -> {rss1:.0f} MB (max {max(many['rss'], default=rss1):.0f}); "
+        f"p99 / one-stream p99 = {_ms(many['lat'], 99) / _ms(single['lat'], 99):.1f}x",
+        flush=True,
+    )
+    if "echo-load" not in args.skip:
+        _print_load(
+            "echo server",
+            args,
+            asyncio.run(load(echo_port, poses, args.streams, args.rate, args.duration, echo=True)),
+        )
+
+
+def _print_load(who: str, args: argparse.Namespace, r: dict[str, Any]) -> None:
+    print(
+        f"{who}: {args.streams} streams x {args.rate:g} Hz for {args.duration:g} s: "
+        f"{r['rate']:.0f} answers/s of {r['offered']:.0f} offered, {len(r['errors'])} errors, "
+        f"{r['silent']} streams never answered; answers p50 {_ms(r['lat'], 50):.2f} ms, "
+        f"p99 {_ms(r['lat'], 99):.2f} ms, max {_ms(r['lat'], 100):.1f} ms; health p99 "
+        f"{_ms(r['health'], 99):.2f} ms (max {_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
+        flush=True,
+    )
+    for e in r["errors"][:3]:
+        print(f"  error: {e}", flush=True)
+
+
+def _report_replica(store: Path, tmp: Path, object_id: str) -> None:
+    warm, warm_start = asyncio.run(first_answer(store, tmp, object_id, True, "replica-preload"))
+    cold, cold_start = asyncio.run(first_answer(store, tmp, object_id, False, "replica-cold"))
+    print(
+        f"new replica --preload: first answer {warm * 1e3:.1f} ms after SERVING (SERVING "
+        f"{warm_start:.1f} s after start) | baseline, no preload: {cold * 1e3:.1f} ms "
+        f"(SERVING after {cold_start:.1f} s)",
+        flush=True,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
