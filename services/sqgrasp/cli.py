@@ -15,14 +15,16 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from .cli_args import engine_from_args, pose_arg
 from .core.constants import UP_AXES
 from .core.errors import SQGraspError
-from .core.transforms import pq_from_matrix
+
+# Heavy modules (numpy, scipy, trimesh, the engine) load inside the commands that use them,
+# so ``sqgrasp --help`` and argument errors answer at once.
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger("sqgrasp")
 
@@ -124,6 +126,8 @@ def cmd_decompose(args: argparse.Namespace) -> int:
 
 
 def _grasp_dict(object_from_grasp: np.ndarray) -> dict[str, Any]:
+    from .core.transforms import pq_from_matrix
+
     pos, quat = pq_from_matrix(object_from_grasp)
     return {"position": pos.tolist(), "orientation": quat.tolist()}
 
@@ -162,6 +166,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_query(args: argparse.Namespace) -> int:
+    import numpy as np
+
     engine = engine_from_args(args)
     mesh = _upload(engine, args)
     object_from_gripper = args.gripper_pose

@@ -4,13 +4,15 @@ sub-packages' ``cli`` modules import from here, never from each other)."""
 from __future__ import annotations
 
 import argparse
-from typing import Any
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING, Any
 
 from .core.errors import InvalidInput
-from .core.transforms import pose_matrix, pq_from_matrix
+
+# numpy and the core's transforms (scipy) load when an argument is parsed, not when the
+# parser is built: ``sqgrasp --help`` imports neither.
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 
 def pose_arg(text: str) -> NDArray[np.float64]:
@@ -27,6 +29,8 @@ def pose_arg(text: str) -> NDArray[np.float64]:
         ) from None
     if len(vals) != 7:
         raise argparse.ArgumentTypeError(f"want 7 numbers 'x y z qw qx qy qz', got {len(vals)}")
+    from .core.transforms import pose_matrix
+
     try:
         return pose_matrix(vals[:3], vals[3:], name="pose")
     except InvalidInput as err:
@@ -35,6 +39,8 @@ def pose_arg(text: str) -> NDArray[np.float64]:
 
 def pose_text(t: NDArray[np.float64]) -> str:
     """(4, 4) -> 'x y z qw qx qy qz', 4 decimals (what :func:`pose_arg` reads)."""
+    from .core.transforms import pq_from_matrix
+
     p, q = pq_from_matrix(t)
     return " ".join(f"{v:.4f}" for v in (*p, *q))
 

@@ -22,19 +22,23 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-from numpy.typing import NDArray
-from PIL import Image
+from typing import TYPE_CHECKING, Any
 
 from ..cli_args import engine_from_args, pose_arg, pose_text
 from ..core.errors import InvalidInput
-from ..core.mesh_io import load_mesh
-from ..model_builder.camera import Intrinsics
+
+# numpy, PIL, trimesh and the camera model load in the command, not for ``sqgrasp --help``.
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from ..model_builder.camera import Intrinsics
 
 
 def _image(path: Path) -> NDArray[np.uint8]:
+    import numpy as np
+    from PIL import Image
+
     try:
         with Image.open(io.BytesIO(path.read_bytes())) as im:
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
@@ -43,6 +47,8 @@ def _image(path: Path) -> NDArray[np.uint8]:
 
 
 def _intrinsics(text: str, rgb: NDArray[np.uint8]) -> Intrinsics:
+    from ..model_builder.camera import Intrinsics
+
     try:
         fx, fy, cx, cy = (float(v) for v in text.replace(",", " ").split())
     except ValueError:
@@ -86,6 +92,8 @@ def _from_store(args: argparse.Namespace) -> tuple[Any, Any]:
 
 
 def cmd_locate(args: argparse.Namespace) -> int:
+    from ..core.mesh_io import load_mesh
+    from ..model_builder.camera import Intrinsics
     from .object_pose import estimate_object_pose, references_from_views
 
     if (args.model is None) == (args.object is None):

@@ -24,17 +24,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING, Any
 
 from ..cli_args import pose_arg, pose_text
 from ..core.constants import UP_AXES
 from ..core.errors import InvalidInput
-from .frames import ODOM_FRAME_NAME, WORLD_FRAMES
 
-FloatArray = NDArray[np.float64]
+# numpy and bosdyn (robot.frames) load in the commands, not for ``sqgrasp --help``.
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    FloatArray = NDArray[np.float64]
 
 
 def _limits_arg(text: str) -> Any:
@@ -75,6 +76,8 @@ def object_on_the_ground(
     """
     heading = world_from_body[:3, 0].copy()
     heading[2] = 0.0
+    import numpy as np
+
     norm = float(np.linalg.norm(heading))
     if norm < 1e-9:
         raise InvalidInput("the body's x axis is vertical: give --world-from-object")
@@ -88,12 +91,25 @@ def object_on_the_ground(
     return out
 
 
+def _world_frame(text: str) -> str:
+    """argparse type: one of robot.frames.WORLD_FRAMES (bosdyn loads on use, not for --help)."""
+    from .frames import WORLD_FRAMES
+
+    if text not in WORLD_FRAMES:
+        raise argparse.ArgumentTypeError(f"choose from {', '.join(WORLD_FRAMES)}, got {text!r}")
+    return text
+
+
 def _vec(v: Any) -> FloatArray:
+    import numpy as np
+
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
 
 def _print_text(report: Any, object_id: str, world_from_object: FloatArray, mode: str) -> None:
     """The human summary; every line starts with '#' so dry-run output parses as protobuf text."""
+    import numpy as np
+
     chosen = report.verdicts[-1].reason if report.verdicts else "-"
     lines = [
         f"# object {object_id} at world_from_object {pose_text(world_from_object)}",
@@ -275,8 +291,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     p.add_argument(
         "--frame",
-        choices=WORLD_FRAMES,
-        default=ODOM_FRAME_NAME,
+        type=_world_frame,
+        default="odom",
+        metavar="{odom,vision}",
         help="world frame of the arm commands (default odom)",
     )
     p.add_argument(
