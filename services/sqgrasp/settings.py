@@ -106,9 +106,6 @@ class Settings(BaseSettings):
     blocking_threads: int = Field(
         8, ge=2, description="threads running store I/O and inline work off the event loop"
     )
-    warm_recent: int = Field(
-        8, ge=0, description="query indexes of the most recently used objects loaded on start"
-    )
     # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
     # and HTTP. A token needs TLS: over plaintext it leaks.
     api_token: str | None = Field(
