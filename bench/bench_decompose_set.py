@@ -14,6 +14,7 @@ the refinement alone (the previous default, no thin-part pass) and beside that a
 
     .venv/bin/python bench/bench_decompose_set.py            # the whole set + speed rows
     .venv/bin/python bench/bench_decompose_set.py --quick    # 8 objects + speed rows
+    .venv/bin/python bench/bench_decompose_set.py --speed-only
 """
 
 from __future__ import annotations
@@ -65,27 +66,29 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="8 objects instead of 32")
     ap.add_argument("--repeat", type=int, default=2, help="best of N for the speed rows")
+    ap.add_argument("--speed-only", action="store_true", help="only the speed rows")
     args = ap.parse_args()
 
-    names = list(QUICK) if args.quick else set_names()
+    names = [] if args.speed_only else list(QUICK) if args.quick else set_names()
     rows = []
     for name in names:
         rows.append(_row(name))
         r = rows[-1]
         print(f"  {r['name']}: true IoU {r['true']:.3f} ({r['seconds']:.1f} s)", flush=True)
     rows.sort(key=lambda r: float(r["true"]))
-    print("\nobject            variant  faces    SQs  grid IoU  true IoU  surface  volume  "
-          "uncovered  seconds")  # fmt: skip
-    for r in rows:
-        print(f"{r['name']:<17} {r['variant']:<7} {r['faces']:>7} {r['sqs']:>5}  "
-              f"{r['grid']:>8.3f}  {r['true']:>8.3f}  {r['surface']:>7.3f}  {r['volume']:>6.3f}  "
-              f"{r['uncovered']:>9}  {r['seconds']:>7.2f}")  # fmt: skip
-    for key in ("grid", "true", "surface", "volume"):
-        vals = [float(r[key]) for r in rows]
-        print(
-            f"{key:>8}: min {min(vals):.3f}  mean {sum(vals) / len(vals):.3f}  "
-            f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85}.get(key, 0.95) for v in vals)}"
-        )
+    if rows:
+        print("\nobject            variant  faces    SQs  grid IoU  true IoU  surface  volume  "
+              "uncovered  seconds")  # fmt: skip
+        for r in rows:
+            print(f"{r['name']:<17} {r['variant']:<7} {r['faces']:>7} {r['sqs']:>5}  "
+                  f"{r['grid']:>8.3f}  {r['true']:>8.3f}  {r['surface']:>7.3f}  {r['volume']:>6.3f}  "
+                  f"{r['uncovered']:>9}  {r['seconds']:>7.2f}")  # fmt: skip
+        for key in ("grid", "true", "surface", "volume"):
+            vals = [float(r[key]) for r in rows]
+            print(
+                f"{key:>8}: min {min(vals):.3f}  mean {sum(vals) / len(vals):.3f}  "
+                f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85}.get(key, 0.95) for v in vals)}"
+            )
 
     print(f"\nspeed (best of {args.repeat}, same run): SDF + MP + refinement (+ thin parts)")
     for name in ("slat_chair_e", "slat_chair_c"):  # 100k and 700k faces
