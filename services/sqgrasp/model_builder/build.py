@@ -25,7 +25,7 @@ import io
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -37,7 +37,9 @@ from PIL import Image, UnidentifiedImageError
 from ..core.errors import InvalidInput
 from ..core.transforms import check_transform
 from .camera import Intrinsics, camera_rays
+from .coarse_to_fine import TrainingViews, surface_values, train_coarse_to_fine
 from .radiance_field import FieldParams, VoxelRadianceField, select_device, train_field
+from .sparse_field import Lattice
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
@@ -66,10 +68,17 @@ class BuildOptions:
     hull: bool = (
         True  # visual-hull prior from the silhouettes; False: the dense, prior-free variant
     )
+    # (i, j, metres): the known distance between the cameras of views i and j, which sets
+    # the scale of SfM poses (instead of metres_per_unit)
+    camera_distance: tuple[int, int, float] | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.metres_per_unit) and self.metres_per_unit > 0):
             raise InvalidInput(f"metres_per_unit must be > 0, got {self.metres_per_unit}")
+        if self.camera_distance is not None and not (
+            np.isfinite(self.camera_distance[2]) and self.camera_distance[2] > 0
+        ):
+            raise InvalidInput(f"camera_distance must be > 0 m, got {self.camera_distance[2]}")
 
 
 @dataclass(frozen=True)
@@ -233,7 +242,6 @@ def extract_mesh(
 ) -> trimesh.Trimesh:
     """Marching cubes of a lightly blurred occupancy, floaters removed, Taubin-smoothed."""
     from scipy import ndimage
-    from skimage.measure import marching_cubes
 
     if not solid.any():
         raise InvalidInput(
@@ -242,8 +250,37 @@ def extract_mesh(
         )
     spacing = (upper - lower) / (np.asarray(solid.shape) - 1)
     occupancy = ndimage.gaussian_filter(np.pad(solid, 1).astype(np.float64), sigma=0.6)
-    verts, faces, _, _ = marching_cubes(occupancy, level=0.5, spacing=tuple(spacing))
-    mesh = trimesh.Trimesh(vertices=verts - spacing + lower, faces=faces, process=True)
+    return _level_set_mesh(occupancy, 0.5, lower - spacing, spacing, opts)
+
+
+def extract_surface(
+    values: NDArray[np.float32], lattice: Lattice, opts: BuildOptions
+) -> trimesh.Trimesh:
+    """The zero level of the signed ``values`` (nx, ny, nz) [world units, positive inside]
+    on ``lattice`` (``coarse_to_fine.surface_values``), cleaned like ``extract_mesh``."""
+    if not (values > 0).any():
+        raise InvalidInput(
+            "the radiance field has no opaque region: nothing to mesh "
+            "(poses wrong, or the object is not in view)"
+        )
+    padded = np.pad(values, 1, constant_values=float(values.min()))
+    spacing = np.full(3, lattice.voxel)
+    return _level_set_mesh(padded, 0.0, lattice.lower - spacing, spacing, opts)
+
+
+def _level_set_mesh(
+    volume: NDArray[np.floating],
+    level: float,
+    origin: NDArray[np.float64],
+    spacing: NDArray[np.float64],
+    opts: BuildOptions,
+) -> trimesh.Trimesh:
+    """Marching cubes of ``volume`` at ``level`` (inside above it), its vertex 0 at
+    ``origin``; floaters dropped, Taubin-smoothed, faces wound outward."""
+    from skimage.measure import marching_cubes
+
+    verts, faces, _, _ = marching_cubes(volume, level=level, spacing=tuple(spacing))
+    mesh = trimesh.Trimesh(vertices=verts + origin, faces=faces, process=True)
     if mesh.volume < 0:  # skimage winds faces toward increasing values; we want outward normals
         mesh.invert()
     parts = mesh.split(only_watertight=False)
@@ -253,6 +290,124 @@ def extract_mesh(
     if opts.smooth_iterations > 0:
         trimesh.smoothing.filter_taubin(mesh, iterations=opts.smooth_iterations)
     return mesh
+
+
+def _build_dense(ims, origins, dirs, masks, poses, intr, box, opts, progress):
+    """Today's 64^3 builder: the dense field (optionally inside the visual hull), carved by
+    its depth maps. Returns the mesh (world units), info entries and seconds per stage."""
+    from scipy import ndimage
+
+    lower, upper = box
+    t0 = time.perf_counter()
+    hull = None
+    if opts.hull:
+        # The silhouettes bound the object: start the density empty outside their hull, and
+        # train on the pixels whose rays can meet it (foreground plus a 2-pixel rim, which
+        # pins the silhouette's edge); the other rays see background through empty space.
+        hull = visual_hull(poses, masks, intr, lower, upper, opts.field.resolution)
+        rim = [ndimage.binary_dilation(m, iterations=2).ravel() for m in masks]
+        ims = [im[k] for im, k in zip(ims, rim, strict=True)]
+        origins = [o[k] for o, k in zip(origins, rim, strict=True)]
+        dirs = [d[k] for d, k in zip(dirs, rim, strict=True)]
+    t1 = time.perf_counter()
+    rf, losses = train_field(
+        np.concatenate(ims),
+        np.concatenate(origins),
+        np.concatenate(dirs),
+        lower,
+        upper,
+        opts.field,
+        progress,
+        occupancy=hull,
+    )
+    t2 = time.perf_counter()
+    solid = carve_solid(rf, poses, intr, opts.field.resolution, opts.field.samples_per_ray)
+    if hull is not None:
+        solid &= hull
+    t3 = time.perf_counter()
+    mesh = extract_mesh(solid, lower, upper, opts)
+    extra = {
+        "train_pixels": int(sum(len(i) for i in ims)),
+        "final_loss": losses[-1],
+        "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
+    }
+    seconds = {
+        "hull": t1 - t0, "train": t2 - t1, "carve": t3 - t2, "mesh": time.perf_counter() - t3,
+    }  # fmt: skip
+    return mesh, extra, seconds
+
+
+def held_out_views(n: int) -> tuple[int, ...]:
+    """Views kept out of training to measure PSNR: every tenth (the sixth, 16th, ...) when
+    there are at least ten, else none."""
+    return tuple(range(5, n, 10)) if n >= 10 else ()
+
+
+def _build_sparse(images, masks, poses, intr, box, opts, progress):
+    """The coarse-to-fine sparse field (``coarse_to_fine``) and the zero level of its
+    silhouette / depth function. Returns the mesh (world units), info entries (the training
+    log among them) and seconds per stage."""
+    t0 = time.perf_counter()
+    tv = TrainingViews(images, masks, poses, intr, held_out_views(len(images)))
+    t1 = time.perf_counter()
+    rf, tlog = train_coarse_to_fine(tv, box[0], box[1], opts.field, progress)
+    t2 = time.perf_counter()
+    values = surface_values(rf, tv)
+    t3 = time.perf_counter()
+    mesh = extract_surface(values, rf.lattice, opts)
+    extra = {
+        "final_loss": tlog.losses[-1],
+        "psnr_db": float(-10 * np.log10(max(tlog.losses[-1], 1e-10))),
+        "psnr_held_out_db": tlog.psnr_held_out[-1],
+        "held_out_views": list(tv.held_out),
+        "active_vertices": rf.n_active,
+        "voxel": rf.voxel_size * opts.metres_per_unit,
+        "training": tlog.as_dict(),
+    }
+    seconds = {
+        "hull": t1 - t0, "train": t2 - t1, "carve": t3 - t2, "mesh": time.perf_counter() - t3,
+    }  # fmt: skip
+    return mesh, extra, seconds
+
+
+def _check_masks(masks: list[NDArray[np.bool_]] | None, n: int, intr: Intrinsics) -> None:
+    """InvalidInput unless ``masks`` is None or one (h, w) array per image."""
+    if masks is None:
+        return
+    if len(masks) != n:
+        raise InvalidInput(f"got {len(masks)} masks for {n} images: give one per image")
+    for i, m in enumerate(masks):
+        shape = np.shape(m)
+        if shape != (intr.height, intr.width):
+            raise InvalidInput(
+                f"mask {i} is {shape}; the intrinsics say ({intr.height}, {intr.width})"
+            )
+        if not np.asarray(m).any():
+            raise InvalidInput(f"mask {i} is empty: the object must show in every view")
+
+
+def _scale(
+    opts: BuildOptions, poses: list[NDArray[np.float64] | None], pose_source: str
+) -> tuple[float, str]:
+    """Metres per pose unit and where it comes from (recorded in the artifact)."""
+    if opts.camera_distance is None:
+        if pose_source == "given":
+            return opts.metres_per_unit, f"given poses ({opts.metres_per_unit} m per unit)"
+        return opts.metres_per_unit, (
+            f"metres_per_unit = {opts.metres_per_unit} as given for the SfM frame "
+            "(no known distance: the scale is only as right as that figure)"
+        )
+    i, j, metres = opts.camera_distance
+    for k in (i, j):
+        if not 0 <= k < len(poses) or poses[k] is None:
+            raise InvalidInput(
+                f"camera_distance names view {k}, which is not a registered view "
+                f"(0..{len(poses) - 1})"
+            )
+    units = float(np.linalg.norm(poses[i][:3, 3] - poses[j][:3, 3]))  # type: ignore[index]
+    if not units > 1e-9:
+        raise InvalidInput(f"views {i} and {j} are at the same place: no scale from them")
+    return metres / units, f"known distance {metres} m between the cameras of views {i} and {j}"
 
 
 def _check_images(images: list[ImageInput]) -> None:
@@ -270,21 +425,25 @@ def build_model(
     intr: Intrinsics,
     opts: BuildOptions = BuildOptions(),
     progress: Progress | None = None,
+    masks: list[NDArray[np.bool_]] | None = None,
 ) -> BuildResult:
-    """Build a metric mesh from views of one object on a plain background.
+    """Build a metric mesh from views of one object on a plain background, or of an object
+    in any scene with ``masks`` (one (h, w) bool array per image, True on the object).
 
     images : 3..400 PNG/JPEG views, each ``intr.width`` x ``intr.height``; with
         world_from_camera (4, 4, OpenCV axes, world units) on every one, or poses are
         estimated with pycolmap (its frame, scale unknown: say it with ``metres_per_unit``).
-    Returns the mesh in metres in the poses' world frame (scaled by ``metres_per_unit``), the
-    poses in metres (None for views SfM did not register) and ``info`` (JSON-able: pose
-    source, device, registered views, final loss / PSNR, seconds per stage, box [m]).
+    Returns the mesh in metres in the poses' world frame (scaled by ``metres_per_unit``, or
+    by ``camera_distance`` for SfM poses), the poses in metres (None for views SfM did not
+    register) and ``info`` (JSON-able: pose source, scale source, device, registered views,
+    final loss / PSNR, the training log, seconds per stage, box [m]).
 
-    Raises InvalidInput for bad images or poses, FailedPrecondition when pycolmap cannot
-    register enough views.
+    Raises InvalidInput for bad images, poses or masks, FailedPrecondition when pycolmap
+    cannot register enough views.
     """
     report = progress or (lambda _f, _m: None)
     _check_images(images)
+    _check_masks(masks, len(images), intr)
     t0 = time.perf_counter()
     pixels = [decode_image(im, intr) for im in images]
     report(0.02, f"decoded {len(pixels)} images")
@@ -298,6 +457,12 @@ def build_model(
         report(0.05, "estimating camera poses with pycolmap")
         poses = estimate_poses(pixels, intr, seed=opts.field.seed).world_from_camera
         pose_source = "pycolmap"
+    metres_per_unit, scale_source = _scale(opts, poses, pose_source)
+    opts = replace(opts, metres_per_unit=metres_per_unit)
+    if masks is not None:
+        # Everything off the object becomes the plain background the field composites over.
+        grey = np.uint8(round(255 * opts.field.background))
+        pixels = [np.where(m[..., None], p, grey) for p, m in zip(pixels, masks, strict=True)]
     t1 = time.perf_counter()
     used = [i for i, p in enumerate(poses) if p is not None]
     used_poses: list[NDArray[np.float64]] = [poses[i] for i in used]  # type: ignore[misc]
@@ -317,45 +482,32 @@ def build_model(
         origins.append(o)
         dirs.append(d)
         small_masks.append(foreground_mask(im, background))
-    hull = None
-    if opts.hull:
-        from scipy import ndimage
-
-        # The silhouettes bound the object: start the density empty outside their hull, and
-        # train on the pixels whose rays can meet it (foreground plus a 2-pixel rim, which
-        # pins the silhouette's edge); the other rays see background through empty space.
-        hull = visual_hull(used_poses, small_masks, small, lower, upper, opts.field.resolution)
-        rim = [ndimage.binary_dilation(m, iterations=2).ravel() for m in small_masks]
-        ims = [im[k] for im, k in zip(ims, rim, strict=True)]
-        origins = [o[k] for o, k in zip(origins, rim, strict=True)]
-        dirs = [d[k] for d, k in zip(dirs, rim, strict=True)]
-    t_hull = time.perf_counter()
     device = select_device(opts.field.device)
     report(
-        0.1, f"training a {opts.field.resolution}^3 radiance field on {len(used)} views ({device})"
+        0.1,
+        f"training a radiance field ({opts.field.resolution} cells, {opts.field.level_count} "
+        f"level(s)) on {len(used)} views ({device})",
     )
 
     def train_progress(f: float, msg: str) -> None:
         report(0.1 + 0.8 * f, msg)
 
-    rf, losses = train_field(
-        np.concatenate(ims),
-        np.concatenate(origins),
-        np.concatenate(dirs),
-        lower,
-        upper,
-        opts.field,
-        train_progress,
-        occupancy=hull,
-    )
-    t2 = time.perf_counter()
-    report(0.92, "carving the solid from the field's depth maps")
-    solid = carve_solid(rf, used_poses, small, opts.field.resolution, opts.field.samples_per_ray)
-    if hull is not None:
-        solid &= hull
-    t3 = time.perf_counter()
-    report(0.96, "extracting the mesh (marching cubes)")
-    mesh = extract_mesh(solid, lower, upper, opts)
+    if opts.field.level_count > 1:
+        mesh, extra, seconds = _build_sparse(
+            [im.reshape(small.height, small.width, 3) for im in ims],
+            small_masks,
+            used_poses,
+            small,
+            (lower, upper),
+            opts,
+            train_progress,
+        )
+    else:
+        mesh, extra, seconds = _build_dense(
+            ims, origins, dirs, small_masks, used_poses, small, (lower, upper), opts,
+            train_progress,
+        )  # fmt: skip
+    t_mesh = time.perf_counter()
     mesh.apply_scale(opts.metres_per_unit)
     scaled_poses: list[NDArray[np.float64] | None] = []
     for p in poses:
@@ -365,24 +517,20 @@ def build_model(
         q = p.copy()
         q[:3, 3] *= opts.metres_per_unit
         scaled_poses.append(q)
-    t4 = time.perf_counter()
+    seconds["mesh"] += time.perf_counter() - t_mesh
     report(1.0, f"mesh with {len(mesh.faces)} faces")
     info = {
         "pose_source": pose_source,
+        "scale_source": scale_source,
+        "metres_per_unit": opts.metres_per_unit,
+        "masks": "given" if masks is not None else "plain background",
         "device": str(device),
         "hull": opts.hull,
+        "levels": opts.field.level_count,
         "registered": len(used),
         "images": len(images),
-        "train_pixels": int(sum(len(i) for i in ims)),
-        "final_loss": losses[-1],
-        "psnr_db": float(-10 * np.log10(max(losses[-1], 1e-10))),
-        "seconds": {
-            "poses": t1 - t0,
-            "hull": t_hull - t1,
-            "train": t2 - t_hull,
-            "carve": t3 - t2,
-            "mesh": t4 - t3,
-        },
+        **extra,
+        "seconds": {"poses": t1 - t0, **seconds},
         "box_lower": (lower * opts.metres_per_unit).tolist(),
         "box_upper": (upper * opts.metres_per_unit).tolist(),
     }

@@ -117,7 +117,7 @@ def estimate_poses(
         seconds = {"extract": t1 - t0, "match": t2 - t1, "map": time.perf_counter() - t2}
         if not maps:
             raise FailedPrecondition(
-                f"pose estimation failed: none of the {len(images)} images could be registered "
+                f"pose estimation failed: 0 of {len(images)} images registered "
                 "(too little texture for SIFT or too little overlap between views)"
             )
         rec = max(maps.values(), key=lambda r: r.num_reg_images())
@@ -131,7 +131,7 @@ def estimate_poses(
         n_reg = sum(p is not None for p in poses)
         if n_reg < 3:
             raise FailedPrecondition(
-                f"pose estimation registered only {n_reg} of {len(images)} images "
+                f"pose estimation failed: only {n_reg} of {len(images)} images registered "
                 "(too little texture for SIFT or too little overlap between views)"
             )
         points = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)

@@ -22,10 +22,13 @@ from ..core.errors import InvalidInput
 
 @dataclass(frozen=True)
 class FieldParams:
-    resolution: int = 64  # voxels per axis
-    samples_per_ray: int = 64
+    # Cells along the longest side of the finest level; with levels == 1 the dense field
+    # (``VoxelRadianceField``) of that many voxels per axis, today's 64^3 builder.
+    resolution: int = 256
+    levels: int = 3  # coarse-to-fine levels of the sparse field, each twice as fine
+    samples_per_ray: int = 64  # dense field only; the sparse one marches at half a voxel
     rays_per_batch: int = 4096
-    iterations: int = 300  # bench: a box at 64^3 reaches IoU 0.93 by 100 steps, 0.95 by 200
+    iterations: int = 600  # over all levels; the dense box at 64^3: IoU 0.93 by 100, 0.95 by 200
     learning_rate: float = 0.1
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images
@@ -37,6 +40,7 @@ class FieldParams:
     def __post_init__(self) -> None:
         checks = [
             (8 <= self.resolution <= 256, "resolution must be in [8, 256]"),
+            (1 <= self.levels <= 4, "levels must be in [1, 4]"),
             (4 <= self.samples_per_ray <= 1024, "samples_per_ray must be in [4, 1024]"),
             (1 <= self.rays_per_batch <= 1 << 20, "rays_per_batch must be in [1, 2^20]"),
             (1 <= self.iterations <= 100_000, "iterations must be in [1, 100000]"),
@@ -49,6 +53,12 @@ class FieldParams:
         for ok, msg in checks:
             if not ok:
                 raise InvalidInput(f"field parameters: {msg}, got {self}")
+
+    @property
+    def level_count(self) -> int:
+        """The levels actually trained: ``levels``, fewer when the coarsest would have under
+        8 cells (resolution 24: two levels, 12 and 24)."""
+        return max(1, min(self.levels, int(np.log2(self.resolution / 8)) + 1))
 
 
 def select_device(name: str = "auto") -> torch.device:
@@ -159,12 +169,7 @@ class VoxelRadianceField(nn.Module):
         trans = torch.cumprod(
             torch.cat([torch.ones_like(alpha[:, :1]), 1.0 - alpha + 1e-10], dim=1), dim=1
         )[:, :-1]
-        w = alpha * trans
-        acc = w.sum(dim=1)
-        colour = (w[..., None] * rgb.view(*z.shape, 3)).sum(dim=1) + (1.0 - acc)[
-            :, None
-        ] * background
-        return colour, acc
+        return composite(alpha * trans, rgb.view(*z.shape, 3), background)
 
     def render_depth(
         self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, chunk: int = 16384
@@ -201,6 +206,15 @@ class VoxelRadianceField(nn.Module):
             + ((d[:, 1:] - d[:, :-1]) ** 2).mean()
             + ((d[:, :, 1:] - d[:, :, :-1]) ** 2).mean()
         )
+
+
+def composite(
+    weights: torch.Tensor, rgb: torch.Tensor, background: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Colour (n, 3) and opacity (n,) of rays from their samples' weights (n, S) and colours
+    (n, S, 3), over a grey ``background``."""
+    acc = weights.sum(dim=1)
+    return (weights[..., None] * rgb).sum(dim=1) + (1.0 - acc)[:, None] * background, acc
 
 
 def ray_box(

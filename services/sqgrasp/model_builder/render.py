@@ -49,9 +49,15 @@ def render(
     intr: Intrinsics,
     world_from_camera: NDArray[np.float64],
     background: float = 1.0,
-    cell: float | None = None,
+    cell: float | NDArray[np.float64] | None = None,
+    light: NDArray[np.float64] | None = None,
+    ambient: float = 0.35,
 ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """Render one view.
+
+    cell : texture period [m], one for the whole mesh or one per face (n_faces,); default
+    the mesh's largest extent / 12. light : unit direction towards the light (3,), default
+    ``LIGHT_DIRECTION``; ``ambient`` the shade of a face turned away from it.
 
     Returns
     -------
@@ -64,14 +70,22 @@ def render(
     rgb = np.full((n_px, 3), background)
     depth = np.zeros(n_px)
     if len(ray_idx):
-        cell = cell or float(mesh.extents.max()) / 12.0
+        if cell is None:
+            cell = float(mesh.extents.max()) / 12.0
+        cells = np.broadcast_to(np.asarray(cell, dtype=np.float64), (len(mesh.faces),))[tri_idx]
         normals = mesh.face_normals[tri_idx]
         # Shade both sides alike: polygon soups are not consistently wound.
         normals = normals * np.sign(-(normals * dirs[ray_idx]).sum(axis=1, keepdims=True) + 1e-12)
-        shade = 0.35 + 0.65 * np.clip(normals @ LIGHT_DIRECTION, 0.0, 1.0)
+        towards = LIGHT_DIRECTION if light is None else np.asarray(light, dtype=np.float64)
+        shade = ambient + (1.0 - ambient) * np.clip(normals @ towards, 0.0, 1.0)
         # Look the texture up a hair behind the visible side: a face lying on a cell boundary
         # (the floor at z = 0) would otherwise flicker between two cells with rounding.
-        rgb[ray_idx] = texture_color(locs - normals * (1e-3 * cell), cell) * shade[:, None]
+        behind = locs - normals * (1e-3 * cells[:, None])
+        colour = np.zeros((len(ray_idx), 3))
+        for c in np.unique(cells):
+            sel = cells == c
+            colour[sel] = texture_color(behind[sel], float(c))
+        rgb[ray_idx] = colour * shade[:, None]
         z_axis = world_from_camera[:3, 2]
         depth[ray_idx] = (locs - world_from_camera[:3, 3]) @ z_axis
     img = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8).reshape(intr.height, intr.width, 3)

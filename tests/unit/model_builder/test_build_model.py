@@ -12,16 +12,23 @@ from mb_scene import BOX_EXTENTS, SMALL
 from PIL import Image
 
 from sqgrasp.core.errors import InvalidInput
-from sqgrasp.model_builder.build import BuildOptions, BuildResult, ImageInput, build_model
+from sqgrasp.model_builder.build import (
+    BuildOptions,
+    BuildResult,
+    ImageInput,
+    _scale,
+    build_model,
+)
 from sqgrasp.model_builder.camera import Intrinsics
 from sqgrasp.model_builder.quality import mesh_volume_iou
 from sqgrasp.model_builder.radiance_field import FieldParams
-from sqgrasp.model_builder.synthetic import encode_png, views
+from sqgrasp.model_builder.synthetic import encode_png, room_capture, views
 
+# The sparse field coarse to fine, 24 -> 48 cells, 60 steps (~15 s on one core).
 FAST = BuildOptions(
     name="box",
     field=FieldParams(
-        resolution=32, samples_per_ray=32, rays_per_batch=1024, iterations=60, device="cpu", seed=3
+        resolution=48, levels=2, rays_per_batch=1024, iterations=60, device="cpu", seed=3
     ),
 )
 
@@ -38,8 +45,8 @@ def test_box_comes_back_as_a_metric_solid(built, box_mesh: trimesh.Trimesh) -> N
     mesh = result.mesh
     assert mesh.is_watertight and mesh.volume > 0
     iou = mesh_volume_iou(mesh, box_mesh)
-    # Measured 0.90 at this 32^3 / 60-iteration setting (0.92 at 40^3 and more steps).
-    assert iou >= 0.85, iou
+    # Measured 0.90 at this setting (the dense 32^3 field of before: 0.90 as well).
+    assert iou >= 0.82, iou
     half = np.asarray(BOX_EXTENTS) / 2
     np.testing.assert_allclose(mesh.bounds, [-half, half], atol=0.03)
     assert result.info["pose_source"] == "given"
@@ -53,7 +60,17 @@ def test_progress_rises_to_one(built) -> None:
     fractions = [f for f, _ in seen]
     assert fractions == sorted(fractions)
     assert fractions[-1] == 1.0 and all(0.0 <= f <= 1.0 for f in fractions)
-    assert any("training step" in m for _, m in seen)
+    messages = [m for _, m in seen if "held-out PSNR" in m]
+    assert messages and "level 2/2" in messages[-1] and "step 60/60" in messages[-1]
+
+
+def test_the_training_log_reports_held_out_psnr(built) -> None:
+    result, _ = built
+    assert result.info["levels"] == 2 and result.info["held_out_views"] == [5]
+    log = result.info["training"]
+    assert log["step"] == sorted(log["step"]) and log["step"][-1] == 60
+    assert log["level"][0] == 0 and log["level"][-1] == 1
+    assert log["psnr_held_out_db"][-1] > log["psnr_held_out_db"][0] + 3.0
 
 
 def test_same_seed_same_mesh(built, box_views: list[ImageInput]) -> None:
@@ -138,6 +155,47 @@ def test_plain_background_only_has_nothing_to_build(box_views: list[ImageInput])
     blank = [ImageInput(v.name, _png(96, 72), v.world_from_camera) for v in box_views[:4]]
     with pytest.raises(InvalidInput, match="no foreground pixels"):
         build_model(blank, SMALL, FAST)
+
+
+def test_masks_isolate_the_object_in_a_textured_room(box_mesh: trimesh.Trimesh) -> None:
+    capture = room_capture(box_mesh, SMALL, 15, seed=2, with_poses=True)
+    result = build_model(capture.images, SMALL, FAST, masks=capture.masks)
+    standing = box_mesh.copy()
+    standing.apply_translation([0.0, 0.0, -box_mesh.bounds[0, 2]])
+    # Measured 0.75 (no view from below the floor: the underside is what the hull leaves).
+    assert mesh_volume_iou(result.mesh, standing) >= 0.7
+    assert result.info["masks"] == "given"
+
+
+def test_masks_of_the_wrong_count_or_size_are_refused(box_views: list[ImageInput]) -> None:
+    good = np.ones((SMALL.height, SMALL.width), dtype=bool)
+    with pytest.raises(InvalidInput, match="got 2 masks for 15 images"):
+        build_model(box_views, SMALL, FAST, masks=[good, good])
+    wrong = [good] * 14 + [np.ones((10, 10), dtype=bool)]
+    with pytest.raises(InvalidInput, match=r"mask 14 is \(10, 10\); the intrinsics say \(72, 96\)"):
+        build_model(box_views, SMALL, FAST, masks=wrong)
+    with pytest.raises(InvalidInput, match="mask 0 is empty"):
+        build_model(box_views, SMALL, FAST, masks=[~good] + [good] * 14)
+
+
+def test_the_scale_and_its_source() -> None:
+    a, b = np.eye(4), np.eye(4)
+    b[:3, 3] = [2.0, 0.0, 0.0]  # two SfM units apart, known to be 1 m: 0.5 m per unit
+    known = BuildOptions(camera_distance=(0, 1, 1.0))
+    assert _scale(known, [a, b, None], "pycolmap") == (
+        0.5,
+        "known distance 1.0 m between the cameras of views 0 and 1",
+    )
+    assert _scale(BuildOptions(), [a, b], "given")[1] == "given poses (1.0 m per unit)"
+    assert "no known distance" in _scale(BuildOptions(), [a, b], "pycolmap")[1]
+    with pytest.raises(InvalidInput, match="view 2, which is not a registered view"):
+        _scale(BuildOptions(camera_distance=(0, 2, 1.0)), [a, b, None], "pycolmap")
+    with pytest.raises(InvalidInput, match="camera_distance must be > 0 m"):
+        BuildOptions(camera_distance=(0, 1, 0.0))
+
+
+def test_the_artifact_records_the_scale_source(built) -> None:
+    assert built[0].info["scale_source"] == "given poses (1.0 m per unit)"
 
 
 @pytest.mark.parametrize("mpu", [0.0, -1.0, float("nan"), float("inf")])

@@ -9,14 +9,14 @@ from mb_scene import SMALL
 from scipy.spatial.transform import Rotation
 
 from sqgrasp.core.errors import FailedPrecondition, InvalidInput
-from sqgrasp.model_builder.build import ImageInput, build_model
+from sqgrasp.model_builder.build import ImageInput, build_model, decode_image
 from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
 from sqgrasp.model_builder.poses import PoseEstimate, estimate_poses, similarity_transform
 from sqgrasp.model_builder.render import render
-from sqgrasp.model_builder.synthetic import on_textured_ground
+from sqgrasp.model_builder.synthetic import room_capture
 
 SFM_CAMERA = Intrinsics(256, 192, 230.0, 230.0, 128.0, 96.0)
-RADIUS = 1.3
+RADIUS = 1.26
 
 
 def test_similarity_transform_recovers_a_known_one() -> None:
@@ -52,12 +52,11 @@ def test_similarity_transform_rejects_degenerate_input(src: np.ndarray, dst: np.
 
 @pytest.fixture(scope="module")
 def ground_scene() -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """20 views of a box on a 2.5 m textured floor, one ring 30 degrees up (18 degrees apart)."""
-    box = trimesh.creation.box((0.4, 0.3, 0.2))
-    box.apply_translation([0.0, 0.0, 0.1])
-    scene = on_textured_ground(box, 2.5)
-    poses = orbit_poses(20, RADIUS, (30.0,), target=np.array([0.0, 0.0, 0.1]))
-    return [render(scene, SFM_CAMERA, p, cell=0.03)[0] for p in poses], poses
+    """20 views of a box standing in the textured room (``synthetic.room_capture``), one ring
+    30 degrees up (18 degrees apart, 1.26 m from the box's centre)."""
+    box = trimesh.creation.box((0.5, 0.4, 0.6))
+    capture = room_capture(box, SFM_CAMERA, 20, seed=1, elevations_deg=(30.0,))
+    return [decode_image(v, SFM_CAMERA) for v in capture.images], capture.poses
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +76,7 @@ def test_recovered_camera_centres_match_up_to_a_similarity(
     want = np.array([p[:3, 3] for p in truth])
     scale, rot, t = similarity_transform(got, want)
     residual = np.linalg.norm(scale * got @ rot.T + t - want, axis=1)
-    # Measured: RMS 3-7 mm on a 1.3 m ring (0.2-0.5 %), worst view under 1.2 cm.
+    # Measured: RMS 2.4 mm on the 1.26 m ring (0.2 %).
     assert np.sqrt(np.mean(residual**2)) < 0.01 * RADIUS
     assert residual.max() < 0.02 * RADIUS
     # The orientations agree too, after the same rotation: within a degree.
@@ -92,6 +91,14 @@ def test_an_object_alone_on_plain_background_does_not_register() -> None:
     images = [render(box, SMALL, p)[0] for p in orbit_poses(6, 1.1, (10.0, 40.0))]
     with pytest.raises(FailedPrecondition, match="pose estimation"):
         estimate_poses(images, SMALL)
+
+
+def test_a_texture_less_room_fails_naming_the_registered_views() -> None:
+    box = trimesh.creation.box((0.5, 0.4, 0.6))
+    capture = room_capture(box, SFM_CAMERA, 6, seed=1, elevations_deg=(30.0,), plain=True)
+    images = [decode_image(v, SFM_CAMERA) for v in capture.images]
+    with pytest.raises(FailedPrecondition, match=r"failed: (0|only [12]) of 6 images registered"):
+        estimate_poses(images, SFM_CAMERA)
 
 
 def test_build_without_poses_reports_the_failed_registration(box_views: list[ImageInput]) -> None:

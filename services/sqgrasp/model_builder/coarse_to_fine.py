@@ -1,0 +1,299 @@
+"""Coarse-to-fine training of the sparse field and the surface it gives.
+
+1. Level 0: a lattice with ``resolution / 2^(levels-1)`` cells along the box's longest side;
+   its active vertices are the visual hull of the silhouettes (grown by a voxel).
+2. Each level trains for its share of the steps on the object's pixels (plus a 2-pixel rim),
+   then hands over to the next: the vertices it found occupied (optical depth per voxel
+   above ``OCCUPIED_TAU``), dilated, refined to half the spacing and kept where the finer
+   hull allows. Empty space is never stored or sampled again.
+3. The surface: a signed function on the final active vertices, positive inside,
+   ``min(silhouette distance, depth gap)`` over the views, in world units: the silhouette
+   term is the vertex's projected distance to the silhouette's edge, the depth term how far
+   behind the field's depth (transmittance 1/2) at its pixel it lies. Marching cubes of its
+   zero level gives a surface between the vertices (sub-voxel), where a 0/1 occupancy
+   would give voxel steps.
+
+Progress reports the level, step, training loss and PSNR on the held-out views.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ..core.errors import InvalidInput
+from .camera import Intrinsics, camera_rays
+from .radiance_field import FieldParams, select_device
+from .sparse_field import Lattice, SparseGridField
+
+Progress = Callable[[float, str], None]
+
+OCCUPIED_TAU = 0.02  # optical depth across one voxel above which a vertex is kept
+LEVEL_SHARE = (0.3, 0.3, 0.4)  # share of the steps per level when there are three
+HELD_OUT_RAYS = 4096  # held-out pixels whose PSNR is reported
+REPORT_EVERY = 25  # steps between progress reports
+# The depth term frees only what lies this far in front of the field's depth: the depth of a
+# field still short of opaque at its surface comes out a little deep.
+DEPTH_MARGIN_VOXELS = 1.0
+
+
+@dataclass(frozen=True)
+class TrainingViews:
+    """What the field is fitted to, at the training resolution.
+
+    images : per view (h, w, 3) uint8. masks : per view (h, w) bool, the object's pixels.
+    poses : per view world_from_camera (4, 4) [world units, OpenCV axes]. intr : the camera of
+    these images. held_out : indices of views whose pixels are never trained (their PSNR is
+    reported); their silhouettes still bound the hull.
+    """
+
+    images: list[NDArray[np.uint8]]
+    masks: list[NDArray[np.bool_]]
+    poses: list[NDArray[np.float64]]
+    intr: Intrinsics
+    held_out: tuple[int, ...] = ()
+    silhouette_px: list[NDArray[np.float32]] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        # Signed distance to each silhouette's edge [px], positive inside.
+        for m in self.masks:
+            sd = ndimage.distance_transform_edt(m) - ndimage.distance_transform_edt(~m)
+            self.silhouette_px.append(np.where(m, sd - 0.5, sd + 0.5).astype(np.float32))
+
+
+@dataclass
+class TrainingLog:
+    """Per report: step (over all levels), level, loss (training batch), held-out PSNR [dB]."""
+
+    steps: list[int] = field(default_factory=list)
+    levels: list[int] = field(default_factory=list)
+    losses: list[float] = field(default_factory=list)
+    psnr_held_out: list[float | None] = field(default_factory=list)  # None: no held-out view
+
+    def as_dict(self) -> dict[str, list]:
+        return {
+            "step": self.steps,
+            "level": self.levels,
+            "loss": self.losses,
+            "psnr_held_out_db": self.psnr_held_out,
+        }
+
+
+def _project(
+    points: NDArray[np.float64], pose: NDArray[np.float64], intr: Intrinsics
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+    """Pixel coordinates u, v (n,) (continuous), in-image mask and distance to the camera."""
+    cam = (points - pose[:3, 3]) @ pose[:3, :3]
+    z = cam[:, 2]
+    front = z > 1e-6
+    safe = np.where(front, z, 1.0)
+    u = intr.fx * cam[:, 0] / safe + intr.cx
+    v = intr.fy * cam[:, 1] / safe + intr.cy
+    ok = front & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    return u, v, ok, np.linalg.norm(cam, axis=1)
+
+
+def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArray[np.float64]:
+    """(n,) min over the views that see each point of its silhouette distance [world units]
+    (positive inside every silhouette); +inf for a point no view sees."""
+    out = np.full(len(points), np.inf)
+    for pose, sd in zip(views.poses, views.silhouette_px, strict=True):
+        u, v, ok, dist = _project(points, pose, views.intr)
+        val = _bilinear(sd, u[ok], v[ok]) * dist[ok] / views.intr.fx
+        out[ok] = np.minimum(out[ok], val)
+    return out
+
+
+def _bilinear(image: NDArray[np.float32], u: NDArray[np.float64], v: NDArray[np.float64]):
+    """(n,) values of a (h, w) image at continuous pixel coordinates (pixel centres at +0.5)."""
+    h, w = image.shape
+    x = np.clip(u - 0.5, 0.0, w - 1.0)
+    y = np.clip(v - 0.5, 0.0, h - 1.0)
+    x0 = np.minimum(x.astype(np.int64), w - 2)
+    y0 = np.minimum(y.astype(np.int64), h - 2)
+    fx, fy = x - x0, y - y0
+    top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+    bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def _hull(points: NDArray[np.float64], views: TrainingViews, voxel: float) -> NDArray[np.bool_]:
+    """(n,) points within about a voxel of every silhouette's cone."""
+    return silhouette_value(points, views) > -1.5 * voxel
+
+
+def _upsample_axis(a: NDArray[np.bool_], axis: int) -> NDArray[np.bool_]:
+    """Along ``axis``, n vertices -> 2n - 1: fine vertex 2i is coarse i, fine 2i + 1 lies
+    between coarse i and i + 1 and is set when either is."""
+    a = np.moveaxis(a, axis, 0)
+    out = np.zeros((2 * a.shape[0] - 1, *a.shape[1:]), dtype=bool)
+    out[0::2] = a
+    out[1::2] = a[:-1] | a[1:]
+    return np.moveaxis(out, 0, axis)
+
+
+def _refine_active(coarse: SparseGridField, views: TrainingViews) -> NDArray[np.bool_]:
+    """Active vertices of the next level: this level's occupied ones, dilated by a voxel,
+    at half the spacing, kept where the hull at the finer spacing allows."""
+    occupied = coarse.vertex_sigma() * coarse.voxel_size > OCCUPIED_TAU
+    occupied = ndimage.binary_dilation(occupied, iterations=1)
+    fine = coarse.lattice.refined()
+    up = occupied
+    for axis in range(3):
+        up = _upsample_axis(up, axis)
+    flat = np.flatnonzero(up.ravel())
+    keep = _hull(fine.points(flat), views, fine.voxel)
+    active = np.zeros(up.size, dtype=bool)
+    active[flat[keep]] = True
+    return active.reshape(fine.shape)
+
+
+def _rays(views: TrainingViews, which: list[int]) -> tuple[NDArray, NDArray, NDArray]:
+    """Pixels (n, 3) uint8 and their ray origins and directions (n, 3) of the object's
+    pixels plus a 2-pixel rim, over the views ``which``."""
+    px, org, dirs = [], [], []
+    for i in which:
+        rim = ndimage.binary_dilation(views.masks[i], iterations=2).ravel()
+        o, d = camera_rays(views.intr, views.poses[i])
+        px.append(views.images[i].reshape(-1, 3)[rim])
+        org.append(o[rim])
+        dirs.append(d[rim])
+    return np.concatenate(px), np.concatenate(org), np.concatenate(dirs)
+
+
+def level_steps(params: FieldParams) -> list[int]:
+    """Training steps of each level (they add up to ``params.iterations``)."""
+    if params.level_count == 1:
+        return [params.iterations]
+    share = (
+        LEVEL_SHARE if params.level_count == 3 else (1.0 / params.level_count,) * params.level_count
+    )
+    steps = [max(1, int(round(s * params.iterations))) for s in share[:-1]]
+    return [*steps, max(1, params.iterations - sum(steps))]
+
+
+def train_coarse_to_fine(
+    views: TrainingViews,
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    params: FieldParams,
+    progress: Progress | None = None,
+) -> tuple[SparseGridField, TrainingLog]:
+    """Fit the sparse field over the box [lower, upper] (3,) to ``views``, level by level.
+
+    Returns the final field (on ``params.device``) and the training log. Seeded: the same
+    inputs give the same field on the CPU.
+    """
+    device = select_device(params.device)
+    torch.manual_seed(params.seed)
+    pick = torch.Generator().manual_seed(params.seed)
+    jitter = torch.Generator(device=device).manual_seed(params.seed)
+    train_ids = [i for i in range(len(views.images)) if i not in views.held_out]
+    px, o, d = _rays(views, train_ids)
+    target = (torch.as_tensor(px, dtype=torch.float32) / 255.0).to(device)
+    o_t = torch.as_tensor(o, dtype=torch.float32).to(device)
+    d_t = torch.as_tensor(d, dtype=torch.float32).to(device)
+    held = None
+    if views.held_out:
+        hpx, ho, hd = _rays(views, list(views.held_out))
+        sel = torch.randperm(len(hpx), generator=torch.Generator().manual_seed(params.seed + 1))
+        sel = sel[:HELD_OUT_RAYS].numpy()
+        held = tuple(
+            torch.as_tensor(a[sel], dtype=torch.float32).to(device) for a in (hpx / 255.0, ho, hd)
+        )
+    cells0 = max(8, params.resolution >> (params.level_count - 1))
+    # The hull over the whole box first, to shrink the box to the hull's bounds (two
+    # voxels wider): the finest level then spends its resolution on the object alone.
+    box = Lattice.around(lower, upper, 2 * cells0)
+    all_pts = box.points(np.arange(int(np.prod(box.shape))))
+    pts = all_pts[silhouette_value(all_pts, views) > -0.5 * box.voxel]
+    if len(pts) == 0:
+        raise InvalidInput(
+            "the silhouettes share no common volume (poses inconsistent with the images?)"
+        )
+    lattice = Lattice.around(
+        np.maximum(pts.min(axis=0) - box.voxel, lower),
+        np.minimum(pts.max(axis=0) + box.voxel, upper),
+        cells0,
+    )
+    flat = np.arange(int(np.prod(lattice.shape)))
+    active = _hull(lattice.points(flat), views, lattice.voxel).reshape(lattice.shape)
+    active = ndimage.binary_dilation(active, iterations=1)
+    rf = SparseGridField(lattice, active).to(device)
+    log = TrainingLog()
+    steps = level_steps(params)
+    total, done = sum(steps), 0
+    report = progress or (lambda _f, _m: None)
+    for level, n_steps in enumerate(steps):
+        if level > 0:
+            rf = rf.cpu().refined(_refine_active(rf.cpu(), views)).to(device)
+        opt = torch.optim.Adam(rf.parameters(), lr=params.learning_rate)
+        step_len = 0.5 * rf.voxel_size
+        cells = max(rf.lattice.shape) - 1
+        for it in range(n_steps):
+            idx = torch.randint(0, len(target), (min(params.rays_per_batch, len(target)),),
+                                generator=pick).to(device)  # fmt: skip
+            colour, _ = rf.render(o_t[idx], d_t[idx], step_len, params.background, jitter)
+            loss = F.mse_loss(colour, target[idx]) + params.tv_weight * rf.tv_loss()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            rf.reset_empty()
+            done += 1
+            if it % REPORT_EVERY == 0 or it == n_steps - 1:
+                psnr = None
+                if held is not None:
+                    with torch.no_grad():
+                        c, _ = rf.render(held[1], held[2], step_len, params.background)
+                        mse = float(F.mse_loss(c, held[0]))
+                    psnr = -10.0 * math.log10(max(mse, 1e-10))
+                log.steps.append(done)
+                log.levels.append(level)
+                log.losses.append(float(loss.detach()))
+                log.psnr_held_out.append(psnr)
+                shown = "n/a (no held-out view)" if psnr is None else f"{psnr:.1f} dB"
+                report(
+                    done / total,
+                    f"level {level + 1}/{len(steps)} ({cells} cells, {rf.n_active} active "
+                    f"vertices), step {done}/{total}, loss {log.losses[-1]:.5f}, "
+                    f"held-out PSNR {shown}",
+                )
+    return rf, log
+
+
+def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.float32]:
+    """(nx, ny, nz) signed values [world units] on the field's lattice, positive inside:
+    ``min(silhouette distance, depth gap)`` over the views (module docstring, step 3);
+    inactive vertices get minus one voxel."""
+    lat = rf.lattice
+    active = rf.active_mask()
+    flat = np.flatnonzero(active.ravel())
+    pts = lat.points(flat)
+    value = silhouette_value(pts, views)
+    step = 0.5 * rf.voxel_size
+    dev = rf.lower.device
+    for pose, mask in zip(views.poses, views.masks, strict=True):
+        o, d = camera_rays(views.intr, pose)
+        fg = mask.ravel()
+        depth = np.full(len(o), np.inf)
+        depth[fg] = rf.render_depth(
+            torch.as_tensor(o[fg], dtype=torch.float32, device=dev),
+            torch.as_tensor(d[fg], dtype=torch.float32, device=dev),
+            step,
+        ).numpy()
+        u, v, ok, dist = _project(pts, pose, views.intr)
+        seen = depth.reshape(mask.shape)[v[ok].astype(np.int64), u[ok].astype(np.int64)]
+        # Where the ray meets no surface (background, or a field too faint to reach 1/2) the
+        # depth says nothing: the silhouette term, sub-pixel, bounds those points.
+        gap = np.where(np.isfinite(seen), dist[ok] - seen, np.inf)
+        value[ok] = np.minimum(value[ok], gap + DEPTH_MARGIN_VOXELS * rf.voxel_size)
+    out = np.full(active.size, -rf.voxel_size, dtype=np.float32)
+    out[flat] = np.clip(value, -3 * rf.voxel_size, 3 * rf.voxel_size)
+    return out.reshape(lat.shape)
