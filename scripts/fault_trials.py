@@ -62,7 +62,13 @@ def main() -> int:
 
             name = wait_for(running, 120, "the job to start", poll=0.01)
             pid = next(int(w.pid) for w in Worker.all(connection=conn) if w.name == name)
+            ours = [p for p in workers.procs if p.pid == pid and p.poll() is None]
+            if not ours:
+                raise SystemExit(
+                    f"trial {i + 1}: worker {name} (pid {pid}) is not a live worker here"
+                )
             workers.kill(pid)
+            ours[0].wait(timeout=10)
             t0 = time.monotonic()
             workers.start()  # the replacement
             wait_for(

@@ -105,6 +105,12 @@ def test_rest_scopes(secured: dict[str, Any], caplog: pytest.LogCaptureFixture) 
         assert "wrong-token" not in text
 
 
+def test_a_wrong_method_is_405_with_allow(secured: dict[str, Any]) -> None:
+    r = secured["client"].delete(f"/v1/meshes/{secured['mesh_id']}", headers=_auth(BUILD_TOKEN))
+    assert r.status_code == 405 and r.headers["allow"] == "GET", (r.status_code, r.headers)
+    assert r.json()["error"]["code"] == "UNIMPLEMENTED"
+
+
 def test_grpc_scopes(secured: dict[str, Any]) -> None:
     mesh_id = secured["mesh_id"]
     dec, planner = secured["decomposer"], secured["planner"]

@@ -422,6 +422,8 @@ def _install_error_handlers(app: FastAPI) -> None:
             err.status_code,
             codes.get(err.status_code, "INVALID_ARGUMENT" if err.status_code < 500 else "INTERNAL"),
             str(err.detail),
+            # Starlette's own headers (a 405's Allow, which RFC 9110 requires) are kept.
+            headers=dict(err.headers) if err.headers else None,
         )
 
     @app.exception_handler(Exception)
