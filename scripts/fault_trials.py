@@ -72,7 +72,7 @@ def main() -> int:
             t0 = time.monotonic()
             workers.start()  # the replacement
             wait_for(
-                lambda job_id=job.id: engine.get_job(job_id).message.startswith("worker died"),
+                lambda job_id=job.id: "worker died" in engine.get_job(job_id).message,
                 120,
                 "detection",
             )

@@ -69,12 +69,14 @@ def test_a_killed_workers_job_is_retried_then_failed_with_its_reason_then_resubm
         workers.kill(_pid_of(conn, first))
         t_kill = time.monotonic()
         rec = wait_for(
-            lambda: (r := engine.get_job(job.id)).message.startswith("worker died") and r,
+            lambda: "worker died" in (r := engine.get_job(job.id)).message and r,
             30,
             "the dead job to be noticed",
         )
         noticed_s = time.monotonic() - t_kill
-        assert "attempt 1 of 2; retrying" in rec.message, rec
+        # Queued for its retry, or already running it on the other worker: the reason stays.
+        assert rec.state in ("queued", "running"), rec
+        assert "on attempt 1 of 2" in rec.message, rec
         assert noticed_s <= LEASE["job_dead_after_s"] + 5, noticed_s
         second = wait_for(lambda: _running_on(conn, job.id), 60, "the retry to start")
         assert second != first

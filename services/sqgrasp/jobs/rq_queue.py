@@ -151,6 +151,8 @@ class RQJobQueue(JobQueue):
                 f"{attempt} of {self.max_attempts}"
             )
             job.meta["message"] = f"{reason}; retrying" if left > 0 else f"{reason}; giving up"
+            # Kept through the retry (whose progress messages replace "message" at once).
+            job.meta["retried_after"] = reason
             if left > 0:
                 job.meta["progress"] = 0.0
             job.save_meta()
@@ -218,6 +220,9 @@ class RQJobQueue(JobQueue):
             res = job.latest_result()
             exc = getattr(res, "exc_string", None) or ""
             message = exc.strip().splitlines()[-1] if exc.strip() else f"job {status}"
+        retried = meta.get("retried_after")
+        if retried and state in ("queued", "running") and retried not in message:
+            message = f"{message} (a retry: {retried})"
         return JobRecord(job.id, str(meta.get("kind", "")), state, progress, message, result)
 
     def close(self) -> None:
