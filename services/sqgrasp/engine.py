@@ -32,10 +32,13 @@ from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
 from .jobs.records import JobRecord, Progress, job_id_for, scaled_progress
 from .model_builder.service import ModelBuilderFn, ModelBuilding
+from .perception.service import Locating
 from .records import (
     BuildOptions,
     GraspPlanRecord,
     ImageInput,
+    LocateInput,
+    LocateRecord,
     MeshRecord,
     ModelViews,
     NearestResult,
@@ -93,6 +96,7 @@ class Engine:
         self.settings = settings
         self._pipeline = pipeline
         self._models = ModelBuilding(store, jobs, self._store_mesh, model_builder)
+        self._locating = Locating(store, settings, self.load_mesh, self.model_views)
         self._locks = KeyLocks()
         self._indexes = LRU(settings.nearest_cache_size)
         # Heavy jobs per client (decompose.client): job ids, pruned when they finish.
@@ -610,6 +614,19 @@ class Engine:
             return None
         cached.checked_at = now
         return cached.index
+
+    # --- locate (perception.service) -------------------------------------------------
+    def references(self, mesh_id: str) -> tuple[Any, ArtifactRef]:
+        """The pose-estimation references of ``mesh_id`` (made on first use) and their
+        artifact: a built model's own views, else views rendered from the mesh."""
+        self._require_mesh(mesh_id)
+        return self._locating.references(mesh_id)
+
+    def locate(self, mesh_id: str, request: LocateInput) -> LocateRecord:
+        """``world_from_object`` of ``mesh_id`` from one camera frame, with its confidence;
+        FailedPrecondition "no reliable pose: ..." when not found (``perception.service``)."""
+        self._require_mesh(mesh_id)
+        return self._locating.locate(mesh_id, request)
 
     # --- model building (model_builder.service) --------------------------------------
     def build_model(

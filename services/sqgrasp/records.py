@@ -22,6 +22,8 @@ __all__ = [
     "GraspPlanRecord",
     "ImageInput",
     "JobRecord",
+    "LocateInput",
+    "LocateRecord",
     "MeshRecord",
     "NearestResult",
     "SQSetRecord",
@@ -105,3 +107,26 @@ class BuildOptions:
     iterations: int = 0  # training steps; 0 = the builder's default
     seed: int = 0
     field_resolution: int = 0  # radiance-field voxels per axis; 0 = the builder's default
+
+
+@dataclass(frozen=True)
+class LocateInput:
+    """One camera frame to locate an object in: encoded image (PNG/JPEG), intrinsics (fx, fy,
+    cx, cy [px]; width, height 0 or the image's), world_from_camera (4, 4, OpenCV axes),
+    optional depth PNG in ``depth_scale`` metres per unit and mask PNG (non-zero: object)."""
+
+    image: bytes = field(repr=False)
+    intrinsics: dict[str, float]
+    world_from_camera: NDArray[np.float64]
+    depth: bytes = field(default=b"", repr=False)
+    depth_scale: float = 0.001
+    mask: bytes = field(default=b"", repr=False)
+
+
+@dataclass(frozen=True)
+class LocateRecord:
+    """The located object: ``located`` (perception.locate.Located) and the references used."""
+
+    object_id: str
+    located: Any
+    references: ArtifactRef

@@ -70,9 +70,16 @@ def look_at(eye: FloatArray, target: FloatArray, up: FloatArray | None = None) -
     return t
 
 
-def camera_rays(intr: Intrinsics, world_from_camera: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Per-pixel ray origins and unit directions in the world, each (h*w, 3), row-major pixels."""
-    u, v = np.meshgrid(np.arange(intr.width) + 0.5, np.arange(intr.height) + 0.5)
+def camera_rays(
+    intr: Intrinsics, world_from_camera: FloatArray, pixels: NDArray[np.intp] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Per-pixel ray origins and unit directions in the world, each (h*w, 3), row-major
+    pixels; with ``pixels`` (n,) row-major indices, those pixels' rays only, each (n, 3)."""
+    if pixels is None:
+        u, v = np.meshgrid(np.arange(intr.width) + 0.5, np.arange(intr.height) + 0.5)
+    else:
+        v, u = np.divmod(pixels, intr.width)
+        u, v = u + 0.5, v + 0.5
     d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
     d = d_cam.reshape(-1, 3) @ world_from_camera[:3, :3].T
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -109,3 +116,28 @@ def orbit_poses(
             )
             poses.append(look_at(eye, target))
     return poses[:n]
+
+
+def sphere_poses(
+    n: int,
+    radius: float,
+    target: FloatArray | None = None,
+    elevations_deg: tuple[float, float] = (-20.0, 75.0),
+) -> list[FloatArray]:
+    """``n`` world_from_camera (4, 4) poses looking at ``target`` from a band of the sphere of
+    ``radius`` around it, spread evenly (a Fibonacci lattice) between the two elevations
+    [deg]; deterministic. The band leaves out the poles, where ``look_at``'s up is undefined
+    and from where a robot's camera never sees an object standing on the ground."""
+    lo, hi = np.radians(elevations_deg[0]), np.radians(elevations_deg[1])
+    if n < 1 or not radius > 0 or not -np.pi / 2 < lo < hi < np.pi / 2:
+        raise InvalidInput(
+            f"sphere_poses needs n >= 1, radius > 0 and -90 < low < high < 90 deg elevations, "
+            f"got {n}, {radius}, {elevations_deg}"
+        )
+    target = np.zeros(3) if target is None else np.asarray(target, float)
+    # Even in area: the heights are uniform in sin(elevation); the golden angle spreads azimuths.
+    s = np.sin(lo) + (np.sin(hi) - np.sin(lo)) * (np.arange(n) + 0.5) / n
+    az = np.pi * (3.0 - np.sqrt(5.0)) * np.arange(n)
+    c = np.sqrt(1.0 - s**2)
+    eyes = target + radius * np.stack([c * np.cos(az), c * np.sin(az), s], axis=1)
+    return [look_at(eye, target) for eye in eyes]

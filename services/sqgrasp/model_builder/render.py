@@ -44,6 +44,28 @@ def texture_color(points: NDArray[np.float64], cell: float) -> NDArray[np.float6
     return 0.25 + 0.75 * rgb
 
 
+def _pixels_that_may_hit(
+    mesh: trimesh.Trimesh, intr: Intrinsics, world_from_camera: NDArray[np.float64]
+) -> NDArray[np.intp]:
+    """Row-major indices of the pixels inside the image box of the mesh's bounding box
+    (every pixel when a corner is behind the camera): the rays outside it miss, and casting
+    only these is what makes a view of a small object cheap."""
+    corners = np.array(
+        [[x, y, z] for x in mesh.bounds[:, 0] for y in mesh.bounds[:, 1] for z in mesh.bounds[:, 2]]
+    )
+    cam = (corners - world_from_camera[:3, 3]) @ world_from_camera[:3, :3]
+    every = np.arange(intr.width * intr.height)
+    if not np.all(cam[:, 2] > 1e-6):
+        return every
+    u = intr.fx * cam[:, 0] / cam[:, 2] + intr.cx
+    v = intr.fy * cam[:, 1] / cam[:, 2] + intr.cy
+    # Pixel centres sit at +0.5; one pixel of margin covers rounding.
+    c0, c1 = (int(np.clip(np.floor(f(u)) + d, 0, intr.width)) for f, d in ((np.min, -1), (np.max, 2)))
+    r0, r1 = (int(np.clip(np.floor(f(v)) + d, 0, intr.height)) for f, d in ((np.min, -1), (np.max, 2)))
+    rows, cols = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+    return (rows * intr.width + cols).ravel()
+
+
 def render(
     mesh: trimesh.Trimesh,
     intr: Intrinsics,
@@ -52,20 +74,24 @@ def render(
     cell: float | NDArray[np.float64] | None = None,
     light: NDArray[np.float64] | None = None,
     ambient: float = 0.35,
+    gain: float = 1.0,
 ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """Render one view.
 
     cell : texture period [m], one for the whole mesh or one per face (n_faces,); default
     the mesh's largest extent / 12. light : unit direction towards the light (3,), default
-    ``LIGHT_DIRECTION``; ``ambient`` the shade of a face turned away from it.
+    ``LIGHT_DIRECTION``; ``ambient`` the shade of a face turned away from it; ``gain`` a factor
+    on the shaded colour (a brighter or dimmer scene: the pattern and the depth stay).
 
     Returns
     -------
     rgb : (h, w, 3) uint8 image.
     depth : (h, w) float z-depth along the optical axis [m], 0 where the ray misses.
     """
-    origins, dirs = camera_rays(intr, world_from_camera)
-    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    cast = _pixels_that_may_hit(mesh, intr, world_from_camera)
+    origins, dirs = camera_rays(intr, world_from_camera, cast)
+    locs, hit, tri_idx = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    ray_idx, dirs = cast[hit], dirs[hit]
     n_px = intr.width * intr.height
     rgb = np.full((n_px, 3), background)
     depth = np.zeros(n_px)
@@ -75,9 +101,9 @@ def render(
         cells = np.broadcast_to(np.asarray(cell, dtype=np.float64), (len(mesh.faces),))[tri_idx]
         normals = mesh.face_normals[tri_idx]
         # Shade both sides alike: polygon soups are not consistently wound.
-        normals = normals * np.sign(-(normals * dirs[ray_idx]).sum(axis=1, keepdims=True) + 1e-12)
+        normals = normals * np.sign(-(normals * dirs).sum(axis=1, keepdims=True) + 1e-12)
         towards = LIGHT_DIRECTION if light is None else np.asarray(light, dtype=np.float64)
-        shade = ambient + (1.0 - ambient) * np.clip(normals @ towards, 0.0, 1.0)
+        shade = gain * (ambient + (1.0 - ambient) * np.clip(normals @ towards, 0.0, 1.0))
         # Look the texture up a hair behind the visible side: a face lying on a cell boundary
         # (the floor at z = 0) would otherwise flicker between two cells with rounding.
         behind = locs - normals * (1e-3 * cells[:, None])

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform
@@ -39,6 +38,7 @@ RATIO = 0.8  # Lowe's ratio test on descriptor distances
 MIN_INLIERS = 15  # fewer PnP inliers than this: the object is not considered found
 MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
 CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
+MAX_FEATURES = 2048  # SIFT keypoints per image (the largest-scale ones)
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
 
 
@@ -51,6 +51,17 @@ class Features:
 
 
 @dataclass(frozen=True)
+class LiftedView:
+    """What matching and PnP use of a reference view: its keypoints that lie on the model,
+    as object-frame points (n, 3) [m] with unit SIFT descriptors (n, 128) float32, and the
+    view's ``object_from_camera`` (4, 4)."""
+
+    points: FloatArray
+    descriptors: NDArray[np.float32]
+    object_from_camera: FloatArray
+
+
+@dataclass(frozen=True)
 class ReferenceView:
     """A view of the object with its pose: image (h, w, 3) uint8, z-depth (h, w) [m] (0 where
     the object is not seen), ``object_from_camera`` (4, 4) and the camera."""
@@ -59,6 +70,7 @@ class ReferenceView:
     depth: FloatArray
     object_from_camera: FloatArray
     intrinsics: Intrinsics
+    upsample: bool | None = None  # sift_features' choice; True: finer features, 4x the time
     features: Features = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -72,7 +84,7 @@ class ReferenceView:
             "object_from_camera",
             check_transform(self.object_from_camera, name="reference object_from_camera"),
         )
-        object.__setattr__(self, "features", sift_features(self.rgb))
+        object.__setattr__(self, "features", sift_features(self.rgb, upsample=self.upsample))
 
 
 @dataclass(frozen=True)
@@ -102,8 +114,20 @@ def _check_image(rgb: NDArray[np.uint8], intr: Intrinsics, what: str) -> None:
         )
 
 
-def sift_features(rgb: NDArray[np.uint8], max_features: int = 4096) -> Features:
-    """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``."""
+def sift_features(
+    rgb: NDArray[np.uint8],
+    max_features: int = MAX_FEATURES,
+    mask: NDArray[np.bool_] | None = None,
+    upsample: bool | None = None,
+) -> Features:
+    """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``; with a (h, w) bool
+    ``mask`` only the keypoints on it are kept.
+
+    From 640 px wide up, the first octave is the image itself, not its 2x upsampling
+    (COLMAP's default): 4-5x less work, and the finest features it gives up are finer than
+    a textured object's detail at hand-camera distances. Smaller images are upsampled, as
+    their objects are a few dozen pixels across.
+    """
     import pycolmap  # heavy import, only when poses are estimated
 
     grey = np.ascontiguousarray(
@@ -113,28 +137,48 @@ def sift_features(rgb: NDArray[np.uint8], max_features: int = 4096) -> Features:
     opts.use_gpu = False
     opts.num_threads = 1  # deterministic
     opts.sift.max_num_features = max_features
+    upsample = rgb.shape[1] < 640 if upsample is None else upsample
+    opts.sift.first_octave = -1 if upsample else 0
     with quiet_colmap():
         kp, desc = pycolmap.Sift(opts, device=pycolmap.Device.cpu).extract(grey)
+    xy = np.asarray(kp[:, :2], dtype=np.float64)
     desc = np.asarray(desc, dtype=np.float32)
+    if mask is not None and len(xy):
+        h, w = mask.shape
+        keep = mask[
+            np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
+        ]
+        xy, desc = xy[keep], desc[keep]
     norms = np.linalg.norm(desc, axis=1, keepdims=True)
-    return Features(np.asarray(kp[:, :2], dtype=np.float64), desc / np.maximum(norms, 1e-12))
+    return Features(xy, desc / np.maximum(norms, 1e-12))
 
 
-def match(a: Features, b: Features, ratio: float = RATIO) -> NDArray[np.intp]:
-    """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test."""
-    if len(a.xy) < 2 or len(b.xy) < 2:
+def match(a: Features | LiftedView, b: Features | LiftedView, ratio: float = RATIO) -> NDArray[np.intp]:
+    """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test.
+
+    The descriptors are unit vectors, so the nearest is the largest dot product (one matrix
+    product, exact: the same pairs a k-d tree gives) and ``|a - b|^2 = 2 - 2 a.b``.
+    """
+    if len(a.descriptors) < 2 or len(b.descriptors) < 2:
         return np.zeros((0, 2), dtype=np.intp)
-    dist_ab, nn_ab = cKDTree(b.descriptors).query(a.descriptors, k=2)
-    _, nn_ba = cKDTree(a.descriptors).query(b.descriptors, k=1)
-    i = np.flatnonzero(
-        (dist_ab[:, 0] < ratio * dist_ab[:, 1]) & (nn_ba[nn_ab[:, 0]] == np.arange(len(a.xy)))
-    )
-    return np.stack([i, nn_ab[i, 0]], axis=1)
+    sim = a.descriptors @ b.descriptors.T  # (na, nb)
+    rows = np.arange(len(sim))
+    best = np.argmax(sim, axis=1)
+    s1 = sim[rows, best]
+    sim[rows, best] = -np.inf
+    s2 = sim.max(axis=1)
+    sim[rows, best] = s1
+    d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
+    d2 = np.sqrt(np.maximum(2.0 - 2.0 * s2, 0.0))
+    mutual = np.argmax(sim, axis=0)[best] == rows
+    i = np.flatnonzero((d1 < ratio * d2) & mutual)
+    return np.stack([i, best[i]], axis=1)
 
 
-def _lift(view: ReferenceView, xy: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Object-frame points (n, 3) [m] of reference pixels ``xy`` (n, 2) and which are usable
-    (seen, not on a depth edge)."""
+def lift(view: ReferenceView) -> LiftedView:
+    """The view's keypoints that lie on the model (seen, not on a depth edge), with their
+    object-frame points: what matching and PnP need of a reference."""
+    xy = view.features.xy
     h, w = view.depth.shape
     col = np.clip(np.floor(xy[:, 0]).astype(int), 1, w - 2)
     row = np.clip(np.floor(xy[:, 1]).astype(int), 1, h - 2)
@@ -146,7 +190,7 @@ def _lift(view: ReferenceView, xy: FloatArray) -> tuple[FloatArray, NDArray[np.b
     k = view.intrinsics
     cam = np.stack([(xy[:, 0] - k.cx) / k.fx * z, (xy[:, 1] - k.cy) / k.fy * z, z], axis=1)
     obj = cam @ view.object_from_camera[:3, :3].T + view.object_from_camera[:3, 3]
-    return obj, ok
+    return LiftedView(obj[ok], view.features.descriptors[ok], view.object_from_camera)
 
 
 def _pnp(
@@ -171,6 +215,71 @@ def _pnp(
     m = np.eye(4)
     m[:3, :4] = out["cam_from_world"].matrix()
     return m, np.asarray(out["inlier_mask"], dtype=bool)
+
+
+@dataclass(frozen=True)
+class PnPSolution:
+    """``camera_from_object`` (4, 4) [m] from the matches of the references ``order`` (best
+    first): ``matches`` on the model, ``inliers`` of them, their RMS reprojection error [px];
+    ``xy`` (n, 2) and ``xyz`` (n, 3) are the inliers' pixels and object points."""
+
+    camera_from_object: FloatArray
+    order: tuple[int, ...]
+    matches: int
+    inliers: int
+    rms_error_px: float
+    xy: FloatArray
+    xyz: FloatArray
+
+
+def solve_pnp(
+    query: Features,
+    references: list[LiftedView],
+    intr: Intrinsics,
+    min_inliers: int = MIN_INLIERS,
+    pool: int = CANDIDATE_REFERENCES,
+) -> PnPSolution:
+    """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
+    3-D points are all in the object frame) into one PnP.
+
+    Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
+    ``min_inliers`` matches agree on one pose (the object is not in the image, or not this
+    object).
+    """
+    if not references:
+        raise InvalidInput("object pose estimation needs at least one reference view")
+    if not (isinstance(pool, int) and pool >= 1):
+        raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
+    pairs = [match(query, ref) for ref in references]
+    order = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))[:pool]
+    # A query keypoint matched in several references counts once per match: RANSAC keeps
+    # the consistent ones.
+    xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
+    xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
+    solved = _pnp(xy, xyz, intr) if len(xy) >= max(min_inliers, 4) else None
+    n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
+    if solved is None or n_in < min_inliers:
+        counts = ", ".join(str(len(pairs[i])) for i in order)
+        raise FailedPrecondition(
+            f"no reliable pose: {n_in} inliers, at least {min_inliers} needed (the best "
+            f"references gave {counts} SIFT matches of {len(query.xy)} keypoints): the "
+            f"object is not in view, or not this object"
+        )
+    camera_from_object, inl = solved
+    rms = reprojection_rms(camera_from_object, xy[inl], xyz[inl], intr)
+    return PnPSolution(camera_from_object, tuple(order), len(xy), n_in, rms, xy[inl], xyz[inl])
+
+
+def reprojection_rms(
+    camera_from_object: FloatArray, xy: FloatArray, xyz: FloatArray, intr: Intrinsics
+) -> float:
+    """RMS distance [px] between pixels ``xy`` (n, 2) and the projections of ``xyz`` (n, 3)."""
+    cam = xyz @ camera_from_object[:3, :3].T + camera_from_object[:3, 3]
+    proj = np.stack(
+        [intr.fx * cam[:, 0] / cam[:, 2] + intr.cx, intr.fy * cam[:, 1] / cam[:, 2] + intr.cy],
+        axis=1,
+    )
+    return float(np.sqrt(np.mean(np.sum((proj - xy) ** 2, axis=1))))
 
 
 def estimate_object_pose(
@@ -198,43 +307,14 @@ def estimate_object_pose(
     world_from_camera = check_transform(world_from_camera, name="world_from_camera")
     if not references:
         raise InvalidInput("object pose estimation needs at least one reference view")
-    if not (isinstance(pool, int) and pool >= 1):
-        raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
-    query = sift_features(rgb)
-    pairs = [match(query, ref.features) for ref in references]
-    order = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))[:pool]
-    # Every reference's 3-D points are in the object frame, so the matches of the best few
-    # references go into one PnP (a query keypoint matched in several counts once per match:
-    # RANSAC keeps the consistent ones).
-    xy_parts, xyz_parts = [], []
-    for r in order:
-        ref, p = references[r], pairs[r]
-        xyz, ok = _lift(ref, ref.features.xy[p[:, 1]])
-        xy_parts.append(query.xy[p[ok, 0]])
-        xyz_parts.append(xyz[ok])
-    xy, xyz = np.concatenate(xy_parts), np.concatenate(xyz_parts)
-    solved = _pnp(xy, xyz, intr) if len(xy) >= max(min_inliers, 4) else None
-    n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
-    if solved is None or n_in < min_inliers:
-        counts = ", ".join(str(len(pairs[i])) for i in order)
-        raise FailedPrecondition(
-            f"object not found: the best references gave {counts} SIFT matches "
-            f"({len(xy)} on the model) and {n_in} PnP inliers, fewer than {min_inliers}"
-        )
-    camera_from_object, inl = solved
-    cam = xyz[inl] @ camera_from_object[:3, :3].T + camera_from_object[:3, 3]
-    proj = np.stack(
-        [intr.fx * cam[:, 0] / cam[:, 2] + intr.cx, intr.fy * cam[:, 1] / cam[:, 2] + intr.cy],
-        axis=1,
-    )
-    rms = float(np.sqrt(np.mean(np.sum((proj - xy[inl]) ** 2, axis=1))))
+    sol = solve_pnp(sift_features(rgb), [lift(r) for r in references], intr, min_inliers, pool)
     return ObjectPose(
-        world_from_camera @ camera_from_object,
-        np.linalg.inv(camera_from_object),
-        tuple(order),
-        len(xy),
-        n_in,
-        rms,
+        world_from_camera @ sol.camera_from_object,
+        np.linalg.inv(sol.camera_from_object),
+        sol.order,
+        sol.matches,
+        sol.inliers,
+        sol.rms_error_px,
     )
 
 

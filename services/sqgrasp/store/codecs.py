@@ -22,6 +22,7 @@ from ..core.superquadric import Superquadric
 
 if TYPE_CHECKING:
     from ..core.grasp_set import GraspSet
+    from ..perception.references import ReferenceSet
 
 CODEC_VERSION = 1
 
@@ -159,3 +160,55 @@ def decode_images(payload: bytes) -> tuple[list[str], list[bytes], list[np.ndarr
     blobs = [raw[off[i] : off[i + 1]] for i in range(len(off) - 1)]
     poses = [a["poses"][i] if a["has_pose"][i] else None for i in range(len(blobs))]
     return names, blobs, poses
+
+
+# --- pose-estimation references ------------------------------------------------------
+def encode_references(refs: ReferenceSet) -> bytes:
+    """The views' keypoints concatenated (points (n, 3) float64, descriptors (n, 128)
+    float16: half the bytes, 1e-3 of a unit descriptor) with per-view offsets and poses,
+    and the surface samples. The descriptors are the one lossy part: the Engine always uses
+    the decoded set, so stored and fresh sets answer alike."""
+    offsets = np.zeros(len(refs.views) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([len(v.points) for v in refs.views])
+    return _pack(
+        "references",
+        offsets=offsets,
+        points=np.concatenate([v.points for v in refs.views]).astype(np.float64),
+        descriptors=np.concatenate([v.descriptors for v in refs.views]).astype(np.float16),
+        poses=np.stack([v.object_from_camera for v in refs.views]),
+        surface_points=refs.surface_points,
+        surface_normals=refs.surface_normals,
+        box=np.concatenate([refs.centre, [refs.radius]]),
+        source=np.array(refs.source),
+    )
+
+
+def decode_references(payload: bytes) -> ReferenceSet:
+    from ..perception.object_pose import LiftedView
+    from ..perception.references import ReferenceSet
+
+    names = ("offsets", "points", "descriptors", "poses", "surface_points", "surface_normals")
+    a = _unpack("references", payload, (*names, "box", "source"))
+    off = a["offsets"]
+    n = int(off[-1]) if len(off) else -1
+    if (
+        len(off) < 2
+        or a["points"].shape != (n, 3)
+        or a["descriptors"].shape != (n, 128)
+        or a["poses"].shape != (len(off) - 1, 4, 4)
+        or a["box"].shape != (4,)
+    ):
+        raise InvalidInput("references payload has inconsistent array shapes")
+    desc = a["descriptors"].astype(np.float32)
+    views = tuple(
+        LiftedView(a["points"][i:j], desc[i:j], a["poses"][k])
+        for k, (i, j) in enumerate(zip(off[:-1], off[1:], strict=True))
+    )
+    return ReferenceSet(
+        views,
+        a["surface_points"],
+        a["surface_normals"],
+        a["box"][:3],
+        float(a["box"][3]),
+        str(a["source"]),
+    )

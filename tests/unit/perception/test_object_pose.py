@@ -83,7 +83,7 @@ def test_reference_from_image_lifts_the_same_points_as_a_rendered_reference(
 
 def test_an_image_without_the_object_is_not_found(references) -> None:
     blank = np.full((CAMERA.height, CAMERA.width, 3), 255, dtype=np.uint8)
-    with pytest.raises(FailedPrecondition, match="object not found"):
+    with pytest.raises(FailedPrecondition, match="no reliable pose: 0 inliers"):
         op.estimate_object_pose(blank, CAMERA, np.eye(4), references)
 
 

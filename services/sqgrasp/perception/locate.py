@@ -1,0 +1,260 @@
+"""Locate a stored object in one camera image: SIFT + PnP against its references, then, with a
+depth image, point-to-plane ICP against the mesh and a check that the pose explains the depth.
+
+The colour step (``object_pose.solve_pnp``) gives ``camera_from_object`` with its PnP
+inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ...").
+With depth, the object's points in the depth image (inside the mask, if any, and within the
+object's bounding sphere at that pose) are aligned to the mesh's surface samples; the
+refined pose is kept only when
+
+- at least ``MIN_DEPTH_INLIER_FRACTION`` of those points lie within ``DEPTH_INLIER_M`` of
+  the surface (the depth agrees with the model), and
+- at least ``MIN_EXPLAINED_FRACTION`` of the model's camera-facing surface samples that
+  fall in the image are not seen *through*: the depth there is no further than the model
+  (an occluder in front is fine; background where the model should be is not),
+
+otherwise it is refused with both figures. Depth is z along the optical axis [m], 0 where
+the sensor has no reading (Spot's hand depth image: uint16 millimetres).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+from ..core.errors import FailedPrecondition, InvalidInput
+from ..core.transforms import check_transform
+from ..model_builder.camera import Intrinsics
+from .object_pose import MIN_INLIERS, _check_image, reprojection_rms, sift_features, solve_pnp
+from .references import ReferenceSet
+
+FloatArray = NDArray[np.float64]
+
+DEPTH_INLIER_M = 0.015  # a depth point this near a surface sample is explained (~1 cm spacing)
+MIN_DEPTH_INLIER_FRACTION = 0.6
+MIN_EXPLAINED_FRACTION = 0.8
+SEE_THROUGH_M = 0.03  # depth this far behind the model's surface sees through it
+MAX_DEPTH_POINTS = 3000  # ICP subsample (every k-th point: deterministic)
+MIN_DEPTH_POINTS = 50
+# ICP pair-rejection distances [m], one per iteration: wide first (the PnP pose may be off
+# by centimetres along the optical axis), then tight.
+ICP_SCHEDULE = (0.06, 0.04, 0.03, 0.02, 0.015, 0.01, 0.01, 0.01, 0.01, 0.01)
+# With depth, SIFT runs on the image halved (4x fewer pixels): ICP brings the accuracy back.
+DEPTH_SIFT_SCALE = 0.5
+
+
+@dataclass(frozen=True)
+class Located:
+    """The object's pose and its confidence.
+
+    world_from_object, object_from_camera : (4, 4) [m].
+    matches, inliers, reprojection_error_px : of the PnP (at the image's own scale).
+    depth_refined : whether ICP on the depth image gave the final pose; then
+    depth_inlier_fraction, explained_fraction (module docstring) and depth_rms_m (the
+    inliers' point-to-plane RMS) describe it (NaN without depth).
+    references : indices of the reference views used, best first. seconds: wall time.
+    """
+
+    world_from_object: FloatArray
+    object_from_camera: FloatArray
+    matches: int
+    inliers: int
+    reprojection_error_px: float
+    depth_refined: bool
+    depth_inlier_fraction: float
+    explained_fraction: float
+    depth_rms_m: float
+    references: tuple[int, ...]
+    seconds: float
+
+
+def _check_depth(depth: FloatArray, intr: Intrinsics) -> FloatArray:
+    d = np.asarray(depth, dtype=np.float64)
+    if d.shape != (intr.height, intr.width) or not np.all(np.isfinite(d)) or (d < 0).any():
+        raise InvalidInput(
+            f"depth must be a finite, non-negative ({intr.height}, {intr.width}) image [m] "
+            f"as the intrinsics say, got shape {d.shape}"
+        )
+    return d
+
+
+def _check_mask(mask: NDArray[np.bool_], intr: Intrinsics) -> NDArray[np.bool_]:
+    m = np.asarray(mask)
+    if m.shape != (intr.height, intr.width):
+        raise InvalidInput(
+            f"mask must be ({intr.height}, {intr.width}) as the intrinsics say, got {m.shape}"
+        )
+    if not m.any():
+        raise InvalidInput("mask is empty: it must mark where the object may be")
+    return m.astype(bool)
+
+
+def locate(
+    rgb: NDArray[np.uint8],
+    intr: Intrinsics,
+    world_from_camera: FloatArray,
+    refs: ReferenceSet,
+    depth: FloatArray | None = None,
+    mask: NDArray[np.bool_] | None = None,
+    min_inliers: int = MIN_INLIERS,
+) -> Located:
+    """``world_from_object`` of the object ``refs`` describe, from one image (module docstring).
+
+    Parameters
+    ----------
+    rgb : (h, w, 3) uint8 from the camera ``intr`` at ``world_from_camera`` (4, 4) [m],
+        OpenCV axes.
+    depth : optional (h, w) z-depth [m] registered to ``rgb`` (0: no reading).
+    mask : optional (h, w) bool, True where the object may be.
+
+    Raises InvalidInput for malformed input and FailedPrecondition, with the figures, when no
+    reliable pose is found.
+    """
+    t0 = time.perf_counter()
+    _check_image(rgb, intr, "image")
+    world_from_camera = check_transform(world_from_camera, name="world_from_camera")
+    depth = None if depth is None else _check_depth(depth, intr)
+    mask = None if mask is None else _check_mask(mask, intr)
+    views = list(refs.views)
+    if depth is None:
+        try:
+            sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers)
+        except FailedPrecondition:
+            # A far or thin object has too few keypoints at the image's own scale: once
+            # more on the upsampled image (4x the SIFT time, only when the first failed).
+            sol = solve_pnp(sift_features(rgb, mask=mask, upsample=True), views, intr, min_inliers)
+        camera_from_object = sol.camera_from_object
+        rms_px = sol.rms_error_px
+        fractions = (float("nan"),) * 3
+    else:
+        k = intr.scaled(DEPTH_SIFT_SCALE)
+        small = _halved(rgb, k)
+        small_mask = None if mask is None else _halved_mask(mask, k)
+        sol = solve_pnp(sift_features(small, mask=small_mask, upsample=False), views, k, min_inliers)
+        camera_from_object, fractions = refine_with_depth(
+            sol.camera_from_object, depth, intr, refs, mask
+        )
+        rms_px = reprojection_rms(camera_from_object, sol.xy / DEPTH_SIFT_SCALE, sol.xyz, intr)
+    return Located(
+        world_from_camera @ camera_from_object,
+        np.linalg.inv(camera_from_object),
+        sol.matches,
+        sol.inliers,
+        rms_px,
+        depth is not None,
+        fractions[0],
+        fractions[1],
+        fractions[2],
+        sol.order,
+        time.perf_counter() - t0,
+    )
+
+
+def _halved(rgb: NDArray[np.uint8], k: Intrinsics) -> NDArray[np.uint8]:
+    return np.asarray(Image.fromarray(rgb).resize((k.width, k.height), Image.Resampling.BOX))
+
+
+def _halved_mask(mask: NDArray[np.bool_], k: Intrinsics) -> NDArray[np.bool_]:
+    im = Image.fromarray(mask.astype(np.uint8) * 255).resize((k.width, k.height))
+    return np.asarray(im) > 0
+
+
+def _depth_points(
+    depth: FloatArray,
+    intr: Intrinsics,
+    mask: NDArray[np.bool_] | None,
+    centre_cam: FloatArray,
+    radius: float,
+) -> FloatArray:
+    """Camera-frame points (n, 3) [m] of the depth pixels near the object (at most
+    ``MAX_DEPTH_POINTS``, every k-th in row-major order)."""
+    sel = depth > 0 if mask is None else (depth > 0) & mask
+    v, u = np.nonzero(sel)
+    z = depth[v, u]
+    pts = np.stack([(u + 0.5 - intr.cx) / intr.fx * z, (v + 0.5 - intr.cy) / intr.fy * z, z], 1)
+    pts = pts[np.linalg.norm(pts - centre_cam, axis=1) < radius]
+    step = max(1, int(np.ceil(len(pts) / MAX_DEPTH_POINTS)))
+    return pts[::step]
+
+
+def refine_with_depth(
+    camera_from_object: FloatArray,
+    depth: FloatArray,
+    intr: Intrinsics,
+    refs: ReferenceSet,
+    mask: NDArray[np.bool_] | None = None,
+) -> tuple[FloatArray, tuple[float, float, float]]:
+    """Point-to-plane ICP of the depth points onto the mesh's surface samples, from
+    ``camera_from_object`` (4, 4); returns the refined pose and (inlier fraction, explained
+    fraction, inlier RMS [m]). Raises FailedPrecondition when the depth does not confirm it.
+    """
+    pose = camera_from_object.copy()
+    centre_cam = pose[:3, :3] @ refs.centre + pose[:3, 3]
+    pts = _depth_points(depth, intr, mask, centre_cam, refs.radius + 0.05)
+    if len(pts) < MIN_DEPTH_POINTS:
+        raise FailedPrecondition(
+            f"no reliable pose: the depth image has {len(pts)} points near the pose the "
+            f"colour image gave (at least {MIN_DEPTH_POINTS} needed)"
+        )
+    tree, surf, normals = refs.surface_tree, refs.surface_points, refs.surface_normals
+    for limit in ICP_SCHEDULE:
+        p = (pts - pose[:3, 3]) @ pose[:3, :3]  # object frame
+        dist, idx = tree.query(p, distance_upper_bound=limit)
+        ok = np.isfinite(dist)
+        if np.count_nonzero(ok) < MIN_DEPTH_POINTS:
+            break
+        p, q, n = p[ok], surf[idx[ok]], normals[idx[ok]]
+        # Linearised: a small motion (w, t) of the points, residual n . (p + w x p + t - q).
+        a = np.concatenate([np.cross(p, n), n], axis=1)
+        b = np.einsum("ij,ij->i", n, q - p)
+        x = np.linalg.lstsq(a, b, rcond=None)[0]
+        motion = np.eye(4)
+        motion[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+        motion[:3, 3] = x[3:]
+        pose = pose @ np.linalg.inv(motion)  # the points move by motion in the object frame
+    p = (pts - pose[:3, 3]) @ pose[:3, :3]
+    dist, idx = tree.query(p)
+    inl = dist < DEPTH_INLIER_M
+    inlier_fraction = float(np.mean(inl))
+    plane = np.einsum("ij,ij->i", normals[idx[inl]], p[inl] - surf[idx[inl]])
+    rms = float(np.sqrt(np.mean(plane**2))) if inl.any() else float("nan")
+    explained = _explained_fraction(pose, depth, intr, refs)
+    if inlier_fraction < MIN_DEPTH_INLIER_FRACTION or explained < MIN_EXPLAINED_FRACTION:
+        raise FailedPrecondition(
+            f"no reliable pose: the depth does not confirm it ({inlier_fraction:.0%} of "
+            f"{len(pts)} depth points on the model, at least {MIN_DEPTH_INLIER_FRACTION:.0%} "
+            f"needed; {explained:.0%} of the model's visible surface consistent with the "
+            f"depth, at least {MIN_EXPLAINED_FRACTION:.0%} needed)"
+        )
+    return pose, (inlier_fraction, explained, rms)
+
+
+def _explained_fraction(
+    camera_from_object: FloatArray, depth: FloatArray, intr: Intrinsics, refs: ReferenceSet
+) -> float:
+    """Of the surface samples facing the camera inside the image and not hidden (the depth
+    is not nearer than them by more than ``SEE_THROUGH_M``), the share the depth confirms
+    (within ``SEE_THROUGH_M``), the rest being seen through (depth behind them, or none)."""
+    r, t = camera_from_object[:3, :3], camera_from_object[:3, 3]
+    p = refs.surface_points @ r.T + t
+    n = refs.surface_normals @ r.T
+    # Samples of an unoriented soup face either way: take the side toward the camera.
+    facing = np.abs(np.einsum("ij,ij->i", n, p)) > 0.2 * np.linalg.norm(p, axis=1)
+    facing &= p[:, 2] > 0.05
+    p = p[facing]
+    u = np.floor(intr.fx * p[:, 0] / p[:, 2] + intr.cx).astype(int)
+    v = np.floor(intr.fy * p[:, 1] / p[:, 2] + intr.cy).astype(int)
+    inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    if not inside.any():
+        return 0.0
+    observed, z = depth[v[inside], u[inside]], p[inside, 2]
+    through = (observed <= 0) | (observed > z + SEE_THROUGH_M)
+    # Samples behind something nearer (another part of the object, an occluder) say nothing.
+    seen = np.abs(observed - z) <= SEE_THROUGH_M
+    judged = np.count_nonzero(through) + np.count_nonzero(seen)
+    return float(np.count_nonzero(seen)) / judged if judged else 0.0
