@@ -12,7 +12,8 @@ frame, against each object's references.
 
 Figures per object, without and with the depth image: median and worst rotation error
 [deg], median translation error as a share of the distance, the share of views within
-5 deg / 5%, refusals of wrong objects / blank frames, median seconds per locate.
+5 deg / 5%, refusals of wrong objects / blank frames, median wall and CPU seconds per locate (the CPU time is what an idle 2-core machine
+would take: the work is single-threaded but for numpy's matrix products).
 Baseline in the same run: the colour-only pose from the single closest reference
 (``pool=1``, as the paper's code), on the same views.
 
@@ -99,12 +100,12 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--objects", nargs="*", default=None)
     args = ap.parse_args()
-    print(f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f}")
+    print(f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)")
     meshes = scenes(args.objects)
     names = list(meshes)
     header = (
         f"{'object':<9} {'mode':<10} {'found':>6} {'r med':>6} {'r max':>6} {'t med %':>7} "
-        f"{'5deg/5%':>8} {'wrong':>6} {'blank':>6} {'s med':>6} {'s max':>6}"
+        f"{'5deg/5%':>8} {'wrong':>6} {'blank':>6} {'s med':>6} {'s max':>6} {'cpu s':>6}"
     )
     print(header + "\n" + "-" * len(header))
     blank = np.full((SPOT_HAND_CAMERA.height, SPOT_HAND_CAMERA.width, 3), 255, np.uint8)
@@ -115,9 +116,9 @@ def main() -> None:
         t_refs = time.perf_counter() - t0
         other = views[names[(j + 1) % len(names)]] if len(names) > 1 else []
         for mode in ("pool=1", "colour", "depth"):
-            rot, rel, secs, found = [], [], [], 0
+            rot, rel, secs, cpu, found = [], [], [], [], 0
             for rgb, depth, pose, dist, _ in views[name]:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     if mode == "pool=1":
                         sol = solve_pnp(sift_features(rgb), list(refs.views), SPOT_HAND_CAMERA, pool=1)
@@ -127,10 +128,12 @@ def main() -> None:
                         est = locate(rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=d).object_from_camera
                 except FailedPrecondition:
                     secs.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
                     rot.append(180.0)
                     rel.append(1.0)
                     continue
                 secs.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
                 found += 1
                 r, t = errors(est, pose)
                 rot.append(r)
@@ -152,7 +155,7 @@ def main() -> None:
                 f"{name:<9} {mode:<10} {found:>3}/{len(rot):<2} {np.median(rot_a):6.2f} "
                 f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% "
                 + (f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 " if mode != "pool=1" else f"{'-':>6} {'-':>6} ")
-                + f"{np.median(secs):6.2f} {np.max(secs):6.2f}"
+                + f"{np.median(secs):6.2f} {np.max(secs):6.2f} {np.median(cpu):6.2f}"
             )
         print(f"{'':<9} references: {len(refs.views)} views, {refs.keypoints} keypoints, {t_refs:.1f} s (once per object)")
 

@@ -378,3 +378,54 @@ class NearestQuery:
         self.k = k_from_request(req.k)
         self.gripper = gripper_from_proto(req.gripper) if req.HasField("gripper") else SPOT
         self.rotation_weight = rotation_weight_from_request(req.rotation_weight)
+
+
+# --- locate ---------------------------------------------------------------------------
+def locate_input_from_proto(req: grasp_planner_pb2.LocateRequest) -> tuple[str, Any]:
+    """(object id, LocateInput) of a Locate request; InvalidInput naming a missing field."""
+    from ..records import LocateInput
+
+    object_id = require_id(req.object_id, "object_id")
+    if not req.image:
+        raise InvalidInput("image: required (the camera frame, PNG or JPEG)")
+    if not req.HasField("intrinsics"):
+        raise InvalidInput("intrinsics: required (fx, fy, cx, cy of the image [px])")
+    if not req.HasField("world_from_camera"):
+        raise InvalidInput("world_from_camera: required (the camera's pose, OpenCV axes)")
+    k = req.intrinsics
+    return object_id, LocateInput(
+        image=bytes(req.image),
+        intrinsics={
+            "width": int(k.width),
+            "height": int(k.height),
+            "fx": k.fx,
+            "fy": k.fy,
+            "cx": k.cx,
+            "cy": k.cy,
+        },
+        world_from_camera=matrix_from_pose(req.world_from_camera, name="world_from_camera"),
+        depth=bytes(req.depth),
+        depth_scale=req.depth_scale or 0.001,
+        mask=bytes(req.mask),
+    )
+
+
+def locate_to_proto(rec: Any) -> grasp_planner_pb2.LocateResponse:
+    """A LocateRecord -> LocateResponse (NaN depth figures, without depth, are left at 0)."""
+    found = rec.located
+    msg = grasp_planner_pb2.LocateResponse(
+        object_id=rec.object_id,
+        matches=found.matches,
+        inliers=found.inliers,
+        reprojection_error_px=found.reprojection_error_px,
+        depth_refined=found.depth_refined,
+        seconds=found.seconds,
+    )
+    if found.depth_refined:
+        msg.depth_inlier_fraction = found.depth_inlier_fraction
+        msg.explained_fraction = found.explained_fraction
+        msg.depth_rms_m = found.depth_rms_m
+    fill_pose(msg.world_from_object, found.world_from_object)
+    fill_pose(msg.object_from_camera, found.object_from_camera)
+    artifact_to_proto(rec.references, msg.references)
+    return msg

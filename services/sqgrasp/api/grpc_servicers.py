@@ -212,8 +212,12 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
             await _abort(context, err)
             raise  # unreachable: abort raises
 
-    async def StreamNearestGrasps(  # noqa: N802
-        self,
+    @_in_pool
+    def Locate(self, request: grasp_planner_pb2.LocateRequest) -> grasp_planner_pb2.LocateResponse:  # noqa: N802
+        object_id, frame = convert.locate_input_from_proto(request)
+        return convert.locate_to_proto(self.engine.locate(object_id, frame))
+
+    async def StreamNearestGrasps(  # noqa: N802        self,
         request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
         context: grpc.aio.ServicerContext,
     ) -> None:

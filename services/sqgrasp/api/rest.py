@@ -66,6 +66,14 @@ NearestBody = model_for(
     name="NearestGraspsBody",
 )
 NearestOut = model_for(grasp_planner_pb2.NearestGraspsResponse.DESCRIPTOR, request=False)
+LocateBody = model_for(
+    grasp_planner_pb2.LocateRequest.DESCRIPTOR,
+    request=True,
+    exclude=("object_id",),
+    required=("image", "intrinsics", "world_from_camera"),
+    name="LocateBody",
+)
+LocateOut = model_for(grasp_planner_pb2.LocateResponse.DESCRIPTOR, request=False)
 BuildModelBody = model_for(
     model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options",)
 )
@@ -295,6 +303,19 @@ def _grasp_router(engine: Any) -> APIRouter:
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
         return _json(msg)
+
+    @r.post(
+        "/{object_id}:locate",
+        response_model=LocateOut,
+        summary="The object's world pose from one camera frame (image, intrinsics, camera "
+        "pose; optional depth and mask). The first call on an object makes its references "
+        "(10-30 s); 409 with the figures when no reliable pose is found",
+    )
+    def locate(object_id: ObjectId, body: LocateBody) -> Response:  # type: ignore[valid-type]
+        req = _parse(body, grasp_planner_pb2.LocateRequest(), "body")
+        req.object_id = object_id
+        oid, frame = convert.locate_input_from_proto(req)
+        return _json(convert.locate_to_proto(engine.locate(oid, frame)))
 
     return r
 

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from ..core.errors import FailedPrecondition, InvalidInput
@@ -44,8 +43,6 @@ MIN_DEPTH_POINTS = 50
 # ICP pair-rejection distances [m], one per iteration: wide first (the PnP pose may be off
 # by centimetres along the optical axis), then tight.
 ICP_SCHEDULE = (0.06, 0.04, 0.03, 0.02, 0.015, 0.01, 0.01, 0.01, 0.01, 0.01)
-# With depth, SIFT runs on the image halved (4x fewer pixels): ICP brings the accuracy back.
-DEPTH_SIFT_SCALE = 0.5
 
 
 @dataclass(frozen=True)
@@ -121,25 +118,19 @@ def locate(
     depth = None if depth is None else _check_depth(depth, intr)
     mask = None if mask is None else _check_mask(mask, intr)
     views = list(refs.views)
-    if depth is None:
-        try:
-            sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers)
-        except FailedPrecondition:
-            # A far or thin object has too few keypoints at the image's own scale: once
-            # more on the upsampled image (4x the SIFT time, only when the first failed).
-            sol = solve_pnp(sift_features(rgb, mask=mask, upsample=True), views, intr, min_inliers)
-        camera_from_object = sol.camera_from_object
-        rms_px = sol.rms_error_px
-        fractions = (float("nan"),) * 3
-    else:
-        k = intr.scaled(DEPTH_SIFT_SCALE)
-        small = _halved(rgb, k)
-        small_mask = None if mask is None else _halved_mask(mask, k)
-        sol = solve_pnp(sift_features(small, mask=small_mask, upsample=False), views, k, min_inliers)
+    try:
+        sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers)
+    except FailedPrecondition:
+        # A far or thin object has too few keypoints at the image's own scale: once more on
+        # the upsampled image (4x the SIFT time, only when the first try failed).
+        sol = solve_pnp(sift_features(rgb, mask=mask, upsample=True), views, intr, min_inliers)
+    camera_from_object = sol.camera_from_object
+    fractions = (float("nan"),) * 3
+    if depth is not None:
         camera_from_object, fractions = refine_with_depth(
             sol.camera_from_object, depth, intr, refs, mask
         )
-        rms_px = reprojection_rms(camera_from_object, sol.xy / DEPTH_SIFT_SCALE, sol.xyz, intr)
+    rms_px = reprojection_rms(camera_from_object, sol.xy, sol.xyz, intr)
     return Located(
         world_from_camera @ camera_from_object,
         np.linalg.inv(camera_from_object),
@@ -153,15 +144,6 @@ def locate(
         sol.order,
         time.perf_counter() - t0,
     )
-
-
-def _halved(rgb: NDArray[np.uint8], k: Intrinsics) -> NDArray[np.uint8]:
-    return np.asarray(Image.fromarray(rgb).resize((k.width, k.height), Image.Resampling.BOX))
-
-
-def _halved_mask(mask: NDArray[np.bool_], k: Intrinsics) -> NDArray[np.bool_]:
-    im = Image.fromarray(mask.astype(np.uint8) * 255).resize((k.width, k.height))
-    return np.asarray(im) > 0
 
 
 def _depth_points(

@@ -39,6 +39,7 @@ MIN_INLIERS = 15  # fewer PnP inliers than this: the object is not considered fo
 MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
 CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
 MAX_FEATURES = 2048  # SIFT keypoints per image (the largest-scale ones)
+_MARGIN_PX = 24  # around a mask's box: beyond SIFT's descriptor windows at the scales that matter
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
 
 
@@ -84,7 +85,7 @@ class ReferenceView:
             "object_from_camera",
             check_transform(self.object_from_camera, name="reference object_from_camera"),
         )
-        object.__setattr__(self, "features", sift_features(self.rgb, upsample=self.upsample))
+        object.__setattr__(self, "features", _features_on_the_object(self))
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def sift_features(
     upsample: bool | None = None,
 ) -> Features:
     """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``; with a (h, w) bool
-    ``mask`` only the keypoints on it are kept.
+    ``mask``, on the mask's box only, keeping the keypoints on the mask.
 
     From 640 px wide up, the first octave is the image itself, not its 2x upsampling
     (COLMAP's default): 4-5x less work, and the finest features it gives up are finer than
@@ -130,6 +131,18 @@ def sift_features(
     """
     import pycolmap  # heavy import, only when poses are estimated
 
+    if mask is not None:  # SIFT on the mask's box only (a margin for the descriptors)
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if not len(rows):
+            return Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+        h, w = mask.shape
+        r0, r1 = max(0, rows[0] - _MARGIN_PX), min(h, rows[-1] + 1 + _MARGIN_PX)
+        c0, c1 = max(0, cols[0] - _MARGIN_PX), min(w, cols[-1] + 1 + _MARGIN_PX)
+        up = rgb.shape[1] < 640 if upsample is None else upsample
+        f = sift_features(np.ascontiguousarray(rgb[r0:r1, c0:c1]), max_features, upsample=up)
+        xy = f.xy + [c0, r0]
+        keep = mask[np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)]
+        return Features(xy[keep], f.descriptors[keep])
     grey = np.ascontiguousarray(
         (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
     )
@@ -143,14 +156,15 @@ def sift_features(
         kp, desc = pycolmap.Sift(opts, device=pycolmap.Device.cpu).extract(grey)
     xy = np.asarray(kp[:, :2], dtype=np.float64)
     desc = np.asarray(desc, dtype=np.float32)
-    if mask is not None and len(xy):
-        h, w = mask.shape
-        keep = mask[
-            np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
-        ]
-        xy, desc = xy[keep], desc[keep]
     norms = np.linalg.norm(desc, axis=1, keepdims=True)
     return Features(xy, desc / np.maximum(norms, 1e-12))
+
+
+def _features_on_the_object(view: ReferenceView) -> Features:
+    """SIFT of the view on the object (depth > 0): only its box is searched, a fraction of
+    the time for a view where the object fills part of the frame."""
+    upsample = view.rgb.shape[1] < 640 if view.upsample is None else view.upsample
+    return sift_features(view.rgb, mask=view.depth > 0, upsample=upsample)
 
 
 def match(a: Features | LiftedView, b: Features | LiftedView, ratio: float = RATIO) -> NDArray[np.intp]:
@@ -194,7 +208,7 @@ def lift(view: ReferenceView) -> LiftedView:
 
 
 def _pnp(
-    xy: FloatArray, xyz: FloatArray, intr: Intrinsics
+    xy: FloatArray, xyz: FloatArray, intr: Intrinsics, max_error_px: float = MAX_ERROR_PX
 ) -> tuple[FloatArray, NDArray[np.bool_]] | None:
     """camera_from_object (4, 4) and the inlier mask, or None when PnP fails."""
     import pycolmap
@@ -206,7 +220,7 @@ def _pnp(
         params=[intr.fx, intr.fy, intr.cx, intr.cy],
     )
     est = pycolmap.AbsolutePoseEstimationOptions()
-    est.ransac.max_error = MAX_ERROR_PX
+    est.ransac.max_error = max_error_px
     est.ransac.random_seed = 0  # deterministic
     with quiet_colmap():
         out = pycolmap.estimate_and_refine_absolute_pose(xy, xyz, camera, est)
@@ -238,13 +252,14 @@ def solve_pnp(
     intr: Intrinsics,
     min_inliers: int = MIN_INLIERS,
     pool: int = CANDIDATE_REFERENCES,
+    max_error_px: float = MAX_ERROR_PX,
 ) -> PnPSolution:
     """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
     3-D points are all in the object frame) into one PnP.
 
     Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
-    ``min_inliers`` matches agree on one pose (the object is not in the image, or not this
-    object).
+    ``min_inliers`` matches agree on one pose within ``max_error_px`` (the object is not
+    in the image, or not this object).
     """
     if not references:
         raise InvalidInput("object pose estimation needs at least one reference view")
@@ -256,7 +271,7 @@ def solve_pnp(
     # the consistent ones.
     xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
     xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
-    solved = _pnp(xy, xyz, intr) if len(xy) >= max(min_inliers, 4) else None
+    solved = _pnp(xy, xyz, intr, max_error_px) if len(xy) >= max(min_inliers, 4) else None
     n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
     if solved is None or n_in < min_inliers:
         counts = ", ".join(str(len(pairs[i])) for i in order)

@@ -100,6 +100,46 @@ def _world_frame(text: str) -> str:
     return text
 
 
+def random_object_pose(
+    bounds_min: FloatArray,
+    bounds_max: FloatArray,
+    world_from_body: FloatArray,
+    ground_z: float,
+    seed: int,
+) -> FloatArray:
+    """A seeded ``world_from_object`` on the ground ahead of the body (0.95-1.15 m ahead,
+    up to 0.1 m aside, any heading): where ``--camera`` hides the object from the client."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    base = object_on_the_ground(
+        bounds_min, bounds_max, world_from_body, ground_z, float(rng.uniform(0.95, 1.15))
+    )
+    centre = base[:3, :3] @ (0.5 * (np.asarray(bounds_min) + np.asarray(bounds_max))) + base[:3, 3]
+    yaw = float(rng.uniform(0.0, 2.0 * np.pi))
+    turn = np.eye(4)
+    turn[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    turn[:2, 3] = centre[:2] - turn[:2, :2] @ centre[:2]
+    turn[:3, 3] += float(rng.uniform(-0.1, 0.1)) * world_from_body[:3, 1]
+    return turn @ base
+
+
+def _sim_mesh(args: argparse.Namespace, object_id: str) -> Any:
+    """The mesh the simulated camera renders: ``--mesh``, or the object's from ``--store``
+    (the simulation's world, read where the service keeps it; the client never sees it)."""
+    from ..core.mesh_io import load_mesh
+
+    if args.mesh is not None:
+        return load_mesh(args.mesh, scale=args.scale)
+    from ..cli import engine_from_args
+
+    engine = engine_from_args(args)
+    try:
+        return engine.load_mesh(object_id)
+    finally:
+        engine.close()
+
+
 def _vec(v: Any) -> FloatArray:
     import numpy as np
 
@@ -124,6 +164,13 @@ def _print_text(report: Any, object_id: str, world_from_object: FloatArray, mode
             f"{report.rotation_error_deg:.3f} deg (sim {report.sim_seconds:.2f} s, "
             f"wall {report.wall_seconds:.2f} s)"
         )
+    if report.locate_ms:
+        lines.append(
+            f"# located from the hand camera: {report.locate_ms[0]:.0f} ms, {report.inliers} "
+            f"inliers; pose error {report.pose_error_m * 1e3:.1f} mm, "
+            f"{report.pose_error_deg:.2f} deg; hand at close against the true object's grasp: "
+            f"{report.true_grasp_error_m * 1e3:.1f} mm, {report.true_grasp_error_deg:.2f} deg"
+        )
     lines.append(f"# commands: {', '.join(c.name for c in report.commands)}")
     sys.stdout.write("\n".join(lines) + "\n")
 
@@ -135,8 +182,9 @@ def print_commands_text(commands: list[Any]) -> None:
 
 
 def cmd_robot(args: argparse.Namespace) -> int:
+    from .camera import SimulatedHandCamera, look_hand_pose
     from .client import GraspPlannerClient
-    from .loop import LoopConfig, plan_dry_run, run_robot_loop, run_sim_loop
+    from .loop import LoopConfig, plan_dry_run, run_camera_sim_loop, run_robot_loop, run_sim_loop
     from .safety import SPOT_LIMITS
     from .sim import SimulatedArm, spot_ready_pose, spot_standing_body
     from .spot import GraspMotion, SpotRobot
@@ -150,6 +198,10 @@ def cmd_robot(args: argparse.Namespace) -> int:
             "--robot needs --world-from-object (the object's pose in the "
             f"{args.frame} frame, from pose estimation)"
         )
+    if args.camera and not args.sim:
+        raise InvalidInput("--camera runs on the simulated arm: add --sim")
+    if args.camera and args.world_from_object is not None:
+        raise InvalidInput("--camera locates the object from images: drop --world-from-object")
     if not args.rate > 0:
         raise InvalidInput(f"--rate must be > 0 Hz, got {args.rate}")
     motion = GraspMotion(
@@ -185,11 +237,25 @@ def cmd_robot(args: argparse.Namespace) -> int:
             if robot is None:
                 body = spot_standing_body()
                 sim = SimulatedArm(
-                    spot_ready_pose(body),
+                    look_hand_pose(body) if args.camera else spot_ready_pose(body),
                     world_from_body=body,
                     frame_name=args.frame,
                     rate_hz=args.rate,
                 )
+            if args.camera:
+                assert sim is not None
+                stats = client.get_mesh(object_id).stats
+                truth = random_object_pose(
+                    _vec(stats.bounds_min),
+                    _vec(stats.bounds_max),
+                    sim.world_from_body,
+                    sim.ground_z,
+                    args.seed,
+                )
+                camera = SimulatedHandCamera(_sim_mesh(args, object_id), truth, depth=args.depth)
+                with client.stream(object_id, k=args.k, gripper=args.gripper) as stream:
+                    report = run_camera_sim_loop(client, object_id, stream, sim, camera, config)
+                return _print_report(args, report, object_id, truth, "sim, camera")
             world_from_object = args.world_from_object
             if world_from_object is None:
                 assert sim is not None
@@ -219,11 +285,17 @@ def cmd_robot(args: argparse.Namespace) -> int:
         if robot is not None:
             robot.close()
 
+    mode = "dry run" if args.dry_run else ("robot" if robot is not None else "sim")
+    return _print_report(args, report, object_id, world_from_object, mode)
+
+
+def _print_report(
+    args: argparse.Namespace, report: Any, object_id: str, world_from_object: FloatArray, mode: str
+) -> int:
     if args.json:
         json.dump(report.to_json(), sys.stdout)
         sys.stdout.write("\n")
         return 0
-    mode = "dry run" if args.dry_run else ("robot" if robot is not None else "sim")
     _print_text(report, object_id, world_from_object, mode)
     if args.dry_run:
         print_commands_text(report.commands)
@@ -268,6 +340,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         metavar="HOST:PORT",
         default=None,
         help="grasp service (default $SQ_ROBOT_ADDRESS or the local 127.0.0.1:50051)",
+    )
+    p.add_argument(
+        "--camera",
+        action="store_true",
+        help="sim: place the object at a random --seed pose the client does not know and "
+        "locate it from rendered hand-camera images (the service's Locate)",
+    )
+    p.add_argument(
+        "--depth", action="store_true", help="--camera: send the hand's depth image too"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="--camera: seed of the object's pose (default 0)"
+    )
+    p.add_argument(
+        "--store",
+        default=None,
+        help="--camera with --object: the store the simulated world reads the mesh from "
+        "(default $SQ_STORE or .sqgrasp/store, as sqgrasp serve)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--k", type=int, default=5, help="nearest grasps asked per pose (default 5)")

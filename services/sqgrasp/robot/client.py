@@ -45,6 +45,7 @@ from .answers import (
     plan_request,
     upload_request,
 )
+from .camera import LOCATE_TIMEOUT_S, CameraFrame, Located, located_from_response, locate_request
 from .connection import (
     RETRYABLE_CODES,
     ConnectionConfig,
@@ -367,6 +368,23 @@ class GraspPlannerClient:
         t0 = time.perf_counter()
         resp = self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
+
+    def locate(
+        self,
+        object_id: str,
+        frame: CameraFrame,
+        timeout: float = LOCATE_TIMEOUT_S,
+    ) -> Located:
+        """The object's pose from one camera frame (``Locate``); FailedPrecondition with the
+        service's figures when it finds no reliable pose. The first call on an object makes
+        its references on the service (tens of seconds), hence the longer deadline."""
+        req = locate_request(object_id, frame)
+        t0 = time.perf_counter()
+        try:
+            resp = self.planner.Locate(req, timeout=timeout, wait_for_ready=True)
+        except grpc.RpcError as err:
+            raise typed_error(err, f"Locate({object_id})") from None
+        return located_from_response(resp, time.perf_counter() - t0)
 
     def stream(
         self, object_id: str, k: int = 5, gripper: str = "spot", rotation_weight: float = 0.0

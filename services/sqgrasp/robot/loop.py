@@ -18,14 +18,16 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import FailedPrecondition
-from ..core.transforms import grasp_rotation_distance
+from ..core.transforms import grasp_rotation_distance, invert_transform
 from .answers import Answer
+from .camera import pose_error
 from .frames import world_from_gripper_of_hand
 from .safety import SPOT_LIMITS, ReachabilityLimits, RobotPlacement, Verdict, choose_grasp
 from .sim import SimulatedArm
@@ -88,6 +90,16 @@ class LoopReport:
     rotation_error_deg: float = float("nan")
     sim_seconds: float = 0.0
     wall_seconds: float = 0.0
+    # With the camera (run_camera_sim_loop): each Locate's round trip [ms], the refusals,
+    # the estimate's error against the simulation's truth, and the hand at close against
+    # the chosen grasp on the TRUE object (what a real grasp would meet).
+    locate_ms: list[float] = field(default_factory=list)
+    locate_refusals: list[str] = field(default_factory=list)
+    inliers: int = 0
+    pose_error_m: float = float("nan")
+    pose_error_deg: float = float("nan")
+    true_grasp_error_m: float = float("nan")
+    true_grasp_error_deg: float = float("nan")
 
     def latency_ms(self, percentile: float) -> float | None:
         """A percentile of the per-answer latency [ms]; None before any answer."""
@@ -111,6 +123,19 @@ class LoopReport:
             "sim_seconds": self.sim_seconds,
             "wall_seconds": self.wall_seconds,
             "commands": [c.to_json() for c in self.commands],
+            **(self._camera_json() if self.locate_ms or self.locate_refusals else {}),
+        }
+
+    def _camera_json(self) -> dict[str, Any]:
+        return {
+            "locate_ms": self.locate_ms[0] if self.locate_ms else None,
+            "locate_ms_all": self.locate_ms,
+            "locate_refusals": self.locate_refusals,
+            "inliers": self.inliers,
+            "pose_error_m": _finite_or_none(self.pose_error_m),
+            "pose_error_deg": _finite_or_none(self.pose_error_deg),
+            "true_grasp_error_m": _finite_or_none(self.true_grasp_error_m),
+            "true_grasp_error_deg": _finite_or_none(self.true_grasp_error_deg),
         }
 
 
@@ -162,15 +187,23 @@ def _hand_error(report: LoopReport) -> None:
 def _sim_ticker(
     stream: PoseStream,
     sim: SimulatedArm,
-    world_from_object: ArrayLike,
+    world_from_object: ArrayLike | Callable[[], ArrayLike],
     config: LoopConfig,
     report: LoopReport,
 ) -> Any:
-    obj = np.asanyarray(world_from_object, dtype=np.float64)
+    """One tick: publish the hand pose (and the object's, a fixed pose or a callable that
+    gives the current estimate), await the answer, step the arm."""
+    if callable(world_from_object):
+        object_pose = world_from_object
+    else:
+        obj = np.asanyarray(world_from_object, dtype=np.float64)
+
+        def object_pose() -> Any:
+            return obj
 
     def tick() -> Answer:
         t0 = time.perf_counter()
-        ans = stream.query(sim.world_from_hand, obj)
+        ans = stream.query(sim.world_from_hand, object_pose())
         report.answers += 1
         report.latencies_s.append(ans.latency_s)
         sim.step()
@@ -232,7 +265,13 @@ def run_sim_loop(
     tick = _sim_ticker(stream, sim, world_from_object, config, report)
     ans = _settle(tick, config)
     pick_grasp(ans, sim.placement(), sim.world_from_hand, config, report)
+    _execute_on_sim(tick, sim, config, report)
+    report.wall_seconds = time.perf_counter() - t_wall
+    return report
 
+
+def _execute_on_sim(tick: Any, sim: SimulatedArm, config: LoopConfig, report: LoopReport) -> None:
+    """Send the report's commands one by one, ticking until the arm arrives; the errors."""
     for step in report.commands:
         sim.send(step.command)
         for _ in range(config.max_ticks_per_step):
@@ -249,6 +288,98 @@ def run_sim_loop(
 
     _hand_error(report)
     report.sim_seconds = sim.time_s
+
+
+@dataclass(frozen=True)
+class Relocalise:
+    """When a new frame's pose replaces the one in use.
+
+    every_ticks : a new frame every so many answers while the hand rests before the pick.
+    moved_m, moved_deg : the new pose differs by more: the object moved, take it.
+    max_frames : frames tried for the first pose before giving up.
+    Otherwise the pose with more PnP inliers (the higher confidence) is kept, so a frame
+    whose confidence dropped does not replace a better one.
+    """
+
+    every_ticks: int = 5
+    moved_m: float = 0.02
+    moved_deg: float = 3.0
+    max_frames: int = 3
+
+
+def keep_pose(current: Any, new: Any, policy: Relocalise) -> tuple[Any, str]:
+    """(the Located to use, why) of the one in use (or None) and a new one."""
+    if current is None:
+        return new, "first pose"
+    dt, dr = pose_error(new.world_from_object, current.world_from_object)
+    if dt > policy.moved_m or dr > policy.moved_deg:
+        return new, f"object moved ({dt * 100:.1f} cm, {dr:.1f} deg)"
+    if new.inliers > current.inliers:
+        return new, f"more confident ({new.inliers} inliers, was {current.inliers})"
+    return current, f"kept ({current.inliers} inliers; the new frame gave {new.inliers})"
+
+
+def run_camera_sim_loop(
+    locator: Any,
+    object_id: str,
+    stream: PoseStream,
+    sim: SimulatedArm,
+    camera: Any,
+    config: LoopConfig = LoopConfig(),
+    policy: Relocalise = Relocalise(),
+) -> LoopReport:
+    """The loop driven by images: hand-camera frame -> ``locator.locate`` (the service's
+    Locate) -> the nearest-grasp stream with that pose -> pick -> Spot commands -> arm.
+
+    ``camera.capture(world_from_hand)`` gives a ``CameraFrame``; the simulation's truth
+    (``camera.world_from_object``) is read only to report the errors. While the hand rests
+    before the pick, a frame every ``policy.every_ticks`` answers re-localises the object
+    (:func:`keep_pose`). FailedPrecondition when no frame gives a reliable pose.
+    """
+    report = LoopReport()
+    t_wall = time.perf_counter()
+    state: dict[str, Any] = {"located": None}
+
+    def look() -> None:
+        try:
+            new = locator.locate(object_id, camera.capture(sim.world_from_hand))
+        except FailedPrecondition as err:
+            report.locate_refusals.append(str(err))
+            return
+        report.locate_ms.append(1e3 * new.latency_s)
+        state["located"], why = keep_pose(state["located"], new, policy)
+        log.info("locate: %d inliers, %.0f ms: %s", new.inliers, 1e3 * new.latency_s, why)
+
+    for _ in range(policy.max_frames):
+        look()
+        if state["located"] is not None:
+            break
+    if state["located"] is None:
+        raise FailedPrecondition(
+            f"no reliable pose of {object_id} in {policy.max_frames} frames: "
+            f"{report.locate_refusals[-1]}"
+        )
+    tick = _sim_ticker(stream, sim, lambda: state["located"].world_from_object, config, report)
+    ans = None
+    for i in range(max(1, config.settle_ticks)):
+        if i and i % policy.every_ticks == 0:
+            look()
+        ans = tick()
+    assert ans is not None
+    located = state["located"]
+    pick_grasp(ans, sim.placement(), sim.world_from_hand, config, report)
+    _execute_on_sim(tick, sim, config, report)
+
+    truth = camera.world_from_object
+    report.inliers = located.inliers
+    report.pose_error_m, report.pose_error_deg = pose_error(located.world_from_object, truth)
+    assert report.world_from_grasp is not None and report.world_from_hand_at_close is not None
+    true_grasp = truth @ invert_transform(located.world_from_object) @ report.world_from_grasp
+    hand = world_from_gripper_of_hand(report.world_from_hand_at_close)
+    report.true_grasp_error_m = float(np.linalg.norm(hand[:3, 3] - true_grasp[:3, 3]))
+    report.true_grasp_error_deg = float(
+        np.degrees(grasp_rotation_distance(hand[:3, :3], true_grasp[:3, :3]))
+    )
     report.wall_seconds = time.perf_counter() - t_wall
     return report
 
