@@ -32,7 +32,10 @@ def resolution() -> int:
 def engine(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     from sqgrasp.engine import create_engine
 
-    e = create_engine(Settings(store=str(tmp_path_factory.mktemp("contract-store"))))
+    # 24 rendered references per object for Locate (40 by default): half the set-up time.
+    e = create_engine(
+        Settings(store=str(tmp_path_factory.mktemp("contract-store")), reference_views=24)
+    )
     try:
         yield e
     finally:

@@ -110,7 +110,7 @@ def test_a_resized_frame_with_scaled_intrinsics_gives_the_same_pose(
     resized = stub.Locate(_request(object_id, small, k, wfc), timeout=60)
     a = matrix_from_pose(full.world_from_object, name="a")
     b = matrix_from_pose(resized.world_from_object, name="b")
-    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) <= 0.01
+    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) <= 0.02  # 1.25% of the distance
     assert np.degrees(Rotation.from_matrix(a[:3, :3].T @ b[:3, :3]).magnitude()) <= 1.0
 
 

@@ -210,3 +210,30 @@ def test_stream_resumes_with_fresh_answers_after_the_server_restarts(
     seqs = [a.seq for a in [*before, resumed, *after]]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     assert resumed.seq == during[-1]
+
+
+@pytest.mark.slow
+def test_image_driven_sim_loop_reaches_the_true_objects_grasp(service: ServeProcess) -> None:
+    """``robot --sim --camera``: the object stands at a seeded pose the client is not told;
+    hand-camera frames -> Locate -> nearest grasps -> Spot commands -> the simulated arm.
+    Measured: pose error 1-3 mm / 0.1-0.4 deg, the hand within 3 mm / 0.4 deg of the true
+    object's grasp. The first Locate renders the references (the slow part of this test)."""
+    from sqgrasp.core.mesh_io import mesh_to_bytes
+    from sqgrasp.core.shapes import box_chair
+
+    with GraspPlannerClient(config=ConnectionConfig(address=service.address, timeout_s=120)) as c:
+        chair_id = c.ensure_object(mesh_bytes=mesh_to_bytes(box_chair(), "ply"), file_type="ply")
+    argv = [sys.executable, "-m", "sqgrasp", "robot", "--sim", "--camera", "--object", chair_id]
+    argv += ["--store", str(service.store), "--address", service.address, "--fast", "--json"]
+    # Colour only (depth over the wire is tested in tests/contract/test_locate.py).
+    out = subprocess.run([*argv, "--seed", "1"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads(out.stdout)
+    assert report["locate_ms"] > 0 and report["inliers"] >= 15
+    assert report["pose_error_m"] <= 0.01 and report["pose_error_deg"] <= 2.0, report
+    assert report["true_grasp_error_m"] <= 0.01, report
+    assert report["true_grasp_error_deg"] <= 3.0, report
+    assert len(report["commands"]) == 4
+    # Without --sim there is no camera to render from.
+    bad = subprocess.run([*argv[:4], "--camera", "--object", chair_id], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--camera runs on the simulated arm" in bad.stderr

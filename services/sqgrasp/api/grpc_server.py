@@ -78,6 +78,14 @@ DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 # probe) when a check reads it.
 READINESS_TTL_S = 1.0
 START_TIMEOUT_S = 30.0
+# Accept the robot client's keepalive pings (robot/connection.py: every 10 s, also while a
+# long call such as an object's first Locate or PlanGrasps sends no data). gRPC's default
+# allows one every 5 min and answers more with GOAWAY "too_many_pings", failing the call.
+KEEPALIVE_OPTIONS = (
+    ("grpc.http2.min_ping_interval_without_data_ms", 5_000),
+    ("grpc.keepalive_permit_without_calls", 1),
+)
+
 
 
 class ReadinessHealth(health.aio.HealthServicer):
@@ -271,6 +279,7 @@ async def _start(
             ("grpc.max_send_message_length", max_message_bytes),
             # Two servers must never share a port by accident (tests bind port 0 in parallel).
             ("grpc.so_reuseport", 0),
+            *KEEPALIVE_OPTIONS,
         ],
     )
     limits = limits or ServerLimits()

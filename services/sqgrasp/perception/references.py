@@ -37,7 +37,7 @@ from .object_pose import LiftedView, ReferenceView, lift, references_from_views
 FloatArray = NDArray[np.float64]
 
 REFERENCES_VERSION = "1"
-N_VIEWS = 40  # rendered views: ~25 deg apart on the band of the sphere
+N_VIEWS = 40  # rendered views: ~25 deg apart on the band of the sphere (Settings.reference_views)
 SURFACE_SAMPLES = 20_000  # mesh points with normals for the depth refinement
 # Texture cubes per largest extent of the object: ~3 cm on a chair, 7 px at 2.5 m.
 TEXTURE_CELLS = 24
