@@ -100,7 +100,9 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--objects", nargs="*", default=None)
     args = ap.parse_args()
-    print(f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)")
+    print(
+        f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)"
+    )
     meshes = scenes(args.objects)
     names = list(meshes)
     header = (
@@ -121,11 +123,15 @@ def main() -> None:
                 t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     if mode == "pool=1":
-                        sol = solve_pnp(sift_features(rgb), list(refs.views), SPOT_HAND_CAMERA, pool=1)
+                        sol = solve_pnp(
+                            sift_features(rgb), list(refs.views), SPOT_HAND_CAMERA, pool=1
+                        )
                         est = np.linalg.inv(sol.camera_from_object)
                     else:
                         d = depth if mode == "depth" else None
-                        est = locate(rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=d).object_from_camera
+                        est = locate(
+                            rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=d
+                        ).object_from_camera
                 except FailedPrecondition:
                     secs.append(time.perf_counter() - t0)
                     cpu.append(time.process_time() - c0)
@@ -142,11 +148,23 @@ def main() -> None:
             if mode != "pool=1":
                 for rgb, depth, *_ in other:
                     try:
-                        locate(rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=depth if mode == "depth" else None)
+                        locate(
+                            rgb,
+                            SPOT_HAND_CAMERA,
+                            np.eye(4),
+                            refs,
+                            depth=depth if mode == "depth" else None,
+                        )
                     except FailedPrecondition:
                         wrong += 1
                 try:
-                    locate(blank, SPOT_HAND_CAMERA, np.eye(4), refs, depth=np.zeros(blank.shape[:2]) if mode == "depth" else None)
+                    locate(
+                        blank,
+                        SPOT_HAND_CAMERA,
+                        np.eye(4),
+                        refs,
+                        depth=np.zeros(blank.shape[:2]) if mode == "depth" else None,
+                    )
                 except FailedPrecondition:
                     blank_ok = 1
             rot_a, rel_a = np.array(rot), np.array(rel)
@@ -154,10 +172,16 @@ def main() -> None:
             print(
                 f"{name:<9} {mode:<10} {found:>3}/{len(rot):<2} {np.median(rot_a):6.2f} "
                 f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% "
-                + (f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 " if mode != "pool=1" else f"{'-':>6} {'-':>6} ")
+                + (
+                    f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 "
+                    if mode != "pool=1"
+                    else f"{'-':>6} {'-':>6} "
+                )
                 + f"{np.median(secs):6.2f} {np.max(secs):6.2f} {np.median(cpu):6.2f}"
             )
-        print(f"{'':<9} references: {len(refs.views)} views, {refs.keypoints} keypoints, {t_refs:.1f} s (once per object)")
+        print(
+            f"{'':<9} references: {len(refs.views)} views, {refs.keypoints} keypoints, {t_refs:.1f} s (once per object)"
+        )
 
 
 if __name__ == "__main__":

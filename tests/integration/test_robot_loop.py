@@ -235,5 +235,7 @@ def test_image_driven_sim_loop_reaches_the_true_objects_grasp(service: ServeProc
     assert report["true_grasp_error_deg"] <= 3.0, report
     assert len(report["commands"]) == 4
     # Without --sim there is no camera to render from.
-    bad = subprocess.run([*argv[:4], "--camera", "--object", chair_id], capture_output=True, text=True)
+    bad = subprocess.run(
+        [*argv[:4], "--camera", "--object", chair_id], capture_output=True, text=True
+    )
     assert bad.returncode == 2 and "--camera runs on the simulated arm" in bad.stderr

@@ -60,8 +60,12 @@ def _pixels_that_may_hit(
     u = intr.fx * cam[:, 0] / cam[:, 2] + intr.cx
     v = intr.fy * cam[:, 1] / cam[:, 2] + intr.cy
     # Pixel centres sit at +0.5; one pixel of margin covers rounding.
-    c0, c1 = (int(np.clip(np.floor(f(u)) + d, 0, intr.width)) for f, d in ((np.min, -1), (np.max, 2)))
-    r0, r1 = (int(np.clip(np.floor(f(v)) + d, 0, intr.height)) for f, d in ((np.min, -1), (np.max, 2)))
+    c0, c1 = (
+        int(np.clip(np.floor(f(u)) + d, 0, intr.width)) for f, d in ((np.min, -1), (np.max, 2))
+    )
+    r0, r1 = (
+        int(np.clip(np.floor(f(v)) + d, 0, intr.height)) for f, d in ((np.min, -1), (np.max, 2))
+    )
     rows, cols = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
     return (rows * intr.width + cols).ravel()
 

@@ -58,7 +58,9 @@ def decode_depth(data: bytes, shape: tuple[int, int], scale: float) -> NDArray[n
         raise InvalidInput(f"depth_scale must be in (0, 1] metres per unit, got {scale!r}")
     im = _open(data, "depth")
     if im.mode not in ("I;16", "I;16B", "I;16L", "I", "L"):
-        raise InvalidInput(f"depth: a single-channel PNG (16-bit or 8-bit) needed, got mode {im.mode}")
+        raise InvalidInput(
+            f"depth: a single-channel PNG (16-bit or 8-bit) needed, got mode {im.mode}"
+        )
     _same_size(im, shape, "depth")
     return np.asarray(im, dtype=np.float64) * scale
 

@@ -141,7 +141,9 @@ def sift_features(
         up = rgb.shape[1] < 640 if upsample is None else upsample
         f = sift_features(np.ascontiguousarray(rgb[r0:r1, c0:c1]), max_features, upsample=up)
         xy = f.xy + [c0, r0]
-        keep = mask[np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)]
+        keep = mask[
+            np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
+        ]
         return Features(xy[keep], f.descriptors[keep])
     grey = np.ascontiguousarray(
         (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
@@ -167,7 +169,9 @@ def _features_on_the_object(view: ReferenceView) -> Features:
     return sift_features(view.rgb, mask=view.depth > 0, upsample=upsample)
 
 
-def match(a: Features | LiftedView, b: Features | LiftedView, ratio: float = RATIO) -> NDArray[np.intp]:
+def match(
+    a: Features | LiftedView, b: Features | LiftedView, ratio: float = RATIO
+) -> NDArray[np.intp]:
     """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test.
 
     The descriptors are unit vectors, so the nearest is the largest dot product (one matrix

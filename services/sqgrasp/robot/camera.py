@@ -126,7 +126,9 @@ class SimulatedHandCamera:
     def capture(self, world_from_hand: FloatArray) -> CameraFrame:
         from ..model_builder.render import render
 
-        world_from_camera = check_transform(world_from_hand, name="world_from_hand") @ HAND_FROM_CAMERA
+        world_from_camera = (
+            check_transform(world_from_hand, name="world_from_hand") @ HAND_FROM_CAMERA
+        )
         object_from_camera = invert_transform(self.world_from_object) @ world_from_camera
         light = self.world_from_object[:3, :3].T @ SCENE_LIGHT["direction"]  # object frame
         rgb, depth = render(

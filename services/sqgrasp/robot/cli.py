@@ -347,9 +347,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="sim: place the object at a random --seed pose the client does not know and "
         "locate it from rendered hand-camera images (the service's Locate)",
     )
-    p.add_argument(
-        "--depth", action="store_true", help="--camera: send the hand's depth image too"
-    )
+    p.add_argument("--depth", action="store_true", help="--camera: send the hand's depth image too")
     p.add_argument(
         "--seed", type=int, default=0, help="--camera: seed of the object's pose (default 0)"
     )

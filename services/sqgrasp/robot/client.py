@@ -45,7 +45,7 @@ from .answers import (
     plan_request,
     upload_request,
 )
-from .camera import LOCATE_TIMEOUT_S, CameraFrame, Located, located_from_response, locate_request
+from .camera import LOCATE_TIMEOUT_S, CameraFrame, Located, locate_request, located_from_response
 from .connection import (
     RETRYABLE_CODES,
     ConnectionConfig,
