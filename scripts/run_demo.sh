@@ -39,6 +39,9 @@ curl -fsS -F file=@$mesh -F up_axis=$up $base/v1/meshes
 curl -fsS -X POST -H 'content-type: application/json' -d '{}' $base/v1/objects/$id/grasps
 curl -fsS -H 'content-type: application/json' -d '$body' $base/v1/objects/$id/grasps:nearest
 $S robot --sim --object $id --address 127.0.0.1:$grpc
+$S locate --example /tmp/sqgrasp-locate --object $id --store $store
+curl -fsS -H 'content-type: application/json' -d @/tmp/sqgrasp-locate/request.json $base/v1/objects/$id:locate
+$S robot --sim --camera --object $id --store $store --address 127.0.0.1:$grpc
 browser: $base/viewer?object=$id
 Ctrl-C stops the server.
 MSG

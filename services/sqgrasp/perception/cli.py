@@ -12,6 +12,10 @@ cy"`` when they differ from the query's; their depth is ray-cast on MODEL. Witho
 ``--render-references N`` renders N views of MODEL with the renderer's procedural texture,
 which matches only images made by that renderer (synthetic scenes, tests).
 The printed ``world_from_object`` is what ``sqgrasp robot --world-from-object`` takes.
+
+``sqgrasp locate --example DIR --object MESH_ID`` writes a ready request for the service's
+``POST /v1/objects/{id}:locate`` (a simulated hand-camera frame, as ``robot --sim
+--camera`` renders it) and prints the curl that sends it.
 """
 
 from __future__ import annotations
@@ -80,15 +84,53 @@ def _references(args: argparse.Namespace, mesh: Any, intr: Intrinsics) -> list[A
     return out
 
 
-def _from_store(args: argparse.Namespace) -> tuple[Any, Any]:
-    """The mesh of the built model ``--object`` and, without ``--references``, its views."""
+def _from_store(args: argparse.Namespace, views: bool = True) -> tuple[Any, Any]:
+    """The mesh of ``--object`` and, if ``views`` and without ``--references``, its views."""
     engine = engine_from_args(args)
     try:
         mesh = engine.load_mesh(args.object)
-        views = engine.model_views(args.object) if args.references is None else None
+        views = engine.model_views(args.object) if views and args.references is None else None
     finally:
         engine.close()
     return mesh, views
+
+
+def make_example(args: argparse.Namespace) -> int:
+    """``--example DIR``: a hand-camera frame of ``--object`` as the simulated robot sees it
+    (standing at the ``--seed`` pose on the ground ahead, the camera at the look pose), as
+    the body of ``POST /v1/objects/{id}:locate`` (DIR/request.json) and its PNGs; prints the
+    curl that sends it and the true pose the answer should match."""
+    from google.protobuf import json_format
+
+    from ..robot.camera import SimulatedHandCamera, locate_request, look_hand_pose
+    from ..robot.cli import random_object_pose
+    from ..robot.sim import spot_standing_body
+
+    if args.object is None:
+        raise InvalidInput("--example needs --object MESH_ID (the object on the service)")
+    mesh, _ = _from_store(args, views=False)
+    body = spot_standing_body()
+    truth = random_object_pose(mesh.bounds[0], mesh.bounds[1], body, 0.0, args.seed)
+    frame = SimulatedHandCamera(mesh, truth, depth=True).capture(look_hand_pose(body))
+    req = locate_request(args.object, frame)
+    out = Path(args.example)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "frame.png").write_bytes(req.image)
+    (out / "depth.png").write_bytes(req.depth)
+    doc = json_format.MessageToDict(req)
+    doc.pop("objectId")
+    if args.no_depth:
+        doc.pop("depth")
+        doc.pop("depthScale")
+    (out / "request.json").write_text(json.dumps(doc))
+    (out / "truth.json").write_text(json.dumps({"world_from_object": pose_text(truth)}))
+    sys.stdout.write(
+        f"wrote {out}/request.json ({'colour' if args.no_depth else 'colour and depth'}), "
+        f"frame.png, depth.png; the true world_from_object is {pose_text(truth)}\n"
+        f"curl -fsS -H 'content-type: application/json' -d @{out}/request.json "
+        f"http://127.0.0.1:8080/v1/objects/{args.object}:locate\n"
+    )
+    return 0
 
 
 def cmd_locate(args: argparse.Namespace) -> int:
@@ -96,6 +138,15 @@ def cmd_locate(args: argparse.Namespace) -> int:
     from ..model_builder.camera import Intrinsics
     from .object_pose import estimate_object_pose, references_from_views
 
+    if args.example is not None:
+        return make_example(args)
+    missing = [
+        f"--{n.replace('_', '-')}"
+        for n in ("image", "intrinsics", "world_from_camera")
+        if getattr(args, n) is None
+    ]
+    if missing:
+        raise InvalidInput(f"locate needs {', '.join(missing)} (or --example DIR)")
     if (args.model is None) == (args.object is None):
         raise InvalidInput(
             "give either MODEL (a mesh file) or --object MESH_ID (a model built by the service)"
@@ -154,11 +205,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     p.add_argument("--store", default=None, help="artifact store dir or redis:// URL, for --object")
     p.add_argument("--scale", type=float, default=1.0, help="metres per mesh unit (default 1)")
-    p.add_argument("--image", required=True, help="the camera image (png, jpeg)")
-    p.add_argument("--intrinsics", required=True, help="'fx fy cx cy' [px] of that image")
+    p.add_argument("--image", default=None, help="the camera image (png, jpeg)")
+    p.add_argument("--intrinsics", default=None, help="'fx fy cx cy' [px] of that image")
     p.add_argument(
         "--world-from-camera",
-        required=True,
+        default=None,
         type=pose_arg,
         help="'x y z qw qx qy qz': the camera's pose in the world (OpenCV axes)",
     )
@@ -172,4 +223,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="without --references: render this many textured views of the model (synthetic only)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--example",
+        metavar="DIR",
+        default=None,
+        help="with --object: write a simulated hand-camera frame of it as a ready "
+        "POST /v1/objects/{id}:locate body (DIR/request.json) and print the curl",
+    )
+    p.add_argument("--seed", type=int, default=0, help="--example: the object's pose seed")
+    p.add_argument(
+        "--no-depth", action="store_true", help="--example: colour only (no depth image)"
+    )
     p.set_defaults(func=cmd_locate)

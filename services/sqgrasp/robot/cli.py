@@ -131,7 +131,7 @@ def _sim_mesh(args: argparse.Namespace, object_id: str) -> Any:
 
     if args.mesh is not None:
         return load_mesh(args.mesh, scale=args.scale)
-    from ..cli import engine_from_args
+    from ..cli_args import engine_from_args
 
     engine = engine_from_args(args)
     try:

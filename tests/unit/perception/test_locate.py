@@ -1,0 +1,138 @@
+"""perception.locate / references / inputs: depth refinement and its refusals, the stored
+form of the references, the frame decoders, and when the robot re-localises."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from sqgrasp.core.errors import FailedPrecondition, InvalidInput
+from sqgrasp.model_builder.camera import Intrinsics, look_at, sphere_poses
+from sqgrasp.model_builder.render import render
+from sqgrasp.model_builder.synthetic import encode_png
+from sqgrasp.perception import inputs
+from sqgrasp.perception.locate import locate, refine_with_depth
+from sqgrasp.perception.references import rendered_references, texture_cell
+from sqgrasp.robot.loop import Relocalise, keep_pose
+from sqgrasp.store import codecs
+
+CAMERA = Intrinsics(320, 240, 276.0, 276.0, 160.0, 120.0)
+
+
+@pytest.fixture(scope="module")
+def box() -> trimesh.Trimesh:
+    return trimesh.creation.box((0.6, 0.4, 0.8))
+
+
+@pytest.fixture(scope="module")
+def refs(box):
+    return rendered_references(box, CAMERA, n_views=12)
+
+
+def _view(box, az: float, el: float, r: float):
+    a, e = np.radians(az), np.radians(el)
+    pose = look_at(
+        r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), [0, 0, 0]
+    )
+    rgb, depth = render(box, CAMERA, pose, cell=texture_cell(box), light_direction=[-0.4, 0.3, 0.8])
+    return rgb, depth, pose
+
+
+def test_sphere_poses_look_at_the_target_from_the_band(box) -> None:
+    poses = sphere_poses(40, 2.0, target=np.array([0.0, 0.0, 0.5]))
+    eyes = np.array([p[:3, 3] for p in poses]) - [0.0, 0.0, 0.5]
+    np.testing.assert_allclose(np.linalg.norm(eyes, axis=1), 2.0)
+    el = np.degrees(np.arcsin(eyes[:, 2] / 2.0))
+    assert el.min() >= -20.0 and el.max() <= 75.0 and len({round(e, 6) for e in el}) == 40
+    for p, eye in zip(poses, eyes, strict=True):  # optical axis toward the target
+        np.testing.assert_allclose(p[:3, 2], -eye / 2.0, atol=1e-12)
+    with pytest.raises(InvalidInput, match="elevations"):
+        sphere_poses(4, 1.0, elevations_deg=(10.0, 90.0))
+
+
+def test_depth_refines_the_pose_and_a_wrong_pose_or_depth_is_refused(box, refs) -> None:
+    rgb, depth, pose = _view(box, 60.0, 25.0, 1.8)
+    found = locate(rgb, CAMERA, np.eye(4), refs, depth=depth)
+    assert found.depth_refined and found.depth_inlier_fraction >= 0.95
+    assert found.explained_fraction >= 0.95 and found.depth_rms_m < 0.003
+    np.testing.assert_allclose(found.object_from_camera, pose, atol=2e-3)
+    camera_from_object = np.linalg.inv(pose)
+    # A pose 0.3 m off is not pulled back (pairs beyond 6 cm are ignored): refused.
+    off = camera_from_object.copy()
+    off[:3, 3] += [0.3, 0.0, 0.0]
+    with pytest.raises(FailedPrecondition, match="no reliable pose: the depth"):
+        refine_with_depth(off, depth, CAMERA, refs)
+    # Depth of a wall where the box should be: nothing on the model.
+    with pytest.raises(FailedPrecondition, match="no reliable pose"):
+        refine_with_depth(camera_from_object, np.full_like(depth, 3.5), CAMERA, refs)
+    with pytest.raises(FailedPrecondition, match="0 points near the pose"):
+        refine_with_depth(camera_from_object, np.zeros_like(depth), CAMERA, refs)
+    with pytest.raises(InvalidInput, match="depth must be"):
+        locate(rgb, CAMERA, np.eye(4), refs, depth=depth[:10])
+    with pytest.raises(InvalidInput, match="mask is empty"):
+        locate(rgb, CAMERA, np.eye(4), refs, mask=np.zeros(depth.shape, bool))
+
+
+def test_a_mask_keeps_the_pose_and_a_mask_elsewhere_finds_nothing(box, refs) -> None:
+    rgb, depth, pose = _view(box, 200.0, 30.0, 1.6)
+    found = locate(rgb, CAMERA, np.eye(4), refs, mask=depth > 0)
+    np.testing.assert_allclose(found.object_from_camera[:3, 3], pose[:3, 3], atol=0.02)
+    elsewhere = np.zeros(depth.shape, bool)
+    elsewhere[:20, :20] = True
+    with pytest.raises(FailedPrecondition, match="no reliable pose: 0 inliers"):
+        locate(rgb, CAMERA, np.eye(4), refs, mask=elsewhere)
+
+
+def test_references_round_trip_through_their_codec(refs) -> None:
+    back = codecs.decode_references(codecs.encode_references(refs))
+    assert len(back.views) == len(refs.views) and back.source == "rendered"
+    for a, b in zip(refs.views, back.views, strict=True):
+        np.testing.assert_array_equal(a.points, b.points)
+        np.testing.assert_allclose(a.descriptors, b.descriptors, atol=1e-3)  # float16
+    np.testing.assert_array_equal(back.surface_points, refs.surface_points)
+    assert back.radius == refs.radius
+    with pytest.raises(InvalidInput, match="not a references artifact"):
+        codecs.decode_references(codecs.encode_superquadrics([]))
+
+
+def test_frames_decode_with_the_reason_when_wrong() -> None:
+    depth = np.array([[0.0, 1.234], [2.5, 0.001]] * 4).reshape(8, 2).repeat(4, axis=1)
+    png = inputs.encode_depth_png(depth)
+    np.testing.assert_allclose(inputs.decode_depth(png, depth.shape, 0.001), depth, atol=5e-4)
+    with pytest.raises(InvalidInput, match="depth: 8x8 px, the image is 4x4"):
+        inputs.decode_depth(png, (4, 4), 0.001)
+    with pytest.raises(InvalidInput, match="depth_scale"):
+        inputs.decode_depth(png, depth.shape, 0.0)
+    with pytest.raises(InvalidInput, match="image: not a readable"):
+        inputs.decode_image(b"GIF89a....")
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    with pytest.raises(InvalidInput, match="depth: a single-channel PNG"):
+        inputs.decode_depth(encode_png(rgb), (8, 8), 0.001)
+    assert inputs.decode_mask(encode_png(rgb[..., 0] + 1), (8, 8)).all()
+
+
+def _located(x: float, inliers: int, yaw_deg: float = 0.0) -> SimpleNamespace:
+    t = np.eye(4)
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    t[:2, :2] = [[c, -s], [s, c]]
+    t[0, 3] = x
+    return SimpleNamespace(world_from_object=t, inliers=inliers)
+
+
+def test_the_robot_re_localises_when_the_object_moved_or_confidence_is_higher() -> None:
+    policy = Relocalise()
+    first = _located(1.0, 100)
+    assert keep_pose(None, first, policy) == (first, "first pose")
+    moved = _located(1.05, 40)
+    got, why = keep_pose(first, moved, policy)
+    assert got is moved and why.startswith("object moved (5.0 cm")
+    turned = _located(1.0, 40, yaw_deg=10.0)
+    assert keep_pose(first, turned, policy)[0] is turned
+    weaker = _located(1.002, 30)  # same place, confidence dropped: the better pose stays
+    got, why = keep_pose(first, weaker, policy)
+    assert got is first and "kept (100 inliers" in why
+    better = _located(1.002, 150)
+    assert keep_pose(first, better, policy)[0] is better
