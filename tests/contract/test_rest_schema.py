@@ -26,6 +26,7 @@ ROUTES = [
     ("/v1/meshes/{mesh_id}/superquadrics", "GET"),
     ("/v1/objects/{object_id}/grasps", "POST"),
     ("/v1/objects/{object_id}/grasps:nearest", "POST"),
+    ("/v1/objects/{object_id}:locate", "POST"),
     ("/v1/models", "POST"),
     ("/v1/jobs/{job_id}", "GET"),
     ("/healthz", "GET"),
