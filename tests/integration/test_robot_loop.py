@@ -236,6 +236,6 @@ def test_image_driven_sim_loop_reaches_the_true_objects_grasp(service: ServeProc
     assert len(report["commands"]) == 4
     # Without --sim there is no camera to render from.
     bad = subprocess.run(
-        [*argv[:4], "--camera", "--object", chair_id], capture_output=True, text=True
+        [*argv[:4], "--dry-run", "--camera", "--object", chair_id], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "--camera runs on the simulated arm" in bad.stderr

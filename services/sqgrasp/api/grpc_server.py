@@ -87,7 +87,6 @@ KEEPALIVE_OPTIONS = (
 )
 
 
-
 class ReadinessHealth(health.aio.HealthServicer):
     """grpc.health.v1 over ``engine.ready()`` for the server ("") and each service.
 

@@ -217,7 +217,8 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
         object_id, frame = convert.locate_input_from_proto(request)
         return convert.locate_to_proto(self.engine.locate(object_id, frame))
 
-    async def StreamNearestGrasps(  # noqa: N802        self,
+    async def StreamNearestGrasps(  # noqa: N802
+        self,
         request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
         context: grpc.aio.ServicerContext,
     ) -> None:
