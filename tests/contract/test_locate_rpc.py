@@ -102,15 +102,15 @@ def test_known_pose_renders_recover_their_pose_over_grpc(
 def test_a_resized_frame_with_scaled_intrinsics_gives_the_same_pose(
     stub: Any, object_id: str, chair: Any
 ) -> None:
-    rgb, _, pose = _frame(chair, 100.0, 20.0, 1.6)
+    rgb, _, pose = _frame(chair, 30.0, 25.0, 1.4)
     wfc = _world_from_object() @ pose
     full = stub.Locate(_request(object_id, rgb, SPOT_HAND_CAMERA, wfc), timeout=300)
-    k = SPOT_HAND_CAMERA.scaled(0.75)
+    k = SPOT_HAND_CAMERA.scaled(0.8)
     small = np.asarray(Image.fromarray(rgb).resize((k.width, k.height), Image.Resampling.LANCZOS))
     resized = stub.Locate(_request(object_id, small, k, wfc), timeout=60)
     a = matrix_from_pose(full.world_from_object, name="a")
     b = matrix_from_pose(resized.world_from_object, name="b")
-    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) <= 0.02  # 1.25% of the distance
+    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) <= 0.014  # 1% of the distance
     assert np.degrees(Rotation.from_matrix(a[:3, :3].T @ b[:3, :3]).magnitude()) <= 1.0
 
 
