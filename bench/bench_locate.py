@@ -42,7 +42,8 @@ from sqgrasp.perception.object_pose import sift_features, solve_pnp
 from sqgrasp.perception.references import rendered_references, texture_cell
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
-QUERY_LIGHT = {"light_direction": np.array([-0.6, -0.3, 0.75]), "ambient": 0.2, "gain": 0.85}
+SUN = np.array([-0.6, -0.3, 0.75])
+QUERY_LIGHT = {"light": SUN / np.linalg.norm(SUN), "ambient": 0.2, "gain": 0.85}
 OCCLUDED_SHARE = 0.2
 
 

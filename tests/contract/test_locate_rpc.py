@@ -23,7 +23,8 @@ from sqgrasp.perception.references import texture_cell
 from sqgrasp.wire_pose import fill_pose, matrix_from_pose
 from superq.v1 import grasp_planner_pb2, grasp_planner_pb2_grpc
 
-LIGHT = {"light_direction": np.array([-0.5, 0.4, 0.77]), "ambient": 0.25, "gain": 0.9}
+SUN = np.array([-0.5, 0.4, 0.77])
+LIGHT = {"light": SUN / np.linalg.norm(SUN), "ambient": 0.25, "gain": 0.9}
 
 
 def _png(a: np.ndarray) -> bytes:

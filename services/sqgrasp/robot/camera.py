@@ -31,7 +31,8 @@ HAND_FROM_CAMERA = np.array(
 )
 LOCATE_TIMEOUT_S = 180.0
 # The simulated scene's light (world frame): not the references' (model_builder.render).
-SCENE_LIGHT = {"direction": np.array([-0.5, 0.4, 0.77]), "ambient": 0.25, "gain": 0.9}
+_SUN = np.array([-0.5, 0.4, 0.77])
+SCENE_LIGHT = {"direction": _SUN / np.linalg.norm(_SUN), "ambient": 0.25, "gain": 0.9}
 
 
 @dataclass(frozen=True)
@@ -136,7 +137,7 @@ class SimulatedHandCamera:
             self.intrinsics,
             object_from_camera,
             cell=self.cell,
-            light_direction=light,
+            light=light,
             ambient=SCENE_LIGHT["ambient"],
             gain=SCENE_LIGHT["gain"],
         )

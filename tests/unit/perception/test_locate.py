@@ -37,7 +37,13 @@ def _view(box, az: float, el: float, r: float):
     pose = look_at(
         r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), [0, 0, 0]
     )
-    rgb, depth = render(box, CAMERA, pose, cell=texture_cell(box), light_direction=[-0.4, 0.3, 0.8])
+    rgb, depth = render(
+        box,
+        CAMERA,
+        pose,
+        cell=texture_cell(box),
+        light=np.array([-0.4, 0.3, 0.8]) / np.linalg.norm([-0.4, 0.3, 0.8]),
+    )
     return rgb, depth, pose
 
 
