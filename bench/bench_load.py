@@ -297,7 +297,8 @@ async def load(
         t = start + (i / streams) * period  # spread the streams over one period
         seq = 0
         try:
-            while t < end:
+            # Stop at the wall-clock end even when the client falls behind its schedule.
+            while t < end and time.monotonic() < end:
                 await asyncio.sleep(max(0.0, t - time.monotonic()))
                 sent_at[seq] = time.perf_counter()
                 await call.write(poses.raw(seq))
