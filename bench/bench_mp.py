@@ -29,11 +29,11 @@ includes the refinement, which the reference does not have.
 Wall seconds are the best of ``--repeat`` runs after one warm-up run (the warm-up pays the
 one-off compile-cache load, printed as "first call"); CPU seconds are for the same run, so a
 busy machine shows up as wall >> CPU. The reference's own figures on its inflated mesh2sdf
-SDF (reference-notes section 10.2) are printed beside them.
+SDF (the figures the paper's authors' code gives on a 2-core CPU) are printed beside them.
 
 **The reference itself** (``--reference-mps FILE``): SuperQ-GRASP's own
 ``grasp_pose_prediction/Marching_Primitives/MPS.py`` (github.com/TuXun1999/SuperQ-GRASP, commit
-6e2fa501, the code reference-notes section 10 timed), run in this process on the same SDF in
+6e2fa501), run in this process on the same SDF in
 its own input format (normalised grid, x-fastest flat order), with its own defaults
 (``parseInputArgs``), ``--reference-repeat`` times (default 2; its best time is the baseline of
 the ``x MPS`` column). Just before and just after each of its runs MP and the refinement are
@@ -75,7 +75,7 @@ from sqgrasp.core.superquadric import Superquadric
 DATA = (
     Path(__file__).resolve().parents[1] / "tests" / "data"
 )  # the shared chairs, carried in the repo
-# Reference MPS.py on a 2-core CPU (reference-notes section 10.2): SQs, seconds, voxel IoU.
+# Reference MPS.py on a 2-core CPU, on its own mesh2sdf SDF: SQs, seconds, voxel IoU.
 REFERENCE = {
     "chair6": (19, "7.5-9.3", 0.885),
     "chair2": (31, "16-18", 0.947),

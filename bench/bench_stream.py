@@ -1,7 +1,7 @@
 """StreamNearestGrasps over loopback on the shared chair (issue 3): per-answer latency and
 answers per second, for one stream and for 10 concurrent streams.
 
-Set-up: the shared chair (``../shared/data/mp-chair6.obj``) is uploaded and planned (spot
+Set-up: the shared chair (``tests/data/mp-chair6.obj``) is uploaded and planned (spot
 gripper) into a temporary local store; a grasp service (``sqgrasp serve --service grasp``)
 runs on that store as a separate process, as it would for a robot on another machine; the
 client is this process, on a real gRPC channel over 127.0.0.1.

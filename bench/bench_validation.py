@@ -10,12 +10,12 @@ Two candidate sets per mesh:
   the surface, random roll): a harder mix for the collision test.
 
 Baseline, in the same run, on a few candidates: the reference's per-candidate approach
-(reference-notes §4, §9.3) rebuilt with the tools here -- a fresh ray-casting scene of the whole
+rebuilt with the tools here -- a fresh ray-casting scene of the whole
 mesh per candidate (embree via trimesh; the reference used Open3D's ``RaycastingScene``), the
 240 gripper points tested for being inside by ray parity, then the closing-region triangle
 crop with face-normal counts. It skips the reference's point-to-surface distance, so it is
 cheaper than the reference and the ratio is conservative. The reference's own figure on the
-657k-face chair (3.7 validations/s, reference-notes §9.3/§10.3) is printed beside it.
+657k-face chair (3.7 validations/s, timed on a 2-core CPU) is printed beside it.
 
 Run: ``.venv/bin/python bench/bench_validation.py`` (or ``sqgrasp bench validation``).
 """
@@ -113,7 +113,7 @@ def naive_validate(
     return (not collision) and antipodal
 
 
-REFERENCE_PER_S = 3.7  # reference-notes §9.3: 0.27 s per candidate on the 657k-face chair
+REFERENCE_PER_S = 3.7  # the reference's 0.27 s per candidate on the 657k-face chair
 
 
 def run_set(label: str, v: GraspValidator, g: np.ndarray) -> float:

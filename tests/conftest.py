@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = (
-    ROOT / "tests" / "data"
-)  # copies of ../shared/data (MIT), so a clean checkout is complete
+# The Marching Primitives chairs (MIT, tests/data/LICENSE-marching-primitives.txt), carried
+# in the repository so that a clean checkout is complete.
+SHARED_DATA = ROOT / "tests" / "data"
 
 
 def free_port() -> int:

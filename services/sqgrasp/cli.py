@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .cli_args import engine_from_args, pose_arg
-from .core.constants import UP_AXES
+from .core.constants import DEFAULT_RESOLUTION, UP_AXES
 from .core.errors import SQGraspError
 
 # Heavy modules (numpy, scipy, trimesh, the engine) load inside the commands that use them,
@@ -248,7 +248,12 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
         help="rigid transform from the (scaled, up-axis turned) mesh into the object frame: "
         "metres, unit quaternion scalar first",
     )
-    p.add_argument("--resolution", type=int, default=100, help="SDF samples per axis (default 100)")
+    p.add_argument(
+        "--resolution",
+        type=int,
+        default=DEFAULT_RESOLUTION,
+        help=f"SDF samples per axis (default {DEFAULT_RESOLUTION})",
+    )
     p.add_argument(
         "--store", default=None, help="artifact store dir or redis:// URL (default .sqgrasp/store)"
     )

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .concurrency import LRU, KeyLocks, Slots
+from .core.constants import DEFAULT_RESOLUTION, MAX_K
 from .core.errors import FailedPrecondition, InvalidInput, NotFound, Overloaded, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_frame import is_identity, object_from_mesh_transform
@@ -52,8 +53,6 @@ from .viewer.live import LiveFeed
 
 log = logging.getLogger(__name__)
 
-DEFAULT_RESOLUTION = 100
-MAX_K = 1000
 # A cached query index is re-checked against the store at most this often: a store that lost
 # its grasp set or mesh (a Redis restarted without persistence, an eviction, a corrupt record)
 # stops being answered from memory within this time, so queries and reads agree.

@@ -127,17 +127,10 @@ class Settings(BaseSettings):
         None, description="PEM certificate chain: serve gRPC and HTTPS"
     )
     tls_key_file: str | None = Field(None, description="PEM private key of tls_cert_file")
-    # Upstream addresses when a service runs alone (None when all run in one process).
-    decomposer_addr: str | None = None
-    grasp_planner_addr: str | None = None
-    model_builder_addr: str | None = None
 
     @field_validator(
         "store",
         "redis_url",
-        "decomposer_addr",
-        "grasp_planner_addr",
-        "model_builder_addr",
         "api_token",
         "api_query_token",
         "tls_cert_file",

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2
 
-from ..core.constants import MAX_RESOLUTION, MIN_RESOLUTION
+from ..core.constants import DEFAULT_RESOLUTION, MAX_K, MAX_RESOLUTION, MIN_RESOLUTION
 from ..core.errors import InvalidInput
 from ..core.gripper import (
     MAX_DIMENSION_M,
@@ -34,8 +34,6 @@ from ..wire_pose import fill_pose, matrix_from_pose
 FloatArray = NDArray[np.float64]
 
 DEFAULT_K = 5
-MAX_K = 100  # a robot picks one of a handful; more is a client bug or a scraping loop
-DEFAULT_RESOLUTION = 100
 
 _JOB_STATES = {
     "queued": common_pb2.Job.QUEUED,

@@ -37,6 +37,7 @@ from superq.v1 import (
     model_builder_pb2_grpc,
 )
 
+from ..core.constants import MAX_MESH_BYTES
 from ..core.errors import InvalidInput
 from . import SERVICES
 from .admission import BlockingPool, ServerLimits
@@ -72,8 +73,10 @@ _REGISTRY: dict[str, tuple[str, Any, Any]] = {
     ),
 }
 
-# A mesh upload is one message: allow what the store accepts (the engine enforces its limit).
-DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+# A mesh upload is one message: allow the largest mesh file the core accepts (MAX_MESH_BYTES)
+# plus room for the request's other fields, so gRPC and REST refuse the same files, with the
+# core's message rather than the transport's.
+DEFAULT_MAX_MESSAGE_BYTES = MAX_MESH_BYTES + 1024 * 1024
 # Readiness is probed this often in the background; a status is at most this old (plus one
 # probe) when a check reads it.
 READINESS_TTL_S = 1.0

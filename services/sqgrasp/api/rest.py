@@ -30,7 +30,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import sqgrasp
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
 
-from ..core.constants import MAX_MESH_BYTES
+from ..core.constants import DEFAULT_RESOLUTION, MAX_MESH_BYTES
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
 from ..viewer.routes import viewer_router
@@ -244,7 +244,7 @@ def _decomposition_router(engine: Any) -> APIRouter:
     def get_superquadrics(
         mesh_id: MeshId,
         resolution: Annotated[
-            int, Query(ge=0, le=512, description="SDF samples per axis; 0 = 100")
+            int, Query(ge=0, le=512, description=f"SDF samples per axis; 0 = {DEFAULT_RESOLUTION}")
         ] = 0,
     ) -> Response:
         params = decomposer_pb2.DecomposeParameters(resolution=resolution)

@@ -1,4 +1,4 @@
-"""Fit one superquadric to one Marching Primitives region (reference-notes section 2.4, step 2).
+"""Fit one superquadric to one Marching Primitives region (step 2 of the algorithm).
 
 Private to :mod:`sqgrasp.core.marching_primitives`; normalised units (grid half side = 1).
 

@@ -22,6 +22,14 @@ class Tolerances:
 
 tol = Tolerances()
 
+# SDF samples per axis unless a caller asks otherwise: the reference's 100 (every interface's
+# default: pipeline.DecomposeParams, the engine, the wire's 0, the CLI, the evaluation).
+DEFAULT_RESOLUTION = 100
+
+# The most grasps one nearest query answers: a robot picks one of a handful; more is a client
+# bug or a scraping loop (the engine, the wire and the CLI share it).
+MAX_K = 100
+
 # Mesh intake limits: anything outside is rejected before work starts.
 MAX_MESH_EXTENT_M = 50.0  # larger than any object a mobile manipulator grasps
 MIN_MESH_EXTENT_M = 1e-3  # 1 mm: smaller means a wrong unit scale

@@ -2,7 +2,7 @@
 
 The paper orders the superquadrics by their distance to the gripper and takes SQs in that
 order until valid grasps are found. We order by the distance to each SQ's *surface*
-(``SuperquadricDistance``; the reference used centre distances, reference-notes §9.1 item 8),
+(``SuperquadricDistance``; the reference code used centre distances),
 keep taking SQs until at least ``k`` valid grasps are in hand, and rank those by the pose
 distance ``translation + rotation_weight * angle``, with the angle the minimum over a grasp
 and its 180° roll twin (a parallel-jaw grasp rolled about its approach axis is the same grasp).
@@ -112,7 +112,7 @@ class NearestGraspIndex:
         Parameters
         ----------
         object_from_gripper : (4, 4) float
-            Current gripper pose in the object frame [m], grasp frame convention of DESIGN.md.
+            Current gripper pose in the object frame [m], in the grasp frame (``core.gripper``).
         k : int
             Number of grasps wanted (fewer come back when the object has fewer valid grasps).
         rotation_weight : float, optional

@@ -5,7 +5,7 @@ cross-section through the SQ centre perpendicular to that axis: a 2-D superellip
 
     x = a cos^eps(w),  y = b sin^eps(w)        (signed powers)
 
-whose (a, b, eps) come from the SQ (reference-notes §3.1): shortest z -> (ax, ay, eps2),
+whose (a, b, eps) come from the SQ: shortest z -> (ax, ay, eps2),
 shortest y -> (ax, az, eps1), shortest x -> (ay, az, eps1).
 
 The first quadrant of the curve is turned into a *path* from (a, 0) to (0, b):
@@ -33,7 +33,7 @@ unit normal n (the analytic curve normal on the curve, the segment normal on a s
 with l_t = ``tolerance_ratio * gripper.finger_length``. The grasp's z is the closing axis (the
 SQ axis normal to the plane, in the object frame) and y = z x x, so frames are right-handed.
 The reference instead inflated the axes, pointed the gripper at the SQ centre and drew angles
-at random with replacement (reference-notes §3.3, §9.1 item 6).
+at random with replacement.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ _ARC_TABLE_SIZE = 2048
 _MIN_SEGMENT_FRACTION = 1e-9
 
 # (plane-normal axis) -> (in-plane axis u, in-plane axis v, index into epsilon) of the
-# superellipse of that cross-section (reference-notes §3.1).
+# superellipse of that cross-section.
 _PLANE_AXES: dict[int, tuple[int, int, int]] = {2: (0, 1, 1), 1: (0, 2, 0), 0: (1, 2, 0)}
 
 

@@ -33,7 +33,7 @@ class GraspSet:
     Attributes
     ----------
     object_from_grasp : (n, 4, 4) float
-        Candidate poses in the object frame [m], grasp frame of DESIGN.md.
+        Candidate poses in the object frame [m], in the grasp frame (``core.gripper``).
     superquadric_index : (n,) int64
         SQ each candidate was sampled on.
     valid : (n,) bool

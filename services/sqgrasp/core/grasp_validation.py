@@ -1,6 +1,6 @@
 """Gripper validation of grasp candidates against the original mesh (paper Sec. IV-C).
 
-A candidate ``object_from_grasp`` (grasp frame of DESIGN.md: +x approach, z the jaw closing
+A candidate ``object_from_grasp`` (in the grasp frame: +x approach, z the jaw closing
 axis) is valid when, in this order:
 
 1. **collision** -- none of the gripper's boxes (fingers, palm, wrist), each inflated by the

@@ -1,4 +1,4 @@
-"""Parametric parallel-jaw gripper, in the grasp frame of DESIGN.md.
+"""Parametric parallel-jaw gripper, in the grasp frame.
 
 Grasp frame (Spot hand convention): origin at the palm centre between the finger bases;
 +x the approach direction (from the palm toward the object); z the jaw closing axis;

@@ -1,6 +1,6 @@
 """Marching Primitives (Liu et al., CVPR 2023): a truncated SDF -> a set of superquadrics.
 
-The whole algorithm of reference-notes section 2.4 with the bugs of section 2.5 fixed:
+The whole algorithm of the paper and its reference code, with that code's bugs fixed:
 
 1. **Connectivity marching.** Threshold the SDF at ``(3/5)^k * nanmin(sdf)`` (k = 0..8, a
    level inside the object), stop once the level is above ``-0.3 T``; label the set
@@ -136,7 +136,7 @@ _REJECT_OUT_FRACTION = 0.3
 
 @dataclass(frozen=True)
 class MPParams:
-    """Marching Primitives settings; defaults of reference-notes section 2.3.
+    """Marching Primitives settings; the defaults are the reference code's.
 
     The grid-dependent values are derived from the SDF grid when left at ``None``:
     ``padding_voxels = ceil(12 * truncation_ratio)`` (15) and ``min_area = ceil(N / 20)`` with N

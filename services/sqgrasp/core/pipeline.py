@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from .constants import MAX_RESOLUTION, MIN_RESOLUTION
+from .constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
 from .errors import InvalidInput
 from .grasp_query import NearestGraspIndex
@@ -45,12 +45,12 @@ def _noop(_fraction: float, _message: str) -> None:
 
 @dataclass(frozen=True)
 class DecomposeParams:
-    """resolution: SDF samples per axis (the reference's 100); mp: Marching Primitives
+    """resolution: SDF samples per axis (``constants.DEFAULT_RESOLUTION``); mp: Marching Primitives
     settings; refine: the union refinement after it (``core.sq_refinement``;
     ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged); thin: the pass
     that adds SQs for the thin parts left uncovered (``core.thin_parts``; it needs the mesh)."""
 
-    resolution: int = 100
+    resolution: int = DEFAULT_RESOLUTION
     mp: MPParams = field(default_factory=MPParams)
     refine: RefineParams = field(default_factory=RefineParams)
     thin: ThinPartParams = field(default_factory=ThinPartParams)

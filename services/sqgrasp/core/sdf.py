@@ -112,6 +112,7 @@ from ._sdf_orient import orient_consistently
 from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
 from ._sdf_triangles import unique_triangles
 from ._sdf_winding import leaked_interior
+from .constants import DEFAULT_RESOLUTION
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
 
@@ -161,7 +162,10 @@ def grid_frame(bounds: np.ndarray, resolution: int, padding: float) -> tuple[np.
 
 
 def compute_sdf(
-    mesh: trimesh.Trimesh, resolution: int = 100, padding: float = 0.125, band_voxels: float = 3.0
+    mesh: trimesh.Trimesh,
+    resolution: int = DEFAULT_RESOLUTION,
+    padding: float = 0.125,
+    band_voxels: float = 3.0,
 ) -> SDFGrid:
     """Truncated signed distance field of a mesh (any winding, soups, holes, open boundaries).
 

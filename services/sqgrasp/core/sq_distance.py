@@ -1,7 +1,7 @@
 """Distance from a point to superquadric surfaces, for ordering SQs nearest-first, cheaply.
 
 Used by the nearest-grasp query to order SQs by the distance from the gripper to each SQ's
-*surface* (the reference ordered them by centre distance, reference-notes §9.1 item 8).
+*surface* (the reference code ordered them by centre distance).
 
 - **Surface samples.** About 2000 points per SQ spread evenly by area (arc-length rings), in
   the object frame, contiguous per SQ. The distance to an SQ is the distance to its nearest

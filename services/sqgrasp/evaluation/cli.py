@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from ..core.constants import DEFAULT_RESOLUTION
+
 # The harness (numpy, trimesh, the core) is imported when the command runs, so building the
 # CLI's parser stays cheap; the choices below are checked again by EvalConfig.
 VARIANTS = ("reconstructed", "built", "original")
@@ -106,7 +108,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--views", type=int, default=None, help="viewpoints per object (even; default 8)"
     )
     p.add_argument(
-        "--resolution", type=int, default=None, help="SDF samples per axis (default 100)"
+        "--resolution",
+        type=int,
+        default=None,
+        help=f"SDF samples per axis (default {DEFAULT_RESOLUTION})",
     )
     p.add_argument("--samples", type=int, default=None, help="sampler baseline samples per cloud")
     p.add_argument(

@@ -1,7 +1,7 @@
 """A "reconstructed" variant of a mesh that mimics what a NeRF + marching cubes pipeline returns.
 
 The paper evaluates on meshes extracted from Instant-NGP (marching cubes of the density at
-256^3, then Taubin smoothing, reference-notes section 11). Such meshes differ from the
+256^3, then Taubin smoothing, as the reference's scripts do). Such meshes differ from the
 source model in ways that matter to grasping: a resampled, slightly rounded surface at the
 grid's resolution, density noise that bumps the surface, small detached floaters, holes
 where views were missing, and smoothing that thins thin parts. ``reconstruct_like_nerf``

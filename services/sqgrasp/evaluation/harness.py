@@ -1,6 +1,6 @@
 """The Table I protocol: every method on every object from every viewpoint, judged alike.
 
-Per object (paper section V, reference-notes section 6):
+Per object (the paper's section V, as its evaluation code runs it):
 
 1. the ground-truth mesh ``gt`` and the mesh the methods see, ``model``: the NeRF-like
    reconstruction of ``gt`` (``degrade.reconstruct_like_nerf``, variant "reconstructed"),
@@ -38,6 +38,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from ..core.constants import DEFAULT_RESOLUTION
 from ..core.errors import FailedPrecondition, SQGraspError
 from ..core.grasp_validation import GraspValidator
 from ..core.gripper import SPOT, GripperSpec
@@ -83,7 +84,7 @@ class EvalConfig:
     scale: float = 1.0
     n_views: int = 8
     radius: float = DEFAULT_RADIUS_M
-    resolution: int = 100
+    resolution: int = DEFAULT_RESOLUTION
     variant: str = "reconstructed"
     top_k: int = 50
     seed: int = 0

@@ -14,8 +14,8 @@ minimum over both.
   the mean over views and the 3 components of the absolute angles.
 - **mRD_ref_signed**: what the reference code printed: ``mean_k |sum_views r_k / n_ok|`` —
   the views' *signed* Euler angles are averaged first, so rotations of opposite sign cancel
-  and the figure comes out smaller than any view's rotation (reference-notes 9.1 item 9:
-  14.0 deg from the code against 35.2 deg mean |angle| on the same 8 views).
+  and the figure comes out smaller than any view's rotation (on one object's 8 views:
+  14.0 deg from the reference code's formula against a mean |angle| of 35.2 deg).
 """
 
 from __future__ import annotations

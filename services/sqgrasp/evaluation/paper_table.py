@@ -4,7 +4,7 @@ Each entry is (mRD [deg], mTD [m], mNum) over 8 viewpoints and 50 grasps per vie
 paper's objects are PartNet-Mobility models and five real scans, all NeRF-reconstructed;
 ours are procedural stand-ins in the same categories, so a row here and the row of the same
 slot in our run are *different objects*. The paper's mRD is the reference code's figure (the
-mean over the Euler components of the absolute *mean signed* angle, reference-notes 6), and
+mean over the Euler components of the absolute *mean signed* angle, see ``metrics``), and
 its baselines are Contact-GraspNet (``CG+Mesh``, ``CG+Depth``), not our geometric sampler.
 """
 

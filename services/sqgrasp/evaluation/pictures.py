@@ -38,7 +38,7 @@ METHOD_COLOURS = {
 def gripper_segments(object_from_grasp: np.ndarray, gripper: GripperSpec) -> np.ndarray:
     """Outline (n * 4, 2, 3) [m] of parallel-jaw grippers: two fingers, the palm bar, a stem.
 
-    ``object_from_grasp`` is (n, 4, 4) or (4, 4), grasp frame of DESIGN.md (+x approach,
+    ``object_from_grasp`` is (n, 4, 4) or (4, 4), in the grasp frame (+x approach,
     z closing, origin at the finger bases).
     """
     w, ll = gripper.opening / 2, gripper.finger_length

@@ -457,8 +457,8 @@ def write_report(
         "`mean_k |sum_views r_k / n_ok|`. It averages the *signed* Euler angles over the views "
         "before taking the absolute value, so a view needing +30 deg and one needing -30 deg "
         "about the same axis cancel to 0. The figure is therefore never larger than mRD Euler "
-        "and can be much smaller than any single view's rotation (reference-notes 9.1 item 9: "
-        "14.0 deg from the code against 35.2 deg mean |angle| on the same 8 views). The "
+        "and can be much smaller than any single view's rotation (on one object's 8 views: "
+        "14.0 deg from the reference code's formula against a mean |angle| of 35.2 deg). The "
         "paper's Table I used this formula; compare it with our ref-signed column, not with "
         "our mRD.",
         "",

@@ -1,6 +1,6 @@
 """Camera viewpoints on two hemispheres and the gripper pose the protocol derives from each.
 
-Reference protocol (reference-notes section 6): on each hemisphere, grid indices
+The reference code's protocol: on each hemisphere, grid indices
 ``idx in [0, (h - 1) * i)`` with ``h = 5``, ``i = 24`` give elevation ``floor(idx / 24) * 18 deg``
 (0, 18, 36, 54 deg) and azimuth ``(idx mod 24) * 15 deg``; the inner radius is ``d`` and the
 outer ``1.5 d``. The reference drew indices with replacement and no seed; here they are

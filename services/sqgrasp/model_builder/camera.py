@@ -39,7 +39,7 @@ class Intrinsics:
         )
 
 
-# Spot's hand camera (reference-notes §1.1): 640x480, f = 552 px.
+# Spot's hand camera as the paper's code configures it: 640x480, f = 552 px.
 SPOT_HAND_CAMERA = Intrinsics(640, 480, 552.0291012161067, 552.0291012161067, 320.0, 240.0)
 
 

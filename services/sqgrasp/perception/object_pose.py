@@ -1,12 +1,12 @@
 """Object pose from one camera image: SIFT matches to reference views of the model, then PnP.
 
-The paper's step 4 (DESIGN.md): the robot's camera image is registered against views of
+The paper's step 4: the robot's camera image is registered against views of
 the object model with known poses; matched reference pixels are lifted to 3-D points on the
 model by the reference's depth, and a perspective-n-point solve gives the camera's pose in
 the object frame. With the camera's pose in the world (from the robot's kinematics) that
 places the object: ``world_from_object = world_from_camera @ camera_from_object``.
 
-Departures from the reference (reference-notes section 7.3): SIFT (pycolmap, CPU) instead
+Departures from the reference code: SIFT (pycolmap, CPU) instead
 of LoFTR (CUDA-only there); matches are mutual nearest neighbours with Lowe's ratio test;
 the matches of the best few references by match count go into one PnP (their 3-D points
 are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and

@@ -32,7 +32,7 @@ class GraspAnswer:
     Attributes
     ----------
     world_from_grasp : (4, 4) float
-        Grasp frame (DESIGN.md) in the world [m].
+        The grasp frame (+x approach, z closing) in the world [m].
     """
 
     world_from_grasp: FloatArray

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fake_pipeline import FakePipeline
 
+from sqgrasp.core.constants import MAX_K
 from sqgrasp.core.errors import InvalidInput, NotFound
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.shapes import box_chair
@@ -218,6 +219,7 @@ def test_index_cache_is_bounded(make_engine, chair_obj):
         (np.full((4, 4), np.nan), 5, "finite"),
         (np.eye(4), 0, "k must be"),
         (np.eye(4), 2.5, "k must be"),
+        (np.eye(4), MAX_K + 1, r"k must be an integer in \[1, 100\]"),  # the wire's limit too
     ],
 )
 def test_nearest_grasps_rejects_bad_requests(make_engine, chair_obj, pose, k, match):

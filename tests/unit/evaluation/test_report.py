@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import re
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -16,39 +16,25 @@ from sqgrasp.evaluation.paper_table import PAPER_METHOD, TABLE_I
 from sqgrasp.evaluation.pictures import gripper_segments
 from sqgrasp.evaluation.report import fmt, method_means, wins
 
-PAPER_TEX = (
-    Path(__file__).resolve().parents[3].parent / "shared" / "paper" / "superq-grasp-paper.tex"
-)
+PAPER_CSV = Path(__file__).resolve().parents[2] / "data" / "paper-table-i.csv"
 
 
-def _paper_rows_from_tex(tex: str) -> dict[str, dict[str, tuple[float, ...]]]:
-    start = tex.index(r"\label{quantitative}")
-    body = tex[start : tex.index(r"\end{table*}", start)]
+def _paper_rows() -> dict[str, dict[str, tuple[float, ...]]]:
+    """Table I as extracted from the paper's source: object -> method -> (mRD, mTD, mNum)."""
+    lines = [ln for ln in PAPER_CSV.read_text().splitlines() if not ln.startswith("#")]
     out: dict[str, dict[str, tuple[float, ...]]] = {}
-    names: list[str] = []
-    for row in re.split(r"\\hline|\\hhline\{[^}]*\}", body):
-        heads = re.findall(r"\\multicolumn\{3\}\{c\|\}\{([^}]*)\}", row)
-        if heads:
-            names = heads
-            continue
-        for method in ("SuperQ-GRASP", "CG+Mesh", "CG+Depth"):
-            if method in row:
-                nums = [
-                    float(x)
-                    for x in re.findall(r"\d+\.\d+", row[row.index(method) + len(method) :])
-                ]
-                assert len(nums) == 3 * len(names)
-                for i, n in enumerate(names):
-                    out.setdefault(n, {})[method] = tuple(nums[3 * i : 3 * i + 3])
+    for row in csv.DictReader(lines):
+        figures = (float(row["mRD"]), float(row["mTD"]), float(row["mNum"]))
+        out.setdefault(row["object"], {})[row["method"]] = figures
     return out
 
 
-def test_paper_table_matches_the_paper_source() -> None:
-    if not PAPER_TEX.exists():
-        pytest.skip(f"paper source not present at {PAPER_TEX}")
-    parsed = _paper_rows_from_tex(PAPER_TEX.read_text())
+def test_paper_table_matches_the_paper() -> None:
+    parsed = _paper_rows()
     assert len(parsed) == len(TABLE_I) == 20
+    assert [r.object for r in TABLE_I] == list(parsed)  # the paper's order
     for row in TABLE_I:
+        assert set(row.figures) == set(parsed[row.object]) == set(PAPER_METHOD.values())
         for method, figures in row.figures.items():
             assert parsed[row.object][method] == pytest.approx(figures, abs=1e-9)
     assert set(PAPER_METHOD) == set(METHODS)
