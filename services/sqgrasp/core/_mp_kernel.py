@@ -35,6 +35,7 @@ order, so results are bit-for-bit the same on every run and for any thread count
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -50,12 +51,29 @@ _LOG_F_MIN = math.log(tol.min_inside_outside)
 _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
+class PointTerms(NamedTuple):
+    """The shared terms of the radial distance at one canonical-frame point q (:func:`_point`),
+    with X = (|qx|/ax)^(2/e2), Y = (|qy|/ay)^(2/e2), C = (|qz|/az)^(2/e1), A = X + Y,
+    B = A^(e2/e1) and F = B + C."""
+
+    d: float  # radial distance |q| (1 - g), negative inside
+    n: float  # |q|
+    g: float  # F^(-e1/2), i.e. 1/G
+    lx: float  # log X
+    ly: float  # log Y
+    lc: float  # log C
+    la: float  # log A
+    lb: float  # log B
+    lf: float  # log F, floored at log(tol.min_inside_outside)
+    xa: float  # X / A
+    clamped: float  # 1.0 if F sat on its floor, else 0.0
+
+
 @nb.njit(**_JIT)
 def _point(
     qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
-) -> tuple[float, ...]:
-    """Shared terms at one canonical-frame point: d, |q|, G, log X, log Y, log C, log A,
-    log B, log F (floored), X/A, clamped (1.0 if F sat on its floor)."""
+) -> PointTerms:
+    """The :class:`PointTerms` at the canonical-frame point q (``lax`` etc.: log semi-axes)."""
     k2 = 2.0 / e2
     k1 = 2.0 / e1
     lx = k2 * (math.log(max(abs(qx), _TINY)) - lax)
@@ -74,7 +92,7 @@ def _point(
         clamped = 1.0
     g = math.exp(-0.5 * e1 * lf)
     n = math.sqrt(qx * qx + qy * qy + qz * qz)
-    return n * (1.0 - g), n, g, lx, ly, lc, la, lb, lf, xa, clamped
+    return PointTerms(n * (1.0 - g), n, g, lx, ly, lc, la, lb, lf, xa, clamped)
 
 
 @nb.njit(**_JIT)
@@ -189,7 +207,7 @@ def distances(
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     for i in range(n_pts):
         qx, qy, qz = local_point(points, i, rot, t)
-        out[i] = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+        out[i] = _point(qx, qy, qz, e1, e2, lax, lay, laz).d
     return out
 
 
@@ -222,7 +240,7 @@ def box_distances(
                 qx = bx + rot[2, 0] * pz
                 qy = by + rot[2, 1] * pz
                 qz = bz + rot[2, 2] * pz
-                out[m] = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+                out[m] = _point(qx, qy, qz, e1, e2, lax, lay, laz).d
                 m += 1
     return out
 
@@ -251,7 +269,7 @@ def _cost_block(
         qx, qy, qz = local_point(points, i, rot, t)
         d = settled(qx, qy, qz, a, inv_a, e1, e2, gf, trunc)  # +-trunc where it surely clips
         if d == 0.0:
-            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            d = _point(qx, qy, qz, e1, e2, lax, lay, laz).d
             d = min(max(d, -trunc), trunc)
         r = (d - sdf[i]) * sqrt_w[i]
         part += r * r
@@ -677,7 +695,7 @@ def _band_slab(
             qz = bz + rot[2, 2] * pz
             if settled(qx, qy, qz, a, inv_a, e1, e2, gf, band) != 0.0:
                 continue  # surely |d| >= band: skip the logarithms
-            d = _point(qx, qy, qz, e1, e2, lax, lay, laz)[0]
+            d = _point(qx, qy, qz, e1, e2, lax, lay, laz).d
             if abs(d) < band:
                 pts[0, m] = x[i]
                 pts[1, m] = y[j]

@@ -45,6 +45,7 @@ being the other superquadrics' clipped minimum, so the residual is
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -67,12 +68,36 @@ def _lse(a: float, b: float) -> float:
     return m + math.log(math.exp(a - m) + math.exp(b - m))
 
 
+class TaubinTerms(NamedTuple):
+    """The shared terms of the near-Euclidean distance at one canonical-frame point q
+    (:func:`_terms`; log G = (e1/2) log F, F = S^(e2/e1) + (|qz|/az)^(2/e1), S the x-y sum)."""
+
+    d: float  # distance (1 - 1/G) / |grad log G|
+    lx: float  # (2/e2) log(|qx|/ax)
+    ly: float  # (2/e2) log(|qy|/ay)
+    lz: float  # (2/e1) log(|qz|/az)
+    ls: float  # log S
+    l1: float  # (e2/e1) log S
+    lf: float  # log F
+    wx: float  # weight of x in S
+    wy: float  # weight of y in S
+    w1: float  # weight of the x-y term in F
+    w2: float  # weight of the z term in F
+    inv_g: float  # 1/G
+    gx: float  # x component of grad log G (0 on the axis)
+    gy: float  # y component
+    gz: float  # z component
+    gn: float  # |grad log G| (floored)
+    sx: float  # qx, floored away from 0 with its sign
+    sy: float  # qy, likewise
+    sz: float  # qz, likewise
+
+
 @nb.njit(**_JIT)
 def _terms(
     qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
-) -> tuple[float, ...]:
-    """Shared terms at one canonical-frame point: d, lx, ly, lz, log S, l1, log F, wx, wy,
-    w1, w2, 1/G, gx, gy, gz, |grad log G|, and the three signed, floored coordinates."""
+) -> TaubinTerms:
+    """The :class:`TaubinTerms` at the canonical-frame point q (``lax`` etc.: log semi-axes)."""
     ux, uy, uz = max(abs(qx), _TINY), max(abs(qy), _TINY), max(abs(qz), _TINY)
     sx = ux if qx >= 0.0 else -ux
     sy = uy if qy >= 0.0 else -uy
@@ -95,7 +120,7 @@ def _terms(
     gn = math.sqrt(gx * gx + gy * gy + gz * gz)
     gn = max(gn, 1e-300)
     d = (1.0 - inv_g) / gn
-    return d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz
+    return TaubinTerms(d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz)
 
 
 @nb.njit(**_JIT)
@@ -140,13 +165,13 @@ def _distance(
     lay: float,
     laz: float,
     a: FloatArray,
-) -> tuple[float, bool, tuple[float, ...]]:
+) -> tuple[float, bool, TaubinTerms]:
     """(d, whether the box bound is the larger term, Taubin's shared terms) at one point."""
     terms = _terms(qx, qy, qz, e1, e2, lax, lay, laz)
     d_box = _box_distance(qx, qy, qz, a)
-    if d_box > terms[0]:
+    if d_box > terms.d:
         return d_box, True, terms
-    return terms[0], False, terms
+    return terms.d, False, terms
 
 
 @nb.njit(**_JIT)
@@ -161,7 +186,7 @@ def _partial(
     dqz: float,
     e1: float,
     e2: float,
-    t: tuple[float, ...],
+    t: TaubinTerms,
 ) -> float:
     """d(d) for given derivatives of lx, ly, lz, e2/e1, e1 and q (one direction)."""
     d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz = t
@@ -237,27 +262,19 @@ def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
 
 
 @nb.njit(**_JIT)
-def _fill_gradient(
-    t: tuple[float, ...], e1: float, e2: float, a: FloatArray, out: FloatArray
-) -> None:
+def _fill_gradient(t: TaubinTerms, e1: float, e2: float, a: FloatArray, out: FloatArray) -> None:
     """out (8,) = dd/d(e1, e2, ax, ay, az, qx, qy, qz) from the point's shared terms t."""
-    lx, ly, lz = t[1], t[2], t[3]
-    sx, sy, sz = t[16], t[17], t[18]
+    lx, ly, lz = t.lx, t.ly, t.lz
+    sx, sy, sz = t.sx, t.sy, t.sz
     k2, k1 = 2.0 / e2, 2.0 / e1
     out[0] = _partial(0.0, 0.0, -lz / e1, -e2 / (e1 * e1), 1.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[1] = _partial(-lx / e2, -ly / e2, 0.0, 1.0 / e1, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[2] = _partial(-k2 / a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[3] = _partial(0.0, -k2 / a[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
     out[4] = _partial(0.0, 0.0, -k1 / a[2], 0.0, 0.0, 0.0, 0.0, 0.0, e1, e2, t)
-    out[5] = (
-        _partial(k2 / sx, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, e1, e2, t) if t[12] != 0.0 else 0.0
-    )
-    out[6] = (
-        _partial(0.0, k2 / sy, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, e1, e2, t) if t[13] != 0.0 else 0.0
-    )
-    out[7] = (
-        _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t[14] != 0.0 else 0.0
-    )
+    out[5] = _partial(k2 / sx, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, e1, e2, t) if t.gx != 0.0 else 0.0
+    out[6] = _partial(0.0, k2 / sy, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, e1, e2, t) if t.gy != 0.0 else 0.0
+    out[7] = _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t.gz != 0.0 else 0.0
 
 
 @nb.njit(**_JIT)
