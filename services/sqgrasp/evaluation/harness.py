@@ -392,29 +392,34 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
     judge = GraspValidator(gt, cfg.gripper, sdf=gt_sdf)
     timer.add("judge_setup", t)
 
-    methods: dict[str, MethodResult] = {}
     sqs: list[Superquadric] = []
-    say(f"{obj.name}: {METHODS[0]}")
-    try:
+
+    def need_model(what: str) -> trimesh.Trimesh:
         if model is None:
-            raise FailedPrecondition(f"no model to plan on ({fid.error})")
-        methods[METHODS[0]], sqs = _superq(cfg, model, judge, views, gt, gt_sdf, fid, timer, seed)
-    except SQGraspError as err:
-        methods[METHODS[0]] = _failed(METHODS[0], views, err)
-    if np.isfinite(fid.chamfer_m):
+            raise FailedPrecondition(f"no model to {what} ({fid.error})")
+        return model
+
+    def superq() -> MethodResult:
+        result, found = _superq(
+            cfg, need_model("plan on"), judge, views, gt, gt_sdf, fid, timer, seed
+        )
+        sqs.extend(found)
+        return result
+
+    runs: dict[str, Callable[[], MethodResult]] = {
+        METHODS[0]: superq,
+        METHODS[1]: lambda: _sampler_mesh(cfg, need_model("sample"), judge, views, timer, seed),
+        METHODS[2]: lambda: _sampler_depth(cfg, gt, judge, views, timer, seed),
+    }
+    methods: dict[str, MethodResult] = {}
+    for name, run_method in runs.items():
+        say(f"{obj.name}: {name}")
+        try:
+            methods[name] = run_method()
+        except SQGraspError as err:  # the method fails on every view, the others still run
+            methods[name] = _failed(name, views, err)
+    if np.isfinite(fid.chamfer_m):  # set by the SuperQ-GRASP run on the model
         fid.chamfer_pct = 100.0 * fid.chamfer_m / diagonal
-    say(f"{obj.name}: {METHODS[1]}")
-    try:
-        if model is None:
-            raise FailedPrecondition(f"no model to sample ({fid.error})")
-        methods[METHODS[1]] = _sampler_mesh(cfg, model, judge, views, timer, seed)
-    except SQGraspError as err:
-        methods[METHODS[1]] = _failed(METHODS[1], views, err)
-    say(f"{obj.name}: {METHODS[2]}")
-    try:
-        methods[METHODS[2]] = _sampler_depth(cfg, gt, judge, views, timer, seed)
-    except SQGraspError as err:
-        methods[METHODS[2]] = _failed(METHODS[2], views, err)
     return ObjectResult(
         obj.name,
         obj.category,

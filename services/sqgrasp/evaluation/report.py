@@ -20,6 +20,7 @@ import csv
 import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from string import Template
 
 import numpy as np
 
@@ -92,6 +93,8 @@ REPORT_STAGES = (
     "object_total",
 )
 CHART_METRICS = (("mNum", ""), ("mTD", "m"), ("mRD", "deg"))
+#: report.md: the prose, with ``$name`` where write_report puts figures and tables.
+REPORT_TEMPLATE = Template((Path(__file__).parent / "report_template.md").read_text())
 
 
 def fmt(x: object, digits: int = 2) -> str:
@@ -193,6 +196,11 @@ def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
     return rows
 
 
+def _block(lines: list[str]) -> str:
+    """Markdown lines as one block for the template (its blank line after is the template's)."""
+    return "\n".join(lines[:-1] if lines and lines[-1] == "" else lines)
+
+
 def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -233,20 +241,10 @@ def wins(results: list[ObjectResult]) -> dict[str, dict[str, int]]:
     return out
 
 
-def _paper_section(results: list[ObjectResult]) -> list[str]:
+def _paper_tables(results: list[ObjectResult]) -> list[str]:
+    """Table I of the paper beside our figures, one table per method."""
     by_name = {r.name: r for r in results}
-    lines = [
-        "## Paper's Table I beside ours (different objects)",
-        "",
-        "The paper's numbers are for *its* objects (PartNet-Mobility models and real scans, "
-        "NeRF-reconstructed) and its baselines are Contact-GraspNet; ours are our procedural "
-        "objects in the same category slot and the geometric sampler. **A row compares two "
-        "different objects that share a category and an index**, not a reproduction of that "
-        "object. The paper's mRD is the reference code's signed-average formula, so the "
-        "column beside it is our `mRD_ref_signed` (same formula); our headline mRD (mean "
-        "absolute geodesic angle) follows. Real-world rows have no counterpart here.",
-        "",
-    ]
+    lines: list[str] = []
     for ours in METHODS:
         paper = PAPER_METHOD[ours]
         lines.append(f"### {ours} (paper: {paper})")
@@ -316,6 +314,130 @@ def _variant_config(cfg: EvalConfig) -> str:
     return ""
 
 
+def _results_table(rows: list[dict[str, object]]) -> list[str]:
+    """One row per object and method, as results.csv."""
+    return _table(
+        [
+            "object",
+            "method",
+            "mNum",
+            "mTD [m]",
+            "mRD [deg]",
+            "mRD Euler [deg]",
+            "mRD ref-signed [deg]",
+            "views_ok",
+            "returned/view",
+            "error",
+        ],
+        [
+            [
+                str(r["object"]),
+                str(r["method"]),
+                fmt(r["mNum"]),
+                fmt(r["mTD"]),
+                fmt(r["mRD"]),
+                fmt(r["mRD_euler"]),
+                fmt(r["mRD_ref_signed"]),
+                f"{r['views_ok']}/{r['views']}",
+                fmt(r["returned_mean"], 1),
+                str(r["error"]),
+            ]
+            for r in rows
+        ],
+    )
+
+
+def _means_table(results: list[ObjectResult]) -> list[str]:
+    """Per method: means over objects and the objects on which it is best."""
+    means, w = method_means(results), wins(results)
+    return _table(
+        [
+            "method",
+            "mean mNum",
+            "mean mTD [m]",
+            "mean mRD [deg]",
+            "mean mRD ref-signed [deg]",
+            "objects with a valid view",
+            "best mNum",
+            "best mTD",
+            "best mRD",
+        ],
+        [
+            [
+                m,
+                fmt(means[m]["mNum"]),
+                fmt(means[m]["mTD"]),
+                fmt(means[m]["mRD"]),
+                fmt(means[m]["mRD_ref_signed"]),
+                f"{int(means[m]['objects_ok'])}/{len(results)}",
+                str(w[m]["mNum"]),
+                str(w[m]["mTD"]),
+                str(w[m]["mRD"]),
+            ]
+            for m in METHODS
+        ],
+    )
+
+
+def _fidelity_table(fid_rows: list[dict[str, object]]) -> list[str]:
+    """One row per object: the decomposition and the model against the ground truth."""
+    return _table(
+        [
+            "object",
+            "faces",
+            "diagonal [m]",
+            "SQs",
+            "IoU model",
+            "IoU gt",
+            "true IoU gt",
+            "Chamfer [m]",
+            "Chamfer [% diag]",
+            "model vs gt Chamfer [m]",
+            "candidates valid/all",
+            "model vs gt IoU",
+            "error",
+        ],
+        [
+            [
+                str(f["object"]),
+                str(f["faces"]),
+                fmt(f["diagonal_m"]),
+                str(f["n_sq"]),
+                fmt(f["iou_model"], 3),
+                fmt(f["iou_gt"], 3),
+                fmt(f["true_iou_gt"], 3),
+                fmt(f["chamfer_m"], 4),
+                fmt(f["chamfer_pct"]),
+                fmt(f["model_chamfer_m"], 4),
+                f"{f['candidates_valid']}/{f['candidates']}",
+                fmt(f["model_iou_gt"], 3),
+                str(f["error"]),
+            ]
+            for f in fid_rows
+        ],
+    )
+
+
+def _timings_table(results: list[ObjectResult]) -> list[str]:
+    """Seconds of the report's stages per object."""
+    return _table(
+        ["object", *REPORT_STAGES],
+        [[r.name, *(fmt(r.seconds.get(k, float("nan"))) for k in REPORT_STAGES)] for r in results],
+    )
+
+
+def _picture_lines(out: Path, charts: list[Path], pictures: list[Path]) -> list[str]:
+    """The Pictures section (no lines without pictures)."""
+    if not (charts or pictures):
+        return []
+    lines = ["## Pictures", ""]
+    lines += [f"![{p.stem}]({p.relative_to(out).as_posix()})" for p in charts]
+    lines += [""]
+    for p in pictures:
+        lines += [f"### {p.stem}", "", f"![{p.stem}]({p.relative_to(out).as_posix()})", ""]
+    return lines
+
+
 def write_report(
     results: list[ObjectResult], cfg: EvalConfig, out: Path, command: str, wall_seconds: float
 ) -> dict[str, Path]:
@@ -353,218 +475,33 @@ def write_report(
     for p in pictures + charts:
         files[str(p.relative_to(out))] = p
 
-    lines = [
-        "# SuperQ-GRASP evaluation: Table I protocol",
-        "",
-        f"**Variant: `{cfg.variant}`**: {VARIANT_TEXT[cfg.variant]}; the ground-truth mesh "
-        "judges every grasp.",
-        "",
-        f"Command: `{command}`  ",
-        f"Wall time: {wall_seconds:.1f} s for {len(results)} objects.  ",
-        f"Config: {cfg.n_views} views per object (half at r = {cfg.radius:.2f} m, half at 1.5 r), "
-        f"top {cfg.top_k} grasps per method and view, SDF resolution {cfg.resolution}, "
-        f"variant `{cfg.variant}`"
-        + _variant_config(cfg)
-        + f", sampler {cfg.sampler.n_samples} samples, gripper `{cfg.gripper.name}`, seed {cfg.seed}.",
-        "",
-        "Every method's grasps are judged by one `GraspValidator` on the object's ground-truth "
-        "mesh (collision with clearance, antipodal contacts, width). Per view the chosen grasp "
-        "is the valid one of least rotation from the current gripper pose. **mNum**: valid "
-        "grasps per view over all views; **mTD** [m] and **mRD** [deg]: translation and "
-        "rotation from the gripper to the chosen grasp, over the views with a valid grasp "
-        "(`views_ok`). Lower mTD/mRD means a grasp on the near side; they are not errors "
-        "against a ground truth.",
-        "",
-        "## Results per object",
-        "",
-    ]
-    table_rows = [
-        [
-            str(r["object"]),
-            str(r["method"]),
-            fmt(r["mNum"]),
-            fmt(r["mTD"]),
-            fmt(r["mRD"]),
-            fmt(r["mRD_euler"]),
-            fmt(r["mRD_ref_signed"]),
-            f"{r['views_ok']}/{r['views']}",
-            fmt(r["returned_mean"], 1),
-            str(r["error"]),
-        ]
-        for r in rows
-    ]
-    lines += _table(
-        [
-            "object",
-            "method",
-            "mNum",
-            "mTD [m]",
-            "mRD [deg]",
-            "mRD Euler [deg]",
-            "mRD ref-signed [deg]",
-            "views_ok",
-            "returned/view",
-            "error",
-        ],
-        table_rows,
-    )
-
-    means, w = method_means(results), wins(results)
-    lines += [
-        "## Over all objects",
-        "",
-        "Means over objects (mTD, mRD over the objects with at least one valid view) and "
-        "the number of objects on which each method is best (ties count for each), as the "
-        "paper counts them.",
-        "",
-    ]
-    lines += _table(
-        [
-            "method",
-            "mean mNum",
-            "mean mTD [m]",
-            "mean mRD [deg]",
-            "mean mRD ref-signed [deg]",
-            "objects with a valid view",
-            "best mNum",
-            "best mTD",
-            "best mRD",
-        ],
-        [
-            [
-                m,
-                fmt(means[m]["mNum"]),
-                fmt(means[m]["mTD"]),
-                fmt(means[m]["mRD"]),
-                fmt(means[m]["mRD_ref_signed"]),
-                f"{int(means[m]['objects_ok'])}/{len(results)}",
-                str(w[m]["mNum"]),
-                str(w[m]["mTD"]),
-                str(w[m]["mRD"]),
-            ]
-            for m in METHODS
-        ],
-    )
-    lines += [
-        "## How mRD is computed, and what the reference did",
-        "",
-        "- **mRD** (our headline): the geodesic angle of `R_cur^T R_grasp`, the minimum over "
-        "the grasp and its 180-degree roll twin, averaged over views as an absolute value.",
-        "- **mRD Euler** (the paper's variant): the relative rotation as extrinsic 'xyz' Euler "
-        "angles with the roll folded into [-90, 90] deg; the mean of the absolute angles over "
-        "views and the 3 components.",
-        "- **mRD ref-signed**: what the reference code (`baseline_comparison.py`) printed: "
-        "`mean_k |sum_views r_k / n_ok|`. It averages the *signed* Euler angles over the views "
-        "before taking the absolute value, so a view needing +30 deg and one needing -30 deg "
-        "about the same axis cancel to 0. The figure is therefore never larger than mRD Euler "
-        "and can be much smaller than any single view's rotation (on one object's 8 views: "
-        "14.0 deg from the reference code's formula against a mean |angle| of 35.2 deg). The "
-        "paper's Table I used this formula; compare it with our ref-signed column, not with "
-        "our mRD.",
-        "",
-        "## Decomposition fidelity",
-        "",
-        f"SQs from the mesh the methods see (variant `{cfg.variant}`: the reconstruction, the "
-        "built model or the ground truth itself). "
-        "IoU is the voxel IoU of the SQ union against the occupancy of the mesh it decomposed "
-        "(model) and of the ground truth (gt), on the SDF grid; true IoU gt is the volume IoU "
-        "against the ground truth at random points (a twice finer SDF of it), which does not "
-        "depend on where the grid planes fall; Chamfer is the symmetric "
-        "Chamfer distance between the SQ union's surface and the ground-truth surface, in "
-        "metres and in % of the ground truth's bounding-box diagonal. The model-vs-gt columns "
-        "compare the mesh the methods saw with the ground truth (Chamfer, and volume IoU on a "
-        "64^3 grid): how far the reconstruction or the build itself is off."
-        + (
+    picture_lines = _picture_lines(out, charts, pictures)
+    text = REPORT_TEMPLATE.substitute(
+        variant=cfg.variant,
+        variant_text=VARIANT_TEXT[cfg.variant],
+        command=command,
+        wall_seconds=f"{wall_seconds:.1f}",
+        n_objects=len(results),
+        n_views=cfg.n_views,
+        radius=f"{cfg.radius:.2f}",
+        top_k=cfg.top_k,
+        resolution=cfg.resolution,
+        variant_config=_variant_config(cfg),
+        sampler_samples=cfg.sampler.n_samples,
+        gripper=cfg.gripper.name,
+        seed=cfg.seed,
+        build_note=(
             " The build's seconds are the `build` stage below (per stage in `timings.csv`)."
             if cfg.variant == "built"
             else ""
         ),
-        "",
-    ]
-    lines += _table(
-        [
-            "object",
-            "faces",
-            "diagonal [m]",
-            "SQs",
-            "IoU model",
-            "IoU gt",
-            "true IoU gt",
-            "Chamfer [m]",
-            "Chamfer [% diag]",
-            "model vs gt Chamfer [m]",
-            "candidates valid/all",
-            "model vs gt IoU",
-            "error",
-        ],
-        [
-            [
-                str(f["object"]),
-                str(f["faces"]),
-                fmt(f["diagonal_m"]),
-                str(f["n_sq"]),
-                fmt(f["iou_model"], 3),
-                fmt(f["iou_gt"], 3),
-                fmt(f["true_iou_gt"], 3),
-                fmt(f["chamfer_m"], 4),
-                fmt(f["chamfer_pct"]),
-                fmt(f["model_chamfer_m"], 4),
-                f"{f['candidates_valid']}/{f['candidates']}",
-                fmt(f["model_iou_gt"], 3),
-                str(f["error"]),
-            ]
-            for f in fid_rows
-        ],
+        results_table=_block(_results_table(rows)),
+        means_table=_block(_means_table(results)),
+        fidelity_table=_block(_fidelity_table(fid_rows)),
+        timings_table=_block(_timings_table(results)),
+        paper_tables=_block(_paper_tables(results)),
+        pictures="\n".join(picture_lines) + "\n" if picture_lines else "",
     )
-    lines += [
-        "## Seconds per stage",
-        "",
-        "Totals per object over all views (query, render and sampling stages summed over "
-        "the views; `judge` is the ground-truth validation of every method's grasps). "
-        "All stages are in `timings.csv`.",
-        "",
-    ]
-    lines += _table(
-        ["object", *REPORT_STAGES],
-        [[r.name, *(fmt(r.seconds.get(k, float("nan"))) for k in REPORT_STAGES)] for r in results],
-    )
-    lines += _paper_section(results)
-    if charts or pictures:
-        lines += ["## Pictures", ""]
-        lines += [f"![{p.stem}]({p.relative_to(out).as_posix()})" for p in charts]
-        lines += [""]
-        for p in pictures:
-            lines += [f"### {p.stem}", "", f"![{p.stem}]({p.relative_to(out).as_posix()})", ""]
-    lines += [
-        "## Protocol notes",
-        "",
-        "- Viewpoints: elevations 0/18/36/54 deg and azimuths in 15-degree steps as the "
-        "reference, drawn without replacement from a seeded generator (the reference drew with "
-        "replacement, unseeded, and ran only the first view). The gripper shares the camera's "
-        "origin and approaches along its optical axis. The inner radius is raised to "
-        "0.5 diagonal + 0.5 m for objects so large the camera would be inside them.",
-        "- SuperQ-GRASP validates its candidates on the mesh it was given (the reconstruction), "
-        "then returns the nearest valid grasps (`make_query_index(...).query(k=top_k)`); those "
-        "are judged again on the ground truth here, so reconstruction errors show up as "
-        "invalid grasps.",
-        "- Sampler+Mesh samples the whole model (no approach filter), so its grasps do not depend "
-        "on the view: every view judges the same grasps and only the chosen one differs.",
-        "- Sampler+Depth ray-casts the ground-truth mesh at the Spot hand camera (640x480, "
-        "f = 552 px), depth range 0.2-4 m (the reference's 2 m cut dropped most 2.4 m views), "
-        "and keeps hands approaching from the camera's side.",
-        "- The reconstructed variant (`degrade.reconstruct_like_nerf`) resamples the object by "
-        "marching cubes on a coarse density grid with noise, floaters, holes and Taubin "
-        "smoothing. Its holes are 2 voxels in radius; the core's SDF keeps the inside through "
-        "them with its winding-number fallback (`core/sdf.py`).",
-        "- The built variant (`evaluation.built`) renders the ground truth (textured, Lambert, "
-        "white background) from rings of cameras above the bounding-box centre (never from "
-        "below: the object stands on the floor), turned about the vertical by a seeded angle, "
-        "and runs `build_model` with those known poses on a seeded CPU field; its mesh is in "
-        "the object's frame, in metres. Parts thinner than about a field voxel come back "
-        "thickened or missing, the underside stays as the visual hull leaves it.",
-        "- The baselines stand in for Contact-GraspNet, whose weights cannot be downloaded here.",
-        "",
-    ]
-    (out / "report.md").write_text("\n".join(lines))
+    (out / "report.md").write_text(text)
     files["report.md"] = out / "report.md"
     return files
