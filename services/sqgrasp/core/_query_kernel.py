@@ -1,8 +1,8 @@
 """The nearest-grasp query's two loops, compiled (numba).
 
 Private to :mod:`sqgrasp.core.sq_distance` and :mod:`sqgrasp.core.grasp_query`. A query is a
-few dozen tiny array operations; as numpy calls they cost 0.3 ms at the median on a 2-core
-AMD EPYC (mostly call overhead), compiled one pass each.
+few dozen tiny array operations; as numpy calls their cost is mostly call overhead
+(``bench/bench_query.py`` and the README's performance table), compiled one pass each.
 
 ``surface_order`` orders SQs nearest surface first, exactly as the brute force over all
 samples would (``SuperquadricDistance.distance`` then ``lexsort((index, d))``), without

@@ -42,17 +42,10 @@ gathered, inside the SQ's oriented box grown by the band; a sample at least T fr
 box skips the distance (it clips to T), and so does one whose distance logarithm-free
 lp-norm bounds already place beyond the band or the truncation (``_mp_kernel.radial_bounds``).
 The largest LM sample sets and band-pass windows (a seat's) run on both cores, with the
-serial result bit for bit (``_threads``). Measured on a 2-core AMD EPYC, 2026-12-17
-(``bench/bench_mp.py --reference-mps``), against SuperQ-GRASP's own ``MPS.py`` run in the
-same process on the same SDF (9.6-10.3 s on chair6, 18.9-23.1 s on chair2), each of its runs
-bracketed by this MP's best of 5 just before and just after it, 8 such timings in two runs:
-chair6 0.28-0.30 s in the table rows (28-40x), chair2 0.46-0.47 s (37-45x); with the
-refinement chair6 0.35-0.37 s (23-29x, median 26x) and chair2 0.60-0.62 s (30-34x). A third
-run, with the machine ~35% slow throughout (``MPS.py`` 13-14 s on chair6): chair6 22-32x
-with the refinement, chair2 27-34x. (Before
-the threads, 16 timings: chair6 22-40x, with the refinement 18-32x; the lowest came in
-seconds when the machine ran this MP 40% slow.) ``optimizer="reference"`` swaps in scipy's
-TRF with a numerical Jacobian (the reference's optimiser) for comparison.
+serial result bit for bit (``_threads``). Its speed against SuperQ-GRASP's own ``MPS.py`` on
+the same SDF is measured by ``bench/bench_mp.py --reference-mps``; the figures are in the
+README's performance table. ``optimizer="reference"`` swaps in scipy's TRF with a numerical
+Jacobian (the reference's optimiser) for comparison.
 
 Thin parts (departure from the reference). The reference's SDF (mesh2sdf, ``level = 2/N``)
 is the shell one voxel outside the surface, so its parts are ~2 voxels thicker than in this

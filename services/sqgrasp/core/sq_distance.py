@@ -11,8 +11,8 @@ Used by the nearest-grasp query to order SQs by the distance from the gripper to
   within ``|scale|`` of its centre, so ``|p - centre| - |scale|`` bounds its sample distance
   from below, and an SQ is measured only once its bound is the smallest left. The result is
   exactly the order of the brute-force sample distances (ties by SQ index). One compiled pass
-  (``_query_kernel.surface_order``); the previous numpy version (a KD-tree's first 16
-  neighbours, then a heap) took 0.12 ms at the median per query on a 2-core AMD EPYC.
+  (``_query_kernel.surface_order``), cheaper than the numpy version it replaced (a KD-tree's
+  first 16 neighbours, then a heap; ``bench/bench_query.py``).
 - **Inside.** The sign comes from the inside-outside function (exact). An SQ that contains
   the point has a negative distance and comes first (the deepest first).
 """

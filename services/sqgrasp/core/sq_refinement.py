@@ -32,9 +32,8 @@ Measured (``bench/bench_mp.py``, one thread; true IoU = Monte Carlo against a 3x
 standard errors 0.0001-0.0004.) Four LM iterations per SQ and round: five gave the same
 IoUs (chair2 0.9499 both) in 17% more time.
 
-The refinement costs a fifth to a third of Marching Primitives' time (chair6 0.064-0.07 s,
-chair2 0.12-0.17 s on a 2-core AMD EPYC, 2026-12-17, where Marching Primitives takes
-0.28-0.30 s and 0.39-0.56 s; the machine's speed varies by a third within minutes).
+The refinement costs a fifth to a third of Marching Primitives' time (``bench/bench_mp.py``;
+the figures are in the README's performance table).
 
 What was left on chair2 after the first version (0.927) was not the seat's shape: Taubin's
 distance read 0.17 voxel for points 1.56 voxels past the seat's bottom edge, which pinned

@@ -2,10 +2,9 @@
 
 The SDF, Marching Primitives, refinement and query kernels are numba functions cached on disk
 (in a folder named by the core's source, ``core._numba_cache``). A fresh checkout or
-container compiles them on first use: 29-59 s on a 2-core AMD EPYC (2026-12-17; the larger
-figures once the LM, the fit set-up and the threaded kernels were compiled too, and in CI), which a client would
-otherwise see as its first decomposition call (a 20 s deadline ran out in CI). With the cache
-present this takes ~0.5 s (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
+container compiles them on first use (the README gives the time on 2 cores), which a client
+would otherwise see as its first decomposition call: a 20 s deadline ran out in CI. With the
+cache present this takes well under a second (loading it). ``scripts/bootstrap.sh`` runs it once after installing.
 
 Run: ``.venv/bin/python -m sqgrasp.core.warmup``.
 """
