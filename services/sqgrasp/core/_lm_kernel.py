@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
 from . import _mp_kernel as mk
 from . import _refine_kernel as rk
+from ._jit import kernel
 
 FloatArray = NDArray[np.float64]
 
@@ -28,10 +28,9 @@ MP_SAMPLES = 0
 UNION = 1
 _LAMBDA0 = 1e-3
 _LAMBDA_MIN, _LAMBDA_MAX = 1e-9, 1e9
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
-@nb.njit(**_JIT)
+@kernel
 def cost(
     kind: int,
     points: FloatArray,
@@ -53,7 +52,7 @@ def cost(
     return rk.union_cost(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
 
 
-@nb.njit(**_JIT)
+@kernel
 def normal(
     kind: int,
     points: FloatArray,
@@ -78,7 +77,7 @@ def normal(
     )
 
 
-@nb.njit(**_JIT)
+@kernel
 def levenberg_marquardt(
     kind: int,
     points: FloatArray,

@@ -11,6 +11,7 @@ padded box, instead of the whole padded box (up to ~60^3 voxels in the reference
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -272,8 +273,8 @@ def _switch(
     sum_w: float,
     n_active: int,
     lb: FloatArray,
-    bounds_for,
-    cfg: FitSettings,  # type: ignore[no-untyped-def]
+    bounds_for: Callable[[SQState], FloatArray],
+    cfg: FitSettings,
 ) -> tuple[SQState, float, float]:
     """Try the switching candidates of the previous iterate ``x``, best first; keep the first
     refit that beats both the current and the previous average cost, else take ``x_n``.

@@ -11,18 +11,17 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import kernel
 from ._mp_kernel import active_band, active_band_parallel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
-@nb.njit(**_JIT)
+@kernel
 def size_valid(
     x8: FloatArray, rot: FloatArray, t_lb: FloatArray, t_ub: FloatArray, trunc: float
 ) -> NDArray[np.bool_]:
@@ -41,7 +40,7 @@ def size_valid(
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def scale_upper(
     rot: FloatArray, t: FloatArray, corners: FloatArray, cap: float, floor: FloatArray
 ) -> FloatArray:
@@ -57,7 +56,7 @@ def scale_upper(
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def box_range(
     ax: FloatArray,
     ay: FloatArray,
@@ -81,7 +80,7 @@ def box_range(
     return i0, i1
 
 
-@nb.njit(**_JIT)
+@kernel
 def iteration_setup(
     values: FloatArray,
     ax: FloatArray,

@@ -42,13 +42,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _threads  # noqa: F401 - sets the threading layer before any parallel kernel compiles
+from ._jit import kernel, parallel_kernel
 from .constants import tol
 
 FloatArray = NDArray[np.float64]
 
 _TINY = 1e-300  # smallest magnitude that enters a logarithm (points on an SQ axis)
 _LOG_F_MIN = math.log(tol.min_inside_outside)
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 class PointTerms(NamedTuple):
@@ -69,7 +69,7 @@ class PointTerms(NamedTuple):
     clamped: float  # 1.0 if F sat on its floor, else 0.0
 
 
-@nb.njit(**_JIT)
+@kernel
 def _point(
     qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
 ) -> PointTerms:
@@ -95,7 +95,7 @@ def _point(
     return PointTerms(n * (1.0 - g), n, g, lx, ly, lc, la, lb, lf, xa, clamped)
 
 
-@nb.njit(**_JIT)
+@kernel
 def local_point(
     points: FloatArray, i: int, rot: FloatArray, t: FloatArray
 ) -> tuple[float, float, float]:
@@ -110,16 +110,17 @@ def local_point(
     )
 
 
-@nb.njit(**_JIT)
+@kernel
 def box_gap2(qx: float, qy: float, qz: float, a: FloatArray) -> float:
     """Squared distance from the canonical-frame point q to the box |q| <= a (0 inside)."""
     gx = max(abs(qx) - a[0], 0.0)
     gy = max(abs(qy) - a[1], 0.0)
     gz = max(abs(qz) - a[2], 0.0)
-    return gx * gx + gy * gy + gz * gz
+    gap2: float = gx * gx + gy * gy + gz * gz
+    return gap2
 
 
-@nb.njit(**_JIT)
+@kernel
 def radial_bounds(
     qx: float, qy: float, qz: float, inv_a: FloatArray, e1: float, e2: float, gf: float
 ) -> tuple[float, float]:
@@ -154,7 +155,7 @@ def radial_bounds(
 _DECIDED_MARGIN = 1e-9  # relative: far above the rounding of either form of d
 
 
-@nb.njit(**_JIT)
+@kernel
 def decided(d_lo: float, d_hi: float, limit: float) -> float:
     """+limit if ``d >= limit`` surely, -limit if ``d <= -limit`` surely, else 0 (bounds
     from :func:`radial_bounds`, limit > 0)."""
@@ -165,19 +166,19 @@ def decided(d_lo: float, d_hi: float, limit: float) -> float:
     return 0.0
 
 
-@nb.njit(**_JIT)
+@kernel
 def g_floor(e1: float) -> float:
     """``G`` where ``F`` sits on its floor ``min_inside_outside``."""
     return math.exp(0.5 * e1 * _LOG_F_MIN)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _shape_logs(a: FloatArray, e1: float) -> tuple[float, float, float, FloatArray, float]:
     """Per-SQ constants of the kernels: log a (3 floats), 1/a (3,), :func:`g_floor`."""
     return math.log(a[0]), math.log(a[1]), math.log(a[2]), 1.0 / a, g_floor(e1)
 
 
-@nb.njit(**_JIT)
+@kernel
 def settled(
     qx: float,
     qy: float,
@@ -197,7 +198,7 @@ def settled(
     return decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), limit)
 
 
-@nb.njit(**_JIT)
+@kernel
 def distances(
     points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray
 ) -> FloatArray:
@@ -211,7 +212,7 @@ def distances(
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def box_distances(
     x: FloatArray,
     y: FloatArray,
@@ -248,7 +249,7 @@ def box_distances(
 _BLOCK = 512  # points per partial sum (fixed: the summation order never depends on threads)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _cost_block(
     points: FloatArray,
     sdf: FloatArray,
@@ -276,7 +277,7 @@ def _cost_block(
     return part
 
 
-@nb.njit(**_JIT)
+@kernel
 def cost(
     points: FloatArray,
     sdf: FloatArray,
@@ -298,7 +299,7 @@ def cost(
     return total
 
 
-@nb.njit(parallel=True, **_JIT)
+@parallel_kernel
 def _cost_blocks(
     points: FloatArray,
     sdf: FloatArray,
@@ -318,7 +319,7 @@ def _cost_blocks(
         )
 
 
-@nb.njit(**_JIT)
+@kernel
 def cost_parallel(
     points: FloatArray,
     sdf: FloatArray,
@@ -340,7 +341,7 @@ def cost_parallel(
     return total
 
 
-@nb.njit(**_JIT)
+@kernel
 def normal_equations(
     points: FloatArray,
     sdf: FloatArray,
@@ -388,7 +389,7 @@ def normal_equations(
     return total, hess, grad
 
 
-@nb.njit(parallel=True, **_JIT)
+@parallel_kernel
 def _normal_blocks(
     points: FloatArray,
     sdf: FloatArray,
@@ -424,7 +425,7 @@ def _normal_blocks(
         )
 
 
-@nb.njit(**_JIT)
+@kernel
 def normal_equations_parallel(
     points: FloatArray,
     sdf: FloatArray,
@@ -453,7 +454,7 @@ def normal_equations_parallel(
     return total, hess, grad
 
 
-@nb.njit(**_JIT)
+@kernel
 def _normal_block(
     points: FloatArray,
     sdf: FloatArray,
@@ -518,7 +519,7 @@ def _normal_block(
     return part
 
 
-@nb.njit(**_JIT)
+@kernel
 def pose_jacobian(
     dq0: float,
     dq1: float,
@@ -539,7 +540,7 @@ def pose_jacobian(
     jr[10] = -(rot[2, 0] * dq0 + rot[2, 1] * dq1 + rot[2, 2] * dq2)
 
 
-@nb.njit(**_JIT)
+@kernel
 def add_row(jr: FloatArray, r: float, sw: float, part_h: FloatArray, part_g: FloatArray) -> None:
     """Add one weighted Jacobian row (unweighted jr (11,), weighted residual r) to the upper
     triangle of the block's ``J^T J`` and to its ``J^T r``."""
@@ -550,7 +551,7 @@ def add_row(jr: FloatArray, r: float, sw: float, part_h: FloatArray, part_g: Flo
             part_h[u, v] += ju * jr[v] * sw
 
 
-@nb.njit(**_JIT)
+@kernel
 def add_block(part_h: FloatArray, part_g: FloatArray, hess: FloatArray, grad: FloatArray) -> None:
     """Add a block's partial sums to the totals (upper triangle), in a fixed order."""
     for u in range(11):
@@ -559,7 +560,7 @@ def add_block(part_h: FloatArray, part_g: FloatArray, hess: FloatArray, grad: Fl
             hess[u, v] += part_h[u, v]
 
 
-@nb.njit(**_JIT)
+@kernel
 def symmetrize(hess: FloatArray) -> None:
     """Copy the upper triangle of (11, 11) to the lower."""
     for u in range(11):
@@ -567,7 +568,7 @@ def symmetrize(hess: FloatArray) -> None:
             hess[u, v] = hess[v, u]
 
 
-@nb.njit(**_JIT)
+@kernel
 def active_band(
     x: FloatArray,
     y: FloatArray,
@@ -599,7 +600,7 @@ def active_band(
     return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
 
 
-@nb.njit(parallel=True, **_JIT)
+@parallel_kernel
 def _band_slabs(
     x: FloatArray,
     y: FloatArray,
@@ -624,7 +625,7 @@ def _band_slabs(
         )
 
 
-@nb.njit(**_JIT)
+@kernel
 def active_band_parallel(
     x: FloatArray,
     y: FloatArray,
@@ -659,7 +660,7 @@ def active_band_parallel(
     return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
 
 
-@nb.njit(**_JIT)
+@kernel
 def _band_slab(
     x: FloatArray,
     y: FloatArray,
@@ -710,7 +711,7 @@ def _band_slab(
 BOXED = np.array([0, 1, 2, 3, 4, 8, 9, 10])
 
 
-@nb.njit(**_JIT)
+@kernel
 def _cholesky_solve(a: FloatArray, b: FloatArray, free: NDArray[np.bool_], out: FloatArray) -> bool:
     """Solve a[free, free] x = b[free] (SPD) into out[free] (other entries 0); False if a
     pivot is not positive."""
@@ -743,7 +744,7 @@ def _cholesky_solve(a: FloatArray, b: FloatArray, free: NDArray[np.bool_], out: 
     return True
 
 
-@nb.njit(**_JIT)
+@kernel
 def damped_step(
     hess: FloatArray, grad: FloatArray, lam: float, x8: FloatArray, lb: FloatArray, ub: FloatArray
 ) -> FloatArray:
@@ -782,7 +783,7 @@ def damped_step(
     return step
 
 
-@nb.njit(**_JIT)
+@kernel
 def apply_step(
     x8: FloatArray, rot: FloatArray, step: FloatArray, lb: FloatArray, ub: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -798,8 +799,8 @@ def apply_step(
         c1, c2 = 1.0, 0.0
     else:
         c1, c2 = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
-    k = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    skew = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
     # The products go through BLAS (np.dot), as numpy's ``@`` does, so the result is the
     # one the earlier numpy form gave, bit for bit.
-    exp_w = (np.eye(3) + c1 * k) + c2 * np.dot(k, k)
+    exp_w = (np.eye(3) + c1 * skew) + c2 * np.dot(skew, skew)
     return out, np.dot(rot, exp_w)

@@ -20,26 +20,26 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
+
+from ._jit import kernel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
-
-@nb.njit(**_JIT)
+@kernel
 def _pnorm2(u: float, v: float, p: float) -> float:
     """(u^p + v^p)^(1/p) for u, v >= 0 without overflow (``sq_distance._pnorm2``)."""
     hi = max(u, v)
     lo = min(u, v)
     safe = hi if hi > 0.0 else 1.0
-    return hi * (1.0 + (lo / safe) ** p) ** (1.0 / p)
+    norm: float = hi * (1.0 + (lo / safe) ** p) ** (1.0 / p)
+    return norm
 
 
-@nb.njit(**_JIT)
+@kernel
 def _inside(
     i: int,
     px: float,
@@ -63,7 +63,7 @@ def _inside(
     return _pnorm2(_pnorm2(lx, ly, p_inner[i]), lz, p_outer[i]) < 1.0
 
 
-@nb.njit(**_JIT)
+@kernel
 def _sample_distance(
     i: int, px: float, py: float, pz: float, samples: FloatArray, start: IntArray
 ) -> float:
@@ -77,7 +77,7 @@ def _sample_distance(
     return math.sqrt(best)
 
 
-@nb.njit(**_JIT)
+@kernel
 def surface_order(
     point: FloatArray,
     rotation: FloatArray,
@@ -165,7 +165,7 @@ def surface_order(
     return order[:m], dist[:m]
 
 
-@nb.njit(**_JIT)
+@kernel
 def rank_rows(
     sq_ids: IntArray,
     start: IntArray,

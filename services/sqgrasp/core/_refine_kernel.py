@@ -47,22 +47,21 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import kernel
 from ._mp_kernel import add_block, add_row, box_gap2, local_point, pose_jacobian, symmetrize
 
 FloatArray = NDArray[np.float64]
 
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 # Smallest |q| component [voxels] that enters a logarithm; a coordinate this close to an SQ
 # symmetry plane contributes no gradient (the symmetric choice at a crease).
 _TINY = 1e-9
 _BLOCK = 512  # points per partial sum (fixed order: bit-for-bit repeatable)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _lse(a: float, b: float) -> float:
     m = max(a, b)
     return m + math.log(math.exp(a - m) + math.exp(b - m))
@@ -93,7 +92,7 @@ class TaubinTerms(NamedTuple):
     sz: float  # qz, likewise
 
 
-@nb.njit(**_JIT)
+@kernel
 def _terms(
     qx: float, qy: float, qz: float, e1: float, e2: float, lax: float, lay: float, laz: float
 ) -> TaubinTerms:
@@ -123,16 +122,17 @@ def _terms(
     return TaubinTerms(d, lx, ly, lz, ls, l1, lf, wx, wy, w1, w2, inv_g, gx, gy, gz, gn, sx, sy, sz)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _box_distance(qx: float, qy: float, qz: float, a: FloatArray) -> float:
     """Signed distance [voxels] from a canonical-frame point to the box |q| <= a (negative inside)."""
     ox, oy, oz = abs(qx) - a[0], abs(qy) - a[1], abs(qz) - a[2]
     if ox > 0.0 or oy > 0.0 or oz > 0.0:
         return math.sqrt(box_gap2(qx, qy, qz, a))
-    return max(ox, max(oy, oz))
+    inside: float = max(ox, max(oy, oz))
+    return inside
 
 
-@nb.njit(**_JIT)
+@kernel
 def _fill_box_gradient(qx: float, qy: float, qz: float, a: FloatArray, out: FloatArray) -> None:
     """out (8,) = d(box distance)/d(e1, e2, ax, ay, az, qx, qy, qz) (zero for the exponents)."""
     q = (qx, qy, qz)
@@ -154,7 +154,7 @@ def _fill_box_gradient(qx: float, qy: float, qz: float, a: FloatArray, out: Floa
     out[5 + k] = 1.0 if q[k] >= 0.0 else -1.0
 
 
-@nb.njit(**_JIT)
+@kernel
 def _distance(
     qx: float,
     qy: float,
@@ -174,7 +174,7 @@ def _distance(
     return terms.d, False, terms
 
 
-@nb.njit(**_JIT)
+@kernel
 def _partial(
     dlx: float,
     dly: float,
@@ -203,7 +203,7 @@ def _partial(
     return (inv_g * dlg - d * dgn) / gn
 
 
-@nb.njit(**_JIT)
+@kernel
 def distances(
     points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray
 ) -> FloatArray:
@@ -219,7 +219,7 @@ def distances(
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def clipped_distances(
     points: FloatArray,
     rot: FloatArray,
@@ -247,7 +247,7 @@ def clipped_distances(
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
     """(8,) dd/d(e1, e2, ax, ay, az, qx, qy, qz) of the distance at one canonical-frame point q (3,)."""
     out = np.zeros(8)
@@ -261,7 +261,7 @@ def gradient(q: FloatArray, e1: float, e2: float, a: FloatArray) -> FloatArray:
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def _fill_gradient(t: TaubinTerms, e1: float, e2: float, a: FloatArray, out: FloatArray) -> None:
     """out (8,) = dd/d(e1, e2, ax, ay, az, qx, qy, qz) from the point's shared terms t."""
     lx, ly, lz = t.lx, t.ly, t.lz
@@ -277,7 +277,7 @@ def _fill_gradient(t: TaubinTerms, e1: float, e2: float, a: FloatArray, out: Flo
     out[7] = _partial(0.0, 0.0, k1 / sz, 0.0, 0.0, 0.0, 0.0, 1.0, e1, e2, t) if t.gz != 0.0 else 0.0
 
 
-@nb.njit(**_JIT)
+@kernel
 def union_cost(
     points: FloatArray,
     y: FloatArray,
@@ -309,7 +309,7 @@ def union_cost(
     return total
 
 
-@nb.njit(**_JIT)
+@kernel
 def union_normal_equations(
     points: FloatArray,
     y: FloatArray,
@@ -365,7 +365,7 @@ def union_normal_equations(
     return total, hess, grad
 
 
-@nb.njit(**_JIT)
+@kernel
 def lower_cap(
     points: FloatArray,
     lo: FloatArray,

@@ -31,17 +31,16 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import kernel
 from ._sdf_triangles import run_chunks
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 Buckets = tuple[NDArray[np.int32], IntArray, NDArray[np.int32], NDArray[np.float32], FloatArray]
 
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 # Per-entry disk: centre (3), unit normal (3), radius, all in grid units (float32).
 _N_DISK = 7
 # float32 rounding unit, and the relative margin the disks carry against it.
@@ -58,7 +57,7 @@ def cell_size(n: int) -> int:
     return max(1, -(-n // _MAX_CELLS_PER_AXIS))
 
 
-@nb.njit(**_JIT)
+@kernel
 def _closest(
     tri: FloatArray, t: int, px: float, py: float, pz: float
 ) -> tuple[float, float, float, float]:
@@ -105,7 +104,7 @@ def _closest(
     return dx * dx + dy * dy + dz * dz, qx, qy, qz
 
 
-@nb.njit(**_JIT)
+@kernel
 def _axis_box(
     tri: FloatArray, t: int, d: int, origin: FloatArray, spacing: float, kc: int, nc: int
 ) -> tuple[float, float, int, int]:
@@ -117,7 +116,7 @@ def _axis_box(
     return lo, hi, min(max(c0, 0), nc - 1), min(max(c1, 0), nc - 1)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _touches(
     tri: FloatArray, t: int, ci: int, cj: int, ck: int, kc: int, origin: FloatArray, spacing: float
 ) -> bool:
@@ -131,7 +130,7 @@ def _touches(
     return d2 <= r * r
 
 
-@nb.njit(**_JIT)
+@kernel
 def _disk(tri: FloatArray, t: int, origin: FloatArray, spacing: float, n: int) -> tuple[float, ...]:
     """Bounding disk of triangle t in grid units: centroid (3), unit normal (3), radius.
 
@@ -163,7 +162,7 @@ def _disk(tri: FloatArray, t: int, origin: FloatArray, spacing: float, n: int) -
     return cx, cy, cz, nx * inv, ny * inv, nz * inv, r
 
 
-@nb.njit(**_JIT)
+@kernel
 def _bucket(
     tri: FloatArray,
     origin: FloatArray,
@@ -301,7 +300,7 @@ def search_offsets(radius_voxels: float, kc: int) -> tuple[IntArray, FloatArray]
     return np.ascontiguousarray(o[order]), bound[order]
 
 
-@nb.njit(**_JIT)
+@kernel
 def _disk_rejects(
     disks: NDArray[np.float32], e: int, gi: int, gj: int, gk: int, best_g: float, n: int
 ) -> bool:
@@ -328,7 +327,7 @@ def _disk_rejects(
     return off > 0.0 and h2 + off * off >= cut2
 
 
-@nb.njit(**_JIT)
+@kernel
 def _search(
     ijk: IntArray,
     s0: int,

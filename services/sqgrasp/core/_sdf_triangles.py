@@ -14,10 +14,11 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+
+from ._jit import kernel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -29,8 +30,6 @@ _N_COLS = 13
 # Points per work chunk: (chunk x k) pairs of 13 gathered floats stay within a few MB, so
 # the temporaries live in cache and fresh-page faults (slow on small VMs) are rare.
 _CHUNK_POINTS = 8192
-
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
 @dataclass(frozen=True)
@@ -83,8 +82,8 @@ def unique_triangles(vertices: FloatArray, faces: IntArray, length_scale: float)
     return vertices[faces[keep]]
 
 
-@nb.njit(**_JIT)
-def _slot(a: int, b: int, c: int, mask: int) -> int:
+@kernel
+def _slot(a: int, b: int, c: int, mask: int) -> np.int64:
     """Start slot of the open-addressing tables for the key (a, b, c)."""
     h = (
         (np.uint64(a) * np.uint64(0x9E3779B97F4A7C15))
@@ -95,7 +94,7 @@ def _slot(a: int, b: int, c: int, mask: int) -> int:
     return np.int64(h & np.uint64(mask))
 
 
-@nb.njit(**_JIT)
+@kernel
 def _hash_table(count: int) -> IntArray:
     """An empty (-1) open-addressing table for ``count`` keys: a power of two >= 2 count."""
     size = 1
@@ -104,7 +103,7 @@ def _hash_table(count: int) -> IntArray:
     return np.full(size, -1, dtype=np.int64)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _first_ids(q: IntArray) -> IntArray:
     """(v,) id of each row of q (v, 3): equal rows get equal ids, numbered by first occurrence."""
     v = q.shape[0]
@@ -126,7 +125,7 @@ def _first_ids(q: IntArray) -> IntArray:
     return ids
 
 
-@nb.njit(**_JIT)
+@kernel
 def _distinct_faces(
     f: IntArray, vertices: FloatArray, faces: IntArray, min_area2: float
 ) -> IntArray:
@@ -157,7 +156,7 @@ def _distinct_faces(
     return keep[:n_keep]
 
 
-@nb.njit(**_JIT)
+@kernel
 def _sort3(a: int, b: int, c: int) -> tuple[int, int, int]:
     """The three values in increasing order."""
     if a > b:
@@ -169,13 +168,14 @@ def _sort3(a: int, b: int, c: int) -> tuple[int, int, int]:
     return a, b, c
 
 
-@nb.njit(**_JIT)
+@kernel
 def _area2(v: FloatArray, i: int, j: int, k: int) -> float:
     """|(v_j - v_i) x (v_k - v_i)|^2 [m^4]."""
     ux, uy, uz = v[j, 0] - v[i, 0], v[j, 1] - v[i, 1], v[j, 2] - v[i, 2]
     wx, wy, wz = v[k, 0] - v[i, 0], v[k, 1] - v[i, 1], v[k, 2] - v[i, 2]
     cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
-    return cx * cx + cy * cy + cz * cz
+    area2: float = cx * cx + cy * cy + cz * cz
+    return area2
 
 
 def triangle_table(tri: FloatArray, far: float) -> TriangleTable:
@@ -272,7 +272,8 @@ def run_chunks(run: Callable[[int], None], p: int, chunk: int, workers: int | No
 
 def _sq_norm(v: FloatArray) -> FloatArray:
     """(n,) squared lengths of (n, 3) vectors."""
-    return np.einsum("ij,ij->i", v, v)
+    norm2: FloatArray = np.einsum("ij,ij->i", v, v)
+    return norm2
 
 
 def _closest_chunk(

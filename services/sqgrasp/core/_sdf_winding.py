@@ -26,17 +26,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from ._jit import kernel
 from ._sdf_triangles import run_chunks
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-_JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 # Octree depth: leaves 1/64 of the triangles' bounding cube at most (~1.2 voxels at 100^3).
 _MAX_DEPTH = 6
 # Far-field acceptance |p - c| > beta * r (Barill et al. use 2).
@@ -98,7 +97,7 @@ def build_winding_tree(
     return WindingTree(tri, order, leaf_start, level_offset, node, depth)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _sort_by_leaf(
     tri: FloatArray, lo: FloatArray, cell: float, m: int
 ) -> tuple[IntArray, IntArray]:
@@ -123,7 +122,7 @@ def _sort_by_leaf(
     return order, start
 
 
-@nb.njit(**_JIT)
+@kernel
 def _fill_nodes(
     tri: FloatArray,
     order: IntArray,
@@ -209,7 +208,7 @@ def _fill_nodes(
                     node[q, 6] = r
 
 
-@nb.njit(**_JIT)
+@kernel
 def _solid_angle(tri: FloatArray, t: int, px: float, py: float, pz: float) -> float:
     """Signed solid angle [sr] of triangle t at p (van Oosterom and Strackee 1983)."""
     ax, ay, az = tri[t, 0, 0] - px, tri[t, 0, 1] - py, tri[t, 0, 2] - pz
@@ -228,7 +227,7 @@ def _solid_angle(tri: FloatArray, t: int, px: float, py: float, pz: float) -> fl
     return 2.0 * math.atan2(det, den)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _winding_chunk(
     points: FloatArray,
     s0: int,

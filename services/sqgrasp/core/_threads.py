@@ -31,6 +31,7 @@ no gain; 8,192: 1.04-1.10x on chair6, the same on chair2).
 from __future__ import annotations
 
 import os
+from typing import Any
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before libgomp is loaded
 
@@ -44,16 +45,17 @@ def _start_threadsafe_layer() -> bool:
     """Select a thread-safe threading layer and start it, as numba's first parallel launch
     would (so the choice, and any failure, happens here, not inside a decomposition); False,
     with numba's default left in place, if none loads (no libgomp, no usable TBB)."""
-    if (numba.config.NUMBA_NUM_THREADS or 1) < 2:
+    config: Any = numba.config  # numba's settings, module attributes set at its import
+    if (config.NUMBA_NUM_THREADS or 1) < 2:
         return False
     from numba.np.ufunc import parallel
 
-    previous = numba.config.THREADING_LAYER
-    numba.config.THREADING_LAYER = "threadsafe"
+    previous = config.THREADING_LAYER
+    config.THREADING_LAYER = "threadsafe"
     try:
         parallel._launch_threads()
     except Exception:  # noqa: BLE001 - a probe: any failure to load means no such layer
-        numba.config.THREADING_LAYER = previous
+        config.THREADING_LAYER = previous
         return False
     return True
 

@@ -84,7 +84,8 @@ class BoxCollider:
     def part_centres(self, object_from_grasp: FloatArray) -> FloatArray:
         """(n, parts, 3) centres of the gripper parts in the object frame [m]."""
         rot, t = object_from_grasp[:, :3, :3], object_from_grasp[:, :3, 3]
-        return np.einsum("nij,pj->npi", rot, self._centres) + t[:, None, :]
+        centres: FloatArray = np.einsum("nij,pj->npi", rot, self._centres) + t[:, None, :]
+        return centres
 
     def collides(self, object_from_grasp: FloatArray) -> BoolArray:
         """(n,) True where any inflated part touches the surface or lies inside the object."""

@@ -160,7 +160,8 @@ class _QuarterPath:
         c = np.clip(np.cos(w), 0.0, 1.0)
         s = np.clip(np.sin(w), 0.0, 1.0)
         g = np.stack([c ** (2.0 - self.eps) / self.a, s ** (2.0 - self.eps) / self.b], axis=-1)
-        return g / np.linalg.norm(g, axis=-1, keepdims=True)
+        unit: FloatArray = g / np.linalg.norm(g, axis=-1, keepdims=True)
+        return unit
 
     def evaluate(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Arc positions (n,) in [0, length] -> points (n, 2) and outward unit normals (n, 2)."""
@@ -198,7 +199,8 @@ def _boundary_angle(eps: float, threshold: float) -> float:
     log_thr = float(np.log(threshold))
 
     def h(u: float) -> float:
-        return (eps - 1.0) * u + 0.5 * np.log1p(-np.exp(2.0 * u)) - log_thr
+        value: float = (eps - 1.0) * u + 0.5 * np.log1p(-np.exp(2.0 * u)) - log_thr
+        return value
 
     u_hi = float(np.log(np.sin(np.pi / 4)))
     u_lo = log_thr / (eps - 1.0) - 1.0  # h(u_lo) = (1 - eps) + log(cos) > 0

@@ -176,7 +176,7 @@ class MPParams:
             return isinstance(v, int | np.integer) and not isinstance(v, bool)
 
         def finite(v: object) -> bool:
-            return isinstance(v, int | float | np.floating | np.integer) and math.isfinite(float(v))  # type: ignore[arg-type]
+            return isinstance(v, int | float | np.floating | np.integer) and math.isfinite(float(v))
 
         need(finite(self.truncation_ratio) and self.truncation_ratio > 0, "truncation_ratio")
         need(
@@ -209,7 +209,8 @@ def eul2rotm(euler_zyx: ArrayLike) -> FloatArray:
     e = np.asanyarray(euler_zyx, dtype=np.float64)
     if e.shape != (3,):
         raise InvalidInput(f"euler angles must have shape (3,), got {e.shape}")
-    return Rotation.from_euler("ZYX", e).as_matrix()
+    rot: FloatArray = Rotation.from_euler("ZYX", e).as_matrix()
+    return rot
 
 
 def rotm2eul(rotation: ArrayLike) -> FloatArray:
@@ -222,7 +223,8 @@ def rotm2eul(rotation: ArrayLike) -> FloatArray:
         # At gimbal lock scipy sets the third angle to 0 and warns; the angles still
         # reproduce the matrix, which is all an MP row needs.
         warnings.simplefilter("ignore", UserWarning)
-        return Rotation.from_matrix(r).as_euler("ZYX")
+        euler: FloatArray = Rotation.from_matrix(r).as_euler("ZYX")
+        return euler
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,7 @@ class SDFGrid:
     def axes(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The three 1-D coordinate arrays [m] of the samples."""
         n = self.shape
-        return tuple(self.origin[d] + self.spacing * np.arange(n[d]) for d in range(3))  # type: ignore[return-value]
+        return tuple(self.origin[d] + self.spacing * np.arange(n[d]) for d in range(3))
 
     def points(self) -> FloatArray:
         """(nx*ny*nz, 3) sample coordinates [m] in C order (index k fastest)."""
@@ -67,7 +67,10 @@ class SDFGrid:
         from scipy.ndimage import map_coordinates
 
         p = (np.asanyarray(points, dtype=np.float64) - self.origin) / self.spacing
-        return map_coordinates(self.values, p.T, order=1, mode="constant", cval=self.truncation)
+        out: FloatArray = map_coordinates(
+            self.values, p.T, order=1, mode="constant", cval=self.truncation
+        )
+        return out
 
     def gradient(self, points: NDArray[np.float64]) -> FloatArray:
         """(n, 3) central-difference gradient of the trilinear SDF at points (unnormalised)."""

@@ -5,6 +5,8 @@ All in metres. Each returns a ``trimesh.Trimesh``.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import trimesh
 from numpy.typing import ArrayLike
@@ -46,12 +48,18 @@ def superquadric_mesh(sq: Superquadric, n_eta: int = 64, n_omega: int = 128) -> 
 
 def box_mesh(extents: ArrayLike, object_from_box: ArrayLike | None = None) -> trimesh.Trimesh:
     """Box with full extents (3,) [m], centred at the origin of its pose."""
-    return trimesh.creation.box(extents=np.asarray(extents, dtype=float), transform=object_from_box)
+    box: trimesh.Trimesh = trimesh.creation.box(
+        extents=np.asarray(extents, dtype=float), transform=object_from_box
+    )
+    return box
 
 
 def cylinder_mesh(radius: float, height: float, sections: int = 64) -> trimesh.Trimesh:
     """Cylinder along z, centred at the origin."""
-    return trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
+    cylinder: trimesh.Trimesh = trimesh.creation.cylinder(
+        radius=radius, height=height, sections=sections
+    )
+    return cylinder
 
 
 def box_chair(
@@ -85,7 +93,7 @@ def box_chair(
             ),
         )
     )
-    return trimesh.util.concatenate(parts)
+    return cast(trimesh.Trimesh, trimesh.util.concatenate(parts))  # a list of meshes gives one
 
 
 def large_test_chair(

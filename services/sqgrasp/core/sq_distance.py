@@ -116,7 +116,8 @@ class SuperquadricDistance:
     def to_local(self, point: ArrayLike) -> FloatArray:
         """(3,) object-frame point -> (s, 3) the point in each SQ's canonical frame."""
         p = np.asarray(point, dtype=np.float64)
-        return np.einsum("sji,sj->si", self.rotation, p - self.origin)
+        local: FloatArray = np.einsum("sji,sj->si", self.rotation, p - self.origin)
+        return local
 
     def radial_norm(self, local: FloatArray, which: NDArray[np.int64] | None = None) -> FloatArray:
         """F^(eps1/2) at canonical-frame points, one per SQ: < 1 inside.

@@ -129,7 +129,8 @@ class Superquadric:
             inside_outside_local(local, self.epsilon, self.scale), tol.min_inside_outside
         )
         e1 = max(self.epsilon[0], tol.min_epsilon)
-        return np.linalg.norm(local, axis=1) * (1.0 - f ** (-e1 / 2.0))
+        d: FloatArray = np.linalg.norm(local, axis=1) * (1.0 - f ** (-e1 / 2.0))
+        return d
 
     def surface_points(self, n_eta: int = 50, n_omega: int = 50) -> FloatArray:
         """(n_eta * n_omega, 3) object-frame points on the surface by the spherical product."""
@@ -179,7 +180,8 @@ def inside_outside_local(
     # (F > 1: outside); only the warning is silenced.
     with np.errstate(over="ignore"):
         xy = (p[:, 0] / a[0]) ** (2.0 / e2) + (p[:, 1] / a[1]) ** (2.0 / e2)
-        return xy ** (e2 / e1) + (p[:, 2] / a[2]) ** (2.0 / e1)
+        f: FloatArray = xy ** (e2 / e1) + (p[:, 2] / a[2]) ** (2.0 / e1)
+        return f
 
 
 def superquadrics_inside(sqs: list[Superquadric], points_object: ArrayLike) -> NDArray[np.bool_]:

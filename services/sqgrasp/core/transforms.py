@@ -48,7 +48,8 @@ def check_quaternion_wxyz(quat_wxyz: ArrayLike, *, name: str = "quaternion") -> 
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(norm < 1e-9):
         raise InvalidInput(f"{name}: zero quaternion {q.tolist()}")
-    return q / norm
+    unit: FloatArray = q / norm
+    return unit
 
 
 _EYE3 = np.eye(3)
@@ -211,7 +212,8 @@ def quat_wxyz_from_rotation(r: ArrayLike) -> tuple[float, float, float, float]:
 def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> FloatArray:
     """(4,) or (n, 4) scalar-first quaternion -> (3, 3) or (n, 3, 3) rotation matrix."""
     q = check_quaternion_wxyz(quat_wxyz)
-    return Rotation.from_quat(q, scalar_first=True).as_matrix()
+    rot: FloatArray = Rotation.from_quat(q, scalar_first=True).as_matrix()
+    return rot
 
 
 def quat_wxyz_from_matrix(rotation: ArrayLike) -> FloatArray:
@@ -219,7 +221,8 @@ def quat_wxyz_from_matrix(rotation: ArrayLike) -> FloatArray:
     r = np.asanyarray(rotation, dtype=np.float64)
     q = Rotation.from_matrix(r).as_quat(scalar_first=True)
     # Canonical sign (w >= 0) so equal rotations print equal quaternions.
-    return np.where(q[..., :1] < 0.0, -q, q)
+    canonical: FloatArray = np.where(q[..., :1] < 0.0, -q, q)
+    return canonical
 
 
 def quat_wxyz_from_xyzw(quat_xyzw: ArrayLike) -> FloatArray:
@@ -284,7 +287,8 @@ def rotation_angle(rotation: ArrayLike) -> FloatArray:
     """Geodesic angle [rad] of (…, 3, 3) rotation matrices, in [0, pi]."""
     r = np.asanyarray(rotation, dtype=np.float64)
     cos = (np.trace(r, axis1=-2, axis2=-1) - 1.0) * 0.5
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    angle: FloatArray = np.arccos(np.clip(cos, -1.0, 1.0))
+    return angle
 
 
 # A parallel-jaw grasp rolled 180 degrees about its approach axis (+x) is the same grasp.
