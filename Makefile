@@ -16,8 +16,9 @@ proto: ## (re)generate the gRPC stubs from proto/
 run: setup ## the main job on the embedded store: decompose, plan and query a chair, then serve
 	scripts/run_demo.sh $(MESH)
 
-test: ## set up everything (venv, pins, redis-server) and run the whole test suite
+test: ## set up everything (venv, pins, redis-server), check lint, format and types, run the whole test suite
 	scripts/bootstrap.sh --test
+	$(MAKE) --no-print-directory lint
 	$(PY) -m pytest -q -p no:cacheprovider
 
 test-unit: ## unit tests only
@@ -29,8 +30,10 @@ test-contract: ## contract tests only
 test-integration: ## integration tests only (real redis-server, real processes)
 	$(PY) -m pytest -q tests/integration
 
-lint: ## ruff
+lint: ## ruff check, ruff format --check, mypy (strict on core, store, jobs, api; pyproject.toml)
 	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
+	PYTHONPATH=services $(PY) -m mypy
 
 fmt: ## ruff format
 	.venv/bin/ruff format .
@@ -39,6 +42,6 @@ bench: ## run the benchmarks (figures printed, nothing asserted)
 	.venv/bin/sqgrasp bench
 
 clean: ## remove generated stubs, caches and local stores
-	rm -rf services/superq .pytest_cache .ruff_cache .sqgrasp
+	rm -rf services/superq .pytest_cache .ruff_cache .mypy_cache .sqgrasp
 
 .PHONY: help setup proto run test test-unit test-contract test-integration lint fmt bench clean

@@ -29,7 +29,8 @@ from ..core.gripper import (
     gripper_from_name,
 )
 from ..core.transforms import invert_transform, quat_wxyz_from_matrix, quat_wxyz_from_rotation
-from ..wire_pose import fill_pose, matrix_from_pose
+from ..wire_pose import fill_pose as fill_pose  # re-exported: the wire poses
+from ..wire_pose import matrix_from_pose as matrix_from_pose
 
 FloatArray = NDArray[np.float64]
 
@@ -57,7 +58,8 @@ _GRIPPER_DIMENSIONS = (
 def to_json(msg: Message) -> dict[str, Any]:
     """The proto3 JSON mapping of a message (camelCase; zero values printed, so every
     field a client reads is there)."""
-    return json_format.MessageToDict(msg, always_print_fields_with_no_presence=True)
+    data: dict[str, Any] = json_format.MessageToDict(msg, always_print_fields_with_no_presence=True)
+    return data
 
 
 def from_json(data: Mapping[str, Any], msg: Message, *, what: str) -> Message:

@@ -28,7 +28,7 @@ class WireStatus:
     @property
     def name(self) -> str:
         """The gRPC code's name (``INVALID_ARGUMENT``): the ``code`` of a REST error body."""
-        return self.grpc_code.name
+        return str(self.grpc_code.name)
 
 
 # Order matters: the first matching class wins (InvalidInput is also a ValueError).

@@ -22,7 +22,7 @@ import logging
 import threading
 from collections.abc import Coroutine, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -49,6 +49,9 @@ from .grpc_servicers import (
     ModelBuilderServicer,
     Runtime,
 )
+
+if TYPE_CHECKING:
+    from .engine_port import EngineAPI
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +103,7 @@ class ReadinessHealth(health.aio.HealthServicer):
 
     def __init__(
         self,
-        engine: Any,
+        engine: EngineAPI,
         service_names: Sequence[str],
         probe_pool: ThreadPoolExecutor,
     ) -> None:
@@ -200,7 +203,7 @@ class GrpcServer:
 
 
 def create_server(
-    engine: Any,
+    engine: EngineAPI,
     addr: str = "127.0.0.1:0",
     services: Sequence[str] = SERVICES,
     *,
@@ -259,7 +262,7 @@ def create_server(
 
 async def _start(
     handle: GrpcServer,
-    engine: Any,
+    engine: EngineAPI,
     addr: str,
     services: Sequence[str],
     max_message_bytes: int,

@@ -16,7 +16,7 @@ import functools
 import logging
 import time
 from collections.abc import AsyncIterator, Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import grpc
 
@@ -37,6 +37,9 @@ from .admission import AnswerTurns, BlockingPool, ServerLimits
 from .errors import INTERNAL, status_of
 from .model_input import images_from_chunks, options_from_proto
 
+if TYPE_CHECKING:
+    from .engine_port import EngineAPI
+
 log = logging.getLogger(__name__)
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -53,7 +56,7 @@ class Runtime:
     """What the servicers of one server share: the engine, the limits, the blocking pool,
     the answer turns (cached queries, in batches on the loop) and the open-stream slots."""
 
-    def __init__(self, engine: Any, limits: ServerLimits, pool: BlockingPool) -> None:
+    def __init__(self, engine: EngineAPI, limits: ServerLimits, pool: BlockingPool) -> None:
         self.engine = engine
         self.limits = limits
         self.pool = pool
@@ -107,7 +110,7 @@ class _Servicer:
 
 
 class _JobsMixin:
-    engine: Any
+    engine: EngineAPI
     rt: Runtime
 
     @_in_pool

@@ -12,7 +12,7 @@ import json
 import logging
 import time
 from collections.abc import Awaitable, Callable, Sequence
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, FastAPI, File, Form, Path, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
@@ -41,6 +41,9 @@ from .docs_pages import install_docs
 from .errors import INTERNAL, retry_after_s, status_of
 from .model_input import images_from_request, options_from_proto
 from .schemas import ErrorBody, MeshId, Status, model_for, request_dict
+
+if TYPE_CHECKING:
+    from .engine_port import EngineAPI
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +150,7 @@ def _parse_json_form(text: str, msg: Any, what: str) -> Any:
     """A form field holding proto3 JSON (e.g. a Pose) -> the message; InvalidInput if not."""
     try:
         data = json.loads(text)
-    except ValueError as err:
+    except json.JSONDecodeError as err:
         raise InvalidInput(f"{what}: not JSON ({err.msg})") from None
     if not isinstance(data, dict):
         raise InvalidInput(f"{what}: want a JSON object, got {type(data).__name__}")
@@ -155,7 +158,7 @@ def _parse_json_form(text: str, msg: Any, what: str) -> Any:
 
 
 # --- routers -----------------------------------------------------------------------------
-def _decomposition_router(engine: Any) -> APIRouter:
+def _decomposition_router(engine: EngineAPI) -> APIRouter:
     r = APIRouter(prefix="/v1/meshes", tags=["decomposition"], responses=_ERRORS)
 
     @r.post("", status_code=201, response_model=MeshOut, summary="Upload a mesh")
@@ -254,7 +257,7 @@ def _decomposition_router(engine: Any) -> APIRouter:
     return r
 
 
-def _grasp_router(engine: Any) -> APIRouter:
+def _grasp_router(engine: EngineAPI) -> APIRouter:
     r = APIRouter(prefix="/v1/objects", tags=["grasp"], responses=_ERRORS)
 
     @r.post(
@@ -320,7 +323,7 @@ def _grasp_router(engine: Any) -> APIRouter:
     return r
 
 
-def _model_router(engine: Any) -> APIRouter:
+def _model_router(engine: EngineAPI) -> APIRouter:
     r = APIRouter(prefix="/v1/models", tags=["model"], responses=_ERRORS)
 
     @r.post("", status_code=202, response_model=JobOut, summary="Build a model from images (a job)")
@@ -334,7 +337,7 @@ def _model_router(engine: Any) -> APIRouter:
     return r
 
 
-def _jobs_router(engine: Any) -> APIRouter:
+def _jobs_router(engine: EngineAPI) -> APIRouter:
     r = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses=_ERRORS)
 
     @r.get("/{job_id}", response_model=JobOut, summary="A job's state and progress")
@@ -345,7 +348,7 @@ def _jobs_router(engine: Any) -> APIRouter:
 
 
 # --- operations: health, readiness, metrics --------------------------------------------------
-def _ops_router(engine: Any, registry: CollectorRegistry) -> APIRouter:
+def _ops_router(engine: EngineAPI, registry: CollectorRegistry) -> APIRouter:
     r = APIRouter(tags=["operations"])
 
     @r.get("/healthz", response_model=Status, summary="The process is up")
@@ -454,7 +457,7 @@ def _install_error_handlers(app: FastAPI) -> None:
 
 
 def create_app(
-    engine: Any,
+    engine: EngineAPI,
     services: Sequence[str] = SERVICES,
     registry: CollectorRegistry | None = None,
     token: str | None = None,

@@ -73,7 +73,7 @@ def _scalar(field: FieldDescriptor, request: bool) -> Any:
     if t == FieldDescriptor.TYPE_BYTES:
         return Annotated[str, Field(pattern=_BASE64, description="base64")]
     if t == FieldDescriptor.TYPE_ENUM:
-        return Literal[tuple(v.name for v in field.enum_type.values)]  # type: ignore[misc]
+        return Literal[tuple(v.name for v in field.enum_type.values)]
     raise TypeError(f"unsupported proto field type {t} for {field.full_name}")
 
 

@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import uvicorn
 from prometheus_client import CollectorRegistry
@@ -24,6 +24,9 @@ from . import SERVICES
 from .admission import ServerLimits
 from .grpc_server import begin_shutdown, create_server, stop_server
 from .rest import create_app
+
+if TYPE_CHECKING:
+    from .engine_port import EngineAPI
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +61,7 @@ class _Uvicorn(uvicorn.Server):
         self.handle_exit(sig, frame)
 
 
-def warm_replica(engine: Any, services: Sequence[str], preload: Sequence[str] = ()) -> None:
+def warm_replica(engine: EngineAPI, services: Sequence[str], preload: Sequence[str] = ()) -> None:
     """What a replica does before it serves: load the nearest-query kernels, then the query
     indexes of ``preload``."""
     from ..core import warmup
@@ -78,7 +81,7 @@ def serve(
     settings: Any,
     services: Sequence[str] = SERVICES,
     grace: float = DEFAULT_GRACE_S,
-    engine: Any = None,
+    engine: EngineAPI | None = None,
     preload: Sequence[str] = (),
 ) -> int:
     """Run the chosen services until SIGTERM/SIGINT; returns the exit code.

@@ -55,7 +55,8 @@ class LocalStore(ArtifactStore):
     def _read_meta(self, artifact_id: str) -> dict[str, Any] | None:
         try:
             with open(self.path_of(artifact_id) / META, "rb") as fh:
-                return json.loads(fh.read())
+                meta: dict[str, Any] = json.loads(fh.read())
+                return meta
         except FileNotFoundError:
             return None
         except (OSError, ValueError) as err:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-from typing import Any
+from typing import Any, cast
 
 import redis
 
@@ -89,21 +89,24 @@ class RedisStore(ArtifactStore):
         if raw is None:
             return None
         try:
-            return json.loads(raw)
+            meta: dict[str, Any] = json.loads(raw)
+            return meta
         except ValueError:
             log.warning("artifact %s has unreadable metadata", artifact_id)
             return {}  # fails the hash check in get(), which deletes it
 
     def _read_meta(self, artifact_id: str) -> dict[str, Any] | None:
         try:
-            raw = self.client.hget(self.key(artifact_id), "meta")
+            raw = cast("bytes | None", self.client.hget(self.key(artifact_id), "meta"))
         except redis.RedisError as err:
             raise self._wrap("metadata read", artifact_id, err) from err
         return self._parse_meta(artifact_id, raw)
 
     def _read(self, artifact_id: str) -> tuple[bytes, dict[str, Any]] | None:
         try:
-            payload, raw = self.client.hmget(self.key(artifact_id), ["payload", "meta"])
+            payload, raw = cast(
+                "list[bytes | None]", self.client.hmget(self.key(artifact_id), ["payload", "meta"])
+            )
         except redis.RedisError as err:
             raise self._wrap("read", artifact_id, err) from err
         meta = self._parse_meta(artifact_id, raw)

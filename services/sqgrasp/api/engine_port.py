@@ -1,0 +1,83 @@
+"""What the API layer needs of the Engine: the boundary both gRPC and REST call, as a Protocol.
+
+The servicers and routes are typed against :class:`EngineAPI` rather than the concrete
+``engine.Engine``, so this file lists everything the wire layer may ask of the domain layer
+(and the type checker holds the Engine to it where ``serve`` hands one over).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.gripper import GripperSpec
+from ..jobs.records import JobRecord
+from ..records import (
+    BuildOptions,
+    GraspPlanRecord,
+    ImageInput,
+    MeshRecord,
+    NearestResult,
+    SQSetRecord,
+)
+
+
+class EngineAPI(Protocol):
+    """The Engine's operations the services expose (see ``engine.Engine`` for each)."""
+
+    def ready(self) -> bool: ...
+
+    def close(self) -> None: ...
+
+    def upload_mesh(
+        self,
+        data: bytes,
+        file_type: str,
+        scale: float = ...,
+        up_axis: str | None = ...,
+        object_from_mesh: NDArray[np.float64] | None = ...,
+    ) -> MeshRecord: ...
+
+    def get_mesh(self, mesh_id: str) -> MeshRecord: ...
+
+    def load_mesh(self, mesh_id: str) -> Any: ...
+
+    def decompose(
+        self, mesh_id: str, resolution: int = ..., as_job: bool = ...
+    ) -> SQSetRecord | JobRecord: ...
+
+    def get_superquadrics(self, mesh_id: str, resolution: int = ...) -> SQSetRecord: ...
+
+    def plan_grasps(
+        self,
+        mesh_id: str,
+        gripper: GripperSpec = ...,
+        as_job: bool = ...,
+        resolution: int = ...,
+    ) -> GraspPlanRecord | JobRecord: ...
+
+    def nearest_grasps(
+        self,
+        mesh_id: str,
+        object_from_gripper: NDArray[np.float64],
+        k: int = ...,
+        gripper: GripperSpec = ...,
+        rotation_weight: float | None = ...,
+        resolution: int = ...,
+        pose_checked: bool = ...,
+        index: Any = ...,
+    ) -> NearestResult: ...
+
+    def loaded_index(
+        self, mesh_id: str, gripper: GripperSpec = ..., resolution: int = ...
+    ) -> Any | None: ...
+
+    def warm_index(self, mesh_id: str, gripper: GripperSpec = ...) -> None: ...
+
+    def build_model(
+        self, images: list[ImageInput], options: BuildOptions | None = ...
+    ) -> JobRecord: ...
+
+    def get_job(self, job_id: str) -> JobRecord: ...
