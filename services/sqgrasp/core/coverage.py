@@ -134,7 +134,9 @@ def uncovered_parts(
             break
         p = miss[labels == c]
         lo, hi = p.min(axis=0), p.max(axis=0)
-        parts.append(UncoveredPart(tuple(map(float, lo)), tuple(map(float, hi)), frac))
+        box_lo = (float(lo[0]), float(lo[1]), float(lo[2]))
+        box_hi = (float(hi[0]), float(hi[1]), float(hi[2]))
+        parts.append(UncoveredPart(box_lo, box_hi, frac))
     return tuple(parts)
 
 
