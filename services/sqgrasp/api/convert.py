@@ -10,12 +10,13 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from google.protobuf import json_format
 from google.protobuf.message import Message
 from numpy.typing import NDArray
+from typing_extensions import TypeIs
 
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2
 
@@ -31,6 +32,13 @@ from ..core.gripper import (
 from ..core.transforms import invert_transform, quat_wxyz_from_matrix, quat_wxyz_from_rotation
 from ..wire_pose import fill_pose as fill_pose  # re-exported: the wire poses
 from ..wire_pose import matrix_from_pose as matrix_from_pose
+
+if TYPE_CHECKING:
+    from ..core.grasp_set import GraspSet
+    from ..core.superquadric import Superquadric
+    from ..jobs.records import JobRecord
+    from ..records import GraspPlanRecord, MeshRecord, NearestResult, SQSetRecord
+    from ..store.base import ArtifactRef
 
 FloatArray = NDArray[np.float64]
 
@@ -160,7 +168,7 @@ def require_id(value: str, name: str) -> str:
 
 # --- records -> messages --------------------------------------------------------------------
 def artifact_to_proto(
-    ref: Any, msg: common_pb2.ArtifactRef | None = None
+    ref: ArtifactRef, msg: common_pb2.ArtifactRef | None = None
 ) -> common_pb2.ArtifactRef:
     out = msg if msg is not None else common_pb2.ArtifactRef()
     out.id = ref.id
@@ -169,7 +177,7 @@ def artifact_to_proto(
     return out
 
 
-def mesh_to_proto(rec: Any) -> decomposer_pb2.UploadMeshResponse:
+def mesh_to_proto(rec: MeshRecord) -> decomposer_pb2.UploadMeshResponse:
     """MeshRecord(mesh_id, stats: dict, artifact) -> UploadMeshResponse."""
     msg = decomposer_pb2.UploadMeshResponse(mesh_id=rec.mesh_id)
     s = rec.stats
@@ -184,7 +192,9 @@ def mesh_to_proto(rec: Any) -> decomposer_pb2.UploadMeshResponse:
     return msg
 
 
-def superquadric_to_proto(sq: Any, msg: common_pb2.Superquadric) -> common_pb2.Superquadric:
+def superquadric_to_proto(
+    sq: Superquadric, msg: common_pb2.Superquadric
+) -> common_pb2.Superquadric:
     msg.epsilon1, msg.epsilon2 = (float(v) for v in sq.epsilon)
     msg.scale.x, msg.scale.y, msg.scale.z = (float(v) for v in sq.scale)
     fill_pose(msg.pose, sq.object_from_sq)
@@ -192,7 +202,7 @@ def superquadric_to_proto(sq: Any, msg: common_pb2.Superquadric) -> common_pb2.S
 
 
 def sqset_to_proto(
-    rec: Any, msg: decomposer_pb2.SuperquadricSet | None = None
+    rec: SQSetRecord, msg: decomposer_pb2.SuperquadricSet | None = None
 ) -> decomposer_pb2.SuperquadricSet:
     """SQSetRecord(mesh_id, superquadrics, seconds, iou, artifact) -> SuperquadricSet."""
     out = msg if msg is not None else decomposer_pb2.SuperquadricSet()
@@ -216,7 +226,7 @@ def sqset_to_proto(
     return out
 
 
-def job_to_proto(rec: Any, msg: common_pb2.Job | None = None) -> common_pb2.Job:
+def job_to_proto(rec: JobRecord, msg: common_pb2.Job | None = None) -> common_pb2.Job:
     """JobRecord(id, kind, state, progress, message, result) -> Job."""
     out = msg if msg is not None else common_pb2.Job()
     out.id = rec.id
@@ -229,12 +239,12 @@ def job_to_proto(rec: Any, msg: common_pb2.Job | None = None) -> common_pb2.Job:
     return out
 
 
-def is_job(rec: Any) -> bool:
+def is_job(rec: object) -> TypeIs[JobRecord]:
     """True for a JobRecord (what the engine returns when work went to the queue)."""
     return hasattr(rec, "state") and hasattr(rec, "progress")
 
 
-def decompose_to_proto(rec: Any) -> decomposer_pb2.DecomposeResponse:
+def decompose_to_proto(rec: SQSetRecord | JobRecord) -> decomposer_pb2.DecomposeResponse:
     msg = decomposer_pb2.DecomposeResponse()
     if is_job(rec):
         job_to_proto(rec, msg.job)
@@ -243,7 +253,7 @@ def decompose_to_proto(rec: Any) -> decomposer_pb2.DecomposeResponse:
     return msg
 
 
-def _candidates_to_proto(grasp_set: Any, out: Iterable[Any]) -> None:
+def _candidates_to_proto(grasp_set: GraspSet, out: Iterable[Any]) -> None:
     """Every candidate of a GraspSet (n of them), vectorised quaternion conversion."""
     t = np.asarray(grasp_set.object_from_grasp, dtype=np.float64)
     if len(t) == 0:
@@ -262,7 +272,7 @@ def _candidates_to_proto(grasp_set: Any, out: Iterable[Any]) -> None:
 
 
 def plan_to_proto(
-    rec: Any, *, include_candidates: bool = False
+    rec: GraspPlanRecord | JobRecord, *, include_candidates: bool = False
 ) -> grasp_planner_pb2.PlanGraspsResponse:
     """GraspPlanRecord or JobRecord -> PlanGraspsResponse (summary, or job)."""
     msg = grasp_planner_pb2.PlanGraspsResponse()
@@ -310,7 +320,7 @@ def _cached_wire_pose(
 
 def fill_nearest(
     msg: grasp_planner_pb2.NearestGraspsResponse,
-    result: Any,
+    result: NearestResult,
     world_from_object: FloatArray | None,
 ) -> grasp_planner_pb2.NearestGraspsResponse:
     """Write a NearestResult into a response: poses are world_from_grasp when
