@@ -45,7 +45,11 @@ class EngineAPI(Protocol):
     def load_mesh(self, mesh_id: str) -> Any: ...
 
     def decompose(
-        self, mesh_id: str, resolution: int = ..., as_job: bool = ...
+        self,
+        mesh_id: str,
+        resolution: int = ...,
+        as_job: bool = ...,
+        client: str | None = ...,
     ) -> SQSetRecord | JobRecord: ...
 
     def get_superquadrics(self, mesh_id: str, resolution: int = ...) -> SQSetRecord: ...
@@ -56,6 +60,7 @@ class EngineAPI(Protocol):
         gripper: GripperSpec = ...,
         as_job: bool = ...,
         resolution: int = ...,
+        client: str | None = ...,
     ) -> GraspPlanRecord | JobRecord: ...
 
     def nearest_grasps(

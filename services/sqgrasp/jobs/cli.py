@@ -76,7 +76,7 @@ def leased_worker_class(base: Any, lease_s: int) -> Any:
     registration last ``lease_s`` from the start of a job, not the job timeout (an hour):
     the job's lease (``tasks._Lease``) renews them while it runs."""
 
-    class LeasedWorker(base):  # type: ignore[misc, valid-type]
+    class LeasedWorker(base):  # type: ignore[misc]
         def get_heartbeat_ttl(self, job: Any, working_time: float = 0.0) -> int:
             return int(lease_s)
 
