@@ -18,6 +18,8 @@ from ..records import (
     BuildOptions,
     GraspPlanRecord,
     ImageInput,
+    LocateInput,
+    LocateRecord,
     MeshRecord,
     NearestResult,
     SQSetRecord,
@@ -80,6 +82,8 @@ class EngineAPI(Protocol):
     ) -> Any | None: ...
 
     def warm_index(self, mesh_id: str, gripper: GripperSpec = ...) -> None: ...
+
+    def locate(self, mesh_id: str, request: LocateInput) -> LocateRecord: ...
 
     def build_model(
         self, images: list[ImageInput], options: BuildOptions | None = ...
