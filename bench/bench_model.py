@@ -25,7 +25,15 @@ hull IoU 0.498, bounds 1.3 cm; dense 0.013. The chair's slats and legs are 1-2 v
 (``quality.mesh_volume_iou``, 64^3). torch runs with 2 intra-op threads; the device is chosen
 automatically (CUDA when torch sees a GPU).
 
-Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting).
+The issue-16 targets (``--target``, ``--pose-free``): chair2 scaled to 0.9 m, 60 views of
+256 x 192 px (the Spot hand camera scaled), the coarse-to-fine sparse field beside today's
+dense 64^3 builder; IoU here is ``mesh_volume_iou`` at 160^3, Chamfer ``mesh_chamfer``.
+Measured in development runs on 2026-12-21 (one torch thread, load average 7-15): sparse
+field IoU 0.47, Chamfer 0.79 % of the diagonal, 117 s CPU training + 56 s surface; the
+textured room: pycolmap registered 60 of 60, camera centres RMS 1.6 mm after a similarity.
+
+Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
+``--target [--pose-free] --threads 1`` for the chair2 targets).
 """
 
 from __future__ import annotations
@@ -40,9 +48,9 @@ import torch
 import trimesh
 
 from sqgrasp.core.mesh_io import load_mesh
-from sqgrasp.model_builder.build import BuildOptions, build_model
+from sqgrasp.model_builder.build import BuildOptions, ImageInput, build_model, decode_image
 from sqgrasp.model_builder.camera import SPOT_HAND_CAMERA, orbit_poses
-from sqgrasp.model_builder.quality import mesh_volume_iou
+from sqgrasp.model_builder.quality import mesh_chamfer, mesh_volume_iou
 from sqgrasp.model_builder.radiance_field import FieldParams, select_device
 from sqgrasp.model_builder.synthetic import views
 
@@ -67,6 +75,7 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
     intr = SPOT_HAND_CAMERA.scaled(side / SPOT_HAND_CAMERA.width)
     field = FieldParams(
         resolution=resolution or (40 if quick else 64),
+        levels=1,  # the dense field; the coarse-to-fine one is measured by run_chair_target
         samples_per_ray=48,
         rays_per_batch=2048,
         iterations=100 if quick else 200,
@@ -128,6 +137,106 @@ def run(quick: bool, threads: int, resolution: int | None) -> None:
         )
 
 
+def chair_09() -> trimesh.Trimesh:
+    """chair2, z up, scaled to 0.9 m tall (0.46 x 0.59 x 0.90 m), centred."""
+    chair = objects()["chair2 (0.39x0.51x0.77 m)"]
+    chair.apply_scale(0.9 / chair.extents.max())
+    chair.apply_translation(-chair.bounds.mean(axis=0))
+    return chair
+
+
+def _measure(name: str, built: trimesh.Trimesh, truth: trimesh.Trimesh, cpu: float, wall: float):
+    diag = float(np.linalg.norm(truth.extents))
+    iou = mesh_volume_iou(built, truth, resolution=160)
+    chamfer = mesh_chamfer(built, truth)
+    print(
+        f"  {name:44s} IoU {iou:.3f}  Chamfer {1000 * chamfer:5.1f} mm = {100 * chamfer / diag:.2f} % "
+        f"of the diagonal  CPU {cpu:6.1f} s  wall {wall:6.1f} s  faces {len(built.faces)}"
+    )
+
+
+def run_chair_target(threads: int, n_views: int, pose_free: bool) -> None:
+    """The issue's targets: chair2 at 0.9 m, ``n_views`` views of 256 x 192 px.
+
+    Known poses on a plain background: the coarse-to-fine sparse field (defaults: 64 -> 128 ->
+    256 cells, 300 steps) beside today's builder (dense 64^3, 128 px images). Then, with
+    ``pose_free``, the same chair standing in the textured room (``synthetic.room_capture``):
+    pycolmap's poses (registered views, camera centres after a similarity to the truth), and
+    the mesh built on them with the scale from one known camera distance and the generator's
+    masks (the mask-free isolation is not built yet), aligned to the truth by that similarity.
+    """
+    torch.set_num_threads(threads)
+    chair = chair_09()
+    intr = SPOT_HAND_CAMERA.scaled(256 / SPOT_HAND_CAMERA.width)
+    half_fov = np.arctan(0.5 * intr.height / intr.fy)
+    radius = 0.5 * float(np.linalg.norm(chair.extents)) / np.sin(0.9 * half_fov)
+    poses = orbit_poses(n_views, radius, ELEVATIONS)
+    imgs = views(chair, intr, poses)
+    print(
+        f"\nchair2 at 0.9 m, {n_views} views {intr.width}x{intr.height}, ring radius "
+        f"{radius:.2f} m, torch threads {threads}, device {select_device('cpu')}"
+    )
+    variants = {
+        "coarse-to-fine sparse field (default)": BuildOptions(max_image_side=256),
+        "today's builder (dense 64^3, 128 px)": BuildOptions(
+            field=FieldParams(resolution=64, levels=1, samples_per_ray=64, rays_per_batch=4096)
+        ),
+    }
+    for name, opts in variants.items():
+        opts = replace(opts, field=replace(opts.field, device="cpu", seed=0))
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = build_model(imgs, intr, opts)
+        _measure(name, res.mesh, chair, time.process_time() - c0, time.perf_counter() - t0)
+    if not pose_free:
+        return
+    from sqgrasp.model_builder.poses import estimate_poses, similarity_transform
+    from sqgrasp.model_builder.synthetic import room_capture
+
+    cap = room_capture(chair, intr, n_views, seed=0)
+    t0, c0 = time.perf_counter(), time.process_time()
+    pixels = [decode_image(v, intr) for v in cap.images]
+    est = estimate_poses(pixels, intr, seed=0)
+    ok = [i for i, p in enumerate(est.world_from_camera) if p is not None]
+    got = np.array([est.world_from_camera[i][:3, 3] for i in ok])
+    want = np.array([cap.poses[i][:3, 3] for i in ok])
+    s, rot, t = similarity_transform(got, want)
+    residual = np.linalg.norm(s * got @ rot.T + t - want, axis=1)
+    print(
+        f"  textured room: pycolmap registered {len(ok)} of {n_views} views in "
+        f"{time.perf_counter() - t0:.0f} s (CPU {time.process_time() - c0:.0f} s); camera "
+        f"centres after a similarity: RMS {1000 * np.sqrt(np.mean(residual**2)):.1f} mm, "
+        f"max {1000 * residual.max():.1f} mm"
+    )
+    i, j = ok[0], ok[len(ok) // 2]
+    known = float(np.linalg.norm(cap.poses[i][:3, 3] - cap.poses[j][:3, 3]))
+    unposed = [ImageInput(v.name, v.data) for v in cap.images]
+    opts = BuildOptions(max_image_side=256, camera_distance=(i, j, known))
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = build_model(unposed, intr, opts, masks=cap.masks)
+    # The mesh is metric in the SfM frame: the similarity's rotation and translation (its
+    # scale is the one the known distance gave, up to the fit) take it to the truth's frame.
+    mesh = res.mesh.copy()
+    scale_fit = s / float(res.info["metres_per_unit"])
+    mesh.apply_scale(scale_fit)
+    mesh.apply_transform(_rigid(rot, t))
+    standing = chair.copy()
+    standing.apply_translation([0.0, 0.0, -chair.bounds[0, 2]])
+    print(f"  scale source: {res.info['scale_source']}; residual scale factor {scale_fit:.4f}")
+    _measure(
+        "pose-free (pycolmap poses, known distance, masks)",
+        mesh,
+        standing,
+        time.process_time() - c0,
+        time.perf_counter() - t0,
+    )
+
+
+def _rigid(rot: np.ndarray, t: np.ndarray) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = rot, t
+    return m
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer, smaller views and a coarser grid")
@@ -135,8 +244,18 @@ def main() -> None:
     ap.add_argument(
         "--resolution", type=int, default=None, help="grid side (default 64; 40 with --quick)"
     )
+    ap.add_argument(
+        "--target",
+        action="store_true",
+        help="the issue's chair2 targets (60 views of 256 x 192 px) instead of the box/chair rows",
+    )
+    ap.add_argument("--views", type=int, default=60, help="views of the --target chair")
+    ap.add_argument("--pose-free", action="store_true", help="with --target: the textured room too")
     args = ap.parse_args()
-    run(args.quick, args.threads, args.resolution)
+    if args.target:
+        run_chair_target(args.threads, args.views, args.pose_free)
+    else:
+        run(args.quick, args.threads, args.resolution)
 
 
 if __name__ == "__main__":

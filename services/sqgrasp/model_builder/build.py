@@ -343,12 +343,12 @@ def held_out_views(n: int) -> tuple[int, ...]:
     return tuple(range(5, n, 10)) if n >= 10 else ()
 
 
-def _build_sparse(images, masks, poses, intr, box, opts, progress):
+def _build_sparse(images, masks, poses, intr, box, opts, progress, ground=None):
     """The coarse-to-fine sparse field (``coarse_to_fine``) and the zero level of its
-    silhouette / depth function. Returns the mesh (world units), info entries (the training
-    log among them) and seconds per stage."""
+    silhouette / depth (/ ground) function. Returns the mesh (world units), info entries (the
+    training log among them) and seconds per stage."""
     t0 = time.perf_counter()
-    tv = TrainingViews(images, masks, poses, intr, held_out_views(len(images)))
+    tv = TrainingViews(images, masks, poses, intr, held_out_views(len(images)), ground)
     t1 = time.perf_counter()
     rf, tlog = train_coarse_to_fine(tv, box[0], box[1], opts.field, progress)
     t2 = time.perf_counter()
@@ -448,15 +448,20 @@ def build_model(
     pixels = [decode_image(im, intr) for im in images]
     report(0.02, f"decoded {len(pixels)} images")
     given = [im.world_from_camera for im in images]
+    ground = None
     if all(p is not None for p in given):
         poses: list[NDArray[np.float64] | None] = [np.asarray(p, dtype=np.float64) for p in given]
         pose_source = "given"
     else:
-        from .poses import estimate_poses
+        from .poses import estimate_poses, ground_plane
 
         report(0.05, "estimating camera poses with pycolmap")
-        poses = estimate_poses(pixels, intr, seed=opts.field.seed).world_from_camera
+        estimate = estimate_poses(pixels, intr, seed=opts.field.seed)
+        poses = estimate.world_from_camera
         pose_source = "pycolmap"
+        ground = ground_plane(
+            estimate.points, [p for p in poses if p is not None], seed=opts.field.seed
+        )
     metres_per_unit, scale_source = _scale(opts, poses, pose_source)
     opts = replace(opts, metres_per_unit=metres_per_unit)
     if masks is not None:
@@ -501,6 +506,7 @@ def build_model(
             (lower, upper),
             opts,
             train_progress,
+            ground,
         )
     else:
         mesh, extra, seconds = _build_dense(
@@ -524,6 +530,7 @@ def build_model(
         "scale_source": scale_source,
         "metres_per_unit": opts.metres_per_unit,
         "masks": "given" if masks is not None else "plain background",
+        "ground_plane": None if ground is None else [*ground[0].tolist(), ground[1]],
         "device": str(device),
         "hull": opts.hull,
         "levels": opts.field.level_count,

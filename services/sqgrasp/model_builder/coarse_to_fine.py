@@ -51,7 +51,9 @@ class TrainingViews:
     images : per view (h, w, 3) uint8. masks : per view (h, w) bool, the object's pixels.
     poses : per view world_from_camera (4, 4) [world units, OpenCV axes]. intr : the camera of
     these images. held_out : indices of views whose pixels are never trained (their PSNR is
-    reported); their silhouettes still bound the hull.
+    reported); their silhouettes still bound the hull. ground : the floor the object stands
+    on, if known (``poses.ground_plane``): the height above it bounds the object like a
+    silhouette does (the cone under an object seen from above is not the object).
     """
 
     images: list[NDArray[np.uint8]]
@@ -59,6 +61,8 @@ class TrainingViews:
     poses: list[NDArray[np.float64]]
     intr: Intrinsics
     held_out: tuple[int, ...] = ()
+    # The floor (unit normal (3,), offset): nothing below it is the object; None: no floor.
+    ground: tuple[NDArray[np.float64], float] | None = None
     silhouette_px: list[NDArray[np.float32]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
@@ -102,12 +106,16 @@ def _project(
 
 def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArray[np.float64]:
     """(n,) min over the views that see each point of its silhouette distance [world units]
-    (positive inside every silhouette); +inf for a point no view sees."""
+    (positive inside every silhouette), and of its height above the ground when known; +inf
+    for a point no view sees."""
     out = np.full(len(points), np.inf)
     for pose, sd in zip(views.poses, views.silhouette_px, strict=True):
         u, v, ok, dist = _project(points, pose, views.intr)
         val = _bilinear(sd, u[ok], v[ok]) * dist[ok] / views.intr.fx
         out[ok] = np.minimum(out[ok], val)
+    if views.ground is not None:
+        normal, offset = views.ground
+        out = np.minimum(out, points @ normal + offset)
     return out
 
 

@@ -169,3 +169,47 @@ def similarity_transform(
     rot = u @ sign @ vt
     scale = float(np.trace(np.diag(sv) @ sign)) / var_s
     return scale, rot, mu_d - scale * rot @ mu_s
+
+
+def ground_plane(
+    points: NDArray[np.float64], poses: list[NDArray[np.float64]], seed: int = 0
+) -> tuple[NDArray[np.float64], float] | None:
+    """The floor under the object, from the SfM points: unit normal n (3,) and offset d such
+    that ``points @ n + d`` is the height above it (SfM units), the cameras above it.
+
+    RANSAC (seeded) for the plane with the most points within 1 % of the points' spread,
+    among the planes facing up (normal within 35 deg of the cameras' mean image-up, -y);
+    refined by least squares on its inliers. None when no such plane holds a fifth of the
+    points or some camera is below it.
+    """
+    if len(points) < 50 or not poses:
+        return None
+    rng = np.random.default_rng(seed)
+    up = -np.mean([p[:3, 1] for p in poses], axis=0)
+    up /= np.linalg.norm(up)
+    spread = float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
+    tol = 0.01 * spread
+    best: NDArray[np.bool_] | None = None
+    for _ in range(400):
+        a, b, c = points[rng.choice(len(points), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-12:
+            continue
+        n /= np.linalg.norm(n)
+        if abs(n @ up) < np.cos(np.radians(35.0)):
+            continue
+        inliers = np.abs((points - a) @ n) < tol
+        if best is None or inliers.sum() > best.sum():
+            best = inliers
+    if best is None or best.sum() < 0.2 * len(points):
+        return None
+    on = points[best]
+    centre = on.mean(axis=0)
+    normal = np.linalg.svd(on - centre)[2][2]
+    if normal @ up < 0:
+        normal = -normal
+    offset = -float(normal @ centre)
+    cameras = np.array([p[:3, 3] for p in poses])
+    if np.any(cameras @ normal + offset <= 0):
+        return None
+    return normal, offset

@@ -26,3 +26,16 @@ def mesh_volume_iou(a: trimesh.Trimesh, b: trimesh.Trimesh, resolution: int = 64
     in_a, in_b = sa.sample(grid) <= 0.0, sb.sample(grid) <= 0.0
     union = int((in_a | in_b).sum())
     return float((in_a & in_b).sum()) / union if union else 0.0
+
+
+def mesh_chamfer(a: trimesh.Trimesh, b: trimesh.Trimesh, n: int = 100_000, seed: int = 0) -> float:
+    """Symmetric Chamfer distance [m] of two mesh surfaces: ``0.5 * (mean_a min_b |a - b| +
+    mean_b min_a |a - b|)`` over ``n`` area-uniform samples on each, seeded."""
+    from scipy.spatial import cKDTree
+
+    if len(a.faces) == 0 or len(b.faces) == 0:
+        raise InvalidInput("mesh_chamfer of an empty mesh")
+    rng = np.random.default_rng(seed)
+    pa, _ = trimesh.sample.sample_surface(a, n, seed=rng)
+    pb, _ = trimesh.sample.sample_surface(b, n, seed=rng)
+    return float(0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean()))

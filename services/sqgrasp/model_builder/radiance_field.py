@@ -27,8 +27,8 @@ class FieldParams:
     resolution: int = 256
     levels: int = 3  # coarse-to-fine levels of the sparse field, each twice as fine
     samples_per_ray: int = 64  # dense field only; the sparse one marches at half a voxel
-    rays_per_batch: int = 4096
-    iterations: int = 600  # over all levels; the dense box at 64^3: IoU 0.93 by 100, 0.95 by 200
+    rays_per_batch: int = 2048
+    iterations: int = 300  # over all levels; the dense box at 64^3: IoU 0.93 by 100, 0.95 by 200
     learning_rate: float = 0.1
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images

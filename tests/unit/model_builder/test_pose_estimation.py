@@ -11,7 +11,12 @@ from scipy.spatial.transform import Rotation
 from sqgrasp.core.errors import FailedPrecondition, InvalidInput
 from sqgrasp.model_builder.build import ImageInput, build_model, decode_image
 from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
-from sqgrasp.model_builder.poses import PoseEstimate, estimate_poses, similarity_transform
+from sqgrasp.model_builder.poses import (
+    PoseEstimate,
+    estimate_poses,
+    ground_plane,
+    similarity_transform,
+)
 from sqgrasp.model_builder.render import render
 from sqgrasp.model_builder.synthetic import room_capture
 
@@ -119,3 +124,29 @@ def test_pose_estimation_checks_its_input() -> None:
             ],
             SMALL,
         )
+
+
+def test_the_ground_plane_is_the_floor_not_a_wall() -> None:
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(-3, 3, (400, 2)), rng.normal(0.0, 1e-3, 400)])
+    wall = np.column_stack([np.full(600, 3.0), rng.uniform(-3, 3, 600), rng.uniform(0, 2.5, 600)])
+    cameras = orbit_poses(12, 1.5, (30.0,), target=np.array([0.0, 0.0, 0.4]))
+    # A frame of SfM's own: rotated, shifted and scaled.
+    rot = Rotation.random(random_state=3).as_matrix()
+    to_sfm = np.eye(4)
+    to_sfm[:3, :3], to_sfm[:3, 3] = 0.5 * rot, [1.0, 2.0, -0.5]
+    pts = np.concatenate([floor, wall]) @ to_sfm[:3, :3].T + to_sfm[:3, 3]
+    poses = []
+    for p in cameras:
+        q = p.copy()
+        q[:3, :3] = rot @ p[:3, :3]
+        q[:3, 3] = to_sfm[:3, :3] @ p[:3, 3] + to_sfm[:3, 3]
+        poses.append(q)
+    plane = ground_plane(pts, poses)
+    assert plane is not None
+    normal, offset = plane
+    np.testing.assert_allclose(normal, rot[:, 2], atol=1e-2)
+    heights = np.array([q[:3, 3] for q in poses]) @ normal + offset
+    want = 0.5 * np.array([p[2, 3] for p in cameras])  # camera heights, in SfM units
+    np.testing.assert_allclose(heights, want, atol=5e-3)
+    assert ground_plane(pts[:20], poses) is None
