@@ -28,9 +28,11 @@ automatically (CUDA when torch sees a GPU).
 The issue-16 targets (``--target``, ``--pose-free``): chair2 scaled to 0.9 m, 60 views of
 256 x 192 px (the Spot hand camera scaled), the coarse-to-fine sparse field beside today's
 dense 64^3 builder; IoU here is ``mesh_volume_iou`` at 160^3, Chamfer ``mesh_chamfer``.
-Measured in development runs on 2026-12-21 (one torch thread, load average 7-15): sparse
-field IoU 0.47, Chamfer 0.79 % of the diagonal, 117 s CPU training + 56 s surface; the
-textured room: pycolmap registered 60 of 60, camera centres RMS 1.6 mm after a similarity.
+Measured 2026-12-21 (``--target --pose-free --threads 1``, load average 8-15, so wall
+seconds are 3-6x the CPU seconds): sparse field IoU 0.526, Chamfer 8.5 mm = 0.72 % of the
+diagonal, 205 s CPU; today's builder in the same run IoU 0.491, 14.7 mm = 1.26 %, 52 s CPU.
+The textured room (a development run of the same calls): pycolmap registered 60 of 60,
+camera centres RMS 1.6 mm (max 3.1 mm) after a similarity.
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
