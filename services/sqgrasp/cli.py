@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from .cli_args import engine_from_args, pose_arg
 from .core.constants import DEFAULT_RESOLUTION, UP_AXES
 from .core.errors import SQGraspError
+from .core.ranking import DEFAULT_ROTATION_WEIGHT_M_PER_RAD, RANKINGS
 
 # Heavy modules (numpy, scipy, trimesh, the engine) load inside the commands that use them,
 # so ``sqgrasp --help`` and argument errors answer at once.
@@ -185,6 +186,8 @@ def cmd_query(args: argparse.Namespace) -> int:
         k=args.k,
         gripper=gripper,
         resolution=args.resolution,
+        rotation_weight=args.rotation_weight,
+        ranking=args.ranking,
     )
     grasps = [
         {
@@ -192,6 +195,7 @@ def cmd_query(args: argparse.Namespace) -> int:
             "superquadric": g.superquadric_index,
             "translation_distance": g.translation_distance,
             "rotation_distance_deg": float(np.degrees(g.rotation_distance)),
+            "wrist_rotation_deg": float(np.degrees(g.wrist_rotation)),
             "score": g.score,
             "reason": g.reason,
         }
@@ -201,12 +205,19 @@ def cmd_query(args: argparse.Namespace) -> int:
         "mesh_id": mesh.mesh_id,
         "grasps": grasps,
         "superquadrics_tried": list(res.superquadrics_tried),
+        "rotation_weight": res.rotation_weight,
+        "ranking": res.ranking,
         "seconds": res.seconds,
     }
-    lines = [f"{len(grasps)} nearest grasps (SQs tried {list(res.superquadrics_tried)}):"]
+    lines = [
+        f"{len(grasps)} nearest grasps (SQs tried {list(res.superquadrics_tried)}; score = "
+        f"translation + {res.rotation_weight:g} m/rad x "
+        f"{'wrist turn' if res.ranking == 'arm' else 'rotation'}):"
+    ]
     lines += [
         f"  SQ {g['superquadric']:>2}  {g['translation_distance']:.3f} m  "
-        f"{g['rotation_distance_deg']:6.1f} deg  {g['reason']}"
+        f"{g['rotation_distance_deg']:6.1f} deg  wrist {g['wrist_rotation_deg']:6.1f} deg  "
+        f"{g['reason']}"
         for g in grasps
     ]
     _emit(args, payload, "\n".join(lines))
@@ -300,6 +311,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="the object's pose in the world (metres, unit quaternion w x y z)",
     )
     p.add_argument("--k", type=int, default=5, help="how many grasps (default 5)")
+    p.add_argument(
+        "--rotation-weight",
+        type=float,
+        default=None,
+        help=f"metres per radian in the score (default {DEFAULT_ROTATION_WEIGHT_M_PER_RAD})",
+    )
+    p.add_argument(
+        "--ranking",
+        choices=RANKINGS,
+        default=None,
+        help="the score's angle: 'pose' (geodesic, the default) or 'arm' (the Spot wrist's turn)",
+    )
     p.set_defaults(func=cmd_query)
 
     p = sub.add_parser("bench", help="run the benchmarks in bench/ (figures printed)")

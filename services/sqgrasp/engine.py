@@ -29,6 +29,7 @@ from .core.errors import FailedPrecondition, InvalidInput, NotFound, Overloaded,
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_frame import is_identity, object_from_mesh_transform
 from .core.mesh_io import load_mesh_bytes, mesh_stats
+from .core.ranking import check_ranking
 from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
 from .jobs.records import JobRecord, Progress, job_id_for, scaled_progress
@@ -514,6 +515,7 @@ class Engine:
         resolution: int = DEFAULT_RESOLUTION,
         pose_checked: bool = False,
         index: Any = None,
+        ranking: str | None = None,
     ) -> NearestResult:
         """The k nearest valid grasps to a gripper pose in the object frame.
 
@@ -523,16 +525,13 @@ class Engine:
         construction), so the rigid-transform check is skipped on the streaming path.
         ``index``: the object's index from :meth:`loaded_index`, which makes the call one
         that never blocks (no store access, no lock).
+        ``rotation_weight`` [m/rad] and ``ranking`` ("pose" or "arm"): the score of
+        ``core.grasp_query`` (None: its defaults).
         """
         t0 = time.perf_counter()
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= MAX_K:
             raise InvalidInput(f"k must be an integer in [1, {MAX_K}], got {k!r}")
-        if rotation_weight is not None and not (
-            np.isfinite(rotation_weight) and rotation_weight >= 0
-        ):
-            raise InvalidInput(
-                f"rotation_weight must be a finite number >= 0, got {rotation_weight!r}"
-            )
+        check_ranking(rotation_weight, ranking)  # before any planning the index may need
         pose = (
             object_from_gripper
             if pose_checked
@@ -540,11 +539,13 @@ class Engine:
         )
         if index is None:
             index = self._query_index(mesh_id, gripper, resolution)
-        found = index.query(pose, int(k), rotation_weight)
+        found = index.query(pose, int(k), rotation_weight, ranking)
         result = NearestResult(
             list(found.grasps),
             [int(i) for i in found.superquadrics_tried],
             time.perf_counter() - t0,
+            found.rotation_weight,
+            found.ranking,
         )
         self.live.publish(mesh_id, pose, result)
         return result

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .core.ranking import DEFAULT_RANKING, DEFAULT_ROTATION_WEIGHT_M_PER_RAD
 from .core.superquadric import Superquadric
 from .jobs.records import JobRecord
 from .store.base import ArtifactRef
@@ -74,6 +75,8 @@ class NearestResult:
     grasps: list[NearestGrasp]
     superquadrics_tried: list[int]
     seconds: float
+    rotation_weight: float = DEFAULT_ROTATION_WEIGHT_M_PER_RAD  # [m/rad] the scores used
+    ranking: str = DEFAULT_RANKING  # the angle the scores used (core.ranking.RANKINGS)
 
 
 @dataclass(frozen=True)

@@ -372,9 +372,28 @@ def test_nearest_grasps_world_frame(planner: Any, object_id: str) -> None:
         assert gw.translation_distance == pytest.approx(go.translation_distance, abs=1e-9)
 
 
+def test_nearest_grasps_report_the_ranking_they_used(planner: Any, object_id: str) -> None:
+    """The response says the weight and ranking its scores used; each grasp's score is its
+    translation plus that weight times its geodesic angle (pose) or wrist turn (arm)."""
+    req = _nearest(object_id, (0.8, 0.0, 0.4), (0.0, 0.0, 0.0, 1.0), k=5)
+    out = planner.NearestGrasps(req)
+    assert out.rotation_weight == pytest.approx(0.1)
+    assert out.ranking == grasp_planner_pb2.RANKING_POSE_DISTANCE
+    for g in out.grasps:
+        assert g.score == pytest.approx(g.translation_distance + 0.1 * g.rotation_distance)
+        assert g.rotation_distance <= g.wrist_rotation + 1e-9
+    req.ranking, req.rotation_weight = grasp_planner_pb2.RANKING_ARM_MOTION, 0.5
+    arm = planner.NearestGrasps(req)
+    assert arm.ranking == grasp_planner_pb2.RANKING_ARM_MOTION and arm.rotation_weight == 0.5
+    assert [g.score for g in arm.grasps] == sorted(g.score for g in arm.grasps)
+    for g in arm.grasps:
+        assert g.score == pytest.approx(g.translation_distance + 0.5 * g.wrist_rotation)
+
+
 @pytest.mark.parametrize(
     ("mutate", "fragment"),
     [
+        (lambda r: setattr(r, "ranking", 7), "ranking must be one of"),
         (lambda r: r.ClearField("gripper_pose"), "gripper_pose: required"),
         (lambda r: setattr(r.gripper_pose.orientation, "w", 0.0), "gripper_pose.orientation"),
         (lambda r: setattr(r.gripper_pose.position, "x", math.inf), "gripper_pose.position.x"),

@@ -308,6 +308,7 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
         ({"gripperPose": POSE, "kk": 5}, "kk"),
         ({"gripperPose": POSE, "seq": -3}, "seq"),
         ({"gripperPose": POSE, "rotationWeight": -1}, "rotation_weight"),
+        ({"gripperPose": POSE, "ranking": "RANKING_WRIST"}, "ranking"),
     ],
 )
 def test_nearest_grasps_rejects(
@@ -317,6 +318,17 @@ def test_nearest_grasps_rejects(
         client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 422, "INVALID_ARGUMENT"
     )
     assert fragment in msg
+
+
+def test_nearest_grasps_arm_ranking(client: Any, object_id: str) -> None:
+    body = {"gripperPose": POSE, "k": 3, "ranking": "RANKING_ARM_MOTION", "rotationWeight": 0.4}
+    r = client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["ranking"] == "RANKING_ARM_MOTION" and out["rotationWeight"] == 0.4
+    for g in out["grasps"]:
+        assert g["score"] == pytest.approx(g["translationDistance"] + 0.4 * g["wristRotation"])
+        assert g["rotationDistance"] <= g["wristRotation"] + 1e-9
 
 
 def test_nearest_grasps_unknown_object(client: Any) -> None:

@@ -138,6 +138,27 @@ def rotation_weight_from_request(w: float) -> float | None:
     return float(w)
 
 
+#: superq.v1.Ranking values -> core.ranking names (unspecified: the default).
+_RANKING_NAMES = {
+    grasp_planner_pb2.RANKING_UNSPECIFIED: None,
+    grasp_planner_pb2.RANKING_POSE_DISTANCE: "pose",
+    grasp_planner_pb2.RANKING_ARM_MOTION: "arm",
+}
+_RANKING_VALUES = {
+    "pose": grasp_planner_pb2.RANKING_POSE_DISTANCE,
+    "arm": grasp_planner_pb2.RANKING_ARM_MOTION,
+}
+
+
+def ranking_from_request(value: int) -> str | None:
+    """A Ranking enum value -> "pose", "arm" or None (the default)."""
+    if value not in _RANKING_NAMES:
+        raise InvalidInput(
+            f"ranking must be one of {sorted(grasp_planner_pb2.Ranking.keys())}, got {value!r}"
+        )
+    return _RANKING_NAMES[value]
+
+
 def resolution_from_request(params: decomposer_pb2.DecomposeParameters) -> int:
     """The SDF resolution asked for: 0 means the default; else within the core's bounds."""
     r = int(params.resolution)
@@ -341,7 +362,10 @@ def fill_nearest(
         g.valid = True  # the index only holds validated grasps
         g.reason = str(ng.reason)
         g.score = float(ng.score)
+        g.wrist_rotation = float(ng.wrist_rotation)
     msg.superquadrics_tried.extend(int(i) for i in result.superquadrics_tried)
+    msg.rotation_weight = float(result.rotation_weight)
+    msg.ranking = _RANKING_VALUES[result.ranking]
     return msg
 
 
@@ -356,6 +380,7 @@ class NearestQuery:
     k : int
     gripper : GripperSpec
     rotation_weight : float or None (the engine's default)
+    ranking : str or None ("pose", "arm"; None: the engine's default)
     """
 
     __slots__ = (
@@ -365,6 +390,7 @@ class NearestQuery:
         "k",
         "gripper",
         "rotation_weight",
+        "ranking",
     )
 
     def __init__(
@@ -388,6 +414,7 @@ class NearestQuery:
         self.k = k_from_request(req.k)
         self.gripper = gripper_from_proto(req.gripper) if req.HasField("gripper") else SPOT
         self.rotation_weight = rotation_weight_from_request(req.rotation_weight)
+        self.ranking = ranking_from_request(req.ranking)
 
 
 # --- locate ---------------------------------------------------------------------------

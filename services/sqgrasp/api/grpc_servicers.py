@@ -194,6 +194,7 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
             k=q.k,
             gripper=q.gripper,
             rotation_weight=q.rotation_weight,
+            ranking=q.ranking,
             pose_checked=True,
         )
         index = self.engine.loaded_index(q.object_id, q.gripper)

@@ -300,6 +300,7 @@ def _grasp_router(engine: EngineAPI) -> APIRouter:
             k=q.k,
             gripper=q.gripper,
             rotation_weight=q.rotation_weight,
+            ranking=q.ranking,
             pose_checked=True,
         )
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=q.object_id)

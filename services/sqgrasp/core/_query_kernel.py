@@ -1,19 +1,21 @@
-"""The nearest-grasp query's two loops, compiled (numba).
+"""The nearest-grasp query's loops, compiled (numba).
 
 Private to :mod:`sqgrasp.core.sq_distance` and :mod:`sqgrasp.core.grasp_query`. A query is a
-few dozen tiny array operations; as numpy calls their cost is mostly call overhead
-(``bench/bench_query.py`` and the README's performance table), compiled one pass each.
+few dozen tiny array operations; as numpy calls they cost 0.3 ms at the median on a 2-core
+AMD EPYC (mostly call overhead), compiled one pass each.
 
-``surface_order`` orders SQs nearest surface first, exactly as the brute force over all
-samples would (``SuperquadricDistance.distance`` then ``lexsort((index, d))``), without
-measuring most SQs: the SQs containing the point come first, deepest first; then the others
-best-first by bounding spheres (an SQ's samples lie within ``bound`` of its centre, so
-``|p - centre| - bound`` bounds its sample distance from below, and it is measured only once
-that bound is the smallest left). It stops once the SQs given hold ``need`` of ``weight``.
+``surface_order`` (``SuperquadricDistance.order``) orders SQs nearest surface first, exactly
+as the brute force over all samples would (``SuperquadricDistance.distance`` then
+``lexsort((index, d))``), without measuring most SQs: the SQs containing the point come
+first, deepest first; then the others best-first by bounding spheres (an SQ's samples lie
+within ``bound`` of its centre, so ``|p - centre| - bound`` bounds its sample distance from
+below, and it is measured only once that bound is the smallest left). It stops once the SQs
+given hold ``need`` of ``weight``.
 
-``rank_rows`` scores the grasps of the chosen SQs (translation + ``w`` x the rotation angle,
-the minimum over the grasp and its 180-degree roll twin) and returns the ``k`` best, ties by
-row.
+``rank_nearest`` (the query) returns the ``k`` valid grasps of least score over every SQ
+(translation + ``w`` x an angle, the minimum over the grasp and its 180-degree roll twin),
+ties by row, scoring the SQs in the order of a bounding sphere of their grasps and stopping
+once no sphere left can hold a better grasp.
 """
 
 from __future__ import annotations
@@ -165,43 +167,107 @@ def surface_order(
     return order[:m], dist[:m]
 
 
+#: Ranking modes of :func:`rank_nearest` (``core.ranking.RANKINGS`` names them).
+POSE_DISTANCE = 0
+ARM_MOTION = 1
+
+
 @kernel
-def rank_rows(
-    sq_ids: IntArray,
+def _angles(g: FloatArray, row: int, rot: FloatArray) -> tuple[float, float]:
+    """Geodesic angle and wrist turn [rad] from the gripper rotation ``rot`` (9,) to grasp row.
+
+    Both are the minimum over the grasp and its roll twin. With R = R_gripper^T R_grasp, the
+    wrist turn is the tilt of the approach axis, acos(R[0, 0]), plus the roll about it,
+    phi = 2 atan2(R[2, 1] - R[1, 2], 1 + trace R) (the swing-twist split about x), folded to
+    min(|phi|, pi - |phi|) by the twin (which adds pi to phi and leaves the tilt).
+    """
+    tr = 0.0
+    for v in range(9):
+        tr += g[row, v] * rot[v]
+    # R[i, j] = sum_m rot[m, i] g[m, j] (row-major flats).
+    r00 = g[row, 0] * rot[0] + g[row, 3] * rot[3] + g[row, 6] * rot[6]
+    r11 = g[row, 1] * rot[1] + g[row, 4] * rot[4] + g[row, 7] * rot[7]
+    r22 = g[row, 2] * rot[2] + g[row, 5] * rot[5] + g[row, 8] * rot[8]
+    r21 = g[row, 1] * rot[2] + g[row, 4] * rot[5] + g[row, 7] * rot[8]
+    r12 = g[row, 2] * rot[1] + g[row, 5] * rot[4] + g[row, 8] * rot[7]
+    # The twin R Rx(pi) negates columns 1 and 2: its trace is r00 - r11 - r22.
+    twin_tr = r00 - r11 - r22
+    geodesic = math.acos(min(max((max(tr, twin_tr) - 1.0) * 0.5, -1.0), 1.0))
+    tilt = math.acos(min(max(r00, -1.0), 1.0))
+    phi = abs(2.0 * math.atan2(r21 - r12, 1.0 + tr))
+    return geodesic, tilt + min(phi, math.pi - phi)
+
+
+@kernel
+def rank_nearest(
+    centre: FloatArray,
+    radius: FloatArray,
     start: IntArray,
     positions: FloatArray,
     rot_flat: FloatArray,
-    twin_flat: FloatArray,
     point: FloatArray,
     rot: FloatArray,
     w: float,
     k: int,
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
-    """The k best grasp rows of the SQs ``sq_ids`` (rows ``start[i]:start[i+1]`` of SQ i) for a
-    gripper at ``point`` (3,) with rotation ``rot`` (9,) row-major: rows, translation [m],
-    rotation [rad] and score, best first (ties by row)."""
-    ids = np.sort(sq_ids)  # rows ascending, so a stable sort by score breaks ties by row
-    count = 0
-    for i in ids:
-        count += start[i + 1] - start[i]
-    rows = np.zeros(count, dtype=np.int64)
-    trans = np.zeros(count)
-    angle = np.zeros(count)
-    score = np.zeros(count)
-    c = 0
-    for i in ids:
+    mode: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray]:
+    """The k valid grasps of least score over every SQ, exactly, for a gripper at ``point`` (3,)
+    with rotation ``rot`` (9,) row-major.
+
+    Score: translation + ``w`` x (the geodesic angle for ``POSE_DISTANCE``, the wrist turn for
+    ``ARM_MOTION``), ties by row. SQ i's grasps (rows ``start[i]:start[i+1]``) lie within
+    ``radius[i]`` of ``centre[i]``, so ``|point - centre| - radius`` bounds their scores from
+    below: SQs are scored in that order until the bound exceeds the k-th best score.
+
+    Returns rows, translation [m], geodesic angle [rad], wrist turn [rad], score (k or fewer,
+    best first) and the SQs scored, in the order they were.
+    """
+    n = centre.shape[0]
+    lower = np.zeros(n)
+    for i in range(n):
+        dx, dy, dz = point[0] - centre[i, 0], point[1] - centre[i, 1], point[2] - centre[i, 2]
+        lower[i] = max(math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i], 0.0)
+    by_bound = np.argsort(lower, kind="mergesort")
+    rows = np.full(k, -1, dtype=np.int64)
+    trans = np.zeros(k)
+    angle = np.zeros(k)
+    turn = np.zeros(k)
+    score = np.full(k, math.inf)
+    tried = np.zeros(n, dtype=np.int64)
+    filled = 0
+    m = 0
+    for i in by_bound:
+        if start[i + 1] == start[i]:
+            continue
+        if filled == k and lower[i] > score[k - 1]:
+            break
+        tried[m] = i
+        m += 1
         for row in range(start[i], start[i + 1]):
             dx = positions[row, 0] - point[0]
             dy = positions[row, 1] - point[1]
             dz = positions[row, 2] - point[2]
             t = math.sqrt(dx * dx + dy * dy + dz * dz)
-            c1 = 0.0
-            c2 = 0.0
-            for v in range(9):
-                c1 += rot_flat[row, v] * rot[v]
-                c2 += twin_flat[row, v] * rot[v]
-            a = math.acos(min(max((max(c1, c2) - 1.0) * 0.5, -1.0), 1.0))
-            rows[c], trans[c], angle[c], score[c] = row, t, a, t + w * a
-            c += 1
-    best = np.argsort(score, kind="mergesort")[:k]
-    return rows[best], trans[best], angle[best], score[best]
+            if filled == k and t > score[k - 1]:
+                continue  # the rotation term only adds
+            a, u = _angles(rot_flat, row, rot)
+            s = t + w * (u if mode == ARM_MOTION else a)
+            # Insert (s, row) into the sorted top k; ties by row.
+            j = filled if filled < k else k - 1
+            if filled == k and (s > score[j] or (s == score[j] and row > rows[j])):
+                continue
+            while j > 0 and (score[j - 1] > s or (score[j - 1] == s and rows[j - 1] > row)):
+                rows[j], trans[j], angle[j] = rows[j - 1], trans[j - 1], angle[j - 1]
+                turn[j], score[j] = turn[j - 1], score[j - 1]
+                j -= 1
+            rows[j], trans[j], angle[j], turn[j], score[j] = row, t, a, u, s
+            if filled < k:
+                filled += 1
+    return (
+        rows[:filled],
+        trans[:filled],
+        angle[:filled],
+        turn[:filled],
+        score[:filled],
+        tried[:m],
+    )

@@ -1,16 +1,32 @@
 """Nearest valid grasps to the robot's current gripper pose (paper §IV-C, last paragraph).
 
 The paper orders the superquadrics by their distance to the gripper and takes SQs in that
-order until valid grasps are found. We order by the distance to each SQ's *surface*
-(``SuperquadricDistance``; the reference code used centre distances),
-keep taking SQs until at least ``k`` valid grasps are in hand, and rank those by the pose
-distance ``translation + rotation_weight * angle``, with the angle the minimum over a grasp
-and its 180° roll twin (a parallel-jaw grasp rolled about its approach axis is the same grasp).
+order until valid grasps are found, then picks among those. Here the answer is exactly the
+``k`` valid grasps of least *score* over every SQ,
 
-Everything expensive (the valid grasps grouped by SQ, their roll twins, the SQ surface
-samples) is built once in :class:`NearestGraspIndex`; a query is two compiled passes
-(``_query_kernel``): the nearest SQs in surface order until k valid grasps are in hand, and
-the ranking of their grasps (ties by grasp order).
+    score = translation + rotation_weight * angle        [m]
+
+so a level grasp a few centimetres further on the next SQ beats one on the nearest SQ that
+needs a large wrist turn. The translation [m] is from the gripper origin to the grasp origin;
+the angle [rad] depends on the ranking:
+
+- ``"pose"`` (default): the geodesic angle between the two orientations
+  (``rotation_distance``);
+- ``"arm"``: the turn of the Spot wrist (``wrist_rotation``), the tilt of the approach axis
+  plus the roll about it: the arm turns the hand by pitching its approach axis (wrist pitch,
+  with the elbow and shoulder) and rolling about it (the wrist's last joint), and this sum
+  of the two is what those joints travel, at least the geodesic angle (equal for a pure tilt
+  or a pure roll).
+
+Both angles are the minimum over a grasp and its 180° roll twin (a parallel-jaw grasp rolled
+about its approach axis is the same grasp). ``rotation_weight`` defaults to
+``core.ranking.DEFAULT_ROTATION_WEIGHT_M_PER_RAD``, chosen on the evaluation (README,
+"Ranking").
+
+Everything expensive (the valid grasps grouped by SQ, a bounding sphere of each SQ's grasp
+positions) is built once in :class:`NearestGraspIndex`; a query is one compiled pass
+(``_query_kernel.rank_nearest``) that scores the SQs' grasps in the order of their spheres'
+distance and stops once no further SQ can beat the k-th best score.
 """
 
 from __future__ import annotations
@@ -20,18 +36,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._query_kernel import rank_rows
+from ._query_kernel import ARM_MOTION, POSE_DISTANCE, rank_nearest
 from .errors import InvalidInput
 from .grasp_set import GraspSet
-from .sq_distance import SuperquadricDistance
+from .ranking import DEFAULT_RANKING, DEFAULT_ROTATION_WEIGHT_M_PER_RAD, check_ranking
 from .superquadric import Superquadric
-from .transforms import ROLL_180_ABOUT_X, check_transform, invert_transform
+from .transforms import check_transform, invert_transform
 
 FloatArray = NDArray[np.float64]
 
-#: Metres of translation one radian of rotation is worth in the ranking: 0.1 m/rad makes a
-#: 90° turn of the wrist cost as much as moving the hand 16 cm.
-DEFAULT_ROTATION_WEIGHT_M_PER_RAD = 0.1
+#: The score's angle per ranking name (``core.ranking``).
+_MODES: dict[str, int] = {"pose": POSE_DISTANCE, "arm": ARM_MOTION}
 
 
 @dataclass(frozen=True)
@@ -39,9 +54,10 @@ class NearestGrasp:
     """One answer of a nearest-grasp query.
 
     object_from_grasp : (4, 4) float, metres; translation_distance [m] from the gripper
-    origin to the grasp origin; rotation_distance [rad] (roll-twin minimum); score
-    = translation_distance + rotation_weight * rotation_distance [m]; reason: why it was
-    chosen (the SQ it came from, that SQ's surface distance and the rank).
+    origin to the grasp origin; rotation_distance [rad], the geodesic angle (roll-twin
+    minimum); wrist_rotation [rad], the Spot wrist's turn (approach tilt + roll, roll-twin
+    minimum); score = translation_distance + rotation_weight * (rotation_distance, or
+    wrist_rotation for the "arm" ranking) [m]; reason: why it was chosen.
     """
 
     object_from_grasp: FloatArray
@@ -50,14 +66,18 @@ class NearestGrasp:
     rotation_distance: float
     score: float
     reason: str
+    wrist_rotation: float = 0.0
 
 
 @dataclass(frozen=True)
 class NearestAnswer:
-    """grasps: nearest first; superquadrics_tried: SQ indices in the order they were visited."""
+    """grasps: nearest first; superquadrics_tried: SQ indices in the order they were scored;
+    rotation_weight [m/rad] and ranking: what the scores used."""
 
     grasps: list[NearestGrasp]
     superquadrics_tried: list[int]
+    rotation_weight: float = DEFAULT_ROTATION_WEIGHT_M_PER_RAD
+    ranking: str = DEFAULT_RANKING
 
 
 class NearestGraspIndex:
@@ -85,29 +105,34 @@ class NearestGraspIndex:
         self.owner = owner[order]
         self.positions = np.ascontiguousarray(self.poses[:, :3, 3])
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
-        # Row-flattened (n, 9) rotations and those of their roll twins (precomputed, so a query
-        # ranks both without a matrix product per grasp): trace(A^T B) is a 9-term dot product.
+        # Row-flattened (n, 9) rotations: trace(A^T B) is a 9-term dot product, and the roll
+        # twin's terms are sign flips of the same ones (``_query_kernel._angles``).
         self._rot_flat = self.rotations.reshape(-1, 9)
-        self._twin_flat = (self.rotations @ ROLL_180_ABOUT_X).reshape(-1, 9)
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
-        # Only SQs with valid grasps are ever visited, so only they are indexed by distance;
-        # ``_sq_ids`` maps the distance index's SQ numbers back to the caller's.
-        self._sq_ids = np.flatnonzero(self.has_valid)
-        self._counts = counts[self._sq_ids]  # valid grasps per indexed SQ
-        self.distance = (
-            SuperquadricDistance([sqs[i] for i in self._sq_ids]) if len(self._sq_ids) else None
-        )
+        # A sphere around each SQ's grasp positions (box centre, farthest grasp): the query's
+        # lower bound of the translation to any of them. Empty SQs get a point at 0.
+        self._centre = np.zeros((len(sqs), 3))
+        self._radius = np.zeros(len(sqs))
+        for i in np.flatnonzero(self.has_valid):
+            p = self.positions[self.start[i] : self.start[i + 1]]
+            c = 0.5 * (p.min(axis=0) + p.max(axis=0))
+            self._centre[i] = c
+            self._radius[i] = float(np.sqrt(((p - c) ** 2).sum(axis=1).max()))
 
     @property
     def n_valid(self) -> int:
         return len(self.owner)
 
     def query(
-        self, object_from_gripper: FloatArray, k: int = 5, rotation_weight: float | None = None
+        self,
+        object_from_gripper: FloatArray,
+        k: int = 5,
+        rotation_weight: float | None = None,
+        ranking: str | None = None,
     ) -> NearestAnswer:
-        """The k nearest valid grasps to a gripper pose.
+        """The k valid grasps of least score for a gripper pose (see the module docstring).
 
         Parameters
         ----------
@@ -116,37 +141,35 @@ class NearestGraspIndex:
         k : int
             Number of grasps wanted (fewer come back when the object has fewer valid grasps).
         rotation_weight : float, optional
-            Metres per radian in the ranking; default ``DEFAULT_ROTATION_WEIGHT_M_PER_RAD``.
+            Metres per radian in the score; default ``DEFAULT_ROTATION_WEIGHT_M_PER_RAD``.
+        ranking : str, optional
+            "pose" (default: the geodesic angle) or "arm" (the Spot wrist's turn).
         """
         pose = check_transform(object_from_gripper, name="object_from_gripper")
         if pose.shape != (4, 4):
             raise InvalidInput(f"object_from_gripper: expected one (4, 4) pose, got {pose.shape}")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise InvalidInput(f"k must be a positive integer, got {k!r}")
-        w = DEFAULT_ROTATION_WEIGHT_M_PER_RAD if rotation_weight is None else float(rotation_weight)
-        if not np.isfinite(w) or w < 0:
-            raise InvalidInput(f"rotation_weight must be finite and >= 0, got {rotation_weight!r}")
-        if self.distance is None or self.n_valid == 0:
-            return NearestAnswer([], [])
+        w, name = check_ranking(rotation_weight, ranking)
+        if self.n_valid == 0:
+            return NearestAnswer([], [], w, name)
 
-        position = np.ascontiguousarray(pose[:3, 3])
-        order, surface_m = self.distance.order(position, self._counts, k)
-        tried = self._sq_ids[order]
-        chosen, t_best, r_best, s_best = rank_rows(
-            tried,
+        chosen, t_best, r_best, u_best, s_best, tried = rank_nearest(
+            self._centre,
+            self._radius,
             self.start,
             self.positions,
             self._rot_flat,
-            self._twin_flat,
-            position,
+            np.ascontiguousarray(pose[:3, 3]),
             np.ascontiguousarray(pose[:3, :3]).reshape(9),
             w,
-            k,
+            int(k),
+            _MODES[name],
         )
-        surface = dict(zip(tried.tolist(), surface_m.tolist(), strict=True))
         poses = self.poses[chosen]  # a copy: answers never alias the index
         owners = self.owner[chosen].tolist()
         t_best, r_best, s_best = t_best.tolist(), r_best.tolist(), s_best.tolist()
+        u_best = u_best.tolist()
         out = [
             NearestGrasp(
                 object_from_grasp=poses[rank],
@@ -155,13 +178,15 @@ class NearestGraspIndex:
                 rotation_distance=r_best[rank],
                 score=s_best[rank],
                 reason=(
-                    f"rank {rank + 1}: valid grasp on SQ {sq}, "
-                    f"{surface[sq]:.3f} m from the gripper to its surface"
+                    f"rank {rank + 1}: valid grasp on SQ {sq}, {t_best[rank]:.3f} m and "
+                    f"{np.degrees(r_best[rank]):.1f} deg from the gripper "
+                    f"(wrist turn {np.degrees(u_best[rank]):.1f} deg)"
                 ),
+                wrist_rotation=u_best[rank],
             )
             for rank, sq in enumerate(owners)
         ]
-        return NearestAnswer(out, tried.tolist())
+        return NearestAnswer(out, tried.tolist(), w, name)
 
     def query_in_world(
         self,
@@ -169,6 +194,7 @@ class NearestGraspIndex:
         world_from_object: FloatArray,
         k: int = 5,
         rotation_weight: float | None = None,
+        ranking: str | None = None,
     ) -> NearestAnswer:
         """:meth:`query` for a gripper pose in the world and the object's pose there.
 
@@ -177,4 +203,4 @@ class NearestGraspIndex:
         """
         gripper = check_transform(world_from_gripper, name="world_from_gripper")
         obj = check_transform(world_from_object, name="world_from_object")
-        return self.query(invert_transform(obj) @ gripper, k, rotation_weight)
+        return self.query(invert_transform(obj) @ gripper, k, rotation_weight, ranking)

@@ -89,6 +89,10 @@ class SamplingParams:
     derivative_threshold: float = 4.0
     second_plane_ratio: float = 0.25
     second_plane_per_sq: int | None = 20  # as the reference: 50-70 candidates per SQ
+    jaw_plane_per_sq: int = 20
+    tilts_deg: tuple[float, ...] = (15.0,)
+    rolls_deg: tuple[float, ...] = (15.0,)
+    swings_deg: tuple[float, ...] = (20.0,)
 
     def __post_init__(self) -> None:
         for name in ("per_sq", "second_plane_per_sq"):
@@ -97,6 +101,17 @@ class SamplingParams:
                 continue
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise InvalidInput(f"SamplingParams.{name} must be an integer >= 1, got {v!r}")
+        v = self.jaw_plane_per_sq
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+            raise InvalidInput(
+                f"SamplingParams.jaw_plane_per_sq must be an integer >= 0, got {v!r}"
+            )
+        for name in ("tilts_deg", "rolls_deg", "swings_deg"):
+            angles = getattr(self, name)
+            if not all(np.isfinite(x) and 0.0 < x < 90.0 for x in angles):
+                raise InvalidInput(
+                    f"SamplingParams.{name} must be angles in (0, 90) degrees, got {angles!r}"
+                )
         if not (np.isfinite(self.tolerance_ratio) and self.tolerance_ratio >= 0.0):
             raise InvalidInput(
                 f"SamplingParams.tolerance_ratio must be finite and >= 0, got {self.tolerance_ratio!r}"
@@ -112,6 +127,10 @@ class SamplingParams:
                 "SamplingParams.second_plane_ratio must be finite and >= 0, "
                 f"got {self.second_plane_ratio!r}"
             )
+
+
+#: The paper's sampler alone: the shortest axis's plane and the reference's second plane.
+PAPER_SAMPLING = SamplingParams(jaw_plane_per_sq=0, tilts_deg=(), rolls_deg=(), swings_deg=())
 
 
 class _QuarterPath:
@@ -309,12 +328,25 @@ def _plane_grasps(
     return out
 
 
-def sample_planes(sq: Superquadric, params: SamplingParams) -> list[tuple[int, int]]:
+def _axis_rotation(axis: int, angle: float) -> FloatArray:
+    """(3, 3) rotation by ``angle`` [rad] about grasp-frame axis 0 (x), 1 (y) or 2 (z)."""
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def sample_planes(
+    sq: Superquadric, params: SamplingParams, opening: float | None = None
+) -> list[tuple[int, int]]:
     """The (plane-normal axis, sample count) pairs sampled on this SQ.
 
     The primary plane is perpendicular to the shortest axis (ties: the lower axis index);
     the second is perpendicular to the second-shortest axis when it is within
-    ``second_plane_ratio`` of the shortest.
+    ``second_plane_ratio`` of the shortest (both the paper's). With ``opening`` [m] and
+    ``params.jaw_plane_per_sq``, every other axis the open jaws span (full extent 2a below
+    the opening) adds its plane too.
     """
     a = np.asarray(sq.scale)
     order = np.argsort(a, kind="stable")
@@ -323,34 +355,93 @@ def sample_planes(sq: Superquadric, params: SamplingParams) -> list[tuple[int, i
     if ratio < params.second_plane_ratio:
         n2 = params.per_sq if params.second_plane_per_sq is None else params.second_plane_per_sq
         planes.append((int(order[1]), int(n2)))
+    if opening is not None and params.jaw_plane_per_sq:
+        done = {axis for axis, _ in planes}
+        planes += [
+            (int(i), int(params.jaw_plane_per_sq))
+            for i in order
+            if int(i) not in done and 2.0 * a[i] < opening
+        ]
     return planes
+
+
+def turns(params: SamplingParams) -> list[tuple[int, float]]:
+    """(grasp-frame axis, angle [rad]) of every turned copy, both signs of each angle: tilts
+    about y, then rolls about x, then swings about z."""
+    out = []
+    for axis, angles in ((1, params.tilts_deg), (0, params.rolls_deg), (2, params.swings_deg)):
+        for deg in angles:
+            out += [(axis, np.radians(deg)), (axis, -np.radians(deg))]
+    return out
 
 
 def sample_superquadric(
     sq: Superquadric, gripper: GripperSpec, params: SamplingParams | None = None
 ) -> FloatArray:
-    """Grasp candidates on one superquadric.
+    """Grasp candidates on the cross-sections of one superquadric (:func:`sample_planes`).
 
     Parameters
     ----------
     sq : Superquadric
         In the object frame [m].
     gripper : GripperSpec
-        Only ``finger_length`` is used here (l_t = tolerance_ratio * finger_length).
+        ``finger_length`` (l_t = tolerance_ratio * finger_length) and ``opening`` (which
+        axes the jaws span).
     params : SamplingParams, optional
 
     Returns
     -------
     (n, 4, 4) float
-        ``object_from_grasp`` poses; n = per_sq, plus the second-plane count when sampled.
+        ``object_from_grasp`` poses, plane by plane in the order of :func:`sample_planes`.
     """
     params = SamplingParams() if params is None else params
     tolerance = params.tolerance_ratio * gripper.finger_length
-    parts = [
-        _plane_grasps(sq, axis, n, tolerance, params.derivative_threshold)
-        for axis, n in sample_planes(sq, params)
-    ]
-    return np.concatenate(parts, axis=0)
+    return np.concatenate(
+        [
+            _plane_grasps(sq, axis, n, tolerance, params.derivative_threshold)
+            for axis, n in sample_planes(sq, params, gripper.opening)
+        ],
+        axis=0,
+    )
+
+
+def turned_candidates(
+    object_from_grasp: FloatArray,
+    superquadric_index: IntArray,
+    gripper: GripperSpec,
+    params: SamplingParams | None = None,
+) -> tuple[FloatArray, IntArray]:
+    """Copies of grasps turned about their own axes, each standing off the same surface point.
+
+    Every turn of :func:`turns` (grasp-frame axis, angle) gives one copy of each grasp,
+    ``R @ R_axis(angle)``, placed at ``foot - l_t * approach'`` where ``foot = position +
+    l_t * approach`` is the point on the SQ the grasp stood off from: the palm keeps its
+    stand-off along the new approach.
+
+    Parameters
+    ----------
+    object_from_grasp : (n, 4, 4) float
+        Grasps from :func:`sample_candidates` (``plan_grasps`` passes the valid ones).
+    superquadric_index : (n,) int
+    gripper, params : as :func:`sample_candidates`.
+
+    Returns
+    -------
+    object_from_grasp : (len(turns) * n, 4, 4) float, turn by turn
+    superquadric_index : (len(turns) * n,) int64
+    """
+    params = SamplingParams() if params is None else params
+    tolerance = params.tolerance_ratio * gripper.finger_length
+    base = np.asarray(object_from_grasp, dtype=np.float64).reshape(-1, 4, 4)
+    owner = np.asarray(superquadric_index, dtype=np.int64).reshape(-1)
+    foot = base[:, :3, 3] + tolerance * base[:, :3, 0]
+    spins = turns(params)
+    out = np.zeros((len(spins), len(base), 4, 4))
+    for t, (axis, angle) in enumerate(spins):
+        out[t, :, :3, :3] = base[:, :3, :3] @ _axis_rotation(axis, angle)
+        out[t, :, :3, 3] = foot - tolerance * out[t, :, :3, 0]
+        out[t, :, 3, 3] = 1.0
+    return out.reshape(-1, 4, 4), np.tile(owner, len(spins))
 
 
 def sample_candidates(

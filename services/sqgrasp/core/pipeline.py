@@ -19,7 +19,7 @@ from .constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
 from .errors import InvalidInput
 from .grasp_query import NearestGraspIndex
-from .grasp_sampling import SamplingParams, sample_candidates
+from .grasp_sampling import SamplingParams, sample_candidates, turned_candidates
 from .grasp_set import GraspSet
 from .grasp_validation import GraspValidator, ValidationParams
 from .gripper import GripperSpec
@@ -34,7 +34,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "5"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "6"}
 
 Progress = Callable[[float, str], None]
 
@@ -166,6 +166,10 @@ def plan_grasps(
 ) -> GraspSet:
     """Sample candidates on every SQ and validate them against the original mesh.
 
+    Rounds: the cross-section candidates (``sample_candidates``), fingertip copies of the
+    colliding ones (the valid copies kept), then turned copies of all the valid ones
+    (``turned_candidates``); the set lists them in that order.
+
     ``validator`` may be passed to reuse one built for the same mesh/gripper (its BVH and
     surface samples are the expensive part).
     """
@@ -173,9 +177,10 @@ def plan_grasps(
         raise InvalidInput("no superquadrics to sample grasps on")
     report = progress or _noop
     report(0.0, "sampling grasp candidates")
-    object_from_grasp, sq_index = sample_candidates(sqs, gripper, params.sampling)
-    report(0.2, f"validating {len(sq_index)} candidates")
+    plane_poses, plane_index = sample_candidates(sqs, gripper, params.sampling)
+    report(0.1, f"validating {len(plane_index)} candidates")
     v = validator or GraspValidator(mesh, gripper, sdf=sdf, params=params.validation)
+    object_from_grasp, sq_index = plane_poses, plane_index
     result = v.validate(object_from_grasp)
     # Fingertip copies of the candidates that collide: the palm stands off the surface by
     # l_t = 0.3 L, so 6.3 cm of a Spot finger reaches past it; a handle 1.4 cm from a wall
@@ -186,7 +191,7 @@ def plan_grasps(
     ) * gripper.finger_length
     collided = np.flatnonzero(result.reason == "collision")
     if params.shallow_standoff_ratio > 0 and shift > 0 and len(collided):
-        report(0.6, f"trying fingertip copies of {len(collided)} colliding candidates")
+        report(0.4, f"trying fingertip copies of {len(collided)} colliding candidates")
         back = object_from_grasp[collided].copy()
         back[:, :3, 3] -= shift * back[:, :3, 0]  # palm moved back along the approach (+x)
         shallow = v.validate(back)
@@ -197,12 +202,21 @@ def plan_grasps(
         reason = np.concatenate([result.reason, shallow.reason[ok]])
     else:
         valid, reason = result.valid, result.reason
-    report(1.0, f"{int(np.count_nonzero(valid))} valid of {len(sq_index)}")
+    # Turned copies of the valid grasps only: a pose the jaws cannot take square on (a
+    # collision, no antipodal contact) rarely works a few degrees off, and validating copies
+    # of every candidate would take several times as long.
+    turned_poses, turned_index = turned_candidates(
+        object_from_grasp[valid], sq_index[valid], gripper, params.sampling
+    )
+    report(0.7, f"validating {len(turned_index)} turned copies of the valid candidates")
+    turned = v.validate(turned_poses)
+    valid = np.concatenate([valid, turned.valid])
+    report(1.0, f"{int(np.count_nonzero(valid))} valid of {len(valid)}")
     return GraspSet(
-        object_from_grasp=object_from_grasp,
-        superquadric_index=sq_index,
+        object_from_grasp=np.concatenate([object_from_grasp, turned_poses]),
+        superquadric_index=np.concatenate([sq_index, turned_index]),
         valid=valid,
-        reason=reason,
+        reason=np.concatenate([reason, turned.reason]),
         gripper=gripper.name,
     )
 

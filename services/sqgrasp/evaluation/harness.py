@@ -78,6 +78,9 @@ class EvalConfig:
     top_k : grasps each method returns per view (the paper's 50).
     cloud_points : surface samples of the Sampler+Mesh cloud before thinning (the reference's
         100k mesh points).
+    weight_sweep : rotation weights [m/rad] SuperQ-GRASP's query is also run and judged with,
+        view by view (how the default weight was chosen; ``full_config`` sets
+        ``WEIGHT_SWEEP``).
     """
 
     objects: tuple[str, ...]
@@ -95,6 +98,7 @@ class EvalConfig:
     cloud_points: int = 100_000
     chamfer_samples: int = 20_000
     pictures: bool = True
+    weight_sweep: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         from ..core.errors import InvalidInput
@@ -109,11 +113,16 @@ class EvalConfig:
             raise InvalidInput(f"n_views must be even and in [2, 192], got {self.n_views}")
         if self.top_k < 1:
             raise InvalidInput(f"top_k must be >= 1, got {self.top_k}")
+        if not all(np.isfinite(w) and w >= 0 for w in self.weight_sweep):
+            raise InvalidInput(f"weight_sweep must be finite weights >= 0, got {self.weight_sweep}")
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
 #: Random points of the true volume IoU (standard error ~0.002 on a chair).
 TRUE_IOU_POINTS = 300_000
+
+#: Rotation weights [m/rad] of the full run's sweep (README, "Ranking").
+WEIGHT_SWEEP: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0)
 
 #: The built variant's settings in ``quick_config``: a coarse, short build (seconds per object).
 QUICK_BUILD = BuildParams(n_views=12, width=64, resolution=32, iterations=60)
@@ -121,6 +130,7 @@ QUICK_BUILD = BuildParams(n_views=12, width=64, resolution=32, iterations=60)
 
 def full_config(objects: tuple[str, ...] | None = None, **overrides: object) -> EvalConfig:
     """The documented full run: every dataset object (or ``objects``), the paper's protocol."""
+    overrides.setdefault("weight_sweep", WEIGHT_SWEEP)
     return EvalConfig(objects=tuple(objects or dataset_names()), **overrides)  # type: ignore[arg-type]
 
 
@@ -158,6 +168,7 @@ class MethodResult:
     views: list[MethodView]
     summary: Summary
     error: str = ""  # why the method produced nothing on this object, if it failed
+    sweep: dict[float, Summary] = field(default_factory=dict)  # rotation weight -> summary
 
     @property
     def returned_mean(self) -> float:
@@ -287,14 +298,21 @@ def _superq(
     for view in views:
         ans = index.query(view.object_from_gripper, k=cfg.top_k)
         t = timer.add("superq_query", t)
-        poses = (
-            np.stack([g.object_from_grasp for g in ans.grasps])
-            if ans.grasps
-            else np.zeros((0, 4, 4))
-        )
-        out.append(_judge(judge, view, poses))
+        out.append(_judge(judge, view, _poses(ans.grasps)))
         t = timer.add("judge", t)
-    return MethodResult(METHODS[0], out, summarise([v.result for v in out])), sqs
+    sweep = {}
+    for w in cfg.weight_sweep:
+        found = [index.query(v.object_from_gripper, k=cfg.top_k, rotation_weight=w) for v in views]
+        sweep[w] = summarise(
+            [_judge(judge, v, _poses(a.grasps)).result for v, a in zip(views, found, strict=True)]
+        )
+    timer.add("weight_sweep", t)
+    return MethodResult(METHODS[0], out, summarise([v.result for v in out]), sweep=sweep), sqs
+
+
+def _poses(grasps: list) -> np.ndarray:
+    """(n, 4, 4) object_from_grasp of a query's answers."""
+    return np.stack([g.object_from_grasp for g in grasps]) if grasps else np.zeros((0, 4, 4))
 
 
 def _sampler_mesh(

@@ -4,7 +4,8 @@ matplotlib with the Agg backend (no display). The object render shows, for one v
 panel per method: the ground-truth mesh (grey), the superquadrics (translucent colours, in
 the SuperQ-GRASP panel), every returned grasp drawn as a parallel-jaw outline (green valid,
 red invalid on the ground truth), the current gripper pose (blue) and a dotted line from it
-to the chosen grasp.
+to the chosen grasp. ``worst_view_picture`` draws one method's chosen grasp against the
+gripper at the view where it needs the largest rotation.
 """
 
 from __future__ import annotations
@@ -130,6 +131,83 @@ def object_picture(
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def worst_view(res: ObjectResult, method: str = "SuperQ-GRASP") -> int | None:
+    """Index of the view where ``method``'s chosen grasp needs the largest rotation (ties:
+    the larger translation, then the lower index); None when no view has a valid grasp."""
+    ok = [
+        (v.result.rotation_deg, v.result.translation, -i)
+        for i, v in enumerate(res.methods[method].views)
+        if v.result.chosen is not None
+    ]
+    return -max(ok)[2] if ok else None
+
+
+def worst_view_picture(
+    res: ObjectResult, gripper: GripperSpec, path: Path, method: str = "SuperQ-GRASP"
+) -> Path | None:
+    """One PNG: ``method``'s chosen grasp (green) against the gripper (blue) at its worst
+    view (:func:`worst_view`), both with their approach (x, solid) and closing (z, dashed)
+    axes; None when the method has no valid grasp at any view."""
+    i = worst_view(res, method)
+    if i is None:
+        return None
+    view, mv = res.views[i], res.methods[method].views[i]
+    grasp = mv.object_from_grasp[mv.result.chosen]
+    fig = plt.figure(figsize=(7.0, 5.6))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    _draw_mesh(ax, res.gt)
+    arrow = 0.6 * gripper.finger_length + gripper.opening
+    for pose, colour in ((view.object_from_gripper, "blue"), (grasp, "green")):
+        ax.add_collection3d(
+            Line3DCollection(gripper_segments(pose, gripper), colors=colour, linewidths=2.0)
+        )
+        for axis, style in ((0, "-"), (2, "--")):
+            tip = pose[:3, 3] + arrow * pose[:3, axis]
+            ax.plot(*np.stack([pose[:3, 3], tip]).T, style, color=colour, linewidth=1.2)
+    ax.plot(*np.stack([view.object_from_gripper[:3, 3], grasp[:3, 3]]).T, ":", color="black")
+    _set_limits(ax, np.vstack([res.gt.bounds, view.object_from_gripper[:3, 3][None]]))
+    ax.view_init(elev=25, azim=np.degrees(view.azimuth) + 60)
+    ax.tick_params(labelsize=6)
+    ax.set_title(
+        f"{res.name}, {method}, worst view {view.index} (el {np.degrees(view.elevation):.0f}, "
+        f"az {np.degrees(view.azimuth):.0f} deg):\nTD {mv.result.translation:.2f} m, "
+        f"RD {mv.result.rotation_deg:.0f} deg. Blue the gripper, green the chosen grasp; "
+        "solid approach, dashed closing axis",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def weight_chart(
+    sweep: dict[float, dict[str, float]], means: dict[str, dict[str, float]], path: Path
+) -> Path:
+    """SuperQ-GRASP's mean mTD and mRD against the rotation weight (``report.sweep_means``),
+    the other methods' means as horizontal lines and the default weight marked."""
+    from ..core.ranking import DEFAULT_ROTATION_WEIGHT_M_PER_RAD
+
+    w = np.array(list(sweep))
+    fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.0))
+    for ax, metric, unit in ((axes[0], "mTD", "m"), (axes[1], "mRD", "deg")):
+        ax.plot(w, [s[metric] for s in sweep.values()], "o-", color=METHOD_COLOURS["SuperQ-GRASP"])
+        for name, m in means.items():
+            if name != "SuperQ-GRASP":
+                ax.axhline(m[metric], color=METHOD_COLOURS.get(name), ls="--", lw=1, label=name)
+        ax.axvline(DEFAULT_ROTATION_WEIGHT_M_PER_RAD, color="0.4", ls=":", lw=1, label="default")
+        ax.set_xscale("symlog", linthresh=0.05)
+        ax.set_xlabel("rotation weight [m/rad]")
+        ax.set_ylabel(f"mean {metric} [{unit}]")
+        ax.tick_params(labelsize=7)
+    axes[1].legend(fontsize=7)
+    fig.suptitle("SuperQ-GRASP (dots) against the rotation weight; lower is better", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
 

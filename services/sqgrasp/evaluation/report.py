@@ -10,7 +10,12 @@ Files in the output folder:
   mesh the methods saw (reconstructed or built) is from the ground truth;
 - ``timings.csv``: ``object, stage, seconds`` (the built variant's ``build`` and its
   ``build_*`` stages too: seconds stay out of the other CSVs so that they repeat);
-- ``pictures/<object>.png`` and ``charts/{mNum,mTD,mRD}.png``;
+- ``best_views.csv``: one row per (object, method): on how many views the method's chosen
+  grasp has the least TD, the least RD, and both (ties count for each);
+- ``weights.csv`` (when the run sweeps SuperQ-GRASP's rotation weight): one row per (object,
+  weight) with its summary, and ``charts/rotation_weight.png``;
+- ``pictures/<object>.png``, ``pictures/<object>_worst.png`` (SuperQ-GRASP's chosen grasp
+  against the gripper at its worst view) and ``charts/{mNum,mTD,mRD}.png``;
 - ``report.md``, which shows the same numbers as the CSVs, rounded.
 """
 
@@ -226,18 +231,91 @@ def method_means(results: list[ObjectResult]) -> dict[str, dict[str, float]]:
 
 
 def wins(results: list[ObjectResult]) -> dict[str, dict[str, int]]:
-    """Objects on which each method is best (ties count for each): mNum high, mTD / mRD low."""
-    out = {m: {"mNum": 0, "mTD": 0, "mRD": 0} for m in METHODS}
+    """Objects on which each method is best (ties count for each): mNum high, mTD / mRD low;
+    "both": best on mTD and on mRD."""
+    out = {m: {"mNum": 0, "mTD": 0, "mRD": 0, "both": 0} for m in METHODS}
     for r in results:
+        best_on: dict[str, set[str]] = {}
         for metric, sign in (("mNum", -1.0), ("mTD", 1.0), ("mRD", 1.0)):
             vals = {m: getattr(r.methods[m].summary, metric) for m in METHODS}
-            vals = {m: v for m, v in vals.items() if np.isfinite(v)}
-            if not vals or (metric == "mNum" and max(vals.values()) == 0):
-                continue
-            best = min(sign * v for v in vals.values())
-            for m, v in vals.items():
-                if sign * v == best:
-                    out[m][metric] += 1
+            best_on[metric] = _best(vals, sign, skip_zero=metric == "mNum")
+            for m in best_on[metric]:
+                out[m][metric] += 1
+        for m in best_on["mTD"] & best_on["mRD"]:
+            out[m]["both"] += 1
+    return out
+
+
+def _best(vals: dict[str, float], sign: float, skip_zero: bool = False) -> set[str]:
+    """The methods of the best finite value (lowest of sign * value); none if none is finite
+    (or, with ``skip_zero``, if the best is 0)."""
+    vals = {m: v for m, v in vals.items() if np.isfinite(v)}
+    if not vals or (skip_zero and max(vals.values()) == 0):
+        return set()
+    best = min(sign * v for v in vals.values())
+    return {m for m, v in vals.items() if sign * v == best}
+
+
+def view_wins(results: list[ObjectResult]) -> list[dict[str, object]]:
+    """Per (object, method): views where its chosen grasp has the least TD, the least RD, and
+    both, among the methods with a valid grasp at that view (ties count for each)."""
+    rows = []
+    for r in results:
+        count = {m: {"TD": 0, "RD": 0, "both": 0} for m in METHODS}
+        for i in range(len(r.views)):
+            res = {m: r.methods[m].views[i].result for m in METHODS}
+            td = _best({m: v.translation for m, v in res.items()}, 1.0)
+            rd = _best({m: v.rotation_deg for m, v in res.items()}, 1.0)
+            for m in METHODS:
+                count[m]["TD"] += m in td
+                count[m]["RD"] += m in rd
+                count[m]["both"] += m in td and m in rd
+        rows += [
+            {
+                "object": r.name,
+                "method": m,
+                "views": len(r.views),
+                **{f"best_{k}": v for k, v in count[m].items()},
+            }
+            for m in METHODS
+        ]
+    return rows
+
+
+def _sweep_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
+    return [
+        {
+            "object": r.name,
+            "rotation_weight": w,
+            "mTD": s.mTD,
+            "mRD": s.mRD,
+            "views_ok": s.views_ok,
+        }
+        for r in results
+        for w, s in r.methods[METHODS[0]].sweep.items()
+    ]
+
+
+def sweep_means(results: list[ObjectResult]) -> dict[float, dict[str, float]]:
+    """Rotation weight -> SuperQ-GRASP's mean mTD / mRD over objects (with a valid view) and
+    the objects on which it would be best on mTD / mRD against the other methods."""
+    weights = sorted({w for r in results for w in r.methods[METHODS[0]].sweep})
+    out = {}
+    for w in weights:
+        s = [r.methods[METHODS[0]].sweep[w] for r in results]
+        ok = [x for x in s if x.views_ok > 0]
+        best = {"mTD": 0, "mRD": 0}
+        for r, x in zip(results, s, strict=True):
+            for metric in best:
+                vals = {m: getattr(r.methods[m].summary, metric) for m in METHODS[1:]}
+                vals[METHODS[0]] = getattr(x, metric)
+                best[metric] += METHODS[0] in _best(vals, 1.0)
+        out[w] = {
+            "mTD": float(np.mean([x.mTD for x in ok])) if ok else float("nan"),
+            "mRD": float(np.mean([x.mRD for x in ok])) if ok else float("nan"),
+            "best_mTD": float(best["mTD"]),
+            "best_mRD": float(best["mRD"]),
+        }
     return out
 
 
@@ -282,6 +360,55 @@ def _paper_tables(results: list[ObjectResult]) -> list[str]:
             rows,
         )
     return lines
+
+
+def _best_views_section(results: list[ObjectResult]) -> list[str]:
+    rows = view_wins(results)
+    by = {(r["object"], r["method"]): r for r in rows}
+    lines = [
+        "## Best per view",
+        "",
+        "Per object, the views on which each method's chosen grasp has the least TD, the least "
+        "RD, and both (`TD / RD / both`, of the views; ties count for each; `best_views.csv`).",
+        "",
+    ]
+    return lines + _table(
+        ["object", "views", *METHODS],
+        [
+            [
+                r.name,
+                str(len(r.views)),
+                *("{best_TD} / {best_RD} / {best_both}".format(**by[(r.name, m)]) for m in METHODS),
+            ]
+            for r in results
+        ],
+    )
+
+
+def _sweep_section(sweep: dict[float, dict[str, float]], cfg: EvalConfig) -> list[str]:
+    if not sweep:
+        return []
+    lines = [
+        "## SuperQ-GRASP's rotation weight",
+        "",
+        "The same grasp sets queried with each rotation weight [m/rad] (score = translation + "
+        f"weight x angle, top {cfg.top_k}), judged alike (`weights.csv`, "
+        "`charts/rotation_weight.png`); objects best: against the other methods' figures above.",
+        "",
+    ]
+    return lines + _table(
+        ["weight [m/rad]", "mean mTD [m]", "mean mRD [deg]", "best mTD", "best mRD"],
+        [
+            [
+                f"{w:g}",
+                fmt(s["mTD"], 3),
+                fmt(s["mRD"], 1),
+                str(int(s["best_mTD"])),
+                str(int(s["best_mRD"])),
+            ]
+            for w, s in sweep.items()
+        ],
+    )
 
 
 VARIANT_TEXT = {
@@ -361,6 +488,7 @@ def _means_table(results: list[ObjectResult]) -> list[str]:
             "best mNum",
             "best mTD",
             "best mRD",
+            "best mTD and mRD",
         ],
         [
             [
@@ -373,6 +501,7 @@ def _means_table(results: list[ObjectResult]) -> list[str]:
                 str(w[m]["mNum"]),
                 str(w[m]["mTD"]),
                 str(w[m]["mRD"]),
+                str(w[m]["both"]),
             ]
             for m in METHODS
         ],
@@ -442,13 +571,25 @@ def write_report(
     results: list[ObjectResult], cfg: EvalConfig, out: Path, command: str, wall_seconds: float
 ) -> dict[str, Path]:
     """All files of the module docstring into ``out``; returns them by name."""
-    from .pictures import bar_chart, object_picture
+    from .pictures import bar_chart, object_picture, weight_chart, worst_view_picture
 
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     rows = result_rows(results)
     files["results.csv"] = _write_csv(out / "results.csv", RESULT_COLUMNS, rows)
     files["views.csv"] = _write_csv(out / "views.csv", VIEW_COLUMNS, _view_rows(results))
+    files["best_views.csv"] = _write_csv(
+        out / "best_views.csv",
+        ("object", "method", "views", "best_TD", "best_RD", "best_both"),
+        view_wins(results),
+    )
+    sweep = sweep_means(results)
+    if sweep:
+        files["weights.csv"] = _write_csv(
+            out / "weights.csv",
+            ("object", "rotation_weight", "mTD", "mRD", "views_ok"),
+            _sweep_rows(results),
+        )
     fid_rows = _fidelity_rows(results)
     files["fidelity.csv"] = _write_csv(out / "fidelity.csv", FIDELITY_COLUMNS, fid_rows)
     files["timings.csv"] = _write_csv(
@@ -468,10 +609,16 @@ def write_report(
         (out / "charts").mkdir(exist_ok=True)
         for r in results:
             pictures.append(object_picture(r, cfg.gripper, out / "pictures" / f"{r.name}.png"))
+            worst = worst_view_picture(r, cfg.gripper, out / "pictures" / f"{r.name}_worst.png")
+            pictures += [worst] if worst else []
         names = [r.name for r in results]
         for metric, unit in CHART_METRICS:
             vals = {m: [getattr(r.methods[m].summary, metric) for r in results] for m in METHODS}
             charts.append(bar_chart(names, vals, metric, unit, out / "charts" / f"{metric}.png"))
+        if sweep:
+            charts.append(
+                weight_chart(sweep, method_means(results), out / "charts" / "rotation_weight.png")
+            )
     for p in pictures + charts:
         files[str(p.relative_to(out))] = p
 
@@ -496,7 +643,9 @@ def write_report(
             else ""
         ),
         results_table=_block(_results_table(rows)),
-        means_table=_block(_means_table(results)),
+        means_table=_block(
+            _means_table(results) + _best_views_section(results) + _sweep_section(sweep, cfg)
+        ),
         fidelity_table=_block(_fidelity_table(fid_rows)),
         timings_table=_block(_timings_table(results)),
         paper_tables=_block(_paper_tables(results)),

@@ -1,19 +1,21 @@
 """Nearest valid grasps to a gripper pose (paper Sec. IV-C, last paragraph), known answers.
 
-The grasp sets are built from hand-made superquadrics (sampled by ``sample_candidates``)
-with validity chosen by the test, so each answer can be worked out independently.
+The grasp sets are built from hand-made superquadrics (sampled by ``sample_candidates``
+with the paper's planes only, so the counts stay small) with validity chosen by the test, or
+written out by hand, so each answer can be worked out independently.
 """
 
 from __future__ import annotations
 
-import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_query import DEFAULT_ROTATION_WEIGHT_M_PER_RAD, NearestGraspIndex
-from sqgrasp.core.grasp_sampling import SamplingParams, sample_candidates
+from sqgrasp.core.grasp_sampling import PAPER_SAMPLING, sample_candidates
 from sqgrasp.core.grasp_set import GraspSet
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.superquadric import Superquadric
@@ -37,28 +39,42 @@ def chair_like_sqs() -> list[Superquadric]:
 
 
 def grasp_set(sqs: list[Superquadric], valid_rule=None) -> GraspSet:
-    # 50 candidates on each plane: the counts below are written for that.
-    g, idx = sample_candidates(sqs, SPOT, SamplingParams(per_sq=50, second_plane_per_sq=50))
+    # 50 candidates on each of the paper's planes.
+    g, idx = sample_candidates(sqs, SPOT, replace(PAPER_SAMPLING, second_plane_per_sq=50))
     valid = np.ones(len(g), dtype=bool) if valid_rule is None else valid_rule(g, idx)
     return GraspSet(g, idx, valid, np.where(valid, "ok", "collision"), "spot")
-
-
-def surface_distance(reason: str) -> float:
-    """The SQ surface distance [m] a NearestGrasp's reason states."""
-    m = re.search(r"([0-9.]+) m from the gripper to its surface", reason)
-    assert m, reason
-    return float(m.group(1))
 
 
 def every_other(g: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.arange(len(g)) % 2 == 0
 
 
-def brute_force(gs: GraspSet, sq_ids: list[int], pose: np.ndarray, w: float = W) -> np.ndarray:
-    """Scores of the valid grasps on the given SQs, and their indices, best first."""
-    rows = np.flatnonzero(gs.valid & np.isin(gs.superquadric_index, sq_ids))
+def wrist_turn(rot_gripper: np.ndarray, rot_grasps: np.ndarray) -> np.ndarray:
+    """(n,) approach tilt + roll about the approach [rad], the roll-twin minimum, by scipy:
+    the relative rotation split into a swing (moving x) and a twist about x."""
+    out = []
+    for rg in rot_grasps:
+        best = np.inf
+        for r in (rg, rg @ ROLL_180_ABOUT_X):
+            rel = rot_gripper.T @ r
+            tilt = np.arccos(np.clip(rel[0, 0], -1.0, 1.0))
+            axis = np.cross([1.0, 0.0, 0.0], rel[:, 0])
+            n = np.linalg.norm(axis)
+            swing = Rotation.from_rotvec(axis / n * tilt if n > 1e-12 else np.zeros(3))
+            roll = abs((swing.inv() * Rotation.from_matrix(rel)).as_rotvec()[0])
+            best = min(best, tilt + roll)
+        out.append(best)
+    return np.array(out)
+
+
+def brute_force(
+    gs: GraspSet, pose: np.ndarray, w: float = W, arm: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and scores of every valid grasp, best first (ties by index)."""
+    rows = np.flatnonzero(gs.valid)
     t = np.linalg.norm(gs.object_from_grasp[rows, :3, 3] - pose[:3, 3], axis=1)
-    r = grasp_rotation_distance(pose[:3, :3], gs.object_from_grasp[rows, :3, :3])
+    rot = gs.object_from_grasp[rows, :3, :3]
+    r = wrist_turn(pose[:3, :3], rot) if arm else grasp_rotation_distance(pose[:3, :3], rot)
     s = t + w * r
     order = np.argsort(s, kind="stable")
     return rows[order], s[order]
@@ -93,7 +109,8 @@ def test_gripper_exactly_at_a_valid_grasp_gets_it_first_at_zero_distance(
         assert first.translation_distance == 0.0
         assert first.rotation_distance == pytest.approx(0.0, abs=1e-7)
         assert first.score == pytest.approx(0.0, abs=1e-7)
-        assert ans.superquadrics_tried[0] == gs.superquadric_index[i]
+        assert first.wrist_rotation == pytest.approx(0.0, abs=1e-7)
+        assert gs.superquadric_index[i] in ans.superquadrics_tried
 
 
 def test_rolled_180_degrees_is_the_same_grasp(gs: GraspSet, index: NearestGraspIndex) -> None:
@@ -130,64 +147,105 @@ def test_invalid_grasps_are_never_returned(gs: GraspSet, index: NearestGraspInde
             assert g.translation_distance > 0.0
 
 
-def test_ranking_equals_brute_force_on_the_tried_sqs(
+def test_ranking_equals_brute_force_over_every_valid_grasp(
     gs: GraspSet, index: NearestGraspIndex
 ) -> None:
+    """The answer is exactly the k best of *all* valid grasps, not of the nearest SQs only."""
     rng = np.random.default_rng(0)
     for _ in range(30):
         pose = matrix_from_pq(rng.normal([0, 0, 0.4], 0.6), rng.normal(size=4))
         for k in (1, 5, 40):
             ans = index.query(pose, k=k)
-            rows, scores = brute_force(gs, ans.superquadrics_tried, pose)
-            assert len(ans.grasps) == min(k, len(rows))
+            rows, scores = brute_force(gs, pose)
+            assert len(ans.grasps) == k
             np.testing.assert_allclose([g.score for g in ans.grasps], scores[:k], atol=1e-12)
             for g in ans.grasps:
                 assert g.score == pytest.approx(g.translation_distance + W * g.rotation_distance)
                 assert g.translation_distance == pytest.approx(
                     np.linalg.norm(g.object_from_grasp[:3, 3] - pose[:3, 3])
                 )
-                assert 0.0 <= g.rotation_distance <= np.pi
+                assert 0.0 <= g.rotation_distance <= g.wrist_rotation + 1e-9
+                assert g.wrist_rotation <= 1.5 * np.pi + 1e-9
                 assert g.superquadric_index in ans.superquadrics_tried
                 assert f"SQ {g.superquadric_index}" in g.reason
+            assert ans.rotation_weight == W and ans.ranking == "pose"
 
 
-def test_sqs_are_taken_by_surface_distance_until_k_valid(
-    gs: GraspSet, index: NearestGraspIndex
-) -> None:
-    """Beside the front-right leg, below the seat: that leg first (its surface is 5 cm away),
-    then the seat (21.6 cm), then the other leg (45 cm). The leg has 50 valid grasps (two
-    planes, every other one valid), so k = 50 stays on it and k = 51 takes the seat too."""
-    assert np.bincount(gs.superquadric_index[gs.valid]).tolist() == [25, 50, 50, 25]
-    pose = translated([0.27, 0.2, 0.22])
-    ans = index.query(pose, k=50)
-    assert ans.superquadrics_tried == [1] and len(ans.grasps) == 50
-    assert all(g.superquadric_index == 1 for g in ans.grasps)
-    ans = index.query(pose, k=51)
-    assert ans.superquadrics_tried == [1, 0] and len(ans.grasps) == 51
-    ans = index.query(pose, k=76)
-    assert ans.superquadrics_tried == [1, 0, 2] and len(ans.grasps) == 76
-    seat = next(g.reason for g in ans.grasps if g.superquadric_index == 0)
-    # A box-like SQ's edge is rounded, so a little farther than the box edge's 21.6 cm.
-    assert surface_distance(seat) == pytest.approx(np.hypot(0.05, 0.21), abs=1e-2)
+def test_arm_ranking_equals_brute_force(gs: GraspSet, index: NearestGraspIndex) -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        pose = matrix_from_pq(rng.normal([0, 0, 0.4], 0.6), rng.normal(size=4))
+        ans = index.query(pose, k=8, rotation_weight=0.3, ranking="arm")
+        rows, scores = brute_force(gs, pose, w=0.3, arm=True)
+        np.testing.assert_allclose([g.score for g in ans.grasps], scores[:8], atol=1e-9)
+        want = wrist_turn(pose[:3, :3], gs.object_from_grasp[rows[:8], :3, :3])
+        np.testing.assert_allclose([g.wrist_rotation for g in ans.grasps], want, atol=1e-9)
+        assert ans.ranking == "arm" and ans.rotation_weight == 0.3
 
 
-def test_surface_order_differs_from_centre_order() -> None:
-    """A long slab whose end is 8 cm from the gripper but whose centre is 0.8 m away is tried
-    before a small box whose centre is 0.25 m away (the reference's centre order would not)."""
-    slab = Superquadric((0.1, 0.1), (0.7, 0.1, 0.02), translated([0.8, 0, 0]))
-    small = Superquadric((0.1, 0.1), (0.06, 0.06, 0.02), translated([0, 0.25, 0]))
-    sqs = [small, slab]
-    index = NearestGraspIndex(grasp_set(sqs), sqs)
-    ans = index.query(translated([0.02, 0.0, 0.0]), k=1)
-    assert ans.superquadrics_tried == [1]
-    assert surface_distance(ans.grasps[0].reason) == pytest.approx(0.08, abs=5e-3)
+def hand_set(poses: list[np.ndarray]) -> tuple[GraspSet, list[Superquadric]]:
+    """Valid grasps written by hand, all on one SQ."""
+    g = np.stack(poses)
+    sq = [Superquadric((1.0, 1.0), (0.1, 0.1, 0.1), np.eye(4))]
+    n = len(g)
+    return GraspSet(g, np.zeros(n, np.int64), np.ones(n, bool), ["ok"] * n, "spot"), sq
+
+
+def test_arm_ranking_prefers_the_smaller_wrist_turn_at_equal_translation() -> None:
+    """Two grasps 0.2 m from the gripper: A is a pure 80 degree roll (geodesic and wrist turn
+    80 degrees); B tilts the approach 50 degrees and rolls 50 degrees about it (geodesic
+    69.55 degrees, but the wrist turns 100). The pose distance picks B, the arm's motion A."""
+    a = np.eye(4)
+    a[:3, :3] = Rotation.from_euler("x", 80, degrees=True).as_matrix()
+    a[:3, 3] = [0.2, 0.0, 0.0]
+    b = np.eye(4)
+    b[:3, :3] = Rotation.from_euler("YX", [50, 50], degrees=True).as_matrix()  # tilt, then roll
+    b[:3, 3] = [0.0, 0.2, 0.0]
+    gs, sqs = hand_set([a, b])
+    index = NearestGraspIndex(gs, sqs)
+    pose_ans = index.query(np.eye(4), k=2)
+    arm_ans = index.query(np.eye(4), k=2, ranking="arm")
+    np.testing.assert_array_equal(pose_ans.grasps[0].object_from_grasp, b)
+    np.testing.assert_array_equal(arm_ans.grasps[0].object_from_grasp, a)
+    by_pose = {round(g.object_from_grasp[0, 3], 1): g for g in pose_ans.grasps}
+    assert np.degrees(by_pose[0.2].rotation_distance) == pytest.approx(80.0)
+    assert np.degrees(by_pose[0.2].wrist_rotation) == pytest.approx(80.0)
+    assert np.degrees(by_pose[0.0].rotation_distance) == pytest.approx(69.55, abs=0.01)
+    assert np.degrees(by_pose[0.0].wrist_rotation) == pytest.approx(100.0)
+    for g in arm_ans.grasps:
+        assert g.translation_distance == pytest.approx(0.2)
+        assert g.score == pytest.approx(0.2 + W * g.wrist_rotation)
+
+
+def test_a_level_grasp_a_little_farther_beats_a_turned_one_on_the_nearest_sq() -> None:
+    """The paper took the nearest SQ's grasps: here one 10 cm away needing a 90 degree turn.
+    A level grasp 14 cm away on the next SQ scores 0.14 m against 0.1 + 0.1 * pi / 2 m."""
+    near = np.eye(4)
+    near[:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()
+    near[:3, 3] = [0.1, 0.0, 0.0]
+    level = np.eye(4)
+    level[:3, 3] = [0.14, 0.0, 0.0]
+    g = np.stack([near, level])
+    sqs = [
+        Superquadric((1.0, 1.0), (0.02, 0.02, 0.02), translated([0.1, 0, 0])),
+        Superquadric((1.0, 1.0), (0.02, 0.02, 0.02), translated([0.14, 0, 0])),
+    ]
+    gs = GraspSet(g, np.array([0, 1]), np.ones(2, bool), ["ok", "ok"], "spot")
+    ans = NearestGraspIndex(gs, sqs).query(np.eye(4), k=1)
+    np.testing.assert_array_equal(ans.grasps[0].object_from_grasp, level)
+    assert ans.superquadrics_tried == [0, 1]
+    # With translation alone the nearer one wins, and the far SQ is not even scored once
+    # the near grasp (0.1 m) beats the far sphere's bound (0.14 m).
+    ans = NearestGraspIndex(gs, sqs).query(np.eye(4), k=1, rotation_weight=0.0)
+    np.testing.assert_array_equal(ans.grasps[0].object_from_grasp, near)
+    assert ans.superquadrics_tried == [0]
 
 
 def test_sqs_without_valid_grasps_are_skipped(sqs: list[Superquadric]) -> None:
     gs = grasp_set(sqs, lambda g, idx: idx != 1)  # the near leg has none
     index = NearestGraspIndex(gs, sqs)
     ans = index.query(translated([0.27, 0.2, 0.22]), k=5)
-    assert 1 not in ans.superquadrics_tried and ans.superquadrics_tried[0] == 0
+    assert 1 not in ans.superquadrics_tried and all(g.superquadric_index != 1 for g in ans.grasps)
     assert index.has_valid.tolist() == [True, False, True, True]
 
 
@@ -275,6 +333,7 @@ def test_set_referring_to_missing_sqs_is_rejected(gs: GraspSet, sqs: list[Superq
         ({"k": "3"}, "k must"),
         ({"rotation_weight": -1.0}, "rotation_weight"),
         ({"rotation_weight": float("nan")}, "rotation_weight"),
+        ({"ranking": "wrist"}, "ranking must be one of"),
     ],
 )
 def test_bad_arguments_raise(index: NearestGraspIndex, kw: dict, match: str) -> None:

@@ -16,12 +16,15 @@ from scipy.integrate import quad
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_sampling import (
+    PAPER_SAMPLING,
     SamplingParams,
     SuperellipsePath,
     sample_candidates,
     sample_planes,
     sample_superquadric,
     superellipse_samples,
+    turned_candidates,
+    turns,
 )
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.shapes import superquadric_mesh
@@ -286,6 +289,55 @@ def test_quadrants_are_symmetric(eps) -> None:
     assert np.bincount(quadrant).tolist() == [12, 12, 12, 12]
 
 
+# ---------------------------------------------------------------- richer candidates
+
+
+def test_every_axis_the_jaws_span_gets_its_plane() -> None:
+    """A rail 6 x 50 x 8 cm: the paper samples the plane across x only (8 cm is not within
+    25% of 6 cm); the 9 cm Spot jaws also span z, so its plane (closing along z) is added."""
+    rail = sq_at((0.1, 0.1), (0.03, 0.25, 0.04))
+    assert sample_planes(rail, SamplingParams()) == [(0, 50)]  # no gripper: the paper's
+    assert sample_planes(rail, SamplingParams(), SPOT.opening) == [(0, 50), (2, 20)]
+    assert sample_planes(rail, PAPER_SAMPLING, SPOT.opening) == [(0, 50)]
+    g = sample_superquadric(rail, SPOT)
+    closing = g[:, :3, 2]
+    np.testing.assert_allclose(np.abs(closing[:50, 0]), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.abs(closing[50:, 2]), 1.0, atol=1e-12)
+    # A panda (8 cm) does not span 8 cm: the strict inequality keeps the paper's plane only.
+    assert sample_planes(rail, SamplingParams(), PANDA.opening) == [(0, 50)]
+
+
+def test_turned_copies_keep_the_foot_and_turn_about_their_own_axes() -> None:
+    sq = sq_at((0.5, 1.0), (0.2, 0.04, 0.12), tilted_pose())
+    base = sample_superquadric(sq, SPOT, PAPER_SAMPLING)
+    idx = np.arange(len(base)) % 3
+    params = SamplingParams(tilts_deg=(15.0,), rolls_deg=(10.0, 20.0), swings_deg=())
+    spins = turns(params)
+    assert [(a, round(np.degrees(t))) for a, t in spins] == [
+        (1, 15),
+        (1, -15),
+        (0, 10),
+        (0, -10),
+        (0, 20),
+        (0, -20),
+    ]
+    g, owner = turned_candidates(base, idx, SPOT, params)
+    assert g.shape == (len(spins) * len(base), 4, 4)
+    np.testing.assert_array_equal(owner, np.tile(idx, len(spins)))
+    n = len(base)
+    for t, (axis, angle) in enumerate(spins):
+        part = g[t * n : (t + 1) * n]
+        np.testing.assert_allclose(feet(part), feet(base), atol=1e-12)  # same surface point
+        rel = np.einsum("nji,njk->nik", base[:, :3, :3], part[:, :3, :3])
+        # The turn's own axis is fixed, the angle is the one asked for.
+        np.testing.assert_allclose(rel[:, :, axis], np.tile(np.eye(3)[axis], (n, 1)), atol=1e-12)
+        cos = (np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0
+        np.testing.assert_allclose(np.arccos(np.clip(cos, -1, 1)), abs(angle), atol=1e-9)
+        np.testing.assert_allclose(np.linalg.det(part[:, :3, :3]), 1.0, atol=1e-12)
+    empty, none = turned_candidates(base, idx, SPOT, PAPER_SAMPLING)
+    assert empty.shape == (0, 4, 4) and none.shape == (0,)
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -300,6 +352,10 @@ def test_quadrants_are_symmetric(eps) -> None:
         {"tolerance_ratio": float("nan")},
         {"derivative_threshold": 1.0},
         {"second_plane_ratio": float("inf")},
+        {"jaw_plane_per_sq": -1},
+        {"tilts_deg": (90.0,)},
+        {"rolls_deg": (float("nan"),)},
+        {"swings_deg": (0.0,)},
     ],
 )
 def test_bad_params_raise(kw: dict) -> None:
