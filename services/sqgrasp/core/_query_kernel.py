@@ -14,8 +14,8 @@ given hold ``need`` of ``weight``.
 
 ``rank_nearest`` (the query) returns the ``k`` valid grasps of least score over every SQ
 (translation + ``w`` x an angle, the minimum over the grasp and its 180-degree roll twin),
-ties by row, scoring the SQs in the order of a bounding sphere of their grasps and stopping
-once no sphere left can hold a better grasp.
+ties by row, scoring the SQs in the order of the distance to a box around their grasps and
+stopping once no box left can hold a better grasp.
 """
 
 from __future__ import annotations
@@ -173,35 +173,51 @@ ARM_MOTION = 1
 
 
 @kernel
-def _angles(g: FloatArray, row: int, rot: FloatArray) -> tuple[float, float]:
-    """Geodesic angle and wrist turn [rad] from the gripper rotation ``rot`` (9,) to grasp row.
-
-    Both are the minimum over the grasp and its roll twin. With R = R_gripper^T R_grasp, the
-    wrist turn is the tilt of the approach axis, acos(R[0, 0]), plus the roll about it,
-    phi = 2 atan2(R[2, 1] - R[1, 2], 1 + trace R) (the swing-twist split about x), folded to
-    min(|phi|, pi - |phi|) by the twin (which adds pi to phi and leaves the tilt).
-    """
-    tr = 0.0
-    for v in range(9):
-        tr += g[row, v] * rot[v]
-    # R[i, j] = sum_m rot[m, i] g[m, j] (row-major flats).
+def _relative(g: FloatArray, row: int, rot: FloatArray) -> tuple[float, float, float, float, float]:
+    """trace, R[0, 0], R[1, 1], R[2, 1] - R[1, 2], R[2, 2] of R = R_gripper^T R_grasp (``rot``
+    (9,) and grasp ``row`` of ``g``, both row-major: R[i, j] = sum_m rot[m, i] g[m, j])."""
     r00 = g[row, 0] * rot[0] + g[row, 3] * rot[3] + g[row, 6] * rot[6]
     r11 = g[row, 1] * rot[1] + g[row, 4] * rot[4] + g[row, 7] * rot[7]
     r22 = g[row, 2] * rot[2] + g[row, 5] * rot[5] + g[row, 8] * rot[8]
     r21 = g[row, 1] * rot[2] + g[row, 4] * rot[5] + g[row, 7] * rot[8]
     r12 = g[row, 2] * rot[1] + g[row, 5] * rot[4] + g[row, 8] * rot[7]
-    # The twin R Rx(pi) negates columns 1 and 2: its trace is r00 - r11 - r22.
-    twin_tr = r00 - r11 - r22
-    geodesic = math.acos(min(max((max(tr, twin_tr) - 1.0) * 0.5, -1.0), 1.0))
+    return r00 + r11 + r22, r00, r11, r21 - r12, r22
+
+
+@kernel
+def _geodesic(g: FloatArray, row: int, rot: FloatArray) -> float:
+    """Geodesic angle [rad] from the gripper rotation ``rot`` to grasp ``row``, the minimum over
+    the grasp and its roll twin (R Rx(pi) negates R's columns 1 and 2: trace r00 - r11 - r22)."""
+    tr, r00, r11, _, r22 = _relative(g, row, rot)
+    return math.acos(min(max((max(tr, r00 - r11 - r22) - 1.0) * 0.5, -1.0), 1.0))
+
+
+@kernel
+def _wrist_turn(g: FloatArray, row: int, rot: FloatArray) -> float:
+    """Wrist turn [rad] from the gripper rotation ``rot`` to grasp ``row``: the tilt of the
+    approach axis, acos(R[0, 0]), plus the roll about it, phi = 2 atan2(R[2, 1] - R[1, 2],
+    1 + trace R) (the swing-twist split about x), folded to min(|phi|, pi - |phi|) by the roll
+    twin (which adds pi to phi and keeps the tilt)."""
+    tr, r00, _, skew, _ = _relative(g, row, rot)
     tilt = math.acos(min(max(r00, -1.0), 1.0))
-    phi = abs(2.0 * math.atan2(r21 - r12, 1.0 + tr))
-    return geodesic, tilt + min(phi, math.pi - phi)
+    phi = abs(2.0 * math.atan2(skew, 1.0 + tr))
+    return tilt + min(phi, math.pi - phi)
+
+
+@kernel
+def _box_distance(point: FloatArray, lo: FloatArray, hi: FloatArray, i: int) -> float:
+    """Distance [m] from the point to box i (corners ``lo[i]``, ``hi[i]``), 0 inside."""
+    d2 = 0.0
+    for a in range(3):
+        gap = max(lo[i, a] - point[a], point[a] - hi[i, a], 0.0)
+        d2 += gap * gap
+    return math.sqrt(d2)
 
 
 @kernel
 def rank_nearest(
-    centre: FloatArray,
-    radius: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
     start: IntArray,
     positions: FloatArray,
     rot_flat: FloatArray,
@@ -215,23 +231,20 @@ def rank_nearest(
     with rotation ``rot`` (9,) row-major.
 
     Score: translation + ``w`` x (the geodesic angle for ``POSE_DISTANCE``, the wrist turn for
-    ``ARM_MOTION``), ties by row. SQ i's grasps (rows ``start[i]:start[i+1]``) lie within
-    ``radius[i]`` of ``centre[i]``, so ``|point - centre| - radius`` bounds their scores from
-    below: SQs are scored in that order until the bound exceeds the k-th best score.
+    ``ARM_MOTION``), ties by row. SQ i's grasps (rows ``start[i]:start[i+1]``) lie in the box
+    ``lo[i]``-``hi[i]``, whose distance bounds their scores from below: SQs are scored in that
+    order until the bound exceeds the k-th best score.
 
     Returns rows, translation [m], geodesic angle [rad], wrist turn [rad], score (k or fewer,
     best first) and the SQs scored, in the order they were.
     """
-    n = centre.shape[0]
+    n = lo.shape[0]
     lower = np.zeros(n)
     for i in range(n):
-        dx, dy, dz = point[0] - centre[i, 0], point[1] - centre[i, 1], point[2] - centre[i, 2]
-        lower[i] = max(math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i], 0.0)
+        lower[i] = _box_distance(point, lo, hi, i)
     by_bound = np.argsort(lower, kind="mergesort")
     rows = np.full(k, -1, dtype=np.int64)
     trans = np.zeros(k)
-    angle = np.zeros(k)
-    turn = np.zeros(k)
     score = np.full(k, math.inf)
     tried = np.zeros(n, dtype=np.int64)
     filled = 0
@@ -250,24 +263,23 @@ def rank_nearest(
             t = math.sqrt(dx * dx + dy * dy + dz * dz)
             if filled == k and t > score[k - 1]:
                 continue  # the rotation term only adds
-            a, u = _angles(rot_flat, row, rot)
-            s = t + w * (u if mode == ARM_MOTION else a)
+            if mode == ARM_MOTION:
+                s = t + w * _wrist_turn(rot_flat, row, rot)
+            else:
+                s = t + w * _geodesic(rot_flat, row, rot)
             # Insert (s, row) into the sorted top k; ties by row.
             j = filled if filled < k else k - 1
             if filled == k and (s > score[j] or (s == score[j] and row > rows[j])):
                 continue
             while j > 0 and (score[j - 1] > s or (score[j - 1] == s and rows[j - 1] > row)):
-                rows[j], trans[j], angle[j] = rows[j - 1], trans[j - 1], angle[j - 1]
-                turn[j], score[j] = turn[j - 1], score[j - 1]
+                rows[j], trans[j], score[j] = rows[j - 1], trans[j - 1], score[j - 1]
                 j -= 1
-            rows[j], trans[j], angle[j], turn[j], score[j] = row, t, a, u, s
+            rows[j], trans[j], score[j] = row, t, s
             if filled < k:
                 filled += 1
-    return (
-        rows[:filled],
-        trans[:filled],
-        angle[:filled],
-        turn[:filled],
-        score[:filled],
-        tried[:m],
-    )
+    angle = np.zeros(filled)
+    turn = np.zeros(filled)
+    for j in range(filled):
+        angle[j] = _geodesic(rot_flat, rows[j], rot)
+        turn[j] = _wrist_turn(rot_flat, rows[j], rot)
+    return rows[:filled], trans[:filled], angle, turn, score[:filled], tried[:m]

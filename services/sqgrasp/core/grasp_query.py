@@ -23,9 +23,9 @@ about its approach axis is the same grasp). ``rotation_weight`` defaults to
 ``core.ranking.DEFAULT_ROTATION_WEIGHT_M_PER_RAD``, chosen on the evaluation (README,
 "Ranking").
 
-Everything expensive (the valid grasps grouped by SQ, a bounding sphere of each SQ's grasp
-positions) is built once in :class:`NearestGraspIndex`; a query is one compiled pass
-(``_query_kernel.rank_nearest``) that scores the SQs' grasps in the order of their spheres'
+Everything expensive (the valid grasps grouped by SQ, the box of each SQ's grasp positions)
+is built once in :class:`NearestGraspIndex`; a query is one compiled pass
+(``_query_kernel.rank_nearest``) that scores the SQs' grasps in the order of their boxes'
 distance and stops once no further SQ can beat the k-th best score.
 """
 
@@ -106,20 +106,18 @@ class NearestGraspIndex:
         self.positions = np.ascontiguousarray(self.poses[:, :3, 3])
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Row-flattened (n, 9) rotations: trace(A^T B) is a 9-term dot product, and the roll
-        # twin's terms are sign flips of the same ones (``_query_kernel._angles``).
+        # twin's terms are sign flips of the same ones (``_query_kernel._relative``).
         self._rot_flat = self.rotations.reshape(-1, 9)
         counts = np.bincount(self.owner, minlength=len(sqs)).astype(np.int64)
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.has_valid = counts > 0
-        # A sphere around each SQ's grasp positions (box centre, farthest grasp): the query's
-        # lower bound of the translation to any of them. Empty SQs get a point at 0.
-        self._centre = np.zeros((len(sqs), 3))
-        self._radius = np.zeros(len(sqs))
+        # The box of each SQ's grasp positions: its distance is the query's lower bound of
+        # the translation to any of them (empty SQs get an empty box at 0, never visited).
+        self._lo = np.zeros((len(sqs), 3))
+        self._hi = np.zeros((len(sqs), 3))
         for i in np.flatnonzero(self.has_valid):
             p = self.positions[self.start[i] : self.start[i + 1]]
-            c = 0.5 * (p.min(axis=0) + p.max(axis=0))
-            self._centre[i] = c
-            self._radius[i] = float(np.sqrt(((p - c) ** 2).sum(axis=1).max()))
+            self._lo[i], self._hi[i] = p.min(axis=0), p.max(axis=0)
 
     @property
     def n_valid(self) -> int:
@@ -155,8 +153,8 @@ class NearestGraspIndex:
             return NearestAnswer([], [], w, name)
 
         chosen, t_best, r_best, u_best, s_best, tried = rank_nearest(
-            self._centre,
-            self._radius,
+            self._lo,
+            self._hi,
             self.start,
             self.positions,
             self._rot_flat,

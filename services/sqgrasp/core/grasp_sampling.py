@@ -34,6 +34,31 @@ with l_t = ``tolerance_ratio * gripper.finger_length``. The grasp's z is the clo
 SQ axis normal to the plane, in the object frame) and y = z x x, so frames are right-handed.
 The reference instead inflated the axes, pointed the gripper at the SQ centre and drew angles
 at random with replacement.
+
+What the paper samples, and what is added here
+----------------------------------------------
+The paper (and its reference code) samples the one plane perpendicular to the shortest axis,
+plus the plane perpendicular to the second-shortest axis when that axis is within 25% of the
+shortest (``per_sq`` = 50 and ``second_plane_per_sq`` = 20 samples): every grasp approaches
+along the cross-section's normal and closes along that one SQ axis, so the orientations on
+offer are few, and a level hand beside a thin rail whose shortest axis is horizontal finds
+none (``PAPER_SAMPLING`` keeps exactly this). Added, still analytic and seeded by nothing:
+
+- **every axis the jaws span**: each further SQ axis whose full extent 2a is below the
+  gripper opening gets its own cross-section (``jaw_plane_per_sq`` samples, closing along
+  that axis), e.g. a chair leg is grasped closing along both of its thin axes;
+- **turned copies** of the *valid* plane grasps (``turned_candidates``, validated in a second
+  round by ``pipeline.plan_grasps``), each standing off the same surface point: tilted by
+  ``tilts_deg`` about the grasp's y (the approach and closing axis pitch together: the
+  contact normals of a flat face then lie that angle off the closing axis, inside the
+  validator's 30 degree antipodal tolerance), rolled by ``rolls_deg`` about the approach
+  (the closing axis leaves the SQ axis by that angle, also inside it) and swung by
+  ``swings_deg`` about the closing axis (the approach turns within the cross-section; the
+  contacts stay antipodal). Both signs of every angle.
+
+Jaw symmetry: a grasp and its 180 degree roll about the approach are the same grasp; the
+query scores both (``grasp_query``), so the set holds one of each pair, and the plane samples
+are mirror symmetric (even counts) so that every approach has its opposite.
 """
 
 from __future__ import annotations
@@ -82,6 +107,14 @@ class SamplingParams:
         (a_second - a_min) / a_min < this ratio (strict, as the reference).
     second_plane_per_sq : int or None
         Candidates on that second plane (the reference used 20); None uses ``per_sq``.
+    jaw_plane_per_sq : int
+        Candidates on the plane of each further axis the open jaws span (2a < opening); 0
+        turns these planes off.
+    tilts_deg, rolls_deg, swings_deg : tuple of float
+        Angles in (0, 90) [deg] of the turned copies of the valid plane grasps, about the
+        grasp's y, x (approach) and z (closing) axes, each with both signs (module docstring;
+        ``()`` none). The tilt and the roll stay below the validator's 30 degree antipodal
+        tolerance.
     """
 
     per_sq: int = 50

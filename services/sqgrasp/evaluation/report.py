@@ -262,7 +262,8 @@ def view_wins(results: list[ObjectResult]) -> list[dict[str, object]]:
     rows = []
     for r in results:
         count = {m: {"TD": 0, "RD": 0, "both": 0} for m in METHODS}
-        for i in range(len(r.views)):
+        n_views = len(r.methods[METHODS[0]].views)
+        for i in range(n_views):
             res = {m: r.methods[m].views[i].result for m in METHODS}
             td = _best({m: v.translation for m, v in res.items()}, 1.0)
             rd = _best({m: v.rotation_deg for m, v in res.items()}, 1.0)
@@ -274,7 +275,7 @@ def view_wins(results: list[ObjectResult]) -> list[dict[str, object]]:
             {
                 "object": r.name,
                 "method": m,
-                "views": len(r.views),
+                "views": n_views,
                 **{f"best_{k}": v for k, v in count[m].items()},
             }
             for m in METHODS

@@ -13,8 +13,8 @@ from sqgrasp.core.gripper import SPOT
 from sqgrasp.evaluation.harness import METHODS, Fidelity, MethodResult, MethodView, ObjectResult
 from sqgrasp.evaluation.metrics import ViewResult, summarise
 from sqgrasp.evaluation.paper_table import PAPER_METHOD, TABLE_I
-from sqgrasp.evaluation.pictures import gripper_segments
-from sqgrasp.evaluation.report import fmt, method_means, wins
+from sqgrasp.evaluation.pictures import gripper_segments, worst_view
+from sqgrasp.evaluation.report import fmt, method_means, sweep_means, view_wins, wins
 
 PAPER_CSV = Path(__file__).resolve().parents[2] / "data" / "paper-table-i.csv"
 
@@ -101,6 +101,53 @@ def test_means_and_wins_over_objects() -> None:
     assert w["SuperQ-GRASP"]["mNum"] == 1 and w["Sampler+Mesh"]["mNum"] == 2
     assert w["SuperQ-GRASP"]["mTD"] == 1 and w["Sampler+Depth"]["mTD"] == 1
     assert w["SuperQ-GRASP"]["mRD"] == 1 and w["Sampler+Mesh"]["mRD"] == 1
+    # Best on both: SuperQ-GRASP on a (TD 1.1, RD 15); on b Depth has the TD, Mesh the RD.
+    assert [w[m]["both"] for m in METHODS] == [1, 0, 0]
+
+
+def test_best_per_view_and_the_worst_view() -> None:
+    a = _result(
+        "a",
+        {
+            "SuperQ-GRASP": [_ok(10, 1.0, 10.0), _ok(20, 1.2, 50.0), _ok(5, 2.0, 5.0)],
+            "Sampler+Mesh": [_ok(30, 2.0, 40.0), _ok(3, 1.2, 20.0), ViewResult(50, 0)],
+            "Sampler+Depth": [ViewResult(0, 0), ViewResult(0, 0), _ok(1, 1.5, 30.0)],
+        },
+    )
+    rows = {r["method"]: r for r in view_wins([a])}
+    # View 0: SuperQ-GRASP both; view 1: TD tied (both count), Mesh has the RD; view 2: Depth
+    # the TD, SuperQ-GRASP the RD.
+    assert (rows["SuperQ-GRASP"]["best_TD"], rows["SuperQ-GRASP"]["best_RD"]) == (2, 2)
+    assert rows["SuperQ-GRASP"]["best_both"] == 1
+    assert [rows["Sampler+Mesh"][k] for k in ("best_TD", "best_RD", "best_both")] == [1, 1, 1]
+    assert [rows["Sampler+Depth"][k] for k in ("best_TD", "best_RD", "best_both")] == [1, 0, 0]
+    assert worst_view(a) == 1 and worst_view(a, "Sampler+Depth") == 2
+    nothing = _result("b", {m: [ViewResult(50, 0)] for m in METHODS})
+    assert worst_view(nothing) is None
+
+
+def test_weight_sweep_means_and_objects_best() -> None:
+    a = _result(
+        "a",
+        {
+            "SuperQ-GRASP": [_ok(10, 1.0, 10.0)],
+            "Sampler+Mesh": [_ok(30, 2.0, 40.0)],
+            "Sampler+Depth": [_ok(1, 0.5, 90.0)],
+        },
+    )
+    a.methods["SuperQ-GRASP"].sweep = {
+        0.0: summarise([_ok(10, 0.4, 60.0)]),
+        0.5: summarise([_ok(10, 1.0, 10.0)]),
+    }
+    s = sweep_means([a])
+    assert list(s) == [0.0, 0.5]
+    assert (s[0.0]["mTD"], s[0.0]["mRD"], s[0.0]["best_mTD"], s[0.0]["best_mRD"]) == (
+        0.4,
+        60.0,
+        1.0,
+        0.0,
+    )
+    assert (s[0.5]["best_mTD"], s[0.5]["best_mRD"]) == (0.0, 1.0)
 
 
 def test_fmt_shows_nan_as_a_dash() -> None:
