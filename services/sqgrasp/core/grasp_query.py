@@ -166,6 +166,9 @@ class NearestGraspIndex:
         )
         poses = self.poses[chosen]  # a copy: answers never alias the index
         owners = self.owner[chosen].tolist()
+        # Plain floats (and degrees) once for all answers: per-grasp numpy scalars would cost
+        # more than the ranking itself at k = 100.
+        r_deg, u_deg = np.degrees(r_best).tolist(), np.degrees(u_best).tolist()
         t_best, r_best, s_best = t_best.tolist(), r_best.tolist(), s_best.tolist()
         u_best = u_best.tolist()
         out = [
@@ -177,8 +180,7 @@ class NearestGraspIndex:
                 score=s_best[rank],
                 reason=(
                     f"rank {rank + 1}: valid grasp on SQ {sq}, {t_best[rank]:.3f} m and "
-                    f"{np.degrees(r_best[rank]):.1f} deg from the gripper "
-                    f"(wrist turn {np.degrees(u_best[rank]):.1f} deg)"
+                    f"{r_deg[rank]:.1f} deg from the gripper (wrist turn {u_deg[rank]:.1f} deg)"
                 ),
                 wrist_rotation=u_best[rank],
             )
