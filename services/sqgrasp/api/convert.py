@@ -152,11 +152,12 @@ _RANKING_VALUES = {
 
 def ranking_from_request(value: int) -> str | None:
     """A Ranking enum value -> "pose", "arm" or None (the default)."""
-    if value not in _RANKING_NAMES:
+    names: dict[int, str | None] = {int(k): v for k, v in _RANKING_NAMES.items()}
+    if value not in names:
         raise InvalidInput(
             f"ranking must be one of {sorted(grasp_planner_pb2.Ranking.keys())}, got {value!r}"
         )
-    return _RANKING_NAMES[value]
+    return names[value]
 
 
 def resolution_from_request(params: decomposer_pb2.DecomposeParameters) -> int:

@@ -75,6 +75,7 @@ class EngineAPI(Protocol):
         resolution: int = ...,
         pose_checked: bool = ...,
         index: Any = ...,
+        ranking: str | None = ...,
     ) -> NearestResult: ...
 
     def loaded_index(
