@@ -31,8 +31,10 @@ dense 64^3 builder; IoU here is ``mesh_volume_iou`` at 160^3, Chamfer ``mesh_cha
 Measured 2026-12-21 (``--target --pose-free --threads 1``, load average 8-15, so wall
 seconds are 3-6x the CPU seconds): sparse field IoU 0.526, Chamfer 8.5 mm = 0.72 % of the
 diagonal, 205 s CPU; today's builder in the same run IoU 0.491, 14.7 mm = 1.26 %, 52 s CPU.
-The textured room (a development run of the same calls): pycolmap registered 60 of 60,
-camera centres RMS 1.6 mm (max 3.1 mm) after a similarity.
+The textured room, same run: pycolmap registered 60 of 60 (31 s CPU), camera centres RMS
+1.6 mm (max 3.1 mm) after a similarity; the known camera distance gave the scale within
+0.01 %; the mesh on those poses with the generator's masks: IoU 0.382, Chamfer 39 mm =
+3.4 % (no view from below and the hull's cone over the floor: short of the 2 % target).
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
