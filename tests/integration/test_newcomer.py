@@ -101,7 +101,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[list[str], 
 
 def test_the_printed_commands_run_verbatim(demo: tuple[list[str], dict[str, str]]) -> None:
     lines, env = demo
-    assert len(lines) == 5, lines
+    assert len(lines) == 8, lines
     assert not any("<" in ln and ">" in ln.split("<", 1)[1] for ln in lines), "placeholder left"
     mesh_id = re.search(r"mesh:sha256:[0-9a-f]{64}", "\n".join(lines)).group(0)
     for line in lines:
@@ -117,10 +117,12 @@ def test_the_printed_commands_run_verbatim(demo: tuple[list[str], dict[str, str]
                 assert body["meshId"] == mesh_id and isinstance(body["stats"]["faces"], int)
             elif line.endswith("grasps:nearest"):
                 assert len(body["grasps"]) == 3 and body["objectId"] == mesh_id
+            elif line.endswith(":locate"):  # the request the locate --example line wrote
+                assert body["objectId"] == mesh_id and body["inliers"] > 0, body
             else:
                 assert body["summary"]["valid"] > 0
         else:
-            assert "robot" in line and out.strip(), out
+            assert ("robot" in line or "locate --example" in line) and out.strip(), out
 
 
 def _runnable_blocks() -> list[str]:

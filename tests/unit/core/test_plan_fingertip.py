@@ -24,20 +24,22 @@ def test_a_box_with_close_handles_gets_fingertip_grasps() -> None:
     assert not plain.valid.any()  # what the paper's standoff alone gives
     gs = plan_grasps(obj.mesh, dec.sdf, dec.superquadrics, SPOT)
     assert gs.valid.sum() > 0
-    # The added copies are the valid ones only, each a colliding candidate moved back along
-    # its approach by (0.75 - 0.3) L, and each valid on the mesh when checked again alone.
-    n = len(plain.valid)
-    added = gs.object_from_grasp[n:]
-    assert len(added) == gs.valid.sum() and gs.valid[n:].all()
-    again = GraspValidator(obj.mesh, SPOT, sdf=dec.sdf).validate(added)
-    assert again.valid.all()
+    # Rounds (pipeline.plan_grasps): the plane candidates, the valid fingertip copies, then
+    # turned copies of every valid grasp. A fingertip copy is a colliding plane candidate
+    # with its palm moved back along its approach (+x) by (0.75 - 0.3) L, same rotation.
+    planes = len(plain.valid)  # no valid plane grasp, so ``plain`` has no turned copies
     shift = 0.45 * SPOT.finger_length
-    moved = [
-        np.min(
-            np.linalg.norm(
-                plain.object_from_grasp[:, :3, 3] - (g[:3, 3] + shift * g[:3, 0]), axis=1
-            )
-        )
-        for g in added
-    ]
-    assert max(moved) < 1e-9
+    cand = plain.object_from_grasp
+
+    def is_tip(g: np.ndarray) -> bool:
+        forward = g.copy()
+        forward[:3, 3] += shift * g[:3, 0]
+        return bool(np.min(np.abs(cand - forward).reshape(len(cand), -1).max(axis=1)) < 1e-9)
+
+    added = gs.object_from_grasp[planes:]
+    tip = np.array([is_tip(g) for g in added])
+    n_tip = int(np.count_nonzero(tip))
+    assert n_tip > 0 and tip[:n_tip].all()  # the fingertip round comes first
+    assert gs.valid[planes : planes + n_tip].all()  # only valid copies are kept
+    again = GraspValidator(obj.mesh, SPOT, sdf=dec.sdf).validate(added[:n_tip])
+    assert again.valid.all()  # and they hold when checked on the mesh again
