@@ -192,3 +192,42 @@ def test_the_rest_route_agrees_with_the_rpc(
     assert r.status_code == 409 and "no reliable pose" in r.json()["error"]["message"]
     r = client.post(f"/v1/objects/{object_id}:locate", json=dict(body, image="%%%"))
     assert r.status_code == 422
+
+
+def test_the_async_robot_client_locates_as_the_sync_one(
+    grpc_server: Any, object_id: str, chair: Any
+) -> None:
+    """The robot clients (sync and asyncio) over the real server: the same pose and
+    confidence for a frame with depth, and the same typed refusal for a blank one."""
+    import asyncio
+
+    from sqgrasp.core.errors import FailedPrecondition
+    from sqgrasp.robot.aio_client import AsyncGraspPlannerClient
+    from sqgrasp.robot.camera import CameraFrame
+    from sqgrasp.robot.client import GraspPlannerClient
+    from sqgrasp.robot.connection import ConnectionConfig
+
+    rgb, depth, pose = _frame(chair, 120.0, 30.0, 1.6)
+    wfc = _world_from_object() @ pose
+    frame = CameraFrame(rgb, SPOT_HAND_CAMERA, wfc, depth)
+    blank = CameraFrame(np.full_like(rgb, 255), SPOT_HAND_CAMERA, wfc)
+    config = ConnectionConfig(address=f"127.0.0.1:{grpc_server[1]}", timeout_s=10.0)
+    with GraspPlannerClient(config=config) as sync_client:
+        want = sync_client.locate(object_id, frame)
+
+    async def main() -> tuple[Any, str]:
+        async with AsyncGraspPlannerClient(config=config) as client:
+            got = await client.locate(object_id, frame)
+            with pytest.raises(FailedPrecondition) as refused:
+                await client.locate(object_id, blank)
+            return got, str(refused.value)
+
+    got, reason = asyncio.run(asyncio.wait_for(main(), timeout=300))
+    truth = _world_from_object()
+    assert got.depth_refined and want.depth_refined
+    assert np.linalg.norm(got.world_from_object[:3, 3] - truth[:3, 3]) <= 0.005
+    np.testing.assert_allclose(got.world_from_object, want.world_from_object, atol=1e-9)
+    assert (got.inliers, got.matches) == (want.inliers, want.matches)
+    assert got.depth_inlier_fraction == want.depth_inlier_fraction
+    assert got.latency_s > 0 and got.server_seconds > 0
+    assert "no reliable pose: 0 inliers" in reason

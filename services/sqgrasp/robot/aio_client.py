@@ -42,6 +42,7 @@ from .answers import (
     plan_request,
     upload_request,
 )
+from .camera import LOCATE_TIMEOUT_S, CameraFrame, Located, locate_request, located_from_response
 from .client import Superseded
 from .connection import (
     RETRYABLE_CODES,
@@ -294,6 +295,23 @@ class AsyncGraspPlannerClient:
         t0 = time.perf_counter()
         resp = await self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
+
+    async def locate(
+        self,
+        object_id: str,
+        frame: CameraFrame,
+        timeout: float = LOCATE_TIMEOUT_S,
+    ) -> Located:
+        """As ``GraspPlannerClient.locate``: the object's pose from one camera frame, or
+        FailedPrecondition with the service's figures. The frame's PNG encoding (tens of ms
+        for 640 x 480 with depth) runs in a worker thread, off the event loop."""
+        req = await asyncio.to_thread(locate_request, object_id, frame)
+        t0 = time.perf_counter()
+        try:
+            resp = await self.planner.Locate(req, timeout=timeout, wait_for_ready=True)
+        except grpc.RpcError as err:
+            raise typed_error(err, f"Locate({object_id})") from None
+        return located_from_response(resp, time.perf_counter() - t0)
 
     def stream(
         self, object_id: str, k: int = 5, gripper: str = "spot", rotation_weight: float = 0.0
