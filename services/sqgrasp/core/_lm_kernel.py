@@ -4,7 +4,8 @@ Private to :mod:`._mp_lm`. The same iteration as documented there, run in one co
 so that a least-squares solve costs no Python per trial. The objective is chosen by ``kind``:
 
 - ``MP_SAMPLES`` (0): Marching Primitives' weighted truncated radial residual
-  (:func:`._mp_kernel.normal_equations`; ``values`` = observed SDF, ``extra`` = sqrt weights);
+  (:func:`._mp_kernel.normal_equations`; the sample set's ``values`` = observed SDF, ``extra`` =
+  sqrt weights);
 - ``UNION`` (1): the refinement's union residual
   (:func:`._refine_kernel.union_normal_equations`; ``values`` = clipped SDF, ``extra`` = caps).
 
@@ -31,59 +32,29 @@ _LAMBDA_MIN, _LAMBDA_MAX = 1e-9, 1e9
 
 
 @kernel
-def cost(
-    kind: int,
-    points: FloatArray,
-    values: FloatArray,
-    extra: FloatArray,
-    trunc: float,
-    x8: FloatArray,
-    rot: FloatArray,
-    parallel: bool,
-) -> float:
-    """Sum of squared residuals of the objective ``kind`` at the state (x8, rot); with
-    ``parallel``, Marching Primitives' large sample sets use the threaded kernel (same bits)."""
+def cost(kind: int, s: mk.SampleSet, x8: FloatArray, rot: FloatArray, parallel: bool) -> float:
+    """Sum of squared residuals of the objective ``kind`` on the samples s at the state
+    (x8, rot); with ``parallel``, Marching Primitives' large sample sets use the threaded
+    kernel (same bits)."""
     if kind == MP_SAMPLES:
-        if parallel:
-            return mk.cost_parallel(
-                points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
-            )
-        return mk.cost(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
-    return rk.union_cost(points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5])
+        return mk.cost(s, x8, rot, parallel)
+    return rk.union_cost(s, x8, rot)
 
 
 @kernel
 def normal(
-    kind: int,
-    points: FloatArray,
-    values: FloatArray,
-    extra: FloatArray,
-    trunc: float,
-    x8: FloatArray,
-    rot: FloatArray,
-    parallel: bool,
+    kind: int, s: mk.SampleSet, x8: FloatArray, rot: FloatArray, parallel: bool
 ) -> tuple[float, FloatArray, FloatArray]:
     """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the objective ``kind`` at (x8, rot)."""
     if kind == MP_SAMPLES:
-        if parallel:
-            return mk.normal_equations_parallel(
-                points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
-            )
-        return mk.normal_equations(
-            points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
-        )
-    return rk.union_normal_equations(
-        points, values, extra, trunc, rot, x8[5:8], x8[0], x8[1], x8[2:5]
-    )
+        return mk.normal_equations(s, x8, rot, parallel)
+    return rk.union_normal_equations(s, x8, rot)
 
 
 @kernel
 def levenberg_marquardt(
     kind: int,
-    points: FloatArray,
-    values: FloatArray,
-    extra: FloatArray,
-    trunc: float,
+    s: mk.SampleSet,
     x8: FloatArray,
     rot: FloatArray,
     lb: FloatArray,
@@ -92,12 +63,13 @@ def levenberg_marquardt(
     max_trials: int,
     parallel: bool,
 ) -> tuple[FloatArray, FloatArray, float, bool]:
-    """``n_iter`` accepted LM steps from (x8, rot), at most ``max_trials`` trials in all;
-    ``parallel``: evaluate the objective with the threaded kernels (the same result).
+    """``n_iter`` accepted LM steps from (x8, rot) on the samples s, at most ``max_trials``
+    trials in all; ``parallel``: evaluate the objective with the threaded kernels (the same
+    result).
 
     Returns the best state (x8, rot), its cost, and whether any step was accepted.
     """
-    cost0, hess, grad = normal(kind, points, values, extra, trunc, x8, rot, parallel)
+    cost0, hess, grad = normal(kind, s, x8, rot, parallel)
     hess_new, grad_new = hess, grad
     lam = _LAMBDA0
     done = 0
@@ -106,11 +78,9 @@ def levenberg_marquardt(
         step = mk.damped_step(hess, grad, lam, x8, lb, ub)
         x8_t, rot_t = mk.apply_step(x8, rot, step, lb, ub)
         if done == n_iter - 1:
-            cost_new = cost(kind, points, values, extra, trunc, x8_t, rot_t, parallel)
+            cost_new = cost(kind, s, x8_t, rot_t, parallel)
         else:
-            cost_new, hess_new, grad_new = normal(
-                kind, points, values, extra, trunc, x8_t, rot_t, parallel
-            )
+            cost_new, hess_new, grad_new = normal(kind, s, x8_t, rot_t, parallel)
         if math.isfinite(cost_new) and cost_new < cost0:
             x8, rot, cost0 = x8_t, rot_t, cost_new
             done += 1

@@ -114,11 +114,8 @@ def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArra
         grid.axes[0][i0[0] : i1[0] + 1],
         grid.axes[1][i0[1] : i1[1] + 1],
         grid.axes[2][i0[2] : i1[2] + 1],
+        state.boxed(),
         state.rot,
-        state.t,
-        float(state.eps[0]),
-        float(state.eps[1]),
-        state.scale,
     )
     nx, ny, nz = grid.shape
     ii = np.arange(i0[0], i1[0] + 1)[:, None, None] * (ny * nz)

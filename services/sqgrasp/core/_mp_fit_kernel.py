@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import kernel
-from ._mp_kernel import active_band, active_band_parallel
+from ._mp_kernel import Window, active_band
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -114,12 +114,8 @@ def iteration_setup(
     else:
         x, y, z = ax[i0[0] : i1[0] + 1], ay[i0[1] : i1[1] + 1], az[i0[2] : i1[2] + 1]
         box = values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1]
-        if 0 < parallel_min <= x.shape[0] * y.shape[0] * z.shape[0]:
-            pts, obs, dist = active_band_parallel(
-                x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band
-            )
-        else:
-            pts, obs, dist = active_band(x, y, z, box, rot, x8[5:8], x8[0], x8[1], x8[2:5], band)
+        parallel = 0 < parallel_min <= x.shape[0] * y.shape[0] * z.shape[0]
+        pts, obs, dist = active_band(Window(x, y, z, box), x8, rot, band, parallel)
     # Outlier weights: voxels observed inside get the posterior of being an inlier.
     weight = np.ones(obs.shape[0])
     for i in range(obs.shape[0]):

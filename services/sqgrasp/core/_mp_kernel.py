@@ -198,6 +198,44 @@ def settled(
     return decided(*radial_bounds(qx, qy, qz, inv_a, e1, e2, gf), limit)
 
 
+class SampleSet(NamedTuple):
+    """The samples one superquadric is fitted to, as the kernels take them: grid-frame points
+    (3, n), the observed values (n,), a second per-sample array (n,) whose meaning the
+    objective gives (Marching Primitives: the square roots of the weights; the refinement's
+    union residual: the other superquadrics' caps) and the truncation T, in the units of the
+    points."""
+
+    points: FloatArray
+    values: FloatArray
+    extra: FloatArray
+    trunc: float
+
+
+class Window(NamedTuple):
+    """A box of grid samples: the 1-D coordinates x (nx,), y (ny,), z (nz,) of its axes and the
+    observed SDF (nx, ny, nz) there (NaN where carved)."""
+
+    x: FloatArray
+    y: FloatArray
+    z: FloatArray
+    sdf: FloatArray
+
+
+class Band(NamedTuple):
+    """Samples of a :class:`Window` in C order: grid-frame points (3, m), observed SDF (m,) and
+    the superquadric's radial distance (m,)."""
+
+    points: FloatArray
+    sdf: FloatArray
+    dist: FloatArray
+
+
+@kernel
+def shape_of(x8: FloatArray) -> tuple[FloatArray, float, float, FloatArray]:
+    """(t (3,), e1, e2, a (3,)) of the boxed unknowns x8 = (e1, e2, ax, ay, az, tx, ty, tz)."""
+    return x8[5:8], x8[0], x8[1], x8[2:5]
+
+
 @kernel
 def distances(
     points: FloatArray, rot: FloatArray, t: FloatArray, e1: float, e2: float, a: FloatArray
@@ -213,18 +251,32 @@ def distances(
 
 
 @kernel
+def _row_start(rot: FloatArray, px: float, py: float) -> tuple[float, float, float]:
+    """``R^T (px, py, 0)``: the canonical-frame part of a grid row's points that does not
+    change along z (px, py: the row's x and y less the centre's)."""
+    return (
+        rot[0, 0] * px + rot[1, 0] * py,
+        rot[0, 1] * px + rot[1, 1] * py,
+        rot[0, 2] * px + rot[1, 2] * py,
+    )
+
+
+@kernel
+def _row_point(
+    rot: FloatArray, row: tuple[float, float, float], pz: float
+) -> tuple[float, float, float]:
+    """Canonical-frame point of the grid row ``row`` (:func:`_row_start`) at ``pz`` (its z
+    less the centre's)."""
+    return row[0] + rot[2, 0] * pz, row[1] + rot[2, 1] * pz, row[2] + rot[2, 2] * pz
+
+
+@kernel
 def box_distances(
-    x: FloatArray,
-    y: FloatArray,
-    z: FloatArray,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
+    x: FloatArray, y: FloatArray, z: FloatArray, x8: FloatArray, rot: FloatArray
 ) -> FloatArray:
-    """(len(x) * len(y) * len(z),) radial distance at the grid points of the box spanned by
-    the 1-D coordinate arrays x, y, z, in C order (z fastest)."""
+    """(len(x) * len(y) * len(z),) radial distance of the SQ (x8, rot) at the grid points of
+    the box spanned by the 1-D coordinate arrays x, y, z, in C order (z fastest)."""
+    t, e1, e2, a = shape_of(x8)
     nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
     out = np.zeros(nx * ny * nz)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
@@ -232,15 +284,9 @@ def box_distances(
     for i in range(nx):
         px = x[i] - t[0]
         for j in range(ny):
-            py = y[j] - t[1]
-            bx = rot[0, 0] * px + rot[1, 0] * py
-            by = rot[0, 1] * px + rot[1, 1] * py
-            bz = rot[0, 2] * px + rot[1, 2] * py
+            row = _row_start(rot, px, y[j] - t[1])
             for k in range(nz):
-                pz = z[k] - t[2]
-                qx = bx + rot[2, 0] * pz
-                qy = by + rot[2, 1] * pz
-                qz = bz + rot[2, 2] * pz
+                qx, qy, qz = _row_point(rot, row, z[k] - t[2])
                 out[m] = _point(qx, qy, qz, e1, e2, lax, lay, laz).d
                 m += 1
     return out
@@ -250,21 +296,48 @@ _BLOCK = 512  # points per partial sum (fixed: the summation order never depends
 
 
 @kernel
-def _cost_block(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    b0: int,
-    b1: int,
-) -> float:
-    """The sum of :func:`cost` over the points b0..b1-1 (one block)."""
+def n_blocks_of(n_pts: int) -> int:
+    """How many :data:`_BLOCK`-point blocks n_pts points make."""
+    return (n_pts + _BLOCK - 1) // _BLOCK
+
+
+@kernel
+def block_buffers(n_pts: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Zeroed per-block partial sums for n_pts points: costs (b,), upper-triangle ``J^T J``
+    (b, 11, 11) and ``J^T r`` (b, 11), b = :func:`n_blocks_of`."""
+    n_blocks = n_blocks_of(n_pts)
+    return np.zeros(n_blocks), np.zeros((n_blocks, 11, 11)), np.zeros((n_blocks, 11))
+
+
+@kernel
+def block_range(b: int, n_pts: int) -> tuple[int, int]:
+    """The points [b0, b1) of block b."""
+    return b * _BLOCK, min((b + 1) * _BLOCK, n_pts)
+
+
+@kernel
+def sum_blocks(
+    parts: FloatArray, parts_h: FloatArray, parts_g: FloatArray
+) -> tuple[float, FloatArray, FloatArray]:
+    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) from the blocks' partial sums
+    (:func:`block_buffers`), added in block order whoever filled them."""
+    hess = np.zeros((11, 11))
+    grad = np.zeros(11)
+    total = 0.0
+    for b in range(parts.shape[0]):
+        total += parts[b]
+        add_block(parts_h[b], parts_g[b], hess, grad)
+    symmetrize(hess)
+    return total, hess, grad
+
+
+@kernel
+def _cost_block(s: SampleSet, x8: FloatArray, rot: FloatArray, b: int) -> float:
+    """The sum of :func:`cost` over the points of block b."""
+    points, sdf, sqrt_w, trunc = s
+    t, e1, e2, a = shape_of(x8)
     lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
+    b0, b1 = block_range(b, points.shape[1])
     part = 0.0
     for i in range(b0, b1):
         qx, qy, qz = local_point(points, i, rot, t)
@@ -277,204 +350,73 @@ def _cost_block(
     return part
 
 
-@kernel
-def cost(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-) -> float:
-    """Sum of squared weighted residuals ``((clip(d, +-T) - sdf) sqrt_w)^2`` over (3, n) points."""
-    n_pts = points.shape[1]
-    total = 0.0
-    for b0 in range(0, n_pts, _BLOCK):
-        total += _cost_block(
-            points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b0, min(b0 + _BLOCK, n_pts)
-        )
-    return total
-
-
 @parallel_kernel
-def _cost_blocks(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    parts: FloatArray,
-) -> None:
-    n_pts = points.shape[1]
+def _cost_blocks(s: SampleSet, x8: FloatArray, rot: FloatArray, parts: FloatArray) -> None:
     for b in nb.prange(parts.shape[0]):
-        parts[b] = _cost_block(
-            points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, b * _BLOCK, min((b + 1) * _BLOCK, n_pts)
-        )
+        parts[b] = _cost_block(s, x8, rot, b)
 
 
 @kernel
-def cost_parallel(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-) -> float:
-    """:func:`cost` with its blocks spread over threads, summed in block order afterwards:
-    the same result bit for bit (``_threads``)."""
-    parts = np.zeros((points.shape[1] + _BLOCK - 1) // _BLOCK)
-    _cost_blocks(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, parts)
+def cost(s: SampleSet, x8: FloatArray, rot: FloatArray, parallel: bool) -> float:
+    """Sum of squared weighted residuals ``((clip(d, +-T) - values) extra)^2`` (extra: the
+    square roots of the weights) of the SQ (x8, rot). With ``parallel`` its blocks are spread
+    over threads; they are summed in block order either way, so the result is the same bit
+    for bit (``_threads``)."""
+    parts = np.zeros(n_blocks_of(s.points.shape[1]))
+    if parallel:
+        _cost_blocks(s, x8, rot, parts)
+    else:
+        for b in range(parts.shape[0]):
+            parts[b] = _cost_block(s, x8, rot, b)
     total = 0.0
     for b in range(parts.shape[0]):
         total += parts[b]
     return total
 
 
-@kernel
-def normal_equations(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-) -> tuple[float, FloatArray, FloatArray]:
-    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the weighted truncated residuals.
-
-    Parameter order: e1, e2, ax, ay, az, w0, w1, w2 (body-frame rotation increment),
-    tx, ty, tz. A sample whose distance is truncated has a zero Jacobian row.
-    """
-    n_pts = points.shape[1]
-    hess = np.zeros((11, 11))
-    grad = np.zeros(11)
-    jr = np.zeros(11)
-    part_h = np.zeros((11, 11))
-    part_g = np.zeros(11)
-    total = 0.0
-    for b0 in range(0, n_pts, _BLOCK):
-        part_h[:, :] = 0.0
-        part_g[:] = 0.0
-        total += _normal_block(
-            points,
-            sdf,
-            sqrt_w,
-            trunc,
-            rot,
-            t,
-            e1,
-            e2,
-            a,
-            b0,
-            min(b0 + _BLOCK, n_pts),
-            part_h,
-            part_g,
-            jr,
-        )
-        add_block(part_h, part_g, hess, grad)
-    symmetrize(hess)
-    return total, hess, grad
-
-
 @parallel_kernel
 def _normal_blocks(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
+    s: SampleSet,
+    x8: FloatArray,
     rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
     parts: FloatArray,
     parts_h: FloatArray,
     parts_g: FloatArray,
 ) -> None:
-    n_pts = points.shape[1]
     for b in nb.prange(parts.shape[0]):
-        jr = np.zeros(11)
-        parts[b] = _normal_block(
-            points,
-            sdf,
-            sqrt_w,
-            trunc,
-            rot,
-            t,
-            e1,
-            e2,
-            a,
-            b * _BLOCK,
-            min((b + 1) * _BLOCK, n_pts),
-            parts_h[b],
-            parts_g[b],
-            jr,
-        )
+        parts[b] = _normal_block(s, x8, rot, b, parts_h[b], parts_g[b])
 
 
 @kernel
-def normal_equations_parallel(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
+def normal_equations(
+    s: SampleSet, x8: FloatArray, rot: FloatArray, parallel: bool
 ) -> tuple[float, FloatArray, FloatArray]:
-    """:func:`normal_equations` with its blocks spread over threads, summed in block order
-    afterwards: the same result bit for bit (``_threads``)."""
-    n_blocks = (points.shape[1] + _BLOCK - 1) // _BLOCK
-    parts = np.zeros(n_blocks)
-    parts_h = np.zeros((n_blocks, 11, 11))
-    parts_g = np.zeros((n_blocks, 11))
-    _normal_blocks(points, sdf, sqrt_w, trunc, rot, t, e1, e2, a, parts, parts_h, parts_g)
-    hess = np.zeros((11, 11))
-    grad = np.zeros(11)
-    total = 0.0
-    for b in range(n_blocks):
-        total += parts[b]
-        add_block(parts_h[b], parts_g[b], hess, grad)
-    symmetrize(hess)
-    return total, hess, grad
+    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the weighted truncated residuals of
+    the SQ (x8, rot); ``parallel`` as in :func:`cost` (the same bits either way).
+
+    Parameter order: e1, e2, ax, ay, az, w0, w1, w2 (body-frame rotation increment),
+    tx, ty, tz. A sample whose distance is truncated has a zero Jacobian row.
+    """
+    parts, parts_h, parts_g = block_buffers(s.points.shape[1])
+    if parallel:
+        _normal_blocks(s, x8, rot, parts, parts_h, parts_g)
+    else:
+        for b in range(parts.shape[0]):
+            parts[b] = _normal_block(s, x8, rot, b, parts_h[b], parts_g[b])
+    return sum_blocks(parts, parts_h, parts_g)
 
 
 @kernel
 def _normal_block(
-    points: FloatArray,
-    sdf: FloatArray,
-    sqrt_w: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    b0: int,
-    b1: int,
-    part_h: FloatArray,
-    part_g: FloatArray,
-    jr: FloatArray,
+    s: SampleSet, x8: FloatArray, rot: FloatArray, b: int, part_h: FloatArray, part_g: FloatArray
 ) -> float:
-    """Add the points b0..b1-1 (one block) to the block's upper-triangle ``J^T J`` part_h
-    (11, 11) and ``J^T r`` part_g (11,), which start at zero; returns the block's cost.
-    jr (11,) is scratch."""
+    """Add the points of block b to the block's upper-triangle ``J^T J`` part_h (11, 11) and
+    ``J^T r`` part_g (11,), which start at zero; returns the block's cost."""
+    points, sdf, sqrt_w, trunc = s
+    t, e1, e2, a = shape_of(x8)
     lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
+    b0, b1 = block_range(b, points.shape[1])
+    jr = np.zeros(11)
     part = 0.0
     for i in range(b0, b1):
         qx, qy, qz = local_point(points, i, rot, t)
@@ -569,84 +511,26 @@ def symmetrize(hess: FloatArray) -> None:
 
 
 @kernel
-def active_band(
-    x: FloatArray,
-    y: FloatArray,
-    z: FloatArray,
-    sdf_box: FloatArray,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    band: float,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The samples of the box spanned by x, y, z (sdf_box: its (nx, ny, nz) observed SDF)
-    whose SDF is not NaN and whose radial distance is within ``band``: their grid-frame
-    points (3, m), observed SDF (m,) and radial distance (m,), in C order.
+def active_band(w: Window, x8: FloatArray, rot: FloatArray, band: float, parallel: bool) -> Band:
+    """The samples of the window w whose SDF is not NaN and whose radial distance to the SQ
+    (x8, rot) is within ``band``, in C order. With ``parallel`` its x slabs are spread over
+    threads; each slab fills its own part of the buffers and the parts are joined in slab
+    order, so the samples and their order are the same either way.
 
     Carved (NaN) voxels are skipped before the distance is evaluated, and so are voxels
     at least ``band`` from the SQ's box ``|q| <= a``: the radial distance is ``|q - s|`` for
     the surface point ``s`` on the ray through ``q``, which lies in the box, so it is never
     below the distance to the box (about a third of the window on the chairs)."""
-    nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
+    nx, ny, nz = w.x.shape[0], w.y.shape[0], w.z.shape[0]
     cap = nx * ny * nz
-    pts = np.zeros((3, cap))
-    obs = np.zeros(cap)
-    dist = np.zeros(cap)
-    m = 0
-    for i in range(nx):
-        m = _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist, m)
-    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
-
-
-@parallel_kernel
-def _band_slabs(
-    x: FloatArray,
-    y: FloatArray,
-    z: FloatArray,
-    sdf_box: FloatArray,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    band: float,
-    pts: FloatArray,
-    obs: FloatArray,
-    dist: FloatArray,
-    counts: NDArray[np.int64],
-) -> None:
-    per_slab = y.shape[0] * z.shape[0]
-    for i in nb.prange(x.shape[0]):
-        counts[i] = (
-            _band_slab(x, y, z, sdf_box, i, rot, t, e1, e2, a, band, pts, obs, dist, i * per_slab)
-            - i * per_slab
-        )
-
-
-@kernel
-def active_band_parallel(
-    x: FloatArray,
-    y: FloatArray,
-    z: FloatArray,
-    sdf_box: FloatArray,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    band: float,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`active_band` with its x slabs spread over threads, each into its own part of
-    the buffers, then joined in slab order: the same samples in the same order."""
-    nx, ny, nz = x.shape[0], y.shape[0], z.shape[0]
-    cap = nx * ny * nz
-    pts = np.zeros((3, cap))
-    obs = np.zeros(cap)
-    dist = np.zeros(cap)
+    out = Band(np.zeros((3, cap)), np.zeros(cap), np.zeros(cap))
     counts = np.zeros(nx, dtype=np.int64)
-    _band_slabs(x, y, z, sdf_box, rot, t, e1, e2, a, band, pts, obs, dist, counts)
+    if parallel:
+        _band_slabs(w, x8, rot, band, out, counts)
+    else:
+        for i in range(nx):
+            counts[i] = _band_slab(w, i, x8, rot, band, out, i * ny * nz) - i * ny * nz
+    pts, obs, dist = out
     m = 0
     for i in range(nx):  # compact in place, slab by slab (each moves down, never up)
         src = i * ny * nz
@@ -657,43 +541,36 @@ def active_band_parallel(
             obs[m] = obs[src + c]
             dist[m] = dist[src + c]
             m += 1
-    return np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy()
+    return Band(np.ascontiguousarray(pts[:, :m]), obs[:m].copy(), dist[:m].copy())
+
+
+@parallel_kernel
+def _band_slabs(
+    w: Window, x8: FloatArray, rot: FloatArray, band: float, out: Band, counts: NDArray[np.int64]
+) -> None:
+    per_slab = w.y.shape[0] * w.z.shape[0]
+    for i in nb.prange(w.x.shape[0]):
+        counts[i] = _band_slab(w, i, x8, rot, band, out, i * per_slab) - i * per_slab
 
 
 @kernel
 def _band_slab(
-    x: FloatArray,
-    y: FloatArray,
-    z: FloatArray,
-    sdf_box: FloatArray,
-    i: int,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    band: float,
-    pts: FloatArray,
-    obs: FloatArray,
-    dist: FloatArray,
-    m: int,
+    w: Window, i: int, x8: FloatArray, rot: FloatArray, band: float, out: Band, m: int
 ) -> int:
-    """The band samples of the slab x[i], written from index m on; returns the next index."""
+    """The band samples of the slab x[i], written into out from index m on; returns the next
+    index."""
+    x, y, z, sdf_box = w
+    pts, obs, dist = out
+    t, e1, e2, a = shape_of(x8)
     lax, lay, laz, inv_a, gf = _shape_logs(a, e1)
     px = x[i] - t[0]
     for j in range(y.shape[0]):
-        py = y[j] - t[1]
-        bx = rot[0, 0] * px + rot[1, 0] * py
-        by = rot[0, 1] * px + rot[1, 1] * py
-        bz = rot[0, 2] * px + rot[1, 2] * py
+        row = _row_start(rot, px, y[j] - t[1])
         for k in range(z.shape[0]):
             v = sdf_box[i, j, k]
             if math.isnan(v):
                 continue
-            pz = z[k] - t[2]
-            qx = bx + rot[2, 0] * pz
-            qy = by + rot[2, 1] * pz
-            qz = bz + rot[2, 2] * pz
+            qx, qy, qz = _row_point(rot, row, z[k] - t[2])
             if settled(qx, qy, qz, a, inv_a, e1, e2, gf, band) != 0.0:
                 continue  # surely |d| >= band: skip the logarithms
             d = _point(qx, qy, qz, e1, e2, lax, lay, laz).d

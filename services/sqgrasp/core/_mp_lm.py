@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from . import _lm_kernel as lm_kernel
 from . import _threads
-from ._mp_kernel import cost, cost_parallel, distances
+from ._mp_kernel import SampleSet, cost, distances
 
 FloatArray = NDArray[np.float64]
 
@@ -65,23 +65,11 @@ class Samples:
 
     def cost(self, state: SQState) -> float:
         """Sum of squared weighted truncated residuals at ``state``."""
-        kernel = cost_parallel if _parallel(self.points.shape[1]) else cost
-        return float(
-            kernel(
-                self.points,
-                self.sdf,
-                self.sqrt_w,
-                self.truncation,
-                state.rot,
-                state.t,
-                state.eps[0],
-                state.eps[1],
-                state.scale,
-            )
-        )
+        parallel = _parallel(self.points.shape[1])
+        return float(cost(self.arrays()[1], state.boxed(), state.rot, parallel))
 
-    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
-        return lm_kernel.MP_SAMPLES, self.points, self.sdf, self.sqrt_w, self.truncation
+    def arrays(self) -> tuple[int, SampleSet]:
+        return lm_kernel.MP_SAMPLES, SampleSet(self.points, self.sdf, self.sqrt_w, self.truncation)
 
 
 def residual(state: SQState, s: Samples) -> FloatArray:
@@ -95,10 +83,10 @@ def residual(state: SQState, s: Samples) -> FloatArray:
 
 class Objective(Protocol):
     """A least-squares objective of one SQ, as the compiled LM takes it: its kind
-    (``_lm_kernel.MP_SAMPLES`` or ``UNION``), points (3, n), the two per-sample arrays (n,)
-    and the truncation."""
+    (``_lm_kernel.MP_SAMPLES`` or ``UNION``) and its samples (points (3, n), the two
+    per-sample arrays (n,) and the truncation)."""
 
-    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]: ...
+    def arrays(self) -> tuple[int, SampleSet]: ...
 
 
 def levenberg_marquardt(
@@ -128,15 +116,12 @@ def levenberg_marquardt(
         Sum of squared weighted residuals there.
     """
     trials = n_iter + 4 if max_trials is None else max_trials
-    kind, points, values, extra, trunc = s.arrays()
-    parallel = kind == lm_kernel.MP_SAMPLES and _parallel(points.shape[1])
+    kind, samples = s.arrays()
+    parallel = kind == lm_kernel.MP_SAMPLES and _parallel(samples.points.shape[1])
     # C order: the kernel is compiled once per memory layout of its arguments.
     x8, rot, cost0, moved = lm_kernel.levenberg_marquardt(
         kind,
-        points,
-        values,
-        extra,
-        trunc,
+        samples,
         state.boxed(),
         np.ascontiguousarray(state.rot),
         lb,

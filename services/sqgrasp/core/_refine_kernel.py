@@ -51,14 +51,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import kernel
-from ._mp_kernel import add_block, add_row, box_gap2, local_point, pose_jacobian, symmetrize
+from ._mp_kernel import (
+    SampleSet,
+    add_row,
+    block_buffers,
+    block_range,
+    box_gap2,
+    local_point,
+    n_blocks_of,
+    pose_jacobian,
+    shape_of,
+    sum_blocks,
+)
 
 FloatArray = NDArray[np.float64]
 
 # Smallest |q| component [voxels] that enters a logarithm; a coordinate this close to an SQ
 # symmetry plane contributes no gradient (the symmetric choice at a crease).
 _TINY = 1e-9
-_BLOCK = 512  # points per partial sum (fixed order: bit-for-bit repeatable)
 
 
 @kernel
@@ -221,19 +231,14 @@ def distances(
 
 @kernel
 def clipped_distances(
-    points: FloatArray,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
-    trunc: float,
+    points: FloatArray, x8: FloatArray, rot: FloatArray, trunc: float
 ) -> FloatArray:
-    """(n,) the distance of :func:`distances` clipped to [-trunc, trunc].
+    """(n,) the distance of :func:`distances` of the SQ (x8, rot) clipped to [-trunc, trunc].
 
     Points at least ``trunc`` from the SQ's box read ``trunc`` without evaluating the
     distance: it is never below the box's (``_distance``), so it would clip to that anyway.
     """
+    t, e1, e2, a = shape_of(x8)
     out = np.zeros(points.shape[1])
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     trunc2 = trunc * trunc
@@ -278,91 +283,71 @@ def _fill_gradient(t: TaubinTerms, e1: float, e2: float, a: FloatArray, out: Flo
 
 
 @kernel
-def union_cost(
-    points: FloatArray,
-    y: FloatArray,
-    cap: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
+def _union_fixed(qx: float, qy: float, qz: float, a: FloatArray, trunc: float, cap: float) -> bool:
+    """Whether the union residual at the canonical-frame point q is surely fixed: d is at least
+    the box's distance, so where that (or, cheaper, the squared box gap against T^2) reaches
+    min(T, cap) the residual is min(T, cap) - y whatever d is, with a zero Jacobian row."""
+    return box_gap2(qx, qy, qz, a) >= trunc * trunc or _box_distance(qx, qy, qz, a) >= min(
+        trunc, cap
+    )
+
+
+@kernel
+def _union_block(
+    s: SampleSet, x8: FloatArray, rot: FloatArray, b: int, part_h: FloatArray, part_g: FloatArray
 ) -> float:
-    """Sum over (3, n) points of ``(min(clip(d, +-T), cap) - y)^2``."""
+    """Add the points of block b to its upper-triangle ``J^T J`` part_h (11, 11) and ``J^T r``
+    part_g (11,) (both zero to start) of the union residual; returns the block's cost."""
+    points, y, cap, trunc = s
+    t, e1, e2, a = shape_of(x8)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
-    n_pts = points.shape[1]
-    trunc2 = trunc * trunc
-    total = 0.0
-    for b0 in range(0, n_pts, _BLOCK):
-        part = 0.0
-        for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = local_point(points, i, rot, t)
-            bound = min(trunc, cap[i])
-            if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= bound:
-                d = bound  # d >= the box's distance >= min(T, cap): the residual is fixed
-            else:
-                d = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)[0]
-            r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
+    g8 = np.zeros(8)
+    jr = np.zeros(11)
+    b0, b1 = block_range(b, points.shape[1])
+    part = 0.0
+    for i in range(b0, b1):
+        qx, qy, qz = local_point(points, i, rot, t)
+        if _union_fixed(qx, qy, qz, a, trunc, cap[i]):
+            r = min(trunc, cap[i]) - y[i]
             part += r * r
-        total += part
+            continue
+        d, on_box, terms = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)
+        r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
+        part += r * r
+        if abs(d) >= trunc or d >= cap[i] or part_h.shape[0] == 0:
+            continue  # the residual does not move with this SQ here (or only the cost is asked)
+        if on_box:
+            _fill_box_gradient(qx, qy, qz, a, g8)
+        else:
+            _fill_gradient(terms, e1, e2, a, g8)
+        for u in range(5):
+            jr[u] = g8[u]
+        pose_jacobian(g8[5], g8[6], g8[7], qx, qy, qz, rot, jr)
+        add_row(jr, r, 1.0, part_h, part_g)
+    return part
+
+
+@kernel
+def union_cost(s: SampleSet, x8: FloatArray, rot: FloatArray) -> float:
+    """Sum over the samples of ``(min(clip(d, +-T), cap) - y)^2`` (values y, extra cap) for
+    the SQ (x8, rot)."""
+    no_h, no_g = np.zeros((0, 11)), np.zeros(0)
+    total = 0.0
+    for b in range(n_blocks_of(s.points.shape[1])):
+        total += _union_block(s, x8, rot, b, no_h, no_g)
     return total
 
 
 @kernel
 def union_normal_equations(
-    points: FloatArray,
-    y: FloatArray,
-    cap: FloatArray,
-    trunc: float,
-    rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
+    s: SampleSet, x8: FloatArray, rot: FloatArray
 ) -> tuple[float, FloatArray, FloatArray]:
-    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the union residual (module docstring)."""
-    n_pts = points.shape[1]
-    lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
-    hess = np.zeros((11, 11))
-    grad = np.zeros(11)
-    part_h = np.zeros((11, 11))
-    part_g = np.zeros(11)
-    g8 = np.zeros(8)
-    jr = np.zeros(11)
-    trunc2 = trunc * trunc
-    total = 0.0
-    for b0 in range(0, n_pts, _BLOCK):
-        part_h[:, :] = 0.0
-        part_g[:] = 0.0
-        part = 0.0
-        for i in range(b0, min(b0 + _BLOCK, n_pts)):
-            qx, qy, qz = local_point(points, i, rot, t)
-            bound = min(trunc, cap[i])
-            if box_gap2(qx, qy, qz, a) >= trunc2 or _box_distance(qx, qy, qz, a) >= bound:
-                # d >= the box's distance >= min(T, cap): the residual is min(T, cap) - y
-                # whatever d is, with a zero Jacobian row (the test below would skip it);
-                # the squared box gap first, as it needs no square root
-                r = bound - y[i]
-                part += r * r
-                continue
-            d, on_box, terms = _distance(qx, qy, qz, e1, e2, lax, lay, laz, a)
-            r = min(min(max(d, -trunc), trunc), cap[i]) - y[i]
-            part += r * r
-            if abs(d) >= trunc or d >= cap[i]:
-                continue  # the residual does not move with this SQ here
-            if on_box:
-                _fill_box_gradient(qx, qy, qz, a, g8)
-            else:
-                _fill_gradient(terms, e1, e2, a, g8)
-            for u in range(5):
-                jr[u] = g8[u]
-            pose_jacobian(g8[5], g8[6], g8[7], qx, qy, qz, rot, jr)
-            add_row(jr, r, 1.0, part_h, part_g)
-        total += part
-        add_block(part_h, part_g, hess, grad)
-    symmetrize(hess)
-    return total, hess, grad
+    """Cost, ``J^T J`` (11, 11) and ``J^T r`` (11,) of the union residual (module docstring)
+    of the SQ (x8, rot)."""
+    parts, parts_h, parts_g = block_buffers(s.points.shape[1])
+    for b in range(parts.shape[0]):
+        parts[b] = _union_block(s, x8, rot, b, parts_h[b], parts_g[b])
+    return sum_blocks(parts, parts_h, parts_g)
 
 
 @kernel
@@ -370,18 +355,16 @@ def lower_cap(
     points: FloatArray,
     lo: FloatArray,
     hi: FloatArray,
+    x8: FloatArray,
     rot: FloatArray,
-    t: FloatArray,
-    e1: float,
-    e2: float,
-    a: FloatArray,
     trunc: float,
     cap: FloatArray,
 ) -> None:
     """``cap = min(cap, d)`` in place at the (3, n) points inside the box [lo, hi] (3,) [voxels],
-    with d this SQ's distance; outside the box (its band) d is not evaluated, nor where the
+    with d the distance of the SQ (x8, rot); outside the box (its band) d is not evaluated, nor where the
     SQ's box is at least ``trunc`` away (there d >= trunc >= cap: caps start at trunc) or
     at least the current cap away (d is never below the box's distance)."""
+    t, e1, e2, a = shape_of(x8)
     lax, lay, laz = math.log(a[0]), math.log(a[1]), math.log(a[2])
     trunc2 = trunc * trunc
     for i in range(points.shape[1]):

@@ -1,11 +1,11 @@
 """Threads for the compiled kernels: numba's threading layer, chosen once, thread-safe only.
 
 The Marching Primitives LM spreads the blocks of its largest sample sets (a chair seat's
-13,000 samples) over the cores (``_mp_kernel.normal_equations_parallel``); the blocks' sums
-are added in block order afterwards, so the result is the serial one bit for bit. The band
-pass of a large window (the seat's: 130,000 voxels) scans its x slabs on all cores and joins
-them in slab order (``_mp_kernel.active_band_parallel``), again the serial result. Below
-``PARALLEL_MIN_SAMPLES`` and ``PARALLEL_MIN_WINDOW`` a parallel launch costs more than it
+13,000 samples) over the cores (``_mp_kernel.normal_equations``, ``parallel``); the blocks'
+sums are added in block order afterwards, so the result is the serial one bit for bit. The
+band pass of a large window (the seat's: 130,000 voxels) scans its x slabs on all cores and
+joins them in slab order (``_mp_kernel.active_band``, ``parallel``), again the serial result.
+Below ``PARALLEL_MIN_SAMPLES`` and ``PARALLEL_MIN_WINDOW`` a parallel launch costs more than it
 saves.
 
 - Layer: only a thread-safe one (TBB or OpenMP). The service fits meshes in several threads

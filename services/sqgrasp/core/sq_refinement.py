@@ -65,6 +65,7 @@ from numpy.typing import NDArray
 
 from . import _refine_kernel as rk
 from ._lm_kernel import UNION
+from ._mp_kernel import SampleSet
 from ._mp_lm import SQState, levenberg_marquardt
 from .constants import tol
 from .errors import InvalidInput
@@ -114,9 +115,9 @@ class _Union:
     cap: FloatArray
     truncation: float
 
-    def arrays(self) -> tuple[int, FloatArray, FloatArray, FloatArray, float]:
+    def arrays(self) -> tuple[int, SampleSet]:
         """The objective as the compiled LM takes it (``_mp_lm.Objective``)."""
-        return UNION, self.points, self.y, self.cap, self.truncation
+        return UNION, SampleSet(self.points, self.y, self.cap, self.truncation)
 
 
 def _to_voxels(sq: Superquadric, sdf: SDFGrid) -> SQState:
@@ -204,13 +205,11 @@ def _refit(
     for j in np.flatnonzero(overlap):
         if j != i:
             o = states[j]
-            rk.lower_cap(
-                pts, bands[j, 0], bands[j, 1], o.rot, o.t, o.eps[0], o.eps[1], o.scale, trunc, cap
-            )
+            rk.lower_cap(pts, bands[j, 0], bands[j, 1], o.boxed(), o.rot, trunc, cap)
     np.maximum(cap, -trunc, out=cap)
     # Fit on the samples near the surface whose residual this SQ can change (those not
     # covered deep by the others); the other free samples of the box only check the result.
-    d = rk.clipped_distances(pts, s.rot, s.t, s.eps[0], s.eps[1], s.scale, trunc)
+    d = rk.clipped_distances(pts, s.boxed(), s.rot, trunc)
     free = cap > -trunc
     near = free & (np.abs(d) < trunc)
     if np.count_nonzero(near) < 11:
@@ -237,9 +236,7 @@ def _refit(
         return s
     rest = free & ~near
     rest_pts = np.ascontiguousarray(pts[:, rest])
-    d_rest = rk.clipped_distances(
-        rest_pts, out.rot, out.t, out.eps[0], out.eps[1], out.scale, trunc
-    )
+    d_rest = rk.clipped_distances(rest_pts, out.boxed(), out.rot, trunc)
     after = fitted_cost + _union_cost(d_rest, cap[rest], y[rest])
     if after >= _union_cost(d[free], cap[free], y[free]):
         return s

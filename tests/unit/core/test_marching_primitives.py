@@ -14,16 +14,16 @@ from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import Grid, switch_candidates
 from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
 from sqgrasp.core._mp_kernel import (
+    SampleSet,
+    Window,
     active_band,
     apply_step,
     cost,
-    cost_parallel,
     decided,
     distances,
     g_floor,
     local_point,
     normal_equations,
-    normal_equations_parallel,
     radial_bounds,
 )
 from sqgrasp.core._mp_lm import Samples, SQState, residual
@@ -164,9 +164,9 @@ def test_shared_chair6_at_100() -> None:
 
 
 def test_threaded_kernels_give_the_serial_bits() -> None:
-    """cost_parallel and normal_equations_parallel spread the 512-sample blocks over threads
-    and add the block sums in order: the serial kernels' results bit for bit, and so is the
-    LM that calls them."""
+    """cost and normal_equations with ``parallel`` spread the 512-sample blocks over threads
+    and add the block sums in order: the serial results bit for bit, and so is the LM that
+    calls them."""
     rng = np.random.default_rng(21)
     state = SQState(
         np.array([0.4, 1.3]),
@@ -176,9 +176,9 @@ def test_threaded_kernels_give_the_serial_bits() -> None:
     )
     pts = np.ascontiguousarray(state.t[:, None] + rng.normal(size=(3, 6001)) * 0.25)
     sdf, sqrt_w, trunc = rng.normal(size=6001) * 0.02, rng.random(6001), 0.06
-    args = (pts, sdf, sqrt_w, trunc, state.rot, state.t, state.eps[0], state.eps[1], state.scale)
-    assert cost_parallel(*args) == cost(*args)
-    serial, threaded = normal_equations(*args), normal_equations_parallel(*args)
+    args = (SampleSet(pts, sdf, sqrt_w, trunc), state.boxed(), state.rot)
+    assert cost(*args, True) == cost(*args, False)
+    serial, threaded = normal_equations(*args, False), normal_equations(*args, True)
     assert serial[0] == threaded[0]
     np.testing.assert_array_equal(serial[1], threaded[1])
     np.testing.assert_array_equal(serial[2], threaded[2])
@@ -186,18 +186,7 @@ def test_threaded_kernels_give_the_serial_bits() -> None:
     ub = np.concatenate([[2.0, 2.0], [1.0] * 3, state.t + 0.2])
     runs = [
         lm_kernel.levenberg_marquardt(
-            lm_kernel.MP_SAMPLES,
-            pts,
-            sdf,
-            sqrt_w,
-            trunc,
-            state.boxed(),
-            state.rot,
-            lb,
-            ub,
-            3,
-            7,
-            parallel,
+            lm_kernel.MP_SAMPLES, args[0], state.boxed(), state.rot, lb, ub, 3, 7, parallel
         )
         for parallel in (False, True)
     ]
@@ -264,17 +253,7 @@ def _moved(state: SQState, step: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> 
 
 def _normal(state: SQState, s: Samples) -> tuple[float, np.ndarray, np.ndarray]:
     """Cost, J^T J and J^T r of the samples at ``state`` (the kernel the LM uses)."""
-    return normal_equations(
-        s.points,
-        s.sdf,
-        s.sqrt_w,
-        s.truncation,
-        state.rot,
-        state.t,
-        state.eps[0],
-        state.eps[1],
-        state.scale,
-    )
+    return normal_equations(s.arrays()[1], state.boxed(), state.rot, False)
 
 
 def _central_jacobian(state: SQState, s: Samples, h: float) -> np.ndarray:
@@ -393,10 +372,12 @@ def test_active_band_is_the_plain_band_filter() -> None:
     for e1, e2 in [(0.1, 0.2), (1.0, 1.0), (1.7, 0.6)]:
         d = distances(grid_pts, rot, t, e1, e2, a)
         keep = np.isfinite(sdf_box.ravel()) & (np.abs(d) < 0.1)
-        pts, obs, dist = active_band(x, y, z, sdf_box, rot, t, e1, e2, a, 0.1)
-        np.testing.assert_array_equal(pts, grid_pts[:, keep])
-        np.testing.assert_array_equal(obs, sdf_box.ravel()[keep])
-        np.testing.assert_array_equal(dist, d[keep])
+        x8 = np.concatenate([[e1, e2], a, t])
+        for parallel in (False, True):
+            pts, obs, dist = active_band(Window(x, y, z, sdf_box), x8, rot, 0.1, parallel)
+            np.testing.assert_array_equal(pts, grid_pts[:, keep])
+            np.testing.assert_array_equal(obs, sdf_box.ravel()[keep])
+            np.testing.assert_array_equal(dist, d[keep])
 
 
 def test_iteration_setup_is_the_numpy_form() -> None:

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import _refine_kernel as rk
 from sqgrasp.core import mesh_io, pipeline
-from sqgrasp.core._mp_kernel import apply_step
+from sqgrasp.core._mp_kernel import SampleSet, apply_step
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import marching_primitives
 from sqgrasp.core.metrics import sampled_volume_iou
@@ -84,18 +84,18 @@ def test_truncation_shortcuts_give_the_plain_clipped_values() -> None:
     trunc = 0.8
     y = rng.uniform(-trunc, trunc, 4000)
     for e1, e2 in [(0.05, 0.1), (1.0, 1.0), (1.6, 0.4)]:
+        x8 = np.concatenate([[e1, e2], a, t])
         raw = rk.distances(pts, rot, t, e1, e2, a)
         d = np.clip(raw, -trunc, trunc)
-        np.testing.assert_array_equal(rk.clipped_distances(pts, rot, t, e1, e2, a, trunc), d)
+        np.testing.assert_array_equal(rk.clipped_distances(pts, x8, rot, trunc), d)
         cap = np.minimum(rng.uniform(-trunc, 2 * trunc, 4000), trunc)
         r = np.minimum(d, cap) - y
-        assert rk.union_cost(pts, y, cap, trunc, rot, t, e1, e2, a) == pytest.approx(
-            float(r @ r), rel=1e-12
-        )
-        c, _hess, _grad = rk.union_normal_equations(pts, y, cap, trunc, rot, t, e1, e2, a)
+        s = SampleSet(pts, y, cap, trunc)
+        assert rk.union_cost(s, x8, rot) == pytest.approx(float(r @ r), rel=1e-12)
+        c, _hess, _grad = rk.union_normal_equations(s, x8, rot)
         assert c == pytest.approx(float(r @ r), rel=1e-12)
         lowered = cap.copy()
-        rk.lower_cap(pts, np.full(3, -1e9), np.full(3, 1e9), rot, t, e1, e2, a, trunc, lowered)
+        rk.lower_cap(pts, np.full(3, -1e9), np.full(3, 1e9), x8, rot, trunc, lowered)
         np.testing.assert_array_equal(lowered, np.minimum(cap, raw))  # not clipped below
 
 
@@ -136,7 +136,7 @@ def test_union_normal_equations_match_central_differences(e1: float, e2: float) 
         step[k] = -h
         jac[k] = (up - values(step)) / (2 * h)
     r = np.minimum(np.clip(base, -trunc, trunc), cap) - y
-    cost, hess, grad = rk.union_normal_equations(pts, y, cap, trunc, rot, t, e1, e2, a)
+    cost, hess, grad = rk.union_normal_equations(SampleSet(pts, y, cap, trunc), x8, rot)
     assert cost == pytest.approx(float(r @ r), rel=1e-12)
     assert np.count_nonzero(np.abs(jac).sum(axis=0)) > 200  # rows that move
     np.testing.assert_allclose(grad, jac @ r, rtol=1e-4, atol=1e-6 * np.abs(jac @ r).max())
