@@ -12,13 +12,14 @@ typed errors (InvalidInput, NotFound, FailedPrecondition, ResourceExhausted).
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +54,7 @@ from .store.factory import open_store
 from .viewer.live import LiveFeed
 
 log = logging.getLogger(__name__)
+R = TypeVar("R")
 
 # A cached query index is re-checked against the store at most this often: a store that lost
 # its grasp set or mesh (a Redis restarted without persistence, an eviction, a corrupt record)
@@ -264,20 +266,34 @@ class Engine:
         compute inline) a job computing them. ``client`` names the caller for the limit on
         heavy jobs (None: not limited, e.g. the CLI)."""
         sq_id = self.superquadrics_id(mesh_id, resolution)
-        rec = self._sq_record(mesh_id, sq_id)
-        if rec is not None:
-            return rec
+        stored = self._sq_record(mesh_id, sq_id)
+        args = {"mesh_id": mesh_id, "resolution": int(resolution)}
+        compute = functools.partial(self._compute_superquadrics, mesh_id, int(resolution))
+        return self._stored_inline_or_job(
+            stored, ("decompose", sq_id, args), as_job, client, compute
+        )
+
+    def _stored_inline_or_job(
+        self,
+        stored: R | None,
+        job: tuple[str, str, dict[str, Any]],
+        as_job: bool,
+        client: str | None,
+        compute: Callable[[], R],
+    ) -> R | JobRecord:
+        """The stored record if there is one. Else the mesh (``job``'s arguments: mesh_id,
+        resolution) must exist, and the work is a job (``job``: kind, work key, arguments)
+        when the caller asks for one or it is too heavy to compute inline (then limited per
+        ``client``), else computed now (``compute``) under the heavy-work slots."""
+        if stored is not None:
+            return stored
+        mesh_id, resolution = job[2]["mesh_id"], job[2]["resolution"]
         self._require_mesh(mesh_id)
         heavy = self._too_heavy_inline(mesh_id, resolution)
         if as_job or heavy:
-            return self._submit(
-                "decompose",
-                sq_id,
-                {"mesh_id": mesh_id, "resolution": int(resolution)},
-                client if heavy else None,
-            )
+            return self._submit(*job, client if heavy else None)
         with self.heavy.take():
-            return self._compute_superquadrics(mesh_id, int(resolution))
+            return compute()
 
     def _too_heavy_inline(self, mesh_id: str, resolution: int) -> bool:
         """Meshes over ``settings.inline_face_limit`` faces and resolutions over
@@ -427,20 +443,10 @@ class Engine:
         if not isinstance(gripper, GripperSpec):
             raise InvalidInput(f"gripper must be a GripperSpec, got {type(gripper).__name__}")
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
-        rec = self._plan_record(mesh_id, gs_id)
-        if rec is not None:
-            return rec
-        self._require_mesh(mesh_id)
-        heavy = self._too_heavy_inline(mesh_id, resolution)
-        if as_job or heavy:
-            return self._submit(
-                "plan",
-                gs_id,
-                {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)},
-                client if heavy else None,
-            )
-        with self.heavy.take():
-            return self._compute_plan(mesh_id, gripper, int(resolution))
+        stored = self._plan_record(mesh_id, gs_id)
+        args = {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)}
+        compute = functools.partial(self._compute_plan, mesh_id, gripper, int(resolution))
+        return self._stored_inline_or_job(stored, ("plan", gs_id, args), as_job, client, compute)
 
     def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
         found = cached(self.store, gs_id, codecs.decode_grasp_set)
