@@ -39,6 +39,7 @@ if TYPE_CHECKING:
     from ..jobs.records import JobRecord
     from ..records import GraspPlanRecord, MeshRecord, NearestResult, SQSetRecord
     from ..store.base import ArtifactRef
+    from .engine_port import EngineAPI
 
 FloatArray = NDArray[np.float64]
 
@@ -416,6 +417,20 @@ class NearestQuery:
         self.gripper = gripper_from_proto(req.gripper) if req.HasField("gripper") else SPOT
         self.rotation_weight = rotation_weight_from_request(req.rotation_weight)
         self.ranking = ranking_from_request(req.ranking)
+
+    def ask(self, engine: EngineAPI, index: Any = None) -> NearestResult:
+        """``engine.nearest_grasps`` for this query (its pose already checked here); ``index``
+        as there (the object's index from ``engine.loaded_index``, or None)."""
+        return engine.nearest_grasps(
+            self.object_id,
+            self.object_from_gripper,
+            k=self.k,
+            gripper=self.gripper,
+            rotation_weight=self.rotation_weight,
+            ranking=self.ranking,
+            pose_checked=True,
+            index=index,
+        )
 
 
 # --- locate ---------------------------------------------------------------------------

@@ -187,16 +187,7 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
         the pool (which loads it, or plans the grasps first if none are stored)."""
         t0 = time.perf_counter()
         q = convert.NearestQuery(request)
-        query = functools.partial(
-            self.engine.nearest_grasps,
-            q.object_id,
-            q.object_from_gripper,
-            k=q.k,
-            gripper=q.gripper,
-            rotation_weight=q.rotation_weight,
-            ranking=q.ranking,
-            pose_checked=True,
-        )
+        query = functools.partial(q.ask, self.engine)
         index = self.engine.loaded_index(q.object_id, q.gripper)
         if index is not None:
             result = await self.rt.turns.run(functools.partial(query, index=index))

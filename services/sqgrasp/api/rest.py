@@ -294,15 +294,7 @@ def _grasp_router(engine: EngineAPI) -> APIRouter:
         t0 = time.perf_counter()
         req = _parse(body, grasp_planner_pb2.NearestGraspsRequest(), "body")
         q = convert.NearestQuery(req, object_id=object_id)
-        result = engine.nearest_grasps(
-            q.object_id,
-            q.object_from_gripper,
-            k=q.k,
-            gripper=q.gripper,
-            rotation_weight=q.rotation_weight,
-            ranking=q.ranking,
-            pose_checked=True,
-        )
+        result = q.ask(engine)
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
