@@ -257,25 +257,35 @@ def _judge(judge: GraspValidator, view: Viewpoint, grasps: np.ndarray) -> Method
     )
 
 
+def _summarised(
+    method: str, out: list[MethodView], error: str = "", sweep: dict[float, Summary] | None = None
+) -> MethodResult:
+    """The method's result from its per-view answers (error, sweep: as in MethodResult)."""
+    return MethodResult(method, out, summarise([v.result for v in out]), error, sweep or {})
+
+
 def _failed(method: str, views: list[Viewpoint], err: Exception) -> MethodResult:
     log.warning("%s failed: %s", method, err)
     empty = [_no_grasps() for _ in views]
-    return MethodResult(
-        method, empty, summarise([v.result for v in empty]), error=f"{type(err).__name__}: {err}"
-    )
+    return _summarised(method, empty, error=f"{type(err).__name__}: {err}")
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """What every method's run on one object shares: the settings, the ground-truth judge,
+    the viewpoints, the stage timer and the object's seed."""
+
+    cfg: EvalConfig
+    judge: GraspValidator
+    views: list[Viewpoint]
+    timer: _Timer
+    seed: int
 
 
 def _superq(
-    cfg: EvalConfig,
-    model: trimesh.Trimesh,
-    judge: GraspValidator,
-    views: list[Viewpoint],
-    gt: trimesh.Trimesh,
-    gt_sdf: SDFGrid,
-    fid: Fidelity,
-    timer: _Timer,
-    seed: int,
+    trial: _Trial, model: trimesh.Trimesh, gt: trimesh.Trimesh, gt_sdf: SDFGrid, fid: Fidelity
 ) -> tuple[MethodResult, list[Superquadric]]:
+    cfg, judge, views, timer, seed = trial.cfg, trial.judge, trial.views, trial.timer, trial.seed
     t = time.perf_counter()
     dec = decompose(model, DecomposeParams(resolution=cfg.resolution))
     for k, v in dec.seconds.items():
@@ -307,7 +317,7 @@ def _superq(
             [_judge(judge, v, _poses(a.grasps)).result for v, a in zip(views, found, strict=True)]
         )
     timer.add("weight_sweep", t)
-    return MethodResult(METHODS[0], out, summarise([v.result for v in out]), sweep=sweep), sqs
+    return _summarised(METHODS[0], out, sweep=sweep), sqs
 
 
 def _poses(grasps: list) -> np.ndarray:
@@ -315,52 +325,40 @@ def _poses(grasps: list) -> np.ndarray:
     return np.stack([g.object_from_grasp for g in grasps]) if grasps else np.zeros((0, 4, 4))
 
 
-def _sampler_mesh(
-    cfg: EvalConfig,
-    model: trimesh.Trimesh,
-    judge: GraspValidator,
-    views: list[Viewpoint],
-    timer: _Timer,
-    seed: int,
-) -> MethodResult:
+def _sampler_mesh(trial: _Trial, model: trimesh.Trimesh) -> MethodResult:
+    cfg, timer, seed = trial.cfg, trial.timer, trial.seed
     t = time.perf_counter()
     cloud = mesh_cloud(model, n_points=cfg.cloud_points, seed=seed)
     t = timer.add("sampler_mesh_cloud", t)
     g = sample_grasps(cloud, cfg.gripper, cfg.sampler, seed=seed, top_k=cfg.top_k)
     t = timer.add("sampler_mesh_sample", t)
     out = []
-    for view in views:
-        out.append(_judge(judge, view, g.object_from_grasp))
+    for view in trial.views:
+        out.append(_judge(trial.judge, view, g.object_from_grasp))
         t = timer.add("judge", t)
-    return MethodResult(METHODS[1], out, summarise([v.result for v in out]))
+    return _summarised(METHODS[1], out)
 
 
-def _sampler_depth(
-    cfg: EvalConfig,
-    gt: trimesh.Trimesh,
-    judge: GraspValidator,
-    views: list[Viewpoint],
-    timer: _Timer,
-    seed: int,
-) -> MethodResult:
+def _sampler_depth(trial: _Trial, gt: trimesh.Trimesh) -> MethodResult:
+    cfg, timer = trial.cfg, trial.timer
     t = time.perf_counter()
     out = []
-    for view in views:
+    for view in trial.views:
         cloud = depth_cloud(gt, view.object_from_camera, depth_range=DEPTH_RANGE_M)
         t = timer.add("sampler_depth_render", t)
         g = sample_grasps(
             cloud,
             cfg.gripper,
             cfg.sampler,
-            seed=seed + view.index,
+            seed=trial.seed + view.index,
             approach_towards=view.object_from_camera[:3, 2],
             max_approach_angle=np.pi / 2,
             top_k=cfg.top_k,
         )
         t = timer.add("sampler_depth_sample", t)
-        out.append(_judge(judge, view, g.object_from_grasp))
+        out.append(_judge(trial.judge, view, g.object_from_grasp))
         t = timer.add("judge", t)
-    return MethodResult(METHODS[2], out, summarise([v.result for v in out]))
+    return _summarised(METHODS[2], out)
 
 
 def _model(
@@ -417,17 +415,17 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
             raise FailedPrecondition(f"no model to {what} ({fid.error})")
         return model
 
+    trial = _Trial(cfg, judge, views, timer, seed)
+
     def superq() -> MethodResult:
-        result, found = _superq(
-            cfg, need_model("plan on"), judge, views, gt, gt_sdf, fid, timer, seed
-        )
+        result, found = _superq(trial, need_model("plan on"), gt, gt_sdf, fid)
         sqs.extend(found)
         return result
 
     runs: dict[str, Callable[[], MethodResult]] = {
         METHODS[0]: superq,
-        METHODS[1]: lambda: _sampler_mesh(cfg, need_model("sample"), judge, views, timer, seed),
-        METHODS[2]: lambda: _sampler_depth(cfg, gt, judge, views, timer, seed),
+        METHODS[1]: lambda: _sampler_mesh(trial, need_model("sample")),
+        METHODS[2]: lambda: _sampler_depth(trial, gt),
     }
     methods: dict[str, MethodResult] = {}
     for name, run_method in runs.items():
