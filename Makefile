@@ -10,6 +10,9 @@ help: ## list the targets
 setup: ## create .venv with the pinned packages and build the gRPC stubs
 	scripts/bootstrap.sh
 
+viewer-assets: ## install the viewer's three.js (npm ci, package-lock.json) into the package
+	scripts/viewer_assets.sh
+
 proto: ## (re)generate the gRPC stubs from proto/
 	$(PY) -m sqgrasp.protogen
 
@@ -44,4 +47,4 @@ bench: ## run the benchmarks (figures printed, nothing asserted)
 clean: ## remove generated stubs, caches and local stores
 	rm -rf services/superq .pytest_cache .ruff_cache .mypy_cache .sqgrasp
 
-.PHONY: help setup proto run test test-unit test-contract test-integration lint fmt bench clean
+.PHONY: help setup viewer-assets proto run test test-unit test-contract test-integration lint fmt bench clean

@@ -4,6 +4,16 @@
 # Build from the repository root: docker build -f deploy/Dockerfile .
 
 ARG PYTHON_IMAGE=python:3.11.13-slim-bookworm
+ARG NODE_IMAGE=node:20.20-bookworm-slim
+
+# The viewer's three.js: npm ci from package-lock.json, copied into the package's static
+# folder by the build script (as scripts/viewer_assets.sh does on a machine).
+FROM ${NODE_IMAGE} AS viewer-assets
+WORKDIR /app
+COPY package.json package-lock.json ./
+RUN npm ci --ignore-scripts --no-audit --no-fund
+COPY scripts/build_viewer_assets.mjs ./scripts/
+RUN npm run build
 
 FROM ${PYTHON_IMAGE} AS builder
 # Point this at a CPU-only torch index to keep the image small (the default wheel on Linux
@@ -18,10 +28,12 @@ RUN pip install -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY proto ./proto
 COPY services/sqgrasp ./services/sqgrasp
+COPY --from=viewer-assets /app/services/sqgrasp/viewer/static/vendor ./services/sqgrasp/viewer/static/vendor
 # Generated code is built here, never copied from a checkout (it is git-ignored).
 RUN PYTHONPATH=/app/services python -m sqgrasp.protogen \
  && pip install --no-deps --no-build-isolation -e . \
- && python -c "import sqgrasp.api.rest, superq.v1.grasp_planner_pb2_grpc"
+ && python -c "import sqgrasp.api.rest, superq.v1.grasp_planner_pb2_grpc" \
+ && python -c "from sqgrasp.viewer.routes import STATIC, missing_assets; assert not missing_assets(STATIC)"
 
 FROM ${PYTHON_IMAGE} AS runtime
 ENV PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 PATH=/opt/venv/bin:$PATH

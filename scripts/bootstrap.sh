@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # One-shot set-up of a fresh machine: .venv with the pinned packages, the project installed
-# editable, the gRPC stubs built; with --test also redis-server, openssl, nodejs (the
-# viewer's script is checked with node), chromium and chromium-driver (the viewer and /docs
-# are tested in a real headless browser) from Debian.
-# Idempotent: a stamp of the lock file skips pip when nothing changed.
+# editable, the gRPC stubs built, the viewer's three.js installed from the npm registry
+# (npm ci, package-lock.json) and copied into the package (nodejs and npm from Debian when
+# missing); with --test also redis-server, openssl, chromium and chromium-driver (the viewer
+# and /docs are tested in a real headless browser) from Debian.
+# Idempotent: stamps of the lock files skip pip and npm when nothing changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,6 +23,14 @@ if [[ $(ldconfig -p 2>/dev/null | grep -c 'libgomp\.so\.1') == 0 ]] && command -
   echo "bootstrap: installing libgomp1 (Debian)"
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libgomp1 >/dev/null 2>&1 \
     || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libgomp1 >/dev/null; } || true
+fi
+
+# nodejs and npm: the viewer's three.js comes from the npm registry (Debian's nodejs has no
+# npm; NodeSource's has it, so npm is only asked for when missing).
+if ! command -v npm >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [[ $(id -u) == 0 ]]; then
+  echo "bootstrap: installing nodejs and npm (Debian; the viewer's three.js is an npm package)"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq && apt-get install -y -qq nodejs npm >/dev/null
 fi
 
 PY=${PYTHON:-python3.11}
@@ -44,3 +53,7 @@ fi
 .venv/bin/python -m sqgrasp.protogen
 # Compile the numba kernels now (a fresh checkout: 30-60 s), not inside the first timed call.
 .venv/bin/python -m sqgrasp.core.warmup
+
+# The viewer's three.js from the npm registry, copied into the package (stamped: an unchanged
+# lock skips npm, so an offline rerun works).
+scripts/viewer_assets.sh

@@ -105,5 +105,8 @@ def test_dockerfile_is_multi_stage_pinned_and_non_root() -> None:
         base
     )
     assert any("python -m sqgrasp.protogen" in ln for ln in lines)
+    # the viewer's three.js is built in the image from the lock (never copied from a checkout)
+    assert any(ln.startswith("RUN npm ci ") for ln in lines)
+    assert any(ln.startswith("COPY --from=viewer-assets ") for ln in lines)
     users = [ln for ln in lines if ln.startswith("USER ")]
     assert users and users[-1] != "USER root"
