@@ -107,7 +107,11 @@ def test_the_printed_commands_run_verbatim(demo: tuple[list[str], dict[str, str]
     for line in lines:
         if line.startswith("browser: "):
             page = httpx.get(line.removeprefix("browser: "), timeout=10)
-            assert page.status_code == 200 and '<canvas id="view">' in page.text
+            assert page.status_code == 200 and '<canvas id="view">' in page.text, page.text
+            # three.js, which make run's set-up installed with npm, from the same server
+            base = line.removeprefix("browser: ").split("/viewer", 1)[0]
+            three = httpx.get(f"{base}/viewer/vendor/three.module.js", timeout=10)
+            assert three.status_code == 200 and "WebGLRenderer" in three.text
             continue
         assert line.startswith(("curl -fsS ", "/")), f"not absolute / not curl -fsS: {line}"
         out = _run(line, env).stdout

@@ -3,7 +3,8 @@
 The shared chair6 (y-up file, uploaded with ``up_axis=y``) is planned through REST; the page
 must report the same counts of superquadrics and valid/rejected grasps through its JS hook
 (``window.sqgraspViewer``), draw the grasps in the legend's colours, name a grasp's rejection
-reason in its tooltip, and follow the gripper poses a gRPC client streams. ``/docs`` and
+reason in its tooltip (three.js picks the outline under the pointer), and follow the gripper
+poses a gRPC client streams. three.js runs on WebGL 2 from SwiftShader (no GPU). ``/docs`` and
 ``/redoc`` must render every operation from the packaged assets (the browser has no network).
 Set ``SQ_SCREENSHOT_DIR`` to keep the screenshots (docs/ holds the committed ones).
 """
@@ -71,6 +72,10 @@ def chair(server: Server, chair6_path: Path) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def page(server: Server, chair: dict[str, Any]) -> Iterator[Any]:
+    # Without three.js installed the page is a 503 that says what to run: show that, not a
+    # time-out.
+    first = httpx.get(f"{server.http}/viewer", timeout=10)
+    assert first.status_code == 200, first.text
     with chromium() as driver:
         driver.get(f"{server.http}/viewer?object={chair['id']}")
         wait_for(driver, "window.sqgraspViewer && window.sqgraspViewer.state.phase === 'ready'",
@@ -100,6 +105,7 @@ def test_the_page_reports_what_the_api_planned(page: Any, chair: dict[str, Any])
     assert state["uncoveredParts"] == len(cov.get("uncoveredParts", []))
     assert (state["valid"], state["rejected"]) == (chair["valid"], chair["rejected"])
     assert state["valid"] > 0 and state["rejected"] > 0 and state["error"] is None
+    assert state["renderer"].startswith("three.js r") and state["webgl2"] is True
     assert state["scaleBar"]["metres"] > 0 and 20 < state["scaleBar"]["pixels"] <= 140
     triad = page.find_element(By.ID, "triad").get_attribute("innerHTML")
     assert triad.count("<line") == 3 and all(f">{a}</text>" in triad for a in "xyz")

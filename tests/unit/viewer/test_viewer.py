@@ -3,7 +3,9 @@ geometry helpers run by node against the Python geometry."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -21,10 +23,12 @@ from sqgrasp.core.shapes import box_chair
 from sqgrasp.core.superquadric import Superquadric
 from sqgrasp.core.transforms import matrix_from_pq
 from sqgrasp.settings import Settings
-from sqgrasp.viewer.routes import STATIC
+from sqgrasp.viewer import routes
+from sqgrasp.viewer.routes import PAGE_SCRIPTS, STATIC, VENDOR_FILES
 from sqgrasp.viewer.scene import display_mesh
 
 TOKEN = "viewer-test-token-0123456789"
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
@@ -41,14 +45,66 @@ def chair_id(engine) -> str:
     return engine.upload_mesh(mesh_to_bytes(box_chair(), "ply"), "ply").mesh_id
 
 
-def test_page_and_script_are_served(engine) -> None:
+def test_page_scripts_and_three_js_are_served_from_this_origin(engine) -> None:
     client = TestClient(create_app(engine))
     page = client.get("/viewer")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
-    assert '<canvas id="view">' in page.text and '<script src="/viewer/viewer.js">' in page.text
-    script = client.get("/viewer/viewer.js")
-    assert script.status_code == 200 and "javascript" in script.headers["content-type"]
-    assert "superquadricTriangles" in script.text
+    assert (
+        '<canvas id="view">' in page.text
+        and '<script type="module" src="/viewer/viewer.js"' in page.text
+    )
+    imports = json.loads(
+        re.search(r'<script type="importmap">(.*?)</script>', page.text, re.S).group(1)
+    )
+    assert imports["imports"] == {
+        "three": "/viewer/vendor/three.module.js",
+        "three/addons/": "/viewer/vendor/",
+    }  # fmt: skip
+    for name, marker in [
+        ("viewer.js", "new THREE.WebGLRenderer"),
+        ("geometry.mjs", "superquadricTriangles"),
+    ]:
+        script = client.get(f"/viewer/{name}")
+        assert script.status_code == 200 and "javascript" in script.headers["content-type"], name
+        assert marker in script.text
+    # three.js: the files npm installed from the lock, as the manifest lists them
+    manifest = client.get("/viewer/vendor/manifest.json").json()
+    lock = json.loads((ROOT / "package-lock.json").read_text())
+    assert manifest["version"] == lock["packages"]["node_modules/three"]["version"]
+    assert set(manifest["files"]) == set(VENDOR_FILES)
+    for name, sha in manifest["files"].items():
+        got = client.get(f"/viewer/vendor/{name}")
+        assert got.status_code == 200 and hashlib.sha256(got.content).hexdigest() == sha, name
+        if name.endswith(".js"):
+            assert "javascript" in got.headers["content-type"]
+    three = client.get("/viewer/vendor/three.core.js").text
+    assert f"const REVISION = '{manifest['version'].split('.')[1]}'" in three
+    for path in ["/viewer/other.js", "/viewer/vendor/three.cjs", "/viewer/vendor/..%2Froutes.py"]:
+        missing = client.get(path)
+        assert missing.status_code == 404 and missing.json()["error"]["code"] == "NOT_FOUND", path
+
+
+def test_without_three_js_the_page_says_how_to_install_it(engine, tmp_path, monkeypatch) -> None:
+    """A checkout where set-up did not run npm: /viewer answers 503 with the command to run,
+    the vendor files 404 with it; the API itself works."""
+    for name in ("viewer.html", *PAGE_SCRIPTS):
+        shutil.copy(STATIC / name, tmp_path / name)
+    monkeypatch.setattr(routes, "STATIC", tmp_path)
+    assert routes.missing_assets(tmp_path) == [*VENDOR_FILES, "manifest.json"]
+    client = TestClient(create_app(engine))
+    page = client.get("/viewer")
+    assert page.status_code == 503 and page.headers["content-type"].startswith("text/html")
+    assert "three.js files are not installed" in page.text
+    assert "scripts/bootstrap.sh" in page.text and "npm ci" in page.text
+    assert "three.module.js" in page.text and str(tmp_path / "vendor") in page.text
+    vendor = client.get("/viewer/vendor/three.module.js")
+    assert vendor.status_code == 404 and "scripts/bootstrap.sh" in vendor.json()["error"]["message"]
+    assert client.get("/viewer/viewer.js").status_code == 200
+    assert client.get("/healthz").status_code == 200
+    # installed (here: copied from the real package) -> the page is back, no restart
+    shutil.copytree(STATIC / "vendor", tmp_path / "vendor")
+    assert routes.missing_assets(tmp_path) == []
+    assert client.get("/viewer").status_code == 200
 
 
 def test_geometry_route_returns_an_indexed_mesh(engine, chair_id) -> None:
@@ -113,8 +169,14 @@ def test_the_pages_geometry_helpers_agree_with_the_python_geometry(tmp_path: Pat
         pytest.fail(
             "node is not installed (Debian: apt-get install nodejs); `make test` installs it"
         )
-    script = STATIC / "viewer.js"
-    subprocess.run([node, "--check", str(script)], check=True)
+    # the page's module parses (node --check reads an ES module from stdin with input-type)
+    subprocess.run(
+        [node, "--input-type=module", "--check"],
+        input=(STATIC / "viewer.js").read_text(),
+        text=True,
+        check=True,
+    )
+    script = STATIC / "geometry.mjs"
     quats = Rotation.random(5, random_state=1).as_quat(scalar_first=True)
     sqs = [
         Superquadric((0.3, 1.2), (0.2, 0.1, 0.05), matrix_from_pq([0.1, -0.2, 0.3], quats[0])),
@@ -168,10 +230,21 @@ def test_the_pages_geometry_helpers_agree_with_the_python_geometry(tmp_path: Pat
         0.045,
     ]  # a fingertip: L along +x at z = +W/2
     assert np.min(np.linalg.norm(seg.reshape(-1, 3) - tip, axis=1)) <= 1e-6
-    np.testing.assert_allclose(out["normals"][:3], [0, 0, 1])
+    assert out["gripperVertices"] * 3 == len(out["gripper"])  # picking's vertex -> grasp map
     np.testing.assert_allclose(out["meshTriangles"][9:], [0, 0, 0, 0, 1, 0, 0, 0, 1])
-    np.testing.assert_allclose(
-        out["projectTarget"][:2], [0, 0], atol=1e-6
-    )  # the target is the image centre
-    assert out["projectUp"][1] > 0.1 and abs(out["projectUp"][0]) < 1e-6  # +z is up on screen
     assert out["bounds"] == {"lo": [-1, 2, 0], "hi": [1, 5, 3]}
+    # framing: the centre, the bounding sphere (radius sqrt(3)) in ~90% of the field
+    frame = out["frame"]
+    np.testing.assert_allclose(frame["target"], [0, 0, 1])
+    assert frame["radius"] == pytest.approx(np.sqrt(3))
+    assert np.arcsin(frame["radius"] / frame["dist"]) == pytest.approx(np.arcsin(0.9 * np.sin(0.4)))
+    np.testing.assert_allclose(out["eye"], [1, 4, 3], atol=1e-12)  # yaw 90 deg: along +y
+    np.testing.assert_allclose(out["nice"], [0.1, 0.2, 0.05, 1.0, 5])
+    edges = np.reshape(out["box"], (-1, 2, 3))
+    assert len(edges) == 12
+    np.testing.assert_allclose(np.sort(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1)), [1] * 12)
+    # the legend's colours are the layers' (viewer.html swatches, 8-bit)
+    html = (STATIC / "viewer.html").read_text()
+    for layer, box in [("valid", "show-valid"), ("invalid", "show-invalid"), ("sqs", "show-sqs")]:
+        swatch = re.search(rf'id="{box}".*?background:#([0-9a-f]{{6}})', html).group(1)
+        assert [int(swatch[i : i + 2], 16) for i in (0, 2, 4)] == out["colors"][layer]["rgb"]
