@@ -51,8 +51,9 @@ def free_port() -> int:
 
 
 @contextmanager
-def chromium() -> Iterator[object]:
-    """A selenium WebDriver on a fresh profile (removed afterwards)."""
+def chromium(extra_flags: tuple[str, ...] = ()) -> Iterator[object]:
+    """A selenium WebDriver on a fresh profile (removed afterwards); ``extra_flags`` are added
+    to CHROMIUM_FLAGS."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -60,7 +61,7 @@ def chromium() -> Iterator[object]:
     with tempfile.TemporaryDirectory(prefix="sqgrasp-chromium-") as profile:
         options = webdriver.ChromeOptions()
         options.binary_location = str(CHROMIUM)
-        for flag in (*CHROMIUM_FLAGS, f"--user-data-dir={profile}"):
+        for flag in (*CHROMIUM_FLAGS, *extra_flags, f"--user-data-dir={profile}"):
             options.add_argument(flag)
         driver = webdriver.Chrome(options=options, service=Service(str(CHROMEDRIVER)))
         driver.set_page_load_timeout(60)

@@ -209,3 +209,16 @@ def test_docs_and_redoc_render_every_operation_offline(page: Any, server: Server
              60, "ReDoc's operations")  # fmt: skip
     scripts = page.execute_script("return [...document.scripts].map((s) => s.src).filter(Boolean);")
     assert scripts and all(s.startswith(server.http) for s in scripts)
+
+
+def test_without_webgl_the_page_says_so(server: Server, chair: dict[str, Any]) -> None:
+    """A browser with WebGL switched off: three.js cannot start, and the page says why
+    instead of staying blank or throwing unseen."""
+    with chromium(extra_flags=("--disable-webgl", "--disable-3d-apis")) as driver:
+        driver.get(f"{server.http}/viewer?object={chair['id']}")
+        wait_for(driver, "window.sqgraspViewer && window.sqgraspViewer.state.phase === 'error'",
+                 30, "the viewer to report no WebGL")  # fmt: skip
+        state = driver.execute_script("return window.sqgraspViewer.state;")
+        assert "no WebGL context" in state["error"] and state["draws"] == 0
+        status = driver.find_element(By.ID, "status")
+        assert "WebGL" in status.text and status.get_attribute("class") == "error"
