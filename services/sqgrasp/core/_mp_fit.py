@@ -18,7 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _threads
-from ._mp_fit_kernel import box_range, iteration_setup, scale_upper, size_valid
+from ._mp_fit_kernel import (
+    FitBounds,
+    PaddedBox,
+    box_range,
+    iteration_setup,
+    scale_upper,
+    size_valid,
+)
 from ._mp_kernel import box_distances
 from ._mp_lm import Samples, SQState, levenberg_marquardt, reference_trf
 
@@ -106,7 +113,8 @@ class _Window:
 def _window(grid: Grid, state: SQState, margin: float, lo: IntArray, hi: IntArray) -> _Window:
     """Radial distance of ``state`` at every voxel of the padded box [lo, hi] (inclusive) that
     lies within ``margin`` of the SQ's oriented bounding box."""
-    i0, i1 = box_range(*grid.axes, grid.spacing, lo, hi, state.boxed(), state.rot, margin)
+    box = PaddedBox(grid.values, *grid.axes, grid.spacing, lo, hi)
+    i0, i1 = box_range(box, state.boxed(), state.rot, margin)
     if np.any(i1 < i0):
         empty = np.zeros(0)
         return _Window(np.zeros(0, dtype=np.intp), empty, empty)
@@ -193,7 +201,8 @@ def fit_superquadric_tsdf(
     cost = 0.0
     switched = 0
     sigma2 = float(np.exp(trunc) ** 2)
-    ax, ay, az = grid.axes
+    box = PaddedBox(grid.values, *grid.axes, grid.spacing, lo, hi)
+    bounds = FitBounds(corners, lb, ub, cfg.scale_max)
     band_parallel_min = _threads.PARALLEL_MIN_WINDOW if _threads.PARALLEL else 0
     for it in range(cfg.max_iter):
         if not size_valid(x.boxed(), x.rot, t_lb, t_ub, trunc).all():
@@ -202,24 +211,7 @@ def fit_superquadric_tsdf(
         # inside: the posterior of being an inlier), and the bounds for this iterate.
         inlier_const = cfg.w / ((1.0 - cfg.w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
         pts, sdf_a, weight, sqrt_w, ub_x, x8_c = iteration_setup(
-            grid.values,
-            ax,
-            ay,
-            az,
-            grid.spacing,
-            lo,
-            hi,
-            x.boxed(),
-            x.rot,
-            band,
-            trunc,
-            sigma2,
-            inlier_const,
-            corners,
-            lb,
-            ub,
-            cfg.scale_max,
-            band_parallel_min,
+            box, x.boxed(), x.rot, band, trunc, sigma2, inlier_const, bounds, band_parallel_min
         )
         n_active = len(sdf_a)
         if n_active == 0:

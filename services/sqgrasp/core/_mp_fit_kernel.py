@@ -10,6 +10,7 @@ iteration.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,24 +57,41 @@ def scale_upper(
     return out
 
 
+class PaddedBox(NamedTuple):
+    """A region's padded box on the normalised grid: the grid's SDF values (nx, ny, nz) (NaN
+    where carved), its axes ax (nx,), ay (ny,), az (nz,) and spacing, and the box's inclusive
+    voxel index range [lo, hi] (3,) each."""
+
+    values: FloatArray
+    ax: FloatArray
+    ay: FloatArray
+    az: FloatArray
+    spacing: float
+    lo: IntArray
+    hi: IntArray
+
+
+class FitBounds(NamedTuple):
+    """The bounds of a region's fit: the padded box's corners (8, 3), the boxed unknowns'
+    lower and upper bounds lb, ub (8,), and the cap on the semi-axes."""
+
+    corners: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    scale_max: float
+
+
 @kernel
 def box_range(
-    ax: FloatArray,
-    ay: FloatArray,
-    az: FloatArray,
-    spacing: float,
-    lo: IntArray,
-    hi: IntArray,
-    x8: FloatArray,
-    rot: FloatArray,
-    margin: float,
+    box: PaddedBox, x8: FloatArray, rot: FloatArray, margin: float
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Index range [i0, i1] (3,) each, inclusive, of the voxels of the padded box [lo, hi]
-    within ``margin`` of the SQ's oriented bounding box; empty where i1 < i0."""
+    """Index range [i0, i1] (3,) each, inclusive, of the voxels of the padded box within
+    ``margin`` of the SQ's oriented bounding box; empty where i1 < i0."""
+    lo, hi, spacing = box.lo, box.hi, box.spacing
     half = np.dot(np.abs(rot), x8[2:5] + margin)
     i0 = np.zeros(3, dtype=np.int64)
     i1 = np.zeros(3, dtype=np.int64)
-    origin = (ax[0], ay[0], az[0])
+    origin = (box.ax[0], box.ay[0], box.az[0])
     for d in range(3):
         i0[d] = max(lo[d], int(math.ceil((x8[5 + d] - half[d] - origin[d]) / spacing - 1e-9)))
         i1[d] = min(hi[d], int(math.floor((x8[5 + d] + half[d] - origin[d]) / spacing + 1e-9)))
@@ -82,40 +100,30 @@ def box_range(
 
 @kernel
 def iteration_setup(
-    values: FloatArray,
-    ax: FloatArray,
-    ay: FloatArray,
-    az: FloatArray,
-    spacing: float,
-    lo: IntArray,
-    hi: IntArray,
+    box: PaddedBox,
     x8: FloatArray,
     rot: FloatArray,
     band: float,
     trunc: float,
     sigma2: float,
     inlier_const: float,
-    corners: FloatArray,
-    lb: FloatArray,
-    ub: FloatArray,
-    scale_max: float,
+    bounds: FitBounds,
     parallel_min: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The active set of the SQ (x8, rot) in the padded box [lo, hi], its weights and bounds.
-    A window of at least ``parallel_min`` voxels is scanned on all cores (same result; 0:
-    never).
+    """The active set of the SQ (x8, rot) in the padded box, its weights and bounds. A window
+    of at least ``parallel_min`` voxels is scanned on all cores (same result; 0: never).
 
     Returns points (3, m), observed SDF (m,), weights (m,) and their square roots (m,), the
     upper bounds (8,) for this iterate, and the iterate clipped to them (8,).
     """
-    i0, i1 = box_range(ax, ay, az, spacing, lo, hi, x8, rot, band)
+    i0, i1 = box_range(box, x8, rot, band)
     if i1[0] < i0[0] or i1[1] < i0[1] or i1[2] < i0[2]:
         pts, obs, dist = np.zeros((3, 0)), np.zeros(0), np.zeros(0)
     else:
-        x, y, z = ax[i0[0] : i1[0] + 1], ay[i0[1] : i1[1] + 1], az[i0[2] : i1[2] + 1]
-        box = values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1]
+        x, y, z = box.ax[i0[0] : i1[0] + 1], box.ay[i0[1] : i1[1] + 1], box.az[i0[2] : i1[2] + 1]
+        sub = box.values[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1]
         parallel = 0 < parallel_min <= x.shape[0] * y.shape[0] * z.shape[0]
-        pts, obs, dist = active_band(Window(x, y, z, box), x8, rot, band, parallel)
+        pts, obs, dist = active_band(Window(x, y, z, sub), x8, rot, band, parallel)
     # Outlier weights: voxels observed inside get the posterior of being an inlier.
     weight = np.ones(obs.shape[0])
     for i in range(obs.shape[0]):
@@ -124,6 +132,7 @@ def iteration_setup(
             p = math.exp(-(diff * diff) / (2.0 * sigma2))
             weight[i] = p / (inlier_const + p)
     sqrt_w = np.sqrt(weight)
+    corners, lb, ub, scale_max = bounds
     ub_x = ub.copy()
     ub_x[2:5] = scale_upper(rot, x8[5:8], corners, scale_max, lb[2:5])
     x8_c = np.zeros(8)

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from sqgrasp.core import _lm_kernel as lm_kernel
 from sqgrasp.core import mesh_io, pipeline
 from sqgrasp.core._mp_fit import Grid, switch_candidates
-from sqgrasp.core._mp_fit_kernel import iteration_setup, size_valid
+from sqgrasp.core._mp_fit_kernel import FitBounds, PaddedBox, iteration_setup, size_valid
 from sqgrasp.core._mp_kernel import (
     SampleSet,
     Window,
@@ -404,6 +404,8 @@ def test_iteration_setup_is_the_numpy_form() -> None:
     ub = np.concatenate([[2.0, 2.0], [1.0] * 3, t_ub])
     trunc, band, sigma2, w = 0.06, 0.18, 0.003, 0.99
     const = w / ((1.0 - w) * (2.0 * np.pi * sigma2) ** -0.5 * trunc)
+    box = PaddedBox(values, *axes, spacing, lo, hi)
+    bounds = FitBounds(corners, lb, ub, 1.0)
     for seed in range(5):
         r = np.random.default_rng(seed)
         rot = Rotation.from_euler("ZYX", r.uniform(-np.pi, np.pi, 3)).as_matrix()
@@ -411,44 +413,12 @@ def test_iteration_setup_is_the_numpy_form() -> None:
             [r.uniform(0.1, 1.9, 2), r.uniform(0.05, 0.5, 3), r.uniform(-0.3, 0.3, 3)]
         )
         pts, obs, weight, sqrt_w, ub_x, x8_c = iteration_setup(
-            values,
-            *axes,
-            spacing,
-            lo,
-            hi,
-            x8,
-            rot,
-            band,
-            trunc,
-            sigma2,
-            const,
-            corners,
-            lb,
-            ub,
-            1.0,
-            0,
+            box, x8, rot, band, trunc, sigma2, const, bounds, 0
         )
         # The threaded scan (parallel_min = 1: every window) gives the same arrays, bit for bit.
         for serial, threaded in zip(
             (pts, obs, weight, sqrt_w, ub_x, x8_c),
-            iteration_setup(
-                values,
-                *axes,
-                spacing,
-                lo,
-                hi,
-                x8,
-                rot,
-                band,
-                trunc,
-                sigma2,
-                const,
-                corners,
-                lb,
-                ub,
-                1.0,
-                1,
-            ),
+            iteration_setup(box, x8, rot, band, trunc, sigma2, const, bounds, 1),
             strict=True,
         ):
             np.testing.assert_array_equal(serial, threaded)
