@@ -31,6 +31,17 @@ def _protos() -> None:
     protogen.ensure()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _viewer_assets() -> None:
+    """Install the viewer's three.js once if it is missing (a checkout where set-up has not run
+    since package-lock.json came): scripts/viewer_assets.sh, which needs npm; without npm it
+    says so and the viewer tests fail naming the command."""
+    from sqgrasp.viewer.routes import missing_assets
+
+    if missing_assets(ROOT / "services" / "sqgrasp" / "viewer" / "static"):
+        subprocess.run([str(ROOT / "scripts" / "viewer_assets.sh")], check=True, timeout=300)
+
+
 @pytest.fixture(scope="session")
 def chair6_path() -> Path:
     p = SHARED_DATA / "mp-chair6.obj"

@@ -46,6 +46,7 @@ def chair_id(engine) -> str:
 
 
 def test_page_scripts_and_three_js_are_served_from_this_origin(engine) -> None:
+    assert not routes.missing_assets(STATIC), f"three.js is not installed: {routes.SETUP_HINT}"
     client = TestClient(create_app(engine))
     page = client.get("/viewer")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
