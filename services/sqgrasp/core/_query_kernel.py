@@ -21,6 +21,7 @@ stopping once no box left can hold a better grasp.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,28 +42,37 @@ def _pnorm2(u: float, v: float, p: float) -> float:
     return norm
 
 
+class SQArrays(NamedTuple):
+    """The superquadrics of a :class:`~sqgrasp.core.sq_distance.SuperquadricDistance`, s of
+    them: rotation (s, 3, 3) canonical -> object, origin (s, 3) [m], inv_scale (s, 3) [1/m],
+    the p-norm exponents p_inner (s,) of (|x|/ax, |y|/ay) and p_outer (s,) of (r, |z|/az),
+    bound_sq (s,) and bound (s,) [m] (each SQ and its samples lie within ``bound`` of its
+    centre), and the surface samples (N, 3) [m] of all SQs, SQ i's at rows
+    ``start[i]:start[i+1]`` (start (s + 1,))."""
+
+    rotation: FloatArray
+    origin: FloatArray
+    inv_scale: FloatArray
+    p_inner: FloatArray
+    p_outer: FloatArray
+    bound_sq: FloatArray
+    bound: FloatArray
+    samples: FloatArray
+    start: IntArray
+
+
 @kernel
-def _inside(
-    i: int,
-    px: float,
-    py: float,
-    pz: float,
-    rotation: FloatArray,
-    origin: FloatArray,
-    inv_scale: FloatArray,
-    p_inner: FloatArray,
-    p_outer: FloatArray,
-    bound_sq: FloatArray,
-) -> bool:
+def _inside(i: int, px: float, py: float, pz: float, sq: SQArrays) -> bool:
     """Is the point strictly inside SQ i (``SuperquadricDistance.inside``)?"""
+    origin, inv_scale = sq.origin, sq.inv_scale
     dx, dy, dz = px - origin[i, 0], py - origin[i, 1], pz - origin[i, 2]
-    if dx * dx + dy * dy + dz * dz >= bound_sq[i]:
+    if dx * dx + dy * dy + dz * dz >= sq.bound_sq[i]:
         return False
-    r = rotation[i]
+    r = sq.rotation[i]
     lx = abs(r[0, 0] * dx + r[1, 0] * dy + r[2, 0] * dz) * inv_scale[i, 0]
     ly = abs(r[0, 1] * dx + r[1, 1] * dy + r[2, 1] * dz) * inv_scale[i, 1]
     lz = abs(r[0, 2] * dx + r[1, 2] * dy + r[2, 2] * dz) * inv_scale[i, 2]
-    return _pnorm2(_pnorm2(lx, ly, p_inner[i]), lz, p_outer[i]) < 1.0
+    return _pnorm2(_pnorm2(lx, ly, sq.p_inner[i]), lz, sq.p_outer[i]) < 1.0
 
 
 @kernel
@@ -81,25 +91,14 @@ def _sample_distance(
 
 @kernel
 def surface_order(
-    point: FloatArray,
-    rotation: FloatArray,
-    origin: FloatArray,
-    inv_scale: FloatArray,
-    p_inner: FloatArray,
-    p_outer: FloatArray,
-    bound_sq: FloatArray,
-    bound: FloatArray,
-    samples: FloatArray,
-    start: IntArray,
-    candidates: NDArray[np.bool_],
-    weight: IntArray,
-    need: int,
+    point: FloatArray, sq: SQArrays, candidates: NDArray[np.bool_], weight: IntArray, need: int
 ) -> tuple[IntArray, FloatArray]:
     """SQ indices (m,) nearest surface first and their signed sample distances (m,) [m].
 
     Only ``candidates`` are visited; stops once the yielded SQs' ``weight`` sums to ``need``
     (``need`` larger than the total: every candidate).
     """
+    origin, bound, samples, start = sq.origin, sq.bound, sq.samples, sq.start
     n = origin.shape[0]
     px, py, pz = point[0], point[1], point[2]
     order = np.zeros(n, dtype=np.int64)
@@ -111,9 +110,7 @@ def surface_order(
     inside_ids = np.zeros(n, dtype=np.int64)
     n_in = 0
     for i in range(n):
-        if candidates[i] and _inside(
-            i, px, py, pz, rotation, origin, inv_scale, p_inner, p_outer, bound_sq
-        ):
+        if candidates[i] and _inside(i, px, py, pz, sq):
             depth[i] = -_sample_distance(i, px, py, pz, samples, start)
             inside_ids[n_in] = i
             n_in += 1

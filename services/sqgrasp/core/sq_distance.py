@@ -24,7 +24,7 @@ from collections.abc import Iterator
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._query_kernel import surface_order
+from ._query_kernel import SQArrays, surface_order
 from .grasp_sampling import SuperellipsePath
 from .superquadric import Superquadric
 
@@ -112,6 +112,17 @@ class SuperquadricDistance:
         # |p - centre| - |scale| is a lower bound of the distance to its nearest sample.
         self.bound = np.sqrt(self.bound_sq)
         self._all = np.ones(self.n, dtype=bool)
+        self._arrays = SQArrays(
+            self.rotation,
+            self.origin,
+            self.inv_scale,
+            self.p_inner,
+            self.p_outer,
+            self.bound_sq,
+            self.bound,
+            self.samples,
+            self.start,
+        )
 
     def to_local(self, point: ArrayLike) -> FloatArray:
         """(3,) object-frame point -> (s, 3) the point in each SQ's canonical frame."""
@@ -178,21 +189,7 @@ class SuperquadricDistance:
         )
         c = self._all if candidates is None else np.ascontiguousarray(candidates, dtype=bool)
         total = int(w.sum()) if need is None else int(need)
-        return surface_order(
-            p,
-            self.rotation,
-            self.origin,
-            self.inv_scale,
-            self.p_inner,
-            self.p_outer,
-            self.bound_sq,
-            self.bound,
-            self.samples,
-            self.start,
-            c,
-            w,
-            total,
-        )
+        return surface_order(p, self._arrays, c, w, total)
 
     def nearest_first(
         self, point: ArrayLike, candidates: NDArray[np.bool_] | None = None
