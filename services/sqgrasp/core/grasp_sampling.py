@@ -310,17 +310,13 @@ def superellipse_samples(
 
     Parameters
     ----------
-    a, b : float
-        Semi-axes along the plane's u and v axes [m].
-    eps : float
-        Exponent in (0, 2).
+    a, b, eps, threshold
+        The path, as in :class:`SuperellipsePath`.
     n : int
         Number of samples around the closed path, counter-clockwise from half a step past
         (a, 0).
     tolerance : float
         Offset l_t along the outward normal [m].
-    threshold : float
-        Scaled derivative threshold of the eps < 1 boundary points.
 
     Returns
     -------
