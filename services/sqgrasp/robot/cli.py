@@ -24,7 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..cli_args import pose_arg, pose_text
 from ..core.constants import UP_AXES
@@ -35,7 +36,12 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
+    from .client import GraspPlannerClient
+    from .sim import SimulatedArm
+
     FloatArray = NDArray[np.float64]
+
+T = TypeVar("T")
 
 
 def _limits_arg(text: str) -> Any:
@@ -146,6 +152,21 @@ def _vec(v: Any) -> FloatArray:
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
 
+def _placed(
+    client: GraspPlannerClient,
+    object_id: str,
+    sim: SimulatedArm,
+    place: Callable[[FloatArray, FloatArray, FloatArray, float, T], FloatArray],
+    arg: T,
+) -> FloatArray:
+    """``place(bounds_min, bounds_max, world_from_body, ground_z, arg)`` for the object's mesh
+    (its bounds as the service reports them) beside the simulated robot ``sim``:
+    :func:`object_on_the_ground` or :func:`random_object_pose`."""
+    stats = client.get_mesh(object_id).stats
+    lo, hi = _vec(stats.bounds_min), _vec(stats.bounds_max)
+    return place(lo, hi, sim.world_from_body, sim.ground_z, arg)
+
+
 def _print_text(report: Any, object_id: str, world_from_object: FloatArray, mode: str) -> None:
     """The human summary; every line starts with '#' so dry-run output parses as protobuf text."""
     import numpy as np
@@ -244,14 +265,7 @@ def cmd_robot(args: argparse.Namespace) -> int:
                 )
             if args.camera:
                 assert sim is not None
-                stats = client.get_mesh(object_id).stats
-                truth = random_object_pose(
-                    _vec(stats.bounds_min),
-                    _vec(stats.bounds_max),
-                    sim.world_from_body,
-                    sim.ground_z,
-                    args.seed,
-                )
+                truth = _placed(client, object_id, sim, random_object_pose, args.seed)
                 camera = SimulatedHandCamera(_sim_mesh(args, object_id), truth, depth=args.depth)
                 with client.stream(object_id, k=args.k, gripper=args.gripper) as stream:
                     report = run_camera_sim_loop(client, object_id, stream, sim, camera, config)
@@ -259,13 +273,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
             world_from_object = args.world_from_object
             if world_from_object is None:
                 assert sim is not None
-                stats = client.get_mesh(object_id).stats
-                world_from_object = object_on_the_ground(
-                    _vec(stats.bounds_min),
-                    _vec(stats.bounds_max),
-                    sim.world_from_body,
-                    sim.ground_z,
-                    args.object_distance,
+                world_from_object = _placed(
+                    client, object_id, sim, object_on_the_ground, args.object_distance
                 )
             with client.stream(object_id, k=args.k, gripper=args.gripper) as stream:
                 if robot is not None:
