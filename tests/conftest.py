@@ -42,20 +42,21 @@ def _viewer_assets() -> None:
         subprocess.run([str(ROOT / "scripts" / "viewer_assets.sh")], check=True, timeout=300)
 
 
-@pytest.fixture(scope="session")
-def chair6_path() -> Path:
-    p = SHARED_DATA / "mp-chair6.obj"
+def _shared_chair(name: str) -> Path:
+    p = SHARED_DATA / f"{name}.obj"
     if not p.exists():
         pytest.fail(f"shared chair mesh missing: {p}")
     return p
+
+
+@pytest.fixture(scope="session")
+def chair6_path() -> Path:
+    return _shared_chair("mp-chair6")
 
 
 @pytest.fixture(scope="session")
 def chair2_path() -> Path:
-    p = SHARED_DATA / "mp-chair2.obj"
-    if not p.exists():
-        pytest.fail(f"shared chair mesh missing: {p}")
-    return p
+    return _shared_chair("mp-chair2")
 
 
 @pytest.fixture(scope="session")

@@ -8,6 +8,7 @@ from fake_pipeline import FakePipeline  # pytest puts this folder on sys.path (r
 from sqgrasp.core.shapes import box_chair
 from sqgrasp.engine import Engine
 from sqgrasp.jobs import InProcessJobQueue
+from sqgrasp.model_builder.service import ModelBuilderFn
 from sqgrasp.settings import Settings
 from sqgrasp.store.local import LocalStore
 
@@ -19,12 +20,19 @@ def settings(tmp_path) -> Settings:
 
 @pytest.fixture
 def make_engine(settings):
-    """make_engine() -> (Engine, FakePipeline): a new "process" on the same store."""
+    """make_engine() -> (Engine, FakePipeline): a new "process" on the same store (or on
+    ``with_settings``' store), with the model builder ``model_builder`` (None: the real one);
+    closed after the test."""
     made: list[Engine] = []
 
-    def make() -> tuple[Engine, FakePipeline]:
+    def make(
+        model_builder: ModelBuilderFn | None = None, with_settings: Settings | None = None
+    ) -> tuple[Engine, FakePipeline]:
+        s = settings if with_settings is None else with_settings
         fake = FakePipeline()
-        e = Engine(LocalStore(settings.store), InProcessJobQueue(), settings, pipeline=fake)
+        e = Engine(
+            LocalStore(s.store), InProcessJobQueue(), s, pipeline=fake, model_builder=model_builder
+        )
         made.append(e)
         return e, fake
 

@@ -6,16 +6,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from fake_pipeline import FakePipeline
 
 from sqgrasp.core.constants import MAX_K
 from sqgrasp.core.errors import InvalidInput, NotFound
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.shapes import box_chair
-from sqgrasp.engine import BuildOptions, Engine, GraspPlanRecord, ImageInput, JobRecord, SQSetRecord
-from sqgrasp.jobs import InProcessJobQueue
+from sqgrasp.engine import BuildOptions, GraspPlanRecord, ImageInput, JobRecord, SQSetRecord
 from sqgrasp.store.keys import parse_id
-from sqgrasp.store.local import LocalStore
 
 R = 16  # SDF resolution for these tests: the fake pipeline is linear in R^3
 
@@ -268,7 +265,7 @@ def _png(seed: int, size: tuple[int, int] = (16, 12)) -> bytes:
 INTRINSICS = {"width": 16, "height": 12, "fx": 20.0, "fy": 20.0, "cx": 8.0, "cy": 6.0}
 
 
-def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
+def test_build_model_runs_the_builder_once_and_stores_its_mesh(make_engine):
     calls = []
 
     def builder(images, options, progress):
@@ -276,35 +273,24 @@ def test_build_model_runs_the_builder_once_and_stores_its_mesh(settings):
         progress(0.5, "half way")
         return box_chair(), {"views": np.int64(len(images))}
 
-    e = Engine(
-        LocalStore(settings.store),
-        InProcessJobQueue(),
-        settings,
-        pipeline=FakePipeline(),
-        model_builder=builder,
-    )
-    try:
-        images = [ImageInput(f"v{i}.png", _png(i)) for i in range(3)]
-        job = e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7))
-        assert job.kind == "build_model"
-        final = list(e.watch_job(job.id, timeout=10))[-1]
-        assert final.state == "succeeded" and final.result.kind == "mesh", final
-        assert e.get_mesh(final.result.id).stats["faces"] == 72
-        assert calls == [(3, 7)]
-        ids = _stored_ids(e)
-        assert any(i.startswith("images:") for i in ids) and any(
-            i.startswith("model:") for i in ids
+    e, _ = make_engine(model_builder=builder)
+    images = [ImageInput(f"v{i}.png", _png(i)) for i in range(3)]
+    job = e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7))
+    assert job.kind == "build_model"
+    final = list(e.watch_job(job.id, timeout=10))[-1]
+    assert final.state == "succeeded" and final.result.kind == "mesh", final
+    assert e.get_mesh(final.result.id).stats["faces"] == 72
+    assert calls == [(3, 7)]
+    ids = _stored_ids(e)
+    assert any(i.startswith("images:") for i in ids) and any(i.startswith("model:") for i in ids)
+    # The same images and options again: a new job (the first one is done) that computes nothing.
+    again = list(
+        e.watch_job(
+            e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7)).id,
+            timeout=10,
         )
-        # The same images and options again: a new job (the first one is done) that computes nothing.
-        again = list(
-            e.watch_job(
-                e.build_model(images, BuildOptions(intrinsics=INTRINSICS, iterations=7)).id,
-                timeout=10,
-            )
-        )[-1]
-        assert again.result == final.result and calls == [(3, 7)]
-    finally:
-        e.close()
+    )[-1]
+    assert again.result == final.result and calls == [(3, 7)]
 
 
 @pytest.mark.parametrize(
@@ -333,51 +319,35 @@ def test_build_model_rejects_bad_requests_storing_nothing(make_engine, images, o
     assert _stored_ids(e) == set()
 
 
-def test_build_model_failure_in_the_job_is_reported(settings):
+def test_build_model_failure_in_the_job_is_reported(make_engine):
     def builder(images, options, progress):
         raise InvalidInput("the radiance field has no opaque region")
 
-    e = Engine(
-        LocalStore(settings.store),
-        InProcessJobQueue(),
-        settings,
-        pipeline=FakePipeline(),
-        model_builder=builder,
+    e, _ = make_engine(model_builder=builder)
+    job = e.build_model(
+        [ImageInput(f"v{i}.png", _png(i)) for i in range(3)],
+        BuildOptions(intrinsics=INTRINSICS),
     )
-    try:
-        job = e.build_model(
-            [ImageInput(f"v{i}.png", _png(i)) for i in range(3)],
-            BuildOptions(intrinsics=INTRINSICS),
-        )
-        final = list(e.watch_job(job.id, timeout=10))[-1]
-        assert final.state == "failed" and "no opaque region" in final.message
-        assert not any(i.startswith("model:") for i in _stored_ids(e))
-    finally:
-        e.close()
+    final = list(e.watch_job(job.id, timeout=10))[-1]
+    assert final.state == "failed" and "no opaque region" in final.message
+    assert not any(i.startswith("model:") for i in _stored_ids(e))
 
 
-def test_big_meshes_become_jobs_and_queries_wait_for_them(settings, chair_obj):
+def test_big_meshes_become_jobs_and_queries_wait_for_them(settings, make_engine, chair_obj):
     from sqgrasp.core.errors import FailedPrecondition
 
     small_limit = settings.model_copy(update={"inline_face_limit": 50})  # the chair has 72 faces
-    e = Engine(
-        LocalStore(small_limit.store), InProcessJobQueue(), small_limit, pipeline=FakePipeline()
-    )
-    try:
-        mid = e.upload_mesh(chair_obj, "obj").mesh_id
-        with pytest.raises(FailedPrecondition, match="being planned as job plan-"):
-            e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R)
-        job = e.decompose(mid, resolution=R)  # inline asked, a job given
-        assert isinstance(job, JobRecord) and job.kind == "decompose"
-        plan_job = e.plan_grasps(mid, SPOT, resolution=R)
-        assert isinstance(plan_job, JobRecord)
-        assert list(e.watch_job(plan_job.id, timeout=10))[-1].state == "succeeded"
-        assert isinstance(
-            e.plan_grasps(mid, SPOT, resolution=R), GraspPlanRecord
-        )  # stored: inline now
-        assert e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R).grasps
-    finally:
-        e.close()
+    e, _ = make_engine(with_settings=small_limit)
+    mid = e.upload_mesh(chair_obj, "obj").mesh_id
+    with pytest.raises(FailedPrecondition, match="being planned as job plan-"):
+        e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R)
+    job = e.decompose(mid, resolution=R)  # inline asked, a job given
+    assert isinstance(job, JobRecord) and job.kind == "decompose"
+    plan_job = e.plan_grasps(mid, SPOT, resolution=R)
+    assert isinstance(plan_job, JobRecord)
+    assert list(e.watch_job(plan_job.id, timeout=10))[-1].state == "succeeded"
+    assert isinstance(e.plan_grasps(mid, SPOT, resolution=R), GraspPlanRecord)  # stored: inline now
+    assert e.nearest_grasps(mid, _pose(0.5), k=1, resolution=R).grasps
 
 
 def test_execute_rejects_unknown_kinds(make_engine):
