@@ -36,6 +36,13 @@ def _status(excinfo: pytest.ExceptionInfo[grpc.RpcError]) -> tuple[grpc.StatusCo
     return excinfo.value.code(), excinfo.value.details()
 
 
+def _refused(method: Any, request: Any) -> tuple[grpc.StatusCode, str]:
+    """The status code and details of the RpcError that ``method(request)`` must raise."""
+    with pytest.raises(grpc.RpcError) as e:
+        method(request)
+    return _status(e)
+
+
 @pytest.fixture(scope="module")
 def decomposer(channel: grpc.Channel) -> decomposer_pb2_grpc.DecomposerStub:
     return decomposer_pb2_grpc.DecomposerStub(channel)
@@ -190,12 +197,12 @@ def test_upload_errors(
 
 
 def test_get_mesh_errors(decomposer: Any) -> None:
-    with pytest.raises(grpc.RpcError) as e:
-        decomposer.GetMesh(decomposer_pb2.GetMeshRequest(mesh_id="mesh:sha256:" + "0" * 64))
-    assert e.value.code() == grpc.StatusCode.NOT_FOUND
-    with pytest.raises(grpc.RpcError) as e:
-        decomposer.GetMesh(decomposer_pb2.GetMeshRequest())
-    assert _status(e) == (grpc.StatusCode.INVALID_ARGUMENT, "mesh_id: required")
+    unknown = decomposer_pb2.GetMeshRequest(mesh_id="mesh:sha256:" + "0" * 64)
+    assert _refused(decomposer.GetMesh, unknown)[0] == grpc.StatusCode.NOT_FOUND
+    assert _refused(decomposer.GetMesh, decomposer_pb2.GetMeshRequest()) == (
+        grpc.StatusCode.INVALID_ARGUMENT,
+        "mesh_id: required",
+    )
 
 
 def test_decompose_inline_then_get(resolution: int, decomposer: Any, object_id: str) -> None:
@@ -299,19 +306,17 @@ def test_plan_grasps_summary_and_candidates(planner: Any, object_id: str) -> Non
 
 
 def test_plan_grasps_errors(planner: Any, object_id: str) -> None:
-    with pytest.raises(grpc.RpcError) as e:
-        planner.PlanGrasps(
-            grasp_planner_pb2.PlanGraspsRequest(
-                object_id=object_id, gripper=common_pb2.GripperSpec(preset="hand")
-            )
-        )
-    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "hand" in e.value.details()
-    with pytest.raises(grpc.RpcError) as e:
-        planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest(object_id="mesh:sha256:" + "1" * 64))
-    assert e.value.code() == grpc.StatusCode.NOT_FOUND
-    with pytest.raises(grpc.RpcError) as e:
-        planner.PlanGrasps(grasp_planner_pb2.PlanGraspsRequest())
-    assert _status(e) == (grpc.StatusCode.INVALID_ARGUMENT, "object_id: required")
+    hand = common_pb2.GripperSpec(preset="hand")
+    code, details = _refused(
+        planner.PlanGrasps, grasp_planner_pb2.PlanGraspsRequest(object_id=object_id, gripper=hand)
+    )
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "hand" in details
+    unknown = grasp_planner_pb2.PlanGraspsRequest(object_id="mesh:sha256:" + "1" * 64)
+    assert _refused(planner.PlanGrasps, unknown)[0] == grpc.StatusCode.NOT_FOUND
+    assert _refused(planner.PlanGrasps, grasp_planner_pb2.PlanGraspsRequest()) == (
+        grpc.StatusCode.INVALID_ARGUMENT,
+        "object_id: required",
+    )
 
 
 def _nearest(

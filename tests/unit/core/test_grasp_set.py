@@ -80,28 +80,17 @@ def test_foreign_bytes_are_rejected() -> None:
     with pytest.raises(InvalidInput, match="lack arrays"):
         GraspSet.from_bytes(buf.getvalue())
     gs = make_set()
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        format_version=np.int64(99),
-        object_from_grasp=gs.object_from_grasp,
-        superquadric_index=gs.superquadric_index,
-        valid=gs.valid,
-        reason=gs.reason,
-        gripper=np.str_("spot"),
-    )
+
+    def npz(**changes: np.ndarray) -> bytes:
+        """The set's own serialisation with these arrays replaced."""
+        with np.load(io.BytesIO(gs.to_bytes())) as stored:
+            arrays = {**stored, **changes}
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        return buf.getvalue()
+
     with pytest.raises(InvalidInput, match="version 99"):
-        GraspSet.from_bytes(buf.getvalue())
+        GraspSet.from_bytes(npz(format_version=np.int64(99)))
     # A pickled object array is refused, not executed.
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        format_version=np.int64(1),
-        object_from_grasp=gs.object_from_grasp,
-        superquadric_index=gs.superquadric_index,
-        valid=gs.valid,
-        reason=np.array(gs.reason, dtype=object),
-        gripper=np.str_("spot"),
-    )
     with pytest.raises(InvalidInput):
-        GraspSet.from_bytes(buf.getvalue())
+        GraspSet.from_bytes(npz(reason=np.array(gs.reason, dtype=object)))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from sqgrasp.robot.spot import SpotRobot, split_robot_address
 # The bar at 1 m ahead of the body, turned 30 degrees: 'x y z qw qx qy qz'.
 _Q = Rotation.from_euler("z", 30, degrees=True).as_quat(scalar_first=True)
 BAR_POSE = f"1.0 0.1 0.0 {_Q[0]} {_Q[1]} {_Q[2]} {_Q[3]}"
+RunOnBar = Callable[..., tuple[int, str, str]]  # sqgrasp robot ARGS... -> (rc, stdout, stderr)
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -32,31 +34,25 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     return rc, out.out, out.err
 
 
+@pytest.fixture
+def on_bar(bar_server: RestartableServer, capsys: pytest.CaptureFixture[str]) -> RunOnBar:
+    """``run`` with these arguments on the bar object of the bar server, placed at BAR_POSE."""
+
+    def run_on_bar(*argv: str) -> tuple[int, str, str]:
+        where = ["--address", bar_server.address, "--world-from-object", BAR_POSE]
+        return run(capsys, "--object", BAR_ID, *where, *argv)
+
+    return run_on_bar
+
+
 def arm_target(cmd: robot_command_pb2.RobotCommand) -> np.ndarray:
     cart = cmd.synchronized_command.arm_command.arm_cartesian_command
     return matrix_from_se3(cart.pose_trajectory_in_task.points[-1].pose)
 
 
-def test_sim_json_is_one_object_with_the_issue_keys(
-    bar_server: RestartableServer, capsys: pytest.CaptureFixture[str]
-) -> None:
-    rc, out, _ = run(
-        capsys,
-        "--sim",
-        "--fast",
-        "--json",
-        "--object",
-        BAR_ID,
-        "--address",
-        bar_server.address,
-        "--world-from-object",
-        BAR_POSE,
-        "--k",
-        "3",
-        "--rate",
-        "100",
-        "--pregrasp",
-        "0.12",
+def test_sim_json_is_one_object_with_the_issue_keys(on_bar: RunOnBar) -> None:
+    rc, out, _ = on_bar(
+        "--sim", "--fast", "--json", "--k", "3", "--rate", "100", "--pregrasp", "0.12"
     )
     assert rc == 0
     report = json.loads(out)  # exactly one JSON document
@@ -75,23 +71,8 @@ def test_sim_json_is_one_object_with_the_issue_keys(
     np.testing.assert_allclose(grasp[:3, 3] - pre[:3, 3], 0.12 * grasp[:3, 0], atol=1e-9)
 
 
-def test_dry_run_prints_parseable_protobuf_text(
-    bar_server: RestartableServer, capsys: pytest.CaptureFixture[str]
-) -> None:
-    rc, out, _ = run(
-        capsys,
-        "--dry-run",
-        "--object",
-        BAR_ID,
-        "--address",
-        bar_server.address,
-        "--world-from-object",
-        BAR_POSE,
-        "--after",
-        "back_off",
-        "--frame",
-        "vision",
-    )
+def test_dry_run_prints_parseable_protobuf_text(on_bar: RunOnBar) -> None:
+    rc, out, _ = on_bar("--dry-run", "--after", "back_off", "--frame", "vision")
     assert rc == 0
     names = re.findall(r"^# step \d/5: (\w+)$", out, flags=re.MULTILINE)
     assert names == ["open", "pregrasp", "grasp", "close", "back_off"]
@@ -109,7 +90,7 @@ def test_dry_run_prints_parseable_protobuf_text(
 
 
 def test_cli_refuses_what_it_cannot_run(
-    bar_server: RestartableServer, capsys: pytest.CaptureFixture[str]
+    bar_server: RestartableServer, capsys: pytest.CaptureFixture[str], on_bar: RunOnBar
 ) -> None:
     rc, _, err = run(capsys, "--object", BAR_ID, "--address", bar_server.address)
     assert rc == 2 and "choose --sim, --dry-run or --robot" in err
@@ -118,19 +99,7 @@ def test_cli_refuses_what_it_cannot_run(
     rc, _, err = run(capsys, "--robot", "spot.local", "--object", BAR_ID)
     assert rc == 2 and "--robot needs --world-from-object" in err
     # Every grasp refused by too strict a reach: a clear error, nothing printed as a result.
-    rc, out, err = run(
-        capsys,
-        "--sim",
-        "--fast",
-        "--object",
-        BAR_ID,
-        "--address",
-        bar_server.address,
-        "--world-from-object",
-        BAR_POSE,
-        "--limits",
-        '{"max_distance_from_body_m": 0.4}',
-    )
+    rc, out, err = on_bar("--sim", "--fast", "--limits", '{"max_distance_from_body_m": 0.4}')
     assert rc == 2 and "every grasp refused" in err and out == ""
     for bad in (
         ["--limits", "[1]"],

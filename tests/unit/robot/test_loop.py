@@ -10,7 +10,7 @@ from google.protobuf import json_format
 from scipy.spatial.transform import Rotation
 
 from sqgrasp.robot.client import GraspPlannerClient
-from sqgrasp.robot.loop import LoopConfig, run_robot_loop, run_sim_loop
+from sqgrasp.robot.loop import LoopConfig, LoopReport, run_robot_loop, run_sim_loop
 from sqgrasp.robot.safety import GraspRefused, ReachabilityLimits
 from sqgrasp.robot.sim import SimulatedArm, SimulatedSpot, spot_ready_pose
 from sqgrasp.robot.spot import GraspMotion
@@ -77,23 +77,16 @@ def test_robot_loop_executes_through_the_robot_interface(bar_server: Restartable
     # same interface as SpotRobot (world_from_hand, placement, execute), so it runs end to end.
     sim = SimulatedArm(spot_ready_pose(BODY), world_from_body=BODY.copy())
     with GraspPlannerClient(bar_server.address) as client, client.stream(BAR_ID, k=5) as stream:
-        dry = run_robot_loop(
-            stream,
-            SimulatedSpot(sim),
-            bar_pose(1.0, 20.0),
-            LoopConfig(settle_ticks=3),
-            rate_hz=1000.0,
-            execute=False,
-        )
+
+        def loop(execute: bool) -> LoopReport:
+            robot, world_from_bar = SimulatedSpot(sim), bar_pose(1.0, 20.0)
+            config = LoopConfig(settle_ticks=3)
+            return run_robot_loop(stream, robot, world_from_bar, config, 1000.0, execute)
+
+        dry = loop(execute=False)
         assert sim.received == [] and np.isnan(dry.position_error_m)
         assert dry.to_json()["position_error_m"] is None  # JSON has no NaN
-        report = run_robot_loop(
-            stream,
-            SimulatedSpot(sim),
-            bar_pose(1.0, 20.0),
-            LoopConfig(settle_ticks=3),
-            rate_hz=1000.0,
-        )
+        report = loop(execute=True)
     assert [c.name for c in report.commands] == ["open", "pregrasp", "grasp", "close"]
     assert sim.received == [c.command for c in report.commands]
     np.testing.assert_allclose(report.world_from_grasp, dry.world_from_grasp, atol=1e-12)
