@@ -71,10 +71,9 @@ from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import large_test_chair
 from sqgrasp.core.sq_refinement import refine_superquadrics
 from sqgrasp.core.superquadric import Superquadric
+from sqgrasp.evaluation.dataset import SHARED_DATA
 
-DATA = (
-    Path(__file__).resolve().parents[1] / "tests" / "data"
-)  # the shared chairs, carried in the repo
+DATA = SHARED_DATA  # the shared chairs, carried in the repository
 # Reference MPS.py on a 2-core CPU, on its own mesh2sdf SDF: SQs, seconds, voxel IoU.
 REFERENCE = {
     "chair6": (19, "7.5-9.3", 0.885),

@@ -14,7 +14,6 @@ Run: ``.venv/bin/python bench/bench_query.py`` (or ``sqgrasp bench query``).
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -24,10 +23,9 @@ from sqgrasp.core.grasp_query import DEFAULT_ROTATION_WEIGHT_M_PER_RAD, NearestG
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.transforms import ROLL_180_ABOUT_X
+from sqgrasp.evaluation.dataset import SHARED_DATA
 
-DATA = (
-    Path(__file__).resolve().parents[1] / "tests" / "data"
-)  # the shared chairs, carried in the repo
+DATA = SHARED_DATA  # the shared chairs, carried in the repository
 N_QUERIES = 2000
 K = 10
 

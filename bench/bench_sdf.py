@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -34,9 +33,10 @@ from sqgrasp.core._sdf_kdtree import kdtree_distances
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.sdf import build_sdf, cell_distances, compute_sdf
 from sqgrasp.core.shapes import box_mesh, large_test_chair
+from sqgrasp.evaluation.dataset import SHARED_DATA
 from sqgrasp.evaluation.degrade import DegradeParams, reconstruct_like_nerf
 
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
+DATA = SHARED_DATA  # the shared chairs, carried in the repository
 
 
 def timed(fn, *args):  # noqa: ANN001, ANN202 - bench helper

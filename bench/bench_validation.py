@@ -23,7 +23,6 @@ Run: ``.venv/bin/python bench/bench_validation.py`` (or ``sqgrasp bench validati
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -35,10 +34,9 @@ from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT, GripperSpec
 from sqgrasp.core.mesh_io import load_mesh
 from sqgrasp.core.shapes import large_test_chair
+from sqgrasp.evaluation.dataset import SHARED_DATA
 
-DATA = (
-    Path(__file__).resolve().parents[1] / "tests" / "data"
-)  # the shared chairs, carried in the repo
+DATA = SHARED_DATA  # the shared chairs, carried in the repository
 N_CANDIDATES = 2000
 N_BASELINE = 3
 
