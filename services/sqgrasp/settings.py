@@ -13,7 +13,15 @@ from typing import Annotated
 from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from .core.constants import MAX_MESH_BYTES
 from .core.errors import InvalidInput
+from .store.base import HARD_MAX_ARTIFACT_BYTES
+
+#: The largest request that may carry a mesh upload [bytes]: the largest mesh file the core
+#: accepts (MAX_MESH_BYTES, 512 MiB) plus 1 MiB for the request's other fields or multipart
+#: framing. gRPC's message limit and REST's upload body limit are both this, so the two refuse
+#: the same files, with the core's message rather than the transport's.
+UPLOAD_LIMIT_BYTES = MAX_MESH_BYTES + 1024 * 1024
 
 # Values people paste from examples and forget to replace; rejected so a misconfigured
 # deployment fails at start-up instead of at the first request.
@@ -67,7 +75,7 @@ class Settings(BaseSettings):
     http_port: Port = 8080
     grpc_port: Port = 50051
     log_level: str = "INFO"
-    max_artifact_bytes: int = Field(512 * 1024 * 1024, gt=0, le=512 * 1024 * 1024)
+    max_artifact_bytes: int = Field(HARD_MAX_ARTIFACT_BYTES, gt=0, le=HARD_MAX_ARTIFACT_BYTES)
     artifact_ttl_s: int | None = Field(
         None, gt=0, description="Redis store only; None = keep forever"
     )

@@ -37,8 +37,8 @@ from superq.v1 import (
     model_builder_pb2_grpc,
 )
 
-from ..core.constants import MAX_MESH_BYTES
 from ..core.errors import InvalidInput
+from ..settings import UPLOAD_LIMIT_BYTES
 from . import SERVICES
 from .admission import BlockingPool, ServerLimits
 from .auth import TokenInterceptor
@@ -76,10 +76,8 @@ _REGISTRY: dict[str, tuple[str, Any, Any]] = {
     ),
 }
 
-# A mesh upload is one message: allow the largest mesh file the core accepts (MAX_MESH_BYTES)
-# plus room for the request's other fields, so gRPC and REST refuse the same files, with the
-# core's message rather than the transport's.
-DEFAULT_MAX_MESSAGE_BYTES = MAX_MESH_BYTES + 1024 * 1024
+# A mesh upload is one message: the same limit as REST's upload body (settings).
+DEFAULT_MAX_MESSAGE_BYTES = UPLOAD_LIMIT_BYTES
 # Readiness is probed this often in the background; a status is at most this old (plus one
 # probe) when a check reads it.
 READINESS_TTL_S = 1.0

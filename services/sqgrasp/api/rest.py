@@ -30,9 +30,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import sqgrasp
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
 
-from ..core.constants import DEFAULT_RESOLUTION, MAX_MESH_BYTES
+from ..core.constants import DEFAULT_RESOLUTION
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
+from ..settings import UPLOAD_LIMIT_BYTES
 from ..viewer.routes import viewer_router
 from . import SERVICES, convert
 from .auth import install_token_auth
@@ -514,8 +515,9 @@ def create_app(
 
 
 # A mesh upload may carry a file as large as the mesh intake takes, plus the multipart
-# framing; every other body is JSON (model building's base64 images are the largest).
-UPLOAD_BODY_LIMIT = MAX_MESH_BYTES + 1024 * 1024
+# framing (settings.UPLOAD_LIMIT_BYTES, gRPC's message limit too); every other body is JSON
+# (model building's base64 images are the largest).
+UPLOAD_BODY_LIMIT = UPLOAD_LIMIT_BYTES
 JSON_BODY_LIMIT = 64 * 1024 * 1024
 
 
