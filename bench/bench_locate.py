@@ -39,7 +39,7 @@ from sqgrasp.model_builder.camera import SPOT_HAND_CAMERA, look_at
 from sqgrasp.model_builder.render import render
 from sqgrasp.perception.locate import locate
 from sqgrasp.perception.object_pose import sift_features, solve_pnp
-from sqgrasp.perception.references import rendered_references, texture_cell
+from sqgrasp.perception.references import N_VIEWS, rendered_references, texture_cell
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 SUN = np.array([-0.6, -0.3, 0.75])
@@ -100,6 +100,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--objects", nargs="*", default=None)
+    ap.add_argument("--reference-views", type=int, default=N_VIEWS)
     args = ap.parse_args()
     print(
         f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)"
@@ -115,7 +116,7 @@ def main() -> None:
     views = {k: queries(m, args.views, seed=1) for k, m in meshes.items()}
     for j, name in enumerate(names):
         t0 = time.perf_counter()
-        refs = rendered_references(meshes[name])
+        refs = rendered_references(meshes[name], n_views=args.reference_views)
         t_refs = time.perf_counter() - t0
         other = views[names[(j + 1) % len(names)]] if len(names) > 1 else []
         for mode in ("pool=1", "colour", "depth"):

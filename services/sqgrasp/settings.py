@@ -116,7 +116,7 @@ class Settings(BaseSettings):
     )
     # Locate: views rendered as the references of an uploaded mesh (perception.references);
     # more is more robust to unusual viewpoints, each costs ~0.5 s once and ~2 ms per locate.
-    reference_views: int = Field(40, ge=4, le=200)
+    reference_views: int = Field(80, ge=4, le=200)
     # Security (sqgrasp.api.auth): a bearer token every call must carry, and TLS for gRPC
     # and HTTP. A token needs TLS: over plaintext it leaks.
     api_token: str | None = Field(

@@ -8,7 +8,10 @@ object's bounding sphere at that pose) are aligned to the mesh's surface samples
 refined pose is kept only when
 
 - at least ``MIN_DEPTH_INLIER_FRACTION`` of those points lie within ``DEPTH_INLIER_M`` of
-  the surface (the depth agrees with the model), and
+  the surface (the depth agrees with the model), not counting the points in front of the
+  model (an occluder between the camera and the object says nothing against the pose:
+  nearer than the model's surface at that pixel, or than its nearest point, by more than
+  ``SEE_THROUGH_M``), and
 - at least ``MIN_EXPLAINED_FRACTION`` of the model's camera-facing surface samples that
   fall in the image are not seen *through*: the depth there is no further than the model
   (an occluder in front is fine; background where the model should be is not),
@@ -38,6 +41,13 @@ DEPTH_INLIER_M = 0.015  # a depth point this near a surface sample is explained 
 MIN_DEPTH_INLIER_FRACTION = 0.6
 MIN_EXPLAINED_FRACTION = 0.8
 SEE_THROUGH_M = 0.03  # depth this far behind the model's surface sees through it
+# Points nearer than the model by more than this at the colour pose are occluders (wide: that
+# pose may be centimetres off along the optical axis); after ICP, SEE_THROUGH_M.
+PRE_OCCLUDER_M = 0.1
+OCCLUDER_BLOCK_PX = 8
+# ICP's further starts when the first is not confirmed: the colour pose moved along the line
+# of sight [m] (+: away from the camera), nearest first.
+RAY_SHIFTS_M = (0.04, -0.04, 0.08, -0.08)
 MAX_DEPTH_POINTS = 3000  # ICP subsample (every k-th point: deterministic)
 MIN_DEPTH_POINTS = 50
 # ICP pair-rejection distances [m], one per iteration: wide first (the PnP pose may be off
@@ -118,12 +128,14 @@ def locate(
     depth = None if depth is None else _check_depth(depth, intr)
     mask = None if mask is None else _check_mask(mask, intr)
     views = list(refs.views)
+    stacked = refs.stacked
     try:
-        sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers)
+        sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers, stacked=stacked)
     except FailedPrecondition:
         # A far or thin object has too few keypoints at the image's own scale: once more on
         # the upsampled image (4x the SIFT time, only when the first try failed).
-        sol = solve_pnp(sift_features(rgb, mask=mask, upsample=True), views, intr, min_inliers)
+        query = sift_features(rgb, mask=mask, upsample=True)
+        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked)
     camera_from_object = sol.camera_from_object
     fractions = (float("nan"),) * 3
     if depth is not None:
@@ -153,15 +165,55 @@ def _depth_points(
     centre_cam: FloatArray,
     radius: float,
 ) -> FloatArray:
-    """Camera-frame points (n, 3) [m] of the depth pixels near the object (at most
-    ``MAX_DEPTH_POINTS``, every k-th in row-major order)."""
+    """Camera-frame points (n, 3) [m] of the depth pixels (in the mask, if any) within
+    ``radius`` [m] of ``centre_cam`` (3,), in row-major order."""
     sel = depth > 0 if mask is None else (depth > 0) & mask
     v, u = np.nonzero(sel)
     z = depth[v, u]
     pts = np.stack([(u + 0.5 - intr.cx) / intr.fx * z, (v + 0.5 - intr.cy) / intr.fy * z, z], 1)
-    pts = pts[np.linalg.norm(pts - centre_cam, axis=1) < radius]
-    step = max(1, int(np.ceil(len(pts) / MAX_DEPTH_POINTS)))
-    return pts[::step]
+    return pts[np.linalg.norm(pts - centre_cam, axis=1) < radius]
+
+
+def _model_depth(
+    camera_from_object: FloatArray, intr: Intrinsics, refs: ReferenceSet
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
+    """The surface samples' camera-frame z [m] and pixels (u, v), those in front of the
+    camera and inside the image."""
+    r, t = camera_from_object[:3, :3], camera_from_object[:3, 3]
+    p = refs.surface_points @ r.T + t
+    p = p[p[:, 2] > 0.05]
+    u = np.floor(intr.fx * p[:, 0] / p[:, 2] + intr.cx).astype(np.intp)
+    v = np.floor(intr.fy * p[:, 1] / p[:, 2] + intr.cy).astype(np.intp)
+    inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    return u[inside], v[inside], p[inside, 2]
+
+
+def _in_front(
+    pts: FloatArray,
+    camera_from_object: FloatArray,
+    intr: Intrinsics,
+    refs: ReferenceSet,
+    margin: float,
+) -> NDArray[np.bool_]:
+    """(n,) bool: the camera-frame points ``pts`` (n, 3) [m] nearer than the model at
+    ``camera_from_object`` by more than ``margin`` [m] — nearer than its nearest point, or
+    than its surface in the same ``OCCLUDER_BLOCK_PX`` block of the image (the surface
+    samples are too sparse for a per-pixel depth; a block's nearest sample stands for it)."""
+    u, v, z = _model_depth(camera_from_object, intr, refs)
+    if not len(z):
+        return np.zeros(len(pts), dtype=bool)
+    b = OCCLUDER_BLOCK_PX
+    bw, bh = -(-intr.width // b), -(-intr.height // b)
+    nearest = np.full(bw * bh, np.inf)
+    np.minimum.at(nearest, (v // b) * bw + u // b, z)
+    pu = np.clip(
+        np.floor(intr.fx * pts[:, 0] / pts[:, 2] + intr.cx).astype(np.intp), 0, intr.width - 1
+    )
+    pv = np.clip(
+        np.floor(intr.fy * pts[:, 1] / pts[:, 2] + intr.cy).astype(np.intp), 0, intr.height - 1
+    )
+    model_z = nearest[(pv // b) * bw + pu // b]  # inf: no sample in that block
+    return (pts[:, 2] < z.min() - margin) | (np.isfinite(model_z) & (pts[:, 2] < model_z - margin))
 
 
 def refine_with_depth(
@@ -174,14 +226,56 @@ def refine_with_depth(
     """Point-to-plane ICP of the depth points onto the mesh's surface samples, from
     ``camera_from_object`` (4, 4); returns the refined pose and (inlier fraction, explained
     fraction, inlier RMS [m]). Raises FailedPrecondition when the depth does not confirm it.
+
+    The colour pose is least sure along the line of sight (a few cm at 2 m): when ICP from
+    it is not confirmed, it is run again from that pose moved by each of
+    ``RAY_SHIFTS_M`` along the ray to the object's centre (ICP on a thin object such as a
+    chair settles in a near minimum, its seat on the backrest's depth), and the first
+    confirmed pose is kept; none confirmed: refused with the best try's figures.
     """
+    centre = camera_from_object[:3, :3] @ refs.centre + camera_from_object[:3, 3]
+    ray = centre / max(float(np.linalg.norm(centre)), 1e-9)
+    best: tuple[float, str] | None = None
+    for shift in (0.0, *RAY_SHIFTS_M):
+        start = camera_from_object.copy()
+        start[:3, 3] += shift * ray
+        pose, figures, refusal = _icp(start, depth, intr, refs, mask)
+        if refusal is None:
+            return pose, figures
+        score = figures[0] * figures[1]  # both shares: how near the try came
+        if best is None or score > best[0]:
+            best = (score, refusal)
+    assert best is not None
+    raise FailedPrecondition(best[1])
+
+
+def _icp(
+    camera_from_object: FloatArray,
+    depth: FloatArray,
+    intr: Intrinsics,
+    refs: ReferenceSet,
+    mask: NDArray[np.bool_] | None,
+) -> tuple[FloatArray, tuple[float, float, float], str | None]:
+    """One ICP from ``camera_from_object``: (pose, (inlier fraction, explained fraction,
+    inlier RMS [m]), None) when the depth confirms the pose, else the refusal's reason in
+    place of None (the figures then say how near it came)."""
     pose = camera_from_object.copy()
     centre_cam = pose[:3, :3] @ refs.centre + pose[:3, 3]
     pts = _depth_points(depth, intr, mask, centre_cam, refs.radius + 0.05)
+    # Occluders out first (the colour pose may be centimetres off along the optical axis:
+    # a wide margin), so that they neither crowd the subsample nor pull the alignment.
+    pts = pts[~_in_front(pts, camera_from_object, intr, refs, PRE_OCCLUDER_M)]
+    step = max(1, int(np.ceil(len(pts) / MAX_DEPTH_POINTS)))
+    pts = pts[::step]
+    nothing = (0.0, 0.0, float("nan"))
     if len(pts) < MIN_DEPTH_POINTS:
-        raise FailedPrecondition(
-            f"no reliable pose: the depth image has {len(pts)} points near the pose the "
-            f"colour image gave (at least {MIN_DEPTH_POINTS} needed)"
+        return (
+            pose,
+            nothing,
+            (
+                f"no reliable pose: the depth image has {len(pts)} points near the pose the "
+                f"colour image gave (at least {MIN_DEPTH_POINTS} needed)"
+            ),
         )
     tree, surf, normals = refs.surface_tree, refs.surface_points, refs.surface_normals
     for limit in ICP_SCHEDULE:
@@ -194,11 +288,24 @@ def refine_with_depth(
         # Linearised: a small motion (w, t) of the points, residual n . (p + w x p + t - q).
         a = np.concatenate([np.cross(p, n), n], axis=1)
         b = np.einsum("ij,ij->i", n, q - p)
-        x = np.linalg.lstsq(a, b, rcond=None)[0]
+        # Normal equations, 6 x 6 (einsum, not lstsq's SVD of the (n, 6) system: that one
+        # BLAS/LAPACK call cost 10 ms a step on a busy 2-core machine).
+        ata = np.einsum("ij,ik->jk", a, a)
+        x = np.linalg.solve(ata + 1e-12 * np.eye(6), np.einsum("ij,i->j", a, b))
         motion = np.eye(4)
         motion[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
         motion[:3, 3] = x[3:]
         pose = pose @ np.linalg.inv(motion)  # the points move by motion in the object frame
+    pts = pts[~_in_front(pts, pose, intr, refs, SEE_THROUGH_M)]
+    if len(pts) < MIN_DEPTH_POINTS:
+        return (
+            pose,
+            nothing,
+            (
+                f"no reliable pose: {len(pts)} depth points near the pose are not in front of the "
+                f"model (at least {MIN_DEPTH_POINTS} needed)"
+            ),
+        )
     p = (pts - pose[:3, 3]) @ pose[:3, :3]
     dist, idx = tree.query(p)
     inl = dist < DEPTH_INLIER_M
@@ -206,14 +313,19 @@ def refine_with_depth(
     plane = np.einsum("ij,ij->i", normals[idx[inl]], p[inl] - surf[idx[inl]])
     rms = float(np.sqrt(np.mean(plane**2))) if inl.any() else float("nan")
     explained = _explained_fraction(pose, depth, intr, refs)
+    figures = (inlier_fraction, explained, rms)
     if inlier_fraction < MIN_DEPTH_INLIER_FRACTION or explained < MIN_EXPLAINED_FRACTION:
-        raise FailedPrecondition(
-            f"no reliable pose: the depth does not confirm it ({inlier_fraction:.0%} of "
-            f"{len(pts)} depth points on the model, at least {MIN_DEPTH_INLIER_FRACTION:.0%} "
-            f"needed; {explained:.0%} of the model's visible surface consistent with the "
-            f"depth, at least {MIN_EXPLAINED_FRACTION:.0%} needed)"
+        return (
+            pose,
+            figures,
+            (
+                f"no reliable pose: the depth does not confirm it ({inlier_fraction:.0%} of "
+                f"{len(pts)} depth points on the model, at least {MIN_DEPTH_INLIER_FRACTION:.0%} "
+                f"needed; {explained:.0%} of the model's visible surface consistent with the "
+                f"depth, at least {MIN_EXPLAINED_FRACTION:.0%} needed)"
+            ),
         )
-    return pose, (inlier_fraction, explained, rms)
+    return pose, figures, None
 
 
 def _explained_fraction(

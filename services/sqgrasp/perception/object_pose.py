@@ -179,18 +179,58 @@ def match(
     """
     if len(a.descriptors) < 2 or len(b.descriptors) < 2:
         return np.zeros((0, 2), dtype=np.intp)
-    sim = a.descriptors @ b.descriptors.T  # (na, nb)
+    return _mutual_ratio_pairs(a.descriptors @ b.descriptors.T, ratio)
+
+
+def _mutual_ratio_pairs(sim: NDArray[np.float32], ratio: float) -> NDArray[np.intp]:
+    """:func:`match`'s pairs from the (na, nb) descriptor dot products (na, nb >= 2)."""
     rows = np.arange(len(sim))
     best = np.argmax(sim, axis=1)
     s1 = sim[rows, best]
-    sim[rows, best] = -np.inf
-    s2 = sim.max(axis=1)
-    sim[rows, best] = s1
+    second = sim.copy()
+    second[rows, best] = -np.inf
+    s2 = second.max(axis=1)
     d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
     d2 = np.sqrt(np.maximum(2.0 - 2.0 * s2, 0.0))
     mutual = np.argmax(sim, axis=0)[best] == rows
     i = np.flatnonzero((d1 < ratio * d2) & mutual)
     return np.stack([i, best[i]], axis=1)
+
+
+@dataclass(frozen=True)
+class StackedDescriptors:
+    """The references' descriptors in one (n, 128) float32 matrix, view ``k``'s rows being
+    ``offsets[k]:offsets[k + 1]``: matching a query against every view is then one matrix
+    product (one BLAS call instead of one per view: on a busy machine the per-call thread
+    start-up of BLAS cost 40x the arithmetic)."""
+
+    descriptors: NDArray[np.float32]
+    offsets: NDArray[np.intp]
+
+    @classmethod
+    def of(cls, views: list[LiftedView] | tuple[LiftedView, ...]) -> StackedDescriptors:
+        offsets = np.zeros(len(views) + 1, dtype=np.intp)
+        offsets[1:] = np.cumsum([len(v.descriptors) for v in views])
+        stacked = [v.descriptors for v in views] or [np.zeros((0, 128), np.float32)]
+        return cls(np.ascontiguousarray(np.concatenate(stacked), dtype=np.float32), offsets)
+
+
+def match_views(
+    query: Features, stacked: StackedDescriptors, ratio: float = RATIO
+) -> list[NDArray[np.intp]]:
+    """:func:`match` of ``query`` with each view of ``stacked``: the same pairs, one product."""
+    empty = np.zeros((0, 2), dtype=np.intp)
+    n_views = len(stacked.offsets) - 1
+    if len(query.descriptors) < 2:
+        return [empty] * n_views
+    sim = query.descriptors @ stacked.descriptors.T
+    off = stacked.offsets
+    return [
+        _mutual_ratio_pairs(sim[:, off[k] : off[k + 1]], ratio)
+        if off[k + 1] - off[k] >= 2
+        else empty
+        for k in range(n_views)
+    ]
 
 
 def lift(view: ReferenceView) -> LiftedView:
@@ -257,9 +297,11 @@ def solve_pnp(
     min_inliers: int = MIN_INLIERS,
     pool: int = CANDIDATE_REFERENCES,
     max_error_px: float = MAX_ERROR_PX,
+    stacked: StackedDescriptors | None = None,
 ) -> PnPSolution:
     """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
-    3-D points are all in the object frame) into one PnP.
+    3-D points are all in the object frame) into one PnP. ``stacked``: the references'
+    :class:`StackedDescriptors`, made once for a reference set (else here, per call).
 
     Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
     ``min_inliers`` matches agree on one pose within ``max_error_px`` (the object is not
@@ -269,7 +311,11 @@ def solve_pnp(
         raise InvalidInput("object pose estimation needs at least one reference view")
     if not (isinstance(pool, int) and pool >= 1):
         raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
-    pairs = [match(query, ref) for ref in references]
+    if stacked is None:
+        stacked = StackedDescriptors.of(references)
+    elif len(stacked.offsets) != len(references) + 1:
+        raise InvalidInput("the stacked descriptors are not those of the references")
+    pairs = match_views(query, stacked)
     order = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))[:pool]
     # A query keypoint matched in several references counts once per match: RANSAC keeps
     # the consistent ones.

@@ -10,12 +10,14 @@ Where the views come from:
 
 - a model built from images: those images, with the poses the build recovered (the object
   as the camera saw it);
-- an uploaded mesh: views rendered from the mesh (``model_builder.render``) with the
-  renderer's procedural texture, at ``n_views`` viewpoints spread over a sphere around it
-  (``camera.sphere_poses``). The store keeps a mesh's geometry, not its colours, so the
-  procedural texture is its appearance: it matches images made by the same renderer (the
-  simulated hand camera of ``sqgrasp robot --sim --camera``, tests, the benchmark), not
-  photos of the real object — for those, build the model from photos.
+- an uploaded mesh: views rendered from the mesh (``model_builder.render``) at
+  ``n_views`` viewpoints spread over a sphere around it (``camera.sphere_poses``), showing
+  the file's own colours when it has them (vertex or face colours, or a texture sampled
+  at the vertices: kept by ``core.mesh_io`` and the store), else the renderer's procedural
+  texture. A mesh's colours match photos of the object as far as they are its real colours;
+  the procedural texture matches only images made by the same renderer (the simulated hand
+  camera of ``sqgrasp robot --sim --camera``, tests, the benchmark) — for a real object
+  without colours, build the model from photos.
 """
 
 from __future__ import annotations
@@ -32,12 +34,18 @@ from scipy.spatial import cKDTree
 from ..core.errors import InvalidInput
 from ..model_builder.camera import SPOT_HAND_CAMERA, Intrinsics, sphere_poses
 from ..model_builder.render import render
-from .object_pose import LiftedView, ReferenceView, lift, references_from_views
+from .object_pose import (
+    LiftedView,
+    ReferenceView,
+    StackedDescriptors,
+    lift,
+    references_from_views,
+)
 
 FloatArray = NDArray[np.float64]
 
 REFERENCES_VERSION = "1"
-N_VIEWS = 40  # rendered views: ~25 deg apart on the band of the sphere (Settings.reference_views)
+N_VIEWS = 80  # rendered views: ~18 deg apart on the band of the sphere (Settings.reference_views)
 SURFACE_SAMPLES = 20_000  # mesh points with normals for the depth refinement
 # Texture cubes per largest extent of the object: ~3 cm on a chair, 7 px at 2.5 m.
 TEXTURE_CELLS = 24
@@ -86,6 +94,11 @@ class ReferenceSet:
         """k-d tree of ``surface_points`` (built on first use, kept with the set)."""
         return cKDTree(self.surface_points)
 
+    @cached_property
+    def stacked(self) -> StackedDescriptors:
+        """The views' descriptors in one matrix (made on first use, kept with the set)."""
+        return StackedDescriptors.of(self.views)
+
     @property
     def keypoints(self) -> int:
         return sum(len(v.points) for v in self.views)
@@ -115,8 +128,9 @@ def rendered_references(
     n_views: int = N_VIEWS,
     progress: Any = None,
 ) -> ReferenceSet:
-    """References of an uploaded mesh (object frame, metres): ``n_views`` renders with the
-    procedural texture of :func:`texture_cell`, from :func:`reference_distance`."""
+    """References of an uploaded mesh (object frame, metres): ``n_views`` renders with its
+    own colours, or the procedural texture of :func:`texture_cell` when it has none, from
+    :func:`reference_distance`."""
     centre = mesh.bounds.mean(axis=0)
     cell = texture_cell(mesh)
     views = []

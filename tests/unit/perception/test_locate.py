@@ -82,6 +82,52 @@ def test_depth_refines_the_pose_and_a_wrong_pose_or_depth_is_refused(box, refs) 
         locate(rgb, CAMERA, np.eye(4), refs, mask=np.zeros(depth.shape, bool))
 
 
+def test_a_pose_off_along_the_line_of_sight_is_recovered_from_a_shifted_start(
+    box, refs, monkeypatch
+) -> None:
+    """12 cm too far (the colour pose's least sure direction): ICP from there settles
+    unconfirmed, from the start moved back along the ray it finds the pose."""
+    import sqgrasp.perception.locate as located
+
+    _, depth, pose = _view(box, 60.0, 25.0, 1.8)
+    camera_from_object = np.linalg.inv(pose)
+    far = camera_from_object.copy()
+    far[:3, 3] *= 1.0 + 0.12 / np.linalg.norm(far[:3, 3])
+    got, (inliers, explained, _) = refine_with_depth(far, depth, CAMERA, refs)
+    np.testing.assert_allclose(got, camera_from_object, atol=2e-3)
+    assert inliers >= 0.95 and explained >= 0.95
+    monkeypatch.setattr(located, "RAY_SHIFTS_M", ())
+    with pytest.raises(FailedPrecondition, match="the depth does not confirm it"):
+        refine_with_depth(far, depth, CAMERA, refs)
+
+
+def test_an_occluder_in_front_of_the_object_does_not_count_against_its_pose(box, refs) -> None:
+    """A board 8 cm in front of the box over half its columns, in the depth: its points are
+    the ones set aside as in front of the model, and the pose is confirmed on the rest
+    (counted as unexplained, the board's points would be 40% of those near the pose)."""
+    from sqgrasp.perception.locate import _depth_points, _in_front
+
+    _, depth, pose = _view(box, 60.0, 25.0, 1.8)
+    seen = depth > 0
+    cols = np.flatnonzero(seen.any(axis=0))
+    rows = np.flatnonzero(seen.any(axis=1))
+    board = depth.copy()
+    span = cols[-1] - cols[0]
+    near = depth[seen].min() - 0.08
+    board[rows[0] : rows[-1] + 1, cols[0] + int(0.2 * span) : cols[0] + int(0.7 * span)] = near
+    truth = np.linalg.inv(pose)
+    pts = _depth_points(board, CAMERA, None, truth[:3, 3], refs.radius + 0.05)
+    on_board = np.isclose(pts[:, 2], near)
+    assert on_board.mean() > 0.3
+    flagged = _in_front(pts, truth, CAMERA, refs, 0.03)
+    np.testing.assert_array_equal(flagged, on_board)
+    start = truth.copy()
+    start[:3, 3] += [0.01, -0.01, 0.02]
+    got, (inliers, explained, _) = refine_with_depth(start, board, CAMERA, refs)
+    np.testing.assert_allclose(got, truth, atol=2e-3)
+    assert inliers >= 0.95 and explained >= 0.9
+
+
 def test_a_mask_keeps_the_pose_and_a_mask_elsewhere_finds_nothing(box, refs) -> None:
     rgb, depth, pose = _view(box, 200.0, 30.0, 1.6)
     found = locate(rgb, CAMERA, np.eye(4), refs, mask=depth > 0)

@@ -246,3 +246,13 @@ def test_a_built_models_own_views_are_the_references(box, tmp_path, capsys) -> N
         == 2
     )
     assert "either MODEL" in capsys.readouterr().err
+
+
+def test_matching_every_view_in_one_product_gives_each_views_pairs(box, references) -> None:
+    views = [op.lift(r) for r in references]
+    rgb, _ = render(box, CAMERA, look_at(np.array([1.2, 0.7, 0.8]), np.zeros(3)), cell=CELL)
+    query = op.sift_features(rgb)
+    got = op.match_views(query, op.StackedDescriptors.of(views))
+    assert len(got) == len(views) and sum(len(p) for p in got) > 50
+    for pairs, view in zip(got, views, strict=True):
+        np.testing.assert_array_equal(pairs, op.match(query, view))
