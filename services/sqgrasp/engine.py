@@ -29,7 +29,7 @@ from .core.constants import DEFAULT_RESOLUTION, MAX_K
 from .core.errors import FailedPrecondition, InvalidInput, NotFound, Overloaded, Unavailable
 from .core.gripper import SPOT, GripperSpec, gripper_from_dict
 from .core.mesh_frame import is_identity, object_from_mesh_transform
-from .core.mesh_io import load_mesh_bytes, mesh_stats
+from .core.mesh_io import load_mesh_bytes, mesh_stats, own_colours
 from .core.ranking import check_ranking
 from .core.transforms import check_pose
 from .jobs.base import InProcessJobQueue, JobQueue
@@ -207,7 +207,7 @@ class Engine:
         return self._store_mesh(mesh, params, time.perf_counter() - t0)
 
     def _store_mesh(self, mesh: Any, params: dict[str, Any], seconds: float = 0.0) -> MeshRecord:
-        mid = keys.mesh_id(mesh.vertices, mesh.faces)
+        mid = keys.mesh_id(mesh.vertices, mesh.faces, own_colours(mesh))
         try:
             self.store.get(mid)  # verifies the hash; a corrupt copy is dropped and rewritten
             return self.get_mesh(mid)

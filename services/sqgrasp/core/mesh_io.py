@@ -1,4 +1,8 @@
-"""Mesh intake: load OBJ/PLY/STL/OFF/GLB with an explicit unit scale, reject bad input early."""
+"""Mesh intake: load OBJ/PLY/STL/OFF/GLB with an explicit unit scale, reject bad input early.
+
+A file's own colours are kept (vertex or face colours; a texture image sampled at the
+vertices): the rendered references of ``perception`` show an uploaded object in them.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from numpy.typing import NDArray
 
 from .constants import MAX_MESH_BYTES, MAX_MESH_EXTENT_M, MAX_MESH_FACES, MIN_MESH_EXTENT_M
 from .errors import InvalidInput, ResourceExhausted
@@ -123,7 +128,9 @@ def _checked(mesh: trimesh.Trimesh, scale: float) -> trimesh.Trimesh:
         raise InvalidInput(
             f"mesh is {extent:.3g} m across after scale {scale}; the minimum is {MIN_MESH_EXTENT_M} m (wrong unit?)"
         )
-    out = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=False)
+    out = trimesh.Trimesh(
+        vertices=v, faces=f.astype(np.int64), process=False, **_colour_arrays(mesh, len(v), len(f))
+    )
     # Degenerate (zero-area) faces carry no geometry; drop them rather than fail on them.
     area = out.area_faces
     if not np.all(area > 0):
@@ -132,6 +139,43 @@ def _checked(mesh: trimesh.Trimesh, scale: float) -> trimesh.Trimesh:
         if len(out.faces) == 0:
             raise InvalidInput("mesh has only zero-area faces")
     return out
+
+
+def _colour_arrays(mesh: trimesh.Trimesh, n_vertices: int, n_faces: int) -> dict[str, Any]:
+    """``vertex_colors`` or ``face_colors`` (k, 4) uint8 of a parsed file, for the checked
+    mesh; nothing when the file has none (or colours that do not fit its counts)."""
+    visual: Any = mesh.visual
+    kind = getattr(visual, "kind", None)
+    if kind == "texture":
+        try:  # a texture image: its colour at each vertex's UV
+            visual = visual.to_color()
+            kind = visual.kind
+        except Exception:  # noqa: BLE001 - a material without an image, odd UVs: no colours
+            return {}
+    if kind == "vertex":
+        c = np.asarray(visual.vertex_colors)
+        return {"vertex_colors": c} if c.shape[:1] == (n_vertices,) else {}
+    if kind == "face":
+        c = np.asarray(visual.face_colors)
+        return {"face_colors": c} if c.shape[:1] == (n_faces,) else {}
+    return {}
+
+
+def own_colours(mesh: trimesh.Trimesh) -> tuple[str, NDArray[np.uint8]] | None:
+    """The mesh's own colours: ``("vertex", (n, 3))`` or ``("face", (m, 3))`` uint8 RGB, or
+    None when it has none or one colour everywhere (that gives an image nothing to match:
+    the procedural texture stands in for it)."""
+    visual: Any = mesh.visual
+    kind = getattr(visual, "kind", None)  # None until colours are set: read nothing else
+    if kind == "vertex":
+        rgb = np.asarray(visual.vertex_colors)[:, :3]
+    elif kind == "face":
+        rgb = np.asarray(visual.face_colors)[:, :3]
+    else:
+        return None
+    if len(rgb) == 0 or bool(np.all(rgb == rgb[0])):
+        return None
+    return kind, np.ascontiguousarray(rgb, dtype=np.uint8)
 
 
 def mesh_stats(mesh: trimesh.Trimesh) -> MeshStats:

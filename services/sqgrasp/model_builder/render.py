@@ -1,7 +1,10 @@
 """Synthetic views of a mesh: ray-cast (embree when available), textured, Lambert-shaded.
 
-Used to make test data for the model builder and the evaluation's "reconstructed" variant.
-The procedural texture gives SIFT something to match, so pycolmap can recover the poses.
+Used to make test data for the model builder and the evaluation's "reconstructed" variant,
+and the rendered references of an uploaded mesh. The surface shows the mesh's own colours
+where it has them (vertex colours interpolated across each face, or face colours:
+``core.mesh_io.own_colours``), else a procedural texture that gives SIFT something to
+match, so pycolmap can recover the poses.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
+from ..core.mesh_io import own_colours
 from .camera import Intrinsics, camera_rays
 
 LIGHT_DIRECTION = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
@@ -70,6 +74,25 @@ def _pixels_that_may_hit(
     return (rows * intr.width + cols).ravel()
 
 
+def _surface_colour(
+    mesh: trimesh.Trimesh,
+    own: tuple[str, NDArray[np.uint8]],
+    tri_idx: NDArray[np.intp],
+    points: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """(k, 3) RGB in [0, 1] of the mesh's own colours at ``points`` (k, 3) on faces
+    ``tri_idx`` (k,): a face's colour, or its vertices' colours weighted by the point's
+    barycentric coordinates."""
+    kind, rgb = own
+    table = rgb.astype(np.float64) / 255.0
+    if kind == "face":
+        return table[tri_idx]
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[tri_idx], points)
+    bary = np.clip(bary, 0.0, None)  # a hit on an edge may come out a hair negative
+    bary /= np.maximum(bary.sum(axis=1, keepdims=True), 1e-12)
+    return np.einsum("ij,ijk->ik", bary, table[mesh.faces[tri_idx]])
+
+
 def render(
     mesh: trimesh.Trimesh,
     intr: Intrinsics,
@@ -79,8 +102,12 @@ def render(
     light: NDArray[np.float64] | None = None,
     ambient: float = 0.35,
     gain: float = 1.0,
+    colours: bool = True,
 ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """Render one view.
+
+    colours : show the mesh's own colours when it has them (module docstring); False, or a
+    mesh without them: the procedural texture of ``cell``.
 
     cell : texture period [m], one for the whole mesh or one per face (n_faces,); default
     the mesh's largest extent / 12. light : unit direction towards the light (3,), default
@@ -111,10 +138,14 @@ def render(
         # Look the texture up a hair behind the visible side: a face lying on a cell boundary
         # (the floor at z = 0) would otherwise flicker between two cells with rounding.
         behind = locs - normals * (1e-3 * cells[:, None])
-        colour = np.zeros((len(ray_idx), 3))
-        for c in np.unique(cells):
-            sel = cells == c
-            colour[sel] = texture_color(behind[sel], float(c))
+        own = own_colours(mesh) if colours else None
+        if own is None:
+            colour = np.zeros((len(ray_idx), 3))
+            for c in np.unique(cells):
+                sel = cells == c
+                colour[sel] = texture_color(behind[sel], float(c))
+        else:
+            colour = _surface_colour(mesh, own, tri_idx, locs)
         rgb[ray_idx] = colour * shade[:, None]
         z_axis = world_from_camera[:3, 2]
         depth[ray_idx] = (locs - world_from_camera[:3, 3]) @ z_axis

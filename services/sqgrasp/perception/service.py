@@ -17,6 +17,7 @@ from typing import Any
 
 from ..concurrency import LRU, KeyLocks
 from ..core.errors import FailedPrecondition, InvalidInput
+from ..core.mesh_io import own_colours
 from ..core.transforms import check_pose
 from ..records import LocateInput, LocateRecord
 from ..settings import Settings
@@ -86,7 +87,13 @@ class Locating:
             payload,
             provenance(
                 [mesh_id],
-                {"source": made.source, "views": len(made.views)},
+                {
+                    "source": made.source,
+                    "views": len(made.views),
+                    "appearance": "procedural texture"
+                    if own_colours(mesh) is None
+                    else "mesh colours",
+                },
                 {"references": refs.REFERENCES_VERSION},
                 seconds,
                 keypoints=made.keypoints,

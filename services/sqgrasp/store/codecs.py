@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from ..core.errors import InvalidInput
+from ..core.mesh_io import own_colours
 from ..core.sdf_grid import SDFGrid
 from ..core.superquadric import Superquadric
 
@@ -33,7 +34,9 @@ def _pack(kind: str, **arrays: Any) -> bytes:
     return buf.getvalue()
 
 
-def _unpack(kind: str, payload: bytes, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+def _unpack(
+    kind: str, payload: bytes, names: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
     try:
         with np.load(io.BytesIO(payload), allow_pickle=False) as z:
             tag = str(z["__codec__"]) if "__codec__" in z.files else ""
@@ -42,7 +45,7 @@ def _unpack(kind: str, payload: bytes, names: tuple[str, ...]) -> dict[str, np.n
             missing = [n for n in names if n not in z.files]
             if missing:
                 raise InvalidInput(f"{kind} payload lacks arrays {missing}")
-            return {n: z[n] for n in names}
+            return {n: z[n] for n in (*names, *optional) if n in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
         if isinstance(err, InvalidInput):
             raise
@@ -55,17 +58,34 @@ def _json_array(value: Any) -> np.ndarray:
 
 # --- mesh ---------------------------------------------------------------------------
 def encode_mesh(mesh: trimesh.Trimesh) -> bytes:
-    """vertices (n, 3) float64 [m], faces (m, 3) int (int32 when it fits: half the size)."""
+    """vertices (n, 3) float64 [m], faces (m, 3) int (int32 when it fits: half the size), and
+    the mesh's own colours when it has them (``vertex_colors`` (n, 3) or ``face_colors``
+    (m, 3) uint8: ``core.mesh_io.own_colours``)."""
     faces = np.asarray(mesh.faces)
     fdt = np.int32 if len(mesh.vertices) < 2**31 else np.int64
+    colours = own_colours(mesh)
+    extra = {} if colours is None else {f"{colours[0]}_colors": colours[1]}
     return _pack(
-        "mesh", vertices=np.asarray(mesh.vertices, dtype=np.float64), faces=faces.astype(fdt)
+        "mesh",
+        vertices=np.asarray(mesh.vertices, dtype=np.float64),
+        faces=faces.astype(fdt),
+        **extra,
     )
 
 
 def decode_mesh(payload: bytes) -> trimesh.Trimesh:
-    a = _unpack("mesh", payload, ("vertices", "faces"))
-    return trimesh.Trimesh(vertices=a["vertices"], faces=a["faces"].astype(np.int64), process=False)
+    a = _unpack("mesh", payload, ("vertices", "faces"), ("vertex_colors", "face_colors"))
+    n, m = len(a["vertices"]), len(a["faces"])
+    for name, count in (("vertex_colors", n), ("face_colors", m)):
+        if name in a and (a[name].shape != (count, 3) or a[name].dtype != np.uint8):
+            raise InvalidInput(f"mesh payload's {name} must be ({count}, 3) uint8")
+    return trimesh.Trimesh(
+        vertices=a["vertices"],
+        faces=a["faces"].astype(np.int64),
+        vertex_colors=a.get("vertex_colors"),
+        face_colors=a.get("face_colors"),
+        process=False,
+    )
 
 
 # --- SDF grid -----------------------------------------------------------------------

@@ -104,9 +104,20 @@ def mesh_content_digest(vertices_m: ArrayLike, faces: ArrayLike) -> str:
     return h.hexdigest()
 
 
-def mesh_id(vertices_m: ArrayLike, faces: ArrayLike) -> str:
-    """Artifact id of an uploaded mesh: the same geometry in any unit file gives one id."""
+def mesh_id(
+    vertices_m: ArrayLike, faces: ArrayLike, colours: tuple[str, ArrayLike] | None = None
+) -> str:
+    """Artifact id of an uploaded mesh: the same geometry in any unit file gives one id.
+
+    colours : the mesh's own colours (``core.mesh_io.own_colours``: kind, (k, 3) uint8), if
+    any; they are part of what is stored (its rendered references show them), so a coloured
+    mesh has an id of its own. Without colours the id is the geometry's alone, as before.
+    """
     digest = mesh_content_digest(vertices_m, faces)
-    return artifact_id(
-        "mesh", [f"content:sha256:{digest}"], {"quantum_m": MESH_QUANTUM_M}, MESH_KEY_VERSION
-    )
+    parents = [f"content:sha256:{digest}"]
+    if colours is not None:
+        rgb = np.ascontiguousarray(np.asarray(colours[1], dtype=np.uint8))
+        h = hashlib.sha256(f"{colours[0]}:{rgb.shape}:".encode())
+        h.update(rgb.tobytes())
+        parents.append(f"colours:sha256:{h.hexdigest()}")
+    return artifact_id("mesh", parents, {"quantum_m": MESH_QUANTUM_M}, MESH_KEY_VERSION)
