@@ -24,9 +24,12 @@ import collections
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..concurrency import Slots
+
+if TYPE_CHECKING:
+    from ..settings import Settings
 
 T = TypeVar("T")
 
@@ -45,7 +48,7 @@ class ServerLimits:
     blocking_threads: int = 8
 
     @classmethod
-    def from_settings(cls, settings: Any) -> ServerLimits:
+    def from_settings(cls, settings: Settings) -> ServerLimits:
         return cls(
             max_open_streams=int(settings.max_open_streams),
             max_inflight_per_stream=int(settings.max_inflight_per_stream),

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -34,10 +34,20 @@ from ..wire_pose import fill_pose as fill_pose  # re-exported: the wire poses
 from ..wire_pose import matrix_from_pose as matrix_from_pose
 
 if TYPE_CHECKING:
+    from google.protobuf.internal.containers import RepeatedCompositeFieldContainer
+
+    from ..core.grasp_query import NearestGraspIndex
     from ..core.grasp_set import GraspSet
     from ..core.superquadric import Superquadric
     from ..jobs.records import JobRecord
-    from ..records import GraspPlanRecord, MeshRecord, NearestResult, SQSetRecord
+    from ..records import (
+        GraspPlanRecord,
+        LocateInput,
+        LocateRecord,
+        MeshRecord,
+        NearestResult,
+        SQSetRecord,
+    )
     from ..store.base import ArtifactRef
     from .engine_port import EngineAPI
 
@@ -276,13 +286,15 @@ def decompose_to_proto(rec: SQSetRecord | JobRecord) -> decomposer_pb2.Decompose
     return msg
 
 
-def _candidates_to_proto(grasp_set: GraspSet, out: Iterable[Any]) -> None:
+def _candidates_to_proto(
+    grasp_set: GraspSet, out: RepeatedCompositeFieldContainer[common_pb2.Grasp]
+) -> None:
     """Every candidate of a GraspSet (n of them), vectorised quaternion conversion."""
     t = np.asarray(grasp_set.object_from_grasp, dtype=np.float64)
     if len(t) == 0:
         return
     quats = quat_wxyz_from_matrix(t[:, :3, :3])
-    add = out.add  # type: ignore[attr-defined]
+    add = out.add
     for i in range(len(t)):
         g = add()
         p = g.pose.position
@@ -418,7 +430,7 @@ class NearestQuery:
         self.rotation_weight = rotation_weight_from_request(req.rotation_weight)
         self.ranking = ranking_from_request(req.ranking)
 
-    def ask(self, engine: EngineAPI, index: Any = None) -> NearestResult:
+    def ask(self, engine: EngineAPI, index: NearestGraspIndex | None = None) -> NearestResult:
         """``engine.nearest_grasps`` for this query (its pose already checked here); ``index``
         as there (the object's index from ``engine.loaded_index``, or None)."""
         return engine.nearest_grasps(
@@ -434,7 +446,7 @@ class NearestQuery:
 
 
 # --- locate ---------------------------------------------------------------------------
-def locate_input_from_proto(req: grasp_planner_pb2.LocateRequest) -> tuple[str, Any]:
+def locate_input_from_proto(req: grasp_planner_pb2.LocateRequest) -> tuple[str, LocateInput]:
     """(object id, LocateInput) of a Locate request; InvalidInput naming a missing field."""
     from ..records import LocateInput
 
@@ -463,7 +475,7 @@ def locate_input_from_proto(req: grasp_planner_pb2.LocateRequest) -> tuple[str, 
     )
 
 
-def locate_to_proto(rec: Any) -> grasp_planner_pb2.LocateResponse:
+def locate_to_proto(rec: LocateRecord) -> grasp_planner_pb2.LocateResponse:
     """A LocateRecord -> LocateResponse (NaN depth figures, without depth, are left at 0)."""
     found = rec.located
     msg = grasp_planner_pb2.LocateResponse(

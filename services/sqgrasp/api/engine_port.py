@@ -7,7 +7,7 @@ The servicers and routes are typed against :class:`EngineAPI` rather than the co
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,11 @@ from ..records import (
     NearestResult,
     SQSetRecord,
 )
+
+if TYPE_CHECKING:
+    import trimesh
+
+    from ..core.grasp_query import NearestGraspIndex
 
 
 class EngineAPI(Protocol):
@@ -44,7 +49,7 @@ class EngineAPI(Protocol):
 
     def get_mesh(self, mesh_id: str) -> MeshRecord: ...
 
-    def load_mesh(self, mesh_id: str) -> Any: ...
+    def load_mesh(self, mesh_id: str) -> trimesh.Trimesh: ...
 
     def decompose(
         self,
@@ -74,13 +79,13 @@ class EngineAPI(Protocol):
         rotation_weight: float | None = ...,
         resolution: int = ...,
         pose_checked: bool = ...,
-        index: Any = ...,
+        index: NearestGraspIndex | None = ...,
         ranking: str | None = ...,
     ) -> NearestResult: ...
 
     def loaded_index(
         self, mesh_id: str, gripper: GripperSpec = ..., resolution: int = ...
-    ) -> Any | None: ...
+    ) -> NearestGraspIndex | None: ...
 
     def warm_index(self, mesh_id: str, gripper: GripperSpec = ...) -> None: ...
 

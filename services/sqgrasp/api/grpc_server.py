@@ -51,6 +51,8 @@ from .grpc_servicers import (
 )
 
 if TYPE_CHECKING:
+    from prometheus_client import CollectorRegistry
+
     from .engine_port import EngineAPI
 
 log = logging.getLogger(__name__)
@@ -206,7 +208,7 @@ def create_server(
     services: Sequence[str] = SERVICES,
     *,
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
-    registry: Any = None,
+    registry: CollectorRegistry | None = None,
     token: str | None = None,
     query_token: str | None = None,
     tls: tuple[bytes, bytes] | None = None,
@@ -264,7 +266,7 @@ async def _start(
     addr: str,
     services: Sequence[str],
     max_message_bytes: int,
-    registry: Any,
+    registry: CollectorRegistry | None,
     tokens: tuple[str | None, str | None],
     tls: tuple[bytes, bytes] | None,
     limits: ServerLimits | None,

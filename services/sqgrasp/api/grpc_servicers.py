@@ -49,7 +49,6 @@ F = TypeVar("F", bound=Callable[..., Any])
 WATCH_TIMEOUT_S = 600.0
 # WatchJob re-reads the job this often (on the blocking pool: one short read per watcher).
 WATCH_POLL_S = 0.2
-_END = object()  # the end of a stream's requests, in its inbox
 
 
 class Runtime:
@@ -238,10 +237,12 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
         context: grpc.aio.ServicerContext,
     ) -> None:
         limits = self.rt.limits
-        inbox: asyncio.Queue[Any] = asyncio.Queue(limits.max_inflight_per_stream)
+        inbox: asyncio.Queue[grasp_planner_pb2.NearestGraspsRequest | None] = asyncio.Queue(
+            limits.max_inflight_per_stream
+        )
         reader = asyncio.create_task(_read_into(request_iterator, inbox))
         try:
-            while (request := await inbox.get()) is not _END:
+            while (request := await inbox.get()) is not None:  # None: the end of the requests
                 try:
                     answer = await self._nearest(request)
                 except Exception as err:  # noqa: BLE001 - expected ones map to 4xx codes
@@ -261,14 +262,17 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
             reader.cancel()
 
 
-async def _read_into(requests: AsyncIterator[Any], inbox: asyncio.Queue[Any]) -> None:
-    """Move a stream's requests into its bounded inbox (waiting while it is full), then _END."""
+async def _read_into(
+    requests: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
+    inbox: asyncio.Queue[grasp_planner_pb2.NearestGraspsRequest | None],
+) -> None:
+    """Move a stream's requests into its bounded inbox (waiting while it is full), then None."""
     try:
         async for request in requests:
             await inbox.put(request)
     except Exception:  # noqa: BLE001 - the client went away: the answering side ends too
         log.debug("stream read ended", exc_info=True)
-    await inbox.put(_END)
+    await inbox.put(None)
 
 
 class ModelBuilderServicer(_JobsMixin, _Servicer, model_builder_pb2_grpc.ModelBuilderServicer):

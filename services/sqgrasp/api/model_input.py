@@ -9,17 +9,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from typing import Any
+from typing import TYPE_CHECKING
 
 from superq.v1 import model_builder_pb2
 
 from ..core.errors import InvalidInput
 from ..wire_pose import matrix_from_pose
 
+if TYPE_CHECKING:
+    from ..records import BuildOptions, ImageInput
+    from ..wire_pose import FloatArray
+
 MAX_IMAGES = 400
 
 
-def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[Any]:
+def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[ImageInput]:
     """Concatenate chunks by image name (first-seen order) into the builder's ImageInputs.
 
     A pose may ride on any chunk of its image (usually the first); two different poses for
@@ -28,7 +32,7 @@ def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[A
     from ..records import ImageInput
 
     data: dict[str, bytearray] = {}
-    poses: dict[str, Any] = {}
+    poses: dict[str, FloatArray] = {}
     for i, c in enumerate(chunks):
         if not c.image_name:
             raise InvalidInput(f"images[{i}].image_name: required")
@@ -49,11 +53,11 @@ def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[A
     ]
 
 
-def images_from_request(req: model_builder_pb2.BuildModelRequest) -> list[Any]:
+def images_from_request(req: model_builder_pb2.BuildModelRequest) -> list[ImageInput]:
     return images_from_chunks(req.images)
 
 
-def options_from_proto(opts: model_builder_pb2.BuildOptions) -> Any:
+def options_from_proto(opts: model_builder_pb2.BuildOptions) -> BuildOptions:
     """Wire BuildOptions -> the Engine's BuildOptions (0 values mean the defaults)."""
     from ..records import BuildOptions
 

@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from types import FrameType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import uvicorn
 from prometheus_client import CollectorRegistry
@@ -26,6 +26,7 @@ from .grpc_server import begin_shutdown, create_server, stop_server
 from .rest import create_app
 
 if TYPE_CHECKING:
+    from ..settings import Settings
     from .engine_port import EngineAPI
 
 log = logging.getLogger(__name__)
@@ -78,7 +79,7 @@ def warm_replica(engine: EngineAPI, services: Sequence[str], preload: Sequence[s
 
 
 def serve(
-    settings: Any,
+    settings: Settings,
     services: Sequence[str] = SERVICES,
     grace: float = DEFAULT_GRACE_S,
     engine: EngineAPI | None = None,
