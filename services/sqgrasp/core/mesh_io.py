@@ -20,6 +20,9 @@ from .errors import InvalidInput, ResourceExhausted
 from .mesh_records import check_complete
 
 SUPPORTED_FORMATS = ("obj", "ply", "stl", "off", "glb")
+# Colours spanning fewer levels (of 255) in every channel are one colour (two default greys
+# 100 and 102 from different materials): no pattern to see.
+MIN_COLOUR_RANGE = 24
 
 
 @dataclass(frozen=True)
@@ -147,10 +150,16 @@ def _colour_arrays(mesh: trimesh.Trimesh, n_vertices: int, n_faces: int) -> dict
     visual: Any = mesh.visual
     kind = getattr(visual, "kind", None)
     if kind == "texture":
-        try:  # a texture image: its colour at each vertex's UV
+        material = getattr(visual, "material", None)
+        image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
+        if image is None or getattr(visual, "uv", None) is None:
+            # No image (a material's flat colour, or the stand-in trimesh makes when the
+            # .mtl file is missing): nothing of the object's own look.
+            return {}
+        try:  # the texture image's colour at each vertex's UV
             visual = visual.to_color()
             kind = visual.kind
-        except Exception:  # noqa: BLE001 - a material without an image, odd UVs: no colours
+        except Exception:  # noqa: BLE001 - odd UVs or image: no colours
             return {}
     if kind == "vertex":
         c = np.asarray(visual.vertex_colors)
@@ -163,8 +172,9 @@ def _colour_arrays(mesh: trimesh.Trimesh, n_vertices: int, n_faces: int) -> dict
 
 def own_colours(mesh: trimesh.Trimesh) -> tuple[str, NDArray[np.uint8]] | None:
     """The mesh's own colours: ``("vertex", (n, 3))`` or ``("face", (m, 3))`` uint8 RGB, or
-    None when it has none or one colour everywhere (that gives an image nothing to match:
-    the procedural texture stands in for it)."""
+    None when it has none or (nearly) one colour everywhere: no channel spans
+    ``MIN_COLOUR_RANGE`` levels (that gives an image nothing to match: the procedural
+    texture stands in for it)."""
     visual: Any = mesh.visual
     kind = getattr(visual, "kind", None)  # None until colours are set: read nothing else
     if kind == "vertex":
@@ -173,7 +183,7 @@ def own_colours(mesh: trimesh.Trimesh) -> tuple[str, NDArray[np.uint8]] | None:
         rgb = np.asarray(visual.face_colors)[:, :3]
     else:
         return None
-    if len(rgb) == 0 or bool(np.all(rgb == rgb[0])):
+    if len(rgb) == 0 or int(np.ptp(rgb, axis=0).max()) < MIN_COLOUR_RANGE:
         return None
     return kind, np.ascontiguousarray(rgb, dtype=np.uint8)
 

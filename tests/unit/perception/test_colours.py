@@ -8,7 +8,8 @@ import pytest
 import trimesh
 
 from sqgrasp.core.errors import FailedPrecondition
-from sqgrasp.core.mesh_io import load_mesh_bytes, mesh_to_bytes, own_colours
+from sqgrasp.core.mesh_io import load_mesh, load_mesh_bytes, mesh_to_bytes, own_colours
+from sqgrasp.evaluation.dataset import SHARED_DATA
 from sqgrasp.model_builder.camera import Intrinsics, look_at
 from sqgrasp.model_builder.render import render
 from sqgrasp.perception.locate import locate
@@ -58,6 +59,14 @@ def test_a_files_colours_are_kept_through_intake_and_the_store(coloured) -> None
     one_colour = trimesh.Trimesh(made.vertices, made.faces, process=False)
     one_colour.visual.vertex_colors = [90, 90, 90, 255]
     assert own_colours(one_colour) is None  # nothing to match: the procedural texture
+    # Two default greys (an OBJ whose .mtl file is missing: the shared chairs) are one colour.
+    greys = np.where(np.arange(len(made.vertices)) % 2, 100, 102).astype(np.uint8)
+    one_colour.visual.vertex_colors = np.repeat(greys[:, None], 3, axis=1)
+    assert own_colours(one_colour) is None
+    chair = load_mesh(SHARED_DATA / "mp-chair2.obj")
+    assert own_colours(chair) is None and codecs.encode_mesh(chair) == codecs.encode_mesh(
+        trimesh.Trimesh(chair.vertices, chair.faces, process=False)
+    )
     # The geometry alone keeps its id; with colours the mesh is another artifact.
     geometry = keys.mesh_id(plain.vertices, plain.faces)
     assert keys.mesh_id(plain.vertices, plain.faces, own_colours(plain)) == geometry
