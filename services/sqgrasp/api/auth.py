@@ -17,13 +17,17 @@ from __future__ import annotations
 
 import hmac
 from collections.abc import Awaitable, Callable
-from typing import Any
 
 import grpc
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
+from google.protobuf.message import Message
 
 from .docs_pages import OPEN_DOC_PATHS
+
+#: What a grpc.aio server interceptor is handed: resolves a call to its method handler (None:
+#: no such method). The metrics interceptor takes it too.
+Continuation = Callable[[grpc.HandlerCallDetails], Awaitable[grpc.RpcMethodHandler | None]]
 
 # gRPC methods anyone may call: health checks and server reflection.
 OPEN_GRPC_PREFIXES = ("/grpc.health.v1.Health/", "/grpc.reflection.")
@@ -90,10 +94,10 @@ def bearer_matches(header: str | None, token: str) -> bool:
     )
 
 
-def _denying(code: grpc.StatusCode, message: str) -> dict[tuple[bool, bool], Any]:
+def _denying(code: grpc.StatusCode, message: str) -> dict[tuple[bool, bool], grpc.RpcMethodHandler]:
     """Handlers of each streaming shape that abort with ``code``."""
 
-    async def deny(request: Any, context: grpc.aio.ServicerContext) -> Any:
+    async def deny(request: Message, context: grpc.aio.ServicerContext) -> None:
         await context.abort(code, message)
 
     return {
@@ -117,8 +121,8 @@ class TokenInterceptor(grpc.aio.ServerInterceptor):
         self._denied = _denying(grpc.StatusCode.PERMISSION_DENIED, _DENIED.format(what="this call"))
 
     async def intercept_service(
-        self, continuation: Callable[[Any], Awaitable[Any]], details: Any
-    ) -> Any:
+        self, continuation: Continuation, details: grpc.HandlerCallDetails
+    ) -> grpc.RpcMethodHandler | None:
         handler = await continuation(details)
         if handler is None or details.method.startswith(OPEN_GRPC_PREFIXES):
             return handler  # unknown methods get grpc's UNIMPLEMENTED

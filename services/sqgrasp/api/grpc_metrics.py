@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable
 from typing import Any
 
 import grpc
+from google.protobuf.message import Message
 from prometheus_client import CollectorRegistry, Counter, Histogram
+
+from .auth import Continuation
 
 _BUCKETS = (
     0.0005,
@@ -56,11 +59,11 @@ class _CountingContext:
     """The servicer context of a stream handler that writes its answers with
     ``context.write``: counts each write, passes everything else through."""
 
-    def __init__(self, context: grpc.aio.ServicerContext, sent: Any) -> None:
+    def __init__(self, context: grpc.aio.ServicerContext, sent: Counter) -> None:
         self._context = context
         self._sent = sent
 
-    async def write(self, message: Any) -> None:
+    async def write(self, message: Message) -> None:
         await self._context.write(message)
         self._sent.inc()
 
@@ -89,7 +92,9 @@ class MetricsInterceptor(grpc.aio.ServerInterceptor):
             registry=registry,
         )
 
-    def _finish(self, method: str, context: Any, t0: float, failed: bool) -> None:
+    def _finish(
+        self, method: str, context: grpc.aio.ServicerContext, t0: float, failed: bool
+    ) -> None:
         self.seconds.labels(method).observe(time.perf_counter() - t0)
         self.requests.labels(method, _code(context, failed)).inc()
 
@@ -132,8 +137,8 @@ class MetricsInterceptor(grpc.aio.ServerInterceptor):
         return write
 
     async def intercept_service(
-        self, continuation: Callable[[Any], Awaitable[Any]], handler_call_details: Any
-    ) -> Any:
+        self, continuation: Continuation, handler_call_details: grpc.HandlerCallDetails
+    ) -> grpc.RpcMethodHandler | None:
         handler = await continuation(handler_call_details)
         if handler is None:
             return None
