@@ -36,11 +36,38 @@ def _matrix(pose: dict[str, Any]) -> np.ndarray:
 
 
 BAD = [
-    # (pose field overrides, the field the message must name, a fragment of the reason)
-    ({"position": {"x": 1e308, "y": 0, "z": 0}}, "gripper_pose.position.x", "beyond"),
-    ({"position": {"x": 0, "y": 0, "z": -2e4}}, "gripper_pose.position.z", "beyond"),
-    ({"orientation": {"w": 1, "x": 1}}, "gripper_pose.orientation", "(w, x, y, z)"),
-    ({"orientation": {"w": 1e308, "x": 1e308}}, "gripper_pose.orientation", "not finite"),
+    # (pose field overrides, the field and a fragment of the reason in REST's message (the
+    # body model's check), the same in gRPC's (the core's pose check))
+    (
+        {"position": {"x": 1e308, "y": 0, "z": 0}},
+        ("gripper_pose.position.x", "less than or equal to 10000"),
+        ("gripper_pose.position.x", "beyond"),
+    ),
+    (
+        {"position": {"x": 0, "y": 0, "z": -2e4}},
+        ("gripper_pose.position.z", "greater than or equal to -10000"),
+        ("gripper_pose.position.z", "beyond"),
+    ),
+    (
+        {"orientation": {"w": 0.3, "x": 0.3}},
+        ("gripper_pose.orientation", "largest |component|"),
+        ("gripper_pose.orientation", "(w, x, y, z)"),
+    ),
+    (
+        {"orientation": {"w": 1.5, "x": 0.5}},
+        ("gripper_pose.orientation.w", "less than or equal to 1.001"),
+        ("gripper_pose.orientation", "within +-1.001"),
+    ),
+    (
+        {"orientation": {"w": 1e308, "x": 1e308}},
+        ("gripper_pose.orientation.w", "less than or equal to 1.001"),
+        ("gripper_pose.orientation", "not finite"),
+    ),
+    (
+        {"orientation": {}},
+        ("gripper_pose.orientation", "zero or unset orientation"),
+        ("gripper_pose.orientation", "norm 0"),
+    ),
 ]
 
 
@@ -64,10 +91,16 @@ def test_rest_round_trip_of_a_90_degree_turn(client: Any, object_id: str) -> Non
         )
 
 
-@pytest.mark.parametrize(("override", "field", "reason"), BAD)
+@pytest.mark.parametrize(("override", "rest", "grpc_"), BAD)
 def test_rest_refuses_a_bad_pose_naming_the_field(
-    client: Any, object_id: str, stored: Any, override: dict[str, Any], field: str, reason: str
+    client: Any,
+    object_id: str,
+    stored: Any,
+    override: dict[str, Any],
+    rest: tuple[str, str],
+    grpc_: tuple[str, str],
 ) -> None:
+    field, reason = rest
     before = stored()
     pose = {**_wire(OBJECT_FROM_GRIPPER), **override}
     r = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": pose})
@@ -89,12 +122,17 @@ def test_rest_refuses_a_bad_world_from_object(client: Any, object_id: str) -> No
     assert r.status_code == 422 and "world_from_object.position.y" in r.text, r.text
 
 
-@pytest.mark.parametrize(("override", "field", "reason"), BAD)
+@pytest.mark.parametrize(("override", "rest", "grpc_"), BAD)
 def test_grpc_refuses_a_bad_pose_naming_the_field(
-    channel: grpc.Channel, object_id: str, override: dict[str, Any], field: str, reason: str
+    channel: grpc.Channel,
+    object_id: str,
+    override: dict[str, Any],
+    rest: tuple[str, str],
+    grpc_: tuple[str, str],
 ) -> None:
     from google.protobuf import json_format
 
+    field, reason = grpc_
     planner = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
     req = json_format.ParseDict(
         {"objectId": object_id, "gripperPose": {**_wire(OBJECT_FROM_GRIPPER), **override}},
@@ -104,6 +142,37 @@ def test_grpc_refuses_a_bad_pose_naming_the_field(
         planner.NearestGrasps(req, timeout=10)
     assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert field in err.value.details() and reason in err.value.details()
+
+
+def test_rest_and_grpc_normalise_the_same_quaternion_alike(
+    client: Any, channel: grpc.Channel, object_id: str
+) -> None:
+    """(w, x, y, z) = (1, 0, 0, 1), norm sqrt 2, within the component bounds: both wire
+    protocols normalise it to the 90-degree turn about z and answer as for the unit one."""
+    from google.protobuf import json_format
+
+    h = float(np.sqrt(0.5))
+    scaled = {"position": {"x": 0.1}, "orientation": {"w": 1.0, "z": 1.0}}
+    unit = {"position": {"x": 0.1}, "orientation": {"w": h, "z": h}}
+    url = f"/v1/objects/{object_id}/grasps:nearest"
+    a = client.post(url, json={"gripperPose": scaled, "k": 3})
+    b = client.post(url, json={"gripperPose": unit, "k": 3})
+    assert a.status_code == b.status_code == 200, a.text
+    planner = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
+    via_grpc = planner.NearestGrasps(
+        json_format.ParseDict(
+            {"objectId": object_id, "gripperPose": scaled, "k": 3},
+            grasp_planner_pb2.NearestGraspsRequest(),
+        ),
+        timeout=10,
+    )
+    ga = a.json()["grasps"]
+    assert [g["superquadricIndex"] for g in ga] == [
+        g["superquadricIndex"] for g in b.json()["grasps"]
+    ]
+    for rest_g, unit_g, grpc_g in zip(ga, b.json()["grasps"], via_grpc.grasps, strict=True):
+        assert rest_g["score"] == pytest.approx(unit_g["score"], abs=1e-12)
+        assert rest_g["score"] == pytest.approx(grpc_g.score, abs=1e-12)
 
 
 def test_cli_pose_round_trip_of_a_90_degree_turn() -> None:

@@ -161,7 +161,7 @@ def test_upload_mesh_rejects(
 
 def test_get_mesh_errors(client: Any) -> None:
     _error(client.get("/v1/meshes/mesh:sha256:" + "0" * 64), 404, "NOT_FOUND")
-    assert "path.mesh_id" in _error(
+    assert "mesh_id: String should match pattern" in _error(
         client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT"
     )
     _error(client.get("/v1/meshes/0/superquadrics"), 422, "INVALID_ARGUMENT")
@@ -297,14 +297,14 @@ def test_nearest_grasps_camel_and_snake(client: Any, object_id: str) -> None:
 @pytest.mark.parametrize(
     ("body", "fragment"),
     [
-        ({"k": 5}, "body.gripperPose: Field required"),
+        ({"k": 5}, "gripper_pose: Field required"),
         ({"gripperPose": {**POSE, "orientation": {"w": 0}}}, "gripper_pose.orientation"),
         (
             {"gripperPose": {"position": {"x": "0.8"}, "orientation": {"w": 1}}},
-            "gripperPose.position.x",
+            "gripper_pose.position.x",
         ),
         ({"gripperPose": POSE, "k": 5.5}, "k"),
-        ({"gripperPose": POSE, "k": 101}, "k must be"),
+        ({"gripperPose": POSE, "k": 101}, "k: Input should be less than or equal to 100"),
         ({"gripperPose": POSE, "kk": 5}, "kk"),
         ({"gripperPose": POSE, "seq": -3}, "seq"),
         ({"gripperPose": POSE, "rotationWeight": -1}, "rotation_weight"),
@@ -423,7 +423,7 @@ def test_build_model_rejects(client: Any, model_views: Any, stored: Any) -> None
     assert "not a PNG" in _error(
         client.post("/v1/models", json={**body, "images": not_png}), 422, "INVALID_ARGUMENT"
     )
-    assert "3..400 images" in _error(
+    assert "images: List should have at least 3 items" in _error(
         client.post("/v1/models", json={**body, "images": body["images"][:2]}),
         422,
         "INVALID_ARGUMENT",

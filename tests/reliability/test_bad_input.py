@@ -160,8 +160,9 @@ PROBES = {
         422,
         "gripper.finger_width",
     ),
-    "resolution 1": ("decompose", {"resolution": 1}, 422, "resolution must be 0"),
-    "resolution 600": ("decompose", {"resolution": 600}, 422, "resolution must be 0"),
+    # REST's body model and gRPC's resolution check each name the field
+    "resolution 1": ("decompose", {"resolution": 1}, 422, "resolution"),
+    "resolution 600": ("decompose", {"resolution": 600}, 422, "resolution"),
 }
 
 

@@ -61,7 +61,7 @@ _JOB_STATES = {
     "succeeded": common_pb2.Job.SUCCEEDED,
     "failed": common_pb2.Job.FAILED,
 }
-_GRIPPER_DIMENSIONS = (
+GRIPPER_DIMENSIONS = (
     "opening",
     "finger_length",
     "finger_thickness",
@@ -106,7 +106,7 @@ def gripper_from_proto(msg: common_pb2.GripperSpec) -> GripperSpec:
 def _gripper_from_bytes(data: bytes) -> GripperSpec:
     msg = common_pb2.GripperSpec.FromString(data)
     base = gripper_from_name(msg.preset) if msg.preset else SPOT
-    overrides = {k: getattr(msg, k) for k in _GRIPPER_DIMENSIONS if getattr(msg, k) != 0.0}
+    overrides = {k: getattr(msg, k) for k in GRIPPER_DIMENSIONS if getattr(msg, k) != 0.0}
     for k, v in overrides.items():
         if not (math.isfinite(v) and MIN_DIMENSION_M <= v <= MAX_DIMENSION_M):
             raise InvalidInput(
@@ -125,7 +125,7 @@ def _gripper_from_bytes(data: bytes) -> GripperSpec:
 
 def gripper_to_proto(g: GripperSpec) -> common_pb2.GripperSpec:
     msg = common_pb2.GripperSpec(preset=g.name)
-    for k in _GRIPPER_DIMENSIONS:
+    for k in GRIPPER_DIMENSIONS:
         setattr(msg, k, float(getattr(g, k)))
     return msg
 

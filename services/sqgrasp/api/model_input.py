@@ -54,6 +54,13 @@ def images_from_chunks(chunks: Iterable[model_builder_pb2.ImageChunk]) -> list[I
 
 
 def images_from_request(req: model_builder_pb2.BuildModelRequest) -> list[ImageInput]:
+    """A REST request's images: each entry is one whole image (no chunks to join, so a name
+    given twice is refused rather than joined into one file)."""
+    seen: set[str] = set()
+    for i, c in enumerate(req.images):
+        if c.image_name in seen:
+            raise InvalidInput(f"images[{i}].image_name: {c.image_name!r} given twice")
+        seen.add(c.image_name)
     return images_from_chunks(req.images)
 
 

@@ -8,13 +8,13 @@ answer is ``MessageToDict`` of the gRPC answer for the same request.
 
 from __future__ import annotations
 
-import json
 import logging
+import re
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import APIRouter, FastAPI, File, Form, Path, Query, Request, UploadFile
+from fastapi import APIRouter, FastAPI, Path, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import (
@@ -24,18 +24,19 @@ from prometheus_client import (
     Histogram,
     generate_latest,
 )
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import sqgrasp
 from superq.v1 import common_pb2, decomposer_pb2, grasp_planner_pb2, model_builder_pb2
 
-from ..core.constants import DEFAULT_RESOLUTION
+from ..core.constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from ..core.errors import InvalidInput, SQGraspError
 from ..jobs.records import KINDS as JOB_KINDS
 from ..settings import UPLOAD_LIMIT_BYTES
 from ..viewer.routes import viewer_router
-from . import SERVICES, convert
+from . import SERVICES, convert, upload_form
 from .auth import install_token_auth
 from .body_limit import BodyLimit
 from .docs_pages import install_docs
@@ -79,7 +80,7 @@ LocateBody = model_for(
 )
 LocateOut = model_for(grasp_planner_pb2.LocateResponse.DESCRIPTOR, request=False)
 BuildModelBody = model_for(
-    model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options",)
+    model_builder_pb2.BuildModelRequest.DESCRIPTOR, request=True, required=("options", "images")
 )
 JobOut = model_for(common_pb2.Job.DESCRIPTOR, request=False)
 
@@ -100,6 +101,12 @@ JobId = Annotated[
 ]
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorBody, "description": "the body is not JSON, or not a multipart form"},
+    401: {
+        "model": ErrorBody,
+        "description": "no or a wrong bearer token (when the service has one: SQ_API_TOKEN)",
+    },
+    403: {"model": ErrorBody, "description": "the token lacks this route's scope (build)"},
     404: {"model": ErrorBody, "description": "no such mesh, object or job"},
     409: {"model": ErrorBody, "description": "not in a state to serve this (FAILED_PRECONDITION)"},
     413: {"model": ErrorBody, "description": "over a size limit (RESOURCE_EXHAUSTED)"},
@@ -115,6 +122,14 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 }
 _JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
     202: {"description": "queued as a job: the body holds `job` (poll GET /v1/jobs/{id})"},
+    429: {
+        "model": ErrorBody,
+        "description": "this client already has its limit of heavy jobs queued or running "
+        "(RESOURCE_EXHAUSTED); retry after Retry-After seconds",
+        "headers": {
+            "Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}
+        },
+    },
 }
 
 
@@ -144,71 +159,28 @@ def _parse(body: Any, msg: Any, what: str) -> Any:
     return convert.from_json(request_dict(body), msg, what=what)
 
 
-_UPLOAD_FIELDS = ("file", "scale", "format", "up_axis", "object_from_mesh")
-
-
-def _parse_json_form(text: str, msg: Any, what: str) -> Any:
-    """A form field holding proto3 JSON (e.g. a Pose) -> the message; InvalidInput if not."""
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InvalidInput(f"{what}: not JSON ({err.msg})") from None
-    if not isinstance(data, dict):
-        raise InvalidInput(f"{what}: want a JSON object, got {type(data).__name__}")
-    return convert.from_json(data, msg, what=what)
-
-
 # --- routers -----------------------------------------------------------------------------
 def _decomposition_router(engine: EngineAPI) -> APIRouter:
     r = APIRouter(prefix="/v1/meshes", tags=["decomposition"], responses=_ERRORS)
 
-    @r.post("", status_code=201, response_model=MeshOut, summary="Upload a mesh")
-    async def upload_mesh(
-        request: Request,
-        file: Annotated[UploadFile, File(description="the mesh file (obj, ply, stl, off, glb)")],
-        scale: Annotated[
-            float, Form(description="metres per file unit", gt=0, allow_inf_nan=False)
-        ] = 1.0,
-        format: Annotated[
-            str | None, Form(description="file format; default: the file name's extension")
-        ] = None,  # noqa: A002
-        up_axis: Annotated[
-            str | None,
-            Form(
-                description="the file's up axis, turned to the object frame's +z: x, y, z, -x, "
-                "-y or -z (default z; the shared chairs are y)"
-            ),
-        ] = None,
-        object_from_mesh: Annotated[
-            str | None,
-            Form(
-                description="optional rigid transform from the scaled, up-turned mesh into the "
-                'object frame, as a JSON Pose: {"position": {"x": .., "y": .., "z": ..} (metres), '
-                '"orientation": {"w": .., "x": .., "y": .., "z": ..} (unit quaternion, w first)}'
-            ),
-        ] = None,
-    ) -> Response:
+    @r.post(
+        "",
+        status_code=201,
+        response_model=MeshOut,
+        summary="Upload a mesh",
+        openapi_extra={"requestBody": upload_form.OPENAPI_REQUEST_BODY},
+    )
+    async def upload_mesh(request: Request) -> Response:
         form = await request.form()
-        unknown = sorted(set(form.keys()) - set(_UPLOAD_FIELDS))
-        if unknown:
-            raise InvalidInput(
-                f"unknown form fields {unknown}; expected {', '.join(_UPLOAD_FIELDS)}"
-            )
-        to_object = None
-        if object_from_mesh is not None:
-            to_object = convert.matrix_from_pose(
-                _parse_json_form(object_from_mesh, common_pb2.Pose(), "object_from_mesh"),
-                name="object_from_mesh",
-            )
-        name = file.filename or ""
-        file_type = format or (name.rsplit(".", 1)[-1] if "." in name else "")
-        if not file_type:
-            raise InvalidInput(
-                f"format: cannot tell the mesh format of file {file.filename!r}; pass `format`"
-            )
-        data = await file.read()
+        upload = upload_form.parse(form)
+        data = await upload.file.read()
         rec = await run_in_threadpool(
-            engine.upload_mesh, data, file_type, scale, up_axis, to_object
+            engine.upload_mesh,
+            data,
+            upload.file_type,
+            upload.scale,
+            upload.up_axis,
+            upload.object_from_mesh,
         )
         return _json(convert.mesh_to_proto(rec), 201)
 
@@ -248,7 +220,17 @@ def _decomposition_router(engine: EngineAPI) -> APIRouter:
     def get_superquadrics(
         mesh_id: MeshId,
         resolution: Annotated[
-            int, Query(ge=0, le=512, description=f"SDF samples per axis; 0 = {DEFAULT_RESOLUTION}")
+            int,
+            Query(
+                ge=0,
+                le=MAX_RESOLUTION,
+                description=f"SDF samples per axis: 0 (the default, {DEFAULT_RESOLUTION}) or "
+                f"{MIN_RESOLUTION}..{MAX_RESOLUTION}",
+                # 1..MIN_RESOLUTION - 1 is refused by resolution_from_request (422).
+                json_schema_extra={
+                    "anyOf": [{"const": 0}, {"minimum": MIN_RESOLUTION}],
+                },
+            ),
         ] = 0,
     ) -> Response:
         params = decomposer_pb2.DecomposeParameters(resolution=resolution)
@@ -408,6 +390,27 @@ def _install_metrics(app: FastAPI, registry: CollectorRegistry) -> None:
         return response
 
 
+_FIELD_PART = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_CAMEL_HUMP = re.compile(r"(?<=[a-z0-9])(?=[A-Z])")
+
+
+def field_name(loc: Sequence[Any]) -> str:
+    """A validation error's location as the proto names the field, as gRPC's messages do:
+    ``("body", "gripperPose", "orientation")`` -> ``gripper_pose.orientation``, list indices
+    as ``images[2]``; the request part (body, query, path) and pydantic's union-branch tags
+    (``literal[0]``, ``constrained-int``) left out."""
+    out = ""
+    for i, part in enumerate(loc):
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif i == 0 and part in ("body", "query", "path", "header", "cookie"):
+            continue
+        elif _FIELD_PART.match(str(part)):
+            name = _CAMEL_HUMP.sub("_", str(part)).lower()
+            out += f".{name}" if out else name
+    return out or str(loc[0] if loc else "body")
+
+
 def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(SQGraspError)
     async def domain_error(_request: Request, err: SQGraspError) -> JSONResponse:
@@ -422,14 +425,20 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def validation_error(_request: Request, err: RequestValidationError) -> JSONResponse:
         details = [
             {
-                "field": ".".join(str(p) for p in e.get("loc", ())),
+                "field": field_name(e.get("loc", ())),
                 "message": e.get("msg", ""),
                 "type": e.get("type", ""),
             }
             for e in err.errors()
         ]
+        # A union's branches each report (resolution: "should be 0", "should be >= 8"): one
+        # line per field, its reasons joined by "or".
+        reasons: dict[str, list[str]] = {}
+        for d in details:
+            reasons.setdefault(d["field"], []).append(d["message"])
         summary = (
-            "; ".join(f"{d['field']}: {d['message']}" for d in details[:5]) or "invalid request"
+            "; ".join(f"{f}: {' or '.join(dict.fromkeys(m))}" for f, m in list(reasons.items())[:5])
+            or "invalid request"
         )
         return _error(422, "INVALID_ARGUMENT", summary, details)
 
@@ -448,6 +457,26 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def internal_error(_request: Request, err: Exception) -> JSONResponse:
         log.exception("internal error", exc_info=err)
         return _error(INTERNAL.http_status, INTERNAL.name, f"internal error: {type(err).__name__}")
+
+
+def _install_openapi(app: FastAPI, models: Sequence[type[BaseModel]]) -> None:
+    """app.openapi() as FastAPI makes it, plus the component schemas of ``models``: a
+    request body written by hand (the upload form) refers to them, and FastAPI adds only the
+    models its routes' signatures name."""
+    base = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = base()
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            for model in models:
+                js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+                for name, sub in js.pop("$defs", {}).items():
+                    components.setdefault(name, sub)
+                components.setdefault(model.__name__, js)
+        return app.openapi_schema  # type: ignore[return-value]
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def create_app(
@@ -482,9 +511,10 @@ def create_app(
         "proto3 JSON mapping of the superq.v1 messages (camelCase; snake_case accepted).\n\n"
         "**Units and frames.** Metres and radians everywhere (no field is in degrees). "
         "A pose `a_from_b` is `{position: {x, y, z}, orientation: {w, x, y, z}}`: position in "
-        "metres, orientation a unit quaternion with the scalar `w` first, as named fields. "
-        "A quaternion whose norm is not 1 within 1e-3 is refused (422) with a hint: a ROS-order "
-        "`(x, y, z, w)` array read as `(w, x, y, z)` is the usual cause. The object frame is the "
+        "metres, orientation a quaternion with the scalar `w` first, as named fields, which the "
+        "API normalises to unit length. Each component must be within +-1.001 and the largest "
+        "|component| at least 0.499 (every unit quaternion's is at least 0.5); anything else, "
+        "an unset or zero orientation included, is refused (422) naming the field. The object frame is the "
         "uploaded mesh after its `scale`, `up_axis` turn and `object_from_mesh`, z up. Grasp "
         "frame: origin at the palm centre, +x approach, z the jaw closing axis. Counts are JSON "
         "numbers.",
@@ -492,6 +522,7 @@ def create_app(
         redoc_url=None,
     )
     install_docs(app)
+    _install_openapi(app, upload_form.REFERENCED_MODELS)
     registry = registry if registry is not None else CollectorRegistry()
     _install_error_handlers(app)
     _install_metrics(app, registry)

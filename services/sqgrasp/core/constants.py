@@ -37,6 +37,9 @@ MIN_MESH_EXTENT_M = 1e-3  # 1 mm: smaller means a wrong unit scale
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_MESH_FACES = 5_000_000  # ~0.5 GB of arrays; beyond that use a decimated mesh
 MAX_MESH_BYTES = 512 * 1024 * 1024
+# Metres per file unit an upload may give: micrometres to 1000 km files. Beyond them the
+# extent bounds above would need coordinates float32 files cannot hold.
+MIN_MESH_SCALE, MAX_MESH_SCALE = 1e-6, 1e6
 # SDF samples per axis: below 8 no superquadric fits; 512^3 float64 samples are 1 GiB.
 MIN_RESOLUTION, MAX_RESOLUTION = 8, 512
 

@@ -15,7 +15,14 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from .constants import MAX_MESH_BYTES, MAX_MESH_EXTENT_M, MAX_MESH_FACES, MIN_MESH_EXTENT_M
+from .constants import (
+    MAX_MESH_BYTES,
+    MAX_MESH_EXTENT_M,
+    MAX_MESH_FACES,
+    MAX_MESH_SCALE,
+    MIN_MESH_EXTENT_M,
+    MIN_MESH_SCALE,
+)
 from .errors import InvalidInput, ResourceExhausted
 from .mesh_records import check_complete
 
@@ -73,8 +80,11 @@ def load_mesh_bytes(data: bytes, file_type: str, scale: float = 1.0) -> trimesh.
     vertices, bad indices, no faces, absurd sizes; ResourceExhausted when the file or mesh is too large.
     """
     ft = _format_of(None, file_type)
-    if not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
-        raise InvalidInput(f"scale must be a finite number > 0 (metres per unit), got {scale!r}")
+    if not isinstance(scale, (int, float)) or not MIN_MESH_SCALE <= scale <= MAX_MESH_SCALE:
+        raise InvalidInput(
+            f"scale must be in [{MIN_MESH_SCALE:g}, {MAX_MESH_SCALE:g}] metres per file unit, "
+            f"got {scale!r}"
+        )
     if not data:
         raise InvalidInput("mesh file is empty")
     if len(data) > MAX_MESH_BYTES:

@@ -52,6 +52,14 @@ def check_quaternion_wxyz(quat_wxyz: ArrayLike, *, name: str = "quaternion") -> 
     return unit
 
 
+# The quaternions a caller may give (pose_matrix), as bounds on components, since that is
+# what a JSON schema can state (the REST API's OpenAPI states them): every component of a
+# unit quaternion is within +-1 and its largest is at least 1/2 (four squares summing to 1),
+# each with the rotation tolerance to spare for rounding. Within them a quaternion is
+# normalised; its norm lies in [QUAT_LARGEST_MIN, 2 * QUAT_COMPONENT_MAX].
+QUAT_COMPONENT_MAX = 1.0 + tol.rotation
+QUAT_LARGEST_MIN = 0.5 - tol.rotation
+
 _EYE3 = np.eye(3)
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -130,17 +138,19 @@ def pose_matrix(
     """One pose a caller gave, position [m] and quaternion (w, x, y, z) -> (4, 4) transform.
 
     Every check names the field (``{name}.position.x``, ``{name}.orientation``): each
-    component finite, each position component within +-``MAX_POSITION_M``, and the quaternion
-    unit within ``tol.rotation`` (then normalised, as float rounding leaves it). A quaternion
-    further from unit is refused with a hint about the (w, x, y, z) order, unless the caller
-    asks for ``normalize``; a zero or non-finite one is always refused.
+    component finite, each position component within +-``MAX_POSITION_M``, each quaternion
+    component within +-``QUAT_COMPONENT_MAX`` and the largest at least ``QUAT_LARGEST_MIN``
+    (both hold for every unit quaternion, with ``tol.rotation`` to spare); such a quaternion
+    is normalised to unit length. Anything else (zero, unset, non-finite, a component beyond
+    1) is refused with a hint about the (w, x, y, z) order. These are rules a JSON schema
+    can state, so the REST API's OpenAPI says exactly what is accepted (api.schemas).
 
     Parameters
     ----------
     position : 3 floats (x, y, z) [m]
     quat_wxyz : 4 floats (w, x, y, z)
     name : the field, for messages (e.g. ``"gripper_pose"``)
-    normalize : accept any non-zero finite quaternion and scale it to unit length
+    normalize : accept any non-zero finite quaternion (no component bounds) and scale it
 
     Returns
     -------
@@ -161,10 +171,13 @@ def pose_matrix(
         raise InvalidInput(
             f"{name}.orientation: not finite: ({qw}, {qx}, {qy}, {qz}); {_ORDER_HINT}"
         )
-    if norm < 1e-9 or (not normalize and abs(norm - 1.0) > tol.rotation):
+    largest = max(abs(qw), abs(qx), abs(qy), abs(qz))
+    if norm < 1e-9 or (not normalize and not QUAT_LARGEST_MIN <= largest <= QUAT_COMPONENT_MAX):
         raise InvalidInput(
-            f"{name}.orientation: expected a unit quaternion (w, x, y, z), got "
-            f"({qw}, {qx}, {qy}, {qz}) with norm {norm:.6g}; {_ORDER_HINT}"
+            f"{name}.orientation: expected a quaternion (w, x, y, z) with every component "
+            f"within +-{QUAT_COMPONENT_MAX:g} and the largest at least {QUAT_LARGEST_MIN:g} "
+            f"(a unit quaternion's is at least 0.5), got ({qw}, {qx}, {qy}, {qz}) with norm "
+            f"{norm:.6g}; {_ORDER_HINT}"
         )
     qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
     xx, yy, zz = qx * qx, qy * qy, qz * qz

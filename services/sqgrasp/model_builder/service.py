@@ -36,6 +36,9 @@ MODEL_VERSION = "2"  # 2: the build's camera poses are kept (ModelBuilding.model
 MIN_IMAGES = 3
 MAX_IMAGES = 400
 MIN_FIELD_RESOLUTION, MAX_FIELD_RESOLUTION = 8, 256
+# Training steps a request may ask for (0: the default); FieldParams' own bound, checked here
+# so that a request beyond it is refused before anything is stored, not failed in the job.
+MAX_BUILD_ITERATIONS = 100_000
 _IMAGE_FORMATS = frozenset({"PNG", "JPEG"})
 
 #: builder(images, options, progress) -> (mesh in metres, info dict); the default trains a
@@ -64,6 +67,10 @@ def check_build_request(images: list[ImageInput], options: BuildOptions) -> None
         raise InvalidInput(
             f"field_resolution must be 0 (default) or {MIN_FIELD_RESOLUTION}..{MAX_FIELD_RESOLUTION}, "
             f"got {options.field_resolution}"
+        )
+    if not 0 <= options.iterations <= MAX_BUILD_ITERATIONS:
+        raise InvalidInput(
+            f"iterations must be 0 (default) or 1..{MAX_BUILD_ITERATIONS}, got {options.iterations}"
         )
     if not options.intrinsics:
         raise InvalidInput(
