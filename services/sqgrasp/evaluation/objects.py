@@ -48,6 +48,18 @@ def _wheel(centre: ArrayLike, radius: float, width: float, axis: ArrayLike) -> t
     return _rod(c - a, c + a, radius, sections=24)
 
 
+def _armrests(
+    rest: list[float], y: float, z_seat: float, z_arm: float, x_post: float, r_post: float
+) -> list[trimesh.Trimesh]:
+    """A chair's two armrests at +-y [m]: boxes of extents ``rest`` centred at x = 0, z_arm,
+    each on a post of radius r_post at x_post from the seat (z_seat) up to them."""
+    out = []
+    for sy in (-1, 1):
+        out.append(_box(rest, [0.0, sy * y, z_arm]))
+        out.append(_rod([x_post, sy * y, z_seat], [x_post, sy * y, z_arm], r_post))
+    return out
+
+
 def _join(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     """The soup of the parts; ``metadata["solids"]`` keeps the watertight parts themselves,
     whose union is the object's true occupancy (``evaluation.shape_set.solid_occupancy``)."""
@@ -108,10 +120,9 @@ def chair(rng: Rng) -> trimesh.Trimesh:
         parts.append(_box([0.02, d - 2 * leg, back_h * 0.6], [x_back, 0, h_seat + back_h * 0.55]))
     if rng.random() < 0.4:  # armrests
         z_arm = h_seat + rng.uniform(0.18, 0.25)
-        for sy in (-1, 1):
-            y = sy * (d / 2 - leg / 2)
-            parts.append(_box([w * 0.9, 0.05, 0.025], [0, y, z_arm]))
-            parts.append(_rod([w / 2 - leg, y, h_seat], [w / 2 - leg, y, z_arm], 0.012))
+        parts += _armrests(
+            [w * 0.9, 0.05, 0.025], d / 2 - leg / 2, h_seat, z_arm, w / 2 - leg, 0.012
+        )
     return _join(parts)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .objects import Builder, Rng, _box, _join, _ring, _rod, _wheel
+from .objects import Builder, Rng, _armrests, _box, _join, _ring, _rod, _wheel
 
 
 def slat_chair(rng: Rng) -> trimesh.Trimesh:
@@ -43,10 +43,9 @@ def slat_chair(rng: Rng) -> trimesh.Trimesh:
     parts.append(_box([leg, w, 0.05], [x_back, 0, h_seat + 0.42]))
     if rng.random() < 0.7:  # armrests 1.5 cm thick on thin posts
         z_arm = h_seat + rng.uniform(0.2, 0.24)
-        for sy in (-1, 1):
-            y = sy * (w / 2 - leg / 2)
-            parts.append(_box([d * 0.85, 0.045, 0.015], [0.0, y, z_arm]))
-            parts.append(_rod([d / 2 - leg, y, h_seat], [d / 2 - leg, y, z_arm], 0.01))
+        parts += _armrests(
+            [d * 0.85, 0.045, 0.015], w / 2 - leg / 2, h_seat, z_arm, d / 2 - leg, 0.01
+        )
     return _join(parts)
 
 
