@@ -35,10 +35,10 @@ from superq.v1 import (
 from ..core.errors import InvalidInput
 from .answers import (
     Answer,
-    SeqBook,
+    StreamState,
     answer_from_response,
     as_pose,
-    build_request,
+    nearest_request,
     plan_request,
     upload_request,
 )
@@ -55,7 +55,7 @@ from .connection import (
 log = logging.getLogger(__name__)
 
 
-class AsyncNearestStream:
+class AsyncNearestStream(StreamState):
     """One ``StreamNearestGrasps`` stream on an asyncio loop, kept open across restarts."""
 
     def __init__(
@@ -66,20 +66,10 @@ class AsyncNearestStream:
         gripper: str = "spot",
         rotation_weight: float = 0.0,
     ) -> None:
-        if k < 1:
-            raise InvalidInput(f"k must be >= 1, got {k}")
+        super().__init__(object_id, k, gripper, rotation_weight)
         self._client = client
-        self.object_id = object_id
-        self.k = k
-        self.gripper = gripper
-        self.rotation_weight = rotation_weight
-        self._book = SeqBook()
         self._waiters: dict[int, asyncio.Future[Answer]] = {}
-        self._call: Any = None
         self._connected = asyncio.Event()
-        self._error: Exception | None = None
-        self._closed = False
-        self.reconnects = 0
         self._task: asyncio.Task[None] | None = None
 
     async def start(self) -> AsyncNearestStream:
@@ -92,13 +82,9 @@ class AsyncNearestStream:
         """Send a pose without waiting for its answer; returns its ``seq``."""
         if self._error is not None:
             raise self._error
-        req = self._book.add(
-            self.object_id,
+        req = self._new_request(
             as_pose(world_from_hand, "world_from_hand"),
             as_pose(world_from_object, "world_from_object"),
-            self.k,
-            self.gripper,
-            self.rotation_weight,
         )
         self._waiters[req.seq] = asyncio.get_running_loop().create_future()
         call = self._call
@@ -236,9 +222,13 @@ class AsyncGraspPlannerClient:
         self.planner = grasp_planner_pb2_grpc.GraspPlannerStub(self.channel)
         self.decomposer = decomposer_pb2_grpc.DecomposerStub(self.channel)
 
-    async def _unary(self, method: Any, request: Any, what: str) -> Any:
+    async def _unary(
+        self, method: Any, request: Any, what: str, timeout: float | None = None
+    ) -> Any:
+        """As ``GraspPlannerClient._unary``, awaited."""
+        deadline = self.config.timeout_s if timeout is None else timeout
         try:
-            return await method(request, timeout=self.config.timeout_s, wait_for_ready=True)
+            return await method(request, timeout=deadline, wait_for_ready=True)
         except grpc.RpcError as err:
             raise typed_error(err, what) from None
 
@@ -289,9 +279,7 @@ class AsyncGraspPlannerClient:
         k: int = 5,
         gripper: str = "spot",
     ) -> Answer:
-        hand = as_pose(world_from_hand, "world_from_hand")
-        obj = as_pose(world_from_object, "world_from_object")
-        req = build_request(object_id, 0, hand, obj, k, gripper)
+        req, hand, obj = nearest_request(object_id, world_from_hand, world_from_object, k, gripper)
         t0 = time.perf_counter()
         resp = await self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
@@ -307,10 +295,7 @@ class AsyncGraspPlannerClient:
         for 640 x 480 with depth) runs in a worker thread, off the event loop."""
         req = await asyncio.to_thread(locate_request, object_id, frame)
         t0 = time.perf_counter()
-        try:
-            resp = await self.planner.Locate(req, timeout=timeout, wait_for_ready=True)
-        except grpc.RpcError as err:
-            raise typed_error(err, f"Locate({object_id})") from None
+        resp = await self._unary(self.planner.Locate, req, f"Locate({object_id})", timeout)
         return located_from_response(resp, time.perf_counter() - t0)
 
     def stream(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -140,6 +141,20 @@ def build_request(
     return req
 
 
+def nearest_request(
+    object_id: str,
+    world_from_hand: ArrayLike,
+    world_from_object: ArrayLike | None,
+    k: int,
+    gripper: str,
+) -> tuple[grasp_planner_pb2.NearestGraspsRequest, FloatArray, FloatArray]:
+    """The unary NearestGrasps request (seq 0) for a hand pose, with the two poses (4, 4)
+    checked as sent (``world_from_object`` None: the identity)."""
+    hand = as_pose(world_from_hand, "world_from_hand")
+    obj = as_pose(world_from_object, "world_from_object")
+    return build_request(object_id, 0, hand, obj, k, gripper), hand, obj
+
+
 def answer_from_response(
     resp: grasp_planner_pb2.NearestGraspsResponse,
     world_from_hand: FloatArray,
@@ -229,4 +244,36 @@ class SeqBook:
         self.last_delivered = resp.seq
         return answer_from_response(
             resp, entry.world_from_hand, entry.world_from_object, now - entry.sent_at
+        )
+
+
+class StreamState:
+    """What the sync and the asyncio nearest-grasps streams both hold: the object and the
+    query's k, gripper and rotation weight, the :class:`SeqBook`, the error that ended the
+    stream, whether it was closed, the open call and the reconnection count."""
+
+    def __init__(self, object_id: str, k: int, gripper: str, rotation_weight: float) -> None:
+        if k < 1:
+            raise InvalidInput(f"k must be >= 1, got {k}")
+        self.object_id = object_id
+        self.k = k
+        self.gripper = gripper
+        self.rotation_weight = rotation_weight
+        self._book = SeqBook()
+        self._error: Exception | None = None
+        self._closed = False
+        self._call: Any = None
+        self.reconnects = 0
+
+    def _new_request(
+        self, world_from_hand: FloatArray, world_from_object: FloatArray
+    ) -> grasp_planner_pb2.NearestGraspsRequest:
+        """The stream's next request (a new seq) for two checked poses (4, 4)."""
+        return self._book.add(
+            self.object_id,
+            world_from_hand,
+            world_from_object,
+            self.k,
+            self.gripper,
+            self.rotation_weight,
         )

@@ -38,10 +38,10 @@ from superq.v1 import (
 from ..core.errors import InvalidInput
 from .answers import (
     Answer,
-    SeqBook,
+    StreamState,
     answer_from_response,
     as_pose,
-    build_request,
+    nearest_request,
     plan_request,
     upload_request,
 )
@@ -64,7 +64,7 @@ class Superseded(LookupError):
     """The request was dropped because a newer pose replaced it while the stream reconnected."""
 
 
-class NearestStream:
+class NearestStream(StreamState):
     """One ``StreamNearestGrasps`` stream, kept open across server restarts.
 
     Thread-safe: ``submit``/``query`` may be called from the robot's control thread while the
@@ -80,23 +80,13 @@ class NearestStream:
         rotation_weight: float = 0.0,
         history: int = 256,
     ) -> None:
-        if k < 1:
-            raise InvalidInput(f"k must be >= 1, got {k}")
+        super().__init__(object_id, k, gripper, rotation_weight)
         self._client = client
-        self.object_id = object_id
-        self.k = k
-        self.gripper = gripper
-        self.rotation_weight = rotation_weight
-        self._book = SeqBook()
         self._cond = threading.Condition()
         self._outbox: Queue[grasp_planner_pb2.NearestGraspsRequest | None] = Queue()
         self._answers: dict[int, Answer] = {}
         self._order: deque[int] = deque(maxlen=history)
         self._latest: Answer | None = None
-        self._error: Exception | None = None
-        self._closed = False
-        self._call: Any = None
-        self.reconnects = 0
         self._thread = threading.Thread(
             target=self._run, name=f"sq-stream-{object_id[:16]}", daemon=True
         )
@@ -110,9 +100,7 @@ class NearestStream:
         obj = as_pose(world_from_object, "world_from_object")
         with self._cond:
             self._raise_if_failed()
-            req = self._book.add(
-                self.object_id, hand, obj, self.k, self.gripper, self.rotation_weight
-            )
+            req = self._new_request(hand, obj)
             self._outbox.put(req)
             return req.seq
 
@@ -302,9 +290,12 @@ class GraspPlannerClient:
                 f"grasp service at {self.config.address} not reachable"
             ) from None
 
-    def _unary(self, method: Any, request: Any, what: str) -> Any:
+    def _unary(self, method: Any, request: Any, what: str, timeout: float | None = None) -> Any:
+        """``method(request)`` with the deadline (default: the connection's ``timeout_s``),
+        waiting for the channel; a failure as the typed error naming ``what``."""
+        deadline = self.config.timeout_s if timeout is None else timeout
         try:
-            return method(request, timeout=self.config.timeout_s, wait_for_ready=True)
+            return method(request, timeout=deadline, wait_for_ready=True)
         except grpc.RpcError as err:
             raise typed_error(err, what) from None
 
@@ -362,9 +353,7 @@ class GraspPlannerClient:
         gripper: str = "spot",
     ) -> Answer:
         """One unary NearestGrasps query; grasps come back in the world frame."""
-        hand = as_pose(world_from_hand, "world_from_hand")
-        obj = as_pose(world_from_object, "world_from_object")
-        req = build_request(object_id, 0, hand, obj, k, gripper)
+        req, hand, obj = nearest_request(object_id, world_from_hand, world_from_object, k, gripper)
         t0 = time.perf_counter()
         resp = self._unary(self.planner.NearestGrasps, req, f"NearestGrasps({object_id})")
         return answer_from_response(resp, hand, obj, time.perf_counter() - t0)
@@ -380,10 +369,7 @@ class GraspPlannerClient:
         its references on the service (tens of seconds), hence the longer deadline."""
         req = locate_request(object_id, frame)
         t0 = time.perf_counter()
-        try:
-            resp = self.planner.Locate(req, timeout=timeout, wait_for_ready=True)
-        except grpc.RpcError as err:
-            raise typed_error(err, f"Locate({object_id})") from None
+        resp = self._unary(self.planner.Locate, req, f"Locate({object_id})", timeout)
         return located_from_response(resp, time.perf_counter() - t0)
 
     def stream(
