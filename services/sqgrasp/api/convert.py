@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from google.protobuf import json_format
@@ -52,6 +52,7 @@ if TYPE_CHECKING:
     from .engine_port import EngineAPI
 
 FloatArray = NDArray[np.float64]
+M = TypeVar("M", bound=Message)  # a protobuf message class
 
 DEFAULT_K = 5
 
@@ -81,7 +82,7 @@ def to_json(msg: Message) -> dict[str, Any]:
     return data
 
 
-def from_json(data: Mapping[str, Any], msg: Message, *, what: str) -> Message:
+def from_json(data: Mapping[str, Any], msg: M, *, what: str) -> M:
     """Parse proto3 JSON (camelCase or snake_case names) into ``msg``; unknown fields fail.
 
     Raises
@@ -90,9 +91,10 @@ def from_json(data: Mapping[str, Any], msg: Message, *, what: str) -> Message:
         naming the offending field, as json_format reports it.
     """
     try:
-        return json_format.ParseDict(data, msg, ignore_unknown_fields=False)
+        json_format.ParseDict(data, msg, ignore_unknown_fields=False)  # fills msg, returns it
     except json_format.ParseError as err:
         raise InvalidInput(f"{what}: {err}") from None
+    return msg
 
 
 # --- gripper --------------------------------------------------------------------------------

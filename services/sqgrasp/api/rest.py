@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 from fastapi import APIRouter, FastAPI, Path, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from google.protobuf.message import Message
 from prometheus_client import (
     CONTENT_TYPE_LATEST,
     CollectorRegistry,
@@ -133,7 +134,7 @@ _JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
 }
 
 
-def _json(msg: Any, status_code: int = 200) -> JSONResponse:
+def _json(msg: Message, status_code: int = 200) -> JSONResponse:
     return JSONResponse(convert.to_json(msg), status_code=status_code)
 
 
@@ -155,7 +156,7 @@ def _client(request: Request) -> str:
     return convert.client_of_peer(request.client.host if request.client else "unknown")
 
 
-def _parse(body: Any, msg: Any, what: str) -> Any:
+def _parse(body: BaseModel, msg: convert.M, what: str) -> convert.M:
     return convert.from_json(request_dict(body), msg, what=what)
 
 
