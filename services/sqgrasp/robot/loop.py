@@ -101,6 +101,12 @@ class LoopReport:
     true_grasp_error_m: float = float("nan")
     true_grasp_error_deg: float = float("nan")
 
+    def counted(self, answer: Answer) -> Answer:
+        """``answer``, counted among the loop's answers with its latency."""
+        self.answers += 1
+        self.latencies_s.append(answer.latency_s)
+        return answer
+
     def latency_ms(self, percentile: float) -> float | None:
         """A percentile of the per-answer latency [ms]; None before any answer."""
         if not self.latencies_s:
@@ -203,9 +209,7 @@ def _sim_ticker(
 
     def tick() -> Answer:
         t0 = time.perf_counter()
-        ans = stream.query(sim.world_from_hand, object_pose())
-        report.answers += 1
-        report.latencies_s.append(ans.latency_s)
+        ans = report.counted(stream.query(sim.world_from_hand, object_pose()))
         sim.step()
         if config.realtime:
             time.sleep(max(0.0, sim.dt - (time.perf_counter() - t0)))
@@ -403,9 +407,7 @@ def run_robot_loop(
 
     def tick() -> Answer:
         t0 = time.perf_counter()
-        ans = stream.query(robot.world_from_hand(), obj)
-        report.answers += 1
-        report.latencies_s.append(ans.latency_s)
+        ans = report.counted(stream.query(robot.world_from_hand(), obj))
         time.sleep(max(0.0, 1.0 / rate_hz - (time.perf_counter() - t0)))
         return ans
 
