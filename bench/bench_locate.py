@@ -2,7 +2,7 @@
 
 Scenes: the shared chairs (mp-chair2, mp-chair6) and one object of each of five categories
 of ``evaluation/objects.py`` (cart, bucket, box, suitcase, table; seed 0), each with the
-references the service makes for an uploaded mesh (``perception.references``: 40 views
+references the service makes for an uploaded mesh (``perception.references``: 80 views
 rendered with the procedural texture, default lighting). Queries: Spot's hand camera
 (640 x 480, f = 552 px) at 1.2-2.5 m from the object's centre, any azimuth, elevations
 5-50 deg, under another light (direction, ambient and brightness changed); every third view
@@ -12,7 +12,8 @@ frame, against each object's references.
 
 Figures per object, without and with the depth image: median and worst rotation error
 [deg], median translation error as a share of the distance, the share of views within
-5 deg / 5%, refusals of wrong objects / blank frames, median wall and CPU seconds per locate (the CPU time is what an idle 2-core machine
+5 deg / 5%, the views found but outside them (``off``: a wrong pose given; the rest of the
+views not within were refused), refusals of wrong objects / blank frames, median wall and CPU seconds per locate (the CPU time is what an idle 2-core machine
 would take: the work is single-threaded but for numpy's matrix products).
 Baseline in the same run: the colour-only pose from the single closest reference
 (``pool=1``, as the paper's code), on the same views.
@@ -109,7 +110,8 @@ def main() -> None:
     names = list(meshes)
     header = (
         f"{'object':<9} {'mode':<10} {'found':>6} {'r med':>6} {'r max':>6} {'t med %':>7} "
-        f"{'5deg/5%':>8} {'wrong':>6} {'blank':>6} {'s med':>6} {'s max':>6} {'cpu s':>6}"
+        f"{'5deg/5%':>8} {'off':>4} {'wrong':>6} {'blank':>6} {'s med':>6} {'s max':>6} "
+        f"{'cpu s':>6}"
     )
     print(header + "\n" + "-" * len(header))
     blank = np.full((SPOT_HAND_CAMERA.height, SPOT_HAND_CAMERA.width, 3), 255, np.uint8)
@@ -171,9 +173,11 @@ def main() -> None:
                     blank_ok = 1
             rot_a, rel_a = np.array(rot), np.array(rel)
             within = np.mean((rot_a <= 5.0) & (rel_a <= 0.05))
+            # Found but outside 5 deg / 5 %: a wrong pose given (a refusal is 180 deg, 100 %).
+            off = found - int(np.count_nonzero((rot_a <= 5.0) & (rel_a <= 0.05)))
             print(
                 f"{name:<9} {mode:<10} {found:>3}/{len(rot):<2} {np.median(rot_a):6.2f} "
-                f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% "
+                f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% {off:>4} "
                 + (
                     f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 "
                     if mode != "pool=1"

@@ -32,7 +32,14 @@ from scipy.spatial.transform import Rotation
 from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform
 from ..model_builder.camera import Intrinsics
-from .object_pose import MIN_INLIERS, _check_image, reprojection_rms, sift_features, solve_pnp
+from .object_pose import (
+    MIN_INLIERS,
+    WIDER_POOL,
+    _check_image,
+    reprojection_rms,
+    sift_features,
+    solve_pnp,
+)
 from .references import ReferenceSet
 
 FloatArray = NDArray[np.float64]
@@ -133,9 +140,11 @@ def locate(
         sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers, stacked=stacked)
     except FailedPrecondition:
         # A far or thin object has too few keypoints at the image's own scale: once more on
-        # the upsampled image (4x the SIFT time, only when the first try failed).
+        # the upsampled image (4x the SIFT time, only when the first try failed), and only
+        # then, on those finer features, the wider pool of references (the last resort:
+        # more outliers, so checked for ambiguity).
         query = sift_features(rgb, mask=mask, upsample=True)
-        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked)
+        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked, wider_pool=WIDER_POOL)
     camera_from_object = sol.camera_from_object
     fractions = (float("nan"),) * 3
     if depth is not None:

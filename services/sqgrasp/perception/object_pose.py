@@ -38,6 +38,8 @@ RATIO = 0.8  # Lowe's ratio test on descriptor distances
 MIN_INLIERS = 15  # fewer PnP inliers than this: the object is not considered found
 MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
 CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
+WIDER_POOL = 8  # when those give too few inliers: this many, with an ambiguity check
+MAX_VIEW_TURN_DEG = 45.0  # wider pool: a match's reference sees its point within this of us
 MAX_FEATURES = 2048  # SIFT keypoints per image (the largest-scale ones)
 _MARGIN_PX = 24  # around a mask's box: beyond SIFT's descriptor windows at the scales that matter
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
@@ -298,41 +300,112 @@ def solve_pnp(
     pool: int = CANDIDATE_REFERENCES,
     max_error_px: float = MAX_ERROR_PX,
     stacked: StackedDescriptors | None = None,
+    wider_pool: int | None = None,
 ) -> PnPSolution:
     """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
     3-D points are all in the object frame) into one PnP. ``stacked``: the references'
     :class:`StackedDescriptors`, made once for a reference set (else here, per call).
 
+    ``wider_pool``: when ``pool`` gives too few inliers, the best ``wider_pool`` references'
+    matches once more (a view between references spreads its few matches over more of
+    them). More matches are more outliers, and on a symmetric object some of those agree on
+    the turned pose: in the wider pool an inlier counts only when its reference saw its
+    point from near this camera's direction (:func:`_seen_alike`), and the pose is kept only
+    when the matches it leaves out agree on no other pose with half as many inliers
+    (:func:`_ambiguous`).
+
     Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
     ``min_inliers`` matches agree on one pose within ``max_error_px`` (the object is not
-    in the image, or not this object).
+    in the image, or not this object), or when the wider pool's pose is ambiguous.
     """
     if not references:
         raise InvalidInput("object pose estimation needs at least one reference view")
-    if not (isinstance(pool, int) and pool >= 1):
-        raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
+    for p in (pool, wider_pool):
+        if p is not None and not (isinstance(p, int) and p >= 1):
+            raise InvalidInput(f"pool must be an integer >= 1, got {p!r}")
     if stacked is None:
         stacked = StackedDescriptors.of(references)
     elif len(stacked.offsets) != len(references) + 1:
         raise InvalidInput("the stacked descriptors are not those of the references")
     pairs = match_views(query, stacked)
-    order = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))[:pool]
-    # A query keypoint matched in several references counts once per match: RANSAC keeps
-    # the consistent ones.
-    xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
-    xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
-    solved = _pnp(xy, xyz, intr, max_error_px) if len(xy) >= max(min_inliers, 4) else None
-    n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
-    if solved is None or n_in < min_inliers:
-        counts = ", ".join(str(len(pairs[i])) for i in order)
-        raise FailedPrecondition(
-            f"no reliable pose: {n_in} inliers, at least {min_inliers} needed (the best "
-            f"references gave {counts} SIFT matches of {len(query.xy)} keypoints): the "
-            f"object is not in view, or not this object"
-        )
-    camera_from_object, inl = solved
-    rms = reprojection_rms(camera_from_object, xy[inl], xyz[inl], intr)
-    return PnPSolution(camera_from_object, tuple(order), len(xy), n_in, rms, xy[inl], xyz[inl])
+    by_matches = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))
+    pools = [pool] if wider_pool is None or wider_pool <= pool else [pool, wider_pool]
+    reason = ""
+    for size in pools:
+        order = by_matches[:size]
+        # A query keypoint matched in several references counts once per match: RANSAC
+        # keeps the consistent ones.
+        xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
+        xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
+        source = np.concatenate([np.full(len(pairs[r]), r) for r in order])
+        solved = _pnp(xy, xyz, intr, max_error_px) if len(xy) >= max(min_inliers, 4) else None
+        if solved is not None and size != pool:
+            # A point matched in a reference that sees the object from far around (over
+            # MAX_VIEW_TURN_DEG from this camera) cannot be seen here: not an inlier.
+            seen = _seen_alike(solved[0], xyz, source, references)
+            solved = (solved[0], solved[1] & seen)
+        n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
+        counts = ", ".join(str(len(pairs[i])) for i in by_matches[:pool])
+        if solved is None or n_in < min_inliers:
+            reason = (
+                f"no reliable pose: {n_in} inliers, at least {min_inliers} needed (the best "
+                f"references gave {counts} SIFT matches of {len(query.xy)} keypoints): the "
+                f"object is not in view, or not this object"
+            )
+            continue
+        camera_from_object, inl = solved
+        if size != pool:
+            rival = _ambiguous(camera_from_object, inl, xy, xyz, intr, max_error_px)
+            if rival is not None:
+                reason = (
+                    f"no reliable pose: {n_in} inliers from the best {size} references, but "
+                    f"{rival} of the other matches agree on another pose (a symmetric object "
+                    f"or a repeated pattern)"
+                )
+                continue
+        rms = reprojection_rms(camera_from_object, xy[inl], xyz[inl], intr)
+        return PnPSolution(camera_from_object, tuple(order), len(xy), n_in, rms, xy[inl], xyz[inl])
+    raise FailedPrecondition(reason)
+
+
+def _seen_alike(
+    camera_from_object: FloatArray,
+    xyz: FloatArray,
+    source: NDArray[np.intp],
+    references: list[LiftedView],
+) -> NDArray[np.bool_]:
+    """(n,) bool: the matches whose reference camera looks at the point ``xyz`` (n, 3, object
+    frame) from within ``MAX_VIEW_TURN_DEG`` of the direction this camera does."""
+    here = np.linalg.inv(camera_from_object)[:3, 3]
+    there = np.stack([references[r].object_from_camera[:3, 3] for r in source])
+    a, b = here - xyz, there - xyz
+    cos = np.einsum("ij,ij->i", a, b) / np.maximum(
+        np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12
+    )
+    return cos >= np.cos(np.radians(MAX_VIEW_TURN_DEG))
+
+
+def _ambiguous(
+    camera_from_object: FloatArray,
+    inliers: NDArray[np.bool_],
+    xy: FloatArray,
+    xyz: FloatArray,
+    intr: Intrinsics,
+    max_error_px: float,
+) -> int | None:
+    """The inlier count of another pose (over 10 deg or 10 % of the distance away) that
+    the matches outside ``inliers`` agree on with at least half as many inliers, else None."""
+    rest = ~inliers
+    n_in = int(np.count_nonzero(inliers))
+    if np.count_nonzero(rest) < max(4, n_in // 2):
+        return None
+    other = _pnp(xy[rest], xyz[rest], intr, max_error_px)
+    if other is None or 2 * int(np.count_nonzero(other[1])) < n_in:
+        return None
+    a, b = camera_from_object, other[0]
+    turn = np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
+    shift = np.linalg.norm(a[:3, 3] - b[:3, 3]) / max(float(np.linalg.norm(a[:3, 3])), 1e-9)
+    return int(np.count_nonzero(other[1])) if turn > 10.0 or shift > 0.1 else None
 
 
 def reprojection_rms(

@@ -4,7 +4,7 @@ The Engine owns one :class:`Locating` and delegates ``references`` and ``locate`
 The references of a mesh (``perception.references``) are an artifact keyed by the mesh id,
 the reference parameters and ``REFERENCES_VERSION``: a built model's own views when the
 mesh was built from images, else ``Settings.reference_views`` views rendered from the
-mesh. They are made on the object's first Locate (10-30 s on 2 cores for 40 views) under
+mesh. They are made on the object's first Locate (5-15 s on 2 cores for 80 views) under
 a per-id lock, and the decoded sets of the last few objects are kept in memory.
 """
 

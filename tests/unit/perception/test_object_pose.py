@@ -256,3 +256,45 @@ def test_matching_every_view_in_one_product_gives_each_views_pairs(box, referenc
     assert len(got) == len(views) and sum(len(p) for p in got) > 50
     for pairs, view in zip(got, views, strict=True):
         np.testing.assert_array_equal(pairs, op.match(query, view))
+
+
+def test_a_pose_that_other_matches_contradict_is_ambiguous() -> None:
+    """20 matches agree on one pose; 14 others on the object turned 180 deg about its axis
+    (a symmetric object's other face): ambiguous. With those 14 scattered instead: not."""
+    rng = np.random.default_rng(5)
+    cam = np.eye(4)
+    cam[:3, 3] = [0.0, 0.0, 2.0]
+    turned = cam.copy()
+    turned[:3, :3] = Rotation.from_euler("y", 180.0, degrees=True).as_matrix()
+    xyz = rng.uniform(-0.3, 0.3, (34, 3))
+
+    def project(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        c = pts @ pose[:3, :3].T + pose[:3, 3]
+        return np.stack(
+            [CAMERA.fx * c[:, 0] / c[:, 2] + CAMERA.cx, CAMERA.fy * c[:, 1] / c[:, 2] + CAMERA.cy],
+            1,
+        )
+
+    xy = np.concatenate([project(cam, xyz[:20]), project(turned, xyz[20:])])
+    inliers = np.arange(34) < 20
+    assert op._ambiguous(cam, inliers, xy, xyz, CAMERA, op.MAX_ERROR_PX) == 14
+    scattered = xy.copy()
+    scattered[20:] = rng.uniform([0, 0], [CAMERA.width, CAMERA.height], (14, 2))
+    assert op._ambiguous(cam, inliers, scattered, xyz, CAMERA, op.MAX_ERROR_PX) is None
+
+
+def test_a_match_from_a_reference_behind_the_object_is_not_seen_alike() -> None:
+    """A point's reference camera 30 deg round from this one sees it alike; one behind the
+    object, or 60 deg round, does not."""
+    camera_from_object = np.linalg.inv(look_at(np.array([2.0, 0.0, 0.0]), np.zeros(3)))
+    refs = [
+        op.LiftedView(np.zeros((0, 3)), np.zeros((0, 128), np.float32), look_at(eye, np.zeros(3)))
+        for eye in (
+            2.0 * np.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 0.0]),
+            np.array([-2.0, 0.0, 0.0]),
+            2.0 * np.array([np.cos(np.radians(60)), np.sin(np.radians(60)), 0.0]),
+        )
+    ]
+    points = np.zeros((3, 3))
+    seen = op._seen_alike(camera_from_object, points, np.array([0, 1, 2]), refs)
+    np.testing.assert_array_equal(seen, [True, False, False])
