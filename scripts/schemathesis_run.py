@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     from sqgrasp.store import open_store
 
     register_all()
+    check_names = [check.__name__ for check in all_checks()]
     with tempfile.TemporaryDirectory(prefix="sqgrasp-schemathesis-") as tmp:
         settings = Settings(store=tmp)
         store = open_store(settings.store, settings.max_artifact_bytes, settings.artifact_ttl_s)
@@ -77,8 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     print("statuses:", ", ".join(f"{s}: {n}" for s, n in sorted(tally.statuses.items())))
     print(f"5xx: {tally.server_errors}")
     print("failures per check:")
-    for check in all_checks():
-        print(f"  {check.__name__}: {tally.failures.get(check.__name__, 0)}")
+    for name in dict.fromkeys([*check_names, *tally.failures]):
+        print(f"  {name}: {tally.failures.get(name, 0)}")
     if tally.unsatisfiable:
         print("no cases (unsatisfiable):", ", ".join(tally.unsatisfiable))
     for example in tally.examples.values():

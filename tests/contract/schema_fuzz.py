@@ -52,11 +52,32 @@ _EXPORTS = {
 }
 
 
+def _ascii_ply(mesh: trimesh.Trimesh) -> bytes:
+    """ASCII PLY with every coordinate as Python prints it (trimesh's ASCII PLY has a fixed
+    number of decimals, which a mesh far under a file unit across does not survive)."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    lines = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(v)}",
+        "property double x",
+        "property double y",
+        "property double z",
+        f"element face {len(f)}",
+        "property list uchar int vertex_indices",
+        "end_header",
+        *(" ".join(repr(float(c)) for c in row) for row in v),
+        *("3 " + " ".join(str(int(i)) for i in row) for row in f),
+    ]
+    return ("\n".join(lines) + "\n").encode()
+
+
 def _export(mesh: trimesh.Trimesh, how: str) -> bytes:
     if how == "ply_ascii":
-        out = mesh.export(file_type="ply", encoding="ascii")
-    else:
-        out = mesh.export(file_type=how)
+        return _ascii_ply(mesh)
+    # the text formats with all 17 significant digits: the mesh may be 1e-9 file units across
+    extra = {"digits": 17} if how in ("obj", "off") else {}
+    out = mesh.export(file_type=how, **extra)
     return out.encode() if isinstance(out, str) else bytes(out)
 
 

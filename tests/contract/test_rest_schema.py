@@ -120,12 +120,13 @@ def test_every_route_documents_its_error_statuses(fuzz_schema: Any) -> None:
                     assert {"202", "429"} <= codes, path
 
 
+@pytest.mark.parametrize("scale", [1e-6, 1e-3, 1e6])  # the schema's bounds, and millimetres
 @pytest.mark.parametrize("fmt", sorted(set(MEDIA_TYPES.values())))
-def test_the_mesh_strategies_make_meshes_the_intake_takes(fmt: str) -> None:
-    @given(data=mesh_files(fmt, scale=1e-3))
-    @settings(max_examples=8, deadline=None, database=None, derandomize=True)
+def test_the_mesh_strategies_make_meshes_the_intake_takes(fmt: str, scale: float) -> None:
+    @given(data=mesh_files(fmt, scale=scale))
+    @settings(max_examples=6, deadline=None, database=None, derandomize=True)
     def check(data: bytes) -> None:
-        mesh = load_mesh_bytes(data, fmt, 1e-3)
+        mesh = load_mesh_bytes(data, fmt, scale)
         assert len(mesh.faces) >= 4
 
     check()
