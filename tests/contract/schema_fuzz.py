@@ -89,7 +89,7 @@ def mesh_files(draw: st.DrawFn, fmt: str, scale: float = 1.0) -> bytes:
     if kind == "box":
         mesh = trimesh.creation.box((1.0, 1.0, 1.0))
     elif kind == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=draw(st.integers(0, 2)))
+        mesh = trimesh.creation.icosphere(subdivisions=draw(st.integers(0, 2)), radius=0.5)
     else:
         mesh = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=draw(st.integers(3, 12)))
     stretch = np.array([draw(st.floats(0.2, 1.0)) for _ in range(3)])

@@ -128,6 +128,8 @@ def test_the_mesh_strategies_make_meshes_the_intake_takes(fmt: str, scale: float
     def check(data: bytes) -> None:
         mesh = load_mesh_bytes(data, fmt, scale)
         assert len(mesh.faces) >= 4
+        # within the intake's [1 mm, 50 m] with the strategy's margin (2 mm, 40 m)
+        assert 2e-3 * 0.999 <= max(mesh.extents) <= 40.0 * 1.001
 
     check()
 
