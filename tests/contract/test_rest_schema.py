@@ -6,7 +6,7 @@ and headers, bodies that match the response models, every schema-valid request a
 
 The OpenAPI states the real bounds (``api.schemas``, ``api.upload_form``); file contents and
 the rules across fields are met by the generation of ``schema_fuzz`` (real meshes and
-images). Bounded here (20 cases per route and mode, about 560 in all); the >= 10,000-case run
+images). Bounded here (20 cases per route and mode, 404 in all); the >= 10,000-case run
 is ``scripts/schemathesis_run.py`` (docs/reliability.md).
 
 Driven through hypothesis directly (``operation.as_strategy()``): schemathesis' pytest
