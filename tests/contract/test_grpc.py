@@ -146,7 +146,8 @@ def test_upload_and_get_mesh(decomposer: Any, chair_ply: bytes) -> None:
 
 def test_upload_takes_the_objects_frame(decomposer: Any, chair_ply: bytes) -> None:
     """The box chair is z-up: named as y-up, its 0.9 m height turns to -y (z becomes -y), and
-    object_from_mesh then lifts it 1 m; a non-unit quaternion there is INVALID_ARGUMENT."""
+    object_from_mesh then lifts it 1 m; a quaternion with a component beyond 1 there is
+    INVALID_ARGUMENT."""
     up = decomposer.UploadMesh(
         decomposer_pb2.UploadMeshRequest(
             data=chair_ply,

@@ -444,7 +444,8 @@ def test_upload_takes_the_objects_frame_and_refuses_a_bad_one(
     client: Any, chair_ply: bytes
 ) -> None:
     """up_axis and object_from_mesh (a JSON Pose) turn the mesh into the object frame; a bad
-    axis, bad JSON or a non-unit quaternion is a 422 naming the field, and stores nothing."""
+    axis, bad JSON or a quaternion with a component beyond 1 is a 422 naming the field, and
+    stores nothing."""
     import trimesh
 
     plain = client.post("/v1/meshes", files={"file": ("c.ply", chair_ply)}).json()
