@@ -11,7 +11,9 @@ consistently: corners are merged by position (exactly, after rounding to a quant
 edge shared by exactly two faces joins them, and a breadth-first walk from one face of each
 patch flips a face whenever it traverses the shared edge in the same direction as its
 predecessor. Edges of three or more faces (parts touching along an edge) join nothing.
-Which of its two orientations a patch ends up with does not matter: the stage uses ``|w|``.
+Each patch then faces outward (positive enclosed volume): the stage uses ``|w|``, which
+for closed parts that overlap is 2 in the overlap only if both are wound the same way
+(a patch wound inward would cancel the other to 0 there).
 """
 
 from __future__ import annotations
@@ -67,8 +69,6 @@ def orient_consistently(tri: FloatArray, length_scale: float) -> tuple[FloatArra
     if f == 0:
         return tri.copy(), 0
     pairs, same = _two_face_edges(_merged_corners(tri, length_scale))
-    if not np.any(same):
-        return tri.copy(), 0
     # Edge weights 1 (consistent) and 2 (one of the two must flip); a virtual root f joins
     # one face of every patch so one breadth-first walk visits them all.
     graph = sparse.coo_matrix(
@@ -98,4 +98,14 @@ def orient_consistently(tri: FloatArray, length_scale: float) -> tuple[FloatArra
         up[:f] = up[up[:f]]
     out = tri.copy()
     out[flip[:f]] = out[flip[:f]][:, ::-1]
-    return out, int(np.count_nonzero(flip[:f]))
+    # Each patch outward (positive enclosed volume, about its own centroid), so that
+    # overlapping closed parts add up (winding 2 in an overlap) instead of cancelling.
+    centre = np.zeros((n_comp, 3))
+    np.add.at(centre, label, out.mean(axis=1))
+    centre /= np.bincount(label, minlength=n_comp)[:, None]
+    rel = out - centre[label][:, None, :]
+    volume = np.zeros(n_comp)
+    np.add.at(volume, label, np.einsum("ij,ij->i", rel[:, 0], np.cross(rel[:, 1], rel[:, 2])))
+    inward = volume[label] < 0
+    out[inward] = out[inward][:, ::-1]
+    return out, int(np.count_nonzero(flip[:f] ^ inward))

@@ -11,6 +11,8 @@ intersecting, nested or duplicated parts.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -20,6 +22,7 @@ from scipy.sparse.csgraph import connected_components
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 States = NDArray[np.int8]
+Crossings = Callable[[FloatArray, FloatArray], tuple[NDArray[np.int32], NDArray[np.bool_]]]
 
 EXTERIOR, UNKNOWN, INTERIOR = np.int8(1), np.int8(0), np.int8(-1)
 
@@ -27,7 +30,7 @@ EXTERIOR, UNKNOWN, INTERIOR = np.int8(1), np.int8(0), np.int8(-1)
 # surface exactly half-way between two grid points must not count as "not crossed".
 _MARGIN = 1.0 + 1e-9
 _SIX = ndimage.generate_binary_structure(3, 1)
-# Probe distances beyond the nearest surface point for the one-crossing rule [voxels].
+# Probe distances beyond the nearest surface point for the crossings rule [voxels].
 _CROSS_PROBES = (0.75, 1.25, 1.75, 2.5)
 # Certificates for near points are looked for among grid points within this many voxels.
 _CERTIFY_RADIUS = 2
@@ -168,20 +171,28 @@ def near_signs(
     points: FloatArray,
     foot: FloatArray,
     normal: FloatArray,
+    crossings: Crossings,
+    winding: Callable[[FloatArray], FloatArray],
 ) -> tuple[NDArray[np.int8], dict[str, int]]:
     """Signs (+1 outside, -1 inside) of the grid points within half a voxel of the surface.
 
     1. *Certified*: the nearest grid point ``b`` within 2 voxels that already has a label
        and a certified segment (``lb[a] + lb[b] > |a - b|``) gives its label; decided
        near points serve as ``b`` for later ones.
-    2. *One crossing*: a point with no certified neighbour is in a part or gap thinner
+    2. *Crossings*: a point with no certified neighbour is in a part or gap thinner
        than about a voxel. Its nearest surface point ``q`` is on a face it sees directly;
-       a labelled grid point just beyond that face (``q - t u``, ``u`` from ``q`` toward
-       the point, t = 0.75 .. 2.5 voxels) is on the other side of one surface, so the
-       point takes the opposite label: inside a thin plate, outside in a thin gap.
-       (Wrong only where that face is an internal face of an intersecting soup inside a
-       thin part; counted as ``crossed``.)
-    3. Otherwise outside (conservative for grasping); counted as ``undecided``.
+       a labelled grid point ``b`` just beyond that face (``q - t u``, ``u`` from ``q``
+       toward the point, t = 0.75 .. 2.5 voxels) gives its label, flipped once per
+       triangle the segment from the point to ``b`` crosses (``crossings``): inside a
+       thin plate (one face to the outside), outside in a thin gap or just outside a
+       plate thinner than ``t`` (the segment crosses the whole plate, two faces). A probe
+       whose segment grazes an edge is skipped for the next ``t``. Parity is wrong where
+       the segment passes an internal face of two intersecting parts of a soup, so an
+       even count (>= 2, ``crossed_twice``) is settled by the winding number instead:
+       0 in a gap or beside a plate, 1 or more inside overlapping parts. (Counted as
+       ``crossed``.)
+    3. Otherwise (every probe grazed an edge, or none was labelled) the winding number
+       decides; counted as ``undecided``.
 
     Parameters
     ----------
@@ -191,6 +202,11 @@ def near_signs(
     near : (p,) int, flat indices of the near points.
     points, foot : (p, 3) float [m], the near points and their nearest surface points.
     normal : (p, 3) float, unit normal of each nearest face (any orientation).
+    crossings : ``crossings(a, b)`` of (k, 3) segment ends [m] -> (k,) counts of surface
+        triangles crossed and (k,) bool grazing flags (:func:`._sdf_crossings.segment_crossings`).
+    winding : ``winding(points)`` of (k, 3) points [m] -> (k,) ``|w|``, the generalised
+        winding number of the (consistently wound) surface; asked only where a segment
+        crossed an even number (>= 2) of faces, or where no probe decided.
 
     Returns
     -------
@@ -221,7 +237,7 @@ def near_signs(
         flat_states[near[idx[hit]]] = s[hit]
         todo[idx[hit]] = False
         certified += int(hit.sum())
-    crossed = 0
+    crossed = crossed_twice = winding_decided = 0
     if todo.any():
         idx = np.flatnonzero(todo)
         u = points[idx] - foot[idx]
@@ -240,16 +256,31 @@ def near_signs(
             ok = np.all((ijk >= 0) & (ijk < n), axis=1)
             ijk = np.where(ok[:, None], ijk, 0)
             b = (ijk[:, 0] * n + ijk[:, 1]) * n + ijk[:, 2]
-            beyond = np.einsum("ij,ij->i", origin + spacing * ijk - foot[j], u[live]) < 0
             s = flat_states[b]
-            hit = ok & beyond & (s != UNKNOWN)
-            flat_states[near[j[hit]]] = -s[hit]
+            cand = np.flatnonzero(ok & (s != UNKNOWN))
+            count, grazing = crossings(points[j[cand]], origin + spacing * ijk[cand])
+            hit, count = cand[~grazing], count[~grazing]
+            label = np.where(count % 2 == 1, -s[hit], s[hit]).astype(np.int8)
+            even = np.flatnonzero((count > 0) & (count % 2 == 0))
+            if len(even):
+                # Two or more faces crossed: a thin gap or beside a thin plate, unless the
+                # segment passed an internal face of overlapping parts, where parity is
+                # wrong and the winding number (inside: |w| >= 1/2) is right.
+                inside = winding(points[j[hit[even]]]) >= 0.5
+                label[even] = np.where(inside, INTERIOR, EXTERIOR)
+                crossed_twice += len(even)
+                winding_decided += int(np.count_nonzero(inside))
+            flat_states[near[j[hit]]] = label
             todo[j[hit]] = False
-            crossed += int(hit.sum())
+            crossed += len(hit)
     undecided = int(todo.sum())
-    flat_states[near[todo]] = EXTERIOR
+    if undecided:  # every probe's segment grazed an edge, or no probe was labelled
+        inside = winding(points[todo]) >= 0.5
+        flat_states[near[todo]] = np.where(inside, INTERIOR, EXTERIOR)
     return flat_states[near].copy(), {
         "certified": certified,
         "crossed": crossed,
+        "crossed_twice": crossed_twice,
+        "crossed_twice_inside": winding_decided,
         "undecided": undecided,
     }

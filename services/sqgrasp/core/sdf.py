@@ -56,8 +56,13 @@ meshes have holes.
    oppositely) keep their signs: on the shared chairs the exterior's ``|w|`` stays below
    0.17, no probe leaks, and no sign changes.
 5. *Thin parts.* A near point with no certified neighbour is in a part (or gap) thinner
-   than ~a voxel; it takes the opposite label of a labelled grid point just beyond its
-   nearest face (one surface crossed): inside a thin plate, outside in a thin gap.
+   than ~a voxel; it takes the label of a labelled grid point just beyond its nearest
+   face, flipped once per triangle the segment between them crosses (exact segment-
+   triangle tests, ``_sdf_crossings``): inside a thin plate, outside in a thin gap, and
+   outside just beside a plate thinner than the probe distance, which the segment crosses
+   whole. (Taking "one face crossed, so the opposite label" put the 4 mm gap at the crease
+   of an A-frame sign's boards, and grid points within 0.1 mm outside its boards, inside:
+   570 wrong points, and a spurious SQ in the crease.)
 
 Limits
 ------
@@ -108,10 +113,11 @@ import trimesh
 from scipy import ndimage
 
 from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles
+from ._sdf_crossings import segment_crossings
 from ._sdf_orient import orient_consistently
 from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
 from ._sdf_triangles import unique_triangles
-from ._sdf_winding import leaked_interior
+from ._sdf_winding import LEAF_VOXELS, build_winding_tree, leaked_interior, winding_numbers
 from .constants import DEFAULT_RESOLUTION
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
@@ -242,6 +248,7 @@ def build_sdf(
         np.floor((vertices.max(0) - origin) / spacing).astype(np.int64),
     )
     winding_counts: dict[str, int] = {}
+    wound = tri  # the triangles the winding number is taken of (consistently wound if needed)
     if winding:
         leaked, winding_counts = leaked_interior(
             states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box
@@ -252,6 +259,7 @@ def build_sdf(
             oriented, flipped = orient_consistently(tri, spacing * (n - 1))
             winding_counts["winding_faces_flipped"] = flipped
             if flipped:
+                wound = oriented
                 leaked, counts = leaked_interior(
                     states == EXTERIOR, near_grid.reshape(n, n, n), oriented, origin, spacing, box
                 )
@@ -259,8 +267,28 @@ def build_sdf(
         states[leaked] = INTERIOR
     lap("winding")
     sign = states.reshape(-1)[flat]
+    kc = cell_size(n)
+    cells, start, entries = res.get("buckets") or bucket_triangles(tri, origin, spacing, n, kc)[:3]
+
+    def crossings(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return segment_crossings(a, b, tri, cells, start, entries, origin, spacing, n, kc)
+
+    def winding_at(p: np.ndarray) -> np.ndarray:
+        side = spacing * n
+        tree = build_winding_tree(wound, origin - 0.5 * spacing, side, LEAF_VOXELS * spacing)
+        return np.abs(winding_numbers(tree, p))
+
     nsign, near_counts = near_signs(
-        states, lb_grid, spacing, origin, flat[near], points[near], foot[near], res["normal"][near]
+        states,
+        lb_grid,
+        spacing,
+        origin,
+        flat[near],
+        points[near],
+        foot[near],
+        res["normal"][near],
+        crossings,
+        winding_at,
     )
     sign[near] = nsign
     values = np.where(states.reshape(-1) == -1, -trunc, trunc)
@@ -310,7 +338,9 @@ def cell_distances(
     dict with ``flat`` (p,) sorted flat grid indices, ``points`` (p, 3) [m], ``dist`` (p,)
     [m] (exact below the radius, ``inf`` beyond), ``lb`` (p,) [m] = min(dist, radius),
     ``exact`` (p,) bool (all True), ``foot`` (p, 3) [m] the nearest surface points,
-    ``normal`` (p, 3) unit normals of the nearest faces (any orientation), ``info`` counts.
+    ``normal`` (p, 3) unit normals of the nearest faces (any orientation), ``buckets`` the
+    cell lists (cell_index, start, entries) of :func:`._sdf_cells.bucket_triangles`,
+    ``info`` counts.
     """
     radius_vox = max(float(band_voxels), MIN_SEARCH_VOXELS)
     radius = radius_vox * spacing * (1.0 + 1e-12)
@@ -338,6 +368,7 @@ def cell_distances(
         "exact": np.ones(len(flat), dtype=bool),
         "foot": foot,
         "normal": normal,
+        "buckets": buckets[:3],  # reused by the sign stage's segment crossings
         "info": {
             "method": "exact point-triangle distance in band (cell-bucketed triangle search)",
             "cell_entries": int(len(buckets[2])),

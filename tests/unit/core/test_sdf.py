@@ -136,6 +136,41 @@ def test_soup_of_intersecting_boxes_with_flipped_winding() -> None:
     np.testing.assert_allclose(np.abs(v[out]), np.minimum(union[out], g.truncation), atol=1e-9)
 
 
+def _board(
+    thickness: float, length: float, width: float, lean: float
+) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """A board leaning by ``lean`` [rad] about y, its foot edge's middle at the origin.
+
+    Returns the mesh and its world_from_board (4, 4) [m]."""
+    world_from_board = trimesh.transformations.rotation_matrix(lean, [0, 1, 0])
+    world_from_board[:3, 3] = world_from_board[:3, :3] @ [0.0, 0.0, length / 2]
+    return box_mesh([thickness, width, length], world_from_board), world_from_board
+
+
+def _board_sdf(p: np.ndarray, size: list[float], world_from_board: np.ndarray) -> np.ndarray:
+    local = (p - world_from_board[:3, 3]) @ world_from_board[:3, :3]
+    return _box_sdf(local, np.asarray(size) / 2, np.zeros(3))
+
+
+@pytest.mark.parametrize("lean", [0.13, 0.23])
+def test_boards_thinner_than_a_voxel_meeting_at_a_crease(lean: float) -> None:
+    # Two 4 mm boards (a third of a voxel) leaning apart from a shared foot, a V: grid
+    # points in the gap of the crease and just outside a board reach a labelled point
+    # only through a whole board (two faces), so they are outside; inside a board, one face.
+    size = [0.004, 0.6, 1.0]
+    left, left_pose = _board(size[0], size[2], size[1], -lean)
+    right, right_pose = _board(size[0], size[2], size[1], lean)
+    g = compute_sdf(trimesh.util.concatenate([left, right]), resolution=100)
+    p, v = g.points(), g.values.ravel()
+    union = np.minimum(_board_sdf(p, size, left_pose), _board_sdf(p, size, right_pose))
+    decided = np.abs(union) > 1e-6 * g.spacing
+    wrong = decided & (np.sign(v) != np.sign(union))
+    assert np.count_nonzero(union < 0) > 1000  # the boards do have grid points inside
+    # Only at the foot, where the boards overlap, may an internal face fool the parity.
+    assert not np.any(wrong & (p[:, 2] > 0.02)), np.round(p[wrong][:5], 4)
+    assert wrong.sum() <= 0.01 * np.count_nonzero(union < 0)
+
+
 def test_open_sheet_is_outside_from_both_sides() -> None:
     sheet = trimesh.Trimesh(
         vertices=[[-0.2, -0.2, 0.0], [0.2, -0.2, 0.0], [0.2, 0.2, 0.0], [-0.2, 0.2, 0.0]],
