@@ -441,8 +441,10 @@ def test_iteration_setup_is_the_numpy_form() -> None:
         diff = np.clip(d[keep][inside], -trunc, trunc) - sub[keep][inside]
         p = np.exp(-(diff * diff) / (2.0 * sigma2))
         want[inside] = p / (const + p)
-        np.testing.assert_array_equal(weight, want)
-        np.testing.assert_array_equal(sqrt_w, np.sqrt(want))
+        # numpy's exp is its own SIMD code, chosen by the CPU; the kernel's is LLVM's libm:
+        # they may differ by an ulp on some CPUs (seen on an AMD EPYC), so not bit for bit.
+        np.testing.assert_allclose(weight, want, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(sqrt_w, np.sqrt(want), rtol=1e-14, atol=0)
         limit = np.maximum(np.minimum(np.abs((corners - x8[5:8]) @ rot).mean(axis=0), 1.0), lb[2:5])
         np.testing.assert_array_equal(ub_x, np.concatenate([ub[:2], limit, ub[5:]]))
         np.testing.assert_array_equal(x8_c, np.clip(x8, lb, ub_x))
