@@ -21,17 +21,27 @@ thickness:
    percentile of the points' first-order (Taubin) distances to the surface. A group the
    best shape does not explain within ``fit_voxels`` (an L of two slats, a frame, an arc of
    a rim, a curved wall) is cut in two across its longest axis, and each half is fitted
-   again, up to ``max_depth`` cuts deep.
+   again, up to ``max_depth`` cuts deep. Two plates at an angle are first parted by their
+   normals where that makes both halves fit (a V of two boards touching at a crease,
+   which no cut through space parts there). A fit's surface lying inside the SQs already
+   there needs no samples, so the rest of a seat around another SQ's round patch is one
+   box overlapping the patch, not dozens of pieces around its rim.
 
 The thickness comes from the samples on both faces of a part, so it is right to a fraction
 of a millimetre whatever the grid (a sheet modelled as one layer of faces gets the floor
 ``min_half_thickness``). Grasps are still validated on the original mesh, so an SQ that is
 a little thick cannot make an invalid grasp valid; it only places candidates.
-Before the new ones are fitted, each input SQ thinner than a voxel (smallest semi-axis,
+Before the new ones are fitted, each face of an input SQ that stands off the object (the
+SDF outside at most of nine probes across it) is pulled in to the outermost surface sample
+it holds on a face across that axis: Marching Primitives sees the SDF only at grid
+points, so a face may sit up to a voxel off the surface between two grid planes without
+changing its fit (a folding chair's 2 cm seat came out 3.2 cm thick: true IoU 0.74 at
+grid IoU 0.98; 0.97 after). Faces inside the object (between SQs of one part) stay.
+Also before, each input SQ thinner than a voxel (smallest semi-axis,
 ``tighten_voxels``) is refitted the same way to the surface samples it holds, where that
 fit is tight and smaller: Marching Primitives' SQs on a 4 mm board are about a voxel thick
-(an A-frame sign: true IoU 0.76 -> 0.90). The other input SQs are kept as they are, and
-the new ones are appended. (A floor of 2 voxels gave a slatted soup chair 121 SQs instead of
+(an A-frame sign: true IoU 0.76 -> 0.90). The input SQs keep their places in the list,
+and the new ones are appended. (A floor of 2 voxels gave a slatted soup chair 121 SQs instead of
 36 and lower IoU; SQs on a bucket's 1.4-voxel wall are ~0.7 voxel in semi-axis already and
 bulge out where its curvature leaves their flat faces, which no refit of one SQ mends.)
 (Tried and not kept: dropping input SQs less than half of whose exposed surface lies
@@ -42,6 +52,7 @@ slatted chair went from 36 to 247 SQs.)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +67,7 @@ from .sdf_grid import SDFGrid
 from .superquadric import Superquadric, inside_outside_local
 
 FloatArray = NDArray[np.float64]
+Covered = Callable[[FloatArray], NDArray[np.bool_]]
 
 _BOX, _ROUND = 0.1, 1.0  # exponents of a flat (box-like) and a round section
 _FIT_SAMPLES = 1500  # samples a fit is judged on (its extents use all of them)
@@ -81,6 +93,9 @@ class ThinPartParams:
     # Input SQs thinner than this (smallest semi-axis) are refitted to the samples they hold
     # when that fit is tight and smaller (0 leaves every input SQ as it is).
     tighten_voxels: float = 1.0
+    # A face of an input SQ whose probes read the SDF farther outside than this is pulled
+    # in to the surface samples (0 leaves the faces where Marching Primitives put them).
+    shrink_voxels: float = 0.25
     max_depth: int = 10  # cuts deep per group
     max_new: int = 256  # most SQs the pass adds
     min_half_thickness: float = 0.0005  # [m] floor of a semi-axis (a one-layer sheet)
@@ -102,6 +117,10 @@ class ThinPartParams:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
                 raise InvalidInput(f"ThinPartParams.{name} must be a finite length > 0, got {v!r}")
+        for name in ("tighten_voxels", "shrink_voxels"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+                raise InvalidInput(f"ThinPartParams.{name} must be a finite length >= 0, got {v!r}")
         if (
             isinstance(self.max_depth, bool)
             or not isinstance(self.max_depth, int)
@@ -203,7 +222,12 @@ def _frame(points: FloatArray, normals: FloatArray) -> FloatArray:
 
 
 def _fit(
-    points: FloatArray, normals: FloatArray, floor: float, cell_area: float, samples: int
+    points: FloatArray,
+    normals: FloatArray,
+    floor: float,
+    cell_area: float,
+    samples: int,
+    covered: Covered | None = None,
 ) -> tuple[Superquadric, float]:
     """The best of box / rod / disc on the part's box: (SQ, error [m]).
 
@@ -212,6 +236,9 @@ def _fit(
     samples of a covered surface (``cell_area`` [m^2] of surface per sample). The second
     rules out a box whose faces merely *hold* the points: two parallel rods a metre apart
     lie on the faces of their common bounding box. Judged on at most ``samples`` points.
+    Where ``covered(points)`` says SQ surface points [m, object frame] lie in SQs already
+    there, they need no samples: the rest of a seat around another SQ's round patch is
+    one box overlapping it, not dozens of pieces around its rim.
     """
     axes = _frame(points, normals)
     local = points @ axes
@@ -246,6 +273,9 @@ def _fit(
         # Back to the principal frame: SQ axis j is principal axis perm[j].
         back = np.zeros_like(surface)
         back[:, perm] = surface
+        if covered is not None:
+            free = ~covered(centre + back @ axes.T)
+            back = back[free] if np.count_nonzero(free) >= 10 else back
         reverse = float(np.quantile(tree.query(back)[0], 0.9))
         err = max(forward, reverse - gap)
         if best is None or err < best[0] - 1e-12:
@@ -258,12 +288,33 @@ def _fit(
 
 
 def _split(
-    points: FloatArray, normals: FloatArray, floor: float, cell_area: float
+    points: FloatArray,
+    normals: FloatArray,
+    floor: float,
+    cell_area: float,
+    covered: Covered | None = None,
+    good: float = 0.0,
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Indices of the two halves of the points: of the cuts through the middle of the
     points' extent across the two longest principal axes, the one whose halves fit best
     (their errors weighted by their sizes). Across the longest axis alone would never part
-    two boards that lean together, nor cut a T-joint where its arms meet."""
+    two boards that lean together, nor cut a T-joint where its arms meet.
+
+    First, though, the parting of two plates at an angle by their normals: the sign of
+    ``(n . e1)(n . e2)``, e1, e2 the two main axes of the normals' second moment, puts
+    each face of one plate on one side (whichever way it is wound). Taken only when both
+    halves then fit within ``good`` [m]: the two boards of a V meeting at a crease, which
+    no cut through space parts where they touch.
+    """
+    if len(points) >= 8:
+        _, vec = np.linalg.eigh(normals.T @ normals)
+        tilt = (normals @ vec[:, 2]) * (normals @ vec[:, 1])
+        a, b = np.flatnonzero(tilt <= 0), np.flatnonzero(tilt > 0)
+        if min(len(a), len(b)) >= 4 and all(
+            _fit(points[h], normals[h], floor, cell_area, _SPLIT_SAMPLES, covered)[1] <= good
+            for h in (a, b)
+        ):
+            return a, b
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     best: tuple[float, NDArray[np.intp], NDArray[np.intp]] | None = None
@@ -274,8 +325,8 @@ def _split(
         if len(a) < 4 or len(b) < 4:
             continue
         err = (
-            len(a) * _fit(points[a], normals[a], floor, cell_area, _SPLIT_SAMPLES)[1]
-            + len(b) * _fit(points[b], normals[b], floor, cell_area, _SPLIT_SAMPLES)[1]
+            len(a) * _fit(points[a], normals[a], floor, cell_area, _SPLIT_SAMPLES, covered)[1]
+            + len(b) * _fit(points[b], normals[b], floor, cell_area, _SPLIT_SAMPLES, covered)[1]
         )
         if best is None or err < best[0]:
             best = (err, a, b)
@@ -329,6 +380,72 @@ def _tightened(
     return out
 
 
+def _face_offsets() -> FloatArray:
+    """(9, 2) in-face positions (fractions of the two other semi-axes) a face is probed at."""
+    g = np.array([-0.6, 0.0, 0.6])
+    return np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def _shrunk(
+    sqs: list[Superquadric],
+    pts: FloatArray,
+    normals: FloatArray,
+    sdf: SDFGrid,
+    vox: float,
+    params: ThinPartParams,
+) -> list[Superquadric]:
+    """``sqs`` with each face that stands off the object pulled in to the surface samples.
+
+    Marching Primitives fits SQs to SDF values at grid points only, so a face may stand
+    up to a voxel off the surface between two grid planes without changing the fit: a
+    folding chair's 2 cm seat came out 3.2 cm thick (true IoU 0.74 at grid IoU 0.98).
+    Per SQ axis and side: if the SDF is outside (``> shrink_voxels``) at most probes of
+    the face (its centre and eight points across it), the face is moved in to the
+    outermost surface sample the SQ holds (within ``uncovered_voxels``) on a face across
+    that axis (normal within 26 degrees of it). A
+    face inside the object (between two SQs of one part) has no such probes and stays.
+    Only ever shrinks, so no covered surface is given up beyond the samples' reach.
+    """
+    out = list(sqs)
+    tol = params.uncovered_voxels * vox
+    offsets = _face_offsets()
+    for i, sq in enumerate(sqs):
+        scale = np.asarray(sq.scale, dtype=np.float64)
+        rot, centre = sq.object_from_sq[:3, :3], sq.object_from_sq[:3, 3]
+        held = within([sq], pts, tol)
+        if np.count_nonzero(held) < params.min_points:
+            continue
+        local = (pts[held] - centre) @ rot
+        facing = np.abs(normals[held] @ rot) > 0.9  # (h, 3): a sample on a face across axis k
+        lo, hi = -scale.copy(), scale.copy()
+        for k in range(3):
+            j = [a for a in range(3) if a != k]
+            for side in (-1.0, 1.0):
+                probe = np.zeros((len(offsets), 3))
+                probe[:, j] = offsets * scale[j]
+                probe[:, k] = side * scale[k]
+                outside = sdf.sample(centre + probe @ rot.T) > params.shrink_voxels * vox
+                if np.mean(outside) < 0.5:
+                    continue
+                on_face = facing[:, k]
+                if np.count_nonzero(on_face) < params.min_points:
+                    continue
+                # Samples of faces across this axis only: a rod passing through the SQ's
+                # box (a folding chair's leg through its seat) is not the seat's face.
+                reach = float(np.max(side * local[on_face, k]))
+                if side > 0:
+                    hi[k] = min(hi[k], max(reach, lo[k] + 2 * params.min_half_thickness))
+                else:
+                    lo[k] = max(lo[k], -max(reach, -hi[k] + 2 * params.min_half_thickness))
+        if np.allclose(lo, -scale) and np.allclose(hi, scale):
+            continue
+        half = np.maximum(0.5 * (hi - lo), params.min_half_thickness)
+        pose = sq.object_from_sq.copy()
+        pose[:3, 3] = centre + rot @ (0.5 * (hi + lo))
+        out[i] = Superquadric(sq.epsilon, (float(half[0]), float(half[1]), float(half[2])), pose)
+    return out
+
+
 def thin_part_superquadrics(
     sqs: list[Superquadric],
     mesh: trimesh.Trimesh,
@@ -350,8 +467,10 @@ def thin_part_superquadrics(
     cell_area = float(mesh.area) / params.samples
     if params.tighten_voxels > 0:
         sqs = _tightened(sqs, pts, normals, vox, params, cell_area)
-    covered = within(sqs, pts, params.uncovered_voxels * vox)
-    miss, miss_n = pts[~covered], normals[~covered]
+    if params.shrink_voxels > 0:
+        sqs = _shrunk(sqs, pts, normals, sdf, vox, params)
+    held = within(sqs, pts, params.uncovered_voxels * vox)
+    miss, miss_n = pts[~held], normals[~held]
     added: list[Superquadric] = []
     stack = [
         (miss[g], miss_n[g], 0)
@@ -361,9 +480,14 @@ def thin_part_superquadrics(
     ]
     stack.reverse()  # largest group first
     floor = params.min_half_thickness
+    tol = params.uncovered_voxels * vox
+
+    def covered(points: FloatArray) -> NDArray[np.bool_]:
+        return within(sqs, points, tol)
+
     while stack and len(added) < params.max_new:
         p, n, depth = stack.pop()
-        sq, err = _fit(p, n, floor, cell_area, _FIT_SAMPLES)
+        sq, err = _fit(p, n, floor, cell_area, _FIT_SAMPLES, covered)
         if (
             err <= params.fit_voxels * vox
             or depth >= params.max_depth
@@ -374,7 +498,7 @@ def thin_part_superquadrics(
             if err <= params.keep_voxels * vox:
                 added.append(sq)
             continue
-        a, b = _split(p, n, floor, cell_area)
+        a, b = _split(p, n, floor, cell_area, covered, params.fit_voxels * vox)
         for half in (b, a):  # a is fitted first (stack order)
             if len(half) >= params.min_points:
                 stack.append((p[half], n[half], depth + 1))

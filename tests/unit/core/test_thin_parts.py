@@ -90,3 +90,51 @@ def test_coverage_of_a_single_superquadric_shape_is_full() -> None:
     assert cov.surface == 1.0 and cov.volume == 1.0 and cov.uncovered == ()
     pts = np.random.default_rng(0).uniform(-0.3, 0.3, (1000, 3))
     assert np.array_equal(solid_occupancy([box], pts), box.contains(pts))
+
+
+def test_a_face_standing_off_a_thin_seat_is_pulled_in() -> None:
+    # A 2 cm seat (half 1 cm) given an SQ 3.2 cm thick, the way Marching Primitives can
+    # leave it between two grid planes; its faces off the seat are moved in to the surface.
+    from sqgrasp.core.coverage import surface_samples
+    from sqgrasp.core.sdf import compute_sdf
+    from sqgrasp.core.superquadric import Superquadric
+    from sqgrasp.core.thin_parts import _shrunk
+
+    seat = trimesh.creation.box([0.44, 0.42, 0.02])
+    post = trimesh.creation.box([0.06, 0.06, 0.9])  # sets the grid: 0.9 m / 100
+    post.apply_translation([0.0, 0.0, -0.46])
+    mesh = _soup([seat, post])
+    sdf = compute_sdf(mesh, resolution=100)
+    pose = np.eye(4)
+    pose[2, 3] = 0.002  # off centre as well
+    loose = Superquadric((0.1, 0.1), (0.22, 0.21, 0.016), pose)
+    params = ThinPartParams()
+    pts, normals = surface_samples(mesh, params.samples, params.seed)
+    (tight,) = _shrunk([loose], pts, normals, sdf, sdf.spacing, params)
+    lo = tight.position[2] - tight.scale[2]
+    hi = tight.position[2] + tight.scale[2]
+    assert abs(lo + 0.01) < 0.001 and abs(hi - 0.01) < 0.001, (lo, hi)
+    # Its sides end where the seat ends (and where the post's face meets it, not moved).
+    assert abs(tight.scale[0] - 0.22) < 0.002 and abs(tight.scale[1] - 0.21) < 0.002
+
+
+def test_two_boards_meeting_at_a_crease_get_one_sq_each_part() -> None:
+    # An A-frame sign's 4 mm boards in a V (a third of a voxel): parted by their normals
+    # where they touch, not cut into dozens of pieces along the crease.
+    obj = load_set_object("sign_board_a")
+    dec = decompose(obj.mesh)
+    assert dec.coverage.surface >= 0.95
+    assert dec.iou >= 0.9
+    assert true_volume_iou(dec.superquadrics, obj.solids, n=200_000) >= 0.9
+    assert len(dec.superquadrics) <= 100  # 119 before the normal parting, 49 with a wrong SDF
+
+
+def test_the_rest_of_a_part_around_another_sq_is_one_fit_not_its_rim() -> None:
+    # The folding chair's seat: Marching Primitives covers a round patch of it; the rest
+    # is fitted by boxes that may overlap the patch (their surface inside it needs no
+    # samples), not by ~50 pieces around the patch's rim (94 SQs before, 35 after).
+    obj = load_set_object("folding_chair_a")
+    dec = decompose(obj.mesh)
+    assert dec.coverage.surface >= 0.95
+    assert true_volume_iou(dec.superquadrics, obj.solids, n=200_000) >= 0.9
+    assert len(dec.superquadrics) <= 50
