@@ -24,6 +24,7 @@ are bit-for-bit the same for any number of threads.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -273,6 +274,11 @@ def _winding_chunk(
         out[p] = w
 
 
+def grid_winding_tree(tri: FloatArray, origin: FloatArray, spacing: float, n: int) -> WindingTree:
+    """The winding tree of (f, 3, 3) triangles [m] over an n^3 grid's cells (leaves a voxel)."""
+    return build_winding_tree(tri, origin - 0.5 * spacing, spacing * n, LEAF_VOXELS * spacing)
+
+
 def winding_numbers(
     tree: WindingTree, points: FloatArray, beta: float = BETA, workers: int | None = None
 ) -> FloatArray:
@@ -326,6 +332,7 @@ def leaked_interior(
     origin: FloatArray,
     spacing: float,
     box: tuple[NDArray[np.int64], NDArray[np.int64]],
+    tree_of: Callable[[FloatArray], WindingTree] | None = None,
 ) -> tuple[NDArray[np.bool_], dict[str, int]]:
     """Exterior grid points that a hole or open boundary let the flood fill reach.
 
@@ -347,7 +354,8 @@ def leaked_interior(
     ----------
     exterior : (n, n, n) bool, the flood fill's exterior (points farther than half a voxel
     from the surface); blocked : (n, n, n) bool, the points within half a voxel. tri : (f, 3, 3) triangles [m];
-    origin : (3,) m; spacing : m.
+    origin : (3,) m; spacing : m. tree_of : the winding tree of a set of triangles
+    (default :func:`grid_winding_tree`), so that a caller builds it once for several uses.
 
     Returns
     -------
@@ -380,8 +388,7 @@ def leaked_interior(
     counts["winding_candidates"], counts["winding_probes"] = int(cand.sum()), int(probe.sum())
     if not probe.any():
         return inside, counts
-    side = spacing * (n - 1)
-    tree = build_winding_tree(tri, origin - 0.5 * spacing, side + spacing, LEAF_VOXELS * spacing)
+    tree = tree_of(tri) if tree_of else grid_winding_tree(tri, origin, spacing, n)
     corner = origin + spacing * c0
 
     def winding_at(flat: IntArray) -> FloatArray:

@@ -117,7 +117,7 @@ from ._sdf_crossings import segment_crossings
 from ._sdf_orient import orient_consistently
 from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
 from ._sdf_triangles import unique_triangles
-from ._sdf_winding import LEAF_VOXELS, build_winding_tree, leaked_interior, winding_numbers
+from ._sdf_winding import WindingTree, grid_winding_tree, leaked_interior, winding_numbers
 from .constants import DEFAULT_RESOLUTION
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
@@ -249,9 +249,16 @@ def build_sdf(
     )
     winding_counts: dict[str, int] = {}
     wound = tri  # the triangles the winding number is taken of (consistently wound if needed)
+    trees: dict[int, WindingTree] = {}
+
+    def tree_of(t: np.ndarray) -> WindingTree:  # built once per triangle set, when needed
+        if id(t) not in trees:
+            trees[id(t)] = grid_winding_tree(t, origin, spacing, n)
+        return trees[id(t)]
+
     if winding:
         leaked, winding_counts = leaked_interior(
-            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box
+            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box, tree_of
         )
         if winding_counts.get("winding_leaks", 0) > 0:
             # A leak may be flipped faces (a soup), not a hole: the winding number is
@@ -261,7 +268,13 @@ def build_sdf(
             if flipped:
                 wound = oriented
                 leaked, counts = leaked_interior(
-                    states == EXTERIOR, near_grid.reshape(n, n, n), oriented, origin, spacing, box
+                    states == EXTERIOR,
+                    near_grid.reshape(n, n, n),
+                    oriented,
+                    origin,
+                    spacing,
+                    box,
+                    tree_of,
                 )
                 winding_counts.update(counts)
         states[leaked] = INTERIOR
@@ -274,9 +287,7 @@ def build_sdf(
         return segment_crossings(a, b, tri, cells, start, entries, origin, spacing, n, kc)
 
     def winding_at(p: np.ndarray) -> np.ndarray:
-        side = spacing * n
-        tree = build_winding_tree(wound, origin - 0.5 * spacing, side, LEAF_VOXELS * spacing)
-        return np.abs(winding_numbers(tree, p))
+        return np.abs(winding_numbers(tree_of(wound), p))
 
     nsign, near_counts = near_signs(
         states,
