@@ -101,6 +101,11 @@ class Engine:
         self._locating = Locating(store, settings, self.load_mesh, self.model_views)
         self._locks = KeyLocks()
         self._indexes = LRU(settings.nearest_cache_size)
+        # Query indexes built, by cause ("query": a request found none in memory; "preload",
+        # "recent": warmed by ``warm_index`` / ``warm_recent``): what /metrics reports and
+        # the tests check a warm replica by.
+        self.index_loads: dict[str, int] = {}
+        self._loads_lock = threading.Lock()
         # Heavy jobs per client (decompose.client): job ids, pruned when they finish.
         self._heavy_jobs: dict[str, list[str]] = {}
         self._heavy_lock = threading.Lock()
@@ -129,6 +134,7 @@ class Engine:
         return self.store.ping() and self.jobs.ping()
 
     def close(self) -> None:
+        self.store.flush_uses(timeout=2.0)  # the last uses reach the store (next replica's warm)
         self.jobs.close()
 
     # --- keys ------------------------------------------------------------------------
@@ -446,7 +452,10 @@ class Engine:
         stored = self._plan_record(mesh_id, gs_id)
         args = {"mesh_id": mesh_id, "gripper": gripper.to_dict(), "resolution": int(resolution)}
         compute = functools.partial(self._compute_plan, mesh_id, gripper, int(resolution))
-        return self._stored_inline_or_job(stored, ("plan", gs_id, args), as_job, client, compute)
+        rec = self._stored_inline_or_job(stored, ("plan", gs_id, args), as_job, client, compute)
+        if isinstance(rec, GraspPlanRecord):
+            self.store.record_use(gs_id)  # a new replica warms what was used last
+        return rec
 
     def _plan_record(self, mesh_id: str, gs_id: str) -> GraspPlanRecord | None:
         found = cached(self.store, gs_id, codecs.decode_grasp_set)
@@ -554,6 +563,8 @@ class Engine:
             found.ranking,
         )
         self.live.publish(mesh_id, pose, result)
+        # Throttled (store.base): a dict look-up per query, a write per object every few s.
+        self.store.record_use(self.grasp_set_id(mesh_id, gripper, resolution))
         return result
 
     def loaded_index(
@@ -570,11 +581,52 @@ class Engine:
     def warm_index(self, mesh_id: str, gripper: GripperSpec = SPOT) -> None:
         """Load the object's query index into memory now (planning its grasps if none are
         stored), so its first query answers at once."""
-        self._query_index(mesh_id, gripper)
+        self._query_index(mesh_id, gripper, cause="preload")
+
+    def warm_recent(self, n: int) -> list[str]:
+        """Load the query indexes of the ``n`` most recently used grasp sets in the store
+        (``ArtifactStore.recently_used``); returns the mesh ids warmed, newest first.
+
+        Only stored grasp sets are loaded, never planned. One that cannot be (gone since,
+        its superquadrics or mesh missing, made by another algorithm version, unreadable)
+        is skipped with a log line, so a replica starts on any store, empty included.
+        """
+        warmed: list[str] = []
+        n = min(int(n), self.settings.nearest_cache_size)  # more would evict the first ones
+        for gs_id in self.store.recently_used(n, kind="grasps"):
+            try:
+                mesh_id, gripper, resolution = self._grasp_set_key(gs_id)
+                self._query_index(mesh_id, gripper, resolution, cause="recent", plan=False)
+            except (NotFound, InvalidInput, KeyError, TypeError, ValueError) as err:
+                log.info("not warming grasp set %s: %s", gs_id, err)
+                continue
+            warmed.append(mesh_id)
+        return warmed
+
+    def _grasp_set_key(self, gs_id: str) -> tuple[str, GripperSpec, int]:
+        """(mesh id, gripper, resolution) that name ``gs_id`` under this engine's algorithm
+        versions, from its provenance; NotFound when they name another id (another
+        version made it: this engine would never query it)."""
+        meta = self.store.metadata(gs_id)
+        mesh_id = str(meta["mesh_id"])
+        gripper = gripper_from_dict(dict(meta["params"]["gripper"]))
+        sdf_id = str(meta["inputs"][1])
+        resolution = int(self.store.metadata(sdf_id)["params"]["resolution"])
+        if self.grasp_set_id(mesh_id, gripper, resolution) != gs_id:
+            raise NotFound(f"grasp set {gs_id} is not this version's")
+        return mesh_id, gripper, resolution
 
     def _query_index(
-        self, mesh_id: str, gripper: GripperSpec, resolution: int = DEFAULT_RESOLUTION
+        self,
+        mesh_id: str,
+        gripper: GripperSpec,
+        resolution: int = DEFAULT_RESOLUTION,
+        cause: str = "query",
+        plan: bool = True,
     ) -> Any:
+        """The object's query index: from memory, else built from the stored grasp set (and
+        superquadrics); ``plan``: plan the grasps first when none are stored (else NotFound).
+        ``cause`` counts the build in ``index_loads``."""
         gs_id = self.grasp_set_id(mesh_id, gripper, resolution)
         index = self._still_stored(mesh_id, gs_id)
         if index is not None:
@@ -582,15 +634,23 @@ class Engine:
         with self._locks.hold(f"index:{gs_id}"):
             index = self._still_stored(mesh_id, gs_id)
             if index is None:
-                plan = self.plan_grasps(mesh_id, gripper, resolution=resolution)
-                if not isinstance(plan, GraspPlanRecord):
+                plan_rec: GraspPlanRecord | JobRecord | None = (
+                    self.plan_grasps(mesh_id, gripper, resolution=resolution)
+                    if plan
+                    else self._plan_record(mesh_id, gs_id)
+                )
+                if plan_rec is None:
+                    raise NotFound(f"grasp set {gs_id} is not stored")
+                if not isinstance(plan_rec, GraspPlanRecord):
                     raise FailedPrecondition(
-                        f"the grasps of {mesh_id} are being planned as job {plan.id} (a big mesh); "
-                        f"query again when GetJob says SUCCEEDED"
+                        f"the grasps of {mesh_id} are being planned as job {plan_rec.id} (a big "
+                        f"mesh); query again when GetJob says SUCCEEDED"
                     )
                 sqs = self.get_superquadrics(mesh_id, resolution).superquadrics
-                index = self.pipeline.make_query_index(plan.grasp_set, sqs)
+                index = self.pipeline.make_query_index(plan_rec.grasp_set, sqs)
                 self._indexes.put(gs_id, _CachedIndex(index, time.monotonic()))
+                with self._loads_lock:
+                    self.index_loads[cause] = self.index_loads.get(cause, 0) + 1
         return index
 
     def _still_stored(self, mesh_id: str, gs_id: str) -> Any | None:

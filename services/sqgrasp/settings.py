@@ -90,6 +90,12 @@ class Settings(BaseSettings):
     nearest_cache_size: int = Field(
         32, ge=1, description="NearestGraspIndex objects kept in memory"
     )
+    # A starting `sqgrasp serve` loads, in the background, the query indexes of the grasp sets
+    # most recently used (queried or planned) by any process on its store (README "Serving
+    # limits"); at most nearest_cache_size of them. 0: none (only --preload).
+    warm_recent: int = Field(
+        8, ge=0, le=1024, description="recently used objects a starting replica warms"
+    )
     job_timeout_s: int = Field(3600, gt=0)
     # Liveness of RQ jobs: a running job's worker renews its lease every job_heartbeat_s; a
     # job whose lease is job_dead_after_s old (its worker was killed) is retried, at most

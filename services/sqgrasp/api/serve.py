@@ -3,6 +3,13 @@
 Shutdown is graceful: on SIGTERM/SIGINT gRPC health turns NOT_SERVING at once (load
 balancers stop sending), uvicorn stops accepting and finishes in-flight requests, then the
 gRPC server stops with a grace period so running calls and streams complete.
+
+A replica warms up in two steps: before its ports open it loads the nearest-query kernels
+and the ``--preload`` objects' indexes (health cannot say SERVING before a query is fast);
+then, in the background while it already serves, the indexes of the ``SQ_WARM_RECENT``
+grasp sets most recently used on its store (by any replica: ``store.base`` records uses).
+``/metrics`` says what was warmed (``sqgrasp_query_index_loads_total{cause}``,
+``sqgrasp_warm_recent_objects``, ``sqgrasp_warm_recent_done``).
 """
 
 from __future__ import annotations
@@ -12,12 +19,14 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from types import FrameType
 from typing import TYPE_CHECKING
 
 import uvicorn
 from prometheus_client import CollectorRegistry
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
 
 from ..settings import redact_url
 from . import SERVICES
@@ -78,6 +87,82 @@ def warm_replica(engine: EngineAPI, services: Sequence[str], preload: Sequence[s
     log.info("warm in %.2f s (%d objects preloaded)", time.perf_counter() - t0, len(preload))
 
 
+class RecentWarmer:
+    """Loads the query indexes of the ``n`` most recently used grasp sets on a daemon thread
+    (``Engine.warm_recent``). ``done`` is set when it has finished (or failed: an unreachable
+    store is logged, the replica serves on cold); ``warmed`` lists the mesh ids loaded."""
+
+    def __init__(self, engine: EngineAPI, n: int) -> None:
+        self._engine = engine
+        self.n = max(0, int(n))
+        self.warmed: list[str] = []
+        self.seconds = 0.0
+        self.done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sqgrasp-warm", daemon=True)
+
+    def start(self) -> RecentWarmer:
+        if self.n == 0:
+            self.done.set()
+        else:
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        t0 = time.perf_counter()
+        try:
+            self.warmed = self._engine.warm_recent(self.n)
+        except Exception:  # noqa: BLE001 - a hint only: the replica serves cold instead
+            log.warning("warming the recently used objects failed", exc_info=True)
+        finally:
+            self.seconds = time.perf_counter() - t0
+            self.done.set()
+        log.info(
+            "warmed %d recently used objects in %.2f s: %s",
+            len(self.warmed),
+            self.seconds,
+            ", ".join(self.warmed) or "none in the store",
+        )
+
+
+class WarmCollector(Collector):
+    """The warm-up on ``/metrics``: index builds by cause, and the background warm's state."""
+
+    def __init__(self, engine: EngineAPI, warmer: RecentWarmer) -> None:
+        self._engine, self._warmer = engine, warmer
+
+    def collect(self) -> Iterable[Metric]:
+        loads = CounterMetricFamily(
+            "sqgrasp_query_index_loads",
+            "query indexes built, by cause: query (a request found none in memory), "
+            "preload (--preload), recent (warmed as recently used)",
+            labels=["cause"],
+        )
+        for cause, count in sorted(dict(self._engine.index_loads).items()):
+            loads.add_metric([cause], count)
+        yield loads
+        yield GaugeMetricFamily(
+            "sqgrasp_warm_recent_objects",
+            "recently used objects whose indexes the start-up warm loaded",
+            value=len(self._warmer.warmed),
+        )
+        yield GaugeMetricFamily(
+            "sqgrasp_warm_recent_done",
+            "1 once the background warm of recently used objects has finished",
+            value=1.0 if self._warmer.done.is_set() else 0.0,
+        )
+
+
+def start_warm(
+    engine: EngineAPI, settings: Settings, services: Sequence[str], preload: Sequence[str] = ()
+) -> RecentWarmer:
+    """Warm a replica: kernels and ``preload`` now (:func:`warm_replica`), then the
+    ``settings.warm_recent`` most recently used objects in the background (the warmer
+    returned, started). Readiness waits for none of the latter: a query that comes first
+    loads its index itself, once (``Engine._query_index`` holds a lock per grasp set)."""
+    warm_replica(engine, services, preload)
+    return RecentWarmer(engine, settings.warm_recent if "grasp" in services else 0).start()
+
+
 def serve(
     settings: Settings,
     services: Sequence[str] = SERVICES,
@@ -101,8 +186,9 @@ def serve(
         engine = create_engine(settings)
     # Warm before binding: once a port answers, a nearest query on a preloaded object takes
     # its usual fraction of a millisecond (health cannot say SERVING too early).
-    warm_replica(engine, services, preload)
+    warmer = start_warm(engine, settings, services, preload)
     registry = CollectorRegistry()  # one /metrics for both protocols
+    registry.register(WarmCollector(engine, warmer))
     tls = settings.tls_pair()
     grpc_server, grpc_port = create_server(
         engine,

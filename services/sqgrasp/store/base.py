@@ -9,19 +9,31 @@ harmless). Every read checks: ``get`` the payload's hash and the record's, ``met
 so the caller recomputes it (a derived artifact) or asks for it again (an uploaded mesh).
 The check catches corruption and edits of the store; it is not a signature (whoever can
 write the store can also rewrite both hashes).
+
+Beside the artifacts a store keeps a small recency index: ``record_use`` notes that an
+artifact was used (the engine calls it for a grasp set on each nearest query and plan), and
+``recently_used`` lists the most recently used ones, so a new replica warms what the fleet
+is querying (``api.serve``). The record is throttled per artifact and process and written
+off the caller's thread: a query never waits for it, and a lost record costs a cold start,
+never a wrong answer.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import logging
+import os
+import threading
 import time
+import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from queue import Empty, SimpleQueue
 from typing import Any, TypeVar
 
-from ..core.errors import NotFound, ResourceExhausted
+from ..core.errors import InvalidInput, NotFound, ResourceExhausted
 from .keys import canonical_json, parse_id, to_jsonable
 
 log = logging.getLogger(__name__)
@@ -30,6 +42,15 @@ T = TypeVar("T")
 # Redis caps a string value at 512 MiB; the local store uses the same ceiling so the two
 # backends accept the same artifacts.
 HARD_MAX_ARTIFACT_BYTES = 512 * 1024 * 1024
+
+# A use of an artifact is written at most this often per artifact and process: a replica
+# answering 1,000 queries/s on one object writes one record every USE_RECORD_EVERY_S, and
+# the recency it records is that coarse (plenty to pick what a new replica warms).
+USE_RECORD_EVERY_S = 5.0
+# The thread that writes them ends after this long without one (a new use starts it again).
+USE_WRITER_IDLE_S = 30.0
+# The recency index keeps the newest this many artifacts; older uses are forgotten.
+USE_INDEX_SIZE = 1024
 
 
 class CorruptArtifact(NotFound):
@@ -55,12 +76,22 @@ class ArtifactRef:
 class ArtifactStore(ABC):
     """get / put_if_absent / exists / metadata / ping. Thread-safe in both backends."""
 
+    #: record_use writes on a background thread (a network round trip) rather than inline
+    #: (a local file's utime, about as cheap as the look-up that throttles it)
+    USE_WRITES_QUEUED = True
+
     def __init__(self, max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES) -> None:
         if not 0 < max_artifact_bytes <= HARD_MAX_ARTIFACT_BYTES:
             raise ValueError(
                 f"max_artifact_bytes must be in (0, {HARD_MAX_ARTIFACT_BYTES}], got {max_artifact_bytes}"
             )
         self.max_artifact_bytes = int(max_artifact_bytes)
+        self._use_lock = threading.Lock()
+        self._used_at: dict[str, float] = {}  # artifact id -> unix time of its last record
+        # (id, unix time) records to write, or an Event to set once those before it are.
+        self._use_queue: SimpleQueue[tuple[str, float] | threading.Event] = SimpleQueue()
+        self._use_writer_pid = 0  # the process whose writer thread is running (0: none)
+        self._flush_at_exit = False
 
     # --- the surface ----------------------------------------------------------------
     def get(self, artifact_id: str) -> bytes:
@@ -170,6 +201,97 @@ class ArtifactStore(ABC):
         meta = self.metadata(artifact_id)
         return ArtifactRef(artifact_id, str(meta["kind"]), int(meta["size"]))
 
+    # --- recency ------------------------------------------------------------------------
+    def record_use(self, artifact_id: str, at: float | None = None) -> None:
+        """Note that ``artifact_id`` was used at unix time ``at`` (default now).
+
+        Cheap and never blocking: at most one record per artifact every USE_RECORD_EVERY_S
+        in this process, written by a background thread; a failed write is logged (debug)
+        and dropped. Never raises for a well-formed id.
+        """
+        parse_id(artifact_id)
+        now = time.time() if at is None else float(at)
+        with self._use_lock:
+            last = self._used_at.get(artifact_id)
+            if last is not None and abs(now - last) < USE_RECORD_EVERY_S:
+                return
+            if len(self._used_at) >= USE_INDEX_SIZE:
+                self._used_at.clear()  # bounded; forgetting only means one extra write
+            self._used_at[artifact_id] = now
+            if not self.USE_WRITES_QUEUED:
+                self._write_use_quietly(artifact_id, now)
+                return
+            self._ensure_use_writer()
+            self._use_queue.put((artifact_id, now))
+
+    def _ensure_use_writer(self) -> None:
+        """Start the writer thread (caller holds ``_use_lock``) unless it runs: lazily, again
+        after it ended idle, and in a forked child, which does not inherit the parent's
+        threads. A daemon, so a store that hangs never keeps a process from exiting; its
+        queue holds at most one record per artifact per USE_RECORD_EVERY_S."""
+        if self._use_writer_pid != os.getpid():
+            if not self._flush_at_exit:
+                # The writer is a daemon: a process that ends (a CLI command) writes its
+                # last records first, for at most a second.
+                atexit.register(_flush_at_exit, weakref.ref(self))
+                self._flush_at_exit = True
+            self._use_queue = SimpleQueue()
+            threading.Thread(target=self._write_uses, name="sqgrasp-use", daemon=True).start()
+            self._use_writer_pid = os.getpid()
+
+    def _write_uses(self) -> None:
+        queue = self._use_queue
+        while True:
+            try:
+                item = queue.get(timeout=USE_WRITER_IDLE_S)
+            except Empty:
+                with self._use_lock:
+                    if queue.empty():  # nothing came meanwhile: end; the next use restarts it
+                        self._use_writer_pid = 0
+                        return
+                continue
+            if isinstance(item, threading.Event):
+                item.set()
+            else:
+                self._write_use_quietly(*item)
+
+    def _write_use_quietly(self, artifact_id: str, at: float) -> None:
+        try:
+            self._write_use(artifact_id, at)
+        except Exception:  # noqa: BLE001 - recency is a hint: losing one costs a cold start
+            log.debug("could not record the use of %s", artifact_id, exc_info=True)
+
+    def flush_uses(self, timeout: float = 5.0) -> bool:
+        """Wait until the uses recorded so far are written; False if that took too long."""
+        with self._use_lock:
+            if self._use_writer_pid != os.getpid():
+                return True  # nothing recorded in this process
+            written = threading.Event()
+            self._use_queue.put(written)
+        return written.wait(timeout)
+
+    def recently_used(self, n: int, kind: str | None = None) -> list[str]:
+        """Up to ``n`` artifact ids (of ``kind``, if given), most recently used first, of
+        artifacts still stored; an id whose artifact is gone is dropped from the index.
+        Raises Unavailable when the backend is unreachable."""
+        found: list[str] = []
+        if n <= 0:
+            return found
+        for artifact_id in self._recent_ids():
+            try:
+                id_kind, _ = parse_id(artifact_id)
+            except InvalidInput:  # a record someone else wrote: not ours to read
+                continue
+            if kind is not None and id_kind != kind:
+                continue
+            if not self.exists(artifact_id):
+                self._forget_use(artifact_id)
+                continue
+            found.append(artifact_id)
+            if len(found) >= n:
+                break
+        return found
+
     @abstractmethod
     def ping(self) -> bool:
         """True when the backend is reachable and writable; never raises."""
@@ -192,6 +314,23 @@ class ArtifactStore(ABC):
 
     @abstractmethod
     def _delete(self, artifact_id: str) -> None: ...
+
+    @abstractmethod
+    def _write_use(self, artifact_id: str, at: float) -> None:
+        """Record a use at unix time ``at`` (a later record of the same id replaces it)."""
+
+    @abstractmethod
+    def _recent_ids(self) -> list[str]:
+        """Recorded ids, most recently used first (at most USE_INDEX_SIZE)."""
+
+    @abstractmethod
+    def _forget_use(self, artifact_id: str) -> None: ...
+
+
+def _flush_at_exit(store: weakref.ref[ArtifactStore]) -> None:
+    s = store()
+    if s is not None:
+        s.flush_uses(timeout=1.0)
 
 
 def provenance(

@@ -5,6 +5,11 @@ into a fresh temporary directory next to its final place and committed with one
 ``os.rename`` of the directory: the rename is atomic, and it fails if the target already
 exists, which is the put-if-absent. A reader therefore sees all of an artifact or nothing,
 and two processes writing the same id never mix their files.
+
+The recency index (``ArtifactStore.record_use``) is a directory ``<root>/.used`` of empty
+files, one per used artifact (``<kind>.<hex>``), whose mtime is the artifact's last use:
+one ``utime`` per record (inline: no writer thread), safe from any number of processes, and
+listing it reads only those files' metadata.
 """
 
 from __future__ import annotations
@@ -18,16 +23,22 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from .base import HARD_MAX_ARTIFACT_BYTES, ArtifactStore
+from ..core.errors import InvalidInput
+from .base import HARD_MAX_ARTIFACT_BYTES, USE_INDEX_SIZE, ArtifactStore
 from .keys import parse_id
 
 log = logging.getLogger(__name__)
 
 PAYLOAD = "payload.bin"
 META = "meta.json"
+USED_DIR = ".used"
 
 
 class LocalStore(ArtifactStore):
+    # A use is one utime of a small file: written inline, so it is on disk when the call
+    # that recorded it returns (a CLI command that exits at once keeps it).
+    USE_WRITES_QUEUED = False
+
     def __init__(
         self, root: str | os.PathLike[str], max_artifact_bytes: int = HARD_MAX_ARTIFACT_BYTES
     ) -> None:
@@ -112,3 +123,44 @@ class LocalStore(ArtifactStore):
         except FileNotFoundError:
             return
         shutil.rmtree(trash, ignore_errors=True)
+
+    # --- recency index ----------------------------------------------------------------
+    def _use_marker(self, artifact_id: str) -> Path:
+        kind, hexd = parse_id(artifact_id)
+        return self.root / USED_DIR / f"{kind}.{hexd}"
+
+    def _write_use(self, artifact_id: str, at: float) -> None:
+        marker = self._use_marker(artifact_id)
+        marker.parent.mkdir(exist_ok=True)
+        try:
+            # Keep the later of two records (another process may have written a newer one).
+            if marker.stat().st_mtime >= at:
+                return
+        except FileNotFoundError:
+            marker.touch()
+        os.utime(marker, (at, at))
+
+    def _recent_ids(self) -> list[str]:
+        try:
+            entries = list(os.scandir(self.root / USED_DIR))
+        except FileNotFoundError:
+            return []
+        dated: list[tuple[float, str]] = []
+        for e in entries:
+            kind, dot, hexd = e.name.partition(".")
+            if not dot:
+                continue
+            try:
+                dated.append((e.stat().st_mtime, f"{kind}:sha256:{hexd}"))
+            except FileNotFoundError:  # forgotten meanwhile
+                continue
+        dated.sort(reverse=True)
+        for _, stale in dated[USE_INDEX_SIZE:]:  # the index is bounded, as Redis's is
+            self._forget_use(stale)
+        return [artifact_id for _, artifact_id in dated[:USE_INDEX_SIZE]]
+
+    def _forget_use(self, artifact_id: str) -> None:
+        try:
+            self._use_marker(artifact_id).unlink(missing_ok=True)
+        except InvalidInput:
+            pass

@@ -5,6 +5,11 @@ Each artifact is one Redis hash ``<prefix>:<id>`` with two fields, ``payload`` (
 key does not exist (the put-if-absent, like ``SET NX`` but for the pair), so a reader sees
 all of an artifact or nothing, and the optional TTL covers both at once.
 
+The recency index (``ArtifactStore.record_use``) is one sorted set ``<prefix>:used``: member
+the artifact id, score the unix time of its last use (``ZADD GT``: a replica with a late
+record never moves it back), trimmed to the newest USE_INDEX_SIZE; it has no TTL (ids of
+expired artifacts are dropped when ``recently_used`` meets them).
+
 An unreachable Redis (refused, timed out, still loading its AOF) raises ``Unavailable``:
 the services answer 503 / UNAVAILABLE and redis-py reconnects by itself on the next call,
 so the service recovers when Redis does. Other Redis errors are bugs and stay internal.
@@ -19,7 +24,7 @@ from typing import Any, cast
 import redis
 
 from ..core.errors import Unavailable
-from .base import HARD_MAX_ARTIFACT_BYTES, ArtifactStore
+from .base import HARD_MAX_ARTIFACT_BYTES, USE_INDEX_SIZE, ArtifactStore
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +73,11 @@ class RedisStore(ArtifactStore):
 
     def key(self, artifact_id: str) -> str:
         return f"{self.prefix}:{artifact_id}"
+
+    @property
+    def used_key(self) -> str:
+        """The recency index's sorted set (never an artifact's key: those hold ``:sha256:``)."""
+        return f"{self.prefix}:used"
 
     def ping(self) -> bool:
         try:
@@ -129,3 +139,22 @@ class RedisStore(ArtifactStore):
             self.client.delete(self.key(artifact_id))
         except redis.RedisError as err:
             raise self._wrap("delete", artifact_id, err) from err
+
+    def _write_use(self, artifact_id: str, at: float) -> None:
+        with self.client.pipeline(transaction=False) as pipe:
+            pipe.zadd(self.used_key, {artifact_id: at}, gt=True)
+            pipe.zremrangebyrank(self.used_key, 0, -(USE_INDEX_SIZE + 1))
+            pipe.execute()
+
+    def _recent_ids(self) -> list[str]:
+        try:
+            raw = cast("list[bytes]", self.client.zrevrange(self.used_key, 0, USE_INDEX_SIZE - 1))
+        except redis.RedisError as err:
+            raise self._wrap("recency read", "the recency index", err) from err
+        return [r.decode("ascii", "replace") for r in raw]
+
+    def _forget_use(self, artifact_id: str) -> None:
+        try:
+            self.client.zrem(self.used_key, artifact_id)
+        except redis.RedisError as err:
+            raise self._wrap("recency update", artifact_id, err) from err
