@@ -19,8 +19,13 @@ Phases (figures printed as they finish):
    replica's RSS sampled (the prober is its own process, so a busy client loop cannot delay it): errors, streams never answered, answer p50/p99/max and health
    p99, beside one stream at the same rate for ``--single-s`` in the same run, and the same
    load on the echo server;
-4. **new replica**: a second ``sqgrasp serve`` on the same store, started with ``--preload``
-   and without it (cold): seconds from health SERVING to the first nearest answer;
+4. **new replica**: a second ``sqgrasp serve`` on the same store, where the chair is the
+   most recently used object (set-up planned it; the phases above queried it): seconds from
+   health SERVING to the first nearest answer, started with ``--preload``; without it, warmed
+   as recently used (``SQ_WARM_RECENT``, the default; the warm starts at SERVING), the query
+   sent at once, then ``/metrics`` read for which index builds there were (``recent``: the
+   warm's, ``query``: a request's own); and the baseline with neither (``SQ_WARM_RECENT=0``,
+   cold);
 5. **REST**: ``--rest-clients`` concurrent HTTP clients, each posting nearest queries
    back to back for ``--rest-s``: p50/p99, beside ``GET /healthz`` (the framework's floor)
    under the same concurrency.
@@ -138,14 +143,33 @@ class Proc:
                 self.popen.kill()
 
 
-def _replica(store: Path, tmp: Path, name: str, preload: list[str]) -> tuple[Proc, int, int]:
+def _replica(
+    store: Path, tmp: Path, name: str, preload: list[str], warm_recent: int | None = None
+) -> tuple[Proc, int, int]:
+    """``sqgrasp serve --service grasp`` on ``store``; ``warm_recent``: SQ_WARM_RECENT (None:
+    the default)."""
     grpc_port, http_port = _free_port(), _free_port()
     argv = [sys.executable, "-m", "sqgrasp", "serve", "--service", "grasp", "--store", str(store)]
     argv += ["--grpc-port", str(grpc_port), "--http-port", str(http_port), "--grace", "1"]
     if preload:
         argv += ["--preload", *preload]
     env = dict(os.environ, SQ_LOG_LEVEL="WARNING")
+    if warm_recent is not None:
+        env["SQ_WARM_RECENT"] = str(warm_recent)
     return Proc(argv, tmp / f"{name}.log", env), grpc_port, http_port
+
+
+def _index_loads(http_port: int) -> str:
+    """The replica's ``sqgrasp_query_index_loads_total`` by cause, as "cause=n ..."."""
+    import httpx
+
+    text = httpx.get(f"http://127.0.0.1:{http_port}/metrics", timeout=10).text
+    found = []
+    for line in text.splitlines():
+        if line.startswith("sqgrasp_query_index_loads_total{"):
+            cause = line.split('cause="', 1)[1].split('"', 1)[0]
+            found.append(f"{cause}={float(line.rsplit(' ', 1)[1]):.0f}")
+    return " ".join(found) or "none"
 
 
 async def _wait_serving(port: int, proc: Proc) -> float:
@@ -355,21 +379,29 @@ async def load(
 
 
 async def first_answer(
-    store: Path, tmp: Path, object_id: str, preload: bool, name: str
-) -> tuple[float, float]:
-    """(seconds from SERVING to the first nearest answer, from process start to SERVING)."""
+    store: Path,
+    tmp: Path,
+    object_id: str,
+    name: str,
+    preload: bool = False,
+    warm_recent: int | None = None,
+) -> tuple[float, float, str]:
+    """(seconds from SERVING to the first nearest answer, from process start to SERVING,
+    the index builds by cause after that answer)."""
     import grpc
 
     from superq.v1 import grasp_planner_pb2_grpc
 
     t_start = time.monotonic()
-    proc, port, _ = _replica(store, tmp, name, [object_id] if preload else [])
+    proc, port, http_port = _replica(store, tmp, name, [object_id] if preload else [], warm_recent)
     try:
         ready = await _wait_serving(port, proc)
         async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
             stub = grasp_planner_pb2_grpc.GraspPlannerStub(ch)
             await stub.NearestGrasps(_requests(object_id, 1, SEED)[0], timeout=60)
-            return time.monotonic() - ready, ready - t_start
+            first = time.monotonic() - ready
+        _wait_port(http_port)
+        return first, ready - t_start, _index_loads(http_port)
     finally:
         proc.stop()
 
@@ -564,12 +596,17 @@ def _print_load(who: str, args: argparse.Namespace, r: dict[str, Any]) -> None:
 
 
 def _report_replica(store: Path, tmp: Path, object_id: str) -> None:
-    warm, warm_start = asyncio.run(first_answer(store, tmp, object_id, True, "replica-preload"))
-    cold, cold_start = asyncio.run(first_answer(store, tmp, object_id, False, "replica-cold"))
+    def run(name: str, **kw: Any) -> str:
+        first, start, loads = asyncio.run(first_answer(store, tmp, object_id, name, **kw))
+        return f"{first * 1e3:.1f} ms (SERVING {start:.1f} s after start; index builds {loads})"
+
+    pre = run("replica-preload", preload=True, warm_recent=0)
+    recent = run("replica-recent")
+    cold = run("replica-cold", warm_recent=0)
     print(
-        f"new replica --preload: first answer {warm * 1e3:.1f} ms after SERVING (SERVING "
-        f"{warm_start:.1f} s after start) | baseline, no preload: {cold * 1e3:.1f} ms "
-        f"(SERVING after {cold_start:.1f} s)",
+        f"new replica, first nearest answer after SERVING: --preload {pre}; warmed as "
+        f"recently used (SQ_WARM_RECENT default, no --preload): {recent} | baseline, neither "
+        f"(SQ_WARM_RECENT=0): {cold}",
         flush=True,
     )
 

@@ -14,7 +14,7 @@ from prometheus_client import CollectorRegistry, generate_latest
 
 from sqgrasp.api import convert
 from sqgrasp.api.grpc_server import create_server, stop_server
-from sqgrasp.api.serve import RecentWarmer, WarmCollector, start_warm
+from sqgrasp.api.serve import RecentWarmer, WarmCollector, recent_warmer, warm_replica
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.transforms import matrix_from_pq
 from sqgrasp.engine import Engine, create_engine
@@ -68,9 +68,11 @@ def _nearest(port: int, object_id: str) -> grasp_planner_pb2.NearestGraspsRespon
 
 
 def _replica(settings: Settings) -> tuple[Engine, RecentWarmer, CollectorRegistry]:
-    """A replica's start as ``sqgrasp serve --service grasp`` does it (before its server)."""
+    """A replica's warm-up as ``sqgrasp serve --service grasp`` does it (the warmer is
+    started there once its gRPC server is up; the tests here start their servers later)."""
     engine = create_engine(settings)
-    warmer = start_warm(engine, settings, ("grasp",))
+    warm_replica(engine, ("grasp",))
+    warmer = recent_warmer(engine, settings, ("grasp",)).start()
     registry = CollectorRegistry()
     registry.register(WarmCollector(engine, warmer))
     return engine, warmer, registry

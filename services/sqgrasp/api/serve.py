@@ -6,7 +6,7 @@ gRPC server stops with a grace period so running calls and streams complete.
 
 A replica warms up in two steps: before its ports open it loads the nearest-query kernels
 and the ``--preload`` objects' indexes (health cannot say SERVING before a query is fast);
-then, in the background while it already serves, the indexes of the ``SQ_WARM_RECENT``
+then, in the background once gRPC health says SERVING, the indexes of the ``SQ_WARM_RECENT``
 grasp sets most recently used on its store (by any replica: ``store.base`` records uses).
 ``/metrics`` says what was warmed (``sqgrasp_query_index_loads_total{cause}``,
 ``sqgrasp_warm_recent_objects``, ``sqgrasp_warm_recent_done``).
@@ -152,15 +152,10 @@ class WarmCollector(Collector):
         )
 
 
-def start_warm(
-    engine: EngineAPI, settings: Settings, services: Sequence[str], preload: Sequence[str] = ()
-) -> RecentWarmer:
-    """Warm a replica: kernels and ``preload`` now (:func:`warm_replica`), then the
-    ``settings.warm_recent`` most recently used objects in the background (the warmer
-    returned, started). Readiness waits for none of the latter: a query that comes first
-    loads its index itself, once (``Engine._query_index`` holds a lock per grasp set)."""
-    warm_replica(engine, services, preload)
-    return RecentWarmer(engine, settings.warm_recent if "grasp" in services else 0).start()
+def recent_warmer(engine: EngineAPI, settings: Settings, services: Sequence[str]) -> RecentWarmer:
+    """The (not yet started) warmer of a replica: ``settings.warm_recent`` objects when it
+    serves grasp queries, else none."""
+    return RecentWarmer(engine, settings.warm_recent if "grasp" in services else 0)
 
 
 def serve(
@@ -186,7 +181,8 @@ def serve(
         engine = create_engine(settings)
     # Warm before binding: once a port answers, a nearest query on a preloaded object takes
     # its usual fraction of a millisecond (health cannot say SERVING too early).
-    warmer = start_warm(engine, settings, services, preload)
+    warm_replica(engine, services, preload)
+    warmer = recent_warmer(engine, settings, services)
     registry = CollectorRegistry()  # one /metrics for both protocols
     registry.register(WarmCollector(engine, warmer))
     tls = settings.tls_pair()
@@ -200,6 +196,10 @@ def serve(
         tls=tls,
         limits=ServerLimits.from_settings(settings),
     )
+    # The recently used objects once gRPC health says SERVING, so their warm never delays it
+    # (its thread would share the interpreter with the start-up); a query that comes first
+    # waits for its object's index at most once (Engine._query_index holds a lock per set).
+    warmer.start()
     app = create_app(
         engine,
         services,
