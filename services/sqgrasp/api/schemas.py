@@ -51,6 +51,7 @@ from .proto_docs import comment
 
 _U32 = 2**32 - 1
 _U64 = 2**64 - 1
+_JSON_INT = 2**53 - 1  # the largest integer every JSON parser reads exactly
 _I32 = 2**31 - 1
 _I64 = 2**63 - 1
 # Exactly what protobuf's JSON parser decodes (either base64 alphabet, padding optional), so a
@@ -95,7 +96,10 @@ def _scalar(field: FieldDescriptor, request: bool) -> Any:
         return _int(-_I32 - 1, _I32) if request else Annotated[int, Field(ge=-_I32 - 1, le=_I32)]
     if t in (FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED64):
         if request:
-            return _int(0, _U64) | Annotated[str, Field(pattern=r"^[0-9]{1,20}$")]
+            # As a JSON number only up to 2^53 - 1: beyond it a number is a float to most
+            # parsers (2^64 - 1 reads as 2^64, over the bound). Larger values as strings,
+            # of at most 19 digits (every one of them a uint64).
+            return _int(0, _JSON_INT) | Annotated[str, Field(pattern=r"^[0-9]{1,19}$")]
         return Annotated[str, Field(pattern=r"^[0-9]+$")]
     if t in (
         FieldDescriptor.TYPE_INT64,
@@ -103,7 +107,7 @@ def _scalar(field: FieldDescriptor, request: bool) -> Any:
         FieldDescriptor.TYPE_SFIXED64,
     ):
         if request:
-            return _int(-_I64 - 1, _I64) | Annotated[str, Field(pattern=r"^-?[0-9]{1,19}$")]
+            return _int(-_JSON_INT, _JSON_INT) | Annotated[str, Field(pattern=r"^-?[0-9]{1,18}$")]
         return Annotated[str, Field(pattern=r"^-?[0-9]+$")]
     if t == FieldDescriptor.TYPE_BOOL:
         return bool
@@ -119,7 +123,7 @@ def _scalar(field: FieldDescriptor, request: bool) -> Any:
 # --- what the API refuses, stated in the request schema ------------------------------------
 # Each rule is the same bound the API layer and the core check (convert, wire_pose,
 # core.transforms, model_builder.service), so a request the OpenAPI admits is one the API
-# accepts, and one it refuses is refused with 422 by the model before any work.
+# accepts, and one it refuses is refused with 400 by the model before any work.
 def _zero_or_int(lo: int, hi: int, what: str) -> Any:
     """0 (the default) or an integer in [lo, hi]: OpenAPI ``anyOf [const 0, [lo, hi]]``."""
     return Annotated[
