@@ -191,7 +191,7 @@ def test_the_rest_route_agrees_with_the_rpc(
     r = client.post(f"/v1/objects/{object_id}:locate", json=blank)
     assert r.status_code == 409 and "no reliable pose" in r.json()["error"]["message"]
     r = client.post(f"/v1/objects/{object_id}:locate", json=dict(body, image="%%%"))
-    assert r.status_code == 422
+    assert r.status_code == 400
 
 
 def test_the_async_robot_client_locates_as_the_sync_one(

@@ -104,7 +104,7 @@ def test_rest_refuses_a_bad_pose_naming_the_field(
     before = stored()
     pose = {**_wire(OBJECT_FROM_GRIPPER), **override}
     r = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": pose})
-    assert r.status_code == 422, r.text
+    assert r.status_code == 400, r.text
     body = r.json()["error"]
     assert body["code"] == "INVALID_ARGUMENT" and field in body["message"], body
     assert reason in body["message"] and "Infinity" not in r.text
@@ -119,7 +119,7 @@ def test_rest_refuses_a_bad_world_from_object(client: Any, object_id: str) -> No
             "worldFromObject": {"position": {"y": -1e308}, "orientation": {"w": 1}},
         },
     )
-    assert r.status_code == 422 and "world_from_object.position.y" in r.text, r.text
+    assert r.status_code == 400 and "world_from_object.position.y" in r.text, r.text
 
 
 @pytest.mark.parametrize(("override", "rest", "grpc_"), BAD)

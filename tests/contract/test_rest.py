@@ -154,7 +154,7 @@ def test_upload_mesh_rejects(
     client: Any, stored: Any, files: dict[str, Any], data: dict[str, str], fragment: str
 ) -> None:
     before = stored()
-    msg = _error(client.post("/v1/meshes", files=files or None, data=data), 422, "INVALID_ARGUMENT")
+    msg = _error(client.post("/v1/meshes", files=files or None, data=data), 400, "INVALID_ARGUMENT")
     assert fragment in msg
     assert stored() == before
 
@@ -162,10 +162,10 @@ def test_upload_mesh_rejects(
 def test_get_mesh_errors(client: Any) -> None:
     _error(client.get("/v1/meshes/mesh:sha256:" + "0" * 64), 404, "NOT_FOUND")
     assert "mesh_id: String should match pattern" in _error(
-        client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 422, "INVALID_ARGUMENT"
+        client.get("/v1/meshes/grasps:sha256:" + "0" * 64), 400, "INVALID_ARGUMENT"
     )
-    _error(client.get("/v1/meshes/0/superquadrics"), 422, "INVALID_ARGUMENT")
-    _error(client.get("/v1/jobs/deploy-" + "0" * 32), 422, "INVALID_ARGUMENT")
+    _error(client.get("/v1/meshes/0/superquadrics"), 400, "INVALID_ARGUMENT")
+    _error(client.get("/v1/jobs/deploy-" + "0" * 32), 400, "INVALID_ARGUMENT")
 
 
 def test_decompose_and_get_superquadrics(resolution: int, client: Any, object_id: str) -> None:
@@ -192,7 +192,7 @@ def test_decompose_and_get_superquadrics(resolution: int, client: Any, object_id
 def test_get_superquadrics_rejects_bad_resolution(client: Any, object_id: str, value: str) -> None:
     msg = _error(
         client.get(f"/v1/meshes/{object_id}/superquadrics", params={"resolution": value}),
-        422,
+        400,
         "INVALID_ARGUMENT",
     )
     assert "resolution" in msg
@@ -233,7 +233,7 @@ def test_decompose_as_job_is_202_and_pollable(resolution: int, client: Any, obje
     ],
 )
 def test_decompose_strict_body(client: Any, object_id: str, body: dict[str, Any]) -> None:
-    _error(client.post(f"/v1/meshes/{object_id}/superquadrics", json=body), 422, "INVALID_ARGUMENT")
+    _error(client.post(f"/v1/meshes/{object_id}/superquadrics", json=body), 400, "INVALID_ARGUMENT")
 
 
 def test_decompose_rejects_non_json(client: Any, object_id: str) -> None:
@@ -242,7 +242,7 @@ def test_decompose_rejects_non_json(client: Any, object_id: str) -> None:
         content=b"{oops",
         headers={"content-type": "application/json"},
     )
-    _error(r, 422, "INVALID_ARGUMENT")
+    _error(r, 400, "INVALID_ARGUMENT")
 
 
 # --- grasps -----------------------------------------------------------------------------------
@@ -265,10 +265,10 @@ def test_plan_grasps(client: Any, object_id: str) -> None:
 @pytest.mark.parametrize(
     ("body", "status", "code"),
     [
-        ({"gripper": {"preset": "octopus"}}, 422, "INVALID_ARGUMENT"),
-        ({"gripper": {"opening": "wide"}}, 422, "INVALID_ARGUMENT"),
-        ({"gripper": "spot"}, 422, "INVALID_ARGUMENT"),
-        ({"objectId": "mesh:x"}, 422, "INVALID_ARGUMENT"),
+        ({"gripper": {"preset": "octopus"}}, 400, "INVALID_ARGUMENT"),
+        ({"gripper": {"opening": "wide"}}, 400, "INVALID_ARGUMENT"),
+        ({"gripper": "spot"}, 400, "INVALID_ARGUMENT"),
+        ({"objectId": "mesh:x"}, 400, "INVALID_ARGUMENT"),
     ],  # the id comes from the path only
 )
 def test_plan_grasps_rejects(
@@ -315,7 +315,7 @@ def test_nearest_grasps_rejects(
     client: Any, object_id: str, body: dict[str, Any], fragment: str
 ) -> None:
     msg = _error(
-        client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 422, "INVALID_ARGUMENT"
+        client.post(f"/v1/objects/{object_id}/grasps:nearest", json=body), 400, "INVALID_ARGUMENT"
     )
     assert fragment in msg
 
@@ -411,21 +411,21 @@ def test_build_model_is_a_pollable_job_that_makes_a_mesh(client: Any, model_view
 def test_build_model_rejects(client: Any, model_views: Any, stored: Any) -> None:
     body = _model_body(model_views)
     before = stored()
-    _error(client.post("/v1/models", json={"images": body["images"]}), 422, "INVALID_ARGUMENT")
+    _error(client.post("/v1/models", json={"images": body["images"]}), 400, "INVALID_ARGUMENT")
     _error(
         client.post("/v1/models", json={**body, "images": [{"imageName": "a", "data": "***"}]}),
-        422,
+        400,
         "INVALID_ARGUMENT",
     )
     not_png = [
         {**im, "data": base64.b64encode(b"\x89PNG not really").decode()} for im in body["images"]
     ]
     assert "not a PNG" in _error(
-        client.post("/v1/models", json={**body, "images": not_png}), 422, "INVALID_ARGUMENT"
+        client.post("/v1/models", json={**body, "images": not_png}), 400, "INVALID_ARGUMENT"
     )
     assert "images: List should have at least 3 items" in _error(
         client.post("/v1/models", json={**body, "images": body["images"][:2]}),
-        422,
+        400,
         "INVALID_ARGUMENT",
     )
     assert stored() == before  # nothing half-stored
@@ -444,7 +444,7 @@ def test_upload_takes_the_objects_frame_and_refuses_a_bad_one(
     client: Any, chair_ply: bytes
 ) -> None:
     """up_axis and object_from_mesh (a JSON Pose) turn the mesh into the object frame; a bad
-    axis, bad JSON or a quaternion with a component beyond 1 is a 422 naming the field, and
+    axis, bad JSON or a quaternion with a component beyond 1 is a 400 naming the field, and
     stores nothing."""
     import trimesh
 
@@ -474,7 +474,7 @@ def test_upload_takes_the_objects_frame_and_refuses_a_bad_one(
         ),
     ):
         bad = client.post("/v1/meshes", files={"file": ("c.ply", chair_ply)}, data=data)
-        assert bad.status_code == 422 and field in bad.json()["error"]["message"], bad.text
+        assert bad.status_code == 400 and field in bad.json()["error"]["message"], bad.text
 
 
 def test_docs_and_redoc_are_served_from_packaged_assets(client: Any) -> None:

@@ -17,7 +17,7 @@ from superq.v1 import decomposer_pb2, decomposer_pb2_grpc, model_builder_pb2, mo
 
 
 def _error(r: Any, says: str) -> None:
-    assert r.status_code == 422, r.text
+    assert r.status_code == 400, r.text
     err = r.json()["error"]
     assert err["code"] == "INVALID_ARGUMENT" and says in err["message"], err
 

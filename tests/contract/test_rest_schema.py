@@ -114,7 +114,7 @@ def test_every_route_documents_its_error_statuses(fuzz_schema: Any) -> None:
         for method, op in methods.items():
             codes = set(op["responses"])
             if path.startswith("/v1/"):
-                assert {"400", "401", "403", "404", "413", "422", "503"} <= codes, (path, method)
+                assert {"400", "401", "403", "404", "413", "503"} <= codes, (path, method)
             if path in ("/v1/meshes/{mesh_id}/superquadrics", "/v1/objects/{object_id}/grasps"):
                 if method == "post":
                     assert {"202", "429"} <= codes, path

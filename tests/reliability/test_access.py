@@ -94,7 +94,7 @@ def test_rest_scopes(secured: dict[str, Any], caplog: pytest.LogCaptureFixture) 
         assert r.status_code == 403, (path, r.text)
         err = r.json()["error"]
         assert err["code"] == "PERMISSION_DENIED" and "build scope" in err["message"], err
-        assert c.request(method, path, json=body, headers=build).status_code in (404, 422)
+        assert c.request(method, path, json=body, headers=build).status_code in (400, 404)
     r = c.post("/v1/meshes", files={"file": ("m.ply", PLY)}, headers=query)
     assert r.status_code == 403
     assert c.post("/v1/meshes", files={"file": ("m.ply", PLY)}, headers=build).status_code == 201

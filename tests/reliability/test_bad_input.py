@@ -120,7 +120,7 @@ def test_truncated_meshes_are_refused_on_both_protocols_and_store_nothing(
     data, fmt, says = BAD_MESHES[name]
     before = _files(svc["store"])
     r = svc["client"].post("/v1/meshes", files={"file": (f"m.{fmt}", data)})
-    _rest_error(r, 422, "INVALID_ARGUMENT", says)
+    _rest_error(r, 400, "INVALID_ARGUMENT", says)
     req = decomposer_pb2.UploadMeshRequest(data=data, format=fmt)
     _grpc_error(lambda: svc["decomposer"].UploadMesh(req), grpc.StatusCode.INVALID_ARGUMENT, says)
     assert _files(svc["store"]) == before
@@ -151,18 +151,18 @@ PROBES = {
     "pose 1e308": (
         "nearest",
         _nearest_body(px=1e308),
-        422,
+        400,
         "gripper_pose.position.x",
     ),
     "gripper finger_width 2e-313": (
         "plan",
         {"gripper": {"preset": "spot", "fingerWidth": 2e-313}},
-        422,
+        400,
         "gripper.finger_width",
     ),
     # REST's body model and gRPC's resolution check each name the field
-    "resolution 1": ("decompose", {"resolution": 1}, 422, "resolution"),
-    "resolution 600": ("decompose", {"resolution": 600}, 422, "resolution"),
+    "resolution 1": ("decompose", {"resolution": 1}, 400, "resolution"),
+    "resolution 600": ("decompose", {"resolution": 600}, 400, "resolution"),
 }
 
 
@@ -349,7 +349,7 @@ def test_any_pose_is_answered_finitely_or_refused_naming_the_field(
         assert err.code() == grpc.StatusCode.INVALID_ARGUMENT, err
         assert "gripper_pose" in err.details(), err.details()
         if r is not None:
-            _rest_error(r, 422, "INVALID_ARGUMENT", "gripper_pose")
+            _rest_error(r, 400, "INVALID_ARGUMENT", "gripper_pose")
         return
     for g in answer.grasps:
         assert math.isfinite(g.translation_distance) and math.isfinite(g.rotation_distance)

@@ -33,7 +33,7 @@ class WireStatus:
 
 # Order matters: the first matching class wins (InvalidInput is also a ValueError).
 _TABLE: tuple[tuple[type[BaseException], WireStatus], ...] = (
-    (InvalidInput, WireStatus(grpc.StatusCode.INVALID_ARGUMENT, 422)),
+    (InvalidInput, WireStatus(grpc.StatusCode.INVALID_ARGUMENT, 400)),
     (NotFound, WireStatus(grpc.StatusCode.NOT_FOUND, 404)),
     (FailedPrecondition, WireStatus(grpc.StatusCode.FAILED_PRECONDITION, 409)),
     # Before ResourceExhausted, its base: an admission refusal is "retry later", not "too big".

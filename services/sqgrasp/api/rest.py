@@ -102,7 +102,11 @@ JobId = Annotated[
 ]
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
-    400: {"model": ErrorBody, "description": "the body is not JSON, or not a multipart form"},
+    400: {
+        "model": ErrorBody,
+        "description": "invalid request (INVALID_ARGUMENT): the message names the field, or says "
+        "the body is not JSON or not a multipart form",
+    },
     401: {
         "model": ErrorBody,
         "description": "no or a wrong bearer token (when the service has one: SQ_API_TOKEN)",
@@ -111,7 +115,6 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "no such mesh, object or job"},
     409: {"model": ErrorBody, "description": "not in a state to serve this (FAILED_PRECONDITION)"},
     413: {"model": ErrorBody, "description": "over a size limit (RESOURCE_EXHAUSTED)"},
-    422: {"model": ErrorBody, "description": "invalid request: the message names the field"},
     503: {
         "model": ErrorBody,
         "description": "the artifact store or job broker is unreachable (UNAVAILABLE); "
@@ -227,7 +230,7 @@ def _decomposition_router(engine: EngineAPI) -> APIRouter:
                 le=MAX_RESOLUTION,
                 description=f"SDF samples per axis: 0 (the default, {DEFAULT_RESOLUTION}) or "
                 f"{MIN_RESOLUTION}..{MAX_RESOLUTION}",
-                # 1..MIN_RESOLUTION - 1 is refused by resolution_from_request (422).
+                # 1..MIN_RESOLUTION - 1 is refused by resolution_from_request (400).
                 json_schema_extra={
                     "anyOf": [{"const": 0}, {"minimum": MIN_RESOLUTION}],
                 },
@@ -441,7 +444,7 @@ def _install_error_handlers(app: FastAPI) -> None:
             "; ".join(f"{f}: {' or '.join(dict.fromkeys(m))}" for f, m in list(reasons.items())[:5])
             or "invalid request"
         )
-        return _error(422, "INVALID_ARGUMENT", summary, details)
+        return _error(400, "INVALID_ARGUMENT", summary, details)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_request: Request, err: StarletteHTTPException) -> JSONResponse:
@@ -515,7 +518,7 @@ def create_app(
         "metres, orientation a quaternion with the scalar `w` first, as named fields, which the "
         "API normalises to unit length. Each component must be within +-1.001 and the largest "
         "|component| at least 0.499 (every unit quaternion's is at least 0.5); anything else, "
-        "an unset or zero orientation included, is refused (422) naming the field. The object frame is the "
+        "an unset or zero orientation included, is refused (400) naming the field. The object frame is the "
         "uploaded mesh after its `scale`, `up_axis` turn and `object_from_mesh`, z up. Grasp "
         "frame: origin at the palm centre, +x approach, z the jaw closing axis. Counts are JSON "
         "numbers.",

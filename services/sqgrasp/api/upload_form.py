@@ -6,7 +6,7 @@ Fields: ``file`` (the mesh file, required), ``scale`` (metres per file unit), ``
 else the file name's extension, else the file part's media type (:data:`MEDIA_TYPES`).
 What the schema cannot state is the file's content: a parseable mesh of that format whose
 extent after ``scale`` is within the mesh intake's bounds (``core.mesh_io``); that is refused
-with 422 naming what is wrong.
+with 400 naming what is wrong.
 """
 
 from __future__ import annotations

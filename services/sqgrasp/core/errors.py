@@ -1,6 +1,6 @@
 """Typed errors of the core. The service boundary maps each to one status code.
 
-- ``InvalidInput``      -> gRPC INVALID_ARGUMENT, HTTP 422/400
+- ``InvalidInput``      -> gRPC INVALID_ARGUMENT, HTTP 400
 - ``NotFound``          -> gRPC NOT_FOUND, HTTP 404
 - ``FailedPrecondition``-> gRPC FAILED_PRECONDITION, HTTP 409
 - ``ResourceExhausted`` -> gRPC RESOURCE_EXHAUSTED, HTTP 413 (over a size limit)

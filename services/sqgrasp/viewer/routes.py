@@ -127,7 +127,7 @@ def viewer_router(engine: Any, static: FilePath | None = None) -> APIRouter:
         summary="A mesh's vertices and faces for display",
         responses={
             404: {"model": ErrorBody, "description": "no such mesh"},
-            422: {
+            400: {
                 "model": ErrorBody,
                 "description": "invalid request: the message names the field",
             },

@@ -118,7 +118,7 @@ def test_geometry_route_returns_an_indexed_mesh(engine, chair_id) -> None:
     np.testing.assert_allclose(v, mesh.vertices, atol=1e-6)
     assert (
         client.get(f"/viewer/meshes/{chair_id}/geometry", params={"max_faces": 10}).status_code
-        == 422
+        == 400
     )
     missing = client.get("/viewer/meshes/mesh:sha256:" + "1" * 64 + "/geometry")
     assert missing.status_code == 404 and missing.json()["error"]["code"] == "NOT_FOUND"
