@@ -477,21 +477,21 @@ def locate_input_from_proto(req: grasp_planner_pb2.LocateRequest) -> tuple[str, 
     )
 
 
+# Located's figures that LocateResponse carries under the same names: always, and only when
+# the pose was refined with depth (without depth they are NaN, and the message leaves them 0).
+_LOCATE_FIGURES = ("matches", "inliers", "reprojection_error_px", "depth_refined", "seconds")
+_LOCATE_DEPTH_FIGURES = ("depth_inlier_fraction", "explained_fraction", "depth_rms_m")
+
+
 def locate_to_proto(rec: LocateRecord) -> grasp_planner_pb2.LocateResponse:
     """A LocateRecord -> LocateResponse (NaN depth figures, without depth, are left at 0)."""
     found = rec.located
-    msg = grasp_planner_pb2.LocateResponse(
-        object_id=rec.object_id,
-        matches=found.matches,
-        inliers=found.inliers,
-        reprojection_error_px=found.reprojection_error_px,
-        depth_refined=found.depth_refined,
-        seconds=found.seconds,
-    )
+    msg = grasp_planner_pb2.LocateResponse(object_id=rec.object_id)
+    for name in _LOCATE_FIGURES:
+        setattr(msg, name, getattr(found, name))
     if found.depth_refined:
-        msg.depth_inlier_fraction = found.depth_inlier_fraction
-        msg.explained_fraction = found.explained_fraction
-        msg.depth_rms_m = found.depth_rms_m
+        for name in _LOCATE_DEPTH_FIGURES:
+            setattr(msg, name, getattr(found, name))
     fill_pose(msg.world_from_object, found.world_from_object)
     fill_pose(msg.object_from_camera, found.object_from_camera)
     artifact_to_proto(rec.references, msg.references)
