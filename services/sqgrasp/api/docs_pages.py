@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from importlib.resources import files
 from pathlib import Path
+from typing import TypedDict
 
 from fastapi import FastAPI
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
@@ -24,6 +25,18 @@ ASSETS = {
 OPEN_DOC_PATHS = frozenset({"/docs", "/redoc", *(f"{ASSET_PREFIX}/{n}" for n in ASSETS)})
 
 
+class _PageArgs(TypedDict):
+    """What the Swagger UI and ReDoc pages share: the OpenAPI document's URL and the title."""
+
+    openapi_url: str
+    title: str
+
+
+def _asset_url(name: str) -> str:
+    """The URL path of one of ``ASSETS``."""
+    return f"{ASSET_PREFIX}/{name}"
+
+
 def asset_dir() -> Path:
     """The folder of the packaged Swagger UI / ReDoc bundles."""
     return Path(str(files("fastapi_offline") / "static"))
@@ -34,23 +47,25 @@ def install_docs(app: FastAPI) -> None:
     static = asset_dir()
     title = f"{app.title} API"
 
+    def page() -> _PageArgs:
+        # Read at request time: the app's openapi_url may be set after the docs are installed.
+        return {"openapi_url": app.openapi_url or "/openapi.json", "title": title}
+
     @app.get("/docs", include_in_schema=False)
     def swagger() -> HTMLResponse:
         return get_swagger_ui_html(
-            openapi_url=app.openapi_url or "/openapi.json",
-            title=title,
-            swagger_js_url=f"{ASSET_PREFIX}/swagger-ui-bundle.js",
-            swagger_css_url=f"{ASSET_PREFIX}/swagger-ui.css",
-            swagger_favicon_url=f"{ASSET_PREFIX}/favicon.png",
+            **page(),
+            swagger_js_url=_asset_url("swagger-ui-bundle.js"),
+            swagger_css_url=_asset_url("swagger-ui.css"),
+            swagger_favicon_url=_asset_url("favicon.png"),
         )
 
     @app.get("/redoc", include_in_schema=False)
     def redoc() -> HTMLResponse:
         return get_redoc_html(
-            openapi_url=app.openapi_url or "/openapi.json",
-            title=title,
-            redoc_js_url=f"{ASSET_PREFIX}/redoc.standalone.js",
-            redoc_favicon_url=f"{ASSET_PREFIX}/favicon.png",
+            **page(),
+            redoc_js_url=_asset_url("redoc.standalone.js"),
+            redoc_favicon_url=_asset_url("favicon.png"),
             with_google_fonts=False,
         )
 
@@ -60,4 +75,4 @@ def install_docs(app: FastAPI) -> None:
         def asset(path: Path = path, media: str = media) -> FileResponse:
             return FileResponse(path, media_type=media)
 
-        app.add_api_route(f"{ASSET_PREFIX}/{name}", asset, methods=["GET"], include_in_schema=False)
+        app.add_api_route(_asset_url(name), asset, methods=["GET"], include_in_schema=False)
