@@ -291,15 +291,9 @@ def table(rng: Rng) -> trimesh.Trimesh:
     return _join(parts)
 
 
-#: category -> builder; the counts per category follow the paper's 15 synthetic objects.
+#: category (the builder's own name) -> builder; the counts per category follow the paper's 15 synthetic objects.
 BUILDERS: dict[str, Builder] = {
-    "chair": chair,
-    "cart": cart,
-    "bucket": bucket,
-    "box": box,
-    "suitcase": suitcase,
-    "table": table,
-    "folding_chair": folding_chair,
+    b.__name__: b for b in (chair, cart, bucket, box, suitcase, table, folding_chair)
 }
 PAPER_COUNTS: dict[str, int] = {
     "chair": 3,

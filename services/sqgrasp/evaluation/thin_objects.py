@@ -213,17 +213,20 @@ def clothes_rack(rng: Rng) -> trimesh.Trimesh:
     return _join(parts)
 
 
-#: Thin-part categories (kept apart from ``objects.BUILDERS``: that dict's order seeds the
-#: evaluation's objects, which must not change).
+#: Thin-part categories, by the builder's own name (kept apart from ``objects.BUILDERS``:
+#: that dict's order seeds the evaluation's objects, which must not change).
 THIN_BUILDERS: dict[str, Builder] = {
-    "slat_chair": slat_chair,
-    "stool": stool,
-    "ladder": ladder,
-    "tube_rack": tube_rack,
-    "apron_table": apron_table,
-    "bookshelf": bookshelf,
-    "sign_board": sign_board,
-    "hand_truck": hand_truck,
-    "slat_crate": slat_crate,
-    "clothes_rack": clothes_rack,
+    b.__name__: b
+    for b in (
+        slat_chair,
+        stool,
+        ladder,
+        tube_rack,
+        apron_table,
+        bookshelf,
+        sign_board,
+        hand_truck,
+        slat_crate,
+        clothes_rack,
+    )
 }
