@@ -60,6 +60,11 @@ def _armrests(
     return out
 
 
+def _uniforms(rng: Rng, *ranges: tuple[float, float]) -> list[float]:
+    """One ``rng.uniform(low, high)`` per (low, high) range, drawn in the order given."""
+    return [rng.uniform(low, high) for low, high in ranges]
+
+
 def _join(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     """The soup of the parts; ``metadata["solids"]`` keeps the watertight parts themselves,
     whose union is the object's true occupancy (``evaluation.shape_set.solid_occupancy``)."""
@@ -271,9 +276,9 @@ def suitcase(rng: Rng) -> trimesh.Trimesh:
 
 def table(rng: Rng) -> trimesh.Trimesh:
     """Table: top, four legs (square or round), aprons, sometimes a lower shelf."""
-    ln, wd = rng.uniform(0.8, 1.3), rng.uniform(0.6, 0.8)
-    h, t = rng.uniform(0.70, 0.76), rng.uniform(0.025, 0.04)
-    leg = rng.uniform(0.04, 0.06)
+    ln, wd, h, t, leg = _uniforms(
+        rng, (0.8, 1.3), (0.6, 0.8), (0.70, 0.76), (0.025, 0.04), (0.04, 0.06)
+    )
     parts = [_box([ln, wd, t], [0, 0, h - t / 2])]
     inset = rng.uniform(0.03, 0.08)
     parts += _legs(rng, ln / 2 - inset, wd / 2 - inset, h - t, bool(rng.random() < 0.5), leg)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .objects import Builder, Rng, _armrests, _box, _join, _ring, _rod, _wheel
+from .objects import Builder, Rng, _armrests, _box, _join, _ring, _rod, _uniforms, _wheel
 
 
 def slat_chair(rng: Rng) -> trimesh.Trimesh:
@@ -91,8 +91,7 @@ def ladder(rng: Rng) -> trimesh.Trimesh:
 
 def tube_rack(rng: Rng) -> trimesh.Trimesh:
     """Rack of 1.2-1.8 cm tubes: a box frame with two wire shelves of 1 cm boards, castors."""
-    ln, wd, ht = rng.uniform(0.7, 1.0), rng.uniform(0.35, 0.5), rng.uniform(0.9, 1.4)
-    r = rng.uniform(0.006, 0.009)
+    ln, wd, ht, r = _uniforms(rng, (0.7, 1.0), (0.35, 0.5), (0.9, 1.4), (0.006, 0.009))
     z0 = 0.1
     parts = []
     corners = [(sx * ln / 2, sy * wd / 2) for sx in (-1, 1) for sy in (-1, 1)]
@@ -112,9 +111,9 @@ def tube_rack(rng: Rng) -> trimesh.Trimesh:
 
 def apron_table(rng: Rng) -> trimesh.Trimesh:
     """Table with a 2 cm top, slender legs and 1.5 cm aprons."""
-    ln, wd = rng.uniform(0.9, 1.4), rng.uniform(0.6, 0.8)
-    h, t = rng.uniform(0.72, 0.76), rng.uniform(0.018, 0.022)
-    leg = rng.uniform(0.03, 0.04)
+    ln, wd, h, t, leg = _uniforms(
+        rng, (0.9, 1.4), (0.6, 0.8), (0.72, 0.76), (0.018, 0.022), (0.03, 0.04)
+    )
     parts = [_box([ln, wd, t], [0, 0, h - t / 2])]
     inset = 0.04
     for sx in (-1, 1):
@@ -162,8 +161,7 @@ def sign_board(rng: Rng) -> trimesh.Trimesh:
 
 def hand_truck(rng: Rng) -> trimesh.Trimesh:
     """Hand truck (dolly): two 1.5 cm tube uprights with cross bars, a 6 mm nose plate, wheels."""
-    ht, wd = rng.uniform(1.1, 1.3), rng.uniform(0.38, 0.45)
-    r = rng.uniform(0.0075, 0.01)
+    ht, wd, r = _uniforms(rng, (1.1, 1.3), (0.38, 0.45), (0.0075, 0.01))
     parts = []
     for sy in (-1, 1):
         parts.append(_rod([0, sy * wd / 2, 0.02], [-0.12, sy * wd / 2, ht], r))
@@ -179,8 +177,7 @@ def hand_truck(rng: Rng) -> trimesh.Trimesh:
 
 def slat_crate(rng: Rng) -> trimesh.Trimesh:
     """Open crate of 1.2-1.6 cm slats with gaps between them, on corner posts."""
-    ln, wd, ht = rng.uniform(0.5, 0.7), rng.uniform(0.35, 0.45), rng.uniform(0.3, 0.4)
-    t = rng.uniform(0.012, 0.016)
+    ln, wd, ht, t = _uniforms(rng, (0.5, 0.7), (0.35, 0.45), (0.3, 0.4), (0.012, 0.016))
     post = 0.035
     parts = []
     for sx in (-1, 1):
@@ -201,8 +198,7 @@ def slat_crate(rng: Rng) -> trimesh.Trimesh:
 
 def clothes_rack(rng: Rng) -> trimesh.Trimesh:
     """Garment rack: two 1.2 cm tube uprights on H feet and a hanging rail."""
-    wd, ht = rng.uniform(0.8, 1.2), rng.uniform(1.3, 1.6)
-    r = rng.uniform(0.006, 0.009)
+    wd, ht, r = _uniforms(rng, (0.8, 1.2), (1.3, 1.6), (0.006, 0.009))
     parts = []
     for sx in (-1, 1):
         x = sx * wd / 2
