@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.grasp_validation import GraspValidator
+from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.pipeline import decompose, plan_grasps
 from sqgrasp.evaluation.shape_set import load_set_object, set_names
 
