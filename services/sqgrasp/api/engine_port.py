@@ -12,18 +12,9 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import records
 from ..core.gripper import GripperSpec
 from ..jobs.records import JobRecord
-from ..records import (
-    BuildOptions,
-    GraspPlanRecord,
-    ImageInput,
-    LocateInput,
-    LocateRecord,
-    MeshRecord,
-    NearestResult,
-    SQSetRecord,
-)
 
 if TYPE_CHECKING:
     import trimesh
@@ -48,9 +39,9 @@ class EngineAPI(Protocol):
         scale: float = ...,
         up_axis: str | None = ...,
         object_from_mesh: NDArray[np.float64] | None = ...,
-    ) -> MeshRecord: ...
+    ) -> records.MeshRecord: ...
 
-    def get_mesh(self, mesh_id: str) -> MeshRecord: ...
+    def get_mesh(self, mesh_id: str) -> records.MeshRecord: ...
 
     def load_mesh(self, mesh_id: str) -> trimesh.Trimesh: ...
 
@@ -60,9 +51,9 @@ class EngineAPI(Protocol):
         resolution: int = ...,
         as_job: bool = ...,
         client: str | None = ...,
-    ) -> SQSetRecord | JobRecord: ...
+    ) -> records.SQSetRecord | JobRecord: ...
 
-    def get_superquadrics(self, mesh_id: str, resolution: int = ...) -> SQSetRecord: ...
+    def get_superquadrics(self, mesh_id: str, resolution: int = ...) -> records.SQSetRecord: ...
 
     def plan_grasps(
         self,
@@ -71,7 +62,7 @@ class EngineAPI(Protocol):
         as_job: bool = ...,
         resolution: int = ...,
         client: str | None = ...,
-    ) -> GraspPlanRecord | JobRecord: ...
+    ) -> records.GraspPlanRecord | JobRecord: ...
 
     def nearest_grasps(
         self,
@@ -84,7 +75,7 @@ class EngineAPI(Protocol):
         pose_checked: bool = ...,
         index: NearestGraspIndex | None = ...,
         ranking: str | None = ...,
-    ) -> NearestResult: ...
+    ) -> records.NearestResult: ...
 
     def loaded_index(
         self, mesh_id: str, gripper: GripperSpec = ..., resolution: int = ...
@@ -94,10 +85,10 @@ class EngineAPI(Protocol):
 
     def warm_recent(self, n: int) -> list[str]: ...
 
-    def locate(self, mesh_id: str, request: LocateInput) -> LocateRecord: ...
+    def locate(self, mesh_id: str, request: records.LocateInput) -> records.LocateRecord: ...
 
     def build_model(
-        self, images: list[ImageInput], options: BuildOptions | None = ...
+        self, images: list[records.ImageInput], options: records.BuildOptions | None = ...
     ) -> JobRecord: ...
 
     def get_job(self, job_id: str) -> JobRecord: ...
