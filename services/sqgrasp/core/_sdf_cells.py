@@ -39,7 +39,11 @@ from ._sdf_triangles import run_chunks
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-Buckets = tuple[NDArray[np.int32], IntArray, NDArray[np.int32], NDArray[np.float32], FloatArray]
+#: The cell lists of :func:`bucket_triangles`: (cell_index, start, entries), one argument
+#: for the kernels that walk them (numba takes the tuple as it is).
+CellLists = tuple[NDArray[np.int32], IntArray, NDArray[np.int32]]
+#: (cell lists, disks, boxes) of :func:`bucket_triangles`.
+Buckets = tuple[CellLists, NDArray[np.float32], FloatArray]
 
 # Per-entry disk: centre (3), unit normal (3), radius, all in grid units (float32).
 _N_DISK = 7
@@ -227,6 +231,7 @@ def bucket_triangles(
 
     Returns
     -------
+    ((cell_index, start, entries), disks, boxes): the cell lists, then per entry and per cell.
     cell_index : (nc**3,) int32, the occupied-cell number of each cell (nc = ceil(n / kc)),
     -1 if empty; start : (k + 1,) int, entries : (m,) int32; occupied cell i holds
     ``entries[start[i]:start[i + 1]]`` (triangle indices, increasing); disks : (m, 7)
@@ -280,7 +285,7 @@ def bucket_triangles(
         disks,
         boxes,
     )
-    return cell_index, start, entries, disks, boxes
+    return (cell_index, start, entries), disks, boxes
 
 
 def search_offsets(radius_voxels: float, kc: int) -> tuple[IntArray, FloatArray]:
@@ -333,9 +338,7 @@ def _search(
     s0: int,
     s1: int,
     tri: FloatArray,
-    cell_index: NDArray[np.int32],
-    start: IntArray,
-    entries: NDArray[np.int32],
+    cells: CellLists,
     disks: NDArray[np.float32],
     boxes: FloatArray,
     offsets: IntArray,
@@ -351,6 +354,7 @@ def _search(
     foot: FloatArray,
 ) -> None:
     """Nearest triangle within ``radius`` [m] of grid points ``ijk[s0:s1]`` (outputs in place)."""
+    cell_index, start, entries = cells
     for p in range(s0, s1):
         gi, gj, gk = ijk[p, 0], ijk[p, 1], ijk[p, 2]
         px = origin[0] + spacing * gi

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import kernel
+from ._sdf_cells import CellLists
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -82,9 +83,7 @@ def segment_crossings(
     a: FloatArray,
     b: FloatArray,
     tri: FloatArray,
-    cell_index: NDArray[np.int32],
-    start: IntArray,
-    entries: NDArray[np.int32],
+    cells: CellLists,
     origin: FloatArray,
     spacing: float,
     n: int,
@@ -95,7 +94,7 @@ def segment_crossings(
     Parameters
     ----------
     a, b : (m, 3) float, segment ends [m]; tri : (f, 3, 3) float triangles [m];
-    cell_index, start, entries : the cell lists of :func:`._sdf_cells.bucket_triangles`
+    cells : (cell_index, start, entries), the cell lists of :func:`._sdf_cells.bucket_triangles`
     for ``tri`` on the grid (origin (3,) m, spacing m, n points per axis, kc points per
     cell edge).
 
@@ -105,6 +104,7 @@ def segment_crossings(
     grazing : (m,) bool, True where a crossing was at an edge or in the triangle's plane
     (the count is then not to be trusted).
     """
+    cell_index, start, entries = cells
     m = a.shape[0]
     nc = -(-n // kc)
     count = np.zeros(m, dtype=np.int32)

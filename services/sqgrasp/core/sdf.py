@@ -281,10 +281,10 @@ def build_sdf(
     lap("winding")
     sign = states.reshape(-1)[flat]
     kc = cell_size(n)
-    cells, start, entries = res.get("buckets") or bucket_triangles(tri, origin, spacing, n, kc)[:3]
+    cells = res.get("buckets") or bucket_triangles(tri, origin, spacing, n, kc)[0]
 
     def crossings(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return segment_crossings(a, b, tri, cells, start, entries, origin, spacing, n, kc)
+        return segment_crossings(a, b, tri, cells, origin, spacing, n, kc)
 
     def winding_at(p: np.ndarray) -> np.ndarray:
         return np.abs(winding_numbers(tree_of(wound), p))
@@ -361,7 +361,7 @@ def cell_distances(
     # Grid points that can have a triangle within the radius: cells within reach of an
     # occupied cell (the offset bound (|o| - 1) * kc + 1/2 of _sdf_cells must be < radius).
     reach = int(math.ceil((radius_vox - 0.5) / kc))
-    occupied = (buckets[0] >= 0).reshape(nc, nc, nc)
+    occupied = (buckets[0][0] >= 0).reshape(nc, nc, nc)
     cells = ndimage.maximum_filter(occupied.view(np.uint8), size=2 * reach + 1, mode="constant")
     if kc > 1:
         cells = np.repeat(np.repeat(np.repeat(cells, kc, 0), kc, 1), kc, 2)[:n, :n, :n]
@@ -379,10 +379,10 @@ def cell_distances(
         "exact": np.ones(len(flat), dtype=bool),
         "foot": foot,
         "normal": normal,
-        "buckets": buckets[:3],  # reused by the sign stage's segment crossings
+        "buckets": buckets[0],  # reused by the sign stage's segment crossings
         "info": {
             "method": "exact point-triangle distance in band (cell-bucketed triangle search)",
-            "cell_entries": int(len(buckets[2])),
+            "cell_entries": int(len(buckets[0][2])),
             "grid_points_per_cell_edge": kc,
         },
     }
