@@ -5,7 +5,7 @@ naming its field, storing nothing (``core.transforms.pose_matrix`` / ``check_tra
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import grpc
 import numpy as np
@@ -35,35 +35,41 @@ def _matrix(pose: dict[str, Any]) -> np.ndarray:
     return matrix_from_pq([p.get(k, 0.0) for k in "xyz"], [o.get(k, 0.0) for k in "wxyz"])
 
 
+class BadPose(NamedTuple):
+    """A pose out of range or with a bad quaternion, and how each boundary refuses it."""
+
+    override: dict[str, Any]  # the pose fields replaced in a good wire pose
+    rest: tuple[str, str]  # the field and a fragment of REST's message (the body model's check)
+    grpc: tuple[str, str]  # the same in gRPC's (the core's pose check)
+
+
 BAD = [
-    # (pose field overrides, the field and a fragment of the reason in REST's message (the
-    # body model's check), the same in gRPC's (the core's pose check))
-    (
+    BadPose(
         {"position": {"x": 1e308, "y": 0, "z": 0}},
         ("gripper_pose.position.x", "less than or equal to 10000"),
         ("gripper_pose.position.x", "beyond"),
     ),
-    (
+    BadPose(
         {"position": {"x": 0, "y": 0, "z": -2e4}},
         ("gripper_pose.position.z", "greater than or equal to -10000"),
         ("gripper_pose.position.z", "beyond"),
     ),
-    (
+    BadPose(
         {"orientation": {"w": 0.3, "x": 0.3}},
         ("gripper_pose.orientation", "largest |component|"),
         ("gripper_pose.orientation", "(w, x, y, z)"),
     ),
-    (
+    BadPose(
         {"orientation": {"w": 1.5, "x": 0.5}},
         ("gripper_pose.orientation.w", "less than or equal to 1.001"),
         ("gripper_pose.orientation", "within +-1.001"),
     ),
-    (
+    BadPose(
         {"orientation": {"w": 1e308, "x": 1e308}},
         ("gripper_pose.orientation.w", "less than or equal to 1.001"),
         ("gripper_pose.orientation", "not finite"),
     ),
-    (
+    BadPose(
         {"orientation": {}},
         ("gripper_pose.orientation", "zero or unset orientation"),
         ("gripper_pose.orientation", "norm 0"),
@@ -91,18 +97,13 @@ def test_rest_round_trip_of_a_90_degree_turn(client: Any, object_id: str) -> Non
         )
 
 
-@pytest.mark.parametrize(("override", "rest", "grpc_"), BAD)
+@pytest.mark.parametrize("bad", BAD)
 def test_rest_refuses_a_bad_pose_naming_the_field(
-    client: Any,
-    object_id: str,
-    stored: Any,
-    override: dict[str, Any],
-    rest: tuple[str, str],
-    grpc_: tuple[str, str],
+    client: Any, object_id: str, stored: Any, bad: BadPose
 ) -> None:
-    field, reason = rest
+    field, reason = bad.rest
     before = stored()
-    pose = {**_wire(OBJECT_FROM_GRIPPER), **override}
+    pose = {**_wire(OBJECT_FROM_GRIPPER), **bad.override}
     r = client.post(f"/v1/objects/{object_id}/grasps:nearest", json={"gripperPose": pose})
     assert r.status_code == 400, r.text
     body = r.json()["error"]
@@ -122,20 +123,16 @@ def test_rest_refuses_a_bad_world_from_object(client: Any, object_id: str) -> No
     assert r.status_code == 400 and "world_from_object.position.y" in r.text, r.text
 
 
-@pytest.mark.parametrize(("override", "rest", "grpc_"), BAD)
+@pytest.mark.parametrize("bad", BAD)
 def test_grpc_refuses_a_bad_pose_naming_the_field(
-    channel: grpc.Channel,
-    object_id: str,
-    override: dict[str, Any],
-    rest: tuple[str, str],
-    grpc_: tuple[str, str],
+    channel: grpc.Channel, object_id: str, bad: BadPose
 ) -> None:
     from google.protobuf import json_format
 
-    field, reason = grpc_
+    field, reason = bad.grpc
     planner = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
     req = json_format.ParseDict(
-        {"objectId": object_id, "gripperPose": {**_wire(OBJECT_FROM_GRIPPER), **override}},
+        {"objectId": object_id, "gripperPose": {**_wire(OBJECT_FROM_GRIPPER), **bad.override}},
         grasp_planner_pb2.NearestGraspsRequest(),
     )
     with pytest.raises(grpc.RpcError) as err:
