@@ -277,6 +277,18 @@ def test_an_upload_over_the_limit_is_cut_off_while_it_streams(
 
 
 # --- hypothesis -------------------------------------------------------------------------------
+def _fuzzed(examples: int) -> settings:
+    """Hypothesis settings of these fuzz tests: ``examples`` cases drawn the same way each run
+    (derandomized, no example database), no deadline and no health check."""
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+
+
 @st.composite
 def meshes(draw: st.DrawFn) -> tuple[bytes, str, int]:
     """A random mesh file (obj, off or ascii ply): (bytes, format, faces)."""
@@ -296,13 +308,7 @@ def meshes(draw: st.DrawFn) -> tuple[bytes, str, int]:
 
 
 @given(mesh=meshes(), cut=st.floats(0.0, 1.0))
-@settings(
-    max_examples=150,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=list(HealthCheck),
-)
+@_fuzzed(150)
 def test_a_truncated_mesh_is_refused_or_complete(mesh: tuple[bytes, str, int], cut: float) -> None:
     """Any prefix of a mesh file is refused with InvalidInput, or (an OBJ cut exactly between
     two lines, which no check can tell from a smaller file) parsed to at most its faces."""
@@ -326,13 +332,7 @@ FLOATS = st.one_of(
 
 
 @given(values=st.lists(FLOATS, min_size=7, max_size=7))
-@settings(
-    max_examples=60,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=list(HealthCheck),
-)
+@_fuzzed(60)
 def test_any_pose_is_answered_finitely_or_refused_naming_the_field(
     svc: dict[str, Any], values: list[float]
 ) -> None:
