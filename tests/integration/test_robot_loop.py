@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -16,6 +15,7 @@ import numpy as np
 import pytest
 import trimesh
 from bosdyn.api import robot_command_pb2
+from browser_kit import free_port
 from google.protobuf import json_format
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
@@ -32,17 +32,11 @@ POST = (0.06, 0.06, 0.5)  # a vertical post [m]: thinner than the Spot jaws' 0.0
 PREGRASP = 0.15
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class ServeProcess:
     """``sqgrasp serve`` on fixed free ports and one store, so that a restart is the same service."""
 
     def __init__(self, store: Path, log: Path) -> None:
-        self.grpc_port, self.http_port = _free_port(), _free_port()
+        self.grpc_port, self.http_port = free_port(), free_port()
         self.address = f"127.0.0.1:{self.grpc_port}"
         self.store, self.log = store, log
         self.proc: subprocess.Popen[bytes] | None = None

@@ -29,6 +29,7 @@ import httpx
 import numpy as np
 import pytest
 import yaml
+from browser_kit import free_port
 
 from sqgrasp.api import convert
 from sqgrasp.core.transforms import matrix_from_pq
@@ -42,14 +43,6 @@ BIN = Path(sys.executable).parent
 SQ_SERVICES = ("decomposition", "grasp", "model", "worker")
 START_TIMEOUT_S = 40.0
 N_POSES = 1000
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -86,7 +79,7 @@ def _plan_processes(compose: dict[str, Any], redis_port: int, logs: Path) -> lis
     for name in SQ_SERVICES:
         svc = compose["services"][name]
         assert svc["depends_on"]["redis"]["condition"] == "service_healthy"
-        ports = {p.split(":")[1]: _free_port() for p in svc.get("ports", [])}
+        ports = {p.split(":")[1]: free_port() for p in svc.get("ports", [])}
         env = {k: _localise(str(v), redis_port, ports) for k, v in svc["environment"].items()}
         base = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "TMPDIR")}
         command = list(svc["command"])
