@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -48,6 +49,17 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def upload_mesh(
+    c: httpx.Client, path: Path, name: str | None = None, **form: str
+) -> dict[str, Any]:
+    """POST the mesh file at ``path`` to ``c``'s /v1/meshes (as ``name``, default its own,
+    with the form fields given: scale, up_axis) and return the mesh record; asserts 201."""
+    up = c.post("/v1/meshes", files={"file": (name or path.name, path.read_bytes())}, data=form)
+    assert up.status_code == 201, up.text
+    record: dict[str, Any] = up.json()
+    return record
 
 
 @contextmanager

@@ -29,7 +29,7 @@ import httpx
 import numpy as np
 import pytest
 import yaml
-from browser_kit import free_port
+from browser_kit import free_port, upload_mesh
 
 from sqgrasp.api import convert
 from sqgrasp.core.transforms import matrix_from_pq
@@ -196,13 +196,7 @@ def test_upload_rest_plan_grpc_and_stream_across_processes(
     topology: Topology, chair6_path: Path
 ) -> None:
     with httpx.Client(base_url=topology.http("decomposition"), timeout=120) as c:
-        up = c.post(
-            "/v1/meshes",
-            files={"file": ("mp-chair6.obj", chair6_path.read_bytes())},
-            data={"scale": "1"},
-        )
-        assert up.status_code == 201, up.text
-        mesh_id = up.json()["meshId"]
+        mesh_id = upload_mesh(c, chair6_path, "mp-chair6.obj", scale="1")["meshId"]
         d = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json={})
         assert d.status_code == 200, d.text
         sq_set = d.json()["superquadrics"]
@@ -238,11 +232,7 @@ def test_a_job_runs_on_the_worker_process_and_duplicates_share_it(
 ) -> None:
     body = {"resolution": 64, "asJob": True}
     with httpx.Client(base_url=topology.http("decomposition"), timeout=60) as c:
-        mesh_id = c.post(
-            "/v1/meshes",
-            files={"file": ("chair.obj", chair6_path.read_bytes())},
-            data={"scale": "0.9"},
-        ).json()["meshId"]
+        mesh_id = upload_mesh(c, chair6_path, "chair.obj", scale="0.9")["meshId"]
         first = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json=body)
         second = c.post(f"/v1/meshes/{mesh_id}/superquadrics", json=body)
     assert first.status_code == second.status_code == 202, (first.text, second.text)

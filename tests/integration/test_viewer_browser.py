@@ -23,7 +23,7 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-from browser_kit import Server, canvas_pixels, chromium, count_colour, serve, wait_for
+from browser_kit import Server, canvas_pixels, chromium, count_colour, serve, upload_mesh, wait_for
 from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 
@@ -48,13 +48,8 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 def chair(server: Server, chair6_path: Path) -> dict[str, Any]:
     """chair6 uploaded upright and planned: its id, SQ count and the plan's candidates."""
     with httpx.Client(base_url=server.http, timeout=120) as c:
-        up = c.post(
-            "/v1/meshes",
-            files={"file": ("mp-chair6.obj", chair6_path.read_bytes())},
-            data={"up_axis": "y"},
-        )
-        assert up.status_code == 201, up.text
-        mesh_id = up.json()["meshId"]
+        up = upload_mesh(c, chair6_path, "mp-chair6.obj", up_axis="y")
+        mesh_id = up["meshId"]
         plan = c.post(f"/v1/objects/{mesh_id}/grasps", json={"includeCandidates": True})
         assert plan.status_code == 200, plan.text
         sq_set = c.get(f"/v1/meshes/{mesh_id}/superquadrics").json()
@@ -66,7 +61,7 @@ def chair(server: Server, chair6_path: Path) -> dict[str, Any]:
         "coverage": sq_set["coverage"],
         "valid": sum(1 for g in cands if g["valid"]),
         "rejected": sum(1 for g in cands if not g["valid"]),
-        "bounds": up.json()["stats"],
+        "bounds": up["stats"],
     }
 
 
