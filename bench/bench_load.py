@@ -331,7 +331,15 @@ async def load(
             await call.done_writing()
             await asyncio.wait_for(task, timeout=30)
         except Exception as err:  # noqa: BLE001 - counted, reported
-            errors.append(f"stream {i}: {type(err).__name__}: {err}"[:200])
+            # A write to a stream the server already ended fails with INTERNAL
+            # ("execute_batch"); the server's own status says why it ended it.
+            status = ""
+            try:
+                code = await asyncio.wait_for(call.code(), timeout=1.0)
+                status = f" (stream status {code.name}: {await call.details()})"
+            except Exception:  # noqa: BLE001 - no final status to report
+                pass
+            errors.append(f"stream {i}: {type(err).__name__}{status}: {err}"[:300])
             task.cancel()
 
     async def sample_rss() -> None:
@@ -591,6 +599,12 @@ def _print_load(who: str, args: argparse.Namespace, r: dict[str, Any]) -> None:
         f"{_ms(r['health'], 99):.2f} ms (max {_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
         flush=True,
     )
+    causes: dict[str, int] = {}
+    for e in r["errors"]:
+        cause = e.split("(stream status ", 1)[1].split(":", 1)[0] if "(stream status " in e else "?"
+        causes[cause] = causes.get(cause, 0) + 1
+    if causes:
+        print(f"  errors by the stream's final status: {causes}", flush=True)
     for e in r["errors"][:3]:
         print(f"  error: {e}", flush=True)
 
