@@ -301,8 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=pose_arg,
         metavar="'x y z qw qx qy qz'",
         help="object_from_gripper (or world_from_gripper with --world-from-object): position in "
-        "metres, then a quaternion scalar first (w x y z, normalised; each component within "
-        "+-1.001, the largest at least 0.499). ROS prints x y z w: reorder it",
+        "metres, then a unit quaternion scalar first (w x y z; refused unless its norm is "
+        "within 1e-3 of 1). ROS prints x y z w: reorder it",
     )
     p.add_argument(
         "--world-from-object",

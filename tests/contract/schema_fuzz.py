@@ -11,7 +11,8 @@ What a JSON schema cannot state, and how positive cases meet it:
   ``png-base64``) are real PNG or JPEG files.
 - rules across fields (:func:`fit_positive`): the mesh file is in the format the ``format``
   field names, and 1 mm to 50 m across after the drawn ``scale``; a model-building
-  request's images all have the size its intrinsics state, and distinct names.
+  request's images all have the size its intrinsics state, and distinct names; every
+  quaternion is unit (the API refuses one whose norm is off 1 by more than 1e-3).
 
 Negative cases are left as schemathesis makes them: each breaks the schema somewhere, and
 the API must refuse it (``negative_data_rejection``).
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -150,10 +152,41 @@ def _mesh_format(body: dict[str, Any], content_types: dict[str, str] | None) -> 
     return MEDIA_TYPES.get(media)
 
 
+def _unit_quaternions(value: Any) -> None:
+    """Scale every ``orientation`` object in a JSON body to unit length, in place (the API
+    refuses a quaternion whose norm is off 1 by more than 1e-3, a rule no schema states)."""
+    if isinstance(value, list):
+        for item in value:
+            _unit_quaternions(item)
+        return
+    if not isinstance(value, dict):
+        return
+    for key, item in value.items():
+        if key == "orientation" and isinstance(item, dict):
+            # proto3 JSON: an absent or null component is 0
+            q = {k: item.get(k) or 0.0 for k in "wxyz"}
+            if not all(isinstance(v, int | float) and math.isfinite(v) for v in q.values()):
+                continue
+            norm = math.sqrt(sum(float(v) ** 2 for v in q.values()))
+            if norm > 0:
+                item.update({k: float(v) / norm for k, v in q.items() if k in item or v})
+        else:
+            _unit_quaternions(item)
+
+
 def fit_positive(case: Any) -> st.SearchStrategy[Any]:
     """``case`` (a positive one) with the rules across fields met, drawn anew where needed."""
     path = case.operation.path
     body = case.body
+    _unit_quaternions(body)
+    if isinstance(body, dict) and isinstance(body.get("object_from_mesh"), str):
+        try:
+            pose = json.loads(body["object_from_mesh"])
+        except ValueError:
+            pose = None
+        if isinstance(pose, dict):
+            _unit_quaternions(pose)
+            body["object_from_mesh"] = json.dumps(pose)
     if path == "/v1/meshes" and isinstance(body, dict) and "file" in body:
         fmt = _mesh_format(body, case.multipart_content_types)
         if fmt is None:

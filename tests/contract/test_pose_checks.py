@@ -62,7 +62,7 @@ BAD = [
     BadPose(
         {"orientation": {"w": 1.5, "x": 0.5}},
         ("gripper_pose.orientation.w", "less than or equal to 1.001"),
-        ("gripper_pose.orientation", "within +-1.001"),
+        ("gripper_pose.orientation", "expected a unit quaternion"),
     ),
     BadPose(
         {"orientation": {"w": 1e308, "x": 1e308}},
@@ -141,11 +141,12 @@ def test_grpc_refuses_a_bad_pose_naming_the_field(
     assert field in err.value.details() and reason in err.value.details()
 
 
-def test_rest_and_grpc_normalise_the_same_quaternion_alike(
+def test_rest_and_grpc_refuse_a_scaled_quaternion_alike(
     client: Any, channel: grpc.Channel, object_id: str
 ) -> None:
-    """(w, x, y, z) = (1, 0, 0, 1), norm sqrt 2, within the component bounds: both wire
-    protocols normalise it to the 90-degree turn about z and answer as for the unit one."""
+    """(w, x, y, z) = (1, 0, 0, 1), norm sqrt 2, within the component bounds the OpenAPI
+    states: both protocols refuse it naming the field with the order hint (never rescaled
+    silently); its unit version (the 90-degree turn about z) is answered."""
     from google.protobuf import json_format
 
     h = float(np.sqrt(0.5))
@@ -153,23 +154,22 @@ def test_rest_and_grpc_normalise_the_same_quaternion_alike(
     unit = {"position": {"x": 0.1}, "orientation": {"w": h, "z": h}}
     url = f"/v1/objects/{object_id}/grasps:nearest"
     a = client.post(url, json={"gripperPose": scaled, "k": 3})
-    b = client.post(url, json={"gripperPose": unit, "k": 3})
-    assert a.status_code == b.status_code == 200, a.text
-    planner = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
-    via_grpc = planner.NearestGrasps(
-        json_format.ParseDict(
-            {"objectId": object_id, "gripperPose": scaled, "k": 3},
-            grasp_planner_pb2.NearestGraspsRequest(),
-        ),
-        timeout=10,
+    assert a.status_code == 400, a.text
+    assert (
+        "gripper_pose.orientation: expected a unit quaternion" in a.text and "scalar-last" in a.text
     )
-    ga = a.json()["grasps"]
-    assert [g["superquadricIndex"] for g in ga] == [
-        g["superquadricIndex"] for g in b.json()["grasps"]
-    ]
-    for rest_g, unit_g, grpc_g in zip(ga, b.json()["grasps"], via_grpc.grasps, strict=True):
-        assert rest_g["score"] == pytest.approx(unit_g["score"], abs=1e-12)
-        assert rest_g["score"] == pytest.approx(grpc_g.score, abs=1e-12)
+    assert client.post(url, json={"gripperPose": unit, "k": 3}).status_code == 200
+    planner = grasp_planner_pb2_grpc.GraspPlannerStub(channel)
+    with pytest.raises(grpc.RpcError) as err:
+        planner.NearestGrasps(
+            json_format.ParseDict(
+                {"objectId": object_id, "gripperPose": scaled, "k": 3},
+                grasp_planner_pb2.NearestGraspsRequest(),
+            ),
+            timeout=10,
+        )
+    assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "gripper_pose.orientation: expected a unit quaternion" in err.value.details()
 
 
 def test_cli_pose_round_trip_of_a_90_degree_turn() -> None:

@@ -153,8 +153,9 @@ def test_bad_pose_is_a_clear_error(
     for pose, fragment in (
         ("1 2 3", "7 numbers"),
         ("1e308 0 0 1 0 0 0", "pose.position.x: 1e+308 m is beyond"),
-        ("0 0 0.4 0 0 2 1", "pose.orientation: expected a quaternion"),
-        ("0 0 0.4 0 0 0 0", "pose.orientation: expected a quaternion"),
+        ("0 0 0.4 0 0 1 1", "pose.orientation: expected a unit quaternion"),
+        ("0 0 0.4 0 0 2 1", "pose.orientation: expected a unit quaternion"),
+        ("0 0 0.4 0 0 0 0", "pose.orientation: expected a unit quaternion"),
     ):
         with pytest.raises(SystemExit) as exit_:
             main(["query", str(box_file), "--store", str(tmp_path / "s"), "--gripper-pose", pose])

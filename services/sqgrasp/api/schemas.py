@@ -253,10 +253,10 @@ def _quaternion_rule() -> dict[str, Any]:
     }
     schema = {
         "anyOf": [{"required": [a], "properties": {a: big}} for a in "wxyz"],
-        "description": "a rotation as a quaternion, scalar w first; normalised to unit length "
-        f"by the API. Each component within +-{QUAT_COMPONENT_MAX}, the largest |component| at "
-        f"least {QUAT_LARGEST_MIN} (a unit quaternion's is at least 0.5): an unset or zero "
-        "orientation is refused",
+        "description": "a rotation as a unit quaternion, scalar w first: its norm within 1e-3 "
+        f"of 1 (else refused with a hint about the w, x, y, z order). Each component within "
+        f"+-{QUAT_COMPONENT_MAX}, the largest |component| at least {QUAT_LARGEST_MIN} (true of "
+        "every unit quaternion); an unset or zero orientation is refused",
     }
 
     def largest(self: Any) -> Any:

@@ -96,7 +96,7 @@ OPENAPI_REQUEST_BODY: dict[str, Any] = {
                         "allOf": [{"$ref": "#/components/schemas/PoseIn"}],
                         "description": "optional rigid transform from the scaled, up-turned "
                         "mesh into the object frame, as a JSON Pose: position in metres, "
-                        "orientation (w, x, y, z), normalised",
+                        "orientation a unit quaternion (w, x, y, z)",
                     },
                 },
             },

@@ -52,11 +52,10 @@ def check_quaternion_wxyz(quat_wxyz: ArrayLike, *, name: str = "quaternion") -> 
     return unit
 
 
-# The quaternions a caller may give (pose_matrix), as bounds on components, since that is
-# what a JSON schema can state (the REST API's OpenAPI states them): every component of a
-# unit quaternion is within +-1 and its largest is at least 1/2 (four squares summing to 1),
-# each with the rotation tolerance to spare for rounding. Within them a quaternion is
-# normalised; its norm lies in [QUAT_LARGEST_MIN, 2 * QUAT_COMPONENT_MAX].
+# Bounds on components that every unit quaternion meets, as a JSON schema can state them (the
+# REST API's OpenAPI does): each component within +-1 and the largest at least 1/2 (four
+# squares summing to 1), with the rotation tolerance to spare. pose_matrix asks for more:
+# the norm within tol.rotation of 1.
 QUAT_COMPONENT_MAX = 1.0 + tol.rotation
 QUAT_LARGEST_MIN = 0.5 - tol.rotation
 
@@ -138,19 +137,20 @@ def pose_matrix(
     """One pose a caller gave, position [m] and quaternion (w, x, y, z) -> (4, 4) transform.
 
     Every check names the field (``{name}.position.x``, ``{name}.orientation``): each
-    component finite, each position component within +-``MAX_POSITION_M``, each quaternion
-    component within +-``QUAT_COMPONENT_MAX`` and the largest at least ``QUAT_LARGEST_MIN``
-    (both hold for every unit quaternion, with ``tol.rotation`` to spare); such a quaternion
-    is normalised to unit length. Anything else (zero, unset, non-finite, a component beyond
-    1) is refused with a hint about the (w, x, y, z) order. These are rules a JSON schema
-    can state, so the REST API's OpenAPI says exactly what is accepted (api.schemas).
+    component finite, each position component within +-``MAX_POSITION_M``, and the
+    quaternion unit within ``tol.rotation`` (then normalised, as float rounding leaves it). A
+    quaternion further from unit is refused with a hint about the (w, x, y, z) order, unless
+    the caller asks for ``normalize``; a zero or non-finite one is always refused. The REST
+    API's OpenAPI states the component bounds every unit quaternion meets
+    (``QUAT_COMPONENT_MAX``, ``QUAT_LARGEST_MIN``); the unit norm itself no JSON schema can
+    state, so its description says it.
 
     Parameters
     ----------
     position : 3 floats (x, y, z) [m]
     quat_wxyz : 4 floats (w, x, y, z)
     name : the field, for messages (e.g. ``"gripper_pose"``)
-    normalize : accept any non-zero finite quaternion (no component bounds) and scale it
+    normalize : accept any non-zero finite quaternion and scale it to unit length
 
     Returns
     -------
@@ -171,13 +171,13 @@ def pose_matrix(
         raise InvalidInput(
             f"{name}.orientation: not finite: ({qw}, {qx}, {qy}, {qz}); {_ORDER_HINT}"
         )
-    largest = max(abs(qw), abs(qx), abs(qy), abs(qz))
-    if norm < 1e-9 or (not normalize and not QUAT_LARGEST_MIN <= largest <= QUAT_COMPONENT_MAX):
+    if norm < 1e-9 or (not normalize and abs(norm - 1.0) > tol.rotation):
+        # Not unit: most often a ROS-order (x, y, z, w) quaternion read as (w, x, y, z), or
+        # degrees; guessing a fix would give wrong grasps silently, so the caller is told.
         raise InvalidInput(
-            f"{name}.orientation: expected a quaternion (w, x, y, z) with every component "
-            f"within +-{QUAT_COMPONENT_MAX:g} and the largest at least {QUAT_LARGEST_MIN:g} "
-            f"(a unit quaternion's is at least 0.5), got ({qw}, {qx}, {qy}, {qz}) with norm "
-            f"{norm:.6g}; {_ORDER_HINT}"
+            f"{name}.orientation: expected a unit quaternion (w, x, y, z) (norm within "
+            f"{tol.rotation:g} of 1), got ({qw}, {qx}, {qy}, {qz}) with norm {norm:.6g}; "
+            f"{_ORDER_HINT}"
         )
     qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
     xx, yy, zz = qx * qx, qy * qy, qz * qz

@@ -93,12 +93,12 @@ def test_pose_matrix_90_degrees_round_trip() -> None:
         ((1e308, 0, 0), (1, 0, 0, 0), r"g\.position\.x: 1e\+308 m is beyond \+-10000 m"),
         ((0, 0, -1e4 - 1), (1, 0, 0, 0), r"g\.position\.z: .* beyond"),
         ((0, np.nan, 0), (1, 0, 0, 0), r"g\.position\.y: not finite"),
-        ((0, 0, 0), (0, 0, 0, 0), r"g\.orientation: expected a quaternion .* norm 0;"),
-        # a component beyond 1 is no quaternion written as one (degrees, a matrix entry...)
-        ((0, 0, 0), (1.0 + 2e-3, 0, 0, 0), r"g\.orientation: .*within \+-1\.001.*norm 1\.002"),
+        ((0, 0, 0), (0, 0, 0, 0), r"g\.orientation: expected a unit quaternion .* norm 0;"),
+        # norm off 1 by more than 1e-3: a component beyond 1 (degrees, a matrix entry...),
+        # a mistyped or scaled quaternion
+        ((0, 0, 0), (1.0 + 2e-3, 0, 0, 0), r"g\.orientation: .*within 0\.001 of 1.*norm 1\.002"),
         ((0, 0, 0), (0.5, 0.5, 2.0, 0.5), r"g\.orientation: .*scalar-first"),
-        # every component small: no unit quaternion has its largest under 0.5
-        ((0, 0, 0), (0.4, 0.4, 0.4, 0.4), r"g\.orientation: .*largest at least 0\.499.*norm 0\.8"),
+        ((0, 0, 0), (0.4, 0.4, 0.4, 0.4), r"g\.orientation: expected a unit quaternion.*norm 0\.8"),
         ((0, 0, 0), (np.inf, 0, 0, 0), r"g\.orientation: not finite"),
     ],
 )
@@ -109,33 +109,28 @@ def test_pose_matrix_refusals_name_the_field(
         pose_matrix(position, quat, name="g")
 
 
-def test_pose_matrix_normalises_what_the_component_bounds_admit() -> None:
+def test_pose_matrix_takes_unit_quaternions_and_refuses_the_rest_with_the_order_hint() -> None:
     # float rounding of a unit quaternion: accepted, normalised
     t = pose_matrix((0, 0, 0), (1.0 + 1e-6, 0, 0, 0), name="g")
     np.testing.assert_allclose(t, np.eye(4), atol=1e-15)
-    # the bounds' corners: the largest component 0.499 (norm 0.998) and four of 1.001 (norm
-    # 2.002) are normalised; the turn is the unit quaternion's
     h = np.sqrt(0.5)
-    for q in ((0.499, 0.499, 0.499, 0.499), (1.001, 1.001, 1.001, 1.001), (0.0, 0.0, 1.0, 1.0)):
-        t = pose_matrix((0, 0, 0), q, name="g")
-        unit = np.asarray(q) / np.linalg.norm(q)
-        np.testing.assert_allclose(t, matrix_from_pq((0, 0, 0), unit), atol=1e-15)
-        assert t[:3, :3] @ t[:3, :3].T == pytest.approx(np.eye(3), abs=1e-15)
-    # (0, 0, 1, 1) is (0, 0, h, h): a half turn about (0, 1, 1) / sqrt(2), taking x to -x
     np.testing.assert_allclose(
-        pose_matrix((0, 0, 0), (0.0, 0.0, 1.0, 1.0), name="g")[:3, :3] @ [1.0, 0, 0],
+        pose_matrix((0, 0, 0), (0.0, 0.0, h, h), name="g")[:3, :3] @ [1.0, 0, 0],
         [-1.0, 0.0, 0.0],
         atol=1e-15,
     )
-    np.testing.assert_allclose(
-        pose_matrix((0, 0, 0), (0.0, 0.0, h, h), name="g"),
-        pose_matrix((0, 0, 0), (0.0, 0.0, 1.0, 1.0), name="g"),
-        atol=1e-15,
-    )
-    with pytest.raises(InvalidInput):
-        pose_matrix((0, 0, 0), (2.0, 0, 0, 0), name="g")
-    with pytest.raises(InvalidInput):
-        pose_matrix((0, 0, 0), (0.498, 0.498, 0.498, 0.498), name="g")
+    # Not unit within 1e-3: refused with the hint, never rescaled silently (a ROS-order
+    # (x, y, z, w) quaternion read as (w, x, y, z) is unit, but a scaled or mistyped one is not)
+    for q in (
+        (0.499, 0.499, 0.499, 0.499),
+        (1.0, 0.0, 0.0, 1.0),
+        (2.0, 0, 0, 0),
+        (0.0, 0.0, 1.0, 1.0),
+    ):
+        with pytest.raises(
+            InvalidInput, match=r"g.orientation: expected a unit quaternion .*scalar-last"
+        ):
+            pose_matrix((0, 0, 0), q, name="g")
     # asked to normalise: any non-zero finite quaternion
     t = pose_matrix((0, 0, 0), (0.0, 0.0, 0.0, 2.0), name="g", normalize=True)
     np.testing.assert_allclose(t[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-15)
