@@ -260,16 +260,24 @@ def test_an_upload_over_the_limit_is_cut_off_while_it_streams(
             part = b'--b\r\nContent-Disposition: form-data; name="file"; filename="m.obj"\r\n\r\n'
             c.sendall(b"%x\r\n%s\r\n" % (len(part), part))
             chunk = b"v 0 0 0\n" * 8192
-            sent, answer = 0, b""
-            while sent < 64 * limit and not answer:
-                if select.select([c], [], [], 0)[0]:
-                    answer = c.recv(4096)
-                    break
-                c.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
-                sent += len(chunk)
-            assert answer.startswith(b"HTTP/1.1 413"), (sent, answer[:80])
-            assert b"RESOURCE_EXHAUSTED" in answer or b"content-length" in answer
+            sent, answer, reset = 0, b"", False
+            try:
+                while sent < 64 * limit and not answer:
+                    if select.select([c], [], [], 0)[0]:
+                        answer = c.recv(4096)
+                        break
+                    c.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+                    sent += len(chunk)
+            except (ConnectionResetError, BrokenPipeError):
+                # The server answered 413 and closed while this client was still sending:
+                # the reset can reach the client first, and Linux drops the unread answer
+                # with it (seen once in a fresh-clone CI run). Still cut off early.
+                reset = True
             assert sent < 16 * limit, sent  # cut off early, not after the whole body
+            assert reset or answer.startswith(b"HTTP/1.1 413"), (sent, answer[:80])
+            if answer:
+                assert answer.startswith(b"HTTP/1.1 413"), (sent, answer[:80])
+                assert b"RESOURCE_EXHAUSTED" in answer or b"content-length" in answer
     finally:
         server.should_exit = True
         thread.join(timeout=10)
