@@ -3,8 +3,9 @@
 For every object of ``evaluation.shape_set`` (32 procedural large objects, clean / soup /
 open / dense) it decomposes the mesh, plans Spot grasps on the SQs (``pipeline.plan_grasps``:
 every candidate validated on the original mesh) and prints the candidates, the valid ones
-and, as an independent re-check, how many of the valid grasps a freshly built validator
-(its own BVH and surface samples of the same original mesh) refuses: that figure must be 0.
+and how many of the grasps the plan marks valid a freshly built validator of the same
+original mesh refuses (the same checks, its own BVH and seeded samples): a check of the
+plan's bookkeeping across its rounds (plane, fingertip, turned copies), which must be 0.
 Nothing is asserted.
 
     .venv/bin/python bench/bench_grasps_set.py                 # all 32 objects

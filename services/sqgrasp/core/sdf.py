@@ -62,7 +62,7 @@ meshes have holes.
    outside just beside a plate thinner than the probe distance, which the segment crosses
    whole. (Taking "one face crossed, so the opposite label" put the 4 mm gap at the crease
    of an A-frame sign's boards, and grid points within 0.1 mm outside its boards, inside:
-   570 wrong points, and a spurious SQ in the crease.)
+   572 wrong points, and a spurious SQ in the crease.)
 
 Limits
 ------

@@ -306,15 +306,14 @@ def _split(
     halves then fit within ``good`` [m]: the two boards of a V meeting at a crease, which
     no cut through space parts where they touch.
     """
-    if len(points) >= 8:
-        _, vec = np.linalg.eigh(normals.T @ normals)
-        tilt = (normals @ vec[:, 2]) * (normals @ vec[:, 1])
-        a, b = np.flatnonzero(tilt <= 0), np.flatnonzero(tilt > 0)
-        if min(len(a), len(b)) >= 4 and all(
-            _fit(points[h], normals[h], floor, cell_area, _SPLIT_SAMPLES, covered)[1] <= good
-            for h in (a, b)
-        ):
-            return a, b
+    _, vec = np.linalg.eigh(normals.T @ normals)
+    tilt = (normals @ vec[:, 2]) * (normals @ vec[:, 1])
+    a, b = np.flatnonzero(tilt <= 0), np.flatnonzero(tilt > 0)
+    if min(len(a), len(b)) >= 4 and all(
+        _fit(points[h], normals[h], floor, cell_area, _SPLIT_SAMPLES, covered)[1] <= good
+        for h in (a, b)
+    ):
+        return a, b
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     best: tuple[float, NDArray[np.intp], NDArray[np.intp]] | None = None
@@ -469,7 +468,8 @@ def thin_part_superquadrics(
         sqs = _tightened(sqs, pts, normals, vox, params, cell_area)
     if params.shrink_voxels > 0:
         sqs = _shrunk(sqs, pts, normals, sdf, vox, params)
-    held = within(sqs, pts, params.uncovered_voxels * vox)
+    tol = params.uncovered_voxels * vox
+    held = within(sqs, pts, tol)
     miss, miss_n = pts[~held], normals[~held]
     added: list[Superquadric] = []
     stack = [
@@ -480,7 +480,6 @@ def thin_part_superquadrics(
     ]
     stack.reverse()  # largest group first
     floor = params.min_half_thickness
-    tol = params.uncovered_voxels * vox
 
     def covered(points: FloatArray) -> NDArray[np.bool_]:
         return within(sqs, points, tol)
