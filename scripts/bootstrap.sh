@@ -41,7 +41,9 @@ if [[ ! -x .venv/bin/python ]]; then
 fi
 
 stamp=.venv/.bootstrap-stamp
-want=$(cat requirements.lock pyproject.toml | sha256sum | cut -c1-16)
+# The checkout's path is in the stamp: a venv whose editable install points at another
+# checkout (a shared .venv, a moved clone) is reinstalled, not silently run on that code.
+want=$( (cat requirements.lock pyproject.toml; pwd -P) | sha256sum | cut -c1-16)
 if [[ ! -f $stamp || $(cat "$stamp") != "$want" ]]; then
   echo "bootstrap: installing pinned packages (requirements.lock)"
   .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v -i warning || true
