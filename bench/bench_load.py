@@ -54,18 +54,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 CHAIR = ROOT / "tests" / "data" / "mp-chair6.obj"
 METHOD = "/superq.v1.GraspPlanner/StreamNearestGrasps"
 START_TIMEOUT_S = 120.0
 SEED = 14
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _ms(values: list[float], q: float) -> float:
@@ -148,7 +143,7 @@ def _replica(
 ) -> tuple[Proc, int, int]:
     """``sqgrasp serve --service grasp`` on ``store``; ``warm_recent``: SQ_WARM_RECENT (None:
     the default)."""
-    grpc_port, http_port = _free_port(), _free_port()
+    grpc_port, http_port = free_port(), free_port()
     argv = [sys.executable, "-m", "sqgrasp", "serve", "--service", "grasp", "--store", str(store)]
     argv += ["--grpc-port", str(grpc_port), "--http-port", str(http_port), "--grace", "1"]
     if preload:
@@ -502,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"missing {CHAIR}")
     with _planned_store() as (tmp, object_id):
         store = tmp / "store"
-        echo_port = _free_port()
+        echo_port = free_port()
         echo = Proc([sys.executable, __file__, "--echo", str(echo_port)], tmp / "echo.log")
         replica, port, http_port = _replica(store, tmp, "replica", [object_id])
         try:

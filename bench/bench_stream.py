@@ -32,7 +32,6 @@ from __future__ import annotations
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -43,27 +42,22 @@ from pathlib import Path
 
 import grpc
 import numpy as np
+from _common import free_port
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from sqgrasp.api import convert
 from sqgrasp.core.transforms import matrix_from_pq
 from sqgrasp.engine import create_engine
+from sqgrasp.evaluation.dataset import SHARED_DATA
 from sqgrasp.settings import Settings
 from superq.v1 import grasp_planner_pb2, grasp_planner_pb2_grpc
 
-ROOT = Path(__file__).resolve().parents[1]
-CHAIR = ROOT.parent / "shared" / "data" / "mp-chair6.obj"
+CHAIR = SHARED_DATA / "mp-chair6.obj"  # the shared chair, carried in the repository
 N_POSES = 2000
 N_STREAMS = 10
 WINDOW = 8  # requests in flight on the pipelined stream
 K = 5
 SEED = 11
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _requests(object_id: str, n: int, seed: int) -> list[grasp_planner_pb2.NearestGraspsRequest]:
@@ -213,7 +207,7 @@ def main() -> int:
             f"chair6: {plan.valid} valid of {plan.candidates} candidates on {plan.superquadrics} SQs "
             f"(planned in {time.perf_counter() - t0:.1f} s)"
         )
-        port = _free_port()
+        port = free_port()
         server = subprocess.Popen(
             [
                 str(Path(sys.executable).parent / "sqgrasp"),
@@ -227,7 +221,7 @@ def main() -> int:
                 "--grpc-port",
                 str(port),
                 "--http-port",
-                str(_free_port()),
+                str(free_port()),
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

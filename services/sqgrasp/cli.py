@@ -230,14 +230,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         scripts = [s for s in scripts if any(o in s.stem for o in args.only)]
     if not scripts:
         raise SystemExit(f"sqgrasp: no benchmarks found in {BENCH_DIR}")
-    saved = sys.argv
+    saved_argv, saved_path = sys.argv, list(sys.path)
+    # As ``python bench/bench_x.py`` would: the benchmarks' folder first on the path, so they
+    # import their shared module (``_common``).
+    sys.path.insert(0, str(BENCH_DIR))
     try:
         for s in scripts:
             print(f"== {s.stem}", flush=True)
             sys.argv = [str(s)]  # each benchmark parses its own (default) arguments
             runpy.run_path(str(s), run_name="__main__")
     finally:
-        sys.argv = saved
+        sys.argv = saved_argv
+        sys.path[:] = saved_path
     return 0
 
 
