@@ -29,7 +29,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import torch
 import trimesh
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
@@ -38,7 +37,7 @@ from ..core.errors import InvalidInput
 from ..core.transforms import check_transform
 from .camera import Intrinsics, camera_rays
 from .coarse_to_fine import TrainingViews, surface_values, train_coarse_to_fine
-from .radiance_field import FieldParams, VoxelRadianceField, select_device, train_field
+from .radiance_field import FieldParams, Rays, VoxelRadianceField, select_device, train_field
 from .sparse_field import Lattice
 
 log = logging.getLogger(__name__)
@@ -221,11 +220,7 @@ def carve_solid(
     free = np.zeros(len(centres), dtype=bool)
     for world_from_camera in poses:
         o, d = camera_rays(intr, world_from_camera)
-        depth = rf.render_depth(
-            torch.as_tensor(o, dtype=torch.float32),
-            torch.as_tensor(d, dtype=torch.float32),
-            n_samples,
-        ).numpy()
+        depth = rf.render_depth(Rays.from_numpy(o, d), n_samples).numpy()
         depth = depth.reshape(intr.height, intr.width)
         u, v, ok, dist = project(centres, world_from_camera, intr)
         seen_depth = np.full(len(centres), -np.inf)

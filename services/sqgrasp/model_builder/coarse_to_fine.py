@@ -30,7 +30,7 @@ from scipy import ndimage
 
 from ..core.errors import InvalidInput
 from .camera import Intrinsics, camera_rays
-from .radiance_field import FieldParams, select_device
+from .radiance_field import FieldParams, Rays, select_device
 from .sparse_field import Lattice, SparseGridField
 
 Progress = Callable[[float, str], None]
@@ -206,15 +206,15 @@ def train_coarse_to_fine(
     train_ids = [i for i in range(len(views.images)) if i not in views.held_out]
     px, o, d = _rays(views, train_ids)
     target = (torch.as_tensor(px, dtype=torch.float32) / 255.0).to(device)
-    o_t = torch.as_tensor(o, dtype=torch.float32).to(device)
-    d_t = torch.as_tensor(d, dtype=torch.float32).to(device)
-    held = None
+    rays = Rays.from_numpy(o, d, device)
+    held = None  # (colours (m, 3) in [0, 1], their rays)
     if views.held_out:
         hpx, ho, hd = _rays(views, list(views.held_out))
         sel = torch.randperm(len(hpx), generator=torch.Generator().manual_seed(params.seed + 1))
         sel = sel[:HELD_OUT_RAYS].numpy()
-        held = tuple(
-            torch.as_tensor(a[sel], dtype=torch.float32).to(device) for a in (hpx / 255.0, ho, hd)
+        held = (
+            torch.as_tensor(hpx[sel] / 255.0, dtype=torch.float32).to(device),
+            Rays.from_numpy(ho[sel], hd[sel], device),
         )
     cells0 = max(8, params.resolution >> (params.level_count - 1))
     # The hull over the whole box first, to shrink the box to the hull's bounds (two
@@ -248,7 +248,7 @@ def train_coarse_to_fine(
         for it in range(n_steps):
             idx = torch.randint(0, len(target), (min(params.rays_per_batch, len(target)),),
                                 generator=pick).to(device)  # fmt: skip
-            colour, _ = rf.render(o_t[idx], d_t[idx], step_len, params.background, jitter)
+            colour, _ = rf.render(rays.take(idx), step_len, params.background, jitter)
             loss = F.mse_loss(colour, target[idx]) + params.tv_weight * rf.tv_loss()
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -259,7 +259,7 @@ def train_coarse_to_fine(
                 psnr = None
                 if held is not None:
                     with torch.no_grad():
-                        c, _ = rf.render(held[1], held[2], step_len, params.background)
+                        c, _ = rf.render(held[1], step_len, params.background)
                         mse = float(F.mse_loss(c, held[0]))
                     psnr = -10.0 * math.log10(max(mse, 1e-10))
                 log.steps.append(done)
@@ -291,11 +291,7 @@ def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.floa
         o, d = camera_rays(views.intr, pose)
         fg = mask.ravel()
         depth = np.full(len(o), np.inf)
-        depth[fg] = rf.render_depth(
-            torch.as_tensor(o[fg], dtype=torch.float32, device=dev),
-            torch.as_tensor(d[fg], dtype=torch.float32, device=dev),
-            step,
-        ).numpy()
+        depth[fg] = rf.render_depth(Rays.from_numpy(o[fg], d[fg], dev), step).numpy()
         u, v, ok, dist = _project(pts, pose, views.intr)
         seen = depth.reshape(mask.shape)[v[ok].astype(np.int64), u[ok].astype(np.int64)]
         # Where the ray meets no surface (background, or a field too faint to reach 1/2) the

@@ -9,6 +9,7 @@ composited over a known background colour. Everything is seeded.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,51 @@ from numpy.typing import NDArray
 from torch import nn
 
 from ..core.errors import InvalidInput
+
+
+@dataclass(frozen=True)
+class Rays:
+    """A batch of rays: ``origins`` (n, 3) [world units] and unit ``dirs`` (n, 3), float32
+    tensors on one device. The two travel together everywhere (a batch is drawn, moved to a
+    device and cut into chunks as one), so they are one value."""
+
+    origins: torch.Tensor
+    dirs: torch.Tensor
+
+    @staticmethod
+    def from_numpy(
+        origins: NDArray[np.float64], dirs: NDArray[np.float64], device: torch.device | str = "cpu"
+    ) -> Rays:
+        """The rays of (n, 3) arrays, as float32 on ``device``."""
+        return Rays(
+            torch.as_tensor(origins, dtype=torch.float32).to(device),
+            torch.as_tensor(dirs, dtype=torch.float32).to(device),
+        )
+
+    def __len__(self) -> int:
+        return len(self.origins)
+
+    def take(self, idx: torch.Tensor) -> Rays:
+        """The rays at ``idx`` (an index tensor or mask)."""
+        return Rays(self.origins[idx], self.dirs[idx])
+
+    def to(self, device: torch.device | str) -> Rays:
+        return Rays(self.origins.to(device), self.dirs.to(device))
+
+    def chunks(self, size: int, device: torch.device | str) -> Iterator[Rays]:
+        """Consecutive batches of at most ``size`` rays, each moved to ``device``."""
+        for s in range(0, len(self), size):
+            yield Rays(self.origins[s : s + size], self.dirs[s : s + size]).to(device)
+
+    def at(self, z: torch.Tensor) -> torch.Tensor:
+        """The points (n, S, 3) [world units] at distances ``z`` (n, S) along the rays."""
+        return self.origins[:, None, :] + self.dirs[:, None, :] * z[..., None]
+
+    def box(
+        self, lower: torch.Tensor, upper: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:func:`ray_box` of these rays."""
+        return ray_box(self.origins, self.dirs, lower, upper)
 
 
 @dataclass(frozen=True)
@@ -145,25 +191,23 @@ class VoxelRadianceField(nn.Module):
 
     def render(
         self,
-        origins: torch.Tensor,
-        dirs: torch.Tensor,
+        rays: Rays,
         n_samples: int,
         background: float,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Composite colour (n, 3) and opacity (n,) along rays clipped to the box."""
-        near, far, hit = ray_box(origins, dirs, self.clip_lower, self.clip_upper)
-        t = torch.linspace(0.0, 1.0, n_samples + 1, device=origins.device)[:-1].expand(
-            len(origins), n_samples
-        )
+        """Composite colour (n, 3) and opacity (n,) of ``n_samples`` samples per ray, spread
+        over its stretch in the clip box; ``generator`` jitters them (training)."""
+        near, far, hit = rays.box(self.clip_lower, self.clip_upper)
+        dev = rays.origins.device
+        t = torch.linspace(0.0, 1.0, n_samples + 1, device=dev)[:-1].expand(len(rays), n_samples)
         if generator is not None:  # stratified jitter while training
-            t = t + torch.rand(t.shape, generator=generator, device=origins.device) / n_samples
+            t = t + torch.rand(t.shape, generator=generator, device=dev) / n_samples
         else:
             t = t + 0.5 / n_samples
         z = near[:, None] + (far - near)[:, None] * t
         delta = ((far - near) / n_samples)[:, None].expand_as(z)
-        pts = origins[:, None, :] + dirs[:, None, :] * z[..., None]
-        sigma, rgb = self.query(pts.reshape(-1, 3))
+        sigma, rgb = self.query(rays.at(z).reshape(-1, 3))
         sigma = sigma.view(z.shape) * hit[:, None]
         alpha = 1.0 - torch.exp(-sigma * delta)
         trans = torch.cumprod(
@@ -171,23 +215,20 @@ class VoxelRadianceField(nn.Module):
         )[:, :-1]
         return composite(alpha * trans, rgb.view(*z.shape, 3), background)
 
-    def render_depth(
-        self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int, chunk: int = 16384
-    ) -> torch.Tensor:
+    def render_depth(self, rays: Rays, n_samples: int, chunk: int = 16384) -> torch.Tensor:
         """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never does.
 
-        ``origins``, ``dirs`` (n, 3) on any device; the result is on the CPU.
+        ``rays`` on any device; the result is on the CPU.
         """
         out = []
         dev = self.lower.device
         with torch.no_grad():
-            for s in range(0, len(origins), chunk):
-                o, d = origins[s : s + chunk].to(dev), dirs[s : s + chunk].to(dev)
-                near, far, hit = ray_box(o, d, self.clip_lower, self.clip_upper)
+            for part in rays.chunks(chunk, dev):
+                near, far, hit = part.box(self.clip_lower, self.clip_upper)
                 t = (torch.arange(n_samples, dtype=torch.float32, device=dev) + 0.5) / n_samples
                 z = near[:, None] + (far - near)[:, None] * t
                 delta = ((far - near) / n_samples)[:, None]
-                sigma, _ = self.query((o[:, None, :] + d[:, None, :] * z[..., None]).reshape(-1, 3))
+                sigma, _ = self.query(part.at(z).reshape(-1, 3))
                 optical = torch.cumsum(sigma.view(z.shape) * delta, dim=1) * hit[:, None]
                 reached = optical >= np.log(2.0)
                 first = torch.argmax(reached.int(), dim=1)
@@ -255,13 +296,12 @@ def train_field(
     field = VoxelRadianceField(lower, upper, params.resolution, occupancy).to(device)
     opt = torch.optim.Adam(field.parameters(), lr=params.learning_rate)
     target = (torch.as_tensor(images, dtype=torch.float32) / 255.0).to(device)
-    o = torch.as_tensor(origins, dtype=torch.float32).to(device)
-    d = torch.as_tensor(dirs, dtype=torch.float32).to(device)
+    rays = Rays.from_numpy(origins, dirs, device)
     n = len(target)
     history: list[torch.Tensor] = []  # read back in one go: a float() per step would sync a GPU
     for it in range(params.iterations):
         idx = torch.randint(0, n, (min(params.rays_per_batch, n),), generator=pick).to(device)
-        colour, _ = field.render(o[idx], d[idx], params.samples_per_ray, params.background, jitter)
+        colour, _ = field.render(rays.take(idx), params.samples_per_ray, params.background, jitter)
         loss = F.mse_loss(colour, target[idx]) + params.tv_weight * field.tv_loss()
         opt.zero_grad(set_to_none=True)
         loss.backward()

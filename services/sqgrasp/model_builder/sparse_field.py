@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from ..core.errors import InvalidInput
-from .radiance_field import composite, ray_box
+from .radiance_field import Rays, composite
 
 EMPTY_RAW = -12.0  # density of the empty row (softplus(-12) ~ 6e-6: optical depth ~0)
 
@@ -179,37 +179,33 @@ class SparseGridField(nn.Module):
         return sigma, torch.sigmoid(raw[:, 1:])
 
     def _samples(
-        self, origins: torch.Tensor, dirs: torch.Tensor, step: float, jitter: torch.Tensor | None
+        self, rays: Rays, step: float, jitter: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sample distances (n, S), their in-range mask (n, S) and the points (n, S, 3)."""
-        near, far, hit = ray_box(origins, dirs, self.clip_lower, self.clip_upper)
+        near, far, hit = rays.box(self.clip_lower, self.clip_upper)
         longest = float((far - near).max()) if len(near) else 0.0
         n_s = max(1, int(math.ceil(longest / step)))
-        k = torch.arange(n_s, device=origins.device, dtype=torch.float32)
+        k = torch.arange(n_s, device=rays.origins.device, dtype=torch.float32)
         off = 0.5 if jitter is None else jitter[:, None]
         z = near[:, None] + step * (k[None, :] + off)
         valid = (z < far[:, None]) & (hit[:, None] > 0)
-        return z, valid, origins[:, None, :] + dirs[:, None, :] * z[..., None]
+        return z, valid, rays.at(z)
 
     def render(
-        self,
-        origins: torch.Tensor,
-        dirs: torch.Tensor,
-        step: float,
-        background: float,
-        generator: torch.Generator | None = None,
+        self, rays: Rays, step: float, background: float, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Composite colour (n, 3) and opacity (n,) of rays marched at ``step`` [units];
         ``generator`` jitters the samples (training)."""
+        dev = rays.origins.device
         jitter = None
         if generator is not None:
-            jitter = torch.rand(len(origins), generator=generator, device=origins.device)
-        z, valid, pts = self._samples(origins, dirs, step, jitter)
+            jitter = torch.rand(len(rays), generator=generator, device=dev)
+        z, valid, pts = self._samples(rays, step, jitter)
         flat_pts = pts.reshape(-1, 3)
         keep = valid.reshape(-1).clone()
         keep[keep.clone()] = self.occupied(flat_pts[keep])
-        sigma = torch.zeros(keep.shape, device=origins.device)
-        rgb = torch.zeros((len(keep), 3), device=origins.device)
+        sigma = torch.zeros(keep.shape, device=dev)
+        rgb = torch.zeros((len(keep), 3), device=dev)
         if keep.any():
             s, c = self.query(flat_pts[keep])
             sigma = sigma.masked_scatter(keep, s)
@@ -219,17 +215,14 @@ class SparseGridField(nn.Module):
         before = torch.exp(-(torch.cumsum(tau, dim=1) - tau))
         return composite(before * (1.0 - torch.exp(-tau)), rgb.view(*z.shape, 3), background)
 
-    def render_depth(
-        self, origins: torch.Tensor, dirs: torch.Tensor, step: float, chunk: int = 8192
-    ) -> torch.Tensor:
+    def render_depth(self, rays: Rays, step: float, chunk: int = 8192) -> torch.Tensor:
         """Distance along each ray (n,) where transmittance falls below 1/2; inf where it never
-        does. ``origins``, ``dirs`` (n, 3) on any device; the result is on the CPU."""
+        does. ``rays`` on any device; the result is on the CPU."""
         out = []
         dev = self.lower.device
         with torch.no_grad():
-            for s in range(0, len(origins), chunk):
-                o, d = origins[s : s + chunk].to(dev), dirs[s : s + chunk].to(dev)
-                z, valid, pts = self._samples(o, d, step, None)
+            for part in rays.chunks(chunk, dev):
+                z, valid, pts = self._samples(part, step, None)
                 flat = pts.reshape(-1, 3)
                 keep = valid.reshape(-1).clone()
                 keep[keep.clone()] = self.occupied(flat[keep])

@@ -12,7 +12,13 @@ from scipy import ndimage
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.model_builder.build import decode_image, foreground_mask, visual_hull
 from sqgrasp.model_builder.camera import camera_rays
-from sqgrasp.model_builder.radiance_field import FieldParams, ray_box, select_device, train_field
+from sqgrasp.model_builder.radiance_field import (
+    FieldParams,
+    Rays,
+    ray_box,
+    select_device,
+    train_field,
+)
 from sqgrasp.model_builder.render import render
 
 
@@ -74,9 +80,7 @@ def test_trained_field_renders_the_depth_of_the_box(
     for pose in box_poses[::3]:
         _, zdepth = render(box_mesh, SMALL, pose)
         o, d = camera_rays(SMALL, pose)
-        est = field.render_depth(
-            torch.as_tensor(o, dtype=torch.float32), torch.as_tensor(d, dtype=torch.float32), 96
-        ).numpy()
+        est = field.render_depth(Rays.from_numpy(o, d), 96).numpy()
         true = zdepth.ravel() / (d @ pose[:3, 2])  # z-depth -> distance along the ray
         hit = zdepth.ravel() > 0
         both = hit & np.isfinite(est)

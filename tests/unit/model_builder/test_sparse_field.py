@@ -10,7 +10,7 @@ import torch
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.model_builder.build import held_out_views
 from sqgrasp.model_builder.coarse_to_fine import _upsample_axis, level_steps
-from sqgrasp.model_builder.radiance_field import FieldParams
+from sqgrasp.model_builder.radiance_field import FieldParams, Rays
 from sqgrasp.model_builder.sparse_field import Lattice, SparseGridField
 
 LAT = Lattice(np.array([-0.5, -0.25, 0.0]), 0.1, (11, 6, 5))
@@ -64,10 +64,10 @@ def test_empty_space_is_never_sampled_and_renders_background() -> None:
     assert rf.occupied(inside).tolist() == [True] and rf.occupied(far).tolist() == [False]
     o = torch.tensor([[-2.0, -0.02, 0.15], [-2.0, 0.2, 0.35]])
     d = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
-    colour, acc = rf.render(o, d, 0.02, background=1.0)
+    colour, acc = rf.render(Rays(o, d), 0.02, background=1.0)
     assert acc[0] > 0.99 and acc[1] == 0.0
     assert torch.allclose(colour[1], torch.ones(3))
-    depth = rf.render_depth(o, d, 0.02)
+    depth = rf.render_depth(Rays(o, d), 0.02)
     assert 1.6 < float(depth[0]) < 1.8 and depth[1] == float("inf")
 
 
