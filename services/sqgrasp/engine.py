@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -60,6 +61,10 @@ R = TypeVar("R")
 # its grasp set or mesh (a Redis restarted without persistence, an eviction, a corrupt record)
 # stops being answered from memory within this time, so queries and reads agree.
 INDEX_REVALIDATE_S = 1.0
+# A due re-check is claimed by one query (it goes to a thread and checks the store); the rest
+# go on being answered from memory meanwhile. A claim not followed by a check within this
+# long (the store hangs, the claimant was refused) lets the next query claim it again.
+INDEX_RECHECK_CLAIM_S = 1.0
 
 __all__ = [
     "BuildOptions",
@@ -80,6 +85,8 @@ class _CachedIndex:
 
     index: Any
     checked_at: float
+    # When a query last claimed the due re-check (monotonic s; -inf: never).
+    claimed_at: float = -math.inf
 
 
 class Engine:
@@ -572,11 +579,27 @@ class Engine:
     ) -> Any | None:
         """The object's query index if it is in memory and was checked against the store
         less than INDEX_REVALIDATE_S ago, else None. Never touches the store: the event loop
-        asks it before it sends a query (and so the re-check) to a thread."""
+        asks it before it sends a query (and so the re-check) to a thread.
+
+        When the re-check is due, only the first caller gets None (it claims the re-check:
+        its query goes to a thread, which checks the store); every other caller still gets
+        the index until that check is done, or INDEX_RECHECK_CLAIM_S after the claim. Without
+        the claim, every query arriving in the meantime went to the blocking pool at once,
+        each with its own store round trip: a herd of up to one query per open stream, once
+        a second, that the pool's bounded queue refused (RESOURCE_EXHAUSTED) under load.
+        """
         cached = self._indexes.get(self.grasp_set_id(mesh_id, gripper, resolution))
-        if cached is None or time.monotonic() - cached.checked_at >= INDEX_REVALIDATE_S:
+        if cached is None:
             return None
-        return cached.index
+        now = time.monotonic()
+        if now - cached.checked_at < INDEX_REVALIDATE_S:
+            return cached.index
+        if cached.claimed_at > cached.checked_at and now - cached.claimed_at < (
+            INDEX_RECHECK_CLAIM_S
+        ):
+            return cached.index  # another query is re-checking it
+        cached.claimed_at = now
+        return None
 
     def warm_index(self, mesh_id: str, gripper: GripperSpec = SPOT) -> None:
         """Load the object's query index into memory now (planning its grasps if none are

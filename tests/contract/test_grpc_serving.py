@@ -117,6 +117,52 @@ def test_answers_stay_in_order_per_stream_under_concurrency(port: int, object_id
                 assert [g.pose for g in got[i].grasps] == [g.pose for g in unary.grasps]
 
 
+def test_a_due_index_recheck_takes_one_query_to_the_pool_not_every_stream(
+    engine: Any, object_id: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The cached index is re-checked against the store every INDEX_REVALIDATE_S (here
+    0.1 s; the store slowed to 50 ms a look-up; one blocking thread, so 9 calls may wait for
+    it). 48 streams pipelining across several re-checks: every stream gets every answer, in
+    order. Before, each query that arrived while a re-check was due went to the pool with
+    its own store round trip, and the pool's bounded queue refused that herd
+    (RESOURCE_EXHAUSTED "too many blocking calls") on whichever streams came last."""
+    import sqgrasp.engine as engine_module
+
+    looked_up = [0]
+    real_exists = engine.store.exists
+
+    def slow_exists(artifact_id: str) -> bool:
+        looked_up[0] += 1
+        time.sleep(0.05)
+        return bool(real_exists(artifact_id))
+
+    n_streams, n = 48, 40
+    with _serving(engine, blocking_threads=1) as port:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:  # the index is in memory
+            grasp_planner_pb2_grpc.GraspPlannerStub(ch).NearestGrasps(_request(object_id, 0))
+        monkeypatch.setattr(engine.store, "exists", slow_exists)
+        monkeypatch.setattr(engine_module, "INDEX_REVALIDATE_S", 0.1)
+
+        async def run() -> list[list[int]]:
+            async with grpc.aio.insecure_channel(f"127.0.0.1:{port}") as ch:
+                stub = grasp_planner_pb2_grpc.GraspPlannerStub(ch)
+
+                async def requests(s: int) -> Any:
+                    for i in range(n):
+                        yield _request(object_id, seq=s * 1000 + i)
+                        await asyncio.sleep(0.01)  # ~0.4 s a stream: several re-checks
+
+                async def one(s: int) -> list[int]:
+                    call = stub.StreamNearestGrasps(requests(s), timeout=60)
+                    return [a.seq async for a in call]
+
+                return list(await asyncio.gather(*(one(s) for s in range(n_streams))))
+
+        got = asyncio.run(run())
+    assert got == [[s * 1000 + i for i in range(n)] for s in range(n_streams)]
+    assert looked_up[0] >= 2  # re-checks did happen while the streams ran
+
+
 def test_open_stream_limit_answers_resource_exhausted(engine: Any, object_id: str) -> None:
     with _serving(engine, max_open_streams=2) as port:
         with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:

@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from sqgrasp.core.constants import MAX_K
+from sqgrasp.core.constants import DEFAULT_RESOLUTION, MAX_K
 from sqgrasp.core.errors import InvalidInput, NotFound
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.shapes import box_chair
-from sqgrasp.engine import BuildOptions, GraspPlanRecord, ImageInput, JobRecord, SQSetRecord
+from sqgrasp.engine import (
+    INDEX_RECHECK_CLAIM_S,
+    INDEX_REVALIDATE_S,
+    BuildOptions,
+    GraspPlanRecord,
+    ImageInput,
+    JobRecord,
+    SQSetRecord,
+)
 from sqgrasp.store.keys import parse_id
 
 R = 16  # SDF resolution for these tests: the fake pipeline is linear in R^3
@@ -190,6 +199,42 @@ def test_nearest_grasps_plans_once_and_caches_the_index(make_engine, chair_obj):
     e2, p2 = make_engine()
     e2.nearest_grasps(mid, _pose(0.0), k=1)
     assert p2.calls == {"make_query_index": 1}  # only the in-memory index is rebuilt
+
+
+def test_a_due_index_recheck_is_claimed_by_one_caller(make_engine, chair_obj, monkeypatch):
+    """loaded_index (what the event loop asks): when the re-check against the store is due,
+    the first caller gets None (its query goes to a thread, which checks), the others the
+    index until that check is done; a claim with no check after it expires; a check that
+    finds the grasp set gone drops the index for every caller."""
+    e, _ = make_engine()
+    mid = e.upload_mesh(chair_obj, "obj").mesh_id
+    e.decompose(mid)
+    e.nearest_grasps(mid, _pose(0.0), k=1)
+    cached = e._indexes.get(e.grasp_set_id(mid, SPOT, DEFAULT_RESOLUTION))
+    assert e.loaded_index(mid) is cached.index
+
+    def wait(seconds: float) -> None:  # as if ``seconds`` passed
+        cached.checked_at -= seconds
+        cached.claimed_at -= seconds
+
+    wait(INDEX_REVALIDATE_S)  # the re-check is due
+    assert e.loaded_index(mid) is None  # claimed
+    assert all(e.loaded_index(mid) is cached.index for _ in range(5))
+    e.nearest_grasps(mid, _pose(0.1), k=1)  # the claimant's query, on its thread: checks
+    assert time.monotonic() - cached.checked_at < INDEX_REVALIDATE_S
+    assert e.loaded_index(mid) is cached.index
+    wait(INDEX_REVALIDATE_S)
+    assert e.loaded_index(mid) is None
+    assert e.loaded_index(mid) is cached.index
+    wait(INDEX_RECHECK_CLAIM_S)  # the claimant never checked
+    assert e.loaded_index(mid) is None  # claimed again
+    assert e.loaded_index(mid) is cached.index
+    gs_id = e.grasp_set_id(mid, SPOT, DEFAULT_RESOLUTION)
+    monkeypatch.setattr(e.store, "exists", lambda artifact_id: artifact_id != gs_id)  # lost
+    wait(INDEX_REVALIDATE_S)
+    assert e.loaded_index(mid) is None  # claimed
+    assert e._still_stored(mid, gs_id) is None  # the claimant's check drops the index
+    assert e.loaded_index(mid) is None and e.loaded_index(mid) is None
 
 
 def test_index_cache_is_bounded(make_engine, chair_obj):
