@@ -54,6 +54,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import trimesh
@@ -68,6 +69,18 @@ from .superquadric import Superquadric, inside_outside_local
 
 FloatArray = NDArray[np.float64]
 Covered = Callable[[FloatArray], NDArray[np.bool_]]
+
+
+class FitRules(NamedTuple):
+    """What every box / rod / disc fit of one run is judged by: ``floor`` [m] the least half
+    thickness a fit may take, ``cell_area`` [m^2] of surface per sample (the mesh's area over
+    the sample count), and ``covered``, which says of SQ surface points [m, object frame]
+    whether they lie in SQs already there (None: nowhere)."""
+
+    floor: float
+    cell_area: float
+    covered: Covered | None = None
+
 
 _BOX, _ROUND = 0.1, 1.0  # exponents of a flat (box-like) and a round section
 _FIT_SAMPLES = 1500  # samples a fit is judged on (its extents use all of them)
@@ -222,21 +235,16 @@ def _frame(points: FloatArray, normals: FloatArray) -> FloatArray:
 
 
 def _fit(
-    points: FloatArray,
-    normals: FloatArray,
-    floor: float,
-    cell_area: float,
-    samples: int,
-    covered: Covered | None = None,
+    points: FloatArray, normals: FloatArray, rules: FitRules, samples: int
 ) -> tuple[Superquadric, float]:
     """The best of box / rod / disc on the part's box: (SQ, error [m]).
 
     The error is two-sided: the larger of the points' p90 distance to the SQ surface and
     how far the SQ surface's p90 distance to the points exceeds the p90 gap between the
-    samples of a covered surface (``cell_area`` [m^2] of surface per sample). The second
+    samples of a covered surface (``rules.cell_area`` [m^2] of surface per sample). The second
     rules out a box whose faces merely *hold* the points: two parallel rods a metre apart
     lie on the faces of their common bounding box. Judged on at most ``samples`` points.
-    Where ``covered(points)`` says SQ surface points [m, object frame] lie in SQs already
+    Where ``rules.covered(points)`` says SQ surface points [m, object frame] lie in SQs already
     there, they need no samples: the rest of a seat around another SQ's round patch is
     one box overlapping it, not dozens of pieces around its rim.
     """
@@ -244,14 +252,14 @@ def _fit(
     local = points @ axes
     lo, hi = local.min(axis=0), local.max(axis=0)
     mid = 0.5 * (lo + hi)
-    half = np.maximum(0.5 * (hi - lo), floor)
+    half = np.maximum(0.5 * (hi - lo), rules.floor)
     centre = axes @ mid
     local = local - mid
     stride = -(-len(local) // samples)
     local = local[::stride]
     # Poisson samples: P(no sample within r) = exp(-r^2 pi / cell), so the p90 is
     # sqrt(cell ln(10) / pi) = 0.86 sqrt(cell).
-    gap = 0.86 * float(np.sqrt(cell_area * stride))
+    gap = 0.86 * float(np.sqrt(rules.cell_area * stride))
     tree = cKDTree(local)
     best: tuple[float, Superquadric] | None = None
     # (order of the principal axes as the SQ's x, y, z; eps1, eps2): a box; a rod whose
@@ -273,8 +281,8 @@ def _fit(
         # Back to the principal frame: SQ axis j is principal axis perm[j].
         back = np.zeros_like(surface)
         back[:, perm] = surface
-        if covered is not None:
-            free = ~covered(centre + back @ axes.T)
+        if rules.covered is not None:
+            free = ~rules.covered(centre + back @ axes.T)
             back = back[free] if np.count_nonzero(free) >= 10 else back
         reverse = float(np.quantile(tree.query(back)[0], 0.9))
         err = max(forward, reverse - gap)
@@ -288,12 +296,7 @@ def _fit(
 
 
 def _split(
-    points: FloatArray,
-    normals: FloatArray,
-    floor: float,
-    cell_area: float,
-    covered: Covered | None = None,
-    good: float = 0.0,
+    points: FloatArray, normals: FloatArray, rules: FitRules, good: float = 0.0
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Indices of the two halves of the points: of the cuts through the middle of the
     points' extent across the two longest principal axes, the one whose halves fit best
@@ -310,8 +313,7 @@ def _split(
     tilt = (normals @ vec[:, 2]) * (normals @ vec[:, 1])
     a, b = np.flatnonzero(tilt <= 0), np.flatnonzero(tilt > 0)
     if min(len(a), len(b)) >= 4 and all(
-        _fit(points[h], normals[h], floor, cell_area, _SPLIT_SAMPLES, covered)[1] <= good
-        for h in (a, b)
+        _fit(points[h], normals[h], rules, _SPLIT_SAMPLES)[1] <= good for h in (a, b)
     ):
         return a, b
     centre = points.mean(axis=0)
@@ -324,8 +326,8 @@ def _split(
         if len(a) < 4 or len(b) < 4:
             continue
         err = (
-            len(a) * _fit(points[a], normals[a], floor, cell_area, _SPLIT_SAMPLES, covered)[1]
-            + len(b) * _fit(points[b], normals[b], floor, cell_area, _SPLIT_SAMPLES, covered)[1]
+            len(a) * _fit(points[a], normals[a], rules, _SPLIT_SAMPLES)[1]
+            + len(b) * _fit(points[b], normals[b], rules, _SPLIT_SAMPLES)[1]
         )
         if best is None or err < best[0]:
             best = (err, a, b)
@@ -365,15 +367,15 @@ def _tightened(
     keeps its place in the list (the segmentation stays Marching Primitives').
     """
     out = list(sqs)
+    # No covered test: the refit replaces the SQ, so its whole surface is judged.
+    rules = FitRules(params.min_half_thickness, cell_area)
     for i, sq in enumerate(sqs):
         if min(sq.scale) >= params.tighten_voxels * vox:
             continue
         held = within([sq], pts, params.uncovered_voxels * vox)
         if np.count_nonzero(held) < params.min_points:
             continue
-        fit, err = _fit(
-            pts[held], normals[held], params.min_half_thickness, cell_area, _FIT_SAMPLES
-        )
+        fit, err = _fit(pts[held], normals[held], rules, _FIT_SAMPLES)
         if err <= params.fit_voxels * vox and np.prod(fit.scale) < np.prod(sq.scale):
             out[i] = fit
     return out
@@ -479,14 +481,14 @@ def thin_part_superquadrics(
         and not _on_thick_face(miss[g], sdf, params.thick_depth_voxels * vox)
     ]
     stack.reverse()  # largest group first
-    floor = params.min_half_thickness
 
     def covered(points: FloatArray) -> NDArray[np.bool_]:
         return within(sqs, points, tol)
 
+    rules = FitRules(params.min_half_thickness, cell_area, covered)
     while stack and len(added) < params.max_new:
         p, n, depth = stack.pop()
-        sq, err = _fit(p, n, floor, cell_area, _FIT_SAMPLES, covered)
+        sq, err = _fit(p, n, rules, _FIT_SAMPLES)
         if (
             err <= params.fit_voxels * vox
             or depth >= params.max_depth
@@ -497,7 +499,7 @@ def thin_part_superquadrics(
             if err <= params.keep_voxels * vox:
                 added.append(sq)
             continue
-        a, b = _split(p, n, floor, cell_area, covered, params.fit_voxels * vox)
+        a, b = _split(p, n, rules, params.fit_voxels * vox)
         for half in (b, a):  # a is fitted first (stack order)
             if len(half) >= params.min_points:
                 stack.append((p[half], n[half], depth + 1))
