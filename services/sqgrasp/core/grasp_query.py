@@ -41,7 +41,7 @@ from .errors import InvalidInput
 from .grasp_set import GraspSet
 from .ranking import DEFAULT_RANKING, DEFAULT_ROTATION_WEIGHT_M_PER_RAD, check_ranking
 from .superquadric import Superquadric
-from .transforms import check_transform, invert_transform
+from .transforms import check_transform
 
 FloatArray = NDArray[np.float64]
 
@@ -187,20 +187,3 @@ class NearestGraspIndex:
             for rank, sq in enumerate(owners)
         ]
         return NearestAnswer(out, tried.tolist(), w, name)
-
-    def query_in_world(
-        self,
-        world_from_gripper: FloatArray,
-        world_from_object: FloatArray,
-        k: int = 5,
-        rotation_weight: float | None = None,
-        ranking: str | None = None,
-    ) -> NearestAnswer:
-        """:meth:`query` for a gripper pose in the world and the object's pose there.
-
-        The answers stay in the object frame (``object_from_grasp``); compose them with
-        ``world_from_object`` to command the robot.
-        """
-        gripper = check_transform(world_from_gripper, name="world_from_gripper")
-        obj = check_transform(world_from_object, name="world_from_object")
-        return self.query(invert_transform(obj) @ gripper, k, rotation_weight, ranking)

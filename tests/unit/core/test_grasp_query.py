@@ -272,17 +272,6 @@ def test_k_larger_than_the_set_returns_every_valid_grasp(
     assert s == sorted(s)
 
 
-def test_world_pose_with_object_pose(gs: GraspSet, index: NearestGraspIndex) -> None:
-    world_from_object = matrix_from_pq([2.0, -1.0, 0.1], [0.8, 0.0, 0.0, 0.6])
-    object_from_gripper = matrix_from_pq([0.25, 0.1, 0.3], [0.7, 0.7, 0.1, 0.0])
-    a = index.query(object_from_gripper, k=5)
-    b = index.query_in_world(world_from_object @ object_from_gripper, world_from_object, k=5)
-    assert a.superquadrics_tried == b.superquadrics_tried
-    for ga, gb in zip(a.grasps, b.grasps, strict=True):
-        np.testing.assert_array_equal(ga.object_from_grasp, gb.object_from_grasp)
-        assert ga.score == pytest.approx(gb.score, abs=1e-9)
-
-
 def test_deterministic(gs: GraspSet, sqs: list[Superquadric], index: NearestGraspIndex) -> None:
     fresh = NearestGraspIndex(GraspSet.from_bytes(gs.to_bytes()), sqs)
     rng = np.random.default_rng(5)
