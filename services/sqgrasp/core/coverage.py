@@ -36,6 +36,7 @@ FloatArray = NDArray[np.float64]
 
 DEFAULT_TOLERANCE = 0.01  # [m] a 1 cm band: about a voxel of a 0.9 m object at 100^3
 DEFAULT_SAMPLES = 20_000
+_CHUNK = 4096  # points per matrix product in ``within``
 _MIN_PART_FRACTION = 0.002  # uncovered groups smaller than 0.2% of the area are not listed
 
 
@@ -96,22 +97,57 @@ def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> tuple[Float
     return pts, normals
 
 
+class GrownUnion:
+    """The union of ``sqs`` [m, object frame] with every semi-axis grown by ``tolerance`` [m],
+    prepared once for many ``contains`` queries (the thin-part pass asks thousands of times
+    of a few hundred points against hundreds of SQs).
+
+    Each SQ is tested only on the points inside its bounding sphere; the point-sphere pairs
+    come from one matrix product per chunk of points, not one pass over the points per SQ.
+    """
+
+    def __init__(self, sqs: list[Superquadric], tolerance: float) -> None:
+        self._sqs = list(sqs)
+        n = len(self._sqs)
+        self._centres = np.array([sq.object_from_sq[:3, 3] for sq in sqs]).reshape(n, 3)
+        self._grown = np.array([sq.scale for sq in sqs], dtype=np.float64).reshape(n, 3)
+        self._grown += tolerance
+        # A little slack on the spheres: the expanded square distance below may round low.
+        self._reach2 = np.einsum("ij,ij->i", self._grown, self._grown) * (1 + 1e-9) + 1e-12
+        self._c2 = np.einsum("ij,ij->i", self._centres, self._centres)
+
+    def contains(self, points: FloatArray) -> NDArray[np.bool_]:
+        """(n,) bool: which of the (n, 3) points [m] lie in the grown union."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        hit = np.zeros(len(pts), dtype=bool)
+        if not self._sqs or len(pts) == 0:
+            return hit
+        pairs_point, pairs_sq = [], []
+        for start in range(0, len(pts), _CHUNK):
+            p = pts[start : start + _CHUNK]
+            d2 = np.einsum("ij,ij->i", p, p)[:, None] - 2.0 * (p @ self._centres.T) + self._c2
+            near_point, near_sq = np.nonzero(d2 <= self._reach2)
+            pairs_point.append(near_point + start)
+            pairs_sq.append(near_sq)
+        point_of, sq_of = np.concatenate(pairs_point), np.concatenate(pairs_sq)
+        order = np.argsort(sq_of, kind="stable")
+        point_of, sq_of = point_of[order], sq_of[order]
+        bounds = np.searchsorted(sq_of, np.arange(len(self._sqs) + 1))
+        for k in np.flatnonzero(np.diff(bounds)):
+            cand = point_of[bounds[k] : bounds[k + 1]]
+            cand = cand[~hit[cand]]
+            if len(cand) == 0:
+                continue
+            sq = self._sqs[k]
+            local = (pts[cand] - self._centres[k]) @ sq.object_from_sq[:3, :3]
+            grown = (float(self._grown[k, 0]), float(self._grown[k, 1]), float(self._grown[k, 2]))
+            hit[cand[inside_outside_local(local, sq.epsilon, grown) <= 1.0]] = True
+        return hit
+
+
 def within(sqs: list[Superquadric], points: FloatArray, tolerance: float) -> NDArray[np.bool_]:
     """(n,) bool: points [m] inside some SQ with its semi-axes grown by ``tolerance`` [m]."""
-    pts = np.asarray(points, dtype=np.float64)
-    hit = np.zeros(len(pts), dtype=bool)
-    for sq in sqs:
-        grown = np.asarray(sq.scale) + tolerance
-        rot, centre = sq.object_from_sq[:3, :3], sq.object_from_sq[:3, 3]
-        reach = float(np.linalg.norm(grown))
-        cand = np.flatnonzero(
-            ~hit & (np.einsum("ij,ij->i", pts - centre, pts - centre) <= reach**2)
-        )
-        if len(cand) == 0:
-            continue
-        local = (pts[cand] - centre) @ rot
-        hit[cand[inside_outside_local(local, sq.epsilon, tuple(grown)) <= 1.0]] = True
-    return hit
+    return GrownUnion(sqs, tolerance).contains(points)
 
 
 def uncovered_parts(

@@ -62,7 +62,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .coverage import surface_samples, within
+from .coverage import GrownUnion, surface_samples, within
 from .errors import InvalidInput
 from .sdf_grid import SDFGrid
 from .superquadric import Superquadric, inside_outside_local
@@ -482,8 +482,7 @@ def thin_part_superquadrics(
     ]
     stack.reverse()  # largest group first
 
-    def covered(points: FloatArray) -> NDArray[np.bool_]:
-        return within(sqs, points, tol)
+    covered = GrownUnion(sqs, tol).contains
 
     rules = FitRules(params.min_half_thickness, cell_area, covered)
     while stack and len(added) < params.max_new:
