@@ -20,8 +20,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-#: Reasons a candidate carries; "ok" iff valid.
-REASONS = ("ok", "collision", "antipodal", "width")
+#: Reasons a candidate carries; "ok" iff valid ("floater": not validated, on a small detached
+#: piece of the mesh, ``core.floaters``).
+REASONS = ("ok", "collision", "antipodal", "width", "floater")
 _FORMAT_VERSION = 1
 _KEYS = ("format_version", "object_from_grasp", "superquadric_index", "valid", "reason", "gripper")
 

@@ -18,10 +18,11 @@ import trimesh
 from .constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
 from .errors import InvalidInput
+from .floaters import FloaterParams, find_pieces
 from .grasp_query import NearestGraspIndex
 from .grasp_sampling import SamplingParams, sample_candidates, turned_candidates
 from .grasp_set import GraspSet
-from .grasp_validation import GraspValidator, ValidationParams
+from .grasp_validation import GraspValidator, ValidationParams, ValidationResult
 from .gripper import GripperSpec
 from .marching_primitives import MPParams, marching_primitives
 from .metrics import volume_iou
@@ -34,7 +35,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "6"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "7"}
 
 Progress = Callable[[float, str], None]
 
@@ -79,11 +80,14 @@ class Decomposition:
 class PlanParams:
     """sampling, validation: the candidates and their check; shallow_standoff_ratio: the
     palm standoff (fraction of the finger length) of the fingertip copies tried for the
-    candidates that collide (0: none; see :func:`plan_grasps`)."""
+    candidates that collide (0: none; see :func:`plan_grasps`); floaters: the small detached
+    pieces of the mesh whose candidates are not validated (``core.floaters``;
+    ``FloaterParams(area_fraction=0)``: none)."""
 
     sampling: SamplingParams = field(default_factory=SamplingParams)
     validation: ValidationParams = field(default_factory=ValidationParams)
     shallow_standoff_ratio: float = 0.75
+    floaters: FloaterParams = field(default_factory=FloaterParams)
 
     def __post_init__(self) -> None:
         r = self.shallow_standoff_ratio
@@ -168,7 +172,10 @@ def plan_grasps(
 
     Rounds: the cross-section candidates (``sample_candidates``), fingertip copies of the
     colliding ones (the valid copies kept), then turned copies of all the valid ones
-    (``turned_candidates``); the set lists them in that order.
+    (``turned_candidates``); the set lists them in that order. Candidates whose closing
+    region's centre is nearest a floater of the mesh (``core.floaters``: a small piece that
+    touches nothing else, as reconstructions leave in free space) are not validated and
+    carry the reason "floater".
 
     ``validator`` may be passed to reuse one built for the same mesh/gripper (its BVH and
     surface samples are the expensive part).
@@ -181,7 +188,7 @@ def plan_grasps(
     report(0.1, f"validating {len(plane_index)} candidates")
     v = validator or GraspValidator(mesh, gripper, sdf=sdf, params=params.validation)
     object_from_grasp, sq_index = plane_poses, plane_index
-    result = v.validate(object_from_grasp)
+    result = _validate_off_floaters(v, mesh, gripper, object_from_grasp, params.floaters)
     # Fingertip copies of the candidates that collide: the palm stands off the surface by
     # l_t = 0.3 L, so 6.3 cm of a Spot finger reaches past it; a handle 1.4 cm from a wall
     # or a lid's 1.5 cm overhang can only be held near the fingertips (a storage box got
@@ -219,6 +226,37 @@ def plan_grasps(
         reason=np.concatenate([reason, turned.reason]),
         gripper=gripper.name,
     )
+
+
+def _validate_off_floaters(
+    v: GraspValidator,
+    mesh: trimesh.Trimesh,
+    gripper: GripperSpec,
+    object_from_grasp: np.ndarray,
+    params: FloaterParams,
+) -> ValidationResult:
+    """``v.validate`` of the (n, 4, 4) candidates not on a floater; the others invalid with the
+    reason "floater" (0 contacts, nan width), in input order."""
+    n = len(object_from_grasp)
+    if params.area_fraction == 0 or n == 0:
+        return v.validate(object_from_grasp)
+    lo, hi = gripper.closing_region()
+    centre = object_from_grasp[:, :3, :3] @ (0.5 * (lo + hi)) + object_from_grasp[:, :3, 3]
+    off = ~find_pieces(mesh, params).on_floater(centre)
+    if off.all():
+        return v.validate(object_from_grasp)
+    checked = v.validate(object_from_grasp[off])
+    valid = np.zeros(n, dtype=bool)
+    reason = np.full(n, "floater", dtype="<U16")
+    contacts = np.zeros((n, 2), dtype=np.int64)
+    width = np.full(n, np.nan)
+    valid[off], reason[off], contacts[off], width[off] = (
+        checked.valid,
+        checked.reason,
+        checked.contacts,
+        checked.width,
+    )
+    return ValidationResult(valid, reason, contacts, width, checked.timings)
 
 
 def make_query_index(grasp_set: GraspSet, sqs: list[Superquadric]) -> NearestGraspIndex:
