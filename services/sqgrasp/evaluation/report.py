@@ -12,6 +12,10 @@ Files in the output folder:
   ``build_*`` stages too: seconds stay out of the other CSVs so that they repeat);
 - ``best_views.csv``: one row per (object, method): on how many views the method's chosen
   grasp has the least TD, the least RD, and both (ties count for each);
+- ``gt_validity.csv``: one row per (object, method): grasps returned over all views, how many
+  the ground truth accepts and the judge's reasons for the others (``fairness``);
+- ``shared_views.csv``: one row per (object, baseline): SuperQ-GRASP's and the baseline's
+  mean TD over the views where both have a valid grasp, and the object's mTD floor;
 - ``weights.csv`` (when the run sweeps SuperQ-GRASP's rotation weight): one row per (object,
   weight) with its summary, and ``charts/rotation_weight.png``;
 - ``pictures/<object>.png``, ``pictures/<object>_worst.png`` (SuperQ-GRASP's chosen grasp
@@ -29,6 +33,7 @@ from string import Template
 
 import numpy as np
 
+from .fairness import FAIL_REASONS, gt_validity_rows, shared_view_rows
 from .harness import METHODS, EvalConfig, ObjectResult
 from .paper_table import PAPER_METHOD, TABLE_I
 
@@ -386,6 +391,85 @@ def _best_views_section(results: list[ObjectResult]) -> list[str]:
     )
 
 
+def _gt_validity_section(rows: list[dict[str, object]]) -> list[str]:
+    by = {(r["object"], r["method"]): r for r in rows}
+    objects = list(dict.fromkeys(str(r["object"]) for r in rows))
+
+    def cell(r: dict[str, object]) -> str:
+        why = ", ".join(f"{k} {r[k]}" for k in FAIL_REASONS if r[k])
+        return f"{r['valid_gt']}/{r['returned']} ({fmt(100 * float(str(r['fraction'])), 1)}%)" + (
+            f": {why}" if why else ""
+        )
+
+    total = []
+    for m in METHODS:
+        ret = sum(int(str(by[(o, m)]["returned"])) for o in objects)
+        ok = sum(int(str(by[(o, m)]["valid_gt"])) for o in objects)
+        total.append(f"{ok}/{ret} ({fmt(100 * ok / ret if ret else math.nan, 1)}%)")
+    lines = [
+        "## Returned grasps valid on the ground truth",
+        "",
+        "Of the grasps each method returned over all views, how many the ground-truth judge "
+        "accepts, and its reasons for the others (`gt_validity.csv`).",
+        "",
+    ]
+    return lines + _table(
+        ["object", *METHODS],
+        [[o, *(cell(by[(o, m)]) for m in METHODS)] for o in objects] + [["all", *total]],
+    )
+
+
+def _shared_views_section(rows: list[dict[str, object]]) -> list[str]:
+    by = {(r["object"], r["baseline"]): r for r in rows}
+    objects = list(dict.fromkeys(str(r["object"]) for r in rows))
+    baselines = METHODS[1:]
+
+    def cell(r: dict[str, object]) -> str:
+        below = float(str(r["baseline_mTD"])) < float(str(r["mTD_floor"]))
+        return (
+            f"{fmt(r['superq_TD'])} / {fmt(r['baseline_TD'])} ({r['shared_views']}); "
+            f"mTD {fmt(r['baseline_mTD'])} over {r['baseline_views_ok']}"
+            + (" < floor" if below else "")
+        )
+
+    wins = {
+        b: sum(
+            float(str(by[(o, b)]["superq_TD"])) <= float(str(by[(o, b)]["baseline_TD"]))
+            for o in objects
+            if int(str(by[(o, b)]["shared_views"]))
+        )
+        for b in baselines
+    }
+    shared = {b: sum(int(str(by[(o, b)]["shared_views"])) > 0 for o in objects) for b in baselines}
+    lines = [
+        "## mTD on shared views, and its floor",
+        "",
+        "mTD is the mean over a method's own views with a valid grasp, so a method that has "
+        "grasps only from the near views averages shorter distances. Per baseline: "
+        "`SuperQ-GRASP TD / baseline TD (views both have a valid grasp)`, then the baseline's "
+        "own mTD and views. The floor is the least mTD any method with a valid grasp from "
+        "every view can have (the gripper's distance to the true surface minus the closing "
+        "region's reach, averaged over the views; `fairness`); '< floor' marks a baseline "
+        "mTD no such method can beat. SuperQ-GRASP's TD is at most the baseline's on the "
+        "shared views of "
+        + ", ".join(f"{wins[b]} of {shared[b]} objects against {b}" for b in baselines)
+        + " (`shared_views.csv`).",
+        "",
+    ]
+    return lines + _table(
+        ["object", "SuperQ-GRASP mTD", "mTD floor", *baselines],
+        [
+            [
+                o,
+                fmt(by[(o, baselines[0])]["superq_mTD"]),
+                fmt(by[(o, baselines[0])]["mTD_floor"]),
+                *(cell(by[(o, b)]) for b in baselines),
+            ]
+            for o in objects
+        ],
+    )
+
+
 def _sweep_section(sweep: dict[float, dict[str, float]], cfg: EvalConfig) -> list[str]:
     if not sweep:
         return []
@@ -584,6 +668,16 @@ def write_report(
         ("object", "method", "views", "best_TD", "best_RD", "best_both"),
         view_wins(results),
     )
+    gt_rows = gt_validity_rows(results)
+    files["gt_validity.csv"] = _write_csv(
+        out / "gt_validity.csv",
+        ("object", "method", "returned", "valid_gt", "fraction", *FAIL_REASONS),
+        gt_rows,
+    )
+    shared_rows = shared_view_rows(results, cfg.gripper)
+    files["shared_views.csv"] = _write_csv(
+        out / "shared_views.csv", tuple(shared_rows[0]) if shared_rows else (), shared_rows
+    )
     sweep = sweep_means(results)
     if sweep:
         files["weights.csv"] = _write_csv(
@@ -645,7 +739,11 @@ def write_report(
         ),
         results_table=_block(_results_table(rows)),
         means_table=_block(
-            _means_table(results) + _best_views_section(results) + _sweep_section(sweep, cfg)
+            _means_table(results)
+            + _best_views_section(results)
+            + _shared_views_section(shared_rows)
+            + _gt_validity_section(gt_rows)
+            + _sweep_section(sweep, cfg)
         ),
         fidelity_table=_block(_fidelity_table(fid_rows)),
         timings_table=_block(_timings_table(results)),
