@@ -4,7 +4,7 @@ A candidate ``object_from_grasp`` (in the grasp frame: +x approach, z the jaw cl
 axis) is valid when, in this order:
 
 1. **collision** -- none of the gripper's boxes (fingers, palm, wrist), each inflated by the
-   clearance ``eps = clearance_ratio * opening`` on every side, touches the mesh surface
+   clearance ``eps = clearance_ratio * opening + margin_m`` on every side, touches the mesh surface
    (python-fcl, BVH built once) or lies wholly inside the object (SDF sign at the part's
    centre). Inflating by ``eps`` in every axis means every mesh point is more than ``eps``
    (Euclidean) from the real gripper, the paper's ``d(p, M) >= eps``.
@@ -69,6 +69,9 @@ class ValidationParams:
     max_angle_deg : theta, largest angle between a contact's outward normal and the jaw axis.
     surface_density : area-weighted surface samples per m^2 (see the module docstring).
     seed : seed of the surface sampler.
+    margin_m : how far [m] the mesh's surface may lie from the real object's (a reconstruction's
+        error); the clearance grows by it, so a grasp kept clear of this mesh is also clear of
+        a real surface up to ``margin_m`` outside it. 0 (default) for an exact mesh.
     """
 
     clearance_ratio: float = 0.03
@@ -76,6 +79,7 @@ class ValidationParams:
     max_angle_deg: float = 30.0
     surface_density: float = 20_000.0
     seed: int = 0
+    margin_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
@@ -88,6 +92,8 @@ class ValidationParams:
             raise InvalidInput(f"min_contacts must be an integer >= 1, got {self.min_contacts!r}")
         if not (np.isfinite(self.max_angle_deg) and 0.0 < self.max_angle_deg < 90.0):
             raise InvalidInput(f"max_angle_deg must be in (0, 90), got {self.max_angle_deg!r}")
+        if not (np.isfinite(self.margin_m) and 0.0 <= self.margin_m <= 0.05):
+            raise InvalidInput(f"margin_m must be in [0, 0.05] m, got {self.margin_m!r}")
         if not (np.isfinite(self.surface_density) and self.surface_density > 0.0):
             raise InvalidInput(f"surface_density must be > 0 per m^2, got {self.surface_density!r}")
 
@@ -144,7 +150,7 @@ class GraspValidator:
         if sdf is not None and not isinstance(sdf, SDFGrid):
             raise InvalidInput(f"sdf must be an SDFGrid or None, got {type(sdf).__name__}")
         self.mesh, self.gripper, self.sdf, self.params = mesh, gripper, sdf, params
-        self.clearance = params.clearance_ratio * gripper.opening
+        self.clearance = params.clearance_ratio * gripper.opening + params.margin_m
         n_expected = float(mesh.area) * params.surface_density
         if n_expected > _MAX_SAMPLES:
             raise InvalidInput(

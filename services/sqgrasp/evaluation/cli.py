@@ -69,6 +69,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         overrides["resolution"] = args.resolution
     if args.samples is not None:
         overrides["sampler"] = SamplerParams(n_samples=args.samples)
+    if args.superq_margin_mm is not None:
+        overrides["superq_margin_m"] = args.superq_margin_mm / 1000.0
     objects = tuple(args.objects) if args.objects else None
     cfg = (quick_config if args.quick else full_config)(objects, **overrides)
 
@@ -120,6 +122,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         default="reconstructed",
         help="mesh the methods see: NeRF-like reconstruction (default), the model "
         "builder's mesh of rendered views (built), or the original",
+    )
+    p.add_argument(
+        "--superq-margin-mm",
+        type=float,
+        default=None,
+        help="SuperQ-GRASP's extra gripper clearance [mm] on a reconstructed or built model "
+        "(ValidationParams.margin_m; default 0)",
     )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)

@@ -11,7 +11,8 @@ Per object (the paper's section V, as its evaluation code runs it):
 3. each method returns up to ``top_k`` grasps for that gripper pose:
 
    - **SuperQ-GRASP**: ``decompose(model)`` -> ``plan_grasps`` (validated on ``model``, the
-     only mesh the robot has) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
+     only mesh the robot has, with the clearance margin ``superq_margin_m`` on a model that
+     is not the ground truth) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
    - **Sampler+Mesh**: the GPD-style sampler on a cloud sampled from all of ``model``, best
      ``top_k`` by its score. It does not depend on the viewpoint, so it runs once per object
      and every view judges the same grasps (only the chosen grasp differs);
@@ -40,10 +41,17 @@ from scipy.spatial import cKDTree
 
 from ..core.constants import DEFAULT_RESOLUTION
 from ..core.errors import FailedPrecondition, SQGraspError
-from ..core.grasp_validation import GraspValidator
+from ..core.grasp_validation import GraspValidator, ValidationParams
 from ..core.gripper import SPOT, GripperSpec
 from ..core.metrics import chamfer_distance, sampled_volume_iou, volume_iou
-from ..core.pipeline import DecomposeParams, build_sdf, decompose, make_query_index, plan_grasps
+from ..core.pipeline import (
+    DecomposeParams,
+    PlanParams,
+    build_sdf,
+    decompose,
+    make_query_index,
+    plan_grasps,
+)
 from ..core.sdf_grid import SDFGrid
 from ..core.superquadric import Superquadric
 from ..model_builder.quality import mesh_volume_iou
@@ -81,6 +89,9 @@ class EvalConfig:
     weight_sweep : rotation weights [m/rad] SuperQ-GRASP's query is also run and judged with,
         view by view (how the default weight was chosen; ``full_config`` sets
         ``WEIGHT_SWEEP``).
+    superq_margin_m : SuperQ-GRASP's validation margin [m] (``ValidationParams.margin_m``) on
+        a reconstructed or built model (none on the original): the default 0 validates as
+        the service does by default (README, "Evaluation": what 3 and 5 mm change).
     """
 
     objects: tuple[str, ...]
@@ -99,6 +110,7 @@ class EvalConfig:
     chamfer_samples: int = 20_000
     pictures: bool = True
     weight_sweep: tuple[float, ...] = ()
+    superq_margin_m: float = 0.0
 
     def __post_init__(self) -> None:
         from ..core.errors import InvalidInput
@@ -115,6 +127,7 @@ class EvalConfig:
             raise InvalidInput(f"top_k must be >= 1, got {self.top_k}")
         if not all(np.isfinite(w) and w >= 0 for w in self.weight_sweep):
             raise InvalidInput(f"weight_sweep must be finite weights >= 0, got {self.weight_sweep}")
+        ValidationParams(margin_m=self.superq_margin_m)  # validates the margin
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
@@ -299,7 +312,9 @@ def _superq(
         fid.true_iou_gt = sampled_volume_iou(sqs, fine, n=TRUE_IOU_POINTS, seed=seed)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
-    gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper)
+    margin = superq_margin_m(cfg)
+    plan = PlanParams(validation=ValidationParams(margin_m=margin))
+    gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper, plan)
     fid.candidates, fid.candidates_valid = len(gs.valid), int(np.count_nonzero(gs.valid))
     t = timer.add("superq_plan", t)
     index = make_query_index(gs, sqs)
@@ -318,6 +333,12 @@ def _superq(
         )
     timer.add("weight_sweep", t)
     return _summarised(METHODS[0], out, sweep=sweep), sqs
+
+
+def superq_margin_m(cfg: EvalConfig) -> float:
+    """SuperQ-GRASP's validation margin [m]: ``cfg.superq_margin_m`` unless the methods see
+    the ground truth itself."""
+    return 0.0 if cfg.variant == "original" else cfg.superq_margin_m
 
 
 def _poses(grasps: list) -> np.ndarray:

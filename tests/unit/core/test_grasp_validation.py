@@ -115,6 +115,17 @@ def test_clearance_is_enforced_at_the_palm(box_validator: GraspValidator) -> Non
     assert r.reason.tolist() == ["ok", "collision"]
 
 
+def test_a_margin_widens_the_clearance(box_sdf_grid: SDFGrid) -> None:
+    # Palm 10 mm off the box: pushed 4 mm it is 6 mm off, clear of eps = 2.7 mm; a 4 mm margin
+    # (a mesh whose surface may be 4 mm inside the real one) makes eps 6.7 mm: a collision.
+    grasps = np.stack([box_grasp(), box_grasp(push=0.004)])
+    plain = GraspValidator(box_mesh(BOX), SPOT, sdf=box_sdf_grid)
+    wide = GraspValidator(box_mesh(BOX), SPOT, box_sdf_grid, ValidationParams(margin_m=0.004))
+    assert wide.clearance == pytest.approx(plain.clearance + 0.004)
+    assert plain.validate(grasps).reason.tolist() == ["ok", "ok"]
+    assert wide.validate(grasps).reason.tolist() == ["ok", "collision"]
+
+
 def test_grasp_in_free_space_fails_antipodal(box_validator: GraspValidator) -> None:
     far = pose([1, 0, 0], [0, 0, 1], [3.0, 2.0, 1.0])
     r = box_validator.validate(far[None])
@@ -322,6 +333,8 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
         {"min_contacts": True},
         {"max_angle_deg": 95.0},
         {"clearance_ratio": -0.1},
+        {"margin_m": -0.001},
+        {"margin_m": 0.06},
         {"surface_density": 0.0},
         {"surface_density": float("nan")},
     ],
