@@ -561,7 +561,7 @@ class Engine:
         )
         if index is None:
             index = self._query_index(mesh_id, gripper, resolution)
-        found = index.query(pose, int(k), rotation_weight, ranking)
+        found = index.query(pose, int(k), rotation_weight, ranking, pose_checked=True)
         result = NearestResult(
             list(found.grasps),
             [int(i) for i in found.superquadrics_tried],

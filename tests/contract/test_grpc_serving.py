@@ -91,9 +91,18 @@ def test_many_open_streams_do_not_starve_health_or_queries(port: int, object_id:
     assert seqs == list(range(n_streams))
 
 
-def test_answers_stay_in_order_per_stream_under_concurrency(port: int, object_id: str) -> None:
+@pytest.mark.parametrize("inflight", [1, 8])
+def test_answers_stay_in_order_per_stream_under_concurrency(
+    engine: Any, object_id: str, inflight: int
+) -> None:
     """Twelve streams at once, each pipelining 150 requests: each gets its own answers, in
-    its own order, equal to the unary answers."""
+    its own order, equal to the unary answers; reading one request at a time (the default)
+    and reading ahead."""
+    with _serving(engine, max_inflight_per_stream=inflight) as port:
+        _check_order(port, object_id)
+
+
+def _check_order(port: int, object_id: str) -> None:
     n_streams, n = 12, 150
 
     async def run() -> dict[int, list[Any]]:
@@ -223,12 +232,15 @@ def test_heavy_limit_answers_resource_exhausted_and_rest_429(
         assert stub.UploadMesh(decomposer_pb2.UploadMeshRequest(data=chair_ply, format="ply"))
 
 
-def test_a_client_that_does_not_read_is_held_back_then_cut_off(engine: Any, object_id: str) -> None:
+@pytest.mark.parametrize("inflight", [1, 4])
+def test_a_client_that_does_not_read_is_held_back_then_cut_off(
+    engine: Any, object_id: str, inflight: int
+) -> None:
     """A client sends as fast as it can and reads nothing: the server answers until the
     transport's windows are full, stops reading (its in-flight limit), so the client's sends
     stall, and once an answer has waited the write timeout it ends the stream with
     RESOURCE_EXHAUSTED. Unbounded, the flood would have sent its 200,000 requests."""
-    with _serving(engine, max_inflight_per_stream=4, stream_write_timeout_s=1.0) as port:
+    with _serving(engine, max_inflight_per_stream=inflight, stream_write_timeout_s=1.0) as port:
         sent = [0]
 
         def flood() -> Iterator[Any]:

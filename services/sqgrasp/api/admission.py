@@ -11,7 +11,8 @@ in an unbounded queue. The limits come from :class:`~sqgrasp.settings.Settings`:
 
 - ``max_open_streams``: StreamNearestGrasps and WatchJob streams open at once;
 - ``max_inflight_per_stream``: requests of one stream read but not yet answered (the server
-  then stops reading: the client's sends wait on HTTP/2 flow control);
+  then stops reading: the client's sends wait on HTTP/2 flow control); 1, the default,
+  reads the next request once the previous answer is written;
 - ``stream_write_timeout_s``: a client that reads no answer for this long loses its stream;
 - ``blocking_threads``: threads of the pool; at most 8 calls per thread wait for one;
 - ``max_heavy_jobs`` (the Engine's): uploads, decompositions and plans computed at once.
@@ -43,7 +44,7 @@ class ServerLimits:
     """The serving limits of one gRPC server (see the module docstring)."""
 
     max_open_streams: int = 4096
-    max_inflight_per_stream: int = 32
+    max_inflight_per_stream: int = 1
     stream_write_timeout_s: float = 30.0
     blocking_threads: int = 8
 
@@ -64,7 +65,9 @@ class AnswerTurns:
     each stream keeps its own order); after each batch the worker yields to the loop, so a
     health check, a new call or a write completion waits for at most ``batch`` answers
     (~0.2 ms each) however many streams are busy, instead of one answer per busy stream.
-    Created and used on the server's loop only.
+    A query that finds no other waiting is answered at once, in the caller's task (its
+    stream then yields on the write of that answer). Created and used on the server's loop
+    only.
     """
 
     def __init__(self, batch: int = 8) -> None:
@@ -77,6 +80,10 @@ class AnswerTurns:
 
     async def run(self, fn: Callable[[], T]) -> T:
         """``fn()`` on the loop in its turn; its result or its exception."""
+        if not self._todo:
+            # Nothing waits for its turn: answering now keeps the FIFO order and saves two
+            # task switches (most of a lock-step answer's cost beside the query itself).
+            return fn()
         if self._worker is None:
             self._worker = asyncio.get_running_loop().create_task(self._work())
         fut: asyncio.Future[T] = asyncio.get_running_loop().create_future()

@@ -29,7 +29,7 @@ from ..core.gripper import (
     GripperSpec,
     gripper_from_name,
 )
-from ..core.transforms import invert_transform, quat_wxyz_from_matrix, quat_wxyz_from_rotation
+from ..core.transforms import invert_transform, quat_wxyz_from_matrix
 from ..wire_pose import fill_pose as fill_pose  # re-exported: the wire poses
 from ..wire_pose import matrix_from_pose as matrix_from_pose
 
@@ -332,23 +332,20 @@ def plan_to_proto(
     return msg
 
 
-# Object-frame answers repeat the same few hundred validated grasps: their wire form
-# (position, quaternion) is memoised by the pose's bytes. Bounded; cleared when full.
-_WIRE_POSES: dict[bytes, tuple[tuple[float, float, float], tuple[float, float, float, float]]] = {}
+# Object-frame answers repeat the same few hundred validated grasps: their wire pose is
+# memoised by the pose's bytes, as a Pose message copied into each answer (one C call, not
+# seven field writes). Bounded; cleared when full. Never mutated once stored.
+_WIRE_POSES: dict[bytes, common_pb2.Pose] = {}
 _WIRE_POSES_MAX = 100_000
 
 
-def _cached_wire_pose(
-    a_from_b: FloatArray,
-) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
-    """(position, quaternion w, x, y, z) of a (4, 4) transform, as :func:`fill_pose` writes them."""
+def _cached_wire_pose(a_from_b: FloatArray) -> common_pb2.Pose:
+    """The Pose of a (4, 4) transform, as :func:`fill_pose` writes it (shared: copy it)."""
     key = a_from_b.tobytes()
     hit = _WIRE_POSES.get(key)
     if hit is None:
-        hit = (
-            (float(a_from_b[0, 3]), float(a_from_b[1, 3]), float(a_from_b[2, 3])),
-            quat_wxyz_from_rotation(a_from_b),
-        )
+        hit = common_pb2.Pose()
+        fill_pose(hit, a_from_b)
         if len(_WIRE_POSES) >= _WIRE_POSES_MAX:
             _WIRE_POSES.clear()
         _WIRE_POSES[key] = hit
@@ -364,21 +361,19 @@ def fill_nearest(
     ``world_from_object`` is given, else object_from_grasp."""
     add = msg.grasps.add
     for ng in result.grasps:
-        g = add()
+        g = add(
+            superquadric_index=int(ng.superquadric_index),
+            translation_distance=float(ng.translation_distance),
+            rotation_distance=float(ng.rotation_distance),
+            valid=True,  # the index only holds validated grasps
+            reason=str(ng.reason),
+            score=float(ng.score),
+            wrist_rotation=float(ng.wrist_rotation),
+        )
         if world_from_object is None:
-            pos, quat = _cached_wire_pose(ng.object_from_grasp)
-            p, o = g.pose.position, g.pose.orientation
-            p.x, p.y, p.z = pos
-            o.w, o.x, o.y, o.z = quat
+            g.pose.CopyFrom(_cached_wire_pose(ng.object_from_grasp))
         else:
             fill_pose(g.pose, world_from_object @ ng.object_from_grasp)
-        g.superquadric_index = int(ng.superquadric_index)
-        g.translation_distance = float(ng.translation_distance)
-        g.rotation_distance = float(ng.rotation_distance)
-        g.valid = True  # the index only holds validated grasps
-        g.reason = str(ng.reason)
-        g.score = float(ng.score)
-        g.wrist_rotation = float(ng.wrist_rotation)
     msg.superquadrics_tried.extend(int(i) for i in result.superquadrics_tried)
     msg.rotation_weight = float(result.rotation_weight)
     msg.ranking = _RANKING_VALUES[result.ranking]

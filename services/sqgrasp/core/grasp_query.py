@@ -129,6 +129,8 @@ class NearestGraspIndex:
         k: int = 5,
         rotation_weight: float | None = None,
         ranking: str | None = None,
+        *,
+        pose_checked: bool = False,
     ) -> NearestAnswer:
         """The k valid grasps of least score for a gripper pose (see the module docstring).
 
@@ -142,10 +144,19 @@ class NearestGraspIndex:
             Metres per radian in the score; default ``DEFAULT_ROTATION_WEIGHT_M_PER_RAD``.
         ranking : str, optional
             "pose" (default: the geodesic angle) or "arm" (the Spot wrist's turn).
+        pose_checked : bool
+            The caller already checked ``object_from_gripper`` as one rigid (4, 4) float64
+            transform (the engine does, for every query): the check is not repeated (it cost
+            a third of a query on an index in memory).
         """
-        pose = check_transform(object_from_gripper, name="object_from_gripper")
-        if pose.shape != (4, 4):
-            raise InvalidInput(f"object_from_gripper: expected one (4, 4) pose, got {pose.shape}")
+        if pose_checked:
+            pose = object_from_gripper
+        else:
+            pose = check_transform(object_from_gripper, name="object_from_gripper")
+            if pose.shape != (4, 4):
+                raise InvalidInput(
+                    f"object_from_gripper: expected one (4, 4) pose, got {pose.shape}"
+                )
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise InvalidInput(f"k must be a positive integer, got {k!r}")
         w, name = check_ranking(rotation_weight, ranking)

@@ -337,3 +337,18 @@ def test_bad_arguments_raise(index: NearestGraspIndex, kw: dict, match: str) -> 
 def test_bad_poses_raise(index: NearestGraspIndex, pose: np.ndarray) -> None:
     with pytest.raises(InvalidInput, match="object_from_gripper"):
         index.query(pose)
+
+
+def test_a_pose_checked_by_the_caller_gets_the_same_answer_unchecked_ones_are_refused(
+    index: NearestGraspIndex,
+) -> None:
+    """``pose_checked`` (the engine's queries) skips only the check: the same answer."""
+    pose = matrix_from_pq([0.3, -0.2, 0.5], [0.9, 0.1, 0.3, 0.2])
+    for ranking in ("pose", "arm"):
+        a = index.query(pose, k=7, ranking=ranking)
+        b = index.query(pose, k=7, ranking=ranking, pose_checked=True)
+        assert [g.reason for g in a.grasps] == [g.reason for g in b.grasps]
+        assert a.superquadrics_tried == b.superquadrics_tried
+    mirrored = pose @ np.diag([1.0, 1.0, -1.0, 1.0])
+    with pytest.raises(InvalidInput):
+        index.query(mirrored, k=1)

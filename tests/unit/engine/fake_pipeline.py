@@ -62,7 +62,7 @@ class Index:
         self.gs = gs
         self.n_sqs = n_sqs
 
-    def query(self, object_from_gripper, k, rotation_weight=None, ranking=None):
+    def query(self, object_from_gripper, k, rotation_weight=None, ranking=None, pose_checked=False):
         ok = np.flatnonzero(self.gs.valid)
         d = np.linalg.norm(
             self.gs.object_from_grasp[ok, :3, 3] - object_from_gripper[:3, 3], axis=1
