@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import signal
 import socket
@@ -50,6 +51,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -280,28 +282,46 @@ async def pipelined(port: int, poses: Poses, seconds: float, window: int, echo: 
         return got / (time.perf_counter() - t0)
 
 
-async def load(
-    port: int,
-    poses: Poses,
-    streams: int,
-    rate_hz: float,
-    seconds: float,
-    echo: bool,
-    rss: Callable[[], float] | None = None,
-) -> dict[str, Any]:
-    """``streams`` open-loop streams at ``rate_hz`` each, a health probe every 50 ms."""
+@dataclass(frozen=True)
+class LoadSpec:
+    """One load run: ``streams`` streams at ``rate_hz`` each for ``seconds``, at most
+    ``window`` requests in flight per stream (0: no limit)."""
+
+    port: int
+    object_id: str
+    streams: int
+    rate_hz: float
+    seconds: float
+    window: int
+    echo: bool
+
+
+async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any]:
+    """Streams ``first .. first + count - 1`` of ``spec`` in this process (its own loop and
+    channels): latencies [s], answers, sends and skipped ticks per stream, errors.
+
+    Once its channels are connected it prints "ready" and reads the start time
+    (``time.monotonic()``, one clock for every process on Linux) from stdin, so every client
+    process starts on one schedule however long its start-up took."""
     import grpc
 
-    parse = _seq_parser(echo)
+    poses = Poses(spec.object_id)
+    # Streams share a few channels (as robots behind a proxy would share connections).
+    channels = [grpc.aio.insecure_channel(f"127.0.0.1:{spec.port}") for _ in range(2)]
+    for ch in channels:
+        await asyncio.wait_for(ch.channel_ready(), timeout=START_TIMEOUT_S)
+    print("ready", flush=True)
+    start = float(await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline))
+    end = start + spec.seconds
+    parse = _seq_parser(spec.echo)
     lat: list[float] = []
-    answered = [0] * streams
+    answered = [0] * count
+    sent = [0] * count
+    skipped = [0] * count
     errors: list[str] = []
-    health: list[float] = []
-    rss_seen: list[float] = []
-    start = time.monotonic() + 0.5
-    end = start + seconds
 
-    async def one(i: int, ch: Any) -> None:
+    async def one(j: int, ch: Any) -> None:
+        i = first + j
         call = _stream(ch)()
         sent_at: dict[int, float] = {}
 
@@ -309,20 +329,26 @@ async def load(
             while (raw := await call.read()) is not grpc.aio.EOF:
                 seq = parse(raw)
                 lat.append(time.perf_counter() - sent_at.pop(seq))
-                answered[i] += 1
+                answered[j] += 1
 
         task = asyncio.create_task(reader())
-        period = 1.0 / rate_hz
-        t = start + (i / streams) * period  # spread the streams over one period
+        period = 1.0 / spec.rate_hz
+        t = start + (i / spec.streams) * period  # spread the streams over one period
         seq = 0
         try:
             # Stop at the wall-clock end even when the client falls behind its schedule.
             while t < end and time.monotonic() < end:
                 await asyncio.sleep(max(0.0, t - time.monotonic()))
+                t += period
+                if spec.window and len(sent_at) >= spec.window:
+                    # As a robot's control loop: a pose whose answer could not come in time
+                    # is not queued behind the others; the tick is counted as skipped.
+                    skipped[j] += 1
+                    continue
                 sent_at[seq] = time.perf_counter()
                 await call.write(poses.raw(seq))
                 seq += 1
-                t += period
+                sent[j] += 1
             await call.done_writing()
             await asyncio.wait_for(task, timeout=30)
         except Exception as err:  # noqa: BLE001 - counted, reported
@@ -337,44 +363,84 @@ async def load(
             errors.append(f"stream {i}: {type(err).__name__}{status}: {err}"[:300])
             task.cancel()
 
-    async def sample_rss() -> None:
-        while rss is not None and time.monotonic() < end:
-            rss_seen.append(rss())
-            await asyncio.sleep(0.5)
-
-    if True:
-        out = Path(tempfile.mkstemp(prefix="sqgrasp-health-")[1])
-        argv = [
-            sys.executable,
-            __file__,
-            "--probe",
-            str(port),
-            str(end - time.monotonic()),
-            str(out),
-        ]
-        prober = subprocess.Popen(argv)
-    # Streams share a few channels (as robots behind a proxy would share connections).
-    channels = [grpc.aio.insecure_channel(f"127.0.0.1:{port}") for _ in range(4)]
     try:
-        await asyncio.gather(
-            sample_rss(), *(one(i, channels[i % len(channels)]) for i in range(streams))
-        )
+        await asyncio.gather(*(one(j, channels[j % len(channels)]) for j in range(count)))
     finally:
         for ch in channels:
             await ch.close()
+    return {"lat": lat, "answered": answered, "sent": sent, "skipped": skipped, "errors": errors}
+
+
+def load_client(spec_json: str, first: int, count: int, out: Path) -> None:
+    """The ``--load-client`` process: its share of a load run, results as JSON in ``out``."""
+    spec = LoadSpec(**json.loads(spec_json))
+    out.write_text(json.dumps(asyncio.run(_load_streams(spec, first, count))))
+
+
+def load(
+    port: int,
+    object_id: str,
+    streams: int,
+    rate_hz: float,
+    seconds: float,
+    echo: bool,
+    *,
+    window: int = 0,
+    procs: int = 1,
+    rss: Callable[[], float] | None = None,
+) -> dict[str, Any]:
+    """``streams`` open-loop streams at ``rate_hz`` each for ``seconds``, run by ``procs``
+    client processes (so one client's interpreter is not the ceiling), a health probe every
+    50 ms (its own process), the replica's RSS sampled by this one."""
+    procs = max(1, min(procs, streams))
+    spec = LoadSpec(port, object_id, streams, rate_hz, seconds, window, echo)
+    clients = []
+    spec_json = json.dumps(asdict(spec))
+    for k in range(procs):
+        first, last = k * streams // procs, (k + 1) * streams // procs
+        out = Path(tempfile.mkstemp(prefix="sqgrasp-load-")[1])
+        argv = [sys.executable, __file__, "--load-client", spec_json, str(first), str(last - first)]
+        popen = subprocess.Popen(
+            [*argv, str(out)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+        clients.append((popen, out))
+    for popen, _ in clients:  # every client has started and connected
+        assert popen.stdout is not None and popen.stdout.readline().strip() == "ready"
+    start = time.monotonic() + 0.2
+    for popen, _ in clients:
+        assert popen.stdin is not None
+        popen.stdin.write(f"{start!r}\n")
+        popen.stdin.close()
+    end = start + seconds
+    health_out = Path(tempfile.mkstemp(prefix="sqgrasp-health-")[1])
+    argv = [sys.executable, __file__, "--probe", str(port), str(end - time.monotonic())]
+    prober = subprocess.Popen([*argv, str(health_out)])
+    rss_seen: list[float] = []
+    while rss is not None and time.monotonic() < end:
+        rss_seen.append(rss())
+        time.sleep(0.5)
+    merged: dict[str, Any] = {"lat": [], "answered": [], "sent": [], "skipped": [], "errors": []}
+    for proc, out in clients:
+        proc.wait(timeout=seconds + 120)
+        part = json.loads(out.read_text() or "null") if proc.returncode == 0 else None
+        out.unlink()
+        if part is None:
+            merged["errors"].append(f"client process failed (exit {proc.returncode})")
+            continue
+        for key in merged:
+            merged[key] += part[key]
     prober.wait(timeout=60)
-    for line in out.read_text().splitlines():
+    health: list[float] = []
+    for line in health_out.read_text().splitlines():
         if line.startswith("error"):
-            errors.append(f"health: {line}")
+            merged["errors"].append(f"health: {line}")
         elif line:
             health.append(float(line))
-    out.unlink()
-    total = sum(answered)
+    health_out.unlink()
     return {
-        "lat": lat,
-        "errors": errors,
-        "silent": sum(1 for a in answered if a == 0),
-        "rate": total / seconds,
+        **merged,
+        "silent": sum(1 for a in merged["answered"] if a == 0),
+        "rate": sum(merged["answered"]) / seconds,
         "offered": streams * rate_hz,
         "health": health,
         "rss": rss_seen,
@@ -474,13 +540,30 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--echo", type=int, help=argparse.SUPPRESS)  # run as the echo server
     p.add_argument("--probe", nargs=3, help=argparse.SUPPRESS)  # run as the health prober
+    p.add_argument("--load-client", nargs=4, help=argparse.SUPPRESS)  # run as a load client
     p.add_argument("--streams", type=int, default=200)
     p.add_argument("--rate", type=float, default=100.0, help="requests/s per stream")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of load")
     p.add_argument("--single-s", type=float, default=10.0)
     p.add_argument("--lockstep-s", type=float, default=5.0)
     p.add_argument("--pipeline-s", type=float, default=5.0)
-    p.add_argument("--window", type=int, default=16)
+    p.add_argument("--window", type=int, default=16, help="in flight, pipelined phase")
+    p.add_argument(
+        "--client-window",
+        type=int,
+        default=10,
+        help="load phases: requests in flight per stream at most (a tick finding it full is "
+        "skipped and counted); 0: no limit (every tick sent, queued behind the others)",
+    )
+    p.add_argument("--client-procs", type=int, default=2, help="load phases: client processes")
+    p.add_argument(
+        "--sweep",
+        type=float,
+        nargs="*",
+        default=[],
+        help="rates [Hz per stream] to run --streams at for --sweep-s each, before --rate",
+    )
+    p.add_argument("--sweep-s", type=float, default=10.0)
     p.add_argument("--rest-clients", type=int, default=20)
     p.add_argument("--rest-s", type=float, default=10.0)
     p.add_argument(
@@ -492,6 +575,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.probe:
         probe_health(int(args.probe[0]), float(args.probe[1]), Path(args.probe[2]))
+        return 0
+    if args.load_client:
+        spec, first, count, out = args.load_client
+        load_client(spec, int(first), int(count), Path(out))
         return 0
     if not CHAIR.exists():
         raise SystemExit(f"missing {CHAIR}")
@@ -507,7 +594,7 @@ def main(argv: list[str] | None = None) -> int:
             _report_lockstep(port, echo_port, poses, args)
             _report_pipelined(port, echo_port, poses, args)
             if "load" not in args.skip:
-                _report_load(port, echo_port, poses, replica, args)
+                _report_load(port, echo_port, object_id, replica, args)
             if "replica" not in args.skip:
                 _report_replica(store, tmp, object_id)
             if "rest" not in args.skip:
@@ -558,40 +645,46 @@ def _report_pipelined(port: int, echo_port: int, poses: Poses, args: argparse.Na
 
 
 def _report_load(
-    port: int, echo_port: int, poses: Poses, replica: Proc, args: argparse.Namespace
+    port: int, echo_port: int, object_id: str, replica: Proc, args: argparse.Namespace
 ) -> None:
-    single = asyncio.run(load(port, poses, 1, args.rate, args.single_s, echo=False))
-    rss0 = replica.rss_mb()
-    many = asyncio.run(
-        load(port, poses, args.streams, args.rate, args.duration, False, replica.rss_mb)
-    )
-    rss1 = replica.rss_mb()
+    kw = {"window": args.client_window, "procs": args.client_procs}
+    single = load(port, object_id, 1, args.rate, args.single_s, False, window=args.client_window)
+    single_p99 = _ms(single["lat"], 99)
     print(
         f"one stream at {args.rate:g} Hz for {args.single_s:g} s: p50 {_ms(single['lat'], 50):.2f} "
-        f"ms, p99 {_ms(single['lat'], 99):.2f} ms",
+        f"ms, p99 {single_p99:.2f} ms",
         flush=True,
     )
-    _print_load("replica", args, many)
+    for rate in args.sweep:
+        r = load(port, object_id, args.streams, rate, args.sweep_s, False, **kw)
+        _print_load("replica", args.streams, rate, args.sweep_s, r)
+        print(f"  p99 / one-stream p99 = {_ms(r['lat'], 99) / single_p99:.1f}x", flush=True)
+    rss0 = replica.rss_mb()
+    many = load(
+        port, object_id, args.streams, args.rate, args.duration, False, rss=replica.rss_mb, **kw
+    )
+    rss1 = replica.rss_mb()
+    _print_load("replica", args.streams, args.rate, args.duration, many)
     print(
         f"  replica RSS {rss0:.0f} -> {rss1:.0f} MB (max {max(many['rss'], default=rss1):.0f}); "
-        f"p99 / one-stream p99 = {_ms(many['lat'], 99) / _ms(single['lat'], 99):.1f}x",
+        f"p99 / one-stream p99 = {_ms(many['lat'], 99) / single_p99:.1f}x",
         flush=True,
     )
     if "echo-load" not in args.skip:
-        _print_load(
-            "echo server",
-            args,
-            asyncio.run(load(echo_port, poses, args.streams, args.rate, args.duration, echo=True)),
-        )
+        echo = load(echo_port, object_id, args.streams, args.rate, args.duration, True, **kw)
+        _print_load("echo server", args.streams, args.rate, args.duration, echo)
 
 
-def _print_load(who: str, args: argparse.Namespace, r: dict[str, Any]) -> None:
+def _print_load(who: str, streams: int, rate: float, seconds: float, r: dict[str, Any]) -> None:
+    scheduled = sum(r["sent"]) + sum(r["skipped"])
     print(
-        f"{who}: {args.streams} streams x {args.rate:g} Hz for {args.duration:g} s: "
-        f"{r['rate']:.0f} answers/s of {r['offered']:.0f} offered, {len(r['errors'])} errors, "
-        f"{r['silent']} streams never answered; answers p50 {_ms(r['lat'], 50):.2f} ms, "
-        f"p99 {_ms(r['lat'], 99):.2f} ms, max {_ms(r['lat'], 100):.1f} ms; health p99 "
-        f"{_ms(r['health'], 99):.2f} ms (max {_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
+        f"{who}: {streams} streams x {rate:g} Hz for {seconds:g} s: "
+        f"{r['rate']:.0f} answers/s of {r['offered']:.0f} offered; sent {sum(r['sent'])} of "
+        f"{scheduled} ticks ({sum(r['skipped'])} skipped: the stream's window full), "
+        f"{len(r['errors'])} errors, {r['silent']} streams never answered; answers p50 "
+        f"{_ms(r['lat'], 50):.2f} ms, p99 {_ms(r['lat'], 99):.2f} ms, max "
+        f"{_ms(r['lat'], 100):.1f} ms; health p99 {_ms(r['health'], 99):.2f} ms (max "
+        f"{_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
         flush=True,
     )
     causes: dict[str, int] = {}
