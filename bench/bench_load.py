@@ -5,8 +5,8 @@ Set-up: the chair ``tests/data/mp-chair6.obj`` is uploaded and planned (spot gri
 temporary local store; ``sqgrasp serve --service grasp --preload <chair>`` runs on it as a
 separate process. The baseline server is a bare ``grpc.aio`` echo server (the same framework,
 its own process, this file run with ``--echo PORT``) that sends each request's bytes back on
-the same method: the floor of Python gRPC on this machine. The client is this process
-(``grpc.aio``, raw bytes both ways, each answer parsed for its seq).
+the same method: the floor of Python gRPC on this machine. The lock-step and pipelined
+client is this process (``grpc.aio``, raw bytes both ways, each answer parsed for its seq).
 
 Phases (figures printed as they finish):
 
@@ -15,10 +15,16 @@ Phases (figures printed as they finish):
 2. **pipelined**: one stream with ``--window`` requests in flight for ``--pipeline-s``:
    answers/s, the replica as a fraction of the echo server's rate;
 3. **load**: ``--streams`` streams, each sending at ``--rate`` Hz (open loop, a fixed
-   schedule) for ``--duration`` s, a health Check every 50 ms on its own channel, the
-   replica's RSS sampled (the prober is its own process, so a busy client loop cannot delay it): errors, streams never answered, answer p50/p99/max and health
-   p99, beside one stream at the same rate for ``--single-s`` in the same run, and the same
-   load on the echo server;
+   schedule) for ``--duration`` s, run by ``--client-procs`` client processes that start on
+   one schedule once all are connected (so one client interpreter is not the ceiling). A
+   stream keeps at most ``--client-window`` requests in flight, as a robot's control loop
+   would: a tick that finds the window full is skipped and counted (0: every tick is sent and
+   queues in the transport behind the others). A health Check every 50 ms (its own process),
+   the replica's RSS sampled: errors, streams never answered, sent and skipped ticks, answer
+   p50/p99/max and health p99, beside one stream at the same rate for ``--single-s`` in the
+   same run, and the same load on the echo server. ``--sweep RATE ...`` first runs the
+   streams at those rates for ``--sweep-s`` each (p99 against one stream's: the rate this
+   machine sustains);
 4. **new replica**: a second ``sqgrasp serve`` on the same store, where the chair is the
    most recently used object (set-up planned it; the phases above queried it): seconds from
    health SERVING to the first nearest answer, started with ``--preload``; without it, warmed
