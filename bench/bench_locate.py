@@ -3,7 +3,7 @@
 Scenes: the shared chairs (mp-chair2, mp-chair6) and one object of each of five categories
 of ``evaluation/objects.py`` (cart, bucket, box, suitcase, table; seed 0), each with the
 references the service makes for an uploaded mesh (``perception.references``: 80 views
-rendered with the procedural texture, default lighting). Queries: Spot's hand camera
+and 40 nearer ones rendered with the procedural texture, default lighting). Queries: Spot's hand camera
 (640 x 480, f = 552 px) at 1.2-2.5 m from the object's centre, any azimuth, elevations
 5-50 deg, under another light (direction, ambient and brightness changed); every third view
 has 20% of the object's pixels covered by a flat occluder 0.3 m in front of it (in the

@@ -61,7 +61,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         engine = create_engine(Settings(store=tmp))
         server, port = create_server(engine, "127.0.0.1:0")
-        config = ConnectionConfig(address=f"127.0.0.1:{port}", timeout_s=300)
+        # Planning an object's grasps took over 300 s at load 5-9 on the shared 2 cores (the
+        # first run of 2026-12-24 ended DEADLINE_EXCEEDED): the deadline is the bench's, wide.
+        config = ConnectionConfig(address=f"127.0.0.1:{port}", timeout_s=1800)
         try:
             with GraspPlannerClient(config=config) as client:
                 for name in args.objects:

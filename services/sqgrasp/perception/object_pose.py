@@ -40,6 +40,14 @@ MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
 CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
 WIDER_POOL = 8  # when those give too few inliers: this many, with an ambiguity check
 MAX_VIEW_TURN_DEG = 45.0  # wider pool: a match's reference sees its point within this of us
+# Fewer inliers than this from the best references: the pose is checked for ambiguity as
+# the wider pool's is (a low view of a table gave 16 inliers on its 180-deg turn).
+AMBIGUITY_BELOW = 40
+# The grey level SIFT sees is log(grey + LOG_EPS) (grey in [0, 1]): a shading factor on a
+# face then shifts its levels by a constant, which SIFT's gradients do not see, so a face
+# turned from the light matches its reference lit from another side. LOG_EPS bounds the
+# gain of the darkest levels (noise, 8-bit steps): 1 / LOG_EPS against the linear image's 1.
+LOG_EPS = 0.02
 MAX_FEATURES = 2048  # SIFT keypoints per image (the largest-scale ones)
 _MARGIN_PX = 24  # around a mask's box: beyond SIFT's descriptor windows at the scales that matter
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
@@ -147,9 +155,7 @@ def sift_features(
             np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
         ]
         return Features(xy[keep], f.descriptors[keep])
-    grey = np.ascontiguousarray(
-        (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
-    )
+    grey = _grey(rgb)
     opts = pycolmap.FeatureExtractionOptions()
     opts.use_gpu = False
     opts.num_threads = 1  # deterministic
@@ -162,6 +168,14 @@ def sift_features(
     desc = np.asarray(desc, dtype=np.float32)
     norms = np.linalg.norm(desc, axis=1, keepdims=True)
     return Features(xy, desc / np.maximum(norms, 1e-12))
+
+
+def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """SIFT's (h, w) float32 image in [0, 1] of (h, w, 3) uint8 ``rgb``: the log of its grey
+    level (``LOG_EPS``), rescaled so that black is 0 and white 1."""
+    grey = (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / 255.0
+    lo, hi = np.log(LOG_EPS), np.log(1.0 + LOG_EPS)
+    return np.ascontiguousarray((np.log(grey + LOG_EPS) - lo) / (hi - lo), dtype=np.float32)
 
 
 def _features_on_the_object(view: ReferenceView) -> Features:
@@ -309,10 +323,10 @@ def solve_pnp(
     ``wider_pool``: when ``pool`` gives too few inliers, the best ``wider_pool`` references'
     matches once more (a view between references spreads its few matches over more of
     them). More matches are more outliers, and on a symmetric object some of those agree on
-    the turned pose: in the wider pool an inlier counts only when its reference saw its
-    point from near this camera's direction (:func:`_seen_alike`), and the pose is kept only
-    when the matches it leaves out agree on no other pose with half as many inliers
-    (:func:`_ambiguous`).
+    the turned pose: an inlier counts only when its reference saw its point from near this
+    camera's direction (:func:`_seen_alike`), and a pose from the wider pool, or with fewer
+    than ``AMBIGUITY_BELOW`` inliers, is kept only when the matches it leaves out agree on
+    no other pose with half as many inliers (:func:`_ambiguous`).
 
     Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
     ``min_inliers`` matches agree on one pose within ``max_error_px`` (the object is not
@@ -339,7 +353,7 @@ def solve_pnp(
         xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
         source = np.concatenate([np.full(len(pairs[r]), r) for r in order])
         solved = _pnp(xy, xyz, intr, max_error_px) if len(xy) >= max(min_inliers, 4) else None
-        if solved is not None and size != pool:
+        if solved is not None:
             # A point matched in a reference that sees the object from far around (over
             # MAX_VIEW_TURN_DEG from this camera) cannot be seen here: not an inlier.
             seen = _seen_alike(solved[0], xyz, source, references)
@@ -354,11 +368,11 @@ def solve_pnp(
             )
             continue
         camera_from_object, inl = solved
-        if size != pool:
+        if size != pool or n_in < AMBIGUITY_BELOW:  # the wider pool, or few inliers
             rival = _ambiguous(camera_from_object, inl, xy, xyz, intr, max_error_px)
             if rival is not None:
                 reason = (
-                    f"no reliable pose: {n_in} inliers from the best {size} references, but "
+                    f"no reliable pose: {n_in} inliers from the best {len(order)} references, but "
                     f"{rival} of the other matches agree on another pose (a symmetric object "
                     f"or a repeated pattern)"
                 )

@@ -11,7 +11,8 @@ Where the views come from:
 - a model built from images: those images, with the poses the build recovered (the object
   as the camera saw it);
 - an uploaded mesh: views rendered from the mesh (``model_builder.render``) at
-  ``n_views`` viewpoints spread over a sphere around it (``camera.sphere_poses``), showing
+  ``n_views`` viewpoints spread over a sphere around it (``camera.sphere_poses``), and
+  ``n_views * NEAR_SHARE`` nearer ones on the band a hand camera looks from, showing
   the file's own colours when it has them (vertex or face colours, or a texture sampled
   at the vertices: kept by ``core.mesh_io`` and the store), else the renderer's procedural
   texture. A mesh's colours match photos of the object as far as they are its real colours;
@@ -44,8 +45,15 @@ from .object_pose import (
 
 FloatArray = NDArray[np.float64]
 
-REFERENCES_VERSION = "1"
+REFERENCES_VERSION = "2"  # 2: the log-grey SIFT (object_pose.LOG_EPS) and the near views
 N_VIEWS = 80  # rendered views: ~18 deg apart on the band of the sphere (Settings.reference_views)
+# And n_views * NEAR_SHARE views nearer, at NEAR_DISTANCE of the reference distance (a 1.1 m
+# table: 1.5 m), on the band a hand camera looks from: a near view's perspective (the near
+# edge larger than the far one) is what the far references lack (table, low views at
+# 1.2-1.8 m: 17/24 found with the far ones alone, 24/24 with both).
+NEAR_SHARE = 0.5
+NEAR_DISTANCE = 0.55
+NEAR_ELEVATIONS_DEG = (-10.0, 60.0)
 SURFACE_SAMPLES = 20_000  # mesh points with normals for the depth refinement
 # Texture cubes per largest extent of the object: ~3 cm on a chair, 7 px at 2.5 m.
 TEXTURE_CELLS = 24
@@ -130,16 +138,21 @@ def rendered_references(
 ) -> ReferenceSet:
     """References of an uploaded mesh (object frame, metres): ``n_views`` renders with its
     own colours, or the procedural texture of :func:`texture_cell` when it has none, from
-    :func:`reference_distance`."""
+    :func:`reference_distance`, then ``n_views * NEAR_SHARE`` from ``NEAR_DISTANCE`` of it."""
     centre = mesh.bounds.mean(axis=0)
     cell = texture_cell(mesh)
     views = []
-    poses = sphere_poses(n_views, reference_distance(mesh, intr), target=centre)
+    far = reference_distance(mesh, intr)
+    poses = sphere_poses(n_views, far, target=centre)
+    n_far = len(poses)
+    near = int(n_views * NEAR_SHARE)
+    if near:
+        poses += sphere_poses(near, NEAR_DISTANCE * far, centre, NEAR_ELEVATIONS_DEG)
     for i, pose in enumerate(poses):
         rgb, depth = render(mesh, intr, pose, cell=cell)
-        # Upsampled SIFT: references are made once, and their finer keypoints are what
-        # far (small) views of the object match.
-        views.append(ReferenceView(rgb, depth, pose, intr, upsample=True))
+        # Far views: upsampled SIFT (references are made once, and their finer keypoints are
+        # what far, small views of the object match); near views: the object is large.
+        views.append(ReferenceView(rgb, depth, pose, intr, upsample=i < n_far))
         if progress is not None:
             progress((i + 1) / len(poses), f"reference view {i + 1}/{len(poses)}")
     return _assemble(mesh, views, "rendered")

@@ -4,7 +4,8 @@ The Engine owns one :class:`Locating` and delegates ``references`` and ``locate`
 The references of a mesh (``perception.references``) are an artifact keyed by the mesh id,
 the reference parameters and ``REFERENCES_VERSION``: a built model's own views when the
 mesh was built from images, else ``Settings.reference_views`` views rendered from the
-mesh. They are made on the object's first Locate (5-15 s on 2 cores for 80 views) under
+mesh (and half as many near ones). They are made on the object's first Locate (16-55 s
+on the shared 2 cores at load 6-8 for 80 + 40 views) under
 a per-id lock, and the decoded sets of the last few objects are kept in memory.
 """
 

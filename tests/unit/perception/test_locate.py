@@ -14,8 +14,9 @@ from sqgrasp.model_builder.camera import Intrinsics, look_at, sphere_poses
 from sqgrasp.model_builder.render import render
 from sqgrasp.model_builder.synthetic import encode_png
 from sqgrasp.perception import inputs
+from sqgrasp.perception import references as references_module
 from sqgrasp.perception.locate import locate, refine_with_depth
-from sqgrasp.perception.references import rendered_references, texture_cell
+from sqgrasp.perception.references import reference_distance, rendered_references, texture_cell
 from sqgrasp.robot.loop import Relocalise, keep_pose
 from sqgrasp.store import codecs
 
@@ -57,6 +58,21 @@ def test_sphere_poses_look_at_the_target_from_the_band(box) -> None:
         np.testing.assert_allclose(p[:3, 2], -eye / 2.0, atol=1e-12)
     with pytest.raises(InvalidInput, match="elevations"):
         sphere_poses(4, 1.0, elevations_deg=(10.0, 90.0))
+
+
+def test_rendered_references_add_near_views_on_the_hand_cameras_band(box, refs) -> None:
+    """12 views at the reference distance, then 6 at NEAR_DISTANCE of it, between the
+    NEAR_ELEVATIONS_DEG, all looking at the box's centre."""
+    far = reference_distance(box, CAMERA)
+    eyes = np.array([v.object_from_camera[:3, 3] for v in refs.views]) - box.bounds.mean(axis=0)
+    dist = np.linalg.norm(eyes, axis=1)
+    assert len(refs.views) == 12 + int(12 * references_module.NEAR_SHARE) == 18
+    np.testing.assert_allclose(dist[:12], far)
+    np.testing.assert_allclose(dist[12:], references_module.NEAR_DISTANCE * far)
+    el = np.degrees(np.arcsin(eyes[12:, 2] / dist[12:]))
+    lo, hi = references_module.NEAR_ELEVATIONS_DEG
+    assert el.min() >= lo and el.max() <= hi
+    assert all(len(v.points) > 20 for v in refs.views)  # each near view has its keypoints
 
 
 def test_depth_refines_the_pose_and_a_wrong_pose_or_depth_is_refused(box, refs) -> None:

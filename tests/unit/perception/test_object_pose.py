@@ -258,24 +258,31 @@ def test_matching_every_view_in_one_product_gives_each_views_pairs(box, referenc
         np.testing.assert_array_equal(pairs, op.match(query, view))
 
 
-def test_a_pose_that_other_matches_contradict_is_ambiguous() -> None:
-    """20 matches agree on one pose; 14 others on the object turned 180 deg about its axis
-    (a symmetric object's other face): ambiguous. With those 14 scattered instead: not."""
-    rng = np.random.default_rng(5)
+def _project(camera_from_object: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Pixels (n, 2) of the object points ``pts`` (n, 3) [m] in CAMERA."""
+    c = pts @ camera_from_object[:3, :3].T + camera_from_object[:3, 3]
+    return np.stack(
+        [CAMERA.fx * c[:, 0] / c[:, 2] + CAMERA.cx, CAMERA.fy * c[:, 1] / c[:, 2] + CAMERA.cy], 1
+    )
+
+
+def _two_poses(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """camera_from_object 2 m in front, 34 object points (34, 3) [m] and their pixels
+    (34, 2): the first 20 seen from that pose, the other 14 from the object turned 180 deg
+    about its y axis."""
     cam = np.eye(4)
     cam[:3, 3] = [0.0, 0.0, 2.0]
     turned = cam.copy()
     turned[:3, :3] = Rotation.from_euler("y", 180.0, degrees=True).as_matrix()
     xyz = rng.uniform(-0.3, 0.3, (34, 3))
+    return cam, xyz, np.concatenate([_project(cam, xyz[:20]), _project(turned, xyz[20:])])
 
-    def project(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        c = pts @ pose[:3, :3].T + pose[:3, 3]
-        return np.stack(
-            [CAMERA.fx * c[:, 0] / c[:, 2] + CAMERA.cx, CAMERA.fy * c[:, 1] / c[:, 2] + CAMERA.cy],
-            1,
-        )
 
-    xy = np.concatenate([project(cam, xyz[:20]), project(turned, xyz[20:])])
+def test_a_pose_that_other_matches_contradict_is_ambiguous() -> None:
+    """20 matches agree on one pose; 14 others on the object turned 180 deg about its axis
+    (a symmetric object's other face): ambiguous. With those 14 scattered instead: not."""
+    rng = np.random.default_rng(5)
+    cam, xyz, xy = _two_poses(rng)
     inliers = np.arange(34) < 20
     assert op._ambiguous(cam, inliers, xy, xyz, CAMERA, op.MAX_ERROR_PX) == 14
     scattered = xy.copy()
@@ -298,3 +305,36 @@ def test_a_match_from_a_reference_behind_the_object_is_not_seen_alike() -> None:
     points = np.zeros((3, 3))
     seen = op._seen_alike(camera_from_object, points, np.array([0, 1, 2]), refs)
     np.testing.assert_array_equal(seen, [True, False, False])
+
+
+def test_few_inliers_from_the_best_references_are_checked_for_another_pose() -> None:
+    """solve_pnp with 20 of 34 matches on one pose (under AMBIGUITY_BELOW inliers) and 14 on
+    the object turned 180 deg: refused as ambiguous, even in the first pool; with those 14
+    scattered: the pose, with its 20 inliers."""
+    assert 20 < op.AMBIGUITY_BELOW
+    rng = np.random.default_rng(6)
+    cam, xyz, xy = _two_poses(rng)
+    descriptors = rng.normal(size=(34, 128)).astype(np.float32)
+    descriptors /= np.linalg.norm(descriptors, axis=1, keepdims=True)
+    # The reference sees the object from this camera's side (its matches are seen alike).
+    views = [op.LiftedView(xyz, descriptors, np.linalg.inv(cam))]
+    with pytest.raises(FailedPrecondition, match="of the other matches agree on another pose"):
+        op.solve_pnp(op.Features(xy, descriptors), views, CAMERA)
+    xy[20:] = rng.uniform([0, 0], [CAMERA.width, CAMERA.height], (14, 2))
+    sol = op.solve_pnp(op.Features(xy, descriptors), views, CAMERA)
+    assert sol.inliers >= 20
+    np.testing.assert_allclose(sol.camera_from_object, cam, atol=1e-6)
+
+
+def test_a_dimmed_face_keeps_its_keypoints() -> None:
+    """The log grey level (LOG_EPS): the box lit at a fifth of the brightness (a face turned
+    from the light) keeps most of its SIFT keypoints, at the same places (the linear grey
+    level kept 23 of 287)."""
+    box = trimesh.creation.box((0.6, 0.4, 0.8))
+    pose = look_at(np.array([1.2, 0.7, 0.8]), np.zeros(3))
+    bright = op.sift_features(render(box, CAMERA, pose, cell=CELL)[0])
+    dim = op.sift_features(render(box, CAMERA, pose, cell=CELL, gain=0.2)[0])
+    assert len(bright.xy) > 100
+    d = np.linalg.norm(bright.xy[:, None] - dim.xy[None], axis=2)
+    kept = np.count_nonzero(d.min(axis=1) < 1.0)
+    assert kept >= 0.6 * len(bright.xy), (kept, len(bright.xy))
