@@ -4,7 +4,9 @@ For every object of ``evaluation.shape_set`` (32 procedural large objects, clean
 open / dense variants, ground truth from their watertight parts) it prints the SQ count,
 the grid IoU (voxel IoU against the object's own 100^3 SDF, what ``decompose`` reports),
 the true volume IoU against the parts (random points, independent of the SDF), surface and
-volume coverage within 1 cm, and the time of SDF + Marching Primitives + refinement +
+volume coverage within 1 cm, the tightness (the fraction of the SQ union's own surface within
+1 cm of the mesh: measured to 300,000 area-uniform mesh samples, so a little low, never
+high), and the time of SDF + Marching Primitives + refinement +
 thin parts. Rows are sorted by true IoU, worst first, with the set's minimum and mean.
 
 Speed rows (the same run, so ratios hold on a noisy machine): the 100k-face and the
@@ -22,6 +24,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
+from scipy.spatial import cKDTree
+
+from sqgrasp.core.coverage import surface_samples
+from sqgrasp.core.metrics import union_surface_samples
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.thin_parts import ThinPartParams
 from sqgrasp.evaluation.shape_set import load_set_object, set_names, true_volume_iou
@@ -31,6 +38,15 @@ QUICK = (
     "clothes_rack_a", "bucket_a", "chair_a",
 )  # fmt: skip
 NO_THIN = DecomposeParams(thin=ThinPartParams(enabled=False))
+TIGHT_M = 0.01  # [m] the band of "tight"
+
+
+def _tightness(sqs: list, mesh: object) -> float:
+    """Fraction of the SQ union's surface within ``TIGHT_M`` of the mesh surface."""
+    on_sqs = union_surface_samples(sqs, 20_000, seed=0)
+    on_mesh, _ = surface_samples(mesh, 300_000, seed=1)  # type: ignore[arg-type]
+    dist, _ = cKDTree(on_mesh).query(on_sqs)
+    return float(np.mean(dist <= TIGHT_M)) if len(dist) else 1.0
 
 
 def _row(name: str) -> dict[str, float | str | int]:
@@ -47,6 +63,7 @@ def _row(name: str) -> dict[str, float | str | int]:
         "true": true_volume_iou(dec.superquadrics, obj.solids),
         "surface": dec.coverage.surface,
         "volume": dec.coverage.volume,
+        "tight": _tightness(dec.superquadrics, obj.mesh),
         "uncovered": len(dec.coverage.uncovered),
         "seconds": seconds,
     }
@@ -78,16 +95,16 @@ def main() -> None:
     rows.sort(key=lambda r: float(r["true"]))
     if rows:
         print("\nobject            variant  faces    SQs  grid IoU  true IoU  surface  volume  "
-              "uncovered  seconds")  # fmt: skip
+              "tight  uncovered  seconds")  # fmt: skip
         for r in rows:
             print(f"{r['name']:<17} {r['variant']:<7} {r['faces']:>7} {r['sqs']:>5}  "
                   f"{r['grid']:>8.3f}  {r['true']:>8.3f}  {r['surface']:>7.3f}  {r['volume']:>6.3f}  "
-                  f"{r['uncovered']:>9}  {r['seconds']:>7.2f}")  # fmt: skip
-        for key in ("grid", "true", "surface", "volume"):
+                  f"{r['tight']:>5.3f}  {r['uncovered']:>9}  {r['seconds']:>7.2f}")  # fmt: skip
+        for key in ("grid", "true", "surface", "volume", "tight"):
             vals = [float(r[key]) for r in rows]
             print(
                 f"{key:>8}: min {min(vals):.3f}  mean {sum(vals) / len(vals):.3f}  "
-                f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85}.get(key, 0.95) for v in vals)}"
+                f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85, 'tight': 0.9}.get(key, 0.95) for v in vals)}"
             )
 
     print(f"\nspeed (best of {args.repeat}, same run): SDF + MP + refinement (+ thin parts)")
