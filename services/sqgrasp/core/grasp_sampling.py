@@ -47,6 +47,15 @@ none (``PAPER_SAMPLING`` keeps exactly this). Added, still analytic and seeded b
 - **every axis the jaws span**: each further SQ axis whose full extent 2a is below the
   gripper opening gets its own cross-section (``jaw_plane_per_sq`` samples, closing along
   that axis), e.g. a chair leg is grasped closing along both of its thin axes;
+- **level planes on round rods**: an SQ whose longest axis is its z and whose cross-section
+  across it is rounded (section exponent eps2 >= ``LEVEL_MIN_EPS``, semi-axes within
+  ``LEVEL_MAX_ASPECT``) has no in-section axes of its own, so where Marching Primitives put
+  its x and y is arbitrary (a storage box's round handle came out with its axes 25 degrees
+  off the vertical, and every candidate on it collided with the box). Two more planes
+  (``level_plane_per_sq`` samples each) close along the object's up (z) as seen across the
+  rod and along the level direction across it: a level hand reaching for a handle or a
+  rail. They are sampled on the SQ turned about its z to those azimuths (:func:`level_section`),
+  whose x-z and y-z sections are the SQ's own sections at those azimuths;
 - **turned copies** of the *valid* plane grasps (``turned_candidates``, validated in a second
   round by ``pipeline.plan_grasps``), each standing off the same surface point: tilted by
   ``tilts_deg`` about the grasp's y (the approach and closing axis pitch together: the
@@ -110,6 +119,9 @@ class SamplingParams:
     jaw_plane_per_sq : int
         Candidates on the plane of each further axis the open jaws span (2a < opening); 0
         turns these planes off.
+    level_plane_per_sq : int
+        Candidates on each of the two level planes of a round rod the jaws span
+        (:func:`level_section`); 0 turns them off.
     tilts_deg, rolls_deg, swings_deg : tuple of float
         Angles in (0, 90) [deg] of the turned copies of the valid plane grasps, about the
         grasp's y, x (approach) and z (closing) axes, each with both signs (module docstring;
@@ -123,6 +135,7 @@ class SamplingParams:
     second_plane_ratio: float = 0.25
     second_plane_per_sq: int | None = 20  # as the reference: 50-70 candidates per SQ
     jaw_plane_per_sq: int = 20
+    level_plane_per_sq: int = 20
     tilts_deg: tuple[float, ...] = (15.0,)
     rolls_deg: tuple[float, ...] = (15.0,)
     swings_deg: tuple[float, ...] = (20.0,)
@@ -134,11 +147,10 @@ class SamplingParams:
                 continue
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise InvalidInput(f"SamplingParams.{name} must be an integer >= 1, got {v!r}")
-        v = self.jaw_plane_per_sq
-        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
-            raise InvalidInput(
-                f"SamplingParams.jaw_plane_per_sq must be an integer >= 0, got {v!r}"
-            )
+        for name in ("jaw_plane_per_sq", "level_plane_per_sq"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+                raise InvalidInput(f"SamplingParams.{name} must be an integer >= 0, got {v!r}")
         for name in ("tilts_deg", "rolls_deg", "swings_deg"):
             angles = getattr(self, name)
             if not all(np.isfinite(x) and 0.0 < x < 90.0 for x in angles):
@@ -163,7 +175,17 @@ class SamplingParams:
 
 
 #: The paper's sampler alone: the shortest axis's plane and the reference's second plane.
-PAPER_SAMPLING = SamplingParams(jaw_plane_per_sq=0, tilts_deg=(), rolls_deg=(), swings_deg=())
+PAPER_SAMPLING = SamplingParams(
+    jaw_plane_per_sq=0, level_plane_per_sq=0, tilts_deg=(), rolls_deg=(), swings_deg=()
+)
+
+#: A rod's section counts as round from this exponent (0.1 is a square, 1 an ellipse) ...
+LEVEL_MIN_EPS = 0.5
+#: ... and semi-axis ratio (larger / smaller) up; its long axis must be 1.5 x the larger.
+LEVEL_MAX_ASPECT = 1.3
+_LEVEL_MIN_LENGTH = 1.5
+#: Up along the rod within this cosine: a standing rod, levelled to the object's x instead.
+_LEVEL_MAX_UP_COS = 0.9
 
 
 class _QuarterPath:
@@ -394,6 +416,42 @@ def sample_planes(
     return planes
 
 
+def level_section(sq: Superquadric, opening: float) -> Superquadric | None:
+    """The round rod ``sq`` turned about its own z so that its x is the object's up (z) as
+    seen across the rod, or None when ``sq`` is not a round rod the jaws span.
+
+    A rod: z is the longest axis (``_LEVEL_MIN_LENGTH`` times the larger section
+    semi-axis), the section's exponent eps2 >= ``LEVEL_MIN_EPS`` and its semi-axes within
+    ``LEVEL_MAX_ASPECT``; spanned: twice the larger section semi-axis below ``opening`` [m].
+    A rod standing within ``acos(_LEVEL_MAX_UP_COS)`` of the up is turned to the object's x
+    instead. The turned SQ's semi-axes along its new x and y are the section's radii at
+    those azimuths, r(phi) = (|cos phi / a|^(2/e) + |sin phi / b|^(2/e))^(-e/2), so its x-z and
+    y-z cross-sections are exactly the original SQ's at those azimuths (the SQ's z is the
+    axis of the section: ``|x|, |y|`` enter only through that radius).
+    """
+    a, b, c = (float(v) for v in sq.scale)
+    e1, e2 = sq.epsilon
+    if e2 < LEVEL_MIN_EPS or max(a, b) > LEVEL_MAX_ASPECT * min(a, b):
+        return None
+    if c < _LEVEL_MIN_LENGTH * max(a, b) or 2.0 * max(a, b) >= opening:
+        return None
+    rot = sq.object_from_sq[:3, :3]
+    up_local = rot.T @ np.array([0.0, 0.0, 1.0])
+    if abs(up_local[2]) > _LEVEL_MAX_UP_COS:
+        up_local = rot.T @ np.array([1.0, 0.0, 0.0])
+    phi = float(np.arctan2(up_local[1], up_local[0]))
+
+    def radius(angle: float) -> float:
+        ca, sa = abs(np.cos(angle)) / a, abs(np.sin(angle)) / b
+        return float((ca ** (2.0 / e2) + sa ** (2.0 / e2)) ** (-e2 / 2.0))
+
+    turn = np.eye(4)
+    turn[:3, :3] = _axis_rotation(2, phi)
+    return Superquadric(
+        (e1, e2), (radius(phi), radius(phi + 0.5 * np.pi), c), sq.object_from_sq @ turn
+    )
+
+
 def turns(params: SamplingParams) -> list[tuple[int, float]]:
     """(grasp-frame axis, angle [rad]) of every turned copy, both signs of each angle: tilts
     about y, then rolls about x, then swings about z."""
@@ -421,14 +479,19 @@ def sample_superquadric(
     Returns
     -------
     (n, 4, 4) float
-        ``object_from_grasp`` poses, plane by plane in the order of :func:`sample_planes`.
+        ``object_from_grasp`` poses, plane by plane in the order of :func:`sample_planes`,
+        then the two level planes of a round rod (:func:`level_section`).
     """
     params = SamplingParams() if params is None else params
     tolerance = params.tolerance_ratio * gripper.finger_length
+    planes = [(sq, axis, n) for axis, n in sample_planes(sq, params, gripper.opening)]
+    level = level_section(sq, gripper.opening) if params.level_plane_per_sq else None
+    if level is not None:  # closing along the up, then along the level across the rod
+        planes += [(level, axis, int(params.level_plane_per_sq)) for axis in (0, 1)]
     return np.concatenate(
         [
-            _plane_grasps(sq, axis, n, tolerance, params.derivative_threshold)
-            for axis, n in sample_planes(sq, params, gripper.opening)
+            _plane_grasps(on, axis, n, tolerance, params.derivative_threshold)
+            for on, axis, n in planes
         ],
         axis=0,
     )
@@ -439,13 +502,16 @@ def turned_candidates(
     superquadric_index: IntArray,
     gripper: GripperSpec,
     params: SamplingParams | None = None,
+    standoff: FloatArray | None = None,
 ) -> tuple[FloatArray, IntArray]:
     """Copies of grasps turned about their own axes, each standing off the same surface point.
 
     Every turn of :func:`turns` (grasp-frame axis, angle) gives one copy of each grasp,
-    ``R @ R_axis(angle)``, placed at ``foot - l_t * approach'`` where ``foot = position +
-    l_t * approach`` is the point on the SQ the grasp stood off from: the palm keeps its
-    stand-off along the new approach.
+    ``R @ R_axis(angle)``, placed at ``foot - s * approach'`` where ``foot = position +
+    s * approach`` is the point on the SQ the grasp stood off from by ``s``: the palm keeps
+    its stand-off along the new approach. ``s`` is l_t unless ``standoff`` (n,) [m] gives
+    each grasp its own (the fingertip copies of ``pipeline.plan_grasps`` stand further off:
+    turned about a point l_t from the palm, their fingertips would swing off a thin handle).
 
     Parameters
     ----------
@@ -463,12 +529,17 @@ def turned_candidates(
     tolerance = params.tolerance_ratio * gripper.finger_length
     base = np.asarray(object_from_grasp, dtype=np.float64).reshape(-1, 4, 4)
     owner = np.asarray(superquadric_index, dtype=np.int64).reshape(-1)
-    foot = base[:, :3, 3] + tolerance * base[:, :3, 0]
+    stand = (
+        np.full(len(base), tolerance)
+        if standoff is None
+        else np.asarray(standoff, dtype=np.float64).reshape(len(base))
+    )[:, None]
+    foot = base[:, :3, 3] + stand * base[:, :3, 0]
     spins = turns(params)
     out = np.zeros((len(spins), len(base), 4, 4))
     for t, (axis, angle) in enumerate(spins):
         out[t, :, :3, :3] = base[:, :3, :3] @ _axis_rotation(axis, angle)
-        out[t, :, :3, 3] = foot - tolerance * out[t, :, :3, 0]
+        out[t, :, :3, 3] = foot - stand * out[t, :, :3, 0]
         out[t, :, 3, 3] = 1.0
     return out.reshape(-1, 4, 4), np.tile(owner, len(spins))
 

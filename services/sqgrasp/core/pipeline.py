@@ -35,7 +35,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "7"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "8"}
 
 Progress = Callable[[float, str], None]
 
@@ -197,6 +197,9 @@ def plan_grasps(
         params.shallow_standoff_ratio - params.sampling.tolerance_ratio
     ) * gripper.finger_length
     collided = np.flatnonzero(result.reason == "collision")
+    standoff = np.full(
+        len(object_from_grasp), params.sampling.tolerance_ratio * gripper.finger_length
+    )
     if params.shallow_standoff_ratio > 0 and shift > 0 and len(collided):
         report(0.4, f"trying fingertip copies of {len(collided)} colliding candidates")
         back = object_from_grasp[collided].copy()
@@ -207,13 +210,15 @@ def plan_grasps(
         sq_index = np.concatenate([sq_index, sq_index[collided][ok]])
         valid = np.concatenate([result.valid, shallow.valid[ok]])
         reason = np.concatenate([result.reason, shallow.reason[ok]])
+        shallow_standoff = params.shallow_standoff_ratio * gripper.finger_length
+        standoff = np.concatenate([standoff, np.full(int(np.count_nonzero(ok)), shallow_standoff)])
     else:
         valid, reason = result.valid, result.reason
     # Turned copies of the valid grasps only: a pose the jaws cannot take square on (a
     # collision, no antipodal contact) rarely works a few degrees off, and validating copies
     # of every candidate would take several times as long.
     turned_poses, turned_index = turned_candidates(
-        object_from_grasp[valid], sq_index[valid], gripper, params.sampling
+        object_from_grasp[valid], sq_index[valid], gripper, params.sampling, standoff[valid]
     )
     report(0.7, f"validating {len(turned_index)} turned copies of the valid candidates")
     turned = v.validate(turned_poses)

@@ -9,6 +9,8 @@ and trimesh's closest-point query, not the sampler's own curve.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -19,6 +21,7 @@ from sqgrasp.core.grasp_sampling import (
     PAPER_SAMPLING,
     SamplingParams,
     SuperellipsePath,
+    level_section,
     sample_candidates,
     sample_planes,
     sample_superquadric,
@@ -28,7 +31,7 @@ from sqgrasp.core.grasp_sampling import (
 )
 from sqgrasp.core.gripper import PANDA, SPOT
 from sqgrasp.core.shapes import superquadric_mesh
-from sqgrasp.core.superquadric import Superquadric
+from sqgrasp.core.superquadric import Superquadric, inside_outside_local
 from sqgrasp.core.transforms import matrix_from_pq
 
 L_T = 0.3 * SPOT.finger_length  # 27 mm
@@ -336,6 +339,91 @@ def test_turned_copies_keep_the_foot_and_turn_about_their_own_axes() -> None:
         np.testing.assert_allclose(np.linalg.det(part[:, :3, :3]), 1.0, atol=1e-12)
     empty, none = turned_candidates(base, idx, SPOT, PAPER_SAMPLING)
     assert empty.shape == (0, 4, 4) and none.shape == (0,)
+    # Grasps standing further off (the plan's fingertip copies) turn about their own feet.
+    stand = np.where(np.arange(n) % 2 == 0, L_T, 0.75 * SPOT.finger_length)
+    far = base.copy()
+    far[:, :3, 3] -= (stand - L_T)[:, None] * base[:, :3, 0]
+    g, _ = turned_candidates(far, idx, SPOT, params, stand)
+    for t in range(len(spins)):
+        np.testing.assert_allclose(feet(g[t * n : (t + 1) * n], stand[:, None]), feet(base))
+
+
+def _rod_about_x(turn_deg: float, eps2: float = 1.0, b: float = 0.011) -> Superquadric:
+    """A horizontal rod along the object's y (its SQ z), its section axes turned by
+    ``turn_deg`` about the rod: where Marching Primitives puts them is arbitrary."""
+    pose = np.eye(4)
+    t = np.radians(turn_deg)
+    pose[:3, :3] = np.column_stack(
+        [
+            [np.cos(t), 0.0, np.sin(t)],
+            [-np.sin(t), 0.0, np.cos(t)],
+            [0.0, -1.0, 0.0],
+        ]
+    )
+    pose[:3, 3] = [0.4, 0.0, 0.2]
+    return sq_at((0.3, eps2), (0.011, b, 0.06), pose)
+
+
+def test_a_round_rod_gets_level_planes_whatever_its_section_axes() -> None:
+    for turn in (0.0, 25.0, 70.0, 133.0):
+        rod = _rod_about_x(turn)
+        level = level_section(rod, SPOT.opening)
+        assert level is not None
+        # Its x is the object's up as seen across the rod (here the up itself).
+        x_axis = level.object_from_sq[:3, 0]
+        assert abs(x_axis[2]) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(level.object_from_sq[:3, 2], rod.object_from_sq[:3, 2])
+        base = sample_superquadric(rod, SPOT, replace(SamplingParams(), level_plane_per_sq=0))
+        g = sample_superquadric(rod, SPOT, SamplingParams())
+        assert len(g) == len(base) + 40
+        np.testing.assert_array_equal(g[: len(base)], base)
+        extra = g[len(base) :]
+        # 20 closing along the up (approaching level, across the rod or at its ends) ...
+        np.testing.assert_allclose(np.abs(extra[:20, 2, 2]), 1.0, atol=1e-12)
+        np.testing.assert_allclose(extra[:20, 2, 0], 0.0, atol=1e-12)
+        # ... and 20 closing level across the rod (approaching from above and below).
+        np.testing.assert_allclose(np.abs(extra[20:, 0, 2]), 1.0, atol=1e-12)
+        # Every foot is on the rod's surface (a round section: any azimuth's radius is 11 mm),
+        # to the chords the sampler lays along a box-like profile's flat sides.
+        f = feet(extra)
+        local = (f - rod.object_from_sq[:3, 3]) @ rod.object_from_sq[:3, :3]
+        np.testing.assert_allclose(
+            inside_outside_local(local, rod.epsilon, rod.scale), 1.0, atol=0.02
+        )
+    # A standing rod is levelled to the object's x instead.
+    up = np.eye(4)
+    up[:3, 3] = [0.1, 0.2, 0.3]
+    standing = sq_at((0.3, 1.0), (0.01, 0.01, 0.2), up)
+    level = level_section(standing, SPOT.opening)
+    assert level is not None
+    assert abs(level.object_from_sq[0, 0]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_level_planes_follow_the_sections_radius_and_skip_what_is_not_a_round_rod() -> None:
+    # An elliptic section (semi-axes 11 and 13 mm): the turned SQ's x-z section lies on the
+    # original SQ's surface, its semi-axes the section's radii at those azimuths.
+    rod = _rod_about_x(25.0, eps2=0.8, b=0.013)
+    level = level_section(rod, SPOT.opening)
+    assert level is not None
+    c = level.scale[2]
+    w = np.linspace(-np.pi / 2, np.pi / 2, 41)
+    e1 = rod.epsilon[0]
+    cos_p, sin_p = np.cos(w), np.sin(w)
+    x = level.scale[0] * np.sign(cos_p) * np.abs(cos_p) ** e1
+    z = c * np.sign(sin_p) * np.abs(sin_p) ** e1
+    section = np.column_stack([x, np.zeros_like(x), z])  # the turned SQ's x-z section
+    world = section @ level.object_from_sq[:3, :3].T + level.object_from_sq[:3, 3]
+    local = (world - rod.object_from_sq[:3, 3]) @ rod.object_from_sq[:3, :3]
+    np.testing.assert_allclose(inside_outside_local(local, rod.epsilon, rod.scale), 1.0, atol=1e-9)
+    assert level.scale[0] != pytest.approx(rod.scale[0], rel=1e-3)  # not the semi-axis itself
+    assert level_section(_rod_about_x(25.0, eps2=0.1), SPOT.opening) is None  # square section
+    assert level_section(_rod_about_x(25.0, b=0.02), SPOT.opening) is None  # aspect 1.8
+    assert level_section(_rod_about_x(25.0, b=0.011), 0.02) is None  # the jaws do not span it
+    short = sq_at((0.3, 1.0), (0.01, 0.01, 0.012))
+    assert level_section(short, SPOT.opening) is None  # not a rod
+    assert len(sample_superquadric(short, SPOT)) == len(
+        sample_superquadric(short, SPOT, replace(SamplingParams(), level_plane_per_sq=0))
+    )
 
 
 # ---------------------------------------------------------------- bad input
@@ -353,6 +441,7 @@ def test_turned_copies_keep_the_foot_and_turn_about_their_own_axes() -> None:
         {"derivative_threshold": 1.0},
         {"second_plane_ratio": float("inf")},
         {"jaw_plane_per_sq": -1},
+        {"level_plane_per_sq": -1},
         {"tilts_deg": (90.0,)},
         {"rolls_deg": (float("nan"),)},
         {"swings_deg": (0.0,)},
