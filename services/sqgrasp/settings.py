@@ -109,12 +109,7 @@ class Settings(BaseSettings):
         4096, ge=1, description="long-lived gRPC streams open at once (nearest and job watches)"
     )
     max_inflight_per_stream: int = Field(
-        1,
-        ge=1,
-        description=(
-            "requests a stream may have read but not yet answered (1: the next is read once "
-            "the previous answer is written; more reads ahead, in a task of its own)"
-        ),
+        32, ge=1, description="requests a stream may have read but not yet answered"
     )
     stream_write_timeout_s: float = Field(
         30.0, gt=0, description="a stream whose client reads no answer for this long is ended"

@@ -96,8 +96,8 @@ def test_answers_stay_in_order_per_stream_under_concurrency(
     engine: Any, object_id: str, inflight: int
 ) -> None:
     """Twelve streams at once, each pipelining 150 requests: each gets its own answers, in
-    its own order, equal to the unary answers; reading one request at a time (the default)
-    and reading ahead."""
+    its own order, equal to the unary answers; with the smallest in-flight limit and a
+    larger one."""
     with _serving(engine, max_inflight_per_stream=inflight) as port:
         _check_order(port, object_id)
 

@@ -11,8 +11,7 @@ in an unbounded queue. The limits come from :class:`~sqgrasp.settings.Settings`:
 
 - ``max_open_streams``: StreamNearestGrasps and WatchJob streams open at once;
 - ``max_inflight_per_stream``: requests of one stream read but not yet answered (the server
-  then stops reading: the client's sends wait on HTTP/2 flow control); 1, the default,
-  reads the next request once the previous answer is written;
+  then stops reading: the client's sends wait on HTTP/2 flow control);
 - ``stream_write_timeout_s``: a client that reads no answer for this long loses its stream;
 - ``blocking_threads``: threads of the pool; at most 8 calls per thread wait for one;
 - ``max_heavy_jobs`` (the Engine's): uploads, decompositions and plans computed at once.
@@ -44,7 +43,7 @@ class ServerLimits:
     """The serving limits of one gRPC server (see the module docstring)."""
 
     max_open_streams: int = 4096
-    max_inflight_per_stream: int = 1
+    max_inflight_per_stream: int = 32
     stream_write_timeout_s: float = 30.0
     blocking_threads: int = 8
 

@@ -216,63 +216,48 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
         request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
         context: grpc.aio.ServicerContext,
     ) -> None:
-        """One answer per request, in order, each written before the next is answered.
+        """One answer per request, in order: one task reads requests into a bounded inbox,
+        this one answers them in turn and writes each answer before the next.
 
-        Flow control: at most ``max_inflight_per_stream`` requests are read but not yet
-        answered. With 1 (the default) the next request is read once the previous answer is
-        written; with more, a task of its own reads ahead into a bounded inbox. Either way a
-        client that sends faster than it reads is held back by HTTP/2 flow control once the
-        server stops reading, and one that reads no answer for ``stream_write_timeout_s``
-        loses the stream (RESOURCE_EXHAUSTED): server memory per stream stays bounded.
+        Flow control: the inbox holds ``max_inflight_per_stream`` requests; when it is full
+        the reader stops reading, so a client that sends faster than it reads is held back by
+        HTTP/2 flow control, and one that reads no answer for ``stream_write_timeout_s``
+        loses the stream (RESOURCE_EXHAUSTED). Server memory per stream is bounded either way.
         A bad request ends the stream with its status; the message names the request's seq.
         """
         try:
             with self.rt.streams.take():
-                if self.rt.limits.max_inflight_per_stream == 1:
-                    async for request in request_iterator:
-                        await self._answer_one(request, context, waiting=0)
-                else:
-                    await self._answer_read_ahead(request_iterator, context)
+                await self._answer_stream(request_iterator, context)
         except Exception as err:  # noqa: BLE001 - the boundary (Overloaded: too many streams)
             await _abort(context, err)
 
-    async def _answer_one(
-        self,
-        request: grasp_planner_pb2.NearestGraspsRequest,
-        context: grpc.aio.ServicerContext,
-        waiting: int,
-    ) -> None:
-        """Answer one request of a stream and write the answer; ``waiting``: the requests
-        read after it (for the cut-off's message)."""
-        try:
-            answer = await self._nearest(request)
-        except Exception as err:  # noqa: BLE001 - expected ones map to 4xx codes
-            await _abort(context, err, prefix=f"seq {request.seq}: ")
-        limits = self.rt.limits
-        try:
-            async with asyncio.timeout(limits.stream_write_timeout_s):
-                await context.write(answer)
-        except TimeoutError:
-            await context.abort(
-                grpc.StatusCode.RESOURCE_EXHAUSTED,
-                f"seq {request.seq}: the client read no answer for "
-                f"{limits.stream_write_timeout_s:g} s with {waiting} more requests waiting "
-                f"(at most {limits.max_inflight_per_stream}, SQ_MAX_INFLIGHT_PER_STREAM; "
-                "SQ_STREAM_WRITE_TIMEOUT_S): stream ended",
-            )
-
-    async def _answer_read_ahead(
+    async def _answer_stream(
         self,
         request_iterator: AsyncIterator[grasp_planner_pb2.NearestGraspsRequest],
         context: grpc.aio.ServicerContext,
     ) -> None:
+        limits = self.rt.limits
         inbox: asyncio.Queue[grasp_planner_pb2.NearestGraspsRequest | None] = asyncio.Queue(
-            self.rt.limits.max_inflight_per_stream - 1  # plus the one being answered
+            limits.max_inflight_per_stream
         )
         reader = asyncio.create_task(_read_into(request_iterator, inbox))
         try:
             while (request := await inbox.get()) is not None:  # None: the end of the requests
-                await self._answer_one(request, context, waiting=inbox.qsize())
+                try:
+                    answer = await self._nearest(request)
+                except Exception as err:  # noqa: BLE001 - expected ones map to 4xx codes
+                    await _abort(context, err, prefix=f"seq {request.seq}: ")
+                try:
+                    async with asyncio.timeout(limits.stream_write_timeout_s):
+                        await context.write(answer)
+                except TimeoutError:
+                    await context.abort(
+                        grpc.StatusCode.RESOURCE_EXHAUSTED,
+                        f"seq {request.seq}: the client read no answer for "
+                        f"{limits.stream_write_timeout_s:g} s with {inbox.qsize()} more requests "
+                        f"waiting (at most {limits.max_inflight_per_stream}, "
+                        "SQ_MAX_INFLIGHT_PER_STREAM; SQ_STREAM_WRITE_TIMEOUT_S): stream ended",
+                    )
         finally:
             reader.cancel()
 
