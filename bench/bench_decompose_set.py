@@ -1,6 +1,6 @@
 """Decomposition on the broad shape set: coverage, IoUs and speed, worst object first.
 
-For every object of ``evaluation.shape_set`` (32 procedural large objects, clean / soup /
+For every object of ``evaluation.shape_set`` (35 procedural large objects, clean / soup /
 open / dense variants, ground truth from their watertight parts) it prints the SQ count,
 the grid IoU (voxel IoU against the object's own 100^3 SDF, what ``decompose`` reports),
 the true volume IoU against the parts (random points, independent of the SDF), surface and
@@ -81,7 +81,7 @@ def _timed(mesh: object, params: DecomposeParams, repeat: int) -> tuple[float, i
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="8 objects instead of 32")
+    ap.add_argument("--quick", action="store_true", help="8 objects instead of 35")
     ap.add_argument("--repeat", type=int, default=2, help="best of N for the speed rows")
     ap.add_argument("--speed-only", action="store_true", help="only the speed rows")
     args = ap.parse_args()

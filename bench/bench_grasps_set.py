@@ -1,6 +1,6 @@
 """Grasps on the broad shape set: valid SuperQ-GRASP grasps per object, worst first, and a re-check.
 
-For every object of ``evaluation.shape_set`` (32 procedural large objects, clean / soup /
+For every object of ``evaluation.shape_set`` (35 procedural large objects, clean / soup /
 open / dense) it decomposes the mesh, plans Spot grasps on the SQs (``pipeline.plan_grasps``:
 every candidate validated on the original mesh) and prints the candidates, the valid ones
 and how many of the grasps the plan marks valid a freshly built validator of the same
@@ -8,7 +8,7 @@ original mesh refuses (the same checks, its own BVH and seeded samples): a check
 plan's bookkeeping across its rounds (plane, fingertip, turned copies), which must be 0.
 Nothing is asserted.
 
-    .venv/bin/python bench/bench_grasps_set.py                 # all 32 objects
+    .venv/bin/python bench/bench_grasps_set.py                 # all 35 objects
     .venv/bin/python bench/bench_grasps_set.py --objects box_a sign_board_a
 """
 

@@ -1,10 +1,10 @@
 """A broad set of large objects for judging the decomposition, with independent ground truth.
 
-Thirty-two procedural objects: the evaluation's categories (:mod:`.objects`: chairs, folding
+Thirty-five procedural objects: the evaluation's categories (:mod:`.objects`: chairs, folding
 chairs, carts, buckets, boxes, suitcases, tables) and the thin-part ones of
 :mod:`.thin_objects` (slatted chairs, stools, ladders, tube racks, tables with 1.5 cm
 aprons, a bookshelf with a 3 mm back, an A-frame sign of 4 mm boards, a hand truck, a slat
-crate, a garment rack). Each is a soup of overlapping watertight parts, and some are made
+crate, a garment rack, chairs with a bent plywood back, a smooth-walled pail). Each is a soup of overlapping watertight parts, and some are made
 uglier the way downloaded and scanned meshes are:
 
 - ``soup``: every face has its own vertices, 30% of the faces are flipped, 15% duplicated
@@ -67,6 +67,9 @@ SET_SPEC: tuple[tuple[str, str, int, str], ...] = (
     ("slat_crate_a", "slat_crate", 11, "soup"),
     ("clothes_rack_a", "clothes_rack", 11, "clean"),
     ("slat_chair_e", "slat_chair", 15, "dense"),
+    ("bentwood_chair_a", "bentwood_chair", 11, "clean"),
+    ("bentwood_chair_b", "bentwood_chair", 12, "soup"),
+    ("pail_a", "pail", 11, "open"),
 )
 #: Face counts the ``dense`` variants are subdivided to (at least), by object name.
 DENSE_FACES: dict[str, int] = {

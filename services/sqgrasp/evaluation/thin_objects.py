@@ -209,6 +209,89 @@ def clothes_rack(rng: Rng) -> trimesh.Trimesh:
     return _join(parts)
 
 
+def _bent_board(radius: float, thick: float, angle: float, height: float) -> trimesh.Trimesh:
+    """A board bent round the z axis (plywood, a chair's curved back): the ring sector of
+    mid-radius ``radius``, thickness ``thick`` [m] over ``angle`` [rad] about +x, z from 0 to
+    ``height``. Watertight, outward wound, 64 facets along the arc."""
+    n = 65
+    a = np.linspace(-angle / 2, angle / 2, n)
+    strips = [
+        np.column_stack([r * np.cos(a), r * np.sin(a), np.full(n, z)])
+        for r in (radius + thick / 2, radius - thick / 2)
+        for z in (0.0, height)
+    ]
+    ob, ot, ib, it = (np.arange(n) + k * n for k in range(4))
+    i, j = np.arange(n - 1), np.arange(1, n)
+    quads = [
+        (ob[i], ob[j], ot[j], ot[i]),  # outer face
+        (ib[j], ib[i], it[i], it[j]),  # inner face
+        (ot[i], ot[j], it[j], it[i]),  # top edge
+        (ib[i], ib[j], ob[j], ob[i]),  # bottom edge
+    ]
+    faces = [np.column_stack([q[0], q[1], q[2]]) for q in quads]
+    faces += [np.column_stack([q[0], q[2], q[3]]) for q in quads]
+    ends = np.array([[ob[0], ot[0], it[0]], [ob[0], it[0], ib[0]]])
+    ends = np.vstack([ends, [[ob[-1], ib[-1], it[-1]], [ob[-1], it[-1], ot[-1]]]])
+    board = trimesh.Trimesh(np.vstack(strips), np.vstack(faces + [ends]), process=True)
+    trimesh.repair.fix_normals(board)
+    return board
+
+
+def bentwood_chair(rng: Rng) -> trimesh.Trimesh:
+    """Chair with a bent plywood back (1.2-1.6 cm, bent on a 0.3-0.45 m radius): a thin
+    *curved* sheet, as real chairs have and flat tiles fit worst; a 1.5 cm seat board and
+    four splayed 1.2-1.6 cm round legs with a stretcher."""
+    w, d, h_seat = _uniforms(rng, (0.40, 0.48), (0.38, 0.44), (0.42, 0.47))
+    r_bend, t_back, h_back = _uniforms(rng, (0.30, 0.45), (0.012, 0.016), (0.18, 0.28))
+    r_leg, t_seat = _uniforms(rng, (0.006, 0.008), (0.013, 0.017))
+    parts = [_box([d, w, t_seat], [0, 0, h_seat - t_seat / 2])]
+    z_top, z_str = h_seat - t_seat, 0.18
+    for sx in (-1, 1):
+        at_str = []
+        for sy in (-1, 1):  # splayed legs: 1 cm out at the floor
+            top = np.array([sx * (d / 2 - 0.04), sy * (w / 2 - 0.04), z_top])
+            foot = np.array([sx * (d / 2 + 0.01), sy * (w / 2 + 0.01), 0.0])
+            parts.append(_rod(top, foot, r_leg))
+            at_str.append(foot + (z_str / z_top) * (top - foot))
+        parts.append(_rod(at_str[0], at_str[1], 0.6 * r_leg))  # a stretcher across the width
+    # The back wraps the sitter: the bend's centre in front of the back, the chord ~ the width.
+    angle = 2.0 * np.arcsin(min(0.95, (w - 0.02) / (2.0 * r_bend)))
+    back = _bent_board(r_bend, t_back, angle, h_back)
+    back.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [0, 0, 1]))
+    x_back = -d / 2 + 0.01
+    back.apply_translation([x_back + r_bend, 0.0, h_seat + 0.12])
+    parts.append(back)
+    for sy in (-1, 1):  # two posts from the seat's rear to the back
+        y = sy * (w / 2 - 0.06)
+        x = x_back + r_bend - np.sqrt(r_bend**2 - y**2)
+        parts.append(_rod([x, y, h_seat], [x, y, h_seat + 0.12 + 0.5 * h_back], 0.9 * r_leg))
+    return _join(parts)
+
+
+def pail(rng: Rng) -> trimesh.Trimesh:
+    """Pail with a smooth tapered wall 6-10 mm thick (one surface of revolution, unlike the
+    evaluation's bucket of stacked rings), an 8 mm bottom, a rolled rim and a bail handle."""
+    r_bot, r_top, h, wall = _uniforms(rng, (0.12, 0.16), (0.16, 0.21), (0.28, 0.40), (0.006, 0.010))
+    profile = np.array(
+        [
+            [0.0, 0.0],
+            [r_bot, 0.0],
+            [r_top, h],
+            [r_top - wall, h],
+            [r_bot - wall, 0.008],
+            [0.0, 0.008],
+        ]
+    )
+    parts = [trimesh.creation.revolve(profile, sections=96)]
+    parts.append(_ring([0, 0, h], r_top - wall / 2, rng.uniform(0.006, 0.01)))
+    arc = np.linspace(0, np.pi, 9)
+    hr = r_top + 0.012
+    lift = rng.uniform(0.1, 0.18)
+    pts = np.stack([np.zeros_like(arc), hr * np.cos(arc), h + 0.02 + lift * np.sin(arc)], 1)
+    parts += [_rod(a, b, 0.005) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+    return _join(parts)
+
+
 #: Thin-part categories, by the builder's own name (kept apart from ``objects.BUILDERS``:
 #: that dict's order seeds the evaluation's objects, which must not change).
 THIN_BUILDERS: dict[str, Builder] = {
@@ -224,5 +307,7 @@ THIN_BUILDERS: dict[str, Builder] = {
         hand_truck,
         slat_crate,
         clothes_rack,
+        bentwood_chair,
+        pail,
     )
 }
