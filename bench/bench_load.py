@@ -15,8 +15,11 @@ Phases (figures printed as they finish):
 2. **pipelined**: one stream with ``--window`` requests in flight for ``--pipeline-s``:
    answers/s, the replica as a fraction of the echo server's rate;
 3. **load**: ``--streams`` streams, each sending at ``--rate`` Hz (open loop, a fixed
-   schedule) for ``--duration`` s, run by ``--client-procs`` client processes that start on
-   one schedule once all are connected (so one client interpreter is not the ceiling). A
+   schedule) for ``--duration`` s, run by ``--client-procs`` client processes (so one
+   client interpreter is not the ceiling) that start on one schedule once every stream is
+   open and has had one answer (robots connect, then stream). ``--open-under-load`` opens
+   each stream as its schedule starts instead: streams opened into a saturated replica were
+   seen to wait for their first answer until the load ended (not yet explained). A
    stream keeps at most ``--client-window`` requests in flight, as a robot's control loop
    would: a tick that finds the window full is skipped and counted (0: every tick is sent and
    queues in the transport behind the others). A health Check every 50 ms (its own process),
@@ -300,25 +303,36 @@ class LoadSpec:
     seconds: float
     window: int
     echo: bool
+    open_first: bool = True
 
 
 async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any]:
     """Streams ``first .. first + count - 1`` of ``spec`` in this process (its own loop and
     channels): latencies [s], answers, sends and skipped ticks per stream, errors.
 
-    Once its channels are connected it prints "ready" and reads the start time
-    (``time.monotonic()``, one clock for every process on Linux) from stdin, so every client
-    process starts on one schedule however long its start-up took."""
+    Every stream is opened and has its first request (seq 0, not counted) answered before
+    the schedule starts, as robots connect before they stream; then the process prints "ready"
+    and reads the start time (``time.monotonic()``, one clock for every process on Linux)
+    from stdin, so every client process starts on one schedule however long its start-up
+    took."""
     import grpc
 
     poses = Poses(spec.object_id)
     # Streams share a few channels (as robots behind a proxy would share connections).
     channels = [grpc.aio.insecure_channel(f"127.0.0.1:{spec.port}") for _ in range(2)]
-    for ch in channels:
-        await asyncio.wait_for(ch.channel_ready(), timeout=START_TIMEOUT_S)
-    print("ready", flush=True)
-    start = float(await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline))
-    end = start + spec.seconds
+    opened = [asyncio.Event() for _ in range(count)]
+    go = asyncio.Event()
+    times = [0.0, 0.0]  # start, end of the schedule
+
+    async def start_all() -> None:
+        for ev in opened:
+            await asyncio.wait_for(ev.wait(), timeout=START_TIMEOUT_S)
+        print("ready", flush=True)
+        line = await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+        times[0] = float(line)
+        times[1] = times[0] + spec.seconds
+        go.set()
+
     parse = _seq_parser(spec.echo)
     lat: list[float] = []
     answered = [0] * count
@@ -330,6 +344,13 @@ async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any
         i = first + j
         call = _stream(ch)()
         sent_at: dict[int, float] = {}
+        if spec.open_first:
+            await call.write(poses.raw(0))
+            if parse(await call.read()) != 0:
+                raise SystemExit(f"stream {i}: its first answer is not seq 0")
+        opened[j].set()
+        await go.wait()
+        start, end = times
 
         async def reader() -> None:
             while (raw := await call.read()) is not grpc.aio.EOF:
@@ -340,7 +361,7 @@ async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any
         task = asyncio.create_task(reader())
         period = 1.0 / spec.rate_hz
         t = start + (i / spec.streams) * period  # spread the streams over one period
-        seq = 0
+        seq = 1 if spec.open_first else 0
         try:
             # Stop at the wall-clock end even when the client falls behind its schedule.
             while t < end and time.monotonic() < end:
@@ -370,7 +391,9 @@ async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any
             task.cancel()
 
     try:
-        await asyncio.gather(*(one(j, channels[j % len(channels)]) for j in range(count)))
+        await asyncio.gather(
+            start_all(), *(one(j, channels[j % len(channels)]) for j in range(count))
+        )
     finally:
         for ch in channels:
             await ch.close()
@@ -393,13 +416,14 @@ def load(
     *,
     window: int = 0,
     procs: int = 1,
+    open_first: bool = True,
     rss: Callable[[], float] | None = None,
 ) -> dict[str, Any]:
     """``streams`` open-loop streams at ``rate_hz`` each for ``seconds``, run by ``procs``
     client processes (so one client's interpreter is not the ceiling), a health probe every
     50 ms (its own process), the replica's RSS sampled by this one."""
     procs = max(1, min(procs, streams))
-    spec = LoadSpec(port, object_id, streams, rate_hz, seconds, window, echo)
+    spec = LoadSpec(port, object_id, streams, rate_hz, seconds, window, echo, open_first)
     clients = []
     spec_json = json.dumps(asdict(spec))
     for k in range(procs):
@@ -570,6 +594,12 @@ def main(argv: list[str] | None = None) -> int:
         help="rates [Hz per stream] to run --streams at for --sweep-s each, before --rate",
     )
     p.add_argument("--sweep-s", type=float, default=10.0)
+    p.add_argument(
+        "--open-under-load",
+        action="store_true",
+        help="load phases: open each stream as its schedule starts, not before (every stream "
+        "then opens while the others already load the server)",
+    )
     p.add_argument("--rest-clients", type=int, default=20)
     p.add_argument("--rest-s", type=float, default=10.0)
     p.add_argument(
@@ -653,7 +683,11 @@ def _report_pipelined(port: int, echo_port: int, poses: Poses, args: argparse.Na
 def _report_load(
     port: int, echo_port: int, object_id: str, replica: Proc, args: argparse.Namespace
 ) -> None:
-    kw = {"window": args.client_window, "procs": args.client_procs}
+    kw = {
+        "window": args.client_window,
+        "procs": args.client_procs,
+        "open_first": not args.open_under_load,
+    }
     single = load(port, object_id, 1, args.rate, args.single_s, False, window=args.client_window)
     single_p99 = _ms(single["lat"], 99)
     print(
@@ -687,7 +721,9 @@ def _print_load(who: str, streams: int, rate: float, seconds: float, r: dict[str
         f"{who}: {streams} streams x {rate:g} Hz for {seconds:g} s: "
         f"{r['rate']:.0f} answers/s of {r['offered']:.0f} offered; sent {sum(r['sent'])} of "
         f"{scheduled} ticks ({sum(r['skipped'])} skipped: the stream's window full), "
-        f"{len(r['errors'])} errors, {r['silent']} streams never answered; answers p50 "
+        f"{len(r['errors'])} errors, {r['silent']} streams never answered (answers per stream "
+        f"min {min(r['answered'], default=0)}, median {int(np.median(r['answered'] or [0]))}, "
+        f"max {max(r['answered'], default=0)}); answers p50 "
         f"{_ms(r['lat'], 50):.2f} ms, p99 {_ms(r['lat'], 99):.2f} ms, max "
         f"{_ms(r['lat'], 100):.1f} ms; health p99 {_ms(r['health'], 99):.2f} ms (max "
         f"{_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
