@@ -18,7 +18,7 @@ would take: the work is single-threaded but for numpy's matrix products).
 Baseline in the same run: the colour-only pose from the single closest reference
 (``pool=1``, as the paper's code), on the same views.
 
-Run: ``.venv/bin/python bench/bench_locate.py [--views N] [--objects a b ...]``
+Run: ``.venv/bin/python bench/bench_locate.py [--views N] [--objects a b ...] [--seed S]``
 (the default, 12 views per object, takes ~10 min on 2 cores).
 """
 
@@ -102,6 +102,7 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--objects", nargs="*", default=None)
     ap.add_argument("--reference-views", type=int, default=N_VIEWS)
+    ap.add_argument("--seed", type=int, default=1, help="the query views' seed (default 1)")
     args = ap.parse_args()
     print(
         f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)"
@@ -115,7 +116,7 @@ def main() -> None:
     )
     print(header + "\n" + "-" * len(header))
     blank = np.full((SPOT_HAND_CAMERA.height, SPOT_HAND_CAMERA.width, 3), 255, np.uint8)
-    views = {k: queries(m, args.views, seed=1) for k, m in meshes.items()}
+    views = {k: queries(m, args.views, seed=args.seed) for k, m in meshes.items()}
     for j, name in enumerate(names):
         t0 = time.perf_counter()
         refs = rendered_references(meshes[name], n_views=args.reference_views)

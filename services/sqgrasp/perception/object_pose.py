@@ -7,7 +7,8 @@ the object frame. With the camera's pose in the world (from the robot's kinemati
 places the object: ``world_from_object = world_from_camera @ camera_from_object``.
 
 Departures from the reference code: SIFT (pycolmap, CPU) instead
-of LoFTR (CUDA-only there); matches are mutual nearest neighbours with Lowe's ratio test;
+of LoFTR (CUDA-only there), on the log of the grey level (``LOG_EPS``: a light from another
+side than the references' scales a face's levels, which the log makes an offset); matches are mutual nearest neighbours with Lowe's ratio test;
 the matches of the best few references by match count go into one PnP (their 3-D points
 are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and
 its failure is reported (the reference ignores ``solvePnPRansac``'s flag); the 3-D points
@@ -369,7 +370,9 @@ def solve_pnp(
             continue
         camera_from_object, inl = solved
         if size != pool or n_in < AMBIGUITY_BELOW:  # the wider pool, or few inliers
-            rival = _ambiguous(camera_from_object, inl, xy, xyz, intr, max_error_px)
+            rival = _ambiguous(
+                camera_from_object, inl, xy, xyz, intr, max_error_px, (source, references)
+            )
             if rival is not None:
                 reason = (
                     f"no reliable pose: {n_in} inliers from the best {len(order)} references, but "
@@ -406,20 +409,33 @@ def _ambiguous(
     xyz: FloatArray,
     intr: Intrinsics,
     max_error_px: float,
+    seen: tuple[NDArray[np.intp], list[LiftedView]] | None = None,
 ) -> int | None:
     """The inlier count of another pose (over 10 deg or 10 % of the distance away) that
-    the matches outside ``inliers`` agree on with at least half as many inliers, else None."""
+    the matches outside ``inliers`` agree on with at least half as many inliers, else None.
+
+    ``seen``: the matches' references (n,) and the reference views: the other pose's
+    inliers count only when seen alike from it (:func:`_seen_alike`), as the pose's own do
+    (without it, a table's correct low-view pose with 29 inliers was refused for its
+    180-deg turn, whose 15 inliers came from references on the near side)."""
     rest = ~inliers
     n_in = int(np.count_nonzero(inliers))
     if np.count_nonzero(rest) < max(4, n_in // 2):
         return None
     other = _pnp(xy[rest], xyz[rest], intr, max_error_px)
-    if other is None or 2 * int(np.count_nonzero(other[1])) < n_in:
+    if other is None:
+        return None
+    agree = other[1]
+    if seen is not None:
+        source, references = seen
+        agree = agree & _seen_alike(other[0], xyz[rest], source[rest], references)
+    n_other = int(np.count_nonzero(agree))
+    if 2 * n_other < n_in:
         return None
     a, b = camera_from_object, other[0]
     turn = np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
     shift = np.linalg.norm(a[:3, 3] - b[:3, 3]) / max(float(np.linalg.norm(a[:3, 3])), 1e-9)
-    return int(np.count_nonzero(other[1])) if turn > 10.0 or shift > 0.1 else None
+    return n_other if turn > 10.0 or shift > 0.1 else None
 
 
 def reprojection_rms(

@@ -286,7 +286,7 @@ def test_a_pose_that_other_matches_contradict_is_ambiguous() -> None:
     inliers = np.arange(34) < 20
     assert op._ambiguous(cam, inliers, xy, xyz, CAMERA, op.MAX_ERROR_PX) == 14
     scattered = xy.copy()
-    scattered[20:] = rng.uniform([0, 0], [CAMERA.width, CAMERA.height], (14, 2))
+    scattered[20:] = _scattered(rng, 14)
     assert op._ambiguous(cam, inliers, scattered, xyz, CAMERA, op.MAX_ERROR_PX) is None
 
 
@@ -309,27 +309,45 @@ def test_a_match_from_a_reference_behind_the_object_is_not_seen_alike() -> None:
 
 def test_few_inliers_from_the_best_references_are_checked_for_another_pose() -> None:
     """solve_pnp with 20 of 34 matches on one pose (under AMBIGUITY_BELOW inliers) and 14 on
-    the object turned 180 deg: refused as ambiguous, even in the first pool; with those 14
-    scattered: the pose, with its 20 inliers."""
+    the object turned 180 deg, each set from a reference on its own pose's side: refused as
+    ambiguous, even in the first pool. The 14 from the first reference instead (not seen
+    alike from the turned pose), or scattered: the pose, with its 20 inliers (or 21)."""
     assert 20 < op.AMBIGUITY_BELOW
     rng = np.random.default_rng(6)
     cam, xyz, xy = _two_poses(rng)
+    turned = cam.copy()
+    turned[:3, :3] = Rotation.from_euler("y", 180.0, degrees=True).as_matrix()
     descriptors = rng.normal(size=(34, 128)).astype(np.float32)
     descriptors /= np.linalg.norm(descriptors, axis=1, keepdims=True)
-    # The reference sees the object from this camera's side (its matches are seen alike).
-    views = [op.LiftedView(xyz, descriptors, np.linalg.inv(cam))]
-    with pytest.raises(FailedPrecondition, match="of the other matches agree on another pose"):
-        op.solve_pnp(op.Features(xy, descriptors), views, CAMERA)
-    xy[20:] = rng.uniform([0, 0], [CAMERA.width, CAMERA.height], (14, 2))
-    sol = op.solve_pnp(op.Features(xy, descriptors), views, CAMERA)
-    assert sol.inliers >= 20
-    np.testing.assert_allclose(sol.camera_from_object, cam, atol=1e-6)
+    query = op.Features(xy, descriptors)
+    each_side = [
+        op.LiftedView(xyz[:20], descriptors[:20], np.linalg.inv(cam)),
+        op.LiftedView(xyz[20:], descriptors[20:], np.linalg.inv(turned)),
+    ]
+    with pytest.raises(FailedPrecondition, match="14 of the other matches agree on another pose"):
+        op.solve_pnp(query, each_side, CAMERA)
+    one_side = [op.LiftedView(xyz, descriptors, np.linalg.inv(cam))]
+    for views, q in (
+        (one_side, query),
+        (each_side, op.Features(np.concatenate([xy[:20], _scattered(rng, 14)]), descriptors)),
+    ):
+        sol = op.solve_pnp(q, views, CAMERA)
+        assert sol.inliers >= 20  # (a turned point may fall within MAX_ERROR_PX of it)
+        np.testing.assert_allclose(sol.camera_from_object, cam, atol=2e-3)
+
+
+def _scattered(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 2) pixels uniform over CAMERA's image."""
+    return rng.uniform([0, 0], [CAMERA.width, CAMERA.height], (n, 2))
 
 
 def test_a_dimmed_face_keeps_its_keypoints() -> None:
     """The log grey level (LOG_EPS): the box lit at a fifth of the brightness (a face turned
     from the light) keeps most of its SIFT keypoints, at the same places (the linear grey
     level kept 23 of 287)."""
+    levels = op._grey(np.array([[[0, 0, 0], [255, 255, 255], [64, 64, 64]]], np.uint8))
+    np.testing.assert_allclose(levels[0, :2], [0.0, 1.0], atol=1e-6)
+    assert levels[0, 2] > 64 / 255  # the log lifts the dark levels
     box = trimesh.creation.box((0.6, 0.4, 0.8))
     pose = look_at(np.array([1.2, 0.7, 0.8]), np.zeros(3))
     bright = op.sift_features(render(box, CAMERA, pose, cell=CELL)[0])
