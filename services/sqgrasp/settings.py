@@ -96,6 +96,14 @@ class Settings(BaseSettings):
     warm_recent: int = Field(
         8, ge=0, le=1024, description="recently used objects a starting replica warms"
     )
+    # After the start-up warm, the replica looks at the store's recently used list again this
+    # often and loads what it does not hold yet (objects other replicas started using since).
+    warm_poll_s: float = Field(
+        10.0,
+        ge=0,
+        le=3600,
+        description="seconds between looks for newly used objects to warm (0: at start only)",
+    )
     job_timeout_s: int = Field(3600, gt=0)
     # Liveness of RQ jobs: a running job's worker renews its lease every job_heartbeat_s; a
     # job whose lease is job_dead_after_s old (its worker was killed) is retried, at most

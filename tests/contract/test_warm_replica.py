@@ -4,6 +4,7 @@ nearest answer comes from a warm index; on the local store and on a real Redis."
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -67,11 +68,15 @@ def _nearest(port: int, object_id: str) -> grasp_planner_pb2.NearestGraspsRespon
         return grasp_planner_pb2_grpc.GraspPlannerStub(ch).NearestGrasps(req, timeout=60)
 
 
-def _replica(settings: Settings) -> tuple[Engine, RecentWarmer, CollectorRegistry]:
+def _replica(
+    settings: Settings, poll_s: float = 0.0
+) -> tuple[Engine, RecentWarmer, CollectorRegistry]:
     """A replica's warm-up as ``sqgrasp serve --service grasp`` does it (the warmer is
-    started there once its gRPC server is up; the tests here start their servers later)."""
+    started there once its gRPC server is up; the tests here start their servers later);
+    ``poll_s``: SQ_WARM_POLL_S (0 here unless a test looks again)."""
     engine = create_engine(settings)
     warm_replica(engine, ("grasp",))
+    settings = settings.model_copy(update={"warm_poll_s": poll_s})
     warmer = recent_warmer(engine, settings, ("grasp",)).start()
     registry = CollectorRegistry()
     registry.register(WarmCollector(engine, warmer))
@@ -131,3 +136,34 @@ def test_warming_skips_what_is_gone_and_can_be_turned_off(
     assert warmer.done.wait(WARM_TIMEOUT_S) and warmer.warmed == []
     assert cold.index_loads == {}
     assert cold.ready()
+
+
+def test_a_running_replica_warms_an_object_another_replica_began_to_use(
+    planned: str, object_id: str
+) -> None:
+    """A replica started before anyone used the chair warms nothing at start; once another
+    replica answers a query on it, the running one loads its index within a few looks
+    (SQ_WARM_POLL_S, here 0.2 s), and its own first answer then builds nothing."""
+    settings = Settings(store=planned)
+    running, warmer, registry = _replica(settings, poll_s=0.2)
+    try:
+        assert warmer.done.wait(WARM_TIMEOUT_S) and warmer.warmed == []
+        other = create_engine(settings)
+        other.nearest_grasps(object_id, matrix_from_pq((0.5, 0.1, 0.4), (0.0, 0.0, 0.0, 1.0)))
+        other.close()  # flushes the recorded use to the store
+        deadline = time.monotonic() + WARM_TIMEOUT_S
+        while warmer.later != [object_id] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert warmer.later == [object_id]
+        assert running.index_loads == {"recent": 1}
+        server, port = create_server(running, "127.0.0.1:0", ("grasp",))
+        try:
+            assert _nearest(port, object_id).grasps
+        finally:
+            stop_server(server, grace=0.2)
+        assert running.index_loads == {"recent": 1}  # no build for the request
+        metrics = generate_latest(registry).decode()
+        assert 'sqgrasp_query_index_loads_total{cause="recent"} 1.0' in metrics
+    finally:
+        warmer.stop()
+        running.close()

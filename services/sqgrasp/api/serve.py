@@ -89,15 +89,25 @@ def warm_replica(engine: EngineAPI, services: Sequence[str], preload: Sequence[s
 
 class RecentWarmer:
     """Loads the query indexes of the ``n`` most recently used grasp sets on a daemon thread
-    (``Engine.warm_recent``). ``done`` is set when it has finished (or failed: an unreachable
-    store is logged, the replica serves on cold); ``warmed`` lists the mesh ids loaded."""
+    (``Engine.warm_recent``). ``done`` is set when the start-up warm has finished (or failed:
+    an unreachable store is logged, the replica serves on cold); ``warmed`` lists the mesh
+    ids it loaded.
 
-    def __init__(self, engine: EngineAPI, n: int) -> None:
+    Then, every ``poll_s`` seconds (0: never), it reads the recently used list again and
+    loads what it does not hold yet: an object another replica began to use after this one
+    started is warm here within ``poll_s``, before its first query on this replica. Objects
+    already in memory cost a look-up each (a re-check against the store at most once a
+    second); ``later`` lists the mesh ids first loaded by these looks."""
+
+    def __init__(self, engine: EngineAPI, n: int, poll_s: float = 0.0) -> None:
         self._engine = engine
         self.n = max(0, int(n))
+        self.poll_s = max(0.0, float(poll_s))
         self.warmed: list[str] = []
+        self.later: list[str] = []
         self.seconds = 0.0
         self.done = threading.Event()
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sqgrasp-warm", daemon=True)
 
     def start(self) -> RecentWarmer:
@@ -106,6 +116,12 @@ class RecentWarmer:
         else:
             self._thread.start()
         return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """End the looks (before the engine closes)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
 
     def _run(self) -> None:
         t0 = time.perf_counter()
@@ -122,6 +138,17 @@ class RecentWarmer:
             self.seconds,
             ", ".join(self.warmed) or "none in the store",
         )
+        held = set(self.warmed)
+        while self.poll_s > 0 and not self._stop.wait(self.poll_s):
+            try:
+                new = [m for m in self._engine.warm_recent(self.n) if m not in held]
+            except Exception:  # noqa: BLE001 - the next look tries again
+                log.warning("looking for newly used objects to warm failed", exc_info=True)
+                continue
+            if new:
+                held.update(new)
+                self.later.extend(new)
+                log.info("warmed %d newly used objects: %s", len(new), ", ".join(new))
 
 
 class WarmCollector(Collector):
@@ -155,7 +182,9 @@ class WarmCollector(Collector):
 def recent_warmer(engine: EngineAPI, settings: Settings, services: Sequence[str]) -> RecentWarmer:
     """The (not yet started) warmer of a replica: ``settings.warm_recent`` objects when it
     serves grasp queries, else none."""
-    return RecentWarmer(engine, settings.warm_recent if "grasp" in services else 0)
+    return RecentWarmer(
+        engine, settings.warm_recent if "grasp" in services else 0, settings.warm_poll_s
+    )
 
 
 def serve(
@@ -235,6 +264,7 @@ def serve(
         http.run()
     finally:
         stop_server(grpc_server, grace)
+        warmer.stop()
         close = getattr(engine, "close", None)
         if callable(close):
             close()
