@@ -74,6 +74,10 @@ START_TIMEOUT_S = 120.0
 SEED = 14
 
 
+def _finite(values: list[float]) -> list[float]:
+    return [v for v in values if v == v]  # NaN: never answered
+
+
 def _ms(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) * 1e3 if values else float("nan")
 
@@ -338,24 +342,32 @@ async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any
     answered = [0] * count
     sent = [0] * count
     skipped = [0] * count
+    first_answer = [float("nan")] * count  # s from opening the stream to its first answer
     errors: list[str] = []
 
     async def one(j: int, ch: Any) -> None:
         i = first + j
-        call = _stream(ch)()
         sent_at: dict[int, float] = {}
         if spec.open_first:
+            opened_at = time.perf_counter()
+            call = _stream(ch)()
             await call.write(poses.raw(0))
             if parse(await call.read()) != 0:
                 raise SystemExit(f"stream {i}: its first answer is not seq 0")
+            first_answer[j] = time.perf_counter() - opened_at
         opened[j].set()
         await go.wait()
         start, end = times
+        if not spec.open_first:
+            opened_at = time.perf_counter()
+            call = _stream(ch)()
 
         async def reader() -> None:
             while (raw := await call.read()) is not grpc.aio.EOF:
                 seq = parse(raw)
                 lat.append(time.perf_counter() - sent_at.pop(seq))
+                if answered[j] == 0 and not spec.open_first:
+                    first_answer[j] = time.perf_counter() - opened_at
                 answered[j] += 1
 
         task = asyncio.create_task(reader())
@@ -397,7 +409,14 @@ async def _load_streams(spec: LoadSpec, first: int, count: int) -> dict[str, Any
     finally:
         for ch in channels:
             await ch.close()
-    return {"lat": lat, "answered": answered, "sent": sent, "skipped": skipped, "errors": errors}
+    return {
+        "lat": lat,
+        "answered": answered,
+        "sent": sent,
+        "skipped": skipped,
+        "first": first_answer,
+        "errors": errors,
+    }
 
 
 def load_client(spec_json: str, first: int, count: int, out: Path) -> None:
@@ -449,7 +468,14 @@ def load(
     while rss is not None and time.monotonic() < end:
         rss_seen.append(rss())
         time.sleep(0.5)
-    merged: dict[str, Any] = {"lat": [], "answered": [], "sent": [], "skipped": [], "errors": []}
+    merged: dict[str, Any] = {
+        "lat": [],
+        "answered": [],
+        "sent": [],
+        "skipped": [],
+        "first": [],
+        "errors": [],
+    }
     for proc, out in clients:
         proc.wait(timeout=seconds + 120)
         part = json.loads(out.read_text() or "null") if proc.returncode == 0 else None
@@ -723,7 +749,9 @@ def _print_load(who: str, streams: int, rate: float, seconds: float, r: dict[str
         f"{scheduled} ticks ({sum(r['skipped'])} skipped: the stream's window full), "
         f"{len(r['errors'])} errors, {r['silent']} streams never answered (answers per stream "
         f"min {min(r['answered'], default=0)}, median {int(np.median(r['answered'] or [0]))}, "
-        f"max {max(r['answered'], default=0)}); answers p50 "
+        f"max {max(r['answered'], default=0)}; first answer after opening p50 "
+        f"{_ms(_finite(r['first']), 50):.1f} ms, max {_ms(_finite(r['first']), 100):.1f} ms); "
+        f"answers p50 "
         f"{_ms(r['lat'], 50):.2f} ms, p99 {_ms(r['lat'], 99):.2f} ms, max "
         f"{_ms(r['lat'], 100):.1f} ms; health p99 {_ms(r['health'], 99):.2f} ms (max "
         f"{_ms(r['health'], 100):.1f} ms, {len(r['health'])} checks)",
