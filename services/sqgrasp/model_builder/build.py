@@ -457,6 +457,8 @@ def build_model(
         ground = ground_plane(
             estimate.points, [p for p in poses if p is not None], seed=opts.field.seed
         )
+    # Recorded before ``masks`` is reused for the training views' own foreground masks.
+    mask_source = "given" if masks is not None else "plain background"
     metres_per_unit, scale_source = _scale(opts, poses, pose_source)
     opts = replace(opts, metres_per_unit=metres_per_unit)
     if masks is not None:
@@ -524,7 +526,7 @@ def build_model(
         "pose_source": pose_source,
         "scale_source": scale_source,
         "metres_per_unit": opts.metres_per_unit,
-        "masks": "given" if masks is not None else "plain background",
+        "masks": mask_source,
         "ground_plane": None if ground is None else [*ground[0].tolist(), ground[1]],
         "device": str(device),
         "hull": opts.hull,

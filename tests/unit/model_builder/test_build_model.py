@@ -50,6 +50,7 @@ def test_box_comes_back_as_a_metric_solid(built, box_mesh: trimesh.Trimesh) -> N
     half = np.asarray(BOX_EXTENTS) / 2
     np.testing.assert_allclose(mesh.bounds, [-half, half], atol=0.03)
     assert result.info["pose_source"] == "given"
+    assert result.info["masks"] == "plain background"
     assert result.info["device"] == "cpu"
     assert result.info["registered"] == len(result.world_from_camera) == 15
     assert set(result.info["seconds"]) == {"poses", "hull", "train", "carve", "mesh"}

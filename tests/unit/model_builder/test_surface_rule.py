@@ -1,0 +1,89 @@
+"""The surface rule of the sparse field (``coarse_to_fine.fused_values``) on thin parts, with
+the true depth maps in place of the field's: what the rule itself gives, known answers.
+
+A 2 cm rod and a 1.2 cm slab seen from 0.6 m at 96 x 72 px are 2.3 and 1.4 pixels thick
+(8.8 mm per pixel). Before the rule was made conservative about the pixel grid (mask edges
+midway between pixel centres, the depth at the nearest pixel centre) the same scenes gave
+IoU 0.44 (rod) and 0.31 (tilted slab): every view's half-pixel error, minimised over 24
+views, ate the parts' rims.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from mb_scene import ELEVATIONS, SMALL
+
+from sqgrasp.model_builder.build import BuildOptions, extract_surface
+from sqgrasp.model_builder.camera import camera_rays, orbit_poses
+from sqgrasp.model_builder.coarse_to_fine import (
+    TrainingViews,
+    fused_values,
+    nearest_corner_depth,
+    silhouette_value,
+)
+from sqgrasp.model_builder.quality import mesh_volume_iou
+from sqgrasp.model_builder.render import render
+from sqgrasp.model_builder.sparse_field import Lattice
+
+
+def _scene(mesh: trimesh.Trimesh) -> tuple[TrainingViews, list[np.ndarray]]:
+    """24 views from 0.6 m: masks and true ray distances [m] (inf off the object)."""
+    poses = orbit_poses(24, 0.6, ELEVATIONS)
+    ims, masks, depths = [], [], []
+    for pose in poses:
+        rgb, z = render(mesh, SMALL, pose)
+        _, d = camera_rays(SMALL, pose)
+        along_axis = (d @ pose[:3, :3])[:, 2].reshape(z.shape)  # z-depth per unit distance
+        ims.append(rgb)
+        masks.append(z > 0)
+        depths.append(np.where(z > 0, z / along_axis, np.inf))
+    return TrainingViews(ims, masks, poses, SMALL), depths
+
+
+def _rule_mesh(mesh: trimesh.Trimesh, cells: int) -> tuple[trimesh.Trimesh, TrainingViews]:
+    views, depths = _scene(mesh)
+    lat = Lattice.around(mesh.bounds[0] - 0.01, mesh.bounds[1] + 0.01, cells)
+    value = fused_values(lat.points(np.arange(int(np.prod(lat.shape)))), views, depths, 0.0)
+    value = np.clip(value, -3 * lat.voxel, 3 * lat.voxel).reshape(lat.shape)
+    return extract_surface(value.astype(np.float32), lat, BuildOptions()), views
+
+
+def _tilted_slab() -> trimesh.Trimesh:
+    slab = trimesh.creation.box((0.2, 0.012, 0.2))
+    return slab.apply_transform(trimesh.transformations.rotation_matrix(0.5, [1.0, 1.0, 0.0]))
+
+
+@pytest.mark.parametrize(
+    ("name", "mesh", "cells", "least_iou"),
+    [
+        # Measured 0.842 (rod) and 0.874 (tilted slab, 0.85 at 64 cells).
+        ("rod 2 x 2 x 30 cm", trimesh.creation.box((0.02, 0.02, 0.3)), 96, 0.80),
+        ("slab 1.2 cm, tilted", _tilted_slab(), 64, 0.80),
+    ],
+)
+def test_thin_part_iou_with_true_depths(
+    name: str, mesh: trimesh.Trimesh, cells: int, least_iou: float
+) -> None:
+    built, views = _rule_mesh(mesh, cells)
+    iou = mesh_volume_iou(built, mesh)
+    assert iou >= least_iou, f"{name}: IoU {iou:.3f}"
+    # The conservative silhouettes hold the object: its surface lies inside every cone,
+    # up to the bilinear reading of the edge distance between pixel centres (< 1/4 px).
+    surface, _ = trimesh.sample.sample_surface(mesh, 2000, seed=0)
+    assert silhouette_value(surface, views).min() > -0.25 * 0.6 / SMALL.fx
+
+
+def test_nearest_corner_depth_takes_the_nearer_side_of_an_edge() -> None:
+    # A near part (1 m) on the left two columns, a far wall (3 m) right, background below.
+    depth = np.array([[1.0, 1.0, 3.0, 3.0], [1.0, 1.0, 3.0, 3.0], [np.inf, np.inf, np.inf, np.inf]])
+    # Between columns 1 and 2 (the centre of 2 is nearer, but it sees the wall); on the
+    # wall; next to the background (only the part counts); between two wall centres.
+    u = np.array([2.1, 2.4, 0.8, 3.2])
+    v = np.array([0.5, 1.0, 2.2, 0.7])
+    np.testing.assert_array_equal(nearest_corner_depth(depth, u, v), [1.0, 1.0, 1.0, 3.0])
+    # All four corners background: no surface there.
+    assert nearest_corner_depth(np.full((2, 2), np.inf), np.array([1.0]), np.array([1.0]))[0] == (
+        np.inf
+    )
