@@ -9,9 +9,18 @@
 3. The surface: a signed function on the final active vertices, positive inside,
    ``min(silhouette distance, depth gap)`` over the views, in world units: the silhouette
    term is the vertex's projected distance to the silhouette's edge, the depth term how far
-   behind the field's depth (transmittance 1/2) at its pixel it lies. Marching cubes of its
-   zero level gives a surface between the vertices (sub-voxel), where a 0/1 occupancy
-   would give voxel steps.
+   behind the field's depth (transmittance 1/2) it lies. Marching cubes of its zero level
+   gives a surface between the vertices (sub-voxel), where a 0/1 occupancy would give
+   voxel steps.
+
+   Both terms are conservative about the pixel grid, because a minimum over many views
+   turns each view's half-pixel error into an erosion of every thin part (chair2 at 0.9 m
+   from 1.6 m is 7.3 mm per pixel; its slats are ~1 cm): a mask's edge is placed at the
+   first pixel centre *outside* it (the object may reach up to there), and a vertex's
+   depth is compared with the nearest of the four pixel centres around its projection
+   (the depth at the nearest centre alone can be a surface behind the edge of a thin part,
+   which freed its rim). With the true depth maps in place of the field's, this rule gives
+   chair2 volume IoU 0.97 (the previous one 0.67): what remains is the field's depth.
 
 Progress reports the level, step, training loss and PSNR on the held-out views.
 """
@@ -66,10 +75,13 @@ class TrainingViews:
     silhouette_px: list[NDArray[np.float32]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
-        # Signed distance to each silhouette's edge [px], positive inside.
+        # Signed distance [px] to each silhouette's conservative edge, positive inside: a
+        # mask samples the object at pixel centres, so its true edge lies between the last
+        # centre inside and the first outside; the edge is put at the latter (0 there, 1 at
+        # the last inside centre), so that the cones contain the object (module docstring).
         for m in self.masks:
             sd = ndimage.distance_transform_edt(m) - ndimage.distance_transform_edt(~m)
-            self.silhouette_px.append(np.where(m, sd - 0.5, sd + 0.5).astype(np.float32))
+            self.silhouette_px.append(np.where(m, sd, sd + 1.0).astype(np.float32))
 
 
 @dataclass
@@ -119,14 +131,34 @@ def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArr
     return out
 
 
-def _bilinear(image: NDArray[np.float32], u: NDArray[np.float64], v: NDArray[np.float64]):
-    """(n,) values of a (h, w) image at continuous pixel coordinates (pixel centres at +0.5)."""
-    h, w = image.shape
+def _corners(
+    shape: tuple[int, ...], u: NDArray[np.float64], v: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Column x0 and row y0 (n,) of the upper-left of the four pixel centres around each
+    continuous pixel coordinate (centres at +0.5), and the fractions (n,) towards x0 + 1 and
+    y0 + 1, for an image of ``shape`` (h, w)."""
+    h, w = shape[:2]
     x = np.clip(u - 0.5, 0.0, w - 1.0)
     y = np.clip(v - 0.5, 0.0, h - 1.0)
     x0 = np.minimum(x.astype(np.int64), w - 2)
     y0 = np.minimum(y.astype(np.int64), h - 2)
-    fx, fy = x - x0, y - y0
+    return x0, y0, x - x0, y - y0
+
+
+def nearest_corner_depth(
+    depth: NDArray[np.floating], u: NDArray[np.float64], v: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(n,) smallest of a (h, w) depth map's values at the four pixel centres around each
+    continuous pixel coordinate: a depth the surface there is not nearer than, wherever it
+    lies between the centres (inf where all four see no surface)."""
+    x0, y0, _, _ = _corners(depth.shape, u, v)
+    top = np.minimum(depth[y0, x0], depth[y0, x0 + 1])
+    return np.minimum(top, np.minimum(depth[y0 + 1, x0], depth[y0 + 1, x0 + 1]))
+
+
+def _bilinear(image: NDArray[np.float32], u: NDArray[np.float64], v: NDArray[np.float64]):
+    """(n,) values of a (h, w) image at continuous pixel coordinates (pixel centres at +0.5)."""
+    x0, y0, fx, fy = _corners(image.shape, u, v)
     top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
     bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
     return top * (1 - fy) + bottom * fy
@@ -276,28 +308,51 @@ def train_coarse_to_fine(
     return rf, log
 
 
-def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.float32]:
-    """(nx, ny, nz) signed values [world units] on the field's lattice, positive inside:
-    ``min(silhouette distance, depth gap)`` over the views (module docstring, step 3);
-    inactive vertices get minus one voxel."""
-    lat = rf.lattice
-    active = rf.active_mask()
-    flat = np.flatnonzero(active.ravel())
-    pts = lat.points(flat)
-    value = silhouette_value(pts, views)
+def field_depths(rf: SparseGridField, views: TrainingViews) -> list[NDArray[np.float64]]:
+    """Per view (h, w) distance [world units] along each object pixel's ray to where the
+    field's transmittance falls to 1/2; inf off the object and where it never does."""
     step = 0.5 * rf.voxel_size
     dev = rf.lower.device
+    out = []
     for pose, mask in zip(views.poses, views.masks, strict=True):
         o, d = camera_rays(views.intr, pose)
         fg = mask.ravel()
         depth = np.full(len(o), np.inf)
         depth[fg] = rf.render_depth(Rays.from_numpy(o[fg], d[fg], dev), step).numpy()
-        u, v, ok, dist = _project(pts, pose, views.intr)
-        seen = depth.reshape(mask.shape)[v[ok].astype(np.int64), u[ok].astype(np.int64)]
-        # Where the ray meets no surface (background, or a field too faint to reach 1/2) the
+        out.append(depth.reshape(mask.shape))
+    return out
+
+
+def fused_values(
+    points: NDArray[np.float64],
+    views: TrainingViews,
+    depths: list[NDArray[np.float64]],
+    margin: float,
+) -> NDArray[np.float64]:
+    """(n,) ``min(silhouette distance, depth gap)`` [world units, positive inside] of (n, 3)
+    points over the views (module docstring, step 3): ``depths`` per view (h, w) as
+    ``field_depths`` gives them (or true ones); a point counts as free in a view when it
+    lies more than ``margin`` in front of the nearest of the four depths around its pixel."""
+    value = silhouette_value(points, views)
+    for pose, depth in zip(views.poses, depths, strict=True):
+        u, v, ok, dist = _project(points, pose, views.intr)
+        seen = nearest_corner_depth(depth, u[ok], v[ok])
+        # Where the rays meet no surface (background, or a field too faint to reach 1/2) the
         # depth says nothing: the silhouette term, sub-pixel, bounds those points.
         gap = np.where(np.isfinite(seen), dist[ok] - seen, np.inf)
-        value[ok] = np.minimum(value[ok], gap + DEPTH_MARGIN_VOXELS * rf.voxel_size)
+        value[ok] = np.minimum(value[ok], gap + margin)
+    return value
+
+
+def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.float32]:
+    """(nx, ny, nz) signed values [world units] on the field's lattice, positive inside:
+    ``fused_values`` of the field's own depth maps at its active vertices; inactive vertices
+    get minus one voxel."""
+    lat = rf.lattice
+    active = rf.active_mask()
+    flat = np.flatnonzero(active.ravel())
+    depths = field_depths(rf, views)
+    value = fused_values(lat.points(flat), views, depths, DEPTH_MARGIN_VOXELS * rf.voxel_size)
     out = np.full(active.size, -rf.voxel_size, dtype=np.float32)
     out[flat] = np.clip(value, -3 * rf.voxel_size, 3 * rf.voxel_size)
     return out.reshape(lat.shape)
