@@ -65,8 +65,9 @@ class AnswerTurns:
     health check, a new call or a write completion waits for at most ``batch`` answers
     (~0.2 ms each) however many streams are busy, instead of one answer per busy stream.
     A query that finds no other waiting is answered at once, in the caller's task (its
-    stream then yields on the write of that answer). Created and used on the server's loop
-    only.
+    stream then yields on the write of that answer), also at most ``batch`` per loop pass:
+    so a pass computes at most two batches whatever the load. Created and used on the
+    server's loop only.
     """
 
     def __init__(self, batch: int = 8) -> None:
@@ -76,12 +77,20 @@ class AnswerTurns:
         )
         self._wake = asyncio.Event()
         self._worker: asyncio.Task[None] | None = None
+        self._inline = 0  # answers computed in callers' tasks in this loop pass
+
+    def _new_pass(self) -> None:
+        self._inline = 0
 
     async def run(self, fn: Callable[[], T]) -> T:
         """``fn()`` on the loop in its turn; its result or its exception."""
-        if not self._todo:
+        if not self._todo and self._inline < self._batch:
             # Nothing waits for its turn: answering now keeps the FIFO order and saves two
             # task switches (most of a lock-step answer's cost beside the query itself).
+            if self._inline == 0:
+                # Runs in the next pass (asyncio runs what a pass schedules in the next).
+                asyncio.get_running_loop().call_soon(self._new_pass)
+            self._inline += 1
             return fn()
         if self._worker is None:
             self._worker = asyncio.get_running_loop().create_task(self._work())
