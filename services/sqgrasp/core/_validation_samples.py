@@ -171,39 +171,17 @@ class CellIndex:
     def centres(self) -> FloatArray:
         return np.asarray(self.tree.data)
 
-    def pairs_near_boxes(
-        self, rotation: FloatArray, box_centre: FloatArray, half: FloatArray
-    ) -> tuple[IntArray, IntArray]:
-        """(candidate, sample) index pairs whose cell may overlap each oriented box.
+    def near_cells(self, box_centre: FloatArray, half: FloatArray) -> tuple[IntArray, IntArray]:
+        """The cells whose centre lies within reach of each box: (start (n + 1,), cell (q,)),
+        box i's cells ``cell[start[i]:start[i + 1]]`` (a superset of those overlapping it:
+        the reach is the box's half diagonal plus the cell's).
 
-        Parameters
-        ----------
-        rotation : (n, 3, 3) float
-            Box axes in the object frame (columns).
-        box_centre : (n, 3) float [m], object frame
-        half : (3,) float [m], half extents along the box axes
-
-        Returns
-        -------
-        cand, sample : (p,) int, grouped by ascending candidate
+        box_centre : (n, 3) float [m], object frame; half : (3,) float [m] half extents.
         """
         radius = float(np.linalg.norm(half)) + 0.5 * np.sqrt(3.0) * self.cell_size
         near = self.tree.query_ball_point(box_centre, radius, return_sorted=False)
         n_near = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-        if n_near.sum() == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        cell = np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(n_near.sum()))
-        cand = np.repeat(np.arange(len(near)), n_near)
-        # Separating-axis test on the box's own axes: the cell (an axis-aligned cube) projects
-        # onto box axis k with half width (s/2) * sum_j |R_jk|.
-        rot = rotation[cand]
-        d = np.einsum("pj,pjk->pk", self.centres[cell] - box_centre[cand], rot)
-        reach = half + 0.5 * self.cell_size * np.abs(rot).sum(axis=1)
-        keep = np.all(np.abs(d) <= reach, axis=1)
-        cand, cell = cand[keep], cell[keep]
-        cnt = self.count[cell]
-        total = int(cnt.sum())
-        # Expand each kept cell into its contiguous run of samples.
-        run_start = np.repeat(self.start[cell] - np.cumsum(cnt) + cnt, cnt)
-        sample = run_start + np.arange(total)
-        return np.repeat(cand, cnt), sample
+        start = np.zeros(len(near) + 1, dtype=np.int64)
+        np.cumsum(n_near, out=start[1:])
+        cell = np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(start[-1]))
+        return start, cell

@@ -40,6 +40,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
+from ._antipodal_kernel import antipodal_contacts
 from ._validation_collision import BoxCollider
 from ._validation_samples import CellIndex, orient_normals, sample_surface, unique_faces
 from .errors import InvalidInput
@@ -234,39 +235,23 @@ class GraspValidator:
 
     def _antipodal(self, g: FloatArray) -> tuple[IntArray, FloatArray]:
         """Contact counts (m, 2) and widths (m,) [m] for a block of candidates (m, 4, 4)."""
-        m = len(g)
-        rot, t = g[:, :3, :3], g[:, :3, 3]
+        rot = np.ascontiguousarray(g[:, :3, :3])
+        t = np.ascontiguousarray(g[:, :3, 3])
         centre = np.einsum("nij,j->ni", rot, self._region_centre) + t
-        cand, sample = self.index.pairs_near_boxes(rot, centre, self._region_half)
-        counts = np.zeros((m, 2), dtype=np.int64)
-        width = np.full(m, np.nan)
-        if len(cand) == 0:
-            return counts, width
-        # Pairs come grouped by candidate: repeating per-candidate values is several times
-        # cheaper than gathering them with ``rot[cand]``.
-        per = np.bincount(cand, minlength=m)
-        r = np.repeat(rot, per, axis=0)
-        local = np.einsum("pj,pjk->pk", self.index.points[sample] - np.repeat(t, per, axis=0), r)
-        inside = np.all(np.abs(local - self._region_centre) <= self._region_half, axis=1)
-        cand, sample, z = cand[inside], sample[inside], local[inside, 2]
-        nz = np.einsum("pj,pj->p", self.index.normals[sample], r[inside, :, 2])
-        pos, neg = nz >= self._cos, nz <= -self._cos
-        counts[:, 0] = np.bincount(cand[pos], minlength=m)
-        counts[:, 1] = np.bincount(cand[neg], minlength=m)
-        top = _group_reduce(np.maximum, cand[pos], z[pos], m, -np.inf)
-        bottom = _group_reduce(np.minimum, cand[neg], z[neg], m, np.inf)
-        both = (counts > 0).all(axis=1)
-        width[both] = top[both] - bottom[both]
-        return counts, width
-
-
-def _group_reduce(
-    ufunc: np.ufunc, group: IntArray, values: FloatArray, m: int, fill: float
-) -> FloatArray:
-    """Reduce ``values`` per group id in [0, m); ``group`` ascending. Empty groups get fill."""
-    out = np.full(m, fill)
-    if len(group) == 0:
-        return out
-    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-    out[group[starts]] = ufunc.reduceat(values, starts)
-    return out
+        near_start, near_cell = self.index.near_cells(centre, self._region_half)
+        return antipodal_contacts(
+            rot,
+            t,
+            centre,
+            near_start,
+            near_cell,
+            self.index.centres,
+            self.index.start,
+            self.index.count,
+            self.index.cell_size,
+            self.index.points,
+            self.index.normals,
+            self._region_centre,
+            self._region_half,
+            self._cos,
+        )

@@ -15,6 +15,7 @@ from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_sampling import sample_candidates
 from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT
+from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.shapes import box_chair, box_mesh
 from sqgrasp.core.superquadric import Superquadric
@@ -457,3 +458,50 @@ def test_sq_candidate_answers_do_not_depend_on_mesh_resolution(chair_candidates)
     rel = np.abs(rf.contacts[both] - r.contacts[both]) / r.contacts[both]
     assert np.percentile(rel, 95) < 0.15 and rel.max() < 0.3
     np.testing.assert_allclose(rf.width[both], r.width[both], atol=2e-3)
+
+
+def _contacts_the_numpy_way(v: GraspValidator, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The contact count as (candidate, sample) rows of arrays: every cell in reach of the
+    closing region, the cells an oriented-box separating-axis test keeps, their samples
+    inside the region and facing a jaw; the extreme z of each side."""
+    idx, half = v.index, v._region_half
+    m, rot, t = len(g), g[:, :3, :3], g[:, :3, 3]
+    centre = np.einsum("nij,j->ni", rot, v._region_centre) + t
+    start, cell = idx.near_cells(centre, half)
+    cand = np.repeat(np.arange(m), np.diff(start))
+    d = np.einsum("pj,pjk->pk", idx.centres[cell] - centre[cand], rot[cand])
+    reach = half + 0.5 * idx.cell_size * np.abs(rot[cand]).sum(axis=1)
+    keep = np.all(np.abs(d) <= reach, axis=1)
+    cand, cell = cand[keep], cell[keep]
+    cnt = idx.count[cell]
+    run_start = np.repeat(idx.start[cell] - np.cumsum(cnt) + cnt, cnt)
+    sample = run_start + np.arange(int(cnt.sum()))  # each kept cell's run of samples
+    cand = np.repeat(cand, cnt)
+    local = np.einsum("pj,pjk->pk", idx.points[sample] - t[cand], rot[cand])
+    inside = np.all(np.abs(local - v._region_centre) <= half, axis=1)
+    cand, z = cand[inside], local[inside, 2]
+    nz = np.einsum("pj,pj->p", idx.normals[sample[inside]], rot[cand][:, :, 2])
+    pos, neg = nz >= v._cos, nz <= -v._cos
+    counts = np.stack([np.bincount(cand[pos], minlength=m), np.bincount(cand[neg], minlength=m)], 1)
+    top, bottom = np.full(m, -np.inf), np.full(m, np.inf)
+    np.maximum.at(top, cand[pos], z[pos])
+    np.minimum.at(bottom, cand[neg], z[neg])
+    width = np.where((counts > 0).all(axis=1), top - bottom, np.nan)
+    return counts, width
+
+
+def test_the_compiled_contact_count_is_the_numpy_form() -> None:
+    chair = box_chair()
+    parts = decompose(chair, DecomposeParams(resolution=32))
+    v = GraspValidator(chair, SPOT, sdf=parts.sdf)
+    sqs = parts.superquadrics
+    g, _ = sample_candidates(sqs, SPOT)
+    rng = np.random.default_rng(5)
+    jitter = g.copy()
+    jitter[:, :3, 3] += rng.normal(0.0, 0.03, (len(g), 3))  # many partial contacts
+    for poses in (g, jitter):
+        counts, width = v._antipodal(poses)
+        want_counts, want_width = _contacts_the_numpy_way(v, poses)
+        assert 0 < np.count_nonzero(counts.all(axis=1)) < len(poses)  # both answers occur
+        np.testing.assert_array_equal(counts, want_counts)
+        np.testing.assert_array_equal(width, want_width)  # bit for bit, nan where one side
