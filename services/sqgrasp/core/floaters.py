@@ -36,6 +36,8 @@ FloatArray = NDArray[np.float64]
 #: ``_MAX_SAMPLES`` (larger meshes get a sparser sampling and a larger touch distance).
 _DENSITY = 20_000.0
 _MAX_SAMPLES = 400_000
+_FEW_SAMPLES = 4  # components with fewer samples than this are also seen by their corners
+_MAX_CORNERS = 48  # ... by at most this many (the corners of their first 16 faces)
 
 
 @dataclass(frozen=True)
@@ -78,26 +80,53 @@ class Pieces:
         return out
 
 
+def _component_labels(mesh: trimesh.Trimesh) -> NDArray[np.int64]:
+    """(f,) connected component of each face, faces joined where they share a corner
+    *position*: a polygon soup whose faces each have their own vertices (as many files
+    store them) is one component per part, not one per face."""
+    _, same = trimesh.grouping.unique_rows(np.asarray(mesh.vertices, dtype=np.float64))
+    faces = np.asarray(same)[np.asarray(mesh.faces)]
+    n_vertices = int(same.max()) + 1
+    f = np.arange(len(faces))
+    # Faces and their corners in one graph: faces sharing a corner are connected.
+    graph = coo_matrix(
+        (np.ones(faces.size), (np.repeat(f, 3), len(faces) + faces.reshape(-1))),
+        shape=(len(faces) + n_vertices,) * 2,
+    )
+    _, label = connected_components(graph, directed=False)
+    out: NDArray[np.int64] = np.unique(label[: len(faces)], return_inverse=True)[1].astype(np.int64)
+    return out
+
+
 def find_pieces(
     mesh: trimesh.Trimesh, params: FloaterParams = FloaterParams(), seed: int = 0
 ) -> Pieces:
     """The pieces of ``mesh`` (object frame, metres) and which are floaters (seeded)."""
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InvalidInput(f"mesh must be a trimesh.Trimesh with faces, got {mesh!r}")
-    faces = len(mesh.faces)
-    label = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=faces)
+    label = _component_labels(mesh)
     n = int(label.max()) + 1
     face_area = np.asarray(mesh.area_faces, dtype=np.float64)
     total = float(face_area.sum())
     count = int(min(max(total * _DENSITY, 1000.0), _MAX_SAMPLES))
     spacing = float(np.sqrt(total / count)) if total > 0 else 0.0
     samples, face = trimesh.sample.sample_surface(mesh, count, seed=np.random.default_rng(seed))
-    # The vertices too: a component too small to get a sample still has its corners.
-    vertex_label = np.zeros(len(mesh.vertices), dtype=np.int64)
-    vertex_label[mesh.faces.reshape(-1)] = np.repeat(label, 3)
-    used = np.unique(mesh.faces.reshape(-1))
-    points = np.concatenate([samples, np.asarray(mesh.vertices)[used]])
-    sample_label = np.concatenate([label[face], vertex_label[used]])
+    # The corners of the components the samples (nearly) missed, so that a component too
+    # small to get a sample is still seen; at most _MAX_CORNERS of each, so that the points
+    # stay about the samples' count (every corner of a 700k-face chair, 1.5 mm apart, gave
+    # ~10^8 pairs within 1 cm: 21 GB).
+    sampled = np.bincount(label[face], minlength=n)
+    few = np.flatnonzero(sampled < _FEW_SAMPLES)
+    corner_face = np.flatnonzero(np.isin(label, few))
+    corner_label = label[corner_face]
+    order = np.argsort(corner_label, kind="stable")
+    corner_face, corner_label = corner_face[order], corner_label[order]
+    rank = np.arange(len(corner_label)) - np.searchsorted(corner_label, corner_label)
+    keep = rank < _MAX_CORNERS // 3
+    corner_face, corner_label = corner_face[keep], corner_label[keep]
+    corners = np.asarray(mesh.vertices)[mesh.faces[corner_face]].reshape(-1, 3)
+    points = np.concatenate([samples, corners])
+    sample_label = np.concatenate([label[face], np.repeat(corner_label, 3)])
     tree = cKDTree(points)
     touch = max(params.touch_m, 1.5 * spacing)
     pairs = tree.query_pairs(touch, output_type="ndarray")

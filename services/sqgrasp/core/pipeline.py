@@ -35,7 +35,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "8"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "9"}
 
 Progress = Callable[[float, str], None]
 

@@ -89,3 +89,28 @@ def test_the_largest_piece_is_never_a_floater() -> None:
 def test_bad_floater_params_are_refused(kw: dict[str, float]) -> None:
     with pytest.raises(InvalidInput):
         FloaterParams(**kw)
+
+
+def _unmerged(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The same surface with every face on its own three vertices (as many files store it)."""
+    corners = np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3)
+    return trimesh.Trimesh(corners, np.arange(len(corners)).reshape(-1, 3), process=False)
+
+
+def test_a_soup_of_unmerged_faces_has_the_pieces_of_its_merged_mesh() -> None:
+    for cube_x, floats in ((RAIL[0] / 2 + 0.06 + CUBE / 2, True), (RAIL[0] / 2, False)):
+        mesh, _, cube = _scene(cube_x)
+        merged, soup = find_pieces(mesh), find_pieces(_unmerged(mesh))
+        assert sorted(soup.floater.tolist()) == sorted(merged.floater.tolist())
+        assert soup.on_floater(cube[None]).tolist() == [floats]
+
+
+def test_a_finely_meshed_object_is_seen_by_its_samples_not_every_vertex() -> None:
+    # 80k faces on a 1 m rail: its corners are ~4 mm apart, so all of them would give
+    # hundreds of pairs each within 1 cm (a 700k-face chair took 21 GB that way).
+    rail = trimesh.creation.box(extents=RAIL)
+    fine = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(rail.vertices, rail.faces, 0.004))
+    assert len(fine.faces) > 50_000
+    pieces = find_pieces(fine)
+    assert len(pieces.area) == 1 and not pieces.floater.any()
+    assert len(pieces._tree.data) < 0.2 * len(fine.vertices)
