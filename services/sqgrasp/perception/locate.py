@@ -2,7 +2,9 @@
 depth image, point-to-plane ICP against the mesh and a check that the pose explains the depth.
 
 The colour step (``object_pose.solve_pnp``) gives ``camera_from_object`` with its PnP
-inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ...").
+inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ..."); without
+depth it also refuses a pose whose rotation its inliers leave uncertain by more than
+``object_pose.MAX_ROTATION_STD_DEG`` (``check_rotation_certain``).
 With depth, the object's points in the depth image (inside the mask, if any, and within the
 object's bounding sphere at that pose) are aligned to the mesh's surface samples; the
 refined pose is kept only when
@@ -36,6 +38,7 @@ from .object_pose import (
     MIN_INLIERS,
     WIDER_POOL,
     _check_image,
+    check_rotation_certain,
     reprojection_rms,
     sift_features,
     solve_pnp,
@@ -147,7 +150,11 @@ def locate(
         sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked, wider_pool=WIDER_POOL)
     camera_from_object = sol.camera_from_object
     fractions = (float("nan"),) * 3
-    if depth is not None:
+    if depth is None:
+        # Colour alone: an uncertain rotation is refused. With depth, ICP and the depth
+        # checks judge the pose (they corrected both poses this check refuses in the bench).
+        check_rotation_certain(sol, intr)
+    else:
         camera_from_object, fractions = refine_with_depth(
             sol.camera_from_object, depth, intr, refs, mask
         )

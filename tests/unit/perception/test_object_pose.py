@@ -356,3 +356,24 @@ def test_a_dimmed_face_keeps_its_keypoints() -> None:
     d = np.linalg.norm(bright.xy[:, None] - dim.xy[None], axis=2)
     kept = np.count_nonzero(d.min(axis=1) < 1.0)
     assert kept >= 0.6 * len(bright.xy), (kept, len(bright.xy))
+
+
+def test_a_pose_from_bunched_inliers_is_uncertain_and_refused() -> None:
+    """pose_std: 30 inliers spread over a box 0.6 m across at 2 m fix the rotation to a
+    fraction of a degree; the same 30 within 2 cm of one spot do not, and
+    check_rotation_certain refuses that pose with its figures."""
+    rng = np.random.default_rng(7)
+    cam = np.eye(4)
+    cam[:3, 3] = [0.0, 0.0, 2.0]
+    for size, certain in ((0.6, True), (0.02, False)):
+        xyz = rng.uniform(-size / 2, size / 2, (30, 3))
+        xy = _project(cam, xyz) + rng.normal(0.0, 0.5, (30, 2))
+        rot_std, t_std = op.pose_std(cam, xyz, CAMERA, 0.5)
+        sol = op.PnPSolution(cam, (0,), 30, 30, 0.5, xy, xyz)
+        if certain:
+            assert rot_std < 0.5 and t_std < 0.02
+            op.check_rotation_certain(sol, CAMERA)
+        else:
+            assert rot_std > op.MAX_ROTATION_STD_DEG
+            with pytest.raises(FailedPrecondition, match="30 inliers leave the rotation uncertain"):
+                op.check_rotation_certain(sol, CAMERA)
