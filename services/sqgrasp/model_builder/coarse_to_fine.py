@@ -118,13 +118,18 @@ def _project(
 
 def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArray[np.float64]:
     """(n,) min over the views that see each point of its silhouette distance [world units]
-    (positive inside every silhouette), and of its height above the ground when known; +inf
-    for a point no view sees."""
+    (positive inside every silhouette), and of its height above the ground when known; -inf
+    for a point no view sees: nothing shows the object there. (It was +inf, inside: in the
+    textured room, whose cameras all look down at the chair, the top of the object box lies
+    outside every view, and its untrained fog came back as a blob 0.47 m above the chair.)"""
     out = np.full(len(points), np.inf)
+    seen = np.zeros(len(points), dtype=bool)
     for pose, sd in zip(views.poses, views.silhouette_px, strict=True):
         u, v, ok, dist = _project(points, pose, views.intr)
         val = _bilinear(sd, u[ok], v[ok]) * dist[ok] / views.intr.fx
         out[ok] = np.minimum(out[ok], val)
+        seen |= ok
+    out[~seen] = -np.inf
     if views.ground is not None:
         normal, offset = views.ground
         out = np.minimum(out, points @ normal + offset)

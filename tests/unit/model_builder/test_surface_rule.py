@@ -87,3 +87,14 @@ def test_nearest_corner_depth_takes_the_nearer_side_of_an_edge() -> None:
     assert nearest_corner_depth(np.full((2, 2), np.inf), np.array([1.0]), np.array([1.0]))[0] == (
         np.inf
     )
+
+
+def test_a_point_no_view_sees_is_not_the_object() -> None:
+    rod = trimesh.creation.box((0.02, 0.02, 0.3))
+    views, depths = _scene(rod)
+    # The rod's centre; a point off to the side that every view sees as background; one
+    # 3 m above, outside every view's frustum (nothing shows the object there).
+    points = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 3.0]])
+    sil = silhouette_value(points, views)
+    assert sil[0] > 0 and sil[1] < 0 and sil[2] == -np.inf
+    assert fused_values(points, views, depths, 0.0)[2] == -np.inf
