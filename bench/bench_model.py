@@ -28,13 +28,16 @@ automatically (CUDA when torch sees a GPU).
 The issue-16 targets (``--target``, ``--pose-free``): chair2 scaled to 0.9 m, 60 views of
 256 x 192 px (the Spot hand camera scaled), the coarse-to-fine sparse field beside today's
 dense 64^3 builder; IoU here is ``mesh_volume_iou`` at 160^3, Chamfer ``mesh_chamfer``.
-Measured 2026-12-21 (``--target --pose-free --threads 1``, load average 8-15, so wall
-seconds are 3-6x the CPU seconds): sparse field IoU 0.526, Chamfer 8.5 mm = 0.72 % of the
-diagonal, 205 s CPU; today's builder in the same run IoU 0.491, 14.7 mm = 1.26 %, 52 s CPU.
-The textured room, same run: pycolmap registered 60 of 60 (31 s CPU), camera centres RMS
-1.6 mm (max 3.1 mm) after a similarity; the known camera distance gave the scale within
-0.01 %; the mesh on those poses with the generator's masks: IoU 0.382, Chamfer 39 mm =
-3.4 % (no view from below and the hull's cone over the floor: short of the 2 % target).
+Measured 2026-12-24 (``--target --pose-free``, 2 threads, load average 1.9-3.6): sparse
+field IoU 0.602, Chamfer 8.0 mm = 0.68 % of the diagonal, 215 s CPU, 115 s wall; today's
+builder in the same run IoU 0.491, 14.7 mm = 1.26 %, 62 s CPU. The textured room, same run:
+pycolmap registered 60 of 60 (35 s CPU), camera centres RMS 1.6 mm (max 3.1 mm) after a
+similarity (pycolmap is not bit-repeatable between runs: 1.7 / 3.2 mm in another); the known
+camera distance gave the scale within 0.05 %; the mesh on those poses with the generator's
+masks: IoU 0.503, Chamfer 9.9 mm = 0.85 %. (2026-12-21, before the surface rule was made
+conservative about the pixel grid and unseen space outside: IoU 0.526 / 0.491; pose-free
+0.382, 3.4 %.) What holds the sparse IoU at 0.60 is the field's depth, not the rule: with
+the true depth maps in its place the same rule gives 0.973 (``coarse_to_fine``'s docstring).
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
