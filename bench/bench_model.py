@@ -37,7 +37,11 @@ camera distance gave the scale within 0.05 %; the mesh on those poses with the g
 masks: IoU 0.503, Chamfer 9.9 mm = 0.85 %. (2026-12-21, before the surface rule was made
 conservative about the pixel grid and unseen space outside: IoU 0.526 / 0.491; pose-free
 0.382, 3.4 %.) What holds the sparse IoU at 0.60 is the field's depth, not the rule: with
-the true depth maps in its place the same rule gives 0.973 (``coarse_to_fine``'s docstring).
+the true depth maps in its place the same rule gives 0.973 (``coarse_to_fine``'s docstring);
+more training helps: 900 steps (the same build run from a script; ``--steps 900`` now) gave
+the known-pose chair IoU 0.681, Chamfer 0.56 %,
+194 s wall, 372 s CPU (load 1.6-1.9; the pose-free part not run); a 2 cm texture cell
+instead of the default 7.5 cm, 300 steps: 0.607 (no gain).
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
@@ -162,7 +166,7 @@ def _measure(name: str, built: trimesh.Trimesh, truth: trimesh.Trimesh, cpu: flo
     )
 
 
-def run_chair_target(threads: int, n_views: int, pose_free: bool) -> None:
+def run_chair_target(threads: int, n_views: int, pose_free: bool, steps: int | None = None) -> None:
     """The issue's targets: chair2 at 0.9 m, ``n_views`` views of 256 x 192 px.
 
     Known poses on a plain background: the coarse-to-fine sparse field (defaults: 64 -> 128 ->
@@ -184,7 +188,10 @@ def run_chair_target(threads: int, n_views: int, pose_free: bool) -> None:
         f"{radius:.2f} m, torch threads {threads}, device {select_device('cpu')}"
     )
     variants = {
-        "coarse-to-fine sparse field (default)": BuildOptions(max_image_side=256),
+        "coarse-to-fine sparse field (default)": BuildOptions(
+            max_image_side=256,
+            field=FieldParams() if steps is None else FieldParams(iterations=steps),
+        ),
         "today's builder (dense 64^3, 128 px)": BuildOptions(
             field=FieldParams(resolution=64, levels=1, samples_per_ray=64, rays_per_batch=4096)
         ),
@@ -258,9 +265,15 @@ def main() -> None:
     )
     ap.add_argument("--views", type=int, default=60, help="views of the --target chair")
     ap.add_argument("--pose-free", action="store_true", help="with --target: the textured room too")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="with --target: training steps of the sparse field (default FieldParams': 300)",
+    )
     args = ap.parse_args()
     if args.target:
-        run_chair_target(args.threads, args.views, args.pose_free)
+        run_chair_target(args.threads, args.views, args.pose_free, args.steps)
     else:
         run(args.quick, args.threads, args.resolution)
 
