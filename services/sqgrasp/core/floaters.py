@@ -37,7 +37,7 @@ FloatArray = NDArray[np.float64]
 _DENSITY = 20_000.0
 _MAX_SAMPLES = 400_000
 _FEW_SAMPLES = 4  # components with fewer samples than this are also seen by their corners
-_MAX_CORNERS = 48  # ... by at most this many (the corners of their first 16 faces)
+_CORNER_FACES = 16  # ... by the corners of at most this many of their faces
 
 
 @dataclass(frozen=True)
@@ -112,9 +112,9 @@ def find_pieces(
     spacing = float(np.sqrt(total / count)) if total > 0 else 0.0
     samples, face = trimesh.sample.sample_surface(mesh, count, seed=np.random.default_rng(seed))
     # The corners of the components the samples (nearly) missed, so that a component too
-    # small to get a sample is still seen; at most _MAX_CORNERS of each, so that the points
-    # stay about the samples' count (every corner of a 700k-face chair, 1.5 mm apart, gave
-    # ~10^8 pairs within 1 cm: 21 GB).
+    # small to get a sample is still seen; of at most _CORNER_FACES faces each, so that the
+    # points stay about the samples' count (every corner of a 700k-face chair, 1.5 mm apart,
+    # gave ~10^8 pairs within 1 cm: 21 GB).
     sampled = np.bincount(label[face], minlength=n)
     few = np.flatnonzero(sampled < _FEW_SAMPLES)
     corner_face = np.flatnonzero(np.isin(label, few))
@@ -122,7 +122,7 @@ def find_pieces(
     order = np.argsort(corner_label, kind="stable")
     corner_face, corner_label = corner_face[order], corner_label[order]
     rank = np.arange(len(corner_label)) - np.searchsorted(corner_label, corner_label)
-    keep = rank < _MAX_CORNERS // 3
+    keep = rank < _CORNER_FACES
     corner_face, corner_label = corner_face[keep], corner_label[keep]
     corners = np.asarray(mesh.vertices)[mesh.faces[corner_face]].reshape(-1, 3)
     points = np.concatenate([samples, corners])
