@@ -122,11 +122,29 @@ def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArr
     for a point no view sees: nothing shows the object there. (It was +inf, inside: in the
     textured room, whose cameras all look down at the chair, the top of the object box lies
     outside every view, and its untrained fog came back as a blob 0.47 m above the chair.)"""
+    return _view_values(points, views, None, 0.0)
+
+
+def _view_values(
+    points: NDArray[np.float64],
+    views: TrainingViews,
+    depths: list[NDArray[np.float64]] | None,
+    margin: float,
+) -> NDArray[np.float64]:
+    """``silhouette_value``, and with ``depths`` also each view's depth gap plus ``margin``
+    (``fused_values``): one projection per view serves both terms."""
     out = np.full(len(points), np.inf)
     seen = np.zeros(len(points), dtype=bool)
-    for pose, sd in zip(views.poses, views.silhouette_px, strict=True):
+    per_view = [None] * len(views.poses) if depths is None else depths
+    for pose, sd, depth in zip(views.poses, views.silhouette_px, per_view, strict=True):
         u, v, ok, dist = _project(points, pose, views.intr)
-        val = _bilinear(sd, u[ok], v[ok]) * dist[ok] / views.intr.fx
+        u, v, d = u[ok], v[ok], dist[ok]
+        val = _bilinear(sd, u, v) * d / views.intr.fx
+        if depth is not None:
+            near = nearest_corner_depth(depth, u, v)
+            # Where the rays meet no surface (background, or a field too faint to reach 1/2)
+            # the depth says nothing: the silhouette term, sub-pixel, bounds those points.
+            val = np.minimum(val, np.where(np.isfinite(near), d - near, np.inf) + margin)
         out[ok] = np.minimum(out[ok], val)
         seen |= ok
     out[~seen] = -np.inf
@@ -338,15 +356,7 @@ def fused_values(
     points over the views (module docstring, step 3): ``depths`` per view (h, w) as
     ``field_depths`` gives them (or true ones); a point counts as free in a view when it
     lies more than ``margin`` in front of the nearest of the four depths around its pixel."""
-    value = silhouette_value(points, views)
-    for pose, depth in zip(views.poses, depths, strict=True):
-        u, v, ok, dist = _project(points, pose, views.intr)
-        seen = nearest_corner_depth(depth, u[ok], v[ok])
-        # Where the rays meet no surface (background, or a field too faint to reach 1/2) the
-        # depth says nothing: the silhouette term, sub-pixel, bounds those points.
-        gap = np.where(np.isfinite(seen), dist[ok] - seen, np.inf)
-        value[ok] = np.minimum(value[ok], gap + margin)
-    return value
+    return _view_values(points, views, depths, margin)
 
 
 def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.float32]:
