@@ -457,8 +457,6 @@ def build_model(
         ground = ground_plane(
             estimate.points, [p for p in poses if p is not None], seed=opts.field.seed
         )
-    # Recorded before ``masks`` is reused for the training views' own foreground masks.
-    mask_source = "given" if masks is not None else "plain background"
     metres_per_unit, scale_source = _scale(opts, poses, pose_source)
     opts = replace(opts, metres_per_unit=metres_per_unit)
     if masks is not None:
@@ -472,8 +470,8 @@ def build_model(
     factor = min(1.0, opts.max_image_side / max(intr.width, intr.height))
     small = intr.scaled(factor)
     background = opts.field.background
-    masks = [foreground_mask(pixels[i], background) for i in used]
-    lower, upper = object_box(used_poses, masks, intr)
+    fg_masks = [foreground_mask(pixels[i], background) for i in used]
+    lower, upper = object_box(used_poses, fg_masks, intr)
     ims, origins, dirs, small_masks = [], [], [], []
     for i, pose in zip(used, used_poses, strict=True):
         im = np.asarray(
@@ -526,7 +524,7 @@ def build_model(
         "pose_source": pose_source,
         "scale_source": scale_source,
         "metres_per_unit": opts.metres_per_unit,
-        "masks": mask_source,
+        "masks": "given" if masks is not None else "plain background",
         "ground_plane": None if ground is None else [*ground[0].tolist(), ground[1]],
         "device": str(device),
         "hull": opts.hull,
