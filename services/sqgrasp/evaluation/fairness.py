@@ -37,8 +37,8 @@ def gt_validity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
     for r in results:
         for m in METHODS:
             views = r.methods[m].views
-            returned = sum(len(v.valid) for v in views)
-            valid = sum(int(np.count_nonzero(v.valid)) for v in views)
+            returned = sum(v.result.n_returned for v in views)
+            valid = sum(v.result.n_valid for v in views)
             why = Counter(str(x) for v in views for x in v.reason[~v.valid])
             rows.append(
                 {
