@@ -39,6 +39,7 @@ QUICK = (
 )  # fmt: skip
 NO_THIN = DecomposeParams(thin=ThinPartParams(enabled=False))
 TIGHT_M = 0.01  # [m] the band of "tight"
+TARGETS = {"grid": 0.9, "true": 0.85, "tight": 0.9}  # issue 13's; coverage 0.95
 
 
 def _tightness(sqs: list, mesh: object) -> float:
@@ -104,7 +105,7 @@ def main() -> None:
             vals = [float(r[key]) for r in rows]
             print(
                 f"{key:>8}: min {min(vals):.3f}  mean {sum(vals) / len(vals):.3f}  "
-                f"objects below target: {sum(v < {'grid': 0.9, 'true': 0.85, 'tight': 0.9}.get(key, 0.95) for v in vals)}"
+                f"objects below target: {sum(v < TARGETS.get(key, 0.95) for v in vals)}"
             )
 
     print(f"\nspeed (best of {args.repeat}, same run): SDF + MP + refinement (+ thin parts)")

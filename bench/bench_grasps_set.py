@@ -32,8 +32,8 @@ def _row(name: str) -> dict[str, float | int | str]:
     plan = plan_grasps(obj.mesh, dec.sdf, dec.superquadrics, SPOT)
     seconds = time.perf_counter() - t0
     valid = plan.object_from_grasp[plan.valid]
-    again = GraspValidator(obj.mesh, SPOT, sdf=dec.sdf).validate(valid) if len(valid) else None
-    refused = 0 if again is None else int(np.count_nonzero(~again.valid))
+    again = GraspValidator(obj.mesh, SPOT, sdf=dec.sdf)
+    refused = int(np.count_nonzero(~again.validate(valid).valid)) if len(valid) else 0
     return {
         "name": name,
         "variant": obj.variant,
