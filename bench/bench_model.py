@@ -166,7 +166,9 @@ def _measure(name: str, built: trimesh.Trimesh, truth: trimesh.Trimesh, cpu: flo
     )
 
 
-def run_chair_target(threads: int, n_views: int, pose_free: bool, steps: int | None = None) -> None:
+def run_chair_target(
+    threads: int, n_views: int, pose_free: bool, steps: int = FieldParams().iterations
+) -> None:
     """The issue's targets: chair2 at 0.9 m, ``n_views`` views of 256 x 192 px.
 
     Known poses on a plain background: the coarse-to-fine sparse field (defaults: 64 -> 128 ->
@@ -190,7 +192,7 @@ def run_chair_target(threads: int, n_views: int, pose_free: bool, steps: int | N
     variants = {
         "coarse-to-fine sparse field (default)": BuildOptions(
             max_image_side=256,
-            field=FieldParams() if steps is None else FieldParams(iterations=steps),
+            field=FieldParams(iterations=steps),
         ),
         "today's builder (dense 64^3, 128 px)": BuildOptions(
             field=FieldParams(resolution=64, levels=1, samples_per_ray=64, rays_per_batch=4096)
@@ -268,8 +270,8 @@ def main() -> None:
     ap.add_argument(
         "--steps",
         type=int,
-        default=None,
-        help="with --target: training steps of the sparse field (default FieldParams': 300)",
+        default=FieldParams().iterations,
+        help="with --target: training steps of the sparse field (default: %(default)s)",
     )
     args = ap.parse_args()
     if args.target:
