@@ -620,7 +620,7 @@ class Engine:
             try:
                 mesh_id, gripper, resolution = self._grasp_set_key(gs_id)
                 self._query_index(mesh_id, gripper, resolution, cause="recent", plan=False)
-            except (NotFound, InvalidInput, KeyError, TypeError, ValueError) as err:
+            except (NotFound, KeyError, TypeError, ValueError) as err:  # InvalidInput too
                 log.info("not warming grasp set %s: %s", gs_id, err)
                 continue
             warmed.append(mesh_id)
