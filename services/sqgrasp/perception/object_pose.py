@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..core.errors import FailedPrecondition, InvalidInput
-from ..core.transforms import check_transform
+from ..core.transforms import check_transform, rotation_angle
 from ..model_builder.camera import Intrinsics, orbit_poses
 from ..model_builder.poses import quiet_colmap
 from ..model_builder.render import render
@@ -358,12 +358,8 @@ def solve_pnp(
         xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
         xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
         source = np.concatenate([np.full(len(pairs[r]), r) for r in order])
-        solved = _pnp(xy, xyz, intr, max_error_px) if len(xy) >= max(min_inliers, 4) else None
-        if solved is not None:
-            # A point matched in a reference that sees the object from far around (over
-            # MAX_VIEW_TURN_DEG from this camera) cannot be seen here: not an inlier.
-            seen = _seen_alike(solved[0], xyz, source, references)
-            solved = (solved[0], solved[1] & seen)
+        enough = len(xy) >= max(min_inliers, 4)
+        solved = _seen_pnp(xy, xyz, intr, max_error_px, (source, references)) if enough else None
         n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
         counts = ", ".join(str(len(pairs[i])) for i in by_matches[:pool])
         if solved is None or n_in < min_inliers:
@@ -407,6 +403,24 @@ def _seen_alike(
     return cos >= np.cos(np.radians(MAX_VIEW_TURN_DEG))
 
 
+def _seen_pnp(
+    xy: FloatArray,
+    xyz: FloatArray,
+    intr: Intrinsics,
+    max_error_px: float,
+    seen: tuple[NDArray[np.intp], list[LiftedView]] | None,
+) -> tuple[FloatArray, NDArray[np.bool_]] | None:
+    """``_pnp``, its inliers kept only where the match's reference sees the point alike
+    (``seen``: the matches' references (n,) and the reference views; :func:`_seen_alike`):
+    a point matched in a reference that sees the object from far around (over
+    MAX_VIEW_TURN_DEG from this camera) cannot be seen here. None when PnP finds no pose."""
+    solved = _pnp(xy, xyz, intr, max_error_px)
+    if solved is None or seen is None:
+        return solved
+    source, references = seen
+    return solved[0], solved[1] & _seen_alike(solved[0], xyz, source, references)
+
+
 def _ambiguous(
     camera_from_object: FloatArray,
     inliers: NDArray[np.bool_],
@@ -427,18 +441,15 @@ def _ambiguous(
     n_in = int(np.count_nonzero(inliers))
     if np.count_nonzero(rest) < max(4, n_in // 2):
         return None
-    other = _pnp(xy[rest], xyz[rest], intr, max_error_px)
+    rest_seen = None if seen is None else (seen[0][rest], seen[1])
+    other = _seen_pnp(xy[rest], xyz[rest], intr, max_error_px, rest_seen)
     if other is None:
         return None
-    agree = other[1]
-    if seen is not None:
-        source, references = seen
-        agree = agree & _seen_alike(other[0], xyz[rest], source[rest], references)
-    n_other = int(np.count_nonzero(agree))
+    n_other = int(np.count_nonzero(other[1]))
     if 2 * n_other < n_in:
         return None
     a, b = camera_from_object, other[0]
-    turn = np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
+    turn = np.degrees(rotation_angle(a[:3, :3].T @ b[:3, :3]))
     shift = np.linalg.norm(a[:3, 3] - b[:3, 3]) / max(float(np.linalg.norm(a[:3, 3])), 1e-9)
     return n_other if turn > 10.0 or shift > 0.1 else None
 
