@@ -120,6 +120,39 @@ class AnswerTurns:
             self._worker.cancel()
 
 
+class WriteWatch:
+    """Cancels the stream's task when one write has waited ``timeout_s`` [s] for the client.
+
+    One timer per stream, re-armed only when it fires: a per-write ``asyncio.timeout`` made
+    and cancelled a timer for every answer (a measurable part of the loop's work per
+    message). The task sets ``since`` (loop time) before each write and None after it; the
+    timer fires at most ``timeout_s`` after a write began, and cancels the task only if that
+    same write is still pending (``expired`` then tells the task why it was cancelled).
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, timeout_s: float) -> None:
+        self.since: float | None = None
+        self.expired = False
+        self._loop = loop
+        self._timeout = timeout_s
+        task = asyncio.current_task()
+        assert task is not None, "a stream's watch is made in the stream's own task"
+        self.task = task
+        self._timer = loop.call_later(timeout_s, self._check)
+
+    def _check(self) -> None:
+        since, now = self.since, self._loop.time()
+        if since is not None and now - since >= self._timeout:
+            self.expired = True
+            self.task.cancel()
+            return
+        left = self._timeout if since is None else self._timeout - (now - since)
+        self._timer = self._loop.call_later(left, self._check)
+
+    def close(self) -> None:
+        self._timer.cancel()
+
+
 class BlockingPool:
     """A fixed thread pool for blocking calls made from the event loop, with a bounded queue."""
 

@@ -33,7 +33,7 @@ from superq.v1 import (
 from ..concurrency import Slots
 from ..core.errors import InvalidInput
 from . import convert
-from .admission import AnswerTurns, BlockingPool, ServerLimits
+from .admission import AnswerTurns, BlockingPool, ServerLimits, WriteWatch
 from .errors import INTERNAL, status_of
 from .model_input import images_from_chunks, options_from_proto
 
@@ -241,16 +241,21 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
             limits.max_inflight_per_stream
         )
         reader = asyncio.create_task(_read_into(request_iterator, inbox))
+        loop = asyncio.get_running_loop()
+        watch = WriteWatch(loop, limits.stream_write_timeout_s)
         try:
             while (request := await inbox.get()) is not None:  # None: the end of the requests
                 try:
                     answer = await self._nearest(request)
                 except Exception as err:  # noqa: BLE001 - expected ones map to 4xx codes
                     await _abort(context, err, prefix=f"seq {request.seq}: ")
+                watch.since = loop.time()
                 try:
-                    async with asyncio.timeout(limits.stream_write_timeout_s):
-                        await context.write(answer)
-                except TimeoutError:
+                    await context.write(answer)
+                except asyncio.CancelledError:
+                    if not watch.expired:
+                        raise
+                    watch.task.uncancel()  # this cancel is the cut-off, answered below
                     await context.abort(
                         grpc.StatusCode.RESOURCE_EXHAUSTED,
                         f"seq {request.seq}: the client read no answer for "
@@ -258,7 +263,9 @@ class GraspPlannerServicer(_JobsMixin, _Servicer, grasp_planner_pb2_grpc.GraspPl
                         f"waiting (at most {limits.max_inflight_per_stream}, "
                         "SQ_MAX_INFLIGHT_PER_STREAM; SQ_STREAM_WRITE_TIMEOUT_S): stream ended",
                     )
+                watch.since = None
         finally:
+            watch.close()
             reader.cancel()
 
 

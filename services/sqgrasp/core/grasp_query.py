@@ -45,6 +45,9 @@ from .transforms import check_transform
 
 FloatArray = NDArray[np.float64]
 
+# np.degrees' factor (x * (180 / pi)), for the degrees in an answer's reason.
+_DEG_PER_RAD = 180.0 / np.pi
+
 #: The score's angle per ranking name (``core.ranking``).
 _MODES: dict[str, int] = {"pose": POSE_DISTANCE, "arm": ARM_MOTION}
 
@@ -103,6 +106,7 @@ class NearestGraspIndex:
         order = np.argsort(owner, kind="stable")  # group by SQ, keeping the sampling order
         self.poses = np.ascontiguousarray(poses[order])
         self.owner = owner[order]
+        self._owner_list: list[int] = self.owner.tolist()  # the answers' SQ indices, as ints
         self.positions = np.ascontiguousarray(self.poses[:, :3, 3])
         self.rotations = np.ascontiguousarray(self.poses[:, :3, :3])
         # Row-flattened (n, 9) rotations: trace(A^T B) is a 9-term dot product, and the roll
@@ -176,25 +180,35 @@ class NearestGraspIndex:
             _MODES[name],
         )
         poses = self.poses[chosen]  # a copy: answers never alias the index
-        owners = self.owner[chosen].tolist()
-        # Plain floats (and degrees) once for all answers: per-grasp numpy scalars would cost
-        # more than the ranking itself at k = 100.
-        r_deg, u_deg = np.degrees(r_best).tolist(), np.degrees(u_best).tolist()
-        t_best, r_best, s_best = t_best.tolist(), r_best.tolist(), s_best.tolist()
-        u_best = u_best.tolist()
-        out = [
-            NearestGrasp(
-                object_from_grasp=poses[rank],
-                superquadric_index=sq,
-                translation_distance=t_best[rank],
-                rotation_distance=r_best[rank],
-                score=s_best[rank],
-                reason=(
-                    f"rank {rank + 1}: valid grasp on SQ {sq}, {t_best[rank]:.3f} m and "
-                    f"{r_deg[rank]:.1f} deg from the gripper (wrist turn {u_deg[rank]:.1f} deg)"
-                ),
-                wrist_rotation=u_best[rank],
+        # Plain floats (and degrees) once for all answers, then one loop over Python lists:
+        # per-grasp numpy scalars, or numpy calls on these k-element arrays, would cost more
+        # than the ranking itself (the reason's degrees are x * 180 / pi, as np.degrees).
+        owner = self._owner_list
+        out = []
+        for rank, (row, t, r, u, s) in enumerate(
+            zip(
+                chosen.tolist(),
+                t_best.tolist(),
+                r_best.tolist(),
+                u_best.tolist(),
+                s_best.tolist(),
+                strict=True,
             )
-            for rank, sq in enumerate(owners)
-        ]
+        ):
+            sq = owner[row]
+            out.append(
+                NearestGrasp(
+                    object_from_grasp=poses[rank],
+                    superquadric_index=sq,
+                    translation_distance=t,
+                    rotation_distance=r,
+                    score=s,
+                    reason=(
+                        f"rank {rank + 1}: valid grasp on SQ {sq}, {t:.3f} m and "
+                        f"{r * _DEG_PER_RAD:.1f} deg from the gripper (wrist turn "
+                        f"{u * _DEG_PER_RAD:.1f} deg)"
+                    ),
+                    wrist_rotation=u,
+                )
+            )
         return NearestAnswer(out, tried.tolist(), w, name)
