@@ -32,6 +32,7 @@ from ..core.gripper import (
 from ..core.transforms import invert_transform, quat_wxyz_from_matrix
 from ..wire_pose import fill_pose as fill_pose  # re-exported: the wire poses
 from ..wire_pose import matrix_from_pose as matrix_from_pose
+from . import proto_json
 
 if TYPE_CHECKING:
     from google.protobuf.internal.containers import RepeatedCompositeFieldContainer
@@ -77,7 +78,12 @@ GRIPPER_DIMENSIONS = (
 # --- proto3 JSON -----------------------------------------------------------------------------
 def to_json(msg: Message) -> dict[str, Any]:
     """The proto3 JSON mapping of a message (camelCase; zero values printed, so every
-    field a client reads is there)."""
+    field a client reads is there). Types :mod:`sqgrasp.api.proto_json` can print (the
+    nearest answers among them) are printed by it, the same dict faster; others by
+    ``json_format``."""
+    plan = proto_json.plan_for(msg.DESCRIPTOR)
+    if plan is not None:
+        return plan.print(msg)
     data: dict[str, Any] = json_format.MessageToDict(msg, always_print_fields_with_no_presence=True)
     return data
 
