@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import re
 import time
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, FastAPI, Path, Query, Request
@@ -39,7 +39,8 @@ from ..settings import UPLOAD_LIMIT_BYTES
 from ..viewer.routes import viewer_router
 from . import SERVICES, convert, upload_form
 from .auth import install_token_auth
-from .body_limit import BodyLimit
+from .body_limit import ASGIApp, BodyLimit, Receive, Scope, Send
+from .body_limit import Message as AsgiMessage
 from .docs_pages import install_docs
 from .errors import INTERNAL, retry_after_s, status_of
 from .model_input import images_from_request, options_from_proto
@@ -277,11 +278,18 @@ def _grasp_router(engine: EngineAPI) -> APIRouter:
         response_model=NearestOut,
         summary="The nearest validated grasps to a gripper pose",
     )
-    def nearest_grasps(object_id: ObjectId, body: NearestBody) -> Response:  # type: ignore[valid-type]
+    async def nearest_grasps(object_id: ObjectId, body: NearestBody) -> Response:  # type: ignore[valid-type]
+        """On the event loop when the object's index is in memory (a query that never
+        blocks: no thread hop, ~0.1 ms), else on a worker thread (store reads, index
+        builds, maybe planning), as the gRPC servicer does."""
         t0 = time.perf_counter()
         req = _parse(body, grasp_planner_pb2.NearestGraspsRequest(), "body")
         q = convert.NearestQuery(req, object_id=object_id)
-        result = q.ask(engine)
+        index = engine.loaded_index(q.object_id, q.gripper)
+        if index is not None:
+            result = q.ask(engine, index=index)
+        else:
+            result = await run_in_threadpool(q.ask, engine)
         msg = grasp_planner_pb2.NearestGraspsResponse(seq=req.seq, object_id=q.object_id)
         convert.fill_nearest(msg, result, q.world_from_object)
         msg.server_seconds = time.perf_counter() - t0
@@ -380,18 +388,43 @@ def _install_metrics(app: FastAPI, registry: CollectorRegistry) -> None:
         buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60),
     )
 
-    @app.middleware("http")
-    async def observe(
-        request: Request, call_next: Callable[[Request], Awaitable[Response]]
-    ) -> Response:
+    app.add_middleware(_Observe, requests=requests, latency=latency)
+
+
+class _Observe:
+    """ASGI middleware: counts and times every HTTP request by method, route template and
+    status. Plain ASGI, not ``@app.middleware("http")``: Starlette's BaseHTTPMiddleware
+    runs the app in a task of its own and streams the answer through a memory channel, the
+    largest part of a small request's framework cost. As before, a request whose route
+    raised an error no handler answers is not counted (the server's error middleware,
+    outside this one, answers it)."""
+
+    def __init__(self, app: ASGIApp, requests: Counter, latency: Histogram) -> None:
+        self.app, self.requests, self.latency = app, requests, latency
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            await self._observed(scope, receive, send)
+        else:  # lifespan, websockets: not requests
+            await self.app(scope, receive, send)
+
+    async def _observed(self, scope: Scope, receive: Receive, send: Send) -> None:
         t0 = time.perf_counter()
-        response = await call_next(request)
-        route = request.scope.get("route")
-        # The route template, not the raw path: ids must not explode the label set.
-        name = getattr(route, "path", "unmatched")
-        latency.labels(request.method, name).observe(time.perf_counter() - t0)
-        requests.labels(request.method, name, str(response.status_code)).inc()
-        return response
+        status = 500
+
+        async def sent(message: AsgiMessage) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = int(message["status"])
+            await send(message)
+
+        await self.app(scope, receive, sent)
+        # The route template (the router put it in the scope), not the raw path: ids must
+        # not explode the label set.
+        name = getattr(scope.get("route"), "path", "unmatched")
+        method = scope["method"]
+        self.latency.labels(method, name).observe(time.perf_counter() - t0)
+        self.requests.labels(method, name, str(status)).inc()
 
 
 _FIELD_PART = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
