@@ -158,7 +158,7 @@ def rotation_weight_from_request(w: float) -> float | None:
 
 
 #: superq.v1.Ranking values -> core.ranking names (unspecified: the default).
-_RANKING_NAMES = {
+_RANKING_NAMES: dict[int, str | None] = {
     grasp_planner_pb2.RANKING_UNSPECIFIED: None,
     grasp_planner_pb2.RANKING_POSE_DISTANCE: "pose",
     grasp_planner_pb2.RANKING_ARM_MOTION: "arm",
@@ -171,12 +171,11 @@ _RANKING_VALUES = {
 
 def ranking_from_request(value: int) -> str | None:
     """A Ranking enum value -> "pose", "arm" or None (the default)."""
-    names: dict[int, str | None] = {int(k): v for k, v in _RANKING_NAMES.items()}
-    if value not in names:
+    if value not in _RANKING_NAMES:
         raise InvalidInput(
             f"ranking must be one of {sorted(grasp_planner_pb2.Ranking.keys())}, got {value!r}"
         )
-    return names[value]
+    return _RANKING_NAMES[value]
 
 
 def resolution_from_request(params: decomposer_pb2.DecomposeParameters) -> int:
@@ -367,19 +366,19 @@ def fill_nearest(
     ``world_from_object`` is given, else object_from_grasp."""
     add = msg.grasps.add
     for ng in result.grasps:
-        g = add(
-            superquadric_index=int(ng.superquadric_index),
-            translation_distance=float(ng.translation_distance),
-            rotation_distance=float(ng.rotation_distance),
-            valid=True,  # the index only holds validated grasps
-            reason=str(ng.reason),
-            score=float(ng.score),
-            wrist_rotation=float(ng.wrist_rotation),
-        )
+        # Field by field: about a fifth cheaper than add(**fields), which parses keywords.
+        g = add()
         if world_from_object is None:
             g.pose.CopyFrom(_cached_wire_pose(ng.object_from_grasp))
         else:
             fill_pose(g.pose, world_from_object @ ng.object_from_grasp)
+        g.superquadric_index = int(ng.superquadric_index)
+        g.translation_distance = float(ng.translation_distance)
+        g.rotation_distance = float(ng.rotation_distance)
+        g.valid = True  # the index only holds validated grasps
+        g.reason = str(ng.reason)
+        g.score = float(ng.score)
+        g.wrist_rotation = float(ng.wrist_rotation)
     msg.superquadrics_tried.extend(int(i) for i in result.superquadrics_tried)
     msg.rotation_weight = float(result.rotation_weight)
     msg.ranking = _RANKING_VALUES[result.ranking]
