@@ -10,7 +10,8 @@ current ``--rounds`` times so both see the same load; the least time of the roun
 
 Per object and code: candidates validated (all rounds of ``plan_grasps``: plane candidates,
 fingertip copies, turned copies), valid, planning seconds (validator set-up and
-``plan_grasps``, as the evaluation's ``superq_plan`` stage) and validations per second
+``plan_grasps``, as the evaluation's ``superq_plan`` stage, with the validation settings that
+code's evaluation uses on a reconstructed model) and validations per second
 (poses validated over the seconds inside ``GraspValidator.validate``), in the plan's own mix
 of poses and on one fixed set (this checkout's plane candidates, validated by both codes'
 validators: the mix differs, since turned copies of valid grasps all reach the antipodal
@@ -48,9 +49,14 @@ BASELINE = "9a10492"
 CHILD = r"""
 import json, sys, time
 import numpy as np, trimesh
-from sqgrasp.core.grasp_validation import GraspValidator
+from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
 from sqgrasp.core.gripper import SPOT
-from sqgrasp.core.pipeline import plan_grasps
+from sqgrasp.core.pipeline import PlanParams, plan_grasps
+from sqgrasp.evaluation.harness import EvalConfig
+
+# The validation the code's evaluation plans a reconstructed model with (before
+# RECONSTRUCTION_VALIDATION: the paper's ValidationParams()).
+PARAMS = getattr(EvalConfig(objects=("x",)), "superq_validation", ValidationParams())
 from sqgrasp.core.sdf_grid import SDFGrid
 from sqgrasp.core.superquadric import Superquadric
 
@@ -60,7 +66,7 @@ def plan(path):
     sdf = SDFGrid(d["sdf"], d["origin"], float(d["spacing"]), float(d["truncation"]))
     sqs = [Superquadric(tuple(e), tuple(s), p) for e, s, p in zip(d["eps"], d["scale"], d["pose"])]
     t0 = time.perf_counter()
-    v = GraspValidator(mesh, SPOT, sdf=sdf)
+    v = GraspValidator(mesh, SPOT, sdf=sdf, params=PARAMS)
     inner, tally = v.validate, {"poses": 0, "seconds": 0.0}
     def counted(g):
         t = time.perf_counter()
@@ -69,7 +75,7 @@ def plan(path):
         tally["poses"] += len(r.valid)
         return r
     v.validate = counted
-    gs = plan_grasps(mesh, sdf, sqs, SPOT, validator=v)
+    gs = plan_grasps(mesh, sdf, sqs, SPOT, PlanParams(validation=PARAMS), validator=v)
     seconds = time.perf_counter() - t0
     t = time.perf_counter()
     inner(d["fixed"])  # the same poses for both codes

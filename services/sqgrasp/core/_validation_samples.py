@@ -131,6 +131,60 @@ def orient_normals(
     return out, on_surface
 
 
+# Samples per block of the neighbour search in ``smooth_normals`` (bounds its (block, k, 3) arrays).
+_SMOOTH_BLOCK = 65_536
+
+
+def smooth_normals(
+    points: FloatArray,
+    normals: FloatArray,
+    radius: float,
+    max_neighbours: int = 32,
+    max_angle_deg: float = 45.0,
+) -> FloatArray:
+    """Each sample's normal replaced by the mean of its neighbours' within ``radius``.
+
+    Only neighbours whose normal lies within ``max_angle_deg`` of the sample's own enter its
+    mean (the sample itself always does), so the two faces of a thin plate and the faces
+    meeting at an edge sharper than that angle are not averaged together: a flat face keeps
+    its normal, a bumpy one gets its mean normal, a cylinder keeps its radial normals.
+
+    Parameters
+    ----------
+    points : (m, 3) float [m]
+    normals : (m, 3) float, unit, oriented outward
+    radius : float [m], > 0
+    max_neighbours : int, the nearest neighbours searched (with the default sample density
+        of 20,000 /m^2 a 15 mm disk holds ~14)
+
+    Returns
+    -------
+    (m, 3) float, unit normals
+    """
+    m = len(points)
+    out = np.empty_like(normals)
+    if m == 0:
+        return out
+    k = min(int(max_neighbours), m)
+    tree = cKDTree(points)
+    cos_max = float(np.cos(np.deg2rad(max_angle_deg)))
+    for s in range(0, m, _SMOOTH_BLOCK):
+        own = normals[s : s + _SMOOTH_BLOCK]
+        dist, idx = tree.query(points[s : s + _SMOOTH_BLOCK], k=k, distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(own), k), idx.reshape(len(own), k)
+        found = np.isfinite(dist)  # missing neighbours come back as index m, distance inf
+        nb = normals[np.where(found, idx, 0)]  # (b, k, 3)
+        alike = found & (np.einsum("bkj,bj->bk", nb, own) >= cos_max)
+        total = np.einsum("bk,bkj->bj", alike.astype(np.float64), nb)
+        # The sample is its own nearest neighbour (distance 0), so ``total`` is never zero
+        # unless the points coincide with opposite normals; keep the sample's normal then.
+        norm = np.linalg.norm(total, axis=1, keepdims=True)
+        out[s : s + _SMOOTH_BLOCK] = np.where(
+            norm > tol.zero, total / np.maximum(norm, tol.zero), own
+        )
+    return out
+
+
 @dataclass(frozen=True)
 class CellIndex:
     """Samples sorted by cubic cell, with a KD-tree over the occupied cells' centres.

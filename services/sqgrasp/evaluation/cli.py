@@ -14,8 +14,12 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..core.constants import DEFAULT_RESOLUTION
+
+if TYPE_CHECKING:
+    from ..core.grasp_validation import ValidationParams
 
 # The harness (numpy, trimesh, the core) is imported when the command runs, so building the
 # CLI's parser stays cheap; the choices below are checked again by EvalConfig.
@@ -38,12 +42,29 @@ def _command_line(args: argparse.Namespace) -> str:
         ("--variant", args.variant, "reconstructed"),
         ("--gripper", args.gripper, "spot"),
         ("--seed", args.seed, 0),
+        ("--superq-margin-mm", args.superq_margin_mm, None),
     ):
         if value != default:
             parts += [flag, str(value)]
+    if args.superq_exact_validation:
+        parts.append("--superq-exact-validation")
     if args.no_pictures:
         parts.append("--no-pictures")
     return " ".join(shlex.quote(str(p)) for p in parts)
+
+
+def superq_validation_of(args: argparse.Namespace) -> ValidationParams:
+    """SuperQ-GRASP's validation on a model that is not the ground truth, from the flags:
+    ``RECONSTRUCTION_VALIDATION`` or (``--superq-exact-validation``) the paper's, with
+    ``--superq-margin-mm`` as its margin when given."""
+    from dataclasses import replace
+
+    from ..core.grasp_validation import RECONSTRUCTION_VALIDATION, ValidationParams
+
+    base = ValidationParams() if args.superq_exact_validation else RECONSTRUCTION_VALIDATION
+    if args.superq_margin_mm is None:
+        return base
+    return replace(base, margin_m=args.superq_margin_mm / 1000.0)  # checked again on replace
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -69,8 +90,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         overrides["resolution"] = args.resolution
     if args.samples is not None:
         overrides["sampler"] = SamplerParams(n_samples=args.samples)
-    if args.superq_margin_mm is not None:
-        overrides["superq_margin_m"] = args.superq_margin_mm / 1000.0
+    overrides["superq_validation"] = superq_validation_of(args)
     objects = tuple(args.objects) if args.objects else None
     cfg = (quick_config if args.quick else full_config)(objects, **overrides)
 
@@ -128,7 +148,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         type=float,
         default=None,
         help="SuperQ-GRASP's extra gripper clearance [mm] on a reconstructed or built model "
-        "(ValidationParams.margin_m; default 0)",
+        "(ValidationParams.margin_m; default RECONSTRUCTION_VALIDATION's 2)",
+    )
+    p.add_argument(
+        "--superq-exact-validation",
+        action="store_true",
+        help="SuperQ-GRASP validates a reconstructed or built model with the paper's settings, "
+        "as if it were exact (default: RECONSTRUCTION_VALIDATION's averaged normals, 27 deg "
+        "cone, 2 mm clearance)",
     )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)

@@ -11,8 +11,9 @@ Per object (the paper's section V, as its evaluation code runs it):
 3. each method returns up to ``top_k`` grasps for that gripper pose:
 
    - **SuperQ-GRASP**: ``decompose(model)`` -> ``plan_grasps`` (validated on ``model``, the
-     only mesh the robot has, with the clearance margin ``superq_margin_m`` on a model that
-     is not the ground truth) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
+     only mesh the robot has, with ``superq_validation``: on a model that is not the ground
+     truth, ``RECONSTRUCTION_VALIDATION``'s averaged normals, narrower cone and wider
+     clearance by default) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
    - **Sampler+Mesh**: the GPD-style sampler on a cloud sampled from all of ``model``, best
      ``top_k`` by its score. It does not depend on the viewpoint, so it runs once per object
      and every view judges the same grasps (only the chosen grasp differs);
@@ -41,7 +42,7 @@ from scipy.spatial import cKDTree
 
 from ..core.constants import DEFAULT_RESOLUTION
 from ..core.errors import FailedPrecondition, SQGraspError
-from ..core.grasp_validation import GraspValidator, ValidationParams
+from ..core.grasp_validation import RECONSTRUCTION_VALIDATION, GraspValidator, ValidationParams
 from ..core.gripper import SPOT, GripperSpec
 from ..core.metrics import chamfer_distance, sampled_volume_iou, volume_iou
 from ..core.pipeline import (
@@ -89,9 +90,10 @@ class EvalConfig:
     weight_sweep : rotation weights [m/rad] SuperQ-GRASP's query is also run and judged with,
         view by view (how the default weight was chosen; ``full_config`` sets
         ``WEIGHT_SWEEP``).
-    superq_margin_m : SuperQ-GRASP's validation margin [m] (``ValidationParams.margin_m``) on
-        a reconstructed or built model (none on the original): the default 0 validates as
-        the service does by default (README, "Evaluation": what 3 and 5 mm change).
+    superq_validation : how SuperQ-GRASP validates on a reconstructed or built model (on the
+        original it validates with the paper's ``ValidationParams()``, as the judge does):
+        by default ``RECONSTRUCTION_VALIDATION`` (README, "Evaluation": what each of its
+        settings changes); ``ValidationParams()`` validates a model as if it were exact.
     """
 
     objects: tuple[str, ...]
@@ -110,7 +112,7 @@ class EvalConfig:
     chamfer_samples: int = 20_000
     pictures: bool = True
     weight_sweep: tuple[float, ...] = ()
-    superq_margin_m: float = 0.0
+    superq_validation: ValidationParams = RECONSTRUCTION_VALIDATION
 
     def __post_init__(self) -> None:
         from ..core.errors import InvalidInput
@@ -127,7 +129,11 @@ class EvalConfig:
             raise InvalidInput(f"top_k must be >= 1, got {self.top_k}")
         if not all(np.isfinite(w) and w >= 0 for w in self.weight_sweep):
             raise InvalidInput(f"weight_sweep must be finite weights >= 0, got {self.weight_sweep}")
-        ValidationParams(margin_m=self.superq_margin_m)  # validates the margin
+        if not isinstance(self.superq_validation, ValidationParams):
+            raise InvalidInput(
+                "superq_validation must be a ValidationParams, "
+                f"got {type(self.superq_validation).__name__}"
+            )
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
@@ -312,8 +318,7 @@ def _superq(
         fid.true_iou_gt = sampled_volume_iou(sqs, fine, n=TRUE_IOU_POINTS, seed=seed)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
-    margin = superq_margin_m(cfg)
-    plan = PlanParams(validation=ValidationParams(margin_m=margin))
+    plan = PlanParams(validation=superq_validation(cfg))
     gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper, plan)
     fid.candidates, fid.candidates_valid = len(gs.valid), int(np.count_nonzero(gs.valid))
     t = timer.add("superq_plan", t)
@@ -335,10 +340,10 @@ def _superq(
     return _summarised(METHODS[0], out, sweep=sweep), sqs
 
 
-def superq_margin_m(cfg: EvalConfig) -> float:
-    """SuperQ-GRASP's validation margin [m]: ``cfg.superq_margin_m`` unless the methods see
-    the ground truth itself."""
-    return 0.0 if cfg.variant == "original" else cfg.superq_margin_m
+def superq_validation(cfg: EvalConfig) -> ValidationParams:
+    """SuperQ-GRASP's validation settings: ``cfg.superq_validation`` unless the methods see
+    the ground truth itself (then the paper's, the judge's own)."""
+    return ValidationParams() if cfg.variant == "original" else cfg.superq_validation
 
 
 def _poses(grasps: list) -> np.ndarray:

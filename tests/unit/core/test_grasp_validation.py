@@ -336,6 +336,8 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
         {"clearance_ratio": -0.1},
         {"margin_m": -0.001},
         {"margin_m": 0.06},
+        {"normal_radius_m": -0.001},
+        {"normal_radius_m": float("inf")},
         {"surface_density": 0.0},
         {"surface_density": float("nan")},
     ],

@@ -1,0 +1,116 @@
+"""Validation on a reconstructed model: averaged sample normals and RECONSTRUCTION_VALIDATION.
+
+A reconstruction's surface is bumpy at its voxel scale. On a bumpy slab the paper's count
+accepts a closing axis 35 deg off the slab's normal (bump normals fall inside the 30 deg cone),
+which the flat slab it stands for refuses; with averaged normals it is refused too, while
+grasps up to 20 deg off stay valid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from sqgrasp.core._validation_samples import smooth_normals
+from sqgrasp.core.grasp_validation import (
+    RECONSTRUCTION_VALIDATION,
+    GraspValidator,
+    ValidationParams,
+)
+from sqgrasp.core.gripper import SPOT
+
+SLAB = (0.1, 0.04, 0.01)  # x, y, z [m]: 1 cm thick, the jaws close across z
+ROLLS_DEG = (0.0, 10.0, 20.0, 35.0)
+
+
+def bumpy_slab(amplitude: float = 0.0015, period: float = 0.02) -> trimesh.Trimesh:
+    """SLAB with its two large faces bumped by amplitude * sin(2 pi x / p) sin(2 pi y / p)
+    (slopes up to 25 deg, mean normal still +-z)."""
+    box = trimesh.creation.box(extents=SLAB)
+    v, f = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, max_edge=0.002)
+    v = np.array(v)
+    half = np.asarray(SLAB) / 2
+    inner = (
+        (np.abs(np.abs(v[:, 2]) - half[2]) < 1e-9)
+        & (np.abs(v[:, 0]) < half[0] - 1e-9)
+        & (np.abs(v[:, 1]) < half[1] - 1e-9)
+    )
+    bump = amplitude * np.sin(2 * np.pi * v[:, 0] / period) * np.sin(2 * np.pi * v[:, 1] / period)
+    v[inner, 2] += np.sign(v[inner, 2]) * bump[inner]
+    return trimesh.Trimesh(v, f, process=True)
+
+
+def rolled_grasps() -> np.ndarray:
+    """(4, 4, 4): approach +x from the slab's -x end (palm 1 cm off it), the closing axis
+    rolled about the approach by each of ROLLS_DEG away from the slab's normal z."""
+    out = []
+    for deg in ROLLS_DEG:
+        a = np.radians(deg)
+        x, z = np.array([1.0, 0.0, 0.0]), np.array([0.0, np.sin(a), np.cos(a)])
+        g = np.eye(4)
+        g[:3, 0], g[:3, 1], g[:3, 2], g[:3, 3] = x, np.cross(z, x), z, [-0.06, 0.0, 0.0]
+        out.append(g)
+    return np.stack(out)
+
+
+@pytest.fixture(scope="module")
+def slab() -> trimesh.Trimesh:
+    return bumpy_slab()
+
+
+def test_bump_normals_pass_the_paper_count_off_the_cone(slab: trimesh.Trimesh) -> None:
+    flat = GraspValidator(trimesh.creation.box(extents=SLAB), SPOT).validate(rolled_grasps())
+    assert flat.reason.tolist() == ["ok", "ok", "ok", "antipodal"]
+    bumpy = GraspValidator(slab, SPOT).validate(rolled_grasps())
+    assert bumpy.reason.tolist() == ["ok", "ok", "ok", "ok"]  # the failure mode
+
+
+@pytest.mark.parametrize(
+    "params", [ValidationParams(normal_radius_m=0.015), RECONSTRUCTION_VALIDATION]
+)
+def test_averaged_normals_refuse_the_grasp_the_flat_slab_refuses(
+    slab: trimesh.Trimesh, params: ValidationParams
+) -> None:
+    r = GraspValidator(slab, SPOT, params=params).validate(rolled_grasps())
+    assert r.reason.tolist() == ["ok", "ok", "ok", "antipodal"]
+    # Up to 20 deg off the slab's normal nearly every sample of the two faces still counts
+    # (4 cm x 8 cm of each face in the closing region, 2 samples per cm^2).
+    assert r.contacts[:3].min() >= 55
+
+
+def test_smoothing_keeps_plate_faces_and_edges_apart() -> None:
+    """A 4 mm plate: the two faces lie within the radius of each other but face apart, and
+    its 90 deg edges are sharper than the 45 deg the mean takes in: every face keeps its
+    exact normal."""
+    plate = trimesh.creation.box(extents=(0.1, 0.1, 0.004))
+    points, face = trimesh.sample.sample_surface_even(plate, 4000, seed=0)
+    normals = plate.face_normals[face]
+    out = smooth_normals(points, normals, radius=0.015)
+    np.testing.assert_allclose(out, normals, atol=1e-12)
+
+
+def test_smoothing_averages_a_bumpy_face_and_keeps_a_cylinder_radial() -> None:
+    rng = np.random.default_rng(0)
+    n = 3000
+    # A flat face with normals scattered by ~15 deg: their means lie within a few deg of +z.
+    pts = np.c_[rng.uniform(-0.1, 0.1, (n, 2)), np.zeros(n)]
+    tilt = rng.normal(0.0, 0.25, (n, 2))
+    nrm = np.c_[tilt, np.ones(n)]
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    out = smooth_normals(pts, nrm, radius=0.015)
+    inner = np.all(np.abs(pts[:, :2]) < 0.08, axis=1)
+    raw_deg = np.degrees(np.arccos(nrm[inner, 2]))
+    mean_deg = np.degrees(np.arccos(np.clip(out[inner, 2], -1.0, 1.0)))
+    assert raw_deg.mean() > 12.0 and np.percentile(raw_deg, 90) > 20.0
+    assert mean_deg.mean() < 5.0 and np.percentile(mean_deg, 90) < 8.0
+    # A 1 cm rod sampled on a grid: the mean of the radial normals within 45 deg of each is
+    # radial again (its neighbours lie evenly on both sides).
+    phi, z = np.meshgrid(
+        np.linspace(0.0, 2 * np.pi, 60, endpoint=False), np.linspace(-0.1, 0.1, 50)
+    )
+    rod_n = np.c_[np.cos(phi.ravel()), np.sin(phi.ravel()), np.zeros(phi.size)]
+    rod_p = np.c_[0.01 * rod_n[:, :2], z.ravel()]
+    out = smooth_normals(rod_p, rod_n, radius=0.015)
+    assert np.einsum("ij,ij->i", out, rod_n).min() > np.cos(np.radians(2.0))
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0)
