@@ -7,6 +7,10 @@ separate process. The baseline server is a bare ``grpc.aio`` echo server (the sa
 its own process, this file run with ``--echo PORT``) that sends each request's bytes back on
 the same method: the floor of Python gRPC on this machine. The lock-step and pipelined
 client is this process (``grpc.aio``, raw bytes both ways, each answer parsed for its seq).
+Beside latencies, the lock-step, pipelined and REST phases print each server's CPU time
+(user + system, from ``/proc``) per answer: the server's own cost, which other processes on
+a shared machine inflate far less than its latency; the load average is printed at the start
+and the end.
 
 Phases (figures printed as they finish):
 
@@ -144,6 +148,11 @@ class Proc:
                 return int(line.split()[1]) / 1024
         return float("nan")
 
+    def cpu_s(self) -> float:
+        """CPU seconds (user + system) the process has used so far."""
+        stat = Path(f"/proc/{self.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(stat[11]) + int(stat[12])) / os.sysconf("SC_CLK_TCK")
+
     def stop(self) -> None:
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
@@ -264,11 +273,13 @@ async def lockstep(port: int, poses: Poses, seconds: float, echo: bool) -> list[
             seq += 1
         await call.done_writing()
         await call.read()  # EOF
-    return lat[len(lat) // 10 :]  # the first tenth warms the channel
+    return lat
 
 
-async def pipelined(port: int, poses: Poses, seconds: float, window: int, echo: bool) -> float:
-    """Answers per second with ``window`` requests in flight."""
+async def pipelined(
+    port: int, poses: Poses, seconds: float, window: int, echo: bool
+) -> tuple[float, int]:
+    """(answers per second, answers) with ``window`` requests in flight."""
     import grpc
 
     parse = _seq_parser(echo)
@@ -292,7 +303,7 @@ async def pipelined(port: int, poses: Poses, seconds: float, window: int, echo: 
             got += 1
             free.release()
         await task
-        return got / (time.perf_counter() - t0)
+        return got / (time.perf_counter() - t0), got
 
 
 @dataclass(frozen=True)
@@ -531,8 +542,11 @@ async def first_answer(
         proc.stop()
 
 
-def rest(http_port: int, object_id: str, clients: int, seconds: float) -> tuple[list, list]:
-    """(nearest latencies, /healthz latencies), each with ``clients`` concurrent clients."""
+def rest(
+    http_port: int, object_id: str, clients: int, seconds: float, server: Proc | None = None
+) -> tuple[list, list, tuple[float, float]]:
+    """(nearest latencies, /healthz latencies, the server's CPU [us] per nearest and per
+    /healthz request), each with ``clients`` concurrent clients."""
     import threading
 
     import httpx
@@ -566,9 +580,18 @@ def rest(http_port: int, object_id: str, clients: int, seconds: float) -> tuple[
         return lat
 
     base = f"http://127.0.0.1:{http_port}/healthz"
+    with httpx.Client(timeout=10) as c:  # the server's first requests import and build things
+        for i in range(20):
+            c.get(base).raise_for_status()
+            c.post(url, json=bodies[i % len(bodies)]).raise_for_status()
+    cpu = server.cpu_s if server is not None else (lambda: float("nan"))
+    c0 = cpu()
     floor = run(lambda c, i: c.get(base))
+    c1 = cpu()
     nearest = run(lambda c, i: c.post(url, json=bodies[i % len(bodies)]))
-    return nearest, floor
+    c2 = cpu()
+    per = ((c2 - c1) / max(len(nearest), 1) * 1e6, (c1 - c0) / max(len(floor), 1) * 1e6)
+    return nearest, floor, per
 
 
 # --- main ---------------------------------------------------------------------------------
@@ -653,26 +676,37 @@ def main(argv: list[str] | None = None) -> int:
             asyncio.run(_wait_serving(port, replica))
             _wait_port(echo_port)
             poses = Poses(object_id)
-            _report_lockstep(port, echo_port, poses, args)
-            _report_pipelined(port, echo_port, poses, args)
+            _print_load_average("start")
+            _report_lockstep(port, echo_port, poses, args, (replica, echo))
+            _report_pipelined(port, echo_port, poses, args, (replica, echo))
             if "load" not in args.skip:
                 _report_load(port, echo_port, object_id, replica, args)
             if "replica" not in args.skip:
                 _report_replica(store, tmp, object_id)
             if "rest" not in args.skip:
-                nearest, floor = rest(http_port, object_id, args.rest_clients, args.rest_s)
+                nearest, floor, (near_cpu, floor_cpu) = rest(
+                    http_port, object_id, args.rest_clients, args.rest_s, replica
+                )
                 print(
                     f"REST nearest, {args.rest_clients} clients back to back: "
                     f"p50 {_ms(nearest, 50):.2f} ms, p99 {_ms(nearest, 99):.2f} ms, "
-                    f"{len(nearest) / args.rest_s:.0f}/s | baseline GET /healthz same clients: "
-                    f"p50 {_ms(floor, 50):.2f} ms, p99 {_ms(floor, 99):.2f} ms, "
-                    f"{len(floor) / args.rest_s:.0f}/s",
+                    f"{len(nearest) / args.rest_s:.0f}/s (server CPU {near_cpu:.0f} us/request) "
+                    f"| baseline GET /healthz same clients: p50 {_ms(floor, 50):.2f} ms, p99 "
+                    f"{_ms(floor, 99):.2f} ms, {len(floor) / args.rest_s:.0f}/s (CPU "
+                    f"{floor_cpu:.0f} us/request)",
                     flush=True,
                 )
+            _print_load_average("end")
         finally:
             replica.stop()
             echo.stop()
     return 0
+
+
+def _print_load_average(when: str) -> None:
+    """The machine's load average: the figures on a shared machine read beside it."""
+    one, five, fifteen = os.getloadavg()
+    print(f"load average at the {when}: {one:.2f}, {five:.2f}, {fifteen:.2f}", flush=True)
 
 
 def _wait_port(port: int) -> None:
@@ -685,23 +719,44 @@ def _wait_port(port: int) -> None:
     raise SystemExit("echo server did not start")
 
 
-def _report_lockstep(port: int, echo_port: int, poses: Poses, args: argparse.Namespace) -> None:
-    ours = asyncio.run(lockstep(port, poses, args.lockstep_s, echo=False))
-    base = asyncio.run(lockstep(echo_port, poses, args.lockstep_s, echo=True))
+def _cpu_per(proc: Proc, run: Callable[[], Any], count: Callable[[Any], int]) -> tuple[Any, float]:
+    """(``run()``, the server's CPU [us] per answer while it ran): the server's own cost,
+    which the load of other processes inflates far less than its latency."""
+    c0 = proc.cpu_s()
+    out = run()
+    return out, (proc.cpu_s() - c0) / max(count(out), 1) * 1e6
+
+
+def _report_lockstep(
+    port: int, echo_port: int, poses: Poses, args: argparse.Namespace, servers: tuple[Proc, Proc]
+) -> None:
+    def one(p: int, echo: bool) -> Callable[[], list[float]]:
+        return lambda: asyncio.run(lockstep(p, poses, args.lockstep_s, echo=echo))
+
+    ours_all, ours_cpu = _cpu_per(servers[0], one(port, False), len)
+    base_all, base_cpu = _cpu_per(servers[1], one(echo_port, True), len)
+    ours, base = ours_all[len(ours_all) // 10 :], base_all[len(base_all) // 10 :]  # warm-up out
     print(
         f"lock-step, one stream: p50 {_ms(ours, 50):.3f} ms, p99 {_ms(ours, 99):.3f} ms "
-        f"({len(ours) / args.lockstep_s:.0f}/s) | echo server: p50 {_ms(base, 50):.3f} ms, "
-        f"p99 {_ms(base, 99):.3f} ms",
+        f"({len(ours) / args.lockstep_s:.0f}/s, server CPU {ours_cpu:.0f} us/answer) | echo "
+        f"server: p50 {_ms(base, 50):.3f} ms, p99 {_ms(base, 99):.3f} ms (CPU {base_cpu:.0f} "
+        "us/answer)",
         flush=True,
     )
 
 
-def _report_pipelined(port: int, echo_port: int, poses: Poses, args: argparse.Namespace) -> None:
-    ours = asyncio.run(pipelined(port, poses, args.pipeline_s, args.window, echo=False))
-    base = asyncio.run(pipelined(echo_port, poses, args.pipeline_s, args.window, echo=True))
+def _report_pipelined(
+    port: int, echo_port: int, poses: Poses, args: argparse.Namespace, servers: tuple[Proc, Proc]
+) -> None:
+    def one(p: int, echo: bool) -> Callable[[], tuple[float, int]]:
+        return lambda: asyncio.run(pipelined(p, poses, args.pipeline_s, args.window, echo=echo))
+
+    (ours, _), ours_cpu = _cpu_per(servers[0], one(port, False), lambda r: int(r[1]))
+    (base, _), base_cpu = _cpu_per(servers[1], one(echo_port, True), lambda r: int(r[1]))
     print(
-        f"pipelined, {args.window} in flight: {ours:.0f} answers/s | echo server: {base:.0f}/s "
-        f"-> {ours / base:.0%} of echo",
+        f"pipelined, {args.window} in flight: {ours:.0f} answers/s (server CPU {ours_cpu:.0f} "
+        f"us/answer) | echo server: {base:.0f}/s (CPU {base_cpu:.0f} us/answer) -> "
+        f"{ours / base:.0%} of echo",
         flush=True,
     )
 
