@@ -131,16 +131,13 @@ def orient_normals(
     return out, on_surface
 
 
-# Samples per block of the neighbour search in ``smooth_normals`` (bounds its (block, k, 3) arrays).
-_SMOOTH_BLOCK = 65_536
+# Samples per slab of the neighbour search in ``smooth_normals``: bounds its pair arrays
+# (~7 pairs per sample at the default density and a 15 mm radius).
+_SMOOTH_BLOCK = 200_000
 
 
 def smooth_normals(
-    points: FloatArray,
-    normals: FloatArray,
-    radius: float,
-    max_neighbours: int = 32,
-    max_angle_deg: float = 45.0,
+    points: FloatArray, normals: FloatArray, radius: float, max_angle_deg: float = 45.0
 ) -> FloatArray:
     """Each sample's normal replaced by the mean of its neighbours' within ``radius``.
 
@@ -149,39 +146,42 @@ def smooth_normals(
     meeting at an edge sharper than that angle are not averaged together: a flat face keeps
     its normal, a bumpy one gets its mean normal, a cylinder keeps its radial normals.
 
+    The pairs within ``radius`` come from one k-d tree pair search per slab of
+    ``_SMOOTH_BLOCK`` samples along x (the slab's samples and those within ``radius`` of
+    it); a pair is counted in the slab that holds its lower-index sample, so once.
+
     Parameters
     ----------
     points : (m, 3) float [m]
     normals : (m, 3) float, unit, oriented outward
     radius : float [m], > 0
-    max_neighbours : int, the nearest neighbours searched (with the default sample density
-        of 20,000 /m^2 a 15 mm disk holds ~14)
 
     Returns
     -------
     (m, 3) float, unit normals
     """
     m = len(points)
-    out = np.empty_like(normals)
-    if m == 0:
-        return out
-    k = min(int(max_neighbours), m)
-    tree = cKDTree(points)
+    total = np.array(normals, dtype=np.float64)  # every sample is its own neighbour
     cos_max = float(np.cos(np.deg2rad(max_angle_deg)))
+    order = np.argsort(points[:, 0], kind="stable")
+    xs = points[order, 0]
     for s in range(0, m, _SMOOTH_BLOCK):
-        own = normals[s : s + _SMOOTH_BLOCK]
-        dist, idx = tree.query(points[s : s + _SMOOTH_BLOCK], k=k, distance_upper_bound=radius)
-        dist, idx = dist.reshape(len(own), k), idx.reshape(len(own), k)
-        found = np.isfinite(dist)  # missing neighbours come back as index m, distance inf
-        nb = normals[np.where(found, idx, 0)]  # (b, k, 3)
-        alike = found & (np.einsum("bkj,bj->bk", nb, own) >= cos_max)
-        total = np.einsum("bk,bkj->bj", alike.astype(np.float64), nb)
-        # The sample is its own nearest neighbour (distance 0), so ``total`` is never zero
-        # unless the points coincide with opposite normals; keep the sample's normal then.
-        norm = np.linalg.norm(total, axis=1, keepdims=True)
-        out[s : s + _SMOOTH_BLOCK] = np.where(
-            norm > tol.zero, total / np.maximum(norm, tol.zero), own
-        )
+        core = order[s : s + _SMOOTH_BLOCK]
+        lo = np.searchsorted(xs, xs[s] - radius, side="left")
+        hi = np.searchsorted(xs, xs[min(s + _SMOOTH_BLOCK, m) - 1] + radius, side="right")
+        near = order[lo:hi]
+        pairs = cKDTree(points[near]).query_pairs(radius, output_type="ndarray")
+        a, b = near[pairs[:, 0]], near[pairs[:, 1]]
+        first = np.minimum(a, b)
+        in_core = np.zeros(m, dtype=bool)
+        in_core[core] = True
+        keep = in_core[first] & (np.einsum("ij,ij->i", normals[a], normals[b]) >= cos_max)
+        a, b = a[keep], b[keep]
+        for k in range(3):
+            total[:, k] += np.bincount(a, normals[b, k], m) + np.bincount(b, normals[a, k], m)
+    norm = np.linalg.norm(total, axis=1, keepdims=True)
+    # Zero only if coincident samples face exactly apart: keep the sample's own normal then.
+    out: FloatArray = np.where(norm > tol.zero, total / np.maximum(norm, tol.zero), normals)
     return out
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from sqgrasp.core import _validation_samples as validation_samples
 from sqgrasp.core._validation_samples import smooth_normals
 from sqgrasp.core.grasp_validation import (
     RECONSTRUCTION_VALIDATION,
@@ -114,3 +115,19 @@ def test_smoothing_averages_a_bumpy_face_and_keeps_a_cylinder_radial() -> None:
     out = smooth_normals(rod_p, rod_n, radius=0.015)
     assert np.einsum("ij,ij->i", out, rod_n).min() > np.cos(np.radians(2.0))
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0)
+
+
+def test_smoothing_is_the_brute_force_mean_in_any_number_of_slabs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-0.05, 0.05, (600, 3))
+    nrm = rng.normal(size=(600, 3)) + np.array([0.0, 0.0, 2.0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    near = np.linalg.norm(pts[:, None] - pts[None], axis=2) <= 0.02
+    alike = nrm @ nrm.T >= np.cos(np.radians(45.0))
+    expected = (near & alike).astype(float) @ nrm
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    np.testing.assert_allclose(smooth_normals(pts, nrm, 0.02), expected, atol=1e-12)
+    monkeypatch.setattr(validation_samples, "_SMOOTH_BLOCK", 7)  # 86 slabs
+    np.testing.assert_allclose(smooth_normals(pts, nrm, 0.02), expected, atol=1e-12)
