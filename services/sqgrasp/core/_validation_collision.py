@@ -93,12 +93,21 @@ class BoxCollider:
         centres = self.part_centres(object_from_grasp)
         hit = np.zeros(len(rot), dtype=bool)
         req, mesh_obj, boxes = self._request, self._mesh_obj, self._boxes
+        # setRotation + setTranslation rather than setTransform(fcl.Transform(r, t)): the same
+        # pose without building a Transform from numpy arrays, which took half of each
+        # part's ~17 us (python-fcl 0.7, on reconstructed cart_1's valid grasps: 11 us). One
+        # result object serves every call: collide returns this call's count, the object
+        # only gathers contacts, cleared after each hit.
+        result = fcl.CollisionResult()
         for i in range(len(rot)):
             r = rot[i]
             for p, box in enumerate(boxes):
-                box.setTransform(fcl.Transform(r, centres[i, p]))
-                if fcl.collide(box, mesh_obj, req, fcl.CollisionResult()):
+                box.setRotation(r)
+                box.setTranslation(centres[i, p])
+                if fcl.collide(box, mesh_obj, req, result):
                     hit[i] = True
+                    result.contacts.clear()
+                    result.is_collision = False
                     break
         free = np.flatnonzero(~hit)
         if len(free):
