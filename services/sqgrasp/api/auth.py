@@ -23,6 +23,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
 from google.protobuf.message import Message
 
+from .body_limit import ASGIApp, Receive, Scope, Send
 from .docs_pages import OPEN_DOC_PATHS
 
 #: What a grpc.aio server interceptor is handed: resolves a call to its method handler (None:
@@ -136,18 +137,29 @@ class TokenInterceptor(grpc.aio.ServerInterceptor):
 def install_token_auth(app: FastAPI, token: str, query_token: str | None = None) -> None:
     """HTTP middleware: 401 with the API's error body unless a bearer token is right, 403
     for a build route called with the query token."""
-    tokens = Tokens(token, query_token)
+    app.add_middleware(_TokenAuth, tokens=Tokens(token, query_token))
 
-    @app.middleware("http")
-    async def _require_token(
-        request: Request, call_next: Callable[[Request], Awaitable[Response]]
-    ) -> Response:
+
+class _TokenAuth:
+    """The ASGI middleware of :func:`install_token_auth`. Plain ASGI, not
+    ``@app.middleware("http")``, whose BaseHTTPMiddleware ran every request in a task of its
+    own and streamed its answer through a memory channel."""
+
+    def __init__(self, app: ASGIApp, tokens: Tokens) -> None:
+        self.app, self.tokens = app, tokens
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        refusal = self._refusal(Request(scope)) if scope["type"] == "http" else None
+        await (self.app if refusal is None else refusal)(scope, receive, send)
+
+    def _refusal(self, request: Request) -> Response | None:
+        """The 401 or 403 answer to a request, or None when it may go on."""
         path = request.url.path
         if path in OPEN_PATHS:
-            return await call_next(request)
-        scopes = tokens.scopes(request.headers.get("authorization"))
+            return None
+        scopes = self.tokens.scopes(request.headers.get("authorization"))
         if scopes is not None and http_scope(request.method, path) in scopes:
-            return await call_next(request)
+            return None
         if scopes is None:
             body = {
                 "error": {
