@@ -161,7 +161,7 @@ class SparseGridField(nn.Module):
         inside = ((c >= 0) & (c <= torch.tensor([nx - 1, ny - 1, nz - 1], device=c.device))).all(1)
         i0, _ = self._cells(points)
         flat = (i0[:, 0] * (ny - 1) + i0[:, 1]) * (nz - 1) + i0[:, 2]
-        return inside & self.cell_occupied[flat]
+        return inside & self.cell_occupied.index_select(0, flat)
 
     def query(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Density (n,) [1/unit] and colour (n, 3) in [0, 1] at (n, 3) points, trilinear."""
@@ -170,11 +170,16 @@ class SparseGridField(nn.Module):
         corner = torch.tensor(
             [[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], device=points.device
         )  # (8, 3)
-        ijk = i0[:, None, :] + corner[None]  # (n, 8, 3)
-        rows = self.index[(ijk[..., 0] * ny + ijk[..., 1]) * nz + ijk[..., 2]]  # (n, 8)
+        # Flat vertex index of each point's eight corners (n, 8).
+        base = (i0[:, 0] * ny + i0[:, 1]) * nz + i0[:, 2]
+        flat = base[:, None] + (corner[:, 0] * ny + corner[:, 1]) * nz + corner[:, 2]
+        rows = self.index.index_select(0, flat.reshape(-1))  # (n * 8,)
         w = torch.where(corner[None].bool(), f[:, None, :], 1.0 - f[:, None, :]).prod(dim=2)
         # One gather of all eight corners' rows (n, 8, 4): density raw, colour raw (3).
-        raw = (self.features[rows] * w[..., None]).sum(dim=1)
+        # index_select, not features[rows]: on the CPU its backward (index_add_) is about
+        # twice as fast as advanced indexing's (index_put_ with accumulation).
+        corners = self.features.index_select(0, rows).view(len(points), 8, 4)
+        raw = (corners * w[..., None]).sum(dim=1)
         sigma = F.softplus(raw[:, 0]) * (4.0 / self._voxel)
         return sigma, torch.sigmoid(raw[:, 1:])
 
