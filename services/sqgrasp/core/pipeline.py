@@ -18,6 +18,7 @@ import trimesh
 from .constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
 from .errors import InvalidInput
+from .finer_grid import FinerGridParams, finer_fit
 from .floaters import FloaterParams, find_pieces
 from .grasp_query import NearestGraspIndex
 from .grasp_sampling import SamplingParams, sample_candidates, turned_candidates
@@ -35,7 +36,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "8", "grasps": "9"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "9", "grasps": "10"}
 
 Progress = Callable[[float, str], None]
 
@@ -49,12 +50,15 @@ class DecomposeParams:
     """resolution: SDF samples per axis (``constants.DEFAULT_RESOLUTION``); mp: Marching Primitives
     settings; refine: the union refinement after it (``core.sq_refinement``;
     ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged); thin: the pass
-    that adds SQs for the thin parts left uncovered (``core.thin_parts``; it needs the mesh)."""
+    that adds SQs for the thin parts left uncovered (``core.thin_parts``; it needs the mesh);
+    finer: the fit again on a finer grid where this one resolves too little
+    (``core.finer_grid``; it needs the mesh; ``FinerGridParams(below=0)``: never)."""
 
     resolution: int = DEFAULT_RESOLUTION
     mp: MPParams = field(default_factory=MPParams)
     refine: RefineParams = field(default_factory=RefineParams)
     thin: ThinPartParams = field(default_factory=ThinPartParams)
+    finer: FinerGridParams = field(default_factory=FinerGridParams)
 
     def __post_init__(self) -> None:
         if (
@@ -107,12 +111,28 @@ def decompose_sdf(
     mesh: trimesh.Trimesh | None = None,
 ) -> list[Superquadric]:
     """Marching Primitives on an SDF grid, the union refinement, then (given the mesh) the
-    thin-part pass; SQs in the object frame [m].
+    thin-part pass and, where the grid resolves too little, the same on a finer grid; SQs
+    in the object frame [m].
 
     Progress: Marching Primitives reports up to 0.8, the refinement to 0.9, the thin parts
-    the rest.
+    to 0.95, a finer grid the rest.
     """
     report = progress or _noop
+    sqs = _fit_on(sdf, params, mesh, lambda f, m: report(0.95 * f, m))
+    if mesh is not None and params.finer.below > 0:
+
+        def fit(fine: SDFGrid) -> list[Superquadric]:
+            report(0.95, f"fitting again on a finer {fine.shape[0]}^3 grid")
+            return _fit_on(fine, params, mesh, lambda f, m: report(0.95 + 0.04 * f, m))
+
+        sqs = finer_fit(sqs, sdf, mesh, fit, params.finer)
+    return sqs
+
+
+def _fit_on(
+    sdf: SDFGrid, params: DecomposeParams, mesh: trimesh.Trimesh | None, report: Progress
+) -> list[Superquadric]:
+    """Marching Primitives (progress to 0.8), refinement (to 0.9) and thin parts on ``sdf``."""
     sqs = marching_primitives(sdf, params.mp, progress=lambda f, m: report(0.8 * f, m))
     report(0.8, f"refining {len(sqs)} superquadrics")
     sqs = refine_superquadrics(sqs, sdf, params.refine)
