@@ -41,7 +41,13 @@ the true depth maps in its place the same rule gives 0.973 (``coarse_to_fine``'s
 more training helps: 900 steps (the same build run from a script; ``--steps 900`` now) gave
 the known-pose chair IoU 0.681, Chamfer 0.56 %,
 194 s wall, 372 s CPU (load 1.6-1.9; the pose-free part not run); a 2 cm texture cell
-instead of the default 7.5 cm, 300 steps: 0.607 (no gain).
+instead of the default 7.5 cm, 300 steps: 0.607 (no gain). Since then the default budget
+is 900 steps of 1024 rays (was 300 of 2048): the sparse variant built by a script on the
+same views (1 torch thread, load 7-11) gave IoU 0.669, Chamfer 0.60 %, 213 s CPU (2048 x
+300: 0.602, 0.68 %, ~170 s CPU before the faster corner gather); 1024 x 600 0.641, 512 x
+1200 0.656. A distortion loss (mip-NeRF 360's, per sample spacing) lowered it: weight 1e-3
+0.499, 1e-2 0.454 (it pulls the weight to the front of the hull); 70 % of the steps at the
+finest level instead of 40 %: 0.593.
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
@@ -172,7 +178,7 @@ def run_chair_target(
     """The issue's targets: chair2 at 0.9 m, ``n_views`` views of 256 x 192 px.
 
     Known poses on a plain background: the coarse-to-fine sparse field (defaults: 64 -> 128 ->
-    256 cells, 300 steps) beside today's builder (dense 64^3, 128 px images). Then, with
+    256 cells, 900 steps of 1024 rays) beside today's builder (dense 64^3, 128 px images). Then, with
     ``pose_free``, the same chair standing in the textured room (``synthetic.room_capture``):
     pycolmap's poses (registered views, camera centres after a similarity to the truth), and
     the mesh built on them with the scale from one known camera distance and the generator's
@@ -195,7 +201,9 @@ def run_chair_target(
             field=FieldParams(iterations=steps),
         ),
         "today's builder (dense 64^3, 128 px)": BuildOptions(
-            field=FieldParams(resolution=64, levels=1, samples_per_ray=64, rays_per_batch=4096)
+            field=FieldParams(
+                resolution=64, levels=1, samples_per_ray=64, rays_per_batch=4096, iterations=300
+            )
         ),
     }
     for name, opts in variants.items():

@@ -73,8 +73,12 @@ class FieldParams:
     resolution: int = 256
     levels: int = 3  # coarse-to-fine levels of the sparse field, each twice as fine
     samples_per_ray: int = 64  # dense field only; the sparse one marches at half a voxel
-    rays_per_batch: int = 2048
-    iterations: int = 300  # over all levels; the dense box at 64^3: IoU 0.93 by 100, 0.95 by 200
+    # Training rays per step and steps (over all levels). Many small batches fit better than
+    # a few large ones for the same rays (test_training_budget): chair2 at 256 px, 2048 x 300
+    # gave volume IoU 0.602, 1024 x 600 0.641, 512 x 1200 0.656, 1024 x 900 0.669 (1.2 times
+    # the CPU time of 2048 x 300 with the slower corner gather of before). The dense box at 64^3: IoU 0.93 by 100 steps, 0.95 by 200.
+    rays_per_batch: int = 1024
+    iterations: int = 900
     learning_rate: float = 0.1
     tv_weight: float = 1e-4  # total variation on density: suppresses floaters
     background: float = 1.0  # background grey level in [0, 1] of the training images

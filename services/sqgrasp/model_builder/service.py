@@ -31,7 +31,9 @@ from ..store.base import ArtifactRef, ArtifactStore, cached, provenance
 log = logging.getLogger(__name__)
 
 IMAGES_VERSION = "1"
-MODEL_VERSION = "2"  # 2: the build's camera poses are kept (ModelBuilding.model_views)
+# 2: the build's camera poses are kept (ModelBuilding.model_views); 3: the field trains
+# 900 steps of 1024 rays (was 300 of 2048), a different mesh from the same request.
+MODEL_VERSION = "3"
 
 MIN_IMAGES = 3
 MAX_IMAGES = 400

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from mb_scene import ELEVATIONS, SMALL
+from mb_scene import ELEVATIONS, SMALL, true_depth_views
 
 from sqgrasp.model_builder.build import BuildOptions, extract_surface
-from sqgrasp.model_builder.camera import camera_rays, orbit_poses
+from sqgrasp.model_builder.camera import orbit_poses
 from sqgrasp.model_builder.coarse_to_fine import (
     TrainingViews,
     fused_values,
@@ -24,22 +24,12 @@ from sqgrasp.model_builder.coarse_to_fine import (
     silhouette_value,
 )
 from sqgrasp.model_builder.quality import mesh_volume_iou
-from sqgrasp.model_builder.render import render
 from sqgrasp.model_builder.sparse_field import Lattice
 
 
 def _scene(mesh: trimesh.Trimesh) -> tuple[TrainingViews, list[np.ndarray]]:
     """24 views from 0.6 m: masks and true ray distances [m] (inf off the object)."""
-    poses = orbit_poses(24, 0.6, ELEVATIONS)
-    ims, masks, depths = [], [], []
-    for pose in poses:
-        rgb, z = render(mesh, SMALL, pose)
-        _, d = camera_rays(SMALL, pose)
-        along_axis = (d @ pose[:3, :3])[:, 2].reshape(z.shape)  # z-depth per unit distance
-        ims.append(rgb)
-        masks.append(z > 0)
-        depths.append(np.where(z > 0, z / along_axis, np.inf))
-    return TrainingViews(ims, masks, poses, SMALL), depths
+    return true_depth_views(mesh, orbit_poses(24, 0.6, ELEVATIONS))
 
 
 def _rule_mesh(mesh: trimesh.Trimesh, cells: int) -> tuple[trimesh.Trimesh, TrainingViews]:
