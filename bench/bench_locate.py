@@ -18,8 +18,9 @@ would take: the work is single-threaded but for numpy's matrix products).
 Baseline in the same run: the colour-only pose from the single closest reference
 (``pool=1``, as the paper's code), on the same views.
 
-Run: ``.venv/bin/python bench/bench_locate.py [--views N] [--objects a b ...] [--seed S]``
-(the default, 12 views per object, takes ~10 min on 2 cores).
+Run: ``.venv/bin/python bench/bench_locate.py [--views N] [--objects a b ...] [--seed S ...]``
+(the default, 12 views per object, takes ~10 min on 2 cores; each further seed reuses the
+references, made once per object).
 """
 
 from __future__ import annotations
@@ -40,12 +41,18 @@ from sqgrasp.model_builder.camera import SPOT_HAND_CAMERA, look_at
 from sqgrasp.model_builder.render import render
 from sqgrasp.perception.locate import locate
 from sqgrasp.perception.object_pose import sift_features, solve_pnp
-from sqgrasp.perception.references import N_VIEWS, rendered_references, texture_cell
+from sqgrasp.perception.references import (
+    N_VIEWS,
+    ReferenceSet,
+    rendered_references,
+    texture_cell,
+)
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 SUN = np.array([-0.6, -0.3, 0.75])
 QUERY_LIGHT = {"light": SUN / np.linalg.norm(SUN), "ambient": 0.2, "gain": 0.85}
 OCCLUDED_SHARE = 0.2
+MODES = ("pool=1", "colour", "depth")
 
 
 def scenes(names: list[str] | None) -> dict[str, trimesh.Trimesh]:
@@ -102,7 +109,16 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--objects", nargs="*", default=None)
     ap.add_argument("--reference-views", type=int, default=N_VIEWS)
-    ap.add_argument("--seed", type=int, default=1, help="the query views' seed (default 1)")
+    ap.add_argument(
+        "--seed", type=int, nargs="+", default=[1], help="the query views' seeds (default 1)"
+    )
+    ap.add_argument(
+        "--modes",
+        nargs="+",
+        default=list(MODES),
+        choices=MODES,
+        help="pool=1 (the baseline), colour, depth (default all)",
+    )
     args = ap.parse_args()
     print(
         f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f} (s: wall seconds per locate; cpu s: this process's CPU seconds, the wall time on an idle machine)"
@@ -110,84 +126,98 @@ def main() -> None:
     meshes = scenes(args.objects)
     names = list(meshes)
     header = (
-        f"{'object':<9} {'mode':<10} {'found':>6} {'r med':>6} {'r max':>6} {'t med %':>7} "
+        f"{'object':<9} {'seed':>4} {'mode':<10} {'found':>6} {'r med':>6} {'r max':>6} {'t med %':>7} "
         f"{'5deg/5%':>8} {'off':>4} {'wrong':>6} {'blank':>6} {'s med':>6} {'s max':>6} "
         f"{'cpu s':>6}"
     )
     print(header + "\n" + "-" * len(header))
     blank = np.full((SPOT_HAND_CAMERA.height, SPOT_HAND_CAMERA.width, 3), 255, np.uint8)
-    views = {k: queries(m, args.views, seed=args.seed) for k, m in meshes.items()}
     for j, name in enumerate(names):
         t0 = time.perf_counter()
         refs = rendered_references(meshes[name], n_views=args.reference_views)
         t_refs = time.perf_counter() - t0
-        other = views[names[(j + 1) % len(names)]] if len(names) > 1 else []
-        for mode in ("pool=1", "colour", "depth"):
-            rot, rel, secs, cpu, found = [], [], [], [], 0
-            for rgb, depth, pose, dist, _ in views[name]:
-                t0, c0 = time.perf_counter(), time.process_time()
-                try:
-                    if mode == "pool=1":
-                        sol = solve_pnp(
-                            sift_features(rgb), list(refs.views), SPOT_HAND_CAMERA, pool=1
-                        )
-                        est = np.linalg.inv(sol.camera_from_object)
-                    else:
-                        d = depth if mode == "depth" else None
-                        est = locate(
-                            rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=d
-                        ).object_from_camera
-                except FailedPrecondition:
-                    secs.append(time.perf_counter() - t0)
-                    cpu.append(time.process_time() - c0)
-                    rot.append(180.0)
-                    rel.append(1.0)
-                    continue
+        for seed in args.seed:
+            other = names[(j + 1) % len(names)]
+            run_seed(name, other, meshes, refs, args.views, seed, blank, args.modes)
+        print(
+            f"{'':<9} references: {len(refs.views)} views, {refs.keypoints} keypoints, {t_refs:.1f} s (once per object)"
+        )
+
+
+def run_seed(
+    name: str,
+    other_name: str,
+    meshes: dict[str, trimesh.Trimesh],
+    refs: ReferenceSet,
+    n_views: int,
+    seed: int,
+    blank: np.ndarray,
+    modes: list[str],
+) -> None:
+    """One row per mode: ``name``'s views of ``seed`` against its references ``refs``, and
+    ``other_name``'s views (the same seed) and a blank frame, to be refused."""
+    views = {k: queries(meshes[k], n_views, seed=seed) for k in {name, other_name}}
+    other = views[other_name] if other_name != name else []
+    for mode in modes:
+        rot, rel, secs, cpu, found = [], [], [], [], 0
+        for rgb, depth, pose, dist, _ in views[name]:
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                if mode == "pool=1":
+                    sol = solve_pnp(sift_features(rgb), list(refs.views), SPOT_HAND_CAMERA, pool=1)
+                    est = np.linalg.inv(sol.camera_from_object)
+                else:
+                    d = depth if mode == "depth" else None
+                    est = locate(rgb, SPOT_HAND_CAMERA, np.eye(4), refs, depth=d).object_from_camera
+            except FailedPrecondition:
                 secs.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
-                found += 1
-                r, t = errors(est, pose)
-                rot.append(r)
-                rel.append(t / dist)
-            wrong = blank_ok = 0
-            if mode != "pool=1":
-                for rgb, depth, *_ in other:
-                    try:
-                        locate(
-                            rgb,
-                            SPOT_HAND_CAMERA,
-                            np.eye(4),
-                            refs,
-                            depth=depth if mode == "depth" else None,
-                        )
-                    except FailedPrecondition:
-                        wrong += 1
+                rot.append(180.0)
+                rel.append(1.0)
+                continue
+            secs.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+            found += 1
+            r, t = errors(est, pose)
+            rot.append(r)
+            rel.append(t / dist)
+        wrong = blank_ok = 0
+        if mode != "pool=1":
+            for rgb, depth, *_ in other:
                 try:
                     locate(
-                        blank,
+                        rgb,
                         SPOT_HAND_CAMERA,
                         np.eye(4),
                         refs,
-                        depth=np.zeros(blank.shape[:2]) if mode == "depth" else None,
+                        depth=depth if mode == "depth" else None,
                     )
                 except FailedPrecondition:
-                    blank_ok = 1
-            rot_a, rel_a = np.array(rot), np.array(rel)
-            within = np.mean((rot_a <= 5.0) & (rel_a <= 0.05))
-            # Found but outside 5 deg / 5 %: a wrong pose given (a refusal is 180 deg, 100 %).
-            off = found - int(np.count_nonzero((rot_a <= 5.0) & (rel_a <= 0.05)))
-            print(
-                f"{name:<9} {mode:<10} {found:>3}/{len(rot):<2} {np.median(rot_a):6.2f} "
-                f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% {off:>4} "
-                + (
-                    f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 "
-                    if mode != "pool=1"
-                    else f"{'-':>6} {'-':>6} "
+                    wrong += 1
+            try:
+                locate(
+                    blank,
+                    SPOT_HAND_CAMERA,
+                    np.eye(4),
+                    refs,
+                    depth=np.zeros(blank.shape[:2]) if mode == "depth" else None,
                 )
-                + f"{np.median(secs):6.2f} {np.max(secs):6.2f} {np.median(cpu):6.2f}"
-            )
+            except FailedPrecondition:
+                blank_ok = 1
+        rot_a, rel_a = np.array(rot), np.array(rel)
+        within = np.mean((rot_a <= 5.0) & (rel_a <= 0.05))
+        # Found but outside 5 deg / 5 %: a wrong pose given (a refusal is 180 deg, 100 %).
+        off = found - int(np.count_nonzero((rot_a <= 5.0) & (rel_a <= 0.05)))
         print(
-            f"{'':<9} references: {len(refs.views)} views, {refs.keypoints} keypoints, {t_refs:.1f} s (once per object)"
+            f"{name:<9} {seed:>4} {mode:<10} {found:>3}/{len(rot):<2} {np.median(rot_a):6.2f} "
+            f"{rot_a.max():6.2f} {100 * np.median(rel_a):7.3f} {100 * within:7.0f}% {off:>4} "
+            + (
+                f"{wrong:>3}/{len(other):<2} {blank_ok:>4}/1 "
+                if mode != "pool=1"
+                else f"{'-':>6} {'-':>6} "
+            )
+            + f"{np.median(secs):6.2f} {np.max(secs):6.2f} {np.median(cpu):6.2f}",
+            flush=True,
         )
 
 

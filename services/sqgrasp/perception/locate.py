@@ -2,7 +2,9 @@
 depth image, point-to-plane ICP against the mesh and a check that the pose explains the depth.
 
 The colour step (``object_pose.solve_pnp``) gives ``camera_from_object`` with its PnP
-inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ..."); without
+inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ..."): on the grey
+level's SIFT keypoints first, and with those of two colour channels added when that gives
+fewer than ``object_pose.AMBIGUITY_BELOW`` inliers or none (``colour_features``); without
 depth it also refuses a pose whose rotation its inliers leave uncertain by more than
 ``object_pose.MAX_ROTATION_STD_DEG`` (``check_rotation_certain``).
 With depth, the object's points in the depth image (inside the mask, if any, and within the
@@ -35,10 +37,12 @@ from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform
 from ..model_builder.camera import Intrinsics
 from .object_pose import (
+    AMBIGUITY_BELOW,
     MIN_INLIERS,
-    WIDER_POOL,
+    PnPSolution,
     _check_image,
     check_rotation_certain,
+    colour_features,
     reprojection_rms,
     sift_features,
     solve_pnp,
@@ -139,15 +143,21 @@ def locate(
     mask = None if mask is None else _check_mask(mask, intr)
     views = list(refs.views)
     stacked = refs.stacked
+    grey = sift_features(rgb, mask=mask)
     try:
-        sol = solve_pnp(sift_features(rgb, mask=mask), views, intr, min_inliers, stacked=stacked)
+        sol: PnPSolution | None = solve_pnp(grey, views, intr, min_inliers, stacked=stacked)
     except FailedPrecondition:
-        # A far or thin object has too few keypoints at the image's own scale: once more on
-        # the upsampled image (4x the SIFT time, only when the first try failed), and only
-        # then, on those finer features, the wider pool of references (the last resort:
-        # more outliers, so checked for ambiguity).
-        query = sift_features(rgb, mask=mask, upsample=True)
-        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked, wider_pool=WIDER_POOL)
+        sol = None
+    if sol is None or sol.inliers < AMBIGUITY_BELOW:
+        # Too few grey matches, or a pose on few inliers (a wrong, 180-deg turned table pose
+        # had 22): the colour channels' keypoints join the grey ones, and their pose is the
+        # answer (its matches include the grey ones), or their refusal. It costs 2 more SIFT
+        # passes, so only here.
+        query = grey.join(colour_features(rgb, mask=mask))
+        # No further try: the upsampled image with the wider pool of references, main's last
+        # resort, gave no true pose in bench_locate's seeds 1-4 once the colour channels were
+        # in, and the only wrong-object poses (chair6 seen as chair2, 15-16 inliers).
+        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked)
     camera_from_object = sol.camera_from_object
     fractions = (float("nan"),) * 3
     if depth is None:

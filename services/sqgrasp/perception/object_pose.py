@@ -8,7 +8,10 @@ places the object: ``world_from_object = world_from_camera @ camera_from_object`
 
 Departures from the reference code: SIFT (pycolmap, CPU) instead
 of LoFTR (CUDA-only there), on the log of the grey level (``LOG_EPS``: a light from another
-side than the references' scales a face's levels, which the log makes an offset); matches are mutual nearest neighbours with Lowe's ratio test;
+side than the references' scales a face's levels, which the log makes an offset), and, where
+the grey level gives too few matches, on two log-opponent colour channels as well
+(``colour_features``: a shading factor cancels out of them); matches are mutual nearest
+neighbours with Lowe's ratio test, within one channel;
 the matches of the best few references by match count go into one PnP (their 3-D points
 are all in the object frame); PnP is pycolmap's LO-RANSAC with a non-linear refinement, and
 its failure is reported (the reference ignores ``solvePnPRansac``'s flag); the 3-D points
@@ -59,23 +62,65 @@ _MARGIN_PX = 24  # around a mask's box: beyond SIFT's descriptor windows at the 
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
 
 
+# Image channels SIFT runs on: a keypoint matches only keypoints of its own channel.
+GREY = 0  # log grey level (_grey)
+OPPONENT = (1, 2)  # log-opponent colours (log R - log G, log R + log G - 2 log B: _opponent)
+# The opponent channels' range mapped to SIFT's [0, 1] (the texture's colours span about
+# +-1 in log R - log G; a white or grey surface is 0.5).
+OPPONENT_RANGE = 2.0
+
+
+def _channels_of(channel: NDArray[np.int8], n: int, what: str) -> NDArray[np.int8]:
+    """``channel`` (n,) int8, or GREY for all n keypoints when it is empty."""
+    c = np.asarray(channel, dtype=np.int8)
+    if c.size == 0:
+        return np.full(n, GREY, dtype=np.int8)
+    if c.shape != (n,):
+        raise InvalidInput(f"{what} channel must be ({n},), got {c.shape}")
+    return c
+
+
+def _no_channel() -> NDArray[np.int8]:
+    return np.zeros(0, dtype=np.int8)
+
+
 @dataclass(frozen=True)
 class Features:
-    """SIFT keypoints (n, 2) [px] and unit descriptors (n, 128) float32 of one image."""
+    """SIFT keypoints (n, 2) [px] and unit descriptors (n, 128) float32 of one image, and
+    each one's image channel (n,) int8 (``GREY``, ``OPPONENT``; default all grey)."""
 
     xy: NDArray[np.float64]
     descriptors: NDArray[np.float32]
+    channel: NDArray[np.int8] = field(default_factory=_no_channel)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "channel", _channels_of(self.channel, len(self.xy), "feature"))
+
+    def join(self, other: Features) -> Features:
+        """These keypoints, then ``other``'s (another channel of the same image)."""
+        return Features(
+            np.concatenate([self.xy, other.xy]),
+            np.concatenate([self.descriptors, other.descriptors]),
+            np.concatenate([self.channel, other.channel]),
+        )
 
 
 @dataclass(frozen=True)
 class LiftedView:
     """What matching and PnP use of a reference view: its keypoints that lie on the model,
-    as object-frame points (n, 3) [m] with unit SIFT descriptors (n, 128) float32, and the
-    view's ``object_from_camera`` (4, 4)."""
+    as object-frame points (n, 3) [m] with unit SIFT descriptors (n, 128) float32 and their
+    image channel (n,) int8 (default all ``GREY``), and the view's ``object_from_camera``
+    (4, 4)."""
 
     points: FloatArray
     descriptors: NDArray[np.float32]
     object_from_camera: FloatArray
+    channel: NDArray[np.int8] = field(default_factory=_no_channel)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "channel", _channels_of(self.channel, len(self.points), "reference")
+        )
 
 
 @dataclass(frozen=True)
@@ -137,43 +182,89 @@ def sift_features(
     mask: NDArray[np.bool_] | None = None,
     upsample: bool | None = None,
 ) -> Features:
-    """SIFT (pycolmap, CPU) on the grey image of (h, w, 3) uint8 ``rgb``; with a (h, w) bool
-    ``mask``, on the mask's box only, keeping the keypoints on the mask.
+    """SIFT (pycolmap, CPU) on the log grey image of (h, w, 3) uint8 ``rgb`` (``_grey``);
+    with a (h, w) bool ``mask``, on the mask's box only, keeping the keypoints on the mask.
 
     From 640 px wide up, the first octave is the image itself, not its 2x upsampling
     (COLMAP's default): 4-5x less work, and the finest features it gives up are finer than
     a textured object's detail at hand-camera distances. Smaller images are upsampled, as
     their objects are a few dozen pixels across.
     """
-    import pycolmap  # heavy import, only when poses are estimated
+    return _sift_channels(rgb, [(GREY, _grey(rgb))], max_features, mask, upsample)
 
+
+def colour_features(
+    rgb: NDArray[np.uint8], mask: NDArray[np.bool_] | None = None, upsample: bool | None = None
+) -> Features:
+    """SIFT as :func:`sift_features` does, on each of the two log-opponent colour channels of
+    ``rgb`` (``_opponent``; channels ``OPPONENT``, ``MAX_FEATURES`` each).
+
+    Why: the grey level mixes three colours into one, and neighbouring surfaces of different
+    hues but alike in brightness (most of a randomly coloured texture: the grey level's
+    spread is 0.67 of one channel's) leave it nearly flat. Two close, low views of a table
+    (bench_locate seed 2) gave 8 and 2 PnP inliers on the grey level alone, 162 and 267
+    with these two channels added. Being differences of logs, they do not see a shading
+    factor."""
+    o1, o2 = _opponent(rgb)
+    return _sift_channels(rgb, [(OPPONENT[0], o1), (OPPONENT[1], o2)], MAX_FEATURES, mask, upsample)
+
+
+def _sift_channels(
+    rgb: NDArray[np.uint8],
+    images: list[tuple[int, NDArray[np.float32]]],
+    max_features: int,
+    mask: NDArray[np.bool_] | None,
+    upsample: bool | None,
+) -> Features:
+    """The keypoints of SIFT on each (channel, (h, w) float32 image in [0, 1]) of ``rgb``,
+    joined; with ``mask``, on its box only, keeping the keypoints on the mask."""
+    up = rgb.shape[1] < 640 if upsample is None else upsample
+    box = (0, rgb.shape[0], 0, rgb.shape[1])
     if mask is not None:  # SIFT on the mask's box only (a margin for the descriptors)
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         if not len(rows):
             return Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
         h, w = mask.shape
-        r0, r1 = max(0, rows[0] - _MARGIN_PX), min(h, rows[-1] + 1 + _MARGIN_PX)
-        c0, c1 = max(0, cols[0] - _MARGIN_PX), min(w, cols[-1] + 1 + _MARGIN_PX)
-        up = rgb.shape[1] < 640 if upsample is None else upsample
-        f = sift_features(np.ascontiguousarray(rgb[r0:r1, c0:c1]), max_features, upsample=up)
-        xy = f.xy + [c0, r0]
-        keep = mask[
-            np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
-        ]
-        return Features(xy[keep], f.descriptors[keep])
-    grey = _grey(rgb)
+        box = (
+            max(0, rows[0] - _MARGIN_PX),
+            min(h, rows[-1] + 1 + _MARGIN_PX),
+            max(0, cols[0] - _MARGIN_PX),
+            min(w, cols[-1] + 1 + _MARGIN_PX),
+        )
+    r0, r1, c0, c1 = box
+    xys, descs, chans = [], [], []
+    for channel, image in images:
+        xy, desc = _sift(np.ascontiguousarray(image[r0:r1, c0:c1]), max_features, up)
+        xy = xy + [c0, r0]
+        if mask is not None:
+            h, w = mask.shape
+            keep = mask[
+                np.clip(xy[:, 1].astype(int), 0, h - 1), np.clip(xy[:, 0].astype(int), 0, w - 1)
+            ]
+            xy, desc = xy[keep], desc[keep]
+        xys.append(xy)
+        descs.append(desc)
+        chans.append(np.full(len(xy), channel, dtype=np.int8))
+    return Features(np.concatenate(xys), np.concatenate(descs), np.concatenate(chans))
+
+
+def _sift(
+    image: NDArray[np.float32], max_features: int, upsample: bool
+) -> tuple[FloatArray, NDArray[np.float32]]:
+    """Keypoints (n, 2) [px] and unit descriptors (n, 128) of one (h, w) float32 image."""
+    import pycolmap  # heavy import, only when poses are estimated
+
     opts = pycolmap.FeatureExtractionOptions()
     opts.use_gpu = False
     opts.num_threads = 1  # deterministic
     opts.sift.max_num_features = max_features
-    upsample = rgb.shape[1] < 640 if upsample is None else upsample
     opts.sift.first_octave = -1 if upsample else 0
     with quiet_colmap():
-        kp, desc = pycolmap.Sift(opts, device=pycolmap.Device.cpu).extract(grey)
-    xy = np.asarray(kp[:, :2], dtype=np.float64)
-    desc = np.asarray(desc, dtype=np.float32)
+        kp, desc = pycolmap.Sift(opts, device=pycolmap.Device.cpu).extract(image)
+    xy = np.asarray(kp[:, :2], dtype=np.float64).reshape(-1, 2)
+    desc = np.asarray(desc, dtype=np.float32).reshape(-1, 128)
     norms = np.linalg.norm(desc, axis=1, keepdims=True)
-    return Features(xy, desc / np.maximum(norms, 1e-12))
+    return xy, desc / np.maximum(norms, 1e-12)
 
 
 def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
@@ -184,24 +275,50 @@ def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
     return np.ascontiguousarray((np.log(grey + LOG_EPS) - lo) / (hi - lo), dtype=np.float32)
 
 
+def _opponent(rgb: NDArray[np.uint8]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The two log-opponent colour images (h, w) float32 in [0, 1] of (h, w, 3) uint8 ``rgb``:
+    ``(log R - log G) / sqrt 2`` and ``(log R + log G - 2 log B) / sqrt 6`` (each level + LOG_EPS,
+    as the grey level's), mapped from +-OPPONENT_RANGE; a grey pixel is 0.5 in both. A
+    shading factor on a pixel adds the same log to R, G and B, so it drops out."""
+    log = np.log(rgb.astype(np.float32) / 255.0 + LOG_EPS)
+    r, g, b = log[..., 0], log[..., 1], log[..., 2]
+    o1 = (r - g) / np.sqrt(2.0)
+    o2 = (r + g - 2.0 * b) / np.sqrt(6.0)
+
+    def unit(o: NDArray[np.float32]) -> NDArray[np.float32]:
+        out = np.clip(0.5 + o / (2.0 * OPPONENT_RANGE), 0.0, 1.0)
+        return np.ascontiguousarray(out, dtype=np.float32)
+
+    return unit(o1), unit(o2)
+
+
 def _features_on_the_object(view: ReferenceView) -> Features:
-    """SIFT of the view on the object (depth > 0): only its box is searched, a fraction of
-    the time for a view where the object fills part of the frame."""
+    """SIFT of the view on the object (depth > 0), grey and colour channels (a query uses
+    the colour ones only when the grey level is not enough): only the object's box is
+    searched, a fraction of the time for a view where the object fills part of the frame."""
     upsample = view.rgb.shape[1] < 640 if view.upsample is None else view.upsample
-    return sift_features(view.rgb, mask=view.depth > 0, upsample=upsample)
+    on = view.depth > 0
+    grey = sift_features(view.rgb, mask=on, upsample=upsample)
+    return grey.join(colour_features(view.rgb, mask=on, upsample=upsample))
 
 
 def match(
     a: Features | LiftedView, b: Features | LiftedView, ratio: float = RATIO
 ) -> NDArray[np.intp]:
-    """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test.
+    """(m, 2) index pairs (into a, into b): mutual nearest neighbours passing the ratio test,
+    within each image channel (grey pairs first, then each colour channel's).
 
     The descriptors are unit vectors, so the nearest is the largest dot product (one matrix
     product, exact: the same pairs a k-d tree gives) and ``|a - b|^2 = 2 - 2 a.b``.
     """
-    if len(a.descriptors) < 2 or len(b.descriptors) < 2:
-        return np.zeros((0, 2), dtype=np.intp)
-    return _mutual_ratio_pairs(a.descriptors @ b.descriptors.T, ratio)
+    out = []
+    for c in np.unique(a.channel):
+        ia, ib = np.flatnonzero(a.channel == c), np.flatnonzero(b.channel == c)
+        if len(ia) < 2 or len(ib) < 2:
+            continue
+        p = _mutual_ratio_pairs(a.descriptors[ia] @ b.descriptors[ib].T, ratio)
+        out.append(np.stack([ia[p[:, 0]], ib[p[:, 1]]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.intp)
 
 
 def _mutual_ratio_pairs(sim: NDArray[np.float32], ratio: float) -> NDArray[np.intp]:
@@ -220,39 +337,62 @@ def _mutual_ratio_pairs(sim: NDArray[np.float32], ratio: float) -> NDArray[np.in
 
 
 @dataclass(frozen=True)
-class StackedDescriptors:
-    """The references' descriptors in one (n, 128) float32 matrix, view ``k``'s rows being
-    ``offsets[k]:offsets[k + 1]``: matching a query against every view is then one matrix
-    product (one BLAS call instead of one per view: on a busy machine the per-call thread
-    start-up of BLAS cost 40x the arithmetic)."""
+class ChannelStack:
+    """One image channel's descriptors of every view in one (n, 128) float32 matrix: view
+    ``k``'s rows are ``offsets[k]:offsets[k + 1]``, and ``rows`` (n,) gives each row's index
+    in its view's arrays."""
 
     descriptors: NDArray[np.float32]
     offsets: NDArray[np.intp]
+    rows: NDArray[np.intp]
+
+
+@dataclass(frozen=True)
+class StackedDescriptors:
+    """The references' descriptors, per image channel (:class:`ChannelStack`) for the
+    ``n_views`` views: matching a query against every view is then one matrix product per
+    channel the query has (one BLAS call instead of one per view: on a busy machine the
+    per-call thread start-up of BLAS cost 40x the arithmetic)."""
+
+    channels: dict[int, ChannelStack]
+    n_views: int
 
     @classmethod
     def of(cls, views: list[LiftedView] | tuple[LiftedView, ...]) -> StackedDescriptors:
-        offsets = np.zeros(len(views) + 1, dtype=np.intp)
-        offsets[1:] = np.cumsum([len(v.descriptors) for v in views])
-        stacked = [v.descriptors for v in views] or [np.zeros((0, 128), np.float32)]
-        return cls(np.ascontiguousarray(np.concatenate(stacked), dtype=np.float32), offsets)
+        present = np.unique(np.concatenate([v.channel for v in views] or [_no_channel()]))
+        channels = {}
+        for c in present.tolist():
+            rows = [np.flatnonzero(v.channel == c) for v in views]
+            offsets = np.zeros(len(views) + 1, dtype=np.intp)
+            offsets[1:] = np.cumsum([len(r) for r in rows])
+            desc = np.concatenate([v.descriptors[r] for v, r in zip(views, rows, strict=True)])
+            channels[int(c)] = ChannelStack(
+                np.ascontiguousarray(desc, dtype=np.float32),
+                offsets,
+                np.concatenate(rows).astype(np.intp),
+            )
+        return cls(channels, len(views))
 
 
 def match_views(
     query: Features, stacked: StackedDescriptors, ratio: float = RATIO
 ) -> list[NDArray[np.intp]]:
-    """:func:`match` of ``query`` with each view of ``stacked``: the same pairs, one product."""
+    """:func:`match` of ``query`` with each view of ``stacked``: the same pairs, one product
+    per channel."""
+    found: list[list[NDArray[np.intp]]] = [[] for _ in range(stacked.n_views)]
+    for c in np.unique(query.channel).tolist():
+        block = stacked.channels.get(int(c))
+        qi = np.flatnonzero(query.channel == c)
+        if block is None or len(qi) < 2:
+            continue
+        sim = query.descriptors[qi] @ block.descriptors.T
+        off = block.offsets
+        for k in range(stacked.n_views):
+            if off[k + 1] - off[k] >= 2:
+                p = _mutual_ratio_pairs(sim[:, off[k] : off[k + 1]], ratio)
+                found[k].append(np.stack([qi[p[:, 0]], block.rows[off[k] + p[:, 1]]], axis=1))
     empty = np.zeros((0, 2), dtype=np.intp)
-    n_views = len(stacked.offsets) - 1
-    if len(query.descriptors) < 2:
-        return [empty] * n_views
-    sim = query.descriptors @ stacked.descriptors.T
-    off = stacked.offsets
-    return [
-        _mutual_ratio_pairs(sim[:, off[k] : off[k + 1]], ratio)
-        if off[k + 1] - off[k] >= 2
-        else empty
-        for k in range(n_views)
-    ]
+    return [np.concatenate(f) if f else empty for f in found]
 
 
 def lift(view: ReferenceView) -> LiftedView:
@@ -270,7 +410,8 @@ def lift(view: ReferenceView) -> LiftedView:
     k = view.intrinsics
     cam = np.stack([(xy[:, 0] - k.cx) / k.fx * z, (xy[:, 1] - k.cy) / k.fy * z, z], axis=1)
     obj = cam @ view.object_from_camera[:3, :3].T + view.object_from_camera[:3, 3]
-    return LiftedView(obj[ok], view.features.descriptors[ok], view.object_from_camera)
+    f = view.features
+    return LiftedView(obj[ok], f.descriptors[ok], view.object_from_camera, f.channel[ok])
 
 
 def _pnp(
@@ -345,7 +486,7 @@ def solve_pnp(
             raise InvalidInput(f"pool must be an integer >= 1, got {p!r}")
     if stacked is None:
         stacked = StackedDescriptors.of(references)
-    elif len(stacked.offsets) != len(references) + 1:
+    elif stacked.n_views != len(references):
         raise InvalidInput("the stacked descriptors are not those of the references")
     pairs = match_views(query, stacked)
     by_matches = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))

@@ -45,7 +45,8 @@ from .object_pose import (
 
 FloatArray = NDArray[np.float64]
 
-REFERENCES_VERSION = "2"  # 2: the log-grey SIFT (object_pose.LOG_EPS) and the near views
+# 2: the log-grey SIFT (object_pose.LOG_EPS) and the near views; 3: colour channels' SIFT
+REFERENCES_VERSION = "3"
 N_VIEWS = 80  # rendered views: ~18 deg apart on the band of the sphere (Settings.reference_views)
 # And n_views * NEAR_SHARE views nearer, at NEAR_DISTANCE of the reference distance (a 1.1 m
 # table: 1.5 m), on the band a hand camera looks from: a near view's perspective (the near

@@ -185,8 +185,8 @@ def decode_images(payload: bytes) -> tuple[list[str], list[bytes], list[np.ndarr
 # --- pose-estimation references ------------------------------------------------------
 def encode_references(refs: ReferenceSet) -> bytes:
     """The views' keypoints concatenated (points (n, 3) float64, descriptors (n, 128)
-    float16: half the bytes, 1e-3 of a unit descriptor) with per-view offsets and poses,
-    and the surface samples. The descriptors are the one lossy part: the Engine always uses
+    float16: half the bytes, 1e-3 of a unit descriptor; image channels (n,) int8) with
+    per-view offsets and poses, and the surface samples. The descriptors are the one lossy part: the Engine always uses
     the decoded set, so stored and fresh sets answer alike."""
     offsets = np.zeros(len(refs.views) + 1, dtype=np.int64)
     offsets[1:] = np.cumsum([len(v.points) for v in refs.views])
@@ -195,6 +195,7 @@ def encode_references(refs: ReferenceSet) -> bytes:
         offsets=offsets,
         points=np.concatenate([v.points for v in refs.views]).astype(np.float64),
         descriptors=np.concatenate([v.descriptors for v in refs.views]).astype(np.float16),
+        channel=np.concatenate([v.channel for v in refs.views]).astype(np.int8),
         poses=np.stack([v.object_from_camera for v in refs.views]),
         surface_points=refs.surface_points,
         surface_normals=refs.surface_normals,
@@ -208,20 +209,21 @@ def decode_references(payload: bytes) -> ReferenceSet:
     from ..perception.references import ReferenceSet
 
     names = ("offsets", "points", "descriptors", "poses", "surface_points", "surface_normals")
-    a = _unpack("references", payload, (*names, "box", "source"))
+    a = _unpack("references", payload, (*names, "channel", "box", "source"))
     off = a["offsets"]
     n = int(off[-1]) if len(off) else -1
     if (
         len(off) < 2
         or a["points"].shape != (n, 3)
         or a["descriptors"].shape != (n, 128)
+        or a["channel"].shape != (n,)
         or a["poses"].shape != (len(off) - 1, 4, 4)
         or a["box"].shape != (4,)
     ):
         raise InvalidInput("references payload has inconsistent array shapes")
     desc = a["descriptors"].astype(np.float32)
     views = tuple(
-        LiftedView(a["points"][i:j], desc[i:j], a["poses"][k])
+        LiftedView(a["points"][i:j], desc[i:j], a["poses"][k], a["channel"][i:j])
         for k, (i, j) in enumerate(zip(off[:-1], off[1:], strict=True))
     )
     return ReferenceSet(

@@ -103,3 +103,47 @@ def test_a_coloured_mesh_is_located_by_its_colours(coloured) -> None:
     grey, _, _ = _view(coloured, 75.0, 20.0, 1.7, colours=False)
     with pytest.raises(FailedPrecondition, match="no reliable pose"):
         locate(grey, CAMERA, np.eye(4), refs)
+
+
+def _isoluminant_box() -> trimesh.Trimesh:
+    """The 0.6 x 0.4 x 0.8 m box of ~4 cm triangles, each a seeded random hue of one grey
+    level (0.299 R + 0.587 G + 0.114 B = 0.5): its grey image is flat but for the shading."""
+    box = trimesh.creation.box((0.6, 0.4, 0.8))
+    v, f = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, max_edge=0.06)
+    w = np.array([0.299, 0.587, 0.114])
+    plane = np.linalg.svd(w[None])[2][1:]  # (2, 3): the colour directions of no grey change
+    rng = np.random.default_rng(4)
+    colours = []
+    while len(colours) < len(f):
+        c = 0.5 + rng.uniform(-0.6, 0.6, 2) @ plane
+        if np.all((c > 0.08) & (c < 0.98)):
+            colours.append(c)
+    rgb = np.round(255 * np.array(colours)).astype(np.uint8)
+    return trimesh.Trimesh(v, f, face_colors=rgb, process=False)
+
+
+def test_hues_alike_in_brightness_are_told_apart_by_the_colour_channels() -> None:
+    """The cause of the table's failed close, low views (bench_locate seeds 2-4): its
+    neighbouring texture cells differ in hue more than in grey level. On the isoluminant box
+    the grey keypoints alone give no pose; with the colour channels' (colour_features)
+    locate recovers the known pose."""
+    from sqgrasp.perception import object_pose as op
+
+    box = _isoluminant_box()
+    assert own_colours(box) is not None
+    refs = rendered_references(box, CAMERA, n_views=12)
+    rgb, depth, pose = _view(box, 75.0, 20.0, 1.7)
+    grey = op.sift_features(rgb)
+    colour = op.colour_features(rgb)
+    assert len(colour.xy) > 3 * len(grey.xy), (len(colour.xy), len(grey.xy))
+    with pytest.raises(FailedPrecondition, match="no reliable pose"):
+        op.solve_pnp(grey, list(refs.views), CAMERA, stacked=refs.stacked)
+    found = locate(rgb, CAMERA, np.eye(4), refs)
+    assert found.inliers >= op.AMBIGUITY_BELOW
+    turn = np.degrees(
+        np.arccos(
+            np.clip((np.trace(found.object_from_camera[:3, :3].T @ pose[:3, :3]) - 1) / 2, -1, 1)
+        )
+    )
+    assert turn < 1.0
+    np.testing.assert_allclose(found.object_from_camera[:3, 3], pose[:3, 3], atol=0.02)

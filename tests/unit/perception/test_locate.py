@@ -14,6 +14,7 @@ from sqgrasp.model_builder.camera import Intrinsics, look_at, sphere_poses
 from sqgrasp.model_builder.render import render
 from sqgrasp.model_builder.synthetic import encode_png
 from sqgrasp.perception import inputs
+from sqgrasp.perception import object_pose as op
 from sqgrasp.perception import references as references_module
 from sqgrasp.perception.locate import locate, refine_with_depth
 from sqgrasp.perception.references import reference_distance, rendered_references, texture_cell
@@ -160,6 +161,9 @@ def test_references_round_trip_through_their_codec(refs) -> None:
     for a, b in zip(refs.views, back.views, strict=True):
         np.testing.assert_array_equal(a.points, b.points)
         np.testing.assert_allclose(a.descriptors, b.descriptors, atol=1e-3)  # float16
+        np.testing.assert_array_equal(a.channel, b.channel)
+    channels = np.unique(np.concatenate([v.channel for v in back.views]))
+    assert set(channels.tolist()) == {op.GREY, *op.OPPONENT}  # grey and both colour channels
     np.testing.assert_array_equal(back.surface_points, refs.surface_points)
     assert back.radius == refs.radius
     with pytest.raises(InvalidInput, match="not a references artifact"):

@@ -377,3 +377,36 @@ def test_a_pose_from_bunched_inliers_is_uncertain_and_refused() -> None:
             assert rot_std > op.MAX_ROTATION_STD_DEG
             with pytest.raises(FailedPrecondition, match="30 inliers leave the rotation uncertain"):
                 op.check_rotation_certain(sol, CAMERA)
+
+
+def test_the_opponent_channels_do_not_see_a_shading_factor() -> None:
+    """_opponent: a grey pixel is 0.5 in both channels; a colour and the same colour at half
+    the light (a face turned from it) give the same levels within 0.01 (LOG_EPS bends the
+    darkest levels)."""
+    pixels = np.array([[[128, 128, 128], [240, 160, 80], [120, 80, 40], [40, 90, 160]]], np.uint8)
+    o1, o2 = op._opponent(pixels)
+    np.testing.assert_allclose([o1[0, 0], o2[0, 0]], [0.5, 0.5], atol=1e-6)
+    np.testing.assert_allclose([o1[0, 1], o2[0, 1]], [o1[0, 2], o2[0, 2]], atol=0.01)
+    assert o1[0, 1] > 0.55 and o2[0, 3] < 0.45  # red over green; blue over red and green
+
+
+def test_keypoints_match_only_within_their_channel() -> None:
+    """The same descriptors found in the grey and in a colour channel: each query keypoint
+    matches the reference keypoint of its own channel, never the other one."""
+    rng = np.random.default_rng(8)
+    d = rng.normal(size=(10, 128)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    twice = np.concatenate([d, d])
+    channel = np.repeat(np.array([op.GREY, op.OPPONENT[0]], np.int8), 10)
+    query = op.Features(rng.uniform(0, 100, (20, 2)), twice, channel)
+    # The reference lists them in the other order: colour first, then grey.
+    ref = op.LiftedView(np.zeros((20, 3)), twice, np.eye(4), channel[::-1].copy())
+    expected = np.stack([np.arange(20), (np.arange(20) + 10) % 20], axis=1)
+    np.testing.assert_array_equal(op.match(query, ref), expected)
+    np.testing.assert_array_equal(
+        op.match_views(query, op.StackedDescriptors.of([ref]))[0], expected
+    )
+    grey_only = op.Features(query.xy[:10], d)
+    np.testing.assert_array_equal(op.match(grey_only, ref), expected[:10])
+    with pytest.raises(InvalidInput, match="channel"):
+        op.Features(query.xy, twice, channel[:5])
