@@ -47,7 +47,11 @@ same views (1 torch thread, load 7-11) gave IoU 0.669, Chamfer 0.60 %, 213 s CPU
 300: 0.602, 0.68 %, ~170 s CPU before the faster corner gather); 1024 x 600 0.641, 512 x
 1200 0.656. A distortion loss (mip-NeRF 360's, per sample spacing) lowered it: weight 1e-3
 0.499, 1e-2 0.454 (it pulls the weight to the front of the hull); 70 % of the steps at the
-finest level instead of 40 %: 0.593.
+finest level instead of 40 %: 0.593. ``--target`` on 6922a75 (2 threads, 22:10-22:31 UTC,
+load 4.7-7.8): sparse field IoU 0.669, Chamfer 7.0 mm = 0.60 %, 525 s CPU, 886 s wall;
+today's builder in the same run IoU 0.491, 1.26 % (as before), 200 s CPU, 310 s wall, where
+it took 62 s CPU / 39 s wall at load 1.9-3.6: that load inflates wall time about 8x, so the
+sparse build is about 110-120 s wall on a quiet 2-core machine (an estimate, not measured).
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
