@@ -51,7 +51,12 @@ finest level instead of 40 %: 0.593. ``--target`` on 6922a75 (2 threads, 22:10-2
 load 4.7-7.8): sparse field IoU 0.669, Chamfer 7.0 mm = 0.60 %, 525 s CPU, 886 s wall;
 today's builder in the same run IoU 0.491, 1.26 % (as before), 200 s CPU, 310 s wall, where
 it took 62 s CPU / 39 s wall at load 1.9-3.6: that load inflates wall time about 8x, so the
-sparse build is about 110-120 s wall on a quiet 2-core machine (an estimate, not measured).
+sparse build is about 110-120 s wall on a quiet 2-core machine (an estimate). Rerun at
+22:41-22:47 (load 1.3-3.1): sparse 0.669 / 0.60 %, 362 s CPU, 304 s wall (just over the
+5 minutes); the dense row 90 s CPU, 75 s wall (1.9x its 39 s of before). Two 2-thread runs
+gave 300,832 and 300,840 faces (the same IoU and Chamfer): not bit-repeatable with 2
+threads (the corner gather's backward is; the cause is elsewhere, not found). 512 rays x
+1800 steps (script, 1 thread, load 3.5): IoU 0.681, Chamfer 0.58 %, 242 s CPU.
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
