@@ -17,6 +17,7 @@ the refinement alone (the previous default, no thin-part pass) and beside that a
     .venv/bin/python bench/bench_decompose_set.py            # the whole set + speed rows
     .venv/bin/python bench/bench_decompose_set.py --quick    # 8 objects + speed rows
     .venv/bin/python bench/bench_decompose_set.py --speed-only
+    .venv/bin/python bench/bench_decompose_set.py --seeds 101 102   # 38 objects never tuned on
 """
 
 from __future__ import annotations
@@ -31,7 +32,14 @@ from sqgrasp.core.coverage import surface_samples
 from sqgrasp.core.metrics import union_surface_samples
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.thin_parts import ThinPartParams
-from sqgrasp.evaluation.shape_set import load_set_object, set_names, true_volume_iou
+from sqgrasp.evaluation.shape_set import (
+    SET_SPEC,
+    fresh_specs,
+    load_set_object,
+    load_spec,
+    set_names,
+    true_volume_iou,
+)
 
 QUICK = (
     "slat_chair_b", "ladder_a", "tube_rack_b", "bookshelf_a", "sign_board_a",
@@ -50,8 +58,9 @@ def _tightness(sqs: list, mesh: object) -> float:
     return float(np.mean(dist <= TIGHT_M)) if len(dist) else 1.0
 
 
-def _row(name: str) -> dict[str, float | str | int]:
-    obj = load_set_object(name)
+def _row(spec: tuple[str, str, int, str]) -> dict[str, float | str | int]:
+    obj = load_spec(spec)
+    name = spec[0]
     t0 = time.perf_counter()
     dec = decompose(obj.mesh)
     seconds = time.perf_counter() - t0
@@ -85,12 +94,20 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="8 objects instead of 35")
     ap.add_argument("--repeat", type=int, default=2, help="best of N for the speed rows")
     ap.add_argument("--speed-only", action="store_true", help="only the speed rows")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        help="instead of the set: every category at these seeds, objects nobody tuned on",
+    )
     args = ap.parse_args()
 
+    by_name = {s[0]: s for s in SET_SPEC}
     names = [] if args.speed_only else list(QUICK) if args.quick else set_names()
+    specs = list(fresh_specs(args.seeds)) if args.seeds else [by_name[n] for n in names]
     rows = []
-    for name in names:
-        rows.append(_row(name))
+    for spec in specs:
+        rows.append(_row(spec))
         r = rows[-1]
         print(f"  {r['name']}: true IoU {r['true']:.3f} ({r['seconds']:.1f} s)", flush=True)
     rows.sort(key=lambda r: float(r["true"]))

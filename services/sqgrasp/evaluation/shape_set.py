@@ -128,12 +128,41 @@ def _dense(mesh: trimesh.Trimesh, faces: int) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, f, process=False)
 
 
+#: The categories of :func:`fresh_specs`, in the order that sets their variants (the order of
+#: the first such check, 2026-12-24, so that its figures can be rerun).
+FRESH_CATEGORIES: tuple[str, ...] = (
+    "chair", "folding_chair", "slat_chair", "stool", "bentwood_chair", "apron_table", "table",
+    "ladder", "cart", "box", "suitcase", "tube_rack", "hand_truck", "slat_crate",
+    "clothes_rack", "sign_board", "bookshelf", "bucket", "pail",
+)  # fmt: skip
+
+
+def fresh_specs(seeds: list[int]) -> tuple[tuple[str, str, int, str], ...]:
+    """Objects nobody tuned on, as ``SET_SPEC`` rows: every category of the set at each of
+    ``seeds`` (none of the set's own), named ``<category>_s<seed>``, the variant turning
+    clean / soup / open with the category and the seed."""
+    own = {s[2] for s in SET_SPEC}
+    if any(seed in own for seed in seeds):
+        raise InvalidInput(f"seeds {sorted(own)} build the set itself; pick others")
+    variants = ("clean", "soup", "open")
+    return tuple(
+        (f"{c}_s{seed}", c, seed, variants[(i + j) % 3])
+        for i, c in enumerate(FRESH_CATEGORIES)
+        for j, seed in enumerate(seeds)
+    )
+
+
 def load_set_object(name: str) -> SetObject:
     """Build one object of the set by name (deterministic)."""
     spec = {s[0]: s for s in SET_SPEC}.get(name)
     if spec is None:
         raise InvalidInput(f"unknown set object {name!r}; known: {', '.join(set_names())}")
-    _, category, seed, variant = spec
+    return load_spec(spec)
+
+
+def load_spec(spec: tuple[str, str, int, str]) -> SetObject:
+    """Build the object of one ``SET_SPEC``-style row (name, category, seed, variant)."""
+    name, category, seed, variant = spec
     builder = BUILDERS.get(category) or THIN_BUILDERS[category]
     rng = np.random.default_rng([seed, len(category)])
     clean = builder(rng)

@@ -34,3 +34,22 @@ def test_curved_sheet_objects_have_watertight_parts_and_a_thin_curved_wall(name:
     run = np.flatnonzero(inside)
     assert len(run) and np.all(np.diff(run) == 1), "one wall crossed"
     assert 0.006 <= len(run) * 0.0002 <= 0.017
+
+
+def test_fresh_objects_cover_every_category_at_new_seeds() -> None:
+    from sqgrasp.evaluation.shape_set import FRESH_CATEGORIES, SET_SPEC, fresh_specs, load_spec
+
+    assert set(FRESH_CATEGORIES) == {s[1] for s in SET_SPEC}
+    specs = fresh_specs([101, 102])
+    assert len(specs) == 2 * len(FRESH_CATEGORIES)
+    assert {s[3] for s in specs} == {"clean", "soup", "open"}
+    by_name = {s[0]: s for s in specs}
+    assert by_name["bucket_s101"] == ("bucket_s101", "bucket", 101, "open")
+    a, b = load_spec(by_name["stool_s101"]), load_spec(by_name["stool_s101"])
+    assert np.array_equal(a.mesh.vertices, b.mesh.vertices)  # deterministic
+    own = load_set_object("stool_a")
+    assert a.mesh.vertices.shape != own.mesh.vertices.shape or not np.allclose(
+        a.mesh.vertices, own.mesh.vertices
+    )
+    with pytest.raises(InvalidInput):
+        fresh_specs([11])
