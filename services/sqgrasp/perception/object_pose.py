@@ -43,10 +43,9 @@ RATIO = 0.8  # Lowe's ratio test on descriptor distances
 MIN_INLIERS = 15  # fewer PnP inliers than this: the object is not considered found
 MAX_ERROR_PX = 4.0  # RANSAC inlier threshold [px]
 CANDIDATE_REFERENCES = 3  # the references with the most matches, pooled into one PnP
-WIDER_POOL = 8  # when those give too few inliers: this many, with an ambiguity check
-MAX_VIEW_TURN_DEG = 45.0  # wider pool: a match's reference sees its point within this of us
-# Fewer inliers than this from the best references: the pose is checked for ambiguity as
-# the wider pool's is (a low view of a table gave 16 inliers on its 180-deg turn).
+MAX_VIEW_TURN_DEG = 45.0  # a match's reference sees its point within this of the camera
+# Fewer inliers than this from the best references: the pose is checked for ambiguity
+# (a low view of a table gave 16 inliers on its 180-deg turn).
 AMBIGUITY_BELOW = 40
 # The grey level SIFT sees is log(grey + LOG_EPS) (grey in [0, 1]): a shading factor on a
 # face then shifts its levels by a constant, which SIFT's gradients do not see, so a face
@@ -461,70 +460,59 @@ def solve_pnp(
     pool: int = CANDIDATE_REFERENCES,
     max_error_px: float = MAX_ERROR_PX,
     stacked: StackedDescriptors | None = None,
-    wider_pool: int | None = None,
 ) -> PnPSolution:
     """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
     3-D points are all in the object frame) into one PnP. ``stacked``: the references'
     :class:`StackedDescriptors`, made once for a reference set (else here, per call).
 
-    ``wider_pool``: when ``pool`` gives too few inliers, the best ``wider_pool`` references'
-    matches once more (a view between references spreads its few matches over more of
-    them). More matches are more outliers, and on a symmetric object some of those agree on
-    the turned pose: an inlier counts only when its reference saw its point from near this
-    camera's direction (:func:`_seen_alike`), and a pose from the wider pool, or with fewer
-    than ``AMBIGUITY_BELOW`` inliers, is kept only when the matches it leaves out agree on
-    no other pose with half as many inliers (:func:`_ambiguous`).
+    On a symmetric object some outliers agree on the turned pose: an inlier counts only when
+    its reference saw its point from near this camera's direction (:func:`_seen_alike`), and
+    a pose with fewer than ``AMBIGUITY_BELOW`` inliers is kept only when the matches it
+    leaves out agree on no other pose with half as many inliers (:func:`_ambiguous`).
 
     Raises FailedPrecondition "no reliable pose: N inliers ..." when fewer than
     ``min_inliers`` matches agree on one pose within ``max_error_px`` (the object is not
-    in the image, or not this object), or when the wider pool's pose is ambiguous.
+    in the image, or not this object), or when a pose on few inliers is ambiguous.
     """
     if not references:
         raise InvalidInput("object pose estimation needs at least one reference view")
-    for p in (pool, wider_pool):
-        if p is not None and not (isinstance(p, int) and p >= 1):
-            raise InvalidInput(f"pool must be an integer >= 1, got {p!r}")
+    if not (isinstance(pool, int) and pool >= 1):
+        raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
     if stacked is None:
         stacked = StackedDescriptors.of(references)
     elif stacked.n_views != len(references):
         raise InvalidInput("the stacked descriptors are not those of the references")
     pairs = match_views(query, stacked)
     by_matches = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))
-    pools = [pool] if wider_pool is None or wider_pool <= pool else [pool, wider_pool]
-    reason = ""
-    for size in pools:
-        order = by_matches[:size]
-        # A query keypoint matched in several references counts once per match: RANSAC
-        # keeps the consistent ones.
-        xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
-        xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
-        source = np.concatenate([np.full(len(pairs[r]), r) for r in order])
-        enough = len(xy) >= max(min_inliers, 4)
-        solved = _seen_pnp(xy, xyz, intr, max_error_px, (source, references)) if enough else None
-        n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
-        counts = ", ".join(str(len(pairs[i])) for i in by_matches[:pool])
-        if solved is None or n_in < min_inliers:
-            reason = (
-                f"no reliable pose: {n_in} inliers, at least {min_inliers} needed (the best "
-                f"references gave {counts} SIFT matches of {len(query.xy)} keypoints): the "
-                f"object is not in view, or not this object"
+    order = by_matches[:pool]
+    # A query keypoint matched in several references counts once per match: RANSAC
+    # keeps the consistent ones.
+    xy = np.concatenate([query.xy[pairs[r][:, 0]] for r in order])
+    xyz = np.concatenate([references[r].points[pairs[r][:, 1]] for r in order])
+    source = np.concatenate([np.full(len(pairs[r]), r) for r in order])
+    enough = len(xy) >= max(min_inliers, 4)
+    solved = _seen_pnp(xy, xyz, intr, max_error_px, (source, references)) if enough else None
+    n_in = 0 if solved is None else int(np.count_nonzero(solved[1]))
+    counts = ", ".join(str(len(pairs[i])) for i in order)
+    if solved is None or n_in < min_inliers:
+        raise FailedPrecondition(
+            f"no reliable pose: {n_in} inliers, at least {min_inliers} needed (the best "
+            f"references gave {counts} SIFT matches of {len(query.xy)} keypoints): the "
+            f"object is not in view, or not this object"
+        )
+    camera_from_object, inl = solved
+    if n_in < AMBIGUITY_BELOW:
+        rival = _ambiguous(
+            camera_from_object, inl, xy, xyz, intr, max_error_px, (source, references)
+        )
+        if rival is not None:
+            raise FailedPrecondition(
+                f"no reliable pose: {n_in} inliers from the best {len(order)} references, but "
+                f"{rival} of the other matches agree on another pose (a symmetric object "
+                f"or a repeated pattern)"
             )
-            continue
-        camera_from_object, inl = solved
-        if size != pool or n_in < AMBIGUITY_BELOW:  # the wider pool, or few inliers
-            rival = _ambiguous(
-                camera_from_object, inl, xy, xyz, intr, max_error_px, (source, references)
-            )
-            if rival is not None:
-                reason = (
-                    f"no reliable pose: {n_in} inliers from the best {len(order)} references, but "
-                    f"{rival} of the other matches agree on another pose (a symmetric object "
-                    f"or a repeated pattern)"
-                )
-                continue
-        rms = reprojection_rms(camera_from_object, xy[inl], xyz[inl], intr)
-        return PnPSolution(camera_from_object, tuple(order), len(xy), n_in, rms, xy[inl], xyz[inl])
-    raise FailedPrecondition(reason)
+    rms = reprojection_rms(camera_from_object, xy[inl], xyz[inl], intr)
+    return PnPSolution(camera_from_object, tuple(order), len(xy), n_in, rms, xy[inl], xyz[inl])
 
 
 def _seen_alike(
