@@ -122,17 +122,20 @@ def silhouette_value(points: NDArray[np.float64], views: TrainingViews) -> NDArr
     for a point no view sees: nothing shows the object there. (It was +inf, inside: in the
     textured room, whose cameras all look down at the chair, the top of the object box lies
     outside every view, and its untrained fog came back as a blob 0.47 m above the chair.)"""
-    return _view_values(points, views, None, 0.0)
+    return fused_values(points, views, None, 0.0)
 
 
-def _view_values(
+def fused_values(
     points: NDArray[np.float64],
     views: TrainingViews,
     depths: list[NDArray[np.float64]] | None,
     margin: float,
 ) -> NDArray[np.float64]:
-    """``silhouette_value``, and with ``depths`` also each view's depth gap plus ``margin``
-    (``fused_values``): one projection per view serves both terms."""
+    """(n,) ``min(silhouette distance, depth gap)`` [world units, positive inside] of (n, 3)
+    points over the views (module docstring, step 3): ``depths`` per view (h, w) as
+    ``field_depths`` gives them (or true ones); a point counts as free in a view when it
+    lies more than ``margin`` in front of the nearest of the four depths around its pixel.
+    Without ``depths``, ``silhouette_value``: one projection per view serves both terms."""
     out = np.full(len(points), np.inf)
     seen = np.zeros(len(points), dtype=bool)
     per_view = [None] * len(views.poses) if depths is None else depths
@@ -344,19 +347,6 @@ def field_depths(rf: SparseGridField, views: TrainingViews) -> list[NDArray[np.f
         depth[fg] = rf.render_depth(Rays.from_numpy(o[fg], d[fg], dev), step).numpy()
         out.append(depth.reshape(mask.shape))
     return out
-
-
-def fused_values(
-    points: NDArray[np.float64],
-    views: TrainingViews,
-    depths: list[NDArray[np.float64]],
-    margin: float,
-) -> NDArray[np.float64]:
-    """(n,) ``min(silhouette distance, depth gap)`` [world units, positive inside] of (n, 3)
-    points over the views (module docstring, step 3): ``depths`` per view (h, w) as
-    ``field_depths`` gives them (or true ones); a point counts as free in a view when it
-    lies more than ``margin`` in front of the nearest of the four depths around its pixel."""
-    return _view_values(points, views, depths, margin)
 
 
 def surface_values(rf: SparseGridField, views: TrainingViews) -> NDArray[np.float32]:

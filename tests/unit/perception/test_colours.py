@@ -9,6 +9,7 @@ import trimesh
 
 from sqgrasp.core.errors import FailedPrecondition
 from sqgrasp.core.mesh_io import load_mesh, load_mesh_bytes, mesh_to_bytes, own_colours
+from sqgrasp.core.transforms import rotation_angle
 from sqgrasp.evaluation.dataset import SHARED_DATA
 from sqgrasp.model_builder.camera import Intrinsics, look_at
 from sqgrasp.model_builder.render import render
@@ -140,10 +141,6 @@ def test_hues_alike_in_brightness_are_told_apart_by_the_colour_channels() -> Non
         op.solve_pnp(grey, list(refs.views), CAMERA, stacked=refs.stacked)
     found = locate(rgb, CAMERA, np.eye(4), refs)
     assert found.inliers >= op.AMBIGUITY_BELOW
-    turn = np.degrees(
-        np.arccos(
-            np.clip((np.trace(found.object_from_camera[:3, :3].T @ pose[:3, :3]) - 1) / 2, -1, 1)
-        )
-    )
+    turn = np.degrees(rotation_angle(found.object_from_camera[:3, :3].T @ pose[:3, :3]))
     assert turn < 1.0
     np.testing.assert_allclose(found.object_from_camera[:3, 3], pose[:3, 3], atol=0.02)
