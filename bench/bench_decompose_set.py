@@ -33,7 +33,7 @@ from sqgrasp.core.metrics import union_surface_samples
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.thin_parts import ThinPartParams
 from sqgrasp.evaluation.shape_set import (
-    SET_SPEC,
+    SetObject,
     fresh_specs,
     load_set_object,
     load_spec,
@@ -58,14 +58,12 @@ def _tightness(sqs: list, mesh: object) -> float:
     return float(np.mean(dist <= TIGHT_M)) if len(dist) else 1.0
 
 
-def _row(spec: tuple[str, str, int, str]) -> dict[str, float | str | int]:
-    obj = load_spec(spec)
-    name = spec[0]
+def _row(obj: SetObject) -> dict[str, float | str | int]:
     t0 = time.perf_counter()
     dec = decompose(obj.mesh)
     seconds = time.perf_counter() - t0
     return {
-        "name": name,
+        "name": obj.name,
         "variant": obj.variant,
         "faces": len(obj.mesh.faces),
         "sqs": len(dec.superquadrics),
@@ -102,12 +100,15 @@ def main() -> None:
     )
     args = ap.parse_args()
 
-    by_name = {s[0]: s for s in SET_SPEC}
     names = [] if args.speed_only else list(QUICK) if args.quick else set_names()
-    specs = list(fresh_specs(args.seeds)) if args.seeds else [by_name[n] for n in names]
+    objects = (
+        (load_spec(s) for s in fresh_specs(args.seeds))
+        if args.seeds
+        else (load_set_object(n) for n in names)
+    )
     rows = []
-    for spec in specs:
-        rows.append(_row(spec))
+    for obj in objects:  # built one at a time: a dense object is ~100 MB
+        rows.append(_row(obj))
         r = rows[-1]
         print(f"  {r['name']}: true IoU {r['true']:.3f} ({r['seconds']:.1f} s)", flush=True)
     rows.sort(key=lambda r: float(r["true"]))

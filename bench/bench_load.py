@@ -543,7 +543,7 @@ async def first_answer(
 
 
 def rest(
-    http_port: int, object_id: str, clients: int, seconds: float, server: Proc | None = None
+    http_port: int, object_id: str, clients: int, seconds: float, server: Proc
 ) -> tuple[list, list, tuple[float, float]]:
     """(nearest latencies, /healthz latencies, the server's CPU [us] per nearest and per
     /healthz request), each with ``clients`` concurrent clients."""
@@ -584,14 +584,11 @@ def rest(
         for i in range(20):
             c.get(base).raise_for_status()
             c.post(url, json=bodies[i % len(bodies)]).raise_for_status()
-    cpu = server.cpu_s if server is not None else (lambda: float("nan"))
-    c0 = cpu()
-    floor = run(lambda c, i: c.get(base))
-    c1 = cpu()
-    nearest = run(lambda c, i: c.post(url, json=bodies[i % len(bodies)]))
-    c2 = cpu()
-    per = ((c2 - c1) / max(len(nearest), 1) * 1e6, (c1 - c0) / max(len(floor), 1) * 1e6)
-    return nearest, floor, per
+    floor, floor_cpu = _cpu_per(server, lambda: run(lambda c, i: c.get(base)), len)
+    nearest, near_cpu = _cpu_per(
+        server, lambda: run(lambda c, i: c.post(url, json=bodies[i % len(bodies)])), len
+    )
+    return nearest, floor, (near_cpu, floor_cpu)
 
 
 # --- main ---------------------------------------------------------------------------------

@@ -143,7 +143,4 @@ _PLANS: dict[str, _Plan | None] = {}
 
 def plan_for(desc: Descriptor) -> _Plan | None:
     """The printing plan of a message type, or None when MessageToDict must print it."""
-    plan = _PLANS.get(desc.full_name, False)
-    if plan is False:
-        plan = _plan(desc, _PLANS)
-    return plan  # type: ignore[return-value]
+    return _plan(desc, _PLANS)

@@ -13,11 +13,12 @@ What. When the SQs fitted on the caller's grid reach an own grid IoU below ``bel
 the object is thin all over (at least ``thin_fraction`` of the grid points inside it lie
 within a voxel of its surface: 0.92-1.0 on the buckets and the pail, 0.52-0.85 on the
 evaluation's reconstructed chairs, carts and tables, whose low IoU is a loose fit of noise,
-which a finer grid only fits more closely at a higher cost), the whole fit is run again on grids ``factors`` times finer (one after the other, only while
-the best so far is still below), and the SQ set that scores better on the finest grid made
-is kept. Objects the default grid resolves (every chair of the shape set) never pay for it;
-the others take a few times longer and more SQs. The caller's SDF stays the object's SDF
-(the stored artifact, the IoU reported against it); the finer ones are only used here.
+which a finer grid only fits more closely at a higher cost), the whole fit is run again on
+grids ``factors`` times finer (one after the other, only while the best so far is still
+below), and the SQ set that scores better on the finest grid made is kept. Objects the
+default grid resolves (every chair of the shape set) never pay for it; the others take a
+few times longer and more SQs. The caller's SDF stays the object's SDF (the stored
+artifact, the IoU reported against it); the finer ones are only used here.
 """
 
 from __future__ import annotations
