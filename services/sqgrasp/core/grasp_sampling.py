@@ -56,6 +56,19 @@ none (``PAPER_SAMPLING`` keeps exactly this). Added, still analytic and seeded b
   rod and along the level direction across it: a level hand reaching for a handle or a
   rail. They are sampled on the SQ turned about its z to those azimuths (:func:`level_section`),
   whose x-z and y-z sections are the SQ's own sections at those azimuths;
+- **face normals of diamond sections**: a cross-section whose exponent is at least
+  ``DIAMOND_MIN_EPS`` (2 is a rhombus with its corners on the SQ's axes) and whose semi-axes
+  are within ``DIAMOND_MAX_ASPECT`` is a square bar fitted with its axes along the
+  bar's diagonals (Marching Primitives does this to square chair legs and stretchers). Closing
+  along either of those axes puts the jaws on two corners: the reconstruction's rounded
+  corners pass the antipodal check, the true sharp ones do not. Such a section closes instead
+  along the normals of its two face pairs, (1/a, +-1/b) in the section's axes (the curve's
+  normal at w = 45 degrees for any exponent), ``diamond_plane_per_sq`` samples each, on the
+  SQ's section through its centre perpendicular to that normal (:func:`diamond_closings`,
+  :func:`section_samples`: an arbitrary central section of an SQ is not a superellipse, so
+  it is tabulated from the SQ's radial function ``r(d) = F(d)^(-eps1/2)``, F being
+  homogeneous, and sampled evenly in arc length as above). The axis planes and level planes
+  closing within a diamond section are not sampled;
 - **turned copies** of the *valid* plane grasps (``turned_candidates``, validated in a second
   round by ``pipeline.plan_grasps``), each standing off the same surface point: tilted by
   ``tilts_deg`` about the grasp's y (the approach and closing axis pitch together: the
@@ -78,9 +91,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
+from .constants import tol
 from .errors import InvalidInput
 from .gripper import GripperSpec
-from .superquadric import Superquadric
+from .superquadric import Superquadric, inside_outside_local
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -122,6 +136,9 @@ class SamplingParams:
     level_plane_per_sq : int
         Candidates on each of the two level planes of a round rod the jaws span
         (:func:`level_section`); 0 turns them off.
+    diamond_plane_per_sq : int
+        Candidates closing along each face-pair normal of a diamond section
+        (:func:`diamond_closings`); 0 turns these off and keeps the axis planes there.
     tilts_deg, rolls_deg, swings_deg : tuple of float
         Angles in (0, 90) [deg] of the turned copies of the valid plane grasps, about the
         grasp's y, x (approach) and z (closing) axes, each with both signs (module docstring;
@@ -136,6 +153,7 @@ class SamplingParams:
     second_plane_per_sq: int | None = 20  # as the reference: 50-70 candidates per SQ
     jaw_plane_per_sq: int = 20
     level_plane_per_sq: int = 20
+    diamond_plane_per_sq: int = 40
     tilts_deg: tuple[float, ...] = (15.0,)
     rolls_deg: tuple[float, ...] = (15.0,)
     swings_deg: tuple[float, ...] = (20.0,)
@@ -147,7 +165,7 @@ class SamplingParams:
                 continue
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise InvalidInput(f"SamplingParams.{name} must be an integer >= 1, got {v!r}")
-        for name in ("jaw_plane_per_sq", "level_plane_per_sq"):
+        for name in ("jaw_plane_per_sq", "level_plane_per_sq", "diamond_plane_per_sq"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
                 raise InvalidInput(f"SamplingParams.{name} must be an integer >= 0, got {v!r}")
@@ -176,7 +194,12 @@ class SamplingParams:
 
 #: The paper's sampler alone: the shortest axis's plane and the reference's second plane.
 PAPER_SAMPLING = SamplingParams(
-    jaw_plane_per_sq=0, level_plane_per_sq=0, tilts_deg=(), rolls_deg=(), swings_deg=()
+    jaw_plane_per_sq=0,
+    level_plane_per_sq=0,
+    diamond_plane_per_sq=0,
+    tilts_deg=(),
+    rolls_deg=(),
+    swings_deg=(),
 )
 
 #: A rod's section counts as round from this exponent (0.1 is a square, 1 an ellipse) ...
@@ -186,6 +209,16 @@ LEVEL_MAX_ASPECT = 1.3
 _LEVEL_MIN_LENGTH = 1.5
 #: Up along the rod within this cosine: a standing rod, levelled to the object's x instead.
 _LEVEL_MAX_UP_COS = 0.9
+
+#: A cross-section counts as a diamond from this exponent up (1 an ellipse, 2 a rhombus) ...
+DIAMOND_MIN_EPS = 1.5
+#: ... with semi-axes within this ratio: a square bar's diagonals are equal. A rhombus of
+#: aspect 1.5 fitted to reconstructed pybullet_table's rectangular top rail had its face
+#: normals 14 and 36 degrees off the rail's faces (its axes 20), and its new grasps collided.
+DIAMOND_MAX_ASPECT = 1.3
+# Polar angles tabulating a central section's arc length (a box-like SQ's corners span well
+# under a degree; 4096 steps are 0.09 degrees).
+_SECTION_TABLE_SIZE = 4096
 
 
 class _QuarterPath:
@@ -397,7 +430,9 @@ def sample_planes(
     the second is perpendicular to the second-shortest axis when it is within
     ``second_plane_ratio`` of the shortest (both the paper's). With ``opening`` [m] and
     ``params.jaw_plane_per_sq``, every other axis the open jaws span (full extent 2a below
-    the opening) adds its plane too.
+    the opening) adds its plane too. With ``opening`` and ``params.diamond_plane_per_sq``,
+    the planes closing along an axis of a diamond section (:func:`diamond_closings`) are
+    left out.
     """
     a = np.asarray(sq.scale)
     order = np.argsort(a, kind="stable")
@@ -413,7 +448,16 @@ def sample_planes(
             for i in order
             if int(i) not in done and 2.0 * a[i] < opening
         ]
+    if opening is not None and params.diamond_plane_per_sq:
+        corners = _diamond_axes(sq, opening)
+        planes = [(axis, n) for axis, n in planes if axis not in corners]
     return planes
+
+
+def _diamond_axes(sq: Superquadric, opening: float) -> set[int]:
+    """The SQ axes lying in a diamond section with a spanned face pair: closing along them
+    puts the jaws on the diamond's corners."""
+    return {axis for k, _ in diamond_closings(sq, opening) for axis in _PLANE_AXES[k][:2]}
 
 
 def level_section(sq: Superquadric, opening: float) -> Superquadric | None:
@@ -452,6 +496,132 @@ def level_section(sq: Superquadric, opening: float) -> Superquadric | None:
     )
 
 
+def diamond_closings(sq: Superquadric, opening: float) -> list[tuple[int, FloatArray]]:
+    """The face-pair normals of ``sq``'s diamond cross-sections that the jaws span.
+
+    A central cross-section (perpendicular to SQ axis k, in-plane axes u, v, exponent eps as
+    in ``_PLANE_AXES``) is a diamond when eps >= ``DIAMOND_MIN_EPS`` and its semi-axes are
+    within ``DIAMOND_MAX_ASPECT``; its faces' normals are (1/a_u, +-1/a_v) in (u, v). A face
+    pair is spanned when its width, twice the SQ's radius along the normal, is below
+    ``opening`` [m].
+
+    Returns
+    -------
+    list of (k, closing)
+        k : int, the normal axis of the diamond section; closing : (3,) float, the unit face
+        normal in the SQ frame (in the section's plane, so perpendicular to axis k).
+    """
+    out: list[tuple[int, FloatArray]] = []
+    scale = np.asarray(sq.scale, dtype=np.float64)
+    for k in (2, 0, 1):
+        u, v, e_idx = _PLANE_AXES[k]
+        a_u, a_v = float(scale[u]), float(scale[v])
+        if sq.epsilon[e_idx] < DIAMOND_MIN_EPS:
+            continue
+        if max(a_u, a_v) > DIAMOND_MAX_ASPECT * min(a_u, a_v):
+            continue
+        for sign in (1.0, -1.0):
+            closing = np.zeros(3)
+            closing[u], closing[v] = 1.0 / a_u, sign / a_v
+            closing = _unit(closing)
+            if 2.0 * float(_sq_radius(sq, closing[None, :])[0]) < opening:
+                out.append((k, closing))
+    return out
+
+
+def _sq_radius(sq: Superquadric, directions: FloatArray) -> FloatArray:
+    """(n, 3) unit directions in the SQ frame -> (n,) distance [m] from the centre to the surface.
+
+    F is homogeneous of degree 2/eps1, so the surface point along d is F(d)^(-eps1/2) d; d is
+    scaled first so that its largest |d_i| / a_i is 1 (no overflow for small exponents).
+    """
+    e1 = max(float(sq.epsilon[0]), tol.min_epsilon)
+    m = (np.abs(directions) / np.asarray(sq.scale, dtype=np.float64)).max(axis=1)
+    f = inside_outside_local(directions / m[:, None], sq.epsilon, sq.scale)
+    radius: FloatArray = f ** (-e1 / 2.0) / m
+    return radius
+
+
+def _sq_gradient(sq: Superquadric, points: FloatArray) -> FloatArray:
+    """(n, 3) SQ-frame points on or inside the surface -> (n, 3) grad F, up to a positive factor.
+
+    dF/dx = (2/e1) (X + Y)^(e2/e1 - 1) |x/a|^(2/e2 - 1) sign(x) / a (y alike) and
+    dF/dz = (2/e1) |z/c|^(2/e1 - 1) sign(z) / c, with X = |x/a|^(2/e2), Y = |y/b|^(2/e2); the
+    factor 2/e1 is dropped. On the z axis (X + Y = 0) the x, y components are 0 * inf: 0.
+    """
+    e1 = max(float(sq.epsilon[0]), tol.min_epsilon)
+    e2 = max(float(sq.epsilon[1]), tol.min_epsilon)
+    a = np.asarray(sq.scale, dtype=np.float64)
+    r = np.abs(points) / a
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        xy = r[:, 0] ** (2.0 / e2) + r[:, 1] ** (2.0 / e2)
+        g = np.empty_like(r)
+        g[:, :2] = (xy ** (e2 / e1 - 1.0))[:, None] * r[:, :2] ** (2.0 / e2 - 1.0)
+        g[:, 2] = r[:, 2] ** (2.0 / e1 - 1.0)
+    gradient: FloatArray = np.where(np.isfinite(g), g, 0.0) * np.sign(points) / a
+    return gradient
+
+
+def section_samples(
+    sq: Superquadric, p: FloatArray, q: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """n points evenly spaced in arc length around ``sq``'s central section spanned by p and q.
+
+    The section is tabulated at ``_SECTION_TABLE_SIZE`` polar angles from p toward q and
+    sampled at arc positions (k + 1/2) L / n from p, as :meth:`SuperellipsePath.samples`.
+
+    Parameters
+    ----------
+    sq : Superquadric
+    p, q : (3,) float
+        Orthonormal directions in the SQ frame.
+    n : int
+
+    Returns
+    -------
+    points : (n, 3) float
+        On the surface, in the SQ frame [m].
+    normals : (n, 3) float
+        Outward unit normals of the section curve in its plane: the surface normal less its
+        component along p x q (the curve's tangent is normal to both).
+    """
+    theta = np.linspace(0.0, 2.0 * np.pi, _SECTION_TABLE_SIZE + 1)
+    d = np.cos(theta)[:, None] * p + np.sin(theta)[:, None] * q
+    table = _sq_radius(sq, d)[:, None] * d
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(table, axis=0), axis=1))])
+    at = np.interp((np.arange(n) + 0.5) * (s[-1] / n), s, theta)
+    d = np.cos(at)[:, None] * p + np.sin(at)[:, None] * q
+    points = _sq_radius(sq, d)[:, None] * d
+    grad = _sq_gradient(sq, points)
+    m = np.cross(p, q)
+    grad -= (grad @ m)[:, None] * m
+    norm = np.linalg.norm(grad, axis=1, keepdims=True)
+    # A zero gradient (not met on a surface point off the centre) falls back to the radial.
+    normals: FloatArray = np.where(norm > 0.0, grad / np.where(norm > 0.0, norm, 1.0), d)
+    return points, normals
+
+
+def _diamond_grasps(
+    sq: Superquadric, k: int, closing: FloatArray, n: int, tolerance: float
+) -> FloatArray:
+    """(n, 4, 4) object_from_grasp closing along ``closing`` (SQ frame, perpendicular to SQ
+    axis k), standing off ``tolerance`` [m] from the central section spanned by axis k and
+    ``closing`` x axis k."""
+    p = np.zeros(3)
+    p[k] = 1.0
+    q = _unit(np.cross(closing, p))
+    points, normals = section_samples(sq, p, q, n)
+    rot = sq.object_from_sq[:3, :3]
+    approach = -(normals @ rot.T)
+    out = np.zeros((n, 4, 4))
+    out[:, :3, 0] = approach
+    out[:, :3, 2] = rot @ closing
+    out[:, :3, 1] = np.cross(out[:, :3, 2], approach)
+    out[:, :3, 3] = (points + tolerance * normals) @ rot.T + sq.object_from_sq[:3, 3]
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def turns(params: SamplingParams) -> list[tuple[int, float]]:
     """(grasp-frame axis, angle [rad]) of every turned copy, both signs of each angle: tilts
     about y, then rolls about x, then swings about z."""
@@ -480,21 +650,27 @@ def sample_superquadric(
     -------
     (n, 4, 4) float
         ``object_from_grasp`` poses, plane by plane in the order of :func:`sample_planes`,
-        then the two level planes of a round rod (:func:`level_section`).
+        then the two level planes of a round rod (:func:`level_section`; not when its section
+        is a diamond), then the face-pair normals of its diamond sections
+        (:func:`diamond_closings`).
     """
     params = SamplingParams() if params is None else params
     tolerance = params.tolerance_ratio * gripper.finger_length
     planes = [(sq, axis, n) for axis, n in sample_planes(sq, params, gripper.opening)]
+    diamonds = diamond_closings(sq, gripper.opening) if params.diamond_plane_per_sq else []
     level = level_section(sq, gripper.opening) if params.level_plane_per_sq else None
-    if level is not None:  # closing along the up, then along the level across the rod
+    if level is not None and all(k != 2 for k, _ in diamonds):
+        # closing along the up, then along the level across the rod (not across the corners
+        # of a diamond section)
         planes += [(level, axis, int(params.level_plane_per_sq)) for axis in (0, 1)]
-    return np.concatenate(
-        [
-            _plane_grasps(on, axis, n, tolerance, params.derivative_threshold)
-            for on, axis, n in planes
-        ],
-        axis=0,
-    )
+    grasps = [
+        _plane_grasps(on, axis, n, tolerance, params.derivative_threshold) for on, axis, n in planes
+    ]
+    grasps += [
+        _diamond_grasps(sq, k, closing, int(params.diamond_plane_per_sq), tolerance)
+        for k, closing in diamonds
+    ]
+    return np.concatenate(grasps, axis=0)
 
 
 def turned_candidates(
