@@ -190,8 +190,9 @@ def run_chair_target(
     256 cells, 900 steps of 1024 rays) beside today's builder (dense 64^3, 128 px images). Then, with
     ``pose_free``, the same chair standing in the textured room (``synthetic.room_capture``):
     pycolmap's poses (registered views, camera centres after a similarity to the truth), and
-    the mesh built on them with the scale from one known camera distance and the generator's
-    masks (the mask-free isolation is not built yet), aligned to the truth by that similarity.
+    the mesh built on them with the scale from one known camera distance, aligned to the
+    truth by that similarity: once with the generator's masks, once without (the object
+    isolated by the region the cameras look at, ``model_builder.isolate``).
     """
     torch.set_num_threads(threads)
     chair = chair_09()
@@ -244,24 +245,33 @@ def run_chair_target(
     known = float(np.linalg.norm(cap.poses[i][:3, 3] - cap.poses[j][:3, 3]))
     unposed = [ImageInput(v.name, v.data) for v in cap.images]
     opts = BuildOptions(max_image_side=256, camera_distance=(i, j, known))
-    t0, c0 = time.perf_counter(), time.process_time()
-    res = build_model(unposed, intr, opts, masks=cap.masks)
-    # The mesh is metric in the SfM frame: the similarity's rotation and translation (its
-    # scale is the one the known distance gave, up to the fit) take it to the truth's frame.
-    mesh = res.mesh.copy()
-    scale_fit = s / float(res.info["metres_per_unit"])
-    mesh.apply_scale(scale_fit)
-    mesh.apply_transform(_rigid(rot, t))
     standing = chair.copy()
     standing.apply_translation([0.0, 0.0, -chair.bounds[0, 2]])
-    print(f"  scale source: {res.info['scale_source']}; residual scale factor {scale_fit:.4f}")
-    _measure(
-        "pose-free (pycolmap poses, known distance, masks)",
-        mesh,
-        standing,
-        time.process_time() - c0,
-        time.perf_counter() - t0,
-    )
+    for label, masks in (("masks", cap.masks), ("no masks: region", None)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = build_model(unposed, intr, opts, masks=masks)
+        # The mesh is metric in the build's SfM frame: the similarity of its own camera centres
+        # to the true ones (its scale is what the known distance left, up to the fit) takes it
+        # to the truth's frame.
+        reg = [k for k, p in enumerate(res.world_from_camera) if p is not None]
+        scale_fit, rot_b, t_b = similarity_transform(
+            np.array([res.world_from_camera[k][:3, 3] for k in reg]),  # type: ignore[index]
+            np.array([cap.poses[k][:3, 3] for k in reg]),
+        )
+        mesh = res.mesh.copy()
+        mesh.apply_scale(scale_fit)
+        mesh.apply_transform(_rigid(rot_b, t_b))
+        print(
+            f"  scale source: {res.info['scale_source']}; residual scale factor {scale_fit:.4f}; "
+            f"isolation: {res.info['isolation']}"
+        )
+        _measure(
+            f"pose-free (pycolmap poses, known distance, {label})",
+            mesh,
+            standing,
+            time.process_time() - c0,
+            time.perf_counter() - t0,
+        )
 
 
 def _rigid(rot: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -2,7 +2,9 @@
 extract the surface with marching cubes, clean it, scale it to metres.
 
 The views show one object on a plain background (grey level ``FieldParams.background``),
-as masked captures are. Stages:
+as masked captures are; views of a textured scene are reduced to that first, by the masks
+given or, without them, by ``isolate`` (the region the cameras look at, floor and walls
+removed). Stages:
 
 1. the object box from the optical axes and the foreground pixels;
 2. the visual hull of the silhouettes on the field's grid (``BuildOptions.hull``): the
@@ -33,9 +35,9 @@ import trimesh
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
-from ..core.errors import InvalidInput
+from ..core.errors import FailedPrecondition, InvalidInput
 from ..core.transforms import check_transform
-from .camera import Intrinsics, camera_rays
+from .camera import Intrinsics, camera_rays, look_at_point
 from .coarse_to_fine import TrainingViews, surface_values, train_coarse_to_fine
 from .radiance_field import FieldParams, Rays, VoxelRadianceField, select_device, train_field
 from .sparse_field import Lattice
@@ -115,14 +117,7 @@ def object_box(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cube (lower, upper (3,), world units) around the object: centred on the point nearest
     every optical axis, with a radius that covers every foreground pixel's ray in each view."""
-    a = np.zeros((3, 3))
-    b = np.zeros(3)
-    for p in poses:
-        d = p[:3, 2]
-        m = np.eye(3) - np.outer(d, d)
-        a += m
-        b += m @ p[:3, 3]
-    centre = np.linalg.lstsq(a, b, rcond=None)[0]
+    centre = look_at_point(poses)
     radius = 0.0
     for p, fg in zip(poses, masks, strict=True):
         if not fg.any():
@@ -415,6 +410,60 @@ def _check_images(images: list[ImageInput]) -> None:
             check_transform(im.world_from_camera, name=f"image {i} ({im.name!r}) world_from_camera")
 
 
+def plain_background(images: list[NDArray[np.uint8]], background: float) -> bool:
+    """True when the (h, w, 3) views show their object on the plain background grey
+    ``background`` in [0, 1]: at least half of their border pixels are that grey (the object
+    is in the middle of each view; a scene around it fills the border)."""
+    border = np.concatenate([np.concatenate([im[0], im[-1], im[:, 0], im[:, -1]]) for im in images])
+    return bool(foreground_mask(border[None], background).mean() < 0.5)
+
+
+def _sfm_points_in_frame(
+    pixels: list[NDArray[np.uint8]],
+    intr: Intrinsics,
+    poses: list[NDArray[np.float64] | None],
+    seed: int,
+) -> NDArray[np.float64]:
+    """(m, 3) SfM points of the views in the frame of the given ``poses``: pycolmap's
+    reconstruction taken there by the similarity that best maps its camera centres onto the
+    given ones. FailedPrecondition when fewer than 3 views register or the two disagree."""
+    from .poses import estimate_poses, similarity_transform
+
+    est = estimate_poses(pixels, intr, seed=seed)
+    both = [
+        i for i, (p, q) in enumerate(zip(est.world_from_camera, poses, strict=True))
+        if p is not None and q is not None
+    ]  # fmt: skip
+    src = np.array([est.world_from_camera[i][:3, 3] for i in both])  # type: ignore[index]
+    dst = np.array([poses[i][:3, 3] for i in both])  # type: ignore[index]
+    scale, rot, t = similarity_transform(src, dst)
+    residual = np.linalg.norm(scale * src @ rot.T + t - dst, axis=1)
+    spread = float(np.linalg.norm(dst - dst.mean(axis=0), axis=1).mean())
+    if not float(np.sqrt(np.mean(residual**2))) < 0.05 * spread:
+        raise FailedPrecondition(
+            "cannot isolate the object: the given poses disagree with pycolmap's (camera "
+            f"centres {np.sqrt(np.mean(residual**2)):.3g} units RMS apart after a similarity, "
+            f"the ring is {spread:.3g}); give masks"
+        )
+    return scale * est.points @ rot.T + t
+
+
+def _isolate(pixels, intr, poses, points, seed):
+    """``isolate.isolate_object`` on the registered views: the masks (None for views that
+    did not register), the ``Isolation`` and the floor (normal, offset) in the poses' frame."""
+    from .isolate import isolate_object
+    from .poses import ground_plane
+
+    used = [i for i, p in enumerate(poses) if p is not None]
+    used_poses = [poses[i] for i in used]
+    ground = ground_plane(points, used_poses, seed=seed)
+    iso = isolate_object([pixels[i] for i in used], used_poses, intr, points, ground, seed)
+    masks: list[NDArray[np.bool_] | None] = [None] * len(poses)
+    for i, m in zip(used, iso.masks, strict=True):
+        masks[i] = m
+    return masks, iso, ground
+
+
 def build_model(
     images: list[ImageInput],
     intr: Intrinsics,
@@ -422,8 +471,11 @@ def build_model(
     progress: Progress | None = None,
     masks: list[NDArray[np.bool_]] | None = None,
 ) -> BuildResult:
-    """Build a metric mesh from views of one object on a plain background, or of an object
-    in any scene with ``masks`` (one (h, w) bool array per image, True on the object).
+    """Build a metric mesh from views of one object on a plain background, of an object
+    in any scene with ``masks`` (one (h, w) bool array per image, True on the object), or of
+    an object standing on the floor of a textured scene without masks: then the object is
+    isolated by the region the cameras look at (``isolate``; pycolmap's points are needed for
+    it, so it runs also when the poses are given) and the floor under it is not meshed.
 
     images : 3..400 PNG/JPEG views, each ``intr.width`` x ``intr.height``; with
         world_from_camera (4, 4, OpenCV axes, world units) on every one, or poses are
@@ -431,10 +483,11 @@ def build_model(
     Returns the mesh in metres in the poses' world frame (scaled by ``metres_per_unit``, or
     by ``camera_distance`` for SfM poses), the poses in metres (None for views SfM did not
     register) and ``info`` (JSON-able: pose source, scale source, device, registered views,
-    final loss / PSNR, the training log, seconds per stage, box [m]).
+    final loss / PSNR, the training log, seconds per stage, box [m], how the object was
+    isolated).
 
     Raises InvalidInput for bad images, poses or masks, FailedPrecondition when pycolmap
-    cannot register enough views.
+    cannot register enough views or the object cannot be isolated without masks.
     """
     report = progress or (lambda _f, _m: None)
     _check_images(images)
@@ -444,25 +497,44 @@ def build_model(
     report(0.02, f"decoded {len(pixels)} images")
     given = [im.world_from_camera for im in images]
     ground = None
+    points: NDArray[np.float64] | None = None
     if all(p is not None for p in given):
         poses: list[NDArray[np.float64] | None] = [np.asarray(p, dtype=np.float64) for p in given]
         pose_source = "given"
     else:
-        from .poses import estimate_poses, ground_plane
+        from .poses import estimate_poses
 
         report(0.05, "estimating camera poses with pycolmap")
         estimate = estimate_poses(pixels, intr, seed=opts.field.seed)
         poses = estimate.world_from_camera
         pose_source = "pycolmap"
-        ground = ground_plane(
-            estimate.points, [p for p in poses if p is not None], seed=opts.field.seed
-        )
+        points = estimate.points
+    view_masks: list[NDArray[np.bool_] | None] | None = None if masks is None else list(masks)
+    if masks is not None:
+        isolation = "masks"
+    elif plain_background(pixels, opts.field.background):
+        isolation = "plain background"
+    else:
+        isolation = "region"
+    region = None
+    if isolation == "region":
+        report(0.07, "isolating the object: SfM points, floor and walls")
+        if points is None:
+            points = _sfm_points_in_frame(pixels, intr, poses, opts.field.seed)
+        view_masks, region, ground = _isolate(pixels, intr, poses, points, opts.field.seed)
+    elif pose_source == "pycolmap" and points is not None:
+        from .poses import ground_plane
+
+        ground = ground_plane(points, [p for p in poses if p is not None], seed=opts.field.seed)
     metres_per_unit, scale_source = _scale(opts, poses, pose_source)
     opts = replace(opts, metres_per_unit=metres_per_unit)
-    if masks is not None:
+    if view_masks is not None:
         # Everything off the object becomes the plain background the field composites over.
         grey = np.uint8(round(255 * opts.field.background))
-        pixels = [np.where(m[..., None], p, grey) for p, m in zip(pixels, masks, strict=True)]
+        pixels = [
+            p if m is None else np.where(m[..., None], p, grey)
+            for p, m in zip(pixels, view_masks, strict=True)
+        ]
     t1 = time.perf_counter()
     used = [i for i, p in enumerate(poses) if p is not None]
     used_poses: list[NDArray[np.float64]] = [poses[i] for i in used]  # type: ignore[misc]
@@ -524,7 +596,11 @@ def build_model(
         "pose_source": pose_source,
         "scale_source": scale_source,
         "metres_per_unit": opts.metres_per_unit,
-        "masks": "given" if masks is not None else "plain background",
+        # How the object was told from the rest of the views: "masks" (given), "plain
+        # background" (views of the object alone), "region" (``isolate``: the box the
+        # SfM points give, floor and walls removed; its record under "region").
+        "isolation": isolation,
+        "region": None if region is None else region.summary(opts.metres_per_unit),
         "ground_plane": None if ground is None else [*ground[0].tolist(), ground[1]],
         "device": str(device),
         "hull": opts.hull,

@@ -70,6 +70,19 @@ def look_at(eye: FloatArray, target: FloatArray, up: FloatArray | None = None) -
     return t
 
 
+def look_at_point(poses: list[FloatArray]) -> FloatArray:
+    """(3,) the point nearest (least squares) every optical axis of world_from_camera (4, 4):
+    where a capture's cameras look."""
+    a = np.zeros((3, 3))
+    b = np.zeros(3)
+    for p in poses:
+        d = p[:3, 2]
+        m = np.eye(3) - np.outer(d, d)
+        a += m
+        b += m @ p[:3, 3]
+    return np.linalg.lstsq(a, b, rcond=None)[0]
+
+
 def camera_rays(
     intr: Intrinsics, world_from_camera: FloatArray, pixels: NDArray[np.intp] | None = None
 ) -> tuple[FloatArray, FloatArray]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,6 +171,31 @@ def similarity_transform(
     return scale, rot, mu_d - scale * rot @ mu_s
 
 
+def ransac_plane(
+    points: NDArray[np.float64],
+    tol: float,
+    rng: np.random.Generator,
+    tries: int,
+    allowed: Callable[[NDArray[np.float64], NDArray[np.float64]], bool],
+) -> NDArray[np.bool_] | None:
+    """Inliers (m,) of the plane through three of the (m, 3) ``points`` (drawn ``tries``
+    times from ``rng``) with the most points within ``tol`` of it, among the planes that
+    ``allowed(unit normal (3,), a point on it (3,))``; None when none is."""
+    best: NDArray[np.bool_] | None = None
+    for _ in range(tries):
+        a, b, c = points[rng.choice(len(points), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-12:
+            continue
+        n /= np.linalg.norm(n)
+        if not allowed(n, a):
+            continue
+        inliers = np.abs((points - a) @ n) < tol
+        if best is None or inliers.sum() > best.sum():
+            best = inliers
+    return best
+
+
 def ground_plane(
     points: NDArray[np.float64], poses: list[NDArray[np.float64]], seed: int = 0
 ) -> tuple[NDArray[np.float64], float] | None:
@@ -189,18 +214,9 @@ def ground_plane(
     up /= np.linalg.norm(up)
     spread = float(np.median(np.linalg.norm(points - np.median(points, axis=0), axis=1)))
     tol = 0.01 * spread
-    best: NDArray[np.bool_] | None = None
-    for _ in range(400):
-        a, b, c = points[rng.choice(len(points), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        if np.linalg.norm(n) < 1e-12:
-            continue
-        n /= np.linalg.norm(n)
-        if abs(n @ up) < np.cos(np.radians(35.0)):
-            continue
-        inliers = np.abs((points - a) @ n) < tol
-        if best is None or inliers.sum() > best.sum():
-            best = inliers
+    best = ransac_plane(
+        points, tol, rng, 400, lambda n, _a: abs(n @ up) >= np.cos(np.radians(35.0))
+    )
     if best is None or best.sum() < 0.2 * len(points):
         return None
     on = points[best]

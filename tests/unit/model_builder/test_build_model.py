@@ -50,7 +50,8 @@ def test_box_comes_back_as_a_metric_solid(built, box_mesh: trimesh.Trimesh) -> N
     half = np.asarray(BOX_EXTENTS) / 2
     np.testing.assert_allclose(mesh.bounds, [-half, half], atol=0.03)
     assert result.info["pose_source"] == "given"
-    assert result.info["masks"] == "plain background"
+    assert result.info["isolation"] == "plain background"
+    assert result.info["region"] is None
     assert result.info["device"] == "cpu"
     assert result.info["registered"] == len(result.world_from_camera) == 15
     assert set(result.info["seconds"]) == {"poses", "hull", "train", "carve", "mesh"}
@@ -165,7 +166,7 @@ def test_masks_isolate_the_object_in_a_textured_room(box_mesh: trimesh.Trimesh) 
     standing.apply_translation([0.0, 0.0, -box_mesh.bounds[0, 2]])
     # Measured 0.75 (no view from below the floor: the underside is what the hull leaves).
     assert mesh_volume_iou(result.mesh, standing) >= 0.7
-    assert result.info["masks"] == "given"
+    assert result.info["isolation"] == "masks"
 
 
 def test_masks_of_the_wrong_count_or_size_are_refused(box_views: list[ImageInput]) -> None:
