@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -141,25 +141,70 @@ def _close_holes(states: States, coarse_free: NDArray[np.bool_]) -> int:
     if not leaked.any():
         return 0
     region = states == EXTERIOR
-    grown = np.zeros(states.shape, dtype=np.int8)
-    grown[coarse_out] = EXTERIOR
-    grown[leaked] = INTERIOR
-    todo = region & (grown == UNKNOWN)
-    # Both labels advance one 6-step per round through the fine exterior; a point reached
-    # by both in the same round stays exterior. Rounds <= the region's geodesic depth.
-    for _ in range(int(np.prod(states.shape))):
-        if not todo.any():
-            break
-        ext = ndimage.binary_dilation(grown == EXTERIOR, structure=_SIX) & todo
-        inn = ndimage.binary_dilation(grown == INTERIOR, structure=_SIX) & todo & ~ext
-        if not (ext.any() or inn.any()):
-            break
-        grown[ext] = EXTERIOR
-        grown[inn] = INTERIOR
-        todo &= ~(ext | inn)
-    flip = region & (grown == INTERIOR)
+    todo = region & ~coarse_out & ~leaked
+    flip = leaked | _nearer_to_inside(todo, coarse_out, leaked)
     states[flip] = INTERIOR
     return int(flip.sum())
+
+
+def _nearer_to_inside(
+    todo: NDArray[np.bool_], outside: NDArray[np.bool_], inside: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """The points of ``todo`` whose 6-step geodesic distance through ``todo`` is strictly
+    smaller from ``inside`` than from ``outside`` (a tie goes outside).
+
+    This is both labels growing one 6-step per round through ``todo`` at equal speed (a
+    point reached by both in the same round stays outside): the shortest path to a point
+    won by one label runs through points that label also wins. Computed as two
+    multi-source shortest paths on the graph of ``todo``'s points and the seeds next to
+    them (seeds only start paths), not as rounds of whole-grid dilations: those cost a
+    full grid per round, and the rounds number the region's geodesic depth (246 rounds,
+    141 s, on an open bucket's 256^3 grid, where this takes ~2 s).
+
+    ``todo``, ``outside``, ``inside`` : (n, n, n) bool, disjoint. Returns (n, n, n) bool.
+    """
+    out = np.zeros(todo.shape, dtype=bool)
+    if not todo.any():
+        return out
+    near_todo = ndimage.binary_dilation(todo, structure=_SIX)
+    seeds_in = np.flatnonzero(inside & near_todo)
+    if not len(seeds_in):
+        return out
+    seeds_out = np.flatnonzero(outside & near_todo)
+    cells = np.flatnonzero(todo)
+    nodes = np.concatenate([cells, seeds_out, seeds_in])  # disjoint, so each index once
+    order = np.argsort(nodes)
+    sorted_nodes = nodes[order]
+    is_cell = np.zeros(len(nodes), dtype=bool)
+    is_cell[: len(cells)] = True
+    src, dst = [], []
+    shape = todo.shape
+    coords = np.unravel_index(nodes, shape)
+    strides = np.array(todo.strides) // todo.itemsize
+    for axis in range(3):
+        for step in (-1, 1):
+            c = coords[axis] + step
+            ok = (c >= 0) & (c < shape[axis])
+            nb = nodes[ok] + step * strides[axis]
+            pos = np.searchsorted(sorted_nodes, nb)
+            pos = np.minimum(pos, len(nodes) - 1)
+            found = sorted_nodes[pos] == nb
+            a = np.flatnonzero(ok)[found]
+            b = order[pos[found]]
+            keep = is_cell[b]  # paths enter only points of todo; seeds only start them
+            src.append(a[keep])
+            dst.append(b[keep])
+    a, b = np.concatenate(src), np.concatenate(dst)
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(nodes), len(nodes))).tocsr()
+    first_in = len(cells) + len(seeds_out)
+    d_in = dijkstra(graph, indices=np.arange(first_in, len(nodes)), min_only=True)
+    if len(seeds_out):
+        d_out = dijkstra(graph, indices=np.arange(len(cells), first_in), min_only=True)
+    else:
+        d_out = np.full(len(nodes), np.inf)
+    won = (d_in < d_out)[: len(cells)]
+    out.ravel()[cells[won]] = True
+    return out
 
 
 def near_signs(

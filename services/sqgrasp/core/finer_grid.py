@@ -106,7 +106,7 @@ def finer_fit(
         resolution = min(int(round(n * factor)), params.max_resolution)
         if resolution <= last:
             break
-        fine = compute_sdf(mesh, resolution=resolution)
+        fine = compute_sdf(mesh, resolution=resolution, sign_hint=sdf)
         candidate = fit(fine)
         # Both judged on the finer grid: it sees the wall the coarse one cannot.
         new, old = volume_iou(candidate, fine), volume_iou(best, fine)

@@ -115,7 +115,7 @@ from scipy import ndimage
 from ._sdf_cells import bucket_triangles, cell_size, nearest_triangles
 from ._sdf_crossings import segment_crossings
 from ._sdf_orient import orient_consistently
-from ._sdf_sign import EXTERIOR, INTERIOR, free_states, near_signs
+from ._sdf_sign import EXTERIOR, INTERIOR, UNKNOWN, free_states, near_signs
 from ._sdf_triangles import unique_triangles
 from ._sdf_winding import WindingTree, grid_winding_tree, leaked_interior, winding_numbers
 from .constants import DEFAULT_RESOLUTION
@@ -172,6 +172,7 @@ def compute_sdf(
     resolution: int = DEFAULT_RESOLUTION,
     padding: float = 0.125,
     band_voxels: float = 3.0,
+    sign_hint: SDFGrid | None = None,
 ) -> SDFGrid:
     """Truncated signed distance field of a mesh (any winding, soups, holes, open boundaries).
 
@@ -182,6 +183,11 @@ def compute_sdf(
     padding : grid margin on each side as a fraction of the largest extent (0.125 gives a
         cube 1.25x the largest extent, like the reference).
     band_voxels : distance band and truncation, in voxels.
+    sign_hint : a coarser SDF of the same mesh and padding (the same cube). Grid points it
+        puts clearly off the surface (:func:`hinted_states`) take its sign, and only the
+        rest go through the flood fill's leak test: an open thin-walled object's cavity
+        (millions of winding numbers at 256^3) is then skipped. Exact as far as the hint's
+        signs are: those points lie more than 0.77 of its voxels from the surface.
 
     Returns
     -------
@@ -193,7 +199,45 @@ def compute_sdf(
     ------
     InvalidInput for a bad resolution, padding or band, or an empty mesh.
     """
-    return build_sdf(mesh, resolution, padding, band_voxels, cell_distances)
+    return build_sdf(mesh, resolution, padding, band_voxels, cell_distances, sign_hint=sign_hint)
+
+
+# A point whose trilinear hint value is beyond this many hint voxels is clearly off the
+# surface: the SDF is 1-Lipschitz, so the true distance there exceeds it less the farthest
+# cell corner, (HINT_VOXELS - sqrt(3)) = 0.77 hint voxels, and all 8 corners share a sign.
+# Below the hint's truncation (3 voxels), so saturated values still count.
+HINT_VOXELS = 2.5
+
+
+def hinted_states(hint: SDFGrid, origin: np.ndarray, spacing: float, n: int) -> np.ndarray:
+    """(n, n, n) int8: EXTERIOR / INTERIOR where ``hint`` (trilinear) is beyond
+    ``HINT_VOXELS`` of its voxels outside / inside, 0 elsewhere, on the grid ``origin +
+    spacing * (i, j, k)`` [m]. Interpolated axis by axis (the same trilinear value as at
+    each point, without an (n^3, 3) array of points); float32 is ample for a threshold."""
+    if HINT_VOXELS * hint.spacing >= hint.truncation:
+        raise InvalidInput(
+            f"sign hint truncated at {hint.truncation / hint.spacing:g} voxels; "
+            f"needs more than {HINT_VOXELS:g}"
+        )
+    lo, hi = origin, origin + spacing * (n - 1)
+    tol = 1e-6 * hint.spacing
+    if np.any(lo < hint.origin - tol) or np.any(hi > hint.upper() + tol):
+        raise InvalidInput("sign hint does not cover the grid (another mesh or padding?)")
+    v = np.asarray(hint.values, dtype=np.float32)
+    for axis in range(3):
+        x = (origin[axis] + spacing * np.arange(n) - hint.origin[axis]) / hint.spacing
+        x = np.clip(x, 0.0, v.shape[axis] - 1.0)
+        i0 = np.minimum(np.floor(x).astype(np.int64), v.shape[axis] - 2)
+        w = (x - i0).astype(np.float32)
+        shape = [1, 1, 1]
+        shape[axis] = n
+        a, b = np.take(v, i0, axis=axis), np.take(v, i0 + 1, axis=axis)
+        v = a + (b - a) * w.reshape(shape)
+    margin = np.float32(HINT_VOXELS * hint.spacing)
+    out = np.zeros(v.shape, dtype=np.int8)
+    out[v > margin] = EXTERIOR
+    out[v < -margin] = INTERIOR
+    return out
 
 
 def build_sdf(
@@ -203,6 +247,7 @@ def build_sdf(
     band_voxels: float,
     distances: Distances,
     winding: bool = True,
+    sign_hint: SDFGrid | None = None,
 ) -> SDFGrid:
     """:func:`compute_sdf` with a chosen unsigned-distance stage.
 
@@ -243,6 +288,8 @@ def build_sdf(
     near_grid = lb_grid <= 0.5 * spacing * (1.0 + 1e-9)
     near = near_grid[flat]
     states, sign_counts = free_states(lb_grid, n, spacing, flat[near], HOLE_VOXELS)
+    hinted = None if sign_hint is None else hinted_states(sign_hint, origin, spacing, n)
+    unsure = (hinted == 0) if hinted is not None else True
     box = (
         np.ceil((vertices.min(0) - origin) / spacing).astype(np.int64),
         np.floor((vertices.max(0) - origin) / spacing).astype(np.int64),
@@ -257,9 +304,12 @@ def build_sdf(
         return trees[id(t)]
 
     if winding:
-        leaked, winding_counts = leaked_interior(
-            states == EXTERIOR, near_grid.reshape(n, n, n), tri, origin, spacing, box, tree_of
-        )
+        candidates, blocked = (states == EXTERIOR) & unsure, near_grid.reshape(n, n, n)
+
+        def leaked_of(t: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+            return leaked_interior(candidates, blocked, t, origin, spacing, box, tree_of)
+
+        leaked, winding_counts = leaked_of(tri)
         if winding_counts.get("winding_leaks", 0) > 0:
             # A leak may be flipped faces (a soup), not a hole: the winding number is
             # only meaningful on consistently wound patches (``_sdf_orient``).
@@ -267,17 +317,15 @@ def build_sdf(
             winding_counts["winding_faces_flipped"] = flipped
             if flipped:
                 wound = oriented
-                leaked, counts = leaked_interior(
-                    states == EXTERIOR,
-                    near_grid.reshape(n, n, n),
-                    oriented,
-                    origin,
-                    spacing,
-                    box,
-                    tree_of,
-                )
+                leaked, counts = leaked_of(oriented)
                 winding_counts.update(counts)
         states[leaked] = INTERIOR
+    if hinted is not None:
+        # Only free points: the hint's clear points lie over a fine voxel off the surface.
+        take = (hinted != 0) & (states != UNKNOWN)
+        winding_counts["hint_sign_points"] = int(np.count_nonzero(take))
+        winding_counts["hint_sign_changed"] = int(np.count_nonzero(states[take] != hinted[take]))
+        states[take] = hinted[take]
     lap("winding")
     sign = states.reshape(-1)[flat]
     kc = cell_size(n)
