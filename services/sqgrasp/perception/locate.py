@@ -6,7 +6,8 @@ inliers and reprojection error, or refuses ("no reliable pose: 7 inliers ..."): 
 level's SIFT keypoints first, and with those of two colour channels added when that gives
 fewer than ``object_pose.AMBIGUITY_BELOW`` inliers or none (``colour_features``); without
 depth it also refuses a pose whose rotation its inliers leave uncertain by more than
-``object_pose.MAX_ROTATION_STD_DEG`` (``check_rotation_certain``).
+``object_pose.MAX_ROTATION_STD_DEG`` (``check_rotation_certain``), after trying a grey
+pose it refuses again with the colour channels added.
 With depth, the object's points in the depth image (inside the mask, if any, and within the
 object's bounding sphere at that pose) are aligned to the mesh's surface samples; the
 refined pose is kept only when
@@ -39,10 +40,12 @@ from ..model_builder.camera import Intrinsics
 from .object_pose import (
     AMBIGUITY_BELOW,
     MIN_INLIERS,
+    Features,
     PnPSolution,
     _check_image,
     check_rotation_certain,
     colour_features,
+    match_views,
     reprojection_rms,
     sift_features,
     solve_pnp,
@@ -144,26 +147,38 @@ def locate(
     views = list(refs.views)
     stacked = refs.stacked
     grey = sift_features(rgb, mask=mask)
+    grey_pairs = match_views(grey, stacked)
+    with_colour = False
     try:
-        sol: PnPSolution | None = solve_pnp(grey, views, intr, min_inliers, stacked=stacked)
+        sol: PnPSolution | None = solve_pnp(
+            grey, views, intr, min_inliers, stacked=stacked, pairs=grey_pairs
+        )
     except FailedPrecondition:
         sol = None
     if sol is None or sol.inliers < AMBIGUITY_BELOW:
         # Too few grey matches, or a pose on few inliers (a wrong, 180-deg turned table pose
         # had 22): the colour channels' keypoints join the grey ones, and their pose is the
-        # answer (its matches include the grey ones), or their refusal. It costs 2 more SIFT
-        # passes, so only here.
-        query = grey.join(colour_features(rgb, mask=mask))
-        # No further try: the upsampled image with the wider pool of references, main's last
-        # resort, gave no true pose in bench_locate's seeds 1-4 once the colour channels were
-        # in, and the only wrong-object poses (chair6 seen as chair2, 15-16 inliers).
-        sol = solve_pnp(query, views, intr, min_inliers, stacked=stacked)
+        # answer, or their refusal. No further try: the upsampled image with the wider pool
+        # of references, an earlier last resort, gave no true pose in bench_locate's seeds
+        # 1-4 once the colour channels were in, and the only wrong-object poses (chair6
+        # seen as chair2, 15-16 inliers).
+        sol, with_colour = _with_colour(rgb, mask, grey, grey_pairs, refs, intr, min_inliers), True
     camera_from_object = sol.camera_from_object
     fractions = (float("nan"),) * 3
     if depth is None:
         # Colour alone: an uncertain rotation is refused. With depth, ICP and the depth
         # checks judge the pose (they corrected both poses this check refuses in the bench).
-        check_rotation_certain(sol, intr)
+        try:
+            check_rotation_certain(sol, intr)
+        except FailedPrecondition:
+            if with_colour:
+                raise
+            # A grey pose on enough inliers, but bunched (chair2, bench_locate seed 4: 90
+            # inliers, rotation 2.7 deg uncertain): the colour keypoints may cover more of
+            # the object. Their pose passes the same checks, or its refusal is the answer.
+            sol = _with_colour(rgb, mask, grey, grey_pairs, refs, intr, min_inliers)
+            check_rotation_certain(sol, intr)
+            camera_from_object = sol.camera_from_object
     else:
         camera_from_object, fractions = refine_with_depth(
             sol.camera_from_object, depth, intr, refs, mask
@@ -181,6 +196,30 @@ def locate(
         fractions[2],
         sol.order,
         time.perf_counter() - t0,
+    )
+
+
+def _with_colour(
+    rgb: NDArray[np.uint8],
+    mask: NDArray[np.bool_] | None,
+    grey: Features,
+    grey_pairs: list[NDArray[np.intp]],
+    refs: ReferenceSet,
+    intr: Intrinsics,
+    min_inliers: int,
+) -> PnPSolution:
+    """``solve_pnp`` on the grey keypoints ``grey`` and the colour channels' of ``rgb``
+    (``colour_features``) together: 2 more SIFT passes, so only when the grey level is not
+    enough. The grey matches ``grey_pairs`` are reused (the same pairs ``match_views``
+    would give the joined keypoints: grey first, then each colour channel's)."""
+    colour = colour_features(rgb, mask=mask, near=grey.xy)
+    shift = np.array([len(grey.xy), 0], dtype=np.intp)  # colour keypoints follow the grey
+    pairs = [
+        np.concatenate([g, c + shift])
+        for g, c in zip(grey_pairs, match_views(colour, refs.stacked), strict=True)
+    ]
+    return solve_pnp(
+        grey.join(colour), list(refs.views), intr, min_inliers, stacked=refs.stacked, pairs=pairs
     )
 
 

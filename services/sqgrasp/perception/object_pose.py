@@ -24,6 +24,7 @@ Frames: every pose is ``a_from_b`` (4, 4), metres; cameras in the OpenCV convent
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,8 @@ MAX_ROTATION_STD_DEG = 2.5
 MIN_SIGMA_PX = 0.5
 MAX_FEATURES = 2048  # SIFT keypoints per image (the largest-scale ones)
 _MARGIN_PX = 24  # around a mask's box: beyond SIFT's descriptor windows at the scales that matter
+NEAR_MARGIN_PX = 48  # around the grey keypoints' box (colour_features' near): the outline's
+# keypoints may sit a scale inside the outline, and the descriptors need their window
 _MAX_DEPTH_STEP = 0.02  # [m] a keypoint whose 3x3 depth neighbourhood spans more is on an edge
 
 
@@ -189,14 +192,19 @@ def sift_features(
     a textured object's detail at hand-camera distances. Smaller images are upsampled, as
     their objects are a few dozen pixels across.
     """
-    return _sift_channels(rgb, [(GREY, _grey(rgb))], max_features, mask, upsample)
+    return _sift_channels(rgb, lambda crop: [(GREY, _grey(crop))], max_features, mask, upsample)
 
 
 def colour_features(
-    rgb: NDArray[np.uint8], mask: NDArray[np.bool_] | None = None, upsample: bool | None = None
+    rgb: NDArray[np.uint8],
+    mask: NDArray[np.bool_] | None = None,
+    upsample: bool | None = None,
+    near: FloatArray | None = None,
 ) -> Features:
     """SIFT as :func:`sift_features` does, on each of the two log-opponent colour channels of
-    ``rgb`` (``_opponent``; channels ``OPPONENT``, ``MAX_FEATURES`` each).
+    ``rgb`` (``_opponent``; channels ``OPPONENT``, ``MAX_FEATURES`` each). Without a mask,
+    ``near`` (n, 2) [px] (the grey keypoints) bounds the search: their box and
+    ``NEAR_MARGIN_PX`` around it.
 
     Why: the grey level mixes three colours into one, and neighbouring surfaces of different
     hues but alike in brightness (most of a randomly coloured texture: the grey level's
@@ -204,21 +212,42 @@ def colour_features(
     (bench_locate seed 2) gave 8 and 2 PnP inliers on the grey level alone, 162 and 267
     with these two channels added. Being differences of logs, they do not see a shading
     factor."""
-    o1, o2 = _opponent(rgb)
-    return _sift_channels(rgb, [(OPPONENT[0], o1), (OPPONENT[1], o2)], MAX_FEATURES, mask, upsample)
+    box = None
+    if mask is None and near is not None and len(near):
+        # The object's outline has grey keypoints even where its colours are alike in
+        # brightness (it stands out from what lies behind it): SIFT where they are, not on
+        # the whole frame (a hand-camera view at 1.2-2.5 m leaves most of it to the
+        # background; half the colour step's SIFT time on the bucket).
+        lo, hi = np.floor(near.min(axis=0)), np.ceil(near.max(axis=0))
+        h, w = rgb.shape[:2]
+        box = (
+            max(0, int(lo[1]) - NEAR_MARGIN_PX),
+            min(h, int(hi[1]) + 1 + NEAR_MARGIN_PX),
+            max(0, int(lo[0]) - NEAR_MARGIN_PX),
+            min(w, int(hi[0]) + 1 + NEAR_MARGIN_PX),
+        )
+
+    def channels(crop: NDArray[np.uint8]) -> list[tuple[int, NDArray[np.float32]]]:
+        o1, o2 = _opponent(crop)
+        return [(OPPONENT[0], o1), (OPPONENT[1], o2)]
+
+    return _sift_channels(rgb, channels, MAX_FEATURES, mask, upsample, box)
 
 
 def _sift_channels(
     rgb: NDArray[np.uint8],
-    images: list[tuple[int, NDArray[np.float32]]],
+    images: Callable[[NDArray[np.uint8]], list[tuple[int, NDArray[np.float32]]]],
     max_features: int,
     mask: NDArray[np.bool_] | None,
     upsample: bool | None,
+    box: tuple[int, int, int, int] | None = None,
 ) -> Features:
-    """The keypoints of SIFT on each (channel, (h, w) float32 image in [0, 1]) of ``rgb``,
-    joined; with ``mask``, on its box only, keeping the keypoints on the mask."""
+    """The keypoints of SIFT on each (channel, float32 image in [0, 1]) that ``images`` makes
+    of a crop of ``rgb`` (the whole image, ``box`` (row0, row1, col0, col1), or the mask's
+    box), joined, in ``rgb``'s pixels; with ``mask``, those on the mask only."""
     up = rgb.shape[1] < 640 if upsample is None else upsample
-    box = (0, rgb.shape[0], 0, rgb.shape[1])
+    if box is None:
+        box = (0, rgb.shape[0], 0, rgb.shape[1])
     if mask is not None:  # SIFT on the mask's box only (a margin for the descriptors)
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         if not len(rows):
@@ -232,8 +261,8 @@ def _sift_channels(
         )
     r0, r1, c0, c1 = box
     xys, descs, chans = [], [], []
-    for channel, image in images:
-        xy, desc = _sift(np.ascontiguousarray(image[r0:r1, c0:c1]), max_features, up)
+    for channel, image in images(rgb[r0:r1, c0:c1]):
+        xy, desc = _sift(np.ascontiguousarray(image), max_features, up)
         xy = xy + [c0, r0]
         if mask is not None:
             h, w = mask.shape
@@ -460,10 +489,13 @@ def solve_pnp(
     pool: int = CANDIDATE_REFERENCES,
     max_error_px: float = MAX_ERROR_PX,
     stacked: StackedDescriptors | None = None,
+    pairs: list[NDArray[np.intp]] | None = None,
 ) -> PnPSolution:
     """Match ``query`` to every reference, pool the best ``pool`` references' matches (their
     3-D points are all in the object frame) into one PnP. ``stacked``: the references'
-    :class:`StackedDescriptors`, made once for a reference set (else here, per call).
+    :class:`StackedDescriptors`, made once for a reference set (else here, per call);
+    ``pairs``: the matches themselves, when the caller has them (:func:`match_views` of
+    ``query``, one (m, 2) array per reference).
 
     On a symmetric object some outliers agree on the turned pose: an inlier counts only when
     its reference saw its point from near this camera's direction (:func:`_seen_alike`), and
@@ -478,11 +510,14 @@ def solve_pnp(
         raise InvalidInput("object pose estimation needs at least one reference view")
     if not (isinstance(pool, int) and pool >= 1):
         raise InvalidInput(f"pool must be an integer >= 1, got {pool!r}")
-    if stacked is None:
-        stacked = StackedDescriptors.of(references)
-    elif stacked.n_views != len(references):
-        raise InvalidInput("the stacked descriptors are not those of the references")
-    pairs = match_views(query, stacked)
+    if pairs is None:
+        if stacked is None:
+            stacked = StackedDescriptors.of(references)
+        elif stacked.n_views != len(references):
+            raise InvalidInput("the stacked descriptors are not those of the references")
+        pairs = match_views(query, stacked)
+    elif len(pairs) != len(references):
+        raise InvalidInput("the matches are not those of the references")
     by_matches = sorted(range(len(references)), key=lambda i: (-len(pairs[i]), i))
     order = by_matches[:pool]
     # A query keypoint matched in several references counts once per match: RANSAC

@@ -208,3 +208,51 @@ def test_the_robot_re_localises_when_the_object_moved_or_confidence_is_higher() 
     assert got is first and "kept (100 inliers" in why
     better = _located(1.002, 150)
     assert keep_pose(first, better, policy)[0] is better
+
+
+def test_a_grey_pose_the_certainty_check_refuses_is_tried_again_with_colour(
+    box, refs, monkeypatch
+) -> None:
+    """Without depth, a grey pose on enough inliers (no colour step) whose rotation the
+    certainty check refuses is solved again with the colour channels' keypoints added; that
+    pose passes the same check or its refusal is the answer. The check's limit is set
+    between the two poses' figures on a real view (chair2's seed-4 miss in bench_locate:
+    90 grey inliers 2.7 deg uncertain, 436 with colour)."""
+    rgb, _, pose = _view(box, 30.0, 25.0, 1.6)
+    views = list(refs.views)
+    grey = op.sift_features(rgb)
+    on_grey = op.solve_pnp(grey, views, CAMERA, stacked=refs.stacked)
+    assert on_grey.inliers >= op.AMBIGUITY_BELOW  # locate's grey pose stands on its own
+    joined = grey.join(op.colour_features(rgb, near=grey.xy))
+    on_both = op.solve_pnp(joined, views, CAMERA, stacked=refs.stacked)
+    std_grey = op.pose_std(on_grey.camera_from_object, on_grey.xyz, CAMERA, on_grey.rms_error_px)
+    std_both = op.pose_std(on_both.camera_from_object, on_both.xyz, CAMERA, on_both.rms_error_px)
+    assert on_both.inliers > on_grey.inliers and std_both[0] < std_grey[0]
+    assert locate(rgb, CAMERA, np.eye(4), refs).inliers == on_grey.inliers  # certain enough
+    monkeypatch.setattr(op, "MAX_ROTATION_STD_DEG", 0.5 * (std_grey[0] + std_both[0]))
+    found = locate(rgb, CAMERA, np.eye(4), refs)
+    assert found.inliers == on_both.inliers
+    np.testing.assert_allclose(found.object_from_camera[:3, 3], pose[:3, 3], atol=0.02)
+    monkeypatch.setattr(op, "MAX_ROTATION_STD_DEG", 0.5 * std_both[0])
+    with pytest.raises(FailedPrecondition, match=f"its {on_both.inliers} inliers leave"):
+        locate(rgb, CAMERA, np.eye(4), refs)
+
+
+def test_the_colour_channels_are_searched_where_the_grey_keypoints_are(box) -> None:
+    """colour_features(near=grey keypoints): SIFT on their box (NEAR_MARGIN_PX around it)
+    only. On an object against a plain background that box holds the object, and the
+    colour keypoints are those of the whole frame; points in one corner give none outside
+    that corner's box."""
+    rgb, _, _ = _view(box, 120.0, 35.0, 1.6)
+    grey = op.sift_features(rgb)
+    whole = op.colour_features(rgb)
+    near = op.colour_features(rgb, near=grey.xy)
+    assert len(whole.xy) > 100
+    lo, hi = grey.xy.min(axis=0) - op.NEAR_MARGIN_PX, grey.xy.max(axis=0) + op.NEAR_MARGIN_PX
+    assert np.all((near.xy >= lo - 1) & (near.xy <= hi + 1))
+    for c in op.OPPONENT:
+        a, b = whole.xy[whole.channel == c], near.xy[near.channel == c]
+        d = np.linalg.norm(a[:, None] - b[None], axis=2).min(axis=1)
+        assert np.count_nonzero(d < 0.5) >= 0.95 * len(a), (np.count_nonzero(d < 0.5), len(a))
+    corner = op.colour_features(rgb, near=np.array([[10.0, 10.0], [30.0, 20.0]]))
+    assert np.all(corner.xy <= [30 + op.NEAR_MARGIN_PX + 1, 20 + op.NEAR_MARGIN_PX + 1])

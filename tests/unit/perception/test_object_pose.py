@@ -410,3 +410,18 @@ def test_keypoints_match_only_within_their_channel() -> None:
     np.testing.assert_array_equal(op.match(grey_only, ref), expected[:10])
     with pytest.raises(InvalidInput, match="channel"):
         op.Features(query.xy, twice, channel[:5])
+
+
+def test_matching_channels_apart_gives_the_pairs_of_matching_them_together(box, references) -> None:
+    """locate's colour step reuses the grey matches: match_views of the grey keypoints, then
+    of the colour ones (shifted past the grey), are the pairs of the joined keypoints."""
+    views = [op.lift(r) for r in references]
+    stacked = op.StackedDescriptors.of(views)
+    rgb, _ = render(box, CAMERA, look_at(np.array([1.2, 0.7, 0.8]), np.zeros(3)), cell=CELL)
+    grey, colour = op.sift_features(rgb), op.colour_features(rgb)
+    together = op.match_views(grey.join(colour), stacked)
+    shift = np.array([len(grey.xy), 0])
+    apart = zip(op.match_views(grey, stacked), op.match_views(colour, stacked), strict=True)
+    assert sum(len(p) for p in together) > sum(len(p) for p in op.match_views(grey, stacked))
+    for pairs, (g, c) in zip(together, apart, strict=True):
+        np.testing.assert_array_equal(pairs, np.concatenate([g, c + shift]))
