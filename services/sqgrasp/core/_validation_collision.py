@@ -91,7 +91,12 @@ class BoxCollider:
         """(n,) True where any inflated part touches the surface or lies inside the object."""
         rot = np.ascontiguousarray(object_from_grasp[:, :3, :3])
         centres = self.part_centres(object_from_grasp)
-        hit = np.zeros(len(rot), dtype=bool)
+        # With an SDF the inside test is one vectorised lookup, so it goes first and the
+        # poses it already refuses skip fcl (the answer is the same: either test refuses);
+        # on reconstructed models 30-55 % of the colliding poses have a part centre inside.
+        hit: BoolArray = np.zeros(len(rot), dtype=bool)
+        if self._sdf is not None:
+            hit[:] = self._inside(centres.reshape(-1, 3)).reshape(len(rot), -1).any(axis=1)
         req, mesh_obj, boxes = self._request, self._mesh_obj, self._boxes
         # setRotation + setTranslation rather than setTransform(fcl.Transform(r, t)): the same
         # pose without building a Transform from numpy arrays, which took half of each
@@ -99,7 +104,7 @@ class BoxCollider:
         # result object serves every call: collide returns this call's count, the object
         # only gathers contacts, cleared after each hit.
         result = fcl.CollisionResult()
-        for i in range(len(rot)):
+        for i in np.flatnonzero(~hit):
             r = rot[i]
             for p, box in enumerate(boxes):
                 box.setRotation(r)
@@ -110,7 +115,7 @@ class BoxCollider:
                     result.is_collision = False
                     break
         free = np.flatnonzero(~hit)
-        if len(free):
+        if len(free) and self._sdf is None:
             hit[free] = (
                 self._inside(centres[free].reshape(-1, 3)).reshape(len(free), -1).any(axis=1)
             )
