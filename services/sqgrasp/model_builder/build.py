@@ -28,7 +28,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import trimesh
@@ -41,6 +41,9 @@ from .camera import Intrinsics, camera_rays, look_at_point
 from .coarse_to_fine import TrainingViews, surface_values, train_coarse_to_fine
 from .radiance_field import FieldParams, Rays, VoxelRadianceField, select_device, train_field
 from .sparse_field import Lattice
+
+if TYPE_CHECKING:
+    from .isolate import Isolation
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
@@ -448,14 +451,20 @@ def _sfm_points_in_frame(
     return scale * est.points @ rot.T + t
 
 
-def _isolate(pixels, intr, poses, points, seed):
+def _isolate(
+    pixels: list[NDArray[np.uint8]],
+    intr: Intrinsics,
+    poses: list[NDArray[np.float64] | None],
+    points: NDArray[np.float64],
+    seed: int,
+) -> tuple[list[NDArray[np.bool_] | None], Isolation, tuple[NDArray[np.float64], float] | None]:
     """``isolate.isolate_object`` on the registered views: the masks (None for views that
     did not register), the ``Isolation`` and the floor (normal, offset) in the poses' frame."""
     from .isolate import isolate_object
     from .poses import ground_plane
 
     used = [i for i, p in enumerate(poses) if p is not None]
-    used_poses = [poses[i] for i in used]
+    used_poses = [p for p in poses if p is not None]
     ground = ground_plane(points, used_poses, seed=seed)
     iso = isolate_object([pixels[i] for i in used], used_poses, intr, points, ground, seed)
     masks: list[NDArray[np.bool_] | None] = [None] * len(poses)
