@@ -413,12 +413,25 @@ def _check_images(images: list[ImageInput]) -> None:
             check_transform(im.world_from_camera, name=f"image {i} ({im.name!r}) world_from_camera")
 
 
+def border_background(images: list[NDArray[np.uint8]], background: float) -> float:
+    """The fraction of the (h, w, 3) views' border pixels that are the plain background grey
+    ``background`` in [0, 1]."""
+    border = np.concatenate([np.concatenate([im[0], im[-1], im[:, 0], im[:, -1]]) for im in images])
+    return 1.0 - float(foreground_mask(border[None], background).mean())
+
+
 def plain_background(images: list[NDArray[np.uint8]], background: float) -> bool:
     """True when the (h, w, 3) views show their object on the plain background grey
     ``background`` in [0, 1]: at least half of their border pixels are that grey (the object
     is in the middle of each view; a scene around it fills the border)."""
-    border = np.concatenate([np.concatenate([im[0], im[-1], im[:, 0], im[:, -1]]) for im in images])
-    return bool(foreground_mask(border[None], background).mean() < 0.5)
+    return border_background(images, background) >= 0.5
+
+
+# A capture whose region isolation fails is built on the plain background instead when at
+# least this fraction of its border is that grey: a close-up on the plain background (the
+# 0.9 m chair from 1.2 m: 22 % of the border) has no scene for SfM, while the textured room
+# shows none of that grey (0 % in every generated capture).
+PLAIN_FALLBACK_BORDER = 0.05
 
 
 def _sfm_points_in_frame(
@@ -528,9 +541,17 @@ def build_model(
     region = None
     if isolation == "region":
         report(0.07, "isolating the object: SfM points, floor and walls")
-        if points is None:
-            points = _sfm_points_in_frame(pixels, intr, poses, opts.field.seed)
-        view_masks, region, ground = _isolate(pixels, intr, poses, points, opts.field.seed)
+        try:
+            if points is None:
+                points = _sfm_points_in_frame(pixels, intr, poses, opts.field.seed)
+            view_masks, region, ground = _isolate(pixels, intr, poses, points, opts.field.seed)
+        except FailedPrecondition as err:
+            share = border_background(pixels, opts.field.background)
+            if share < PLAIN_FALLBACK_BORDER:
+                raise
+            log.info("no region isolation (%s); %.0f %% of the border is the plain "
+                     "background: building on it", err, 100 * share)  # fmt: skip
+            isolation = "plain background"
     elif pose_source == "pycolmap" and points is not None:
         from .poses import ground_plane
 

@@ -8,18 +8,22 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
-from mb_scene import BOX_EXTENTS, SMALL
+from mb_scene import BOX_EXTENTS, ELEVATIONS, SMALL
 from PIL import Image
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.model_builder.build import (
+    PLAIN_FALLBACK_BORDER,
     BuildOptions,
     BuildResult,
     ImageInput,
     _scale,
+    border_background,
     build_model,
+    decode_image,
+    plain_background,
 )
-from sqgrasp.model_builder.camera import Intrinsics
+from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
 from sqgrasp.model_builder.quality import mesh_volume_iou
 from sqgrasp.model_builder.radiance_field import FieldParams
 from sqgrasp.model_builder.synthetic import encode_png, room_capture, views
@@ -210,3 +214,18 @@ def test_intrinsics_of_another_camera_are_refused(box_views: list[ImageInput]) -
     other = Intrinsics(640, 480, 552.0, 552.0, 320.0, 240.0)
     with pytest.raises(InvalidInput, match="the intrinsics say 640x480"):
         build_model(box_views[:3], other, FAST)
+
+
+def test_a_close_up_on_the_plain_background_is_built_on_it(box_mesh: trimesh.Trimesh) -> None:
+    """From 0.32 m the box fills most of each view: only 36 % of the border is the plain
+    grey, so the views count as a scene; SfM then finds nothing to register, and the build
+    falls back to the plain background (as before mask-free isolation existed) instead of
+    failing."""
+    close = views(box_mesh, SMALL, orbit_poses(15, 0.32, ELEVATIONS))
+    pixels = [decode_image(v, SMALL) for v in close]
+    assert not plain_background(pixels, 1.0)
+    assert PLAIN_FALLBACK_BORDER < border_background(pixels, 1.0) < 0.5
+    result = build_model(close, SMALL, FAST)
+    assert result.info["isolation"] == "plain background"
+    # The same mesh as the plain path gives (0.317 when written; the views cut the box).
+    assert mesh_volume_iou(result.mesh, box_mesh) > 0.25
