@@ -15,7 +15,9 @@ the SfM points (``poses.estimate_poses``) and the floor under the object
    the point show the same colour there (the floor is matte: its colour does not depend on
    the view); a pixel that shows the object in front of the floor does not, since the views
    around it see the floor point from elsewhere (or another part of the object). A pixel is
-   floor when at least ``FLOOR_AGREEMENT`` of those views agree within ``COLOUR_TOLERANCE``.
+   floor when at least ``BACKGROUND_AGREEMENT`` of those views agree within
+   ``COLOUR_TOLERANCE``. The walls found among the SfM points (``scene_planes``) are tested
+   the same way: a pixel is tested on the first scene plane its ray crosses.
 3. **The hull.** Voxels of the region above the floor that (almost) no view sees as floor:
    whatever a view sees of the floor beyond a voxel says the voxel is empty. The views that
    see a wall behind the object (the low rings look over it) cannot carve, the others do.
@@ -52,6 +54,28 @@ HULL_CELLS = 64  # hull grid cells along the region's longest side
 CARVE_SHARE = 0.05
 CONTACT_VOXELS = 8  # hull layers above the floor whose footprint voids the floor test
 REGION_MARGIN = 0.15  # the region's growth beyond its points, as a share of its extent
+
+
+def seen_sphere(
+    poses: list[NDArray[np.float64]], intr: Intrinsics
+) -> tuple[NDArray[np.float64], float]:
+    """The point nearest every optical axis (3,) and the radius of the largest sphere about
+    it that every view (world_from_camera (4, 4), the poses' frame and units) sees whole."""
+    centre = look_at_point(poses)
+    half_fov = np.arctan(0.5 * min(intr.height / intr.fy, intr.width / intr.fx))
+    radius = min(float(np.linalg.norm(p[:3, 3] - centre)) for p in poses) * np.sin(half_fov)
+    return centre, float(radius)
+
+
+def _in_plane_axes(normal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(2, 3) orthonormal axes of the plane with unit ``normal`` (3,)."""
+    axes: NDArray[np.float64] = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, :2].T
+    return axes
+
+
+def _voxel_pixels(intr: Intrinsics, voxel: float, z: NDArray[np.float64], ok: NDArray) -> int:
+    """Half the pixels a ``voxel`` [units] spans at the nearest visible depth ``z[ok]``."""
+    return int(np.ceil(0.5 * intr.fx * voxel / max(float(z[ok].min(initial=np.inf)), 1e-9)))
 
 
 @dataclass(frozen=True)
@@ -94,10 +118,7 @@ def object_region(
     rectangle, origin on the floor below the look-at point) and how many of the (m, 3) SfM points are
     the object's. A box upright on the floor fits the object far tighter than one aligned
     with SfM's arbitrary axes."""
-    centre = look_at_point(poses)
-    half_fov = np.arctan(0.5 * min(intr.height / intr.fy, intr.width / intr.fx))
-    dist = np.array([np.linalg.norm(p[:3, 3] - centre) for p in poses])
-    radius = float(dist.min() * np.sin(half_fov))
+    centre, radius = seen_sphere(poses, intr)
     normal, offset = ground
     if not centre @ normal + offset > 0:
         raise FailedPrecondition(
@@ -120,7 +141,7 @@ def object_region(
             f"{MIN_OBJECT_POINTS}): no textured object in the middle of the views (give masks)"
         )
     # x: the heading of the smallest footprint rectangle of the points (1 deg steps).
-    e1 = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, 0]
+    e1 = _in_plane_axes(normal)[0]
     e2 = np.cross(normal, e1)
     flat = np.column_stack([mine @ e1, mine @ e2])
     turns = np.radians(np.arange(90.0))
@@ -172,7 +193,7 @@ class Plane:
 
 def _plane(normal: NDArray[np.float64], offset: float, on: NDArray[np.float64]) -> Plane:
     """The ``Plane`` of (normal, offset) spanned by its (m, 3) inlier points ``on``."""
-    axes = np.linalg.svd(np.eye(3) - np.outer(normal, normal))[0][:, :2].T
+    axes = _in_plane_axes(normal)
     coords = on @ axes.T
     return Plane(normal, offset, axes, *np.percentile(coords, [2.0, 98.0], axis=0))
 
@@ -221,7 +242,7 @@ def scene_planes(
         on = rest[best]
         n = np.linalg.svd(on - on.mean(axis=0))[2][2]
         n = n if (cameras[0] - on.mean(axis=0)) @ n > 0 else -n
-        coords = on @ np.linalg.svd(np.eye(3) - np.outer(n, n))[0][:, :2]
+        coords = on @ _in_plane_axes(n).T
         extent = np.linalg.svd(coords - coords.mean(axis=0), compute_uv=False)
         if extent[1] < 0.2 * extent[0]:
             break  # the points lie along a line, not over a wall
@@ -309,7 +330,7 @@ def _carve(
         u, v, ok, z = _project(grid, pose, intr)
         # A vertex carves only where the background covers its whole voxel's footprint: a
         # thin leg a voxel wide is missed by most vertex centres' pixels.
-        grow = int(np.ceil(0.5 * intr.fx * voxel / max(float(z[ok].min(initial=np.inf)), 1e-9)))
+        grow = _voxel_pixels(intr, voxel, z, ok)
         if grow > 0:
             bg = ndimage.binary_erosion(bg, iterations=grow, border_value=1)
         carved += ok & bg[np.where(ok, v, 0).astype(np.int64), np.where(ok, u, 0).astype(np.int64)]
@@ -358,9 +379,7 @@ def isolate_object(
     region_from_world = np.linalg.inv(world_from_region)
     poses = [region_from_world @ p for p in poses]
     points = (points - world_from_region[:3, 3]) @ world_from_region[:3, :3]
-    centre = look_at_point(poses)
-    half_fov = np.arctan(0.5 * min(intr.height / intr.fy, intr.width / intr.fx))
-    radius = min(float(np.linalg.norm(p[:3, 3] - centre)) for p in poses) * np.sin(half_fov)
+    centre, radius = seen_sphere(poses, intr)
     planes = scene_planes(points, np.array([p[:3, 3] for p in poses]), centre, radius, seed)
     inside = []
     for pose in poses:
@@ -396,7 +415,7 @@ def isolate_object(
         hit = np.zeros((intr.height, intr.width), dtype=bool)
         hit[v[ok].astype(np.int64), u[ok].astype(np.int64)] = True
         # Each voxel covers about fx * voxel / z pixels: grow the splatted centres by that.
-        grow = int(np.ceil(0.5 * intr.fx * voxel / max(float(z[ok].min(initial=np.inf)), 1e-9)))
+        grow = _voxel_pixels(intr, voxel, z, ok)
         if grow > 0:
             hit = ndimage.binary_dilation(hit, iterations=grow)
         masks.append(hit & ~bg & ins)
