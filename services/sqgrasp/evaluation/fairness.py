@@ -96,3 +96,22 @@ def shared_view_rows(results: list[ObjectResult], gripper: GripperSpec) -> list[
                 }
             )
     return rows
+
+
+def paired_mtd_best(rows: list[dict[str, object]]) -> list[str]:
+    """Objects on which SuperQ-GRASP is nearest against every baseline, view by view.
+
+    ``rows`` are ``shared_view_rows``. Against a baseline, SuperQ-GRASP wins an object when
+    its mean TD over the views both have a valid grasp is at most the baseline's, or when the
+    baseline has no valid grasp from any view and SuperQ-GRASP has one. Disjoint valid views
+    (no shared view, both with some) count as a loss: there is nothing to compare.
+    """
+
+    def beats(r: dict[str, object]) -> bool:
+        if int(str(r["shared_views"])):
+            return float(str(r["superq_TD"])) <= float(str(r["baseline_TD"]))
+        ours_ok = np.isfinite(float(str(r["superq_mTD"])))
+        return ours_ok and int(str(r["baseline_views_ok"])) == 0
+
+    objects = list(dict.fromkeys(str(r["object"]) for r in rows))
+    return [o for o in objects if all(beats(r) for r in rows if r["object"] == o)]

@@ -33,7 +33,7 @@ from string import Template
 
 import numpy as np
 
-from .fairness import FAIL_REASONS, gt_validity_rows, shared_view_rows
+from .fairness import FAIL_REASONS, gt_validity_rows, paired_mtd_best, shared_view_rows
 from .harness import METHODS, EvalConfig, ObjectResult
 from .paper_table import PAPER_METHOD, TABLE_I
 
@@ -453,7 +453,9 @@ def _shared_views_section(rows: list[dict[str, object]]) -> list[str]:
         "mTD no such method can beat. SuperQ-GRASP's TD is at most the baseline's on the "
         "shared views of "
         + ", ".join(f"{wins[b]} of {shared[b]} objects against {b}" for b in baselines)
-        + " (`shared_views.csv`).",
+        + " (`shared_views.csv`). Against every baseline at once (a baseline with no valid "
+        f"grasp from any view counts as beaten): {len(paired_mtd_best(rows))} of "
+        f"{len(objects)} objects.",
         "",
     ]
     return lines + _table(

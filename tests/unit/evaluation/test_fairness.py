@@ -10,7 +10,13 @@ from sqgrasp.core.grasp_validation import GraspValidator
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.pipeline import make_query_index, plan_grasps
 from sqgrasp.core.superquadric import Superquadric
-from sqgrasp.evaluation.fairness import gt_validity_rows, mtd_floor, reach, shared_view_rows
+from sqgrasp.evaluation.fairness import (
+    gt_validity_rows,
+    mtd_floor,
+    paired_mtd_best,
+    reach,
+    shared_view_rows,
+)
 from sqgrasp.evaluation.harness import METHODS, Fidelity, MethodResult, MethodView, ObjectResult
 from sqgrasp.evaluation.metrics import ViewResult, summarise
 from sqgrasp.evaluation.viewpoints import viewpoints
@@ -80,3 +86,28 @@ def test_shared_views_and_validity_counts() -> None:
     assert (gt[METHODS[0]]["returned"], gt[METHODS[0]]["valid_gt"]) == (8, 4)
     assert gt[METHODS[0]]["antipodal"] == 4 and gt[METHODS[0]]["fraction"] == 0.5
     assert (gt[METHODS[2]]["collision"], gt[METHODS[2]]["width"]) == (2, 2)
+
+
+def _paired(ours_td, mesh_td, depth_td) -> list[str]:
+    """paired_mtd_best of one object whose methods have these per-view TDs (nan: no grasp)."""
+    views = viewpoints(np.zeros(3), n_views=len(ours_td), radius=0.5, seed=0)
+    per = {
+        m: [
+            _view([bool(np.isfinite(t))], ["ok" if np.isfinite(t) else "collision"], t) for t in tds
+        ]
+        for m, tds in zip(METHODS, (ours_td, mesh_td, depth_td), strict=True)
+    }
+    return paired_mtd_best(shared_view_rows([_object(views, per)], SPOT))
+
+
+def test_paired_mtd_best_compares_view_by_view() -> None:
+    nan = np.nan
+    # Depth's own mTD (1.0) beats ours (1.5), but on its one view ours is nearer: ours wins.
+    assert _paired([0.9, 2.1], [1.0, 2.2], [1.0, nan]) == ["cube"]
+    # Nearer than depth, farther than mesh on the shared views: not best.
+    assert _paired([0.9, 2.1], [0.8, 2.1], [1.0, nan]) == []
+    # A baseline with no grasp from any view is beaten by one that has a grasp.
+    assert _paired([0.9, 2.1], [1.0, 2.2], [nan, nan]) == ["cube"]
+    # Disjoint views (nothing to compare) and ours without a grasp are not wins.
+    assert _paired([0.9, nan], [1.0, 2.2], [nan, 0.5]) == []
+    assert _paired([nan, nan], [nan, nan], [nan, nan]) == []
