@@ -155,7 +155,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         action="store_true",
         help="SuperQ-GRASP validates a reconstructed or built model with the paper's settings, "
         "as if it were exact (default: RECONSTRUCTION_VALIDATION's averaged normals, 27 deg "
-        "cone, 2 mm clearance)",
+        "cone, 2 mm clearance, 10 contacts per jaw)",
     )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)

@@ -3,10 +3,13 @@
 A reconstruction's surface is bumpy at its voxel scale. On a bumpy slab the paper's count
 accepts a closing axis 35 deg off the slab's normal (bump normals fall inside the 30 deg cone),
 which the flat slab it stands for refuses; with averaged normals it is refused too, while
-grasps up to 20 deg off stay valid.
+grasps up to 20 deg off stay valid. On a round tube, jaws holding only its end (a small patch
+between the pads) are refused by RECONSTRUCTION_VALIDATION's doubled contact area.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -131,3 +134,48 @@ def test_smoothing_is_the_brute_force_mean_in_any_number_of_slabs(
     np.testing.assert_allclose(smooth_normals(pts, nrm, 0.02), expected, atol=1e-12)
     monkeypatch.setattr(validation_samples, "_SMOOTH_BLOCK", 7)  # 86 slabs
     np.testing.assert_allclose(smooth_normals(pts, nrm, 0.02), expected, atol=1e-12)
+
+
+TUBE_RADIUS, TUBE_LENGTH = 0.015, 0.2  # [m], a 3 cm round tube along x from x = 0
+
+
+def round_tube() -> trimesh.Trimesh:
+    tube = trimesh.creation.cylinder(radius=TUBE_RADIUS, height=TUBE_LENGTH, sections=96)
+    tube.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0.0, 1.0, 0.0]))
+    tube.apply_translation([TUBE_LENGTH / 2, 0.0, 0.0])
+    return tube
+
+
+def across_tube(x_centre: float) -> np.ndarray:
+    """(4, 4) object_from_grasp: approach +y across the tube, jaws closing along z, the pads'
+    8.9 cm (grasp y = -x world) centred on world x = x_centre [m]."""
+    g = np.eye(4)
+    g[:3, 0], g[:3, 2] = [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]
+    g[:3, 1] = np.cross(g[:3, 2], g[:3, 0])
+    g[:3, 3] = [x_centre, -0.045, 0.0]  # the tube's axis 4.5 cm in front of the palm
+    return g
+
+
+def test_reconstruction_asks_twice_the_contact_area_refusing_a_tube_end() -> None:
+    """Jaws holding the last 2.5 or 3 cm of a tube (its end inside the pads) have 2.5-3.5 cm^2
+    facing each jaw: the paper's 5 samples pass, so does the reconstruction's cone and
+    normals with 5; RECONSTRUCTION_VALIDATION's 10 refuse them. The same grasp 4 cm onto the
+    tube and one on its middle (8.9 cm of tube between the pads) are kept."""
+    half = SPOT.finger_thickness / 2
+    inside = (0.025, 0.03, 0.04)
+    grasps = np.stack([across_tube(-half + d) for d in inside] + [across_tube(0.1)])
+    tube = round_tube()
+    paper = GraspValidator(tube, SPOT).validate(grasps)
+    five = GraspValidator(
+        tube, SPOT, params=dataclasses.replace(RECONSTRUCTION_VALIDATION, min_contacts=5)
+    ).validate(grasps)
+    recon = GraspValidator(tube, SPOT, params=RECONSTRUCTION_VALIDATION).validate(grasps)
+    assert RECONSTRUCTION_VALIDATION.min_contacts == 2 * ValidationParams().min_contacts
+    assert paper.reason.tolist() == ["ok"] * 4
+    assert five.reason.tolist() == ["ok"] * 4
+    assert recon.reason.tolist() == ["antipodal", "antipodal", "ok", "ok"]
+    # Refused for the area alone: the same samples face the jaws with 5 or 10 asked.
+    np.testing.assert_array_equal(recon.contacts, five.contacts)
+    assert five.contacts[:2].min() >= 5 and five.contacts[:2].min() < 10
+    # Contact area grows with the tube's length between the pads.
+    assert np.all(np.diff(five.contacts.min(axis=1)) > 0)
