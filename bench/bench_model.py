@@ -223,7 +223,7 @@ def run_chair_target(
         _measure(name, res.mesh, chair, time.process_time() - c0, time.perf_counter() - t0)
     if not pose_free:
         return
-    from sqgrasp.model_builder.poses import estimate_poses, similarity_transform
+    from sqgrasp.model_builder.poses import align_cameras, estimate_poses
     from sqgrasp.model_builder.synthetic import room_capture
 
     cap = room_capture(chair, intr, n_views, seed=0)
@@ -231,38 +231,30 @@ def run_chair_target(
     pixels = [decode_image(v, intr) for v in cap.images]
     est = estimate_poses(pixels, intr, seed=0)
     ok = [i for i, p in enumerate(est.world_from_camera) if p is not None]
-    got = np.array([est.world_from_camera[i][:3, 3] for i in ok])
-    want = np.array([cap.poses[i][:3, 3] for i in ok])
-    s, rot, t = similarity_transform(got, want)
-    residual = np.linalg.norm(s * got @ rot.T + t - want, axis=1)
+    fit = align_cameras(est.world_from_camera, list(cap.poses))
     print(
         f"  textured room: pycolmap registered {len(ok)} of {n_views} views in "
         f"{time.perf_counter() - t0:.0f} s (CPU {time.process_time() - c0:.0f} s); camera "
-        f"centres after a similarity: RMS {1000 * np.sqrt(np.mean(residual**2)):.1f} mm, "
-        f"max {1000 * residual.max():.1f} mm"
+        f"centres after a similarity: RMS {1000 * fit.rms_m:.1f} mm, "
+        f"max {1000 * fit.max_m:.1f} mm"
     )
     i, j = ok[0], ok[len(ok) // 2]
     known = float(np.linalg.norm(cap.poses[i][:3, 3] - cap.poses[j][:3, 3]))
     unposed = [ImageInput(v.name, v.data) for v in cap.images]
     opts = BuildOptions(max_image_side=256, camera_distance=(i, j, known))
     standing = chair.copy()
-    standing.apply_translation([0.0, 0.0, -chair.bounds[0, 2]])
+    standing.apply_transform(cap.world_from_object)  # the chair as it stands in the room
     for label, masks in (("masks", cap.masks), ("no masks: region", None)):
         t0, c0 = time.perf_counter(), time.process_time()
         res = build_model(unposed, intr, opts, masks=masks)
         # The mesh is metric in the build's SfM frame: the similarity of its own camera centres
         # to the true ones (its scale is what the known distance left, up to the fit) takes it
         # to the truth's frame.
-        reg = [k for k, p in enumerate(res.world_from_camera) if p is not None]
-        scale_fit, rot_b, t_b = similarity_transform(
-            np.array([res.world_from_camera[k][:3, 3] for k in reg]),  # type: ignore[index]
-            np.array([cap.poses[k][:3, 3] for k in reg]),
-        )
+        own = align_cameras(res.world_from_camera, list(cap.poses))
         mesh = res.mesh.copy()
-        mesh.apply_scale(scale_fit)
-        mesh.apply_transform(_rigid(rot_b, t_b))
+        mesh.apply_transform(own.to_known)
         print(
-            f"  scale source: {res.info['scale_source']}; residual scale factor {scale_fit:.4f}; "
+            f"  scale source: {res.info['scale_source']}; residual scale factor {own.scale:.4f}; "
             f"isolation: {res.info['isolation']}"
         )
         _measure(
@@ -272,12 +264,6 @@ def run_chair_target(
             time.process_time() - c0,
             time.perf_counter() - t0,
         )
-
-
-def _rigid(rot: np.ndarray, t: np.ndarray) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = rot, t
-    return m
 
 
 def main() -> None:

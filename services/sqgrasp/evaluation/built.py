@@ -13,23 +13,47 @@ runs the real one of this project (``model_builder.build.build_model``) on synth
 3. ``build_model`` with the known poses (metres, the object's frame) and a seeded torch field
    on the CPU, so the mesh repeats bit for bit with the seed.
 
+With ``BuildParams.capture == "room"`` (``sqgrasp eval --built-capture room``) the capture is
+the pose-free one instead, as a phone or Spot's hand camera takes it:
+
+1. the object standing in the textured room (``synthetic.room_capture``: floor and walls, a
+   seeded light, rings at ``elevations_deg`` around it);
+2. ``build_model`` with NO poses and NO masks: pycolmap registers the views, the object is
+   isolated without masks by the region the cameras look at (``model_builder.isolate``), and
+   the metric scale comes from the known distance between the cameras of view 0 and the
+   view farthest from it (the capture's truth, as a tape measure or an odometer gives it);
+3. the mesh, metric in pycolmap's frame, is brought into the object's frame by the rigid
+   motion that best maps the build's recovered camera centres onto the true ones
+   (``poses.align_cameras``; the known distance's scale is kept, not refitted, and the
+   similarity's own scale factor is reported). Its residual is reported; over 5 % of the
+   ring's radius the build counts as failed (the recovered cameras are not the capture's).
+
 The mesh comes back in the object's frame, in metres, so ground truth and model share frames.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 import trimesh
 
-from ..core.errors import InvalidInput
-from ..model_builder.build import MIN_IMAGES, BuildOptions, build_model
+from ..core.errors import FailedPrecondition, InvalidInput
+from ..model_builder.build import MIN_IMAGES, BuildOptions, BuildResult, ImageInput, build_model
 from ..model_builder.camera import SPOT_HAND_CAMERA, Intrinsics, orbit_poses
+from ..model_builder.poses import CameraAlignment, align_cameras
 from ..model_builder.radiance_field import FieldParams
-from ..model_builder.synthetic import views
+from ..model_builder.synthetic import room_capture, views
+
+#: How the built variant captures its views: "plain" (known poses, the object alone on a
+#: plain background) or "room" (pose-free: the object in the textured room, no masks).
+CAPTURES: tuple[str, ...] = ("plain", "room")
+
+#: A room build whose recovered camera centres lie further than this share of the ring's
+#: radius (RMS) from the true ones after the alignment failed: its frame is not the capture's.
+MAX_ALIGN_RMS_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -42,6 +66,8 @@ class BuildParams:
         rays_per_batch : the radiance field's (``FieldParams``). threads : torch intra-op
         threads during the build (restored after). device : torch device ("cpu" keeps the
         result bit-identical between machines; "auto" takes a GPU when there is one).
+        capture : "plain" (known poses on the plain background) or "room" (pose-free, in the
+        textured room; see the module docstring).
     """
 
     n_views: int = 24
@@ -53,8 +79,11 @@ class BuildParams:
     rays_per_batch: int = 2048
     threads: int = 2
     device: str = "cpu"
+    capture: str = "plain"
 
     def __post_init__(self) -> None:
+        if self.capture not in CAPTURES:
+            raise InvalidInput(f"build capture must be one of {CAPTURES}, got {self.capture!r}")
         if self.n_views < MIN_IMAGES:
             raise InvalidInput(f"the built variant needs >= {MIN_IMAGES} views, got {self.n_views}")
         if not 16 <= self.width <= 640:
@@ -99,25 +128,128 @@ def capture_poses(
     ]
 
 
-def build_from_views(
-    mesh: trimesh.Trimesh, seed: int, params: BuildParams, name: str = "model"
-) -> tuple[trimesh.Trimesh, dict[str, float]]:
-    """The model builder's mesh [m, ``mesh``'s frame] of rendered views of ``mesh``.
+@dataclass(frozen=True)
+class BuildRecord:
+    """How one built model came about (the report's rows).
 
-    Returns the mesh and seconds per stage: ``render`` and the builder's own stages
-    (``poses``, ``hull``, ``train``, ``carve``, ``mesh``). Raises the builder's InvalidInput
-    when nothing opaque comes back (e.g. an object thinner than a voxel everywhere).
+    capture : "plain" or "room". views : views captured. registered : views the build posed
+    (all of them with known poses; pycolmap's count in the room). isolation, scale_source :
+    the build's own record (``BuildResult.info``). align_rms_m, align_max_m : the recovered
+    camera centres' residual [m] after the alignment to the true ones (NaN with known poses).
+    align_scale : the similarity's scale factor between them (1 when the known distance's
+    metric scale is right; NaN with known poses).
     """
-    intr = params.intrinsics()
-    t0 = time.perf_counter()
-    images = views(mesh, intr, capture_poses(mesh, intr, params, seed), background=1.0)
-    seconds = {"render": time.perf_counter() - t0}
-    opts = BuildOptions(name=name, max_image_side=params.width, field=params.field(seed))
+
+    capture: str
+    views: int
+    registered: int
+    isolation: str
+    scale_source: str
+    align_rms_m: float = float("nan")
+    align_max_m: float = float("nan")
+    align_scale: float = float("nan")
+
+
+def _record(
+    res: BuildResult, params: BuildParams, align: CameraAlignment | None = None
+) -> BuildRecord:
+    """The ``BuildRecord`` of a build on ``params``' capture (``align``: the pose-free one's)."""
+    nan = float("nan")
+    return BuildRecord(
+        params.capture,
+        params.n_views,
+        int(res.info["registered"]),
+        str(res.info["isolation"]),
+        str(res.info["scale_source"]),
+        nan if align is None else align.rms_m,
+        nan if align is None else align.max_m,
+        nan if align is None else align.scale,
+    )
+
+
+def _build(
+    images: list[ImageInput], intr: Intrinsics, opts: BuildOptions, threads: int
+) -> BuildResult:
     before = torch.get_num_threads()
-    torch.set_num_threads(params.threads)
+    torch.set_num_threads(threads)
     try:
-        res = build_model(images, intr, opts)
+        return build_model(images, intr, opts)
     finally:
         torch.set_num_threads(before)
+
+
+def build_from_views(
+    mesh: trimesh.Trimesh, seed: int, params: BuildParams, name: str = "model"
+) -> tuple[trimesh.Trimesh, dict[str, float], BuildRecord]:
+    """The model builder's mesh [m, ``mesh``'s frame] of rendered views of ``mesh``, on the
+    capture ``params.capture`` (module docstring).
+
+    Returns the mesh, seconds per stage (``render`` and the builder's own stages: ``poses``,
+    which holds pycolmap and the isolation in the room, ``hull``, ``train``, ``carve``,
+    ``mesh``) and the ``BuildRecord``. Raises the builder's InvalidInput when nothing opaque
+    comes back (e.g. an object thinner than a voxel everywhere), FailedPrecondition when
+    pycolmap registers too few views, the object cannot be isolated or the recovered cameras
+    do not align with the true ones.
+    """
+    intr = params.intrinsics()
+    opts = BuildOptions(name=name, max_image_side=params.width, field=params.field(seed))
+    t0 = time.perf_counter()
+    if params.capture == "room":
+        return _room_build(mesh, seed, params, intr, opts)
+    images = views(mesh, intr, capture_poses(mesh, intr, params, seed), background=1.0)
+    seconds = {"render": time.perf_counter() - t0}
+    res = _build(images, intr, opts, params.threads)
     seconds.update({k: float(v) for k, v in res.info["seconds"].items()})
-    return res.mesh, seconds
+    return res.mesh, seconds, _record(res, params)
+
+
+def _room_build(
+    mesh: trimesh.Trimesh, seed: int, params: BuildParams, intr: Intrinsics, opts: BuildOptions
+) -> tuple[trimesh.Trimesh, dict[str, float], BuildRecord]:
+    """The pose-free build of ``build_from_views`` (module docstring, "room")."""
+    t0 = time.perf_counter()
+    cap = room_capture(mesh, intr, params.n_views, seed=seed, elevations_deg=params.elevations_deg)
+    seconds = {"render": time.perf_counter() - t0}
+    # The known distance: view 0's camera to the one farthest from it (across the orbit), the
+    # longest baseline, so the scale's relative error is the smallest.
+    eyes = np.array([p[:3, 3] for p in cap.poses])
+    gaps = np.linalg.norm(eyes - eyes[0], axis=1)
+    i, j = 0, int(np.argmax(gaps))
+    known = float(gaps[j])
+    opts = replace(opts, camera_distance=(i, j, known))
+    unposed = [ImageInput(v.name, v.data) for v in cap.images]  # no poses, no masks
+    res = _build(unposed, intr, opts, params.threads)
+    seconds.update({k: float(v) for k, v in res.info["seconds"].items()})
+    t1 = time.perf_counter()
+    # The mesh is metric in pycolmap's frame: the rigid motion of the build's own camera
+    # centres onto the true ones takes it to the room, the capture's translation to the
+    # object's frame. The scale stays the known distance's (the similarity's is reported).
+    align = align_cameras(res.world_from_camera, list(cap.poses), fit_scale=False)
+    record = _record(res, params, align)
+    target = cap.world_from_object[:3, :3] @ mesh.bounds.mean(axis=0) + cap.world_from_object[:3, 3]
+    ring = float(np.mean([np.linalg.norm(p[:3, 3] - target) for p in cap.poses]))
+    if not align.rms_m <= MAX_ALIGN_RMS_SHARE * ring:
+        raise FailedPrecondition(
+            f"the build's {align.pairs} registered cameras do not align with the capture's: "
+            f"centres {1000 * align.rms_m:.0f} mm RMS apart after the best rigid motion "
+            f"(over {100 * MAX_ALIGN_RMS_SHARE:.0f} % of the {ring:.2f} m ring)"
+        )
+    model = res.mesh.copy()
+    model.apply_transform(np.linalg.inv(cap.world_from_object) @ align.to_known)
+    seconds["align"] = time.perf_counter() - t1
+    return model, seconds, record
+
+
+#: The pose-free capture's settings (``sqgrasp eval --built-capture room``): 60 views of
+#: 256 x 192 px on three rings (what pycolmap and the isolation were measured on, chair2:
+#: 60 of 60 registered), the sparse field at 128 cells (three levels, 32 -> 128), 900 steps of
+#: 1024 rays.
+ROOM_BUILD = BuildParams(
+    n_views=60,
+    width=256,
+    elevations_deg=(15.0, 35.0, 55.0),
+    resolution=128,
+    iterations=900,
+    rays_per_batch=1024,
+    capture="room",
+)

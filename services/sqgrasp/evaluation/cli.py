@@ -1,7 +1,9 @@
 """``sqgrasp eval``: run the Table I protocol and write the report.
 
     sqgrasp eval --out DIR [--objects NAME_OR_MESH ...] [--scale S] [--quick]
-                 [--variant reconstructed|built|original]
+                 [--variant reconstructed|built|original] [--built-capture plain|room]
+                 [--build-views N] [--build-width PX] [--build-resolution R]
+                 [--build-steps S] [--build-threads T]
 
 Without ``--objects`` every dataset object is run (``--objects list`` prints their names);
 a mesh file (obj, ply, stl, off, glb; z up; ``--scale`` metres per unit) runs that mesh.
@@ -20,10 +22,19 @@ from ..core.constants import DEFAULT_RESOLUTION
 
 if TYPE_CHECKING:
     from ..core.grasp_validation import ValidationParams
+    from .built import BuildParams
 
 # The harness (numpy, trimesh, the core) is imported when the command runs, so building the
 # CLI's parser stays cheap; the choices below are checked again by EvalConfig.
 VARIANTS = ("reconstructed", "built", "original")
+CAPTURES = ("plain", "room")  # built.CAPTURES
+BUILD_FLAGS = (  # (flag, BuildParams field, help); the parsed value is args.build_<field>
+    ("--build-views", "n_views", "views rendered per object"),
+    ("--build-width", "width", "image width [px] (height 3/4 of it)"),
+    ("--build-resolution", "resolution", "radiance field cells along the longest side"),
+    ("--build-steps", "iterations", "training steps of the field"),
+    ("--build-threads", "threads", "torch threads during the build"),
+)
 QUICK_HELP = "3 small objects (box_1, table_1, mp_chair6), 2 views, coarse grids"
 
 
@@ -43,6 +54,8 @@ def _command_line(args: argparse.Namespace) -> str:
         ("--gripper", args.gripper, "spot"),
         ("--seed", args.seed, 0),
         ("--superq-margin-mm", args.superq_margin_mm, None),
+        ("--built-capture", args.built_capture, None),
+        *((flag, getattr(args, f"build_{field}"), None) for flag, field, _ in BUILD_FLAGS),
     ):
         if value != default:
             parts += [flag, str(value)]
@@ -65,6 +78,26 @@ def superq_validation_of(args: argparse.Namespace) -> ValidationParams:
     if args.superq_margin_mm is None:
         return base
     return replace(base, margin_m=args.superq_margin_mm / 1000.0)  # checked again on replace
+
+
+def build_params_of(args: argparse.Namespace) -> BuildParams | None:
+    """The built variant's settings from the flags: the pose-free ``ROOM_BUILD`` for
+    ``--built-capture room``, else the plain capture's (``QUICK_BUILD`` with ``--quick``),
+    each ``--build-*`` flag replacing its field; None when no such flag is given."""
+    from dataclasses import replace
+
+    from .built import ROOM_BUILD, BuildParams
+    from .harness import QUICK_BUILD
+
+    given = {field: getattr(args, f"build_{field}") for _, field, _ in BUILD_FLAGS}
+    changes = {field: value for field, value in given.items() if value is not None}
+    if args.built_capture is None and not changes:
+        return None
+    if args.built_capture == "room":
+        base = ROOM_BUILD
+    else:
+        base = QUICK_BUILD if args.quick else BuildParams()
+    return replace(base, **changes)  # checked again on replace
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -91,6 +124,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.samples is not None:
         overrides["sampler"] = SamplerParams(n_samples=args.samples)
     overrides["superq_validation"] = superq_validation_of(args)
+    build = build_params_of(args)
+    if build is not None:
+        overrides["build"] = build
     objects = tuple(args.objects) if args.objects else None
     cfg = (quick_config if args.quick else full_config)(objects, **overrides)
 
@@ -143,6 +179,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="mesh the methods see: NeRF-like reconstruction (default), the model "
         "builder's mesh of rendered views (built), or the original",
     )
+    p.add_argument(
+        "--built-capture",
+        choices=CAPTURES,
+        default=None,
+        help="with --variant built: how the views are captured: 'plain' (default; the object "
+        "alone on a plain background, known poses) or 'room' (pose-free: the object standing "
+        "in a textured room, built without poses or masks by pycolmap, mask-free isolation and "
+        "a known camera distance, then aligned by its recovered cameras; 60 views of "
+        "256x192 px, a 128-cell field, 900 steps)",
+    )
+    for flag, field, text in BUILD_FLAGS:
+        p.add_argument(
+            flag,
+            dest=f"build_{field}",
+            metavar="N",
+            type=int,
+            default=None,
+            help=f"with --variant built: {text} (default: the capture's)",
+        )
     p.add_argument(
         "--superq-margin-mm",
         type=float,

@@ -5,7 +5,8 @@ Per object (the paper's section V, as its evaluation code runs it):
 1. the ground-truth mesh ``gt`` and the mesh the methods see, ``model``: the NeRF-like
    reconstruction of ``gt`` (``degrade.reconstruct_like_nerf``, variant "reconstructed"),
    the model builder's mesh of rendered views of ``gt`` (``built.build_from_views``, variant
-   "built") or ``gt`` itself (variant "original");
+   "built": known poses on a plain background, or pose-free in a textured room with
+   ``BuildParams.capture == "room"``) or ``gt`` itself (variant "original");
 2. ``n_views`` viewpoints on two hemispheres about the bounding-box centre, and the gripper
    pose of each (same origin as the camera, approach along the optical axis);
 3. each method returns up to ``top_k`` grasps for that gripper pose:
@@ -218,6 +219,17 @@ class Fidelity:
     chamfer_pct: float = float("nan")  # of the gt bounding-box diagonal
     model_chamfer_m: float = float("nan")
     model_iou_gt: float = float("nan")
+    # The built variant's capture (``built.BuildRecord``; empty / NaN for the others):
+    # "plain" or "room", views captured and registered, how the object was isolated, where
+    # the metric scale came from, the recovered cameras' RMS residual [m] after the alignment
+    # and the similarity's scale factor.
+    build_capture: str = ""
+    build_views: int = 0
+    registered: int = 0
+    isolation: str = ""
+    scale_source: str = ""
+    align_rms_m: float = float("nan")
+    align_scale: float = float("nan")
     candidates: int = 0
     candidates_valid: int = 0  # valid on ``model`` (SuperQ-GRASP's own check)
     error: str = ""
@@ -400,9 +412,13 @@ def _model(
         model = reconstruct_like_nerf(gt, seed=seed, params=cfg.degrade)
         t = timer.add("degrade", t)
     else:
-        say(f"{obj.name}: building a model from {cfg.build.n_views} rendered views")
+        say(
+            f"{obj.name}: building a model from {cfg.build.n_views} rendered views "
+            f"({cfg.build.capture} capture)"
+        )
+        fid.build_capture, fid.build_views = cfg.build.capture, cfg.build.n_views
         try:
-            model, stages = build_from_views(gt, seed, cfg.build, name=obj.name)
+            model, stages, record = build_from_views(gt, seed, cfg.build, name=obj.name)
         except SQGraspError as err:
             log.warning("%s: the model build failed: %s", obj.name, err)
             fid.error = f"build: {type(err).__name__}: {err}"
@@ -410,6 +426,9 @@ def _model(
             return None
         for k, v in stages.items():
             timer.seconds[f"build_{k}"] = v
+        fid.registered, fid.isolation = record.registered, record.isolation
+        fid.scale_source = record.scale_source
+        fid.align_rms_m, fid.align_scale = record.align_rms_m, record.align_scale
         t = timer.add("build", t)
     fid.model_chamfer_m = mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
     fid.model_iou_gt = mesh_volume_iou(model, gt)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from string import Template
 
@@ -68,6 +68,13 @@ FIDELITY_COLUMNS = (
     "chamfer_pct",
     "model_chamfer_m",
     "model_iou_gt",
+    "build_capture",
+    "build_views",
+    "registered",
+    "isolation",
+    "scale_source",
+    "align_rms_m",
+    "align_scale",
     "candidates",
     "candidates_valid",
     "error",
@@ -198,6 +205,13 @@ def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
                 "chamfer_pct": f.chamfer_pct,
                 "model_chamfer_m": f.model_chamfer_m,
                 "model_iou_gt": f.model_iou_gt,
+                "build_capture": f.build_capture,
+                "build_views": f.build_views,
+                "registered": f.registered,
+                "isolation": f.isolation,
+                "scale_source": f.scale_source,
+                "align_rms_m": f.align_rms_m,
+                "align_scale": f.align_scale,
                 "candidates": f.candidates,
                 "candidates_valid": f.candidates_valid,
                 "error": f.error,
@@ -503,10 +517,24 @@ VARIANT_TEXT = {
     "(`degrade.reconstruct_like_nerf`: marching cubes of a noisy coarse density, "
     "floaters, pinholes, Taubin smoothing)",
     "built": "the methods see the mesh that this project's model builder "
-    "(`model_builder.build.build_model`) makes from rendered views of each object "
-    "with known poses",
+    "(`model_builder.build.build_model`) makes from rendered views of each object",
     "original": "the methods see each object's ground-truth mesh itself",
 }
+
+
+#: The built variant's capture, in words (``built.CAPTURES``).
+CAPTURE_TEXT = {
+    "plain": "on a plain background, with known poses",
+    "room": "standing in a textured room, without poses or masks (pycolmap's poses, the "
+    "object isolated by the region the cameras look at, the scale from a known distance "
+    "between two cameras; the mesh brought into the object's frame by the rigid motion of "
+    "the recovered camera centres onto the true ones)",
+}
+
+
+def _variant_text(cfg: EvalConfig) -> str:
+    text = VARIANT_TEXT[cfg.variant]
+    return f"{text} {CAPTURE_TEXT[cfg.build.capture]}" if cfg.variant == "built" else text
 
 
 def _variant_config(cfg: EvalConfig) -> str:
@@ -520,7 +548,7 @@ def _variant_config(cfg: EvalConfig) -> str:
         b = cfg.build
         intr = b.intrinsics()
         return (
-            f" ({b.n_views} views of {intr.width}x{intr.height} px at elevations "
+            f" ({b.capture} capture, {b.n_views} views of {intr.width}x{intr.height} px at elevations "
             f"{', '.join(f'{e:g}' for e in b.elevations_deg)} deg, field grid {b.resolution}^3, "
             f"{b.iterations} steps, {b.samples_per_ray} samples/ray, {b.rays_per_batch} rays/step, "
             f"device {b.device}, {b.threads} torch threads)"
@@ -634,6 +662,44 @@ def _fidelity_table(fid_rows: list[dict[str, object]]) -> list[str]:
     )
 
 
+def _capture_section(fid_rows: list[dict[str, object]]) -> list[str]:
+    """The built variant's captures: one row per object (``fidelity.csv``'s build columns)."""
+    lines = [
+        "",
+        "### The built models' captures",
+        "",
+        "Views registered (all, with known poses; pycolmap's count without), how the object was "
+        "told from the rest of the views, where the metric scale came from, and (pose-free "
+        "capture) the recovered camera centres against the true ones after the rigid "
+        "alignment: RMS residual and the similarity's scale factor (1: the known distance's "
+        "scale is right).",
+        "",
+    ]
+    return lines + _table(
+        [header for header, _ in CAPTURE_COLUMNS],
+        [[cell(f) for _, cell in CAPTURE_COLUMNS] for f in fid_rows],
+    )
+
+
+def _per_diagonal(row: dict[str, object]) -> str:
+    return fmt(100 * float(str(row["model_chamfer_m"])) / float(str(row["diagonal_m"])))
+
+
+#: The built variant's capture table: (header, cell of a fidelity row).
+CAPTURE_COLUMNS: tuple[tuple[str, Callable[[dict[str, object]], str]], ...] = (
+    ("object", lambda f: str(f["object"])),
+    ("capture", lambda f: str(f["build_capture"])),
+    ("registered/views", lambda f: f"{f['registered']}/{f['build_views']}"),
+    ("isolation", lambda f: str(f["isolation"])),
+    ("scale source", lambda f: str(f["scale_source"])),
+    ("camera RMS [mm]", lambda f: fmt(1000 * float(str(f["align_rms_m"])), 1)),
+    ("similarity scale", lambda f: fmt(f["align_scale"], 4)),
+    ("model vs gt IoU", lambda f: fmt(f["model_iou_gt"], 3)),
+    ("model vs gt Chamfer [% diag]", _per_diagonal),
+    ("error", lambda f: str(f["error"])),
+)
+
+
 def _timings_table(results: list[ObjectResult]) -> list[str]:
     """Seconds of the report's stages per object."""
     return _table(
@@ -722,7 +788,7 @@ def write_report(
     picture_lines = _picture_lines(out, charts, pictures)
     text = REPORT_TEMPLATE.substitute(
         variant=cfg.variant,
-        variant_text=VARIANT_TEXT[cfg.variant],
+        variant_text=_variant_text(cfg),
         command=command,
         wall_seconds=f"{wall_seconds:.1f}",
         n_objects=len(results),
@@ -747,7 +813,10 @@ def write_report(
             + _gt_validity_section(gt_rows)
             + _sweep_section(sweep, cfg)
         ),
-        fidelity_table=_block(_fidelity_table(fid_rows)),
+        fidelity_table=_block(
+            _fidelity_table(fid_rows)
+            + (_capture_section(fid_rows) if cfg.variant == "built" else [])
+        ),
         timings_table=_block(_timings_table(results)),
         paper_tables=_block(_paper_tables(results)),
         pictures="\n".join(picture_lines) + "\n" if picture_lines else "",

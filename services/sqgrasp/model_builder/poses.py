@@ -171,6 +171,53 @@ def similarity_transform(
     return scale, rot, mu_d - scale * rot @ mu_s
 
 
+@dataclass(frozen=True)
+class CameraAlignment:
+    """The transform that takes recovered cameras onto known ones (``align_cameras``).
+
+    to_known : (4, 4) known_from_recovered: rotation and translation, times ``scale`` when
+        the alignment was asked to fit it (else the recovered frame's own scale is kept).
+    scale : the least-squares similarity's scale factor (1 when the recovered frame's metric
+        scale is right), reported either way. rms_m, max_m : camera-centre residuals after
+        ``to_known`` [known units]. pairs : the views compared (registered in both).
+    """
+
+    to_known: NDArray[np.float64]
+    scale: float
+    rms_m: float
+    max_m: float
+    pairs: int
+
+
+def align_cameras(
+    recovered: list[NDArray[np.float64] | None],
+    known: list[NDArray[np.float64] | None],
+    fit_scale: bool = True,
+) -> CameraAlignment:
+    """The similarity (``fit_scale``) or the rigid motion (the recovered scale kept) that best
+    maps the centres of the ``recovered`` world_from_camera (4, 4) poses onto those of the
+    ``known`` ones, view by view (None: not registered; skipped). Umeyama's rotation either
+    way. InvalidInput when fewer than 3 views have both."""
+    both = [
+        i for i, (p, q) in enumerate(zip(recovered, known, strict=True))
+        if p is not None and q is not None
+    ]  # fmt: skip
+    if len(both) < 3:
+        raise InvalidInput(f"align_cameras needs >= 3 views posed in both, got {len(both)}")
+    src = np.array([recovered[i][:3, 3] for i in both])  # type: ignore[index]
+    dst = np.array([known[i][:3, 3] for i in both])  # type: ignore[index]
+    scale, rot, t = similarity_transform(src, dst)
+    applied = scale if fit_scale else 1.0
+    if not fit_scale:  # the rotation does not depend on the scale; the translation does
+        t = dst.mean(axis=0) - rot @ src.mean(axis=0)
+    residual = np.linalg.norm(applied * src @ rot.T + t - dst, axis=1)
+    to_known = np.eye(4)
+    to_known[:3, :3], to_known[:3, 3] = applied * rot, t
+    return CameraAlignment(
+        to_known, scale, float(np.sqrt(np.mean(residual**2))), float(residual.max()), len(both)
+    )
+
+
 def ransac_plane(
     points: NDArray[np.float64],
     tol: float,

@@ -52,12 +52,15 @@ class Capture:
     images : one PNG ``ImageInput`` per view (poses attached when asked for). poses :
     world_from_camera (4, 4) [m, OpenCV axes] of each view, the truth. masks : (h, w) bool
     per view, the object's pixels. light : the unit direction towards the light (3,).
+    world_from_object : (4, 4) [m] where the object's own frame (the mesh as given) stands
+    in the room's (a translation: the object is moved to stand on the floor at the origin).
     """
 
     images: list[ImageInput]
     poses: list[NDArray[np.float64]]
     masks: list[NDArray[np.bool_]]
     light: NDArray[np.float64]
+    world_from_object: NDArray[np.float64]
 
 
 def textured_room(
@@ -115,7 +118,9 @@ def room_capture(
     rng = np.random.default_rng(seed)
     obj = mesh.copy()
     centre = obj.bounds.mean(axis=0)
-    obj.apply_translation([-centre[0], -centre[1], -obj.bounds[0, 2]])
+    shift = [-centre[0], -centre[1], -obj.bounds[0, 2]]
+    world_from_object = trimesh.transformations.translation_matrix(shift)
+    obj.apply_translation(shift)
     target = obj.bounds.mean(axis=0)
     half_fov = np.arctan(0.5 * min(intr.height / intr.fy, intr.width / intr.fx))
     radius = 0.5 * float(np.linalg.norm(obj.extents)) / np.sin(0.9 * half_fov)
@@ -131,4 +136,4 @@ def room_capture(
         images.append(ImageInput(f"view{i:03d}.png", encode_png(rgb), pose if with_poses else None))
         # Nothing stands between the cameras and the object: its silhouette is the mask.
         masks.append(render(obj, intr, pose)[1] > 0)
-    return Capture(images, poses, masks, light)
+    return Capture(images, poses, masks, light, world_from_object)

@@ -44,6 +44,8 @@ def test_built_variant_rows_exist_and_are_finite(built_run: list[ObjectResult]) 
     # overhang and handles, its only graspable parts, are below the build's resolution.
     f = res.fidelity
     assert f.error == "" and f.n_sq >= 1
+    assert (f.build_capture, f.build_views, f.registered) == ("plain", 8, 8)
+    assert f.isolation == "plain background" and math.isnan(f.align_rms_m)
     # The built box is near the true one (measured: IoU 0.81, Chamfer 1.7 cm at this setting).
     assert 0.6 < f.model_iou_gt <= 1.0
     assert 0.0 < f.model_chamfer_m < 0.05
@@ -64,6 +66,8 @@ def test_report_says_built_and_shows_the_model_fidelity(
         (row,) = list(csv.DictReader(fh))
     assert row["variant"] == "built" and row["error"] == ""
     assert float(row["model_iou_gt"]) == built_run[0].fidelity.model_iou_gt
+    assert (row["build_capture"], row["registered"], row["build_views"]) == ("plain", "8", "8")
+    assert "### The built models' captures" in report and "| box_1 | plain | 8/8 |" in report
     assert f"| {float(row['model_iou_gt']):.3f} |" in report
     with files["timings.csv"].open(newline="") as fh:
         stages = {r["stage"] for r in csv.DictReader(fh)}
@@ -73,10 +77,14 @@ def test_report_says_built_and_shows_the_model_fidelity(
 def test_the_build_repeats_with_the_seed() -> None:
     box = load_object("box_1").mesh
     short = replace(TINY, n_views=6, iterations=10)  # repeatability does not need a good model
-    a, _ = build_from_views(box, 5, short)
-    b, _ = build_from_views(box, 5, short)
+    a, _, rec = build_from_views(box, 5, short)
+    b, _, _ = build_from_views(box, 5, short)
     np.testing.assert_array_equal(a.vertices, b.vertices)
     np.testing.assert_array_equal(a.faces, b.faces)
+    # Known poses on the plain background: every view posed, no alignment to report.
+    assert (rec.capture, rec.views, rec.registered) == ("plain", 6, 6)
+    assert rec.isolation == "plain background" and rec.scale_source.startswith("given poses")
+    assert math.isnan(rec.align_rms_m) and math.isnan(rec.align_scale)
 
 
 def test_capture_poses_look_at_the_object_from_above_and_around() -> None:
