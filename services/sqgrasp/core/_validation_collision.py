@@ -54,10 +54,20 @@ class BoxCollider:
         Every box grows by this much on every side [m].
     sdf : SDFGrid or None
         Used for the "part inside the object" test when given.
+    widen : float
+        With ``widen > 0`` a second set of boxes, grown by ``clearance + widen``, answers
+        ``collides(..., wide=True)``: a pose free with those is free when shifted by up to
+        ``widen`` along any axis (each shifted box lies inside its wide box, and a wide box
+        clear of the surface whose centre is outside holds no point inside the object).
     """
 
     def __init__(
-        self, mesh: trimesh.Trimesh, gripper: GripperSpec, clearance: float, sdf: SDFGrid | None
+        self,
+        mesh: trimesh.Trimesh,
+        gripper: GripperSpec,
+        clearance: float,
+        sdf: SDFGrid | None,
+        widen: float = 0.0,
     ) -> None:
         t0 = time.perf_counter()
         bvh = fcl.BVHModel()
@@ -76,6 +86,11 @@ class BoxCollider:
             fcl.CollisionObject(fcl.Box(*distinct_extents(ext + 2.0 * clearance)), fcl.Transform())
             for _, _, ext in parts
         ]
+        grown = clearance + widen
+        self._wide_boxes = [
+            fcl.CollisionObject(fcl.Box(*distinct_extents(ext + 2.0 * grown)), fcl.Transform())
+            for _, _, ext in parts
+        ]
         self._request = fcl.CollisionRequest()
         self._sdf = sdf
         self._mesh = mesh
@@ -87,8 +102,9 @@ class BoxCollider:
         centres: FloatArray = np.einsum("nij,pj->npi", rot, self._centres) + t[:, None, :]
         return centres
 
-    def collides(self, object_from_grasp: FloatArray) -> BoolArray:
-        """(n,) True where any inflated part touches the surface or lies inside the object."""
+    def collides(self, object_from_grasp: FloatArray, wide: bool = False) -> BoolArray:
+        """(n,) True where any inflated part (``wide``: the boxes grown by ``widen`` as
+        well) touches the surface or lies inside the object."""
         rot = np.ascontiguousarray(object_from_grasp[:, :3, :3])
         centres = self.part_centres(object_from_grasp)
         # With an SDF the inside test is one vectorised lookup, so it goes first and the
@@ -97,7 +113,8 @@ class BoxCollider:
         hit: BoolArray = np.zeros(len(rot), dtype=bool)
         if self._sdf is not None:
             hit[:] = self._inside(centres.reshape(-1, 3)).reshape(len(rot), -1).any(axis=1)
-        req, mesh_obj, boxes = self._request, self._mesh_obj, self._boxes
+        req, mesh_obj = self._request, self._mesh_obj
+        boxes = self._wide_boxes if wide else self._boxes
         # setRotation + setTranslation rather than setTransform(fcl.Transform(r, t)): the same
         # pose without building a Transform from numpy arrays, which took half of each
         # part's ~17 us (python-fcl 0.7, on reconstructed cart_1's valid grasps: 11 us). One

@@ -21,8 +21,9 @@ IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 #: Reasons a candidate carries; "ok" iff valid ("floater": not validated, on a small detached
-#: piece of the mesh, ``core.floaters``).
-REASONS = ("ok", "collision", "antipodal", "width", "floater")
+#: piece of the mesh, ``core.floaters``; "shifted": a copy of it shifted by the hand's position
+#: error fails, ``ValidationParams.shift_m``).
+REASONS = ("ok", "collision", "antipodal", "width", "floater", "shifted")
 _FORMAT_VERSION = 1
 _KEYS = ("format_version", "object_from_grasp", "superquadric_index", "valid", "reason", "gripper")
 

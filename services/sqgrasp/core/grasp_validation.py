@@ -16,6 +16,10 @@ axis) is valid when, in this order:
    +z-facing surface lies *below* the -z-facing one: the jaws sit in a gap between two parts
    (e.g. between two chair legs) and would close on nothing; the reference counted such
    poses as antipodal.
+4. **shifted** (only with ``shift_m > 0``; off by default) -- the pose still holds when the
+   hand is off by ``shift_m`` along each grasp axis: the six copies shifted by +-``shift_m``
+   along x, y and z must each be collision-free, fit the width and have at least
+   ``shift_min_contacts`` samples facing each jaw.
 
 Counts are of area-weighted surface samples at ``surface_density`` per m^2, so they measure
 contact area and do not depend on the mesh resolution: with the default 20,000 /m^2 each
@@ -40,6 +44,11 @@ patch of the model between the pads -- the end of a tube, a bar crossing the fin
 mm of reconstruction error there moves much of that patch out of the closing region or out of
 the cone, and the ground truth's patch falls under the paper's 2.5 cm^2 (the reconstructed
 folding_chair_1's failing grasps had a median of 9 samples facing each jaw, the valid ones 30).
+It also asks each grasp to survive its jaws shifted by 3 mm along each grasp axis (``shift_m``,
+step 4) with the paper's 5 contacts: most grasps the ground truth still refused had a finger or
+the palm a few mm from where the model's surface was off by more than the 2 mm margin, the end or
+edge of a thin bar that the reconstruction had eroded, or a patch whose contacts sat at the
+threshold; a grasp that holds after a 3 mm error of the hand is not at such a threshold.
 The ground truth is judged with the paper's ``ValidationParams()``.
 
 Not modelled (as in the paper): friction, which surface each jaw touches first.
@@ -98,6 +107,11 @@ class ValidationParams:
         radius [m] that lie within 45 deg of its own (``smooth_normals``): a reconstruction's
         bumps average out, faces meeting at a sharper edge are not mixed. 0 (default): the
         faces' own normals, for an exact mesh.
+    shift_m : the hand's position error [m] a grasp must survive (module docstring, step 4):
+        its copies shifted by +-``shift_m`` along the grasp's x, y and z are checked too.
+        0 (default): no such check, the paper's.
+    shift_min_contacts : samples each jaw needs on a shifted copy (the paper's k = 5 by
+        default: a copy must still hold, not hold as much as the grasp itself must).
     """
 
     clearance_ratio: float = 0.03
@@ -107,6 +121,8 @@ class ValidationParams:
     seed: int = 0
     margin_m: float = 0.0
     normal_radius_m: float = 0.0
+    shift_m: float = 0.0
+    shift_min_contacts: int = 5
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
@@ -119,6 +135,16 @@ class ValidationParams:
             raise InvalidInput(f"min_contacts must be an integer >= 1, got {self.min_contacts!r}")
         if not (np.isfinite(self.max_angle_deg) and 0.0 < self.max_angle_deg < 90.0):
             raise InvalidInput(f"max_angle_deg must be in (0, 90), got {self.max_angle_deg!r}")
+        if (
+            isinstance(self.shift_min_contacts, bool)
+            or not isinstance(self.shift_min_contacts, (int, np.integer))
+            or self.shift_min_contacts < 1
+        ):
+            raise InvalidInput(
+                f"shift_min_contacts must be an integer >= 1, got {self.shift_min_contacts!r}"
+            )
+        if not (np.isfinite(self.shift_m) and 0.0 <= self.shift_m <= 0.02):
+            raise InvalidInput(f"shift_m must be in [0, 0.02] m, got {self.shift_m!r}")
         if not (np.isfinite(self.margin_m) and 0.0 <= self.margin_m <= 0.05):
             raise InvalidInput(f"margin_m must be in [0, 0.05] m, got {self.margin_m!r}")
         if not (np.isfinite(self.normal_radius_m) and 0.0 <= self.normal_radius_m <= 0.05):
@@ -136,9 +162,11 @@ class ValidationParams:
 #: 2 mm clearance as well (3 mm: 98.1%, but best on mRD on 17 of 19 objects instead of 19).
 #: With the later samplers (diamond sections) that was 98.2%; ``min_contacts`` 10 instead of 5
 #: gives 99.0% (7 and 8: 98.6 and 98.7%; 12 and 15: 99.0 and 99.2%, but box_1's nearest rim
-#: grasps go and best on mTD drops from 15 to 14 of 19).
+#: grasps go and best on mTD drops from 15 to 14 of 19). The 3 mm shifted copies with 5 contacts
+#: (``shift_m``): 99.0% -> 99.8% (2 mm: 99.5%; 4 mm: 99.9%, but best on mTD 14 of 19 and mTD
+#: 1.639 m; copies held to the full 10 contacts: 99.8%, best on mTD 14).
 RECONSTRUCTION_VALIDATION = ValidationParams(
-    min_contacts=10, max_angle_deg=27.0, margin_m=0.002, normal_radius_m=0.015
+    min_contacts=10, max_angle_deg=27.0, margin_m=0.002, normal_radius_m=0.015, shift_m=0.003
 )
 
 
@@ -147,7 +175,8 @@ class ValidationResult:
     """Per-candidate outcome; arrays of length n, in input order.
 
     valid : (n,) bool
-    reason : (n,) str, one of "ok", "collision", "antipodal", "width"
+    reason : (n,) str, one of "ok", "collision", "antipodal", "width", "shifted" (a shifted
+        copy fails, ``ValidationParams.shift_m``)
     contacts : (n, 2) int, samples facing the +z and the -z jaw inside C(g)
         (0 for colliding candidates, whose antipodal test is skipped)
     width : (n,) float [m], object width between the jaws (nan where a side has no contact)
@@ -201,7 +230,7 @@ class GraspValidator:
                 f"surface_density {params.surface_density} /m^2 on {mesh.area:.3g} m^2"
                 f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})"
             )
-        self.collider = BoxCollider(mesh, gripper, self.clearance, sdf)
+        self.collider = BoxCollider(mesh, gripper, self.clearance, sdf, widen=params.shift_m)
 
         t0 = time.perf_counter()
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -270,26 +299,91 @@ class GraspValidator:
         reason[~fits] = "width"
         reason[~antipodal] = "antipodal"
         reason[collided] = "collision"
+        timings = {"collision_s": t1 - t0, "antipodal_s": t2 - t1}
+        if self.params.shift_m > 0.0:
+            held = np.flatnonzero(reason == "ok")
+            if len(held):
+                reason[held[~self._hold_shifted(g[held])]] = "shifted"
+            timings["shifted_s"] = time.perf_counter() - t2
         return ValidationResult(
             valid=reason == "ok",
             reason=reason,
             contacts=contacts,
             width=width,
-            timings={"collision_s": t1 - t0, "antipodal_s": t2 - t1},
+            timings=timings,
         )
+
+    def _hold_shifted(self, g: FloatArray) -> BoolArray:
+        """(n,) True where every copy of the poses (n, 4, 4) shifted by +-``shift_m`` along
+        the grasp's x, y and z passes steps 1-3 with ``shift_min_contacts`` (step 4).
+
+        One collision pass with the boxes grown by the shift clears most poses for all six
+        copies at once (``BoxCollider``'s ``widen``): only the others have their copies'
+        collisions checked. The sample cells near a closing region grown by the shift are
+        looked up once for all six copies of each pose. A shift along the closing axis z of
+        at most the clearance changes no contact of a pose free of collision (the samples
+        its closing region gains lie inside a finger, those it loses within the clearance
+        of the other finger): only those copies' collisions are checked.
+        """
+        shift = self.params.shift_m
+        ok = np.ones(len(g), dtype=bool)
+        near = self.collider.collides(g, wide=True)
+        for s in range(0, len(g), _BLOCK):
+            block = slice(s, s + _BLOCK)
+            rot = np.ascontiguousarray(g[block, :3, :3])
+            t = g[block, :3, 3]
+            centre = np.einsum("nij,j->ni", rot, self._region_centre) + t
+            cells = self.index.near_cells(centre, self._region_half + shift)
+            held = ok[block]  # a view: updated in place
+            for axis in range(3):
+                for sign in (-1.0, 1.0):
+                    step = sign * shift * rot[:, :, axis]
+                    if axis < 2 or shift > self.clearance:
+                        held &= self._holds(rot, t + step, centre + step, cells)
+                    check = np.flatnonzero(held & near[block])
+                    if len(check):
+                        copies = g[block][check].copy()
+                        copies[:, :3, 3] += step[check]
+                        held[check] = ~self.collider.collides(copies)
+        return ok
+
+    def _holds(
+        self,
+        rot: FloatArray,
+        t: FloatArray,
+        centre: FloatArray,
+        cells: tuple[IntArray, IntArray],
+    ) -> BoolArray:
+        """(m,) True where the poses (rot, t; closing regions at ``centre``) have at least
+        ``shift_min_contacts`` samples facing each jaw and fit the width (``cells``: a
+        superset of the sample cells near each region, ``CellIndex.near_cells``)."""
+        contacts, width = self._contacts(rot, t, centre, cells)
+        enough = np.all(contacts >= self.params.shift_min_contacts, axis=1)
+        held: BoolArray = enough & (width > 0.0) & (width < self.gripper.opening)  # nan: False
+        return held
 
     def _antipodal(self, g: FloatArray) -> tuple[IntArray, FloatArray]:
         """Contact counts (m, 2) and widths (m,) [m] for a block of candidates (m, 4, 4)."""
         rot = np.ascontiguousarray(g[:, :3, :3])
         t = np.ascontiguousarray(g[:, :3, 3])
         centre = np.einsum("nij,j->ni", rot, self._region_centre) + t
-        near_start, near_cell = self.index.near_cells(centre, self._region_half)
+        return self._contacts(rot, t, centre, self.index.near_cells(centre, self._region_half))
+
+    def _contacts(
+        self,
+        rot: FloatArray,
+        t: FloatArray,
+        centre: FloatArray,
+        cells: tuple[IntArray, IntArray],
+    ) -> tuple[IntArray, FloatArray]:
+        """The kernel's contact counts (m, 2) and widths (m,) for poses (rot, t) whose closing
+        regions lie at ``centre``, among the sample cells ``cells`` (start, cell)."""
         return antipodal_contacts(
             rot,
-            t,
-            centre,
-            near_start,
-            near_cell,
+            np.ascontiguousarray(t),
+            np.ascontiguousarray(centre),
+            cells[0],
+            cells[1],
             self.index.centres,
             self.index.start,
             self.index.count,

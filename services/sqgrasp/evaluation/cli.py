@@ -54,6 +54,7 @@ def _command_line(args: argparse.Namespace) -> str:
         ("--gripper", args.gripper, "spot"),
         ("--seed", args.seed, 0),
         ("--superq-margin-mm", args.superq_margin_mm, None),
+        ("--superq-shift-mm", args.superq_shift_mm, None),
         ("--built-capture", args.built_capture, None),
         *((flag, getattr(args, f"build_{field}"), None) for flag, field, _ in BUILD_FLAGS),
     ):
@@ -69,15 +70,17 @@ def _command_line(args: argparse.Namespace) -> str:
 def superq_validation_of(args: argparse.Namespace) -> ValidationParams:
     """SuperQ-GRASP's validation on a model that is not the ground truth, from the flags:
     ``RECONSTRUCTION_VALIDATION`` or (``--superq-exact-validation``) the paper's, with
-    ``--superq-margin-mm`` as its margin when given."""
+    ``--superq-margin-mm`` as its margin and ``--superq-shift-mm`` as its shift when given."""
     from dataclasses import replace
 
     from ..core.grasp_validation import RECONSTRUCTION_VALIDATION, ValidationParams
 
     base = ValidationParams() if args.superq_exact_validation else RECONSTRUCTION_VALIDATION
-    if args.superq_margin_mm is None:
-        return base
-    return replace(base, margin_m=args.superq_margin_mm / 1000.0)  # checked again on replace
+    if args.superq_margin_mm is not None:
+        base = replace(base, margin_m=args.superq_margin_mm / 1000.0)  # checked on replace
+    if args.superq_shift_mm is not None:
+        base = replace(base, shift_m=args.superq_shift_mm / 1000.0)
+    return base
 
 
 def build_params_of(args: argparse.Namespace) -> BuildParams | None:
@@ -206,11 +209,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "(ValidationParams.margin_m; default RECONSTRUCTION_VALIDATION's 2)",
     )
     p.add_argument(
+        "--superq-shift-mm",
+        type=float,
+        default=None,
+        help="the hand's position error [mm] SuperQ-GRASP's grasps on a reconstructed or built "
+        "model must survive (ValidationParams.shift_m; default RECONSTRUCTION_VALIDATION's 3, "
+        "0: no such check)",
+    )
+    p.add_argument(
         "--superq-exact-validation",
         action="store_true",
         help="SuperQ-GRASP validates a reconstructed or built model with the paper's settings, "
         "as if it were exact (default: RECONSTRUCTION_VALIDATION's averaged normals, 27 deg "
-        "cone, 2 mm clearance, 10 contacts per jaw)",
+        "cone, 2 mm clearance, 10 contacts per jaw, 3 mm shifts)",
     )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)

@@ -14,7 +14,8 @@ Per object (the paper's section V, as its evaluation code runs it):
    - **SuperQ-GRASP**: ``decompose(model)`` -> ``plan_grasps`` (validated on ``model``, the
      only mesh the robot has, with ``superq_validation``: on a model that is not the ground
      truth, ``RECONSTRUCTION_VALIDATION``'s averaged normals, narrower cone, wider
-     clearance and doubled contact area by default) -> ``make_query_index`` -> the ``top_k`` nearest valid grasps;
+     clearance, doubled contact area and 3 mm shifted copies by default) ->
+     ``make_query_index`` -> the ``top_k`` nearest valid grasps;
    - **Sampler+Mesh**: the GPD-style sampler on a cloud sampled from all of ``model``, best
      ``top_k`` by its score. It does not depend on the viewpoint, so it runs once per object
      and every view judges the same grasps (only the chosen grasp differs);

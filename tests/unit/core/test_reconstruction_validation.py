@@ -4,7 +4,9 @@ A reconstruction's surface is bumpy at its voxel scale. On a bumpy slab the pape
 accepts a closing axis 35 deg off the slab's normal (bump normals fall inside the 30 deg cone),
 which the flat slab it stands for refuses; with averaged normals it is refused too, while
 grasps up to 20 deg off stay valid. On a round tube, jaws holding only its end (a small patch
-between the pads) are refused by RECONSTRUCTION_VALIDATION's doubled contact area.
+between the pads) are refused by RECONSTRUCTION_VALIDATION's doubled contact area. A block
+between the jaws with a few mm to spare on each side passes as placed and is refused once the
+hand may be 3 mm off along the closing axis (``shift_m``).
 """
 
 from __future__ import annotations
@@ -167,7 +169,9 @@ def test_reconstruction_asks_twice_the_contact_area_refusing_a_tube_end() -> Non
     tube = round_tube()
     paper = GraspValidator(tube, SPOT).validate(grasps)
     five = GraspValidator(
-        tube, SPOT, params=dataclasses.replace(RECONSTRUCTION_VALIDATION, min_contacts=5)
+        tube,
+        SPOT,
+        params=dataclasses.replace(RECONSTRUCTION_VALIDATION, min_contacts=5, shift_m=0.0),
     ).validate(grasps)
     recon = GraspValidator(tube, SPOT, params=RECONSTRUCTION_VALIDATION).validate(grasps)
     assert RECONSTRUCTION_VALIDATION.min_contacts == 2 * ValidationParams().min_contacts
@@ -179,3 +183,66 @@ def test_reconstruction_asks_twice_the_contact_area_refusing_a_tube_end() -> Non
     assert five.contacts[:2].min() >= 5 and five.contacts[:2].min() < 10
     # Contact area grows with the tube's length between the pads.
     assert np.all(np.diff(five.contacts.min(axis=1)) > 0)
+
+
+def block_between_jaws(width: float) -> trimesh.Trimesh:
+    """A block ``width`` [m] across the closing axis (z), centred between the jaws of a grasp
+    at the identity pose: 6 cm deep (x 1.5-7.5 cm, clear of the palm), 20 cm along y."""
+    block = trimesh.creation.box(extents=(0.06, 0.2, width))
+    block.apply_translation([0.045, 0.0, 0.0])
+    return block
+
+
+@pytest.mark.parametrize(("width", "reason"), [(0.070, "ok"), (0.078, "shifted")])
+def test_a_grasp_must_clear_the_object_with_the_hand_3_mm_off(width: float, reason: str) -> None:
+    """Each jaw's pad is 4.5 cm from the centre and the clearance is 2.7 + 2 mm, so a block
+    7.8 cm across (3.9 cm to each face) clears both jaws by 1.3 mm as placed: the check
+    without shifts keeps it. Shifted 3 mm along z one jaw lies within the clearance, and
+    RECONSTRUCTION_VALIDATION refuses it as "shifted"; a 7 cm block (5.3 mm to spare) is
+    kept. Both hold well over 10 samples per jaw (6 x 8.9 cm of each face)."""
+    mesh = block_between_jaws(width)
+    grasp = np.eye(4)
+    eps = 0.03 * SPOT.opening + RECONSTRUCTION_VALIDATION.margin_m
+    assert width / 2 < SPOT.opening / 2 - eps  # both blocks clear the jaws as placed
+    shifted_clear = width / 2 < SPOT.opening / 2 - eps - RECONSTRUCTION_VALIDATION.shift_m
+    assert shifted_clear == (reason == "ok")
+    placed = GraspValidator(
+        mesh, SPOT, params=dataclasses.replace(RECONSTRUCTION_VALIDATION, shift_m=0.0)
+    ).validate(grasp)
+    assert placed.reason.tolist() == ["ok"] and placed.contacts.min() >= 80
+    r = GraspValidator(mesh, SPOT, params=RECONSTRUCTION_VALIDATION).validate(grasp)
+    assert r.reason.tolist() == [reason]
+    np.testing.assert_array_equal(r.contacts, placed.contacts)  # step 4 changes no counts
+
+
+def test_shifted_verdicts_are_those_of_the_six_copies() -> None:
+    """Grasps of the 7 cm block moved a few mm about it (z: a jaw nearer a face; x: the palm
+    nearer its back) and along it (y: its end between the pads), some also turned: a grasp
+    is refused as "shifted" exactly when steps 1-3 pass and one of its six copies shifted
+    3 mm along x, y or z fails them with 5 samples per jaw, as a validator without shifts
+    finds on the copies themselves (the one-pass wide boxes, the shared cell lookups and the
+    z copies' kept contacts change nothing)."""
+    mesh = block_between_jaws(0.07)
+    rng = np.random.default_rng(3)
+    n = 120
+    grasps = np.tile(np.eye(4), (n, 1, 1))
+    grasps[:, :3, 3] = rng.uniform([-0.013, -0.16, -0.008], [0.004, 0.16, 0.008], (n, 3))
+    for g, a in zip(grasps[::3], rng.uniform(-0.3, 0.3, (n + 2) // 3), strict=True):
+        g[:3, :3] = trimesh.transformations.rotation_matrix(a, [0.0, 0.0, 1.0])[:3, :3]
+    shift = RECONSTRUCTION_VALIDATION.shift_m
+    r = GraspValidator(mesh, SPOT, params=RECONSTRUCTION_VALIDATION).validate(grasps)
+    plain = dataclasses.replace(RECONSTRUCTION_VALIDATION, shift_m=0.0)
+    own = GraspValidator(mesh, SPOT, params=plain).validate(grasps)
+    copies_check = GraspValidator(mesh, SPOT, params=dataclasses.replace(plain, min_contacts=5))
+    copies_hold = np.ones(n, dtype=bool)
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            c = grasps.copy()
+            c[:, :3, 3] += sign * shift * c[:, :3, axis]
+            copies_hold &= copies_check.validate(c).valid
+    expected = np.where(own.valid & ~copies_hold, "shifted", own.reason)
+    assert r.reason.tolist() == expected.tolist()
+    counts = {
+        k: int(np.count_nonzero(expected == k)) for k in ("ok", "shifted", "collision", "antipodal")
+    }
+    assert min(counts.values()) >= 5, counts  # a mix of every verdict, not one

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import pytest
 
@@ -43,6 +44,7 @@ def test_the_command_line_names_the_validation_it_ran() -> None:
     assert "superq" not in cli._command_line(_parse())
     line = cli._command_line(_parse("--superq-margin-mm", "3", "--superq-exact-validation"))
     assert "--superq-margin-mm 3.0" in line and "--superq-exact-validation" in line
+    assert "--superq-shift-mm 0.0" in cli._command_line(_parse("--superq-shift-mm", "0"))
 
 
 def test_the_flags_set_the_validation() -> None:
@@ -57,3 +59,10 @@ def test_the_flags_set_the_validation() -> None:
     assert exact_wide == ValidationParams(margin_m=0.003)
     with pytest.raises(InvalidInput, match="margin_m"):
         cli.superq_validation_of(_parse("--superq-margin-mm", "60"))
+    unshifted = cli.superq_validation_of(_parse("--superq-shift-mm", "0"))
+    assert unshifted == dataclasses.replace(RECONSTRUCTION_VALIDATION, shift_m=0.0)
+    assert RECONSTRUCTION_VALIDATION.shift_m > 0.0
+    both = cli.superq_validation_of(_parse("--superq-margin-mm", "3", "--superq-shift-mm", "2"))
+    assert (both.margin_m, both.shift_m) == pytest.approx((0.003, 0.002))
+    with pytest.raises(InvalidInput, match="shift_m"):
+        cli.superq_validation_of(_parse("--superq-shift-mm", "30"))
