@@ -4,10 +4,8 @@
    its active vertices are the visual hull of the silhouettes (grown by a voxel).
 2. Each level trains for its share of the steps on the object's pixels (plus a 2-pixel rim),
    then hands over to the next: the vertices it found occupied (optical depth per voxel
-   above a cut; on a long budget the coarsest level starts nearly clear and the cut is
-   high, so faint fog that few views see through is not carried on: ``CLEAR_START_STEPS``),
-   dilated, refined to half the spacing and kept where the finer hull allows. Empty space
-   is never stored or sampled again.
+   above ``OCCUPIED_TAU``), dilated, refined to half the spacing and kept where the finer
+   hull allows. Empty space is never stored or sampled again.
 3. The surface: a signed function on the final active vertices, positive inside,
    ``min(silhouette distance, depth gap)`` over the views, in world units: the silhouette
    term is the vertex's projected distance to the silhouette's edge, the depth term how far
@@ -46,26 +44,7 @@ from .sparse_field import Lattice, SparseGridField
 
 Progress = Callable[[float, str], None]
 
-# A long coarsest level (at least CLEAR_START_STEPS steps; 270 of the default 900) starts
-# nearly clear and carries on only the vertices it made dense; a short one (tests, quick
-# previews) keeps the start of the dense field and a faint cut, because from clear it does
-# not reach opaque in time (the box of test_training_budget, 60 steps from raw -6: held-out
-# PSNR 13.2 dB, 19 dB from -3) and the dense cut then drops part of the object (box_1 pose-free
-# at 30 steps a level: IoU 0.75, 0.92 with the faint cut).
-#
-# Why the long regime: starting at raw -3 (optical depth 4 * softplus(-3) = 0.19 per voxel),
-# space that few views see through (under a chair's seat: the low ring alone) kept a fog
-# that no loss removes (its colour matches the surface behind it), the faint cut carried it
-# to the finer levels, and the depth rule took it for surface. chair2 (bench_model --target,
-# volume IoU): start -3 / cut 0.02 (before) 0.669; start -5.3 0.718; -6.9 0.727; with start
-# -6.9 the cut 0.1: 0.747, 0.3: 0.800 (false positive 15 % of the built volume, false negative
-# 7 % of the true one), 0.5: 0.825 (10 % / 9 %), 0.8: 0.776 (9 % / 16 %: thin parts lost at
-# the coarse level); cut 0.5 from -3: 0.754, from -4.5: 0.799.
-CLEAR_START_STEPS = 200
-CLEAR_START_RAW, DENSE_START_RAW = -6.9, -3.0  # raw density of every vertex at the start
-# Optical depth across one voxel above which a vertex is carried to the next level: 0.5
-# stops 39 % of the light crossing it, 0.02 2 %.
-DENSE_CUT_TAU, FAINT_CUT_TAU = 0.5, 0.02
+OCCUPIED_TAU = 0.02  # optical depth across one voxel above which a vertex is kept
 LEVEL_SHARE = (0.3, 0.3, 0.4)  # share of the steps per level when there are three
 HELD_OUT_RAYS = 4096  # held-out pixels whose PSNR is reported
 REPORT_EVERY = 25  # steps between progress reports
@@ -226,13 +205,10 @@ def _upsample_axis(a: NDArray[np.bool_], axis: int) -> NDArray[np.bool_]:
     return np.moveaxis(out, 0, axis)
 
 
-def _refine_active(
-    coarse: SparseGridField, views: TrainingViews, cut_tau: float
-) -> NDArray[np.bool_]:
-    """Active vertices of the next level: this level's occupied ones (optical depth across a
-    voxel above ``cut_tau``), dilated by a voxel,
+def _refine_active(coarse: SparseGridField, views: TrainingViews) -> NDArray[np.bool_]:
+    """Active vertices of the next level: this level's occupied ones, dilated by a voxel,
     at half the spacing, kept where the hull at the finer spacing allows."""
-    occupied = coarse.vertex_sigma() * coarse.voxel_size > cut_tau
+    occupied = coarse.vertex_sigma() * coarse.voxel_size > OCCUPIED_TAU
     occupied = ndimage.binary_dilation(occupied, iterations=1)
     fine = coarse.lattice.refined()
     up = occupied
@@ -316,18 +292,14 @@ def train_coarse_to_fine(
     flat = np.arange(int(np.prod(lattice.shape)))
     active = _hull(lattice.points(flat), views, lattice.voxel).reshape(lattice.shape)
     active = ndimage.binary_dilation(active, iterations=1)
-    steps = level_steps(params)
-    clear = steps[0] >= CLEAR_START_STEPS  # the long regime (CLEAR_START_STEPS)
-    start = CLEAR_START_RAW if clear else DENSE_START_RAW
-    n_active = int(active.sum())
-    rf = SparseGridField(lattice, active, np.full(n_active, start, np.float32)).to(device)
+    rf = SparseGridField(lattice, active).to(device)
     log = TrainingLog()
+    steps = level_steps(params)
     total, done = sum(steps), 0
     report = progress or (lambda _f, _m: None)
     for level, n_steps in enumerate(steps):
         if level > 0:
-            cut = DENSE_CUT_TAU if clear else FAINT_CUT_TAU
-            rf = rf.cpu().refined(_refine_active(rf.cpu(), views, cut)).to(device)
+            rf = rf.cpu().refined(_refine_active(rf.cpu(), views)).to(device)
         opt = torch.optim.Adam(rf.parameters(), lr=params.learning_rate)
         step_len = 0.5 * rf.voxel_size
         cells = max(rf.lattice.shape) - 1

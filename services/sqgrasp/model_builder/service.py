@@ -34,10 +34,8 @@ IMAGES_VERSION = "1"
 # 2: the build's camera poses are kept (ModelBuilding.model_views); 3: the field trains
 # 900 steps of 1024 rays (was 300 of 2048), a different mesh from the same request; 4: views
 # of a textured scene without masks are isolated by the region the cameras look at (they
-# were trained whole), and the artifact says how the object was isolated; 5: the sparse
-# field starts nearly clear and carries only dense vertices to the next level (a chair's
-# under-seat fog is gone: a different mesh).
-MODEL_VERSION = "5"
+# were trained whole), and the artifact says how the object was isolated.
+MODEL_VERSION = "4"
 
 MIN_IMAGES = 3
 MAX_IMAGES = 400
