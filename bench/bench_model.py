@@ -58,6 +58,15 @@ gave 300,832 and 300,840 faces (the same IoU and Chamfer): not bit-repeatable wi
 threads (the corner gather's backward is; the cause is elsewhere, not found). 512 rays x
 1800 steps (script, 1 thread, load 3.5): IoU 0.681, Chamfer 0.58 %, 242 s CPU.
 
+2026-12-25: most of the chair's false volume (31 % of the build) is one fog slab under the
+seat that only the low ring sees through; its colour matches the seat behind it. Starting the
+sparse field nearly clear (raw -6.9 instead of -3) and carrying to the next level only
+vertices with optical depth 0.5 per voxel (instead of 0.02) gave IoU 0.825, Chamfer 0.30 %
+here (1 thread, 154 s CPU) and pose-free without masks 0.585 / 0.70 %, but hollowed solids
+(a box's inside is never seen, stays clear and is cut: box_1 in the room 0.918 -> 0.458;
+also carrying what is hidden behind the depth in every view: 0.805, chair 0.762), so it was
+reverted (a420c47).
+
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
 """
