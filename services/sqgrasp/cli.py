@@ -179,7 +179,7 @@ def cmd_query(args: argparse.Namespace) -> int:
     gripper = _gripper(args.gripper)
     # Plan first (a job with progress if the grasps are not stored), so the query below is
     # a lookup: it never answers "being planned, query again".
-    _grasp_plan(engine, mesh.mesh_id, gripper, args.resolution)
+    plan = _grasp_plan(engine, mesh.mesh_id, gripper, args.resolution)
     res = engine.nearest_grasps(
         mesh.mesh_id,
         object_from_gripper,
@@ -220,6 +220,12 @@ def cmd_query(args: argparse.Namespace) -> int:
         f"{g['reason']}"
         for g in grasps
     ]
+    if not grasps:  # say why, rather than print an empty list
+        why = ", ".join(f"{n} {reason}" for reason, n in sorted(plan.rejected.items()))
+        lines.append(
+            f"  no valid grasp on this mesh for the {gripper.name} gripper: all {plan.candidates} "
+            f"candidates were refused ({why or 'none sampled'}); `sqgrasp plan` lists them"
+        )
     _emit(args, payload, "\n".join(lines))
     return 0
 

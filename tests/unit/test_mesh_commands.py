@@ -239,3 +239,21 @@ def test_scale_is_honoured(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     )
     big = max(d["superquadrics"], key=lambda s: np.prod(s["scale"]))
     np.testing.assert_allclose(sorted(big["scale"]), [0.03, 0.15, 0.25], atol=0.03)
+
+
+def test_query_with_no_valid_grasp_says_why(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A 0.4 m cube is wider than the Spot gripper's 0.09 m opening on every side: the query
+    answers no grasp and the text says why (the plan's refusals), not an empty list alone."""
+    cube = tmp_path / "cube.obj"
+    box_mesh([0.4, 0.4, 0.4]).export(cube)
+    argv = ["query", str(cube), "--resolution", RES, "--store", str(tmp_path / "s")]
+    argv += ["--gripper-pose", "0 0 0.8 0 0 0.7071068 0.7071068"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("0 nearest grasps")
+    assert "no valid grasp on this mesh for the spot gripper: all " in out
+    assert "candidates were refused (" in out and "sqgrasp plan" in out
+    assert main([*argv, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["grasps"] == []
