@@ -341,13 +341,16 @@ def _superq(
     for view in views:
         ans = index.query(view.object_from_gripper, k=cfg.top_k)
         t = timer.add("superq_query", t)
-        out.append(_judge(judge, view, _poses(ans.grasps)))
+        out.append(_judge(judge, view, answer_poses(ans.grasps)))
         t = timer.add("judge", t)
     sweep = {}
     for w in cfg.weight_sweep:
         found = [index.query(v.object_from_gripper, k=cfg.top_k, rotation_weight=w) for v in views]
         sweep[w] = summarise(
-            [_judge(judge, v, _poses(a.grasps)).result for v, a in zip(views, found, strict=True)]
+            [
+                _judge(judge, v, answer_poses(a.grasps)).result
+                for v, a in zip(views, found, strict=True)
+            ]
         )
     timer.add("weight_sweep", t)
     return _summarised(METHODS[0], out, sweep=sweep), sqs
@@ -359,7 +362,7 @@ def superq_validation(cfg: EvalConfig) -> ValidationParams:
     return ValidationParams() if cfg.variant == "original" else cfg.superq_validation
 
 
-def _poses(grasps: list) -> np.ndarray:
+def answer_poses(grasps: list) -> np.ndarray:
     """(n, 4, 4) object_from_grasp of a query's answers."""
     return np.stack([g.object_from_grasp for g in grasps]) if grasps else np.zeros((0, 4, 4))
 
@@ -437,6 +440,13 @@ def _model(
     return model
 
 
+def object_views(cfg: EvalConfig, gt: trimesh.Trimesh, seed: int) -> list[Viewpoint]:
+    """The object's seeded viewpoints: ``cfg.n_views`` around its bounding-box centre, the
+    inner radius raised so that a large object's views stay outside it."""
+    radius = max(cfg.radius, 0.5 * float(np.linalg.norm(gt.extents)) + 0.5)
+    return viewpoints(gt.bounds.mean(axis=0), n_views=cfg.n_views, radius=radius, seed=seed)
+
+
 def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = None) -> ObjectResult:
     """Every method on one object from every viewpoint (see the module docstring)."""
     say = progress or (lambda _m: None)
@@ -447,8 +457,7 @@ def run_object(obj: EvalObject, cfg: EvalConfig, progress: Progress | None = Non
     model = _model(cfg, obj, seed, fid, timer, say)
     t = time.perf_counter()
     diagonal = float(np.linalg.norm(gt.extents))
-    radius = max(cfg.radius, 0.5 * diagonal + 0.5)
-    views = viewpoints(gt.bounds.mean(axis=0), n_views=cfg.n_views, radius=radius, seed=seed)
+    views = object_views(cfg, gt, seed)
     t = timer.add("setup", t)
     gt_sdf = build_sdf(gt, DecomposeParams(resolution=cfg.resolution))
     judge = GraspValidator(gt, cfg.gripper, sdf=gt_sdf)
