@@ -65,7 +65,12 @@ vertices with optical depth 0.5 per voxel (instead of 0.02) gave IoU 0.825, Cham
 here (1 thread, 154 s CPU) and pose-free without masks 0.585 / 0.70 %, but hollowed solids
 (a box's inside is never seen, stays clear and is cut: box_1 in the room 0.918 -> 0.458;
 also carrying what is hidden behind the depth in every view: 0.805, chair 0.762), so it was
-reverted (a420c47).
+reverted (a420c47). End to end on the six-object room capture (``sqgrasp eval --variant built
+--built-capture room --objects box_1 chair_1 folding_chair_1 mp_chair2 mp_chair6 table_1``),
+SuperQ-GRASP's mNum on the built mesh over its mNum on the true one averaged 72.2 % on main,
+76.0 % with the clear start and 73.5 % with the hidden vertices carried too (chair_1 68 -> 56 %);
+box_1 stays at 0-12 % either way: its handle gap (14 mm, 3 voxels) and the underside of its
+lid overhang are seen by no camera and come back filled, so its grasps close on no true surface.
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
