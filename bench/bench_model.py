@@ -69,8 +69,10 @@ reverted (a420c47). End to end on the six-object room capture (``sqgrasp eval --
 --built-capture room --objects box_1 chair_1 folding_chair_1 mp_chair2 mp_chair6 table_1``),
 SuperQ-GRASP's mNum on the built mesh over its mNum on the true one averaged 72.2 % on main,
 76.0 % with the clear start and 73.5 % with the hidden vertices carried too (chair_1 68 -> 56 %);
-box_1 stays at 0-12 % either way: its handle gap (14 mm, 3 voxels) and the underside of its
-lid overhang are seen by no camera and come back filled, so its grasps close on no true surface.
+box_1 stays at 0-12 % either way. Its room-built mesh on main is bumpy, its side walls a median
+9 mm inside the true ones and its base bulging out (14 mm at the 90th percentile), and Marching
+Primitives fits it with 272 small SQs, whose candidates nearly all collide with the model itself
+(20,455 of 20,457; the handle gap stays open).
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
