@@ -336,12 +336,15 @@ def held_out_views(n: int) -> tuple[int, ...]:
     return tuple(range(5, n, 10)) if n >= 10 else ()
 
 
-def _build_sparse(images, masks, poses, intr, box, opts, progress, ground=None):
+def _build_sparse(images, masks, poses, intr, box, opts, progress, ground=None, votes=1):
     """The coarse-to-fine sparse field (``coarse_to_fine``) and the zero level of its
-    silhouette / depth (/ ground) function. Returns the mesh (world units), info entries (the
-    training log among them) and seconds per stage."""
+    silhouette / depth (/ ground) function; ``votes``: ``TrainingViews.silhouette_votes``.
+    Returns the mesh (world units), info entries (the training log among them) and seconds
+    per stage."""
     t0 = time.perf_counter()
-    tv = TrainingViews(images, masks, poses, intr, held_out_views(len(images)), ground)
+    tv = TrainingViews(
+        images, masks, poses, intr, held_out_views(len(images)), ground, silhouette_votes=votes
+    )
     t1 = time.perf_counter()
     rf, tlog = train_coarse_to_fine(tv, box[0], box[1], opts.field, progress)
     t2 = time.perf_counter()
@@ -604,6 +607,8 @@ def build_model(
             opts,
             train_progress,
             ground,
+            # isolate's masks get a few pixels of some views wrong: no one view carves
+            votes=2 if isolation == "region" else 1,
         )
     else:
         mesh, extra, seconds = _build_dense(

@@ -22,6 +22,11 @@
    which freed its rim). With the true depth maps in place of the field's, this rule gives
    chair2 volume IoU 0.97 (the previous one 0.67): what remains is the field's depth.
 
+   With the masks ``isolate`` finds in a textured scene (no masks given), the silhouette
+   term is the second smallest over the views instead (``TrainingViews.silhouette_votes``):
+   those masks miss a few pixels of the object in some views, and one view's miss must not
+   carve a cone through a solid.
+
 Progress reports the level, step, training loss and PSNR on the held-out views.
 """
 
@@ -72,9 +77,20 @@ class TrainingViews:
     held_out: tuple[int, ...] = ()
     # The floor (unit normal (3,), offset): nothing below it is the object; None: no floor.
     ground: tuple[NDArray[np.float64], float] | None = None
+    # How many views' silhouettes must put a point outside before the silhouette term frees
+    # it: 1 trusts every mask (given, or the plain background's); 2 for the masks that
+    # ``isolate`` finds in a textured scene, which get a few pixels of some view wrong (a
+    # patch of the object read as floor). With 1, each such patch carved a cone through the
+    # solid: box_1 in the room came back porous (genus 174-209, 0.39 m^2 of its 1.83 m^2 of
+    # faces 18 mm or more inside the true body; 3,983 of the 4,808 vertices carved deep
+    # inside were freed by the silhouette of one view), Marching Primitives fitted it with
+    # 272 SQs and nearly every grasp candidate collided with the model itself.
+    silhouette_votes: int = 1
     silhouette_px: list[NDArray[np.float32]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
+        if self.silhouette_votes not in (1, 2):
+            raise InvalidInput(f"silhouette_votes must be 1 or 2, got {self.silhouette_votes!r}")
         # Signed distance [px] to each silhouette's conservative edge, positive inside: a
         # mask samples the object at pixel centres, so its true edge lies between the last
         # centre inside and the first outside; the edge is put at the latter (0 there, 1 at
@@ -135,21 +151,30 @@ def fused_values(
     points over the views (module docstring, step 3): ``depths`` per view (h, w) as
     ``field_depths`` gives them (or true ones); a point counts as free in a view when it
     lies more than ``margin`` in front of the nearest of the four depths around its pixel.
-    Without ``depths``, ``silhouette_value``: one projection per view serves both terms."""
-    out = np.full(len(points), np.inf)
-    seen = np.zeros(len(points), dtype=bool)
+    Without ``depths``, ``silhouette_value``: one projection per view serves both terms.
+    With ``views.silhouette_votes == 2`` the silhouette term is the second smallest over the
+    views that see the point (the smallest where only one view sees it)."""
+    n = len(points)
+    sil = np.full(n, np.inf)  # the smallest silhouette term so far
+    sil2 = np.full(n, np.inf)  # the second smallest
+    dep = np.full(n, np.inf)
+    seen = np.zeros(n, dtype=bool)
     per_view = [None] * len(views.poses) if depths is None else depths
     for pose, sd, depth in zip(views.poses, views.silhouette_px, per_view, strict=True):
         u, v, ok, dist = _project(points, pose, views.intr)
         u, v, d = u[ok], v[ok], dist[ok]
         val = _bilinear(sd, u, v) * d / views.intr.fx
+        sil2[ok] = np.minimum(sil2[ok], np.maximum(sil[ok], val))
+        sil[ok] = np.minimum(sil[ok], val)
         if depth is not None:
             near = nearest_corner_depth(depth, u, v)
             # Where the rays meet no surface (background, or a field too faint to reach 1/2)
             # the depth says nothing: the silhouette term, sub-pixel, bounds those points.
-            val = np.minimum(val, np.where(np.isfinite(near), d - near, np.inf) + margin)
-        out[ok] = np.minimum(out[ok], val)
+            dep[ok] = np.minimum(dep[ok], np.where(np.isfinite(near), d - near, np.inf) + margin)
         seen |= ok
+    if views.silhouette_votes == 2:
+        sil = np.where(np.isfinite(sil2), sil2, sil)
+    out = np.minimum(sil, dep)
     out[~seen] = -np.inf
     if views.ground is not None:
         normal, offset = views.ground

@@ -34,8 +34,9 @@ IMAGES_VERSION = "1"
 # 2: the build's camera poses are kept (ModelBuilding.model_views); 3: the field trains
 # 900 steps of 1024 rays (was 300 of 2048), a different mesh from the same request; 4: views
 # of a textured scene without masks are isolated by the region the cameras look at (they
-# were trained whole), and the artifact says how the object was isolated.
-MODEL_VERSION = "4"
+# were trained whole), and the artifact says how the object was isolated; 5: with those
+# masks a point is freed only by the silhouettes of two views, not one (a different mesh).
+MODEL_VERSION = "5"
 
 MIN_IMAGES = 3
 MAX_IMAGES = 400

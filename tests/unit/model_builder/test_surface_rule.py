@@ -88,3 +88,26 @@ def test_a_point_no_view_sees_is_not_the_object() -> None:
     sil = silhouette_value(points, views)
     assert sil[0] > 0 and sil[1] < 0 and sil[2] == -np.inf
     assert fused_values(points, views, depths, 0.0)[2] == -np.inf
+
+
+def test_with_two_votes_one_wrong_mask_does_not_carve_the_object() -> None:
+    """A 0.3 x 0.2 x 0.2 m box seen by 24 views, one of whose masks misses a patch of the box
+    (as ``isolate`` does where the object's colour matches the floor behind it). With one vote
+    that view's silhouette frees a cone through the solid: the box's centre reads outside.
+    With two, it stays inside; a point beside the box that every mask excludes stays outside."""
+    box = trimesh.creation.box((0.3, 0.2, 0.2))
+    views, depths = _scene(box)
+    # The views look at the origin, the box's centre, which projects to the principal point.
+    r, c = int(SMALL.cy), int(SMALL.cx)
+    masks = [m.copy() for m in views.masks]
+    assert masks[0][r, c]
+    masks[0][r - 3 : r + 4, c - 3 : c + 4] = False  # a 7 x 7 px patch of the box missed
+    points = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]])  # the centre; beside the box
+    one = TrainingViews(views.images, masks, views.poses, SMALL)
+    two = TrainingViews(views.images, masks, views.poses, SMALL, silhouette_votes=2)
+    assert silhouette_value(points, one)[0] < 0  # the wrong mask carves the centre
+    assert silhouette_value(points, two)[0] > 0.05  # >= 5 cm inside: the other views hold it
+    assert silhouette_value(points, two)[1] < 0
+    assert fused_values(points, two, depths, 0.0)[0] > 0
+    with pytest.raises(ValueError, match="silhouette_votes must be 1 or 2"):
+        TrainingViews(views.images, masks, views.poses, SMALL, silhouette_votes=3)
