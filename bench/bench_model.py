@@ -69,10 +69,12 @@ reverted (a420c47). End to end on the six-object room capture (``sqgrasp eval --
 --built-capture room --objects box_1 chair_1 folding_chair_1 mp_chair2 mp_chair6 table_1``),
 SuperQ-GRASP's mNum on the built mesh over its mNum on the true one averaged 72.2 % on main,
 76.0 % with the clear start and 73.5 % with the hidden vertices carried too (chair_1 68 -> 56 %);
-box_1 stays at 0-12 % either way. Its room-built mesh on main is bumpy, its side walls a median
-9 mm inside the true ones and its base bulging out (14 mm at the 90th percentile), and Marching
-Primitives fits it with 272 small SQs, whose candidates nearly all collide with the model itself
-(20,455 of 20,457; the handle gap stays open).
+box_1 stays at 0-12 % either way. Its room-built mesh (before a8574e3) is porous and bumpy: its
+side walls a median 9 mm inside the true ones, its base bulging out (14 mm at the 90th
+percentile), genus 174. Marching Primitives fits it with 272 small SQs, whose candidates nearly
+all collide with the model itself (20,455 of 20,457; the handle gap stays open). Most of the
+pores were cones carved by one view's isolation mask; two silhouette votes (a8574e3) give 76.0 %
+on the six, box_1 7 %.
 
 Run: ``.venv/bin/python bench/bench_model.py`` (``--quick`` for a smaller setting;
 ``--target [--pose-free] --threads 1`` for the chair2 targets).
