@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import pickle
 import sys
 import time
@@ -57,9 +58,10 @@ from sqgrasp.evaluation.metrics import evaluate_view, summarise
 CFG = full_config()
 
 
-def cached(name: str, cache: Path) -> dict:
-    """The object's reconstruction, decomposition, ground-truth SDF and views (computed once;
-    the file is named by the SDF and MP versions, so a changed decomposition is recomputed)."""
+def decomposed(name: str, cache: Path) -> dict:
+    """The object's reconstruction, decomposition, ground-truth SDF and views, computed once
+    into ``cache`` (the file is named by the SDF and MP versions, so a changed decomposition
+    is recomputed)."""
     path = cache / f"{name}-sdf{ALGORITHM_VERSIONS['sdf']}-mp{ALGORITHM_VERSIONS['mp']}.pkl"
     if path.exists():
         with path.open("rb") as f:
@@ -80,6 +82,15 @@ def cached(name: str, cache: Path) -> dict:
     with path.open("wb") as f:
         pickle.dump(item, f)
     print(f"  cached {name}", flush=True)
+    return item
+
+
+@functools.cache
+def cached(name: str, cache: Path) -> dict:
+    """``decomposed`` with the ground-truth judge, read and built once per run and kept for
+    every setting."""
+    item = dict(decomposed(name, cache))
+    item["judge"] = GraspValidator(item["gt"], CFG.gripper, sdf=item["gt_sdf"])
     return item
 
 
@@ -110,7 +121,7 @@ def run_setting(
         gs = plan_grasps(d["model"], d["sdf"], d["sqs"], CFG.gripper, PlanParams(validation=params))
         plan_s += time.perf_counter() - t0
         index = make_query_index(gs, d["sqs"])
-        judge = GraspValidator(d["gt"], CFG.gripper, sdf=d["gt_sdf"])
+        judge = d["judge"]
         views = []
         for v in d["views"]:
             poses = answer_poses(index.query(v.object_from_gripper, k=CFG.top_k).grasps)

@@ -155,8 +155,9 @@ def fused_values(
     With ``views.silhouette_votes == 2`` the silhouette term is the second smallest over the
     views that see the point (the smallest where only one view sees it)."""
     n = len(points)
+    two = views.silhouette_votes == 2
     sil = np.full(n, np.inf)  # the smallest silhouette term so far
-    sil2 = np.full(n, np.inf)  # the second smallest
+    sil2 = np.full(n, np.inf)  # the second smallest (kept only with two votes)
     dep = np.full(n, np.inf)
     seen = np.zeros(n, dtype=bool)
     per_view = [None] * len(views.poses) if depths is None else depths
@@ -164,7 +165,8 @@ def fused_values(
         u, v, ok, dist = _project(points, pose, views.intr)
         u, v, d = u[ok], v[ok], dist[ok]
         val = _bilinear(sd, u, v) * d / views.intr.fx
-        sil2[ok] = np.minimum(sil2[ok], np.maximum(sil[ok], val))
+        if two:
+            sil2[ok] = np.minimum(sil2[ok], np.maximum(sil[ok], val))
         sil[ok] = np.minimum(sil[ok], val)
         if depth is not None:
             near = nearest_corner_depth(depth, u, v)
@@ -172,7 +174,7 @@ def fused_values(
             # the depth says nothing: the silhouette term, sub-pixel, bounds those points.
             dep[ok] = np.minimum(dep[ok], np.where(np.isfinite(near), d - near, np.inf) + margin)
         seen |= ok
-    if views.silhouette_votes == 2:
+    if two:
         sil = np.where(np.isfinite(sil2), sil2, sil)
     out = np.minimum(sil, dep)
     out[~seen] = -np.inf
