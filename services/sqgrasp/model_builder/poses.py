@@ -61,6 +61,12 @@ def estimate_poses(
     The views need texture that SIFT can match across views (a textured scene, not a
     plain-background object alone) and overlap between neighbours.
 
+    Repeatable: the same images and seed give the same poses, bit for bit (one thread in
+    every stage, the two-view RANSAC seeded), unless mapping runs into ``max_seconds``. With
+    two threads in extraction and mapping and the RANSAC unseeded, a 60-view room capture's
+    cameras moved by up to 3 mm between runs and the build after them changed with them; one
+    thread costs nothing measurable here (27-28 s for that capture either way, 2 cores).
+
     Raises InvalidInput for fewer than 3 images or images of the wrong size, and
     FailedPrecondition when fewer than 3 images register.
     """
@@ -91,7 +97,7 @@ def estimate_poses(
         reader.camera_params = f"{intr.fx},{intr.fy},{intr.cx},{intr.cy}"
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.use_gpu = False
-        extraction.num_threads = 2
+        extraction.num_threads = 1
         t0 = time.perf_counter()
         pycolmap.extract_features(
             db,
@@ -102,11 +108,20 @@ def estimate_poses(
             device=pycolmap.Device.cpu,
         )
         t1 = time.perf_counter()
-        pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
+        matching = pycolmap.FeatureMatchingOptions()
+        matching.num_threads = 1
+        verification = pycolmap.TwoViewGeometryOptions()
+        verification.ransac.random_seed = seed
+        pycolmap.match_exhaustive(
+            db,
+            matching_options=matching,
+            verification_options=verification,
+            device=pycolmap.Device.cpu,
+        )
         t2 = time.perf_counter()
         opts = pycolmap.IncrementalPipelineOptions()
         opts.random_seed = seed
-        opts.num_threads = 2
+        opts.num_threads = 1
         opts.max_runtime_seconds = max(1, int(max_seconds))
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False

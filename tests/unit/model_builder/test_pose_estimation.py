@@ -70,12 +70,26 @@ def estimate(ground_scene) -> PoseEstimate:
     return estimate_poses(images, SFM_CAMERA, seed=0)
 
 
+def test_the_same_views_and_seed_give_the_same_poses(estimate: PoseEstimate, ground_scene) -> None:
+    # Two-thread SIFT extraction and the unseeded two-view RANSAC moved the cameras by up to
+    # 3 mm between runs on a 60-view room capture, and every later stage of a build with them.
+    images, _ = ground_scene
+    again = estimate_poses(images, SFM_CAMERA, seed=0)
+    assert [p is None for p in again.world_from_camera] == [
+        p is None for p in estimate.world_from_camera
+    ]
+    for p, q in zip(again.world_from_camera, estimate.world_from_camera, strict=True):
+        if p is not None:
+            np.testing.assert_array_equal(p, q)
+    np.testing.assert_array_equal(again.points, estimate.points)
+
+
 def test_recovered_camera_centres_match_up_to_a_similarity(
     estimate: PoseEstimate, ground_scene
 ) -> None:
     _, truth = ground_scene
-    # pycolmap's incremental mapper runs threads, so which views register can vary run to run:
-    # 20 of 20 here, 19 of 20 once in a fresh clone. The target rate is 55 of 60.
+    # The target rate is 55 of 60; before the estimate was made repeatable (single
+    # threads, a seeded RANSAC), this scene once registered 19 of 20 in a fresh clone.
     assert estimate.registered >= 18
     assert len(estimate.points) > 300
     assert set(estimate.seconds) == {"extract", "match", "map"}
