@@ -32,7 +32,8 @@ Measured 2026-12-24 (``--target --pose-free``, 2 threads, load average 1.9-3.6):
 field IoU 0.602, Chamfer 8.0 mm = 0.68 % of the diagonal, 215 s CPU, 115 s wall; today's
 builder in the same run IoU 0.491, 14.7 mm = 1.26 %, 62 s CPU. The textured room, same run:
 pycolmap registered 60 of 60 (35 s CPU), camera centres RMS 1.6 mm (max 3.1 mm) after a
-similarity (pycolmap is not bit-repeatable between runs: 1.7 / 3.2 mm in another); the known
+similarity (pycolmap was not bit-repeatable between runs then: 1.7 / 3.2 mm in another; it is
+since d31df11, one thread and a seeded RANSAC); the known
 camera distance gave the scale within 0.05 %; the mesh on those poses with the generator's
 masks: IoU 0.503, Chamfer 9.9 mm = 0.85 %. (2026-12-21, before the surface rule was made
 conservative about the pixel grid and unseen space outside: IoU 0.526 / 0.491; pose-free
@@ -55,7 +56,12 @@ sparse build is about 110-120 s wall on a quiet 2-core machine (an estimate). Re
 22:41-22:47 (load 1.3-3.1): sparse 0.669 / 0.60 %, 362 s CPU, 304 s wall (just over the
 5 minutes); the dense row 90 s CPU, 75 s wall (1.9x its 39 s of before). Two 2-thread runs
 gave 300,832 and 300,840 faces (the same IoU and Chamfer): not bit-repeatable with 2
-threads (the corner gather's backward is; the cause is elsewhere, not found). 512 rays x
+threads (the corner gather's backward is; the cause is elsewhere, not found). Still so on
+d31df11 (2026-12-25: 300,832 and 300,840 faces again, IoU 0.669 both, 315 / 325 s wall beside
+an eval), while the pose-free room builds (128 cells) are bit-identical since pycolmap is;
+torch.use_deterministic_algorithms(True) objects to no op, and 30-step builds of the same chair
+are identical, so the drift builds up over the long run (MKL's alignment-dependent paths are
+a guess, not checked). 512 rays x
 1800 steps (script, 1 thread, load 3.5): IoU 0.681, Chamfer 0.58 %, 242 s CPU.
 
 2026-12-25: most of the chair's false volume (31 % of the build) is one fog slab under the

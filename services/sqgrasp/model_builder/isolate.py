@@ -9,7 +9,8 @@ the SfM points (``poses.estimate_poses``) and the floor under the object
    largest sphere about it that every view sees whole bounds what the capture is of. The SfM
    points inside that sphere and clearly above the floor are the object's (the walls and the
    rest of the room lie outside it, the floor's points on the plane); their bounds, grown by
-   a margin and clipped to the sphere, are the region. Too few such points: no object.
+   a margin and clipped to the sphere, are the region across; upward it reaches the sphere's
+   top (a thin upper part holds few SfM points). Too few such points: no object.
 2. **The floor test.** A pixel whose ray meets the floor (within the floor's SfM extent)
    before anything else shows the floor at that point, so the nearest other views that see
    the point show the same colour there (the floor is matte: its colour does not depend on
@@ -165,6 +166,11 @@ def object_region(
     local_centre = np.array([0.0, 0.0, centre @ normal + offset])
     lo = np.maximum(lo, local_centre - radius)
     hi = np.minimum(hi, local_centre + radius)
+    # Up to the top of that sphere, whatever the points say: a thin upper part (a chair's
+    # back) holds few SfM points, and the neighbour filter drops them (chair_1 lost its back
+    # above 0.61 m of 0.88). The space above the object is carved later all the same: the
+    # upper rings see the floor through it.
+    hi[2] = local_centre[2] + radius
     return lo, hi, world_from_region, len(mine)
 
 

@@ -35,8 +35,10 @@ IMAGES_VERSION = "1"
 # 900 steps of 1024 rays (was 300 of 2048), a different mesh from the same request; 4: views
 # of a textured scene without masks are isolated by the region the cameras look at (they
 # were trained whole), and the artifact says how the object was isolated; 5: with those
-# masks a point is freed only by the silhouettes of two views, not one (a different mesh).
-MODEL_VERSION = "5"
+# masks a point is freed only by the silhouettes of two views, not one (a different mesh);
+# 6: pycolmap's poses are repeatable (other poses than 5's) and the isolation's region
+# reaches the top of the sphere every view sees (a chair's back is no longer cut off).
+MODEL_VERSION = "6"
 
 MIN_IMAGES = 3
 MAX_IMAGES = 400

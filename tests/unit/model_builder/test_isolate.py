@@ -19,7 +19,12 @@ from sqgrasp.model_builder.build import (
     plain_background,
 )
 from sqgrasp.model_builder.camera import Intrinsics, orbit_poses
-from sqgrasp.model_builder.isolate import isolate_object, object_region, scene_planes
+from sqgrasp.model_builder.isolate import (
+    isolate_object,
+    object_region,
+    scene_planes,
+    seen_sphere,
+)
 from sqgrasp.model_builder.quality import mesh_volume_iou
 from sqgrasp.model_builder.radiance_field import FieldParams
 from sqgrasp.model_builder.synthetic import room_capture, views
@@ -137,10 +142,26 @@ def test_the_region_is_the_object_the_cameras_look_at() -> None:
     assert n >= 300
     np.testing.assert_allclose(world_from_region[:3, 2], rot[:, 2], atol=1e-9)
     size = (upper - lower) / 0.4  # metres
-    # 0.4 x 0.3 x 0.35 m grown by 15 % of 0.4 m (on the floor: 2 % of the widest side).
+    # Across: 0.4 x 0.3 m grown by 15 % of 0.4 m. Up: from 2 % of the widest side under the
+    # floor to the top of the sphere every view sees (whatever the points' own top).
+    centre, radius = seen_sphere(_ring(), SFM_CAMERA)
     np.testing.assert_allclose(
-        [*sorted(size[:2]), size[2]], [0.42, 0.52, 0.35 + 0.06 + 0.0104], atol=0.01
+        [*sorted(size[:2]), size[2]], [0.42, 0.52, centre[2] + radius + 0.0104], atol=0.01
     )
+    assert size[2] > BOX[2] + 0.1
+
+
+def test_the_region_holds_an_upper_part_without_sfm_points() -> None:
+    # A chair's thin back holds few SfM points: the box's upper 60 % here has none at all.
+    points = _room_points(np.random.default_rng(1), with_object=True)
+    on_box = (np.abs(points[:, 0]) <= BOX[0] / 2 + 1e-9) & (
+        np.abs(points[:, 1]) <= BOX[1] / 2 + 1e-9
+    )
+    points = points[~on_box | (points[:, 2] < 0.4 * BOX[2])]
+    ground = (np.array([0.0, 0.0, 1.0]), 0.0)
+    lower, upper, _, _ = object_region(points, _ring(), SFM_CAMERA, ground)
+    assert upper[2] > BOX[2] + 0.05
+    assert lower[2] < 0.0
 
 
 def test_no_object_in_the_middle_is_a_clear_error() -> None:
