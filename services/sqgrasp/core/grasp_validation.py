@@ -112,6 +112,12 @@ class ValidationParams:
         0 (default): no such check, the paper's.
     shift_min_contacts : samples each jaw needs on a shifted copy (the paper's k = 5 by
         default: a copy must still hold, not hold as much as the grasp itself must).
+    floor_z_m : the height [m, object frame, z up] of the floor the object stands on, or
+        None (default, the paper's: no floor). Given, a candidate whose gripper (every part
+        grown by the clearance, as for the mesh) reaches below the floor is refused as a
+        collision: a finger cannot close under an object that stands on the floor. On a
+        built model this also refuses the grasps on a skirt the build leaves around the
+        object's foot, where no camera sees.
     """
 
     clearance_ratio: float = 0.03
@@ -123,8 +129,17 @@ class ValidationParams:
     normal_radius_m: float = 0.0
     shift_m: float = 0.0
     shift_min_contacts: int = 5
+    floor_z_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.floor_z_m is not None and not (
+            isinstance(self.floor_z_m, (int, float, np.floating))
+            and not isinstance(self.floor_z_m, bool)
+            and np.isfinite(self.floor_z_m)
+        ):
+            raise InvalidInput(
+                f"floor_z_m must be a finite height [m] or None, got {self.floor_z_m!r}"
+            )
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
             raise InvalidInput(f"clearance_ratio must be in [0, 1), got {self.clearance_ratio!r}")
         if (
@@ -230,7 +245,9 @@ class GraspValidator:
                 f"surface_density {params.surface_density} /m^2 on {mesh.area:.3g} m^2"
                 f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})"
             )
-        self.collider = BoxCollider(mesh, gripper, self.clearance, sdf, widen=params.shift_m)
+        self.collider = BoxCollider(
+            mesh, gripper, self.clearance, sdf, widen=params.shift_m, floor_z=params.floor_z_m
+        )
 
         t0 = time.perf_counter()
         vertices = np.asarray(mesh.vertices, dtype=np.float64)

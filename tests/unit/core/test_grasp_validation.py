@@ -344,11 +344,57 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
         {"shift_min_contacts": 2.5},
         {"surface_density": 0.0},
         {"surface_density": float("nan")},
+        {"floor_z_m": float("nan")},
+        {"floor_z_m": True},
+        {"floor_z_m": "0"},
     ],
 )
 def test_bad_params_raise(kw: dict) -> None:
     with pytest.raises(InvalidInput, match=next(iter(kw))):
         ValidationParams(**kw)
+
+
+def _lowest_corner_z(g: np.ndarray, grow: float) -> float:
+    """Independent of the validator: the lowest corner z [m] of the gripper's boxes, each
+    grown by ``grow``, at object_from_grasp g (4, 4)."""
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    lowest = np.inf
+    for _, centre, ext in SPOT.boxes():
+        corners = centre + signs * (0.5 * ext + grow)
+        lowest = min(lowest, float((corners @ g[:3, :3].T + g[:3, 3])[:, 2].min()))
+    return lowest
+
+
+def test_a_floor_refuses_a_finger_under_the_object(box_sdf_grid: SDFGrid) -> None:
+    g = box_grasp()  # jaws on the box's top and bottom faces: one finger under the box
+    # The lower finger's grown box: centre W/2 + fw/2 under the middle, half height fw/2 + eps.
+    lowest = -(SPOT.opening / 2 + SPOT.finger_width + EPS)
+    assert _lowest_corner_z(g, EPS) == pytest.approx(lowest)
+    for floor, valid in ((lowest - 1e-4, True), (lowest + 1e-4, False), (-BOX[2] / 2, False)):
+        v = GraspValidator(
+            box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=ValidationParams(floor_z_m=floor)
+        )
+        res = v.validate(g)
+        assert bool(res.valid[0]) is valid, floor
+        if not valid:
+            assert res.reason[0] == "collision"
+
+
+def test_the_floor_test_is_the_lowest_grown_corner(box_sdf_grid: SDFGrid) -> None:
+    rng = np.random.default_rng(7)
+    poses = []
+    for _ in range(300):
+        q = rng.normal(size=4)
+        g = matrix_from_pq(np.array([2.0, 0.0, rng.uniform(-0.1, 0.3)]), q / np.linalg.norm(q))
+        poses.append(g)  # 2 m from the box: only the floor can refuse them
+    poses_arr = np.stack(poses)
+    v = GraspValidator(
+        box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=ValidationParams(floor_z_m=0.0)
+    )
+    hit = v.collider.collides(poses_arr)
+    expected = np.array([_lowest_corner_z(g, EPS) < 0.0 for g in poses])
+    assert 50 < expected.sum() < 250  # both answers are exercised
+    np.testing.assert_array_equal(hit, expected)
 
 
 def test_bad_mesh_raises() -> None:
