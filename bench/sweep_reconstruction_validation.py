@@ -18,7 +18,10 @@ Not part of ``make bench`` (it is a sweep, not a speed figure). Run::
 
     .venv/bin/sqgrasp eval --out eval-out        # once, for the baselines' figures
     .venv/bin/python bench/sweep_reconstruction_validation.py --baselines eval-out/results.csv \\
-        --setting 2:3 --setting 4:3 --setting 2:0
+        --setting 2:3 --setting 4:3 --setting 2:0 --setting 2:3:nofloor
+
+Each setting keeps the evaluation's floor under the object (``EvalConfig.superq_floor``: no
+finger below the ground truth's lowest z) unless it ends in ``:nofloor``.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from sqgrasp.evaluation.harness import (
     full_config,
     object_seed,
     object_views,
+    superq_validation,
 )
 from sqgrasp.evaluation.metrics import evaluate_view, summarise
 
@@ -107,17 +111,23 @@ def baseline_figures(path: Path | None) -> dict[str, list[tuple[float, float]]]:
 
 
 def run_setting(
-    margin_mm: float, shift_mm: float, names: list[str], cache: Path, base: dict
+    margin_mm: float, shift_mm: float, names: list[str], cache: Path, base: dict, floor: bool
 ) -> str:
-    """One setting's row (see the module docstring)."""
-    params = dataclasses.replace(
-        RECONSTRUCTION_VALIDATION, margin_m=margin_mm / 1000.0, shift_m=shift_mm / 1000.0
+    """One setting's row (see the module docstring); ``floor``: the evaluation's floor under
+    each object (``EvalConfig.superq_floor``)."""
+    cfg = dataclasses.replace(
+        CFG,
+        superq_floor=floor,
+        superq_validation=dataclasses.replace(
+            RECONSTRUCTION_VALIDATION, margin_m=margin_mm / 1000.0, shift_m=shift_mm / 1000.0
+        ),
     )
     returned = valid = best_td = best_rd = 0
     summaries, short, plan_s = [], [], 0.0
     for name in names:
         d = cached(name, cache)
         t0 = time.perf_counter()
+        params = superq_validation(cfg, floor_z_m=float(d["gt"].bounds[0, 2]))
         gs = plan_grasps(d["model"], d["sdf"], d["sqs"], CFG.gripper, PlanParams(validation=params))
         plan_s += time.perf_counter() - t0
         index = make_query_index(gs, d["sqs"])
@@ -139,7 +149,8 @@ def run_setting(
     wins = f"best on mTD / mRD {best_td} / {best_rd} of {len(names)}, " if base else ""
     fails = ", ".join(short[:8]) or "none"
     return (
-        f"margin {margin_mm:g} mm, shift {shift_mm:g} mm: valid on the GT {valid} of {returned} "
+        f"margin {margin_mm:g} mm, shift {shift_mm:g} mm, {'floor' if floor else 'no floor'}: "
+        f"valid on the GT {valid} of {returned} "
         f"({100.0 * valid / max(returned, 1):.2f} %), mean mNum "
         f"{np.mean([s.mNum for s in summaries]):.1f}, mTD "
         f"{np.nanmean([s.mTD for s in summaries]):.3f} m, mRD "
@@ -157,17 +168,23 @@ def main(argv: list[str] | None = None) -> int:
         "--setting",
         action="append",
         default=None,
-        help="MARGIN_MM:SHIFT_MM (repeatable; default: RECONSTRUCTION_VALIDATION's 2:3)",
+        help="MARGIN_MM:SHIFT_MM[:nofloor] (repeatable; default: RECONSTRUCTION_VALIDATION's "
+        "2:3 with the evaluation's floor; nofloor: without it)",
     )
     args = p.parse_args(argv)
     names = list(args.objects or dataset_names())
     base = baseline_figures(args.baselines)
     for spec in args.setting or ["2:3"]:
+        fields = spec.split(":")
+        floor = fields[2:] != ["nofloor"]
         try:
-            margin_mm, shift_mm = (float(x) for x in spec.split(":"))
+            if len(fields) not in (2, 3) or (len(fields) == 3 and floor):
+                raise ValueError(spec)
+            margin_mm, shift_mm = float(fields[0]), float(fields[1])
         except ValueError:
-            p.error(f"--setting {spec!r}: expected MARGIN_MM:SHIFT_MM, e.g. 2:3")
-        print(run_setting(margin_mm, shift_mm, names, args.cache, base), flush=True)
+            p.error(f"--setting {spec!r}: expected MARGIN_MM:SHIFT_MM[:nofloor], e.g. 2:3")
+        row = run_setting(margin_mm, shift_mm, names, args.cache, base, floor)
+        print(row, flush=True)
     return 0
 
 

@@ -62,6 +62,8 @@ def _command_line(args: argparse.Namespace) -> str:
             parts += [flag, str(value)]
     if args.superq_exact_validation:
         parts.append("--superq-exact-validation")
+    if args.superq_no_floor:
+        parts.append("--superq-no-floor")
     if args.no_pictures:
         parts.append("--no-pictures")
     return " ".join(shlex.quote(str(p)) for p in parts)
@@ -127,6 +129,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.samples is not None:
         overrides["sampler"] = SamplerParams(n_samples=args.samples)
     overrides["superq_validation"] = superq_validation_of(args)
+    overrides["superq_floor"] = not args.superq_no_floor
     build = build_params_of(args)
     if build is not None:
         overrides["build"] = build
@@ -222,6 +225,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="SuperQ-GRASP validates a reconstructed or built model with the paper's settings, "
         "as if it were exact (default: RECONSTRUCTION_VALIDATION's averaged normals, 27 deg "
         "cone, 2 mm clearance, 10 contacts per jaw, 3 mm shifts)",
+    )
+    p.add_argument(
+        "--superq-no-floor",
+        action="store_true",
+        help="SuperQ-GRASP on a reconstructed or built model does not refuse a gripper "
+        "reaching below the floor the object stands on (EvalConfig.superq_floor)",
     )
     p.add_argument("--gripper", default="spot", help="gripper preset (spot, panda)")
     p.add_argument("--seed", type=int, default=0)

@@ -14,7 +14,8 @@ Per object (the paper's section V, as its evaluation code runs it):
    - **SuperQ-GRASP**: ``decompose(model)`` -> ``plan_grasps`` (validated on ``model``, the
      only mesh the robot has, with ``superq_validation``: on a model that is not the ground
      truth, ``RECONSTRUCTION_VALIDATION``'s averaged normals, narrower cone, wider
-     clearance, doubled contact area and 3 mm shifted copies by default) ->
+     clearance, doubled contact area and 3 mm shifted copies by default, and no finger
+     below the floor the object stands on, ``superq_floor``) ->
      ``make_query_index`` -> the ``top_k`` nearest valid grasps;
    - **Sampler+Mesh**: the GPD-style sampler on a cloud sampled from all of ``model``, best
      ``top_k`` by its score. It does not depend on the viewpoint, so it runs once per object
@@ -36,7 +37,7 @@ import logging
 import time
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
@@ -96,6 +97,10 @@ class EvalConfig:
         original it validates with the paper's ``ValidationParams()``, as the judge does):
         by default ``RECONSTRUCTION_VALIDATION`` (README, "Evaluation": what each of its
         settings changes); ``ValidationParams()`` validates a model as if it were exact.
+    superq_floor : on a reconstructed or built model SuperQ-GRASP also refuses a gripper
+        reaching below the floor the object stands on (``ValidationParams.floor_z_m`` at the
+        ground truth's lowest z: a robot knows its ground plane, not the object's underside).
+        Off on the original, where SuperQ-GRASP validates exactly as the judge does.
     """
 
     objects: tuple[str, ...]
@@ -115,6 +120,7 @@ class EvalConfig:
     pictures: bool = True
     weight_sweep: tuple[float, ...] = ()
     superq_validation: ValidationParams = RECONSTRUCTION_VALIDATION
+    superq_floor: bool = True
 
     def __post_init__(self) -> None:
         from ..core.errors import InvalidInput
@@ -136,6 +142,8 @@ class EvalConfig:
                 "superq_validation must be a ValidationParams, "
                 f"got {type(self.superq_validation).__name__}"
             )
+        if not isinstance(self.superq_floor, bool):
+            raise InvalidInput(f"superq_floor must be True or False, got {self.superq_floor!r}")
         DecomposeParams(resolution=self.resolution)  # validates the resolution
 
 
@@ -331,7 +339,7 @@ def _superq(
         fid.true_iou_gt = sampled_volume_iou(sqs, fine, n=TRUE_IOU_POINTS, seed=seed)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
-    plan = PlanParams(validation=superq_validation(cfg))
+    plan = PlanParams(validation=superq_validation(cfg, floor_z_m=float(gt.bounds[0, 2])))
     gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper, plan)
     fid.candidates, fid.candidates_valid = len(gs.valid), int(np.count_nonzero(gs.valid))
     t = timer.add("superq_plan", t)
@@ -356,10 +364,15 @@ def _superq(
     return _summarised(METHODS[0], out, sweep=sweep), sqs
 
 
-def superq_validation(cfg: EvalConfig) -> ValidationParams:
-    """SuperQ-GRASP's validation settings: ``cfg.superq_validation`` unless the methods see
-    the ground truth itself (then the paper's, the judge's own)."""
-    return ValidationParams() if cfg.variant == "original" else cfg.superq_validation
+def superq_validation(cfg: EvalConfig, floor_z_m: float | None = None) -> ValidationParams:
+    """SuperQ-GRASP's validation settings: ``cfg.superq_validation``, with the floor at
+    ``floor_z_m`` [m, object frame] when ``cfg.superq_floor`` and it is given, unless the
+    methods see the ground truth itself (then the paper's, the judge's own)."""
+    if cfg.variant == "original":
+        return ValidationParams()
+    if cfg.superq_floor and floor_z_m is not None:
+        return replace(cfg.superq_validation, floor_z_m=floor_z_m)
+    return cfg.superq_validation
 
 
 def answer_poses(grasps: list) -> np.ndarray:

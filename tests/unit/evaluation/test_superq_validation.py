@@ -66,3 +66,23 @@ def test_the_flags_set_the_validation() -> None:
     assert (both.margin_m, both.shift_m) == pytest.approx((0.003, 0.002))
     with pytest.raises(InvalidInput, match="shift_m"):
         cli.superq_validation_of(_parse("--superq-shift-mm", "30"))
+
+
+def test_the_floor_is_given_on_a_model_that_is_not_the_ground_truth() -> None:
+    for variant in ("reconstructed", "built"):
+        cfg = EvalConfig(objects=("box_1",), variant=variant)
+        assert superq_validation(cfg, floor_z_m=0.0).floor_z_m == 0.0
+        assert superq_validation(cfg).floor_z_m is None  # no floor known, none assumed
+        off = EvalConfig(objects=("box_1",), variant=variant, superq_floor=False)
+        assert superq_validation(off, floor_z_m=0.0) == RECONSTRUCTION_VALIDATION
+    # On the ground truth SuperQ-GRASP validates as the judge does, and the judge has no floor.
+    original = EvalConfig(objects=("box_1",), variant="original")
+    assert superq_validation(original, floor_z_m=0.0) == ValidationParams()
+    with pytest.raises(InvalidInput, match="superq_floor"):
+        EvalConfig(objects=("box_1",), superq_floor="yes")  # type: ignore[arg-type]
+
+
+def test_the_no_floor_flag_turns_the_floor_off_and_is_written_back() -> None:
+    assert "--superq-no-floor" not in cli._command_line(_parse())
+    assert "--superq-no-floor" in cli._command_line(_parse("--superq-no-floor"))
+    assert _parse("--superq-no-floor").superq_no_floor and not _parse().superq_no_floor
