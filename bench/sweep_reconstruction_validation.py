@@ -37,7 +37,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sqgrasp.core.grasp_validation import RECONSTRUCTION_VALIDATION, GraspValidator
+from sqgrasp.core.grasp_validation import (
+    RECONSTRUCTION_VALIDATION,
+    GraspValidator,
+    level_floor,
+)
 from sqgrasp.core.pipeline import (
     ALGORITHM_VERSIONS,
     DecomposeParams,
@@ -127,7 +131,7 @@ def run_setting(
     for name in names:
         d = cached(name, cache)
         t0 = time.perf_counter()
-        params = superq_validation(cfg, floor_z_m=float(d["gt"].bounds[0, 2]))
+        params = superq_validation(cfg, floor_plane=level_floor(float(d["gt"].bounds[0, 2])))
         gs = plan_grasps(d["model"], d["sdf"], d["sqs"], CFG.gripper, PlanParams(validation=params))
         plan_s += time.perf_counter() - t0
         index = make_query_index(gs, d["sqs"])

@@ -59,9 +59,10 @@ class BoxCollider:
         ``collides(..., wide=True)``: a pose free with those is free when shifted by up to
         ``widen`` along any axis (each shifted box lies inside its wide box, and a wide box
         clear of the surface whose centre is outside holds no point inside the object).
-    floor_z : float or None
-        The floor's height [m, object frame, z up]: a pose with any (inflated) box reaching
-        below it collides (``ValidationParams.floor_z_m``). None: no floor.
+    floor : (a, b, c, d) or None
+        The floor plane [m, object frame; (a, b, c) the unit normal towards the object]: a
+        pose with any (inflated) box reaching below it collides
+        (``ValidationParams.floor_plane``). None: no floor.
     """
 
     def __init__(
@@ -71,7 +72,7 @@ class BoxCollider:
         clearance: float,
         sdf: SDFGrid | None,
         widen: float = 0.0,
-        floor_z: float | None = None,
+        floor: tuple[float, float, float, float] | None = None,
     ) -> None:
         t0 = time.perf_counter()
         bvh = fcl.BVHModel()
@@ -98,7 +99,7 @@ class BoxCollider:
         # Half extents (parts, 3) of the inflated and the wide boxes, for the floor test.
         self._half = np.stack([0.5 * ext + clearance for _, _, ext in parts])
         self._wide_half = self._half + widen
-        self._floor_z = floor_z
+        self._floor = None if floor is None else np.asarray(floor, dtype=np.float64)
         self._request = fcl.CollisionRequest()
         self._sdf = sdf
         self._mesh = mesh
@@ -119,12 +120,14 @@ class BoxCollider:
         # poses it already refuses skip fcl (the answer is the same: either test refuses);
         # on reconstructed models 30-55 % of the colliding poses have a part centre inside.
         hit: BoolArray = np.zeros(len(rot), dtype=bool)
-        if self._floor_z is not None:
-            # A box's lowest corner lies sum_j |R[2, j]| * half_j below its centre (R's
-            # columns are the box's axes): exact, vectorised, and it spares fcl those poses.
+        if self._floor is not None:
+            # A box's lowest corner lies sum_j |n . R[:, j]| * half_j below its centre along
+            # the floor's normal n (R's columns are the box's axes): exact, vectorised, and it
+            # spares fcl those poses.
+            normal, offset = self._floor[:3], self._floor[3]
             half = self._wide_half if wide else self._half
-            lowest = centres[..., 2] - np.abs(rot[:, 2, :]) @ half.T  # (n, parts)
-            hit |= (lowest < self._floor_z).any(axis=1)
+            reach = np.abs(np.einsum("kij,i->kj", rot, normal)) @ half.T  # (n, parts)
+            hit |= (centres @ normal + offset - reach < 0.0).any(axis=1)
         if self._sdf is not None:
             hit |= self._inside(centres.reshape(-1, 3)).reshape(len(rot), -1).any(axis=1)
         req, mesh_obj = self._request, self._mesh_obj

@@ -90,6 +90,33 @@ _MAX_SAMPLES = 5_000_000
 _BLOCK = 512
 
 
+def level_floor(z_m: float) -> tuple[float, float, float, float]:
+    """``ValidationParams.floor_plane`` of a level floor at height ``z_m`` [m] (z up)."""
+    return (0.0, 0.0, 1.0, -float(z_m))
+
+
+def _unit_plane(plane: object) -> tuple[float, float, float, float]:
+    """``plane`` (4 finite reals, a non-zero normal) scaled to a unit normal, or InvalidInput."""
+    values = tuple(plane) if isinstance(plane, (tuple, list, np.ndarray)) else ()
+    if not (
+        len(values) == 4
+        and all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            for v in values
+        )
+        and np.isfinite(np.asarray(values, dtype=np.float64)).all()
+    ):
+        raise InvalidInput(
+            f"floor_plane must be 4 finite numbers (a, b, c, d) or None, got {plane!r}"
+        )
+    abcd = np.asarray(values, dtype=np.float64)
+    norm = float(np.linalg.norm(abcd[:3]))
+    if not norm > 1e-9:
+        raise InvalidInput(f"floor_plane's normal (a, b, c) must not be zero, got {plane!r}")
+    a, b, c, d = (float(v) for v in abcd / norm)
+    return (a, b, c, d)
+
+
 @dataclass(frozen=True)
 class ValidationParams:
     """Thresholds of the validation; defaults are the paper's (k = 5, theta = 30 deg).
@@ -112,9 +139,11 @@ class ValidationParams:
         0 (default): no such check, the paper's.
     shift_min_contacts : samples each jaw needs on a shifted copy (the paper's k = 5 by
         default: a copy must still hold, not hold as much as the grasp itself must).
-    floor_z_m : the height [m, object frame, z up] of the floor the object stands on, or
-        None (default, the paper's: no floor). Given, a candidate whose gripper (every part
-        grown by the clearance, as for the mesh) reaches below the floor is refused as a
+    floor_plane : the floor the object stands on, (a, b, c, d) in the object frame [m]: the
+        plane a x + b y + c z + d = 0, with (a, b, c) its normal towards the object (scaled
+        to unit length here; ``level_floor(z)`` is a floor at height z, z up), or None
+        (default, the paper's: no floor). Given, a candidate whose gripper (every part grown
+        by the clearance, as for the mesh) reaches below the floor is refused as a
         collision: a finger cannot close under an object that stands on the floor. On a
         built model this also refuses the grasps on a skirt the build leaves around the
         object's foot, where no camera sees.
@@ -129,17 +158,12 @@ class ValidationParams:
     normal_radius_m: float = 0.0
     shift_m: float = 0.0
     shift_min_contacts: int = 5
-    floor_z_m: float | None = None
+    floor_plane: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.floor_z_m is not None and not (
-            isinstance(self.floor_z_m, (int, float, np.floating))
-            and not isinstance(self.floor_z_m, bool)
-            and np.isfinite(self.floor_z_m)
-        ):
-            raise InvalidInput(
-                f"floor_z_m must be a finite height [m] or None, got {self.floor_z_m!r}"
-            )
+        if self.floor_plane is not None:
+            # frozen: the unit-normal form replaces what was given (hash and == use it).
+            object.__setattr__(self, "floor_plane", _unit_plane(self.floor_plane))
         if not (np.isfinite(self.clearance_ratio) and 0.0 <= self.clearance_ratio < 1.0):
             raise InvalidInput(f"clearance_ratio must be in [0, 1), got {self.clearance_ratio!r}")
         if (
@@ -246,7 +270,7 @@ class GraspValidator:
                 f" gives {n_expected:.3g} samples (> {_MAX_SAMPLES})"
             )
         self.collider = BoxCollider(
-            mesh, gripper, self.clearance, sdf, widen=params.shift_m, floor_z=params.floor_z_m
+            mesh, gripper, self.clearance, sdf, widen=params.shift_m, floor=params.floor_plane
         )
 
         t0 = time.perf_counter()

@@ -137,7 +137,9 @@ class BuildRecord:
     the build's own record (``BuildResult.info``). align_rms_m, align_max_m : the recovered
     camera centres' residual [m] after the alignment to the true ones (NaN with known poses).
     align_scale : the similarity's scale factor between them (1 when the known distance's
-    metric scale is right; NaN with known poses).
+    metric scale is right; NaN with known poses). floor_plane : the floor the build found
+    under the object (``Isolation.floor_plane``), (a, b, c, d) in the object's frame [m],
+    or None (no region isolation: the plain capture has no floor).
     """
 
     capture: str
@@ -148,6 +150,7 @@ class BuildRecord:
     align_rms_m: float = float("nan")
     align_max_m: float = float("nan")
     align_scale: float = float("nan")
+    floor_plane: tuple[float, float, float, float] | None = None
 
 
 def _record(
@@ -165,6 +168,15 @@ def _record(
         nan if align is None else align.max_m,
         nan if align is None else align.scale,
     )
+
+
+def _moved_plane(plane: object, b_from_a: np.ndarray) -> tuple[float, float, float, float]:
+    """The plane (a, b, c, d) of frame A (unit normal) in frame B, given the rigid (4, 4)
+    ``b_from_a``: the normal turns with the rotation, the offset follows the translation."""
+    abcd = np.asarray(plane, dtype=np.float64)
+    normal = b_from_a[:3, :3] @ abcd[:3]
+    a, b, c = (float(v) for v in normal)
+    return (a, b, c, float(abcd[3] - normal @ b_from_a[:3, 3]))
 
 
 def _build(
@@ -234,8 +246,12 @@ def _room_build(
             f"centres {1000 * align.rms_m:.0f} mm RMS apart after the best rigid motion "
             f"(over {100 * MAX_ALIGN_RMS_SHARE:.0f} % of the {ring:.2f} m ring)"
         )
+    object_from_build = np.linalg.inv(cap.world_from_object) @ align.to_known
     model = res.mesh.copy()
-    model.apply_transform(np.linalg.inv(cap.world_from_object) @ align.to_known)
+    model.apply_transform(object_from_build)
+    region = res.info.get("region")
+    if isinstance(region, dict) and "floor_plane" in region:
+        record = replace(record, floor_plane=_moved_plane(region["floor_plane"], object_from_build))
     seconds["align"] = time.perf_counter() - t1
     return model, seconds, record
 

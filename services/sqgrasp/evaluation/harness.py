@@ -45,7 +45,12 @@ from scipy.spatial import cKDTree
 
 from ..core.constants import DEFAULT_RESOLUTION
 from ..core.errors import FailedPrecondition, SQGraspError
-from ..core.grasp_validation import RECONSTRUCTION_VALIDATION, GraspValidator, ValidationParams
+from ..core.grasp_validation import (
+    RECONSTRUCTION_VALIDATION,
+    GraspValidator,
+    ValidationParams,
+    level_floor,
+)
 from ..core.gripper import SPOT, GripperSpec
 from ..core.metrics import chamfer_distance, sampled_volume_iou, volume_iou
 from ..core.pipeline import (
@@ -98,9 +103,11 @@ class EvalConfig:
         by default ``RECONSTRUCTION_VALIDATION`` (README, "Evaluation": what each of its
         settings changes); ``ValidationParams()`` validates a model as if it were exact.
     superq_floor : on a reconstructed or built model SuperQ-GRASP also refuses a gripper
-        reaching below the floor the object stands on (``ValidationParams.floor_z_m`` at the
-        ground truth's lowest z: a robot knows its ground plane, not the object's underside).
-        Off on the original, where SuperQ-GRASP validates exactly as the judge does.
+        reaching below the floor the object stands on (``ValidationParams.floor_plane``): the
+        floor the model builder found in a room capture, moved into the object's frame by the
+        cameras' alignment, else a level floor at the ground truth's lowest z (a robot knows
+        its ground plane, not the object's underside). Off on the original, where
+        SuperQ-GRASP validates exactly as the judge does.
     """
 
     objects: tuple[str, ...]
@@ -239,6 +246,14 @@ class Fidelity:
     scale_source: str = ""
     align_rms_m: float = float("nan")
     align_scale: float = float("nan")
+    # The floor SuperQ-GRASP's validation gets (``superq_floor``): from the build's own
+    # isolation ("build", a room capture), else level at the ground truth's lowest z ("ground
+    # truth"); "" on the original. floor_error_m : its height [m] above the true floor under
+    # the object's centre; floor_tilt_deg : its normal's angle to z.
+    floor_source: str = ""
+    floor_error_m: float = float("nan")
+    floor_tilt_deg: float = float("nan")
+    floor_plane: tuple[float, float, float, float] | None = None
     candidates: int = 0
     candidates_valid: int = 0  # valid on ``model`` (SuperQ-GRASP's own check)
     error: str = ""
@@ -339,7 +354,7 @@ def _superq(
         fid.true_iou_gt = sampled_volume_iou(sqs, fine, n=TRUE_IOU_POINTS, seed=seed)
         fid.chamfer_m = chamfer_distance(sqs, gt, n=cfg.chamfer_samples, seed=seed)
         t = timer.add("fidelity", t)
-    plan = PlanParams(validation=superq_validation(cfg, floor_z_m=float(gt.bounds[0, 2])))
+    plan = PlanParams(validation=superq_validation(cfg, floor_plane=fid.floor_plane))
     gs = plan_grasps(model, dec.sdf, sqs, cfg.gripper, plan)
     fid.candidates, fid.candidates_valid = len(gs.valid), int(np.count_nonzero(gs.valid))
     t = timer.add("superq_plan", t)
@@ -364,14 +379,16 @@ def _superq(
     return _summarised(METHODS[0], out, sweep=sweep), sqs
 
 
-def superq_validation(cfg: EvalConfig, floor_z_m: float | None = None) -> ValidationParams:
-    """SuperQ-GRASP's validation settings: ``cfg.superq_validation``, with the floor at
-    ``floor_z_m`` [m, object frame] when ``cfg.superq_floor`` and it is given, unless the
-    methods see the ground truth itself (then the paper's, the judge's own)."""
+def superq_validation(
+    cfg: EvalConfig, floor_plane: tuple[float, float, float, float] | None = None
+) -> ValidationParams:
+    """SuperQ-GRASP's validation settings: ``cfg.superq_validation``, with ``floor_plane``
+    (``ValidationParams.floor_plane``, object frame) when ``cfg.superq_floor`` and it is
+    given, unless the methods see the ground truth itself (then the paper's, the judge's own)."""
     if cfg.variant == "original":
         return ValidationParams()
-    if cfg.superq_floor and floor_z_m is not None:
-        return replace(cfg.superq_validation, floor_z_m=floor_z_m)
+    if cfg.superq_floor and floor_plane is not None:
+        return replace(cfg.superq_validation, floor_plane=floor_plane)
     return cfg.superq_validation
 
 
@@ -446,7 +463,16 @@ def _model(
         fid.registered, fid.isolation = record.registered, record.isolation
         fid.scale_source = record.scale_source
         fid.align_rms_m, fid.align_scale = record.align_rms_m, record.align_scale
+        if record.floor_plane is not None:
+            fid.floor_source, fid.floor_plane = "build", record.floor_plane
         t = timer.add("build", t)
+    if fid.floor_plane is None:
+        fid.floor_source, fid.floor_plane = "ground truth", level_floor(float(gt.bounds[0, 2]))
+    normal, offset = np.asarray(fid.floor_plane[:3]), fid.floor_plane[3]
+    centre = np.array([*gt.bounds.mean(axis=0)[:2], gt.bounds[0, 2]])
+    # Height above the floor plane of the true floor's point under the centre, along z.
+    fid.floor_error_m = -float(centre @ normal + offset) / float(normal[2])
+    fid.floor_tilt_deg = float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))))
     fid.model_chamfer_m = mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
     fid.model_iou_gt = mesh_volume_iou(model, gt)
     timer.add("model_fidelity", t)

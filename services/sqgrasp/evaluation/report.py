@@ -75,6 +75,9 @@ FIDELITY_COLUMNS = (
     "scale_source",
     "align_rms_m",
     "align_scale",
+    "floor_source",
+    "floor_error_m",
+    "floor_tilt_deg",
     "candidates",
     "candidates_valid",
     "error",
@@ -212,6 +215,9 @@ def _fidelity_rows(results: list[ObjectResult]) -> list[dict[str, object]]:
                 "scale_source": f.scale_source,
                 "align_rms_m": f.align_rms_m,
                 "align_scale": f.align_scale,
+                "floor_source": f.floor_source,
+                "floor_error_m": f.floor_error_m,
+                "floor_tilt_deg": f.floor_tilt_deg,
                 "candidates": f.candidates,
                 "candidates_valid": f.candidates_valid,
                 "error": f.error,
@@ -672,7 +678,9 @@ def _capture_section(fid_rows: list[dict[str, object]]) -> list[str]:
         "told from the rest of the views, where the metric scale came from, and (pose-free "
         "capture) the recovered camera centres against the true ones after the rigid "
         "alignment: RMS residual and the similarity's scale factor (1: the known distance's "
-        "scale is right).",
+        "scale is right); the floor SuperQ-GRASP's validation was given (the build's own, or "
+        "level at the ground truth's lowest z) and how far it lies above the true floor under "
+        "the object and how far it is tilted.",
         "",
     ]
     return lines + _table(
@@ -694,6 +702,9 @@ CAPTURE_COLUMNS: tuple[tuple[str, Callable[[dict[str, object]], str]], ...] = (
     ("scale source", lambda f: str(f["scale_source"])),
     ("camera RMS [mm]", lambda f: fmt(1000 * float(str(f["align_rms_m"])), 1)),
     ("similarity scale", lambda f: fmt(f["align_scale"], 4)),
+    ("floor", lambda f: str(f["floor_source"])),
+    ("floor height error [mm]", lambda f: fmt(1000 * float(str(f["floor_error_m"])), 1)),
+    ("floor tilt [deg]", lambda f: fmt(f["floor_tilt_deg"], 2)),
     ("model vs gt IoU", lambda f: fmt(f["model_iou_gt"], 3)),
     ("model vs gt Chamfer [% diag]", _per_diagonal),
     ("error", lambda f: str(f["error"])),

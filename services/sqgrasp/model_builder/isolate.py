@@ -93,6 +93,13 @@ class Isolation:
     object_points: int
     background_share: list[float]
 
+    def floor_plane(self, metres_per_unit: float) -> NDArray[np.float64]:
+        """(4,) the floor (a, b, c, d) in the built mesh's frame [m]: a x + b y + c z + d = 0,
+        (a, b, c) the unit normal up, towards the object (the region's z)."""
+        normal = self.world_from_region[:3, 2]
+        on_floor = self.world_from_region[:3, 3] * metres_per_unit
+        return np.append(normal, -float(normal @ on_floor))
+
     def summary(self, metres_per_unit: float) -> dict[str, object]:
         """JSON-able record for the build artifact (lengths in metres)."""
         corner = self.world_from_region[:3, :3] @ self.lower + self.world_from_region[:3, 3]
@@ -102,6 +109,9 @@ class Isolation:
             "region_size": ((self.upper - self.lower) * metres_per_unit).tolist(),
             "region_corner": (corner * metres_per_unit).tolist(),
             "region_axes": self.world_from_region[:3, :3].T.tolist(),
+            # a x + b y + c z + d = 0 in the mesh's frame [m], (a, b, c) up: where the object
+            # stands (a grasp planner can refuse fingers below it).
+            "floor_plane": self.floor_plane(metres_per_unit).tolist(),
             "mask_share_mean": float(np.mean([m.mean() for m in self.masks])),
             "background_share_mean": float(np.mean(self.background_share)),
         }

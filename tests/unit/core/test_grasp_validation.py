@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.grasp_sampling import sample_candidates
-from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams
+from sqgrasp.core.grasp_validation import GraspValidator, ValidationParams, level_floor
 from sqgrasp.core.gripper import SPOT
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.sdf_grid import SDFGrid
@@ -344,9 +344,11 @@ def test_empty_batch(box_validator: GraspValidator) -> None:
         {"shift_min_contacts": 2.5},
         {"surface_density": 0.0},
         {"surface_density": float("nan")},
-        {"floor_z_m": float("nan")},
-        {"floor_z_m": True},
-        {"floor_z_m": "0"},
+        {"floor_plane": (0.0, 0.0, 1.0, float("nan"))},
+        {"floor_plane": (0.0, 0.0, 1.0)},
+        {"floor_plane": (0.0, 0.0, True, 0.0)},
+        {"floor_plane": "0 0 1 0"},
+        {"floor_plane": (0.0, 0.0, 0.0, 1.0)},
     ],
 )
 def test_bad_params_raise(kw: dict) -> None:
@@ -354,14 +356,15 @@ def test_bad_params_raise(kw: dict) -> None:
         ValidationParams(**kw)
 
 
-def _lowest_corner_z(g: np.ndarray, grow: float) -> float:
-    """Independent of the validator: the lowest corner z [m] of the gripper's boxes, each
-    grown by ``grow``, at object_from_grasp g (4, 4)."""
+def _lowest_corner_height(g: np.ndarray, grow: float, plane: np.ndarray) -> float:
+    """Independent of the validator: the least height [m] above ``plane`` (a, b, c, d; unit
+    normal) of the corners of the gripper's boxes, each grown by ``grow``, at
+    object_from_grasp g (4, 4)."""
     signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
     lowest = np.inf
     for _, centre, ext in SPOT.boxes():
-        corners = centre + signs * (0.5 * ext + grow)
-        lowest = min(lowest, float((corners @ g[:3, :3].T + g[:3, 3])[:, 2].min()))
+        corners = (centre + signs * (0.5 * ext + grow)) @ g[:3, :3].T + g[:3, 3]
+        lowest = min(lowest, float((corners @ plane[:3] + plane[3]).min()))
     return lowest
 
 
@@ -369,30 +372,41 @@ def test_a_floor_refuses_a_finger_under_the_object(box_sdf_grid: SDFGrid) -> Non
     g = box_grasp()  # jaws on the box's top and bottom faces: one finger under the box
     # The lower finger's grown box: centre W/2 + fw/2 under the middle, half height fw/2 + eps.
     lowest = -(SPOT.opening / 2 + SPOT.finger_width + EPS)
-    assert _lowest_corner_z(g, EPS) == pytest.approx(lowest)
+    assert _lowest_corner_height(g, EPS, np.array(level_floor(0.0))) == pytest.approx(lowest)
     for floor, valid in ((lowest - 1e-4, True), (lowest + 1e-4, False), (-BOX[2] / 2, False)):
-        v = GraspValidator(
-            box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=ValidationParams(floor_z_m=floor)
-        )
+        params = ValidationParams(floor_plane=level_floor(floor))
+        v = GraspValidator(box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=params)
         res = v.validate(g)
         assert bool(res.valid[0]) is valid, floor
         if not valid:
             assert res.reason[0] == "collision"
 
 
-def test_the_floor_test_is_the_lowest_grown_corner(box_sdf_grid: SDFGrid) -> None:
+def test_a_floor_plane_is_scaled_to_a_unit_normal() -> None:
+    assert ValidationParams(floor_plane=(0, 0, 2, -1)).floor_plane == (0.0, 0.0, 1.0, -0.5)
+    assert ValidationParams(floor_plane=(0, 0, 2, -1)) == ValidationParams(
+        floor_plane=level_floor(0.5)
+    )
+
+
+@pytest.mark.parametrize("normal", [(0.0, 0.0, 1.0), (0.3, -0.2, 1.0), (1.0, 0.5, 0.2)])
+def test_the_floor_test_is_the_lowest_grown_corner(
+    box_sdf_grid: SDFGrid, normal: tuple[float, float, float]
+) -> None:
     rng = np.random.default_rng(7)
+    unit = np.asarray(normal) / np.linalg.norm(normal)
+    base = np.array([2.0, 0.0, 0.0])  # 2 m from the box: only the floor can refuse them
+    plane = np.append(unit, -unit @ base)
     poses = []
     for _ in range(300):
         q = rng.normal(size=4)
-        g = matrix_from_pq(np.array([2.0, 0.0, rng.uniform(-0.1, 0.3)]), q / np.linalg.norm(q))
-        poses.append(g)  # 2 m from the box: only the floor can refuse them
+        t = base + unit * rng.uniform(-0.1, 0.3)
+        poses.append(matrix_from_pq(t, q / np.linalg.norm(q)))
     poses_arr = np.stack(poses)
-    v = GraspValidator(
-        box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=ValidationParams(floor_z_m=0.0)
-    )
+    params = ValidationParams(floor_plane=(*normal, float(plane[3] * np.linalg.norm(normal))))
+    v = GraspValidator(box_mesh(BOX), SPOT, sdf=box_sdf_grid, params=params)
     hit = v.collider.collides(poses_arr)
-    expected = np.array([_lowest_corner_z(g, EPS) < 0.0 for g in poses])
+    expected = np.array([_lowest_corner_height(g, EPS, plane) < 0.0 for g in poses])
     assert 50 < expected.sum() < 250  # both answers are exercised
     np.testing.assert_array_equal(hit, expected)
 

@@ -21,7 +21,7 @@ import trimesh
 
 from sqgrasp.core.errors import InvalidInput
 from sqgrasp.evaluation import cli
-from sqgrasp.evaluation.built import CAPTURES, ROOM_BUILD, BuildParams
+from sqgrasp.evaluation.built import CAPTURES, ROOM_BUILD, BuildParams, _moved_plane
 from sqgrasp.evaluation.dataset import EvalObject, load_object
 from sqgrasp.evaluation.harness import (
     QUICK_BUILD,
@@ -83,6 +83,11 @@ def test_the_pose_free_model_lands_in_the_objects_frame(
     assert fid.scale_source.startswith("known distance")
     assert 0.0 < fid.align_rms_m < 0.01
     assert fid.align_scale == pytest.approx(1.0, abs=0.01)
+    # The floor the build found, moved into the object's frame with the cameras: the true
+    # floor (box_1 stands on z = 0) within a few mm and under a degree.
+    assert fid.floor_source == "build" and fid.floor_plane is not None
+    assert abs(fid.floor_error_m) < 0.005, fid.floor_error_m
+    assert fid.floor_tilt_deg < 1.0, fid.floor_tilt_deg
 
 
 def test_the_report_row_carries_the_capture(
@@ -98,6 +103,7 @@ def test_the_report_row_carries_the_capture(
     assert row["registered"] == fid.registered
     assert row["isolation"] == "region" and row["scale_source"] == fid.scale_source
     assert row["align_rms_m"] == fid.align_rms_m and row["align_scale"] == fid.align_scale
+    assert row["floor_source"] == "build" and row["floor_error_m"] == fid.floor_error_m
 
 
 def test_a_capture_that_does_not_register_is_reported_for_its_object(box: EvalObject) -> None:
@@ -109,6 +115,24 @@ def test_a_capture_that_does_not_register_is_reported_for_its_object(box: EvalOb
     assert re.search(r"(0|only [0-2]) of 3 images registered", fid.error), fid.error
     assert fid.build_capture == "room" and fid.build_views == 3
     assert math.isnan(fid.model_iou_gt)
+
+
+def test_a_plane_moves_with_the_frame() -> None:
+    rng = np.random.default_rng(3)
+    b_from_a = trimesh.transformations.rotation_matrix(0.9, [0.2, 1.0, -0.4])
+    b_from_a[:3, 3] = [0.4, -1.2, 2.0]
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    plane_a = (*normal, 0.37)
+    # Points of the plane in A are points of the moved plane in B.
+    in_plane = rng.normal(size=(20, 3))
+    in_plane -= np.outer(in_plane @ normal + 0.37, normal)
+    moved = np.asarray(_moved_plane(plane_a, b_from_a))
+    in_b = in_plane @ b_from_a[:3, :3].T + b_from_a[:3, 3]
+    np.testing.assert_allclose(in_b @ moved[:3] + moved[3], 0.0, atol=1e-12)
+    # ... and the side the normal points to stays that side.
+    above = (normal * 0.5 - normal * 0.37) @ b_from_a[:3, :3].T + b_from_a[:3, 3]
+    assert above @ moved[:3] + moved[3] == pytest.approx(0.5)
 
 
 def test_the_rigid_alignment_keeps_the_recovered_scale() -> None:

@@ -8,7 +8,11 @@ import dataclasses
 import pytest
 
 from sqgrasp.core.errors import InvalidInput
-from sqgrasp.core.grasp_validation import RECONSTRUCTION_VALIDATION, ValidationParams
+from sqgrasp.core.grasp_validation import (
+    RECONSTRUCTION_VALIDATION,
+    ValidationParams,
+    level_floor,
+)
 from sqgrasp.evaluation import cli
 from sqgrasp.evaluation.harness import EvalConfig, superq_validation
 
@@ -71,13 +75,14 @@ def test_the_flags_set_the_validation() -> None:
 def test_the_floor_is_given_on_a_model_that_is_not_the_ground_truth() -> None:
     for variant in ("reconstructed", "built"):
         cfg = EvalConfig(objects=("box_1",), variant=variant)
-        assert superq_validation(cfg, floor_z_m=0.0).floor_z_m == 0.0
-        assert superq_validation(cfg).floor_z_m is None  # no floor known, none assumed
+        floor = level_floor(0.0)
+        assert superq_validation(cfg, floor_plane=floor).floor_plane == floor
+        assert superq_validation(cfg).floor_plane is None  # no floor known, none assumed
         off = EvalConfig(objects=("box_1",), variant=variant, superq_floor=False)
-        assert superq_validation(off, floor_z_m=0.0) == RECONSTRUCTION_VALIDATION
+        assert superq_validation(off, floor_plane=floor) == RECONSTRUCTION_VALIDATION
     # On the ground truth SuperQ-GRASP validates as the judge does, and the judge has no floor.
     original = EvalConfig(objects=("box_1",), variant="original")
-    assert superq_validation(original, floor_z_m=0.0) == ValidationParams()
+    assert superq_validation(original, floor_plane=level_floor(0.0)) == ValidationParams()
     with pytest.raises(InvalidInput, match="superq_floor"):
         EvalConfig(objects=("box_1",), superq_floor="yes")  # type: ignore[arg-type]
 

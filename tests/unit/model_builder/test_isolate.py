@@ -74,6 +74,8 @@ def test_a_textured_scene_without_masks_gives_the_object_alone(
     assert region["object_points"] >= 30
     # The region stands on the floor and holds the box with a margin, not the room.
     assert region["region_corner"][2] == pytest.approx(0.0, abs=0.02)
+    # ... and records that floor: the world's z = 0 here (poses given in metres).
+    np.testing.assert_allclose(region["floor_plane"], [0.0, 0.0, 1.0, 0.0], atol=0.01)
     size = region["region_size"]
     assert np.all(np.array([*sorted(size[:2]), size[2]]) < np.array([0.3, 0.4, 0.35]) + 0.25)
     assert 0.1 < region["mask_share_mean"] < 0.6
