@@ -6,8 +6,9 @@ Files in the output folder:
   and the rest of the summary (no timings, so two runs with one seed give the same file);
 - ``views.csv``: one row per (object, method, view): the view, grasps returned and valid,
   the chosen grasp's TD, RD and folded Euler angles;
-- ``fidelity.csv``: one row per object: SQ count, IoU, Chamfer distances, and how far the
-  mesh the methods saw (reconstructed or built) is from the ground truth;
+- ``fidelity.csv``: one row per object: SQ count, IoU, Chamfer distances, how far the
+  mesh the methods saw (reconstructed or built) is from the ground truth, and the floor
+  SuperQ-GRASP's validation was given (its source, height error and tilt);
 - ``timings.csv``: ``object, stage, seconds`` (the built variant's ``build`` and its
   ``build_*`` stages too: seconds stay out of the other CSVs so that they repeat);
 - ``best_views.csv``: one row per (object, method): on how many views the method's chosen
