@@ -180,15 +180,14 @@ def main(argv: list[str] | None = None) -> int:
     base = baseline_figures(args.baselines)
     for spec in args.setting or ["2:3"]:
         fields = spec.split(":")
-        floor = fields[2:] != ["nofloor"]
         try:
-            if len(fields) not in (2, 3) or (len(fields) == 3 and floor):
+            if fields[2:] not in ([], ["nofloor"]):
                 raise ValueError(spec)
             margin_mm, shift_mm = float(fields[0]), float(fields[1])
-        except ValueError:
+        except (ValueError, IndexError):
             p.error(f"--setting {spec!r}: expected MARGIN_MM:SHIFT_MM[:nofloor], e.g. 2:3")
-        row = run_setting(margin_mm, shift_mm, names, args.cache, base, floor)
-        print(row, flush=True)
+        floor = len(fields) == 2
+        print(run_setting(margin_mm, shift_mm, names, args.cache, base, floor), flush=True)
     return 0
 
 

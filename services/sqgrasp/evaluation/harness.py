@@ -470,7 +470,7 @@ def _model(
         fid.floor_source, fid.floor_plane = "ground truth", level_floor(float(gt.bounds[0, 2]))
     normal, offset = np.asarray(fid.floor_plane[:3]), fid.floor_plane[3]
     centre = np.array([*gt.bounds.mean(axis=0)[:2], gt.bounds[0, 2]])
-    # Height above the floor plane of the true floor's point under the centre, along z.
+    # The floor plane's height along z above the true floor's point under the centre.
     fid.floor_error_m = -float(centre @ normal + offset) / float(normal[2])
     fid.floor_tilt_deg = float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0))))
     fid.model_chamfer_m = mesh_chamfer(model, gt, cfg.chamfer_samples, seed)
