@@ -63,6 +63,9 @@ class FitSettings:
     padding: int
     scale_min: float  # lower bound of a semi-axis (MPS.py uses the truncation; see MPParams)
     optimizer: str = "lm"  # "lm": analytic-Jacobian LM; "reference": scipy TRF as MPS.py
+    # A region filling at least this share of its tightest box is also fitted from that box
+    # (``marching_primitives``, "Box start"); 0: the reference's start alone.
+    box_start_fill: float = 0.0
 
 
 def _optimise(

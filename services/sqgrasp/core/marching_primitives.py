@@ -87,6 +87,23 @@ switching, where candidates of near-square parts have costs equal to ~1e-10 (14-
 noise, same IoU). The marching of the reference on generic input, a scanned or NeRF mesh, is
 unchanged.
 
+Box start (departure from the reference). The reference starts every region's fit small
+(semi-axes 0.1 of the padded box) and lets it grow. Inside a thick solid the truncated SDF is
+a flat -T, so a growing SQ's band of active voxels looks the same at every size: its average
+cost hardly changes, the relative-cost rule (after the two switches) ends the fit within a
+few rounds, and marching fills the rest of the solid with more SQs. On the 100^3 grid with the
+default padding a 0.5 m cube came out as 50 SQs (``max_division``) covering grid IoU 0.55, a
+sphere as 19, a cylinder as 6. So a region at least ``_BOX_START_MIN_HALF`` voxels thick on
+each side of its centre whose voxels fill ``box_start_fill`` (0.5) of their tightest box
+(axis-aligned or along their principal axes) is also fitted from that box, grown by T, with
+exponents 0.3; when the reference's fit explains less than 90 % of its voxels, the box fit is
+kept if it passes the size check in the same padded box, is accepted and explains more
+voxels. A fit from outside shrinks under the weight-1 voxels that lie outside the object,
+which no stopping rule cuts short; the cube, sphere, cylinder and a turned box now come out
+as one SQ each (``tests/unit/core/test_mp_box_start.py``). Thin parts keep the reference's
+start: on the shape set's thin-walled buckets the box start also took curved wall pieces and
+doubled their SQ count (bucket_b 337 -> 731). ``box_start_fill=0`` gives the reference's fit.
+
 The fitting-grid IoU hides how far the faces are from the surface: estimated at random
 points against a finer SDF (``metrics.sampled_volume_iou``) these SQ sets score 0.83
 (chair6) and 0.77 (chair2). ``pipeline.decompose_sdf`` therefore follows this module with
@@ -125,6 +142,9 @@ _STOP_LEVEL = 0.3  # stop when the marching level is above -0.3 T (on the refere
 _SCALE_FLOOR_VOXELS = 0.1  # smallest semi-axis floor: keeps the radial distance finite
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
 _REJECT_OUT_FRACTION = 0.3
+_BOX_START_DONE = 0.9  # the reference's fit explains this share of a region: no box start
+_BOX_START_EPSILON = 0.3  # exponents of the box start: nearly a box, so it starts outside
+_BOX_START_MIN_HALF = 1.5  # [voxels] thinnest half side of a region given the box start
 
 
 @dataclass(frozen=True)
@@ -166,6 +186,10 @@ class MPParams:
     # than on an exact SDF. Both are moved in by this offset (module docstring, "Thin parts");
     # 0 applies them unchanged to this SDF.
     shell_offset_voxels: float = 1.0
+    # A region whose voxels fill at least this share of their tightest box (axis-aligned or
+    # along their principal axes) is also fitted from that box, and the fit explaining more
+    # voxels is kept (module docstring, "Box start"); 0: the reference's start alone.
+    box_start_fill: float = 0.5
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str) -> None:
@@ -200,6 +224,7 @@ class MPParams:
             finite(self.shell_offset_voxels) and self.shell_offset_voxels >= 0,
             "shell_offset_voxels",
         )
+        need(finite(self.box_start_fill) and 0 <= self.box_start_fill <= 1, "box_start_fill")
         need(is_int(self.workers) and self.workers >= 0, "workers")
         need(self.optimizer in ("lm", "reference"), "optimizer")
 
@@ -269,6 +294,7 @@ def _settings(params: MPParams, trunc_n: float, spacing_n: float) -> FitSettings
         eps_min=tol.min_epsilon,
         padding=int(pad),
         optimizer=params.optimizer,
+        box_start_fill=params.box_start_fill,
     )
 
 
@@ -348,13 +374,74 @@ def _regions(
     return [r for _, r in found]
 
 
+def _tightest_box(
+    idx: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """The tighter of the axis-aligned and the principal-axes box of voxels ``idx`` (m, 3)
+    [voxel units]: rotation (3, 3) box -> grid, centre (3,) and half sides (3,) [voxel units,
+    each voxel a unit cube], and the share of the box the voxels fill."""
+    mean = idx.mean(axis=0)
+    frames = [np.eye(3)]
+    if len(idx) > 3:
+        _, vecs = np.linalg.eigh(np.cov((idx - mean).T))
+        if np.linalg.det(vecs) < 0:
+            vecs[:, 0] = -vecs[:, 0]
+        frames.append(vecs)
+    best: tuple[FloatArray, FloatArray, FloatArray, float] | None = None
+    for rot in frames:
+        along = (idx - mean) @ rot
+        lo, hi = along.min(axis=0) - 0.5, along.max(axis=0) + 0.5
+        fill = len(idx) / float(np.prod(hi - lo))
+        if best is None or fill > best[3] + 1e-9:  # ties: the axis-aligned box
+            best = (rot, mean + rot @ (0.5 * (lo + hi)), 0.5 * (hi - lo), fill)
+    assert best is not None
+    return best
+
+
+def _box_start_fit(
+    grid: Grid, region: _Region, cfg: FitSettings, res: FitResult, lo: IntArray, hi: IntArray
+) -> FitResult:
+    """The fit from the region's tightest box (module docstring, "Box start") when the region
+    fills at least ``cfg.box_start_fill`` of it, is ``_BOX_START_MIN_HALF`` voxels thick on
+    each side of its centre, and the reference's fit ``res`` explains less than
+    ``_BOX_START_DONE`` of its voxels; ``res`` when that fit is not accepted, fails the
+    size check in the same box [lo, hi], or explains no more voxels."""
+    if cfg.box_start_fill <= 0 or len(res.carve) >= _BOX_START_DONE * len(region.voxels):
+        return res
+    idx = np.stack(np.unravel_index(region.voxels, grid.shape), axis=1).astype(np.float64)
+    rot, centre, half, fill = _tightest_box(idx)
+    if fill < cfg.box_start_fill or half.min() < _BOX_START_MIN_HALF:
+        return res
+    origin = np.array([grid.axes[d][0] for d in range(3)])
+    start = SQState(
+        np.full(2, _BOX_START_EPSILON),
+        half * grid.spacing + cfg.truncation,  # the region lies T inside the surface
+        rot,
+        origin + grid.spacing * centre,
+    )
+    box = fit_superquadric_tsdf(grid, start, lo, hi, cfg)
+    if box.valid.all() and _accepted(box, 1) and len(box.carve) > len(res.carve):
+        return box
+    return res
+
+
 def _fit_region(
     grid: Grid, region: _Region, cfg: FitSettings
 ) -> tuple[FitResult, IntArray, IntArray]:
-    """Fit, and while the size check fails, extend the box by the padding and refit.
+    """Fit, and while the size check fails, extend the box by the padding and refit; then,
+    for a region that fills its box, the fit from that box when it explains more.
 
     Returns the fit and the final padded box [lo, hi] (inclusive): the fit read no voxel
     outside it."""
+    res, lo, hi = _reference_fit(grid, region, cfg)
+    return _box_start_fit(grid, region, cfg, res, lo, hi), lo, hi
+
+
+def _reference_fit(
+    grid: Grid, region: _Region, cfg: FitSettings
+) -> tuple[FitResult, IntArray, IntArray]:
+    """The reference's fit from its small start, extending the box while the size check
+    fails; the fit and the final padded box [lo, hi] (inclusive)."""
     lo = region.bbox_lo.copy()
     hi = region.bbox_hi.copy()
     top = np.asarray(grid.shape, dtype=np.intp) - 1
