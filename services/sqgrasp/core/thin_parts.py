@@ -60,7 +60,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 from scipy import ndimage
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from .coverage import GrownUnion, surface_samples, within
 from .errors import InvalidInput
@@ -86,6 +86,7 @@ _BOX, _ROUND = 0.1, 1.0  # exponents of a flat (box-like) and a round section
 _FIT_SAMPLES = 1500  # samples a fit is judged on (its extents use all of them)
 _REVERSE_SAMPLES = 300  # SQ surface samples of the reverse distance
 _SPLIT_SAMPLES = 500  # samples a candidate cut's halves are judged on
+_EQUAL_MOMENTS = 1e-6  # two normal moments this close (relative) leave their plane's axes open
 
 
 @dataclass(frozen=True)
@@ -226,12 +227,42 @@ def _frame(points: FloatArray, normals: FloatArray) -> FloatArray:
     component), and far steadier than the points' principal axes, whose tilt of a few
     milliradians would thicken a 4 mm sheet by half a millimetre over half a metre.
     """
-    _, vec = np.linalg.eigh(normals.T @ normals)
+    moments, vec = np.linalg.eigh(normals.T @ normals)
+    # Two equal moments leave the axes in their plane to eigh's rounding: a sheet of one
+    # layer of faces (no edge faces: both in-plane moments 0), a square slab, a square bar.
+    # There the plane's axes are those of the points' smallest bounding rectangle in it (a
+    # 1 m square sheet, its axes left turned, came out as the 256 pieces of ``max_new``).
+    for i, j in ((0, 1), (1, 2)):
+        if moments[j] - moments[i] <= _EQUAL_MOMENTS * (moments[i] + moments[j]) + 1e-12 * max(
+            float(moments[2]), 1e-300
+        ):
+            vec[:, [i, j]] = _rectangle_axes(points, vec[:, i], vec[:, j])
+            break
     extent = np.ptp(points @ vec, axis=0)
     axes = vec[:, np.argsort(-extent, kind="stable")]
     if np.linalg.det(axes) < 0:
         axes[:, 2] = -axes[:, 2]
     return axes
+
+
+def _rectangle_axes(points: FloatArray, u: FloatArray, v: FloatArray) -> FloatArray:
+    """(3, 2) the directions in the plane of unit vectors ``u``, ``v`` (orthogonal) along
+    the sides of the least-area rectangle holding the (n, 3) points projected onto it (one
+    side lies along an edge of their convex hull); ``u``, ``v`` when the projection has no
+    area."""
+    flat = np.column_stack([points @ u, points @ v])
+    try:
+        hull = flat[ConvexHull(flat).vertices]
+    except QhullError:  # all on a line (or fewer than three distinct points)
+        return np.column_stack([u, v])
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.arctan2(edges[:, 1], edges[:, 0])
+    c, s = np.cos(angles), np.sin(angles)
+    along = hull @ np.stack([c, s])  # (m, k): each hull point along each edge's direction
+    across = hull @ np.stack([-s, c])
+    area = np.ptp(along, axis=0) * np.ptp(across, axis=0)
+    k = int(np.argmin(area))
+    return np.column_stack([c[k] * u + s[k] * v, -s[k] * u + c[k] * v])
 
 
 def _fit(
@@ -257,6 +288,14 @@ def _fit(
     local = local - mid
     stride = -(-len(local) // samples)
     local = local[::stride]
+    # A sheet of one layer of faces (or a line) has no thickness: its box takes the floor,
+    # and its points lie on the box's mid-plane, where the first-order distance is
+    # meaningless (the gauge is ~0 deep inside a flat box: a 1 m square sheet read 0.3 m
+    # off). They are judged on the face they lie under, so only their spread in the plane
+    # counts.
+    flat = 0.5 * (hi - lo) < rules.floor
+    on_face = local.copy()
+    on_face[:, flat] = np.where(local[:, flat] >= 0.0, 1.0, -1.0) * half[flat]
     # Poisson samples: P(no sample within r) = exp(-r^2 pi / cell), so the p90 is
     # sqrt(cell ln(10) / pi) = 0.86 sqrt(cell).
     gap = 0.86 * float(np.sqrt(rules.cell_area * stride))
@@ -276,7 +315,7 @@ def _fit(
         if eps[1] == _ROUND:  # a round section: both of its semi-axes the larger one
             scale = scale.copy()
             scale[:2] = scale[:2].max()
-        forward = float(np.quantile(_taubin_distance(local[:, perm], eps, scale), 0.9))
+        forward = float(np.quantile(_taubin_distance(on_face[:, perm], eps, scale), 0.9))
         surface = _shape_surface(eps, scale)
         # Back to the principal frame: SQ axis j is principal axis perm[j].
         back = np.zeros_like(surface)
