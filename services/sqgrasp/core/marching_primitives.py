@@ -96,9 +96,10 @@ default padding a 0.5 m cube came out as 50 SQs (``max_division``) covering grid
 sphere as 19, a cylinder as 6. So a region at least ``_BOX_START_MIN_HALF`` voxels thick on
 each side of its centre whose voxels fill ``box_start_fill`` (0.5) of their tightest box
 (axis-aligned or along their principal axes) is also fitted from that box, grown by T, with
-exponents 0.3; when the reference's fit explains less than 90 % of its voxels, the box fit is
-kept if it passes the size check in the same padded box, is accepted and explains more
-voxels. A fit from outside shrinks under the weight-1 voxels that lie outside the object,
+exponents 0.3, and that fit is kept if it passes the size check in the same padded box, is
+accepted and explains more voxels than the reference's. (Trying it only where the
+reference's fit explained less than 90 % of the region left a 10 x 5 x 2 cm box at 5 SQs: its
+fit held the region, the voxels shallower than T around it were tiled later.) A fit from outside shrinks under the weight-1 voxels that lie outside the object,
 which no stopping rule cuts short; the cube, sphere, cylinder and a turned box now come out
 as one SQ each (``tests/unit/core/test_mp_box_start.py``). Thin parts keep the reference's
 start: on the shape set's thin-walled buckets the box start also took curved wall pieces and
@@ -142,7 +143,6 @@ _STOP_LEVEL = 0.3  # stop when the marching level is above -0.3 T (on the refere
 _SCALE_FLOOR_VOXELS = 0.1  # smallest semi-axis floor: keeps the radial distance finite
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
 _REJECT_OUT_FRACTION = 0.3
-_BOX_START_DONE = 0.9  # the reference's fit explains this share of a region: no box start
 _BOX_START_EPSILON = 0.3  # exponents of the box start: nearly a box, so it starts outside
 _BOX_START_MIN_HALF = 1.5  # [voxels] thinnest half side of a region given the box start
 
@@ -402,11 +402,10 @@ def _box_start_fit(
     grid: Grid, region: _Region, cfg: FitSettings, res: FitResult, lo: IntArray, hi: IntArray
 ) -> FitResult:
     """The fit from the region's tightest box (module docstring, "Box start") when the region
-    fills at least ``cfg.box_start_fill`` of it, is ``_BOX_START_MIN_HALF`` voxels thick on
-    each side of its centre, and the reference's fit ``res`` explains less than
-    ``_BOX_START_DONE`` of its voxels; ``res`` when that fit is not accepted, fails the
-    size check in the same box [lo, hi], or explains no more voxels."""
-    if cfg.box_start_fill <= 0 or len(res.carve) >= _BOX_START_DONE * len(region.voxels):
+    fills at least ``cfg.box_start_fill`` of it and is ``_BOX_START_MIN_HALF`` voxels thick on
+    each side of its centre; the reference's fit ``res`` when the box fit is not accepted,
+    fails the size check in the same box [lo, hi], or explains no more voxels."""
+    if cfg.box_start_fill <= 0:
         return res
     idx = np.stack(np.unravel_index(region.voxels, grid.shape), axis=1).astype(np.float64)
     rot, centre, half, fill = _tightest_box(idx)

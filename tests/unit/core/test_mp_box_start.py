@@ -83,3 +83,14 @@ def test_box_start_fill_is_checked() -> None:
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(InvalidInput, match="box_start_fill"):
             MPParams(box_start_fill=bad)
+
+
+def test_a_flat_thick_box_is_one_superquadric() -> None:
+    # 10 x 5 x 2 cm: the published fit holds the region of voxels deeper than T, so a box start
+    # tried only where that fit fell short left the shallower voxels around it to 4 more SQs.
+    box = trimesh.creation.box((0.1, 0.05, 0.02))
+    sqs = marching_primitives(compute_sdf(box, resolution=100))
+    assert len(sqs) == 1
+    np.testing.assert_allclose(
+        np.sort(2.0 * np.asarray(sqs[0].scale)), [0.02, 0.05, 0.1], atol=0.003
+    )
