@@ -99,8 +99,9 @@ each side of its centre whose voxels fill ``box_start_fill`` (0.5) of their tigh
 exponents 0.3, and that fit is kept if it passes the size check in the same padded box, is
 accepted and explains more voxels than the reference's. (Trying it only where the
 reference's fit explained less than 90 % of the region left a 10 x 5 x 2 cm box at 5 SQs: its
-fit held the region, the voxels shallower than T around it were tiled later.) A fit from outside shrinks under the weight-1 voxels that lie outside the object,
-which no stopping rule cuts short; the cube, sphere, cylinder and a turned box now come out
+fit held the region, the voxels shallower than T around it were tiled later.) A fit from
+outside shrinks under the weight-1 voxels that lie outside the object, which no stopping rule
+cuts short; the cube, sphere, cylinder and a turned box now come out
 as one SQ each (``tests/unit/core/test_mp_box_start.py``). Thin parts keep the reference's
 start: on the shape set's thin-walled buckets the box start also took curved wall pieces and
 doubled their SQ count (bucket_b 337 -> 731). ``box_start_fill=0`` gives the reference's fit.

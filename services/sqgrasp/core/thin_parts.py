@@ -233,8 +233,9 @@ def _frame(points: FloatArray, normals: FloatArray) -> FloatArray:
     # There the plane's axes are those of the points' smallest bounding rectangle in it (a
     # 1 m square sheet, its axes left turned, came out as the 256 pieces of ``max_new``).
     for i, j in ((0, 1), (1, 2)):
-        if moments[j] - moments[i] <= _EQUAL_MOMENTS * (moments[i] + moments[j]) + 1e-12 * max(
-            float(moments[2]), 1e-300
+        if (
+            moments[j] - moments[i]
+            <= _EQUAL_MOMENTS * (moments[i] + moments[j]) + 1e-12 * moments[2]
         ):
             vec[:, [i, j]] = _rectangle_axes(points, vec[:, i], vec[:, j])
             break
@@ -294,8 +295,10 @@ def _fit(
     # off). They are judged on the face they lie under, so only their spread in the plane
     # counts.
     flat = 0.5 * (hi - lo) < rules.floor
-    on_face = local.copy()
-    on_face[:, flat] = np.where(local[:, flat] >= 0.0, 1.0, -1.0) * half[flat]
+    on_face = local
+    if flat.any():
+        on_face = local.copy()
+        on_face[:, flat] = np.where(local[:, flat] >= 0.0, 1.0, -1.0) * half[flat]
     # Poisson samples: P(no sample within r) = exp(-r^2 pi / cell), so the p90 is
     # sqrt(cell ln(10) / pi) = 0.86 sqrt(cell).
     gap = 0.86 * float(np.sqrt(rules.cell_area * stride))

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from sqgrasp.core.errors import InvalidInput
 from sqgrasp.core.marching_primitives import MPParams, _tightest_box, marching_primitives
 from sqgrasp.core.metrics import volume_iou
 from sqgrasp.core.sdf import compute_sdf
@@ -78,8 +79,6 @@ def test_tightest_box_of_known_voxel_sets() -> None:
 
 
 def test_box_start_fill_is_checked() -> None:
-    from sqgrasp.core.errors import InvalidInput
-
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(InvalidInput, match="box_start_fill"):
             MPParams(box_start_fill=bad)
