@@ -36,7 +36,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "12", "grasps": "11"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "13", "grasps": "11"}
 
 Progress = Callable[[float, str], None]
 

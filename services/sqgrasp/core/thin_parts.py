@@ -36,7 +36,10 @@ SDF outside at most of nine probes across it) is pulled in to the outermost surf
 it holds on a face across that axis: Marching Primitives sees the SDF only at grid
 points, so a face may sit up to a voxel off the surface between two grid planes without
 changing its fit (a folding chair's 2 cm seat came out 3.2 cm thick: true IoU 0.74 at
-grid IoU 0.98; 0.97 after). Faces inside the object (between SQs of one part) stay.
+grid IoU 0.98; 0.97 after). Faces inside the object (between SQs of one part) stay, and so
+do faces with (almost) no samples near them facing along their axis: a face over a slope,
+a curved board or a scan's staircase turned against the SQ would otherwise be pulled to
+a face elsewhere.
 Also before, each input SQ thinner than a voxel (smallest semi-axis,
 ``tighten_voxels``) is refitted the same way to the surface samples it holds, where that
 fit is tight and smaller: Marching Primitives' SQs on a 4 mm board are about a voxel thick
@@ -87,6 +90,8 @@ _FIT_SAMPLES = 1500  # samples a fit is judged on (its extents use all of them)
 _REVERSE_SAMPLES = 300  # SQ surface samples of the reverse distance
 _SPLIT_SAMPLES = 500  # samples a candidate cut's halves are judged on
 _EQUAL_MOMENTS = 1e-6  # two normal moments this close (relative) leave their plane's axes open
+_FACE_BAND_VOXELS = 1.5  # samples this far inside an SQ face are near it (``_shrunk``)
+_FACE_SHARE = 0.05  # ... and this share of them must face along its axis for it to move
 
 
 @dataclass(frozen=True)
@@ -472,6 +477,15 @@ def _shrunk(
                     continue
                 on_face = facing[:, k]
                 if np.count_nonzero(on_face) < params.min_points:
+                    continue
+                # Some samples near the face must face along the axis. Where none do, the
+                # few facing samples the SQ holds lie elsewhere: a scan's staircase turned
+                # against the SQ's axes (its normals 30 degrees off; a reconstructed chair
+                # on a turned grid fell from IoU 0.85 to 0.67), or a curved board (a
+                # bentwood back was cut to 1 mm). Measured: faces that moved more than a
+                # voxel had a share of 0-0.11 here, the usual ones 0.1-0.25.
+                near = side * local[:, k] >= scale[k] - _FACE_BAND_VOXELS * vox
+                if np.count_nonzero(on_face & near) < _FACE_SHARE * np.count_nonzero(near):
                     continue
                 # Samples of faces across this axis only: a rod passing through the SQ's
                 # box (a folding chair's leg through its seat) is not the seat's face.

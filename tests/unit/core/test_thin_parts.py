@@ -118,6 +118,32 @@ def test_a_face_standing_off_a_thin_seat_is_pulled_in() -> None:
     assert abs(tight.scale[0] - 0.22) < 0.002 and abs(tight.scale[1] - 0.21) < 0.002
 
 
+def test_a_face_over_a_slope_is_not_pulled_to_a_face_elsewhere() -> None:
+    # A roof-shaped prism (45-degree slopes) inside a box SQ: the SQ's top face stands off
+    # the ridge's slopes, and the only samples facing along z are the bottom's. Before the
+    # face-share rule the top face was pulled down to the bottom (the SQ cut to 1 mm; a
+    # bentwood chair's curved back did the same). No samples near it face along z, so
+    # it stays.
+    from sqgrasp.core.coverage import surface_samples
+    from sqgrasp.core.sdf import compute_sdf
+    from sqgrasp.core.superquadric import Superquadric
+    from sqgrasp.core.thin_parts import _shrunk
+
+    section = [[-0.15, 0.0], [0.15, 0.0], [0.0, 0.15]]  # x, z
+    verts = [[x, y, z] for y in (-0.2, 0.2) for x, z in section]
+    faces = [[0, 1, 2], [3, 5, 4], [0, 3, 4], [0, 4, 1], [1, 4, 5], [1, 5, 2], [2, 5, 3], [2, 3, 0]]
+    roof = trimesh.Trimesh(verts, faces)
+    assert roof.is_watertight and roof.volume > 0
+    sdf = compute_sdf(roof, resolution=100)
+    pose = np.eye(4)
+    pose[2, 3] = 0.075
+    box = Superquadric((0.1, 0.1), (0.15, 0.2, 0.075), pose)
+    params = ThinPartParams()
+    pts, normals = surface_samples(roof, params.samples, params.seed)
+    (kept,) = _shrunk([box], pts, normals, sdf, sdf.spacing, params)
+    assert kept.scale[2] > 0.07, kept.scale
+
+
 def test_two_boards_meeting_at_a_crease_get_one_sq_each_part() -> None:
     # An A-frame sign's 4 mm boards in a V (a third of a voxel): parted by their normals
     # where they touch, not cut into dozens of pieces along the crease.
