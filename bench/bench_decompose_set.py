@@ -18,17 +18,26 @@ the refinement alone (the previous default, no thin-part pass) and beside that a
     .venv/bin/python bench/bench_decompose_set.py --quick    # 8 objects + speed rows
     .venv/bin/python bench/bench_decompose_set.py --speed-only
     .venv/bin/python bench/bench_decompose_set.py --seeds 101 102   # 38 objects never tuned on
+    .venv/bin/python bench/bench_decompose_set.py --seeds 201 --turned  # each turned at random
+
+``--turned`` turns each object (and its ground truth) by a random rotation seeded by its
+place in the list, as a scan or an export may give it (``core.grid_frame``), and prints
+beside each, from the same run, the turned object decomposed with the grid never turned
+(the behaviour before) and the SQ count of the object upright.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from sqgrasp.core.coverage import surface_samples
+from sqgrasp.core.grid_frame import GridFrameParams
 from sqgrasp.core.metrics import union_surface_samples
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.core.thin_parts import ThinPartParams
@@ -46,6 +55,7 @@ QUICK = (
     "clothes_rack_a", "bucket_a", "chair_a",
 )  # fmt: skip
 NO_THIN = DecomposeParams(thin=ThinPartParams(enabled=False))
+OWN_FRAME = DecomposeParams(frame=GridFrameParams(min_gain=2.0))  # the grid never turned
 TIGHT_M = 0.01  # [m] the band of "tight"
 TARGETS = {"grid": 0.9, "true": 0.85, "tight": 0.9}  # issue 13's; coverage 0.95
 
@@ -56,6 +66,17 @@ def _tightness(sqs: list, mesh: object) -> float:
     on_mesh, _ = surface_samples(mesh, 300_000, seed=1)  # type: ignore[arg-type]
     dist, _ = cKDTree(on_mesh).query(on_sqs)
     return float(np.mean(dist <= TIGHT_M)) if len(dist) else 1.0
+
+
+def _turned(obj: SetObject, seed: int) -> SetObject:
+    """``obj`` and its solids turned by a random rotation (seeded) about the origin."""
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    return dataclasses.replace(
+        obj,
+        mesh=obj.mesh.copy().apply_transform(pose),
+        solids=[s.copy().apply_transform(pose) for s in obj.solids],
+    )
 
 
 def _row(obj: SetObject) -> dict[str, float | str | int]:
@@ -98,6 +119,7 @@ def main() -> None:
         nargs="+",
         help="instead of the set: every category at these seeds, objects nobody tuned on",
     )
+    ap.add_argument("--turned", action="store_true", help="each object turned at random (seeded)")
     args = ap.parse_args()
 
     names = [] if args.speed_only else list(QUICK) if args.quick else set_names()
@@ -107,10 +129,25 @@ def main() -> None:
         else (load_set_object(n) for n in names)
     )
     rows = []
-    for obj in objects:  # built one at a time: a dense object is ~100 MB
-        rows.append(_row(obj))
+    for k, obj in enumerate(objects):  # built one at a time: a dense object is ~100 MB
+        rows.append(_row(_turned(obj, k) if args.turned else obj))
         r = rows[-1]
-        print(f"  {r['name']}: true IoU {r['true']:.3f} ({r['seconds']:.1f} s)", flush=True)
+        upright = ""
+        if args.turned:  # the same run's baselines: the grid never turned, and upright
+            turned = _turned(obj, k)
+            t0 = time.perf_counter()
+            own = decompose(turned.mesh, OWN_FRAME).superquadrics
+            own_s = time.perf_counter() - t0
+            own_iou = true_volume_iou(own, turned.solids)
+            upright = (
+                f"; grid never turned: true IoU {own_iou:.3f}, {len(own)} SQs ({own_s:.1f} s);"
+                f" upright {len(decompose(obj.mesh).superquadrics)} SQs"
+            )
+        print(
+            f"  {r['name']}: true IoU {r['true']:.3f}, {r['sqs']} SQs ({r['seconds']:.1f} s)"
+            f"{upright}",
+            flush=True,
+        )
     rows.sort(key=lambda r: float(r["true"]))
     if rows:
         print("\nobject            variant  faces    SQs  grid IoU  true IoU  surface  volume  "

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from numpy.typing import NDArray
 
 from .constants import DEFAULT_RESOLUTION, MAX_RESOLUTION, MIN_RESOLUTION
 from .coverage import Coverage, coverage
@@ -24,6 +25,7 @@ from .grasp_query import NearestGraspIndex
 from .grasp_sampling import SamplingParams, sample_candidates, turned_candidates
 from .grasp_set import GraspSet
 from .grasp_validation import GraspValidator, ValidationParams, ValidationResult
+from .grid_frame import GridFrameParams, object_from_grid
 from .gripper import GripperSpec
 from .marching_primitives import MPParams, marching_primitives
 from .metrics import volume_iou
@@ -36,9 +38,13 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "13", "grasps": "11"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "14", "grasps": "11"}
 
 Progress = Callable[[float, str], None]
+
+# A turned object's fit on a grid along its own axes is kept unless its IoU against the
+# object's SDF is this much below the fit on that SDF (see ``decompose_sdf``).
+GRID_FRAME_IOU_SLACK = 0.02
 
 
 def _noop(_fraction: float, _message: str) -> None:
@@ -52,13 +58,16 @@ class DecomposeParams:
     ``RefineParams(rounds=0)`` returns Marching Primitives' SQs unchanged); thin: the pass
     that adds SQs for the thin parts left uncovered (``core.thin_parts``; it needs the mesh);
     finer: the fit again on a finer grid where this one resolves too little
-    (``core.finer_grid``; it needs the mesh; ``FinerGridParams(below=0)``: never)."""
+    (``core.finer_grid``; it needs the mesh; ``FinerGridParams(below=0)``: never); frame:
+    when the grid is laid along a turned object's own box axes for the fit
+    (``core.grid_frame``; it needs the mesh)."""
 
     resolution: int = DEFAULT_RESOLUTION
     mp: MPParams = field(default_factory=MPParams)
     refine: RefineParams = field(default_factory=RefineParams)
     thin: ThinPartParams = field(default_factory=ThinPartParams)
     finer: FinerGridParams = field(default_factory=FinerGridParams)
+    frame: GridFrameParams = field(default_factory=GridFrameParams)
 
     def __post_init__(self) -> None:
         if (
@@ -114,10 +123,41 @@ def decompose_sdf(
     thin-part pass and, where the grid resolves too little, the same on a finer grid; SQs
     in the object frame [m].
 
+    Given the mesh of an object turned against the grid's axes (``core.grid_frame``), the
+    whole fit is also run on an SDF of the same resolution laid along the object's own box
+    axes; its SQs, turned back, are kept unless their IoU against ``sdf`` is more than
+    ``GRID_FRAME_IOU_SLACK`` below the first fit's. Both are compared after their finer
+    grids: where the turned grid falls between a slatted chair's slats (own IoU 0.87, the
+    first fit 0.94), its finer grid gives 0.97. (The slack: a board turned against
+    ``sdf``'s axes is a staircase there, which the turned fit does not follow.) ``sdf``
+    stays the object's (the stored artifact, what IoU and coverage are measured against).
+
     Progress: Marching Primitives reports up to 0.8, the refinement to 0.9, the thin parts
-    to 0.95, a finer grid the rest.
+    to 0.95, a finer grid the rest (for a turned object, the two fits each half of that).
     """
     report = progress or _noop
+    object_from_grid_pose = None if mesh is None else object_from_grid(mesh, params.frame)
+    share = 1.0 if object_from_grid_pose is None else 0.5
+    sqs = _fit_with_finer(sdf, params, mesh, lambda f, m: report(share * f, m))
+    if mesh is None or object_from_grid_pose is None:
+        return sqs
+    report(share, "fitting again on a grid along the object's own axes")
+    grid_mesh = mesh.copy()
+    grid_mesh.apply_transform(np.linalg.inv(object_from_grid_pose))
+    grid_sdf = compute_sdf(grid_mesh, resolution=sdf.shape[0])
+    turned = _moved(
+        _fit_with_finer(grid_sdf, params, grid_mesh, lambda f, m: report(share * (1 + f), m)),
+        object_from_grid_pose,
+    )
+    if volume_iou(turned, sdf) >= volume_iou(sqs, sdf) - GRID_FRAME_IOU_SLACK:
+        return turned
+    return sqs
+
+
+def _fit_with_finer(
+    sdf: SDFGrid, params: DecomposeParams, mesh: trimesh.Trimesh | None, report: Progress
+) -> list[Superquadric]:
+    """:func:`_fit_on` (progress to 0.95), then the finer grid where it resolves too little."""
     sqs = _fit_on(sdf, params, mesh, lambda f, m: report(0.95 * f, m))
     if mesh is not None and params.finer.below > 0:
 
@@ -127,6 +167,11 @@ def decompose_sdf(
 
         sqs = finer_fit(sqs, sdf, mesh, fit, params.finer)
     return sqs
+
+
+def _moved(sqs: list[Superquadric], a_from_b: NDArray[np.float64]) -> list[Superquadric]:
+    """SQs posed in frame b, posed in frame a instead (``a_from_b`` (4, 4), rigid)."""
+    return [Superquadric(sq.epsilon, sq.scale, a_from_b @ sq.object_from_sq) for sq in sqs]
 
 
 def _fit_on(
