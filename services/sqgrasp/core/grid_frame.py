@@ -9,7 +9,7 @@ Scans and CAD files give man-made objects in any frame (a room scan's yaw, a til
 export).
 
 What. Most of a man-made object's surface faces along three orthogonal directions (its box
-axes: seats, boards, legs, sides). :func:`object_from_grid` finds them from the
+axes: seats, boards, legs, sides). :func:`grid_frame` finds them from the
 area-weighted face normals (a "Manhattan frame"): from several starts, each normal is
 assigned to its nearest axis (either sign) and the rotation that best aligns the
 normals near their axes is solved in closed form (orthogonal Procrustes, SVD), with the
@@ -21,13 +21,18 @@ only on its edges, a few per cent of its area, yet there its own frame leaves th
 gap. An upright object's frame, and a round one's, which no frame aligns better, stay
 exactly as given, so their fits do not change. The grid frame differs from the object
 frame by a rotation about the centre of the mesh's bounds; SQs fitted there are turned
-back (``pipeline.decompose_sdf``).
+back (``pipeline.decompose_sdf``). A frame scoring ``sure`` or more is a clean box-like
+mesh and is fitted alone (upright, the shape set's slatted chairs, tables, boxes, shelves
+and ladders score 0.955-1.0). Below it the fit on the object's own grid is run too, as a
+check: scans (the evaluation's reconstructions score 0.72-0.92), round or slanted parts
+(the set's carts and tube racks 0.94-0.95, folding chairs 0.88, buckets 0.80).
 """
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import trimesh
@@ -47,15 +52,29 @@ _MIN_GAIN = 0.002  # a turned frame must score this much more (sampling noise: ~
 class GridFrameParams:
     """``min_gain``: the least share (0..1] of the gap between the object frame's alignment
     score and 1 that a turned frame must close for the grid to be turned to it (above 1:
-    never turned); ``seed`` of the face draw."""
+    never turned); ``sure``: the score at or above which the turned frame is fitted alone,
+    without the fit on the object's own grid to check it against (above 1: always
+    checked); ``seed`` of the face draw."""
 
     min_gain: float = 0.1
+    sure: float = 0.95
     seed: int = 0
 
     def __post_init__(self) -> None:
         g = self.min_gain
         if not (isinstance(g, int | float) and np.isfinite(g) and g > 0):
             raise InvalidInput(f"GridFrameParams.min_gain must be a finite number > 0, got {g!r}")
+        u = self.sure
+        if not (isinstance(u, int | float) and np.isfinite(u) and u > 0):
+            raise InvalidInput(f"GridFrameParams.sure must be a finite number > 0, got {u!r}")
+
+
+class GridFrame(NamedTuple):
+    """``object_from_grid`` (4, 4): the grid frame's pose in the object frame [m], a rotation
+    about the centre of the mesh's bounds; ``alignment``: its score (:func:`alignment`)."""
+
+    object_from_grid: FloatArray
+    alignment: float
 
 
 def _normals(mesh: trimesh.Trimesh, seed: int) -> FloatArray:
@@ -146,11 +165,11 @@ def _nearest_to_identity(rotation: FloatArray) -> FloatArray:
     return best
 
 
-def object_from_grid(
+def grid_frame(
     mesh: trimesh.Trimesh, params: GridFrameParams = GridFrameParams()
-) -> FloatArray | None:
-    """(4, 4) pose of the grid frame in the object frame [m], a rotation about the centre of
-    the mesh's bounds; None when the object's own frame is kept (see module docstring)."""
+) -> GridFrame | None:
+    """The grid frame of a turned object; None when the object's own frame is kept (see the
+    module docstring)."""
     normals = _normals(mesh, params.seed)
     if len(normals) == 0:
         return None
@@ -169,4 +188,4 @@ def object_from_grid(
     pose = np.eye(4)
     pose[:3, :3] = rotation
     pose[:3, 3] = centre - rotation @ centre
-    return pose
+    return GridFrame(pose, best_score)

@@ -25,7 +25,7 @@ from .grasp_query import NearestGraspIndex
 from .grasp_sampling import SamplingParams, sample_candidates, turned_candidates
 from .grasp_set import GraspSet
 from .grasp_validation import GraspValidator, ValidationParams, ValidationResult
-from .grid_frame import GridFrameParams, object_from_grid
+from .grid_frame import GridFrameParams, grid_frame
 from .gripper import GripperSpec
 from .marching_primitives import MPParams, marching_primitives
 from .metrics import volume_iou
@@ -38,7 +38,7 @@ from .thin_parts import ThinPartParams, thin_part_superquadrics
 log = logging.getLogger(__name__)
 
 # Bump when a step's output changes for the same input (artifact keys include these).
-ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "14", "grasps": "11"}
+ALGORITHM_VERSIONS: dict[str, str] = {"sdf": "4", "mp": "15", "grasps": "11"}
 
 Progress = Callable[[float, str], None]
 
@@ -124,34 +124,39 @@ def decompose_sdf(
     in the object frame [m].
 
     Given the mesh of an object turned against the grid's axes (``core.grid_frame``), the
-    whole fit is also run on an SDF of the same resolution laid along the object's own box
-    axes; its SQs, turned back, are kept unless their IoU against ``sdf`` is more than
-    ``GRID_FRAME_IOU_SLACK`` below the first fit's. Both are compared after their finer
-    grids: where the turned grid falls between a slatted chair's slats (own IoU 0.87, the
-    first fit 0.94), its finer grid gives 0.97. (The slack: a board turned against
+    whole fit is run on an SDF of the same resolution laid along the object's own box axes,
+    and its SQs are turned back. Unless that frame's alignment score is ``frame.sure`` or
+    more, the fit on ``sdf`` is run too, and the turned one is kept unless its IoU against
+    ``sdf`` is more than ``GRID_FRAME_IOU_SLACK`` below it. Both are compared after their
+    finer grids: where the turned grid falls between a slatted chair's slats (own IoU 0.87,
+    the first fit 0.94), its finer grid gives 0.97. (The slack: a board turned against
     ``sdf``'s axes is a staircase there, which the turned fit does not follow.) ``sdf``
     stays the object's (the stored artifact, what IoU and coverage are measured against).
 
     Progress: Marching Primitives reports up to 0.8, the refinement to 0.9, the thin parts
-    to 0.95, a finer grid the rest (for a turned object, the two fits each half of that).
+    to 0.95, a finer grid the rest (for a turned object checked against the first fit, the
+    two fits each half of that).
     """
     report = progress or _noop
-    object_from_grid_pose = None if mesh is None else object_from_grid(mesh, params.frame)
-    share = 1.0 if object_from_grid_pose is None else 0.5
-    sqs = _fit_with_finer(sdf, params, mesh, lambda f, m: report(share * f, m))
-    if mesh is None or object_from_grid_pose is None:
-        return sqs
-    report(share, "fitting again on a grid along the object's own axes")
+    frame = None if mesh is None else grid_frame(mesh, params.frame)
+    if mesh is None or frame is None:
+        return _fit_with_finer(sdf, params, mesh, report)
+    checked = frame.alignment < params.frame.sure
+    share = 0.5 if checked else 0.0
+    sqs = _fit_with_finer(sdf, params, mesh, lambda f, m: report(share * f, m)) if checked else []
+    report(share, "fitting on a grid along the object's own axes")
     grid_mesh = mesh.copy()
-    grid_mesh.apply_transform(np.linalg.inv(object_from_grid_pose))
+    grid_mesh.apply_transform(np.linalg.inv(frame.object_from_grid))
     grid_sdf = compute_sdf(grid_mesh, resolution=sdf.shape[0])
     turned = _moved(
-        _fit_with_finer(grid_sdf, params, grid_mesh, lambda f, m: report(share * (1 + f), m)),
-        object_from_grid_pose,
+        _fit_with_finer(
+            grid_sdf, params, grid_mesh, lambda f, m: report(share + (1 - share) * f, m)
+        ),
+        frame.object_from_grid,
     )
-    if volume_iou(turned, sdf) >= volume_iou(sqs, sdf) - GRID_FRAME_IOU_SLACK:
-        return turned
-    return sqs
+    if checked and volume_iou(turned, sdf) < volume_iou(sqs, sdf) - GRID_FRAME_IOU_SLACK:
+        return sqs
+    return turned
 
 
 def _fit_with_finer(

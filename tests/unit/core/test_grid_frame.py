@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from sqgrasp.core import pipeline
 from sqgrasp.core.errors import InvalidInput
-from sqgrasp.core.grid_frame import GridFrameParams, alignment, object_from_grid
+from sqgrasp.core.grid_frame import GridFrameParams, alignment, grid_frame
 from sqgrasp.core.pipeline import DecomposeParams, decompose
 from sqgrasp.evaluation.shape_set import true_volume_iou
 
@@ -47,8 +47,10 @@ def _axis_error_deg(rotation: np.ndarray, truth: np.ndarray) -> float:
 @pytest.mark.parametrize("turn", [YAW_30, RANDOM], ids=["yaw 30", "random"])
 def test_turned_box_gives_its_own_axes(turn: np.ndarray) -> None:
     box = trimesh.creation.box((0.6, 0.4, 0.3), transform=turn)
-    pose = object_from_grid(box)
-    assert pose is not None
+    frame = grid_frame(box)
+    assert frame is not None
+    assert frame.alignment == pytest.approx(1.0)
+    pose = frame.object_from_grid
     assert _axis_error_deg(pose[:3, :3], turn[:3, :3]) < 0.5
     assert np.isclose(np.linalg.det(pose[:3, :3]), 1.0)
     # A rotation about the centre of the bounds: that point stays where it is.
@@ -66,7 +68,7 @@ def test_turned_box_gives_its_own_axes(turn: np.ndarray) -> None:
     ids=["upright box", "upright cylinder", "upright table"],
 )
 def test_an_upright_or_round_object_keeps_its_frame(mesh: trimesh.Trimesh) -> None:
-    assert object_from_grid(mesh) is None
+    assert grid_frame(mesh) is None
 
 
 def test_alignment_scores() -> None:
@@ -77,10 +79,11 @@ def test_alignment_scores() -> None:
     assert alignment(axes, turned) == pytest.approx((0.5 + 0.5 + 1.0) / 3)
 
 
-@pytest.mark.parametrize("gain", [0.0, -1.0, float("nan"), "0.1"])
-def test_bad_min_gain_is_refused(gain: object) -> None:
-    with pytest.raises(InvalidInput, match="min_gain"):
-        GridFrameParams(min_gain=gain)  # type: ignore[arg-type]
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), "0.1"])
+@pytest.mark.parametrize("name", ["min_gain", "sure"])
+def test_bad_settings_are_refused(name: str, value: object) -> None:
+    with pytest.raises(InvalidInput, match=name):
+        GridFrameParams(**{name: value})  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
@@ -110,12 +113,14 @@ def test_the_first_fit_is_kept_when_the_turned_one_scores_lower(
     own = pipeline.decompose_sdf(
         sdf, DecomposeParams(frame=GridFrameParams(min_gain=2.0)), mesh=slab
     )
-    turned = pipeline.decompose_sdf(sdf, mesh=slab)
+    turned = pipeline.decompose_sdf(sdf, mesh=slab)  # its frame scores 1: fitted alone
+    checked = DecomposeParams(frame=GridFrameParams(sure=2.0))
     assert len(turned) < len(own)  # 5 against 53 when measured
+    assert len(pipeline.decompose_sdf(sdf, checked, mesh=slab)) == len(turned)
     # With no slack the turned fit must beat the first on the slab's staircase SDF, which
     # it does not: the first is returned as it is.
     monkeypatch.setattr(pipeline, "GRID_FRAME_IOU_SLACK", -1.0)
-    kept = pipeline.decompose_sdf(sdf, mesh=slab)
+    kept = pipeline.decompose_sdf(sdf, checked, mesh=slab)
     assert len(kept) == len(own)
     assert all(
         np.allclose(a.object_from_sq, b.object_from_sq) for a, b in zip(kept, own, strict=True)
