@@ -141,9 +141,12 @@ def decompose_sdf(
     frame = None if mesh is None else grid_frame(mesh, params.frame)
     if mesh is None or frame is None:
         return _fit_with_finer(sdf, params, mesh, report)
-    checked = frame.alignment < params.frame.sure
-    share = 0.5 if checked else 0.0
-    sqs = _fit_with_finer(sdf, params, mesh, lambda f, m: report(share * f, m)) if checked else []
+    # Below ``sure`` the fit on the object's own grid is the check (first half of progress).
+    first = None
+    share = 0.0
+    if frame.alignment < params.frame.sure:
+        share = 0.5
+        first = _fit_with_finer(sdf, params, mesh, lambda f, m: report(share * f, m))
     report(share, "fitting on a grid along the object's own axes")
     grid_mesh = mesh.copy()
     grid_mesh.apply_transform(np.linalg.inv(frame.object_from_grid))
@@ -154,8 +157,15 @@ def decompose_sdf(
         ),
         frame.object_from_grid,
     )
-    if checked and volume_iou(turned, sdf) < volume_iou(sqs, sdf) - GRID_FRAME_IOU_SLACK:
-        return sqs
+    if first is not None:
+        iou_turned, iou_first = volume_iou(turned, sdf), volume_iou(first, sdf)
+        log.info(
+            "grid turned to the object's axes (alignment %.3f): IoU %.3f with %d SQs, "
+            "on its own grid %.3f with %d",
+            frame.alignment, iou_turned, len(turned), iou_first, len(first),
+        )  # fmt: skip
+        if iou_turned < iou_first - GRID_FRAME_IOU_SLACK:
+            return first
     return turned
 
 
