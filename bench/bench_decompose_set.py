@@ -130,15 +130,15 @@ def main() -> None:
     )
     rows = []
     for k, obj in enumerate(objects):  # built one at a time: a dense object is ~100 MB
-        rows.append(_row(_turned(obj, k) if args.turned else obj))
+        shown = _turned(obj, k) if args.turned else obj
+        rows.append(_row(shown))
         r = rows[-1]
         upright = ""
         if args.turned:  # the same run's baselines: the grid never turned, and upright
-            turned = _turned(obj, k)
             t0 = time.perf_counter()
-            own = decompose(turned.mesh, OWN_FRAME).superquadrics
+            own = decompose(shown.mesh, OWN_FRAME).superquadrics
             own_s = time.perf_counter() - t0
-            own_iou = true_volume_iou(own, turned.solids)
+            own_iou = true_volume_iou(own, shown.solids)
             upright = (
                 f"; grid never turned: true IoU {own_iou:.3f}, {len(own)} SQs ({own_s:.1f} s);"
                 f" upright {len(decompose(obj.mesh).superquadrics)} SQs"

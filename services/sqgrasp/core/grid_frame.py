@@ -37,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from .errors import InvalidInput
 
@@ -128,26 +129,18 @@ def _refined(normals: FloatArray, rotation: FloatArray) -> FloatArray:
 
 def _starts(normals: FloatArray) -> list[FloatArray]:
     """Start rotations: the object's frame, the normals' principal axes, turns of 15-75
-    degrees about each object axis, and two tilted turns."""
+    degrees about each object axis (clockwise about y), and two tilted turns."""
     out = [np.eye(3)]
     _, vec = np.linalg.eigh(normals.T @ normals)
     if np.linalg.det(vec) < 0:
         vec[:, 0] = -vec[:, 0]
     out.append(vec)
-    for axis in range(3):
+    for axis, sign in (("x", 1.0), ("y", -1.0), ("z", 1.0)):
         for deg in (15.0, 30.0, 45.0, 60.0, 75.0):
-            out.append(_turn(axis, np.radians(deg)))
-    out.append(_turn(0, np.radians(35.0)) @ _turn(2, np.radians(45.0)))
-    out.append(_turn(1, np.radians(-35.0)) @ _turn(2, np.radians(-30.0)))
+            out.append(Rotation.from_euler(axis, sign * deg, degrees=True).as_matrix())
+    out.append(Rotation.from_euler("XZ", [35.0, 45.0], degrees=True).as_matrix())
+    out.append(Rotation.from_euler("YZ", [35.0, -30.0], degrees=True).as_matrix())
     return out
-
-
-def _turn(axis: int, angle: float) -> FloatArray:
-    c, s = np.cos(angle), np.sin(angle)
-    i, j = [a for a in range(3) if a != axis]
-    r = np.eye(3)
-    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
-    return r
 
 
 def _nearest_to_identity(rotation: FloatArray) -> FloatArray:
